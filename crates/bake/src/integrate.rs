@@ -1,0 +1,387 @@
+//! Irradiance at one texel by path tracing (pbrt-v4 §13.4 `PathIntegrator`, here
+//! for a Lambertian receiver).
+//!
+//! The texel stores E/π: the radiance a white Lambertian surface would reflect.
+//! So the receiver is treated as a white diffuse surface and each sample estimates
+//! L_o = ∫ (1/π) L_i cos θ dω with
+//! - cosine-weighted hemisphere sampling (Malley's method, concentric disk);
+//! - next-event estimation to every punctual light, to one emissive triangle
+//!   chosen by power, and to the environment map, combined with BSDF sampling by
+//!   the power heuristic (Veach 1997, §9.2);
+//! - `bounces` indirect bounces off Lambertian albedo, with Russian roulette after
+//!   the second bounce, which keeps the estimator unbiased.
+//!
+//! Before sampling, the texel's point is *unoccluded* (Godot 4 LightmapGI's
+//! `_unocclude`): short rays in the tangent plane that hit a back face within a
+//! texel mean the point lies inside geometry (a floor running under a wall), so it
+//! moves out past that face. A texel whose first-bounce rays still see more than
+//! [`MAX_BACKFACE_FRACTION`] back faces is invalid (Unity's texel validity) and is
+//! refilled from valid neighbours of its chart by the dilation stage.
+
+use crate::geometry::{BakeMaterial, Geometry};
+use crate::lights::{Emitters, Punctual, Sky, sample_triangle};
+use crate::raster::TexelSample;
+use crate::sample::TexelSampler;
+use crate::trace::{Tracer, offset_ray_origin};
+use glam::{Vec2, Vec3};
+use kiln_scene::Scene;
+use std::f32::consts::{FRAC_1_PI, PI};
+
+/// Above this fraction of first-hit back faces a texel is invalid (Unity's default
+/// "backface tolerance" of 90 % front faces).
+pub const MAX_BACKFACE_FRACTION: f32 = 0.1;
+
+/// Everything the integrator reads; shared by all threads.
+pub struct Context<'a> {
+    pub scene: &'a Scene,
+    pub geom: &'a Geometry,
+    pub tracer: &'a Tracer,
+    pub punctual: &'a [Punctual],
+    pub emitters: &'a Emitters,
+    pub sky: &'a Sky,
+    pub samples: u32,
+    pub bounces: u32,
+    pub seed: u64,
+}
+
+/// Result for one texel.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct TexelResult {
+    /// E/π, linear RGB.
+    pub value: Vec3,
+    pub valid: bool,
+    /// Rays traced for this texel.
+    pub rays: u64,
+    /// The sample point was moved out of geometry.
+    pub unoccluded: bool,
+    /// Samples dropped because they were not finite.
+    pub dropped: u32,
+}
+
+/// Orthonormal basis around unit `n` (Duff et al., "Building an Orthonormal Basis,
+/// Revisited", JCGT 6(1), 2017).
+#[inline]
+pub fn onb(n: Vec3) -> (Vec3, Vec3) {
+    let sign = 1.0f32.copysign(n.z);
+    let a = -1.0 / (sign + n.z);
+    let b = n.x * n.y * a;
+    (
+        Vec3::new(1.0 + sign * n.x * n.x * a, sign * b, -sign * n.x),
+        Vec3::new(b, sign + n.y * n.y * a, -n.y),
+    )
+}
+
+/// Cosine-weighted hemisphere direction around +Z (Shirley–Chiu concentric mapping).
+#[inline]
+pub fn cosine_hemisphere(u: [f32; 2]) -> Vec3 {
+    let (a, b) = (2.0 * u[0] - 1.0, 2.0 * u[1] - 1.0);
+    let (r, phi) = if a == 0.0 && b == 0.0 {
+        (0.0, 0.0)
+    } else if a * a > b * b {
+        (a, (PI / 4.0) * (b / a))
+    } else {
+        (b, (PI / 2.0) - (PI / 4.0) * (a / b))
+    };
+    let (s, c) = phi.sin_cos();
+    let (x, y) = (r * c, r * s);
+    Vec3::new(x, y, (1.0 - x * x - y * y).max(0.0).sqrt())
+}
+
+#[inline]
+fn power_heuristic(pa: f32, pb: f32) -> f32 {
+    let (a, b) = (pa * pa, pb * pb);
+    if a + b > 0.0 && (a + b).is_finite() {
+        a / (a + b)
+    } else if pa.is_infinite() {
+        1.0
+    } else {
+        0.0
+    }
+}
+
+/// A shading point: position, shading normal and geometric normal on the side the
+/// light arrives from.
+#[derive(Clone, Copy)]
+struct Vertex {
+    p: Vec3,
+    n: Vec3,
+    ng: Vec3,
+}
+
+impl Context<'_> {
+    fn texture(&self, tex: Option<usize>, uv: Vec2) -> Vec3 {
+        tex.and_then(|t| self.scene.textures.get(t))
+            .map_or(Vec3::ONE, |t| t.sample_bilinear(uv).truncate())
+    }
+
+    fn albedo(&self, m: &BakeMaterial, tri: u32, b1: f32, b2: f32) -> Vec3 {
+        if m.albedo_texture.is_none() {
+            return m.albedo;
+        }
+        (m.albedo * self.texture(m.albedo_texture, self.geom.uv0(tri, b1, b2)))
+            .clamp(Vec3::ZERO, Vec3::ONE)
+    }
+
+    fn emission(&self, m: &BakeMaterial, tri: u32, b1: f32, b2: f32) -> Vec3 {
+        if m.emission == Vec3::ZERO {
+            return Vec3::ZERO;
+        }
+        if m.emission_texture.is_none() {
+            return m.emission;
+        }
+        m.emission * self.texture(m.emission_texture, self.geom.uv0(tri, b1, b2))
+    }
+
+    /// Move a texel's sample point out of geometry it lies inside (see module docs).
+    fn unocclude(&self, v: Vertex, texel_size: f32, rays: &mut u64) -> Option<Vec3> {
+        let (t, b) = onb(v.ng);
+        let origin = offset_ray_origin(v.p, v.ng);
+        let reach = 0.75 * texel_size;
+        let mut best: Option<(f32, Vec3, Vec3)> = None;
+        for k in 0..8 {
+            let (s, c) = (k as f32 * PI / 4.0).sin_cos();
+            let dir = t * c + b * s;
+            *rays += 1;
+            if let Some(h) = self.tracer.closest_hit(origin, dir, reach) {
+                let sh = &self.geom.shading[h.tri as usize];
+                let single = !self.geom.materials[sh.material as usize].double_sided;
+                if single && dir.dot(sh.ng) > 0.0 && best.is_none_or(|(bt, _, _)| h.t < bt) {
+                    best = Some((h.t, dir, sh.ng));
+                }
+            }
+        }
+        best.map(|(t, dir, ng)| {
+            // Just past the back face, a hundredth of a texel into open space.
+            let p = origin + dir * t + ng * (0.01 * texel_size);
+            offset_ray_origin(p, ng)
+        })
+    }
+
+    /// Next-event estimation at `v` for all light types; `f` is throughput × BRDF.
+    #[inline]
+    fn direct(
+        &self,
+        v: Vertex,
+        f: Vec3,
+        sampler: &TexelSampler,
+        s: u32,
+        pair: u32,
+        rays: &mut u64,
+    ) -> Vec3 {
+        let mut l = Vec3::ZERO;
+        let origin = offset_ray_origin(v.p, v.ng);
+        for light in self.punctual {
+            let Some(ls) = light.sample(v.p) else {
+                continue;
+            };
+            let cos = v.n.dot(ls.wi);
+            if cos <= 0.0 || v.ng.dot(ls.wi) <= 0.0 {
+                continue;
+            }
+            *rays += 1;
+            let tmax = if ls.dist.is_finite() {
+                (light.position - origin).length()
+            } else {
+                f32::INFINITY
+            };
+            if !self.tracer.occluded(origin, ls.wi, tmax) {
+                l += f * ls.irradiance * cos;
+            }
+        }
+        if !self.emitters.is_empty() {
+            let tri = self.emitters.pick(sampler.get_2d(s, pair + 2)[0]);
+            let (b1, b2) = sample_triangle(sampler.get_2d(s, pair + 1));
+            let (y, _) = self.geom.surface(tri, b1, b2);
+            let sh = &self.geom.shading[tri as usize];
+            let m = &self.geom.materials[sh.material as usize];
+            let d = y - v.p;
+            let d2 = d.length_squared();
+            let wi = d / d2.sqrt();
+            let mut cos_l = -sh.ng.dot(wi);
+            if m.double_sided {
+                cos_l = cos_l.abs();
+            }
+            let cos = v.n.dot(wi);
+            if cos_l > 0.0 && cos > 0.0 && v.ng.dot(wi) > 0.0 && d2 > 0.0 {
+                let le = self.emission(m, tri, b1, b2);
+                let pdf_l = self.emitters.pdf_area[tri as usize] * d2 / cos_l;
+                if le != Vec3::ZERO && pdf_l > 0.0 {
+                    let toward = if sh.ng.dot(wi) < 0.0 { sh.ng } else { -sh.ng };
+                    let target = offset_ray_origin(y, toward);
+                    *rays += 1;
+                    if !self.tracer.occluded(origin, target - origin, 1.0) {
+                        let w = power_heuristic(pdf_l, cos * FRAC_1_PI);
+                        l += f * le * (cos * w / pdf_l);
+                    }
+                }
+            }
+        }
+        if let Sky::Map(m) = self.sky {
+            if let Some((wi, le, pdf_l)) = m.sample(sampler.get_2d(s, pair + 3)) {
+                let cos = v.n.dot(wi);
+                if cos > 0.0 && v.ng.dot(wi) > 0.0 && le != Vec3::ZERO {
+                    *rays += 1;
+                    if !self.tracer.occluded(origin, wi, f32::INFINITY) {
+                        let w = power_heuristic(pdf_l, cos * FRAC_1_PI);
+                        l += f * le * (cos * w / pdf_l);
+                    }
+                }
+            }
+        }
+        l
+    }
+
+    /// Bake one texel of atlas `atlas` at (x, y).
+    pub fn bake_texel(&self, ts: &TexelSample, atlas: u32, x: u32, y: u32) -> TexelResult {
+        let mut rays = 0u64;
+        let (p, n) = self.geom.surface(ts.tri, ts.b1, ts.b2);
+        let ng = self.geom.shading[ts.tri as usize].ng;
+        let n = if n.dot(ng) > 0.0 { n } else { ng };
+        let mut v0 = Vertex { p, n, ng };
+        let moved = self.unocclude(v0, ts.texel_size, &mut rays);
+        if let Some(p) = moved {
+            v0.p = p;
+        }
+        let sampler = TexelSampler::new(self.seed, atlas, x, y);
+        let mut sum = Vec3::ZERO;
+        let mut backfaces = 0u32;
+        let mut dropped = 0u32;
+        let mut kept = 0u32;
+        for s in 0..self.samples {
+            let (l, back) = self.path(v0, &sampler, s, &mut rays);
+            backfaces += back as u32;
+            if l.is_finite() {
+                sum += l;
+                kept += 1;
+            } else {
+                dropped += 1;
+            }
+        }
+        let valid = (backfaces as f32) <= MAX_BACKFACE_FRACTION * self.samples as f32;
+        let value = if kept > 0 {
+            sum / kept as f32
+        } else {
+            Vec3::ZERO
+        };
+        TexelResult {
+            value,
+            valid,
+            rays,
+            unoccluded: moved.is_some(),
+            dropped,
+        }
+    }
+
+    /// One path sample from the receiver. Returns (L, first ray hit a back face).
+    fn path(&self, v0: Vertex, sampler: &TexelSampler, s: u32, rays: &mut u64) -> (Vec3, bool) {
+        let mut v = v0;
+        let mut beta = Vec3::ONE;
+        let mut albedo = Vec3::ONE;
+        let mut l = Vec3::ZERO;
+        let mut first_back = false;
+        for depth in 0..=self.bounces {
+            let pair = depth * 4;
+            l += self.direct(v, beta * albedo * FRAC_1_PI, sampler, s, pair, rays);
+
+            // BSDF sampling: f·cos/pdf = albedo for a Lambertian surface.
+            let (t, b) = onb(v.n);
+            let local = cosine_hemisphere(sampler.get_2d(s, pair));
+            let wo = t * local.x + b * local.y + v.n * local.z;
+            if v.ng.dot(wo) <= 0.0 || local.z <= 0.0 {
+                break;
+            }
+            let pdf_b = local.z * FRAC_1_PI;
+            beta *= albedo;
+            *rays += 1;
+            let Some(h) = self
+                .tracer
+                .closest_hit(offset_ray_origin(v.p, v.ng), wo, f32::INFINITY)
+            else {
+                let w = match self.sky {
+                    Sky::Map(m) => power_heuristic(pdf_b, m.pdf(wo)),
+                    Sky::Constant(_) => 1.0,
+                };
+                l += beta * self.sky.eval(wo) * w;
+                break;
+            };
+            let sh = &self.geom.shading[h.tri as usize];
+            let m = &self.geom.materials[sh.material as usize];
+            let front = wo.dot(sh.ng) < 0.0;
+            if !front && !m.double_sided {
+                // Back faces of single-sided surfaces are black and end the path.
+                first_back |= depth == 0;
+                break;
+            }
+            let le = self.emission(m, h.tri, h.b1, h.b2);
+            if le != Vec3::ZERO {
+                let pdf_area = self.emitters.pdf_area[h.tri as usize];
+                let w = if pdf_area > 0.0 {
+                    let cos_l = wo.dot(sh.ng).abs();
+                    power_heuristic(pdf_b, pdf_area * h.t * h.t / cos_l)
+                } else {
+                    1.0
+                };
+                l += beta * le * w;
+            }
+            if depth == self.bounces {
+                break;
+            }
+            let (p, n) = self.geom.surface(h.tri, h.b1, h.b2);
+            let ng = if front { sh.ng } else { -sh.ng };
+            let n = if front { n } else { -n };
+            v = Vertex {
+                p,
+                n: if n.dot(ng) > 0.0 { n } else { ng },
+                ng,
+            };
+            albedo = self.albedo(m, h.tri, h.b1, h.b2);
+            if albedo == Vec3::ZERO {
+                break;
+            }
+            // Russian roulette (pbrt-v4 §13.4): unbiased, survivors carry 1/q.
+            if depth >= 1 {
+                let q = (beta * albedo).max_element().min(0.95);
+                if sampler.get_2d(s, pair + 2)[1] >= q {
+                    break;
+                }
+                beta /= q;
+            }
+        }
+        (l, first_back)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn onb_is_orthonormal() {
+        for n in [
+            Vec3::Z,
+            Vec3::NEG_Z,
+            Vec3::X,
+            Vec3::new(0.3, -0.5, 0.8).normalize(),
+        ] {
+            let (t, b) = onb(n);
+            assert!(t.dot(b).abs() < 1e-6 && t.dot(n).abs() < 1e-6 && b.dot(n).abs() < 1e-6);
+            assert!((t.length() - 1.0).abs() < 1e-6 && (b.length() - 1.0).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn cosine_hemisphere_has_the_cosine_mean() {
+        // E[cos θ] under pdf cos θ / π is 2/3.
+        let n = 128;
+        let mut s = 0.0;
+        for i in 0..n {
+            for j in 0..n {
+                let d =
+                    cosine_hemisphere([(i as f32 + 0.5) / n as f32, (j as f32 + 0.5) / n as f32]);
+                assert!((d.length() - 1.0).abs() < 1e-5 && d.z >= 0.0);
+                s += d.z;
+            }
+        }
+        assert!((s / (n * n) as f32 - 2.0 / 3.0).abs() < 1e-3);
+    }
+}

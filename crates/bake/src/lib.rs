@@ -1,0 +1,359 @@
+//! Kiln's light-map baker.
+//!
+//! Data flows one way, one module per stage:
+//! [`geometry`] (scene → bake-frame triangles) → [`trace`] (BVH) → [`atlas`]
+//! (instance regions) → [`raster`] (texel sample points) → [`integrate`] (path
+//! tracing per texel, in parallel) → [`dilate`] (gutters and invalid texels) →
+//! [`output`] (EXR atlases, lightmapped glTF, bake.json, written atomically).
+//!
+//! The library never prints: progress goes through [`Progress`], problems come
+//! back as [`BakeError`] or as warnings in [`LightmapBake`].
+//!
+//! ```no_run
+//! use kiln_bake::{bake_lightmap, LightmapSettings, NoProgress};
+//! let scene = kiln_scene::load("fixtures/demo/demo.gltf".as_ref()).unwrap();
+//! let bake = bake_lightmap(&scene, &LightmapSettings::default(), &NoProgress).unwrap();
+//! kiln_bake::output::write(&scene, &bake, "out/demo".as_ref()).unwrap();
+//! ```
+
+pub mod atlas;
+pub mod dilate;
+mod error;
+pub mod geometry;
+pub mod integrate;
+pub mod lights;
+pub mod output;
+pub mod raster;
+pub mod sample;
+pub mod trace;
+
+pub use error::BakeError;
+
+use glam::Vec3;
+use kiln_scene::Scene;
+use rayon::prelude::*;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Settings of a light-map bake (the `kiln bake lightmap` flags).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct LightmapSettings {
+    /// Width and height of each atlas in texels.
+    pub resolution: u32,
+    /// Paths per texel.
+    pub samples: u32,
+    /// Indirect bounces (0 = direct light only).
+    pub bounces: u32,
+    /// Constant sky radiance (linear RGB), used when `sky_map` is None.
+    pub sky: [f32; 3],
+    /// Equirectangular environment map (.exr or .hdr).
+    pub sky_map: Option<PathBuf>,
+    pub seed: u64,
+    /// Texels kept free around a copied instance layout.
+    pub padding: u32,
+}
+
+impl Default for LightmapSettings {
+    fn default() -> Self {
+        LightmapSettings {
+            resolution: 512,
+            samples: 256,
+            bounces: 3,
+            sky: [0.0; 3],
+            sky_map: None,
+            seed: 0,
+            padding: 2,
+        }
+    }
+}
+
+/// Progress of the long stages; implemented by the CLI's progress bar.
+pub trait Progress: Sync {
+    fn stage(&self, _name: &str, _total: u64) {}
+    fn advance(&self, _n: u64) {}
+    fn finish_stage(&self) {}
+}
+
+/// Reports nothing.
+pub struct NoProgress;
+impl Progress for NoProgress {}
+
+/// Statistics of one atlas.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct AtlasStats {
+    pub covered_texels: u64,
+    pub valid_texels: u64,
+    pub invalid_texels: u64,
+    pub unoccluded_texels: u64,
+    pub charts: u32,
+    pub overlapping_texels: u64,
+    /// Mean and maximum E/π over valid texels.
+    pub mean: [f32; 3],
+    pub max: [f32; 3],
+}
+
+/// One baked atlas: RGBA, RGB = E/π, A = 1 for valid texels and 0 elsewhere.
+#[derive(Debug, Clone)]
+pub struct Atlas {
+    pub width: u32,
+    pub height: u32,
+    pub rgba: Vec<[f32; 4]>,
+    pub stats: AtlasStats,
+}
+
+/// Time spent per stage, in seconds.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct Timings {
+    pub geometry: f64,
+    pub bvh: f64,
+    pub layout: f64,
+    pub raster: f64,
+    pub trace: f64,
+    pub dilate: f64,
+}
+
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct BakeStats {
+    pub triangles: u64,
+    pub degenerate_triangles: u64,
+    pub texels: u64,
+    pub rays: u64,
+    pub mrays_per_s: f64,
+    pub dropped_samples: u64,
+    pub relocated_instances: u64,
+}
+
+/// A finished bake, not yet written.
+#[derive(Debug, Clone)]
+pub struct LightmapBake {
+    pub settings: LightmapSettings,
+    pub atlases: Vec<Atlas>,
+    pub placements: Vec<atlas::Placement>,
+    pub stats: BakeStats,
+    pub timings: Timings,
+    pub warnings: Vec<String>,
+}
+
+fn build_sky(settings: &LightmapSettings) -> Result<lights::Sky, BakeError> {
+    let sky = Vec3::from_array(settings.sky);
+    if !sky.is_finite() || sky.min_element() < 0.0 {
+        return Err(BakeError::Settings(format!(
+            "--sky must be finite and non-negative, got {:?}",
+            settings.sky
+        )));
+    }
+    Ok(match &settings.sky_map {
+        None => lights::Sky::Constant(sky),
+        Some(p) => {
+            let img = kiln_scene::load_float_image(p).map_err(|e| BakeError::SkyMap {
+                path: p.clone(),
+                message: e.to_string(),
+            })?;
+            let texels = img
+                .texels
+                .iter()
+                .map(|t| Vec3::new(t[0], t[1], t[2]).max(Vec3::ZERO))
+                .collect();
+            lights::Sky::Map(lights::EnvMap::new(img.width, img.height, texels))
+        }
+    })
+}
+
+/// Bake light maps for every mesh instance of `scene`.
+pub fn bake_lightmap(
+    scene: &Scene,
+    settings: &LightmapSettings,
+    progress: &dyn Progress,
+) -> Result<LightmapBake, BakeError> {
+    if settings.resolution == 0 || settings.resolution > 16384 {
+        return Err(BakeError::Settings(format!(
+            "--resolution must be 1..=16384, got {}",
+            settings.resolution
+        )));
+    }
+    if settings.samples == 0 {
+        return Err(BakeError::Settings("--samples must be at least 1".into()));
+    }
+    if settings.bounces > 64 {
+        return Err(BakeError::Settings(format!(
+            "--bounces must be at most 64, got {}",
+            settings.bounces
+        )));
+    }
+    let sky = build_sky(settings)?;
+    let mut timings = Timings::default();
+    let mut warnings = scene.warnings.clone();
+
+    let t = Instant::now();
+    let geom = geometry::Geometry::build(scene);
+    if geom.is_empty() {
+        return Err(BakeError::Empty(scene.path.clone()));
+    }
+    if geom.degenerate > 0 {
+        warnings.push(format!(
+            "{} degenerate triangles (zero area, repeated vertices or slivers) skipped",
+            geom.degenerate
+        ));
+    }
+    let mut by_instance = vec![Vec::new(); scene.instances.len()];
+    for (i, s) in geom.source.iter().enumerate() {
+        by_instance[s.instance as usize].push(i as u32);
+    }
+    let punctual = lights::Punctual::from_scene(scene, &geom.frame);
+    let emitters = lights::Emitters::build(&geom, scene);
+    if punctual.is_empty() && emitters.is_empty() && sky.is_black() {
+        warnings.push("the scene has no lights, no emissive materials and a black sky: the light maps will be black".into());
+    }
+    timings.geometry = t.elapsed().as_secs_f64();
+
+    let t = Instant::now();
+    let tracer = trace::Tracer::build(&geom.positions);
+    timings.bvh = t.elapsed().as_secs_f64();
+
+    let t = Instant::now();
+    let layout = atlas::layout(
+        scene,
+        &geom,
+        &by_instance,
+        settings.resolution,
+        settings.padding,
+    )?;
+    timings.layout = t.elapsed().as_secs_f64();
+
+    let t = Instant::now();
+    let res = settings.resolution;
+    let rasters: Vec<raster::AtlasRaster> = (0..layout.atlases)
+        .map(|a| raster::rasterize(&geom, &by_instance, &layout.placements, a, res, res))
+        .collect();
+    timings.raster = t.elapsed().as_secs_f64();
+    for (a, r) in rasters.iter().enumerate() {
+        if r.overlapping_texels > 0 {
+            warnings.push(format!(
+                "atlas {a}: {} texels lie inside triangles of two different charts (overlapping TEXCOORD_1)",
+                r.overlapping_texels
+            ));
+        }
+    }
+
+    let ctx = integrate::Context {
+        scene,
+        geom: &geom,
+        tracer: &tracer,
+        punctual: &punctual,
+        emitters: &emitters,
+        sky: &sky,
+        samples: settings.samples,
+        bounces: settings.bounces,
+        seed: settings.seed,
+    };
+    let total: u64 = rasters
+        .iter()
+        .map(|r| r.texels.iter().filter(|t| t.is_some()).count() as u64)
+        .sum();
+    let t = Instant::now();
+    progress.stage("tracing", total);
+    let mut results: Vec<Vec<Option<integrate::TexelResult>>> = Vec::new();
+    for (a, r) in rasters.iter().enumerate() {
+        // Rows in parallel; rayon's ordered collect keeps the output independent of scheduling.
+        let rows: Vec<Vec<Option<integrate::TexelResult>>> = (0..r.height)
+            .into_par_iter()
+            .map(|y| {
+                let row: Vec<_> = (0..r.width)
+                    .map(|x| {
+                        r.texels[(y * r.width + x) as usize]
+                            .map(|ts| ctx.bake_texel(&ts, a as u32, x, y))
+                    })
+                    .collect();
+                progress.advance(row.iter().filter(|t| t.is_some()).count() as u64);
+                row
+            })
+            .collect();
+        results.push(rows.into_iter().flatten().collect());
+    }
+    progress.finish_stage();
+    timings.trace = t.elapsed().as_secs_f64();
+
+    let t = Instant::now();
+    let mut stats = BakeStats {
+        triangles: geom.len() as u64,
+        degenerate_triangles: geom.degenerate as u64,
+        relocated_instances: layout.relocated as u64,
+        ..Default::default()
+    };
+    let mut atlases = Vec::new();
+    for (r, res) in rasters.iter().zip(&results) {
+        let (w, h) = (r.width as usize, r.height as usize);
+        let chart: Vec<Option<u32>> = r.texels.iter().map(|t| t.map(|t| t.chart)).collect();
+        let valid: Vec<bool> = res.iter().map(|t| t.is_some_and(|t| t.valid)).collect();
+        let src = dilate::dilate(w, h, &chart, &valid);
+        let mut st = AtlasStats {
+            charts: r.charts,
+            overlapping_texels: r.overlapping_texels as u64,
+            ..Default::default()
+        };
+        let mut sum = glam::DVec3::ZERO;
+        let mut max = Vec3::ZERO;
+        for t in res.iter().flatten() {
+            st.covered_texels += 1;
+            stats.rays += t.rays;
+            stats.dropped_samples += t.dropped as u64;
+            st.unoccluded_texels += t.unoccluded as u64;
+            if t.valid {
+                st.valid_texels += 1;
+                sum += t.value.as_dvec3();
+                max = max.max(t.value);
+            } else {
+                st.invalid_texels += 1;
+            }
+        }
+        if st.valid_texels > 0 {
+            st.mean = (sum / st.valid_texels as f64).as_vec3().to_array();
+        }
+        st.max = max.to_array();
+        stats.texels += st.covered_texels;
+        let rgba = (0..w * h)
+            .map(|i| {
+                let a = if valid[i] { 1.0 } else { 0.0 };
+                match src[i] {
+                    u32::MAX => [0.0, 0.0, 0.0, 0.0],
+                    j => {
+                        let v = res[j as usize].map_or(Vec3::ZERO, |t| t.value);
+                        [v.x, v.y, v.z, a]
+                    }
+                }
+            })
+            .collect();
+        atlases.push(Atlas {
+            width: r.width,
+            height: r.height,
+            rgba,
+            stats: st,
+        });
+    }
+    timings.dilate = t.elapsed().as_secs_f64();
+    stats.mrays_per_s = if timings.trace > 0.0 {
+        stats.rays as f64 / timings.trace / 1e6
+    } else {
+        0.0
+    };
+    let invalid: u64 = atlases.iter().map(|a| a.stats.invalid_texels).sum();
+    if invalid > 0 {
+        warnings.push(format!(
+            "{invalid} texels sample inside or behind geometry; filled from valid neighbours"
+        ));
+    }
+    if stats.dropped_samples > 0 {
+        warnings.push(format!(
+            "{} non-finite path samples dropped",
+            stats.dropped_samples
+        ));
+    }
+    Ok(LightmapBake {
+        settings: settings.clone(),
+        atlases,
+        placements: layout.placements,
+        stats,
+        timings,
+        warnings,
+    })
+}

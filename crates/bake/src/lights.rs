@@ -1,0 +1,461 @@
+//! Light sources as the integrator samples them: KHR_lights_punctual lights,
+//! emissive triangles (area lights, chosen in proportion to their power) and the
+//! sky (constant radiance or an importance-sampled equirectangular map).
+
+use crate::geometry::{Frame, Geometry};
+use glam::{Vec2, Vec3};
+use kiln_scene::{LightKind, Scene};
+use std::f32::consts::PI;
+
+/// Rec. 709 luminance of linear RGB.
+#[inline]
+pub fn luminance(c: Vec3) -> f32 {
+    0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z
+}
+
+/// A punctual light in the bake frame.
+#[derive(Debug, Clone)]
+pub struct Punctual {
+    pub kind: LightKind,
+    pub position: Vec3,
+    /// Unit direction the light points along.
+    pub direction: Vec3,
+    /// colour × intensity (point/spot rescaled to the bake frame).
+    pub intensity: Vec3,
+    /// Range in the bake frame (infinite when unset).
+    pub range: f32,
+    spot_scale: f32,
+    spot_offset: f32,
+}
+
+/// Radiance arriving from a punctual light: direction towards it, distance and the
+/// irradiance it gives a surface facing it (before the cosine and visibility).
+pub struct PunctualSample {
+    pub wi: Vec3,
+    pub dist: f32,
+    pub irradiance: Vec3,
+}
+
+impl Punctual {
+    pub fn from_scene(scene: &Scene, frame: &Frame) -> Vec<Punctual> {
+        let s2 = (frame.scale * frame.scale) as f32;
+        scene
+            .lights
+            .iter()
+            .map(|l| {
+                let (mut spot_scale, mut spot_offset) = (0.0, 1.0);
+                if let LightKind::Spot {
+                    inner_cone,
+                    outer_cone,
+                } = l.kind
+                {
+                    // KHR_lights_punctual's recommended smooth cone falloff.
+                    let (ci, co) = (inner_cone.cos(), outer_cone.cos());
+                    spot_scale = 1.0 / (ci - co).max(0.001);
+                    spot_offset = -co * spot_scale;
+                }
+                let scale = if l.kind == LightKind::Directional {
+                    1.0
+                } else {
+                    1.0 / s2
+                };
+                let sanitize = |v: f32| if v.is_finite() { v.max(0.0) } else { 0.0 };
+                Punctual {
+                    kind: l.kind,
+                    position: frame.to_bake(l.position),
+                    direction: l.direction.as_vec3().normalize_or(Vec3::NEG_Z),
+                    intensity: l.color.map(sanitize) * sanitize(l.intensity) * scale,
+                    range: l
+                        .range
+                        .filter(|r| *r > 0.0)
+                        .map_or(f32::INFINITY, |r| (r as f64 / frame.scale) as f32),
+                    spot_scale,
+                    spot_offset,
+                }
+            })
+            .collect()
+    }
+
+    /// Evaluate at point `p`. None when the light cannot reach it (outside range or cone).
+    #[inline]
+    pub fn sample(&self, p: Vec3) -> Option<PunctualSample> {
+        if self.kind == LightKind::Directional {
+            return Some(PunctualSample {
+                wi: -self.direction,
+                dist: f32::INFINITY,
+                irradiance: self.intensity,
+            });
+        }
+        let d = self.position - p;
+        let d2 = d.length_squared();
+        if d2 <= 0.0 {
+            return None;
+        }
+        let dist = d2.sqrt();
+        let wi = d / dist;
+        let mut atten = 1.0 / d2;
+        if self.range.is_finite() {
+            // Recommended range window: clamp(1 − (d/range)⁴, 0, 1) / d².
+            let r = dist / self.range;
+            atten *= (1.0 - r * r * r * r).clamp(0.0, 1.0);
+        }
+        if let LightKind::Spot { .. } = self.kind {
+            let cd = self.direction.dot(-wi);
+            let a = (cd * self.spot_scale + self.spot_offset).clamp(0.0, 1.0);
+            atten *= a * a;
+        }
+        (atten > 0.0).then(|| PunctualSample {
+            wi,
+            dist,
+            irradiance: self.intensity * atten,
+        })
+    }
+}
+
+/// Emissive triangles with a power-proportional selection CDF.
+pub struct Emitters {
+    /// Emissive triangle ids.
+    pub tris: Vec<u32>,
+    cdf: Vec<f32>,
+    /// Area-measure pdf of choosing each triangle's points through light sampling
+    /// (selection probability / area), 0 for non-emitters. Indexed by triangle id.
+    pub pdf_area: Vec<f32>,
+}
+
+impl Emitters {
+    pub fn build(geom: &Geometry, scene: &Scene) -> Emitters {
+        let mut tris = Vec::new();
+        let mut power = Vec::new();
+        for (i, s) in geom.shading.iter().enumerate() {
+            let m = &geom.materials[s.material as usize];
+            let mut e = m.emission;
+            if let Some(t) = m.emission_texture.and_then(|t| scene.textures.get(t)) {
+                e *= t.mean().truncate();
+            }
+            let w = luminance(e) * geom.area[i] * if m.double_sided { 2.0 } else { 1.0 };
+            if w > 0.0 && w.is_finite() {
+                tris.push(i as u32);
+                power.push(w as f64);
+            }
+        }
+        let total: f64 = power.iter().sum();
+        let mut acc = 0.0;
+        let mut cdf = Vec::with_capacity(power.len());
+        let mut pdf_area = vec![0.0f32; geom.len()];
+        for (k, &w) in power.iter().enumerate() {
+            acc += w;
+            cdf.push((acc / total) as f32);
+            let t = tris[k] as usize;
+            pdf_area[t] = ((w / total) / geom.area[t] as f64) as f32;
+        }
+        if let Some(last) = cdf.last_mut() {
+            *last = 1.0;
+        }
+        Emitters {
+            tris,
+            cdf,
+            pdf_area,
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.tris.is_empty()
+    }
+
+    /// Choose an emitter with `u` in [0, 1).
+    #[inline]
+    pub fn pick(&self, u: f32) -> u32 {
+        let k = self
+            .cdf
+            .partition_point(|&c| c <= u)
+            .min(self.tris.len() - 1);
+        self.tris[k]
+    }
+}
+
+/// Uniform point on a triangle (Heitz 2019, "A Low-Distortion Map Between Triangle
+/// and Square"): barycentrics (b1, b2).
+#[inline]
+pub fn sample_triangle(u: [f32; 2]) -> (f32, f32) {
+    // pbrt-v4 SampleUniformTriangle.
+    let (b0, b1) = if u[0] < u[1] {
+        let b0 = u[0] / 2.0;
+        (b0, u[1] - b0)
+    } else {
+        let b1 = u[1] / 2.0;
+        (u[0] - b1, b1)
+    };
+    (b1, 1.0 - b0 - b1)
+}
+
+/// An equirectangular (latitude–longitude) environment map with a piecewise-constant
+/// importance-sampling distribution over its texels, weighted by sin θ
+/// (pbrt-v3 §14.2.4).
+///
+/// Orientation (docs/CONVENTIONS.md): +Y is up. u = 0.5 + atan2(x, −z) / 2π, so the
+/// image's centre column looks along −Z and u grows towards +X; v = acos(y) / π, so
+/// the top row is the zenith.
+pub struct EnvMap {
+    pub width: usize,
+    pub height: usize,
+    pub texels: Vec<Vec3>,
+    /// Marginal CDF over rows and conditional CDFs per row.
+    row_cdf: Vec<f32>,
+    col_cdf: Vec<f32>,
+    /// Piecewise-constant density value per texel, normalised over [0,1]².
+    density: Vec<f32>,
+}
+
+pub fn dir_to_equirect(d: Vec3) -> Vec2 {
+    let u = 0.5 + d.x.atan2(-d.z) / (2.0 * PI);
+    let v = d.y.clamp(-1.0, 1.0).acos() / PI;
+    Vec2::new(u.rem_euclid(1.0), v)
+}
+
+pub fn equirect_to_dir(uv: Vec2) -> Vec3 {
+    let phi = (uv.x - 0.5) * 2.0 * PI;
+    let theta = uv.y * PI;
+    let (st, ct) = theta.sin_cos();
+    Vec3::new(st * phi.sin(), ct, -st * phi.cos())
+}
+
+impl EnvMap {
+    pub fn new(width: usize, height: usize, texels: Vec<Vec3>) -> EnvMap {
+        let mut density = vec![0.0f32; width * height];
+        let mut row_cdf = Vec::with_capacity(height);
+        let mut col_cdf = vec![0.0f32; width * height];
+        let mut total = 0.0f64;
+        let mut row_sums = vec![0.0f64; height];
+        for y in 0..height {
+            let sin_t = (PI * (y as f32 + 0.5) / height as f32).sin();
+            let mut acc = 0.0f64;
+            for x in 0..width {
+                let f = luminance(texels[y * width + x]) as f64 * sin_t as f64;
+                acc += f;
+                col_cdf[y * width + x] = acc as f32;
+            }
+            for x in 0..width {
+                let c = &mut col_cdf[y * width + x];
+                *c = if acc > 0.0 {
+                    (*c as f64 / acc) as f32
+                } else {
+                    (x + 1) as f32 / width as f32
+                };
+            }
+            row_sums[y] = acc;
+            total += acc;
+        }
+        let mut acc = 0.0f64;
+        for y in 0..height {
+            acc += row_sums[y];
+            row_cdf.push(if total > 0.0 {
+                (acc / total) as f32
+            } else {
+                (y + 1) as f32 / height as f32
+            });
+        }
+        let mean = total / (width * height) as f64;
+        for y in 0..height {
+            let sin_t = (PI * (y as f32 + 0.5) / height as f32).sin() as f64;
+            for x in 0..width {
+                let f = luminance(texels[y * width + x]) as f64 * sin_t;
+                density[y * width + x] = if mean > 0.0 { (f / mean) as f32 } else { 1.0 };
+            }
+        }
+        EnvMap {
+            width,
+            height,
+            texels,
+            row_cdf,
+            col_cdf,
+            density,
+        }
+    }
+
+    fn texel_index(&self, uv: Vec2) -> usize {
+        let x = ((uv.x * self.width as f32) as usize).min(self.width - 1);
+        let y = ((uv.y * self.height as f32) as usize).min(self.height - 1);
+        y * self.width + x
+    }
+
+    /// Radiance arriving from direction `d` (nearest texel, matching the sampling density).
+    #[inline]
+    pub fn eval(&self, d: Vec3) -> Vec3 {
+        self.texels[self.texel_index(dir_to_equirect(d))]
+    }
+
+    /// Solid-angle pdf of [`EnvMap::sample`] producing direction `d`.
+    #[inline]
+    pub fn pdf(&self, d: Vec3) -> f32 {
+        let uv = dir_to_equirect(d);
+        let sin_t = (uv.y * PI).sin();
+        if sin_t <= 0.0 {
+            return 0.0;
+        }
+        self.density[self.texel_index(uv)] / (2.0 * PI * PI * sin_t)
+    }
+
+    /// Importance-sample a direction: (direction, radiance, solid-angle pdf).
+    #[inline]
+    pub fn sample(&self, u: [f32; 2]) -> Option<(Vec3, Vec3, f32)> {
+        let y = self
+            .row_cdf
+            .partition_point(|&c| c <= u[0])
+            .min(self.height - 1);
+        let lo = if y == 0 { 0.0 } else { self.row_cdf[y - 1] };
+        let fy = ((u[0] - lo) / (self.row_cdf[y] - lo).max(1e-12)).clamp(0.0, 0.999_999);
+        let row = &self.col_cdf[y * self.width..(y + 1) * self.width];
+        let x = row.partition_point(|&c| c <= u[1]).min(self.width - 1);
+        let lo = if x == 0 { 0.0 } else { row[x - 1] };
+        let fx = ((u[1] - lo) / (row[x] - lo).max(1e-12)).clamp(0.0, 0.999_999);
+        let uv = Vec2::new(
+            (x as f32 + fx) / self.width as f32,
+            (y as f32 + fy) / self.height as f32,
+        );
+        let d = equirect_to_dir(uv);
+        let sin_t = (uv.y * PI).sin();
+        let dens = self.density[y * self.width + x];
+        if sin_t <= 0.0 || dens <= 0.0 {
+            return None;
+        }
+        Some((
+            d,
+            self.texels[y * self.width + x],
+            dens / (2.0 * PI * PI * sin_t),
+        ))
+    }
+}
+
+/// Radiance arriving from outside the scene.
+pub enum Sky {
+    Constant(Vec3),
+    Map(EnvMap),
+}
+
+impl Sky {
+    #[inline]
+    pub fn eval(&self, d: Vec3) -> Vec3 {
+        match self {
+            Sky::Constant(c) => *c,
+            Sky::Map(m) => m.eval(d),
+        }
+    }
+
+    pub fn is_black(&self) -> bool {
+        match self {
+            Sky::Constant(c) => *c == Vec3::ZERO,
+            Sky::Map(m) => m.texels.iter().all(|t| *t == Vec3::ZERO),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn equirect_orientation_is_as_documented() {
+        let close = |a: Vec2, b: Vec2| (a - b).length() < 1e-5;
+        assert!(close(dir_to_equirect(Vec3::NEG_Z), Vec2::new(0.5, 0.5)));
+        assert!(close(dir_to_equirect(Vec3::X), Vec2::new(0.75, 0.5)));
+        assert!(close(dir_to_equirect(Vec3::NEG_X), Vec2::new(0.25, 0.5)));
+        assert!(dir_to_equirect(Vec3::Y).y.abs() < 1e-6);
+        for uv in [
+            Vec2::new(0.1, 0.2),
+            Vec2::new(0.6, 0.9),
+            Vec2::new(0.9, 0.4),
+        ] {
+            assert!(close(dir_to_equirect(equirect_to_dir(uv)), uv));
+        }
+    }
+
+    #[test]
+    fn env_sampling_pdf_is_consistent_and_normalised() {
+        // A map with a bright band: pdf returned by sample equals pdf(dir), and the
+        // Monte Carlo integral of pdf over the sphere is 1.
+        let (w, h) = (16, 8);
+        let tex = (0..w * h)
+            .map(|i| {
+                if (i / w) == 2 {
+                    Vec3::splat(10.0)
+                } else {
+                    Vec3::splat(0.5)
+                }
+            })
+            .collect();
+        let m = EnvMap::new(w, h, tex);
+        let n = 64;
+        for i in 0..n {
+            for j in 0..n {
+                let u = [(i as f32 + 0.5) / n as f32, (j as f32 + 0.5) / n as f32];
+                let (d, _, pdf) = m.sample(u).unwrap();
+                assert!(
+                    (m.pdf(d) - pdf).abs() <= 1e-3 * pdf,
+                    "{} vs {}",
+                    m.pdf(d),
+                    pdf
+                );
+            }
+        }
+        // Midpoint quadrature over z = cos θ and φ; the pdf jumps 20× at the band's
+        // edges, so the quadrature error is O(20/n): n = 1024 keeps it near 0.5 %.
+        let mut integral = 0.0f64;
+        let n = 1024;
+        for i in 0..n {
+            for j in 0..n {
+                let u = [(i as f32 + 0.5) / n as f32, (j as f32 + 0.5) / n as f32];
+                // Uniform sphere quadrature of the pdf.
+                let z = 1.0 - 2.0 * u[0];
+                let r = (1.0 - z * z).max(0.0).sqrt();
+                let phi = 2.0 * PI * u[1];
+                integral +=
+                    m.pdf(Vec3::new(r * phi.cos(), z, r * phi.sin())) as f64 * 4.0 * PI as f64;
+            }
+        }
+        integral /= (n * n) as f64;
+        assert!((integral - 1.0).abs() < 0.02, "∫pdf = {integral}");
+    }
+
+    #[test]
+    fn spot_falloff_follows_khr_lights_punctual() {
+        let l = Punctual {
+            kind: LightKind::Spot {
+                inner_cone: 0.2,
+                outer_cone: 0.4,
+            },
+            position: Vec3::ZERO,
+            direction: Vec3::NEG_Y,
+            intensity: Vec3::ONE,
+            range: f32::INFINITY,
+            spot_scale: 1.0 / (0.2f32.cos() - 0.4f32.cos()),
+            spot_offset: -0.4f32.cos() / (0.2f32.cos() - 0.4f32.cos()),
+        };
+        // Inside the inner cone at distance 2: 1/4.
+        assert!((l.sample(Vec3::new(0.0, -2.0, 0.0)).unwrap().irradiance.x - 0.25).abs() < 1e-6);
+        // Outside the outer cone: nothing.
+        assert!(l.sample(Vec3::new(2.0, -2.0, 0.0)).is_none());
+        // Halfway in cos between the cones: (0.5)² / d².
+        let c = 0.5 * (0.2f32.cos() + 0.4f32.cos());
+        let p = Vec3::new((1.0 - c * c).sqrt(), -c, 0.0);
+        assert!((l.sample(p).unwrap().irradiance.x - 0.25).abs() < 1e-4);
+    }
+
+    #[test]
+    fn triangle_sampling_is_uniform() {
+        // Mean of uniform barycentrics is the centroid (1/3, 1/3).
+        let n = 4096;
+        let (mut s1, mut s2) = (0.0, 0.0);
+        for i in 0..n {
+            let (b1, b2) = sample_triangle([
+                (i as f32 + 0.5) / n as f32,
+                ((i * 37 % n) as f32 + 0.5) / n as f32,
+            ]);
+            assert!(b1 >= 0.0 && b2 >= 0.0 && b1 + b2 <= 1.0 + 1e-6);
+            s1 += b1;
+            s2 += b2;
+        }
+        assert!(
+            (s1 / n as f32 - 1.0 / 3.0).abs() < 0.01 && (s2 / n as f32 - 1.0 / 3.0).abs() < 0.01
+        );
+    }
+}

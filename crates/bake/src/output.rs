@@ -1,0 +1,399 @@
+//! Writing a bake: the output contract (docs/CONVENTIONS.md, "Bake output").
+//!
+//! `DIR/lightmap-<i>.exr` (RGBA f32: RGB = E/π, A = validity), a tone-mapped
+//! `DIR/lightmap-<i>.png` preview, `DIR/<stem>.gltf` + `DIR/<stem>.bin` (the input
+//! scene with `extras.kiln_lightmap` on every lightmapped node) and
+//! `DIR/bake.json`. Files are written into a temporary sibling directory and
+//! moved into place only when all of them succeeded; `bake.json` goes last, so a
+//! directory with a `bake.json` is always a complete bake. Files in DIR that are
+//! not outputs of a Kiln bake are never overwritten or deleted.
+
+use crate::{BakeError, LightmapBake};
+use kiln_scene::{Scene, SourceFormat};
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+
+/// Version of the files' layout; bumped on incompatible changes.
+pub const FORMAT_VERSION: u32 = 1;
+
+fn out_err(path: &Path, e: impl std::fmt::Display) -> BakeError {
+    BakeError::Output {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// File name of atlas `i`'s EXR.
+pub fn atlas_file(i: usize) -> String {
+    format!("lightmap-{i}.exr")
+}
+
+/// Write an RGBA f32 EXR (ZIP compressed).
+pub fn write_exr(path: &Path, width: u32, height: u32, rgba: &[[f32; 4]]) -> Result<(), BakeError> {
+    use exr::prelude::*;
+    let w = width as usize;
+    let channels = SpecificChannels::rgba(|p: Vec2<usize>| {
+        let t = rgba[p.y() * w + p.x()];
+        (t[0], t[1], t[2], t[3])
+    });
+    let image =
+        Image::from_encoded_channels((w, height as usize), Encoding::SMALL_LOSSLESS, channels);
+    image.write().to_file(path).map_err(|e| out_err(path, e))
+}
+
+/// sRGB preview of an atlas: exposure puts the 99th percentile of valid luminance
+/// at 0.9; dilated texels are shown as they are (what bilinear filtering reads).
+pub fn write_preview_png(
+    path: &Path,
+    width: u32,
+    height: u32,
+    rgba: &[[f32; 4]],
+) -> Result<(), BakeError> {
+    let mut lum: Vec<f32> = rgba
+        .iter()
+        .filter(|t| t[3] > 0.0)
+        .map(|t| crate::lights::luminance(glam::Vec3::new(t[0], t[1], t[2])))
+        .collect();
+    lum.sort_by(f32::total_cmp);
+    let p99 = lum
+        .get((lum.len() as f64 * 0.99) as usize)
+        .copied()
+        .unwrap_or(1.0);
+    let exposure = if p99 > 0.0 { 0.9 / p99 } else { 1.0 };
+    let mut buf = Vec::with_capacity(rgba.len() * 3);
+    for t in rgba {
+        for c in &t[..3] {
+            buf.push((kiln_scene::texture::linear_to_srgb(c * exposure) * 255.0).round() as u8);
+        }
+    }
+    let img = image::RgbImage::from_raw(width, height, buf)
+        .ok_or_else(|| out_err(path, "bad image size"))?;
+    img.save_with_format(path, image::ImageFormat::Png)
+        .map_err(|e| out_err(path, e))
+}
+
+/// Scene file stem used for the output glTF.
+fn stem(scene: &Scene) -> String {
+    scene
+        .path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "scene".into())
+}
+
+/// The input glTF with every buffer merged into `<stem>.bin`, external images
+/// embedded, and light-map references on nodes. Returns (json, bin).
+fn lightmapped_gltf(
+    scene: &Scene,
+    bake: &LightmapBake,
+    warnings: &mut Vec<String>,
+) -> Result<(Value, Vec<u8>), BakeError> {
+    if scene.format == SourceFormat::Obj {
+        return Err(out_err(
+            &scene.path,
+            "OBJ scenes cannot be written as glTF yet",
+        ));
+    }
+    let (mut root, buffers) = kiln_scene::read_gltf_raw(&scene.path)?;
+    let base_dir = scene.path.parent().unwrap_or(Path::new("."));
+    let mut bin: Vec<u8> = Vec::new();
+    let pad = |bin: &mut Vec<u8>| {
+        while bin.len() % 4 != 0 {
+            bin.push(0);
+        }
+    };
+    let mut base = Vec::new();
+    for b in &buffers {
+        base.push(bin.len());
+        bin.extend_from_slice(b);
+        pad(&mut bin);
+    }
+    if let Some(views) = root.get_mut("bufferViews").and_then(Value::as_array_mut) {
+        for v in views {
+            let old = v.get("buffer").and_then(Value::as_u64).unwrap_or(0) as usize;
+            let off = v.get("byteOffset").and_then(Value::as_u64).unwrap_or(0) as usize;
+            v["buffer"] = json!(0);
+            v["byteOffset"] = json!(base.get(old).copied().unwrap_or(0) + off);
+        }
+    }
+    // Embed external images so the output directory is self-contained.
+    let mut new_views = Vec::new();
+    if let Some(images) = root.get_mut("images").and_then(Value::as_array_mut) {
+        for (i, img) in images.iter_mut().enumerate() {
+            let Some(uri) = img.get("uri").and_then(Value::as_str).map(str::to_string) else {
+                continue;
+            };
+            if uri.starts_with("data:") {
+                continue;
+            }
+            let p = base_dir.join(uri.replace("%20", " "));
+            match std::fs::read(&p) {
+                Ok(bytes) => {
+                    let mime = if bytes.starts_with(&[0x89, b'P', b'N', b'G']) {
+                        "image/png"
+                    } else {
+                        "image/jpeg"
+                    };
+                    let off = bin.len();
+                    bin.extend_from_slice(&bytes);
+                    pad(&mut bin);
+                    new_views
+                        .push(json!({"buffer": 0, "byteOffset": off, "byteLength": bytes.len()}));
+                    let obj = img.as_object_mut().expect("image is an object");
+                    obj.remove("uri");
+                    obj.insert("bufferView".into(), json!(usize::MAX - new_views.len() + 1));
+                    obj.insert("mimeType".into(), json!(mime));
+                }
+                Err(e) => warnings.push(format!(
+                    "image {i} ({}): {e}; left as an external reference",
+                    p.display()
+                )),
+            }
+        }
+    }
+    if !new_views.is_empty() {
+        let views = root
+            .as_object_mut()
+            .expect("glTF root is an object")
+            .entry("bufferViews")
+            .or_insert_with(|| json!([]));
+        let views = views
+            .as_array_mut()
+            .ok_or_else(|| out_err(&scene.path, "bufferViews is not an array"))?;
+        let first = views.len();
+        views.extend(new_views.iter().cloned());
+        // Resolve the placeholder indices given above (MAX, MAX-1, …) to real ones.
+        if let Some(images) = root.get_mut("images").and_then(Value::as_array_mut) {
+            for img in images {
+                if let Some(v) = img.get("bufferView").and_then(Value::as_u64) {
+                    if v > usize::MAX as u64 / 2 {
+                        img["bufferView"] = json!(first + (usize::MAX as u64 - v) as usize);
+                    }
+                }
+            }
+        }
+    }
+    let stem = stem(scene);
+    root["buffers"] = json!([{"byteLength": bin.len(), "uri": format!("{stem}.bin")}]);
+
+    // Light-map references: per node, and the atlas list at the root.
+    let nodes = root
+        .get_mut("nodes")
+        .and_then(Value::as_array_mut)
+        .ok_or_else(|| out_err(&scene.path, "no nodes"))?;
+    for p in &bake.placements {
+        let node_index = scene.instances[p.instance as usize].node;
+        let Some(node) = nodes.get_mut(node_index).and_then(Value::as_object_mut) else {
+            continue;
+        };
+        let extras = node.entry("extras").or_insert_with(|| json!({}));
+        if !extras.is_object() {
+            let old = extras.take();
+            *extras = json!({"kiln_original_extras": old});
+        }
+        extras["kiln_lightmap"] = json!({
+            "atlas": p.atlas,
+            "scale_offset": p.scale_offset,
+            "uri": atlas_file(p.atlas as usize),
+        });
+    }
+    let atlases: Vec<Value> = bake
+        .atlases
+        .iter()
+        .enumerate()
+        .map(|(i, a)| json!({"uri": atlas_file(i), "width": a.width, "height": a.height}))
+        .collect();
+    let obj = root.as_object_mut().expect("glTF root is an object");
+    let extras = obj.entry("extras").or_insert_with(|| json!({}));
+    if extras.is_object() {
+        extras["kiln_lightmaps"] = json!({
+            "format": FORMAT_VERSION,
+            "encoding": "RGBA32F: RGB = irradiance / pi (scene-linear), A = 1 valid texel, 0 gutter or invalid",
+            "texcoord": 1,
+            "atlases": atlases,
+        });
+    }
+    Ok((root, bin))
+}
+
+fn hash_file(p: &Path) -> Option<String> {
+    let bytes = std::fs::read(p).ok()?;
+    Some(blake3::hash(&bytes).to_hex().to_string())
+}
+
+fn bake_json(scene: &Scene, bake: &LightmapBake, write_s: f64, warnings: &[String]) -> Value {
+    let mut inputs: Vec<Value> = scene
+        .files
+        .iter()
+        .map(|p| json!({"path": p.to_string_lossy(), "blake3": hash_file(p)}))
+        .collect();
+    if let Some(p) = &bake.settings.sky_map {
+        inputs.push(json!({"path": p.to_string_lossy(), "blake3": hash_file(p)}));
+    }
+    let atlases: Vec<Value> = bake
+        .atlases
+        .iter()
+        .enumerate()
+        .map(|(i, a)| {
+            let mut v = serde_json::to_value(&a.stats).expect("stats serialise");
+            v["file"] = json!(atlas_file(i));
+            v["width"] = json!(a.width);
+            v["height"] = json!(a.height);
+            v
+        })
+        .collect();
+    let instances: Vec<Value> = bake
+        .placements
+        .iter()
+        .map(|p| {
+            let inst = &scene.instances[p.instance as usize];
+            json!({"node": inst.node, "name": inst.name, "atlas": p.atlas, "scale_offset": p.scale_offset})
+        })
+        .collect();
+    let mut timings = serde_json::to_value(&bake.timings).expect("timings serialise");
+    timings["write"] = json!(write_s);
+    json!({
+        "kiln_version": env!("CARGO_PKG_VERSION"),
+        "format": FORMAT_VERSION,
+        "kind": "lightmap",
+        "scene": scene.path.to_string_lossy(),
+        "settings": bake.settings,
+        "inputs": inputs,
+        "atlases": atlases,
+        "instances": instances,
+        "stats": bake.stats,
+        "timings_s": timings,
+        "warnings": warnings,
+    })
+}
+
+/// What [`write`] produced.
+#[derive(Debug, Clone)]
+pub struct Written {
+    pub dir: PathBuf,
+    pub files: Vec<String>,
+    pub warnings: Vec<String>,
+}
+
+/// Write all outputs of `bake` into `dir` atomically (see module docs).
+pub fn write(scene: &Scene, bake: &LightmapBake, dir: &Path) -> Result<Written, BakeError> {
+    let start = std::time::Instant::now();
+    let parent = match dir.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    if dir.exists() && !dir.is_dir() {
+        return Err(out_err(dir, "exists and is not a directory"));
+    }
+    std::fs::create_dir_all(&parent).map_err(|e| out_err(&parent, e))?;
+    let name = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "out".into());
+    let tmp = parent.join(format!(".{name}.kiln-tmp-{}", std::process::id()));
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(|e| out_err(&tmp, e))?;
+    }
+    std::fs::create_dir(&tmp).map_err(|e| out_err(&tmp, e))?;
+    let result = write_into(scene, bake, &tmp, start).and_then(|w| commit(&tmp, dir, w));
+    if tmp.exists() {
+        let _ = std::fs::remove_dir_all(&tmp);
+    }
+    result
+}
+
+fn write_into(
+    scene: &Scene,
+    bake: &LightmapBake,
+    tmp: &Path,
+    start: std::time::Instant,
+) -> Result<Written, BakeError> {
+    let mut files = Vec::new();
+    let mut warnings = bake.warnings.clone();
+    for (i, a) in bake.atlases.iter().enumerate() {
+        if a.rgba.iter().any(|t| t.iter().any(|v| !v.is_finite())) {
+            return Err(out_err(
+                &tmp.join(atlas_file(i)),
+                "internal error: non-finite texel",
+            ));
+        }
+        write_exr(&tmp.join(atlas_file(i)), a.width, a.height, &a.rgba)?;
+        files.push(atlas_file(i));
+        let png = format!("lightmap-{i}.png");
+        write_preview_png(&tmp.join(&png), a.width, a.height, &a.rgba)?;
+        files.push(png);
+    }
+    let (gltf, bin) = lightmapped_gltf(scene, bake, &mut warnings)?;
+    let stem = stem(scene);
+    let (gname, bname) = (format!("{stem}.gltf"), format!("{stem}.bin"));
+    let text = serde_json::to_vec_pretty(&gltf).map_err(|e| out_err(&tmp.join(&gname), e))?;
+    std::fs::write(tmp.join(&gname), text).map_err(|e| out_err(&tmp.join(&gname), e))?;
+    std::fs::write(tmp.join(&bname), bin).map_err(|e| out_err(&tmp.join(&bname), e))?;
+    files.push(gname);
+    files.push(bname);
+    let manifest = bake_json(scene, bake, start.elapsed().as_secs_f64(), &warnings);
+    let text =
+        serde_json::to_vec_pretty(&manifest).map_err(|e| out_err(&tmp.join("bake.json"), e))?;
+    std::fs::write(tmp.join("bake.json"), text).map_err(|e| out_err(&tmp.join("bake.json"), e))?;
+    files.push("bake.json".into());
+    Ok(Written {
+        dir: tmp.to_path_buf(),
+        files,
+        warnings,
+    })
+}
+
+/// Files a previous Kiln bake in `dir` wrote, from its bake.json.
+fn previous_outputs(dir: &Path) -> Option<Vec<String>> {
+    let text = std::fs::read(dir.join("bake.json")).ok()?;
+    let v: Value = serde_json::from_slice(&text).ok()?;
+    let mut files: Vec<String> = v["atlases"]
+        .as_array()?
+        .iter()
+        .filter_map(|a| a["file"].as_str().map(str::to_string))
+        .flat_map(|exr| [exr.replace(".exr", ".png"), exr])
+        .collect();
+    if let Some(scene) = v["scene"].as_str() {
+        let stem = Path::new(scene)
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        files.push(format!("{stem}.gltf"));
+        files.push(format!("{stem}.bin"));
+    }
+    files.push("bake.json".into());
+    Some(files)
+}
+
+fn commit(tmp: &Path, dir: &Path, mut w: Written) -> Result<Written, BakeError> {
+    if !dir.exists() {
+        std::fs::rename(tmp, dir).map_err(|e| out_err(dir, e))?;
+        w.dir = dir.to_path_buf();
+        return Ok(w);
+    }
+    let previous = previous_outputs(dir).unwrap_or_default();
+    // Refuse before touching anything if a user file would be overwritten.
+    for f in &w.files {
+        if dir.join(f).exists() && !previous.contains(f) {
+            return Err(out_err(
+                &dir.join(f),
+                "exists and is not an output of an earlier Kiln bake; refusing to overwrite",
+            ));
+        }
+    }
+    // The old manifest goes first so that a half-replaced directory never claims to be complete.
+    if dir.join("bake.json").exists() {
+        std::fs::remove_file(dir.join("bake.json"))
+            .map_err(|e| out_err(&dir.join("bake.json"), e))?;
+    }
+    for f in w.files.iter().filter(|f| *f != "bake.json") {
+        std::fs::rename(tmp.join(f), dir.join(f)).map_err(|e| out_err(&dir.join(f), e))?;
+    }
+    for old in previous.iter().filter(|f| !w.files.contains(f)) {
+        let _ = std::fs::remove_file(dir.join(old));
+    }
+    std::fs::rename(tmp.join("bake.json"), dir.join("bake.json"))
+        .map_err(|e| out_err(&dir.join("bake.json"), e))?;
+    w.dir = dir.to_path_buf();
+    Ok(w)
+}

@@ -1,0 +1,149 @@
+//! Low-discrepancy samples that are reproducible per texel and per sample.
+//!
+//! Owen-scrambled Sobol (0,2)-sequence points, one independent shuffled and
+//! scrambled 2D sequence per dimension pair: Burley, "Practical Hash-based Owen
+//! Scrambling", JCGT 9(4), 2020. Each texel seeds its own scramble from
+//! (seed, atlas, x, y), so a texel's samples do not depend on which thread runs it
+//! or in which order: bakes are bit-identical on any thread count.
+
+/// 64-bit finaliser (splitmix64 / Stafford variant 13): a fast, well-mixed hash.
+#[inline]
+pub fn mix64(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+#[inline]
+fn hash_combine(seed: u32, v: u32) -> u32 {
+    (mix64(((seed as u64) << 32) | v as u64) >> 32) as u32
+}
+
+/// Laine–Karras style permutation (Burley 2020, listing 2: the improved constants).
+#[inline]
+fn laine_karras_permutation(mut x: u32, seed: u32) -> u32 {
+    x ^= x.wrapping_mul(0x3d20_adea);
+    x = x.wrapping_add(seed);
+    x = x.wrapping_mul((seed >> 16) | 1);
+    x ^= x.wrapping_mul(0x0552_6c56);
+    x ^= x.wrapping_mul(0x53a2_2864);
+    x
+}
+
+/// Nested uniform (Owen) scramble of the bits of `x`.
+#[inline]
+fn nested_uniform_scramble(x: u32, seed: u32) -> u32 {
+    laine_karras_permutation(x.reverse_bits(), seed).reverse_bits()
+}
+
+/// Direction numbers of Sobol dimension 1 (primitive polynomial x + 1):
+/// v_0 = 2^31, v_k = v_{k-1} ^ (v_{k-1} >> 1).
+const SOBOL_DIM1: [u32; 32] = {
+    let mut v = [0u32; 32];
+    v[0] = 1 << 31;
+    let mut k = 1;
+    while k < 32 {
+        v[k] = v[k - 1] ^ (v[k - 1] >> 1);
+        k += 1;
+    }
+    v
+};
+
+#[inline]
+fn sobol2d(index: u32) -> (u32, u32) {
+    // Dimension 0 is the van der Corput sequence: bit reversal.
+    let x = index.reverse_bits();
+    let mut y = 0u32;
+    let mut i = index;
+    let mut k = 0;
+    while i != 0 {
+        if i & 1 != 0 {
+            y ^= SOBOL_DIM1[k];
+        }
+        i >>= 1;
+        k += 1;
+    }
+    (x, y)
+}
+
+const TO_UNIT: f32 = 1.0 / 4_294_967_296.0;
+
+/// The sample stream of one texel.
+#[derive(Clone, Copy, Debug)]
+pub struct TexelSampler {
+    seed: u32,
+}
+
+impl TexelSampler {
+    pub fn new(bake_seed: u64, atlas: u32, x: u32, y: u32) -> Self {
+        let h = mix64(bake_seed ^ mix64(((atlas as u64) << 48) ^ ((y as u64) << 24) ^ x as u64));
+        TexelSampler {
+            seed: (h >> 32) as u32 ^ h as u32,
+        }
+    }
+
+    /// 2D point `index` of dimension pair `pair`, in [0, 1)².
+    #[inline]
+    pub fn get_2d(&self, index: u32, pair: u32) -> [f32; 2] {
+        let s = hash_combine(self.seed, pair);
+        let i = nested_uniform_scramble(index, s);
+        let (x, y) = sobol2d(i);
+        let x = nested_uniform_scramble(x, hash_combine(s, 0x9e37_79b9));
+        let y = nested_uniform_scramble(y, hash_combine(s, 0x7f4a_7c15));
+        // Keep the top 24 bits so that the result is strictly below 1.0 in f32.
+        [
+            ((x >> 8) as f32) * (TO_UNIT * 256.0),
+            ((y >> 8) as f32) * (TO_UNIT * 256.0),
+        ]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unscrambled_sobol_matches_the_reference_sequence() {
+        // First points of the 2D Sobol sequence in index (not Gray-code) order.
+        let f = |i| {
+            let (x, y) = sobol2d(i);
+            (x as f64 / 4294967296.0, y as f64 / 4294967296.0)
+        };
+        assert_eq!(f(0), (0.0, 0.0));
+        assert_eq!(f(1), (0.5, 0.5));
+        assert_eq!(f(2), (0.25, 0.75));
+        assert_eq!(f(3), (0.75, 0.25));
+        assert_eq!(f(4), (0.125, 0.625));
+    }
+
+    #[test]
+    fn scrambled_points_stay_stratified() {
+        // A (0,2)-sequence keeps every elementary interval of area 1/n filled exactly
+        // once by its first n = 2^m points; Owen scrambling preserves that.
+        let s = TexelSampler::new(7, 0, 3, 5);
+        for m in [2u32, 4, 6] {
+            let n = 1u32 << m;
+            for kx in 0..=m {
+                let (cx, cy) = (1u32 << kx, 1u32 << (m - kx));
+                let mut seen = vec![0u32; n as usize];
+                for i in 0..n {
+                    let [x, y] = s.get_2d(i, 3);
+                    assert!((0.0..1.0).contains(&x) && (0.0..1.0).contains(&y));
+                    let cell = ((x * cx as f32) as u32) * cy + (y * cy as f32) as u32;
+                    seen[cell as usize] += 1;
+                }
+                assert!(seen.iter().all(|&c| c == 1), "m={m} kx={kx}: {seen:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn different_texels_and_pairs_decorrelate() {
+        let a = TexelSampler::new(1, 0, 0, 0);
+        let b = TexelSampler::new(1, 0, 1, 0);
+        assert_ne!(a.get_2d(0, 0), b.get_2d(0, 0));
+        assert_ne!(a.get_2d(0, 0), a.get_2d(0, 1));
+        // Same inputs, same output.
+        assert_eq!(a.get_2d(5, 2), TexelSampler::new(1, 0, 0, 0).get_2d(5, 2));
+    }
+}

@@ -1,0 +1,272 @@
+//! Ray tracing against the scene: an obvhs CWBVH with a watertight ray–triangle
+//! test and self-intersection-free ray origins. This is the only module that
+//! knows about obvhs, so the BVH can be swapped.
+//!
+//! - Watertight intersection: Woop, Benthin, Wald, "Watertight Ray/Triangle
+//!   Intersection", JCGT 2(1), 2013. Rays through a shared edge or vertex hit at
+//!   least one of the triangles that meet there.
+//! - Origin offset: Wächter & Binder, "A Fast and Robust Method for Avoiding
+//!   Self-Intersection", Ray Tracing Gems ch. 6 (2019): the offset grows with the
+//!   coordinate's magnitude (a fixed number of ulps), so it works at any scale.
+
+use glam::{Vec3, Vec3A};
+use obvhs::{BvhBuildParams, cwbvh::CwBvh, ray::Ray, ray::RayHit};
+
+/// A closest hit: triangle index (in the caller's order), distance and barycentrics
+/// (weights of vertices 1 and 2; vertex 0 gets `1 - b1 - b2`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Hit {
+    pub tri: u32,
+    pub t: f32,
+    pub b1: f32,
+    pub b2: f32,
+}
+
+/// Per-ray constants of the watertight test (§3 of Woop et al.).
+#[derive(Clone, Copy)]
+struct RayPre {
+    org: Vec3A,
+    kx: usize,
+    ky: usize,
+    kz: usize,
+    sx: f32,
+    sy: f32,
+    sz: f32,
+}
+
+impl RayPre {
+    #[inline]
+    fn new(org: Vec3A, dir: Vec3A) -> Self {
+        let a = dir.abs();
+        let kz = if a.x > a.y {
+            if a.x > a.z { 0 } else { 2 }
+        } else if a.y > a.z {
+            1
+        } else {
+            2
+        };
+        let mut kx = (kz + 1) % 3;
+        let mut ky = (kx + 1) % 3;
+        if dir[kz] < 0.0 {
+            std::mem::swap(&mut kx, &mut ky);
+        }
+        RayPre {
+            org,
+            kx,
+            ky,
+            kz,
+            sx: dir[kx] / dir[kz],
+            sy: dir[ky] / dir[kz],
+            sz: 1.0 / dir[kz],
+        }
+    }
+
+    /// Returns (t, b1, b2) or None. Both faces are hit; `tmax` is exclusive.
+    #[inline]
+    fn intersect(&self, v: &[Vec3A; 3], tmax: f32) -> Option<(f32, f32, f32)> {
+        let (kx, ky, kz) = (self.kx, self.ky, self.kz);
+        let a = v[0] - self.org;
+        let b = v[1] - self.org;
+        let c = v[2] - self.org;
+        let ax = a[kx] - self.sx * a[kz];
+        let ay = a[ky] - self.sy * a[kz];
+        let bx = b[kx] - self.sx * b[kz];
+        let by = b[ky] - self.sy * b[kz];
+        let cx = c[kx] - self.sx * c[kz];
+        let cy = c[ky] - self.sy * c[kz];
+        let mut u = cx * by - cy * bx;
+        let mut vv = ax * cy - ay * cx;
+        let mut w = bx * ay - by * ax;
+        // Edge cases fall back to double precision so that shared edges stay watertight.
+        if u == 0.0 || vv == 0.0 || w == 0.0 {
+            u = (cx as f64 * by as f64 - cy as f64 * bx as f64) as f32;
+            vv = (ax as f64 * cy as f64 - ay as f64 * cx as f64) as f32;
+            w = (bx as f64 * ay as f64 - by as f64 * ax as f64) as f32;
+        }
+        if (u < 0.0 || vv < 0.0 || w < 0.0) && (u > 0.0 || vv > 0.0 || w > 0.0) {
+            return None;
+        }
+        let det = u + vv + w;
+        if det == 0.0 {
+            return None;
+        }
+        let az = self.sz * a[kz];
+        let bz = self.sz * b[kz];
+        let cz = self.sz * c[kz];
+        let t_scaled = u * az + vv * bz + w * cz;
+        // Compare before dividing (sign-corrected), as the paper does.
+        let sign = det.signum();
+        let ts = t_scaled * sign;
+        let ds = det * sign;
+        if ts <= 0.0 || ts >= tmax * ds {
+            return None;
+        }
+        let inv = 1.0 / det;
+        Some((t_scaled * inv, vv * inv, w * inv))
+    }
+}
+
+/// Offset `p` off the surface with geometric normal `n` (pointing to the side the ray
+/// leaves from). Ray Tracing Gems ch. 6, listing 6-1, verbatim constants.
+#[inline]
+pub fn offset_ray_origin(p: Vec3, n: Vec3) -> Vec3 {
+    const ORIGIN: f32 = 1.0 / 32.0;
+    const FLOAT_SCALE: f32 = 1.0 / 65536.0;
+    const INT_SCALE: f32 = 256.0;
+    let of = |pc: f32, nc: f32| -> f32 {
+        let oi = (INT_SCALE * nc) as i32;
+        let pi = f32::from_bits(
+            (pc.to_bits() as i32).wrapping_add(if pc < 0.0 { -oi } else { oi }) as u32,
+        );
+        if pc.abs() < ORIGIN {
+            pc + FLOAT_SCALE * nc
+        } else {
+            pi
+        }
+    };
+    Vec3::new(of(p.x, n.x), of(p.y, n.y), of(p.z, n.z))
+}
+
+/// The scene's triangles in a CWBVH.
+pub struct Tracer {
+    bvh: Option<CwBvh>,
+    /// Triangle vertices in BVH order.
+    tris: Vec<[Vec3A; 3]>,
+    /// BVH order → caller's triangle index.
+    order: Vec<u32>,
+}
+
+impl Tracer {
+    /// Build over triangles given by their vertices.
+    pub fn build(tris: &[[Vec3; 3]]) -> Tracer {
+        if tris.is_empty() {
+            return Tracer {
+                bvh: None,
+                tris: Vec::new(),
+                order: Vec::new(),
+            };
+        }
+        let obvhs_tris: Vec<obvhs::triangle::Triangle> = tris
+            .iter()
+            .map(|t| obvhs::triangle::Triangle {
+                v0: t[0].into(),
+                v1: t[1].into(),
+                v2: t[2].into(),
+            })
+            .collect();
+        let bvh = obvhs::cwbvh::builder::build_cwbvh_from_tris(
+            &obvhs_tris,
+            BvhBuildParams::medium_build(),
+            &mut std::time::Duration::default(),
+        );
+        let order = bvh.primitive_indices.clone();
+        let tris = order
+            .iter()
+            .map(|&i| tris[i as usize].map(Vec3A::from))
+            .collect();
+        Tracer {
+            bvh: Some(bvh),
+            tris,
+            order,
+        }
+    }
+
+    /// Closest hit along `origin + t·dir`, `t` in (0, `tmax`). `dir` need not be unit length.
+    #[inline]
+    pub fn closest_hit(&self, origin: Vec3, dir: Vec3, tmax: f32) -> Option<Hit> {
+        let bvh = self.bvh.as_ref()?;
+        let (o, d) = (Vec3A::from(origin), Vec3A::from(dir));
+        let pre = RayPre::new(o, d);
+        let mut bary = (0.0f32, 0.0f32);
+        let mut hit = RayHit::none();
+        let ray = Ray::new(o, d, 0.0, tmax);
+        let tris = &self.tris;
+        bvh.ray_traverse(ray, &mut hit, |r, id| {
+            match pre.intersect(&tris[id], r.tmax) {
+                Some((t, b1, b2)) => {
+                    bary = (b1, b2);
+                    t
+                }
+                None => f32::INFINITY,
+            }
+        });
+        (hit.t < tmax).then(|| Hit {
+            tri: self.order[hit.primitive_id as usize],
+            t: hit.t,
+            b1: bary.0,
+            b2: bary.1,
+        })
+    }
+
+    /// True when anything lies on the open segment `origin + t·dir`, `t` in (0, `tmax`).
+    #[inline]
+    pub fn occluded(&self, origin: Vec3, dir: Vec3, tmax: f32) -> bool {
+        let Some(bvh) = self.bvh.as_ref() else {
+            return false;
+        };
+        let (o, d) = (Vec3A::from(origin), Vec3A::from(dir));
+        let pre = RayPre::new(o, d);
+        let ray = Ray::new(o, d, 0.0, tmax);
+        let tris = &self.tris;
+        !bvh.ray_traverse_miss(ray, |r, id| {
+            pre.intersect(&tris[id], r.tmax)
+                .map_or(f32::INFINITY, |h| h.0)
+        })
+    }
+
+    /// Number of triangles in the BVH.
+    pub fn len(&self) -> usize {
+        self.tris.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.tris.is_empty()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hits_the_nearer_of_two_triangles_with_barycentrics() {
+        let t0 = [
+            Vec3::new(-1.0, -1.0, 0.0),
+            Vec3::new(1.0, -1.0, 0.0),
+            Vec3::new(0.0, 1.0, 0.0),
+        ];
+        let t1 = t0.map(|v| v + Vec3::Z * 2.0);
+        let tr = Tracer::build(&[t1, t0]);
+        let h = tr
+            .closest_hit(Vec3::new(0.0, 0.0, -3.0), Vec3::Z, f32::INFINITY)
+            .unwrap();
+        assert_eq!(h.tri, 1);
+        assert!((h.t - 3.0).abs() < 1e-6);
+        // (0,0) = 0.25·v0 + 0.25·v1 + 0.5·v2.
+        assert!((h.b1 - 0.25).abs() < 1e-6 && (h.b2 - 0.5).abs() < 1e-6);
+        assert!(tr.occluded(Vec3::new(0.0, 0.0, -3.0), Vec3::Z, 3.5));
+        assert!(!tr.occluded(Vec3::new(0.0, 0.0, -3.0), Vec3::Z, 2.9));
+    }
+
+    #[test]
+    fn offset_moves_off_the_surface_at_any_magnitude() {
+        for &s in &[1e-3f32, 1.0, 1e3, 1e5] {
+            let p = Vec3::new(0.3 * s, -0.7 * s, 0.5 * s);
+            let q = offset_ray_origin(p, Vec3::Y);
+            assert!(q.y > p.y, "scale {s}");
+            // A few hundred ulps, never more than ~1e-4 relative.
+            assert!(
+                (q.y - p.y).abs() <= p.y.abs() * 1e-4 + 1e-4,
+                "scale {s}: {}",
+                q.y - p.y
+            );
+        }
+    }
+
+    #[test]
+    fn empty_scene_never_hits() {
+        let tr = Tracer::build(&[]);
+        assert!(tr.closest_hit(Vec3::ZERO, Vec3::X, 1.0).is_none());
+        assert!(!tr.occluded(Vec3::ZERO, Vec3::X, 1.0));
+    }
+}

@@ -1,0 +1,506 @@
+//! glTF 2.0 import (`.gltf` with external or data-URI buffers, and `.glb`).
+
+use crate::{
+    Instance, Light, LightKind, Location, Material, Mesh, Primitive, Scene, SceneError,
+    SourceFormat, Texture, TextureRef, Wrap, check_finite,
+};
+use base64::Engine as _;
+use glam::{DMat4, DQuat, DVec3, Vec2, Vec3, Vec4};
+use gltf::mesh::Mode;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
+    let bytes = std::fs::read(path).map_err(|source| SceneError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let malformed = |e: gltf::Error| SceneError::Gltf {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    };
+    let gltf = gltf::Gltf::from_slice(&bytes).map_err(malformed)?;
+    let format = if bytes.starts_with(b"glTF") {
+        SourceFormat::Glb
+    } else {
+        SourceFormat::Gltf
+    };
+    let base = path.parent().unwrap_or(Path::new("."));
+    let doc = gltf.document;
+
+    let mut files = vec![path.to_path_buf()];
+    for buffer in doc.buffers() {
+        if let gltf::buffer::Source::Uri(uri) = buffer.source() {
+            if !uri.starts_with("data:") {
+                files.push(base.join(uri_to_path(uri)));
+            }
+        }
+    }
+    let buffers = gltf::import_buffers(&doc, Some(base), gltf.blob).map_err(malformed)?;
+
+    let mut importer = Importer {
+        path,
+        base,
+        buffers: &buffers,
+        textures: Vec::new(),
+        cache: HashMap::new(),
+        files,
+        warnings: Vec::new(),
+    };
+    let materials = doc
+        .materials()
+        .map(|m| importer.material(&m))
+        .collect::<Vec<_>>();
+    let mut meshes = Vec::new();
+    for mesh in doc.meshes() {
+        meshes.push(importer.mesh(&mesh)?);
+    }
+
+    // Walk the default scene (or, without one, every root node) accumulating
+    // transforms in f64 so that scenes far from the origin keep their precision.
+    let mut instances = Vec::new();
+    let mut lights = Vec::new();
+    let roots: Vec<gltf::Node> = match doc.default_scene().or_else(|| doc.scenes().next()) {
+        Some(s) => s.nodes().collect(),
+        None => {
+            let mut is_child = vec![false; doc.nodes().len()];
+            doc.nodes()
+                .flat_map(|n| n.children())
+                .for_each(|c| is_child[c.index()] = true);
+            doc.nodes().filter(|n| !is_child[n.index()]).collect()
+        }
+    };
+    let mut stack: Vec<(gltf::Node, DMat4, usize)> = roots
+        .into_iter()
+        .rev()
+        .map(|n| (n, DMat4::IDENTITY, 0))
+        .collect();
+    while let Some((node, parent, depth)) = stack.pop() {
+        if depth > 256 {
+            return Err(SceneError::Gltf {
+                path: path.to_path_buf(),
+                message: "node hierarchy deeper than 256 (a cycle?)".into(),
+            });
+        }
+        let local = node_matrix(&node);
+        if !local.is_finite() {
+            return Err(SceneError::Gltf {
+                path: path.to_path_buf(),
+                message: format!(
+                    "node {} '{}': transform has NaN or Inf",
+                    node.index(),
+                    node.name().unwrap_or("")
+                ),
+            });
+        }
+        let world = parent * local;
+        let name = node
+            .name()
+            .map(str::to_string)
+            .unwrap_or_else(|| format!("node{}", node.index()));
+        if let Some(mesh) = node.mesh() {
+            instances.push(Instance {
+                node: node.index(),
+                name: name.clone(),
+                mesh: mesh.index(),
+                world,
+            });
+        }
+        if let Some(light) = node.light() {
+            lights.push(light_from(&light, &name, world));
+        }
+        for child in node.children().collect::<Vec<_>>().into_iter().rev() {
+            stack.push((child, world, depth + 1));
+        }
+    }
+
+    let Importer {
+        textures,
+        files,
+        warnings,
+        ..
+    } = importer;
+    Ok(Scene {
+        path: path.to_path_buf(),
+        format,
+        meshes,
+        instances,
+        materials,
+        textures,
+        lights,
+        files,
+        warnings,
+    })
+}
+
+fn uri_to_path(uri: &str) -> PathBuf {
+    // Relative URIs may be percent-encoded (spaces as %20).
+    let mut out = Vec::with_capacity(uri.len());
+    let b = uri.as_bytes();
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'%' && i + 2 < b.len() {
+            if let Some(v) = std::str::from_utf8(&b[i + 1..i + 3])
+                .ok()
+                .and_then(|h| u8::from_str_radix(h, 16).ok())
+            {
+                out.push(v);
+                i += 3;
+                continue;
+            }
+        }
+        out.push(b[i]);
+        i += 1;
+    }
+    PathBuf::from(String::from_utf8_lossy(&out).into_owned())
+}
+
+fn node_matrix(node: &gltf::Node) -> DMat4 {
+    match node.transform() {
+        gltf::scene::Transform::Matrix { matrix } => {
+            DMat4::from_cols_array_2d(&matrix.map(|c| c.map(f64::from)))
+        }
+        gltf::scene::Transform::Decomposed {
+            translation,
+            rotation,
+            scale,
+        } => {
+            let q = DQuat::from_array(rotation.map(f64::from));
+            let q = if q.length_squared() > 0.0 {
+                q.normalize()
+            } else {
+                DQuat::IDENTITY
+            };
+            DMat4::from_scale_rotation_translation(
+                DVec3::from_array(scale.map(f64::from)),
+                q,
+                DVec3::from_array(translation.map(f64::from)),
+            )
+        }
+    }
+}
+
+fn light_from(light: &gltf::khr_lights_punctual::Light, name: &str, world: DMat4) -> Light {
+    use gltf::khr_lights_punctual::Kind;
+    let kind = match light.kind() {
+        Kind::Point => LightKind::Point,
+        Kind::Directional => LightKind::Directional,
+        Kind::Spot {
+            inner_cone_angle,
+            outer_cone_angle,
+        } => LightKind::Spot {
+            inner_cone: inner_cone_angle,
+            outer_cone: outer_cone_angle,
+        },
+    };
+    let direction = world
+        .transform_vector3(DVec3::NEG_Z)
+        .try_normalize()
+        .unwrap_or(DVec3::NEG_Z);
+    Light {
+        name: light
+            .name()
+            .map(str::to_string)
+            .unwrap_or_else(|| name.to_string()),
+        kind,
+        color: Vec3::from_array(light.color()),
+        intensity: light.intensity(),
+        position: world.transform_point3(DVec3::ZERO),
+        direction,
+        range: light.range(),
+    }
+}
+
+struct Importer<'a> {
+    path: &'a Path,
+    base: &'a Path,
+    buffers: &'a [gltf::buffer::Data],
+    textures: Vec<Texture>,
+    cache: HashMap<(usize, bool), Option<usize>>,
+    files: Vec<PathBuf>,
+    warnings: Vec<String>,
+}
+
+impl Importer<'_> {
+    fn material(&mut self, m: &gltf::Material) -> Material {
+        let pbr = m.pbr_metallic_roughness();
+        let name = m
+            .name()
+            .map(str::to_string)
+            .unwrap_or_else(|| format!("material{}", m.index().unwrap_or(0)));
+        let base_color_texture = pbr
+            .base_color_texture()
+            .and_then(|t| self.texture_ref(&name, &t, true));
+        let emissive_texture = m
+            .emissive_texture()
+            .and_then(|t| self.texture_ref(&name, &t, true));
+        let strength = m.emissive_strength().unwrap_or(1.0);
+        let sanitize = |v: f32| if v.is_finite() { v.max(0.0) } else { 0.0 };
+        Material {
+            name,
+            base_color: Vec4::from_array(pbr.base_color_factor().map(sanitize)),
+            base_color_texture,
+            emissive: Vec3::from_array(m.emissive_factor().map(|v| sanitize(v * strength))),
+            emissive_texture,
+            double_sided: m.double_sided(),
+        }
+    }
+
+    fn texture_ref(
+        &mut self,
+        material: &str,
+        info: &gltf::texture::Info,
+        srgb: bool,
+    ) -> Option<TextureRef> {
+        if info.tex_coord() != 0 {
+            self.warnings.push(format!(
+                "material '{material}': texture reads TEXCOORD_{}; Kiln samples material textures at TEXCOORD_0",
+                info.tex_coord()
+            ));
+        }
+        let tex = info.texture();
+        let image = tex.source();
+        let key = (image.index(), srgb);
+        if let Some(cached) = self.cache.get(&key) {
+            return cached.map(|texture| TextureRef {
+                texture,
+                tex_coord: info.tex_coord(),
+            });
+        }
+        let loaded = self.decode_image(&image, srgb);
+        let index = match loaded {
+            Ok(mut t) => {
+                let sampler = tex.sampler();
+                t.wrap_s = wrap(sampler.wrap_s());
+                t.wrap_t = wrap(sampler.wrap_t());
+                self.textures.push(t);
+                Some(self.textures.len() - 1)
+            }
+            Err(msg) => {
+                self.warnings.push(format!(
+                    "material '{material}': image {}: {msg}; using the factor alone",
+                    image.index()
+                ));
+                None
+            }
+        };
+        self.cache.insert(key, index);
+        index.map(|texture| TextureRef {
+            texture,
+            tex_coord: info.tex_coord(),
+        })
+    }
+
+    fn decode_image(&mut self, image: &gltf::Image, srgb: bool) -> Result<Texture, String> {
+        let name = image
+            .name()
+            .map(str::to_string)
+            .unwrap_or_else(|| format!("image{}", image.index()));
+        let bytes: Vec<u8> = match image.source() {
+            gltf::image::Source::View { view, .. } => {
+                let data = &self.buffers[view.buffer().index()];
+                data.get(view.offset()..view.offset() + view.length())
+                    .ok_or_else(|| "bufferView out of range of its buffer".to_string())?
+                    .to_vec()
+            }
+            gltf::image::Source::Uri { uri, .. } => {
+                if let Some(rest) = uri.strip_prefix("data:") {
+                    let b64 = rest
+                        .split_once(";base64,")
+                        .map(|(_, d)| d)
+                        .ok_or("data URI is not base64")?;
+                    base64::engine::general_purpose::STANDARD
+                        .decode(b64)
+                        .map_err(|e| format!("bad data URI: {e}"))?
+                } else {
+                    let p = self.base.join(uri_to_path(uri));
+                    let bytes = std::fs::read(&p)
+                        .map_err(|e| format!("cannot read {}: {e}", p.display()))?;
+                    self.files.push(p);
+                    bytes
+                }
+            }
+        };
+        Texture::decode(&name, &bytes, srgb)
+    }
+
+    fn mesh(&mut self, mesh: &gltf::Mesh) -> Result<Mesh, SceneError> {
+        let name = mesh.name().map(str::to_string).unwrap_or_default();
+        let mut primitives = Vec::new();
+        for prim in mesh.primitives() {
+            let at = Location {
+                file: self.path.to_path_buf(),
+                mesh: Some((mesh.index(), name.clone())),
+                primitive: Some(prim.index()),
+                accessor: None,
+            };
+            match prim.mode() {
+                Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan => {}
+                other => {
+                    self.warnings.push(format!(
+                        "{at}: mode {other:?} has no surface to bake; skipped"
+                    ));
+                    continue;
+                }
+            }
+            primitives.push(self.primitive(&prim, &at)?);
+        }
+        Ok(Mesh { name, primitives })
+    }
+
+    fn primitive(
+        &mut self,
+        prim: &gltf::Primitive,
+        at: &Location,
+    ) -> Result<Primitive, SceneError> {
+        let buffers = self.buffers;
+        let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
+        let with_accessor = |acc: &gltf::Accessor, attr: &str| {
+            let mut l = at.clone();
+            l.accessor = Some((acc.index(), attr.to_string()));
+            l
+        };
+        let bad = |l: Location, problem: String| SceneError::BadData { at: l, problem };
+
+        let pos_acc = prim
+            .get(&gltf::Semantic::Positions)
+            .ok_or_else(|| bad(at.clone(), "primitive has no POSITION attribute".into()))?;
+        let pos_at = with_accessor(&pos_acc, "POSITION");
+        let positions: Vec<Vec3> = reader
+            .read_positions()
+            .ok_or_else(|| {
+                bad(
+                    pos_at.clone(),
+                    "accessor data lies outside its buffer".into(),
+                )
+            })?
+            .map(Vec3::from_array)
+            .collect();
+        if positions.len() != pos_acc.count() {
+            return Err(bad(pos_at, "accessor data lies outside its buffer".into()));
+        }
+        check_finite(positions.iter().map(|p| p.to_array()), &pos_at)?;
+        let n = positions.len();
+
+        let check_len = |len: usize, l: &Location| {
+            if len == n {
+                Ok(())
+            } else {
+                Err(bad(
+                    l.clone(),
+                    format!("{len} elements, but POSITION has {n}"),
+                ))
+            }
+        };
+        let normals = match prim.get(&gltf::Semantic::Normals) {
+            None => None,
+            Some(acc) => {
+                let l = with_accessor(&acc, "NORMAL");
+                let v: Vec<Vec3> = reader
+                    .read_normals()
+                    .ok_or_else(|| bad(l.clone(), "accessor data lies outside its buffer".into()))?
+                    .map(Vec3::from_array)
+                    .collect();
+                check_len(v.len(), &l)?;
+                check_finite(v.iter().map(|p| p.to_array()), &l)?;
+                Some(v)
+            }
+        };
+        let uv = |set: u32| -> Result<Option<Vec<Vec2>>, SceneError> {
+            let Some(acc) = prim.get(&gltf::Semantic::TexCoords(set)) else {
+                return Ok(None);
+            };
+            let l = with_accessor(&acc, &format!("TEXCOORD_{set}"));
+            let v: Vec<Vec2> = reader
+                .read_tex_coords(set)
+                .ok_or_else(|| bad(l.clone(), "accessor data lies outside its buffer".into()))?
+                .into_f32()
+                .map(Vec2::from_array)
+                .collect();
+            check_len(v.len(), &l)?;
+            check_finite(v.iter().map(|p| p.to_array()), &l)?;
+            Ok(Some(v))
+        };
+        let uv0 = uv(0)?;
+        let uv1 = uv(1)?;
+
+        let raw: Vec<u32> = match prim.indices() {
+            Some(acc) => {
+                let l = with_accessor(&acc, "indices");
+                let idx: Vec<u32> = reader
+                    .read_indices()
+                    .ok_or_else(|| bad(l.clone(), "accessor data lies outside its buffer".into()))?
+                    .into_u32()
+                    .collect();
+                if let Some((i, v)) = idx.iter().enumerate().find(|(_, v)| **v as usize >= n) {
+                    return Err(bad(
+                        l,
+                        format!("index {v} at element {i} is out of range (vertex count {n})"),
+                    ));
+                }
+                idx
+            }
+            None => (0..n as u32).collect(),
+        };
+        let triangles = assemble(prim.mode(), &raw);
+        Ok(Primitive {
+            positions,
+            normals,
+            uv0,
+            uv1,
+            triangles,
+            material: prim.material().index(),
+        })
+    }
+}
+
+/// Triangle lists from glTF's three triangle modes (spec §3.7.2.1: strip winding alternates).
+fn assemble(mode: Mode, idx: &[u32]) -> Vec<[u32; 3]> {
+    match mode {
+        Mode::TriangleStrip => (0..idx.len().saturating_sub(2))
+            .map(|i| {
+                if i % 2 == 0 {
+                    [idx[i], idx[i + 1], idx[i + 2]]
+                } else {
+                    [idx[i + 1], idx[i], idx[i + 2]]
+                }
+            })
+            .collect(),
+        Mode::TriangleFan => (1..idx.len().saturating_sub(1))
+            .map(|i| [idx[0], idx[i], idx[i + 1]])
+            .collect(),
+        _ => idx.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+    }
+}
+
+fn wrap(w: gltf::texture::WrappingMode) -> Wrap {
+    match w {
+        gltf::texture::WrappingMode::ClampToEdge => Wrap::ClampToEdge,
+        gltf::texture::WrappingMode::MirroredRepeat => Wrap::MirroredRepeat,
+        gltf::texture::WrappingMode::Repeat => Wrap::Repeat,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn strips_and_fans_become_lists() {
+        assert_eq!(
+            assemble(Mode::TriangleStrip, &[0, 1, 2, 3]),
+            vec![[0, 1, 2], [2, 1, 3]]
+        );
+        assert_eq!(
+            assemble(Mode::TriangleFan, &[0, 1, 2, 3]),
+            vec![[0, 1, 2], [0, 2, 3]]
+        );
+        assert_eq!(assemble(Mode::Triangles, &[0, 1, 2, 3]), vec![[0, 1, 2]]);
+    }
+
+    #[test]
+    fn percent_encoded_uris() {
+        assert_eq!(uri_to_path("my%20file.bin"), PathBuf::from("my file.bin"));
+        assert_eq!(uri_to_path("a%2"), PathBuf::from("a%2"));
+    }
+}

@@ -1,0 +1,307 @@
+//! Kiln scene import.
+//!
+//! Reads glTF 2.0 (`.gltf` with external or data-URI buffers, `.glb`) and OBJ/MTL
+//! into one validated [`Scene`]: meshes in object space, instances with world
+//! transforms, Lambertian materials, punctual lights. Every float that reaches the
+//! baker is finite and every index in range; anything else is a [`SceneError`]
+//! naming the file, mesh, primitive and accessor.
+//!
+//! Conventions (see `docs/CONVENTIONS.md`): right-handed, +Y up, metres; UV origin
+//! at the image's top-left (glTF); colours linear Rec.709 primaries.
+//!
+//! ```no_run
+//! let scene = kiln_scene::load(std::path::Path::new("fixtures/demo/demo.gltf")).unwrap();
+//! println!("{} instances, {} lights", scene.instances.len(), scene.lights.len());
+//! ```
+
+mod error;
+mod gltf_import;
+mod obj_import;
+pub mod texture;
+
+pub use error::{Location, SceneError};
+pub use texture::{Texture, Wrap};
+
+use glam::{DMat4, DVec3, Vec2, Vec3, Vec4};
+use std::path::{Path, PathBuf};
+
+/// Which format a scene came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SourceFormat {
+    Gltf,
+    Glb,
+    Obj,
+}
+
+/// A bake-ready scene.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    pub path: PathBuf,
+    pub format: SourceFormat,
+    pub meshes: Vec<Mesh>,
+    pub instances: Vec<Instance>,
+    pub materials: Vec<Material>,
+    pub textures: Vec<Texture>,
+    pub lights: Vec<Light>,
+    /// Every file the scene was read from (the scene itself, buffers, images, MTL), for hashing.
+    pub files: Vec<PathBuf>,
+    /// Problems that did not stop the import (a missing texture, unsupported primitive modes…).
+    pub warnings: Vec<String>,
+}
+
+/// A mesh: one or more primitives, each with its own material.
+#[derive(Debug, Clone)]
+pub struct Mesh {
+    pub name: String,
+    pub primitives: Vec<Primitive>,
+}
+
+/// A triangle list in object space.
+#[derive(Debug, Clone)]
+pub struct Primitive {
+    pub positions: Vec<Vec3>,
+    /// Per-vertex normals; `None` means flat shading (the glTF rule when NORMAL is absent).
+    pub normals: Option<Vec<Vec3>>,
+    /// Material texture coordinates (glTF TEXCOORD_0 / OBJ `vt`, v flipped to glTF's origin).
+    pub uv0: Option<Vec<Vec2>>,
+    /// Light-map coordinates (glTF TEXCOORD_1).
+    pub uv1: Option<Vec<Vec2>>,
+    pub triangles: Vec<[u32; 3]>,
+    pub material: Option<usize>,
+}
+
+/// One placement of a mesh in the world (a glTF node with a mesh, or the OBJ as a whole).
+#[derive(Debug, Clone)]
+pub struct Instance {
+    /// Index of the glTF node (OBJ: 0).
+    pub node: usize,
+    pub name: String,
+    pub mesh: usize,
+    /// Object → world, accumulated through the node hierarchy, in f64.
+    pub world: DMat4,
+}
+
+/// Reference from a material slot to a texture and the UV set it reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TextureRef {
+    pub texture: usize,
+    /// 0 = TEXCOORD_0. Kiln samples material textures at TEXCOORD_0 only; others warn on import.
+    pub tex_coord: u32,
+}
+
+/// The part of a glTF metallic-roughness material a diffuse light-map bake needs.
+#[derive(Debug, Clone)]
+pub struct Material {
+    pub name: String,
+    /// Linear RGBA base colour factor.
+    pub base_color: Vec4,
+    pub base_color_texture: Option<TextureRef>,
+    /// Linear emitted radiance factor: `emissiveFactor × KHR_materials_emissive_strength`.
+    pub emissive: Vec3,
+    pub emissive_texture: Option<TextureRef>,
+    pub double_sided: bool,
+}
+
+impl Default for Material {
+    fn default() -> Self {
+        // glTF's default material: white, not emissive, single-sided.
+        Material {
+            name: "default".into(),
+            base_color: Vec4::ONE,
+            base_color_texture: None,
+            emissive: Vec3::ZERO,
+            emissive_texture: None,
+            double_sided: false,
+        }
+    }
+}
+
+/// KHR_lights_punctual light types.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LightKind {
+    /// Intensity in candela.
+    Point,
+    /// Intensity in candela; cone angles in radians from the spot axis.
+    Spot { inner_cone: f32, outer_cone: f32 },
+    /// Intensity in lux.
+    Directional,
+}
+
+/// A punctual light placed in the world.
+#[derive(Debug, Clone)]
+pub struct Light {
+    pub name: String,
+    pub kind: LightKind,
+    /// Linear RGB colour.
+    pub color: Vec3,
+    pub intensity: f32,
+    pub position: DVec3,
+    /// Unit direction the light points along (node's −Z in world space).
+    pub direction: DVec3,
+    /// Distance beyond which the light has no effect (None = infinite).
+    pub range: Option<f32>,
+}
+
+/// Load a scene, choosing the importer by extension.
+pub fn load(path: &Path) -> Result<Scene, SceneError> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase());
+    let scene = match ext.as_deref() {
+        Some("gltf") | Some("glb") => gltf_import::load(path)?,
+        Some("obj") => obj_import::load(path)?,
+        _ => return Err(SceneError::UnsupportedFormat(path.to_path_buf())),
+    };
+    Ok(scene)
+}
+
+impl Scene {
+    /// Axis-aligned world-space bounds of all instanced geometry (f64).
+    pub fn world_bounds(&self) -> Option<(DVec3, DVec3)> {
+        let mut lo = DVec3::splat(f64::INFINITY);
+        let mut hi = DVec3::splat(f64::NEG_INFINITY);
+        for inst in &self.instances {
+            for prim in &self.meshes[inst.mesh].primitives {
+                for p in &prim.positions {
+                    let w = inst.world.transform_point3(p.as_dvec3());
+                    lo = lo.min(w);
+                    hi = hi.max(w);
+                }
+            }
+        }
+        (lo.x <= hi.x).then_some((lo, hi))
+    }
+
+    /// The material of a primitive, glTF's default material when it has none.
+    pub fn material(&self, prim: &Primitive) -> &Material {
+        static DEFAULT: std::sync::OnceLock<Material> = std::sync::OnceLock::new();
+        prim.material
+            .and_then(|m| self.materials.get(m))
+            .unwrap_or_else(|| DEFAULT.get_or_init(Material::default))
+    }
+}
+
+/// Check that every value of an attribute is finite, naming the first bad one.
+pub(crate) fn check_finite<const N: usize>(
+    values: impl Iterator<Item = [f32; N]>,
+    at: &Location,
+) -> Result<(), SceneError> {
+    for (i, v) in values.enumerate() {
+        if let Some(bad) = v.iter().find(|x| !x.is_finite()) {
+            let what = if bad.is_nan() { "NaN" } else { "Inf" };
+            return Err(SceneError::BadData {
+                at: at.clone(),
+                problem: format!("{what} in element {i}"),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// A float RGBA image read from disk (sky maps): row-major, top row first.
+#[derive(Debug, Clone)]
+pub struct FloatImage {
+    pub width: usize,
+    pub height: usize,
+    pub texels: Vec<[f32; 4]>,
+}
+
+/// Read an HDR image: OpenEXR (`.exr`, first RGB(A) layer) or Radiance (`.hdr`).
+/// Non-finite values are an error naming the file.
+pub fn load_float_image(path: &Path) -> Result<FloatImage, SceneError> {
+    let img_err = |message: String| SceneError::Image {
+        path: path.to_path_buf(),
+        message,
+    };
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase());
+    let img = match ext.as_deref() {
+        Some("exr") => {
+            if !path.exists() {
+                return Err(SceneError::Io {
+                    path: path.to_path_buf(),
+                    source: std::io::ErrorKind::NotFound.into(),
+                });
+            }
+            let image = exr::prelude::read_first_rgba_layer_from_file(
+                path,
+                |res, _| FloatImage {
+                    width: res.width(),
+                    height: res.height(),
+                    texels: vec![[0.0; 4]; res.width() * res.height()],
+                },
+                |img: &mut FloatImage, pos, (r, g, b, a): (f32, f32, f32, f32)| {
+                    let w = img.width;
+                    img.texels[pos.y() * w + pos.x()] = [r, g, b, a];
+                },
+            )
+            .map_err(|e| img_err(e.to_string()))?;
+            image.layer_data.channel_data.pixels
+        }
+        Some("hdr") => {
+            let bytes = std::fs::read(path).map_err(|source| SceneError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
+            let dynimg = image::load_from_memory_with_format(&bytes, image::ImageFormat::Hdr)
+                .map_err(|e| img_err(e.to_string()))?;
+            let rgb = dynimg.to_rgb32f();
+            let (w, h) = rgb.dimensions();
+            FloatImage {
+                width: w as usize,
+                height: h as usize,
+                texels: rgb.pixels().map(|p| [p[0], p[1], p[2], 1.0]).collect(),
+            }
+        }
+        _ => return Err(img_err("expected an .exr or .hdr file".into())),
+    };
+    if img.width == 0 || img.height == 0 {
+        return Err(img_err("image has zero size".into()));
+    }
+    if let Some(i) = img
+        .texels
+        .iter()
+        .position(|t| t.iter().any(|v| !v.is_finite()))
+    {
+        let what = if img.texels[i].iter().any(|v| v.is_nan()) {
+            "NaN"
+        } else {
+            "Inf"
+        };
+        return Err(img_err(format!(
+            "{what} at pixel ({}, {})",
+            i % img.width,
+            i / img.width
+        )));
+    }
+    Ok(img)
+}
+
+/// The raw glTF JSON and buffer bytes of a `.gltf`/`.glb`, for tools that rewrite a
+/// scene while keeping everything they do not understand.
+pub fn read_gltf_raw(path: &Path) -> Result<(serde_json::Value, Vec<Vec<u8>>), SceneError> {
+    let bytes = std::fs::read(path).map_err(|source| SceneError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let malformed = |message: String| SceneError::Gltf {
+        path: path.to_path_buf(),
+        message,
+    };
+    let gltf = gltf::Gltf::from_slice(&bytes).map_err(|e| malformed(e.to_string()))?;
+    let json_bytes: std::borrow::Cow<[u8]> = if bytes.starts_with(b"glTF") {
+        let glb = gltf::binary::Glb::from_slice(&bytes).map_err(|e| malformed(e.to_string()))?;
+        glb.json
+    } else {
+        std::borrow::Cow::Borrowed(&bytes[..])
+    };
+    let json: serde_json::Value =
+        serde_json::from_slice(&json_bytes).map_err(|e| malformed(e.to_string()))?;
+    let base = path.parent().unwrap_or(Path::new("."));
+    let buffers = gltf::import_buffers(&gltf.document, Some(base), gltf.blob)
+        .map_err(|e| malformed(e.to_string()))?;
+    Ok((json, buffers.into_iter().map(|b| b.0).collect()))
+}

@@ -1,0 +1,204 @@
+//! OBJ + MTL import through tobj: Kd, map_Kd and Ke.
+//!
+//! OBJ carries one UV set, so OBJ geometry has no light-map UVs of its own. Its
+//! `vt` are material UVs whose v axis points up; Kiln flips them to glTF's
+//! top-left origin on import.
+
+use crate::{
+    Instance, Location, Material, Mesh, Primitive, Scene, SceneError, SourceFormat, Texture,
+    TextureRef, check_finite,
+};
+use glam::{DMat4, Vec2, Vec3, Vec4};
+use std::collections::HashMap;
+use std::path::Path;
+
+pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
+    let opts = tobj::LoadOptions {
+        triangulate: true,
+        single_index: true,
+        ..Default::default()
+    };
+    let base = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+    let mut files = vec![path.to_path_buf()];
+    let mut warnings = Vec::new();
+    // Read the OBJ ourselves so a missing file is an I/O error, not a parse error.
+    let text = std::fs::read(path).map_err(|source| SceneError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut reader = std::io::BufReader::new(&text[..]);
+    let mtl_files = std::cell::RefCell::new(Vec::new());
+    let (models, mtl) = tobj::load_obj_buf(&mut reader, &opts, |p| {
+        let full = base.join(p);
+        mtl_files.borrow_mut().push(full.clone());
+        tobj::load_mtl(&full)
+    })
+    .map_err(|e| SceneError::Obj {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let mtl_files = mtl_files.into_inner();
+    let mtl = match mtl {
+        Ok(m) => {
+            files.extend(mtl_files.iter().filter(|p| p.exists()).cloned());
+            m
+        }
+        Err(e) => {
+            if !mtl_files.is_empty() {
+                warnings.push(format!(
+                    "{}: material library: {e}; using default materials",
+                    path.display()
+                ));
+            }
+            Vec::new()
+        }
+    };
+
+    let mut textures = Vec::new();
+    let mut tex_cache: HashMap<String, Option<usize>> = HashMap::new();
+    let materials: Vec<Material> = mtl
+        .iter()
+        .map(|m| {
+            let kd = m.diffuse.unwrap_or([0.8, 0.8, 0.8]);
+            let ke = m
+                .unknown_param
+                .get("Ke")
+                .and_then(|s| parse3(s))
+                .unwrap_or([0.0; 3]);
+            let base_color_texture = m.diffuse_texture.as_ref().and_then(|t| {
+                let idx = *tex_cache.entry(t.clone()).or_insert_with(|| {
+                    let p = base.join(t);
+                    match std::fs::read(&p)
+                        .map_err(|e| e.to_string())
+                        .and_then(|b| Texture::decode(t, &b, true))
+                    {
+                        Ok(tex) => {
+                            files.push(p);
+                            textures.push(tex);
+                            Some(textures.len() - 1)
+                        }
+                        Err(e) => {
+                            warnings.push(format!(
+                                "material '{}': map_Kd {}: {e}; using Kd alone",
+                                m.name,
+                                p.display()
+                            ));
+                            None
+                        }
+                    }
+                });
+                idx.map(|texture| TextureRef {
+                    texture,
+                    tex_coord: 0,
+                })
+            });
+            let clean = |v: f32| if v.is_finite() { v.max(0.0) } else { 0.0 };
+            Material {
+                name: m.name.clone(),
+                base_color: Vec4::new(clean(kd[0]), clean(kd[1]), clean(kd[2]), 1.0),
+                base_color_texture,
+                emissive: Vec3::from_array(ke.map(clean)),
+                emissive_texture: None,
+                // OBJ has no notion of face culling; treat its faces as single-sided
+                // like glTF's default so back faces mark texels invalid.
+                double_sided: false,
+            }
+        })
+        .collect();
+
+    let mut primitives = Vec::new();
+    for (mi, model) in models.iter().enumerate() {
+        let m = &model.mesh;
+        let at = Location {
+            file: path.to_path_buf(),
+            mesh: Some((mi, model.name.clone())),
+            primitive: Some(0),
+            accessor: None,
+        };
+        let positions: Vec<Vec3> = m
+            .positions
+            .chunks_exact(3)
+            .map(|c| Vec3::new(c[0], c[1], c[2]))
+            .collect();
+        check_finite(positions.iter().map(|p| p.to_array()), &at)?;
+        let n = positions.len();
+        let normals = (m.normals.len() == m.positions.len() && !m.normals.is_empty()).then(|| {
+            m.normals
+                .chunks_exact(3)
+                .map(|c| Vec3::new(c[0], c[1], c[2]))
+                .collect::<Vec<_>>()
+        });
+        if let Some(nr) = &normals {
+            check_finite(nr.iter().map(|p| p.to_array()), &at)?;
+        }
+        let uv0 = (m.texcoords.len() / 2 == n && n > 0).then(|| {
+            m.texcoords
+                .chunks_exact(2)
+                .map(|c| Vec2::new(c[0], 1.0 - c[1]))
+                .collect::<Vec<_>>()
+        });
+        if let Some(uv) = &uv0 {
+            check_finite(uv.iter().map(|p| p.to_array()), &at)?;
+        }
+        if let Some(i) = m.indices.iter().position(|&i| i as usize >= n) {
+            return Err(SceneError::BadData {
+                at,
+                problem: format!(
+                    "face index {} out of range (vertex count {n})",
+                    m.indices[i]
+                ),
+            });
+        }
+        let triangles = m
+            .indices
+            .chunks_exact(3)
+            .map(|c| [c[0], c[1], c[2]])
+            .collect();
+        let material = m.material_id.filter(|&i| i < materials.len());
+        primitives.push(Primitive {
+            positions,
+            normals,
+            uv0,
+            uv1: None,
+            triangles,
+            material,
+        });
+    }
+    let name = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let meshes = vec![Mesh {
+        name: name.clone(),
+        primitives,
+    }];
+    let instances = vec![Instance {
+        node: 0,
+        name,
+        mesh: 0,
+        world: DMat4::IDENTITY,
+    }];
+    Ok(Scene {
+        path: path.to_path_buf(),
+        format: SourceFormat::Obj,
+        meshes,
+        instances,
+        materials,
+        textures,
+        lights: Vec::new(),
+        files,
+        warnings,
+    })
+}
+
+fn parse3(s: &str) -> Option<[f32; 3]> {
+    let v: Vec<f32> = s
+        .split_whitespace()
+        .filter_map(|t| t.parse().ok())
+        .collect();
+    match v.as_slice() {
+        [r, g, b, ..] => Some([*r, *g, *b]),
+        [x] => Some([*x; 3]),
+        _ => None,
+    }
+}

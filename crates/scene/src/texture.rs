@@ -1,0 +1,183 @@
+//! Decoded material textures and bilinear sampling.
+//!
+//! Texels are stored linear (colour textures are sRGB-decoded once on load), so
+//! filtering happens in linear space as the glTF spec requires. UV (0, 0) is the
+//! image's top-left corner (glTF convention); texel (x, y) has its centre at
+//! uv ((x + 0.5) / W, (y + 0.5) / H).
+
+use glam::{Vec2, Vec4};
+
+/// How a texture coordinate outside [0, 1] is folded back (glTF sampler wrap modes).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Wrap {
+    #[default]
+    Repeat,
+    ClampToEdge,
+    MirroredRepeat,
+}
+
+impl Wrap {
+    fn fold(self, i: i64, n: i64) -> usize {
+        let r = match self {
+            Wrap::Repeat => i.rem_euclid(n),
+            Wrap::ClampToEdge => i.clamp(0, n - 1),
+            Wrap::MirroredRepeat => {
+                let p = i.rem_euclid(2 * n);
+                if p < n { p } else { 2 * n - 1 - p }
+            }
+        };
+        r as usize
+    }
+}
+
+/// A decoded RGBA texture in linear values.
+#[derive(Debug, Clone)]
+pub struct Texture {
+    pub name: String,
+    pub width: u32,
+    pub height: u32,
+    /// Row-major, top row first, linear RGBA.
+    pub texels: Vec<Vec4>,
+    pub wrap_s: Wrap,
+    pub wrap_t: Wrap,
+}
+
+impl Texture {
+    /// Bilinear lookup at `uv` (glTF convention, origin top-left).
+    pub fn sample_bilinear(&self, uv: Vec2) -> Vec4 {
+        let (w, h) = (self.width as i64, self.height as i64);
+        // Texel centres sit at half-integers: shift so that integer coordinates hit centres.
+        let x = uv.x as f64 * w as f64 - 0.5;
+        let y = uv.y as f64 * h as f64 - 0.5;
+        if !x.is_finite() || !y.is_finite() {
+            return self.texels[0];
+        }
+        let (x0, y0) = (x.floor(), y.floor());
+        let (fx, fy) = ((x - x0) as f32, (y - y0) as f32);
+        let (x0, y0) = (x0 as i64, y0 as i64);
+        let at = |xi: i64, yi: i64| {
+            let xs = self.wrap_s.fold(xi, w);
+            let ys = self.wrap_t.fold(yi, h);
+            self.texels[ys * self.width as usize + xs]
+        };
+        let top = at(x0, y0).lerp(at(x0 + 1, y0), fx);
+        let bottom = at(x0, y0 + 1).lerp(at(x0 + 1, y0 + 1), fx);
+        top.lerp(bottom, fy)
+    }
+
+    /// Mean of all texels: the texture's contribution to an emitter's total power.
+    pub fn mean(&self) -> Vec4 {
+        let sum: glam::DVec4 = self.texels.iter().map(|t| t.as_dvec4()).sum();
+        (sum / self.texels.len().max(1) as f64).as_vec4()
+    }
+
+    /// Decode an encoded image (PNG, JPEG, …). `srgb` selects sRGB decoding of the
+    /// colour channels (base colour and emissive textures); alpha is always linear.
+    pub fn decode(name: &str, bytes: &[u8], srgb: bool) -> Result<Texture, String> {
+        let img = image::load_from_memory(bytes).map_err(|e| e.to_string())?;
+        let rgba = img.to_rgba32f();
+        let (width, height) = rgba.dimensions();
+        if width == 0 || height == 0 {
+            return Err("image has zero size".into());
+        }
+        let lut: Vec<f32> = (0..=255u32)
+            .map(|v| srgb_to_linear(v as f32 / 255.0))
+            .collect();
+        let texels = rgba
+            .pixels()
+            .map(|p| {
+                let c = |v: f32| {
+                    let v = if v.is_finite() { v.max(0.0) } else { 0.0 };
+                    if srgb {
+                        // 8-bit sources go through an exact table; others through the formula.
+                        let q = (v * 255.0).round();
+                        if (q / 255.0 - v).abs() < 1e-6 {
+                            lut[q as usize]
+                        } else {
+                            srgb_to_linear(v)
+                        }
+                    } else {
+                        v
+                    }
+                };
+                Vec4::new(c(p[0]), c(p[1]), c(p[2]), p[3].clamp(0.0, 1.0))
+            })
+            .collect();
+        Ok(Texture {
+            name: name.to_string(),
+            width,
+            height,
+            texels,
+            wrap_s: Wrap::Repeat,
+            wrap_t: Wrap::Repeat,
+        })
+    }
+}
+
+/// IEC 61966-2-1 sRGB electro-optical transfer function.
+pub fn srgb_to_linear(v: f32) -> f32 {
+    if v <= 0.04045 {
+        v / 12.92
+    } else {
+        ((v + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// Inverse of [`srgb_to_linear`], for writing previews.
+pub fn linear_to_srgb(v: f32) -> f32 {
+    let v = v.clamp(0.0, 1.0);
+    if v <= 0.003_130_8 {
+        v * 12.92
+    } else {
+        1.055 * v.powf(1.0 / 2.4) - 0.055
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tex(w: u32, h: u32, f: impl Fn(u32, u32) -> f32, wrap: Wrap) -> Texture {
+        let texels = (0..h)
+            .flat_map(|y| (0..w).map(move |x| (x, y)))
+            .map(|(x, y)| Vec4::splat(f(x, y)))
+            .collect();
+        Texture {
+            name: "t".into(),
+            width: w,
+            height: h,
+            texels,
+            wrap_s: wrap,
+            wrap_t: wrap,
+        }
+    }
+
+    #[test]
+    fn bilinear_hits_texel_centres_and_interpolates_linearly() {
+        let t = tex(4, 2, |x, y| (x + 10 * y) as f32, Wrap::ClampToEdge);
+        // Centre of texel (1, 0) is uv (1.5/4, 0.5/2).
+        assert_eq!(t.sample_bilinear(Vec2::new(1.5 / 4.0, 0.25)).x, 1.0);
+        // Halfway between texel (1,0) and (2,1) centres: mean of 1, 2, 11, 12.
+        assert!((t.sample_bilinear(Vec2::new(0.5, 0.5)).x - 6.5).abs() < 1e-5);
+        // Clamp: far outside the top-left gives texel (0, 0).
+        assert_eq!(t.sample_bilinear(Vec2::new(-3.0, -3.0)).x, 0.0);
+    }
+
+    #[test]
+    fn wrap_modes_fold_as_the_gltf_spec_says() {
+        assert_eq!(Wrap::Repeat.fold(-1, 4), 3);
+        assert_eq!(Wrap::Repeat.fold(5, 4), 1);
+        assert_eq!(Wrap::ClampToEdge.fold(7, 4), 3);
+        assert_eq!(Wrap::MirroredRepeat.fold(4, 4), 3);
+        assert_eq!(Wrap::MirroredRepeat.fold(-1, 4), 0);
+    }
+
+    #[test]
+    fn srgb_round_trip_and_known_values() {
+        assert!((srgb_to_linear(0.5) - 0.214_041).abs() < 1e-5);
+        for i in 0..=100 {
+            let v = i as f32 / 100.0;
+            assert!((linear_to_srgb(srgb_to_linear(v)) - v).abs() < 1e-5);
+        }
+    }
+}
