@@ -1,0 +1,115 @@
+//! Helpers shared by the end-to-end tests: run the `kiln` binary, read its output,
+//! and recover each texel's sample point from a fixture scene.
+#![allow(dead_code)]
+
+use glam::{Mat4, Vec2, Vec3};
+use kiln_bake::raster::{closest_point_barycentric, for_each_covered_texel};
+use kiln_fixtures::{Container, Scene};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+pub fn kiln() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_kiln"))
+}
+
+/// Run `kiln bake lightmap scene --out out <args>` and return its output.
+pub fn bake(scene: &Path, out: &Path, args: &[&str]) -> Output {
+    kiln()
+        .args(["bake", "lightmap"])
+        .arg(scene)
+        .arg("--out")
+        .arg(out)
+        .arg("--quiet")
+        .args(args)
+        .output()
+        .expect("kiln runs")
+}
+
+/// Bake and insist on success, printing stderr otherwise.
+pub fn bake_ok(scene: &Path, out: &Path, args: &[&str]) -> kiln_runtime::Bake {
+    let o = bake(scene, out, args);
+    assert!(
+        o.status.success(),
+        "kiln failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    kiln_runtime::Bake::load(out).expect("bake output loads")
+}
+
+/// Write a fixture scene into `dir/name` and return its path.
+pub fn write_scene(scene: &Scene, dir: &Path, name: &str) -> PathBuf {
+    let p = dir.join(name);
+    let container = if name.ends_with(".glb") {
+        Container::Glb
+    } else {
+        Container::Separate
+    };
+    scene.write(&p, container).expect("fixture writes");
+    p
+}
+
+/// World transform of a root fixture node.
+pub fn node_matrix(scene: &Scene, node: usize) -> Mat4 {
+    let n = &scene.nodes[node];
+    match n.matrix {
+        Some(m) => Mat4::from_cols_array(&m),
+        None => Mat4::from_scale_rotation_translation(
+            n.scale.unwrap_or(Vec3::ONE),
+            n.rotation,
+            n.translation,
+        ),
+    }
+}
+
+/// Per texel of a `res`² atlas: the world-space sample point and normal of the
+/// triangle of `mesh` that bakes it, chosen exactly as Kiln's rasterizer does
+/// (centre inside a triangle, else the closest point of the nearest triangle).
+pub fn sample_points(
+    scene: &Scene,
+    mesh: usize,
+    world: Mat4,
+    so: [f32; 4],
+    res: u32,
+) -> Vec<Option<(Vec3, Vec3)>> {
+    let mut best: Vec<Option<(f32, Vec3, Vec3)>> = vec![None; (res * res) as usize];
+    for p in &scene.meshes[mesh].1 {
+        let uv1 = p.uv1.as_ref().expect("fixture has uv1");
+        for t in p.indices.chunks_exact(3) {
+            let tc: [Vec2; 3] = std::array::from_fn(|k| {
+                Vec2::new(
+                    uv1[t[k] as usize].x * so[0] + so[2],
+                    uv1[t[k] as usize].y * so[1] + so[3],
+                ) * res as f32
+            });
+            let pos: [Vec3; 3] =
+                std::array::from_fn(|k| world.transform_point3(p.positions[t[k] as usize]));
+            let n = (pos[1] - pos[0]).cross(pos[2] - pos[0]).normalize();
+            for_each_covered_texel(tc, res, res, |x, y| {
+                let (b1, b2, d2) =
+                    closest_point_barycentric(tc, Vec2::new(x as f32 + 0.5, y as f32 + 0.5));
+                let w = pos[0] * (1.0 - b1 - b2) + pos[1] * b1 + pos[2] * b2;
+                let i = (y * res + x) as usize;
+                if best[i].is_none_or(|(bd, _, _)| d2 < bd) {
+                    best[i] = Some((d2, w, n));
+                }
+            });
+        }
+    }
+    best.into_iter()
+        .map(|b| b.map(|(_, p, n)| (p, n)))
+        .collect()
+}
+
+/// A horizontal plane of half-size `h` at y = 0 facing +Y, one chart.
+pub fn plane(scene: &mut Scene, h: f32, material: usize) -> usize {
+    let mut p = kiln_fixtures::Prim {
+        material,
+        ..Default::default()
+    };
+    p.quad(Vec3::ZERO, Vec3::X * h, Vec3::NEG_Z * h);
+    scene.mesh("plane", vec![p])
+}
+
+pub fn rgb(t: [f32; 4]) -> Vec3 {
+    Vec3::new(t[0], t[1], t[2])
+}

@@ -1,0 +1,679 @@
+//! Light-map bakes of analytic scenes against their known answers, and the
+//! invariants of the output contract. Every tolerance is argued where it is set.
+
+mod common;
+
+use common::*;
+use glam::{Mat4, Quat, Vec3};
+use kiln_fixtures::{Container, Light, Prim, Scene};
+use std::f32::consts::PI;
+
+const IDENTITY: [f32; 4] = [1.0, 1.0, 0.0, 0.0];
+
+#[test]
+fn open_plane_under_uniform_sky_is_exactly_the_sky() {
+    // Every cosine-sampled ray escapes and carries weight 1, so each valid texel
+    // must equal L to float precision, at any sample count and bounce count.
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = Scene::default();
+    let m = s.material("white", [0.8, 0.8, 0.8], [0.0; 3]);
+    let mesh = plane(&mut s, 1.0, m);
+    s.node("plane", mesh, Vec3::ZERO);
+    s.pack(32, 2);
+    let path = write_scene(&s, dir.path(), "plane.gltf");
+    let bake = bake_ok(
+        &path,
+        &dir.path().join("out"),
+        &[
+            "--resolution",
+            "32",
+            "--samples",
+            "8",
+            "--sky",
+            "0.5,0.7,1.0",
+        ],
+    );
+    let lm = &bake.atlases[0];
+    let pts = sample_points(&s, mesh, Mat4::IDENTITY, IDENTITY, 32);
+    let mut valid = 0;
+    for (i, t) in lm.texels.iter().enumerate() {
+        if pts[i].is_some() {
+            assert_eq!(t[3], 1.0, "covered texel {i} must be valid");
+            valid += 1;
+            assert!(
+                (rgb(*t) - Vec3::new(0.5, 0.7, 1.0)).abs().max_element() < 1e-5,
+                "texel {i}: {t:?}"
+            );
+        } else {
+            assert_eq!(t[3], 0.0, "gutter texel {i} must have A = 0");
+        }
+    }
+    assert!(
+        valid > 500,
+        "the plane covers most of the atlas ({valid} texels)"
+    );
+}
+
+/// A closed box, faces inward, every face emitting `le` with albedo `rho`.
+fn furnace(rho: f32, le: f32) -> (Scene, usize) {
+    let mut s = Scene::default();
+    let m = s.material("furnace", [rho; 3], [le; 3]);
+    let mut p = Prim {
+        material: m,
+        ..Default::default()
+    };
+    p.cuboid(Vec3::ZERO, Vec3::splat(1.0), true);
+    let mesh = s.mesh("box", vec![p]);
+    s.node("box", mesh, Vec3::ZERO);
+    s.pack(32, 2);
+    (s, mesh)
+}
+
+#[test]
+fn white_furnace_matches_the_geometric_series_per_bounce_count() {
+    // E/π = Le · Σ_{k=0..B} ρ^k. Per texel the estimator is noisy (MIS between
+    // emitter and BSDF sampling, Russian roulette), so the test holds the mean over
+    // all 384 texels to the issue's 0.5 % bias bound (measured: within 0.05 % for
+    // every B), the spread across texels under 2.5 % (measured σ: 0.7 % at B = 0,
+    // 2 % at B = 8) and every texel within 10 % (≈ 5σ at B = 8).
+    let dir = tempfile::tempdir().unwrap();
+    let (rho, le) = (0.5f32, 2.0f32);
+    let (s, _) = furnace(rho, le);
+    let path = write_scene(&s, dir.path(), "furnace.gltf");
+    for bounces in [0u32, 1, 3, 8] {
+        let out = dir.path().join(format!("out{bounces}"));
+        let bake = bake_ok(
+            &path,
+            &out,
+            &[
+                "--resolution",
+                "32",
+                "--samples",
+                "256",
+                "--bounces",
+                &bounces.to_string(),
+            ],
+        );
+        let expected: f32 = (0..=bounces).map(|k| le * rho.powi(k as i32)).sum();
+        let ratios: Vec<f64> = bake.atlases[0]
+            .texels
+            .iter()
+            .filter(|t| t[3] == 1.0)
+            .map(|t| {
+                // Grey in, grey out.
+                assert!(
+                    (t[0] - t[1]).abs() < 1e-6 && (t[0] - t[2]).abs() < 1e-6,
+                    "{t:?}"
+                );
+                (t[0] / expected) as f64
+            })
+            .collect();
+        assert_eq!(ratios.len(), 384, "six faces of 8×8 texels, all valid");
+        let mean = ratios.iter().sum::<f64>() / ratios.len() as f64;
+        let sigma = (ratios.iter().map(|r| (r - mean) * (r - mean)).sum::<f64>()
+            / ratios.len() as f64)
+            .sqrt();
+        assert!((mean - 1.0).abs() < 0.005, "B={bounces}: mean ratio {mean}");
+        assert!(sigma < 0.025, "B={bounces}: spread {sigma}");
+        let worst = ratios.iter().map(|r| (r - 1.0).abs()).fold(0.0, f64::max);
+        assert!(worst < 0.10, "B={bounces}: worst texel off by {worst}");
+    }
+}
+
+#[test]
+fn point_light_over_plane_gives_inverse_square_cosine() {
+    // Direct light from a point light is sampled exactly (no randomness), so each
+    // texel equals I cos θ / (π r²) at its sample point to float precision (1e-4).
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = Scene::default();
+    let m = s.material("white", [0.5, 0.5, 0.5], [0.0; 3]);
+    let mesh = plane(&mut s, 2.0, m);
+    s.node("plane", mesh, Vec3::ZERO);
+    let lp = Vec3::new(0.3, 1.5, -0.2);
+    let (intensity, color) = (10.0f32, [1.0, 0.5, 0.25]);
+    s.light(
+        "bulb",
+        Light::Point {
+            color,
+            intensity,
+            range: None,
+        },
+        lp,
+        Vec3::NEG_Y,
+    );
+    s.pack(48, 2);
+    let path = write_scene(&s, dir.path(), "point.gltf");
+    let bake = bake_ok(
+        &path,
+        &dir.path().join("out"),
+        &["--resolution", "48", "--samples", "4", "--bounces", "2"],
+    );
+    let pts = sample_points(&s, mesh, Mat4::IDENTITY, IDENTITY, 48);
+    let mut checked = 0;
+    for (i, t) in bake.atlases[0].texels.iter().enumerate() {
+        let Some((p, n)) = pts[i] else { continue };
+        let d = lp - p;
+        let e = intensity * n.dot(d.normalize()).max(0.0) / (PI * d.length_squared());
+        let expected = Vec3::from(color) * e;
+        assert!(
+            ((rgb(*t) - expected).abs() / expected).max_element() < 1e-4,
+            "texel {i} at {p}: {t:?} vs {expected}"
+        );
+        checked += 1;
+    }
+    assert!(checked > 1000);
+}
+
+#[test]
+fn spot_and_directional_lights_follow_khr_lights_punctual() {
+    // Spot: I · smooth cone falloff (the spec's recommended formula) · cos / (π r²);
+    // directional: E_lux · cos / π. Both exact (no sampling), 1e-4 relative, and
+    // texels outside the outer cone get no spot light at all.
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = Scene::default();
+    let m = s.material("white", [0.5, 0.5, 0.5], [0.0; 3]);
+    let mesh = plane(&mut s, 2.0, m);
+    s.node("plane", mesh, Vec3::ZERO);
+    let lp = Vec3::new(0.0, 1.0, 0.0);
+    let (inner, outer) = (0.4f32, 0.8f32);
+    let axis = Vec3::new(0.3, -1.0, 0.1).normalize();
+    s.light(
+        "spot",
+        Light::Spot {
+            color: [1.0; 3],
+            intensity: 5.0,
+            inner,
+            outer,
+        },
+        lp,
+        axis,
+    );
+    let sun_dir = Vec3::new(-0.4, -1.0, 0.3).normalize();
+    s.light(
+        "sun",
+        Light::Directional {
+            color: [1.0; 3],
+            intensity: 2.0,
+        },
+        Vec3::new(0.0, 5.0, 0.0),
+        sun_dir,
+    );
+    s.pack(48, 2);
+    let path = write_scene(&s, dir.path(), "spot.gltf");
+    let bake = bake_ok(
+        &path,
+        &dir.path().join("out"),
+        &["--resolution", "48", "--samples", "2", "--bounces", "0"],
+    );
+    let pts = sample_points(&s, mesh, Mat4::IDENTITY, IDENTITY, 48);
+    let (scale, offset) = (
+        1.0 / (inner.cos() - outer.cos()),
+        -outer.cos() / (inner.cos() - outer.cos()),
+    );
+    let (mut lit, mut dark) = (0, 0);
+    for (i, t) in bake.atlases[0].texels.iter().enumerate() {
+        let Some((p, n)) = pts[i] else { continue };
+        let d = lp - p;
+        let wi = d.normalize();
+        let a = (axis.dot(-wi) * scale + offset).clamp(0.0, 1.0);
+        let spot = 5.0 * a * a * n.dot(wi).max(0.0) / (PI * d.length_squared());
+        let sun = 2.0 * n.dot(-sun_dir).max(0.0) / PI;
+        let expected = spot + sun;
+        assert!(
+            (t[0] - expected).abs() / expected < 1e-4,
+            "texel {i} at {p}: {} vs {expected}",
+            t[0]
+        );
+        if a == 0.0 { dark += 1 } else { lit += 1 }
+    }
+    assert!(
+        lit > 100 && dark > 100,
+        "the cone edge crosses the plane ({lit} lit, {dark} outside)"
+    );
+}
+
+#[test]
+fn emissive_sphere_over_plane_matches_the_sphere_form_factor() {
+    // E/π = Le (R/d)² cos θ for a sphere fully above the horizon. The sphere is a
+    // 128×64 tessellation inscribed in radius R: its solid angle is about 0.1 %
+    // smaller than the true sphere's, so the mean is held to 0.6 % (tessellation
+    // plus the 0.5 % bias bound; measured 0.03 %). Emitter triangles are chosen by
+    // power, not by what the texel sees, so single texels are noisy: σ = 3.3 % at
+    // 256 spp measured, 1.6 % at the 1024 spp used here; each is held to 8 % (5σ).
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = Scene::default();
+    let white = s.material("white", [0.0, 0.0, 0.0], [0.0; 3]);
+    let lamp = s.material("lamp", [0.0, 0.0, 0.0], [4.0, 4.0, 4.0]);
+    let plane_mesh = plane(&mut s, 1.5, white);
+    s.node("plane", plane_mesh, Vec3::ZERO);
+    let (r, c) = (0.5f32, Vec3::new(0.2, 1.6, 0.1));
+    let mut ball = Prim {
+        material: lamp,
+        ..Default::default()
+    };
+    ball.sphere(Vec3::ZERO, r, 128, 64);
+    let ball_mesh = s.mesh("lamp", vec![ball]);
+    s.node("lamp", ball_mesh, c);
+    s.pack(64, 2);
+    let path = write_scene(&s, dir.path(), "sphere.gltf");
+    let bake = bake_ok(
+        &path,
+        &dir.path().join("out"),
+        &["--resolution", "64", "--samples", "1024", "--bounces", "1"],
+    );
+    let pts = sample_points(&s, plane_mesh, Mat4::IDENTITY, IDENTITY, 64);
+    let (mut sum, mut n) = (0.0f64, 0);
+    for (i, t) in bake.atlases[0].texels.iter().enumerate() {
+        let Some((p, _)) = pts[i] else { continue };
+        let d = c - p;
+        let expected = 4.0 * (r * r / d.length_squared()) * (d.y / d.length());
+        let ratio = t[0] / expected;
+        assert!(
+            (ratio - 1.0).abs() < 0.08,
+            "texel {i} at {p}: {} vs {expected}",
+            t[0]
+        );
+        sum += ratio as f64;
+        n += 1;
+    }
+    let mean = sum / n as f64;
+    assert!(
+        (mean - 1.0).abs() < 0.006,
+        "mean ratio {mean} over {n} texels"
+    );
+}
+
+/// A 2 m room of 2 cm walls (closed boxes) on a 6 m floor that runs under the
+/// walls to a sunlit outside; the walls reach 10 cm below the floor.
+fn sealed_room(wall: f32) -> (Scene, usize) {
+    let mut s = Scene::default();
+    let white = s.material("white", [0.7, 0.7, 0.7], [0.0; 3]);
+    let floor = plane(&mut s, 3.0, white);
+    s.node("floor", floor, Vec3::ZERO);
+    let mut walls = Prim {
+        material: white,
+        ..Default::default()
+    };
+    let (h, t) = (1.0f32, wall / 2.0);
+    // Four walls from 10 cm below the floor (about two texels: a footing) to above
+    // the ceiling slab, overlapping at the corners.
+    let (bottom, top) = (-0.1f32, 2.0 * h + 2.0 * t);
+    let (yc, yh) = ((bottom + top) / 2.0, (top - bottom) / 2.0);
+    walls.cuboid(
+        Vec3::new(-h - t, yc, 0.0),
+        Vec3::new(t, yh, h + 2.0 * t),
+        false,
+    );
+    walls.cuboid(
+        Vec3::new(h + t, yc, 0.0),
+        Vec3::new(t, yh, h + 2.0 * t),
+        false,
+    );
+    walls.cuboid(
+        Vec3::new(0.0, yc, -h - t),
+        Vec3::new(h + 2.0 * t, yh, t),
+        false,
+    );
+    walls.cuboid(
+        Vec3::new(0.0, yc, h + t),
+        Vec3::new(h + 2.0 * t, yh, t),
+        false,
+    );
+    walls.cuboid(
+        Vec3::new(0.0, 2.0 * h + t, 0.0),
+        Vec3::new(h + 2.0 * t, t, h + 2.0 * t),
+        false,
+    );
+    let wmesh = s.mesh("walls", vec![walls]);
+    s.node("walls", wmesh, Vec3::ZERO);
+    s.light(
+        "sun",
+        Light::Directional {
+            color: [1.0; 3],
+            intensity: 10.0,
+        },
+        Vec3::new(0.0, 10.0, 0.0),
+        Vec3::new(0.5, -0.7, 0.3),
+    );
+    s.pack(128, 2);
+    (s, floor)
+}
+
+#[test]
+fn sealed_room_does_not_leak_sun_or_sky() {
+    // No light path enters the room. Interior floor texels farther than one texel
+    // from the walls must be exactly zero, and so must every texel of the walls'
+    // and ceiling's inner faces whose footprint reaches into the room, valid or
+    // filled: the walls reach 10 cm below the floor, so without unocclusion and texel
+    // validity the texels straddling the floor line see the sky from underneath and
+    // bilinear filtering would draw a bright line along the base of every wall.
+    let dir = tempfile::tempdir().unwrap();
+    let (s, floor) = sealed_room(0.02);
+    let path = write_scene(&s, dir.path(), "room.gltf");
+    let bake = bake_ok(
+        &path,
+        &dir.path().join("out"),
+        &[
+            "--resolution",
+            "128",
+            "--samples",
+            "64",
+            "--bounces",
+            "3",
+            "--sky",
+            "0.3,0.4,0.6",
+        ],
+    );
+    let lm = &bake.atlases[0].texels;
+    let texel = 6.0 / {
+        // Floor chart size in texels along one side; all charts share the density.
+        let uv = s.meshes[floor].1[0].uv1.as_ref().unwrap();
+        (uv[1].x - uv[0].x).abs() * 128.0
+    };
+    let pts = sample_points(&s, floor, Mat4::IDENTITY, IDENTITY, 128);
+    let (mut inside, mut outside_lit) = (0, 0);
+    for (i, t) in lm.iter().enumerate() {
+        let Some((p, _)) = pts[i] else { continue };
+        let m = p.x.abs().max(p.z.abs());
+        if m < 1.0 - texel {
+            assert_eq!(
+                rgb(*t),
+                Vec3::ZERO,
+                "light leaked onto the floor at {p} (texel {i})"
+            );
+            inside += 1;
+        } else if m > 1.04 + texel && t[3] == 1.0 && t[0] > 0.5 {
+            outside_lit += 1;
+        }
+    }
+    let walls = s.meshes.iter().position(|(n, _)| n == "walls").unwrap();
+    let wpts = sample_points(&s, walls, Mat4::IDENTITY, IDENTITY, 128);
+    let mut inner = 0;
+    for (i, t) in lm.iter().enumerate() {
+        let Some((p, n)) = wpts[i] else { continue };
+        let faces_in = n.dot(Vec3::new(-p.x, 0.0, -p.z).normalize_or_zero()) > 0.9
+            || (n.y < -0.9 && (p.y - 2.0).abs() < 1e-3);
+        let in_room =
+            p.x.abs() <= 1.0 + 1e-3 && p.z.abs() <= 1.0 + 1e-3 && p.y > -texel && p.y <= 2.0 + 1e-3;
+        if faces_in && in_room {
+            assert_eq!(
+                rgb(*t),
+                Vec3::ZERO,
+                "light leaked onto an inner wall at {p} (texel {i}, A = {})",
+                t[3]
+            );
+            inner += 1;
+        }
+    }
+    assert!(inside > 200, "{inside} interior floor texels checked");
+    assert!(inner > 500, "{inner} inner wall and ceiling texels checked");
+    assert!(outside_lit > 500, "{outside_lit} sunlit texels outside");
+}
+
+/// A lit room wrapped in a root node that scales it by `scale` and moves it by `offset`.
+fn transformed_room(scale: f32, offset: Vec3) -> Scene {
+    let mut s = kiln_fixtures::demo_room();
+    let children: Vec<usize> = (0..s.nodes.len()).collect();
+    s.nodes.push(kiln_fixtures::Node {
+        name: "root".into(),
+        matrix: Some(
+            Mat4::from_scale_rotation_translation(Vec3::splat(scale), Quat::IDENTITY, offset)
+                .to_cols_array(),
+        ),
+        children,
+        ..Default::default()
+    });
+    s.roots = vec![s.nodes.len() - 1];
+    s.pack(64, 2);
+    s
+}
+
+#[test]
+fn scale_and_offset_do_not_change_the_bake() {
+    // The demo room is lit by emission, a directional sun and the sky: all
+    // scale-free, so E/π must not change when the scene is scaled by 1e-3 or 1e3 or
+    // moved 1e5 from the origin. Kiln bakes in a normalised frame, so the same
+    // sample sequences hit the same surfaces; only rounding differs. Allowed: 1 %
+    // relative RMSE and 0.5 % of texels changing validity.
+    let dir = tempfile::tempdir().unwrap();
+    let args = [
+        "--resolution",
+        "64",
+        "--samples",
+        "32",
+        "--bounces",
+        "2",
+        "--sky",
+        "0.2,0.25,0.3",
+    ];
+    let reference = {
+        let p = write_scene(&transformed_room(1.0, Vec3::ZERO), dir.path(), "ref.gltf");
+        bake_ok(&p, &dir.path().join("ref"), &args)
+    };
+    for (name, scale, offset) in [
+        ("small", 1e-3, Vec3::ZERO),
+        ("large", 1e3, Vec3::ZERO),
+        ("far", 1.0, Vec3::new(1e5, -1e5, 1e5)),
+    ] {
+        let p = write_scene(
+            &transformed_room(scale, offset),
+            dir.path(),
+            &format!("{name}.gltf"),
+        );
+        let b = bake_ok(&p, &dir.path().join(name), &args);
+        let (a, r) = (&b.atlases[0].texels, &reference.atlases[0].texels);
+        let (mut se, mut sr, mut flips, mut n) = (0.0f64, 0.0f64, 0, 0);
+        for (x, y) in a.iter().zip(r) {
+            if (x[3] == 1.0) != (y[3] == 1.0) {
+                flips += 1;
+            }
+            if x[3] == 1.0 && y[3] == 1.0 {
+                se += ((rgb(*x) - rgb(*y)).length_squared()) as f64;
+                sr += rgb(*y).length_squared() as f64;
+                n += 1;
+            }
+        }
+        let rel_rmse = (se / sr).sqrt();
+        assert!(rel_rmse < 0.01, "{name}: relative RMSE {rel_rmse}");
+        assert!(
+            (flips as f64) < 0.005 * n as f64,
+            "{name}: {flips} texels changed validity of {n}"
+        );
+    }
+}
+
+#[test]
+fn output_is_bit_identical_across_thread_counts_and_containers() {
+    // Per-texel seeding makes the bits independent of scheduling; .gltf, data-URI
+    // .gltf and .glb of one scene are the same scene.
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = kiln_fixtures::demo_room();
+    s.pack(48, 2);
+    let sep = write_scene(&s, dir.path(), "demo.gltf");
+    let glb = write_scene(&s, dir.path(), "demo_glb.glb");
+    let uri = dir.path().join("demo_uri.gltf");
+    s.write(&uri, Container::DataUri).unwrap();
+    let args = |t: &'static str| {
+        [
+            "--resolution",
+            "48",
+            "--samples",
+            "16",
+            "--seed",
+            "7",
+            "--threads",
+            t,
+        ]
+    };
+    bake_ok(&sep, &dir.path().join("t1"), &args("1"));
+    bake_ok(&sep, &dir.path().join("t2"), &args("2"));
+    bake_ok(&glb, &dir.path().join("glb"), &args("2"));
+    bake_ok(&uri, &dir.path().join("uri"), &args("2"));
+    let read = |d: &str| std::fs::read(dir.path().join(d).join("lightmap-0.exr")).unwrap();
+    let one = read("t1");
+    assert_eq!(one, read("t2"), "1 vs 2 threads");
+    assert_eq!(one, read("glb"), ".gltf vs .glb");
+    assert_eq!(one, read("uri"), "external vs data-URI buffer");
+    // A different seed gives different noise.
+    bake_ok(
+        &sep,
+        &dir.path().join("s8"),
+        &["--resolution", "48", "--samples", "16", "--seed", "8"],
+    );
+    assert_ne!(one, read("s8"));
+}
+
+#[test]
+fn instances_get_their_own_regions_and_the_gltf_says_where() {
+    // The demo draws one short-box mesh twice: the first instance keeps the authored
+    // layout (identity), the second gets a copy moved by whole texels into free space.
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = kiln_fixtures::demo_room();
+    s.pack(128, 2);
+    let path = write_scene(&s, dir.path(), "demo.gltf");
+    let bake = bake_ok(
+        &path,
+        &dir.path().join("out"),
+        &["--resolution", "128", "--samples", "8"],
+    );
+    let a = bake
+        .node("short_box_a")
+        .expect("node a is lightmapped")
+        .clone();
+    let b = bake
+        .node("short_box_b")
+        .expect("node b is lightmapped")
+        .clone();
+    assert_eq!(a.scale_offset, IDENTITY);
+    assert_ne!(b.scale_offset, IDENTITY);
+    assert_eq!(&b.scale_offset[..2], &[1.0, 1.0], "copies keep the density");
+    for so in [b.scale_offset[2], b.scale_offset[3]] {
+        assert_eq!(
+            (so * 128.0).fract(),
+            0.0,
+            "offset is a whole number of texels"
+        );
+    }
+    let mesh = s
+        .nodes
+        .iter()
+        .find(|n| n.name == "short_box_a")
+        .unwrap()
+        .mesh
+        .unwrap();
+    let pa = sample_points(&s, mesh, Mat4::IDENTITY, a.scale_offset, 128);
+    let pb = sample_points(&s, mesh, Mat4::IDENTITY, b.scale_offset, 128);
+    let lm = &bake.atlases[b.atlas];
+    let mut valid_b = 0;
+    for i in 0..pa.len() {
+        assert!(
+            !(pa[i].is_some() && pb[i].is_some() && a.atlas == b.atlas),
+            "instance regions overlap at texel {i}"
+        );
+        if pb[i].is_some() && lm.texels[i][3] == 1.0 {
+            valid_b += 1;
+        }
+    }
+    assert!(valid_b > 50, "the copy was baked ({valid_b} valid texels)");
+    // Every node with a mesh is listed, and bake.json agrees with the glTF.
+    assert_eq!(
+        bake.nodes.len(),
+        s.nodes.iter().filter(|n| n.mesh.is_some()).count()
+    );
+    let inst = bake.manifest["instances"].as_array().unwrap();
+    assert_eq!(inst.len(), bake.nodes.len());
+}
+
+#[test]
+fn lightmapped_gltf_passes_the_khronos_validator() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = kiln_fixtures::demo_room();
+    s.pack(64, 2);
+    let path = write_scene(&s, dir.path(), "demo.gltf");
+    let out = dir.path().join("out");
+    bake_ok(&path, &out, &["--resolution", "64", "--samples", "4"]);
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../tools/gltf-validator/validate.mjs"
+    );
+    let modules = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../tools/gltf-validator/node_modules/gltf-validator"
+    );
+    assert!(
+        std::path::Path::new(modules).exists(),
+        "the Khronos glTF validator is not installed: run `npm ci --prefix tools/gltf-validator` (.ci/run does)"
+    );
+    let o = std::process::Command::new("node")
+        .arg(script)
+        .arg(out.join("demo.gltf"))
+        .output()
+        .expect("node runs");
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|e| {
+        panic!(
+            "validator output is not JSON ({e}): {}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        )
+    });
+    let issues = &report["issues"];
+    assert_eq!(
+        issues["numErrors"], 0,
+        "validator errors: {:#}",
+        issues["messages"]
+    );
+    // The output references its own buffer and embeds nothing outside DIR.
+    let doc: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("demo.gltf")).unwrap()).unwrap();
+    assert_eq!(doc["buffers"][0]["uri"], "demo.bin");
+    assert_eq!(
+        doc["extras"]["kiln_lightmaps"]["atlases"][0]["uri"],
+        "lightmap-0.exr"
+    );
+}
+
+#[test]
+fn bake_json_reports_settings_hashes_and_stats() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = kiln_fixtures::demo_room();
+    s.pack(32, 2);
+    let path = write_scene(&s, dir.path(), "demo.gltf");
+    let bake = bake_ok(
+        &path,
+        &dir.path().join("out"),
+        &[
+            "--resolution",
+            "32",
+            "--samples",
+            "4",
+            "--bounces",
+            "1",
+            "--seed",
+            "3",
+        ],
+    );
+    let m = &bake.manifest;
+    assert_eq!(m["settings"]["resolution"], 32);
+    assert_eq!(m["settings"]["samples"], 4);
+    assert_eq!(m["settings"]["bounces"], 1);
+    assert_eq!(m["settings"]["seed"], 3);
+    let inputs = m["inputs"].as_array().unwrap();
+    assert_eq!(inputs.len(), 2, "the .gltf and its .bin");
+    for i in inputs {
+        assert_eq!(i["blake3"].as_str().unwrap().len(), 64);
+    }
+    assert!(m["stats"]["rays"].as_u64().unwrap() > 0);
+    let a = &m["atlases"][0];
+    assert_eq!(
+        a["covered_texels"].as_u64().unwrap(),
+        a["valid_texels"].as_u64().unwrap() + a["invalid_texels"].as_u64().unwrap()
+    );
+    assert!(m["timings_s"]["trace"].as_f64().unwrap() > 0.0);
+    // The EXR agrees with the statistics.
+    let valid = bake.atlases[0]
+        .texels
+        .iter()
+        .filter(|t| t[3] == 1.0)
+        .count() as u64;
+    assert_eq!(valid, a["valid_texels"].as_u64().unwrap());
+}
