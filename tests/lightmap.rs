@@ -7,6 +7,7 @@ use common::*;
 use glam::{Mat4, Quat, Vec3};
 use kiln_fixtures::{Container, Light, Prim, Scene};
 use std::f32::consts::PI;
+use std::path::Path;
 
 const IDENTITY: [f32; 4] = [1.0, 1.0, 0.0, 0.0];
 
@@ -676,4 +677,126 @@ fn bake_json_reports_settings_hashes_and_stats() {
         .filter(|t| t[3] == 1.0)
         .count() as u64;
     assert_eq!(valid, a["valid_texels"].as_u64().unwrap());
+}
+
+/// Two unit quads facing +X and −X, side by side.
+fn facing_pair() -> (Scene, usize, usize) {
+    let mut s = Scene::default();
+    let m = s.material("white", [0.8; 3], [0.0; 3]);
+    let mut px = Prim {
+        material: m,
+        ..Default::default()
+    };
+    px.quad(Vec3::ZERO, Vec3::NEG_Z * 0.5, Vec3::Y * 0.5);
+    let mut nx = Prim {
+        material: m,
+        ..Default::default()
+    };
+    nx.quad(Vec3::ZERO, Vec3::Z * 0.5, Vec3::Y * 0.5);
+    let (a, b) = (s.mesh("plus_x", vec![px]), s.mesh("minus_x", vec![nx]));
+    s.node("plus_x", a, Vec3::new(0.0, 0.0, -2.0));
+    s.node("minus_x", b, Vec3::new(0.0, 0.0, 2.0));
+    s.pack(32, 2);
+    (s, a, b)
+}
+
+#[test]
+fn sky_map_orientation_and_uniform_map() {
+    // A uniform map of L is the constant sky L: every texel of an open quad sees
+    // L over its whole hemisphere (mean within 0.5 %, each texel within 5 %: the
+    // MIS of map and cosine sampling is not zero-variance). A map lit only where
+    // u ∈ (0.5, 1) — by docs/CONVENTIONS.md, exactly the +X hemisphere — gives
+    // the +X quad L and the −X quad nothing at all.
+    let dir = tempfile::tempdir().unwrap();
+    let (s, a, b) = facing_pair();
+    let path = write_scene(&s, dir.path(), "pair.gltf");
+    let (w, h) = (64u32, 32u32);
+    let uniform = dir.path().join("uniform.exr");
+    kiln_bake::output::write_exr(
+        &uniform,
+        w,
+        h,
+        &vec![[0.5, 1.0, 2.0, 1.0]; (w * h) as usize],
+    )
+    .unwrap();
+    let half = dir.path().join("half.exr");
+    let px: Vec<[f32; 4]> = (0..w * h)
+        .map(|i| {
+            if i % w >= w / 2 {
+                [1.0; 4]
+            } else {
+                [0.0, 0.0, 0.0, 1.0]
+            }
+        })
+        .collect();
+    kiln_bake::output::write_exr(&half, w, h, &px).unwrap();
+    let so = IDENTITY;
+    let pa = sample_points(
+        &s,
+        a,
+        Mat4::from_translation(Vec3::new(0.0, 0.0, -2.0)),
+        so,
+        32,
+    );
+    let pb = sample_points(
+        &s,
+        b,
+        Mat4::from_translation(Vec3::new(0.0, 0.0, 2.0)),
+        so,
+        32,
+    );
+    let args = |m: &Path| {
+        vec![
+            "--resolution".to_string(),
+            "32".into(),
+            "--samples".into(),
+            "128".into(),
+            "--sky-map".into(),
+            m.display().to_string(),
+        ]
+    };
+    let run = |m: &Path, out: &str| {
+        let a = args(m);
+        bake_ok(
+            &path,
+            &dir.path().join(out),
+            &a.iter().map(String::as_str).collect::<Vec<_>>(),
+        )
+    };
+    let u = run(&uniform, "u");
+    let vals: Vec<Vec3> = u.atlases[0]
+        .texels
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| pa[*i].is_some() || pb[*i].is_some())
+        .map(|(_, t)| rgb(*t))
+        .collect();
+    let mean = vals.iter().copied().sum::<Vec3>() / vals.len() as f32;
+    assert!(
+        ((mean / Vec3::new(0.5, 1.0, 2.0)) - 1.0)
+            .abs()
+            .max_element()
+            < 0.005,
+        "mean {mean}"
+    );
+    assert!(
+        vals.iter()
+            .all(|v| ((*v / Vec3::new(0.5, 1.0, 2.0)) - 1.0).abs().max_element() < 0.05)
+    );
+    let hm = run(&half, "h");
+    let (mut lit, mut n_lit) = (0.0f32, 0);
+    for (i, t) in hm.atlases[0].texels.iter().enumerate() {
+        if pa[i].is_some() {
+            lit += t[0];
+            n_lit += 1;
+        }
+        if pb[i].is_some() {
+            assert_eq!(t[0], 0.0, "the −X quad sees the dark half (texel {i})");
+        }
+    }
+    assert!(
+        (lit / n_lit as f32 - 1.0).abs() < 0.01,
+        "+X quad mean {}",
+        lit / n_lit as f32
+    );
 }

@@ -13,11 +13,10 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum RuntimeError {
-    #[error("{path}: cannot read: {source}")]
+    #[error("{path}: cannot read: {error}")]
     Io {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("{path}: {message}")]
     Format { path: PathBuf, message: String },
@@ -37,7 +36,7 @@ impl Lightmap {
         if !path.exists() {
             return Err(RuntimeError::Io {
                 path: path.to_path_buf(),
-                source: std::io::ErrorKind::NotFound.into(),
+                error: std::io::ErrorKind::NotFound.into(),
             });
         }
         let image = exr::prelude::read_first_rgba_layer_from_file(
@@ -110,9 +109,9 @@ pub struct Bake {
 }
 
 fn read_json(path: &Path) -> Result<serde_json::Value, RuntimeError> {
-    let bytes = std::fs::read(path).map_err(|source| RuntimeError::Io {
+    let bytes = std::fs::read(path).map_err(|error| RuntimeError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     })?;
     serde_json::from_slice(&bytes).map_err(|e| RuntimeError::Format {
         path: path.to_path_buf(),

@@ -39,11 +39,10 @@ impl std::fmt::Display for Location {
 #[non_exhaustive]
 pub enum SceneError {
     /// The file could not be opened or read.
-    #[error("{path}: cannot read: {source}")]
+    #[error("{path}: cannot read: {error}")]
     Io {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// The file extension is not one Kiln reads.
     #[error("{0}: unsupported scene format (expected .gltf, .glb or .obj)")]

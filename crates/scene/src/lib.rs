@@ -223,7 +223,7 @@ pub fn load_float_image(path: &Path) -> Result<FloatImage, SceneError> {
             if !path.exists() {
                 return Err(SceneError::Io {
                     path: path.to_path_buf(),
-                    source: std::io::ErrorKind::NotFound.into(),
+                    error: std::io::ErrorKind::NotFound.into(),
                 });
             }
             let image = exr::prelude::read_first_rgba_layer_from_file(
@@ -242,9 +242,9 @@ pub fn load_float_image(path: &Path) -> Result<FloatImage, SceneError> {
             image.layer_data.channel_data.pixels
         }
         Some("hdr") => {
-            let bytes = std::fs::read(path).map_err(|source| SceneError::Io {
+            let bytes = std::fs::read(path).map_err(|error| SceneError::Io {
                 path: path.to_path_buf(),
-                source,
+                error,
             })?;
             let dynimg = image::load_from_memory_with_format(&bytes, image::ImageFormat::Hdr)
                 .map_err(|e| img_err(e.to_string()))?;
@@ -283,9 +283,9 @@ pub fn load_float_image(path: &Path) -> Result<FloatImage, SceneError> {
 /// The raw glTF JSON and buffer bytes of a `.gltf`/`.glb`, for tools that rewrite a
 /// scene while keeping everything they do not understand.
 pub fn read_gltf_raw(path: &Path) -> Result<(serde_json::Value, Vec<Vec<u8>>), SceneError> {
-    let bytes = std::fs::read(path).map_err(|source| SceneError::Io {
+    let bytes = std::fs::read(path).map_err(|error| SceneError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     })?;
     let malformed = |message: String| SceneError::Gltf {
         path: path.to_path_buf(),
@@ -304,4 +304,80 @@ pub fn read_gltf_raw(path: &Path) -> Result<(serde_json::Value, Vec<Vec<u8>>), S
     let buffers = gltf::import_buffers(&gltf.document, Some(base), gltf.blob)
         .map_err(|e| malformed(e.to_string()))?;
     Ok((json, buffers.into_iter().map(|b| b.0).collect()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fixture(p: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../fixtures")
+            .join(p)
+    }
+
+    #[test]
+    fn cornell_box_obj_imports_with_its_materials() {
+        // McGuire's CornellBox-Original: 18 quads = 36 triangles in 8 groups; the
+        // light's Ke is (17, 12, 4) and the left wall's Kd is (0.63, 0.065, 0.05).
+        let s = load(&fixture("cornell-box/CornellBox-Original.obj")).unwrap();
+        assert_eq!(s.format, SourceFormat::Obj);
+        let tris: usize = s.meshes[0]
+            .primitives
+            .iter()
+            .map(|p| p.triangles.len())
+            .sum();
+        assert_eq!(tris, 36);
+        let mat = |n: &str| s.materials.iter().find(|m| m.name == n).unwrap();
+        assert_eq!(
+            mat("leftWall").base_color,
+            Vec4::new(0.63, 0.065, 0.05, 1.0)
+        );
+        assert_eq!(mat("light").emissive, Vec3::new(17.0, 12.0, 4.0));
+        assert!(
+            s.meshes[0].primitives.iter().all(|p| p.uv1.is_none()),
+            "OBJ has no light-map UVs"
+        );
+        assert_eq!(s.files.len(), 2, "the OBJ and its MTL");
+    }
+
+    #[test]
+    fn demo_gltf_imports_instances_lights_and_emission() {
+        let s = load(&fixture("demo/demo.gltf")).unwrap();
+        assert_eq!(s.format, SourceFormat::Gltf);
+        // One mesh drawn by two nodes.
+        let short: Vec<_> = s
+            .instances
+            .iter()
+            .filter(|i| i.name.starts_with("short_box"))
+            .collect();
+        assert_eq!(short.len(), 2);
+        assert_eq!(short[0].mesh, short[1].mesh);
+        // The sun: a directional light pointing along the node's −Z.
+        assert_eq!(s.lights.len(), 1);
+        assert_eq!(s.lights[0].kind, LightKind::Directional);
+        let d = s.lights[0].direction;
+        assert!(
+            (d - DVec3::new(0.8, -0.55, 0.1).normalize()).length() < 1e-6,
+            "{d}"
+        );
+        // emissiveFactor × KHR_materials_emissive_strength.
+        let lamp = s
+            .materials
+            .iter()
+            .find(|m| m.name == "ceiling_light")
+            .unwrap();
+        assert!(
+            (lamp.emissive - Vec3::new(12.0, 10.0, 7.0))
+                .abs()
+                .max_element()
+                < 1e-5
+        );
+        assert!(
+            s.meshes
+                .iter()
+                .flat_map(|m| &m.primitives)
+                .all(|p| p.uv1.is_some())
+        );
+    }
 }

@@ -22,9 +22,9 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
     let mut files = vec![path.to_path_buf()];
     let mut warnings = Vec::new();
     // Read the OBJ ourselves so a missing file is an I/O error, not a parse error.
-    let text = std::fs::read(path).map_err(|source| SceneError::Io {
+    let text = std::fs::read(path).map_err(|error| SceneError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     })?;
     let mut reader = std::io::BufReader::new(&text[..]);
     let mtl_files = std::cell::RefCell::new(Vec::new());
@@ -189,16 +189,4 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
         files,
         warnings,
     })
-}
-
-fn parse3(s: &str) -> Option<[f32; 3]> {
-    let v: Vec<f32> = s
-        .split_whitespace()
-        .filter_map(|t| t.parse().ok())
-        .collect();
-    match v.as_slice() {
-        [r, g, b, ..] => Some([*r, *g, *b]),
-        [x] => Some([*x; 3]),
-        _ => None,
-    }
 }
