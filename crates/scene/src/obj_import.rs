@@ -60,11 +60,7 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
         .iter()
         .map(|m| {
             let kd = m.diffuse.unwrap_or([0.8, 0.8, 0.8]);
-            let ke = m
-                .unknown_param
-                .get("Ke")
-                .and_then(|s| parse3(s))
-                .unwrap_or([0.0; 3]);
+            let ke = m.emissive.unwrap_or([0.0; 3]);
             let base_color_texture = m.diffuse_texture.as_ref().and_then(|t| {
                 let idx = *tex_cache.entry(t.clone()).or_insert_with(|| {
                     let p = base.join(t);
