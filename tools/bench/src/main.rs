@@ -1,0 +1,183 @@
+//! `kiln-bench lightmap [SCENE] [--resolution N] [--reference-samples N] [--ladder a,b,c]`
+//!
+//! Bakes SCENE (default: the bundled demo) at a ladder of sample counts and prints,
+//! per step, bake time, rays/s and relative RMSE against a high-sample reference
+//! bake, then raw BVH throughput for the same scene (the bake's own ray mix:
+//! diffuse rays from texel sample points, closest hit and occlusion) so the cost
+//! outside traversal is visible. Timings are medians of `--repeat` runs (default 3).
+//! Output: a Markdown table on stdout and, with `--csv FILE`, the same as CSV.
+
+use glam::Vec3;
+use kiln_bake::{LightmapSettings, NoProgress, bake_lightmap};
+use std::time::Instant;
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Relative RMSE of `a` against reference `r` over texels valid in both.
+fn rel_rmse(a: &kiln_bake::Atlas, r: &kiln_bake::Atlas) -> f64 {
+    let (mut se, mut sr) = (0.0f64, 0.0f64);
+    for (x, y) in a.rgba.iter().zip(&r.rgba) {
+        if x[3] == 1.0 && y[3] == 1.0 {
+            for c in 0..3 {
+                se += ((x[c] - y[c]) as f64).powi(2);
+                sr += (y[c] as f64).powi(2);
+            }
+        }
+    }
+    (se / sr.max(1e-30)).sqrt()
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.first().map(String::as_str) != Some("lightmap") {
+        eprintln!(
+            "usage: kiln-bench lightmap [SCENE] [--resolution N] [--reference-samples N] [--ladder 16,32,...] [--repeat N] [--csv FILE]"
+        );
+        std::process::exit(2);
+    }
+    let mut scene_path = "fixtures/demo/demo.gltf".to_string();
+    let (mut res, mut ref_spp, mut repeat) = (128u32, 4096u32, 3usize);
+    let mut ladder = vec![16u32, 32, 64, 128, 256, 512];
+    let mut csv: Option<String> = None;
+    let mut it = args.iter().skip(1);
+    while let Some(a) = it.next() {
+        let mut val = || {
+            it.next()
+                .cloned()
+                .unwrap_or_else(|| panic!("{a} needs a value"))
+        };
+        match a.as_str() {
+            "--resolution" => res = val().parse().expect("--resolution N"),
+            "--reference-samples" => ref_spp = val().parse().expect("--reference-samples N"),
+            "--repeat" => repeat = val().parse().expect("--repeat N"),
+            "--ladder" => {
+                ladder = val()
+                    .split(',')
+                    .map(|s| s.parse().expect("--ladder a,b,c"))
+                    .collect()
+            }
+            "--csv" => csv = Some(val()),
+            s => scene_path = s.to_string(),
+        }
+    }
+    let scene = match kiln_scene::load(scene_path.as_ref()) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("kiln-bench: {e}");
+            std::process::exit(1);
+        }
+    };
+    let base = LightmapSettings {
+        resolution: res,
+        bounces: 3,
+        ..Default::default()
+    };
+    let threads = rayon::current_num_threads();
+    println!(
+        "scene {scene_path}, {res}×{res}, 3 bounces, {threads} threads, reference {ref_spp} spp (seed 1)\n"
+    );
+    let reference = bake_lightmap(
+        &scene,
+        &LightmapSettings {
+            samples: ref_spp,
+            seed: 1,
+            ..base.clone()
+        },
+        &NoProgress,
+    )
+    .expect("reference bake");
+    let mut rows = Vec::new();
+    println!("| samples | time (s) | rays | Mrays/s | rel. RMSE | RMSE × √time |");
+    println!("|---:|---:|---:|---:|---:|---:|");
+    for &spp in &ladder {
+        let mut times = Vec::new();
+        let mut last = None;
+        for _ in 0..repeat {
+            let t = Instant::now();
+            let b = bake_lightmap(
+                &scene,
+                &LightmapSettings {
+                    samples: spp,
+                    ..base.clone()
+                },
+                &NoProgress,
+            )
+            .expect("bake");
+            times.push(t.elapsed().as_secs_f64());
+            last = Some(b);
+        }
+        let b = last.expect("at least one run");
+        let t = median(times);
+        let err = rel_rmse(&b.atlases[0], &reference.atlases[0]);
+        println!(
+            "| {spp} | {t:.3} | {} | {:.2} | {err:.4} | {:.4} |",
+            b.stats.rays,
+            b.stats.rays as f64 / t / 1e6,
+            err * t.sqrt()
+        );
+        rows.push(format!(
+            "{spp},{t},{},{},{err}",
+            b.stats.rays,
+            b.stats.rays as f64 / t / 1e6
+        ));
+    }
+
+    // Raw traversal: the same diffuse ray mix without integration.
+    let geom = kiln_bake::geometry::Geometry::build(&scene);
+    let tracer = kiln_bake::trace::Tracer::build(&geom.positions);
+    let n = 2_000_000u32;
+    let origins: Vec<(Vec3, Vec3)> = (0..n)
+        .map(|i| {
+            let tri = (kiln_bake::sample::mix64(i as u64) % geom.len() as u64) as u32;
+            let (p, nrm) = geom.surface(tri, 1.0 / 3.0, 1.0 / 3.0);
+            let ng = geom.shading[tri as usize].ng;
+            let s = kiln_bake::sample::TexelSampler::new(7, 0, i, 0);
+            let l = kiln_bake::integrate::cosine_hemisphere(s.get_2d(0, 0));
+            let (t, b) = kiln_bake::integrate::onb(nrm);
+            (
+                kiln_bake::trace::offset_ray_origin(p, ng),
+                t * l.x + b * l.y + nrm * l.z,
+            )
+        })
+        .collect();
+    use rayon::prelude::*;
+    let mut closest = Vec::new();
+    let mut occl = Vec::new();
+    for _ in 0..repeat {
+        let t = Instant::now();
+        let hits: usize = origins
+            .par_iter()
+            .filter(|(o, d)| tracer.closest_hit(*o, *d, f32::INFINITY).is_some())
+            .count();
+        closest.push(n as f64 / t.elapsed().as_secs_f64() / 1e6);
+        let t = Instant::now();
+        let blocked: usize = origins
+            .par_iter()
+            .filter(|(o, d)| tracer.occluded(*o, *d, f32::INFINITY))
+            .count();
+        occl.push(n as f64 / t.elapsed().as_secs_f64() / 1e6);
+        assert_eq!(
+            hits, blocked,
+            "closest-hit and occlusion agree on what is hit"
+        );
+    }
+    println!(
+        "\nraw BVH ({} triangles, {threads} threads): closest hit {:.2} Mrays/s, occlusion {:.2} Mrays/s (median of {repeat})",
+        geom.len(),
+        median(closest.clone()),
+        median(occl.clone())
+    );
+    if let Some(p) = csv {
+        let mut text = String::from("samples,time_s,rays,mrays_per_s,rel_rmse\n");
+        text.extend(rows.iter().map(|r| format!("{r}\n")));
+        text.push_str(&format!(
+            "# raw closest-hit Mrays/s {:.3}, occlusion {:.3}\n",
+            median(closest),
+            median(occl)
+        ));
+        std::fs::write(&p, text).expect("write csv");
+    }
+}
