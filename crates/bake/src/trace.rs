@@ -127,6 +127,18 @@ pub fn offset_ray_origin(p: Vec3, n: Vec3) -> Vec3 {
     Vec3::new(of(p.x, n.x), of(p.y, n.y), of(p.z, n.z))
 }
 
+/// Unit direction for traversal. obvhs 0.4 computes 1/d with `signum`, which is
+/// −1 for −0.0, while its slab test picks near and far planes by `d < 0`, false
+/// for −0.0: a −0.0 component inverts that slab and culls the whole tree. Such
+/// components are common (an orthonormal basis around +Y has them), so they are
+/// made +0.0 here.
+#[inline]
+fn traversal_dir(dir: Vec3, len: f32) -> Vec3A {
+    let d = dir / len;
+    let fix = |c: f32| if c == 0.0 { 0.0 } else { c };
+    Vec3A::new(fix(d.x), fix(d.y), fix(d.z))
+}
+
 /// The scene's triangles in a CWBVH.
 pub struct Tracer {
     bvh: Option<CwBvh>,
@@ -146,16 +158,21 @@ impl Tracer {
                 order: Vec::new(),
             };
         }
-        let obvhs_tris: Vec<obvhs::triangle::Triangle> = tris
+        // Triangle boxes padded by a few ulps of their coordinates' magnitude: the BVH's
+        // ray–box test must never cull a box whose triangle the watertight test hits
+        // on its boundary (a ray through a vertex or edge lying on the box face).
+        let boxes: Vec<obvhs::aabb::Aabb> = tris
             .iter()
-            .map(|t| obvhs::triangle::Triangle {
-                v0: t[0].into(),
-                v1: t[1].into(),
-                v2: t[2].into(),
+            .map(|t| {
+                let lo = Vec3A::from(t[0].min(t[1]).min(t[2]));
+                let hi = Vec3A::from(t[0].max(t[1]).max(t[2]));
+                let pad = lo.abs().max(hi.abs()).max_element() * (16.0 * f32::EPSILON)
+                    + f32::MIN_POSITIVE;
+                obvhs::aabb::Aabb::new(lo - pad, hi + pad)
             })
             .collect();
-        let bvh = obvhs::cwbvh::builder::build_cwbvh_from_tris(
-            &obvhs_tris,
+        let bvh = obvhs::cwbvh::builder::build_cwbvh(
+            &boxes,
             BvhBuildParams::medium_build(),
             &mut std::time::Duration::default(),
         );
@@ -171,28 +188,35 @@ impl Tracer {
         }
     }
 
-    /// Closest hit along `origin + t·dir`, `t` in (0, `tmax`). `dir` need not be unit length.
+    /// Closest hit along `origin + t·dir`, `t` in (0, `tmax`). `dir` need not be unit
+    /// length; the returned `t` is in its units.
     #[inline]
     pub fn closest_hit(&self, origin: Vec3, dir: Vec3, tmax: f32) -> Option<Hit> {
         let bvh = self.bvh.as_ref()?;
-        let (o, d) = (Vec3A::from(origin), Vec3A::from(dir));
+        // obvhs clamps inverse-direction components below f32::EPSILON in absolute
+        // terms, so traverse with a unit direction and convert t back.
+        let len = dir.length();
+        if !(len > 0.0 && len.is_finite()) {
+            return None;
+        }
+        let (o, d) = (Vec3A::from(origin), traversal_dir(dir, len));
+        let tmax_unit = tmax * len;
         let pre = RayPre::new(o, d);
         let mut bary = (0.0f32, 0.0f32);
         let mut hit = RayHit::none();
-        let ray = Ray::new(o, d, 0.0, tmax);
         let tris = &self.tris;
-        bvh.ray_traverse(ray, &mut hit, |r, id| {
-            match pre.intersect(&tris[id], r.tmax) {
-                Some((t, b1, b2)) => {
-                    bary = (b1, b2);
-                    t
-                }
-                None => f32::INFINITY,
+        bvh.ray_traverse(Ray::new(o, d, 0.0, tmax_unit), &mut hit, |r, id| match pre
+            .intersect(&tris[id], r.tmax)
+        {
+            Some((t, b1, b2)) => {
+                bary = (b1, b2);
+                t
             }
+            None => f32::INFINITY,
         });
-        (hit.t < tmax).then(|| Hit {
+        (hit.t < tmax_unit).then(|| Hit {
             tri: self.order[hit.primitive_id as usize],
-            t: hit.t,
+            t: hit.t / len,
             b1: bary.0,
             b2: bary.1,
         })
@@ -204,11 +228,14 @@ impl Tracer {
         let Some(bvh) = self.bvh.as_ref() else {
             return false;
         };
-        let (o, d) = (Vec3A::from(origin), Vec3A::from(dir));
+        let len = dir.length();
+        if !(len > 0.0 && len.is_finite()) {
+            return false;
+        }
+        let (o, d) = (Vec3A::from(origin), traversal_dir(dir, len));
         let pre = RayPre::new(o, d);
-        let ray = Ray::new(o, d, 0.0, tmax);
         let tris = &self.tris;
-        !bvh.ray_traverse_miss(ray, |r, id| {
+        !bvh.ray_traverse_miss(Ray::new(o, d, 0.0, tmax * len), |r, id| {
             pre.intersect(&tris[id], r.tmax)
                 .map_or(f32::INFINITY, |h| h.0)
         })
@@ -261,6 +288,88 @@ mod tests {
                 q.y - p.y
             );
         }
+    }
+
+    #[test]
+    fn rays_through_shared_edges_and_vertices_never_slip_through() {
+        // A closed octahedron under pseudo-random rotation, scale (1e-3 … 1e3) and
+        // offset (up to 1e4). Rays from the centre towards points on its edges and at
+        // its vertices must hit it, as must rays from outside aimed at the same points.
+        use crate::sample::mix64;
+        let unit = |k: u64, i: u64| (mix64(k * 7919 + i) >> 40) as f32 / (1u64 << 24) as f32;
+        let v = [
+            Vec3::X,
+            Vec3::NEG_X,
+            Vec3::Y,
+            Vec3::NEG_Y,
+            Vec3::Z,
+            Vec3::NEG_Z,
+        ];
+        let faces = [
+            [0, 2, 4],
+            [2, 1, 4],
+            [1, 3, 4],
+            [3, 0, 4],
+            [2, 0, 5],
+            [1, 2, 5],
+            [3, 1, 5],
+            [0, 3, 5],
+        ];
+        let edges: Vec<(usize, usize)> = faces
+            .iter()
+            .flat_map(|f| [(f[0], f[1]), (f[1], f[2]), (f[2], f[0])])
+            .collect();
+        let mut misses = 0;
+        let mut total = 0;
+        for k in 0..200u64 {
+            let rot = glam::Quat::from_euler(
+                glam::EulerRot::XYZ,
+                unit(k, 0) * 6.3,
+                unit(k, 1) * 6.3,
+                unit(k, 2) * 6.3,
+            );
+            let scale = 10f32.powf(unit(k, 3) * 6.0 - 3.0);
+            let offset = Vec3::new(unit(k, 4), unit(k, 5), unit(k, 6)) * 2e4 - 1e4;
+            let w: Vec<Vec3> = v.iter().map(|p| rot * (*p * scale) + offset).collect();
+            let tris: Vec<[Vec3; 3]> = faces.iter().map(|f| [w[f[0]], w[f[1]], w[f[2]]]).collect();
+            let tr = Tracer::build(&tris);
+            for (e, &(a, b)) in edges.iter().enumerate() {
+                for t in [0.0, 0.5, unit(k, 10 + e as u64)] {
+                    let target = w[a].lerp(w[b], t);
+                    let inward = (target - offset).normalize();
+                    // From the centre outwards, and from outside inwards.
+                    for (o, d) in [
+                        (offset, target - offset),
+                        (target + inward * (3.0 * scale), -inward),
+                    ] {
+                        total += 1;
+                        if tr.closest_hit(o, d, f32::INFINITY).is_none() {
+                            misses += 1;
+                        }
+                    }
+                }
+            }
+        }
+        assert_eq!(
+            misses, 0,
+            "{misses} of {total} rays slipped through a shared edge or vertex"
+        );
+    }
+
+    #[test]
+    fn negative_zero_direction_components_still_hit() {
+        // Regression: obvhs culls everything for a −0.0 direction component.
+        let t = [[
+            Vec3::new(-1.0, -1.0, 1.0),
+            Vec3::new(1.0, -1.0, 1.0),
+            Vec3::new(0.0, 1.0, 1.0),
+        ]];
+        let tr = Tracer::build(&t);
+        assert!(
+            tr.closest_hit(Vec3::ZERO, Vec3::new(-0.0, -0.0, 1.0), f32::INFINITY)
+                .is_some()
+        );
+        assert!(tr.occluded(Vec3::ZERO, Vec3::new(-0.0, 0.0, 1.0), f32::INFINITY));
     }
 
     #[test]
