@@ -800,3 +800,157 @@ fn sky_map_orientation_and_uniform_map() {
         lit / n_lit as f32
     );
 }
+
+fn png_of(w: u32, h: u32, rgb: [u8; 3]) -> Vec<u8> {
+    let img = image::RgbImage::from_pixel(w, h, image::Rgb(rgb));
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut bytes, image::ImageFormat::Png).unwrap();
+    bytes.into_inner()
+}
+
+#[test]
+fn textured_albedo_is_srgb_decoded() {
+    // Furnace whose albedo comes from a base-colour texture of sRGB 188/255:
+    // linear ρ = ((188/255 + 0.055)/1.055)^2.4 = 0.5029. With B = 3 the answer is
+    // Le(1 + ρ + ρ² + ρ³); a texture read as linear (ρ = 0.737) would be 29 % off.
+    let dir = tempfile::tempdir().unwrap();
+    let (mut s, _) = furnace(1.0, 1.0);
+    s.materials[0].base_color_png = Some(png_of(4, 4, [188, 188, 188]));
+    let path = write_scene(&s, dir.path(), "tex.gltf");
+    let b = bake_ok(
+        &path,
+        &dir.path().join("out"),
+        &["--resolution", "32", "--samples", "256", "--bounces", "3"],
+    );
+    let rho = ((188.0f64 / 255.0 + 0.055) / 1.055).powf(2.4);
+    let expected = 1.0 + rho + rho * rho + rho * rho * rho;
+    let v: Vec<f64> = b.atlases[0]
+        .texels
+        .iter()
+        .filter(|t| t[3] == 1.0)
+        .map(|t| t[0] as f64)
+        .collect();
+    let mean = v.iter().sum::<f64>() / v.len() as f64;
+    assert!(
+        (mean / expected - 1.0).abs() < 0.005,
+        "mean {mean} vs {expected}"
+    );
+}
+
+#[test]
+fn double_sided_emitters_emit_from_both_faces_and_single_sided_from_one() {
+    // A 1 m² emissive panel 1 m above a plane. Facing down it lights the plane;
+    // facing up it does not, unless its material is double-sided, which must give
+    // the same light as facing down (within 0.5 %: the same pdfs, different noise).
+    let dir = tempfile::tempdir().unwrap();
+    let bake_panel = |name: &str, facing_down: bool, double: bool| {
+        let mut s = Scene::default();
+        let grey = s.material("grey", [0.5; 3], [0.0; 3]);
+        let lamp = s.material("lamp", [0.0; 3], [3.0; 3]);
+        s.materials[lamp].double_sided = double;
+        let pm = plane(&mut s, 1.0, grey);
+        s.node("plane", pm, Vec3::ZERO);
+        let mut panel = Prim {
+            material: lamp,
+            ..Default::default()
+        };
+        let v = if facing_down { Vec3::Z } else { Vec3::NEG_Z } * 0.5;
+        panel.quad(Vec3::new(0.0, 1.0, 0.0), Vec3::X * 0.5, v);
+        let lm = s.mesh("panel", vec![panel]);
+        s.node("panel", lm, Vec3::ZERO);
+        s.pack(32, 2);
+        let p = write_scene(&s, dir.path(), &format!("{name}.gltf"));
+        let b = bake_ok(
+            &p,
+            &dir.path().join(name),
+            &["--resolution", "32", "--samples", "256", "--bounces", "0"],
+        );
+        let pts = sample_points(&s, pm, Mat4::IDENTITY, IDENTITY, 32);
+        let v: Vec<f64> = b.atlases[0]
+            .texels
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| pts[*i].is_some())
+            .map(|(_, t)| t[0] as f64)
+            .collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    let down = bake_panel("down", true, false);
+    let up = bake_panel("up", false, false);
+    let up_double = bake_panel("up2", false, true);
+    assert!(down > 0.1, "a panel facing the plane lights it ({down})");
+    assert_eq!(
+        up, 0.0,
+        "a single-sided panel facing away emits nothing towards the plane"
+    );
+    assert!(
+        (up_double / down - 1.0).abs() < 0.005,
+        "double-sided {up_double} vs facing down {down}"
+    );
+}
+
+#[test]
+fn non_indexed_primitives_bake_like_indexed_ones() {
+    // Same triangles, with and without an index buffer: the same bits.
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = kiln_fixtures::demo_room();
+    s.pack(32, 2);
+    let a = write_scene(&s, dir.path(), "indexed.gltf");
+    for (_, prims) in &mut s.meshes {
+        prims.iter_mut().for_each(|p| p.non_indexed = true);
+    }
+    let b = write_scene(&s, dir.path(), "flat.gltf");
+    let args = ["--resolution", "32", "--samples", "8"];
+    bake_ok(&a, &dir.path().join("a"), &args);
+    bake_ok(&b, &dir.path().join("b"), &args);
+    let read = |d: &str| std::fs::read(dir.path().join(d).join("lightmap-0.exr")).unwrap();
+    assert_eq!(read("a"), read("b"));
+}
+
+#[test]
+fn radiance_hdr_sky_maps_are_read() {
+    // A uniform .hdr sky of (0.5, 1, 2) (exact in RGBE) equals the constant sky.
+    let dir = tempfile::tempdir().unwrap();
+    let (s, a, _) = facing_pair();
+    let path = write_scene(&s, dir.path(), "pair.gltf");
+    let hdr = dir.path().join("sky.hdr");
+    let px = vec![image::Rgb([0.5f32, 1.0, 2.0]); 32 * 16];
+    let f = std::fs::File::create(&hdr).unwrap();
+    image::codecs::hdr::HdrEncoder::new(f)
+        .encode(&px, 32, 16)
+        .unwrap();
+    let b = bake_ok(
+        &path,
+        &dir.path().join("out"),
+        &[
+            "--resolution",
+            "32",
+            "--samples",
+            "64",
+            "--sky-map",
+            hdr.to_str().unwrap(),
+        ],
+    );
+    let pa = sample_points(
+        &s,
+        a,
+        Mat4::from_translation(Vec3::new(0.0, 0.0, -2.0)),
+        IDENTITY,
+        32,
+    );
+    let v: Vec<Vec3> = b.atlases[0]
+        .texels
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| pa[*i].is_some())
+        .map(|(_, t)| rgb(*t))
+        .collect();
+    let mean = v.iter().copied().sum::<Vec3>() / v.len() as f32;
+    assert!(
+        ((mean / Vec3::new(0.5, 1.0, 2.0)) - 1.0)
+            .abs()
+            .max_element()
+            < 0.005,
+        "mean {mean}"
+    );
+}
