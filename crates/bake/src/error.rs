@@ -26,6 +26,9 @@ pub enum BakeError {
     /// A sky map could not be read.
     #[error("{path}: cannot read sky map: {message}")]
     SkyMap { path: PathBuf, message: String },
+    /// An input file (height map, mesh) is unreadable or holds unusable data.
+    #[error("{path}: {message}")]
+    Input { path: PathBuf, message: String },
     /// Writing results failed.
     #[error("{path}: {message}")]
     Output { path: PathBuf, message: String },

@@ -22,6 +22,7 @@ mod error;
 pub mod geometry;
 pub mod integrate;
 pub mod lights;
+pub mod normal;
 pub mod output;
 pub mod raster;
 pub mod sample;
