@@ -19,6 +19,33 @@ pub struct Frame {
 }
 
 impl Frame {
+    /// The frame centred on the union of the scenes' bounds, scaled to their largest extent.
+    pub fn enclosing(scenes: &[&Scene]) -> Frame {
+        let mut b: Option<(DVec3, DVec3)> = None;
+        for s in scenes {
+            if let Some((lo, hi)) = s.world_bounds() {
+                b = Some(b.map_or((lo, hi), |(l, h)| (l.min(lo), h.max(hi))));
+            }
+        }
+        match b {
+            Some((lo, hi)) => {
+                let ext = (hi - lo).max_element();
+                Frame {
+                    center: (lo + hi) * 0.5,
+                    scale: if ext > 0.0 && ext.is_finite() {
+                        ext
+                    } else {
+                        1.0
+                    },
+                }
+            }
+            None => Frame {
+                center: DVec3::ZERO,
+                scale: 1.0,
+            },
+        }
+    }
+
     pub fn to_bake(&self, p: DVec3) -> Vec3 {
         ((p - self.center) / self.scale).as_vec3()
     }
@@ -36,7 +63,7 @@ pub struct BakeMaterial {
 }
 
 /// Where a bake triangle came from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct TriSource {
     pub instance: u32,
     pub primitive: u32,
@@ -76,23 +103,11 @@ const SLIVER: f64 = 1e-7;
 
 impl Geometry {
     pub fn build(scene: &Scene) -> Geometry {
-        let frame = match scene.world_bounds() {
-            Some((lo, hi)) => {
-                let ext = (hi - lo).max_element();
-                Frame {
-                    center: (lo + hi) * 0.5,
-                    scale: if ext > 0.0 && ext.is_finite() {
-                        ext
-                    } else {
-                        1.0
-                    },
-                }
-            }
-            None => Frame {
-                center: DVec3::ZERO,
-                scale: 1.0,
-            },
-        };
+        Geometry::build_in(scene, Frame::enclosing(&[scene]))
+    }
+
+    /// Build in a given frame (several scenes baked against each other share one).
+    pub fn build_in(scene: &Scene, frame: Frame) -> Geometry {
         let mut materials: Vec<BakeMaterial> = scene
             .materials
             .iter()

@@ -127,6 +127,10 @@ pub fn offset_ray_origin(p: Vec3, n: Vec3) -> Vec3 {
     Vec3::new(of(p.x, n.x), of(p.y, n.y), of(p.z, n.z))
 }
 
+/// Minimum padding of triangle boxes, in the tracer's length units (the bake frame,
+/// where the scene spans 1): twice obvhs's CWBVH node epsilon of 1e-4.
+pub const BOX_PAD: f32 = 2e-4;
+
 /// Unit direction for traversal. obvhs 0.4 computes 1/d with `signum`, which is
 /// −1 for −0.0, while its slab test picks near and far planes by `d < 0`, false
 /// for −0.0: a −0.0 component inverts that slab and culls the whole tree. Such
@@ -158,16 +162,18 @@ impl Tracer {
                 order: Vec::new(),
             };
         }
-        // Triangle boxes padded by a few ulps of their coordinates' magnitude: the BVH's
-        // ray–box test must never cull a box whose triangle the watertight test hits
-        // on its boundary (a ray through a vertex or edge lying on the box face).
+        // Triangle boxes are padded so the BVH never culls a triangle the watertight
+        // test would hit: by a few ulps of their coordinates' magnitude (a ray through
+        // a vertex or edge on the box face), and by at least BOX_PAD because obvhs's
+        // CWBVH node test ignores boxes whose exit distance is below 1e-4 — without
+        // the pad a flat triangle 1e-5 in front of a ray's origin is invisible to it.
         let boxes: Vec<obvhs::aabb::Aabb> = tris
             .iter()
             .map(|t| {
                 let lo = Vec3A::from(t[0].min(t[1]).min(t[2]));
                 let hi = Vec3A::from(t[0].max(t[1]).max(t[2]));
-                let pad = lo.abs().max(hi.abs()).max_element() * (16.0 * f32::EPSILON)
-                    + f32::MIN_POSITIVE;
+                let pad =
+                    (lo.abs().max(hi.abs()).max_element() * (16.0 * f32::EPSILON)).max(BOX_PAD);
                 obvhs::aabb::Aabb::new(lo - pad, hi + pad)
             })
             .collect();
@@ -354,6 +360,32 @@ mod tests {
             misses, 0,
             "{misses} of {total} rays slipped through a shared edge or vertex"
         );
+    }
+
+    #[test]
+    fn surfaces_right_in_front_of_the_origin_are_hit() {
+        // Regression: obvhs culls node boxes that end within 1e-4 of the origin.
+        let a = [
+            Vec3::new(-0.5, 0.0, -0.5),
+            Vec3::new(0.5, 0.0, 0.5),
+            Vec3::new(0.5, 0.0, -0.5),
+        ];
+        let b = [
+            Vec3::new(-0.5, 0.0, -0.5),
+            Vec3::new(-0.5, 0.0, 0.5),
+            Vec3::new(0.5, 0.0, 0.5),
+        ];
+        let tr = Tracer::build(&[a, b]);
+        for y in [1e-6f32, 1e-5, 1e-4, 1e-3] {
+            let up = tr
+                .closest_hit(Vec3::new(0.1, -y, 0.2), Vec3::Y, 1.0)
+                .expect("hit from below");
+            assert!((up.t - y).abs() <= y * 1e-3, "{y}: {}", up.t);
+            assert!(
+                tr.occluded(Vec3::new(0.1, y, 0.2), Vec3::NEG_Y, 1.0),
+                "{y}: occluded from above"
+            );
+        }
     }
 
     #[test]

@@ -29,7 +29,13 @@ fn err(path: &Path, message: impl std::fmt::Display) -> BakeError {
 #[inline]
 pub fn quantize(n: Vec3, bits: u32, format: Format) -> [u16; 3] {
     let max = ((1u32 << bits) - 1) as f32;
-    let q = |v: f32| ((v * 0.5 + 0.5).clamp(0.0, 1.0) * max).round() as u16;
+    // n·0.5 + 0.5 puts 0 exactly on a rounding boundary (127.5 in 8 bit): float noise
+    // of ±1e-8 would flip flat texels between 127 and 128. Components within half a
+    // 16-bit step of zero are zero.
+    let q = |v: f32| {
+        let v = if v.abs() < 1.0 / 65536.0 { 0.0 } else { v };
+        ((v * 0.5 + 0.5).clamp(0.0, 1.0) * max).round() as u16
+    };
     match format {
         Format::Xyz => [q(n.x), q(n.y), q(n.z)],
         Format::Xy => [q(n.x), q(n.y), 0],

@@ -3,3 +3,5 @@
 
 pub mod encode;
 pub mod height;
+pub mod mesh;
+pub mod tangent;

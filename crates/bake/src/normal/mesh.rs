@@ -1,0 +1,864 @@
+//! High-poly → low-poly normal (and displacement, AO) maps on the low-poly's
+//! TEXCOORD_0 layout.
+//!
+//! For every texel the low-poly covers (conservative UV rasterization, as for light
+//! maps), `samples` points spread over the texel (Owen-scrambled Sobol) each cast a ray
+//! along the interpolated low-poly normal, forward and backward within
+//! `max_distance` (or from the cage's matching point towards the low-poly). The hit
+//! nearest the low-poly surface wins, preferring faces that agree with the low-poly's
+//! orientation. Its interpolated high-poly normal is expressed in the low-poly's
+//! MikkTSpace frame ([`super::tangent`]) by solving [t b n]·c = N exactly (so the
+//! runtime's normalize(x·t + y·b + z·n) reproduces N), or in the low-poly's object
+//! space. Samples are averaged and renormalised. Texels whose rays all miss get the
+//! low-poly's own normal and are counted in the miss mask. Gutters within `padding`
+//! texels take the nearest covered texel of their chart.
+
+use super::tangent::mikktspace;
+use crate::BakeError;
+use crate::dilate;
+use crate::geometry::{Frame, Geometry};
+use crate::raster::{closest_point_barycentric, rasterize};
+use crate::sample::TexelSampler;
+use crate::trace::{Tracer, offset_ray_origin};
+use glam::{DMat3, Mat3, Vec2, Vec3};
+use kiln_scene::{Location, Scene};
+use rayon::prelude::*;
+use std::collections::HashMap;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Space {
+    #[default]
+    Tangent,
+    Object,
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct MeshSettings {
+    pub resolution: u32,
+    pub space: Space,
+    /// Search distance along the low-poly normal, world units. None: 5 % of the
+    /// diagonal of the high- and low-poly's common bounds.
+    pub max_distance: Option<f32>,
+    /// Rays per texel (supersampling).
+    pub samples: u32,
+    /// Gutter texels filled around each chart.
+    pub padding: u32,
+    pub seed: u64,
+    /// Also compute signed displacement along the low-poly normal.
+    pub displacement: bool,
+    /// Also compute ambient occlusion of the high-poly, with this many rays per sample.
+    pub ao_samples: u32,
+    /// AO ray length, world units. None: 10 % of the bounds' largest extent.
+    pub ao_distance: Option<f32>,
+}
+
+impl Default for MeshSettings {
+    fn default() -> Self {
+        MeshSettings {
+            resolution: 1024,
+            space: Space::Tangent,
+            max_distance: None,
+            samples: 4,
+            padding: 16,
+            seed: 0,
+            displacement: false,
+            ao_samples: 0,
+            ao_distance: None,
+        }
+    }
+}
+
+/// The result of a high → low bake, one value per texel, top row first.
+pub struct MeshBake {
+    pub size: u32,
+    /// Unit normals in the requested space (OpenGL convention).
+    pub normals: Vec<Vec3>,
+    /// Texels the low-poly covers.
+    pub covered: Vec<bool>,
+    /// Covered texels whose rays found no high-poly surface.
+    pub miss: Vec<bool>,
+    pub covered_count: u64,
+    pub miss_count: u64,
+    /// Signed distance from the low-poly to the high-poly along the low-poly
+    /// normal (world units, positive outwards), if requested.
+    pub displacement: Option<Vec<f32>>,
+    /// Ambient occlusion (1 = unoccluded), if requested.
+    pub ao: Option<Vec<f32>>,
+    pub rays: u64,
+    /// Search distance used, world units.
+    pub max_distance: f32,
+    /// Per low-poly (mesh, primitive): MikkTSpace tangents per face corner (for writing the mesh).
+    pub tangents: HashMap<(usize, usize), Vec<[f32; 4]>>,
+    pub warnings: Vec<String>,
+}
+
+/// The low-poly frame at one triangle: per-corner tangents (bake frame) and sign.
+#[derive(Clone, Copy)]
+struct Frame3 {
+    t: [Vec3; 3],
+    w: f32,
+}
+
+fn input_err(scene: &Scene, mesh: usize, prim: usize, problem: &str) -> BakeError {
+    let at = Location {
+        file: scene.path.clone(),
+        mesh: Some((mesh, scene.meshes[mesh].name.clone())),
+        primitive: Some(prim),
+        accessor: None,
+    };
+    BakeError::Input {
+        path: scene.path.clone(),
+        message: format!("{at}: {problem}"),
+    }
+}
+
+/// Bake `high` onto `low`'s TEXCOORD_0 layout.
+pub fn bake_from_mesh(
+    high: &Scene,
+    low: &Scene,
+    cage: Option<&Scene>,
+    s: &MeshSettings,
+) -> Result<MeshBake, BakeError> {
+    if s.resolution == 0 || s.resolution > 16384 {
+        return Err(BakeError::Settings(format!(
+            "--resolution must be 1..=16384, got {}",
+            s.resolution
+        )));
+    }
+    if s.samples == 0 {
+        return Err(BakeError::Settings("--samples must be at least 1".into()));
+    }
+    // The low-poly must carry what engines need to read the map.
+    let mut tangents = HashMap::new();
+    for inst in &low.instances {
+        for (pi, prim) in low.meshes[inst.mesh].primitives.iter().enumerate() {
+            if prim.triangles.is_empty() || tangents.contains_key(&(inst.mesh, pi)) {
+                continue;
+            }
+            if prim.uv0.is_none() {
+                return Err(input_err(
+                    low,
+                    inst.mesh,
+                    pi,
+                    "low-poly has no TEXCOORD_0 to bake into",
+                ));
+            }
+            if prim.normals.is_none() {
+                return Err(input_err(
+                    low,
+                    inst.mesh,
+                    pi,
+                    "low-poly has no NORMAL (its shading normals define the bake)",
+                ));
+            }
+            tangents.insert(
+                (inst.mesh, pi),
+                mikktspace(prim).expect("normals and uv0 present"),
+            );
+        }
+    }
+    let mut scenes = vec![high, low];
+    scenes.extend(cage);
+    let frame = Frame::enclosing(&scenes);
+    let hg = Geometry::build_in(high, frame);
+    if hg.is_empty() {
+        return Err(BakeError::Empty(high.path.clone()));
+    }
+    let mut lg = Geometry::build_in(low, frame);
+    if lg.is_empty() {
+        return Err(BakeError::Empty(low.path.clone()));
+    }
+    // The rasterizer reads the light-map UV slot: give it TEXCOORD_0.
+    lg.uv1 = lg.shading.iter().map(|s| Some(s.uv0)).collect();
+    let cage_tris: Option<Vec<[Vec3; 3]>> = match cage {
+        None => None,
+        Some(c) => {
+            let cg = Geometry::build_in(c, frame);
+            let index: HashMap<_, _> = cg.source.iter().enumerate().map(|(i, s)| (*s, i)).collect();
+            let mut out = Vec::with_capacity(lg.len());
+            for src in &lg.source {
+                let Some(&i) = index.get(src) else {
+                    return Err(BakeError::Input {
+                        path: c.path.clone(),
+                        message: format!(
+                            "cage does not match the low-poly: no triangle {} of primitive {} of instance {}",
+                            src.triangle, src.primitive, src.instance
+                        ),
+                    });
+                };
+                out.push(cg.positions[i]);
+            }
+            Some(out)
+        }
+    };
+    let tracer = Tracer::build(&hg.positions);
+
+    // Per low-poly triangle: tangent frame in the bake frame (t transformed like a
+    // direction by the node's matrix, then normalised per vertex).
+    let frames: Vec<Frame3> = lg
+        .source
+        .iter()
+        .map(|src| {
+            let inst = &low.instances[src.instance as usize];
+            let m3 = DMat3::from_mat4(inst.world);
+            let flip = m3.determinant() < 0.0;
+            let corners = if flip { [0, 2, 1] } else { [0, 1, 2] };
+            let tg = &tangents[&(inst.mesh, src.primitive as usize)];
+            let t = corners.map(|c| {
+                let v = tg[src.triangle as usize * 3 + c];
+                (m3 * Vec3::new(v[0], v[1], v[2]).as_dvec3())
+                    .as_vec3()
+                    .normalize_or_zero()
+            });
+            Frame3 {
+                t,
+                w: tg[src.triangle as usize * 3][3],
+            }
+        })
+        .collect();
+    // Object space: world normal → the low-poly node's object space (n_obj ∝ Mᵀ n_world).
+    let to_object: Vec<Mat3> = low
+        .instances
+        .iter()
+        .map(|i| DMat3::from_mat4(i.world).transpose().as_mat3())
+        .collect();
+
+    let res = s.resolution;
+    let by_instance: Vec<Vec<u32>> = {
+        let mut v = vec![Vec::new(); low.instances.len()];
+        lg.source
+            .iter()
+            .enumerate()
+            .for_each(|(i, src)| v[src.instance as usize].push(i as u32));
+        v
+    };
+    let placements: Vec<crate::atlas::Placement> = (0..low.instances.len() as u32)
+        .map(|instance| crate::atlas::Placement {
+            instance,
+            atlas: 0,
+            scale_offset: [1.0, 1.0, 0.0, 0.0],
+        })
+        .collect();
+    let raster = rasterize(&lg, &by_instance, &placements, 0, res, res);
+    let mut warnings = Vec::new();
+    if raster.overlapping_texels > 0 {
+        warnings.push(format!(
+            "{} texels are covered by two charts of the low-poly's TEXCOORD_0 (overlapping or mirrored UVs); the nearest triangle wins",
+            raster.overlapping_texels
+        ));
+    }
+
+    let diag = {
+        let (lo, hi) = hg.positions.iter().chain(&lg.positions).flatten().fold(
+            (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
+            |(a, b), p| (a.min(*p), b.max(*p)),
+        );
+        (hi - lo).length()
+    };
+    let scale = frame.scale as f32;
+    let dist = s.max_distance.map_or(0.05 * diag, |d| d / scale);
+    let ao_dist = s.ao_distance.map_or(0.1, |d| d / scale);
+    // Rays start a little behind the low-poly so a coincident high-poly surface is
+    // found. obvhs ignores box entries closer than f32::EPSILON (in bake-frame units:
+    // the scene spans 1), so the start offset never goes below 1e-5.
+    let eps = (1e-4 * dist).max(1e-5);
+
+    struct TexelOut {
+        n: Vec3,
+        miss: bool,
+        disp: f32,
+        ao: f32,
+        rays: u64,
+    }
+    let bake_texel = |x: u32, y: u32, ts: &crate::raster::TexelSample| -> TexelOut {
+        let tri = ts.tri as usize;
+        let uv = lg.shading[tri].uv0.map(|u| u * res as f32);
+        let sampler = TexelSampler::new(s.seed, 0, x, y);
+        let (mut sum, mut hits, mut disp, mut ao, mut rays) =
+            (Vec3::ZERO, 0u32, 0.0f32, 0.0f32, 0u64);
+        let fr = &frames[tri];
+        let sh = &lg.shading[tri];
+        for k in 0..s.samples {
+            let (b1, b2) = if s.samples == 1 {
+                (ts.b1, ts.b2)
+            } else {
+                let j = sampler.get_2d(k, 0);
+                let (b1, b2, _) =
+                    closest_point_barycentric(uv, Vec2::new(x as f32 + j[0], y as f32 + j[1]));
+                (b1, b2)
+            };
+            let b0 = 1.0 - b1 - b2;
+            let p =
+                lg.positions[tri][0] * b0 + lg.positions[tri][1] * b1 + lg.positions[tri][2] * b2;
+            let n_i = sh.n[0] * b0 + sh.n[1] * b1 + sh.n[2] * b2;
+            let n = n_i.normalize_or(sh.ng);
+            // Find the high-poly surface.
+            let found = match &cage_tris {
+                Some(c) => {
+                    let cp = c[tri][0] * b0 + c[tri][1] * b1 + c[tri][2] * b2;
+                    let d = p - cp;
+                    rays += 1;
+                    tracer
+                        .closest_hit(cp, d, 2.0)
+                        .map(|h| (h, (1.0 - h.t) * d.length()))
+                }
+                None => {
+                    rays += 2;
+                    let fwd = tracer
+                        .closest_hit(p - n * eps, n, dist + eps)
+                        .map(|h| (h, h.t - eps));
+                    let back = tracer
+                        .closest_hit(p + n * eps, -n, dist + eps)
+                        .map(|h| (h, -(h.t - eps)));
+                    let agrees = |h: &crate::trace::Hit| hg.shading[h.tri as usize].ng.dot(n) > 0.0;
+                    match (fwd, back) {
+                        (Some(f), Some(b)) => {
+                            let (fa, ba) = (agrees(&f.0), agrees(&b.0));
+                            if fa != ba {
+                                Some(if fa { f } else { b })
+                            } else if f.1.abs() <= b.1.abs() {
+                                Some(f)
+                            } else {
+                                Some(b)
+                            }
+                        }
+                        (f, b) => f.or(b),
+                    }
+                }
+            };
+            let Some((h, signed)) = found else { continue };
+            let (q, nh) = hg.surface(h.tri, h.b1, h.b2);
+            let c = match s.space {
+                Space::Object => to_object[lg.source[tri].instance as usize] * nh,
+                Space::Tangent => {
+                    let t = fr.t[0] * b0 + fr.t[1] * b1 + fr.t[2] * b2;
+                    let b = n_i.cross(t) * fr.w;
+                    let m = Mat3::from_cols(t, b, n_i);
+                    if m.determinant().abs() > 1e-12 {
+                        m.inverse() * nh
+                    } else {
+                        let tn = t.normalize_or(Vec3::X);
+                        Vec3::new(nh.dot(tn), nh.dot(n.cross(tn) * fr.w), nh.dot(n))
+                    }
+                }
+            };
+            sum += c.normalize_or(Vec3::Z);
+            hits += 1;
+            disp += signed * scale;
+            if s.ao_samples > 0 {
+                let ng = hg.shading[h.tri as usize].ng;
+                let ng = if ng.dot(nh) < 0.0 { -ng } else { ng };
+                let origin = offset_ray_origin(q, ng);
+                let (ta, ba) = crate::integrate::onb(nh);
+                let mut open = 0u32;
+                for a in 0..s.ao_samples {
+                    let l = crate::integrate::cosine_hemisphere(
+                        sampler.get_2d(k * s.ao_samples + a, 1),
+                    );
+                    let d = ta * l.x + ba * l.y + nh * l.z;
+                    rays += 1;
+                    if d.dot(ng) <= 0.0 || !tracer.occluded(origin, d, ao_dist) {
+                        open += (d.dot(ng) > 0.0) as u32;
+                    }
+                }
+                ao += open as f32 / s.ao_samples as f32;
+            }
+        }
+        if hits == 0 {
+            let n = (sh.n[0] * (1.0 - ts.b1 - ts.b2) + sh.n[1] * ts.b1 + sh.n[2] * ts.b2)
+                .normalize_or(sh.ng);
+            let own = match s.space {
+                Space::Tangent => Vec3::Z,
+                Space::Object => {
+                    (to_object[lg.source[tri].instance as usize] * n).normalize_or(Vec3::Z)
+                }
+            };
+            return TexelOut {
+                n: own,
+                miss: true,
+                disp: 0.0,
+                ao: 1.0,
+                rays,
+            };
+        }
+        TexelOut {
+            n: sum.normalize_or(Vec3::Z),
+            miss: false,
+            disp: disp / hits as f32,
+            ao: ao / hits as f32,
+            rays,
+        }
+    };
+    let rows: Vec<Vec<Option<TexelOut>>> = (0..res)
+        .into_par_iter()
+        .map(|y| {
+            (0..res)
+                .map(|x| {
+                    raster.texels[(y * res + x) as usize]
+                        .as_ref()
+                        .map(|ts| bake_texel(x, y, ts))
+                })
+                .collect()
+        })
+        .collect();
+    let texels: Vec<Option<TexelOut>> = rows.into_iter().flatten().collect();
+
+    // Gutters: nearest covered texel of the same chart, within `padding`.
+    let n = (res * res) as usize;
+    let chart: Vec<Option<u32>> = raster.texels.iter().map(|t| t.map(|t| t.chart)).collect();
+    let covered: Vec<bool> = texels.iter().map(Option::is_some).collect();
+    let src = dilate::dilate(res as usize, res as usize, &chart, &covered);
+    let background = match s.space {
+        Space::Tangent => Vec3::Z,
+        Space::Object => Vec3::Z,
+    };
+    let pick = |i: usize| -> Option<&TexelOut> {
+        let j = src[i];
+        if j == u32::MAX {
+            return None;
+        }
+        let (x, y, sx, sy) = (
+            i % res as usize,
+            i / res as usize,
+            j as usize % res as usize,
+            j as usize / res as usize,
+        );
+        let d2 = (x as i64 - sx as i64).pow(2) + (y as i64 - sy as i64).pow(2);
+        (d2 <= (s.padding as i64).pow(2))
+            .then(|| texels[j as usize].as_ref())
+            .flatten()
+    };
+    let normals: Vec<Vec3> = (0..n)
+        .map(|i| pick(i).map_or(background, |t| t.n))
+        .collect();
+    let miss: Vec<bool> = texels
+        .iter()
+        .map(|t| t.as_ref().is_some_and(|t| t.miss))
+        .collect();
+    let displacement = s
+        .displacement
+        .then(|| (0..n).map(|i| pick(i).map_or(0.0, |t| t.disp)).collect());
+    let ao = (s.ao_samples > 0).then(|| (0..n).map(|i| pick(i).map_or(1.0, |t| t.ao)).collect());
+    let covered_count = covered.iter().filter(|&&c| c).count() as u64;
+    let miss_count = miss.iter().filter(|&&m| m).count() as u64;
+    if miss_count > 0 {
+        warnings.push(format!("{miss_count} of {covered_count} texels found no high-poly surface within the search distance"));
+    }
+    let rays = texels.iter().flatten().map(|t| t.rays).sum();
+    Ok(MeshBake {
+        size: res,
+        normals,
+        covered,
+        miss,
+        covered_count,
+        miss_count,
+        displacement,
+        ao,
+        rays,
+        max_distance: dist * scale,
+        tangents,
+        warnings,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::normal::encode::{Format, angle_deg, quantize};
+    use glam::DMat4;
+    use kiln_scene::{Instance, Mesh, Primitive, SourceFormat};
+
+    /// A UV sphere with smooth normals and latitude–longitude TEXCOORD_0 (v down from the north pole).
+    fn sphere(r: f32, seg: u32, rings: u32) -> Primitive {
+        let (mut positions, mut normals, mut uv0, mut triangles) = (vec![], vec![], vec![], vec![]);
+        for i in 0..=rings {
+            let th = std::f32::consts::PI * i as f32 / rings as f32;
+            for j in 0..=seg {
+                let ph = 2.0 * std::f32::consts::PI * j as f32 / seg as f32;
+                let n = Vec3::new(th.sin() * ph.cos(), th.cos(), -th.sin() * ph.sin());
+                positions.push(n * r);
+                normals.push(n);
+                uv0.push(Vec2::new(j as f32 / seg as f32, i as f32 / rings as f32));
+            }
+        }
+        let w = seg + 1;
+        for i in 0..rings {
+            for j in 0..seg {
+                let (a, b, c, d) = (
+                    i * w + j,
+                    i * w + j + 1,
+                    (i + 1) * w + j + 1,
+                    (i + 1) * w + j,
+                );
+                if i != 0 {
+                    triangles.push([a, d, b]);
+                }
+                if i != rings - 1 {
+                    triangles.push([b, d, c]);
+                }
+            }
+        }
+        Primitive {
+            positions,
+            normals: Some(normals),
+            uv0: Some(uv0),
+            uv1: None,
+            triangles,
+            material: None,
+        }
+    }
+
+    fn scene_of(prim: Primitive, world: DMat4) -> Scene {
+        Scene {
+            path: "test.gltf".into(),
+            format: SourceFormat::Gltf,
+            meshes: vec![Mesh {
+                name: "m".into(),
+                primitives: vec![prim],
+            }],
+            instances: vec![Instance {
+                node: 0,
+                name: "n".into(),
+                mesh: 0,
+                world,
+            }],
+            materials: vec![],
+            textures: vec![],
+            lights: vec![],
+            files: vec![],
+            warnings: vec![],
+        }
+    }
+
+    /// (texel, low-poly point, low-poly unit normal) of every covered texel, as the bake samples them with 1 spp.
+    fn texel_points(low: &Scene, res: u32) -> Vec<(usize, Vec3, Vec3)> {
+        let mut g = Geometry::build_in(
+            low,
+            Frame {
+                center: glam::DVec3::ZERO,
+                scale: 1.0,
+            },
+        );
+        g.uv1 = g.shading.iter().map(|s| Some(s.uv0)).collect();
+        let by: Vec<Vec<u32>> = vec![(0..g.len() as u32).collect()];
+        let pl = [crate::atlas::Placement {
+            instance: 0,
+            atlas: 0,
+            scale_offset: [1.0, 1.0, 0.0, 0.0],
+        }];
+        let r = rasterize(&g, &by, &pl, 0, res, res);
+        r.texels
+            .iter()
+            .enumerate()
+            .filter_map(|(i, t)| {
+                t.map(|t| {
+                    let (p, n) = g.surface(t.tri, t.b1, t.b2);
+                    (i, p, n)
+                })
+            })
+            .collect()
+    }
+
+    /// Exact unit-sphere normal where the ray p + t·n (either direction) meets |x| = r.
+    fn sphere_hit_normal(p: Vec3, n: Vec3, r: f64) -> Vec3 {
+        let (p, n) = (p.as_dvec3(), n.as_dvec3());
+        let b = p.dot(n);
+        let c = p.length_squared() - r * r;
+        let t = -b + (b * b - c).sqrt(); // the root nearest p for p just inside the sphere
+        (p + n * t).normalize().as_vec3()
+    }
+
+    fn settings(space: Space) -> MeshSettings {
+        MeshSettings {
+            resolution: 128,
+            space,
+            samples: 1,
+            padding: 4,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn object_space_sphere_matches_the_exact_normal_where_each_ray_meets_it() {
+        // High: r = 1 sphere, 256×128; low: 24×12 sphere inscribed in it. The bake's
+        // normal must match the analytic sphere normal at the ray's hit to < 0.5°
+        // mean; the residual is the high-poly's own faceting (interpolated normals of
+        // a 256-gon: ≈ 0.02°).
+        let high = scene_of(sphere(1.0, 256, 128), DMat4::IDENTITY);
+        let low = scene_of(sphere(1.0, 24, 12), DMat4::IDENTITY);
+        let b = bake_from_mesh(&high, &low, None, &settings(Space::Object)).unwrap();
+        assert_eq!(b.miss_count, 0);
+        let pts = texel_points(&low, 128);
+        let mean = pts
+            .iter()
+            .map(|&(i, p, n)| angle_deg(b.normals[i], sphere_hit_normal(p, n, 1.0)))
+            .sum::<f64>()
+            / pts.len() as f64;
+        assert!(mean < 0.5, "mean error {mean}°");
+        assert!(pts.len() > 8000, "{} texels", pts.len());
+    }
+
+    #[test]
+    fn a_smooth_low_poly_baked_against_itself_is_flat() {
+        let s = sphere(1.0, 32, 16);
+        let (high, low) = (
+            scene_of(s.clone(), DMat4::IDENTITY),
+            scene_of(s, DMat4::IDENTITY),
+        );
+        let b = bake_from_mesh(
+            &high,
+            &low,
+            None,
+            &MeshSettings {
+                samples: 4,
+                ..settings(Space::Tangent)
+            },
+        )
+        .unwrap();
+        assert_eq!(b.miss_count, 0);
+        for (i, n) in b.normals.iter().enumerate() {
+            assert_eq!(
+                quantize(*n, 8, Format::Xyz),
+                [128, 128, 255],
+                "texel {i}: {n}"
+            );
+        }
+    }
+
+    #[test]
+    fn tangent_space_decoded_with_the_same_frames_reproduces_the_high_poly() {
+        // Decode each texel as the runtime does, normalize(x·t + y·b + z·n) with the
+        // MikkTSpace frame at the sample, and compare with the object-space bake of
+        // the same rays (< 0.01°: float round-off of the 3×3 solve). The high-poly is a bumpy, faceted sphere (r = 1 + 0.03·sin 6φ·
+        // sin 6θ, flat normals) so that the map carries real detail: under 10 % of
+        // its texels may be flat.
+        let mut bumpy = sphere(1.0, 256, 128);
+        bumpy.positions.iter_mut().for_each(|p| {
+            let (th, ph) = (p.y.clamp(-1.0, 1.0).acos(), p.z.atan2(p.x));
+            *p *= 1.0 + 0.03 * (6.0 * ph).sin() * (6.0 * th).sin();
+        });
+        bumpy.normals = None;
+        let high = scene_of(bumpy, DMat4::IDENTITY);
+        let low = scene_of(sphere(1.0, 24, 12), DMat4::IDENTITY);
+        let ts = bake_from_mesh(&high, &low, None, &settings(Space::Tangent)).unwrap();
+        let os = bake_from_mesh(&high, &low, None, &settings(Space::Object)).unwrap();
+        let mut g = Geometry::build_in(&low, Frame::enclosing(&[&high, &low]));
+        g.uv1 = g.shading.iter().map(|s| Some(s.uv0)).collect();
+        let r = rasterize(
+            &g,
+            &[(0..g.len() as u32).collect()],
+            &[crate::atlas::Placement {
+                instance: 0,
+                atlas: 0,
+                scale_offset: [1.0, 1.0, 0.0, 0.0],
+            }],
+            0,
+            128,
+            128,
+        );
+        let tg = mikktspace(&low.meshes[0].primitives[0]).unwrap();
+        let (mut worst, mut flat) = (0.0f64, 0usize);
+        for (i, t) in r.texels.iter().enumerate() {
+            let Some(t) = t else { continue };
+            let src = g.source[t.tri as usize];
+            let sh = &g.shading[t.tri as usize];
+            let b0 = 1.0 - t.b1 - t.b2;
+            let n = sh.n[0] * b0 + sh.n[1] * t.b1 + sh.n[2] * t.b2;
+            let c: Vec<[f32; 4]> = (0..3).map(|k| tg[src.triangle as usize * 3 + k]).collect();
+            let tan = Vec3::new(c[0][0], c[0][1], c[0][2]) * b0
+                + Vec3::new(c[1][0], c[1][1], c[1][2]) * t.b1
+                + Vec3::new(c[2][0], c[2][1], c[2][2]) * t.b2;
+            let bit = n.cross(tan) * c[0][3];
+            let m = ts.normals[i];
+            let decoded = (tan * m.x + bit * m.y + n * m.z).normalize();
+            worst = worst.max(angle_deg(decoded, os.normals[i]));
+            flat += (quantize(m, 8, Format::Xyz) == [128, 128, 255]) as usize;
+        }
+        assert!(
+            worst < 0.01,
+            "decoded tangent-space normal differs from object space by {worst}°"
+        );
+        assert!(
+            flat < r.texels.iter().flatten().count() / 10,
+            "the map is mostly flat ({flat})"
+        );
+    }
+
+    fn plane(normal: Vec3, y: f32) -> Primitive {
+        // A 2×2 quad centred at (0, y, 0) perpendicular to `normal`, u along its +X-ish
+        // tangent, v along +Z-ish (down the image).
+        let n = normal.normalize();
+        let t = (Vec3::X - n * n.x).normalize();
+        let bz = n.cross(t) * -1.0; // +Z-ish
+        let c = Vec3::new(0.0, y, 0.0);
+        let positions = vec![c - t - bz, c + t - bz, c + t + bz, c - t + bz];
+        Primitive {
+            positions,
+            normals: Some(vec![n; 4]),
+            uv0: Some(vec![
+                Vec2::new(0.0, 0.0),
+                Vec2::new(1.0, 0.0),
+                Vec2::new(1.0, 1.0),
+                Vec2::new(0.0, 1.0),
+            ]),
+            uv1: None,
+            triangles: vec![[0, 2, 1], [0, 3, 2]],
+            material: None,
+        }
+    }
+
+    #[test]
+    fn green_is_up_the_image_and_red_is_plus_u() {
+        // Low: plane facing +Y, u along +X, glTF v along +Z (down the image). High:
+        // the same plane tilted to N = normalize(0.2, 1, −0.3), i.e. leaning towards
+        // +u and towards the top of the image. OpenGL tangent space: t = +X, b = −Z,
+        // so the map must hold exactly normalize(0.2, 0.3, 1).
+        let tilt = Vec3::new(0.2, 1.0, -0.3).normalize();
+        let high = scene_of(plane(tilt, 0.0), DMat4::IDENTITY);
+        let low = scene_of(plane(Vec3::Y, 0.0), DMat4::IDENTITY);
+        let b = bake_from_mesh(
+            &high,
+            &low,
+            None,
+            &MeshSettings {
+                max_distance: Some(1.0),
+                ..settings(Space::Tangent)
+            },
+        )
+        .unwrap();
+        let expected = Vec3::new(0.2, 0.3, 1.0).normalize();
+        let centre = b.normals[64 * 128 + 64];
+        assert!(angle_deg(centre, expected) < 1e-3, "{centre} vs {expected}");
+        let q = quantize(centre, 8, Format::Xyz);
+        assert!(q[0] > 128 && q[1] > 128, "red and green above 128: {q:?}");
+    }
+
+    #[test]
+    fn misses_are_counted_and_keep_the_low_poly_normal() {
+        let high = scene_of(
+            sphere(1.0, 16, 8),
+            DMat4::from_translation(glam::DVec3::new(50.0, 0.0, 0.0)),
+        );
+        let low = scene_of(plane(Vec3::Y, 0.0), DMat4::IDENTITY);
+        let b = bake_from_mesh(
+            &high,
+            &low,
+            None,
+            &MeshSettings {
+                max_distance: Some(0.5),
+                ..settings(Space::Tangent)
+            },
+        )
+        .unwrap();
+        assert!(b.covered_count > 10_000);
+        assert_eq!(b.miss_count, b.covered_count);
+        assert!(b.normals.iter().all(|n| *n == Vec3::Z));
+        assert!(
+            b.warnings
+                .iter()
+                .any(|w| w.contains("found no high-poly surface"))
+        );
+    }
+
+    #[test]
+    fn cage_rays_give_the_same_map_as_normal_rays_on_a_sphere() {
+        // On a sphere the cage (the low-poly scaled by 1.2) sends rays along the same
+        // radial lines as the low-poly normals would, up to interpolation: < 0.2° mean.
+        let high = scene_of(sphere(1.0, 256, 128), DMat4::IDENTITY);
+        let low = scene_of(sphere(1.0, 24, 12), DMat4::IDENTITY);
+        let cage = scene_of(sphere(1.2, 24, 12), DMat4::IDENTITY);
+        let a = bake_from_mesh(&high, &low, None, &settings(Space::Object)).unwrap();
+        let c = bake_from_mesh(&high, &low, Some(&cage), &settings(Space::Object)).unwrap();
+        assert_eq!(c.miss_count, 0);
+        let mut sum = 0.0;
+        let mut n = 0;
+        for i in 0..a.normals.len() {
+            if a.covered[i] {
+                sum += angle_deg(a.normals[i], c.normals[i]);
+                n += 1;
+            }
+        }
+        assert!(
+            sum / (n as f64) < 0.2,
+            "mean difference {}°",
+            sum / n as f64
+        );
+    }
+
+    #[test]
+    fn displacement_is_the_signed_distance_to_the_high_poly() {
+        // High sphere r = 1.05 around a low sphere inscribed in r = 1: each texel's
+        // displacement is t with |p + t·n| = 1.05 (< 2e-3: the high-poly's own
+        // faceting at 256 segments is 1.05·(1 − cos(π/256)) ≈ 8e-5, plus float).
+        let high = scene_of(sphere(1.05, 256, 128), DMat4::IDENTITY);
+        let low = scene_of(sphere(1.0, 24, 12), DMat4::IDENTITY);
+        let b = bake_from_mesh(
+            &high,
+            &low,
+            None,
+            &MeshSettings {
+                displacement: true,
+                ..settings(Space::Tangent)
+            },
+        )
+        .unwrap();
+        let d = b.displacement.unwrap();
+        for (i, p, n) in texel_points(&low, 128) {
+            let (pd, nd) = (p.as_dvec3(), n.as_dvec3());
+            let bb = pd.dot(nd);
+            let t = -bb + (bb * bb - (pd.length_squared() - 1.05 * 1.05)).sqrt();
+            assert!((d[i] as f64 - t).abs() < 2e-3, "texel {i}: {} vs {t}", d[i]);
+        }
+    }
+
+    #[test]
+    fn ambient_occlusion_is_one_in_the_open_and_zero_in_a_closed_box() {
+        let open = scene_of(plane(Vec3::Y, 0.0), DMat4::IDENTITY);
+        let b = bake_from_mesh(
+            &open,
+            &open,
+            None,
+            &MeshSettings {
+                ao_samples: 16,
+                ..settings(Space::Tangent)
+            },
+        )
+        .unwrap();
+        assert_eq!(b.miss_count, 0, "the plane finds itself");
+        let ao = b.ao.unwrap();
+        assert!(b.covered.iter().zip(&ao).all(|(c, a)| !c || *a == 1.0));
+        // The same plane under a lid 0.1 above it, with AO rays reaching 10: every ray is blocked
+        // except those escaping sideways through the 2×2 × 0.1 gap, so AO is small (< 0.25).
+        let mut lid = plane(Vec3::NEG_Y, 0.1);
+        lid.positions.iter_mut().for_each(|p| {
+            p.x *= 20.0;
+            p.z *= 20.0;
+        });
+        let mut high = scene_of(plane(Vec3::Y, 0.0), DMat4::IDENTITY);
+        high.meshes[0].primitives.push(lid);
+        let b = bake_from_mesh(
+            &high,
+            &open,
+            None,
+            &MeshSettings {
+                ao_samples: 64,
+                ao_distance: Some(10.0),
+                max_distance: Some(0.05),
+                ..settings(Space::Tangent)
+            },
+        )
+        .unwrap();
+        assert_eq!(b.miss_count, 0);
+        let ao = b.ao.unwrap();
+        let mean: f32 = b
+            .covered
+            .iter()
+            .zip(&ao)
+            .filter(|(c, _)| **c)
+            .map(|(_, a)| *a)
+            .sum::<f32>()
+            / b.covered_count as f32;
+        assert!(mean < 0.05, "AO under a wide lid: {mean}");
+    }
+}
