@@ -51,11 +51,7 @@ fn assert_rejected(scene_path: &Path, needles: &[&str]) {
     let parent_before: Vec<_> = snapshot(work.path()).into_keys().collect();
     let o = bake(scene_path, &out, &["--resolution", "16", "--samples", "1"]);
     let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(
-        !o.status.success(),
-        "expected failure for {}",
-        scene_path.display()
-    );
+    assert!(!o.status.success(), "expected failure for {}", scene_path.display());
     assert_eq!(o.status.code(), Some(1), "exit code; stderr: {stderr}");
     assert!(!stderr.contains("panicked"), "panic: {stderr}");
     for n in needles {
@@ -66,11 +62,7 @@ fn assert_rejected(scene_path: &Path, needles: &[&str]) {
     assert_eq!(parent_after, parent_before, "temporary files left behind");
     // And a directory that did not exist is not created.
     let fresh = work.path().join("fresh");
-    let o = bake(
-        scene_path,
-        &fresh,
-        &["--resolution", "16", "--samples", "1"],
-    );
+    let o = bake(scene_path, &fresh, &["--resolution", "16", "--samples", "1"]);
     assert!(!o.status.success() && !fresh.exists());
 }
 
@@ -82,23 +74,14 @@ fn written(dir: &Path) -> (PathBuf, PathBuf, serde_json::Value) {
 }
 
 /// Byte offset in the .bin of element `i`, component `c` of `accessor`.
-fn offset_of(
-    json: &serde_json::Value,
-    accessor: usize,
-    i: usize,
-    c: usize,
-    size: usize,
-    comps: usize,
-) -> usize {
+fn offset_of(json: &serde_json::Value, accessor: usize, i: usize, c: usize, size: usize, comps: usize) -> usize {
     let a = &json["accessors"][accessor];
     let v = &json["bufferViews"][a["bufferView"].as_u64().unwrap() as usize];
     v["byteOffset"].as_u64().unwrap() as usize + (i * comps + c) * size
 }
 
 fn accessor(json: &serde_json::Value, attr: &str) -> usize {
-    json["meshes"][0]["primitives"][0]["attributes"][attr]
-        .as_u64()
-        .unwrap() as usize
+    json["meshes"][0]["primitives"][0]["attributes"][attr].as_u64().unwrap() as usize
 }
 
 #[test]
@@ -147,14 +130,7 @@ fn nan_and_inf_vertex_data_name_mesh_primitive_and_accessor() {
         let acc_s = format!("accessor {acc} ({attr})");
         assert_rejected(
             &p,
-            &[
-                "s.gltf",
-                "mesh 0 'plane'",
-                "primitive 0",
-                &acc_s,
-                word,
-                "element 2",
-            ],
+            &["s.gltf", "mesh 0 'plane'", "primitive 0", &acc_s, word, "element 2"],
         );
     }
 }
@@ -163,24 +139,13 @@ fn nan_and_inf_vertex_data_name_mesh_primitive_and_accessor() {
 fn out_of_range_index_and_accessor_past_its_buffer() {
     let d = tempfile::tempdir().unwrap();
     let (p, bin, mut json) = written(d.path());
-    let idx = json["meshes"][0]["primitives"][0]["indices"]
-        .as_u64()
-        .unwrap() as usize;
+    let idx = json["meshes"][0]["primitives"][0]["indices"].as_u64().unwrap() as usize;
     let mut b = std::fs::read(&bin).unwrap();
     let o = offset_of(&json, idx, 4, 0, 4, 1);
     b[o..o + 4].copy_from_slice(&9999u32.to_le_bytes());
     std::fs::write(&bin, &b).unwrap();
     let acc_s = format!("accessor {idx} (indices)");
-    assert_rejected(
-        &p,
-        &[
-            "s.gltf",
-            "primitive 0",
-            &acc_s,
-            "index 9999",
-            "out of range",
-        ],
-    );
+    assert_rejected(&p, &["s.gltf", "primitive 0", &acc_s, "index 9999", "out of range"]);
 
     let (p, _, _) = written(d.path());
     let pos = accessor(&json, "POSITION");
@@ -221,11 +186,7 @@ fn obj_problems() {
     assert_rejected(&p, &["bad.obj", "malformed OBJ"]);
     // A valid OBJ has no light-map UVs (one UV set): a clear error, not a crash.
     let p = d.path().join("ok.obj");
-    std::fs::write(
-        &p,
-        "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nf 1/1 2/2 3/3\n",
-    )
-    .unwrap();
+    std::fs::write(&p, "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nf 1/1 2/2 3/3\n").unwrap();
     assert_rejected(&p, &["ok.obj", "TEXCOORD_1"]);
 }
 
@@ -280,8 +241,7 @@ fn degenerate_triangles_are_skipped_with_a_counted_warning() {
             p.chart.push(0);
             p.uv1.as_mut().unwrap().push(glam::Vec2::new(0.5, 0.5));
         }
-        p.indices
-            .extend([n, n, n + 1, n, n + 1, n + 2, n, n + 2, n + 3]);
+        p.indices.extend([n, n, n + 1, n, n + 1, n + 2, n, n + 2, n + 3]);
     }
     let p = write_scene(&s, d.path(), "degenerate.gltf");
     let out = d.path().join("out");
@@ -305,10 +265,7 @@ fn user_files_are_never_overwritten_and_rebakes_replace_their_own_outputs() {
     let o = bake(&p, &out, &["--resolution", "16", "--samples", "1"]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("refusing to overwrite"));
-    assert_eq!(
-        std::fs::read(out.join("lightmap-0.exr")).unwrap(),
-        b"a user's file"
-    );
+    assert_eq!(std::fs::read(out.join("lightmap-0.exr")).unwrap(), b"a user's file");
 
     // Into an earlier bake's directory: outputs are replaced, other files stay.
     let out = d.path().join("out2");

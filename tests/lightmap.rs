@@ -25,14 +25,7 @@ fn open_plane_under_uniform_sky_is_exactly_the_sky() {
     let bake = bake_ok(
         &path,
         &dir.path().join("out"),
-        &[
-            "--resolution",
-            "32",
-            "--samples",
-            "8",
-            "--sky",
-            "0.5,0.7,1.0",
-        ],
+        &["--resolution", "32", "--samples", "8", "--sky", "0.5,0.7,1.0"],
     );
     let lm = &bake.atlases[0];
     let pts = sample_points(&s, mesh, Mat4::IDENTITY, IDENTITY, 32);
@@ -49,10 +42,7 @@ fn open_plane_under_uniform_sky_is_exactly_the_sky() {
             assert_eq!(t[3], 0.0, "gutter texel {i} must have A = 0");
         }
     }
-    assert!(
-        valid > 500,
-        "the plane covers most of the atlas ({valid} texels)"
-    );
+    assert!(valid > 500, "the plane covers most of the atlas ({valid} texels)");
 }
 
 /// A closed box, faces inward, every face emitting `le` with albedo `rho`.
@@ -102,18 +92,13 @@ fn white_furnace_matches_the_geometric_series_per_bounce_count() {
             .filter(|t| t[3] == 1.0)
             .map(|t| {
                 // Grey in, grey out.
-                assert!(
-                    (t[0] - t[1]).abs() < 1e-6 && (t[0] - t[2]).abs() < 1e-6,
-                    "{t:?}"
-                );
+                assert!((t[0] - t[1]).abs() < 1e-6 && (t[0] - t[2]).abs() < 1e-6, "{t:?}");
                 (t[0] / expected) as f64
             })
             .collect();
         assert_eq!(ratios.len(), 384, "six faces of 8×8 texels, all valid");
         let mean = ratios.iter().sum::<f64>() / ratios.len() as f64;
-        let sigma = (ratios.iter().map(|r| (r - mean) * (r - mean)).sum::<f64>()
-            / ratios.len() as f64)
-            .sqrt();
+        let sigma = (ratios.iter().map(|r| (r - mean) * (r - mean)).sum::<f64>() / ratios.len() as f64).sqrt();
         assert!((mean - 1.0).abs() < 0.005, "B={bounces}: mean ratio {mean}");
         assert!(sigma < 0.025, "B={bounces}: spread {sigma}");
         let worst = ratios.iter().map(|r| (r - 1.0).abs()).fold(0.0, f64::max);
@@ -269,19 +254,12 @@ fn emissive_sphere_over_plane_matches_the_sphere_form_factor() {
         let d = c - p;
         let expected = 4.0 * (r * r / d.length_squared()) * (d.y / d.length());
         let ratio = t[0] / expected;
-        assert!(
-            (ratio - 1.0).abs() < 0.08,
-            "texel {i} at {p}: {} vs {expected}",
-            t[0]
-        );
+        assert!((ratio - 1.0).abs() < 0.08, "texel {i} at {p}: {} vs {expected}", t[0]);
         sum += ratio as f64;
         n += 1;
     }
     let mean = sum / n as f64;
-    assert!(
-        (mean - 1.0).abs() < 0.006,
-        "mean ratio {mean} over {n} texels"
-    );
+    assert!((mean - 1.0).abs() < 0.006, "mean ratio {mean} over {n} texels");
 }
 
 /// A 2 m room of 2 cm walls (closed boxes) on a 6 m floor that runs under the
@@ -300,26 +278,10 @@ fn sealed_room(wall: f32) -> (Scene, usize) {
     // the ceiling slab, overlapping at the corners.
     let (bottom, top) = (-0.1f32, 2.0 * h + 2.0 * t);
     let (yc, yh) = ((bottom + top) / 2.0, (top - bottom) / 2.0);
-    walls.cuboid(
-        Vec3::new(-h - t, yc, 0.0),
-        Vec3::new(t, yh, h + 2.0 * t),
-        false,
-    );
-    walls.cuboid(
-        Vec3::new(h + t, yc, 0.0),
-        Vec3::new(t, yh, h + 2.0 * t),
-        false,
-    );
-    walls.cuboid(
-        Vec3::new(0.0, yc, -h - t),
-        Vec3::new(h + 2.0 * t, yh, t),
-        false,
-    );
-    walls.cuboid(
-        Vec3::new(0.0, yc, h + t),
-        Vec3::new(h + 2.0 * t, yh, t),
-        false,
-    );
+    walls.cuboid(Vec3::new(-h - t, yc, 0.0), Vec3::new(t, yh, h + 2.0 * t), false);
+    walls.cuboid(Vec3::new(h + t, yc, 0.0), Vec3::new(t, yh, h + 2.0 * t), false);
+    walls.cuboid(Vec3::new(0.0, yc, -h - t), Vec3::new(h + 2.0 * t, yh, t), false);
+    walls.cuboid(Vec3::new(0.0, yc, h + t), Vec3::new(h + 2.0 * t, yh, t), false);
     walls.cuboid(
         Vec3::new(0.0, 2.0 * h + t, 0.0),
         Vec3::new(h + 2.0 * t, t, h + 2.0 * t),
@@ -377,11 +339,7 @@ fn sealed_room_does_not_leak_sun_or_sky() {
         let Some((p, _)) = pts[i] else { continue };
         let m = p.x.abs().max(p.z.abs());
         if m < 1.0 - texel {
-            assert_eq!(
-                rgb(*t),
-                Vec3::ZERO,
-                "light leaked onto the floor at {p} (texel {i})"
-            );
+            assert_eq!(rgb(*t), Vec3::ZERO, "light leaked onto the floor at {p} (texel {i})");
             inside += 1;
         } else if m > 1.04 + texel && t[3] == 1.0 && t[0] > 0.5 {
             outside_lit += 1;
@@ -392,10 +350,9 @@ fn sealed_room_does_not_leak_sun_or_sky() {
     let mut inner = 0;
     for (i, t) in lm.iter().enumerate() {
         let Some((p, n)) = wpts[i] else { continue };
-        let faces_in = n.dot(Vec3::new(-p.x, 0.0, -p.z).normalize_or_zero()) > 0.9
-            || (n.y < -0.9 && (p.y - 2.0).abs() < 1e-3);
-        let in_room =
-            p.x.abs() <= 1.0 + 1e-3 && p.z.abs() <= 1.0 + 1e-3 && p.y > -texel && p.y <= 2.0 + 1e-3;
+        let faces_in =
+            n.dot(Vec3::new(-p.x, 0.0, -p.z).normalize_or_zero()) > 0.9 || (n.y < -0.9 && (p.y - 2.0).abs() < 1e-3);
+        let in_room = p.x.abs() <= 1.0 + 1e-3 && p.z.abs() <= 1.0 + 1e-3 && p.y > -texel && p.y <= 2.0 + 1e-3;
         if faces_in && in_room {
             assert_eq!(
                 rgb(*t),
@@ -417,10 +374,7 @@ fn transformed_room(scale: f32, offset: Vec3) -> Scene {
     let children: Vec<usize> = (0..s.nodes.len()).collect();
     s.nodes.push(kiln_fixtures::Node {
         name: "root".into(),
-        matrix: Some(
-            Mat4::from_scale_rotation_translation(Vec3::splat(scale), Quat::IDENTITY, offset)
-                .to_cols_array(),
-        ),
+        matrix: Some(Mat4::from_scale_rotation_translation(Vec3::splat(scale), Quat::IDENTITY, offset).to_cols_array()),
         children,
         ..Default::default()
     });
@@ -456,11 +410,7 @@ fn scale_and_offset_do_not_change_the_bake() {
         ("large", 1e3, Vec3::ZERO),
         ("far", 1.0, Vec3::new(1e5, -1e5, 1e5)),
     ] {
-        let p = write_scene(
-            &transformed_room(scale, offset),
-            dir.path(),
-            &format!("{name}.gltf"),
-        );
+        let p = write_scene(&transformed_room(scale, offset), dir.path(), &format!("{name}.gltf"));
         let b = bake_ok(&p, &dir.path().join(name), &args);
         let (a, r) = (&b.atlases[0].texels, &reference.atlases[0].texels);
         let (mut se, mut sr, mut flips, mut n) = (0.0f64, 0.0f64, 0, 0);
@@ -494,18 +444,7 @@ fn output_is_bit_identical_across_thread_counts_and_containers() {
     let glb = write_scene(&s, dir.path(), "demo_glb.glb");
     let uri = dir.path().join("demo_uri.gltf");
     s.write(&uri, Container::DataUri).unwrap();
-    let args = |t: &'static str| {
-        [
-            "--resolution",
-            "48",
-            "--samples",
-            "16",
-            "--seed",
-            "7",
-            "--threads",
-            t,
-        ]
-    };
+    let args = |t: &'static str| ["--resolution", "48", "--samples", "16", "--seed", "7", "--threads", t];
     bake_ok(&sep, &dir.path().join("t1"), &args("1"));
     bake_ok(&sep, &dir.path().join("t2"), &args("2"));
     bake_ok(&glb, &dir.path().join("glb"), &args("2"));
@@ -537,31 +476,15 @@ fn instances_get_their_own_regions_and_the_gltf_says_where() {
         &dir.path().join("out"),
         &["--resolution", "128", "--samples", "8"],
     );
-    let a = bake
-        .node("short_box_a")
-        .expect("node a is lightmapped")
-        .clone();
-    let b = bake
-        .node("short_box_b")
-        .expect("node b is lightmapped")
-        .clone();
+    let a = bake.node("short_box_a").expect("node a is lightmapped").clone();
+    let b = bake.node("short_box_b").expect("node b is lightmapped").clone();
     assert_eq!(a.scale_offset, IDENTITY);
     assert_ne!(b.scale_offset, IDENTITY);
     assert_eq!(&b.scale_offset[..2], &[1.0, 1.0], "copies keep the density");
     for so in [b.scale_offset[2], b.scale_offset[3]] {
-        assert_eq!(
-            (so * 128.0).fract(),
-            0.0,
-            "offset is a whole number of texels"
-        );
+        assert_eq!((so * 128.0).fract(), 0.0, "offset is a whole number of texels");
     }
-    let mesh = s
-        .nodes
-        .iter()
-        .find(|n| n.name == "short_box_a")
-        .unwrap()
-        .mesh
-        .unwrap();
+    let mesh = s.nodes.iter().find(|n| n.name == "short_box_a").unwrap().mesh.unwrap();
     let pa = sample_points(&s, mesh, Mat4::IDENTITY, a.scale_offset, 128);
     let pb = sample_points(&s, mesh, Mat4::IDENTITY, b.scale_offset, 128);
     let lm = &bake.atlases[b.atlas];
@@ -577,10 +500,7 @@ fn instances_get_their_own_regions_and_the_gltf_says_where() {
     }
     assert!(valid_b > 50, "the copy was baked ({valid_b} valid texels)");
     // Every node with a mesh is listed, and bake.json agrees with the glTF.
-    assert_eq!(
-        bake.nodes.len(),
-        s.nodes.iter().filter(|n| n.mesh.is_some()).count()
-    );
+    assert_eq!(bake.nodes.len(), s.nodes.iter().filter(|n| n.mesh.is_some()).count());
     let inst = bake.manifest["instances"].as_array().unwrap();
     assert_eq!(inst.len(), bake.nodes.len());
 }
@@ -593,10 +513,7 @@ fn lightmapped_gltf_passes_the_khronos_validator() {
     let path = write_scene(&s, dir.path(), "demo.gltf");
     let out = dir.path().join("out");
     bake_ok(&path, &out, &["--resolution", "64", "--samples", "4"]);
-    let script = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../tools/gltf-validator/validate.mjs"
-    );
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tools/gltf-validator/validate.mjs");
     let modules = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../../tools/gltf-validator/node_modules/gltf-validator"
@@ -618,19 +535,11 @@ fn lightmapped_gltf_passes_the_khronos_validator() {
         )
     });
     let issues = &report["issues"];
-    assert_eq!(
-        issues["numErrors"], 0,
-        "validator errors: {:#}",
-        issues["messages"]
-    );
+    assert_eq!(issues["numErrors"], 0, "validator errors: {:#}", issues["messages"]);
     // The output references its own buffer and embeds nothing outside DIR.
-    let doc: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("demo.gltf")).unwrap()).unwrap();
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("demo.gltf")).unwrap()).unwrap();
     assert_eq!(doc["buffers"][0]["uri"], "demo.bin");
-    assert_eq!(
-        doc["extras"]["kiln_lightmaps"]["atlases"][0]["uri"],
-        "lightmap-0.exr"
-    );
+    assert_eq!(doc["extras"]["kiln_lightmaps"]["atlases"][0]["uri"], "lightmap-0.exr");
 }
 
 #[test]
@@ -642,16 +551,7 @@ fn bake_json_reports_settings_hashes_and_stats() {
     let bake = bake_ok(
         &path,
         &dir.path().join("out"),
-        &[
-            "--resolution",
-            "32",
-            "--samples",
-            "4",
-            "--bounces",
-            "1",
-            "--seed",
-            "3",
-        ],
+        &["--resolution", "32", "--samples", "4", "--bounces", "1", "--seed", "3"],
     );
     let m = &bake.manifest;
     assert_eq!(m["settings"]["resolution"], 32);
@@ -671,11 +571,7 @@ fn bake_json_reports_settings_hashes_and_stats() {
     );
     assert!(m["timings_s"]["trace"].as_f64().unwrap() > 0.0);
     // The EXR agrees with the statistics.
-    let valid = bake.atlases[0]
-        .texels
-        .iter()
-        .filter(|t| t[3] == 1.0)
-        .count() as u64;
+    let valid = bake.atlases[0].texels.iter().filter(|t| t[3] == 1.0).count() as u64;
     assert_eq!(valid, a["valid_texels"].as_u64().unwrap());
 }
 
@@ -712,39 +608,15 @@ fn sky_map_orientation_and_uniform_map() {
     let path = write_scene(&s, dir.path(), "pair.gltf");
     let (w, h) = (64u32, 32u32);
     let uniform = dir.path().join("uniform.exr");
-    kiln_bake::output::write_exr(
-        &uniform,
-        w,
-        h,
-        &vec![[0.5, 1.0, 2.0, 1.0]; (w * h) as usize],
-    )
-    .unwrap();
+    kiln_bake::output::write_exr(&uniform, w, h, &vec![[0.5, 1.0, 2.0, 1.0]; (w * h) as usize]).unwrap();
     let half = dir.path().join("half.exr");
     let px: Vec<[f32; 4]> = (0..w * h)
-        .map(|i| {
-            if i % w >= w / 2 {
-                [1.0; 4]
-            } else {
-                [0.0, 0.0, 0.0, 1.0]
-            }
-        })
+        .map(|i| if i % w >= w / 2 { [1.0; 4] } else { [0.0, 0.0, 0.0, 1.0] })
         .collect();
     kiln_bake::output::write_exr(&half, w, h, &px).unwrap();
     let so = IDENTITY;
-    let pa = sample_points(
-        &s,
-        a,
-        Mat4::from_translation(Vec3::new(0.0, 0.0, -2.0)),
-        so,
-        32,
-    );
-    let pb = sample_points(
-        &s,
-        b,
-        Mat4::from_translation(Vec3::new(0.0, 0.0, 2.0)),
-        so,
-        32,
-    );
+    let pa = sample_points(&s, a, Mat4::from_translation(Vec3::new(0.0, 0.0, -2.0)), so, 32);
+    let pb = sample_points(&s, b, Mat4::from_translation(Vec3::new(0.0, 0.0, 2.0)), so, 32);
     let args = |m: &Path| {
         vec![
             "--resolution".to_string(),
@@ -773,10 +645,7 @@ fn sky_map_orientation_and_uniform_map() {
         .collect();
     let mean = vals.iter().copied().sum::<Vec3>() / vals.len() as f32;
     assert!(
-        ((mean / Vec3::new(0.5, 1.0, 2.0)) - 1.0)
-            .abs()
-            .max_element()
-            < 0.005,
+        ((mean / Vec3::new(0.5, 1.0, 2.0)) - 1.0).abs().max_element() < 0.005,
         "mean {mean}"
     );
     assert!(
@@ -831,10 +700,7 @@ fn textured_albedo_is_srgb_decoded() {
         .map(|t| t[0] as f64)
         .collect();
     let mean = v.iter().sum::<f64>() / v.len() as f64;
-    assert!(
-        (mean / expected - 1.0).abs() < 0.005,
-        "mean {mean} vs {expected}"
-    );
+    assert!((mean / expected - 1.0).abs() < 0.005, "mean {mean} vs {expected}");
 }
 
 #[test]
@@ -916,9 +782,7 @@ fn radiance_hdr_sky_maps_are_read() {
     let hdr = dir.path().join("sky.hdr");
     let px = vec![image::Rgb([0.5f32, 1.0, 2.0]); 32 * 16];
     let f = std::fs::File::create(&hdr).unwrap();
-    image::codecs::hdr::HdrEncoder::new(f)
-        .encode(&px, 32, 16)
-        .unwrap();
+    image::codecs::hdr::HdrEncoder::new(f).encode(&px, 32, 16).unwrap();
     let b = bake_ok(
         &path,
         &dir.path().join("out"),
@@ -931,13 +795,7 @@ fn radiance_hdr_sky_maps_are_read() {
             hdr.to_str().unwrap(),
         ],
     );
-    let pa = sample_points(
-        &s,
-        a,
-        Mat4::from_translation(Vec3::new(0.0, 0.0, -2.0)),
-        IDENTITY,
-        32,
-    );
+    let pa = sample_points(&s, a, Mat4::from_translation(Vec3::new(0.0, 0.0, -2.0)), IDENTITY, 32);
     let v: Vec<Vec3> = b.atlases[0]
         .texels
         .iter()
@@ -947,10 +805,7 @@ fn radiance_hdr_sky_maps_are_read() {
         .collect();
     let mean = v.iter().copied().sum::<Vec3>() / v.len() as f32;
     assert!(
-        ((mean / Vec3::new(0.5, 1.0, 2.0)) - 1.0)
-            .abs()
-            .max_element()
-            < 0.005,
+        ((mean / Vec3::new(0.5, 1.0, 2.0)) - 1.0).abs().max_element() < 0.005,
         "mean {mean}"
     );
 }

@@ -53,24 +53,14 @@ pub fn node_matrix(scene: &Scene, node: usize) -> Mat4 {
     let n = &scene.nodes[node];
     match n.matrix {
         Some(m) => Mat4::from_cols_array(&m),
-        None => Mat4::from_scale_rotation_translation(
-            n.scale.unwrap_or(Vec3::ONE),
-            n.rotation,
-            n.translation,
-        ),
+        None => Mat4::from_scale_rotation_translation(n.scale.unwrap_or(Vec3::ONE), n.rotation, n.translation),
     }
 }
 
 /// Per texel of a `res`² atlas: the world-space sample point and normal of the
 /// triangle of `mesh` that bakes it, chosen exactly as Kiln's rasterizer does
 /// (centre inside a triangle, else the closest point of the nearest triangle).
-pub fn sample_points(
-    scene: &Scene,
-    mesh: usize,
-    world: Mat4,
-    so: [f32; 4],
-    res: u32,
-) -> Vec<Option<(Vec3, Vec3)>> {
+pub fn sample_points(scene: &Scene, mesh: usize, world: Mat4, so: [f32; 4], res: u32) -> Vec<Option<(Vec3, Vec3)>> {
     let mut best: Vec<Option<(f32, Vec3, Vec3)>> = vec![None; (res * res) as usize];
     for p in &scene.meshes[mesh].1 {
         let uv1 = p.uv1.as_ref().expect("fixture has uv1");
@@ -81,12 +71,10 @@ pub fn sample_points(
                     uv1[t[k] as usize].y * so[1] + so[3],
                 ) * res as f32
             });
-            let pos: [Vec3; 3] =
-                std::array::from_fn(|k| world.transform_point3(p.positions[t[k] as usize]));
+            let pos: [Vec3; 3] = std::array::from_fn(|k| world.transform_point3(p.positions[t[k] as usize]));
             let n = (pos[1] - pos[0]).cross(pos[2] - pos[0]).normalize();
             for_each_covered_texel(tc, res, res, |x, y| {
-                let (b1, b2, d2) =
-                    closest_point_barycentric(tc, Vec2::new(x as f32 + 0.5, y as f32 + 0.5));
+                let (b1, b2, d2) = closest_point_barycentric(tc, Vec2::new(x as f32 + 0.5, y as f32 + 0.5));
                 let w = pos[0] * (1.0 - b1 - b2) + pos[1] * b1 + pos[2] * b2;
                 let i = (y * res + x) as usize;
                 if best[i].is_none_or(|(bd, _, _)| d2 < bd) {
@@ -95,9 +83,7 @@ pub fn sample_points(
             });
         }
     }
-    best.into_iter()
-        .map(|b| b.map(|(_, p, n)| (p, n)))
-        .collect()
+    best.into_iter().map(|b| b.map(|(_, p, n)| (p, n))).collect()
 }
 
 /// A horizontal plane of half-size `h` at y = 0 facing +Y, one chart.

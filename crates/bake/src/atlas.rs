@@ -80,11 +80,8 @@ pub fn layout(
         let mut outside = false;
         for &t in tris {
             let uv = geom.uv1[t as usize].expect("checked above");
-            outside |= uv
-                .iter()
-                .any(|u| u.x < 0.0 || u.y < 0.0 || u.x > 1.0 || u.y > 1.0);
-            let tc =
-                atlas_texel_coords(geom, t as usize, IDENTITY, res, res).expect("checked above");
+            outside |= uv.iter().any(|u| u.x < 0.0 || u.y < 0.0 || u.x > 1.0 || u.y > 1.0);
+            let tc = atlas_texel_coords(geom, t as usize, IDENTITY, res, res).expect("checked above");
             // Coverage of the unclipped layout in a frame large enough for any offset.
             let lo = tc[0].min(tc[1]).min(tc[2]).floor();
             let shifted = tc.map(|v| v - lo);
@@ -114,10 +111,7 @@ pub fn layout(
             let (x1, y1) = mask
                 .iter()
                 .fold((i64::MIN, i64::MIN), |(a, b), &(x, y)| (a.max(x), b.max(y)));
-            let (rw, rh) = (
-                (x1 - x0 + 1) as u32 + 2 * padding,
-                (y1 - y0 + 1) as u32 + 2 * padding,
-            );
+            let (rw, rh) = ((x1 - x0 + 1) as u32 + 2 * padding, (y1 - y0 + 1) as u32 + 2 * padding);
             if rw > res || rh > res {
                 let inst = &scene.instances[ii];
                 return Err(BakeError::Layout(format!(
@@ -180,9 +174,7 @@ fn find_free(occ: &[bool], res: u32, rw: u32, rh: u32) -> Option<(u32, u32)> {
     let (rw, rh) = (rw as usize, rh as usize);
     for y in 0..=(r - rh) {
         for x in 0..=(r - rw) {
-            let sum = sat[(y + rh) * s + x + rw] + sat[y * s + x]
-                - sat[y * s + x + rw]
-                - sat[(y + rh) * s + x];
+            let sum = sat[(y + rh) * s + x + rw] + sat[y * s + x] - sat[y * s + x + rw] - sat[(y + rh) * s + x];
             if sum == 0 {
                 return Some((x as u32, y as u32));
             }

@@ -117,9 +117,7 @@ mod tests {
     fn invalid_texels_never_borrow_across_charts() {
         // Chart 0 = column 0 (valid), chart 1 = columns 1–3 with only column 3 valid.
         let (w, h) = (4, 2);
-        let chart: Vec<Option<u32>> = (0..w * h)
-            .map(|i| Some(if i % w == 0 { 0 } else { 1 }))
-            .collect();
+        let chart: Vec<Option<u32>> = (0..w * h).map(|i| Some(if i % w == 0 { 0 } else { 1 })).collect();
         let valid: Vec<bool> = (0..w * h).map(|i| i % w == 0 || i % w == 3).collect();
         let src = dilate(w, h, &chart, &valid);
         // Column 1 is next to chart 0's valid texel but must copy column 3.

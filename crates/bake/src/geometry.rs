@@ -32,11 +32,7 @@ impl Frame {
                 let ext = (hi - lo).max_element();
                 Frame {
                     center: (lo + hi) * 0.5,
-                    scale: if ext > 0.0 && ext.is_finite() {
-                        ext
-                    } else {
-                        1.0
-                    },
+                    scale: if ext > 0.0 && ext.is_finite() { ext } else { 1.0 },
                 }
             }
             None => Frame {
@@ -150,10 +146,7 @@ impl Geometry {
                 for (ti, tri) in prim.triangles.iter().enumerate() {
                     // glTF §3.7.2.1: a negative determinant flips the winding.
                     let idx = if flip { [tri[0], tri[2], tri[1]] } else { *tri };
-                    let wp = idx.map(|i| {
-                        inst.world
-                            .transform_point3(prim.positions[i as usize].as_dvec3())
-                    });
+                    let wp = idx.map(|i| inst.world.transform_point3(prim.positions[i as usize].as_dvec3()));
                     let e1 = wp[1] - wp[0];
                     let e2 = wp[2] - wp[0];
                     let cross = e1.cross(e2);
@@ -162,11 +155,7 @@ impl Geometry {
                         .max(e2.length_squared())
                         .max((wp[2] - wp[1]).length_squared());
                     let repeated = idx[0] == idx[1] || idx[1] == idx[2] || idx[0] == idx[2];
-                    if repeated
-                        || !cross.is_finite()
-                        || cross.length() <= SLIVER * longest
-                        || longest == 0.0
-                    {
+                    if repeated || !cross.is_finite() || cross.length() <= SLIVER * longest || longest == 0.0 {
                         g.degenerate += 1;
                         continue;
                     }
@@ -186,12 +175,7 @@ impl Geometry {
                     let p = wp.map(|w| frame.to_bake(w));
                     let area = 0.5 * (p[1] - p[0]).cross(p[2] - p[0]).length();
                     g.positions.push(p);
-                    g.shading.push(TriShading {
-                        n,
-                        ng,
-                        uv0,
-                        material,
-                    });
+                    g.shading.push(TriShading { n, ng, uv0, material });
                     g.uv1.push(uv1);
                     g.source.push(TriSource {
                         instance: ii as u32,

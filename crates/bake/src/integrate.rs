@@ -118,8 +118,7 @@ impl Context<'_> {
         if m.albedo_texture.is_none() {
             return m.albedo;
         }
-        (m.albedo * self.texture(m.albedo_texture, self.geom.uv0(tri, b1, b2)))
-            .clamp(Vec3::ZERO, Vec3::ONE)
+        (m.albedo * self.texture(m.albedo_texture, self.geom.uv0(tri, b1, b2))).clamp(Vec3::ZERO, Vec3::ONE)
     }
 
     fn emission(&self, m: &BakeMaterial, tri: u32, b1: f32, b2: f32) -> Vec3 {
@@ -159,15 +158,7 @@ impl Context<'_> {
 
     /// Next-event estimation at `v` for all light types; `f` is throughput × BRDF.
     #[inline]
-    fn direct(
-        &self,
-        v: Vertex,
-        f: Vec3,
-        sampler: &TexelSampler,
-        s: u32,
-        pair: u32,
-        rays: &mut u64,
-    ) -> Vec3 {
+    fn direct(&self, v: Vertex, f: Vec3, sampler: &TexelSampler, s: u32, pair: u32, rays: &mut u64) -> Vec3 {
         let mut l = Vec3::ZERO;
         let origin = offset_ray_origin(v.p, v.ng);
         for light in self.punctual {
@@ -258,11 +249,7 @@ impl Context<'_> {
             }
         }
         let valid = (backfaces as f32) <= MAX_BACKFACE_FRACTION * self.samples as f32;
-        let value = if kept > 0 {
-            sum / kept as f32
-        } else {
-            Vec3::ZERO
-        };
+        let value = if kept > 0 { sum / kept as f32 } else { Vec3::ZERO };
         TexelResult {
             value,
             valid,
@@ -293,10 +280,7 @@ impl Context<'_> {
             let pdf_b = local.z * FRAC_1_PI;
             beta *= albedo;
             *rays += 1;
-            let Some(h) = self
-                .tracer
-                .closest_hit(offset_ray_origin(v.p, v.ng), wo, f32::INFINITY)
-            else {
+            let Some(h) = self.tracer.closest_hit(offset_ray_origin(v.p, v.ng), wo, f32::INFINITY) else {
                 let w = match self.sky {
                     Sky::Map(m) => power_heuristic(pdf_b, m.pdf(wo)),
                     Sky::Constant(_) => 1.0,
@@ -357,12 +341,7 @@ mod tests {
 
     #[test]
     fn onb_is_orthonormal() {
-        for n in [
-            Vec3::Z,
-            Vec3::NEG_Z,
-            Vec3::X,
-            Vec3::new(0.3, -0.5, 0.8).normalize(),
-        ] {
+        for n in [Vec3::Z, Vec3::NEG_Z, Vec3::X, Vec3::new(0.3, -0.5, 0.8).normalize()] {
             let (t, b) = onb(n);
             assert!(t.dot(b).abs() < 1e-6 && t.dot(n).abs() < 1e-6 && b.dot(n).abs() < 1e-6);
             assert!((t.length() - 1.0).abs() < 1e-6 && (b.length() - 1.0).abs() < 1e-6);
@@ -376,8 +355,7 @@ mod tests {
         let mut s = 0.0;
         for i in 0..n {
             for j in 0..n {
-                let d =
-                    cosine_hemisphere([(i as f32 + 0.5) / n as f32, (j as f32 + 0.5) / n as f32]);
+                let d = cosine_hemisphere([(i as f32 + 0.5) / n as f32, (j as f32 + 0.5) / n as f32]);
                 assert!((d.length() - 1.0).abs() < 1e-5 && d.z >= 0.0);
                 s += d.z;
             }

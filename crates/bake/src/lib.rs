@@ -203,7 +203,9 @@ pub fn bake_lightmap(
     let punctual = lights::Punctual::from_scene(scene, &geom.frame);
     let emitters = lights::Emitters::build(&geom, scene);
     if punctual.is_empty() && emitters.is_empty() && sky.is_black() {
-        warnings.push("the scene has no lights, no emissive materials and a black sky: the light maps will be black".into());
+        warnings.push(
+            "the scene has no lights, no emissive materials and a black sky: the light maps will be black".into(),
+        );
     }
     timings.geometry = t.elapsed().as_secs_f64();
 
@@ -212,13 +214,7 @@ pub fn bake_lightmap(
     timings.bvh = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
-    let layout = atlas::layout(
-        scene,
-        &geom,
-        &by_instance,
-        settings.resolution,
-        settings.padding,
-    )?;
+    let layout = atlas::layout(scene, &geom, &by_instance, settings.resolution, settings.padding)?;
     timings.layout = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
@@ -260,10 +256,7 @@ pub fn bake_lightmap(
             .into_par_iter()
             .map(|y| {
                 let row: Vec<_> = (0..r.width)
-                    .map(|x| {
-                        r.texels[(y * r.width + x) as usize]
-                            .map(|ts| ctx.bake_texel(&ts, a as u32, x, y))
-                    })
+                    .map(|x| r.texels[(y * r.width + x) as usize].map(|ts| ctx.bake_texel(&ts, a as u32, x, y)))
                     .collect();
                 progress.advance(row.iter().filter(|t| t.is_some()).count() as u64);
                 row
@@ -344,10 +337,7 @@ pub fn bake_lightmap(
         ));
     }
     if stats.dropped_samples > 0 {
-        warnings.push(format!(
-            "{} non-finite path samples dropped",
-            stats.dropped_samples
-        ));
+        warnings.push(format!("{} non-finite path samples dropped", stats.dropped_samples));
     }
     Ok(LightmapBake {
         settings: settings.clone(),

@@ -44,11 +44,7 @@ impl Punctual {
             .iter()
             .map(|l| {
                 let (mut spot_scale, mut spot_offset) = (0.0, 1.0);
-                if let LightKind::Spot {
-                    inner_cone,
-                    outer_cone,
-                } = l.kind
-                {
+                if let LightKind::Spot { inner_cone, outer_cone } = l.kind {
                     // KHR_lights_punctual's recommended smooth cone falloff.
                     let (ci, co) = (inner_cone.cos(), outer_cone.cos());
                     spot_scale = 1.0 / (ci - co).max(0.001);
@@ -151,11 +147,7 @@ impl Emitters {
         if let Some(last) = cdf.last_mut() {
             *last = 1.0;
         }
-        Emitters {
-            tris,
-            cdf,
-            pdf_area,
-        }
+        Emitters { tris, cdf, pdf_area }
     }
 
     pub fn is_empty(&self) -> bool {
@@ -165,10 +157,7 @@ impl Emitters {
     /// Choose an emitter with `u` in [0, 1).
     #[inline]
     pub fn pick(&self, u: f32) -> u32 {
-        let k = self
-            .cdf
-            .partition_point(|&c| c <= u)
-            .min(self.tris.len() - 1);
+        let k = self.cdf.partition_point(|&c| c <= u).min(self.tris.len() - 1);
         self.tris[k]
     }
 }
@@ -298,10 +287,7 @@ impl EnvMap {
     /// Importance-sample a direction: (direction, radiance, solid-angle pdf).
     #[inline]
     pub fn sample(&self, u: [f32; 2]) -> Option<(Vec3, Vec3, f32)> {
-        let y = self
-            .row_cdf
-            .partition_point(|&c| c <= u[0])
-            .min(self.height - 1);
+        let y = self.row_cdf.partition_point(|&c| c <= u[0]).min(self.height - 1);
         let lo = if y == 0 { 0.0 } else { self.row_cdf[y - 1] };
         let fy = ((u[0] - lo) / (self.row_cdf[y] - lo).max(1e-12)).clamp(0.0, 0.999_999);
         let row = &self.col_cdf[y * self.width..(y + 1) * self.width];
@@ -318,11 +304,7 @@ impl EnvMap {
         if sin_t <= 0.0 || dens <= 0.0 {
             return None;
         }
-        Some((
-            d,
-            self.texels[y * self.width + x],
-            dens / (2.0 * PI * PI * sin_t),
-        ))
+        Some((d, self.texels[y * self.width + x], dens / (2.0 * PI * PI * sin_t)))
     }
 }
 
@@ -360,11 +342,7 @@ mod tests {
         assert!(close(dir_to_equirect(Vec3::X), Vec2::new(0.75, 0.5)));
         assert!(close(dir_to_equirect(Vec3::NEG_X), Vec2::new(0.25, 0.5)));
         assert!(dir_to_equirect(Vec3::Y).y.abs() < 1e-6);
-        for uv in [
-            Vec2::new(0.1, 0.2),
-            Vec2::new(0.6, 0.9),
-            Vec2::new(0.9, 0.4),
-        ] {
+        for uv in [Vec2::new(0.1, 0.2), Vec2::new(0.6, 0.9), Vec2::new(0.9, 0.4)] {
             assert!(close(dir_to_equirect(equirect_to_dir(uv)), uv));
         }
     }
@@ -389,12 +367,7 @@ mod tests {
             for j in 0..n {
                 let u = [(i as f32 + 0.5) / n as f32, (j as f32 + 0.5) / n as f32];
                 let (d, _, pdf) = m.sample(u).unwrap();
-                assert!(
-                    (m.pdf(d) - pdf).abs() <= 1e-3 * pdf,
-                    "{} vs {}",
-                    m.pdf(d),
-                    pdf
-                );
+                assert!((m.pdf(d) - pdf).abs() <= 1e-3 * pdf, "{} vs {}", m.pdf(d), pdf);
             }
         }
         // Midpoint quadrature over z = cos θ and φ; the pdf jumps 20× at the band's
@@ -408,8 +381,7 @@ mod tests {
                 let z = 1.0 - 2.0 * u[0];
                 let r = (1.0 - z * z).max(0.0).sqrt();
                 let phi = 2.0 * PI * u[1];
-                integral +=
-                    m.pdf(Vec3::new(r * phi.cos(), z, r * phi.sin())) as f64 * 4.0 * PI as f64;
+                integral += m.pdf(Vec3::new(r * phi.cos(), z, r * phi.sin())) as f64 * 4.0 * PI as f64;
             }
         }
         integral /= (n * n) as f64;
@@ -446,16 +418,11 @@ mod tests {
         let n = 4096;
         let (mut s1, mut s2) = (0.0, 0.0);
         for i in 0..n {
-            let (b1, b2) = sample_triangle([
-                (i as f32 + 0.5) / n as f32,
-                ((i * 37 % n) as f32 + 0.5) / n as f32,
-            ]);
+            let (b1, b2) = sample_triangle([(i as f32 + 0.5) / n as f32, ((i * 37 % n) as f32 + 0.5) / n as f32]);
             assert!(b1 >= 0.0 && b2 >= 0.0 && b1 + b2 <= 1.0 + 1e-6);
             s1 += b1;
             s2 += b2;
         }
-        assert!(
-            (s1 / n as f32 - 1.0 / 3.0).abs() < 0.01 && (s2 / n as f32 - 1.0 / 3.0).abs() < 0.01
-        );
+        assert!((s1 / n as f32 - 1.0 / 3.0).abs() < 0.01 && (s2 / n as f32 - 1.0 / 3.0).abs() < 0.01);
     }
 }

@@ -28,37 +28,36 @@ pub fn atlas_file(i: usize) -> String {
     format!("lightmap-{i}.exr")
 }
 
-/// Write an RGBA f32 EXR (ZIP compressed).
-pub fn write_exr(path: &Path, width: u32, height: u32, rgba: &[[f32; 4]]) -> Result<(), BakeError> {
+/// Encode an RGBA f32 EXR (ZIP compressed) in memory.
+pub fn exr_bytes(width: u32, height: u32, rgba: &[[f32; 4]]) -> Result<Vec<u8>, String> {
     use exr::prelude::*;
     let w = width as usize;
     let channels = SpecificChannels::rgba(|p: Vec2<usize>| {
         let t = rgba[p.y() * w + p.x()];
         (t[0], t[1], t[2], t[3])
     });
-    let image =
-        Image::from_encoded_channels((w, height as usize), Encoding::SMALL_LOSSLESS, channels);
-    image.write().to_file(path).map_err(|e| out_err(path, e))
+    let image = Image::from_encoded_channels((w, height as usize), Encoding::SMALL_LOSSLESS, channels);
+    let mut out = std::io::Cursor::new(Vec::new());
+    image.write().to_buffered(&mut out).map_err(|e| e.to_string())?;
+    Ok(out.into_inner())
+}
+
+/// Write an RGBA f32 EXR (ZIP compressed).
+pub fn write_exr(path: &Path, width: u32, height: u32, rgba: &[[f32; 4]]) -> Result<(), BakeError> {
+    let bytes = exr_bytes(width, height, rgba).map_err(|e| out_err(path, e))?;
+    std::fs::write(path, bytes).map_err(|e| out_err(path, e))
 }
 
 /// sRGB preview of an atlas: exposure puts the 99th percentile of valid luminance
 /// at 0.9; dilated texels are shown as they are (what bilinear filtering reads).
-pub fn write_preview_png(
-    path: &Path,
-    width: u32,
-    height: u32,
-    rgba: &[[f32; 4]],
-) -> Result<(), BakeError> {
+pub fn write_preview_png(path: &Path, width: u32, height: u32, rgba: &[[f32; 4]]) -> Result<(), BakeError> {
     let mut lum: Vec<f32> = rgba
         .iter()
         .filter(|t| t[3] > 0.0)
         .map(|t| crate::lights::luminance(glam::Vec3::new(t[0], t[1], t[2])))
         .collect();
     lum.sort_by(f32::total_cmp);
-    let p99 = lum
-        .get((lum.len() as f64 * 0.99) as usize)
-        .copied()
-        .unwrap_or(1.0);
+    let p99 = lum.get((lum.len() as f64 * 0.99) as usize).copied().unwrap_or(1.0);
     let exposure = if p99 > 0.0 { 0.9 / p99 } else { 1.0 };
     let mut buf = Vec::with_capacity(rgba.len() * 3);
     for t in rgba {
@@ -66,8 +65,7 @@ pub fn write_preview_png(
             buf.push((kiln_scene::texture::linear_to_srgb(c * exposure) * 255.0).round() as u8);
         }
     }
-    let img = image::RgbImage::from_raw(width, height, buf)
-        .ok_or_else(|| out_err(path, "bad image size"))?;
+    let img = image::RgbImage::from_raw(width, height, buf).ok_or_else(|| out_err(path, "bad image size"))?;
     img.save_with_format(path, image::ImageFormat::Png)
         .map_err(|e| out_err(path, e))
 }
@@ -89,10 +87,7 @@ fn lightmapped_gltf(
     warnings: &mut Vec<String>,
 ) -> Result<(Value, Vec<u8>), BakeError> {
     if scene.format == SourceFormat::Obj {
-        return Err(out_err(
-            &scene.path,
-            "OBJ scenes cannot be written as glTF yet",
-        ));
+        return Err(out_err(&scene.path, "OBJ scenes cannot be written as glTF yet"));
     }
     let (mut root, buffers) = kiln_scene::read_gltf_raw(&scene.path)?;
     let base_dir = scene.path.parent().unwrap_or(Path::new("."));
@@ -137,8 +132,7 @@ fn lightmapped_gltf(
                     let off = bin.len();
                     bin.extend_from_slice(&bytes);
                     pad(&mut bin);
-                    new_views
-                        .push(json!({"buffer": 0, "byteOffset": off, "byteLength": bytes.len()}));
+                    new_views.push(json!({"buffer": 0, "byteOffset": off, "byteLength": bytes.len()}));
                     let obj = img.as_object_mut().expect("image is an object");
                     obj.remove("uri");
                     obj.insert("bufferView".into(), json!(usize::MAX - new_views.len() + 1));
@@ -302,20 +296,12 @@ pub fn write(scene: &Scene, bake: &LightmapBake, dir: &Path) -> Result<Written, 
     result
 }
 
-fn write_into(
-    scene: &Scene,
-    bake: &LightmapBake,
-    tmp: &Path,
-    start: std::time::Instant,
-) -> Result<Written, BakeError> {
+fn write_into(scene: &Scene, bake: &LightmapBake, tmp: &Path, start: std::time::Instant) -> Result<Written, BakeError> {
     let mut files = Vec::new();
     let mut warnings = bake.warnings.clone();
     for (i, a) in bake.atlases.iter().enumerate() {
         if a.rgba.iter().any(|t| t.iter().any(|v| !v.is_finite())) {
-            return Err(out_err(
-                &tmp.join(atlas_file(i)),
-                "internal error: non-finite texel",
-            ));
+            return Err(out_err(&tmp.join(atlas_file(i)), "internal error: non-finite texel"));
         }
         write_exr(&tmp.join(atlas_file(i)), a.width, a.height, &a.rgba)?;
         files.push(atlas_file(i));
@@ -332,8 +318,7 @@ fn write_into(
     files.push(gname);
     files.push(bname);
     let manifest = bake_json(scene, bake, start.elapsed().as_secs_f64(), &warnings);
-    let text =
-        serde_json::to_vec_pretty(&manifest).map_err(|e| out_err(&tmp.join("bake.json"), e))?;
+    let text = serde_json::to_vec_pretty(&manifest).map_err(|e| out_err(&tmp.join("bake.json"), e))?;
     std::fs::write(tmp.join("bake.json"), text).map_err(|e| out_err(&tmp.join("bake.json"), e))?;
     files.push("bake.json".into());
     Ok(Written {
@@ -383,8 +368,7 @@ fn commit(tmp: &Path, dir: &Path, mut w: Written) -> Result<Written, BakeError> 
     }
     // The old manifest goes first so that a half-replaced directory never claims to be complete.
     if dir.join("bake.json").exists() {
-        std::fs::remove_file(dir.join("bake.json"))
-            .map_err(|e| out_err(&dir.join("bake.json"), e))?;
+        std::fs::remove_file(dir.join("bake.json")).map_err(|e| out_err(&dir.join("bake.json"), e))?;
     }
     for f in w.files.iter().filter(|f| *f != "bake.json") {
         std::fs::rename(tmp.join(f), dir.join(f)).map_err(|e| out_err(&dir.join(f), e))?;
@@ -392,8 +376,7 @@ fn commit(tmp: &Path, dir: &Path, mut w: Written) -> Result<Written, BakeError> 
     for old in previous.iter().filter(|f| !w.files.contains(f)) {
         let _ = std::fs::remove_file(dir.join(old));
     }
-    std::fs::rename(tmp.join("bake.json"), dir.join("bake.json"))
-        .map_err(|e| out_err(&dir.join("bake.json"), e))?;
+    std::fs::rename(tmp.join("bake.json"), dir.join("bake.json")).map_err(|e| out_err(&dir.join("bake.json"), e))?;
     w.dir = dir.to_path_buf();
     Ok(w)
 }

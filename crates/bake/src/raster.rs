@@ -124,20 +124,9 @@ pub fn closest_point_barycentric(t: [Vec2; 3], p: Vec2) -> (f32, f32, f32) {
 }
 
 /// Triangle `tri`'s light-map UVs in texel coordinates of a `w`×`h` atlas under `so`.
-pub fn atlas_texel_coords(
-    geom: &Geometry,
-    tri: usize,
-    so: [f32; 4],
-    w: u32,
-    h: u32,
-) -> Option<[Vec2; 3]> {
+pub fn atlas_texel_coords(geom: &Geometry, tri: usize, so: [f32; 4], w: u32, h: u32) -> Option<[Vec2; 3]> {
     let uv = geom.uv1[tri]?;
-    Some(uv.map(|u| {
-        Vec2::new(
-            (u.x * so[0] + so[2]) * w as f32,
-            (u.y * so[1] + so[3]) * h as f32,
-        )
-    }))
+    Some(uv.map(|u| Vec2::new((u.x * so[0] + so[2]) * w as f32, (u.y * so[1] + so[3]) * h as f32)))
 }
 
 /// Union–find over a placement's triangles: two triangles belong to one chart when
@@ -151,8 +140,7 @@ fn charts_of(geom: &Geometry, tris: &[u32]) -> Vec<u32> {
         }
         i
     }
-    let mut edges: std::collections::HashMap<(u32, [u32; 2], [u32; 2]), u32> =
-        std::collections::HashMap::new();
+    let mut edges: std::collections::HashMap<(u32, [u32; 2], [u32; 2]), u32> = std::collections::HashMap::new();
     for (k, &t) in tris.iter().enumerate() {
         let Some(uv) = geom.uv1[t as usize] else {
             continue;
@@ -256,38 +244,22 @@ mod tests {
     #[test]
     fn conservative_coverage_includes_partly_covered_texels() {
         // A thin triangle inside texel (1, 1) that holds no texel centre.
-        let t = [
-            Vec2::new(1.1, 1.1),
-            Vec2::new(1.3, 1.1),
-            Vec2::new(1.1, 1.2),
-        ];
+        let t = [Vec2::new(1.1, 1.1), Vec2::new(1.3, 1.1), Vec2::new(1.1, 1.2)];
         assert_eq!(covered(t, 4, 4), vec![(1, 1)]);
         // The half-square lower-left triangle of a 2×2 block: the diagonal texels and
         // the one below the diagonal; the upper-right texel only touches at a corner.
-        let t = [
-            Vec2::new(0.0, 0.0),
-            Vec2::new(0.0, 2.0),
-            Vec2::new(2.0, 2.0),
-        ];
+        let t = [Vec2::new(0.0, 0.0), Vec2::new(0.0, 2.0), Vec2::new(2.0, 2.0)];
         let mut c = covered(t, 4, 4);
         c.sort();
         assert_eq!(c, vec![(0, 0), (0, 1), (1, 1)]);
         // Winding does not matter.
-        let t = [
-            Vec2::new(0.0, 0.0),
-            Vec2::new(2.0, 2.0),
-            Vec2::new(0.0, 2.0),
-        ];
+        let t = [Vec2::new(0.0, 0.0), Vec2::new(2.0, 2.0), Vec2::new(0.0, 2.0)];
         assert_eq!(covered(t, 4, 4).len(), 3);
     }
 
     #[test]
     fn closest_point_is_inside_the_triangle() {
-        let t = [
-            Vec2::new(0.0, 0.0),
-            Vec2::new(2.0, 0.0),
-            Vec2::new(0.0, 2.0),
-        ];
+        let t = [Vec2::new(0.0, 0.0), Vec2::new(2.0, 0.0), Vec2::new(0.0, 2.0)];
         let (b1, b2, d2) = closest_point_barycentric(t, Vec2::new(0.5, 0.5));
         assert_eq!(d2, 0.0);
         assert!((b1 - 0.25).abs() < 1e-6 && (b2 - 0.25).abs() < 1e-6);
@@ -295,9 +267,6 @@ mod tests {
         let (b1, b2, d2) = closest_point_barycentric(t, Vec2::new(2.0, 2.0));
         assert!((b1 - 0.5).abs() < 1e-6 && (b2 - 0.5).abs() < 1e-6 && (d2 - 2.0).abs() < 1e-5);
         // Beyond a vertex.
-        assert_eq!(
-            closest_point_barycentric(t, Vec2::new(-1.0, -1.0)),
-            (0.0, 0.0, 2.0)
-        );
+        assert_eq!(closest_point_barycentric(t, Vec2::new(-1.0, -1.0)), (0.0, 0.0, 2.0));
     }
 }

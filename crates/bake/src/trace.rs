@@ -115,14 +115,8 @@ pub fn offset_ray_origin(p: Vec3, n: Vec3) -> Vec3 {
     const INT_SCALE: f32 = 256.0;
     let of = |pc: f32, nc: f32| -> f32 {
         let oi = (INT_SCALE * nc) as i32;
-        let pi = f32::from_bits(
-            (pc.to_bits() as i32).wrapping_add(if pc < 0.0 { -oi } else { oi }) as u32,
-        );
-        if pc.abs() < ORIGIN {
-            pc + FLOAT_SCALE * nc
-        } else {
-            pi
-        }
+        let pi = f32::from_bits((pc.to_bits() as i32).wrapping_add(if pc < 0.0 { -oi } else { oi }) as u32);
+        if pc.abs() < ORIGIN { pc + FLOAT_SCALE * nc } else { pi }
     };
     Vec3::new(of(p.x, n.x), of(p.y, n.y), of(p.z, n.z))
 }
@@ -172,8 +166,7 @@ impl Tracer {
             .map(|t| {
                 let lo = Vec3A::from(t[0].min(t[1]).min(t[2]));
                 let hi = Vec3A::from(t[0].max(t[1]).max(t[2]));
-                let pad =
-                    (lo.abs().max(hi.abs()).max_element() * (16.0 * f32::EPSILON)).max(BOX_PAD);
+                let pad = (lo.abs().max(hi.abs()).max_element() * (16.0 * f32::EPSILON)).max(BOX_PAD);
                 obvhs::aabb::Aabb::new(lo - pad, hi + pad)
             })
             .collect();
@@ -183,10 +176,7 @@ impl Tracer {
             &mut std::time::Duration::default(),
         );
         let order = bvh.primitive_indices.clone();
-        let tris = order
-            .iter()
-            .map(|&i| tris[i as usize].map(Vec3A::from))
-            .collect();
+        let tris = order.iter().map(|&i| tris[i as usize].map(Vec3A::from)).collect();
         Tracer {
             bvh: Some(bvh),
             tris,
@@ -211,14 +201,14 @@ impl Tracer {
         let mut bary = (0.0f32, 0.0f32);
         let mut hit = RayHit::none();
         let tris = &self.tris;
-        bvh.ray_traverse(Ray::new(o, d, 0.0, tmax_unit), &mut hit, |r, id| match pre
-            .intersect(&tris[id], r.tmax)
-        {
-            Some((t, b1, b2)) => {
-                bary = (b1, b2);
-                t
+        bvh.ray_traverse(Ray::new(o, d, 0.0, tmax_unit), &mut hit, |r, id| {
+            match pre.intersect(&tris[id], r.tmax) {
+                Some((t, b1, b2)) => {
+                    bary = (b1, b2);
+                    t
+                }
+                None => f32::INFINITY,
             }
-            None => f32::INFINITY,
         });
         (hit.t < tmax_unit).then(|| Hit {
             tri: self.order[hit.primitive_id as usize],
@@ -242,8 +232,7 @@ impl Tracer {
         let pre = RayPre::new(o, d);
         let tris = &self.tris;
         !bvh.ray_traverse_miss(Ray::new(o, d, 0.0, tmax * len), |r, id| {
-            pre.intersect(&tris[id], r.tmax)
-                .map_or(f32::INFINITY, |h| h.0)
+            pre.intersect(&tris[id], r.tmax).map_or(f32::INFINITY, |h| h.0)
         })
     }
 
@@ -288,11 +277,7 @@ mod tests {
             let q = offset_ray_origin(p, Vec3::Y);
             assert!(q.y > p.y, "scale {s}");
             // A few hundred ulps, never more than ~1e-4 relative.
-            assert!(
-                (q.y - p.y).abs() <= p.y.abs() * 1e-4 + 1e-4,
-                "scale {s}: {}",
-                q.y - p.y
-            );
+            assert!((q.y - p.y).abs() <= p.y.abs() * 1e-4 + 1e-4, "scale {s}: {}", q.y - p.y);
         }
     }
 
@@ -303,14 +288,7 @@ mod tests {
         // its vertices must hit it, as must rays from outside aimed at the same points.
         use crate::sample::mix64;
         let unit = |k: u64, i: u64| (mix64(k * 7919 + i) >> 40) as f32 / (1u64 << 24) as f32;
-        let v = [
-            Vec3::X,
-            Vec3::NEG_X,
-            Vec3::Y,
-            Vec3::NEG_Y,
-            Vec3::Z,
-            Vec3::NEG_Z,
-        ];
+        let v = [Vec3::X, Vec3::NEG_X, Vec3::Y, Vec3::NEG_Y, Vec3::Z, Vec3::NEG_Z];
         let faces = [
             [0, 2, 4],
             [2, 1, 4],
@@ -344,10 +322,7 @@ mod tests {
                     let target = w[a].lerp(w[b], t);
                     let inward = (target - offset).normalize();
                     // From the centre outwards, and from outside inwards.
-                    for (o, d) in [
-                        (offset, target - offset),
-                        (target + inward * (3.0 * scale), -inward),
-                    ] {
+                    for (o, d) in [(offset, target - offset), (target + inward * (3.0 * scale), -inward)] {
                         total += 1;
                         if tr.closest_hit(o, d, f32::INFINITY).is_none() {
                             misses += 1;

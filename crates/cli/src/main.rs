@@ -27,7 +27,109 @@ enum Command {
 enum Bake {
     /// Path-trace direct and indirect light into HDR light-map atlases.
     Lightmap(LightmapArgs),
+    /// Normal maps from a height map (--height) or from a high-poly mesh onto a low-poly's UVs (--high/--low).
+    Normal(NormalArgs),
 }
+
+#[derive(Args)]
+struct NormalArgs {
+    /// Height map (.png 8/16-bit grey or RGB(A), or .exr) to turn into a normal map.
+    #[arg(long, conflicts_with_all = ["high", "low", "cage"])]
+    height: Option<PathBuf>,
+    /// High-poly scene whose surface detail is baked.
+    #[arg(long, requires = "low")]
+    high: Option<PathBuf>,
+    /// Low-poly scene whose TEXCOORD_0 layout receives the map.
+    #[arg(long, requires = "high")]
+    low: Option<PathBuf>,
+    /// Output normal map (.png).
+    #[arg(long)]
+    out: PathBuf,
+    /// Height: world units spanned by the map.
+    #[arg(long, default_value_t = 1.0)]
+    size: f32,
+    /// Height: world units of a height value of 1.0.
+    #[arg(long, default_value_t = 1.0)]
+    height_scale: f32,
+    /// Height: derivative kernel.
+    #[arg(long, value_enum, default_value = "accurate")]
+    kernel: KernelArg,
+    /// Height: edge handling (repeat = tileable).
+    #[arg(long, value_enum, default_value = "repeat")]
+    wrap: WrapArg,
+    /// Height: channel of a colour height map.
+    #[arg(long, value_enum, default_value = "r")]
+    channel: ChannelArg,
+    /// Height: `xy` writes a two-channel map (B = 0), Z reconstructed by the consumer.
+    #[arg(long, value_enum, default_value = "xyz")]
+    format: FormatArg,
+    /// Height: also write renormalised MIP levels as <stem>.mip<k>.png.
+    #[arg(long)]
+    mips: bool,
+    /// Write DirectX-style green-down normals (default: OpenGL, as glTF).
+    #[arg(long)]
+    y_down: bool,
+    /// Bits per channel of the PNG.
+    #[arg(long, default_value_t = 8, value_parser = parse_bits)]
+    bits: u32,
+    /// Mesh: width and height of the map.
+    #[arg(long, default_value_t = 1024)]
+    resolution: u32,
+    /// Mesh: tangent (MikkTSpace) or object space.
+    #[arg(long, value_enum, default_value = "tangent")]
+    space: SpaceArg,
+    /// Mesh: search distance along the low-poly normal, world units (default 5 % of the bounds diagonal).
+    #[arg(long, conflicts_with = "cage")]
+    max_distance: Option<f32>,
+    /// Mesh: cage scene (the low-poly pushed outwards, same topology); rays go from it to the low-poly.
+    #[arg(long)]
+    cage: Option<PathBuf>,
+    /// Mesh: rays per texel (supersampling).
+    #[arg(long, default_value_t = 4)]
+    samples: u32,
+    /// Mesh: gutter texels filled around each chart.
+    #[arg(long, default_value_t = 16)]
+    padding: u32,
+    /// Mesh: also write the low-poly with its TANGENT attribute as <out stem>.gltf/.bin.
+    #[arg(long)]
+    write_mesh: bool,
+    /// Mesh: also write signed displacement along the low-poly normal (world units) as an EXR.
+    #[arg(long)]
+    height_out: Option<PathBuf>,
+    /// Mesh: also write ambient occlusion of the high-poly as an 8-bit PNG.
+    #[arg(long)]
+    ao_out: Option<PathBuf>,
+    /// Mesh: AO rays per sample.
+    #[arg(long, default_value_t = 32)]
+    ao_samples: u32,
+    /// Mesh: write the miss mask (255 where no high-poly surface was found) as a PNG.
+    #[arg(long)]
+    miss_mask: Option<PathBuf>,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long)]
+    threads: Option<usize>,
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+macro_rules! cli_enum {
+    ($name:ident => $target:ty { $($variant:ident),* }) => {
+        #[derive(Clone, Copy, clap::ValueEnum)]
+        enum $name { $($variant),* }
+        impl From<$name> for $target {
+            fn from(v: $name) -> $target {
+                match v { $($name::$variant => <$target>::$variant),* }
+            }
+        }
+    };
+}
+use kiln_bake::normal::{encode, height as nh, mesh as nm};
+cli_enum!(KernelArg => nh::Kernel { Accurate, Central, Sobel, Scharr });
+cli_enum!(WrapArg => nh::Wrap { Repeat, Clamp });
+cli_enum!(ChannelArg => encode::Channel { R, G, B, A });
+cli_enum!(FormatArg => encode::Format { Xyz, Xy });
+cli_enum!(SpaceArg => nm::Space { Tangent, Object });
 
 #[derive(Args)]
 struct LightmapArgs {
@@ -60,6 +162,14 @@ struct LightmapArgs {
     /// No progress bar and no summary.
     #[arg(long, short)]
     quiet: bool,
+}
+
+fn parse_bits(s: &str) -> Result<u32, String> {
+    match s {
+        "8" => Ok(8),
+        "16" => Ok(16),
+        _ => Err(format!("'{s}': expected 8 or 16")),
+    }
 }
 
 fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
@@ -114,11 +224,9 @@ fn bake_lightmap(a: LightmapArgs) -> anyhow::Result<()> {
     let bar = if !a.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr()) {
         let b = indicatif::ProgressBar::new(0);
         b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{msg:>8} [{bar:40}] {pos}/{len} texels, {eta} left",
-            )
-            .expect("valid template")
-            .progress_chars("=> "),
+            indicatif::ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} texels, {eta} left")
+                .expect("valid template")
+                .progress_chars("=> "),
         );
         Bar(Some(b))
     } else {
@@ -165,10 +273,147 @@ fn bake_lightmap(a: LightmapArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn bake_normal(a: NormalArgs) -> anyhow::Result<()> {
+    let t0 = std::time::Instant::now();
+    let stem = a
+        .out
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "normal".into());
+    let sibling = |name: String| a.out.with_file_name(name);
+    let mut files: Vec<(PathBuf, Vec<u8>)> = Vec::new();
+    let png = |w: usize, h: usize, n: &[glam::Vec3], format| {
+        encode::png_bytes(w, h, n, a.bits, format).map_err(|e| anyhow::anyhow!("{}: {e}", a.out.display()))
+    };
+    let summary;
+    if let Some(hpath) = &a.height {
+        let (map, _step) = encode::load_height(hpath, a.channel.into())?;
+        let s = nh::HeightSettings {
+            size: a.size,
+            height_scale: a.height_scale,
+            kernel: a.kernel.into(),
+            wrap: a.wrap.into(),
+            y_down: a.y_down,
+        };
+        if !(s.size > 0.0 && s.size.is_finite() && s.height_scale.is_finite()) {
+            anyhow::bail!("--size must be positive and --height-scale finite");
+        }
+        let normals = nh::height_to_normals(&map, &s);
+        let format = a.format.into();
+        files.push((a.out.clone(), png(map.width, map.height, &normals, format)?));
+        if a.mips {
+            let (mut w, mut h, mut level) = (map.width, map.height, normals);
+            let mut k = 1;
+            while w > 1 || h > 1 {
+                let (w2, h2, next) = encode::downsample(w, h, &level);
+                files.push((sibling(format!("{stem}.mip{k}.png")), png(w2, h2, &next, format)?));
+                (w, h, level, k) = (w2, h2, next, k + 1);
+            }
+        }
+        summary = format!("{}×{} texels", map.width, map.height);
+    } else {
+        let (Some(high), Some(low)) = (&a.high, &a.low) else {
+            anyhow::bail!("give --height H, or --high HIGH and --low LOW");
+        };
+        let high_scene = kiln_scene::load(high)?;
+        let low_scene = kiln_scene::load(low)?;
+        let cage = a.cage.as_ref().map(|c| kiln_scene::load(c)).transpose()?;
+        let s = nm::MeshSettings {
+            resolution: a.resolution,
+            space: a.space.into(),
+            max_distance: a.max_distance,
+            samples: a.samples,
+            padding: a.padding,
+            seed: a.seed,
+            displacement: a.height_out.is_some(),
+            ao_samples: if a.ao_out.is_some() { a.ao_samples.max(1) } else { 0 },
+            ao_distance: None,
+        };
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(a.threads.unwrap_or(0))
+            .build()?;
+        let mut b = pool.install(|| nm::bake_from_mesh(&high_scene, &low_scene, cage.as_ref(), &s))?;
+        if a.y_down && s.space == nm::Space::Tangent {
+            b.normals.iter_mut().for_each(|n| n.y = -n.y);
+        }
+        let r = b.size as usize;
+        files.push((a.out.clone(), png(r, r, &b.normals, encode::Format::Xyz)?));
+        if let Some(p) = &a.miss_mask {
+            let img = image::GrayImage::from_raw(
+                b.size,
+                b.size,
+                b.miss.iter().map(|&m| if m { 255 } else { 0 }).collect(),
+            )
+            .expect("size");
+            let mut out = std::io::Cursor::new(Vec::new());
+            img.write_to(&mut out, image::ImageFormat::Png)?;
+            files.push((p.clone(), out.into_inner()));
+        }
+        if let (Some(p), Some(d)) = (&a.height_out, &b.displacement) {
+            let rgba: Vec<[f32; 4]> = d
+                .iter()
+                .zip(&b.covered)
+                .map(|(v, c)| [*v, *v, *v, if *c { 1.0 } else { 0.0 }])
+                .collect();
+            files.push((
+                p.clone(),
+                kiln_bake::output::exr_bytes(b.size, b.size, &rgba)
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?,
+            ));
+        }
+        if let (Some(p), Some(ao)) = (&a.ao_out, &b.ao) {
+            let img = image::GrayImage::from_raw(
+                b.size,
+                b.size,
+                ao.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect(),
+            )
+            .expect("size");
+            let mut out = std::io::Cursor::new(Vec::new());
+            img.write_to(&mut out, image::ImageFormat::Png)?;
+            files.push((p.clone(), out.into_inner()));
+        }
+        if a.write_mesh {
+            let map_name = a
+                .out
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let (json, bin) = kiln_bake::normal::mesh_out::low_poly_gltf(
+                &low_scene,
+                &b.tangents,
+                &map_name,
+                &format!("{stem}.bin"),
+                s.space == nm::Space::Tangent,
+            )?;
+            files.push((sibling(format!("{stem}.gltf")), json));
+            files.push((sibling(format!("{stem}.bin")), bin));
+        }
+        for w in &b.warnings {
+            if !a.quiet {
+                println!("  warning: {w}");
+            }
+        }
+        summary = format!(
+            "{r}×{r}, {} texels covered, {} missed, {} rays, max distance {:.4}",
+            b.covered_count, b.miss_count, b.rays, b.max_distance
+        );
+    }
+    encode::write_all_or_nothing(&files)?;
+    if !a.quiet {
+        println!(
+            "baked {} ({summary}) in {:.2}s",
+            a.out.display(),
+            t0.elapsed().as_secs_f64()
+        );
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Bake(Bake::Lightmap(a)) => bake_lightmap(a),
+        Command::Bake(Bake::Normal(a)) => bake_normal(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

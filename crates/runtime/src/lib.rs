@@ -14,10 +14,7 @@ use std::path::{Path, PathBuf};
 #[non_exhaustive]
 pub enum RuntimeError {
     #[error("{path}: cannot read: {error}")]
-    Io {
-        path: PathBuf,
-        error: std::io::Error,
-    },
+    Io { path: PathBuf, error: std::io::Error },
     #[error("{path}: {message}")]
     Format { path: PathBuf, message: String },
 }
@@ -70,8 +67,7 @@ impl Lightmap {
         let (x0, y0) = (x.floor() as usize, y.floor() as usize);
         let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
         let (fx, fy) = (x - x0 as f32, y - y0 as f32);
-        let lerp =
-            |a: [f32; 4], b: [f32; 4], t: f32| std::array::from_fn(|i| a[i] + (b[i] - a[i]) * t);
+        let lerp = |a: [f32; 4], b: [f32; 4], t: f32| std::array::from_fn(|i| a[i] + (b[i] - a[i]) * t);
         lerp(
             lerp(self.texel(x0, y0), self.texel(x1, y0), fx),
             lerp(self.texel(x0, y1), self.texel(x1, y1), fx),
@@ -133,9 +129,7 @@ impl Bake {
             .ok_or_else(|| bad("no atlases"))?
             .iter()
             .map(|a| {
-                let file = a["file"]
-                    .as_str()
-                    .ok_or_else(|| bad("atlas without file"))?;
+                let file = a["file"].as_str().ok_or_else(|| bad("atlas without file"))?;
                 Lightmap::load(&dir.join(file))
             })
             .collect::<Result<Vec<_>, _>>()?;

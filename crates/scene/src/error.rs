@@ -40,10 +40,7 @@ impl std::fmt::Display for Location {
 pub enum SceneError {
     /// The file could not be opened or read.
     #[error("{path}: cannot read: {error}")]
-    Io {
-        path: PathBuf,
-        error: std::io::Error,
-    },
+    Io { path: PathBuf, error: std::io::Error },
     /// The file extension is not one Kiln reads.
     #[error("{0}: unsupported scene format (expected .gltf, .glb or .obj)")]
     UnsupportedFormat(PathBuf),

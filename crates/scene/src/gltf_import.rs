@@ -1,8 +1,8 @@
 //! glTF 2.0 import (`.gltf` with external or data-URI buffers, and `.glb`).
 
 use crate::{
-    Instance, Light, LightKind, Location, Material, Mesh, Primitive, Scene, SceneError,
-    SourceFormat, Texture, TextureRef, Wrap, check_finite,
+    Instance, Light, LightKind, Location, Material, Mesh, Primitive, Scene, SceneError, SourceFormat, Texture,
+    TextureRef, Wrap, check_finite,
 };
 use base64::Engine as _;
 use glam::{DMat4, DQuat, DVec3, Vec2, Vec3, Vec4};
@@ -47,10 +47,7 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
         files,
         warnings: Vec::new(),
     };
-    let materials = doc
-        .materials()
-        .map(|m| importer.material(&m))
-        .collect::<Vec<_>>();
+    let materials = doc.materials().map(|m| importer.material(&m)).collect::<Vec<_>>();
     let mut meshes = Vec::new();
     for mesh in doc.meshes() {
         meshes.push(importer.mesh(&mesh)?);
@@ -70,11 +67,7 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
             doc.nodes().filter(|n| !is_child[n.index()]).collect()
         }
     };
-    let mut stack: Vec<(gltf::Node, DMat4, usize)> = roots
-        .into_iter()
-        .rev()
-        .map(|n| (n, DMat4::IDENTITY, 0))
-        .collect();
+    let mut stack: Vec<(gltf::Node, DMat4, usize)> = roots.into_iter().rev().map(|n| (n, DMat4::IDENTITY, 0)).collect();
     while let Some((node, parent, depth)) = stack.pop() {
         if depth > 256 {
             return Err(SceneError::Gltf {
@@ -157,9 +150,7 @@ fn uri_to_path(uri: &str) -> PathBuf {
 
 fn node_matrix(node: &gltf::Node) -> DMat4 {
     match node.transform() {
-        gltf::scene::Transform::Matrix { matrix } => {
-            DMat4::from_cols_array_2d(&matrix.map(|c| c.map(f64::from)))
-        }
+        gltf::scene::Transform::Matrix { matrix } => DMat4::from_cols_array_2d(&matrix.map(|c| c.map(f64::from))),
         gltf::scene::Transform::Decomposed {
             translation,
             rotation,
@@ -198,10 +189,7 @@ fn light_from(light: &gltf::khr_lights_punctual::Light, name: &str, world: DMat4
         .try_normalize()
         .unwrap_or(DVec3::NEG_Z);
     Light {
-        name: light
-            .name()
-            .map(str::to_string)
-            .unwrap_or_else(|| name.to_string()),
+        name: light.name().map(str::to_string).unwrap_or_else(|| name.to_string()),
         kind,
         color: Vec3::from_array(light.color()),
         intensity: light.intensity(),
@@ -228,12 +216,8 @@ impl Importer<'_> {
             .name()
             .map(str::to_string)
             .unwrap_or_else(|| format!("material{}", m.index().unwrap_or(0)));
-        let base_color_texture = pbr
-            .base_color_texture()
-            .and_then(|t| self.texture_ref(&name, &t, true));
-        let emissive_texture = m
-            .emissive_texture()
-            .and_then(|t| self.texture_ref(&name, &t, true));
+        let base_color_texture = pbr.base_color_texture().and_then(|t| self.texture_ref(&name, &t, true));
+        let emissive_texture = m.emissive_texture().and_then(|t| self.texture_ref(&name, &t, true));
         let strength = m.emissive_strength().unwrap_or(1.0);
         let sanitize = |v: f32| if v.is_finite() { v.max(0.0) } else { 0.0 };
         Material {
@@ -246,12 +230,7 @@ impl Importer<'_> {
         }
     }
 
-    fn texture_ref(
-        &mut self,
-        material: &str,
-        info: &gltf::texture::Info,
-        srgb: bool,
-    ) -> Option<TextureRef> {
+    fn texture_ref(&mut self, material: &str, info: &gltf::texture::Info, srgb: bool) -> Option<TextureRef> {
         if info.tex_coord() != 0 {
             self.warnings.push(format!(
                 "material '{material}': texture reads TEXCOORD_{}; Kiln samples material textures at TEXCOORD_0",
@@ -314,8 +293,7 @@ impl Importer<'_> {
                         .map_err(|e| format!("bad data URI: {e}"))?
                 } else {
                     let p = self.base.join(uri_to_path(uri));
-                    let bytes = std::fs::read(&p)
-                        .map_err(|e| format!("cannot read {}: {e}", p.display()))?;
+                    let bytes = std::fs::read(&p).map_err(|e| format!("cannot read {}: {e}", p.display()))?;
                     self.files.push(p);
                     bytes
                 }
@@ -337,9 +315,8 @@ impl Importer<'_> {
             match prim.mode() {
                 Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan => {}
                 other => {
-                    self.warnings.push(format!(
-                        "{at}: mode {other:?} has no surface to bake; skipped"
-                    ));
+                    self.warnings
+                        .push(format!("{at}: mode {other:?} has no surface to bake; skipped"));
                     continue;
                 }
             }
@@ -348,11 +325,7 @@ impl Importer<'_> {
         Ok(Mesh { name, primitives })
     }
 
-    fn primitive(
-        &mut self,
-        prim: &gltf::Primitive,
-        at: &Location,
-    ) -> Result<Primitive, SceneError> {
+    fn primitive(&mut self, prim: &gltf::Primitive, at: &Location) -> Result<Primitive, SceneError> {
         let buffers = self.buffers;
         let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
         let with_accessor = |acc: &gltf::Accessor, attr: &str| {
@@ -368,12 +341,7 @@ impl Importer<'_> {
         let pos_at = with_accessor(&pos_acc, "POSITION");
         let positions: Vec<Vec3> = reader
             .read_positions()
-            .ok_or_else(|| {
-                bad(
-                    pos_at.clone(),
-                    "accessor data lies outside its buffer".into(),
-                )
-            })?
+            .ok_or_else(|| bad(pos_at.clone(), "accessor data lies outside its buffer".into()))?
             .map(Vec3::from_array)
             .collect();
         if positions.len() != pos_acc.count() {
@@ -386,10 +354,7 @@ impl Importer<'_> {
             if len == n {
                 Ok(())
             } else {
-                Err(bad(
-                    l.clone(),
-                    format!("{len} elements, but POSITION has {n}"),
-                ))
+                Err(bad(l.clone(), format!("{len} elements, but POSITION has {n}")))
             }
         };
         let normals = match prim.get(&gltf::Semantic::Normals) {
@@ -487,14 +452,8 @@ mod tests {
 
     #[test]
     fn strips_and_fans_become_lists() {
-        assert_eq!(
-            assemble(Mode::TriangleStrip, &[0, 1, 2, 3]),
-            vec![[0, 1, 2], [2, 1, 3]]
-        );
-        assert_eq!(
-            assemble(Mode::TriangleFan, &[0, 1, 2, 3]),
-            vec![[0, 1, 2], [0, 2, 3]]
-        );
+        assert_eq!(assemble(Mode::TriangleStrip, &[0, 1, 2, 3]), vec![[0, 1, 2], [2, 1, 3]]);
+        assert_eq!(assemble(Mode::TriangleFan, &[0, 1, 2, 3]), vec![[0, 1, 2], [0, 2, 3]]);
         assert_eq!(assemble(Mode::Triangles, &[0, 1, 2, 3]), vec![[0, 1, 2]]);
     }
 

@@ -261,11 +261,7 @@ pub fn load_float_image(path: &Path) -> Result<FloatImage, SceneError> {
     if img.width == 0 || img.height == 0 {
         return Err(img_err("image has zero size".into()));
     }
-    if let Some(i) = img
-        .texels
-        .iter()
-        .position(|t| t.iter().any(|v| !v.is_finite()))
-    {
+    if let Some(i) = img.texels.iter().position(|t| t.iter().any(|v| !v.is_finite())) {
         let what = if img.texels[i].iter().any(|v| v.is_nan()) {
             "NaN"
         } else {
@@ -298,11 +294,9 @@ pub fn read_gltf_raw(path: &Path) -> Result<(serde_json::Value, Vec<Vec<u8>>), S
     } else {
         std::borrow::Cow::Borrowed(&bytes[..])
     };
-    let json: serde_json::Value =
-        serde_json::from_slice(&json_bytes).map_err(|e| malformed(e.to_string()))?;
+    let json: serde_json::Value = serde_json::from_slice(&json_bytes).map_err(|e| malformed(e.to_string()))?;
     let base = path.parent().unwrap_or(Path::new("."));
-    let buffers = gltf::import_buffers(&gltf.document, Some(base), gltf.blob)
-        .map_err(|e| malformed(e.to_string()))?;
+    let buffers = gltf::import_buffers(&gltf.document, Some(base), gltf.blob).map_err(|e| malformed(e.to_string()))?;
     Ok((json, buffers.into_iter().map(|b| b.0).collect()))
 }
 
@@ -311,9 +305,7 @@ mod tests {
     use super::*;
 
     fn fixture(p: &str) -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../fixtures")
-            .join(p)
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures").join(p)
     }
 
     #[test]
@@ -322,17 +314,10 @@ mod tests {
         // light's Ke is (17, 12, 4) and the left wall's Kd is (0.63, 0.065, 0.05).
         let s = load(&fixture("cornell-box/CornellBox-Original.obj")).unwrap();
         assert_eq!(s.format, SourceFormat::Obj);
-        let tris: usize = s.meshes[0]
-            .primitives
-            .iter()
-            .map(|p| p.triangles.len())
-            .sum();
+        let tris: usize = s.meshes[0].primitives.iter().map(|p| p.triangles.len()).sum();
         assert_eq!(tris, 36);
         let mat = |n: &str| s.materials.iter().find(|m| m.name == n).unwrap();
-        assert_eq!(
-            mat("leftWall").base_color,
-            Vec4::new(0.63, 0.065, 0.05, 1.0)
-        );
+        assert_eq!(mat("leftWall").base_color, Vec4::new(0.63, 0.065, 0.05, 1.0));
         assert_eq!(mat("light").emissive, Vec3::new(17.0, 12.0, 4.0));
         assert!(
             s.meshes[0].primitives.iter().all(|p| p.uv1.is_none()),
@@ -346,38 +331,17 @@ mod tests {
         let s = load(&fixture("demo/demo.gltf")).unwrap();
         assert_eq!(s.format, SourceFormat::Gltf);
         // One mesh drawn by two nodes.
-        let short: Vec<_> = s
-            .instances
-            .iter()
-            .filter(|i| i.name.starts_with("short_box"))
-            .collect();
+        let short: Vec<_> = s.instances.iter().filter(|i| i.name.starts_with("short_box")).collect();
         assert_eq!(short.len(), 2);
         assert_eq!(short[0].mesh, short[1].mesh);
         // The sun: a directional light pointing along the node's −Z.
         assert_eq!(s.lights.len(), 1);
         assert_eq!(s.lights[0].kind, LightKind::Directional);
         let d = s.lights[0].direction;
-        assert!(
-            (d - DVec3::new(0.8, -0.55, 0.1).normalize()).length() < 1e-6,
-            "{d}"
-        );
+        assert!((d - DVec3::new(0.8, -0.55, 0.1).normalize()).length() < 1e-6, "{d}");
         // emissiveFactor × KHR_materials_emissive_strength.
-        let lamp = s
-            .materials
-            .iter()
-            .find(|m| m.name == "ceiling_light")
-            .unwrap();
-        assert!(
-            (lamp.emissive - Vec3::new(12.0, 10.0, 7.0))
-                .abs()
-                .max_element()
-                < 1e-5
-        );
-        assert!(
-            s.meshes
-                .iter()
-                .flat_map(|m| &m.primitives)
-                .all(|p| p.uv1.is_some())
-        );
+        let lamp = s.materials.iter().find(|m| m.name == "ceiling_light").unwrap();
+        assert!((lamp.emissive - Vec3::new(12.0, 10.0, 7.0)).abs().max_element() < 1e-5);
+        assert!(s.meshes.iter().flat_map(|m| &m.primitives).all(|p| p.uv1.is_some()));
     }
 }

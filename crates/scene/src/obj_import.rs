@@ -5,8 +5,7 @@
 //! top-left origin on import.
 
 use crate::{
-    Instance, Location, Material, Mesh, Primitive, Scene, SceneError, SourceFormat, Texture,
-    TextureRef, check_finite,
+    Instance, Location, Material, Mesh, Primitive, Scene, SceneError, SourceFormat, Texture, TextureRef, check_finite,
 };
 use glam::{DMat4, Vec2, Vec3, Vec4};
 use std::collections::HashMap;
@@ -83,10 +82,7 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
                         }
                     }
                 });
-                idx.map(|texture| TextureRef {
-                    texture,
-                    tex_coord: 0,
-                })
+                idx.map(|texture| TextureRef { texture, tex_coord: 0 })
             });
             let clean = |v: f32| if v.is_finite() { v.max(0.0) } else { 0.0 };
             Material {
@@ -139,17 +135,10 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
         if let Some(i) = m.indices.iter().position(|&i| i as usize >= n) {
             return Err(SceneError::BadData {
                 at,
-                problem: format!(
-                    "face index {} out of range (vertex count {n})",
-                    m.indices[i]
-                ),
+                problem: format!("face index {} out of range (vertex count {n})", m.indices[i]),
             });
         }
-        let triangles = m
-            .indices
-            .chunks_exact(3)
-            .map(|c| [c[0], c[1], c[2]])
-            .collect();
+        let triangles = m.indices.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
         let material = m.material_id.filter(|&i| i < materials.len());
         primitives.push(Primitive {
             positions,

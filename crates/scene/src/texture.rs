@@ -80,9 +80,7 @@ impl Texture {
         if width == 0 || height == 0 {
             return Err("image has zero size".into());
         }
-        let lut: Vec<f32> = (0..=255u32)
-            .map(|v| srgb_to_linear(v as f32 / 255.0))
-            .collect();
+        let lut: Vec<f32> = (0..=255u32).map(|v| srgb_to_linear(v as f32 / 255.0)).collect();
         let texels = rgba
             .pixels()
             .map(|p| {

@@ -44,21 +44,12 @@ fn main() {
     let mut csv: Option<String> = None;
     let mut it = args.iter().skip(1);
     while let Some(a) = it.next() {
-        let mut val = || {
-            it.next()
-                .cloned()
-                .unwrap_or_else(|| panic!("{a} needs a value"))
-        };
+        let mut val = || it.next().cloned().unwrap_or_else(|| panic!("{a} needs a value"));
         match a.as_str() {
             "--resolution" => res = val().parse().expect("--resolution N"),
             "--reference-samples" => ref_spp = val().parse().expect("--reference-samples N"),
             "--repeat" => repeat = val().parse().expect("--repeat N"),
-            "--ladder" => {
-                ladder = val()
-                    .split(',')
-                    .map(|s| s.parse().expect("--ladder a,b,c"))
-                    .collect()
-            }
+            "--ladder" => ladder = val().split(',').map(|s| s.parse().expect("--ladder a,b,c")).collect(),
             "--csv" => csv = Some(val()),
             s => scene_path = s.to_string(),
         }
@@ -76,9 +67,7 @@ fn main() {
         ..Default::default()
     };
     let threads = rayon::current_num_threads();
-    println!(
-        "scene {scene_path}, {res}×{res}, 3 bounces, {threads} threads, reference {ref_spp} spp (seed 1)\n"
-    );
+    println!("scene {scene_path}, {res}×{res}, 3 bounces, {threads} threads, reference {ref_spp} spp (seed 1)\n");
     let reference = bake_lightmap(
         &scene,
         &LightmapSettings {
@@ -159,10 +148,7 @@ fn main() {
             .filter(|(o, d)| tracer.occluded(*o, *d, f32::INFINITY))
             .count();
         occl.push(n as f64 / t.elapsed().as_secs_f64() / 1e6);
-        assert_eq!(
-            hits, blocked,
-            "closest-hit and occlusion agree on what is hit"
-        );
+        assert_eq!(hits, blocked, "closest-hit and occlusion agree on what is hit");
     }
     println!(
         "\nraw BVH ({} triangles, {threads} threads): closest hit {:.2} Mrays/s, occlusion {:.2} Mrays/s (median of {repeat})",

@@ -8,10 +8,7 @@ use glam::{DVec3, Vec2, Vec3};
 use rayon::prelude::*;
 
 fn parse3(s: &str) -> DVec3 {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|t| t.trim().parse().expect("x,y,z"))
-        .collect();
+    let v: Vec<f64> = s.split(',').map(|t| t.trim().parse().expect("x,y,z")).collect();
     DVec3::new(v[0], v[1], v[2])
 }
 
@@ -19,19 +16,11 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut dir = None;
     let (mut out, mut w, mut h) = ("render.png".to_string(), 640u32, 480u32);
-    let (mut eye, mut at, mut fov, mut exposure) = (
-        DVec3::new(0.0, 1.5, 6.0),
-        DVec3::new(0.0, 1.3, 0.0),
-        45.0f64,
-        1.0f32,
-    );
+    let (mut eye, mut at, mut fov, mut exposure) =
+        (DVec3::new(0.0, 1.5, 6.0), DVec3::new(0.0, 1.3, 0.0), 45.0f64, 1.0f32);
     let mut it = args.iter();
     while let Some(a) = it.next() {
-        let mut v = || {
-            it.next()
-                .cloned()
-                .unwrap_or_else(|| panic!("{a} needs a value"))
-        };
+        let mut v = || it.next().cloned().unwrap_or_else(|| panic!("{a} needs a value"));
         match a.as_str() {
             "--out" => out = v(),
             "--width" => w = v().parse().expect("--width"),
@@ -98,10 +87,7 @@ fn main() {
         } else {
             Vec3::ZERO
         };
-        let lm = match (
-            per_instance[src.instance as usize],
-            geom.uv1[hit.tri as usize],
-        ) {
+        let lm = match (per_instance[src.instance as usize], geom.uv1[hit.tri as usize]) {
             (Some(n), Some(uv)) => {
                 let b0 = 1.0 - hit.b1 - hit.b2;
                 let uv1: Vec2 = uv[0] * b0 + uv[1] * hit.b1 + uv[2] * hit.b2;

@@ -78,18 +78,11 @@ pub fn downsample(w: usize, h: usize, n: &[Vec3]) -> (usize, usize, Vec<Vec3>) {
 }
 
 /// Encode as PNG bytes.
-pub fn png_bytes(
-    w: usize,
-    h: usize,
-    n: &[Vec3],
-    bits: u32,
-    format: Format,
-) -> Result<Vec<u8>, String> {
+pub fn png_bytes(w: usize, h: usize, n: &[Vec3], bits: u32, format: Format) -> Result<Vec<u8>, String> {
     let mut out = std::io::Cursor::new(Vec::new());
     if bits == 16 {
         let data: Vec<u16> = n.iter().flat_map(|v| quantize(*v, 16, format)).collect();
-        let img = image::ImageBuffer::<image::Rgb<u16>, _>::from_raw(w as u32, h as u32, data)
-            .ok_or("size")?;
+        let img = image::ImageBuffer::<image::Rgb<u16>, _>::from_raw(w as u32, h as u32, data).ok_or("size")?;
         img.write_to(&mut out, image::ImageFormat::Png)
             .map_err(|e| e.to_string())?;
     } else {
@@ -117,11 +110,7 @@ pub fn write_all_or_nothing(files: &[(PathBuf, Vec<u8>)]) -> Result<(), BakeErro
             p.with_file_name(format!(".{name}.kiln-tmp-{}", std::process::id()))
         })
         .collect();
-    let cleanup = |upto: usize| {
-        tmp[..upto]
-            .iter()
-            .for_each(|t| drop(std::fs::remove_file(t)))
-    };
+    let cleanup = |upto: usize| tmp[..upto].iter().for_each(|t| drop(std::fs::remove_file(t)));
     for (i, ((p, bytes), t)) in files.iter().zip(&tmp).enumerate() {
         if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
             if let Err(e) = std::fs::create_dir_all(dir) {
@@ -174,24 +163,17 @@ pub fn load_height(path: &Path, channel: Channel) -> Result<(HeightMap, f32), Ba
         )
     } else {
         let bytes = std::fs::read(path).map_err(|e| bad(format!("cannot read: {e}")))?;
-        let img = image::load_from_memory(&bytes)
-            .map_err(|e| bad(format!("cannot decode image: {e}")))?;
+        let img = image::load_from_memory(&bytes).map_err(|e| bad(format!("cannot decode image: {e}")))?;
         let step = match img.color() {
-            image::ColorType::L16
-            | image::ColorType::La16
-            | image::ColorType::Rgb16
-            | image::ColorType::Rgba16 => 1.0 / 65535.0,
+            image::ColorType::L16 | image::ColorType::La16 | image::ColorType::Rgb16 | image::ColorType::Rgba16 => {
+                1.0 / 65535.0
+            }
             image::ColorType::Rgb32F | image::ColorType::Rgba32F => 0.0,
             _ => 1.0 / 255.0,
         };
         let rgba = img.to_rgba32f();
         let (w, h) = rgba.dimensions();
-        (
-            w as usize,
-            h as usize,
-            rgba.pixels().map(|p| p[ci]).collect(),
-            step,
-        )
+        (w as usize, h as usize, rgba.pixels().map(|p| p[ci]).collect(), step)
     };
     if w == 0 || h == 0 {
         return Err(bad("image has zero size".into()));
@@ -218,10 +200,7 @@ mod tests {
     fn flat_normals_round_trip_exactly_in_8_and_16_bit() {
         assert_eq!(quantize(Vec3::Z, 8, Format::Xyz), [128, 128, 255]);
         assert_eq!(quantize(Vec3::Z, 16, Format::Xyz), [32768, 32768, 65535]);
-        assert_eq!(
-            quantize(Vec3::new(0.3, -0.4, 0.866).normalize(), 8, Format::Xy)[2],
-            0
-        );
+        assert_eq!(quantize(Vec3::new(0.3, -0.4, 0.866).normalize(), 8, Format::Xy)[2], 0);
         // Decoding 128,128,255 gives a normal within 0.32° of +Z (half a step).
         let d = dequantize([128, 128, 255], 8);
         assert!(d.angle_between(Vec3::Z).to_degrees() < 0.32);

@@ -161,9 +161,7 @@ mod tests {
         HeightMap {
             width: n,
             height: n,
-            values: (0..n * n)
-                .map(|i| f((i % n) as f64, (i / n) as f64) as f32)
-                .collect(),
+            values: (0..n * n).map(|i| f((i % n) as f64, (i / n) as f64) as f32).collect(),
         }
     }
 
@@ -173,12 +171,7 @@ mod tests {
         // the ramp exact at the border as well.
         let (a, b) = (0.002f64, -0.001f64);
         let m = field(32, |x, y| 0.25 + a * x + b * y);
-        for k in [
-            Kernel::Accurate,
-            Kernel::Central,
-            Kernel::Sobel,
-            Kernel::Scharr,
-        ] {
+        for k in [Kernel::Accurate, Kernel::Central, Kernel::Sobel, Kernel::Scharr] {
             for y in 0..32 {
                 for x in 0..32 {
                     let (gx, gy) = m.gradient(x, y, k, Wrap::Clamp);
@@ -215,12 +208,7 @@ mod tests {
     /// Mean angular error (degrees) of `height_to_normals` against the analytic
     /// normal from `grad(x, row) = (∂h/∂x, ∂h/∂row)`, over texels at least `margin`
     /// from the border.
-    fn mean_error(
-        m: &HeightMap,
-        s: &HeightSettings,
-        grad: impl Fn(f64, f64) -> (f64, f64),
-        margin: usize,
-    ) -> f64 {
+    fn mean_error(m: &HeightMap, s: &HeightSettings, grad: impl Fn(f64, f64) -> (f64, f64), margin: usize) -> f64 {
         let n = height_to_normals(m, s);
         let (kx, ky) = (
             s.height_scale as f64 * m.width as f64 / s.size as f64,
@@ -231,9 +219,7 @@ mod tests {
         for y in margin..m.height - margin {
             for x in margin..m.width - margin {
                 let (gx, gr) = grad(x as f64, y as f64);
-                let exact = glam::DVec3::new(-kx * gx, flip * ky * gr, 1.0)
-                    .normalize()
-                    .as_vec3();
+                let exact = glam::DVec3::new(-kx * gx, flip * ky * gr, 1.0).normalize().as_vec3();
                 sum += crate::normal::encode::angle_deg(n[y * m.width + x], exact);
                 count += 1;
             }
@@ -325,10 +311,7 @@ mod tests {
         });
         let grad = |x: f64, y: f64| {
             let g = (-((x - c).powi(2) + (y - c).powi(2)) / (2.0 * sigma * sigma)).exp();
-            (
-                -(x - c) / (sigma * sigma) * g,
-                -(y - c) / (sigma * sigma) * g,
-            )
+            (-(x - c) / (sigma * sigma) * g, -(y - c) / (sigma * sigma) * g)
         };
         for wrap in [Wrap::Repeat, Wrap::Clamp] {
             for y_down in [false, true] {
@@ -362,13 +345,7 @@ mod tests {
             ..Default::default()
         };
         let rep = height_to_normals(&m, &s);
-        let cla = height_to_normals(
-            &m,
-            &HeightSettings {
-                wrap: Wrap::Clamp,
-                ..s
-            },
-        );
+        let cla = height_to_normals(&m, &HeightSettings { wrap: Wrap::Clamp, ..s });
         let interior = rep[16 * 32 + 16];
         assert!(
             crate::normal::encode::angle_deg(rep[16 * 32], interior) > 10.0,

@@ -137,12 +137,7 @@ pub fn bake_from_mesh(
                 continue;
             }
             if prim.uv0.is_none() {
-                return Err(input_err(
-                    low,
-                    inst.mesh,
-                    pi,
-                    "low-poly has no TEXCOORD_0 to bake into",
-                ));
+                return Err(input_err(low, inst.mesh, pi, "low-poly has no TEXCOORD_0 to bake into"));
             }
             if prim.normals.is_none() {
                 return Err(input_err(
@@ -152,10 +147,7 @@ pub fn bake_from_mesh(
                     "low-poly has no NORMAL (its shading normals define the bake)",
                 ));
             }
-            tangents.insert(
-                (inst.mesh, pi),
-                mikktspace(prim).expect("normals and uv0 present"),
-            );
+            tangents.insert((inst.mesh, pi), mikktspace(prim).expect("normals and uv0 present"));
         }
     }
     let mut scenes = vec![high, low];
@@ -250,10 +242,14 @@ pub fn bake_from_mesh(
     }
 
     let diag = {
-        let (lo, hi) = hg.positions.iter().chain(&lg.positions).flatten().fold(
-            (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
-            |(a, b), p| (a.min(*p), b.max(*p)),
-        );
+        let (lo, hi) = hg
+            .positions
+            .iter()
+            .chain(&lg.positions)
+            .flatten()
+            .fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(a, b), p| {
+                (a.min(*p), b.max(*p))
+            });
         (hi - lo).length()
     };
     let scale = frame.scale as f32;
@@ -275,8 +271,7 @@ pub fn bake_from_mesh(
         let tri = ts.tri as usize;
         let uv = lg.shading[tri].uv0.map(|u| u * res as f32);
         let sampler = TexelSampler::new(s.seed, 0, x, y);
-        let (mut sum, mut hits, mut disp, mut ao, mut rays) =
-            (Vec3::ZERO, 0u32, 0.0f32, 0.0f32, 0u64);
+        let (mut sum, mut hits, mut disp, mut ao, mut rays) = (Vec3::ZERO, 0u32, 0.0f32, 0.0f32, 0u64);
         let fr = &frames[tri];
         let sh = &lg.shading[tri];
         for k in 0..s.samples {
@@ -284,13 +279,11 @@ pub fn bake_from_mesh(
                 (ts.b1, ts.b2)
             } else {
                 let j = sampler.get_2d(k, 0);
-                let (b1, b2, _) =
-                    closest_point_barycentric(uv, Vec2::new(x as f32 + j[0], y as f32 + j[1]));
+                let (b1, b2, _) = closest_point_barycentric(uv, Vec2::new(x as f32 + j[0], y as f32 + j[1]));
                 (b1, b2)
             };
             let b0 = 1.0 - b1 - b2;
-            let p =
-                lg.positions[tri][0] * b0 + lg.positions[tri][1] * b1 + lg.positions[tri][2] * b2;
+            let p = lg.positions[tri][0] * b0 + lg.positions[tri][1] * b1 + lg.positions[tri][2] * b2;
             let n_i = sh.n[0] * b0 + sh.n[1] * b1 + sh.n[2] * b2;
             let n = n_i.normalize_or(sh.ng);
             // Find the high-poly surface.
@@ -299,15 +292,11 @@ pub fn bake_from_mesh(
                     let cp = c[tri][0] * b0 + c[tri][1] * b1 + c[tri][2] * b2;
                     let d = p - cp;
                     rays += 1;
-                    tracer
-                        .closest_hit(cp, d, 2.0)
-                        .map(|h| (h, (1.0 - h.t) * d.length()))
+                    tracer.closest_hit(cp, d, 2.0).map(|h| (h, (1.0 - h.t) * d.length()))
                 }
                 None => {
                     rays += 2;
-                    let fwd = tracer
-                        .closest_hit(p - n * eps, n, dist + eps)
-                        .map(|h| (h, h.t - eps));
+                    let fwd = tracer.closest_hit(p - n * eps, n, dist + eps).map(|h| (h, h.t - eps));
                     let back = tracer
                         .closest_hit(p + n * eps, -n, dist + eps)
                         .map(|h| (h, -(h.t - eps)));
@@ -351,28 +340,27 @@ pub fn bake_from_mesh(
                 let ng = if ng.dot(nh) < 0.0 { -ng } else { ng };
                 let origin = offset_ray_origin(q, ng);
                 let (ta, ba) = crate::integrate::onb(nh);
-                let mut open = 0u32;
+                // Cosine-weighted around the shading normal; directions below the facet's
+                // geometric plane are an artefact of faceting, not occlusion, and are not counted.
+                let (mut open, mut counted) = (0u32, 0u32);
                 for a in 0..s.ao_samples {
-                    let l = crate::integrate::cosine_hemisphere(
-                        sampler.get_2d(k * s.ao_samples + a, 1),
-                    );
+                    let l = crate::integrate::cosine_hemisphere(sampler.get_2d(k * s.ao_samples + a, 1));
                     let d = ta * l.x + ba * l.y + nh * l.z;
-                    rays += 1;
-                    if d.dot(ng) <= 0.0 || !tracer.occluded(origin, d, ao_dist) {
-                        open += (d.dot(ng) > 0.0) as u32;
+                    if d.dot(ng) <= 0.0 {
+                        continue;
                     }
+                    rays += 1;
+                    counted += 1;
+                    open += !tracer.occluded(origin, d, ao_dist) as u32;
                 }
-                ao += open as f32 / s.ao_samples as f32;
+                ao += if counted > 0 { open as f32 / counted as f32 } else { 1.0 };
             }
         }
         if hits == 0 {
-            let n = (sh.n[0] * (1.0 - ts.b1 - ts.b2) + sh.n[1] * ts.b1 + sh.n[2] * ts.b2)
-                .normalize_or(sh.ng);
+            let n = (sh.n[0] * (1.0 - ts.b1 - ts.b2) + sh.n[1] * ts.b1 + sh.n[2] * ts.b2).normalize_or(sh.ng);
             let own = match s.space {
                 Space::Tangent => Vec3::Z,
-                Space::Object => {
-                    (to_object[lg.source[tri].instance as usize] * n).normalize_or(Vec3::Z)
-                }
+                Space::Object => (to_object[lg.source[tri].instance as usize] * n).normalize_or(Vec3::Z),
             };
             return TexelOut {
                 n: own,
@@ -429,13 +417,8 @@ pub fn bake_from_mesh(
             .then(|| texels[j as usize].as_ref())
             .flatten()
     };
-    let normals: Vec<Vec3> = (0..n)
-        .map(|i| pick(i).map_or(background, |t| t.n))
-        .collect();
-    let miss: Vec<bool> = texels
-        .iter()
-        .map(|t| t.as_ref().is_some_and(|t| t.miss))
-        .collect();
+    let normals: Vec<Vec3> = (0..n).map(|i| pick(i).map_or(background, |t| t.n)).collect();
+    let miss: Vec<bool> = texels.iter().map(|t| t.as_ref().is_some_and(|t| t.miss)).collect();
     let displacement = s
         .displacement
         .then(|| (0..n).map(|i| pick(i).map_or(0.0, |t| t.disp)).collect());
@@ -443,7 +426,9 @@ pub fn bake_from_mesh(
     let covered_count = covered.iter().filter(|&&c| c).count() as u64;
     let miss_count = miss.iter().filter(|&&m| m).count() as u64;
     if miss_count > 0 {
-        warnings.push(format!("{miss_count} of {covered_count} texels found no high-poly surface within the search distance"));
+        warnings.push(format!(
+            "{miss_count} of {covered_count} texels found no high-poly surface within the search distance"
+        ));
     }
     let rays = texels.iter().flatten().map(|t| t.rays).sum();
     Ok(MeshBake {
@@ -485,12 +470,7 @@ mod tests {
         let w = seg + 1;
         for i in 0..rings {
             for j in 0..seg {
-                let (a, b, c, d) = (
-                    i * w + j,
-                    i * w + j + 1,
-                    (i + 1) * w + j + 1,
-                    (i + 1) * w + j,
-                );
+                let (a, b, c, d) = (i * w + j, i * w + j + 1, (i + 1) * w + j + 1, (i + 1) * w + j);
                 if i != 0 {
                     triangles.push([a, d, b]);
                 }
@@ -602,10 +582,7 @@ mod tests {
     #[test]
     fn a_smooth_low_poly_baked_against_itself_is_flat() {
         let s = sphere(1.0, 32, 16);
-        let (high, low) = (
-            scene_of(s.clone(), DMat4::IDENTITY),
-            scene_of(s, DMat4::IDENTITY),
-        );
+        let (high, low) = (scene_of(s.clone(), DMat4::IDENTITY), scene_of(s, DMat4::IDENTITY));
         let b = bake_from_mesh(
             &high,
             &low,
@@ -618,11 +595,7 @@ mod tests {
         .unwrap();
         assert_eq!(b.miss_count, 0);
         for (i, n) in b.normals.iter().enumerate() {
-            assert_eq!(
-                quantize(*n, 8, Format::Xyz),
-                [128, 128, 255],
-                "texel {i}: {n}"
-            );
+            assert_eq!(quantize(*n, 8, Format::Xyz), [128, 128, 255], "texel {i}: {n}");
         }
     }
 
@@ -754,11 +727,7 @@ mod tests {
         assert!(b.covered_count > 10_000);
         assert_eq!(b.miss_count, b.covered_count);
         assert!(b.normals.iter().all(|n| *n == Vec3::Z));
-        assert!(
-            b.warnings
-                .iter()
-                .any(|w| w.contains("found no high-poly surface"))
-        );
+        assert!(b.warnings.iter().any(|w| w.contains("found no high-poly surface")));
     }
 
     #[test]
@@ -779,11 +748,7 @@ mod tests {
                 n += 1;
             }
         }
-        assert!(
-            sum / (n as f64) < 0.2,
-            "mean difference {}°",
-            sum / n as f64
-        );
+        assert!(sum / (n as f64) < 0.2, "mean difference {}°", sum / n as f64);
     }
 
     #[test]
