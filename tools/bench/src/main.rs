@@ -30,13 +30,162 @@ fn rel_rmse(a: &kiln_bake::Atlas, r: &kiln_bake::Atlas) -> f64 {
     (se / sr.max(1e-30)).sqrt()
 }
 
+/// `kiln-bench normal-height [--size N] [--repeat N]`: height → normal per kernel on
+/// an N² (default 4096²) 16-bit field; time and Mpx/s, median of `--repeat`.
+fn normal_height(args: &[String]) {
+    use kiln_bake::normal::height::*;
+    let mut n = 4096usize;
+    let mut repeat = 3;
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--size" => n = it.next().and_then(|v| v.parse().ok()).expect("--size N"),
+            "--repeat" => repeat = it.next().and_then(|v| v.parse().ok()).expect("--repeat N"),
+            other => panic!("unknown argument {other}"),
+        }
+    }
+    let w = 2.0 * std::f64::consts::PI / 16.0;
+    let values: Vec<f32> = (0..n * n)
+        .map(|i| {
+            let (x, y) = ((i % n) as f64, (i / n) as f64);
+            (((0.5 + 0.5 * (w * x).sin() * (w * y).sin()) * 65535.0).round() / 65535.0) as f32
+        })
+        .collect();
+    let map = HeightMap {
+        width: n,
+        height: n,
+        values,
+    };
+    println!(
+        "height → normal, {n}×{n} 16-bit, {} threads, median of {repeat}\n",
+        rayon::current_num_threads()
+    );
+    println!("| kernel | time (s) | Mpx/s |");
+    println!("|---|---:|---:|");
+    for (name, kernel) in [
+        ("accurate", Kernel::Accurate),
+        ("central", Kernel::Central),
+        ("sobel", Kernel::Sobel),
+        ("scharr", Kernel::Scharr),
+    ] {
+        let s = HeightSettings {
+            height_scale: 0.01,
+            kernel,
+            ..Default::default()
+        };
+        let times: Vec<f64> = (0..repeat)
+            .map(|_| {
+                let t = Instant::now();
+                std::hint::black_box(height_to_normals(&map, &s));
+                t.elapsed().as_secs_f64()
+            })
+            .collect();
+        let t = median(times);
+        println!("| {name} | {t:.3} | {:.1} |", (n * n) as f64 / t / 1e6);
+    }
+    let normals = height_to_normals(
+        &map,
+        &HeightSettings {
+            height_scale: 0.01,
+            ..Default::default()
+        },
+    );
+    for bits in [8u32, 16] {
+        let t = Instant::now();
+        let bytes = kiln_bake::normal::encode::png_bytes(n, n, &normals, bits, kiln_bake::normal::encode::Format::Xyz)
+            .expect("encode");
+        println!(
+            "PNG encode {bits}-bit: {:.3} s ({} MB)",
+            t.elapsed().as_secs_f64(),
+            bytes.len() / 1_000_000
+        );
+    }
+}
+
+/// `kiln-bench normal-mesh [--segments N] [--resolution R] [--samples S]`: a bumpy
+/// sphere of 2·N·(N/2 − 1) triangles (default N = 1024: 1.05M) baked onto a 64×32
+/// low-poly sphere's 2048² layout.
+fn normal_mesh(args: &[String]) {
+    use kiln_bake::normal::mesh::*;
+    let (mut seg, mut res, mut samples) = (1024u32, 2048u32, 1u32);
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        let mut v = || {
+            it.next()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or_else(|| panic!("{a} needs a number"))
+        };
+        match a.as_str() {
+            "--segments" => seg = v(),
+            "--resolution" => res = v(),
+            "--samples" => samples = v(),
+            other => panic!("unknown argument {other}"),
+        }
+    }
+    let dir = tempfile::tempdir().expect("temp dir");
+    let sphere = |seg: u32, bumps: bool, name: &str| {
+        let mut s = kiln_fixtures::Scene::default();
+        let m = s.material("grey", [0.5; 3], [0.0; 3]);
+        let mut p = kiln_fixtures::Prim {
+            material: m,
+            ..Default::default()
+        };
+        p.sphere(Vec3::ZERO, 1.0, seg, seg / 2);
+        if bumps {
+            for (q, n) in p.positions.iter_mut().zip(p.normals.iter_mut()) {
+                let (th, ph) = (q.y.clamp(-1.0, 1.0).acos(), q.z.atan2(q.x));
+                *q *= 1.0 + 0.02 * (24.0 * ph).sin() * (24.0 * th).sin();
+                *n = q.normalize();
+            }
+        }
+        let mesh = s.mesh(name, vec![p]);
+        s.node(name, mesh, Vec3::ZERO);
+        let path = dir.path().join(format!("{name}.glb"));
+        s.write(&path, kiln_fixtures::Container::Glb).expect("write");
+        let t = Instant::now();
+        let scene = kiln_scene::load(&path).expect("load");
+        (scene, t.elapsed().as_secs_f64())
+    };
+    let (high, load_s) = sphere(seg, true, "high");
+    let (low, _) = sphere(64, false, "low");
+    let tris: usize = high.meshes[0].primitives[0].triangles.len();
+    let t = Instant::now();
+    let b = bake_from_mesh(
+        &high,
+        &low,
+        None,
+        &MeshSettings {
+            resolution: res,
+            samples,
+            ..Default::default()
+        },
+    )
+    .expect("bake");
+    let bake_s = t.elapsed().as_secs_f64();
+    println!(
+        "high→low: {tris} high-poly triangles (import {load_s:.2} s) onto {res}² ({} texels covered, {} missed), {samples} spp, {} threads: {bake_s:.2} s total (BVH build included), {} rays, {:.2} Mrays/s",
+        b.covered_count,
+        b.miss_count,
+        rayon::current_num_threads(),
+        b.rays,
+        b.rays as f64 / bake_s / 1e6
+    );
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    if args.first().map(String::as_str) != Some("lightmap") {
-        eprintln!(
-            "usage: kiln-bench lightmap [SCENE] [--resolution N] [--reference-samples N] [--ladder 16,32,...] [--repeat N] [--csv FILE]"
-        );
-        std::process::exit(2);
+    match args.first().map(String::as_str) {
+        Some("normal-height") => return normal_height(&args[1..]),
+        Some("normal-mesh") => return normal_mesh(&args[1..]),
+        Some("lightmap") => {}
+        _ => {
+            eprintln!(
+                "usage: kiln-bench lightmap [SCENE] [--resolution N] [--reference-samples N] [--ladder 16,32,...] [--repeat N] [--csv FILE]"
+            );
+            eprintln!("       kiln-bench normal-height [--size N] [--repeat N]");
+            eprintln!("       kiln-bench normal-mesh [--segments N] [--resolution R] [--samples S]");
+            std::process::exit(2);
+        }
     }
     let mut scene_path = "fixtures/demo/demo.gltf".to_string();
     let (mut res, mut ref_spp, mut repeat) = (128u32, 4096u32, 3usize);
