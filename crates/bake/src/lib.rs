@@ -20,6 +20,7 @@ pub mod atlas;
 pub mod dilate;
 mod error;
 pub mod geometry;
+pub mod gltf_write;
 pub mod integrate;
 pub mod lights;
 pub mod normal;
@@ -27,6 +28,7 @@ pub mod output;
 pub mod raster;
 pub mod sample;
 pub mod trace;
+pub mod unwrap;
 
 pub use error::BakeError;
 

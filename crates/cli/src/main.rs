@@ -378,13 +378,12 @@ fn bake_normal(a: NormalArgs) -> anyhow::Result<()> {
                 .file_name()
                 .map(|n| n.to_string_lossy().into_owned())
                 .unwrap_or_default();
-            let (json, bin) = kiln_bake::normal::mesh_out::low_poly_gltf(
-                &low_scene,
-                &b.tangents,
-                &map_name,
-                &format!("{stem}.bin"),
-                s.space == nm::Space::Tangent,
-            )?;
+            let extras = kiln_bake::gltf_write::Extras {
+                tangents: Some(&b.tangents),
+                normal_map_uri: (s.space == nm::Space::Tangent).then_some(map_name.as_str()),
+                ..Default::default()
+            };
+            let (json, bin) = kiln_bake::gltf_write::scene_gltf(&low_scene, &extras, &format!("{stem}.bin"))?;
             files.push((sibling(format!("{stem}.gltf")), json));
             files.push((sibling(format!("{stem}.bin")), bin));
         }

@@ -4,5 +4,5 @@
 pub mod encode;
 pub mod height;
 pub mod mesh;
-pub mod mesh_out;
+
 pub mod tangent;

@@ -1,0 +1,213 @@
+//! Generated light-map UVs for meshes that have no TEXCOORD_1.
+//!
+//! This is the one module that knows about `uvunwrap` (pure Rust, xatlas-like:
+//! segmentation, LSCM + ARAP parameterisation, shape packing; deterministic on any
+//! thread count). Each mesh is unwrapped once, all its primitives together (charts
+//! never cross primitives: they are its face materials). Every instance gets its
+//! own rectangle, sized by the node's scale so all instances share one texel
+//! density; the rectangle becomes the node's `scale_offset`. Vertices on chart seams
+//! are split, so each generated primitive carries `xref`: the input vertex each
+//! new vertex copies its attributes from.
+
+use crate::BakeError;
+use crate::atlas::Placement;
+use glam::{DMat3, Vec2};
+use kiln_scene::{Primitive, Scene};
+
+/// How generated layouts are sized.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub enum Density {
+    /// Everything into one `resolution`² atlas at the highest density that fits.
+    Fit { resolution: u32 },
+    /// Texels per world unit, on atlases of at most `max_resolution`².
+    Fixed { texels_per_unit: f32, max_resolution: u32 },
+}
+
+/// One primitive after unwrapping.
+#[derive(Debug, Clone)]
+pub struct GeneratedPrimitive {
+    /// Input vertex of each output vertex.
+    pub xref: Vec<u32>,
+    pub triangles: Vec<[u32; 3]>,
+    /// Light-map UVs in [0, 1] of the mesh's own layout.
+    pub uv1: Vec<Vec2>,
+}
+
+/// The generated layouts of a scene.
+#[derive(Debug, Clone)]
+pub struct Generated {
+    /// The scene with generated primitives in place (split vertices, TEXCOORD_1 set).
+    pub scene: Scene,
+    /// `(mesh, primitive)` → what was generated for it.
+    pub primitives: Vec<((usize, usize), GeneratedPrimitive)>,
+    /// Placements of the instances of generated meshes; atlas indices start at `first_atlas`.
+    pub placements: Vec<Placement>,
+    pub atlases: u32,
+    pub atlas_width: u32,
+    pub atlas_height: u32,
+    pub charts: u32,
+    pub utilization: f32,
+    pub texels_per_unit: f32,
+}
+
+/// Meshes drawn by some instance that lack TEXCOORD_1 on a primitive with triangles.
+pub fn meshes_needing_uvs(scene: &Scene) -> Vec<usize> {
+    let mut v: Vec<usize> = scene
+        .instances
+        .iter()
+        .map(|i| i.mesh)
+        .filter(|&m| {
+            scene.meshes[m]
+                .primitives
+                .iter()
+                .any(|p| p.uv1.is_none() && !p.triangles.is_empty())
+        })
+        .collect();
+    v.sort_unstable();
+    v.dedup();
+    v
+}
+
+/// Unwrap `meshes` of `scene`. Atlas indices of the result start at `first_atlas`.
+pub fn generate(
+    scene: &Scene,
+    meshes: &[usize],
+    density: Density,
+    padding: u32,
+    first_atlas: u32,
+) -> Result<Generated, BakeError> {
+    // Per mesh: concatenated positions and triangles of all its primitives.
+    struct Input {
+        positions: Vec<[f32; 3]>,
+        indices: Vec<u32>,
+        materials: Vec<u32>,
+        scales: Vec<f32>,
+        ranges: Vec<(u32, usize, usize)>, // (vertex base, first triangle, triangle count) per primitive
+    }
+    let mut inputs = Vec::new();
+    for &m in meshes {
+        let mut inp = Input {
+            positions: vec![],
+            indices: vec![],
+            materials: vec![],
+            scales: vec![],
+            ranges: vec![],
+        };
+        for (pi, p) in scene.meshes[m].primitives.iter().enumerate() {
+            let base = inp.positions.len() as u32;
+            inp.ranges.push((base, inp.materials.len(), p.triangles.len()));
+            inp.positions.extend(p.positions.iter().map(|v| v.to_array()));
+            for t in &p.triangles {
+                inp.indices.extend(t.iter().map(|i| i + base));
+                inp.materials.push(pi as u32);
+            }
+        }
+        // Linear scale of each instance: the cube root of its volume scaling.
+        for inst in scene.instances.iter().filter(|i| i.mesh == m) {
+            let s = DMat3::from_mat4(inst.world).determinant().abs().cbrt() as f32;
+            inp.scales.push(if s > 0.0 && s.is_finite() { s } else { 1.0 });
+        }
+        inputs.push(inp);
+    }
+    let mesh_inputs: Vec<uvunwrap::MeshInput> = inputs
+        .iter()
+        .map(|i| uvunwrap::MeshInput {
+            face_materials: Some(&i.materials),
+            instance_scales: &i.scales,
+            ..uvunwrap::MeshInput::new(&i.positions, &i.indices)
+        })
+        .collect();
+    let (udensity, square) = match density {
+        Density::Fit { resolution } => (uvunwrap::Density::Auto { page_size: resolution }, Some(resolution)),
+        Density::Fixed {
+            texels_per_unit,
+            max_resolution,
+        } => (
+            uvunwrap::Density::Fixed {
+                texels_per_unit,
+                page_size: Some(max_resolution),
+            },
+            Some(max_resolution),
+        ),
+    };
+    let options = uvunwrap::Options {
+        density: udensity,
+        padding,
+        ..Default::default()
+    };
+    let atlas = uvunwrap::generate(&mesh_inputs, &options)
+        .map_err(|e| BakeError::Layout(format!("generating light-map UVs: {e}")))?;
+    // Kiln's atlases are square: a page cropped to fewer rows keeps its texel grid
+    // and gains empty rows, so page v is rescaled by height / size.
+    let size = square.unwrap_or(atlas.width).max(atlas.width);
+    let (sx, sy) = (atlas.width as f32 / size as f32, atlas.height as f32 / size as f32);
+
+    let mut out_scene = scene.clone();
+    let mut primitives = Vec::new();
+    let mut placements = Vec::new();
+    for (k, &m) in meshes.iter().enumerate() {
+        let om = &atlas.meshes[k];
+        let inp = &inputs[k];
+        for (pi, &(base, first, count)) in inp.ranges.iter().enumerate() {
+            let src: &Primitive = &scene.meshes[m].primitives[pi];
+            // Output vertices this primitive's triangles use, compacted in first-use order.
+            let mut remap = std::collections::HashMap::new();
+            let mut xref = Vec::new();
+            let mut uv1 = Vec::new();
+            let mut triangles = Vec::with_capacity(count);
+            for t in first..first + count {
+                let tri: [u32; 3] = std::array::from_fn(|c| {
+                    let ov = om.indices[t * 3 + c];
+                    *remap.entry(ov).or_insert_with(|| {
+                        let v = &om.vertices[ov as usize];
+                        xref.push(v.xref - base);
+                        uv1.push(Vec2::new(v.uv[0], v.uv[1]));
+                        (xref.len() - 1) as u32
+                    })
+                });
+                triangles.push(tri);
+            }
+            let pick3 = |v: &Vec<glam::Vec3>| xref.iter().map(|&i| v[i as usize]).collect::<Vec<_>>();
+            let pick2 = |v: &Vec<Vec2>| xref.iter().map(|&i| v[i as usize]).collect::<Vec<_>>();
+            out_scene.meshes[m].primitives[pi] = Primitive {
+                positions: pick3(&src.positions),
+                normals: src.normals.as_ref().map(pick3),
+                uv0: src.uv0.as_ref().map(pick2),
+                uv1: Some(uv1.clone()),
+                triangles: triangles.clone(),
+                material: src.material,
+            };
+            primitives.push(((m, pi), GeneratedPrimitive { xref, triangles, uv1 }));
+        }
+        let instances: Vec<usize> = scene
+            .instances
+            .iter()
+            .enumerate()
+            .filter(|(_, i)| i.mesh == m)
+            .map(|(j, _)| j)
+            .collect();
+        for (j, rect) in instances.iter().zip(&om.instances) {
+            placements.push(Placement {
+                instance: *j as u32,
+                atlas: first_atlas + rect.page,
+                scale_offset: [
+                    (rect.max[0] - rect.min[0]) * sx,
+                    (rect.max[1] - rect.min[1]) * sy,
+                    rect.min[0] * sx,
+                    rect.min[1] * sy,
+                ],
+            });
+        }
+    }
+    Ok(Generated {
+        scene: out_scene,
+        primitives,
+        placements,
+        atlases: atlas.page_count,
+        atlas_width: size,
+        atlas_height: size,
+        charts: atlas.chart_count,
+        utilization: atlas.utilization * sy,
+        texels_per_unit: atlas.texels_per_unit,
+    })
+}
