@@ -156,26 +156,6 @@ fn out_of_range_index_and_accessor_past_its_buffer() {
 }
 
 #[test]
-fn missing_lightmap_uvs_say_so() {
-    let d = tempfile::tempdir().unwrap();
-    let mut s = scene();
-    for (_, prims) in &mut s.meshes {
-        prims.iter_mut().for_each(|p| p.uv1 = None);
-    }
-    let p = write_scene(&s, d.path(), "nouv.gltf");
-    assert_rejected(
-        &p,
-        &[
-            "nouv.gltf",
-            "mesh 0 'plane'",
-            "primitive 0",
-            "TEXCOORD_1",
-            "not supported yet",
-        ],
-    );
-}
-
-#[test]
 fn obj_problems() {
     let d = tempfile::tempdir().unwrap();
     let p = d.path().join("nan.obj");
@@ -184,10 +164,15 @@ fn obj_problems() {
     let p = d.path().join("bad.obj");
     std::fs::write(&p, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 x\n").unwrap();
     assert_rejected(&p, &["bad.obj", "malformed OBJ"]);
-    // A valid OBJ has no light-map UVs (one UV set): a clear error, not a crash.
+    // A valid OBJ has no light-map UVs (one UV set): Kiln generates them.
     let p = d.path().join("ok.obj");
     std::fs::write(&p, "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nf 1/1 2/2 3/3\n").unwrap();
-    assert_rejected(&p, &["ok.obj", "TEXCOORD_1"]);
+    let b = bake_ok(
+        &p,
+        &d.path().join("ok_out"),
+        &["--resolution", "16", "--samples", "1", "--sky", "1,1,1"],
+    );
+    assert!(b.atlases[0].texels.iter().any(|t| t[3] == 1.0));
 }
 
 #[test]

@@ -11,7 +11,7 @@
 use crate::error::BakeError;
 use crate::geometry::Geometry;
 use crate::raster::{atlas_texel_coords, for_each_covered_texel};
-use kiln_scene::{Location, Scene};
+use kiln_scene::Scene;
 
 /// Where one instance's light-map texels live.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -36,7 +36,8 @@ struct Page {
 }
 
 /// Lay out every instance that has triangles. `by_instance[i]` lists instance `i`'s
-/// bake triangles. Errors when a lightmapped primitive has no TEXCOORD_1.
+/// bake triangles; every one of them has TEXCOORD_1 (meshes without it are
+/// unwrapped first, see [`crate::unwrap`]).
 pub fn layout(
     scene: &Scene,
     geom: &Geometry,
@@ -44,25 +45,6 @@ pub fn layout(
     res: u32,
     padding: u32,
 ) -> Result<Layout, BakeError> {
-    // Light-map UVs are required until generated UVs exist; name the first primitive without.
-    for inst in &scene.instances {
-        let mesh = &scene.meshes[inst.mesh];
-        if let Some(p) = mesh
-            .primitives
-            .iter()
-            .position(|p| p.uv1.is_none() && !p.triangles.is_empty())
-        {
-            return Err(BakeError::MissingLightmapUvs {
-                at: Location {
-                    file: scene.path.clone(),
-                    mesh: Some((inst.mesh, mesh.name.clone())),
-                    primitive: Some(p),
-                    accessor: None,
-                },
-            });
-        }
-    }
-
     let n = (res * res) as usize;
     let mut pages = vec![Page {
         occupied: vec![false; n],

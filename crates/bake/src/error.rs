@@ -1,6 +1,6 @@
 //! Typed bake errors.
 
-use kiln_scene::{Location, SceneError};
+use kiln_scene::SceneError;
 use std::path::PathBuf;
 
 #[derive(Debug, thiserror::Error)]
@@ -8,12 +8,6 @@ use std::path::PathBuf;
 pub enum BakeError {
     #[error(transparent)]
     Scene(#[from] SceneError),
-    /// A lightmapped primitive has no TEXCOORD_1.
-    #[error(
-        "{at}: no light-map UVs (TEXCOORD_1). Kiln bakes into authored TEXCOORD_1 layouts; \
-         generating light-map UVs is not supported yet, so add a second UV set in your DCC tool"
-    )]
-    MissingLightmapUvs { at: Location },
     /// The authored layout cannot be placed into atlases of the requested resolution.
     #[error("light-map layout: {0}")]
     Layout(String),

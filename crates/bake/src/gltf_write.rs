@@ -126,6 +126,11 @@ pub fn scene_gltf(low: &Scene, extras: &Extras, bin_uri: &str) -> Result<(Vec<u8
                     None
                 ));
             }
+            if tex.is_empty() && !tex1.is_empty() {
+                // glTF texture-coordinate sets must be continuous from 0: without
+                // material UVs, TEXCOORD_0 repeats the light-map UVs.
+                tex = tex1.clone();
+            }
             if !tex.is_empty() {
                 attributes["TEXCOORD_0"] = json!(add(
                     &mut bin,

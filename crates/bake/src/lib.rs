@@ -52,8 +52,15 @@ pub struct LightmapSettings {
     /// Equirectangular environment map (.exr or .hdr).
     pub sky_map: Option<PathBuf>,
     pub seed: u64,
-    /// Texels kept free around a copied instance layout.
+    /// Texels kept free around each chart of a generated layout and around a
+    /// copied instance layout.
     pub padding: u32,
+    /// Generated layouts: texels per world unit (None: fit everything into
+    /// `resolution`²).
+    pub texel_density: Option<f32>,
+    /// Generated layouts at a fixed density: largest atlas side; more atlases when
+    /// the charts do not fit one.
+    pub max_resolution: u32,
 }
 
 impl Default for LightmapSettings {
@@ -66,6 +73,8 @@ impl Default for LightmapSettings {
             sky_map: None,
             seed: 0,
             padding: 2,
+            texel_density: None,
+            max_resolution: 4096,
         }
     }
 }
@@ -90,6 +99,8 @@ pub struct AtlasStats {
     pub unoccluded_texels: u64,
     pub charts: u32,
     pub overlapping_texels: u64,
+    /// Texels touched by two different charts (see [`raster::AtlasRaster::shared_texels`]).
+    pub shared_texels: u64,
     /// Mean and maximum E/π over valid texels.
     pub mean: [f32; 3],
     pub max: [f32; 3],
@@ -107,6 +118,7 @@ pub struct Atlas {
 /// Time spent per stage, in seconds.
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct Timings {
+    pub unwrap: f64,
     pub geometry: f64,
     pub bvh: f64,
     pub layout: f64,
@@ -135,6 +147,8 @@ pub struct LightmapBake {
     pub stats: BakeStats,
     pub timings: Timings,
     pub warnings: Vec<String>,
+    /// Light-map UVs Kiln generated, for meshes that had none.
+    pub generated: Option<unwrap::Generated>,
 }
 
 fn build_sky(settings: &LightmapSettings) -> Result<lights::Sky, BakeError> {
@@ -183,9 +197,46 @@ pub fn bake_lightmap(
             settings.bounces
         )));
     }
+    if let Some(t) = settings.texel_density {
+        if !(t > 0.0 && t.is_finite()) {
+            return Err(BakeError::Settings(format!(
+                "--texel-density must be positive, got {t}"
+            )));
+        }
+    }
     let sky = build_sky(settings)?;
     let mut timings = Timings::default();
     let mut warnings = scene.warnings.clone();
+
+    // Light-map UVs for meshes without TEXCOORD_1.
+    let t = Instant::now();
+    let needs = unwrap::meshes_needing_uvs(scene);
+    let generated = if needs.is_empty() {
+        None
+    } else {
+        let density = match settings.texel_density {
+            Some(texels_per_unit) => unwrap::Density::Fixed {
+                texels_per_unit,
+                max_resolution: settings.max_resolution,
+            },
+            None => unwrap::Density::Fit {
+                resolution: settings.resolution,
+            },
+        };
+        let g = unwrap::generate(scene, &needs, density, settings.padding, 0)?;
+        warnings.push(format!(
+            "generated light-map UVs for {} meshes without TEXCOORD_1: {} charts in {} atlases of {}², {:.1} % used, {:.2} texels per unit",
+            needs.len(),
+            g.charts,
+            g.atlases,
+            g.atlas_width,
+            100.0 * g.utilization,
+            g.texels_per_unit
+        ));
+        Some(g)
+    };
+    let scene = generated.as_ref().map_or(scene, |g| &g.scene);
+    timings.unwrap = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
     let geom = geometry::Geometry::build(scene);
@@ -215,17 +266,62 @@ pub fn bake_lightmap(
     let tracer = trace::Tracer::build(&geom.positions);
     timings.bvh = t.elapsed().as_secs_f64();
 
+    // Authored layouts first (atlas 0 onwards), generated ones after them.
     let t = Instant::now();
-    let layout = atlas::layout(scene, &geom, &by_instance, settings.resolution, settings.padding)?;
+    let res = settings.resolution;
+    let authored: Vec<Vec<u32>> = by_instance
+        .iter()
+        .zip(&scene.instances)
+        .map(|(tris, inst)| {
+            if needs.contains(&inst.mesh) {
+                Vec::new()
+            } else {
+                tris.clone()
+            }
+        })
+        .collect();
+    let mut layout = if authored.iter().any(|t| !t.is_empty()) {
+        atlas::layout(scene, &geom, &authored, res, settings.padding)?
+    } else {
+        atlas::Layout {
+            placements: Vec::new(),
+            atlases: 0,
+            relocated: 0,
+        }
+    };
+    let mut sizes = vec![res; layout.atlases as usize];
+    if let Some(g) = &generated {
+        let first = layout.atlases;
+        layout.placements.extend(g.placements.iter().map(|p| atlas::Placement {
+            atlas: p.atlas + first,
+            ..*p
+        }));
+        sizes.extend(std::iter::repeat_n(g.atlas_width, g.atlases as usize));
+        layout.atlases += g.atlases;
+    }
     timings.layout = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
-    let res = settings.resolution;
     let rasters: Vec<raster::AtlasRaster> = (0..layout.atlases)
-        .map(|a| raster::rasterize(&geom, &by_instance, &layout.placements, a, res, res))
+        .map(|a| {
+            raster::rasterize(
+                &geom,
+                &by_instance,
+                &layout.placements,
+                a,
+                sizes[a as usize],
+                sizes[a as usize],
+            )
+        })
         .collect();
     timings.raster = t.elapsed().as_secs_f64();
     for (a, r) in rasters.iter().enumerate() {
+        if r.shared_texels > 0 {
+            warnings.push(format!(
+                "atlas {a}: {} texels are touched by two charts, so filtering blends them; raise --padding",
+                r.shared_texels
+            ));
+        }
         if r.overlapping_texels > 0 {
             warnings.push(format!(
                 "atlas {a}: {} texels lie inside triangles of two different charts (overlapping TEXCOORD_1)",
@@ -285,6 +381,7 @@ pub fn bake_lightmap(
         let mut st = AtlasStats {
             charts: r.charts,
             overlapping_texels: r.overlapping_texels as u64,
+            shared_texels: r.shared_texels as u64,
             ..Default::default()
         };
         let mut sum = glam::DVec3::ZERO;
@@ -348,5 +445,6 @@ pub fn bake_lightmap(
         stats,
         timings,
         warnings,
+        generated,
     })
 }

@@ -81,14 +81,237 @@ fn stem(scene: &Scene) -> String {
 
 /// The input glTF with every buffer merged into `<stem>.bin`, external images
 /// embedded, and light-map references on nodes. Returns (json, bin).
+/// Per node: its `kiln_lightmap` extras; and the root's `kiln_lightmaps`.
+fn lightmap_refs(scene: &Scene, bake: &LightmapBake) -> (std::collections::HashMap<usize, Value>, Value) {
+    let nodes = bake
+        .placements
+        .iter()
+        .map(|p| {
+            let lm = json!({"atlas": p.atlas, "scale_offset": p.scale_offset, "uri": atlas_file(p.atlas as usize)});
+            (scene.instances[p.instance as usize].node, lm)
+        })
+        .collect();
+    let atlases: Vec<Value> = bake
+        .atlases
+        .iter()
+        .enumerate()
+        .map(|(i, a)| json!({"uri": atlas_file(i), "width": a.width, "height": a.height}))
+        .collect();
+    let root = json!({
+        "format": FORMAT_VERSION,
+        "encoding": "RGBA32F: RGB = irradiance / pi (scene-linear), A = 1 valid texel, 0 gutter or invalid",
+        "texcoord": 1,
+        "atlases": atlases,
+    });
+    (nodes, root)
+}
+
+/// glTF component size in bytes and component count of an accessor.
+fn element_layout(accessor: &Value) -> Option<(usize, usize)> {
+    let size = match accessor["componentType"].as_u64()? {
+        5120 | 5121 => 1,
+        5122 | 5123 => 2,
+        5125 | 5126 => 4,
+        _ => return None,
+    };
+    let comps = match accessor["type"].as_str()? {
+        "SCALAR" => 1,
+        "VEC2" => 2,
+        "VEC3" => 3,
+        "VEC4" | "MAT2" => 4,
+        "MAT3" => 9,
+        "MAT4" => 16,
+        _ => return None,
+    };
+    Some((size, comps))
+}
+
+/// Append an accessor holding `elements` (each `elem` bytes, 4-byte aligned as
+/// glTF requires of vertex attributes) to the document. Returns its index.
+fn push_accessor(
+    root: &mut Value,
+    bin: &mut Vec<u8>,
+    template: Value,
+    elements: &[&[u8]],
+    elem: usize,
+    target: u32,
+) -> usize {
+    while bin.len() % 4 != 0 {
+        bin.push(0);
+    }
+    let stride = if target == 34962 { elem.div_ceil(4) * 4 } else { elem };
+    let offset = bin.len();
+    for e in elements {
+        bin.extend_from_slice(e);
+        bin.extend(std::iter::repeat_n(0u8, stride - elem));
+    }
+    let mut view = json!({"buffer": 0, "byteOffset": offset, "byteLength": bin.len() - offset, "target": target});
+    if stride != elem {
+        view["byteStride"] = json!(stride);
+    }
+    let views = root["bufferViews"].as_array_mut().expect("bufferViews is an array");
+    views.push(view);
+    let mut a = template;
+    a["bufferView"] = json!(views.len() - 1);
+    a["count"] = json!(elements.len());
+    let accessors = root["accessors"].as_array_mut().expect("accessors is an array");
+    accessors.push(a);
+    accessors.len() - 1
+}
+
+/// Copies of the elements `xref` picks from accessor `ai` (raw bytes, any type).
+fn gather(root: &Value, bin: &[u8], ai: usize, xref: &[u32]) -> Result<(Value, Vec<Vec<u8>>, usize), String> {
+    let a = &root["accessors"][ai];
+    if a.get("sparse").is_some() {
+        return Err(format!(
+            "accessor {ai} is sparse; sparse attributes on meshes that need generated light-map UVs are not supported"
+        ));
+    }
+    let (size, comps) = element_layout(a).ok_or_else(|| format!("accessor {ai} has an unknown type"))?;
+    let elem = size * comps;
+    let (base, stride) = match a["bufferView"].as_u64() {
+        Some(v) => {
+            let view = &root["bufferViews"][v as usize];
+            let base =
+                view["byteOffset"].as_u64().unwrap_or(0) as usize + a["byteOffset"].as_u64().unwrap_or(0) as usize;
+            (Some(base), view["byteStride"].as_u64().map_or(elem, |s| s as usize))
+        }
+        None => (None, elem),
+    };
+    let mut out = Vec::with_capacity(xref.len());
+    for &x in xref {
+        out.push(match base {
+            None => vec![0u8; elem],
+            Some(b) => {
+                let o = b + x as usize * stride;
+                bin.get(o..o + elem)
+                    .ok_or_else(|| format!("accessor {ai} lies outside its buffer"))?
+                    .to_vec()
+            }
+        });
+    }
+    let mut template = json!({"componentType": a["componentType"], "type": a["type"]});
+    if a["normalized"].as_bool() == Some(true) {
+        template["normalized"] = json!(true);
+    }
+    Ok((template, out, elem))
+}
+
+/// Rewrite each generated primitive: every attribute (and morph target) re-indexed
+/// through `xref`, the generated TEXCOORD_1, and a triangle-list index buffer.
+fn rewrite_generated(
+    scene: &Scene,
+    root: &mut Value,
+    bin: &mut Vec<u8>,
+    g: &crate::unwrap::Generated,
+) -> Result<(), BakeError> {
+    for key in ["bufferViews", "accessors"] {
+        if root.get(key).is_none() {
+            root[key] = json!([]);
+        }
+    }
+    for ((m, pi), gp) in &g.primitives {
+        let bad = |msg: String| out_err(&scene.path, format!("mesh {m}, primitive {pi}: {msg}"));
+        let prim = root["meshes"][*m]["primitives"][*pi].clone();
+        let remap_set = |set: &Value, root: &mut Value, bin: &mut Vec<u8>| -> Result<Value, BakeError> {
+            let mut out = serde_json::Map::new();
+            for (name, acc) in set.as_object().into_iter().flatten() {
+                let ai = acc
+                    .as_u64()
+                    .ok_or_else(|| bad(format!("attribute {name} is not an accessor index")))?
+                    as usize;
+                let (mut template, elements, elem) =
+                    gather(root, bin, ai, &gp.xref).map_err(|e| bad(format!("{name}: {e}")))?;
+                if name == "POSITION" {
+                    let f = |e: &[u8], c: usize| f32::from_le_bytes(e[c * 4..c * 4 + 4].try_into().expect("4 bytes"));
+                    let lo: Vec<f32> = (0..3)
+                        .map(|c| elements.iter().map(|e| f(e, c)).fold(f32::MAX, f32::min))
+                        .collect();
+                    let hi: Vec<f32> = (0..3)
+                        .map(|c| elements.iter().map(|e| f(e, c)).fold(f32::MIN, f32::max))
+                        .collect();
+                    template["min"] = json!(lo);
+                    template["max"] = json!(hi);
+                }
+                let refs: Vec<&[u8]> = elements.iter().map(Vec::as_slice).collect();
+                out.insert(
+                    name.clone(),
+                    json!(push_accessor(root, bin, template, &refs, elem, 34962)),
+                );
+            }
+            Ok(Value::Object(out))
+        };
+        let mut new_prim = prim.clone();
+        let mut attributes = remap_set(&prim["attributes"], root, bin)?;
+        let uv: Vec<Vec<u8>> = gp
+            .uv1
+            .iter()
+            .map(|u| [u.x.to_le_bytes(), u.y.to_le_bytes()].concat())
+            .collect();
+        let refs: Vec<&[u8]> = uv.iter().map(Vec::as_slice).collect();
+        let uv1 = push_accessor(
+            root,
+            bin,
+            json!({"componentType": 5126, "type": "VEC2"}),
+            &refs,
+            8,
+            34962,
+        );
+        attributes["TEXCOORD_1"] = json!(uv1);
+        if attributes.get("TEXCOORD_0").is_none() {
+            // Texture-coordinate sets must be continuous from 0 (glTF §3.7.2.1).
+            attributes["TEXCOORD_0"] = json!(uv1);
+        }
+        new_prim["attributes"] = attributes;
+        if let Some(targets) = prim["targets"].as_array() {
+            let mut nt = Vec::new();
+            for t in targets {
+                nt.push(remap_set(t, root, bin)?);
+            }
+            new_prim["targets"] = json!(nt);
+        }
+        let idx: Vec<[u8; 4]> = gp.triangles.iter().flatten().map(|i| i.to_le_bytes()).collect();
+        let refs: Vec<&[u8]> = idx.iter().map(|b| b.as_slice()).collect();
+        new_prim["indices"] = json!(push_accessor(
+            root,
+            bin,
+            json!({"componentType": 5125, "type": "SCALAR"}),
+            &refs,
+            4,
+            34963
+        ));
+        new_prim["mode"] = json!(4);
+        root["meshes"][*m]["primitives"][*pi] = new_prim;
+    }
+    Ok(())
+}
+
+/// The output glTF as (JSON bytes, buffer).
 fn lightmapped_gltf(
     scene: &Scene,
     bake: &LightmapBake,
     warnings: &mut Vec<String>,
-) -> Result<(Value, Vec<u8>), BakeError> {
+) -> Result<(Vec<u8>, Vec<u8>), BakeError> {
+    let (node_refs, root_refs) = lightmap_refs(scene, bake);
     if scene.format == SourceFormat::Obj {
-        return Err(out_err(&scene.path, "OBJ scenes cannot be written as glTF yet"));
+        // Not glTF to begin with: write the (generated) scene afresh.
+        let s = bake.generated.as_ref().map_or(scene, |g| &g.scene);
+        if !s.textures.is_empty() {
+            warnings.push(
+                "OBJ textures (map_Kd) are not carried into the output glTF; its materials keep their factors".into(),
+            );
+        }
+        let extras = crate::gltf_write::Extras {
+            node_extras: node_refs
+                .into_iter()
+                .map(|(n, lm)| (n, json!({"kiln_lightmap": lm})))
+                .collect(),
+            root_extras: Some(json!({"kiln_lightmaps": root_refs})),
+            ..Default::default()
+        };
+        return crate::gltf_write::scene_gltf(s, &extras, &format!("{}.bin", stem(scene)));
     }
+
     let (mut root, buffers) = kiln_scene::read_gltf_raw(&scene.path)?;
     let base_dir = scene.path.parent().unwrap_or(Path::new("."));
     let mut bin: Vec<u8> = Vec::new();
@@ -167,6 +390,9 @@ fn lightmapped_gltf(
             }
         }
     }
+    if let Some(g) = &bake.generated {
+        rewrite_generated(scene, &mut root, &mut bin, g)?;
+    }
     let stem = stem(scene);
     root["buffers"] = json!([{"byteLength": bin.len(), "uri": format!("{stem}.bin")}]);
 
@@ -175,8 +401,7 @@ fn lightmapped_gltf(
         .get_mut("nodes")
         .and_then(Value::as_array_mut)
         .ok_or_else(|| out_err(&scene.path, "no nodes"))?;
-    for p in &bake.placements {
-        let node_index = scene.instances[p.instance as usize].node;
+    for (node_index, lm) in node_refs {
         let Some(node) = nodes.get_mut(node_index).and_then(Value::as_object_mut) else {
             continue;
         };
@@ -185,29 +410,15 @@ fn lightmapped_gltf(
             let old = extras.take();
             *extras = json!({"kiln_original_extras": old});
         }
-        extras["kiln_lightmap"] = json!({
-            "atlas": p.atlas,
-            "scale_offset": p.scale_offset,
-            "uri": atlas_file(p.atlas as usize),
-        });
+        extras["kiln_lightmap"] = lm;
     }
-    let atlases: Vec<Value> = bake
-        .atlases
-        .iter()
-        .enumerate()
-        .map(|(i, a)| json!({"uri": atlas_file(i), "width": a.width, "height": a.height}))
-        .collect();
     let obj = root.as_object_mut().expect("glTF root is an object");
     let extras = obj.entry("extras").or_insert_with(|| json!({}));
     if extras.is_object() {
-        extras["kiln_lightmaps"] = json!({
-            "format": FORMAT_VERSION,
-            "encoding": "RGBA32F: RGB = irradiance / pi (scene-linear), A = 1 valid texel, 0 gutter or invalid",
-            "texcoord": 1,
-            "atlases": atlases,
-        });
+        extras["kiln_lightmaps"] = root_refs;
     }
-    Ok((root, bin))
+    let text = serde_json::to_vec_pretty(&root).map_err(|e| out_err(&scene.path, e))?;
+    Ok((text, bin))
 }
 
 fn hash_file(p: &Path) -> Option<String> {
@@ -309,10 +520,9 @@ fn write_into(scene: &Scene, bake: &LightmapBake, tmp: &Path, start: std::time::
         write_preview_png(&tmp.join(&png), a.width, a.height, &a.rgba)?;
         files.push(png);
     }
-    let (gltf, bin) = lightmapped_gltf(scene, bake, &mut warnings)?;
+    let (text, bin) = lightmapped_gltf(scene, bake, &mut warnings)?;
     let stem = stem(scene);
     let (gname, bname) = (format!("{stem}.gltf"), format!("{stem}.bin"));
-    let text = serde_json::to_vec_pretty(&gltf).map_err(|e| out_err(&tmp.join(&gname), e))?;
     std::fs::write(tmp.join(&gname), text).map_err(|e| out_err(&tmp.join(&gname), e))?;
     std::fs::write(tmp.join(&bname), bin).map_err(|e| out_err(&tmp.join(&bname), e))?;
     files.push(gname);

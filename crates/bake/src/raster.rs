@@ -37,6 +37,9 @@ pub struct AtlasRaster {
     pub charts: u32,
     /// Texels whose centre lies inside triangles of two different charts: overlapping UVs.
     pub overlapping_texels: usize,
+    /// Texels touched (conservatively) by triangles of two different charts: charts
+    /// closer than a texel. Zero for every layout Kiln generates.
+    pub shared_texels: usize,
 }
 
 /// Call `f(x, y)` for every texel of a `w`×`h` grid the triangle (in texel
@@ -186,6 +189,8 @@ pub fn rasterize(
     let mut texels: Vec<Option<TexelSample>> = vec![None; (w * h) as usize];
     let mut chart_base = 0u32;
     let mut overlapping = vec![false; (w * h) as usize];
+    let mut first_chart = vec![u32::MAX; (w * h) as usize];
+    let mut shared = vec![false; (w * h) as usize];
     for pl in placements.iter().filter(|p| p.atlas == atlas) {
         let tris = &by_instance[pl.instance as usize];
         let charts = charts_of(geom, tris);
@@ -201,6 +206,11 @@ pub fn rasterize(
                 let centre = Vec2::new(x as f32 + 0.5, y as f32 + 0.5);
                 let (b1, b2, dist2) = closest_point_barycentric(tc, centre);
                 let i = (y * w + x) as usize;
+                match first_chart[i] {
+                    u32::MAX => first_chart[i] = chart,
+                    c if c != chart => shared[i] = true,
+                    _ => {}
+                }
                 let cand = TexelSample {
                     tri,
                     b1,
@@ -222,12 +232,14 @@ pub fn rasterize(
         chart_base += n_charts;
     }
     let overlapping_texels = overlapping.iter().filter(|&&o| o).count();
+    let shared_texels = shared.iter().filter(|&&o| o).count();
     AtlasRaster {
         width: w,
         height: h,
         texels,
         charts: chart_base,
         overlapping_texels,
+        shared_texels,
     }
 }
 

@@ -159,6 +159,15 @@ struct LightmapArgs {
     /// Worker threads (default: all cores). The output does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
+    /// Generated light-map UVs: texels per world unit (default: fit into --resolution).
+    #[arg(long)]
+    texel_density: Option<f32>,
+    /// Generated light-map UVs at a --texel-density: largest atlas side; more atlases when needed.
+    #[arg(long, default_value_t = 4096)]
+    max_resolution: u32,
+    /// Texels between charts of generated layouts and around copied instance layouts.
+    #[arg(long, default_value_t = 2)]
+    padding: u32,
     /// No progress bar and no summary.
     #[arg(long, short)]
     quiet: bool,
@@ -216,7 +225,9 @@ fn bake_lightmap(a: LightmapArgs) -> anyhow::Result<()> {
         sky: a.sky,
         sky_map: a.sky_map,
         seed: a.seed,
-        ..Default::default()
+        padding: a.padding,
+        texel_density: a.texel_density,
+        max_resolution: a.max_resolution,
     };
     let t0 = std::time::Instant::now();
     let scene = kiln_scene::load(&a.scene)?;

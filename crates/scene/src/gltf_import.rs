@@ -317,6 +317,15 @@ impl Importer<'_> {
                 other => {
                     self.warnings
                         .push(format!("{at}: mode {other:?} has no surface to bake; skipped"));
+                    // Keep an empty placeholder so primitive indices stay the glTF's.
+                    primitives.push(Primitive {
+                        positions: Vec::new(),
+                        normals: None,
+                        uv0: None,
+                        uv1: None,
+                        triangles: Vec::new(),
+                        material: prim.material().index(),
+                    });
                     continue;
                 }
             }

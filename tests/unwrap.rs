@@ -1,0 +1,247 @@
+//! Light maps on scenes without TEXCOORD_1: generated layouts (uvunwrap) must be
+//! exact — every triangle present, no two charts sharing a texel, equal density
+//! across scaled instances — and bakes on them must meet the analytic answers.
+
+mod common;
+
+use common::*;
+use glam::Vec3;
+use kiln_fixtures::{Light, Prim, Scene};
+use std::path::Path;
+
+fn strip_uv1(s: &mut Scene) {
+    for (_, prims) in &mut s.meshes {
+        prims.iter_mut().for_each(|p| p.uv1 = None);
+    }
+}
+
+fn validate(gltf: &Path) {
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tools/gltf-validator/validate.mjs");
+    let o = std::process::Command::new("node")
+        .arg(script)
+        .arg(gltf)
+        .output()
+        .expect("node runs");
+    let report: serde_json::Value =
+        serde_json::from_slice(&o.stdout).expect("validator JSON (run .ci/run to install it)");
+    assert_eq!(report["issues"]["numErrors"], 0, "{:#}", report["issues"]["messages"]);
+}
+
+#[test]
+fn the_cornell_box_obj_bakes_with_generated_uvs_and_a_valid_gltf() {
+    let d = tempfile::tempdir().unwrap();
+    let obj = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/cornell-box/CornellBox-Original.obj");
+    let out = d.path().join("out");
+    let b = bake_ok(&obj, &out, &["--resolution", "128", "--samples", "8"]);
+    let a = &b.manifest["atlases"][0];
+    assert_eq!(a["shared_texels"], 0, "generated charts never share a texel");
+    assert_eq!(a["overlapping_texels"], 0);
+    assert!(
+        b.manifest["warnings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|w| w.as_str().unwrap().starts_with("generated light-map UVs"))
+    );
+    // The light (Ke 17, 12, 4) lights the room: the mean of the valid texels is well above zero.
+    let valid: Vec<f32> = b.atlases[0]
+        .texels
+        .iter()
+        .filter(|t| t[3] == 1.0)
+        .map(|t| t[0])
+        .collect();
+    assert!(valid.len() > 5000 && valid.iter().sum::<f32>() / valid.len() as f32 > 0.1);
+    validate(&out.join("CornellBox-Original.gltf"));
+    // The written glTF carries TEXCOORD_1 and reads back into Kiln.
+    let back = kiln_scene::load(&out.join("CornellBox-Original.gltf")).unwrap();
+    assert!(
+        back.meshes
+            .iter()
+            .flat_map(|m| &m.primitives)
+            .all(|p| p.triangles.is_empty() || p.uv1.is_some())
+    );
+}
+
+#[test]
+fn analytic_answers_hold_on_generated_layouts() {
+    // The uniform-sky plane (exactly L) and the white furnace (Le Σρ^k, mean within
+    // 0.5 %) of tests/lightmap.rs, without authored light-map UVs.
+    let d = tempfile::tempdir().unwrap();
+    let mut s = Scene::default();
+    let m = s.material("white", [0.8; 3], [0.0; 3]);
+    let mesh = plane(&mut s, 1.0, m);
+    s.node("plane", mesh, Vec3::ZERO);
+    let p = write_scene(&s, d.path(), "plane.gltf");
+    let b = bake_ok(
+        &p,
+        &d.path().join("p"),
+        &["--resolution", "64", "--samples", "8", "--sky", "0.5,0.7,1.0"],
+    );
+    let valid: Vec<_> = b.atlases[0].texels.iter().filter(|t| t[3] == 1.0).collect();
+    assert!(valid.len() > 1000, "{} texels", valid.len());
+    assert!(
+        valid
+            .iter()
+            .all(|t| (rgb(**t) - Vec3::new(0.5, 0.7, 1.0)).abs().max_element() < 1e-5)
+    );
+
+    let mut f = Scene::default();
+    let m = f.material("furnace", [0.5; 3], [2.0; 3]);
+    let mut bx = Prim {
+        material: m,
+        ..Default::default()
+    };
+    bx.cuboid(Vec3::ZERO, Vec3::ONE, true);
+    let mesh = f.mesh("box", vec![bx]);
+    f.node("box", mesh, Vec3::ZERO);
+    let p = write_scene(&f, d.path(), "furnace.gltf");
+    let b = bake_ok(
+        &p,
+        &d.path().join("f"),
+        &["--resolution", "32", "--samples", "256", "--bounces", "3"],
+    );
+    let expected = 2.0 * (1.0 + 0.5 + 0.25 + 0.125);
+    let v: Vec<f64> = b.atlases[0]
+        .texels
+        .iter()
+        .filter(|t| t[3] == 1.0)
+        .map(|t| t[0] as f64)
+        .collect();
+    let mean = v.iter().sum::<f64>() / v.len() as f64;
+    assert!(
+        (mean / expected - 1.0).abs() < 0.005,
+        "furnace mean {mean} vs {expected}"
+    );
+}
+
+/// A torus of `n` × `m` quads with smooth normals (no UVs).
+fn torus(r: f32, t: f32, n: u32, m: u32) -> Prim {
+    let mut p = Prim::default();
+    for i in 0..n {
+        for j in 0..m {
+            let (a, b) = (
+                std::f32::consts::TAU * i as f32 / n as f32,
+                std::f32::consts::TAU * j as f32 / m as f32,
+            );
+            let c = Vec3::new(a.cos(), 0.0, a.sin());
+            let nrm = c * b.cos() + Vec3::Y * b.sin();
+            p.positions.push(c * r + nrm * t);
+            p.normals.push(nrm);
+            p.uv0.push(glam::Vec2::ZERO);
+            p.chart_uv.push(glam::Vec2::ZERO);
+            p.chart.push(0);
+        }
+    }
+    for i in 0..n {
+        for j in 0..m {
+            let q = |i: u32, j: u32| (i % n) * m + (j % m);
+            let (a, b, c, e) = (q(i, j), q(i + 1, j), q(i + 1, j + 1), q(i, j + 1));
+            p.indices.extend([a, e, c, a, c, b]);
+        }
+    }
+    p
+}
+
+#[test]
+fn generated_charts_never_share_texels_and_scaled_instances_share_one_density() {
+    // A box (hard edges), a sphere, a torus and one mesh drawn at scales 1 and 2:
+    // zero texels touched by two charts (conservative coverage), every triangle
+    // baked, and the scale-2 instance's rectangle twice the scale-1 one's (±2 %:
+    // whole-texel rounding of the packed rectangles).
+    let d = tempfile::tempdir().unwrap();
+    let mut s = Scene::default();
+    let m = s.material("white", [0.7; 3], [0.0; 3]);
+    let mut bx = Prim {
+        material: m,
+        ..Default::default()
+    };
+    bx.cuboid(Vec3::ZERO, Vec3::new(0.5, 0.3, 0.4), false);
+    let mut sp = Prim {
+        material: m,
+        ..Default::default()
+    };
+    sp.sphere(Vec3::ZERO, 0.5, 24, 12);
+    let mut to = torus(0.6, 0.2, 24, 12);
+    to.material = m;
+    let (b, sph, tor) = (
+        s.mesh("box", vec![bx]),
+        s.mesh("sphere", vec![sp]),
+        s.mesh("torus", vec![to]),
+    );
+    s.node("box", b, Vec3::new(-2.0, 0.5, 0.0));
+    s.node("sphere", sph, Vec3::new(0.0, 0.5, 0.0));
+    s.node("torus", tor, Vec3::new(2.0, 0.5, 0.0));
+    let big = s.node("box_big", b, Vec3::new(0.0, 0.6, 3.0));
+    s.nodes[big].scale = Some(Vec3::splat(2.0));
+    s.light(
+        "sun",
+        Light::Directional {
+            color: [1.0; 3],
+            intensity: 3.0,
+        },
+        Vec3::Y * 5.0,
+        Vec3::new(0.3, -1.0, 0.2),
+    );
+    let p = write_scene(&s, d.path(), "shapes.gltf");
+    let out = d.path().join("out");
+    let bake = bake_ok(
+        &p,
+        &out,
+        &[
+            "--resolution",
+            "256",
+            "--samples",
+            "4",
+            "--sky",
+            "0.2,0.2,0.2",
+            "--padding",
+            "2",
+        ],
+    );
+    for a in bake.manifest["atlases"].as_array().unwrap() {
+        assert_eq!(a["shared_texels"], 0, "charts share texels: {a:#}");
+        assert_eq!(a["overlapping_texels"], 0);
+    }
+    assert_eq!(bake.manifest["stats"]["degenerate_triangles"], 0);
+    // Equal density: rectangle sizes scale with the node.
+    let (small, large) = (bake.node("box").unwrap(), bake.node("box_big").unwrap());
+    for k in 0..2 {
+        let r = large.scale_offset[k] / small.scale_offset[k];
+        assert!((r - 2.0).abs() < 0.04, "axis {k}: {r}");
+    }
+    // Every triangle got texels: each node's region holds valid texels, and the
+    // re-read glTF has TEXCOORD_1 with non-zero UV area on every triangle.
+    let back = kiln_scene::load(&out.join("shapes.gltf")).unwrap();
+    for mesh in &back.meshes {
+        for prim in &mesh.primitives {
+            let uv = prim.uv1.as_ref().expect("TEXCOORD_1 written");
+            for t in &prim.triangles {
+                let (a, b, c) = (uv[t[0] as usize], uv[t[1] as usize], uv[t[2] as usize]);
+                assert!(
+                    (b - a).perp_dot(c - a).abs() > 1e-9,
+                    "triangle {t:?} of '{}' has no UV area",
+                    mesh.name
+                );
+            }
+        }
+    }
+    validate(&out.join("shapes.gltf"));
+}
+
+#[test]
+fn generated_layouts_are_deterministic_across_threads() {
+    let d = tempfile::tempdir().unwrap();
+    let mut s = kiln_fixtures::demo_room();
+    strip_uv1(&mut s);
+    let p = write_scene(&s, d.path(), "demo.gltf");
+    let args = |t: &'static str| ["--resolution", "64", "--samples", "4", "--threads", t];
+    bake_ok(&p, &d.path().join("a"), &args("1"));
+    bake_ok(&p, &d.path().join("b"), &args("2"));
+    for f in ["lightmap-0.exr", "demo.bin"] {
+        assert_eq!(
+            std::fs::read(d.path().join("a").join(f)).unwrap(),
+            std::fs::read(d.path().join("b").join(f)).unwrap(),
+            "{f}"
+        );
+    }
+}
