@@ -245,3 +245,114 @@ fn generated_layouts_are_deterministic_across_threads() {
         );
     }
 }
+
+fn unwrap_run(scene: &Path, out: &Path, args: &[&str]) -> std::process::Output {
+    kiln()
+        .arg("unwrap")
+        .arg(scene)
+        .arg("--out")
+        .arg(out)
+        .args(args)
+        .output()
+        .expect("kiln runs")
+}
+
+#[test]
+fn kiln_unwrap_writes_a_valid_gltf_and_a_chart_picture_without_baking() {
+    let d = tempfile::tempdir().unwrap();
+    let mut s = kiln_fixtures::demo_room();
+    strip_uv1(&mut s);
+    let p = write_scene(&s, d.path(), "demo.gltf");
+    let out = d.path().join("out").join("room.gltf");
+    let o = unwrap_run(&p, &out, &["--resolution", "256"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("overlaps 0"), "{stdout}");
+    validate(&out);
+    assert!(out.with_file_name("room.bin").exists());
+    assert!(!out.with_file_name("bake.json").exists(), "unwrap does not bake");
+    let back = kiln_scene::load(&out).unwrap();
+    assert!(
+        back.meshes
+            .iter()
+            .flat_map(|m| &m.primitives)
+            .all(|p| p.triangles.is_empty() || p.uv1.is_some())
+    );
+    // The picture: gutters dark, charts in many colours, as large as the atlas.
+    let pic = image::open(out.with_file_name("room.atlas-0.png")).unwrap().to_rgb8();
+    assert_eq!(pic.dimensions(), (256, 256));
+    let colours: std::collections::HashSet<[u8; 3]> = pic.pixels().map(|p| p.0).collect();
+    assert!(
+        colours.contains(&[24, 24, 28]) && colours.len() > 20,
+        "{} colours",
+        colours.len()
+    );
+    // Every node with a mesh has its light-map reference.
+    let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let refs = doc["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|n| !n["extras"]["kiln_lightmap"].is_null())
+        .count();
+    assert_eq!(refs, s.nodes.iter().filter(|n| n.mesh.is_some()).count());
+}
+
+#[test]
+fn curved_meshes_unwrap_with_low_stretch_and_repack_evens_density() {
+    // Sander's L2 stretch of the generated layout of a sphere and a torus:
+    // mean ≤ 1.05 and worst triangle ≤ 1.4 (LSCM + ARAP; measured 1.004 / 1.151).
+    let d = tempfile::tempdir().unwrap();
+    let mut s = Scene::default();
+    let m = s.material("white", [0.7; 3], [0.0; 3]);
+    let mut sp = Prim {
+        material: m,
+        ..Default::default()
+    };
+    sp.sphere(Vec3::ZERO, 1.0, 48, 24);
+    let mut to = torus(1.0, 0.35, 48, 24);
+    to.material = m;
+    let (a, b) = (s.mesh("sphere", vec![sp]), s.mesh("torus", vec![to]));
+    s.node("sphere", a, Vec3::ZERO);
+    s.node("torus", b, Vec3::new(3.0, 0.0, 0.0));
+    let p = write_scene(&s, d.path(), "curved.gltf");
+    let o = unwrap_run(&p, &d.path().join("u.gltf"), &["--resolution", "512"]);
+    assert!(o.status.success());
+    let line = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .find(|l| l.contains("L2 stretch"))
+        .unwrap()
+        .to_string();
+    let num = |key: &str| -> f64 {
+        line.split(key)
+            .nth(1)
+            .unwrap()
+            .split_whitespace()
+            .next()
+            .unwrap()
+            .trim_end_matches(',')
+            .parse()
+            .unwrap()
+    };
+    let (mean, max) = (num("mean "), num("max "));
+    assert!(mean <= 1.05 && max <= 1.4, "{line}");
+
+    // The demo's authored layout has a lat–long sphere chart at another density
+    // (spread 1.25); --repack makes every chart the same density (spread ≤ 1.02;
+    // measured 1.000).
+    let mut demo = kiln_fixtures::demo_room();
+    demo.pack(256, 2);
+    let p = write_scene(&demo, d.path(), "demo.gltf");
+    let spread = |args: &[&str]| {
+        let out = d.path().join(format!("o{}", args.len()));
+        let b = bake_ok(
+            &p,
+            &out,
+            &[&["--resolution", "256", "--samples", "1"][..], args].concat(),
+        );
+        b.manifest["layout"]["density_spread"].as_f64().unwrap()
+    };
+    let (authored, repacked) = (spread(&[]), spread(&["--repack"]));
+    assert!(authored > 1.2, "authored spread {authored}");
+    assert!(repacked < 1.02, "repacked spread {repacked}");
+}

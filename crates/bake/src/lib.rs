@@ -25,6 +25,7 @@ pub mod integrate;
 pub mod lights;
 pub mod normal;
 pub mod output;
+pub mod quality;
 pub mod raster;
 pub mod sample;
 pub mod trace;
@@ -61,6 +62,10 @@ pub struct LightmapSettings {
     /// Generated layouts at a fixed density: largest atlas side; more atlases when
     /// the charts do not fit one.
     pub max_resolution: u32,
+    /// Repack authored TEXCOORD_1 islands at uniform density too.
+    pub repack: bool,
+    /// Also write a picture of each atlas's charts (`atlas-<i>.png`).
+    pub atlas_picture: bool,
 }
 
 impl Default for LightmapSettings {
@@ -75,6 +80,8 @@ impl Default for LightmapSettings {
             padding: 2,
             texel_density: None,
             max_resolution: 4096,
+            repack: false,
+            atlas_picture: false,
         }
     }
 }
@@ -111,6 +118,8 @@ pub struct AtlasStats {
 pub struct Atlas {
     pub width: u32,
     pub height: u32,
+    /// Chart of each texel (u32::MAX in gutters), for pictures of the layout.
+    pub charts: Vec<u32>,
     pub rgba: Vec<[f32; 4]>,
     pub stats: AtlasStats,
 }
@@ -149,6 +158,8 @@ pub struct LightmapBake {
     pub warnings: Vec<String>,
     /// Light-map UVs Kiln generated, for meshes that had none.
     pub generated: Option<unwrap::Generated>,
+    /// Quality of the layout the bake used.
+    pub layout: quality::LayoutQuality,
 }
 
 fn build_sky(settings: &LightmapSettings) -> Result<lights::Sky, BakeError> {
@@ -176,25 +187,34 @@ fn build_sky(settings: &LightmapSettings) -> Result<lights::Sky, BakeError> {
     })
 }
 
-/// Bake light maps for every mesh instance of `scene`.
-pub fn bake_lightmap(
-    scene: &Scene,
-    settings: &LightmapSettings,
-    progress: &dyn Progress,
-) -> Result<LightmapBake, BakeError> {
+/// The layout stage of a light-map bake: generated UVs where needed, bake-frame
+/// geometry, atlas placements and the texel rasterization, with its quality.
+pub struct Plan {
+    pub generated: Option<unwrap::Generated>,
+    pub geom: geometry::Geometry,
+    /// Bake triangles of each instance.
+    pub by_instance: Vec<Vec<u32>>,
+    pub placements: Vec<atlas::Placement>,
+    pub rasters: Vec<raster::AtlasRaster>,
+    pub relocated: usize,
+    pub quality: quality::LayoutQuality,
+    pub timings: Timings,
+    pub warnings: Vec<String>,
+}
+
+impl Plan {
+    /// The scene the plan refers to: `input`, or its copy with generated UVs.
+    pub fn scene<'a>(&'a self, input: &'a Scene) -> &'a Scene {
+        self.generated.as_ref().map_or(input, |g| &g.scene)
+    }
+}
+
+/// Lay out `scene`'s light maps (the first half of [`bake_lightmap`], and all of `kiln unwrap`).
+pub fn plan_layout(scene: &Scene, settings: &LightmapSettings) -> Result<Plan, BakeError> {
     if settings.resolution == 0 || settings.resolution > 16384 {
         return Err(BakeError::Settings(format!(
             "--resolution must be 1..=16384, got {}",
             settings.resolution
-        )));
-    }
-    if settings.samples == 0 {
-        return Err(BakeError::Settings("--samples must be at least 1".into()));
-    }
-    if settings.bounces > 64 {
-        return Err(BakeError::Settings(format!(
-            "--bounces must be at most 64, got {}",
-            settings.bounces
         )));
     }
     if let Some(t) = settings.texel_density {
@@ -204,13 +224,15 @@ pub fn bake_lightmap(
             )));
         }
     }
-    let sky = build_sky(settings)?;
     let mut timings = Timings::default();
     let mut warnings = scene.warnings.clone();
-
     // Light-map UVs for meshes without TEXCOORD_1.
     let t = Instant::now();
-    let needs = unwrap::meshes_needing_uvs(scene);
+    let needs = if settings.repack {
+        unwrap::all_meshes(scene)
+    } else {
+        unwrap::meshes_needing_uvs(scene)
+    };
     let generated = if needs.is_empty() {
         None
     } else {
@@ -225,12 +247,11 @@ pub fn bake_lightmap(
         };
         let g = unwrap::generate(scene, &needs, density, settings.padding, 0)?;
         warnings.push(format!(
-            "generated light-map UVs for {} meshes without TEXCOORD_1: {} charts in {} atlases of {}², {:.1} % used, {:.2} texels per unit",
+            "generated light-map UVs for {} meshes without TEXCOORD_1: {} charts in {} atlases of {}², {:.2} texels per unit",
             needs.len(),
             g.charts,
             g.atlases,
             g.atlas_width,
-            100.0 * g.utilization,
             g.texels_per_unit
         ));
         Some(g)
@@ -253,18 +274,7 @@ pub fn bake_lightmap(
     for (i, s) in geom.source.iter().enumerate() {
         by_instance[s.instance as usize].push(i as u32);
     }
-    let punctual = lights::Punctual::from_scene(scene, &geom.frame);
-    let emitters = lights::Emitters::build(&geom, scene);
-    if punctual.is_empty() && emitters.is_empty() && sky.is_black() {
-        warnings.push(
-            "the scene has no lights, no emissive materials and a black sky: the light maps will be black".into(),
-        );
-    }
     timings.geometry = t.elapsed().as_secs_f64();
-
-    let t = Instant::now();
-    let tracer = trace::Tracer::build(&geom.positions);
-    timings.bvh = t.elapsed().as_secs_f64();
 
     // Authored layouts first (atlas 0 onwards), generated ones after them.
     let t = Instant::now();
@@ -314,6 +324,7 @@ pub fn bake_lightmap(
             )
         })
         .collect();
+    let layout_quality = quality::measure(&geom, &by_instance, &layout.placements, &rasters);
     timings.raster = t.elapsed().as_secs_f64();
     for (a, r) in rasters.iter().enumerate() {
         if r.shared_texels > 0 {
@@ -330,9 +341,62 @@ pub fn bake_lightmap(
         }
     }
 
+    Ok(Plan {
+        generated,
+        geom,
+        by_instance,
+        placements: layout.placements,
+        rasters,
+        relocated: layout.relocated,
+        quality: layout_quality,
+        timings,
+        warnings,
+    })
+}
+
+/// Bake light maps for every mesh instance of `scene`.
+pub fn bake_lightmap(
+    scene: &Scene,
+    settings: &LightmapSettings,
+    progress: &dyn Progress,
+) -> Result<LightmapBake, BakeError> {
+    if settings.resolution == 0 || settings.resolution > 16384 {
+        return Err(BakeError::Settings(format!(
+            "--resolution must be 1..=16384, got {}",
+            settings.resolution
+        )));
+    }
+    if settings.samples == 0 {
+        return Err(BakeError::Settings("--samples must be at least 1".into()));
+    }
+    if settings.bounces > 64 {
+        return Err(BakeError::Settings(format!(
+            "--bounces must be at most 64, got {}",
+            settings.bounces
+        )));
+    }
+    let sky = build_sky(settings)?;
+
+    let plan = plan_layout(scene, settings)?;
+    let scene = plan.scene(scene);
+    let (geom, rasters) = (&plan.geom, &plan.rasters);
+    let mut timings = plan.timings.clone();
+    let mut warnings = plan.warnings.clone();
+    let t = Instant::now();
+    let punctual = lights::Punctual::from_scene(scene, &geom.frame);
+    let emitters = lights::Emitters::build(geom, scene);
+    if punctual.is_empty() && emitters.is_empty() && sky.is_black() {
+        warnings.push(
+            "the scene has no lights, no emissive materials and a black sky: the light maps will be black".into(),
+        );
+    }
+    timings.geometry += t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let tracer = trace::Tracer::build(&geom.positions);
+    timings.bvh = t.elapsed().as_secs_f64();
     let ctx = integrate::Context {
         scene,
-        geom: &geom,
+        geom,
         tracer: &tracer,
         punctual: &punctual,
         emitters: &emitters,
@@ -369,7 +433,7 @@ pub fn bake_lightmap(
     let mut stats = BakeStats {
         triangles: geom.len() as u64,
         degenerate_triangles: geom.degenerate as u64,
-        relocated_instances: layout.relocated as u64,
+        relocated_instances: plan.relocated as u64,
         ..Default::default()
     };
     let mut atlases = Vec::new();
@@ -416,7 +480,9 @@ pub fn bake_lightmap(
                 }
             })
             .collect();
+        let charts = r.texels.iter().map(|t| t.map_or(u32::MAX, |t| t.chart)).collect();
         atlases.push(Atlas {
+            charts,
             width: r.width,
             height: r.height,
             rgba,
@@ -441,10 +507,11 @@ pub fn bake_lightmap(
     Ok(LightmapBake {
         settings: settings.clone(),
         atlases,
-        placements: layout.placements,
+        placements: plan.placements.clone(),
         stats,
         timings,
         warnings,
-        generated,
+        layout: plan.quality.clone(),
+        generated: plan.generated,
     })
 }

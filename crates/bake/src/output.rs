@@ -8,6 +8,7 @@
 //! directory with a `bake.json` is always a complete bake. Files in DIR that are
 //! not outputs of a Kiln bake are never overwritten or deleted.
 
+use crate::atlas::Placement;
 use crate::{BakeError, LightmapBake};
 use kiln_scene::{Scene, SourceFormat};
 use serde_json::{Value, json};
@@ -70,6 +71,37 @@ pub fn write_preview_png(path: &Path, width: u32, height: u32, rgba: &[[f32; 4]]
         .map_err(|e| out_err(path, e))
 }
 
+/// A picture of an atlas's layout: each chart in its own colour, gutters dark.
+pub fn atlas_picture_png(width: u32, height: u32, charts: &[u32]) -> Result<Vec<u8>, String> {
+    let colour = |c: u32| -> [u8; 3] {
+        if c == u32::MAX {
+            return [24, 24, 28];
+        }
+        // Golden-angle hues, bright and saturated, so neighbours differ.
+        let h = (c as f32 * 0.618_034).fract() * 6.0;
+        let x = 1.0 - ((h % 2.0) - 1.0).abs();
+        let (r, g, b) = match h as u32 {
+            0 => (1.0, x, 0.0),
+            1 => (x, 1.0, 0.0),
+            2 => (0.0, 1.0, x),
+            3 => (0.0, x, 1.0),
+            4 => (x, 0.0, 1.0),
+            _ => (1.0, 0.0, x),
+        };
+        [
+            (60.0 + 195.0 * r) as u8,
+            (60.0 + 195.0 * g) as u8,
+            (60.0 + 195.0 * b) as u8,
+        ]
+    };
+    let data: Vec<u8> = charts.iter().flat_map(|&c| colour(c)).collect();
+    let img = image::RgbImage::from_raw(width, height, data).ok_or("bad size")?;
+    let mut out = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut out, image::ImageFormat::Png)
+        .map_err(|e| e.to_string())?;
+    Ok(out.into_inner())
+}
+
 /// Scene file stem used for the output glTF.
 fn stem(scene: &Scene) -> String {
     scene
@@ -82,20 +114,22 @@ fn stem(scene: &Scene) -> String {
 /// The input glTF with every buffer merged into `<stem>.bin`, external images
 /// embedded, and light-map references on nodes. Returns (json, bin).
 /// Per node: its `kiln_lightmap` extras; and the root's `kiln_lightmaps`.
-fn lightmap_refs(scene: &Scene, bake: &LightmapBake) -> (std::collections::HashMap<usize, Value>, Value) {
-    let nodes = bake
-        .placements
+fn lightmap_refs(
+    scene: &Scene,
+    placements: &[Placement],
+    sizes: &[(u32, u32)],
+) -> (std::collections::HashMap<usize, Value>, Value) {
+    let nodes = placements
         .iter()
         .map(|p| {
             let lm = json!({"atlas": p.atlas, "scale_offset": p.scale_offset, "uri": atlas_file(p.atlas as usize)});
             (scene.instances[p.instance as usize].node, lm)
         })
         .collect();
-    let atlases: Vec<Value> = bake
-        .atlases
+    let atlases: Vec<Value> = sizes
         .iter()
         .enumerate()
-        .map(|(i, a)| json!({"uri": atlas_file(i), "width": a.width, "height": a.height}))
+        .map(|(i, (w, h))| json!({"uri": atlas_file(i), "width": w, "height": h}))
         .collect();
     let root = json!({
         "format": FORMAT_VERSION,
@@ -289,13 +323,16 @@ fn rewrite_generated(
 /// The output glTF as (JSON bytes, buffer).
 fn lightmapped_gltf(
     scene: &Scene,
-    bake: &LightmapBake,
+    bin_stem: &str,
+    placements: &[Placement],
+    sizes: &[(u32, u32)],
+    generated: Option<&crate::unwrap::Generated>,
     warnings: &mut Vec<String>,
 ) -> Result<(Vec<u8>, Vec<u8>), BakeError> {
-    let (node_refs, root_refs) = lightmap_refs(scene, bake);
+    let (node_refs, root_refs) = lightmap_refs(scene, placements, sizes);
     if scene.format == SourceFormat::Obj {
         // Not glTF to begin with: write the (generated) scene afresh.
-        let s = bake.generated.as_ref().map_or(scene, |g| &g.scene);
+        let s = generated.map_or(scene, |g| &g.scene);
         if !s.textures.is_empty() {
             warnings.push(
                 "OBJ textures (map_Kd) are not carried into the output glTF; its materials keep their factors".into(),
@@ -309,7 +346,7 @@ fn lightmapped_gltf(
             root_extras: Some(json!({"kiln_lightmaps": root_refs})),
             ..Default::default()
         };
-        return crate::gltf_write::scene_gltf(s, &extras, &format!("{}.bin", stem(scene)));
+        return crate::gltf_write::scene_gltf(s, &extras, &format!("{bin_stem}.bin"));
     }
 
     let (mut root, buffers) = kiln_scene::read_gltf_raw(&scene.path)?;
@@ -390,11 +427,10 @@ fn lightmapped_gltf(
             }
         }
     }
-    if let Some(g) = &bake.generated {
+    if let Some(g) = generated {
         rewrite_generated(scene, &mut root, &mut bin, g)?;
     }
-    let stem = stem(scene);
-    root["buffers"] = json!([{"byteLength": bin.len(), "uri": format!("{stem}.bin")}]);
+    root["buffers"] = json!([{"byteLength": bin.len(), "uri": format!("{bin_stem}.bin")}]);
 
     // Light-map references: per node, and the atlas list at the root.
     let nodes = root
@@ -467,6 +503,7 @@ fn bake_json(scene: &Scene, bake: &LightmapBake, write_s: f64, warnings: &[Strin
         "atlases": atlases,
         "instances": instances,
         "stats": bake.stats,
+        "layout": bake.layout,
         "timings_s": timings,
         "warnings": warnings,
     })
@@ -519,15 +556,32 @@ fn write_into(scene: &Scene, bake: &LightmapBake, tmp: &Path, start: std::time::
         let png = format!("lightmap-{i}.png");
         write_preview_png(&tmp.join(&png), a.width, a.height, &a.rgba)?;
         files.push(png);
+        if bake.settings.atlas_picture {
+            let pic = format!("atlas-{i}.png");
+            let bytes = atlas_picture_png(a.width, a.height, &a.charts).map_err(|e| out_err(&tmp.join(&pic), e))?;
+            std::fs::write(tmp.join(&pic), bytes).map_err(|e| out_err(&tmp.join(&pic), e))?;
+            files.push(pic);
+        }
     }
-    let (text, bin) = lightmapped_gltf(scene, bake, &mut warnings)?;
+    let sizes: Vec<(u32, u32)> = bake.atlases.iter().map(|a| (a.width, a.height)).collect();
+    let (text, bin) = lightmapped_gltf(
+        scene,
+        &stem(scene),
+        &bake.placements,
+        &sizes,
+        bake.generated.as_ref(),
+        &mut warnings,
+    )?;
     let stem = stem(scene);
     let (gname, bname) = (format!("{stem}.gltf"), format!("{stem}.bin"));
     std::fs::write(tmp.join(&gname), text).map_err(|e| out_err(&tmp.join(&gname), e))?;
     std::fs::write(tmp.join(&bname), bin).map_err(|e| out_err(&tmp.join(&bname), e))?;
     files.push(gname);
     files.push(bname);
-    let manifest = bake_json(scene, bake, start.elapsed().as_secs_f64(), &warnings);
+    let mut manifest = bake_json(scene, bake, start.elapsed().as_secs_f64(), &warnings);
+    let mut listed = files.clone();
+    listed.push("bake.json".into());
+    manifest["files"] = json!(listed);
     let text = serde_json::to_vec_pretty(&manifest).map_err(|e| out_err(&tmp.join("bake.json"), e))?;
     std::fs::write(tmp.join("bake.json"), text).map_err(|e| out_err(&tmp.join("bake.json"), e))?;
     files.push("bake.json".into());
@@ -542,6 +596,9 @@ fn write_into(scene: &Scene, bake: &LightmapBake, tmp: &Path, start: std::time::
 fn previous_outputs(dir: &Path) -> Option<Vec<String>> {
     let text = std::fs::read(dir.join("bake.json")).ok()?;
     let v: Value = serde_json::from_slice(&text).ok()?;
+    if let Some(files) = v["files"].as_array() {
+        return Some(files.iter().filter_map(|f| f.as_str().map(str::to_string)).collect());
+    }
     let mut files: Vec<String> = v["atlases"]
         .as_array()?
         .iter()
@@ -589,4 +646,36 @@ fn commit(tmp: &Path, dir: &Path, mut w: Written) -> Result<Written, BakeError> 
     std::fs::rename(tmp.join("bake.json"), dir.join("bake.json")).map_err(|e| out_err(&dir.join("bake.json"), e))?;
     w.dir = dir.to_path_buf();
     Ok(w)
+}
+
+/// `kiln unwrap`: write `scene` with its generated TEXCOORD_1 and light-map
+/// references (no bake) to `gltf` (+ `.bin`), and a picture of each atlas's
+/// charts as `<stem>.atlas-<i>.png` beside it, all or nothing.
+pub fn write_unwrapped(scene: &Scene, plan: &crate::Plan, gltf: &Path) -> Result<Vec<PathBuf>, BakeError> {
+    let sizes: Vec<(u32, u32)> = plan.rasters.iter().map(|r| (r.width, r.height)).collect();
+    let mut warnings = Vec::new();
+    let stem = gltf
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "scene".into());
+    let (text, bin) = lightmapped_gltf(
+        scene,
+        &stem,
+        &plan.placements,
+        &sizes,
+        plan.generated.as_ref(),
+        &mut warnings,
+    )?;
+    let mut files = vec![
+        (gltf.to_path_buf(), text),
+        (gltf.with_file_name(format!("{stem}.bin")), bin),
+    ];
+    for (i, r) in plan.rasters.iter().enumerate() {
+        let charts: Vec<u32> = r.texels.iter().map(|t| t.map_or(u32::MAX, |t| t.chart)).collect();
+        let p = gltf.with_file_name(format!("{stem}.atlas-{i}.png"));
+        let bytes = atlas_picture_png(r.width, r.height, &charts).map_err(|e| out_err(&p, e))?;
+        files.push((p, bytes));
+    }
+    crate::normal::encode::write_all_or_nothing(&files)?;
+    Ok(files.into_iter().map(|(p, _)| p).collect())
 }

@@ -134,7 +134,7 @@ pub fn atlas_texel_coords(geom: &Geometry, tri: usize, so: [f32; 4], w: u32, h: 
 
 /// Union–find over a placement's triangles: two triangles belong to one chart when
 /// they share an edge whose two UV endpoints are identical.
-fn charts_of(geom: &Geometry, tris: &[u32]) -> Vec<u32> {
+pub(crate) fn charts_of(geom: &Geometry, tris: &[u32]) -> Vec<u32> {
     let mut parent: Vec<u32> = (0..tris.len() as u32).collect();
     fn find(p: &mut [u32], mut i: u32) -> u32 {
         while p[i as usize] != i {

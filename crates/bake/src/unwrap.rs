@@ -68,7 +68,17 @@ pub fn meshes_needing_uvs(scene: &Scene) -> Vec<usize> {
     v
 }
 
-/// Unwrap `meshes` of `scene`. Atlas indices of the result start at `first_atlas`.
+/// Every mesh drawn by some instance (for `--repack`).
+pub fn all_meshes(scene: &Scene) -> Vec<usize> {
+    let mut v: Vec<usize> = scene.instances.iter().map(|i| i.mesh).collect();
+    v.sort_unstable();
+    v.dedup();
+    v
+}
+
+/// Unwrap `meshes` of `scene`. Meshes whose primitives all have TEXCOORD_1 keep
+/// their islands (repacked at uniform density, rotated, flipped if mirrored);
+/// the others are unwrapped from scratch. Atlas indices of the result start at `first_atlas`.
 pub fn generate(
     scene: &Scene,
     meshes: &[usize],
@@ -82,15 +92,31 @@ pub fn generate(
         indices: Vec<u32>,
         materials: Vec<u32>,
         scales: Vec<f32>,
+        existing: Option<Vec<[f32; 2]>>,
         ranges: Vec<(u32, usize, usize)>, // (vertex base, first triangle, triangle count) per primitive
     }
     let mut inputs = Vec::new();
     for &m in meshes {
+        // With --repack, a mesh whose primitives all have TEXCOORD_1 keeps its islands.
+        let prims = &scene.meshes[m].primitives;
+        let existing = prims
+            .iter()
+            .all(|p| p.uv1.is_some() || p.triangles.is_empty())
+            .then(|| {
+                prims
+                    .iter()
+                    .flat_map(|p| match &p.uv1 {
+                        Some(uv) => uv.iter().map(|u| u.to_array()).collect::<Vec<_>>(),
+                        None => vec![[0.0, 0.0]; p.positions.len()],
+                    })
+                    .collect()
+            });
         let mut inp = Input {
             positions: vec![],
             indices: vec![],
             materials: vec![],
             scales: vec![],
+            existing,
             ranges: vec![],
         };
         for (pi, p) in scene.meshes[m].primitives.iter().enumerate() {
@@ -114,6 +140,7 @@ pub fn generate(
         .map(|i| uvunwrap::MeshInput {
             face_materials: Some(&i.materials),
             instance_scales: &i.scales,
+            existing_uvs: i.existing.as_deref(),
             ..uvunwrap::MeshInput::new(&i.positions, &i.indices)
         })
         .collect();

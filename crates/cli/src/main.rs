@@ -21,6 +21,41 @@ enum Command {
     /// Bake maps for a scene.
     #[command(subcommand)]
     Bake(Bake),
+    /// Generate light-map UVs (TEXCOORD_1) and write the scene without baking, with a picture of the charts.
+    Unwrap(UnwrapArgs),
+}
+
+/// Light-map layout flags shared by `bake lightmap` and `unwrap`.
+#[derive(Args)]
+struct LayoutArgs {
+    /// Atlas width and height in texels.
+    #[arg(long, default_value_t = 512)]
+    resolution: u32,
+    /// Generated light-map UVs: texels per world unit (default: fit into --resolution).
+    #[arg(long)]
+    texel_density: Option<f32>,
+    /// Generated light-map UVs at a --texel-density: largest atlas side; more atlases when needed.
+    #[arg(long, default_value_t = 4096)]
+    max_resolution: u32,
+    /// Texels between charts of generated layouts and around copied instance layouts.
+    #[arg(long, default_value_t = 2)]
+    padding: u32,
+    /// Also repack authored TEXCOORD_1 islands at uniform density.
+    #[arg(long)]
+    repack: bool,
+}
+
+#[derive(Args)]
+struct UnwrapArgs {
+    /// Scene to unwrap (.gltf, .glb or .obj).
+    scene: PathBuf,
+    /// Output glTF; its .bin and <stem>.atlas-<i>.png pictures go beside it.
+    #[arg(long)]
+    out: PathBuf,
+    #[command(flatten)]
+    layout: LayoutArgs,
+    #[arg(long, short)]
+    quiet: bool,
 }
 
 #[derive(Subcommand)]
@@ -138,9 +173,11 @@ struct LightmapArgs {
     /// Output directory (created; replaced atomically when it holds an earlier bake).
     #[arg(long)]
     out: PathBuf,
-    /// Atlas width and height in texels.
-    #[arg(long, default_value_t = 512)]
-    resolution: u32,
+    #[command(flatten)]
+    layout: LayoutArgs,
+    /// Also write a picture of each atlas's charts (DIR/atlas-<i>.png).
+    #[arg(long)]
+    atlas_picture: bool,
     /// Paths per texel.
     #[arg(long, default_value_t = 256)]
     samples: u32,
@@ -159,15 +196,6 @@ struct LightmapArgs {
     /// Worker threads (default: all cores). The output does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
-    /// Generated light-map UVs: texels per world unit (default: fit into --resolution).
-    #[arg(long)]
-    texel_density: Option<f32>,
-    /// Generated light-map UVs at a --texel-density: largest atlas side; more atlases when needed.
-    #[arg(long, default_value_t = 4096)]
-    max_resolution: u32,
-    /// Texels between charts of generated layouts and around copied instance layouts.
-    #[arg(long, default_value_t = 2)]
-    padding: u32,
     /// No progress bar and no summary.
     #[arg(long, short)]
     quiet: bool,
@@ -217,17 +245,59 @@ impl kiln_bake::Progress for Bar {
     }
 }
 
+fn layout_settings(l: &LayoutArgs) -> kiln_bake::LightmapSettings {
+    kiln_bake::LightmapSettings {
+        resolution: l.resolution,
+        texel_density: l.texel_density,
+        max_resolution: l.max_resolution,
+        padding: l.padding,
+        repack: l.repack,
+        ..Default::default()
+    }
+}
+
+fn print_layout(q: &kiln_bake::quality::LayoutQuality) {
+    println!(
+        "  layout: {} charts, {:.1} % used, L2 stretch mean {:.3} max {:.3}, density spread {:.2}, padding {} texels, overlaps {}",
+        q.charts, q.utilization_percent, q.stretch_mean, q.stretch_max, q.density_spread, q.padding_texels, q.overlaps
+    );
+}
+
+fn unwrap(a: UnwrapArgs) -> anyhow::Result<()> {
+    let t0 = std::time::Instant::now();
+    let scene = kiln_scene::load(&a.scene)?;
+    let plan = kiln_bake::plan_layout(&scene, &layout_settings(&a.layout))?;
+    let files = kiln_bake::output::write_unwrapped(plan.scene(&scene), &plan, &a.out)?;
+    if !a.quiet {
+        println!(
+            "unwrapped {} → {} in {:.2}s",
+            a.scene.display(),
+            a.out.display(),
+            t0.elapsed().as_secs_f64()
+        );
+        print_layout(&plan.quality);
+        for f in &files[2..] {
+            println!("  atlas picture: {}", f.display());
+        }
+        for w in &plan.warnings {
+            println!("  warning: {w}");
+        }
+    }
+    Ok(())
+}
+
 fn bake_lightmap(a: LightmapArgs) -> anyhow::Result<()> {
     let settings = kiln_bake::LightmapSettings {
-        resolution: a.resolution,
+        atlas_picture: a.atlas_picture,
+        ..layout_settings(&a.layout)
+    };
+    let settings = kiln_bake::LightmapSettings {
         samples: a.samples,
         bounces: a.bounces,
         sky: a.sky,
         sky_map: a.sky_map,
         seed: a.seed,
-        padding: a.padding,
-        texel_density: a.texel_density,
-        max_resolution: a.max_resolution,
+        ..settings
     };
     let t0 = std::time::Instant::now();
     let scene = kiln_scene::load(&a.scene)?;
@@ -277,6 +347,7 @@ fn bake_lightmap(a: LightmapArgs) -> anyhow::Result<()> {
             t.dilate,
             t0.elapsed().as_secs_f64()
         );
+        print_layout(&bake.layout);
         for w in &written.warnings {
             println!("  warning: {w}");
         }
@@ -424,6 +495,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Bake(Bake::Lightmap(a)) => bake_lightmap(a),
         Command::Bake(Bake::Normal(a)) => bake_normal(a),
+        Command::Unwrap(a) => unwrap(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
