@@ -356,3 +356,87 @@ fn curved_meshes_unwrap_with_low_stretch_and_repack_evens_density() {
     assert!(authored > 1.2, "authored spread {authored}");
     assert!(repacked < 1.02, "repacked spread {repacked}");
 }
+
+#[test]
+fn mixed_input_keeps_authored_uvs_and_density_overflow_makes_more_atlases() {
+    // The demo with the sphere's TEXCOORD_1 removed: the authored meshes keep atlas 0
+    // exactly (identity scale_offset; the second short-box instance's copy may need a
+    // page of its own at 128²), the sphere goes to a generated atlas after them.
+    let d = tempfile::tempdir().unwrap();
+    let mut s = kiln_fixtures::demo_room();
+    s.pack(128, 2);
+    let sphere = s.meshes.iter().position(|(n, _)| n == "sphere").unwrap();
+    s.meshes[sphere].1.iter_mut().for_each(|p| p.uv1 = None);
+    let p = write_scene(&s, d.path(), "mixed.gltf");
+    let b = bake_ok(
+        &p,
+        &d.path().join("m"),
+        &["--resolution", "128", "--samples", "1", "--atlas-picture"],
+    );
+    let n = b.atlases.len();
+    assert!(n >= 2);
+    assert_eq!(b.node("room").unwrap().scale_offset, [1.0, 1.0, 0.0, 0.0]);
+    assert_eq!(b.node("room").unwrap().atlas, 0);
+    assert_eq!(
+        b.node("sphere").unwrap().atlas,
+        n - 1,
+        "generated atlases follow the authored ones"
+    );
+    assert!(b.nodes.iter().filter(|x| x.name != "sphere").all(|x| x.atlas < n - 1));
+    for i in 0..n {
+        assert!(
+            d.path().join(format!("m/atlas-{i}.png")).exists(),
+            "--atlas-picture {i}"
+        );
+    }
+    validate(&d.path().join("m/mixed.gltf"));
+
+    // Twelve separate 1 m boxes at 50 texels per metre: each mesh's layout fits one
+    // 256² atlas, all twelve do not, so they spread over several atlases of at most
+    // --max-resolution, every chart at the requested density (within 5 %: whole-
+    // texel snapping).
+    let mut boxes = Scene::default();
+    let m = boxes.material("white", [0.7; 3], [0.0; 3]);
+    for i in 0..12 {
+        let mut bx = Prim {
+            material: m,
+            ..Default::default()
+        };
+        bx.cuboid(Vec3::ZERO, Vec3::splat(0.5), false);
+        let mesh = boxes.mesh(&format!("box{i}"), vec![bx]);
+        boxes.node(&format!("box{i}"), mesh, Vec3::new(2.0 * i as f32, 0.5, 0.0));
+    }
+    let p = write_scene(&boxes, d.path(), "boxes.gltf");
+    let b = bake_ok(
+        &p,
+        &d.path().join("dense"),
+        &[
+            "--texel-density",
+            "50",
+            "--max-resolution",
+            "256",
+            "--samples",
+            "1",
+            "--sky",
+            "1,1,1",
+        ],
+    );
+    assert!(b.atlases.len() >= 3, "{} atlases", b.atlases.len());
+    assert!(b.atlases.iter().all(|a| a.width <= 256 && a.height <= 256));
+    let q = &b.manifest["layout"];
+    for key in ["density_min", "density_max"] {
+        assert!((q[key].as_f64().unwrap() / 50.0 - 1.0).abs() < 0.05, "{q:#}");
+    }
+    assert_eq!(q["overlaps"], 0);
+    // A mesh whose layout cannot fit one atlas at that density: a clear error, no output.
+    strip_uv1(&mut s);
+    let p = write_scene(&s, d.path(), "room.gltf");
+    let o = bake(
+        &p,
+        &d.path().join("toolarge"),
+        &["--texel-density", "50", "--max-resolution", "256"],
+    );
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("raise --max-resolution"));
+    assert!(!d.path().join("toolarge").exists());
+}

@@ -162,8 +162,19 @@ pub fn generate(
         padding,
         ..Default::default()
     };
-    let atlas = uvunwrap::generate(&mesh_inputs, &options)
-        .map_err(|e| BakeError::Layout(format!("generating light-map UVs: {e}")))?;
+    let atlas = uvunwrap::generate(&mesh_inputs, &options).map_err(|e| match (e, density) {
+        (
+            uvunwrap::Error::ChartTooLarge { .. },
+            Density::Fixed {
+                texels_per_unit,
+                max_resolution,
+            },
+        ) => BakeError::Layout(format!(
+            "a mesh's light-map layout does not fit one {max_resolution}² atlas at {texels_per_unit} texels per unit \
+                 (each node's light map lives in one atlas): lower --texel-density or raise --max-resolution"
+        )),
+        (e, _) => BakeError::Layout(format!("generating light-map UVs: {e}")),
+    })?;
     // Kiln's atlases are square: a page cropped to fewer rows keeps its texel grid
     // and gains empty rows, so page v is rescaled by height / size.
     let size = square.unwrap_or(atlas.width).max(atlas.width);

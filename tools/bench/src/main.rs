@@ -172,9 +172,73 @@ fn normal_mesh(args: &[String]) {
     );
 }
 
+/// `kiln-bench unwrap [--segments N] [--resolution R]`: generate light-map UVs for
+/// a bumpy sphere of 2·N·(N/2 − 1) triangles (default N = 320: 101,760) and print
+/// time and layout quality, median time of `--repeat` (default 3).
+fn unwrap_bench(args: &[String]) {
+    let (mut seg, mut res, mut repeat) = (320u32, 2048u32, 3usize);
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        let mut v = || {
+            it.next()
+                .and_then(|v| v.parse::<u32>().ok())
+                .unwrap_or_else(|| panic!("{a} needs a number"))
+        };
+        match a.as_str() {
+            "--segments" => seg = v(),
+            "--resolution" => res = v(),
+            "--repeat" => repeat = v() as usize,
+            other => panic!("unknown argument {other}"),
+        }
+    }
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut s = kiln_fixtures::Scene::default();
+    let m = s.material("grey", [0.5; 3], [0.0; 3]);
+    let mut p = kiln_fixtures::Prim {
+        material: m,
+        ..Default::default()
+    };
+    p.sphere(Vec3::ZERO, 1.0, seg, seg / 2);
+    for q in p.positions.iter_mut() {
+        let (th, ph) = (q.y.clamp(-1.0, 1.0).acos(), q.z.atan2(q.x));
+        *q *= 1.0 + 0.05 * (7.0 * ph).sin() * (5.0 * th).sin();
+    }
+    let mesh = s.mesh("bumpy", vec![p]);
+    s.node("bumpy", mesh, Vec3::ZERO);
+    let path = dir.path().join("bumpy.glb");
+    s.write(&path, kiln_fixtures::Container::Glb).expect("write");
+    let scene = kiln_scene::load(&path).expect("load");
+    let tris = scene.meshes[0].primitives[0].triangles.len();
+    let settings = LightmapSettings {
+        resolution: res,
+        ..Default::default()
+    };
+    let mut times = Vec::new();
+    let mut plan = None;
+    for _ in 0..repeat {
+        let t = Instant::now();
+        plan = Some(kiln_bake::plan_layout(&scene, &settings).expect("unwrap"));
+        times.push(t.elapsed().as_secs_f64());
+    }
+    let plan = plan.expect("at least one run");
+    let q = &plan.quality;
+    println!(
+        "unwrap: {tris} triangles into {res}², {} threads: {:.2} s (median of {repeat}; unwrap {:.2} s, raster {:.2} s)",
+        rayon::current_num_threads(),
+        median(times),
+        plan.timings.unwrap,
+        plan.timings.raster
+    );
+    println!(
+        "| charts | used % | L2 stretch mean | L2 stretch max | density spread | padding (texels) | overlaps |\n|---:|---:|---:|---:|---:|---:|---:|\n| {} | {:.1} | {:.3} | {:.3} | {:.3} | {} | {} |",
+        q.charts, q.utilization_percent, q.stretch_mean, q.stretch_max, q.density_spread, q.padding_texels, q.overlaps
+    );
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.first().map(String::as_str) {
+        Some("unwrap") => return unwrap_bench(&args[1..]),
         Some("normal-height") => return normal_height(&args[1..]),
         Some("normal-mesh") => return normal_mesh(&args[1..]),
         Some("lightmap") => {}
@@ -184,6 +248,7 @@ fn main() {
             );
             eprintln!("       kiln-bench normal-height [--size N] [--repeat N]");
             eprintln!("       kiln-bench normal-mesh [--segments N] [--resolution R] [--samples S]");
+            eprintln!("       kiln-bench unwrap [--segments N] [--resolution R] [--repeat N]");
             std::process::exit(2);
         }
     }
