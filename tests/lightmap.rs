@@ -513,29 +513,7 @@ fn lightmapped_gltf_passes_the_khronos_validator() {
     let path = write_scene(&s, dir.path(), "demo.gltf");
     let out = dir.path().join("out");
     bake_ok(&path, &out, &["--resolution", "64", "--samples", "4"]);
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tools/gltf-validator/validate.mjs");
-    let modules = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../tools/gltf-validator/node_modules/gltf-validator"
-    );
-    assert!(
-        std::path::Path::new(modules).exists(),
-        "the Khronos glTF validator is not installed: run `npm ci --prefix tools/gltf-validator` (.ci/run does)"
-    );
-    let o = std::process::Command::new("node")
-        .arg(script)
-        .arg(out.join("demo.gltf"))
-        .output()
-        .expect("node runs");
-    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|e| {
-        panic!(
-            "validator output is not JSON ({e}): {}{}",
-            String::from_utf8_lossy(&o.stdout),
-            String::from_utf8_lossy(&o.stderr)
-        )
-    });
-    let issues = &report["issues"];
-    assert_eq!(issues["numErrors"], 0, "validator errors: {:#}", issues["messages"]);
+    validate(&out.join("demo.gltf"));
     // The output references its own buffer and embeds nothing outside DIR.
     let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("demo.gltf")).unwrap()).unwrap();
     assert_eq!(doc["buffers"][0]["uri"], "demo.bin");

@@ -273,15 +273,7 @@ fn high_to_low_sphere_through_the_cli_with_every_output() {
     let gl = d.path().join("sphere_n.gltf");
     let doc: serde_json::Value = serde_json::from_slice(&std::fs::read(&gl).unwrap()).unwrap();
     assert!(doc["meshes"][0]["primitives"][0]["attributes"]["TANGENT"].is_u64());
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tools/gltf-validator/validate.mjs");
-    let o = std::process::Command::new("node")
-        .arg(script)
-        .arg(&gl)
-        .output()
-        .expect("node runs");
-    let report: serde_json::Value =
-        serde_json::from_slice(&o.stdout).expect("validator JSON (run .ci/run to install it)");
-    assert_eq!(report["issues"]["numErrors"], 0, "{:#}", report["issues"]["messages"]);
+    validate(&gl);
 }
 
 #[test]

@@ -15,18 +15,6 @@ fn strip_uv1(s: &mut Scene) {
     }
 }
 
-fn validate(gltf: &Path) {
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tools/gltf-validator/validate.mjs");
-    let o = std::process::Command::new("node")
-        .arg(script)
-        .arg(gltf)
-        .output()
-        .expect("node runs");
-    let report: serde_json::Value =
-        serde_json::from_slice(&o.stdout).expect("validator JSON (run .ci/run to install it)");
-    assert_eq!(report["issues"]["numErrors"], 0, "{:#}", report["issues"]["messages"]);
-}
-
 #[test]
 fn the_cornell_box_obj_bakes_with_generated_uvs_and_a_valid_gltf() {
     let d = tempfile::tempdir().unwrap();

@@ -99,3 +99,29 @@ pub fn plane(scene: &mut Scene, h: f32, material: usize) -> usize {
 pub fn rgb(t: [f32; 4]) -> Vec3 {
     Vec3::new(t[0], t[1], t[2])
 }
+
+/// Run the Khronos glTF validator (tools/gltf-validator) and insist on zero errors.
+pub fn validate(gltf: &Path) {
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tools/gltf-validator/validate.mjs");
+    let modules = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../tools/gltf-validator/node_modules/gltf-validator"
+    );
+    assert!(
+        Path::new(modules).exists(),
+        "the Khronos glTF validator is not installed: run `npm ci --prefix tools/gltf-validator` (.ci/run does)"
+    );
+    let o = Command::new("node").arg(script).arg(gltf).output().expect("node runs");
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|e| {
+        panic!(
+            "validator output is not JSON ({e}): {}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        )
+    });
+    assert_eq!(
+        report["issues"]["numErrors"], 0,
+        "validator errors: {:#}",
+        report["issues"]["messages"]
+    );
+}

@@ -140,10 +140,20 @@ struct NormalArgs {
     /// Mesh: write the miss mask (255 where no high-poly surface was found) as a PNG.
     #[arg(long)]
     miss_mask: Option<PathBuf>,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+/// Flags every baking command shares.
+#[derive(Args)]
+struct RunArgs {
+    /// Seed of the sample sequences: same seed, same bits.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Worker threads (default: all cores). The output does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
+    /// No progress bar and no summary.
     #[arg(long, short)]
     quiet: bool,
 }
@@ -190,15 +200,8 @@ struct LightmapArgs {
     /// Equirectangular sky (.exr or .hdr); see docs/CONVENTIONS.md for its orientation.
     #[arg(long)]
     sky_map: Option<PathBuf>,
-    /// Seed of the sample sequences: same seed, same bits.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Worker threads (default: all cores). The output does not depend on it.
-    #[arg(long)]
-    threads: Option<usize>,
-    /// No progress bar and no summary.
-    #[arg(long, short)]
-    quiet: bool,
+    #[command(flatten)]
+    run: RunArgs,
 }
 
 fn parse_bits(s: &str) -> Result<u32, String> {
@@ -296,13 +299,13 @@ fn bake_lightmap(a: LightmapArgs) -> anyhow::Result<()> {
         bounces: a.bounces,
         sky: a.sky,
         sky_map: a.sky_map,
-        seed: a.seed,
+        seed: a.run.seed,
         ..settings
     };
     let t0 = std::time::Instant::now();
     let scene = kiln_scene::load(&a.scene)?;
     let import_s = t0.elapsed().as_secs_f64();
-    let bar = if !a.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+    let bar = if !a.run.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr()) {
         let b = indicatif::ProgressBar::new(0);
         b.set_style(
             indicatif::ProgressStyle::with_template("{msg:>8} [{bar:40}] {pos}/{len} texels, {eta} left")
@@ -314,12 +317,12 @@ fn bake_lightmap(a: LightmapArgs) -> anyhow::Result<()> {
         Bar(None)
     };
     let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(a.threads.unwrap_or(0))
+        .num_threads(a.run.threads.unwrap_or(0))
         .build()
         .context("thread pool")?;
     let bake = pool.install(|| kiln_bake::bake_lightmap(&scene, &settings, &bar))?;
     let written = kiln_bake::output::write(&scene, &bake, &a.out)?;
-    if !a.quiet {
+    if !a.run.quiet {
         let s = &bake.stats;
         let t = &bake.timings;
         println!("baked {} → {}", a.scene.display(), written.dir.display());
@@ -406,13 +409,13 @@ fn bake_normal(a: NormalArgs) -> anyhow::Result<()> {
             max_distance: a.max_distance,
             samples: a.samples,
             padding: a.padding,
-            seed: a.seed,
+            seed: a.run.seed,
             displacement: a.height_out.is_some(),
             ao_samples: if a.ao_out.is_some() { a.ao_samples.max(1) } else { 0 },
             ao_distance: None,
         };
         let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(a.threads.unwrap_or(0))
+            .num_threads(a.run.threads.unwrap_or(0))
             .build()?;
         let mut b = pool.install(|| nm::bake_from_mesh(&high_scene, &low_scene, cage.as_ref(), &s))?;
         if a.y_down && s.space == nm::Space::Tangent {
@@ -470,7 +473,7 @@ fn bake_normal(a: NormalArgs) -> anyhow::Result<()> {
             files.push((sibling(format!("{stem}.bin")), bin));
         }
         for w in &b.warnings {
-            if !a.quiet {
+            if !a.run.quiet {
                 println!("  warning: {w}");
             }
         }
@@ -480,7 +483,7 @@ fn bake_normal(a: NormalArgs) -> anyhow::Result<()> {
         );
     }
     encode::write_all_or_nothing(&files)?;
-    if !a.quiet {
+    if !a.run.quiet {
         println!(
             "baked {} ({summary}) in {:.2}s",
             a.out.display(),

@@ -102,6 +102,38 @@ fn normal_height(args: &[String]) {
     }
 }
 
+/// A sphere of `seg` × `seg/2` quads, optionally with radial bumps
+/// r·(1 + a·sin(kφ·φ)·sin(kθ·θ)), written to `dir` as GLB and loaded back.
+/// Returns the scene and its import time.
+fn sphere_scene(
+    dir: &std::path::Path,
+    name: &str,
+    seg: u32,
+    bumps: Option<(f32, f32, f32)>,
+) -> (kiln_scene::Scene, f64) {
+    let mut s = kiln_fixtures::Scene::default();
+    let m = s.material("grey", [0.5; 3], [0.0; 3]);
+    let mut p = kiln_fixtures::Prim {
+        material: m,
+        ..Default::default()
+    };
+    p.sphere(Vec3::ZERO, 1.0, seg, seg / 2);
+    if let Some((a, kp, kt)) = bumps {
+        for (q, n) in p.positions.iter_mut().zip(p.normals.iter_mut()) {
+            let (th, ph) = (q.y.clamp(-1.0, 1.0).acos(), q.z.atan2(q.x));
+            *q *= 1.0 + a * (kp * ph).sin() * (kt * th).sin();
+            *n = q.normalize();
+        }
+    }
+    let mesh = s.mesh(name, vec![p]);
+    s.node(name, mesh, Vec3::ZERO);
+    let path = dir.join(format!("{name}.glb"));
+    s.write(&path, kiln_fixtures::Container::Glb).expect("write");
+    let t = Instant::now();
+    let scene = kiln_scene::load(&path).expect("load");
+    (scene, t.elapsed().as_secs_f64())
+}
+
 /// `kiln-bench normal-mesh [--segments N] [--resolution R] [--samples S]`: a bumpy
 /// sphere of 2·N·(N/2 − 1) triangles (default N = 1024: 1.05M) baked onto a 64×32
 /// low-poly sphere's 2048² layout.
@@ -123,31 +155,8 @@ fn normal_mesh(args: &[String]) {
         }
     }
     let dir = tempfile::tempdir().expect("temp dir");
-    let sphere = |seg: u32, bumps: bool, name: &str| {
-        let mut s = kiln_fixtures::Scene::default();
-        let m = s.material("grey", [0.5; 3], [0.0; 3]);
-        let mut p = kiln_fixtures::Prim {
-            material: m,
-            ..Default::default()
-        };
-        p.sphere(Vec3::ZERO, 1.0, seg, seg / 2);
-        if bumps {
-            for (q, n) in p.positions.iter_mut().zip(p.normals.iter_mut()) {
-                let (th, ph) = (q.y.clamp(-1.0, 1.0).acos(), q.z.atan2(q.x));
-                *q *= 1.0 + 0.02 * (24.0 * ph).sin() * (24.0 * th).sin();
-                *n = q.normalize();
-            }
-        }
-        let mesh = s.mesh(name, vec![p]);
-        s.node(name, mesh, Vec3::ZERO);
-        let path = dir.path().join(format!("{name}.glb"));
-        s.write(&path, kiln_fixtures::Container::Glb).expect("write");
-        let t = Instant::now();
-        let scene = kiln_scene::load(&path).expect("load");
-        (scene, t.elapsed().as_secs_f64())
-    };
-    let (high, load_s) = sphere(seg, true, "high");
-    let (low, _) = sphere(64, false, "low");
+    let (high, load_s) = sphere_scene(dir.path(), "high", seg, Some((0.02, 24.0, 24.0)));
+    let (low, _) = sphere_scene(dir.path(), "low", 64, None);
     let tris: usize = high.meshes[0].primitives[0].triangles.len();
     let t = Instant::now();
     let b = bake_from_mesh(
@@ -192,22 +201,7 @@ fn unwrap_bench(args: &[String]) {
         }
     }
     let dir = tempfile::tempdir().expect("temp dir");
-    let mut s = kiln_fixtures::Scene::default();
-    let m = s.material("grey", [0.5; 3], [0.0; 3]);
-    let mut p = kiln_fixtures::Prim {
-        material: m,
-        ..Default::default()
-    };
-    p.sphere(Vec3::ZERO, 1.0, seg, seg / 2);
-    for q in p.positions.iter_mut() {
-        let (th, ph) = (q.y.clamp(-1.0, 1.0).acos(), q.z.atan2(q.x));
-        *q *= 1.0 + 0.05 * (7.0 * ph).sin() * (5.0 * th).sin();
-    }
-    let mesh = s.mesh("bumpy", vec![p]);
-    s.node("bumpy", mesh, Vec3::ZERO);
-    let path = dir.path().join("bumpy.glb");
-    s.write(&path, kiln_fixtures::Container::Glb).expect("write");
-    let scene = kiln_scene::load(&path).expect("load");
+    let (scene, _) = sphere_scene(dir.path(), "bumpy", seg, Some((0.05, 7.0, 5.0)));
     let tris = scene.meshes[0].primitives[0].triangles.len();
     let settings = LightmapSettings {
         resolution: res,
