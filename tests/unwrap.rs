@@ -428,3 +428,47 @@ fn mixed_input_keeps_authored_uvs_and_density_overflow_makes_more_atlases() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("raise --max-resolution"));
     assert!(!d.path().join("toolarge").exists());
 }
+
+#[test]
+fn a_partly_authored_mesh_keeps_its_authored_islands() {
+    // One mesh, two primitives: a 1×1 quad whose authored TEXCOORD_1 is a 2:1
+    // rectangle, and a box without TEXCOORD_1. Each node's light map lives in one
+    // atlas, so the mesh is laid out as a whole, but the quad's island keeps its
+    // shape (aspect 2 within 1 %: uniform scale, maybe a 90° turn); a fresh
+    // conformal unwrap would make it square.
+    let d = tempfile::tempdir().unwrap();
+    let mut s = Scene::default();
+    let m = s.material("white", [0.7; 3], [0.0; 3]);
+    let mut quad = Prim {
+        material: m,
+        ..Default::default()
+    };
+    quad.quad(Vec3::new(0.0, 0.0, 0.0), Vec3::X * 0.5, Vec3::NEG_Z * 0.5);
+    quad.uv1 = Some(vec![
+        glam::Vec2::new(0.1, 0.1),
+        glam::Vec2::new(0.5, 0.1),
+        glam::Vec2::new(0.5, 0.3),
+        glam::Vec2::new(0.1, 0.3),
+    ]);
+    let mut bx = Prim {
+        material: m,
+        ..Default::default()
+    };
+    bx.cuboid(Vec3::new(0.0, 0.5, 0.0), Vec3::splat(0.2), false);
+    let mesh = s.mesh("mixed", vec![quad, bx]);
+    s.node("mixed", mesh, Vec3::ZERO);
+    let p = write_scene(&s, d.path(), "mixed.gltf");
+    let out = d.path().join("out");
+    bake_ok(&p, &out, &["--resolution", "128", "--samples", "1", "--sky", "1,1,1"]);
+    let back = kiln_scene::load(&out.join("mixed.gltf")).unwrap();
+    let uv = back.meshes[0].primitives[0].uv1.as_ref().unwrap();
+    let (lo, hi) = uv.iter().fold(
+        (glam::Vec2::splat(f32::MAX), glam::Vec2::splat(f32::MIN)),
+        |(a, b), u| (a.min(*u), b.max(*u)),
+    );
+    let e = hi - lo;
+    let aspect = e.x.max(e.y) / e.x.min(e.y);
+    assert!((aspect - 2.0).abs() < 0.02, "authored island aspect {aspect}");
+    assert!(back.meshes[0].primitives[1].uv1.is_some());
+    validate(&out.join("mixed.gltf"));
+}

@@ -76,9 +76,9 @@ pub fn all_meshes(scene: &Scene) -> Vec<usize> {
     v
 }
 
-/// Unwrap `meshes` of `scene`. Meshes whose primitives all have TEXCOORD_1 keep
-/// their islands (repacked at uniform density, rotated, flipped if mirrored);
-/// the others are unwrapped from scratch. Atlas indices of the result start at `first_atlas`.
+/// Unwrap `meshes` of `scene`. Primitives that have TEXCOORD_1 keep their islands
+/// (repacked at uniform density, rotated, flipped if mirrored); the others are
+/// unwrapped from scratch. Atlas indices of the result start at `first_atlas`.
 pub fn generate(
     scene: &Scene,
     meshes: &[usize],
@@ -97,11 +97,13 @@ pub fn generate(
     }
     let mut inputs = Vec::new();
     for &m in meshes {
-        // With --repack, a mesh whose primitives all have TEXCOORD_1 keeps its islands.
         let prims = &scene.meshes[m].primitives;
+        // A mesh whose primitives partly have TEXCOORD_1 keeps those islands (repacked
+        // with the new charts: a node's light map lives in one atlas); the zero UVs of
+        // the other primitives are degenerate islands, which uvunwrap unwraps afresh.
         let existing = prims
             .iter()
-            .all(|p| p.uv1.is_some() || p.triangles.is_empty())
+            .any(|p| p.uv1.is_some() && !p.triangles.is_empty())
             .then(|| {
                 prims
                     .iter()
