@@ -472,3 +472,57 @@ fn a_partly_authored_mesh_keeps_its_authored_islands() {
     assert!(back.meshes[0].primitives[1].uv1.is_some());
     validate(&out.join("mixed.gltf"));
 }
+
+#[test]
+fn authored_layouts_too_large_to_move_are_repacked_not_rejected() {
+    // Two different meshes whose authored TEXCOORD_1 each fill [0, 1]: the first keeps
+    // atlas 0; the second collides and cannot move whole, so its islands are
+    // repacked by the unwrapper into a generated atlas, with a warning.
+    let d = tempfile::tempdir().unwrap();
+    let mut s = Scene::default();
+    let m = s.material("white", [0.7; 3], [0.0; 3]);
+    let full = |c: Vec3| {
+        let mut q = Prim {
+            material: m,
+            ..Default::default()
+        };
+        q.quad(c, Vec3::X * 0.5, Vec3::NEG_Z * 0.5);
+        q.uv1 = Some(vec![
+            glam::Vec2::new(0.0, 0.0),
+            glam::Vec2::new(1.0, 0.0),
+            glam::Vec2::new(1.0, 1.0),
+            glam::Vec2::new(0.0, 1.0),
+        ]);
+        q
+    };
+    let (a, b) = (s.mesh("a", vec![full(Vec3::ZERO)]), s.mesh("b", vec![full(Vec3::ZERO)]));
+    s.node("a", a, Vec3::ZERO);
+    s.node("b", b, Vec3::new(2.0, 0.0, 0.0));
+    let p = write_scene(&s, d.path(), "full.gltf");
+    let bake = bake_ok(
+        &p,
+        &d.path().join("out"),
+        &["--resolution", "64", "--samples", "1", "--sky", "1,1,1"],
+    );
+    assert_eq!(bake.node("a").unwrap().atlas, 0);
+    assert_eq!(bake.node("a").unwrap().scale_offset, [1.0, 1.0, 0.0, 0.0]);
+    assert_eq!(bake.node("b").unwrap().atlas, 1);
+    assert!(
+        bake.manifest["warnings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|w| w.as_str().unwrap().contains("repacked"))
+    );
+    assert_eq!(bake.manifest["layout"]["overlaps"], 0);
+    // Both got their texels, all lit by the sky (E/π = 1).
+    for n in ["a", "b"] {
+        let lm = &bake.atlases[bake.node(n).unwrap().atlas];
+        let valid: Vec<_> = lm.texels.iter().filter(|t| t[3] == 1.0).collect();
+        assert!(
+            valid.len() > 500 && valid.iter().all(|t| (t[0] - 1.0).abs() < 1e-5),
+            "{n}: {} texels",
+            valid.len()
+        );
+    }
+}

@@ -27,6 +27,9 @@ pub struct Layout {
     pub atlases: u32,
     /// Instances whose layout was copied to a new region.
     pub relocated: usize,
+    /// Instances whose authored layout had to move but is larger than an atlas
+    /// with padding (they get no placement; the caller repacks them).
+    pub unplaced: Vec<u32>,
 }
 
 const IDENTITY: [f32; 4] = [1.0, 1.0, 0.0, 0.0];
@@ -52,6 +55,7 @@ pub fn layout(
     let mut first_of_mesh = vec![true; scene.meshes.len()];
     let mut placements = Vec::new();
     let mut relocated = 0;
+    let mut unplaced = Vec::new();
     for (ii, tris) in by_instance.iter().enumerate() {
         if tris.is_empty() {
             continue;
@@ -95,11 +99,8 @@ pub fn layout(
                 .fold((i64::MIN, i64::MIN), |(a, b), &(x, y)| (a.max(x), b.max(y)));
             let (rw, rh) = ((x1 - x0 + 1) as u32 + 2 * padding, (y1 - y0 + 1) as u32 + 2 * padding);
             if rw > res || rh > res {
-                let inst = &scene.instances[ii];
-                return Err(BakeError::Layout(format!(
-                    "instance '{}' (node {}) needs {rw}×{rh} texels for its light-map UVs, more than --resolution {res}",
-                    inst.name, inst.node
-                )));
+                unplaced.push(ii as u32);
+                continue;
             }
             let mut found = None;
             for (pi, page) in pages.iter().enumerate() {
@@ -137,6 +138,7 @@ pub fn layout(
         placements,
         atlases: pages.len() as u32,
         relocated,
+        unplaced,
     })
 }
 

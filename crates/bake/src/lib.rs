@@ -228,11 +228,41 @@ pub fn plan_layout(scene: &Scene, settings: &LightmapSettings) -> Result<Plan, B
     let mut warnings = scene.warnings.clone();
     // Light-map UVs for meshes without TEXCOORD_1.
     let t = Instant::now();
-    let needs = if settings.repack {
+    let mut needs = if settings.repack {
         unwrap::all_meshes(scene)
     } else {
         unwrap::meshes_needing_uvs(scene)
     };
+    // Authored layouts that would have to move (they collide with another mesh's, or
+    // belong to a further instance) but are too large to fit an atlas whole are
+    // repacked by the unwrapper instead, keeping their islands.
+    if needs.len() < unwrap::all_meshes(scene).len() {
+        let geom0 = geometry::Geometry::build(scene);
+        let mut by0 = vec![Vec::new(); scene.instances.len()];
+        for (i, s) in geom0.source.iter().enumerate() {
+            if !needs.contains(&scene.instances[s.instance as usize].mesh) {
+                by0[s.instance as usize].push(i as u32);
+            }
+        }
+        let trial = atlas::layout(scene, &geom0, &by0, settings.resolution, settings.padding)?;
+        let mut moved: Vec<usize> = trial
+            .unplaced
+            .iter()
+            .map(|&i| scene.instances[i as usize].mesh)
+            .collect();
+        moved.sort_unstable();
+        moved.dedup();
+        if !moved.is_empty() {
+            warnings.push(format!(
+                "{} meshes' authored TEXCOORD_1 could not be placed whole in {r}² atlases (layouts overlapping others' and too large to move); their islands were repacked at uniform density",
+                moved.len(),
+                r = settings.resolution
+            ));
+            needs.extend(moved);
+            needs.sort_unstable();
+            needs.dedup();
+        }
+    }
     let generated = if needs.is_empty() {
         None
     } else {
@@ -291,12 +321,21 @@ pub fn plan_layout(scene: &Scene, settings: &LightmapSettings) -> Result<Plan, B
         })
         .collect();
     let mut layout = if authored.iter().any(|t| !t.is_empty()) {
-        atlas::layout(scene, &geom, &authored, res, settings.padding)?
+        let l = atlas::layout(scene, &geom, &authored, res, settings.padding)?;
+        if let Some(&i) = l.unplaced.first() {
+            let inst = &scene.instances[i as usize];
+            return Err(BakeError::Layout(format!(
+                "instance '{}' (node {}): its light-map UVs do not fit a {res}² atlas",
+                inst.name, inst.node
+            )));
+        }
+        l
     } else {
         atlas::Layout {
             placements: Vec::new(),
             atlases: 0,
             relocated: 0,
+            unplaced: Vec::new(),
         }
     };
     let mut sizes = vec![res; layout.atlases as usize];
