@@ -122,13 +122,22 @@ impl Emitters {
     pub fn build(geom: &Geometry, scene: &Scene) -> Emitters {
         let mut tris = Vec::new();
         let mut power = Vec::new();
+        // Mean emitted luminance per material (texture means computed once each).
+        let per_material: Vec<f32> = geom
+            .materials
+            .iter()
+            .map(|m| {
+                let mut e = m.emission;
+                if e != Vec3::ZERO {
+                    if let Some(t) = m.emission_texture.and_then(|t| scene.textures.get(t)) {
+                        e *= t.mean().truncate();
+                    }
+                }
+                luminance(e) * if m.double_sided { 2.0 } else { 1.0 }
+            })
+            .collect();
         for (i, s) in geom.shading.iter().enumerate() {
-            let m = &geom.materials[s.material as usize];
-            let mut e = m.emission;
-            if let Some(t) = m.emission_texture.and_then(|t| scene.textures.get(t)) {
-                e *= t.mean().truncate();
-            }
-            let w = luminance(e) * geom.area[i] * if m.double_sided { 2.0 } else { 1.0 };
+            let w = per_material[s.material as usize] * geom.area[i];
             if w > 0.0 && w.is_finite() {
                 tris.push(i as u32);
                 power.push(w as f64);

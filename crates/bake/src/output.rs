@@ -371,7 +371,12 @@ fn lightmapped_gltf(
             v["byteOffset"] = json!(base.get(old).copied().unwrap_or(0) + off);
         }
     }
-    // Embed external images so the output directory is self-contained.
+    // Embed external images so the output directory is self-contained. Their new
+    // bufferViews go after the existing ones.
+    if root.get("bufferViews").is_none() {
+        root["bufferViews"] = json!([]);
+    }
+    let first_view = root["bufferViews"].as_array().map_or(0, Vec::len);
     let mut new_views = Vec::new();
     if let Some(images) = root.get_mut("images").and_then(Value::as_array_mut) {
         for (i, img) in images.iter_mut().enumerate() {
@@ -392,11 +397,11 @@ fn lightmapped_gltf(
                     let off = bin.len();
                     bin.extend_from_slice(&bytes);
                     pad(&mut bin);
-                    new_views.push(json!({"buffer": 0, "byteOffset": off, "byteLength": bytes.len()}));
                     let obj = img.as_object_mut().expect("image is an object");
                     obj.remove("uri");
-                    obj.insert("bufferView".into(), json!(usize::MAX - new_views.len() + 1));
+                    obj.insert("bufferView".into(), json!(first_view + new_views.len()));
                     obj.insert("mimeType".into(), json!(mime));
+                    new_views.push(json!({"buffer": 0, "byteOffset": off, "byteLength": bytes.len()}));
                 }
                 Err(e) => warnings.push(format!(
                     "image {i} ({}): {e}; left as an external reference",
@@ -405,28 +410,10 @@ fn lightmapped_gltf(
             }
         }
     }
-    if !new_views.is_empty() {
-        let views = root
-            .as_object_mut()
-            .expect("glTF root is an object")
-            .entry("bufferViews")
-            .or_insert_with(|| json!([]));
-        let views = views
-            .as_array_mut()
-            .ok_or_else(|| out_err(&scene.path, "bufferViews is not an array"))?;
-        let first = views.len();
-        views.extend(new_views.iter().cloned());
-        // Resolve the placeholder indices given above (MAX, MAX-1, …) to real ones.
-        if let Some(images) = root.get_mut("images").and_then(Value::as_array_mut) {
-            for img in images {
-                if let Some(v) = img.get("bufferView").and_then(Value::as_u64) {
-                    if v > usize::MAX as u64 / 2 {
-                        img["bufferView"] = json!(first + (usize::MAX as u64 - v) as usize);
-                    }
-                }
-            }
-        }
-    }
+    root["bufferViews"]
+        .as_array_mut()
+        .ok_or_else(|| out_err(&scene.path, "bufferViews is not an array"))?
+        .extend(new_views);
     if let Some(g) = generated {
         rewrite_generated(scene, &mut root, &mut bin, g)?;
     }
@@ -437,6 +424,12 @@ fn lightmapped_gltf(
         .get_mut("nodes")
         .and_then(Value::as_array_mut)
         .ok_or_else(|| out_err(&scene.path, "no nodes"))?;
+    // Tidy what the validator rejects and Kiln would pass through: empty `children` arrays.
+    for n in nodes.iter_mut().filter_map(Value::as_object_mut) {
+        if n.get("children").and_then(Value::as_array).is_some_and(Vec::is_empty) {
+            n.remove("children");
+        }
+    }
     for (node_index, lm) in node_refs {
         let Some(node) = nodes.get_mut(node_index).and_then(Value::as_object_mut) else {
             continue;

@@ -341,7 +341,8 @@ fn bake_lightmap(a: LightmapArgs) -> anyhow::Result<()> {
             pool.current_num_threads()
         );
         println!(
-            "  time: import {import_s:.2}s, geometry {:.2}s, bvh {:.2}s, layout {:.2}s, raster {:.2}s, trace {:.2}s, dilate {:.2}s, total {:.2}s",
+            "  time: import {import_s:.2}s, unwrap {:.2}s, geometry {:.2}s, bvh {:.2}s, layout {:.2}s, raster {:.2}s, trace {:.2}s, dilate {:.2}s, total {:.2}s",
+            t.unwrap,
             t.geometry,
             t.bvh,
             t.layout,
