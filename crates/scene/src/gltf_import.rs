@@ -317,7 +317,7 @@ impl Importer<'_> {
                 other => {
                     self.warnings
                         .push(format!("{at}: mode {other:?} has no surface to bake; skipped"));
-                    // Keep an empty placeholder so primitive indices stay the glTF's.
+                    // Keep an empty primitive (no triangles) so primitive indices stay the glTF's.
                     primitives.push(Primitive {
                         positions: Vec::new(),
                         normals: None,
