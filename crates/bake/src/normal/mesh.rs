@@ -113,6 +113,14 @@ fn input_err(scene: &Scene, mesh: usize, prim: usize, problem: &str) -> BakeErro
     }
 }
 
+/// A point clamped onto a triangle's edge may sit on an open boundary, where a ray
+/// along the normal can pass beside the mesh: move it 1e-3 of the way to the
+/// centroid (a negligible move) so it lies strictly inside.
+#[inline]
+pub(crate) fn inset(b1: f32, b2: f32) -> (f32, f32) {
+    (b1 + (1.0 / 3.0 - b1) * 1e-3, b2 + (1.0 / 3.0 - b2) * 1e-3)
+}
+
 /// Bake `high` onto `low`'s TEXCOORD_0 layout.
 pub fn bake_from_mesh(
     high: &Scene,
@@ -282,6 +290,7 @@ pub fn bake_from_mesh(
                 let (b1, b2, _) = closest_point_barycentric(uv, Vec2::new(x as f32 + j[0], y as f32 + j[1]));
                 (b1, b2)
             };
+            let (b1, b2) = inset(b1, b2);
             let b0 = 1.0 - b1 - b2;
             let p = lg.positions[tri][0] * b0 + lg.positions[tri][1] * b1 + lg.positions[tri][2] * b2;
             let n_i = sh.n[0] * b0 + sh.n[1] * b1 + sh.n[2] * b2;
@@ -636,12 +645,13 @@ mod tests {
             let Some(t) = t else { continue };
             let src = g.source[t.tri as usize];
             let sh = &g.shading[t.tri as usize];
-            let b0 = 1.0 - t.b1 - t.b2;
-            let n = sh.n[0] * b0 + sh.n[1] * t.b1 + sh.n[2] * t.b2;
+            let (b1, b2) = inset(t.b1, t.b2);
+            let b0 = 1.0 - b1 - b2;
+            let n = sh.n[0] * b0 + sh.n[1] * b1 + sh.n[2] * b2;
             let c: Vec<[f32; 4]> = (0..3).map(|k| tg[src.triangle as usize * 3 + k]).collect();
             let tan = Vec3::new(c[0][0], c[0][1], c[0][2]) * b0
-                + Vec3::new(c[1][0], c[1][1], c[1][2]) * t.b1
-                + Vec3::new(c[2][0], c[2][1], c[2][2]) * t.b2;
+                + Vec3::new(c[1][0], c[1][1], c[1][2]) * b1
+                + Vec3::new(c[2][0], c[2][1], c[2][2]) * b2;
             let bit = n.cross(tan) * c[0][3];
             let m = ts.normals[i];
             let decoded = (tan * m.x + bit * m.y + n * m.z).normalize();
@@ -825,5 +835,30 @@ mod tests {
             .sum::<f32>()
             / b.covered_count as f32;
         assert!(mean < 0.05, "AO under a wide lid: {mean}");
+    }
+
+    #[test]
+    fn open_boundaries_do_not_miss_in_a_self_bake() {
+        // Regression (seen on Khronos NormalTangentTest): a quad whose UV rectangle is
+        // not texel-aligned clamps its border texels' sample points onto the open
+        // boundary, where rays along the normal passed beside the mesh.
+        let mut q = plane(Vec3::Y, 0.0);
+        // Smooth normals tilted outwards at the rim, as on a dome's edge.
+        q.normals = Some(
+            q.positions
+                .iter()
+                .map(|p| (Vec3::Y + Vec3::new(p.x, 0.0, p.z) * 0.7).normalize())
+                .collect(),
+        );
+        q.uv0 = Some(vec![
+            Vec2::new(0.103, 0.107),
+            Vec2::new(0.897, 0.107),
+            Vec2::new(0.897, 0.893),
+            Vec2::new(0.103, 0.893),
+        ]);
+        let s = scene_of(q, DMat4::IDENTITY);
+        let b = bake_from_mesh(&s, &s, None, &settings(Space::Tangent)).unwrap();
+        assert!(b.covered_count > 10_000);
+        assert_eq!(b.miss_count, 0);
     }
 }
