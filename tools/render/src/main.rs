@@ -1,5 +1,7 @@
 //! `kiln-render BAKE_DIR --out IMG.png [--width W --height H] [--eye x,y,z --at x,y,z --fov-y DEG] [--exposure E]`
 //!
+//! Without `--eye`/`--at` the camera frames the scene's bounds from the front (+Z).
+//!
 //! A CPU reference view of a bake: primary rays against the baked glTF, shading
 //! `base_color × bilinear(lightmap, TEXCOORD_1 × scale_offset) + emission` — the
 //! runtime crate's formula — with 2×2 supersampling, written as an sRGB PNG.
@@ -16,8 +18,7 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut dir = None;
     let (mut out, mut w, mut h) = ("render.png".to_string(), 640u32, 480u32);
-    let (mut eye, mut at, mut fov, mut exposure) =
-        (DVec3::new(0.0, 1.5, 6.0), DVec3::new(0.0, 1.3, 0.0), 45.0f64, 1.0f32);
+    let (mut eye, mut at, mut fov, mut exposure) = (None, None, 45.0f64, 1.0f32);
     let mut it = args.iter();
     while let Some(a) = it.next() {
         let mut v = || it.next().cloned().unwrap_or_else(|| panic!("{a} needs a value"));
@@ -25,8 +26,8 @@ fn main() {
             "--out" => out = v(),
             "--width" => w = v().parse().expect("--width"),
             "--height" => h = v().parse().expect("--height"),
-            "--eye" => eye = parse3(&v()),
-            "--at" => at = parse3(&v()),
+            "--eye" => eye = Some(parse3(&v())),
+            "--at" => at = Some(parse3(&v())),
             "--fov-y" => fov = v().parse().expect("--fov-y"),
             "--exposure" => exposure = v().parse().expect("--exposure"),
             d => dir = Some(d.to_string()),
@@ -54,6 +55,13 @@ fn main() {
         .map(|i| bake.nodes.iter().find(|n| n.node == i.node))
         .collect();
 
+    // Default camera: look at the bounds' centre from the front (+Z), slightly above,
+    // far enough for the bounds to fill the view.
+    let (lo, hi) = scene.world_bounds().unwrap_or((DVec3::ZERO, DVec3::ONE));
+    let (centre, ext) = ((lo + hi) * 0.5, (hi - lo).max_element());
+    let at = at.unwrap_or(centre);
+    let eye =
+        eye.unwrap_or(centre + DVec3::new(0.0, 0.1 * ext, 0.5 * ext + 0.5 * ext / (fov.to_radians() / 2.0).tan()));
     // Camera in the bake frame (the tracer's frame).
     let f = geom.frame;
     let to = |p: DVec3| ((p - f.center) / f.scale).as_vec3();
