@@ -787,3 +787,55 @@ fn radiance_hdr_sky_maps_are_read() {
         "mean {mean}"
     );
 }
+
+#[test]
+fn an_unchanged_rebake_does_no_work_and_says_up_to_date() {
+    // Same scene bytes, inputs and settings: nothing is traced or written (files keep
+    // their modification times) and the run takes well under a second. Editing the
+    // scene, changing a setting or --force bakes again.
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = kiln_fixtures::demo_room();
+    s.pack(64, 2);
+    let path = write_scene(&s, dir.path(), "demo.gltf");
+    let out = dir.path().join("out");
+    let args = ["--resolution", "64", "--samples", "64"];
+    bake_ok(&path, &out, &args);
+    let exr = out.join("lightmap-0.exr");
+    let stamp = || std::fs::metadata(&exr).unwrap().modified().unwrap();
+    let before = stamp();
+    std::thread::sleep(std::time::Duration::from_millis(20));
+    let t = std::time::Instant::now();
+    let o = kiln()
+        .args(["bake", "lightmap"])
+        .arg(&path)
+        .arg("--out")
+        .arg(&out)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("up to date"),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    assert!(t.elapsed().as_secs_f64() < 1.0, "no-op took {:?}", t.elapsed());
+    assert_eq!(stamp(), before, "nothing rewritten");
+    // --force, a changed setting, and an edited scene each bake again.
+    bake_ok(&path, &out, &[&args[..], &["--force"]].concat());
+    let forced = stamp();
+    assert_ne!(forced, before);
+    bake_ok(&path, &out, &["--resolution", "64", "--samples", "32"]);
+    assert_ne!(stamp(), forced);
+    let mut text = std::fs::read_to_string(&path).unwrap();
+    text = text.replacen(
+        "\"generator\": \"kiln-fixtures\"",
+        "\"generator\": \"kiln-fixtures (edited)\"",
+        1,
+    );
+    std::fs::write(&path, text).unwrap();
+    let again = stamp();
+    std::thread::sleep(std::time::Duration::from_millis(20));
+    bake_ok(&path, &out, &["--resolution", "64", "--samples", "32"]);
+    assert_ne!(stamp(), again, "an edited scene is baked again");
+}

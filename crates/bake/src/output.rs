@@ -672,3 +672,38 @@ pub fn write_unwrapped(scene: &Scene, plan: &crate::Plan, gltf: &Path) -> Result
     crate::normal::encode::write_all_or_nothing(&files)?;
     Ok(files.into_iter().map(|(p, _)| p).collect())
 }
+
+/// True when `dir` holds a complete Kiln bake of exactly this scene (every input
+/// file's BLAKE3 unchanged), these settings and this Kiln version, with all its
+/// files present: re-baking would reproduce it bit for bit, so it can be skipped.
+pub fn up_to_date(scene: &Scene, settings: &crate::LightmapSettings, dir: &Path) -> bool {
+    let Ok(text) = std::fs::read(dir.join("bake.json")) else {
+        return false;
+    };
+    let Ok(m) = serde_json::from_slice::<Value>(&text) else {
+        return false;
+    };
+    if m["format"] != json!(FORMAT_VERSION)
+        || m["kiln_version"] != json!(env!("CARGO_PKG_VERSION"))
+        || m["scene"] != json!(scene.path.to_string_lossy())
+        || serde_json::to_value(settings).ok().as_ref() != Some(&m["settings"])
+    {
+        return false;
+    }
+    let mut expected: Vec<&Path> = scene.files.iter().map(PathBuf::as_path).collect();
+    expected.extend(settings.sky_map.as_deref());
+    let Some(inputs) = m["inputs"].as_array() else {
+        return false;
+    };
+    if inputs.len() != expected.len() {
+        return false;
+    }
+    let inputs_match = expected.iter().zip(inputs).all(|(p, i)| {
+        i["path"] == json!(p.to_string_lossy())
+            && i["blake3"].as_str().is_some_and(|h| hash_file(p).as_deref() == Some(h))
+    });
+    let files_present = m["files"]
+        .as_array()
+        .is_some_and(|f| f.iter().all(|f| f.as_str().is_some_and(|f| dir.join(f).is_file())));
+    inputs_match && files_present
+}

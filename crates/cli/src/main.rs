@@ -188,6 +188,9 @@ struct LightmapArgs {
     /// Also write a picture of each atlas's charts (DIR/atlas-<i>.png).
     #[arg(long)]
     atlas_picture: bool,
+    /// Bake even when DIR already holds this bake of the unchanged scene and settings.
+    #[arg(long)]
+    force: bool,
     /// Paths per texel.
     #[arg(long, default_value_t = 256)]
     samples: u32,
@@ -305,6 +308,15 @@ fn bake_lightmap(a: LightmapArgs) -> anyhow::Result<()> {
     let t0 = std::time::Instant::now();
     let scene = kiln_scene::load(&a.scene)?;
     let import_s = t0.elapsed().as_secs_f64();
+    if !a.force && kiln_bake::output::up_to_date(&scene, &settings, &a.out) {
+        if !a.run.quiet {
+            println!(
+                "up to date: {} (scene, inputs and settings unchanged; --force rebakes)",
+                a.out.display()
+            );
+        }
+        return Ok(());
+    }
     let bar = if !a.run.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr()) {
         let b = indicatif::ProgressBar::new(0);
         b.set_style(
