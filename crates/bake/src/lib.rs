@@ -236,6 +236,7 @@ pub fn plan_layout(scene: &Scene, settings: &LightmapSettings) -> Result<Plan, B
     // Authored layouts that would have to move (they collide with another mesh's, or
     // belong to a further instance) but are too large to fit an atlas whole are
     // repacked by the unwrapper instead, keeping their islands.
+    let mut trial_geom = None;
     if needs.len() < unwrap::all_meshes(scene).len() {
         let geom0 = geometry::Geometry::build(scene);
         let mut by0 = vec![Vec::new(); scene.instances.len()];
@@ -262,6 +263,7 @@ pub fn plan_layout(scene: &Scene, settings: &LightmapSettings) -> Result<Plan, B
             needs.sort_unstable();
             needs.dedup();
         }
+        trial_geom = Some(geom0);
     }
     let generated = if needs.is_empty() {
         None
@@ -281,7 +283,7 @@ pub fn plan_layout(scene: &Scene, settings: &LightmapSettings) -> Result<Plan, B
             needs.len(),
             g.charts,
             g.atlases,
-            g.atlas_width,
+            g.atlas_size,
             g.texels_per_unit
         ));
         Some(g)
@@ -290,7 +292,11 @@ pub fn plan_layout(scene: &Scene, settings: &LightmapSettings) -> Result<Plan, B
     timings.unwrap = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
-    let geom = geometry::Geometry::build(scene);
+    // Without generated UVs the scene is the input, whose geometry the trial built.
+    let geom = match trial_geom {
+        Some(g) if generated.is_none() => g,
+        _ => geometry::Geometry::build(scene),
+    };
     if geom.is_empty() {
         return Err(BakeError::Empty(scene.path.clone()));
     }
@@ -345,7 +351,7 @@ pub fn plan_layout(scene: &Scene, settings: &LightmapSettings) -> Result<Plan, B
             atlas: p.atlas + first,
             ..*p
         }));
-        sizes.extend(std::iter::repeat_n(g.atlas_width, g.atlases as usize));
+        sizes.extend(std::iter::repeat_n(g.atlas_size, g.atlases as usize));
         layout.atlases += g.atlases;
     }
     timings.layout = t.elapsed().as_secs_f64();

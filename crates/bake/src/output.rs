@@ -589,25 +589,13 @@ fn write_into(scene: &Scene, bake: &LightmapBake, tmp: &Path, start: std::time::
 fn previous_outputs(dir: &Path) -> Option<Vec<String>> {
     let text = std::fs::read(dir.join("bake.json")).ok()?;
     let v: Value = serde_json::from_slice(&text).ok()?;
-    if let Some(files) = v["files"].as_array() {
-        return Some(files.iter().filter_map(|f| f.as_str().map(str::to_string)).collect());
-    }
-    let mut files: Vec<String> = v["atlases"]
-        .as_array()?
-        .iter()
-        .filter_map(|a| a["file"].as_str().map(str::to_string))
-        .flat_map(|exr| [exr.replace(".exr", ".png"), exr])
-        .collect();
-    if let Some(scene) = v["scene"].as_str() {
-        let stem = Path::new(scene)
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        files.push(format!("{stem}.gltf"));
-        files.push(format!("{stem}.bin"));
-    }
-    files.push("bake.json".into());
-    Some(files)
+    Some(
+        v["files"]
+            .as_array()?
+            .iter()
+            .filter_map(|f| f.as_str().map(str::to_string))
+            .collect(),
+    )
 }
 
 fn commit(tmp: &Path, dir: &Path, mut w: Written) -> Result<Written, BakeError> {

@@ -43,10 +43,9 @@ pub struct Generated {
     /// Placements of the instances of generated meshes; atlas indices start at `first_atlas`.
     pub placements: Vec<Placement>,
     pub atlases: u32,
-    pub atlas_width: u32,
-    pub atlas_height: u32,
+    /// Width and height of every generated atlas.
+    pub atlas_size: u32,
     pub charts: u32,
-    pub utilization: f32,
     pub texels_per_unit: f32,
 }
 
@@ -244,10 +243,8 @@ pub fn generate(
         primitives,
         placements,
         atlases: atlas.page_count,
-        atlas_width: size,
-        atlas_height: size,
+        atlas_size: size,
         charts: atlas.chart_count,
-        utilization: atlas.utilization * sy,
         texels_per_unit: atlas.texels_per_unit,
     })
 }
