@@ -19,11 +19,11 @@
 //! refilled from valid neighbours of its chart by the dilation stage.
 
 use crate::geometry::{BakeMaterial, Geometry};
-use crate::lights::{Emitters, Punctual, Sky, sample_triangle};
+use crate::lights::{Cull, Emitters, Punctual, Sky, sample_triangle};
 use crate::raster::TexelSample;
 use crate::sample::TexelSampler;
 use crate::trace::{Tracer, offset_ray_origin};
-use glam::{Vec2, Vec3};
+use glam::{DVec3, Vec2, Vec3};
 use kiln_scene::Scene;
 use std::f32::consts::{FRAC_1_PI, PI};
 
@@ -39,9 +39,65 @@ pub struct Context<'a> {
     pub punctual: &'a [Punctual],
     pub emitters: &'a Emitters,
     pub sky: &'a Sky,
+    /// Paths per texel: the cap when sampling adaptively.
     pub samples: u32,
     pub bounces: u32,
     pub seed: u64,
+    /// Adaptive sampling (see [`Adaptive`]); None traces `samples` everywhere.
+    pub adaptive: Option<Adaptive>,
+}
+
+/// Per-texel adaptive sampling that spends paths where they reduce the bake's
+/// error most.
+///
+/// The bake's relative RMSE is √(Σᵢ σᵢ²/nᵢ) / √(Σᵢ |Eᵢ|²) for texel standard
+/// deviations σᵢ and sample counts nᵢ. For a given total of paths it is smallest
+/// when nᵢ ∝ σᵢ (Neyman's optimal allocation, J. Neyman 1934, "On the two different
+/// aspects of the representative method", §5), and then equals a target E when
+/// nᵢ = c·σᵢ with c = Σσ / (E²·Σ|E|²). A pilot pass estimates c; each texel then
+/// stops at the first check where n ≥ c·σ̂ for its own running estimate σ̂. Smooth,
+/// uniformly lit texels stop after `min_samples`; noisy ones go on to the cap.
+///
+/// Checks run only at powers of two from `min_samples` on, where the prefix of the
+/// Owen-scrambled Sobol sequence is a complete net. σ̂ from the sample variance
+/// over-estimates the error of Sobol points (it falls faster than 1/√n), so
+/// texels stop late rather than early.
+#[derive(Debug, Clone, Copy)]
+pub struct Adaptive {
+    pub min_samples: u32,
+    /// c: paths per unit of a texel's standard deviation (RGB norm of E/π).
+    pub samples_per_sigma: f64,
+}
+
+/// Shadow rays not traced because a light could not reach the shading point.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct Culled {
+    /// Beyond the light's KHR_lights_punctual `range`.
+    pub range: u64,
+    /// Outside a spot light's outer cone.
+    pub cone: u64,
+    /// The light is below the surface's horizon.
+    pub behind: u64,
+}
+
+impl Culled {
+    fn add(&mut self, c: Cull) {
+        match c {
+            Cull::Range => self.range += 1,
+            Cull::Cone => self.cone += 1,
+            Cull::Behind => self.behind += 1,
+        }
+    }
+
+    pub fn merge(&mut self, o: &Culled) {
+        self.range += o.range;
+        self.cone += o.cone;
+        self.behind += o.behind;
+    }
+
+    pub fn total(&self) -> u64 {
+        self.range + self.cone + self.behind
+    }
 }
 
 /// Result for one texel.
@@ -56,6 +112,11 @@ pub struct TexelResult {
     pub unoccluded: bool,
     /// Samples dropped because they were not finite.
     pub dropped: u32,
+    /// Path samples traced (at most [`Context::samples`]).
+    pub samples: u32,
+    /// Estimated squared error of `value`: Σ over RGB of the variance of the mean.
+    pub err2: f32,
+    pub culled: Culled,
 }
 
 /// Orthonormal basis around unit `n` (Duff et al., "Building an Orthonormal Basis,
@@ -85,6 +146,19 @@ pub fn cosine_hemisphere(u: [f32; 2]) -> Vec3 {
     let (s, c) = phi.sin_cos();
     let (x, y) = (r * c, r * s);
     Vec3::new(x, y, (1.0 - x * x - y * y).max(0.0).sqrt())
+}
+
+/// Sample standard deviation (RGB norm) from Welford's sum of squared deviations.
+#[inline]
+pub fn std_dev(m2: DVec3, n: u32) -> f64 {
+    (m2.element_sum() / (n as f64 - 1.0)).sqrt()
+}
+
+/// Work counted while tracing one texel.
+#[derive(Default)]
+struct Counts {
+    rays: u64,
+    culled: Culled,
 }
 
 #[inline]
@@ -158,15 +232,21 @@ impl Context<'_> {
 
     /// Next-event estimation at `v` for all light types; `f` is throughput × BRDF.
     #[inline]
-    fn direct(&self, v: Vertex, f: Vec3, sampler: &TexelSampler, s: u32, pair: u32, rays: &mut u64) -> Vec3 {
+    fn direct(&self, v: Vertex, f: Vec3, sampler: &TexelSampler, s: u32, pair: u32, counts: &mut Counts) -> Vec3 {
+        let rays = &mut counts.rays;
         let mut l = Vec3::ZERO;
         let origin = offset_ray_origin(v.p, v.ng);
         for light in self.punctual {
-            let Some(ls) = light.sample(v.p) else {
-                continue;
+            let ls = match light.sample(v.p) {
+                Ok(ls) => ls,
+                Err(c) => {
+                    counts.culled.add(c);
+                    continue;
+                }
             };
             let cos = v.n.dot(ls.wi);
             if cos <= 0.0 || v.ng.dot(ls.wi) <= 0.0 {
+                counts.culled.add(Cull::Behind);
                 continue;
             }
             *rays += 1;
@@ -201,7 +281,15 @@ impl Context<'_> {
                     let target = offset_ray_origin(y, toward);
                     *rays += 1;
                     if !self.tracer.occluded(origin, target - origin, 1.0) {
-                        let w = power_heuristic(pdf_l, cos * FRAC_1_PI);
+                        // Rays pass through non-casters, so only light sampling sees them.
+                        let casts = self.scene.instances[self.geom.source[tri as usize].instance as usize]
+                            .flags
+                            .cast_shadows;
+                        let w = if casts {
+                            power_heuristic(pdf_l, cos * FRAC_1_PI)
+                        } else {
+                            1.0
+                        };
                         l += f * le * (cos * w / pdf_l);
                     }
                 }
@@ -224,43 +312,64 @@ impl Context<'_> {
 
     /// Bake one texel of atlas `atlas` at (x, y).
     pub fn bake_texel(&self, ts: &TexelSample, atlas: u32, x: u32, y: u32) -> TexelResult {
-        let mut rays = 0u64;
+        let mut counts = Counts::default();
         let (p, n) = self.geom.surface(ts.tri, ts.b1, ts.b2);
         let ng = self.geom.shading[ts.tri as usize].ng;
         let n = if n.dot(ng) > 0.0 { n } else { ng };
         let mut v0 = Vertex { p, n, ng };
-        let moved = self.unocclude(v0, ts.texel_size, &mut rays);
+        let moved = self.unocclude(v0, ts.texel_size, &mut counts.rays);
         if let Some(p) = moved {
             v0.p = p;
         }
         let sampler = TexelSampler::new(self.seed, atlas, x, y);
-        let mut sum = Vec3::ZERO;
+        // Welford's running mean and squared deviations, in f64.
+        let (mut mean, mut m2) = (DVec3::ZERO, DVec3::ZERO);
         let mut backfaces = 0u32;
         let mut dropped = 0u32;
         let mut kept = 0u32;
+        let mut traced = 0u32;
+        let mut check = self.adaptive.map_or(u32::MAX, |a| a.min_samples.max(2));
         for s in 0..self.samples {
-            let (l, back) = self.path(v0, &sampler, s, &mut rays);
+            let (l, back) = self.path(v0, &sampler, s, &mut counts);
+            traced += 1;
             backfaces += back as u32;
             if l.is_finite() {
-                sum += l;
                 kept += 1;
+                let x = l.as_dvec3();
+                let d = x - mean;
+                mean += d / kept as f64;
+                m2 += d * (x - mean);
             } else {
                 dropped += 1;
             }
+            if traced == check && traced < self.samples {
+                let a = self.adaptive.expect("checkpoints only when adaptive");
+                if kept >= 2 && traced as f64 >= a.samples_per_sigma * std_dev(m2, kept) {
+                    break;
+                }
+                check = check.saturating_add(a.min_samples.max(2));
+            }
         }
-        let valid = (backfaces as f32) <= MAX_BACKFACE_FRACTION * self.samples as f32;
-        let value = if kept > 0 { sum / kept as f32 } else { Vec3::ZERO };
+        let valid = (backfaces as f32) <= MAX_BACKFACE_FRACTION * traced as f32;
+        let err2 = if kept >= 2 {
+            (m2.element_sum() / ((kept - 1) as f64 * kept as f64)) as f32
+        } else {
+            0.0
+        };
         TexelResult {
-            value,
+            value: mean.as_vec3(),
             valid,
-            rays,
+            rays: counts.rays,
             unoccluded: moved.is_some(),
             dropped,
+            samples: traced,
+            err2,
+            culled: counts.culled,
         }
     }
 
     /// One path sample from the receiver. Returns (L, first ray hit a back face).
-    fn path(&self, v0: Vertex, sampler: &TexelSampler, s: u32, rays: &mut u64) -> (Vec3, bool) {
+    fn path(&self, v0: Vertex, sampler: &TexelSampler, s: u32, counts: &mut Counts) -> (Vec3, bool) {
         let mut v = v0;
         let mut beta = Vec3::ONE;
         let mut albedo = Vec3::ONE;
@@ -268,7 +377,7 @@ impl Context<'_> {
         let mut first_back = false;
         for depth in 0..=self.bounces {
             let pair = depth * 4;
-            l += self.direct(v, beta * albedo * FRAC_1_PI, sampler, s, pair, rays);
+            l += self.direct(v, beta * albedo * FRAC_1_PI, sampler, s, pair, counts);
 
             // BSDF sampling: f·cos/pdf = albedo for a Lambertian surface.
             let (t, b) = onb(v.n);
@@ -279,7 +388,7 @@ impl Context<'_> {
             }
             let pdf_b = local.z * FRAC_1_PI;
             beta *= albedo;
-            *rays += 1;
+            counts.rays += 1;
             let Some(h) = self.tracer.closest_hit(offset_ray_origin(v.p, v.ng), wo, f32::INFINITY) else {
                 let w = match self.sky {
                     Sky::Map(m) => power_heuristic(pdf_b, m.pdf(wo)),

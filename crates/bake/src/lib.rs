@@ -17,6 +17,7 @@
 //! ```
 
 pub mod atlas;
+pub mod check;
 pub mod dilate;
 mod error;
 pub mod geometry;
@@ -66,6 +67,14 @@ pub struct LightmapSettings {
     pub repack: bool,
     /// Also write a picture of each atlas's charts (`atlas-<i>.png`).
     pub atlas_picture: bool,
+    /// Adaptive sampling: stop a texel once its estimated relative standard error
+    /// is at most this (`samples` stays the cap). None: `samples` everywhere.
+    pub target_error: Option<f32>,
+    /// Adaptive sampling: paths every texel traces before it may stop.
+    pub min_samples: u32,
+    /// Bake light maps only for instances whose node name is listed (empty: all).
+    /// The rest of the scene still occludes and bounces light.
+    pub only: Vec<String>,
 }
 
 impl Default for LightmapSettings {
@@ -82,6 +91,9 @@ impl Default for LightmapSettings {
             max_resolution: 4096,
             repack: false,
             atlas_picture: false,
+            target_error: None,
+            min_samples: 32,
+            only: Vec::new(),
         }
     }
 }
@@ -111,6 +123,12 @@ pub struct AtlasStats {
     /// Mean and maximum E/π over valid texels.
     pub mean: [f32; 3],
     pub max: [f32; 3],
+    /// Estimated relative RMSE of the atlas, √(Σ σ̂²ᵢ/nᵢ) / √(Σ |Eᵢ|²) over valid
+    /// texels and RGB: the error measure of the benchmarks, predicted from each
+    /// texel's sample variance (conservative for the Sobol sampler).
+    pub estimated_rel_rmse: f64,
+    /// Mean path samples per covered texel.
+    pub mean_samples: f64,
 }
 
 /// One baked atlas: RGBA, RGB = E/π, A = 1 for valid texels and 0 elsewhere.
@@ -145,6 +163,78 @@ pub struct BakeStats {
     pub mrays_per_s: f64,
     pub dropped_samples: u64,
     pub relocated_instances: u64,
+    /// Path samples traced over all texels (pilot included).
+    pub samples_traced: u64,
+}
+
+/// What the bake skipped, and why (the end-of-bake summary and bake.json `skipped`).
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct Skipped {
+    /// Instances with no light map: (node, name, reason).
+    pub receivers: Vec<SkippedNode>,
+    /// Instances rays pass through (`extras.kiln.cast_shadows = false`).
+    pub non_casters: Vec<SkippedNode>,
+    /// Punctual lights dropped before the bake: (name, reason).
+    pub lights: Vec<SkippedLight>,
+    /// Shadow rays not traced because a light could not reach the shading point.
+    pub light_samples_culled: integrate::Culled,
+    /// Adaptive sampling: texels that stopped before the cap, and path samples not
+    /// traced compared with `samples` everywhere.
+    pub converged_texels: u64,
+    pub samples_saved: u64,
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SkippedNode {
+    pub node: usize,
+    pub name: String,
+    pub reason: String,
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SkippedLight {
+    pub name: String,
+    pub reason: String,
+}
+
+/// Instances that get light maps: `extras.kiln.lightmap` and `--only` (see
+/// [`LightmapSettings::only`]), with the skipped ones and why.
+pub fn receivers(scene: &Scene, settings: &LightmapSettings) -> Result<(Vec<bool>, Vec<SkippedNode>), BakeError> {
+    for name in &settings.only {
+        if !scene.instances.iter().any(|i| &i.name == name) {
+            let mut names: Vec<&str> = scene.instances.iter().map(|i| i.name.as_str()).collect();
+            names.dedup();
+            let more = if names.len() > 12 { ", …" } else { "" };
+            names.truncate(12);
+            return Err(BakeError::Settings(format!(
+                "--only {name}: no node with a mesh has that name (nodes: {}{more})",
+                names.join(", ")
+            )));
+        }
+    }
+    let mut skipped = Vec::new();
+    let flags = scene
+        .instances
+        .iter()
+        .map(|i| {
+            let reason = if !i.flags.lightmap {
+                Some("extras.kiln.lightmap is false")
+            } else if !settings.only.is_empty() && !settings.only.contains(&i.name) {
+                Some("not named by --only")
+            } else {
+                None
+            };
+            if let Some(r) = reason {
+                skipped.push(SkippedNode {
+                    node: i.node,
+                    name: i.name.clone(),
+                    reason: r.into(),
+                });
+            }
+            reason.is_none()
+        })
+        .collect();
+    Ok((flags, skipped))
 }
 
 /// A finished bake, not yet written.
@@ -160,6 +250,9 @@ pub struct LightmapBake {
     pub generated: Option<unwrap::Generated>,
     /// Quality of the layout the bake used.
     pub layout: quality::LayoutQuality,
+    pub skipped: Skipped,
+    /// Estimated relative RMSE of the whole bake (see [`AtlasStats::estimated_rel_rmse`]).
+    pub estimated_rel_rmse: f64,
 }
 
 fn build_sky(settings: &LightmapSettings) -> Result<lights::Sky, BakeError> {
@@ -226,22 +319,28 @@ pub fn plan_layout(scene: &Scene, settings: &LightmapSettings) -> Result<Plan, B
     }
     let mut timings = Timings::default();
     let mut warnings = scene.warnings.clone();
+    let (receive, _) = receivers(scene, settings)?;
+    if !receive.contains(&true) {
+        return Err(BakeError::Settings(
+            "no instance receives a light map (extras.kiln.lightmap is false, or none is named by --only)".into(),
+        ));
+    }
     // Light-map UVs for meshes without TEXCOORD_1.
     let t = Instant::now();
     let mut needs = if settings.repack {
-        unwrap::all_meshes(scene)
+        unwrap::all_meshes(scene, &receive)
     } else {
-        unwrap::meshes_needing_uvs(scene)
+        unwrap::meshes_needing_uvs(scene, &receive)
     };
     // Authored layouts that would have to move (they collide with another mesh's, or
     // belong to a further instance) but are too large to fit an atlas whole are
     // repacked by the unwrapper instead, keeping their islands.
     let mut trial_geom = None;
-    if needs.len() < unwrap::all_meshes(scene).len() {
+    if needs.len() < unwrap::all_meshes(scene, &receive).len() {
         let geom0 = geometry::Geometry::build(scene);
         let mut by0 = vec![Vec::new(); scene.instances.len()];
         for (i, s) in geom0.source.iter().enumerate() {
-            if !needs.contains(&scene.instances[s.instance as usize].mesh) {
+            if receive[s.instance as usize] && !needs.contains(&scene.instances[s.instance as usize].mesh) {
                 by0[s.instance as usize].push(i as u32);
             }
         }
@@ -277,7 +376,7 @@ pub fn plan_layout(scene: &Scene, settings: &LightmapSettings) -> Result<Plan, B
                 resolution: settings.resolution,
             },
         };
-        let g = unwrap::generate(scene, &needs, density, settings.padding, 0)?;
+        let g = unwrap::generate(scene, &receive, &needs, density, settings.padding, 0)?;
         warnings.push(format!(
             "generated light-map UVs for {} meshes without TEXCOORD_1: {} charts in {} atlases of {}², {:.2} texels per unit",
             needs.len(),
@@ -318,8 +417,9 @@ pub fn plan_layout(scene: &Scene, settings: &LightmapSettings) -> Result<Plan, B
     let authored: Vec<Vec<u32>> = by_instance
         .iter()
         .zip(&scene.instances)
-        .map(|(tris, inst)| {
-            if needs.contains(&inst.mesh) {
+        .zip(&receive)
+        .map(|((tris, inst), &r)| {
+            if !r || needs.contains(&inst.mesh) {
                 Vec::new()
             } else {
                 tris.clone()
@@ -414,6 +514,11 @@ pub fn bake_lightmap(
     if settings.samples == 0 {
         return Err(BakeError::Settings("--samples must be at least 1".into()));
     }
+    if let Some(e) = settings.target_error {
+        if !(e > 0.0 && e.is_finite()) {
+            return Err(BakeError::Settings(format!("--target-error must be positive, got {e}")));
+        }
+    }
     if settings.bounces > 64 {
         return Err(BakeError::Settings(format!(
             "--bounces must be at most 64, got {}",
@@ -428,7 +533,51 @@ pub fn bake_lightmap(
     let mut timings = plan.timings.clone();
     let mut warnings = plan.warnings.clone();
     let t = Instant::now();
-    let punctual = lights::Punctual::from_scene(scene, &geom.frame);
+    let (_, skipped_receivers) = receivers(scene, settings)?;
+    let mut skipped = Skipped {
+        receivers: skipped_receivers,
+        non_casters: scene
+            .instances
+            .iter()
+            .filter(|i| !i.flags.cast_shadows)
+            .map(|i| SkippedNode {
+                node: i.node,
+                name: i.name.clone(),
+                reason: "extras.kiln.cast_shadows is false".into(),
+            })
+            .collect(),
+        ..Default::default()
+    };
+    // Lights that cannot reach any surface are dropped here; the rest are culled
+    // per shading point (range, cone, horizon) before any shadow ray.
+    let (lo, hi) = geom
+        .positions
+        .iter()
+        .flatten()
+        .fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), p| {
+            (lo.min(*p), hi.max(*p))
+        });
+    let mut punctual = Vec::new();
+    for (l, p) in scene
+        .lights
+        .iter()
+        .zip(lights::Punctual::from_scene(scene, &geom.frame))
+    {
+        let reason = if p.intensity.max_element() <= 0.0 {
+            Some("zero intensity")
+        } else if !p.reaches_box(lo, hi) {
+            Some("its range reaches no surface")
+        } else {
+            None
+        };
+        match reason {
+            Some(r) => skipped.lights.push(SkippedLight {
+                name: l.name.clone(),
+                reason: r.into(),
+            }),
+            None => punctual.push(p),
+        }
+    }
     let emitters = lights::Emitters::build(geom, scene);
     if punctual.is_empty() && emitters.is_empty() && sky.is_black() {
         warnings.push(
@@ -437,9 +586,10 @@ pub fn bake_lightmap(
     }
     timings.geometry += t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let tracer = trace::Tracer::build(&geom.positions);
+    let casts: Vec<bool> = scene.instances.iter().map(|i| i.flags.cast_shadows).collect();
+    let tracer = trace::Tracer::build_subset(&geom.positions, |t| casts[geom.source[t].instance as usize]);
     timings.bvh = t.elapsed().as_secs_f64();
-    let ctx = integrate::Context {
+    let mut ctx = integrate::Context {
         scene,
         geom,
         tracer: &tracer,
@@ -449,12 +599,58 @@ pub fn bake_lightmap(
         samples: settings.samples,
         bounces: settings.bounces,
         seed: settings.seed,
+        adaptive: None,
     };
-    let total: u64 = rasters
+    let covered: Vec<(u32, u32, u32)> = rasters
         .iter()
-        .map(|r| r.texels.iter().filter(|t| t.is_some()).count() as u64)
-        .sum();
+        .enumerate()
+        .flat_map(|(a, r)| {
+            (0..r.width * r.height)
+                .filter(|&i| r.texels[i as usize].is_some())
+                .map(move |i| (a as u32, i % r.width, i / r.width))
+        })
+        .collect();
+    let total = covered.len() as u64;
     let t = Instant::now();
+    let (mut pilot_samples, mut pilot_rays) = (0u64, 0u64);
+    if let Some(target) = settings.target_error {
+        // Pilot pass over ≤ 4096 evenly spread texels estimates Σσ and Σ|E|², which
+        // set the paths per unit of σ that meet the target (see integrate::Adaptive).
+        let min_samples = settings.min_samples.clamp(2, settings.samples);
+        let stride = (covered.len() / 4096).max(1);
+        let pilot = integrate::Context {
+            samples: min_samples,
+            ..ctx
+        };
+        let values: Vec<(integrate::TexelResult, u64)> = covered
+            .par_iter()
+            .step_by(stride)
+            .map(|&(a, x, y)| {
+                let r = &rasters[a as usize];
+                let ts = r.texels[(y * r.width + x) as usize].expect("covered");
+                let t = pilot.bake_texel(&ts, a, x, y);
+                (t, t.rays)
+            })
+            .collect();
+        let (mut sigma, mut e2) = (0.0f64, 0.0f64);
+        for (t, _) in values.iter().filter(|v| v.0.valid) {
+            // err2 = σ̂²/n, so σ̂ = √(err2·n).
+            sigma += (t.err2 as f64 * t.samples as f64).sqrt();
+            e2 += t.value.as_dvec3().length_squared();
+        }
+        pilot_samples = values.len() as u64 * min_samples as u64;
+        pilot_rays = values.iter().map(|v| v.1).sum();
+        let c = if e2 > 0.0 {
+            sigma / (target as f64 * target as f64 * e2)
+        } else {
+            0.0
+        };
+        ctx.adaptive = Some(integrate::Adaptive {
+            min_samples,
+            samples_per_sigma: c,
+        });
+    }
+    let ctx = ctx;
     progress.stage("tracing", total);
     let mut results: Vec<Vec<Option<integrate::TexelResult>>> = Vec::new();
     for (a, r) in rasters.iter().enumerate() {
@@ -479,8 +675,11 @@ pub fn bake_lightmap(
         triangles: geom.len() as u64,
         degenerate_triangles: geom.degenerate as u64,
         relocated_instances: plan.relocated as u64,
+        rays: pilot_rays,
+        samples_traced: pilot_samples,
         ..Default::default()
     };
+    let (mut err_sum, mut ref_sum) = (0.0f64, 0.0f64);
     let mut atlases = Vec::new();
     for (r, res) in rasters.iter().zip(&results) {
         let (w, h) = (r.width as usize, r.height as usize);
@@ -495,19 +694,30 @@ pub fn bake_lightmap(
         };
         let mut sum = glam::DVec3::ZERO;
         let mut max = Vec3::ZERO;
+        let (mut e2, mut r2, mut samples) = (0.0f64, 0.0f64, 0u64);
         for t in res.iter().flatten() {
             st.covered_texels += 1;
             stats.rays += t.rays;
             stats.dropped_samples += t.dropped as u64;
+            samples += t.samples as u64;
+            skipped.light_samples_culled.merge(&t.culled);
+            skipped.converged_texels += (t.samples < settings.samples) as u64;
             st.unoccluded_texels += t.unoccluded as u64;
             if t.valid {
                 st.valid_texels += 1;
                 sum += t.value.as_dvec3();
                 max = max.max(t.value);
+                e2 += t.err2 as f64;
+                r2 += t.value.as_dvec3().length_squared();
             } else {
                 st.invalid_texels += 1;
             }
         }
+        stats.samples_traced += samples;
+        skipped.samples_saved += (st.covered_texels * settings.samples as u64).saturating_sub(samples);
+        st.mean_samples = samples as f64 / st.covered_texels.max(1) as f64;
+        st.estimated_rel_rmse = (e2 / r2.max(1e-30)).sqrt();
+        (err_sum, ref_sum) = (err_sum + e2, ref_sum + r2);
         if st.valid_texels > 0 {
             st.mean = (sum / st.valid_texels as f64).as_vec3().to_array();
         }
@@ -558,5 +768,7 @@ pub fn bake_lightmap(
         warnings,
         layout: plan.quality.clone(),
         generated: plan.generated,
+        skipped,
+        estimated_rel_rmse: (err_sum / ref_sum.max(1e-30)).sqrt(),
     })
 }

@@ -72,11 +72,12 @@ impl Punctual {
             .collect()
     }
 
-    /// Evaluate at point `p`. None when the light cannot reach it (outside range or cone).
+    /// Evaluate at point `p`, or say why the light cannot reach it (outside its
+    /// range or cone) so no shadow ray is traced.
     #[inline]
-    pub fn sample(&self, p: Vec3) -> Option<PunctualSample> {
+    pub fn sample(&self, p: Vec3) -> Result<PunctualSample, Cull> {
         if self.kind == LightKind::Directional {
-            return Some(PunctualSample {
+            return Ok(PunctualSample {
                 wi: -self.direction,
                 dist: f32::INFINITY,
                 irradiance: self.intensity,
@@ -85,9 +86,12 @@ impl Punctual {
         let d = self.position - p;
         let d2 = d.length_squared();
         if d2 <= 0.0 {
-            return None;
+            return Err(Cull::Range);
         }
         let dist = d2.sqrt();
+        if dist >= self.range {
+            return Err(Cull::Range);
+        }
         let wi = d / dist;
         let mut atten = 1.0 / d2;
         if self.range.is_finite() {
@@ -98,14 +102,40 @@ impl Punctual {
         if let LightKind::Spot { .. } = self.kind {
             let cd = self.direction.dot(-wi);
             let a = (cd * self.spot_scale + self.spot_offset).clamp(0.0, 1.0);
+            if a <= 0.0 {
+                return Err(Cull::Cone);
+            }
             atten *= a * a;
         }
-        (atten > 0.0).then(|| PunctualSample {
-            wi,
-            dist,
-            irradiance: self.intensity * atten,
-        })
+        if atten > 0.0 {
+            Ok(PunctualSample {
+                wi,
+                dist,
+                irradiance: self.intensity * atten,
+            })
+        } else {
+            Err(Cull::Range)
+        }
     }
+
+    /// Whether any point of the box `lo..hi` lies inside the light's range (lights
+    /// that reach no surface are dropped before the bake).
+    pub fn reaches_box(&self, lo: Vec3, hi: Vec3) -> bool {
+        self.kind == LightKind::Directional
+            || !self.range.is_finite()
+            || self.position.clamp(lo, hi).distance(self.position) < self.range
+    }
+}
+
+/// Why a light was skipped at a shading point without tracing a shadow ray.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Cull {
+    /// Farther than KHR_lights_punctual `range`.
+    Range,
+    /// Outside a spot light's outer cone.
+    Cone,
+    /// Behind the surface (below its horizon).
+    Behind,
 }
 
 /// Emissive triangles with a power-proportional selection CDF.
@@ -414,7 +444,7 @@ mod tests {
         // Inside the inner cone at distance 2: 1/4.
         assert!((l.sample(Vec3::new(0.0, -2.0, 0.0)).unwrap().irradiance.x - 0.25).abs() < 1e-6);
         // Outside the outer cone: nothing.
-        assert!(l.sample(Vec3::new(2.0, -2.0, 0.0)).is_none());
+        assert_eq!(l.sample(Vec3::new(2.0, -2.0, 0.0)).err(), Some(Cull::Cone));
         // Halfway in cos between the cones: (0.5)² / d².
         let c = 0.5 * (0.2f32.cos() + 0.4f32.cos());
         let p = Vec3::new((1.0 - c * c).sqrt(), -c, 0.0);

@@ -450,7 +450,8 @@ fn lightmapped_gltf(
     Ok((text, bin))
 }
 
-fn hash_file(p: &Path) -> Option<String> {
+/// BLAKE3 of a file's bytes, hex (None when it cannot be read).
+pub fn hash_file(p: &Path) -> Option<String> {
     let bytes = std::fs::read(p).ok()?;
     Some(blake3::hash(&bytes).to_hex().to_string())
 }
@@ -497,6 +498,8 @@ fn bake_json(scene: &Scene, bake: &LightmapBake, write_s: f64, warnings: &[Strin
         "instances": instances,
         "stats": bake.stats,
         "layout": bake.layout,
+        "skipped": bake.skipped,
+        "error": {"estimated_rel_rmse": bake.estimated_rel_rmse},
         "timings_s": timings,
         "warnings": warnings,
     })
@@ -575,6 +578,12 @@ fn write_into(scene: &Scene, bake: &LightmapBake, tmp: &Path, start: std::time::
     let mut listed = files.clone();
     listed.push("bake.json".into());
     manifest["files"] = json!(listed);
+    // Hashes of every output but bake.json itself, for `kiln check`.
+    let mut hashes = serde_json::Map::new();
+    for f in &files {
+        hashes.insert(f.clone(), json!(hash_file(&tmp.join(f))));
+    }
+    manifest["file_hashes"] = Value::Object(hashes);
     let text = serde_json::to_vec_pretty(&manifest).map_err(|e| out_err(&tmp.join("bake.json"), e))?;
     std::fs::write(tmp.join("bake.json"), text).map_err(|e| out_err(&tmp.join("bake.json"), e))?;
     files.push("bake.json".into());

@@ -149,6 +149,14 @@ pub struct Tracer {
 impl Tracer {
     /// Build over triangles given by their vertices.
     pub fn build(tris: &[[Vec3; 3]]) -> Tracer {
+        Self::build_subset(tris, |_| true)
+    }
+
+    /// Build over the triangles `keep` accepts; hits still report indices into `tris`.
+    /// Rays pass through the others (Kiln's non-shadow-casting instances).
+    pub fn build_subset(all: &[[Vec3; 3]], keep: impl Fn(usize) -> bool) -> Tracer {
+        let ids: Vec<u32> = (0..all.len() as u32).filter(|&i| keep(i as usize)).collect();
+        let tris: Vec<[Vec3; 3]> = ids.iter().map(|&i| all[i as usize]).collect();
         if tris.is_empty() {
             return Tracer {
                 bvh: None,
@@ -175,8 +183,8 @@ impl Tracer {
             BvhBuildParams::medium_build(),
             &mut std::time::Duration::default(),
         );
-        let order = bvh.primitive_indices.clone();
-        let tris = order.iter().map(|&i| tris[i as usize].map(Vec3A::from)).collect();
+        let order: Vec<u32> = bvh.primitive_indices.iter().map(|&i| ids[i as usize]).collect();
+        let tris = order.iter().map(|&i| all[i as usize].map(Vec3A::from)).collect();
         Tracer {
             bvh: Some(bvh),
             tris,

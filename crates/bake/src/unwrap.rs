@@ -49,12 +49,15 @@ pub struct Generated {
     pub texels_per_unit: f32,
 }
 
-/// Meshes drawn by some instance that lack TEXCOORD_1 on a primitive with triangles.
-pub fn meshes_needing_uvs(scene: &Scene) -> Vec<usize> {
+/// Meshes drawn by some receiving instance (`receive[i]`) that lack TEXCOORD_1 on
+/// a primitive with triangles.
+pub fn meshes_needing_uvs(scene: &Scene, receive: &[bool]) -> Vec<usize> {
     let mut v: Vec<usize> = scene
         .instances
         .iter()
-        .map(|i| i.mesh)
+        .zip(receive)
+        .filter(|(_, r)| **r)
+        .map(|(i, _)| i.mesh)
         .filter(|&m| {
             scene.meshes[m]
                 .primitives
@@ -67,9 +70,15 @@ pub fn meshes_needing_uvs(scene: &Scene) -> Vec<usize> {
     v
 }
 
-/// Every mesh drawn by some instance (for `--repack`).
-pub fn all_meshes(scene: &Scene) -> Vec<usize> {
-    let mut v: Vec<usize> = scene.instances.iter().map(|i| i.mesh).collect();
+/// Every mesh drawn by some receiving instance (for `--repack`).
+pub fn all_meshes(scene: &Scene, receive: &[bool]) -> Vec<usize> {
+    let mut v: Vec<usize> = scene
+        .instances
+        .iter()
+        .zip(receive)
+        .filter(|(_, r)| **r)
+        .map(|(i, _)| i.mesh)
+        .collect();
     v.sort_unstable();
     v.dedup();
     v
@@ -77,9 +86,11 @@ pub fn all_meshes(scene: &Scene) -> Vec<usize> {
 
 /// Unwrap `meshes` of `scene`. Primitives that have TEXCOORD_1 keep their islands
 /// (repacked at uniform density, rotated, flipped if mirrored); the others are
-/// unwrapped from scratch. Atlas indices of the result start at `first_atlas`.
+/// unwrapped from scratch. Only instances with `receive[i]` get a rectangle. Atlas
+/// indices of the result start at `first_atlas`.
 pub fn generate(
     scene: &Scene,
+    receive: &[bool],
     meshes: &[usize],
     density: Density,
     padding: u32,
@@ -130,7 +141,7 @@ pub fn generate(
             }
         }
         // Linear scale of each instance: the cube root of its volume scaling.
-        for inst in scene.instances.iter().filter(|i| i.mesh == m) {
+        for (inst, _) in scene.instances.iter().zip(receive).filter(|(i, r)| i.mesh == m && **r) {
             let s = DMat3::from_mat4(inst.world).determinant().abs().cbrt() as f32;
             inp.scales.push(if s > 0.0 && s.is_finite() { s } else { 1.0 });
         }
@@ -222,7 +233,7 @@ pub fn generate(
             .instances
             .iter()
             .enumerate()
-            .filter(|(_, i)| i.mesh == m)
+            .filter(|(j, i)| i.mesh == m && receive[*j])
             .map(|(j, _)| j)
             .collect();
         for (j, rect) in instances.iter().zip(&om.instances) {

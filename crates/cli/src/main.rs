@@ -23,6 +23,25 @@ enum Command {
     Bake(Bake),
     /// Generate light-map UVs (TEXCOORD_1) and write the scene without baking, with a picture of the charts.
     Unwrap(UnwrapArgs),
+    /// Verify a committed light-map bake: complete, up to date with its scene, finite, covering every
+    /// lightmapped primitive, under an error threshold. Exit 0 when all hold, 1 when a check fails,
+    /// 2 when the bake or scene cannot be read.
+    Check(CheckArgs),
+}
+
+#[derive(Args)]
+struct CheckArgs {
+    /// Bake output directory (holding bake.json).
+    dir: PathBuf,
+    /// Scene to compare against (default: the path recorded in bake.json).
+    #[arg(long)]
+    scene: Option<PathBuf>,
+    /// Largest acceptable estimated relative RMSE of the bake.
+    #[arg(long, value_name = "E")]
+    max_error: Option<f64>,
+    /// Print the report as JSON on stdout.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Light-map layout flags shared by `bake lightmap` and `unwrap`.
@@ -191,9 +210,18 @@ struct LightmapArgs {
     /// Bake even when DIR already holds this bake of the unchanged scene and settings.
     #[arg(long)]
     force: bool,
-    /// Paths per texel.
+    /// Paths per texel (the cap with --target-error).
     #[arg(long, default_value_t = 256)]
     samples: u32,
+    /// Adaptive sampling: stop each texel once its estimated relative standard error is at most E (e.g. 0.02).
+    #[arg(long, value_name = "E")]
+    target_error: Option<f32>,
+    /// Adaptive sampling: paths every texel traces before it may stop.
+    #[arg(long, default_value_t = 32, requires = "target_error")]
+    min_samples: u32,
+    /// Bake light maps only for these nodes (by name); the whole scene still occludes and bounces light.
+    #[arg(long, num_args = 1.., value_name = "NAME")]
+    only: Vec<String>,
     /// Indirect bounces (0 = direct light only).
     #[arg(long, default_value_t = 3)]
     bounces: u32,
@@ -303,6 +331,9 @@ fn bake_lightmap(a: LightmapArgs) -> anyhow::Result<()> {
         sky: a.sky,
         sky_map: a.sky_map,
         seed: a.run.seed,
+        target_error: a.target_error,
+        min_samples: a.min_samples,
+        only: a.only,
         ..settings
     };
     let t0 = std::time::Instant::now();
@@ -364,11 +395,57 @@ fn bake_lightmap(a: LightmapArgs) -> anyhow::Result<()> {
             t0.elapsed().as_secs_f64()
         );
         print_layout(&bake.layout);
+        print_skipped(&bake, &settings);
         for w in &written.warnings {
             println!("  warning: {w}");
         }
     }
     Ok(())
+}
+
+/// The end-of-bake list of what was skipped and why.
+fn print_skipped(bake: &kiln_bake::LightmapBake, settings: &kiln_bake::LightmapSettings) {
+    let k = &bake.skipped;
+    let s = &bake.stats;
+    for n in &k.receivers {
+        println!(
+            "  skipped: node {} '{}' gets no light map ({})",
+            n.node, n.name, n.reason
+        );
+    }
+    for n in &k.non_casters {
+        println!(
+            "  skipped: node {} '{}' casts no shadows ({})",
+            n.node, n.name, n.reason
+        );
+    }
+    for l in &k.lights {
+        println!("  skipped: light '{}' ({})", l.name, l.reason);
+    }
+    let c = &k.light_samples_culled;
+    if c.total() > 0 {
+        println!(
+            "  skipped: {} shadow rays to lights that cannot reach the point ({} out of range, {} outside the cone, {} behind the surface)",
+            c.total(),
+            c.range,
+            c.cone,
+            c.behind
+        );
+    }
+    if let Some(e) = settings.target_error {
+        let full = s.texels * settings.samples as u64;
+        println!(
+            "  adaptive: {} of {} texels converged to {e} before {} samples; {} of {} path samples saved ({:.1} %), {:.1} per texel",
+            k.converged_texels,
+            s.texels,
+            settings.samples,
+            k.samples_saved,
+            full,
+            100.0 * k.samples_saved as f64 / full.max(1) as f64,
+            s.samples_traced as f64 / s.texels.max(1) as f64
+        );
+    }
+    println!("  estimated error: relative RMSE {:.4}", bake.estimated_rel_rmse);
 }
 
 fn bake_normal(a: NormalArgs) -> anyhow::Result<()> {
@@ -506,12 +583,41 @@ fn bake_normal(a: NormalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `kiln check`: exit 0 (all checks hold), 1 (a check failed) or 2 (unreadable).
+fn check(a: CheckArgs) -> ExitCode {
+    let report = match kiln_bake::check::check(&a.dir, a.scene.as_deref(), a.max_error) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("kiln: error: cannot check {}: {e}", a.dir.display());
+            return ExitCode::from(2);
+        }
+    };
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report).expect("report serialises"));
+    } else {
+        println!("checking {} against {}", report.dir.display(), report.scene.display());
+        for c in &report.checks {
+            println!("  {:<10} {}  {}", c.name, if c.ok { "ok  " } else { "FAIL" }, c.summary);
+            for f in &c.failures {
+                println!("      {}: {}", f.file.display(), f.message);
+            }
+        }
+        println!("{}", if report.ok { "bake ok" } else { "bake check failed" });
+    }
+    if report.ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Bake(Bake::Lightmap(a)) => bake_lightmap(a),
         Command::Bake(Bake::Normal(a)) => bake_normal(a),
         Command::Unwrap(a) => unwrap(a),
+        Command::Check(a) => return check(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

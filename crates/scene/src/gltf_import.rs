@@ -1,8 +1,8 @@
 //! glTF 2.0 import (`.gltf` with external or data-URI buffers, and `.glb`).
 
 use crate::{
-    Instance, Light, LightKind, Location, Material, Mesh, Primitive, Scene, SceneError, SourceFormat, Texture,
-    TextureRef, Wrap, check_finite,
+    BakeFlags, Instance, Light, LightKind, Location, Material, Mesh, Primitive, Scene, SceneError, SourceFormat,
+    Texture, TextureRef, Wrap, check_finite,
 };
 use base64::Engine as _;
 use glam::{DMat4, DQuat, DVec3, Vec2, Vec3, Vec4};
@@ -97,6 +97,7 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
                 name: name.clone(),
                 mesh: mesh.index(),
                 world,
+                flags: bake_flags(path, &node, &mut importer.warnings)?,
             });
         }
         if let Some(light) = node.light() {
@@ -471,4 +472,46 @@ mod tests {
         assert_eq!(uri_to_path("my%20file.bin"), PathBuf::from("my file.bin"));
         assert_eq!(uri_to_path("a%2"), PathBuf::from("a%2"));
     }
+}
+
+/// A node's `extras.kiln` bake switches (see [`BakeFlags`]).
+fn bake_flags(path: &Path, node: &gltf::Node, warnings: &mut Vec<String>) -> Result<BakeFlags, SceneError> {
+    let mut flags = BakeFlags::default();
+    let Some(raw) = node.extras() else {
+        return Ok(flags);
+    };
+    let err = |message: String| SceneError::Gltf {
+        path: path.to_path_buf(),
+        message: format!(
+            "node {} '{}': extras.kiln: {message}",
+            node.index(),
+            node.name().unwrap_or("")
+        ),
+    };
+    let extras: serde_json::Value = serde_json::from_str(raw.get()).map_err(|e| err(e.to_string()))?;
+    let Some(kiln) = extras.get("kiln") else {
+        return Ok(flags);
+    };
+    let obj = kiln
+        .as_object()
+        .ok_or_else(|| err(format!("expected an object like {{\"lightmap\": false}}, got {kiln}")))?;
+    for (key, value) in obj {
+        let slot = match key.as_str() {
+            "lightmap" => &mut flags.lightmap,
+            "cast_shadows" => &mut flags.cast_shadows,
+            _ => {
+                warnings.push(format!(
+                    "{}: node {} '{}': unknown extras.kiln key '{key}' ignored (known: lightmap, cast_shadows)",
+                    path.display(),
+                    node.index(),
+                    node.name().unwrap_or("")
+                ));
+                continue;
+            }
+        };
+        *slot = value
+            .as_bool()
+            .ok_or_else(|| err(format!("'{key}' must be true or false, got {value}")))?;
+    }
+    Ok(flags)
 }

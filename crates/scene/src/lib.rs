@@ -79,6 +79,30 @@ pub struct Instance {
     pub mesh: usize,
     /// Object → world, accumulated through the node hierarchy, in f64.
     pub world: DMat4,
+    /// What the bake does with this instance (node `extras.kiln`).
+    pub flags: BakeFlags,
+}
+
+/// Per-node bake switches, from the node's `extras.kiln` object in glTF
+/// (`{"lightmap": false, "cast_shadows": false}`); both default to true.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BakeFlags {
+    /// The instance receives light-map texels. When false it still occludes and
+    /// bounces light but gets no light map.
+    pub lightmap: bool,
+    /// The instance blocks rays. When false every ray (shadow and bounce) passes
+    /// through it: it casts no shadow and bounces no light onto anything; its own
+    /// texels still receive light.
+    pub cast_shadows: bool,
+}
+
+impl Default for BakeFlags {
+    fn default() -> Self {
+        BakeFlags {
+            lightmap: true,
+            cast_shadows: true,
+        }
+    }
 }
 
 /// Reference from a material slot to a texture and the UV set it reads.

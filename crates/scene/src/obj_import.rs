@@ -162,6 +162,7 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
         name,
         mesh: 0,
         world: DMat4::IDENTITY,
+        flags: Default::default(),
     }];
     Ok(Scene {
         path: path.to_path_buf(),

@@ -511,6 +511,7 @@ mod tests {
                 name: "n".into(),
                 mesh: 0,
                 world,
+                flags: Default::default(),
             }],
             materials: vec![],
             textures: vec![],
