@@ -386,8 +386,8 @@ fn transformed_room(scale: f32, offset: Vec3) -> Scene {
 #[test]
 fn scale_and_offset_do_not_change_the_bake() {
     // The demo room is lit by emission, a directional sun and the sky: all
-    // scale-free, so E/π must not change when the scene is scaled by 1e-3 or 1e3 or
-    // moved 1e5 from the origin. Kiln bakes in a normalised frame, so the same
+    // scale-free, so E/π must not change when the scene is scaled by 1e-3, 1e3 or
+    // 1e4, or moved 1e5 from the origin. Kiln bakes in a normalised frame, so the same
     // sample sequences hit the same surfaces; only rounding differs. Allowed: 1 %
     // relative RMSE and 0.5 % of texels changing validity.
     let dir = tempfile::tempdir().unwrap();
@@ -408,6 +408,7 @@ fn scale_and_offset_do_not_change_the_bake() {
     for (name, scale, offset) in [
         ("small", 1e-3, Vec3::ZERO),
         ("large", 1e3, Vec3::ZERO),
+        ("huge", 1e4, Vec3::ZERO),
         ("far", 1.0, Vec3::new(1e5, -1e5, 1e5)),
     ] {
         let p = write_scene(&transformed_room(scale, offset), dir.path(), &format!("{name}.gltf"));

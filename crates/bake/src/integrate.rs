@@ -23,7 +23,7 @@ use crate::lights::{Cull, Emitters, Punctual, Sky, sample_triangle};
 use crate::raster::TexelSample;
 use crate::sample::TexelSampler;
 use crate::trace::{Tracer, offset_ray_origin};
-use glam::{DVec3, Vec2, Vec3};
+use glam::{Vec2, Vec3};
 use kiln_scene::Scene;
 use std::f32::consts::{FRAC_1_PI, PI};
 
@@ -39,34 +39,10 @@ pub struct Context<'a> {
     pub punctual: &'a [Punctual],
     pub emitters: &'a Emitters,
     pub sky: &'a Sky,
-    /// Paths per texel: the cap when sampling adaptively.
+    /// Paths per texel (the cap when sampling adaptively, see [`crate::adaptive`]).
     pub samples: u32,
     pub bounces: u32,
     pub seed: u64,
-    /// Adaptive sampling (see [`Adaptive`]); None traces `samples` everywhere.
-    pub adaptive: Option<Adaptive>,
-}
-
-/// Per-texel adaptive sampling that spends paths where they reduce the bake's
-/// error most.
-///
-/// The bake's relative RMSE is √(Σᵢ σᵢ²/nᵢ) / √(Σᵢ |Eᵢ|²) for texel standard
-/// deviations σᵢ and sample counts nᵢ. For a given total of paths it is smallest
-/// when nᵢ ∝ σᵢ (Neyman's optimal allocation, J. Neyman 1934, "On the two different
-/// aspects of the representative method", §5), and then equals a target E when
-/// nᵢ = c·σᵢ with c = Σσ / (E²·Σ|E|²). A pilot pass estimates c; each texel then
-/// stops at the first check where n ≥ c·σ̂ for its own running estimate σ̂. Smooth,
-/// uniformly lit texels stop after `min_samples`; noisy ones go on to the cap.
-///
-/// Checks run only at powers of two from `min_samples` on, where the prefix of the
-/// Owen-scrambled Sobol sequence is a complete net. σ̂ from the sample variance
-/// over-estimates the error of Sobol points (it falls faster than 1/√n), so
-/// texels stop late rather than early.
-#[derive(Debug, Clone, Copy)]
-pub struct Adaptive {
-    pub min_samples: u32,
-    /// c: paths per unit of a texel's standard deviation (RGB norm of E/π).
-    pub samples_per_sigma: f64,
 }
 
 /// Shadow rays not traced because a light could not reach the shading point.
@@ -100,10 +76,10 @@ impl Culled {
     }
 }
 
-/// Result for one texel.
-#[derive(Debug, Clone, Copy, Default)]
+/// One texel: its result so far, and the state to trace more samples into it.
+#[derive(Debug, Clone, Copy)]
 pub struct TexelResult {
-    /// E/π, linear RGB.
+    /// E/π, linear RGB: the running mean of the samples.
     pub value: Vec3,
     pub valid: bool,
     /// Rays traced for this texel.
@@ -112,11 +88,34 @@ pub struct TexelResult {
     pub unoccluded: bool,
     /// Samples dropped because they were not finite.
     pub dropped: u32,
-    /// Path samples traced (at most [`Context::samples`]).
+    /// Path samples traced.
     pub samples: u32,
-    /// Estimated squared error of `value`: Σ over RGB of the variance of the mean.
-    pub err2: f32,
     pub culled: Culled,
+    v0: Vertex,
+    /// Welford's sum of squared deviations from the mean, per channel.
+    m2: Vec3,
+    kept: u32,
+    backfaces: u32,
+}
+
+impl TexelResult {
+    /// Sample standard deviation of one path's estimate, RGB norm (0 below two samples).
+    pub fn std_dev(&self) -> f32 {
+        if self.kept < 2 {
+            0.0
+        } else {
+            (self.m2.element_sum() / (self.kept - 1) as f32).sqrt()
+        }
+    }
+
+    /// Estimated squared error of `value`: Σ over RGB of the variance of the mean.
+    pub fn err2(&self) -> f32 {
+        if self.kept < 2 {
+            0.0
+        } else {
+            self.m2.element_sum() / ((self.kept - 1) as f32 * self.kept as f32)
+        }
+    }
 }
 
 /// Orthonormal basis around unit `n` (Duff et al., "Building an Orthonormal Basis,
@@ -148,12 +147,6 @@ pub fn cosine_hemisphere(u: [f32; 2]) -> Vec3 {
     Vec3::new(x, y, (1.0 - x * x - y * y).max(0.0).sqrt())
 }
 
-/// Sample standard deviation (RGB norm) from Welford's sum of squared deviations.
-#[inline]
-pub fn std_dev(m2: DVec3, n: u32) -> f64 {
-    (m2.element_sum() / (n as f64 - 1.0)).sqrt()
-}
-
 /// Work counted while tracing one texel.
 #[derive(Default)]
 struct Counts {
@@ -175,7 +168,7 @@ fn power_heuristic(pa: f32, pb: f32) -> f32 {
 
 /// A shading point: position, shading normal and geometric normal on the side the
 /// light arrives from.
-#[derive(Clone, Copy)]
+#[derive(Debug, Clone, Copy)]
 struct Vertex {
     p: Vec3,
     n: Vec3,
@@ -310,8 +303,15 @@ impl Context<'_> {
         l
     }
 
-    /// Bake one texel of atlas `atlas` at (x, y).
+    /// Bake one texel of atlas `atlas` at (x, y) with [`Context::samples`] paths.
     pub fn bake_texel(&self, ts: &TexelSample, atlas: u32, x: u32, y: u32) -> TexelResult {
+        let mut r = self.start_texel(ts);
+        self.trace_texel(&mut r, atlas, x, y, self.samples);
+        r
+    }
+
+    /// A texel with no samples yet: its sample point, unoccluded.
+    pub fn start_texel(&self, ts: &TexelSample) -> TexelResult {
         let mut counts = Counts::default();
         let (p, n) = self.geom.surface(ts.tri, ts.b1, ts.b2);
         let ng = self.geom.shading[ts.tri as usize].ng;
@@ -321,51 +321,44 @@ impl Context<'_> {
         if let Some(p) = moved {
             v0.p = p;
         }
-        let sampler = TexelSampler::new(self.seed, atlas, x, y);
-        // Welford's running mean and squared deviations, in f64.
-        let (mut mean, mut m2) = (DVec3::ZERO, DVec3::ZERO);
-        let mut backfaces = 0u32;
-        let mut dropped = 0u32;
-        let mut kept = 0u32;
-        let mut traced = 0u32;
-        let mut check = self.adaptive.map_or(u32::MAX, |a| a.min_samples.max(2));
-        for s in 0..self.samples {
-            let (l, back) = self.path(v0, &sampler, s, &mut counts);
-            traced += 1;
-            backfaces += back as u32;
-            if l.is_finite() {
-                kept += 1;
-                let x = l.as_dvec3();
-                let d = x - mean;
-                mean += d / kept as f64;
-                m2 += d * (x - mean);
-            } else {
-                dropped += 1;
-            }
-            if traced == check && traced < self.samples {
-                let a = self.adaptive.expect("checkpoints only when adaptive");
-                if kept >= 2 && traced as f64 >= a.samples_per_sigma * std_dev(m2, kept) {
-                    break;
-                }
-                check = check.saturating_add(a.min_samples.max(2));
-            }
-        }
-        let valid = (backfaces as f32) <= MAX_BACKFACE_FRACTION * traced as f32;
-        let err2 = if kept >= 2 {
-            (m2.element_sum() / ((kept - 1) as f64 * kept as f64)) as f32
-        } else {
-            0.0
-        };
         TexelResult {
-            value: mean.as_vec3(),
-            valid,
+            value: Vec3::ZERO,
+            valid: true,
             rays: counts.rays,
             unoccluded: moved.is_some(),
-            dropped,
-            samples: traced,
-            err2,
-            culled: counts.culled,
+            dropped: 0,
+            samples: 0,
+            culled: Culled::default(),
+            v0,
+            m2: Vec3::ZERO,
+            kept: 0,
+            backfaces: 0,
         }
+    }
+
+    /// Trace samples `r.samples..until` of the texel at (x, y) of `atlas`. Sample
+    /// indices continue where they stopped, so a texel traced in steps is
+    /// bit-identical to one traced at once.
+    pub fn trace_texel(&self, r: &mut TexelResult, atlas: u32, x: u32, y: u32, until: u32) {
+        let sampler = TexelSampler::new(self.seed, atlas, x, y);
+        let mut counts = Counts::default();
+        for s in r.samples..until {
+            let (l, back) = self.path(r.v0, &sampler, s, &mut counts);
+            r.backfaces += back as u32;
+            if l.is_finite() {
+                // Welford's running mean and squared deviations.
+                r.kept += 1;
+                let d = l - r.value;
+                r.value += d / r.kept as f32;
+                r.m2 += d * (l - r.value);
+            } else {
+                r.dropped += 1;
+            }
+        }
+        r.samples = r.samples.max(until);
+        r.rays += counts.rays;
+        r.culled.merge(&counts.culled);
+        r.valid = (r.backfaces as f32) <= MAX_BACKFACE_FRACTION * r.samples as f32;
     }
 
     /// One path sample from the receiver. Returns (L, first ray hit a back face).

@@ -16,6 +16,7 @@
 //! kiln_bake::output::write(&scene, &bake, "out/demo".as_ref()).unwrap();
 //! ```
 
+pub mod adaptive;
 pub mod atlas;
 pub mod check;
 pub mod dilate;
@@ -589,7 +590,7 @@ pub fn bake_lightmap(
     let casts: Vec<bool> = scene.instances.iter().map(|i| i.flags.cast_shadows).collect();
     let tracer = trace::Tracer::build_subset(&geom.positions, |t| casts[geom.source[t].instance as usize]);
     timings.bvh = t.elapsed().as_secs_f64();
-    let mut ctx = integrate::Context {
+    let ctx = integrate::Context {
         scene,
         geom,
         tracer: &tracer,
@@ -599,75 +600,58 @@ pub fn bake_lightmap(
         samples: settings.samples,
         bounces: settings.bounces,
         seed: settings.seed,
-        adaptive: None,
     };
-    let covered: Vec<(u32, u32, u32)> = rasters
+    let total: u64 = rasters
         .iter()
-        .enumerate()
-        .flat_map(|(a, r)| {
-            (0..r.width * r.height)
-                .filter(|&i| r.texels[i as usize].is_some())
-                .map(move |i| (a as u32, i % r.width, i / r.width))
-        })
-        .collect();
-    let total = covered.len() as u64;
+        .map(|r| r.texels.iter().filter(|t| t.is_some()).count() as u64)
+        .sum();
     let t = Instant::now();
-    let (mut pilot_samples, mut pilot_rays) = (0u64, 0u64);
-    if let Some(target) = settings.target_error {
-        // Pilot pass over ≤ 4096 evenly spread texels estimates Σσ and Σ|E|², which
-        // set the paths per unit of σ that meet the target (see integrate::Adaptive).
-        let min_samples = settings.min_samples.clamp(2, settings.samples);
-        let stride = (covered.len() / 4096).max(1);
-        let pilot = integrate::Context {
-            samples: min_samples,
-            ..ctx
-        };
-        let values: Vec<(integrate::TexelResult, u64)> = covered
-            .par_iter()
-            .step_by(stride)
-            .map(|&(a, x, y)| {
-                let r = &rasters[a as usize];
-                let ts = r.texels[(y * r.width + x) as usize].expect("covered");
-                let t = pilot.bake_texel(&ts, a, x, y);
-                (t, t.rays)
-            })
-            .collect();
-        let (mut sigma, mut e2) = (0.0f64, 0.0f64);
-        for (t, _) in values.iter().filter(|v| v.0.valid) {
-            // err2 = σ̂²/n, so σ̂ = √(err2·n).
-            sigma += (t.err2 as f64 * t.samples as f64).sqrt();
-            e2 += t.value.as_dvec3().length_squared();
-        }
-        pilot_samples = values.len() as u64 * min_samples as u64;
-        pilot_rays = values.iter().map(|v| v.1).sum();
-        let c = if e2 > 0.0 {
-            sigma / (target as f64 * target as f64 * e2)
-        } else {
-            0.0
-        };
-        ctx.adaptive = Some(integrate::Adaptive {
-            min_samples,
-            samples_per_sigma: c,
-        });
-    }
-    let ctx = ctx;
-    progress.stage("tracing", total);
-    let mut results: Vec<Vec<Option<integrate::TexelResult>>> = Vec::new();
-    for (a, r) in rasters.iter().enumerate() {
-        // Rows in parallel; rayon's ordered collect keeps the output independent of scheduling.
-        let rows: Vec<Vec<Option<integrate::TexelResult>>> = (0..r.height)
-            .into_par_iter()
-            .map(|y| {
-                let row: Vec<_> = (0..r.width)
-                    .map(|x| r.texels[(y * r.width + x) as usize].map(|ts| ctx.bake_texel(&ts, a as u32, x, y)))
+    // Every texel of atlas `a`, rows in parallel; rayon's ordered collect keeps the
+    // output independent of scheduling.
+    let per_texel = |stage: &str, f: &(dyn Fn(usize, u32, u32, u32) -> Option<integrate::TexelResult> + Sync)| {
+        progress.stage(stage, total);
+        let out: Vec<Vec<Option<integrate::TexelResult>>> = rasters
+            .iter()
+            .enumerate()
+            .map(|(a, r)| {
+                let rows: Vec<Vec<Option<integrate::TexelResult>>> = (0..r.height)
+                    .into_par_iter()
+                    .map(|y| {
+                        let row: Vec<_> = (0..r.width).map(|x| f(a, x, y, r.width)).collect();
+                        progress.advance(row.iter().filter(|t| t.is_some()).count() as u64);
+                        row
+                    })
                     .collect();
-                progress.advance(row.iter().filter(|t| t.is_some()).count() as u64);
-                row
+                rows.into_iter().flatten().collect()
             })
             .collect();
-        results.push(rows.into_iter().flatten().collect());
-    }
-    progress.finish_stage();
+        progress.finish_stage();
+        out
+    };
+    let results = match settings.target_error {
+        None => per_texel("tracing", &|a, x, y, w| {
+            rasters[a].texels[(y * w + x) as usize].map(|ts| ctx.bake_texel(&ts, a as u32, x, y))
+        }),
+        Some(target) => {
+            // Adaptive: min_samples everywhere, then each texel up to its allocation.
+            let min_samples = settings.min_samples.clamp(2, settings.samples);
+            let first = per_texel("sampling", &|a, x, y, w| {
+                rasters[a].texels[(y * w + x) as usize].map(|ts| {
+                    let mut r = ctx.start_texel(&ts);
+                    ctx.trace_texel(&mut r, a as u32, x, y, min_samples);
+                    r
+                })
+            });
+            let n = adaptive::allocate(rasters, &first, target, min_samples, settings.samples);
+            per_texel("tracing", &|a, x, y, w| {
+                let i = (y * w + x) as usize;
+                first[a][i].map(|mut r| {
+                    ctx.trace_texel(&mut r, a as u32, x, y, n[a][i]);
+                    r
+                })
+            })
+        }
+    };
     timings.trace = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
@@ -675,8 +659,6 @@ pub fn bake_lightmap(
         triangles: geom.len() as u64,
         degenerate_triangles: geom.degenerate as u64,
         relocated_instances: plan.relocated as u64,
-        rays: pilot_rays,
-        samples_traced: pilot_samples,
         ..Default::default()
     };
     let (mut err_sum, mut ref_sum) = (0.0f64, 0.0f64);
@@ -707,7 +689,7 @@ pub fn bake_lightmap(
                 st.valid_texels += 1;
                 sum += t.value.as_dvec3();
                 max = max.max(t.value);
-                e2 += t.err2 as f64;
+                e2 += t.err2() as f64;
                 r2 += t.value.as_dvec3().length_squared();
             } else {
                 st.invalid_texels += 1;

@@ -345,6 +345,42 @@ mod tests {
         );
     }
 
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(256))]
+        /// Property form of the test above: any rotation, scale in 1e-3…1e4, an
+        /// offset of up to 1e3 times its size, any point along any edge of a closed
+        /// octahedron, rays from the inside and from the outside: never a miss.
+        /// (Larger offset-to-size ratios run out of f32 precision in the vertices
+        /// themselves; scenes far from the origin are recentred in f64 into the bake
+        /// frame before they reach the tracer, see `geometry::Frame`. Found by this
+        /// test at 1.3e-3 units, 7e4 from the origin.)
+        #[test]
+        fn watertight_under_any_transform(
+            ax in 0.0f32..6.3, ay in 0.0f32..6.3, az in 0.0f32..6.3,
+            log_scale in -3.0f32..4.0,
+            ox in -1e5f32..1e5, oy in -1e5f32..1e5, oz in -1e5f32..1e5,
+            edge in 0usize..24, t in 0.0f32..=1.0,
+        ) {
+            let v = [Vec3::X, Vec3::NEG_X, Vec3::Y, Vec3::NEG_Y, Vec3::Z, Vec3::NEG_Z];
+            let faces = [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]];
+            let rot = glam::Quat::from_euler(glam::EulerRot::XYZ, ax, ay, az);
+            let scale = 10f32.powf(log_scale);
+            let offset = Vec3::new(ox, oy, oz) * (1e-2 * scale);
+            let w: Vec<Vec3> = v.iter().map(|p| rot * (*p * scale) + offset).collect();
+            let tris: Vec<[Vec3; 3]> = faces.iter().map(|f| [w[f[0]], w[f[1]], w[f[2]]]).collect();
+            let tr = Tracer::build(&tris);
+            let f = faces[edge / 3];
+            let (a, b) = (f[edge % 3], f[(edge + 1) % 3]);
+            let target = w[a].lerp(w[b], t);
+            let inward = (target - offset).normalize();
+            proptest::prop_assert!(tr.closest_hit(offset, target - offset, f32::INFINITY).is_some(), "from inside");
+            proptest::prop_assert!(
+                tr.closest_hit(target + inward * (3.0 * scale), -inward, f32::INFINITY).is_some(),
+                "from outside"
+            );
+        }
+    }
+
     #[test]
     fn surfaces_right_in_front_of_the_origin_are_hit() {
         // Regression: obvhs culls node boxes that end within 1e-4 of the origin.

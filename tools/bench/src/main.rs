@@ -7,11 +7,13 @@
 //! outside traversal is visible. Timings are medians of `--repeat` runs (default 3).
 //! Output: a Markdown table on stdout and, with `--csv FILE`, the same as CSV.
 
+mod curve;
+
 use glam::Vec3;
 use kiln_bake::{LightmapSettings, NoProgress, bake_lightmap};
 use std::time::Instant;
 
-fn median(mut v: Vec<f64>) -> f64 {
+pub(crate) fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
 }
@@ -233,6 +235,7 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.first().map(String::as_str) {
         Some("unwrap") => return unwrap_bench(&args[1..]),
+        Some("curve") => return curve::run(&args[1..]),
         Some("normal-height") => return normal_height(&args[1..]),
         Some("normal-mesh") => return normal_mesh(&args[1..]),
         Some("lightmap") => {}
@@ -240,6 +243,7 @@ fn main() {
             eprintln!(
                 "usage: kiln-bench lightmap [SCENE] [--resolution N] [--reference-samples N] [--ladder 16,32,...] [--repeat N] [--csv FILE]"
             );
+            eprintln!("       kiln-bench curve [--resolution N] [--reference-samples N] [--repeat N] [--out DIR]");
             eprintln!("       kiln-bench normal-height [--size N] [--repeat N]");
             eprintln!("       kiln-bench normal-mesh [--segments N] [--resolution R] [--samples S]");
             eprintln!("       kiln-bench unwrap [--segments N] [--resolution R] [--repeat N]");

@@ -1,0 +1,413 @@
+//! `kiln-bench curve [--resolution N] [--reference-samples N] [--repeat N] [--out DIR] [--scenes a,b]
+//!  [--ladder 16,32,… --targets 0.1,0.05,…]`
+//!
+//! Time against error, fixed and adaptive sampling, for three scenes:
+//! - `demo`: the bundled demo room, against a converged bake (`--reference-samples`,
+//!   another seed);
+//! - `furnace`: a closed box, every face emitting Le with albedo ρ, 3 bounces:
+//!   every texel is exactly Le·Σ₀³ρᵏ;
+//! - `sphere`: an emissive sphere over a black plane, direct light only: every
+//!   texel is Le·(R/d)²·cos θ at its sample point.
+//!
+//! Fixed sampling runs a ladder of sample counts; adaptive sampling a ladder of
+//! `--target-error` values with a 4096-sample cap. Each point is the median time of
+//! `--repeat` runs and the relative RMSE against the reference (as in `lightmap`).
+//! Writes DIR/curve.csv and DIR/curve.png: log-log, time on x, error on y, with a
+//! 1/√t line through each scene's first fixed point.
+
+use glam::{DVec3, Vec3};
+use kiln_bake::{LightmapBake, LightmapSettings, NoProgress, bake_lightmap};
+use kiln_fixtures::{Prim, Scene};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Per-texel reference E/π (None: not compared).
+type Reference = Vec<Option<Vec3>>;
+
+struct Case {
+    name: &'static str,
+    scene: kiln_scene::Scene,
+    base: LightmapSettings,
+    fixed: Vec<u32>,
+    targets: Vec<f32>,
+}
+
+fn furnace(dir: &Path, res: u32) -> (kiln_scene::Scene, f32) {
+    let (rho, le) = (0.5f32, 2.0f32);
+    let mut s = Scene::default();
+    let m = s.material("furnace", [rho; 3], [le; 3]);
+    let mut p = Prim {
+        material: m,
+        ..Default::default()
+    };
+    p.cuboid(Vec3::ZERO, Vec3::splat(1.0), true);
+    let mesh = s.mesh("box", vec![p]);
+    s.node("box", mesh, Vec3::ZERO);
+    s.pack(res, 2);
+    let path = dir.join("furnace.gltf");
+    s.write(&path, kiln_fixtures::Container::Separate)
+        .expect("write furnace");
+    (
+        kiln_scene::load(&path).expect("load furnace"),
+        (0..=3).map(|k| le * rho.powi(k)).sum(),
+    )
+}
+
+const SPHERE: (f32, Vec3, f32) = (0.5, Vec3::new(0.2, 1.6, 0.1), 4.0);
+
+fn sphere(dir: &Path, res: u32) -> kiln_scene::Scene {
+    let (r, c, le) = SPHERE;
+    let mut s = Scene::default();
+    let black = s.material("black", [0.0; 3], [0.0; 3]);
+    let lamp = s.material("lamp", [0.0; 3], [le; 3]);
+    let mut p = Prim {
+        material: black,
+        ..Default::default()
+    };
+    p.quad(Vec3::ZERO, Vec3::X * 1.5, Vec3::NEG_Z * 1.5);
+    let plane = s.mesh("plane", vec![p]);
+    s.node("plane", plane, Vec3::ZERO);
+    let mut ball = Prim {
+        material: lamp,
+        ..Default::default()
+    };
+    ball.sphere(Vec3::ZERO, r, 128, 64);
+    let ball_mesh = s.mesh("lamp", vec![ball]);
+    s.node("lamp", ball_mesh, c);
+    s.pack(res, 2);
+    let path = dir.join("sphere.gltf");
+    s.write(&path, kiln_fixtures::Container::Separate)
+        .expect("write sphere");
+    kiln_scene::load(&path).expect("load sphere")
+}
+
+/// World-space sample point of each texel of atlas 0 (the points the bake shades).
+fn sample_points(scene: &kiln_scene::Scene, settings: &LightmapSettings) -> Vec<Option<(DVec3, u32)>> {
+    let plan = kiln_bake::plan_layout(scene, settings).expect("layout");
+    let f = &plan.geom.frame;
+    plan.rasters[0]
+        .texels
+        .iter()
+        .map(|t| {
+            t.map(|t| {
+                let (p, _) = plan.geom.surface(t.tri, t.b1, t.b2);
+                (
+                    p.as_dvec3() * f.scale + f.center,
+                    plan.geom.source[t.tri as usize].instance,
+                )
+            })
+        })
+        .collect()
+}
+
+/// Relative RMSE over texels valid in the bake and present in the reference.
+fn rel_rmse(b: &LightmapBake, r: &Reference) -> f64 {
+    let (mut se, mut sr) = (0.0f64, 0.0f64);
+    for (x, y) in b.atlases[0].rgba.iter().zip(r) {
+        if let (true, Some(y)) = (x[3] == 1.0, y) {
+            for c in 0..3 {
+                se += ((x[c] - y[c]) as f64).powi(2);
+                sr += (y[c] as f64).powi(2);
+            }
+        }
+    }
+    (se / sr.max(1e-30)).sqrt()
+}
+
+struct Point {
+    scene: &'static str,
+    adaptive: bool,
+    budget: f64,
+    time: f64,
+    rays: u64,
+    err: f64,
+    estimate: f64,
+}
+
+pub fn run(args: &[String]) {
+    let (mut res, mut ref_spp, mut repeat) = (128u32, 4096u32, 3usize);
+    let mut out = PathBuf::from("docs/bench");
+    let mut only: Option<Vec<String>> = None;
+    let mut targets: Option<Vec<f32>> = None;
+    let mut ladder: Option<Vec<u32>> = None;
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        let mut val = || it.next().cloned().unwrap_or_else(|| panic!("{a} needs a value"));
+        match a.as_str() {
+            "--resolution" => res = val().parse().expect("--resolution N"),
+            "--reference-samples" => ref_spp = val().parse().expect("--reference-samples N"),
+            "--repeat" => repeat = val().parse().expect("--repeat N"),
+            "--out" => out = PathBuf::from(val()),
+            "--targets" => targets = Some(val().split(',').map(|v| v.parse().expect("--targets a,b")).collect()),
+            "--ladder" => ladder = Some(val().split(',').map(|v| v.parse().expect("--ladder a,b")).collect()),
+            "--scenes" => only = Some(val().split(',').map(str::to_string).collect()),
+            s => panic!("unknown argument {s}"),
+        }
+    }
+    std::fs::create_dir_all(&out).expect("create --out");
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let base = LightmapSettings {
+        resolution: res,
+        bounces: 3,
+        ..Default::default()
+    };
+    let (furnace_scene, furnace_value) = furnace(tmp.path(), res);
+    let cases = vec![
+        Case {
+            name: "demo",
+            scene: kiln_scene::load("fixtures/demo/demo.gltf".as_ref()).expect("demo scene (run from the repo root)"),
+            base: base.clone(),
+            fixed: vec![16, 32, 64, 128, 256, 512],
+            targets: vec![0.12, 0.08, 0.06, 0.04, 0.03, 0.02],
+        },
+        Case {
+            name: "furnace",
+            scene: furnace_scene,
+            base: base.clone(),
+            fixed: vec![16, 32, 64, 128, 256, 512],
+            targets: vec![0.06, 0.04, 0.03, 0.02, 0.014, 0.01],
+        },
+        Case {
+            name: "sphere",
+            scene: sphere(tmp.path(), res),
+            base: LightmapSettings {
+                bounces: 0,
+                ..base.clone()
+            },
+            fixed: vec![16, 32, 64, 128, 256, 512],
+            targets: vec![0.06, 0.04, 0.03, 0.02, 0.014, 0.01],
+        },
+    ];
+    let threads = rayon::current_num_threads();
+    println!("{res}×{res}, {threads} threads, median of {repeat} runs\n");
+    println!("| scene | sampling | budget | time (s) | rays | rel. RMSE | estimated |");
+    println!("|---|---|---:|---:|---:|---:|---:|");
+    let mut points = Vec::new();
+    for case in cases
+        .iter()
+        .filter(|c| only.as_ref().is_none_or(|o| o.iter().any(|n| n == c.name)))
+    {
+        let reference: Reference = match case.name {
+            "furnace" => {
+                let b = bake_lightmap(&case.scene, &case.base, &NoProgress).expect("bake");
+                b.atlases[0]
+                    .rgba
+                    .iter()
+                    .map(|t| (t[3] == 1.0).then_some(Vec3::splat(furnace_value)))
+                    .collect()
+            }
+            "sphere" => {
+                let (r, c, le) = SPHERE;
+                let plane = case
+                    .scene
+                    .instances
+                    .iter()
+                    .position(|i| i.name == "plane")
+                    .expect("plane") as u32;
+                sample_points(&case.scene, &case.base)
+                    .into_iter()
+                    .map(|p| {
+                        let (p, inst) = p?;
+                        let d = c.as_dvec3() - p;
+                        let e = le as f64 * (r as f64 * r as f64 / d.length_squared()) * (d.y / d.length());
+                        (inst == plane).then_some(Vec3::splat(e as f32))
+                    })
+                    .collect()
+            }
+            _ => {
+                let s = LightmapSettings {
+                    samples: ref_spp,
+                    seed: 1,
+                    ..case.base.clone()
+                };
+                let b = bake_lightmap(&case.scene, &s, &NoProgress).expect("reference bake");
+                b.atlases[0]
+                    .rgba
+                    .iter()
+                    .map(|t| (t[3] == 1.0).then_some(Vec3::new(t[0], t[1], t[2])))
+                    .collect()
+            }
+        };
+        let fixed = ladder.as_ref().unwrap_or(&case.fixed);
+        let runs = fixed.iter().map(|&n| (false, n as f64)).chain(
+            targets
+                .as_ref()
+                .unwrap_or(&case.targets)
+                .iter()
+                .map(|&e| (true, e as f64)),
+        );
+        for (adaptive, budget) in runs {
+            let s = if adaptive {
+                LightmapSettings {
+                    samples: 4096,
+                    target_error: Some(budget as f32),
+                    ..case.base.clone()
+                }
+            } else {
+                LightmapSettings {
+                    samples: budget as u32,
+                    ..case.base.clone()
+                }
+            };
+            let mut times = Vec::new();
+            let mut last = None;
+            for _ in 0..repeat {
+                let t = Instant::now();
+                let b = bake_lightmap(&case.scene, &s, &NoProgress).expect("bake");
+                times.push(t.elapsed().as_secs_f64());
+                last = Some(b);
+            }
+            let b = last.expect("one run");
+            let p = Point {
+                scene: case.name,
+                adaptive,
+                budget,
+                time: crate::median(times),
+                rays: b.stats.rays,
+                err: rel_rmse(&b, &reference),
+                estimate: b.estimated_rel_rmse,
+            };
+            println!(
+                "| {} | {} | {} | {:.3} | {} | {:.4} | {:.4} |",
+                p.scene,
+                if adaptive { "adaptive" } else { "fixed" },
+                if adaptive {
+                    format!("E = {}", budget as f32)
+                } else {
+                    format!("{budget} spp")
+                },
+                p.time,
+                p.rays,
+                p.err,
+                p.estimate
+            );
+            points.push(p);
+        }
+    }
+    let mut csv = String::from("scene,sampling,budget,time_s,rays,rel_rmse,estimated_rel_rmse\n");
+    for p in &points {
+        csv += &format!(
+            "{},{},{},{},{},{},{}\n",
+            p.scene,
+            if p.adaptive { "adaptive" } else { "fixed" },
+            p.budget,
+            p.time,
+            p.rays,
+            p.err,
+            p.estimate
+        );
+    }
+    std::fs::write(out.join("curve.csv"), csv).expect("write curve.csv");
+    match plot(&points, &out.join("curve.png"), res, threads) {
+        Ok(()) => println!("\nwrote {0}/curve.csv and {0}/curve.png", out.display()),
+        Err(e) => println!("\nwrote {}/curve.csv; no plot: {e}", out.display()),
+    }
+}
+
+/// The log-log plot. Text needs a TrueType font: DejaVu Sans from the system
+/// (Debian: fonts-dejavu-core).
+fn plot(points: &[Point], path: &Path, res: u32, threads: usize) -> Result<(), String> {
+    use plotters::prelude::*;
+    const FONTS: [&str; 2] = [
+        "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+        "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    ];
+    let font = FONTS
+        .iter()
+        .find_map(|p| std::fs::read(p).ok())
+        .ok_or("DejaVuSans.ttf not found (apt-get install fonts-dejavu-core)")?;
+    plotters::style::register_font("sans-serif", FontStyle::Normal, Box::leak(font.into_boxed_slice()))
+        .map_err(|_| "bad font file")?;
+    let (w, h) = (960u32, 640u32);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let (t0, t1) = points
+            .iter()
+            .fold((f64::MAX, 0.0f64), |(a, b), p| (a.min(p.time), b.max(p.time)));
+        let (e0, e1) = points
+            .iter()
+            .fold((f64::MAX, 0.0f64), |(a, b), p| (a.min(p.err), b.max(p.err)));
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!("Kiln light maps: time against error ({res}², {threads} threads)"),
+                ("sans-serif", 22),
+            )
+            .margin(16)
+            .x_label_area_size(44)
+            .y_label_area_size(64)
+            .build_cartesian_2d((t0 * 0.8..t1 * 1.25).log_scale(), (e0 * 0.8..e1 * 1.25).log_scale())
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc("bake time (s)")
+            .y_desc("relative RMSE")
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(|e| e.to_string())?;
+        let colours = [RGBColor(200, 60, 40), RGBColor(40, 110, 200), RGBColor(40, 150, 70)];
+        for (k, name) in ["demo", "furnace", "sphere"].iter().enumerate() {
+            let c = colours[k];
+            for adaptive in [false, true] {
+                let pts: Vec<(f64, f64)> = points
+                    .iter()
+                    .filter(|p| p.scene == *name && p.adaptive == adaptive)
+                    .map(|p| (p.time, p.err))
+                    .collect();
+                if pts.is_empty() {
+                    continue;
+                }
+                let label = format!("{name}, {}", if adaptive { "adaptive" } else { "fixed" });
+                let style = c.stroke_width(if adaptive { 3 } else { 2 });
+                if adaptive {
+                    chart
+                        .draw_series(DashedLineSeries::new(pts.clone(), 8, 5, style))
+                        .map_err(|e| e.to_string())?
+                        .label(label)
+                        .legend(move |(x, y)| {
+                            PathElement::new(vec![(x, y), (x + 10, y), (x + 20, y)], c.stroke_width(3))
+                        });
+                    chart
+                        .draw_series(pts.iter().map(|&p| TriangleMarker::new(p, 6, c.filled())))
+                        .map_err(|e| e.to_string())?;
+                } else {
+                    chart
+                        .draw_series(LineSeries::new(pts.clone(), style))
+                        .map_err(|e| e.to_string())?
+                        .label(label)
+                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+                    chart
+                        .draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
+                        .map_err(|e| e.to_string())?;
+                    // The 1/√t slope through the first fixed point.
+                    let (ta, ea) = pts[0];
+                    let tb = t1 * 1.2;
+                    chart
+                        .draw_series(LineSeries::new(
+                            [(ta, ea), (tb, ea * (ta / tb).sqrt())],
+                            RGBColor(150, 150, 150).stroke_width(1),
+                        ))
+                        .map_err(|e| e.to_string())?;
+                }
+            }
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()
+            .map_err(|e| e.to_string())?;
+        root.draw(&Text::new(
+            "grey: 1/√t slope through each scene's first fixed-sampling point",
+            (80, (h - 18) as i32),
+            ("sans-serif", 13),
+        ))
+        .map_err(|e| e.to_string())?;
+        root.present().map_err(|e| e.to_string())?;
+    }
+    let img = image::RgbImage::from_raw(w, h, buf).ok_or("plot buffer size")?;
+    img.save(path).map_err(|e| e.to_string())
+}
