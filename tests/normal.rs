@@ -375,3 +375,69 @@ fn bad_normal_inputs_fail_cleanly_and_write_nothing() {
     );
     assert_fails_cleanly(&["--high", high.to_str().unwrap(), "--out", o], &out, &["--low"]);
 }
+
+#[test]
+fn unchanged_normal_bakes_are_up_to_date_and_edits_rebake() {
+    // Height and mesh modes record their inputs, settings and outputs in
+    // <out stem>.bake.json; a rerun with nothing changed writes nothing, says
+    // "up to date" and takes well under a second. Editing an input, changing a
+    // setting, deleting an output or --force bakes again.
+    let d = tempfile::tempdir().unwrap();
+    let h = d.path().join("h.png");
+    sine_png(&h, 64, 16.0);
+    let out = d.path().join("n.png");
+    let args = [
+        "--height",
+        h.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--mips",
+    ];
+    run_ok(&args);
+    assert!(d.path().join("n.bake.json").is_file());
+    let stamp = |p: &Path| std::fs::metadata(p).unwrap().modified().unwrap();
+    let before = stamp(&out);
+    std::thread::sleep(std::time::Duration::from_millis(20));
+    let rerun = |extra: &[&str]| {
+        let t = std::time::Instant::now();
+        let o = kiln().args(["bake", "normal"]).args(args).args(extra).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        (
+            String::from_utf8_lossy(&o.stdout).contains("up to date"),
+            t.elapsed().as_secs_f64(),
+        )
+    };
+    let (skipped, secs) = rerun(&[]);
+    assert!(skipped && secs < 1.0, "up to date in {secs} s");
+    assert_eq!(stamp(&out), before, "nothing rewritten");
+    assert!(!rerun(&["--force"]).0);
+    assert!(!rerun(&["--kernel", "sobel"]).0, "a changed setting rebakes");
+    assert!(rerun(&["--kernel", "sobel"]).0);
+    std::fs::remove_file(d.path().join("n.mip3.png")).unwrap();
+    assert!(!rerun(&["--kernel", "sobel"]).0, "a missing output rebakes");
+    sine_png(&h, 64, 8.0);
+    assert!(!rerun(&["--kernel", "sobel"]).0, "an edited height map rebakes");
+
+    // Mesh mode: the scenes' files are the inputs.
+    let s = write_scene(&sphere_scene(1.0, 32, 16), d.path(), "s.gltf");
+    let mout = d.path().join("m.png");
+    let margs = [
+        "--high",
+        s.to_str().unwrap(),
+        "--low",
+        s.to_str().unwrap(),
+        "--out",
+        mout.to_str().unwrap(),
+        "--resolution",
+        "64",
+    ];
+    run_ok(&margs);
+    let o = kiln().args(["bake", "normal"]).args(margs).output().unwrap();
+    assert!(String::from_utf8_lossy(&o.stdout).contains("up to date"));
+    std::fs::write(d.path().join("s.bin"), b"changed").unwrap();
+    let o = kiln().args(["bake", "normal"]).args(margs).output().unwrap();
+    assert!(
+        !o.status.success() || !String::from_utf8_lossy(&o.stdout).contains("up to date"),
+        "an edited buffer is not up to date"
+    );
+}

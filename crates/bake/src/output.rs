@@ -704,3 +704,61 @@ pub fn up_to_date(scene: &Scene, settings: &crate::LightmapSettings, dir: &Path)
         .is_some_and(|f| f.iter().all(|f| f.as_str().is_some_and(|f| dir.join(f).is_file())));
     inputs_match && files_present
 }
+
+/// The record of a file-output bake (normal maps): kind, Kiln version, settings,
+/// BLAKE3 of every input, and of every output written (`files`, with their bytes).
+pub fn manifest_json(kind: &str, settings: &Value, inputs: &[PathBuf], files: &[(PathBuf, Vec<u8>)]) -> Value {
+    json!({
+        "kiln_version": env!("CARGO_PKG_VERSION"),
+        "format": FORMAT_VERSION,
+        "kind": kind,
+        "settings": settings,
+        "inputs": inputs
+            .iter()
+            .map(|p| json!({"path": p.to_string_lossy(), "blake3": hash_file(p)}))
+            .collect::<Vec<_>>(),
+        "outputs": files
+            .iter()
+            .map(|(p, bytes)| json!({"path": p.to_string_lossy(), "blake3": blake3::hash(bytes).to_hex().to_string()}))
+            .collect::<Vec<_>>(),
+    })
+}
+
+/// True when `manifest` (written by [`manifest_json`]) records this kind, Kiln
+/// version, settings and these inputs with unchanged hashes, and every output it
+/// lists is still there, byte for byte.
+pub fn manifest_current(manifest: &Path, kind: &str, settings: &Value, inputs: &[PathBuf]) -> bool {
+    let Some(m) = std::fs::read(manifest)
+        .ok()
+        .and_then(|t| serde_json::from_slice::<Value>(&t).ok())
+    else {
+        return false;
+    };
+    let same = |list: &Value, expected: &mut dyn Iterator<Item = (String, Option<String>)>| {
+        let Some(list) = list.as_array() else {
+            return false;
+        };
+        let got: Vec<(String, Option<String>)> = expected.collect();
+        list.len() == got.len()
+            && list
+                .iter()
+                .zip(&got)
+                .all(|(r, (p, h))| r["path"] == json!(p) && h.is_some() && r["blake3"].as_str() == h.as_deref())
+    };
+    m["kind"] == json!(kind)
+        && m["format"] == json!(FORMAT_VERSION)
+        && m["kiln_version"] == json!(env!("CARGO_PKG_VERSION"))
+        && m["settings"] == *settings
+        && same(
+            &m["inputs"],
+            &mut inputs.iter().map(|p| (p.to_string_lossy().into_owned(), hash_file(p))),
+        )
+        && same(
+            &m["outputs"],
+            &mut m["outputs"].as_array().into_iter().flatten().map(|o| {
+                let p = o["path"].as_str().unwrap_or_default().to_string();
+                let h = hash_file(Path::new(&p));
+                (p, h)
+            }),
+        )
+}

@@ -85,7 +85,7 @@ enum Bake {
     Normal(NormalArgs),
 }
 
-#[derive(Args)]
+#[derive(Args, serde::Serialize)]
 struct NormalArgs {
     /// Height map (.png 8/16-bit grey or RGB(A), or .exr) to turn into a normal map.
     #[arg(long, conflicts_with_all = ["high", "low", "cage"])]
@@ -159,27 +159,33 @@ struct NormalArgs {
     /// Mesh: write the miss mask (255 where no high-poly surface was found) as a PNG.
     #[arg(long)]
     miss_mask: Option<PathBuf>,
+    /// Bake even when the outputs are up to date with the inputs and settings (<out stem>.bake.json).
+    #[arg(long)]
+    #[serde(skip)]
+    force: bool,
     #[command(flatten)]
     run: RunArgs,
 }
 
 /// Flags every baking command shares.
-#[derive(Args)]
+#[derive(Args, serde::Serialize)]
 struct RunArgs {
     /// Seed of the sample sequences: same seed, same bits.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Worker threads (default: all cores). The output does not depend on it.
     #[arg(long)]
+    #[serde(skip)]
     threads: Option<usize>,
     /// No progress bar and no summary.
     #[arg(long, short)]
+    #[serde(skip)]
     quiet: bool,
 }
 
 macro_rules! cli_enum {
     ($name:ident => $target:ty { $($variant:ident),* }) => {
-        #[derive(Clone, Copy, clap::ValueEnum)]
+        #[derive(Clone, Copy, clap::ValueEnum, serde::Serialize)]
         enum $name { $($variant),* }
         impl From<$name> for $target {
             fn from(v: $name) -> $target {
@@ -461,7 +467,25 @@ fn bake_normal(a: NormalArgs) -> anyhow::Result<()> {
         encode::png_bytes(w, h, n, a.bits, format).map_err(|e| anyhow::anyhow!("{}: {e}", a.out.display()))
     };
     let summary;
+    let manifest = sibling(format!("{stem}.bake.json"));
+    let settings = serde_json::to_value(&a).context("settings")?;
+    let up_to_date =
+        |inputs: &[PathBuf]| !a.force && kiln_bake::output::manifest_current(&manifest, "normal", &settings, inputs);
+    let say_up_to_date = || {
+        if !a.run.quiet {
+            println!(
+                "up to date: {} (inputs and settings unchanged; --force rebakes)",
+                a.out.display()
+            );
+        }
+    };
+    let inputs: Vec<PathBuf>;
     if let Some(hpath) = &a.height {
+        inputs = vec![hpath.clone()];
+        if up_to_date(&inputs) {
+            say_up_to_date();
+            return Ok(());
+        }
         let (map, _step) = encode::load_height(hpath, a.channel.into())?;
         let s = nh::HeightSettings {
             size: a.size,
@@ -493,6 +517,15 @@ fn bake_normal(a: NormalArgs) -> anyhow::Result<()> {
         let high_scene = kiln_scene::load(high)?;
         let low_scene = kiln_scene::load(low)?;
         let cage = a.cage.as_ref().map(|c| kiln_scene::load(c)).transpose()?;
+        inputs = [&high_scene, &low_scene]
+            .into_iter()
+            .chain(cage.as_ref())
+            .flat_map(|s| s.files.iter().cloned())
+            .collect();
+        if up_to_date(&inputs) {
+            say_up_to_date();
+            return Ok(());
+        }
         let s = nm::MeshSettings {
             resolution: a.resolution,
             space: a.space.into(),
@@ -572,6 +605,8 @@ fn bake_normal(a: NormalArgs) -> anyhow::Result<()> {
             b.covered_count, b.miss_count, b.rays, b.max_distance
         );
     }
+    let record = kiln_bake::output::manifest_json("normal", &settings, &inputs, &files);
+    files.push((manifest, serde_json::to_vec_pretty(&record)?));
     encode::write_all_or_nothing(&files)?;
     if !a.run.quiet {
         println!(
