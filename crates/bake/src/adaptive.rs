@@ -3,42 +3,61 @@
 //! The bake's relative RMSE is √(Σᵢ σᵢ²/nᵢ) / √(Σᵢ |Eᵢ|²) for texel standard
 //! deviations σᵢ (of one path's estimate) and sample counts nᵢ. For a given total
 //! of paths it is smallest when nᵢ ∝ σᵢ — Neyman's optimal allocation (J. Neyman
-//! 1934, "On the two different aspects of the representative method", §5, as used
-//! for stratified Monte Carlo) — and it equals a target E when nᵢ = c·σᵢ with
+//! 1934, "On the two different aspects of the representative method", §5, the
+//! rule of stratified Monte Carlo) — and it equals a target E when nᵢ = c·σᵢ with
 //! c = Σσ / (E²·Σ|E|²).
 //!
-//! Every texel first traces `min_samples` paths. σᵢ is estimated from them and,
-//! because 32 samples of a texel that sees a light only now and then can all miss
-//! it, taken as the larger of the texel's own σ̂ and the mean σ̂ of its 5×5
-//! neighbourhood within the same chart (lighting, and so σ, varies smoothly across
-//! a chart). Each texel then continues to nᵢ = c·σ̃ᵢ rounded up to a multiple of
-//! `min_samples`, capped by `samples`. Smooth, evenly lit texels stop early; noisy
-//! ones go on to the cap. The estimate σ̂/√n over-estimates the error of the
-//! Owen-scrambled Sobol sampler (its error falls faster than 1/√n), so the
-//! reported error is conservative.
+//! σᵢ is not known, and for the Owen-scrambled Sobol sampler the error falls faster
+//! than σ/√n on smoothly lit texels, so Kiln works with an effective σᵢ = eᵢ·√nᵢ
+//! from each texel's error estimate eᵢ = |I_n − I_{n/2}| (see
+//! [`TexelResult::err2`](crate::integrate::TexelResult::err2)), which sees that
+//! convergence. One such difference is noisy, so eᵢ² is averaged over the texel's
+//! 9×9 neighbourhood within its chart (lighting, and with it the error, varies
+//! smoothly across a chart; Dammertz et al. 2010, "A Hierarchical Automatic
+//! Stopping Condition for Monte Carlo Global Illumination", and Cycles' adaptive
+//! sampling filter the error over a window the same way).
+//!
+//! Sampling runs in rounds: every texel traces `min_samples` paths; then, with c
+//! re-estimated each round, every texel below c·σᵢ grows towards it — in steps of
+//! `min_samples`, at most doubling per round, up to the cap — until none is below.
+//! Evenly lit texels stop after `min_samples`. Rounds and allocations depend only
+//! on the texels' own sample sequences, summed in texel order, so the result is
+//! deterministic on any thread count.
 
 use crate::integrate::TexelResult;
 use crate::raster::AtlasRaster;
 
-/// Paths for each texel of every atlas after the first pass (`first[a][i]`, None
-/// for uncovered texels), for relative RMSE `target`, between `min_samples` and
-/// `cap`. Deterministic: sums run in texel order.
-pub fn allocate(
-    rasters: &[AtlasRaster],
-    first: &[Vec<Option<TexelResult>>],
-    target: f32,
-    min_samples: u32,
-    cap: u32,
-) -> Vec<Vec<u32>> {
-    const R: i64 = 2;
-    let smoothed: Vec<Vec<f32>> = rasters
+/// Neyman's c: paths per unit of a texel's standard deviation σᵢ = eᵢ·√nᵢ such
+/// that nᵢ = c·σᵢ meets `target`: c = Σσ / (E²·Σ|E|²), over valid texels.
+pub fn samples_per_sigma(results: &[Vec<Option<TexelResult>>], e2: &[Vec<f32>], target: f32) -> f64 {
+    let (mut sigma, mut r2) = (0.0f64, 0.0f64);
+    for (res, e2) in results.iter().zip(e2) {
+        for (t, e2) in res.iter().zip(e2) {
+            if let Some(t) = t.filter(|t| t.valid) {
+                sigma += (*e2 as f64 * t.samples as f64).sqrt();
+                r2 += t.value.as_dvec3().length_squared();
+            }
+        }
+    }
+    if r2 > 0.0 {
+        sigma / (target as f64 * target as f64 * r2)
+    } else {
+        0.0
+    }
+}
+
+/// Squared error estimate of each texel, as the mean of `err2` over its 9×9
+/// neighbourhood within the same chart.
+pub fn smoothed_err2(rasters: &[AtlasRaster], results: &[Vec<Option<TexelResult>>]) -> Vec<Vec<f32>> {
+    const R: i64 = 4;
+    rasters
         .iter()
-        .zip(first)
+        .zip(results)
         .map(|(r, res)| {
             let (w, h) = (r.width as i64, r.height as i64);
             (0..w * h)
                 .map(|i| {
-                    let (Some(t), Some(ts)) = (res[i as usize], r.texels[i as usize]) else {
+                    let Some(ts) = r.texels[i as usize] else {
                         return 0.0;
                     };
                     let (x, y) = (i % w, i / w);
@@ -48,39 +67,13 @@ pub fn allocate(
                             let j = (yy * w + xx) as usize;
                             if let (Some(u), Some(us)) = (res[j], r.texels[j]) {
                                 if us.chart == ts.chart {
-                                    sum += u.std_dev();
+                                    sum += u.err2();
                                     n += 1;
                                 }
                             }
                         }
                     }
-                    t.std_dev().max(sum / n.max(1) as f32)
-                })
-                .collect()
-        })
-        .collect();
-    let (mut sigma, mut e2) = (0.0f64, 0.0f64);
-    for (res, sm) in first.iter().zip(&smoothed) {
-        for (t, s) in res.iter().zip(sm) {
-            if let Some(t) = t.filter(|t| t.valid) {
-                sigma += *s as f64;
-                e2 += t.value.as_dvec3().length_squared();
-            }
-        }
-    }
-    let c = if e2 > 0.0 {
-        sigma / (target as f64 * target as f64 * e2)
-    } else {
-        0.0
-    };
-    let step = min_samples.max(1) as f64;
-    smoothed
-        .iter()
-        .map(|sm| {
-            sm.iter()
-                .map(|&s| {
-                    let n = ((c * s as f64) / step).ceil() * step;
-                    n.clamp(min_samples as f64, cap as f64) as u32
+                    sum / n.max(1) as f32
                 })
                 .collect()
         })

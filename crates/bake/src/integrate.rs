@@ -91,30 +91,41 @@ pub struct TexelResult {
     /// Path samples traced.
     pub samples: u32,
     pub culled: Culled,
+    /// The mean at the last checkpoint (half the samples in a fixed bake) and
+    /// the sample count it had.
+    half: Vec3,
+    half_samples: u32,
     v0: Vertex,
-    /// Welford's sum of squared deviations from the mean, per channel.
-    m2: Vec3,
     kept: u32,
     backfaces: u32,
 }
 
 impl TexelResult {
-    /// Sample standard deviation of one path's estimate, RGB norm (0 below two samples).
-    pub fn std_dev(&self) -> f32 {
-        if self.kept < 2 {
-            0.0
-        } else {
-            (self.m2.element_sum() / (self.kept - 1) as f32).sqrt()
-        }
+    /// Remember the current mean as the checkpoint [`Self::err2`] compares against.
+    pub fn checkpoint(&mut self) {
+        self.half = self.value;
+        self.half_samples = self.samples;
     }
 
-    /// Estimated squared error of `value`: Σ over RGB of the variance of the mean.
+    /// Estimated squared error of `value` (RGB): |I_n − I_{n/2}|², the change since
+    /// the checkpoint at half the samples.
+    ///
+    /// For independent samples I_n − I_{n/2} = (I_B − I_A)/2 over the two halves A
+    /// and B, whose variance is exactly that of I_n, so this is an unbiased
+    /// (single-sample, noisy) estimate of the squared error. For the Owen-scrambled
+    /// Sobol sampler each half is itself a net and the error falls faster than
+    /// 1/√n, so it estimates the error at n/2: conservative. Unlike the sample
+    /// variance it sees that faster convergence (the "half buffer" of Cycles'
+    /// adaptive sampling; Dammertz et al. 2010).
+    /// With the checkpoint at m ≠ n/2 samples the difference is rescaled by
+    /// m/(n − m), which keeps it unbiased for independent samples
+    /// (Var(I_n − I_m) = σ²(1/m − 1/n)).
     pub fn err2(&self) -> f32 {
-        if self.kept < 2 {
-            0.0
-        } else {
-            self.m2.element_sum() / ((self.kept - 1) as f32 * self.kept as f32)
+        let (m, n) = (self.half_samples as f32, self.samples as f32);
+        if n <= m {
+            return 0.0;
         }
+        (self.value - self.half).length_squared() * (m / (n - m)).max(1.0 / n)
     }
 }
 
@@ -306,6 +317,8 @@ impl Context<'_> {
     /// Bake one texel of atlas `atlas` at (x, y) with [`Context::samples`] paths.
     pub fn bake_texel(&self, ts: &TexelSample, atlas: u32, x: u32, y: u32) -> TexelResult {
         let mut r = self.start_texel(ts);
+        self.trace_texel(&mut r, atlas, x, y, self.samples / 2);
+        r.checkpoint();
         self.trace_texel(&mut r, atlas, x, y, self.samples);
         r
     }
@@ -329,8 +342,9 @@ impl Context<'_> {
             dropped: 0,
             samples: 0,
             culled: Culled::default(),
+            half: Vec3::ZERO,
+            half_samples: 0,
             v0,
-            m2: Vec3::ZERO,
             kept: 0,
             backfaces: 0,
         }
@@ -346,11 +360,9 @@ impl Context<'_> {
             let (l, back) = self.path(r.v0, &sampler, s, &mut counts);
             r.backfaces += back as u32;
             if l.is_finite() {
-                // Welford's running mean and squared deviations.
+                // Running mean.
                 r.kept += 1;
-                let d = l - r.value;
-                r.value += d / r.kept as f32;
-                r.m2 += d * (l - r.value);
+                r.value += (l - r.value) / r.kept as f32;
             } else {
                 r.dropped += 1;
             }

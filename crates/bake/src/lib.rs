@@ -633,23 +633,44 @@ pub fn bake_lightmap(
             rasters[a].texels[(y * w + x) as usize].map(|ts| ctx.bake_texel(&ts, a as u32, x, y))
         }),
         Some(target) => {
-            // Adaptive: min_samples everywhere, then each texel up to its allocation.
-            let min_samples = settings.min_samples.clamp(2, settings.samples);
-            let first = per_texel("sampling", &|a, x, y, w| {
+            // Adaptive (see the adaptive module): min_samples everywhere, then rounds
+            // that double the paths of every texel whose error is still above τ.
+            let (min_samples, cap) = (settings.min_samples.clamp(2, settings.samples), settings.samples);
+            let mut res = per_texel("sampling", &|a, x, y, w| {
                 rasters[a].texels[(y * w + x) as usize].map(|ts| {
                     let mut r = ctx.start_texel(&ts);
+                    ctx.trace_texel(&mut r, a as u32, x, y, min_samples / 2);
+                    r.checkpoint();
                     ctx.trace_texel(&mut r, a as u32, x, y, min_samples);
                     r
                 })
             });
-            let n = adaptive::allocate(rasters, &first, target, min_samples, settings.samples);
-            per_texel("tracing", &|a, x, y, w| {
-                let i = (y * w + x) as usize;
-                first[a][i].map(|mut r| {
-                    ctx.trace_texel(&mut r, a as u32, x, y, n[a][i]);
-                    r
-                })
-            })
+            let step = min_samples as f64;
+            loop {
+                let e2 = adaptive::smoothed_err2(rasters, &res);
+                let c = adaptive::samples_per_sigma(&res, &e2, target);
+                // Each texel's allocation c·σᵢ, in whole steps of min_samples.
+                let wanted = |a: usize, i: usize| -> Option<u32> {
+                    let r = res[a][i]?;
+                    let n = (c * (e2[a][i] as f64 * r.samples as f64).sqrt() / step).ceil() * step;
+                    let n = (n.min(cap as f64) as u32).min(2 * r.samples.max(1)).min(cap);
+                    (n > r.samples).then_some(n)
+                };
+                if !(0..res.len()).any(|a| (0..res[a].len()).any(|i| wanted(a, i).is_some())) {
+                    break;
+                }
+                let next = per_texel("refining", &|a, x, y, w| {
+                    let i = (y * w + x) as usize;
+                    let mut r = res[a][i]?;
+                    if let Some(n) = wanted(a, i) {
+                        r.checkpoint();
+                        ctx.trace_texel(&mut r, a as u32, x, y, n);
+                    }
+                    Some(r)
+                });
+                res = next;
+            }
+            res
         }
     };
     timings.trace = t.elapsed().as_secs_f64();

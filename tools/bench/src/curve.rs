@@ -1,5 +1,7 @@
 //! `kiln-bench curve [--resolution N] [--reference-samples N] [--repeat N] [--out DIR] [--scenes a,b]
-//!  [--ladder 16,32,… --targets 0.1,0.05,…]`
+//!  [--ladder 16,32,… --targets 0.1,0.05,…] [--plot CSV]`
+//!
+//! `--plot CSV` redraws the plot from an earlier run's CSV without baking.
 //!
 //! Time against error, fixed and adaptive sampling, for three scenes:
 //! - `demo`: the bundled demo room, against a converged bake (`--reference-samples`,
@@ -140,6 +142,30 @@ pub fn run(args: &[String]) {
             "--out" => out = PathBuf::from(val()),
             "--targets" => targets = Some(val().split(',').map(|v| v.parse().expect("--targets a,b")).collect()),
             "--ladder" => ladder = Some(val().split(',').map(|v| v.parse().expect("--ladder a,b")).collect()),
+            "--plot" => {
+                // Re-plot an earlier run's CSV without baking.
+                let csv = std::fs::read_to_string(val()).expect("--plot CSV");
+                let points: Vec<Point> = csv
+                    .lines()
+                    .skip(1)
+                    .filter_map(|l| {
+                        let f: Vec<&str> = l.split(',').collect();
+                        let scene = ["demo", "furnace", "sphere"].into_iter().find(|n| *n == f[0])?;
+                        Some(Point {
+                            scene,
+                            adaptive: f[1] == "adaptive",
+                            budget: f[2].parse().ok()?,
+                            time: f[3].parse().ok()?,
+                            rays: f[4].parse().ok()?,
+                            err: f[5].parse().ok()?,
+                            estimate: f[6].parse().ok()?,
+                        })
+                    })
+                    .collect();
+                std::fs::create_dir_all(&out).expect("create --out");
+                plot(&points, &out.join("curve.png"), res, rayon::current_num_threads()).expect("plot");
+                return;
+            }
             "--scenes" => only = Some(val().split(',').map(str::to_string).collect()),
             s => panic!("unknown argument {s}"),
         }
