@@ -376,11 +376,12 @@ fn plot(points: &[Point], path: &Path, res: u32, threads: usize) -> Result<(), S
         for (k, name) in ["demo", "furnace", "sphere"].iter().enumerate() {
             let c = colours[k];
             for adaptive in [false, true] {
-                let pts: Vec<(f64, f64)> = points
+                let mut pts: Vec<(f64, f64)> = points
                     .iter()
                     .filter(|p| p.scene == *name && p.adaptive == adaptive)
                     .map(|p| (p.time, p.err))
                     .collect();
+                pts.sort_by(|a, b| a.0.total_cmp(&b.0));
                 if pts.is_empty() {
                     continue;
                 }
