@@ -224,6 +224,10 @@ pub fn generate(
                 normals: src.normals.as_ref().map(pick3),
                 uv0: src.uv0.as_ref().map(pick2),
                 uv1: Some(uv1.clone()),
+                tangents: src
+                    .tangents
+                    .as_ref()
+                    .map(|v| xref.iter().map(|&i| v[i as usize]).collect()),
                 triangles: triangles.clone(),
                 material: src.material,
             };

@@ -27,8 +27,48 @@ enum Command {
     /// lightmapped primitive, under an error threshold. Exit 0 when all hold, 1 when a check fails,
     /// 2 when the bake or scene cannot be read.
     Check(CheckArgs),
+    /// Render a picture of a bake with the runtime crate's wgpu pass (headless; software Vulkan or GL without a GPU).
+    Preview(PreviewArgs),
 }
 
+#[derive(Args)]
+struct PreviewArgs {
+    /// Lightmapped glTF written by `kiln bake lightmap` (DIR/<stem>.gltf).
+    gltf: PathBuf,
+    /// Output image: .png (sRGB) or .exr (linear radiance).
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long, default_value_t = 960)]
+    width: u32,
+    #[arg(long, default_value_t = 720)]
+    height: u32,
+    /// Camera position (default: the glTF's first camera, else one framing the scene).
+    #[arg(long, value_parser = parse_vec3, value_name = "X,Y,Z")]
+    camera_pos: Option<[f32; 3]>,
+    /// Point the camera looks at (default: the scene's centre).
+    #[arg(long, value_parser = parse_vec3, value_name = "X,Y,Z")]
+    look_at: Option<[f32; 3]>,
+    /// Vertical field of view in degrees (default 45, or the glTF camera's).
+    #[arg(long, value_name = "DEG")]
+    fov_y: Option<f32>,
+    /// Multiply the image by E (default: 1, none for EXR).
+    #[arg(long, value_name = "E")]
+    exposure: Option<f32>,
+    /// Realtime directional light: direction it travels (added over the light map).
+    #[arg(long, value_parser = parse_vec3, value_name = "X,Y,Z")]
+    light_dir: Option<[f32; 3]>,
+    /// Realtime light illuminance, linear RGB.
+    #[arg(long, value_parser = parse_rgb, default_value = "3,3,3", requires = "light_dir")]
+    light_color: [f32; 3],
+    /// Anisotropic filtering of material textures: 1 (off) to 16.
+    #[arg(long, default_value_t = 16)]
+    anisotropy: u16,
+    /// Bilinear within the nearest MIP level instead of trilinear.
+    #[arg(long)]
+    no_trilinear: bool,
+    #[arg(long, short)]
+    quiet: bool,
+}
 #[derive(Args)]
 struct CheckArgs {
     /// Bake output directory (holding bake.json).
@@ -246,6 +286,18 @@ fn parse_bits(s: &str) -> Result<u32, String> {
         "8" => Ok(8),
         "16" => Ok(16),
         _ => Err(format!("'{s}': expected 8 or 16")),
+    }
+}
+
+fn parse_vec3(s: &str) -> Result<[f32; 3], String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f32>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("{e} in '{s}'"))?;
+    match v.as_slice() {
+        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([*x, *y, *z]),
+        _ => Err(format!("'{s}': expected three finite numbers X,Y,Z")),
     }
 }
 
@@ -646,6 +698,76 @@ fn check(a: CheckArgs) -> ExitCode {
     }
 }
 
+fn preview(a: PreviewArgs) -> anyhow::Result<()> {
+    use kiln_runtime::{camera::Camera, gpu, offscreen, scene::SceneData};
+    let t0 = std::time::Instant::now();
+    if a.width == 0 || a.height == 0 || a.width > 16384 || a.height > 16384 {
+        anyhow::bail!("--width and --height must be 1..=16384");
+    }
+    let scene = SceneData::load_baked(&a.gltf)?;
+    let aspect = a.width as f32 / a.height as f32;
+    let mut camera = Camera::default_for(&scene, aspect);
+    let fov = a.fov_y.map(f32::to_radians);
+    if let Some(f) = fov {
+        if !(f > 0.0 && f < std::f32::consts::PI) {
+            anyhow::bail!("--fov-y must be between 0 and 180 degrees");
+        }
+    }
+    let (lo, hi) = scene.bounds().unwrap_or((glam::Vec3::splat(-1.0), glam::Vec3::ONE));
+    if a.camera_pos.is_some() || a.look_at.is_some() {
+        let pos = a.camera_pos.map_or(camera.position, glam::Vec3::from_array);
+        let at = a.look_at.map_or((lo + hi) * 0.5, glam::Vec3::from_array);
+        let far = (0..8)
+            .map(|k| {
+                let c = glam::Vec3::new(
+                    if k & 1 == 0 { lo.x } else { hi.x },
+                    if k & 2 == 0 { lo.y } else { hi.y },
+                    if k & 4 == 0 { lo.z } else { hi.z },
+                );
+                c.distance(pos)
+            })
+            .fold(0.0f32, f32::max);
+        camera = Camera::look_at(
+            pos,
+            at,
+            fov.unwrap_or(camera.fov_y),
+            (far * 1e-4).max(1e-4),
+            far * 1.5 + 1e-3,
+        );
+    } else if let Some(f) = fov {
+        camera.fov_y = f;
+    }
+    let light = a.light_dir.map(|d| gpu::DirectionalLight {
+        direction: glam::Vec3::from_array(d),
+        illuminance: glam::Vec3::from_array(a.light_color),
+    });
+    let frame = gpu::FrameParams {
+        camera,
+        aspect,
+        light,
+        exposure: a.exposure.unwrap_or(1.0),
+    };
+    let headless = offscreen::Headless::new()?;
+    let filtering = gpu::Filtering {
+        trilinear: !a.no_trilinear,
+        anisotropy: a.anisotropy.clamp(1, 16),
+    };
+    let pixels = headless.render(&scene, &frame, a.width, a.height, filtering)?;
+    offscreen::write_image(&a.out, a.width, a.height, &pixels)?;
+    if !a.quiet {
+        println!(
+            "rendered {} → {} ({}×{}) on {} in {:.2}s",
+            a.gltf.display(),
+            a.out.display(),
+            a.width,
+            a.height,
+            headless.adapter,
+            t0.elapsed().as_secs_f64()
+        );
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -653,6 +775,7 @@ fn main() -> ExitCode {
         Command::Bake(Bake::Normal(a)) => bake_normal(a),
         Command::Unwrap(a) => unwrap(a),
         Command::Check(a) => return check(a),
+        Command::Preview(a) => preview(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -7,6 +7,19 @@
 //! `base_color × lightmap + emission`, with the light map sampled bilinearly at
 //! `TEXCOORD_1 × (sx, sy) + (ox, oy)`; [`shade`] and [`Lightmap::sample_bilinear`]
 //! are the CPU definitions the GPU pass must match.
+//!
+//! The GPU side, one module per step: [`scene`] (plain data, and the loader for
+//! Kiln's bake output), [`camera`], [`mips`] (MIP chains), [`gpu`] (pipelines,
+//! upload, draws into the caller's render pass, WGSL in `src/shaders/`),
+//! [`offscreen`] (headless rendering for `kiln preview` and tests) and
+//! [`reference`] (the CPU definition of the same image, for tests).
+
+pub mod camera;
+pub mod gpu;
+pub mod mips;
+pub mod offscreen;
+pub mod reference;
+pub mod scene;
 
 use std::path::{Path, PathBuf};
 
@@ -17,6 +30,9 @@ pub enum RuntimeError {
     Io { path: PathBuf, error: std::io::Error },
     #[error("{path}: {message}")]
     Format { path: PathBuf, message: String },
+    /// No usable graphics adapter, or the GPU failed.
+    #[error("GPU: {0}")]
+    Gpu(String),
 }
 
 /// One light-map atlas in linear float RGBA, top row first.
@@ -138,34 +154,14 @@ impl Bake {
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default();
         let gltf = dir.join(format!("{stem}.gltf"));
-        let doc = read_json(&gltf)?;
-        let mut nodes = Vec::new();
-        for (i, n) in doc["nodes"].as_array().into_iter().flatten().enumerate() {
-            let lm = &n["extras"]["kiln_lightmap"];
-            if lm.is_null() {
-                continue;
-            }
-            let so = lm["scale_offset"]
-                .as_array()
-                .filter(|a| a.len() == 4)
-                .ok_or_else(|| RuntimeError::Format {
-                    path: gltf.clone(),
-                    message: format!("node {i}: kiln_lightmap.scale_offset is not 4 numbers"),
-                })?;
-            let atlas = lm["atlas"].as_u64().unwrap_or(u64::MAX) as usize;
-            if atlas >= atlases.len() {
-                return Err(RuntimeError::Format {
-                    path: gltf.clone(),
-                    message: format!("node {i}: atlas {atlas} does not exist"),
-                });
-            }
-            nodes.push(NodeLightmap {
-                node: i,
-                name: n["name"].as_str().unwrap_or_default().to_string(),
-                atlas,
-                scale_offset: std::array::from_fn(|k| so[k].as_f64().unwrap_or(0.0) as f32),
+        let refs = node_lightmaps(&gltf)?;
+        if let Some(n) = refs.nodes.iter().find(|n| n.atlas >= atlases.len()) {
+            return Err(RuntimeError::Format {
+                path: gltf.clone(),
+                message: format!("node {}: atlas {} does not exist", n.node, n.atlas),
             });
         }
+        let nodes = refs.nodes;
         Ok(Bake {
             dir: dir.to_path_buf(),
             gltf,
@@ -178,6 +174,81 @@ impl Bake {
     pub fn node(&self, name: &str) -> Option<&NodeLightmap> {
         self.nodes.iter().find(|n| n.name == name)
     }
+}
+
+/// The light-map references of a lightmapped glTF.
+#[derive(Debug, Clone, Default)]
+pub struct NodeLightmaps {
+    pub nodes: Vec<NodeLightmap>,
+    /// URI of each atlas, relative to the glTF (root `extras.kiln_lightmaps.atlases`).
+    pub atlases: Vec<String>,
+}
+
+/// Read `extras.kiln_lightmap` of every node and the atlas list of a lightmapped glTF.
+pub fn node_lightmaps(gltf: &Path) -> Result<NodeLightmaps, RuntimeError> {
+    let doc = if gltf.extension().is_some_and(|e| e.eq_ignore_ascii_case("glb")) {
+        let bytes = std::fs::read(gltf).map_err(|error| RuntimeError::Io {
+            path: gltf.to_path_buf(),
+            error,
+        })?;
+        let glb = gltf_json_chunk(&bytes).ok_or_else(|| RuntimeError::Format {
+            path: gltf.to_path_buf(),
+            message: "not a GLB file".into(),
+        })?;
+        serde_json::from_slice(glb).map_err(|e| RuntimeError::Format {
+            path: gltf.to_path_buf(),
+            message: e.to_string(),
+        })?
+    } else {
+        read_json(gltf)?
+    };
+    let bad = |message: String| RuntimeError::Format {
+        path: gltf.to_path_buf(),
+        message,
+    };
+    let mut out = NodeLightmaps::default();
+    for a in doc["extras"]["kiln_lightmaps"]["atlases"]
+        .as_array()
+        .into_iter()
+        .flatten()
+    {
+        out.atlases.push(
+            a["uri"]
+                .as_str()
+                .ok_or_else(|| bad("extras.kiln_lightmaps.atlases: an atlas without uri".into()))?
+                .to_string(),
+        );
+    }
+    for (i, n) in doc["nodes"].as_array().into_iter().flatten().enumerate() {
+        let lm = &n["extras"]["kiln_lightmap"];
+        if lm.is_null() {
+            continue;
+        }
+        let so = lm["scale_offset"]
+            .as_array()
+            .filter(|a| a.len() == 4)
+            .ok_or_else(|| bad(format!("node {i}: kiln_lightmap.scale_offset is not 4 numbers")))?;
+        let atlas = lm["atlas"].as_u64().unwrap_or(u64::MAX) as usize;
+        if !out.atlases.is_empty() && atlas >= out.atlases.len() {
+            return Err(bad(format!("node {i}: atlas {atlas} does not exist")));
+        }
+        out.nodes.push(NodeLightmap {
+            node: i,
+            name: n["name"].as_str().unwrap_or_default().to_string(),
+            atlas,
+            scale_offset: std::array::from_fn(|k| so[k].as_f64().unwrap_or(0.0) as f32),
+        });
+    }
+    Ok(out)
+}
+
+/// The JSON chunk of a GLB container.
+fn gltf_json_chunk(b: &[u8]) -> Option<&[u8]> {
+    if b.len() < 20 || &b[0..4] != b"glTF" {
+        return None;
+    }
+    let len = u32::from_le_bytes(b[12..16].try_into().ok()?) as usize;
+    (&b[16..20] == b"JSON").then(|| b.get(20..20 + len)).flatten()
 }
 
 /// The light-mapped shading the runtime pass computes: base_color × lightmap + emission.

@@ -1,8 +1,8 @@
 //! glTF 2.0 import (`.gltf` with external or data-URI buffers, and `.glb`).
 
 use crate::{
-    BakeFlags, Instance, Light, LightKind, Location, Material, Mesh, Primitive, Scene, SceneError, SourceFormat,
-    Texture, TextureRef, Wrap, check_finite,
+    BakeFlags, Camera, Instance, Light, LightKind, Location, Material, Mesh, Primitive, Scene, SceneError,
+    SourceFormat, Texture, TextureRef, Wrap, check_finite,
 };
 use base64::Engine as _;
 use glam::{DMat4, DQuat, DVec3, Vec2, Vec3, Vec4};
@@ -56,6 +56,7 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
     // Walk the default scene (or, without one, every root node) accumulating
     // transforms in f64 so that scenes far from the origin keep their precision.
     let mut instances = Vec::new();
+    let mut cameras = Vec::new();
     let mut lights = Vec::new();
     let roots: Vec<gltf::Node> = match doc.default_scene().or_else(|| doc.scenes().next()) {
         Some(s) => s.nodes().collect(),
@@ -103,6 +104,17 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
         if let Some(light) = node.light() {
             lights.push(light_from(&light, &name, world));
         }
+        if let Some(cam) = node.camera() {
+            if let gltf::camera::Projection::Perspective(p) = cam.projection() {
+                cameras.push(Camera {
+                    name: name.clone(),
+                    yfov: p.yfov(),
+                    znear: p.znear(),
+                    zfar: p.zfar(),
+                    world,
+                });
+            }
+        }
         for child in node.children().collect::<Vec<_>>().into_iter().rev() {
             stack.push((child, world, depth + 1));
         }
@@ -122,6 +134,7 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
         materials,
         textures,
         lights,
+        cameras,
         files,
         warnings,
     })
@@ -219,6 +232,9 @@ impl Importer<'_> {
             .unwrap_or_else(|| format!("material{}", m.index().unwrap_or(0)));
         let base_color_texture = pbr.base_color_texture().and_then(|t| self.texture_ref(&name, &t, true));
         let emissive_texture = m.emissive_texture().and_then(|t| self.texture_ref(&name, &t, true));
+        let normal = m.normal_texture();
+        let normal_scale = normal.as_ref().map_or(1.0, |n| n.scale());
+        let normal_texture = normal.and_then(|n| self.texture_ref_of(&name, n.texture(), n.tex_coord(), false));
         let strength = m.emissive_strength().unwrap_or(1.0);
         let sanitize = |v: f32| if v.is_finite() { v.max(0.0) } else { 0.0 };
         Material {
@@ -227,25 +243,26 @@ impl Importer<'_> {
             base_color_texture,
             emissive: Vec3::from_array(m.emissive_factor().map(|v| sanitize(v * strength))),
             emissive_texture,
+            normal_texture,
+            normal_scale: if normal_scale.is_finite() { normal_scale } else { 1.0 },
             double_sided: m.double_sided(),
         }
     }
 
     fn texture_ref(&mut self, material: &str, info: &gltf::texture::Info, srgb: bool) -> Option<TextureRef> {
-        if info.tex_coord() != 0 {
+        self.texture_ref_of(material, info.texture(), info.tex_coord(), srgb)
+    }
+
+    fn texture_ref_of(&mut self, material: &str, tex: gltf::Texture, tex_coord: u32, srgb: bool) -> Option<TextureRef> {
+        if tex_coord != 0 {
             self.warnings.push(format!(
-                "material '{material}': texture reads TEXCOORD_{}; Kiln samples material textures at TEXCOORD_0",
-                info.tex_coord()
+                "material '{material}': texture reads TEXCOORD_{tex_coord}; Kiln samples material textures at TEXCOORD_0"
             ));
         }
-        let tex = info.texture();
         let image = tex.source();
         let key = (image.index(), srgb);
         if let Some(cached) = self.cache.get(&key) {
-            return cached.map(|texture| TextureRef {
-                texture,
-                tex_coord: info.tex_coord(),
-            });
+            return cached.map(|texture| TextureRef { texture, tex_coord });
         }
         let loaded = self.decode_image(&image, srgb);
         let index = match loaded {
@@ -265,10 +282,7 @@ impl Importer<'_> {
             }
         };
         self.cache.insert(key, index);
-        index.map(|texture| TextureRef {
-            texture,
-            tex_coord: info.tex_coord(),
-        })
+        index.map(|texture| TextureRef { texture, tex_coord })
     }
 
     fn decode_image(&mut self, image: &gltf::Image, srgb: bool) -> Result<Texture, String> {
@@ -324,6 +338,7 @@ impl Importer<'_> {
                         normals: None,
                         uv0: None,
                         uv1: None,
+                        tangents: None,
                         triangles: Vec::new(),
                         material: prim.material().index(),
                     });
@@ -398,6 +413,20 @@ impl Importer<'_> {
         };
         let uv0 = uv(0)?;
         let uv1 = uv(1)?;
+        let tangents = match prim.get(&gltf::Semantic::Tangents) {
+            None => None,
+            Some(acc) => {
+                let l = with_accessor(&acc, "TANGENT");
+                let v: Vec<Vec4> = reader
+                    .read_tangents()
+                    .ok_or_else(|| bad(l.clone(), "accessor data lies outside its buffer".into()))?
+                    .map(Vec4::from_array)
+                    .collect();
+                check_len(v.len(), &l)?;
+                check_finite(v.iter().map(|p| p.to_array()), &l)?;
+                Some(v)
+            }
+        };
 
         let raw: Vec<u32> = match prim.indices() {
             Some(acc) => {
@@ -423,6 +452,7 @@ impl Importer<'_> {
             normals,
             uv0,
             uv1,
+            tangents,
             triangles,
             material: prim.material().index(),
         })

@@ -17,6 +17,7 @@
 mod error;
 mod gltf_import;
 mod obj_import;
+pub mod tangent;
 pub mod texture;
 
 pub use error::{Location, SceneError};
@@ -43,6 +44,8 @@ pub struct Scene {
     pub materials: Vec<Material>,
     pub textures: Vec<Texture>,
     pub lights: Vec<Light>,
+    /// Perspective cameras, in node order.
+    pub cameras: Vec<Camera>,
     /// Every file the scene was read from (the scene itself, buffers, images, MTL), for hashing.
     pub files: Vec<PathBuf>,
     /// Problems that did not stop the import (a missing texture, unsupported primitive modes…).
@@ -66,6 +69,8 @@ pub struct Primitive {
     pub uv0: Option<Vec<Vec2>>,
     /// Light-map coordinates (glTF TEXCOORD_1).
     pub uv1: Option<Vec<Vec2>>,
+    /// glTF TANGENT: xyz and handedness w (MikkTSpace).
+    pub tangents: Option<Vec<Vec4>>,
     pub triangles: Vec<[u32; 3]>,
     pub material: Option<usize>,
 }
@@ -123,6 +128,10 @@ pub struct Material {
     /// Linear emitted radiance factor: `emissiveFactor × KHR_materials_emissive_strength`.
     pub emissive: Vec3,
     pub emissive_texture: Option<TextureRef>,
+    /// Tangent-space normal map (glTF normalTexture, decoded without sRGB).
+    pub normal_texture: Option<TextureRef>,
+    /// glTF `normalTexture.scale`.
+    pub normal_scale: f32,
     pub double_sided: bool,
 }
 
@@ -135,6 +144,8 @@ impl Default for Material {
             base_color_texture: None,
             emissive: Vec3::ZERO,
             emissive_texture: None,
+            normal_texture: None,
+            normal_scale: 1.0,
             double_sided: false,
         }
     }
@@ -164,6 +175,18 @@ pub struct Light {
     pub direction: DVec3,
     /// Distance beyond which the light has no effect (None = infinite).
     pub range: Option<f32>,
+}
+
+/// A glTF perspective camera placed by its node (it looks down the node's −Z).
+#[derive(Debug, Clone)]
+pub struct Camera {
+    pub name: String,
+    /// Vertical field of view, radians.
+    pub yfov: f32,
+    pub znear: f32,
+    /// None: infinite projection.
+    pub zfar: Option<f32>,
+    pub world: DMat4,
 }
 
 /// Load a scene, choosing the importer by extension.

@@ -91,6 +91,8 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
                 base_color_texture,
                 emissive: Vec3::from_array(ke.map(clean)),
                 emissive_texture: None,
+                normal_texture: None,
+                normal_scale: 1.0,
                 // OBJ has no notion of face culling; treat its faces as single-sided
                 // like glTF's default so back faces mark texels invalid.
                 double_sided: false,
@@ -145,6 +147,7 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
             normals,
             uv0,
             uv1: None,
+            tangents: None,
             triangles,
             material,
         });
@@ -172,6 +175,7 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
         materials,
         textures,
         lights: Vec::new(),
+        cameras: Vec::new(),
         files,
         warnings,
     })

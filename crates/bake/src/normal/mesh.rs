@@ -13,7 +13,6 @@
 //! low-poly's own normal and are counted in the miss mask. Gutters within `padding`
 //! texels take the nearest covered texel of their chart.
 
-use super::tangent::mikktspace;
 use crate::BakeError;
 use crate::dilate;
 use crate::geometry::{Frame, Geometry};
@@ -21,6 +20,7 @@ use crate::raster::{closest_point_barycentric, rasterize};
 use crate::sample::TexelSampler;
 use crate::trace::{Tracer, offset_ray_origin};
 use glam::{DMat3, Mat3, Vec2, Vec3};
+use kiln_scene::tangent::mikktspace;
 use kiln_scene::{Location, Scene};
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -493,6 +493,7 @@ mod tests {
             normals: Some(normals),
             uv0: Some(uv0),
             uv1: None,
+            tangents: None,
             triangles,
             material: None,
         }
@@ -516,6 +517,7 @@ mod tests {
             materials: vec![],
             textures: vec![],
             lights: vec![],
+            cameras: vec![],
             files: vec![],
             warnings: vec![],
         }
@@ -687,6 +689,7 @@ mod tests {
                 Vec2::new(0.0, 1.0),
             ]),
             uv1: None,
+            tangents: None,
             triangles: vec![[0, 2, 1], [0, 3, 2]],
             material: None,
         }

@@ -4,5 +4,3 @@
 pub mod encode;
 pub mod height;
 pub mod mesh;
-
-pub mod tangent;

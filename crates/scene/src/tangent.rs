@@ -9,7 +9,7 @@
 //! t, n = barycentric interpolation of the per-vertex values (not renormalised),
 //! b = w · cross(n, t), and the mapped normal is normalize(x·t + y·b + z·n).
 
-use kiln_scene::Primitive;
+use crate::Primitive;
 
 struct Mikk<'a> {
     prim: &'a Primitive,
@@ -78,6 +78,7 @@ mod tests {
                 Vec2::new(0.0, 1.0),
             ]),
             uv1: None,
+            tangents: None,
             triangles: vec![[0, 2, 1], [0, 3, 2]],
             material: None,
         };

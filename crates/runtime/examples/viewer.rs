@@ -1,0 +1,211 @@
+//! A windowed viewer that embeds Kiln's pass in an application's own frame loop:
+//! `cargo run --release -p kiln-runtime --example viewer -- out/demo/demo.gltf`.
+//!
+//! The application owns the window (winit), the surface and the frame loop; Kiln
+//! builds its pipelines once ([`Renderer::new`]), uploads the scene once
+//! ([`GpuScene::upload`]), and each frame writes the camera ([`Renderer::prepare`])
+//! and records its draws into the application's render pass ([`Renderer::draw`]).
+//! The camera orbits the scene; the arrow keys turn it and zoom.
+
+use kiln_runtime::camera::Camera;
+use kiln_runtime::gpu::{DEPTH_FORMAT, Filtering, FrameParams, GpuScene, Renderer};
+use kiln_runtime::scene::SceneData;
+use std::sync::Arc;
+use winit::application::ApplicationHandler;
+use winit::event::{ElementState, KeyEvent, WindowEvent};
+use winit::event_loop::{ActiveEventLoop, EventLoop};
+use winit::keyboard::{KeyCode, PhysicalKey};
+use winit::window::{Window, WindowId};
+
+struct Gpu {
+    window: Arc<Window>,
+    surface: wgpu::Surface<'static>,
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    config: wgpu::SurfaceConfiguration,
+    depth: wgpu::TextureView,
+    renderer: Renderer,
+    scene: GpuScene,
+}
+
+struct App {
+    data: SceneData,
+    instance: wgpu::Instance,
+    gpu: Option<Gpu>,
+    yaw: f32,
+    zoom: f32,
+}
+
+fn depth_view(device: &wgpu::Device, w: u32, h: u32) -> wgpu::TextureView {
+    device
+        .create_texture(&wgpu::TextureDescriptor {
+            label: Some("viewer depth"),
+            size: wgpu::Extent3d {
+                width: w.max(1),
+                height: h.max(1),
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: DEPTH_FORMAT,
+            usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
+            view_formats: &[],
+        })
+        .create_view(&Default::default())
+}
+
+impl App {
+    fn camera(&self, aspect: f32) -> Camera {
+        let base = Camera::default_for(&self.data, aspect);
+        let (lo, hi) = self.data.bounds().unwrap_or((glam::Vec3::splat(-1.0), glam::Vec3::ONE));
+        let centre = (lo + hi) * 0.5;
+        let offset = glam::Quat::from_rotation_y(self.yaw) * (base.position - centre) * self.zoom;
+        Camera::look_at(
+            centre + offset,
+            centre,
+            base.fov_y,
+            base.near * self.zoom,
+            base.far * self.zoom.max(1.0),
+        )
+    }
+}
+
+impl ApplicationHandler for App {
+    fn resumed(&mut self, event_loop: &ActiveEventLoop) {
+        if self.gpu.is_some() {
+            return;
+        }
+        let window = Arc::new(
+            event_loop
+                .create_window(Window::default_attributes().with_title("Kiln viewer"))
+                .expect("window"),
+        );
+        let surface = self.instance.create_surface(window.clone()).expect("surface");
+        let adapter = pollster::block_on(self.instance.request_adapter(&wgpu::RequestAdapterOptions {
+            compatible_surface: Some(&surface),
+            ..Default::default()
+        }))
+        .expect("adapter");
+        let (device, queue) = pollster::block_on(adapter.request_device(&Default::default())).expect("device");
+        let size = window.inner_size();
+        let config = surface
+            .get_default_config(&adapter, size.width.max(1), size.height.max(1))
+            .expect("surface config");
+        surface.configure(&device, &config);
+        // Kiln writes linear radiance; an sRGB surface encodes it.
+        let renderer = Renderer::new(&device, config.format, Filtering::default());
+        let scene = GpuScene::upload(&device, &queue, &renderer, &self.data);
+        let depth = depth_view(&device, config.width, config.height);
+        self.gpu = Some(Gpu {
+            window,
+            surface,
+            device,
+            queue,
+            config,
+            depth,
+            renderer,
+            scene,
+        });
+    }
+
+    fn window_event(&mut self, event_loop: &ActiveEventLoop, _id: WindowId, event: WindowEvent) {
+        match event {
+            WindowEvent::CloseRequested => event_loop.exit(),
+            WindowEvent::Resized(size) => {
+                if let Some(g) = self.gpu.as_mut() {
+                    g.config.width = size.width.max(1);
+                    g.config.height = size.height.max(1);
+                    g.surface.configure(&g.device, &g.config);
+                    g.depth = depth_view(&g.device, g.config.width, g.config.height);
+                }
+            }
+            WindowEvent::KeyboardInput {
+                event:
+                    KeyEvent {
+                        physical_key: PhysicalKey::Code(key),
+                        state: ElementState::Pressed,
+                        ..
+                    },
+                ..
+            } => {
+                match key {
+                    KeyCode::ArrowLeft => self.yaw -= 0.1,
+                    KeyCode::ArrowRight => self.yaw += 0.1,
+                    KeyCode::ArrowUp => self.zoom *= 0.9,
+                    KeyCode::ArrowDown => self.zoom /= 0.9,
+                    KeyCode::Escape => event_loop.exit(),
+                    _ => {}
+                }
+                if let Some(g) = &self.gpu {
+                    g.window.request_redraw();
+                }
+            }
+            WindowEvent::RedrawRequested => {
+                let Some(g) = self.gpu.as_ref() else { return };
+                let aspect = g.config.width as f32 / g.config.height as f32;
+                let frame = FrameParams {
+                    camera: self.camera(aspect),
+                    aspect,
+                    light: None,
+                    exposure: 1.0,
+                };
+                let wgpu::CurrentSurfaceTexture::Success(output) = g.surface.get_current_texture() else {
+                    g.surface.configure(&g.device, &g.config);
+                    return;
+                };
+                let view = output.texture.create_view(&Default::default());
+                // The application's frame: its own pass, with Kiln's draws recorded into it.
+                g.renderer.prepare(&g.queue, &frame);
+                let mut encoder = g.device.create_command_encoder(&Default::default());
+                {
+                    let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                        label: Some("application pass"),
+                        color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                            view: &view,
+                            depth_slice: None,
+                            resolve_target: None,
+                            ops: wgpu::Operations {
+                                load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
+                                store: wgpu::StoreOp::Store,
+                            },
+                        })],
+                        depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                            view: &g.depth,
+                            depth_ops: Some(wgpu::Operations {
+                                load: wgpu::LoadOp::Clear(1.0),
+                                store: wgpu::StoreOp::Store,
+                            }),
+                            stencil_ops: None,
+                        }),
+                        ..Default::default()
+                    });
+                    g.renderer.draw(&mut pass, &g.scene);
+                }
+                g.queue.submit([encoder.finish()]);
+                g.queue.present(output);
+            }
+            _ => {}
+        }
+    }
+}
+
+fn main() {
+    let path = std::env::args().nth(1).unwrap_or_else(|| "out/demo/demo.gltf".into());
+    let data = SceneData::load_baked(path.as_ref()).unwrap_or_else(|e| {
+        eprintln!("viewer: {e}");
+        std::process::exit(1)
+    });
+    let event_loop = EventLoop::new().expect("event loop");
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_with_display_handle_from_env(Box::new(
+        event_loop.owned_display_handle(),
+    )));
+    let mut app = App {
+        data,
+        instance,
+        gpu: None,
+        yaw: 0.0,
+        zoom: 1.0,
+    };
+    event_loop.run_app(&mut app).expect("event loop");
+}

@@ -1,0 +1,569 @@
+//! The wgpu pass: pipelines built once ([`Renderer`]), a scene uploaded once
+//! ([`GpuScene`]), and draws recorded into a render pass the caller owns.
+//!
+//! The caller owns the device, queue, surface and frame loop; this module never
+//! creates a window. Per frame: [`Renderer::prepare`] writes the camera and light,
+//! then [`Renderer::draw`] records every instance into the caller's pass (which
+//! must have a colour attachment of the renderer's format and a depth attachment of
+//! [`DEPTH_FORMAT`]).
+
+use crate::camera::Camera;
+use crate::mips::{self, Role};
+use crate::scene::SceneData;
+use glam::{Mat4, Vec3};
+use wgpu::util::DeviceExt;
+
+/// Depth format of the pass.
+pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+
+/// Material texture filtering (light maps are always bilinear without MIPs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Filtering {
+    /// Trilinear (linear between MIP levels) when true, else nearest level.
+    pub trilinear: bool,
+    /// Anisotropic filtering: 1 (off) to 16 samples.
+    pub anisotropy: u16,
+}
+
+impl Default for Filtering {
+    fn default() -> Self {
+        Filtering {
+            trilinear: true,
+            anisotropy: 16,
+        }
+    }
+}
+
+/// The optional realtime directional light, added over the baked term (the hook
+/// for directional light maps; for checking normal maps now).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DirectionalLight {
+    /// Direction the light travels (from the light into the scene).
+    pub direction: Vec3,
+    /// Illuminance on a surface facing the light, linear RGB (lux for glTF).
+    pub illuminance: Vec3,
+}
+
+/// What changes per frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameParams {
+    pub camera: Camera,
+    /// Width / height of the target.
+    pub aspect: f32,
+    pub light: Option<DirectionalLight>,
+    /// Output = shading × exposure.
+    pub exposure: f32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy)]
+struct FrameUniform {
+    view_proj: [f32; 16],
+    light_dir: [f32; 4],
+    light_color: [f32; 4],
+    params: [f32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy)]
+struct DrawUniform {
+    model: [f32; 16],
+    normal_matrix: [f32; 16],
+    lightmap_scale_offset: [f32; 4],
+    base_color: [f32; 4],
+    emissive: [f32; 4],
+    flags: [u32; 4],
+}
+
+fn bytes_of<T: Copy>(v: &T) -> &[u8] {
+    // SAFETY: T is a #[repr(C)] struct of f32/u32 arrays without padding.
+    unsafe { std::slice::from_raw_parts((v as *const T).cast::<u8>(), std::mem::size_of::<T>()) }
+}
+
+/// Vertex layout: position, normal, tangent, uv0, uv1 (56 bytes).
+const VERTEX_STRIDE: u64 = 56;
+
+/// Pipelines and layouts, built once per colour format.
+pub struct Renderer {
+    pipeline: wgpu::RenderPipeline,
+    pipeline_double_sided: wgpu::RenderPipeline,
+    draw_layout: wgpu::BindGroupLayout,
+    material_layout: wgpu::BindGroupLayout,
+    lightmap_layout: wgpu::BindGroupLayout,
+    frame_buffer: wgpu::Buffer,
+    frame_group: wgpu::BindGroup,
+    filtering: Filtering,
+}
+
+fn texture_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::FRAGMENT,
+        ty: wgpu::BindingType::Texture {
+            sample_type: wgpu::TextureSampleType::Float { filterable: true },
+            view_dimension: wgpu::TextureViewDimension::D2,
+            multisampled: false,
+        },
+        count: None,
+    }
+}
+
+fn sampler_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::FRAGMENT,
+        ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+        count: None,
+    }
+}
+
+fn uniform_entry(dynamic: bool, size: u64) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding: 0,
+        visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Uniform,
+            has_dynamic_offset: dynamic,
+            min_binding_size: wgpu::BufferSize::new(size),
+        },
+        count: None,
+    }
+}
+
+impl Renderer {
+    /// Build the pipelines for a colour target of `format` (and [`DEPTH_FORMAT`]).
+    pub fn new(device: &wgpu::Device, format: wgpu::TextureFormat, filtering: Filtering) -> Renderer {
+        let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("kiln scene shader"),
+            source: wgpu::ShaderSource::Wgsl(include_str!("shaders/scene.wgsl").into()),
+        });
+        let frame_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("kiln frame layout"),
+            entries: &[uniform_entry(false, std::mem::size_of::<FrameUniform>() as u64)],
+        });
+        let draw_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("kiln draw layout"),
+            entries: &[uniform_entry(true, std::mem::size_of::<DrawUniform>() as u64)],
+        });
+        let material_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("kiln material layout"),
+            entries: &[texture_entry(0), texture_entry(1), sampler_entry(2)],
+        });
+        let lightmap_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("kiln lightmap layout"),
+            entries: &[texture_entry(0), sampler_entry(1)],
+        });
+        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("kiln pipeline layout"),
+            bind_group_layouts: &[
+                Some(&frame_layout),
+                Some(&draw_layout),
+                Some(&material_layout),
+                Some(&lightmap_layout),
+            ],
+            ..Default::default()
+        });
+        let attributes = wgpu::vertex_attr_array![
+            0 => Float32x3, 1 => Float32x3, 2 => Float32x4, 3 => Float32x2, 4 => Float32x2
+        ];
+        let make = |label: &str, cull: Option<wgpu::Face>| {
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some(label),
+                layout: Some(&layout),
+                vertex: wgpu::VertexState {
+                    module: &shader,
+                    entry_point: Some("vs_main"),
+                    compilation_options: Default::default(),
+                    buffers: &[Some(wgpu::VertexBufferLayout {
+                        array_stride: VERTEX_STRIDE,
+                        step_mode: wgpu::VertexStepMode::Vertex,
+                        attributes: &attributes,
+                    })],
+                },
+                primitive: wgpu::PrimitiveState {
+                    topology: wgpu::PrimitiveTopology::TriangleList,
+                    front_face: wgpu::FrontFace::Ccw,
+                    cull_mode: cull,
+                    ..Default::default()
+                },
+                depth_stencil: Some(wgpu::DepthStencilState {
+                    format: DEPTH_FORMAT,
+                    depth_write_enabled: Some(true),
+                    depth_compare: Some(wgpu::CompareFunction::Less),
+                    stencil: Default::default(),
+                    bias: Default::default(),
+                }),
+                multisample: Default::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &shader,
+                    entry_point: Some("fs_main"),
+                    compilation_options: Default::default(),
+                    targets: &[Some(wgpu::ColorTargetState {
+                        format,
+                        blend: None,
+                        write_mask: wgpu::ColorWrites::ALL,
+                    })],
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let frame_buffer = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("kiln frame uniforms"),
+            size: std::mem::size_of::<FrameUniform>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let frame_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("kiln frame bind group"),
+            layout: &frame_layout,
+            entries: &[wgpu::BindGroupEntry {
+                binding: 0,
+                resource: frame_buffer.as_entire_binding(),
+            }],
+        });
+        Renderer {
+            pipeline: make("kiln scene pipeline", Some(wgpu::Face::Back)),
+            pipeline_double_sided: make("kiln scene pipeline (double-sided)", None),
+            draw_layout,
+            material_layout,
+            lightmap_layout,
+            frame_buffer,
+            frame_group,
+            filtering,
+        }
+    }
+
+    /// Write this frame's camera, light and exposure (before the pass begins).
+    pub fn prepare(&self, queue: &wgpu::Queue, frame: &FrameParams) {
+        let (dir, color) = match frame.light {
+            Some(l) => {
+                let to_light = -l.direction.normalize_or(Vec3::NEG_Y);
+                (
+                    [to_light.x, to_light.y, to_light.z, 1.0],
+                    [l.illuminance.x, l.illuminance.y, l.illuminance.z, 0.0],
+                )
+            }
+            None => ([0.0; 4], [0.0; 4]),
+        };
+        let u = FrameUniform {
+            view_proj: frame.camera.view_proj(frame.aspect).to_cols_array(),
+            light_dir: dir,
+            light_color: color,
+            params: [frame.exposure, 0.0, 0.0, 0.0],
+        };
+        queue.write_buffer(&self.frame_buffer, 0, bytes_of(&u));
+    }
+
+    /// Record every draw of `scene` into the caller's pass.
+    pub fn draw(&self, pass: &mut wgpu::RenderPass<'_>, scene: &GpuScene) {
+        pass.set_bind_group(0, &self.frame_group, &[]);
+        for d in &scene.draws {
+            let m = &scene.meshes[d.mesh];
+            pass.set_pipeline(if d.double_sided {
+                &self.pipeline_double_sided
+            } else {
+                &self.pipeline
+            });
+            pass.set_bind_group(1, &scene.draw_group, &[d.uniform_offset]);
+            pass.set_bind_group(2, &scene.materials[d.material], &[]);
+            pass.set_bind_group(3, &scene.lightmaps[d.lightmap], &[]);
+            pass.set_vertex_buffer(0, m.vertices.slice(..));
+            pass.set_index_buffer(m.indices.slice(..), wgpu::IndexFormat::Uint32);
+            pass.draw_indexed(0..m.index_count, 0, 0..1);
+        }
+    }
+}
+
+struct GpuMesh {
+    vertices: wgpu::Buffer,
+    indices: wgpu::Buffer,
+    index_count: u32,
+}
+
+struct GpuDraw {
+    mesh: usize,
+    material: usize,
+    lightmap: usize,
+    uniform_offset: u32,
+    double_sided: bool,
+}
+
+/// A scene on the GPU: vertex and index buffers, textures with MIP chains, light
+/// maps (`Rgba16Float`, one level), and one uniform block per draw.
+pub struct GpuScene {
+    meshes: Vec<GpuMesh>,
+    /// Bind groups: one per material, then the default material last.
+    materials: Vec<wgpu::BindGroup>,
+    /// Bind groups: one per light map, then a black one for unlit instances.
+    lightmaps: Vec<wgpu::BindGroup>,
+    draw_group: wgpu::BindGroup,
+    draws: Vec<GpuDraw>,
+}
+
+fn upload_texture(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    label: &str,
+    format: wgpu::TextureFormat,
+    levels: &[(u32, u32, Vec<u8>)],
+    bytes_per_texel: u32,
+) -> wgpu::TextureView {
+    let (w, h, _) = levels[0];
+    let texture = device.create_texture(&wgpu::TextureDescriptor {
+        label: Some(label),
+        size: wgpu::Extent3d {
+            width: w,
+            height: h,
+            depth_or_array_layers: 1,
+        },
+        mip_level_count: levels.len() as u32,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format,
+        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+        view_formats: &[],
+    });
+    for (level, (lw, lh, data)) in levels.iter().enumerate() {
+        queue.write_texture(
+            wgpu::TexelCopyTextureInfo {
+                texture: &texture,
+                mip_level: level as u32,
+                origin: wgpu::Origin3d::ZERO,
+                aspect: wgpu::TextureAspect::All,
+            },
+            data,
+            wgpu::TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(lw * bytes_per_texel),
+                rows_per_image: Some(*lh),
+            },
+            wgpu::Extent3d {
+                width: *lw,
+                height: *lh,
+                depth_or_array_layers: 1,
+            },
+        );
+    }
+    texture.create_view(&wgpu::TextureViewDescriptor {
+        label: Some(label),
+        ..Default::default()
+    })
+}
+
+impl GpuScene {
+    /// Upload `scene` for drawing with `renderer`.
+    pub fn upload(device: &wgpu::Device, queue: &wgpu::Queue, renderer: &Renderer, scene: &SceneData) -> GpuScene {
+        let meshes = scene
+            .meshes
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                let mut v: Vec<f32> = Vec::with_capacity(m.positions.len() * 14);
+                for k in 0..m.positions.len() {
+                    v.extend(m.positions[k].to_array());
+                    v.extend(m.normals[k].to_array());
+                    v.extend(m.tangents[k].to_array());
+                    v.extend(m.uv0[k].to_array());
+                    v.extend(m.uv1[k].to_array());
+                }
+                let bytes: Vec<u8> = v.iter().flat_map(|f| f.to_le_bytes()).collect();
+                let ibytes: Vec<u8> = m.indices.iter().flat_map(|i| i.to_le_bytes()).collect();
+                GpuMesh {
+                    vertices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                        label: Some(&format!("kiln mesh {i} vertices")),
+                        contents: &bytes,
+                        usage: wgpu::BufferUsages::VERTEX,
+                    }),
+                    indices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                        label: Some(&format!("kiln mesh {i} indices")),
+                        contents: &ibytes,
+                        usage: wgpu::BufferUsages::INDEX,
+                    }),
+                    index_count: m.indices.len() as u32,
+                }
+            })
+            .collect();
+
+        // Textures: each image once per role it is used in.
+        let f = renderer.filtering;
+        let material_sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+            label: Some("kiln material sampler"),
+            address_mode_u: wgpu::AddressMode::Repeat,
+            address_mode_v: wgpu::AddressMode::Repeat,
+            address_mode_w: wgpu::AddressMode::Repeat,
+            mag_filter: wgpu::FilterMode::Linear,
+            min_filter: wgpu::FilterMode::Linear,
+            mipmap_filter: if f.trilinear {
+                wgpu::MipmapFilterMode::Linear
+            } else {
+                wgpu::MipmapFilterMode::Nearest
+            },
+            anisotropy_clamp: f.anisotropy.clamp(1, 16),
+            ..Default::default()
+        });
+        let lightmap_sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+            label: Some("kiln lightmap sampler"),
+            address_mode_u: wgpu::AddressMode::ClampToEdge,
+            address_mode_v: wgpu::AddressMode::ClampToEdge,
+            mag_filter: wgpu::FilterMode::Linear,
+            min_filter: wgpu::FilterMode::Linear,
+            ..Default::default()
+        });
+        let mut views = std::collections::HashMap::new();
+        let mut view_of = |img: Option<usize>, role: Role| -> wgpu::TextureView {
+            let key = (img, role == Role::Normal);
+            views
+                .entry(key)
+                .or_insert_with(|| {
+                    let (levels, label) = match img.and_then(|i| scene.images.get(i)) {
+                        Some(im) => (mips::chain(im, role), format!("kiln image {img:?} ({role:?})")),
+                        None => {
+                            let flat = match role {
+                                Role::Color => [255u8, 255, 255, 255],
+                                Role::Normal => [128u8, 128, 255, 255],
+                            };
+                            (vec![(1, 1, flat.to_vec())], format!("kiln default {role:?} texture"))
+                        }
+                    };
+                    let format = match role {
+                        Role::Color => wgpu::TextureFormat::Rgba8UnormSrgb,
+                        Role::Normal => wgpu::TextureFormat::Rgba8Unorm,
+                    };
+                    upload_texture(device, queue, &label, format, &levels, 4)
+                })
+                .clone()
+        };
+        let default_material = crate::scene::MaterialData::default();
+        let materials: Vec<wgpu::BindGroup> = scene
+            .materials
+            .iter()
+            .chain(std::iter::once(&default_material))
+            .enumerate()
+            .map(|(i, m)| {
+                let base = view_of(m.base_color_texture, Role::Color);
+                let normal = view_of(m.normal_texture, Role::Normal);
+                device.create_bind_group(&wgpu::BindGroupDescriptor {
+                    label: Some(&format!("kiln material {i}")),
+                    layout: &renderer.material_layout,
+                    entries: &[
+                        wgpu::BindGroupEntry {
+                            binding: 0,
+                            resource: wgpu::BindingResource::TextureView(&base),
+                        },
+                        wgpu::BindGroupEntry {
+                            binding: 1,
+                            resource: wgpu::BindingResource::TextureView(&normal),
+                        },
+                        wgpu::BindGroupEntry {
+                            binding: 2,
+                            resource: wgpu::BindingResource::Sampler(&material_sampler),
+                        },
+                    ],
+                })
+            })
+            .collect();
+        let black = crate::Lightmap {
+            width: 1,
+            height: 1,
+            texels: vec![[0.0; 4]],
+        };
+        let lightmaps: Vec<wgpu::BindGroup> = scene
+            .lightmaps
+            .iter()
+            .chain(std::iter::once(&black))
+            .enumerate()
+            .map(|(i, lm)| {
+                // E/π as half floats (filterable everywhere, unlike 32-bit float).
+                let data: Vec<u8> = lm
+                    .texels
+                    .iter()
+                    .flat_map(|t| t.map(|v| half::f16::from_f32(v).to_le_bytes()))
+                    .flatten()
+                    .collect();
+                let view = upload_texture(
+                    device,
+                    queue,
+                    &format!("kiln lightmap {i}"),
+                    wgpu::TextureFormat::Rgba16Float,
+                    &[(lm.width as u32, lm.height as u32, data)],
+                    8,
+                );
+                device.create_bind_group(&wgpu::BindGroupDescriptor {
+                    label: Some(&format!("kiln lightmap {i}")),
+                    layout: &renderer.lightmap_layout,
+                    entries: &[
+                        wgpu::BindGroupEntry {
+                            binding: 0,
+                            resource: wgpu::BindingResource::TextureView(&view),
+                        },
+                        wgpu::BindGroupEntry {
+                            binding: 1,
+                            resource: wgpu::BindingResource::Sampler(&lightmap_sampler),
+                        },
+                    ],
+                })
+            })
+            .collect();
+
+        // One uniform block per (instance, mesh) draw, at 256-byte offsets.
+        let align = device.limits().min_uniform_buffer_offset_alignment.max(1) as usize;
+        let stride = std::mem::size_of::<DrawUniform>().div_ceil(align) * align;
+        let mut blocks = Vec::new();
+        let mut draws = Vec::new();
+        for inst in &scene.instances {
+            let normal_matrix = Mat4::from_mat3(glam::Mat3::from_mat4(inst.world).inverse().transpose());
+            for &mi in &inst.meshes {
+                let mesh = &scene.meshes[mi];
+                let mat_index = mesh.material.filter(|&m| m < scene.materials.len());
+                let mat = mat_index.map_or(&default_material, |m| &scene.materials[m]);
+                let lm = inst.lightmap.filter(|l| l.atlas < scene.lightmaps.len());
+                let u = DrawUniform {
+                    model: inst.world.to_cols_array(),
+                    normal_matrix: normal_matrix.to_cols_array(),
+                    lightmap_scale_offset: lm.map_or([1.0, 1.0, 0.0, 0.0], |l| l.scale_offset),
+                    base_color: mat.base_color.to_array(),
+                    emissive: [mat.emissive.x, mat.emissive.y, mat.emissive.z, mat.normal_scale],
+                    flags: [lm.is_some() as u32, mat.normal_texture.is_some() as u32, 0, 0],
+                };
+                let offset = blocks.len();
+                blocks.extend_from_slice(bytes_of(&u));
+                blocks.resize(offset + stride, 0);
+                draws.push(GpuDraw {
+                    mesh: mi,
+                    material: mat_index.unwrap_or(scene.materials.len()),
+                    lightmap: lm.map_or(scene.lightmaps.len(), |l| l.atlas),
+                    uniform_offset: offset as u32,
+                    double_sided: mat.double_sided,
+                });
+            }
+        }
+        if blocks.is_empty() {
+            blocks.resize(stride, 0);
+        }
+        let draw_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("kiln draw uniforms"),
+            contents: &blocks,
+            usage: wgpu::BufferUsages::UNIFORM,
+        });
+        let draw_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("kiln draw bind group"),
+            layout: &renderer.draw_layout,
+            entries: &[wgpu::BindGroupEntry {
+                binding: 0,
+                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                    buffer: &draw_buffer,
+                    offset: 0,
+                    size: wgpu::BufferSize::new(std::mem::size_of::<DrawUniform>() as u64),
+                }),
+            }],
+        });
+        GpuScene {
+            meshes,
+            materials,
+            lightmaps,
+            draw_group,
+            draws,
+        }
+    }
+}

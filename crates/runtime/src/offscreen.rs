@@ -1,0 +1,283 @@
+//! Headless rendering with the same [`Renderer`] a game uses: `kiln preview`, the
+//! image tests, and CI. Without a GPU, wgpu runs on Mesa's software Vulkan driver
+//! (lavapipe) or falls back to GL (llvmpipe).
+
+use crate::RuntimeError;
+use crate::gpu::{DEPTH_FORMAT, Filtering, FrameParams, GpuScene, Renderer};
+use crate::scene::SceneData;
+use std::path::Path;
+
+/// A device to render with, and what it is.
+pub struct Headless {
+    /// Colour format of offscreen frames: 32-bit float where the adapter can
+    /// render to it, else 16-bit float (GL).
+    pub format: wgpu::TextureFormat,
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    /// Adapter name, device type and backend, for reports.
+    pub adapter: String,
+}
+
+fn gpu_err(message: impl std::fmt::Display) -> RuntimeError {
+    RuntimeError::Gpu(message.to_string())
+}
+
+impl Headless {
+    /// A graphics adapter: with `WGPU_BACKEND` set, the first of those backends;
+    /// otherwise Vulkan/Metal/DX12 first and GL (llvmpipe on Linux) after them.
+    pub fn new() -> Result<Headless, RuntimeError> {
+        let request = |desc: wgpu::InstanceDescriptor| {
+            let instance = wgpu::Instance::new(desc);
+            pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+                power_preference: wgpu::PowerPreference::HighPerformance,
+                force_fallback_adapter: false,
+                compatible_surface: None,
+                apply_limit_buckets: false,
+            }))
+        };
+        let adapter = if std::env::var_os("WGPU_BACKEND").is_some() {
+            request(wgpu::InstanceDescriptor::new_without_display_handle_from_env())
+        } else {
+            let with = |backends| wgpu::InstanceDescriptor {
+                backends,
+                ..wgpu::InstanceDescriptor::new_without_display_handle()
+            };
+            request(with(wgpu::Backends::PRIMARY)).or_else(|_| request(with(wgpu::Backends::GL)))
+        }
+        .map_err(|e| {
+            gpu_err(format!(
+                "no graphics adapter ({e}); on Linux install Mesa's mesa-vulkan-drivers"
+            ))
+        })?;
+        let info = adapter.get_info();
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("kiln headless device"),
+            required_limits: wgpu::Limits::downlevel_defaults().using_resolution(adapter.limits()),
+            ..Default::default()
+        }))
+        .map_err(|e| gpu_err(format!("cannot open {}: {e}", info.name)))?;
+        let renderable = |f| {
+            adapter
+                .get_texture_format_features(f)
+                .allowed_usages
+                .contains(wgpu::TextureUsages::RENDER_ATTACHMENT)
+        };
+        let format = if renderable(wgpu::TextureFormat::Rgba32Float) {
+            wgpu::TextureFormat::Rgba32Float
+        } else {
+            wgpu::TextureFormat::Rgba16Float
+        };
+        Ok(Headless {
+            format,
+            device,
+            queue,
+            adapter: format!("{} ({:?}, {:?})", info.name, info.device_type, info.backend),
+        })
+    }
+
+    /// Render `scene` at `width`×`height` into linear RGBA f32, top row first.
+    pub fn render(
+        &self,
+        scene: &SceneData,
+        frame: &FrameParams,
+        width: u32,
+        height: u32,
+        filtering: Filtering,
+    ) -> Result<Vec<[f32; 4]>, RuntimeError> {
+        let (device, queue) = (&self.device, &self.queue);
+        let format = self.format;
+        // Validation errors come back as errors instead of wgpu's default panic.
+        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let renderer = Renderer::new(device, format, filtering);
+        let gpu = GpuScene::upload(device, queue, &renderer, scene);
+        let extent = wgpu::Extent3d {
+            width,
+            height,
+            depth_or_array_layers: 1,
+        };
+        let target = device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("kiln offscreen colour"),
+            size: extent,
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format,
+            usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+            view_formats: &[],
+        });
+        let depth = device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("kiln offscreen depth"),
+            size: extent,
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: DEPTH_FORMAT,
+            usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
+            view_formats: &[],
+        });
+        let (color_view, depth_view) = (
+            target.create_view(&Default::default()),
+            depth.create_view(&Default::default()),
+        );
+        renderer.prepare(queue, frame);
+        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("kiln offscreen frame"),
+        });
+        {
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("kiln offscreen pass"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: &color_view,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                        store: wgpu::StoreOp::Store,
+                    },
+                })],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &depth_view,
+                    depth_ops: Some(wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(1.0),
+                        store: wgpu::StoreOp::Store,
+                    }),
+                    stencil_ops: None,
+                }),
+                ..Default::default()
+            });
+            renderer.draw(&mut pass, &gpu);
+        }
+        // Read back, rows padded to wgpu's copy alignment.
+        let texel = if format == wgpu::TextureFormat::Rgba32Float {
+            16
+        } else {
+            8
+        };
+        let row = width * texel;
+        let padded = row.div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+        let readback = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("kiln offscreen readback"),
+            size: padded as u64 * height as u64,
+            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+            mapped_at_creation: false,
+        });
+        encoder.copy_texture_to_buffer(
+            wgpu::TexelCopyTextureInfo {
+                texture: &target,
+                mip_level: 0,
+                origin: wgpu::Origin3d::ZERO,
+                aspect: wgpu::TextureAspect::All,
+            },
+            wgpu::TexelCopyBufferInfo {
+                buffer: &readback,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(padded),
+                    rows_per_image: Some(height),
+                },
+            },
+            extent,
+        );
+        queue.submit([encoder.finish()]);
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(gpu_err(e));
+        }
+        let slice = readback.slice(..);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| gpu_err(format!("waiting for the frame: {e}")))?;
+        rx.recv()
+            .map_err(|e| gpu_err(e))?
+            .map_err(|e| gpu_err(format!("reading the frame back: {e}")))?;
+        let data = slice
+            .get_mapped_range()
+            .map_err(|e| gpu_err(format!("mapping the frame: {e}")))?;
+        let mut out = Vec::with_capacity((width * height) as usize);
+        for y in 0..height as usize {
+            let r = &data[y * padded as usize..y * padded as usize + row as usize];
+            for px in r.chunks_exact(texel as usize) {
+                out.push(std::array::from_fn(|c| {
+                    if texel == 16 {
+                        f32::from_le_bytes(px[c * 4..c * 4 + 4].try_into().expect("4 bytes"))
+                    } else {
+                        half::f16::from_le_bytes(px[c * 2..c * 2 + 2].try_into().expect("2 bytes")).to_f32()
+                    }
+                }));
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// sRGB transfer function (IEC 61966-2-1) of a linear value in [0, 1].
+fn encode_srgb(v: f32) -> u8 {
+    let v = v.clamp(0.0, 1.0);
+    let s = if v <= 0.003_130_8 {
+        v * 12.92
+    } else {
+        1.055 * v.powf(1.0 / 2.4) - 0.055
+    };
+    (s * 255.0).round() as u8
+}
+
+/// Write a rendered image: `.exr` as linear RGBA f32 (values as rendered), `.png`
+/// as 8-bit sRGB (clamped). Written to a temporary sibling, then renamed, so a
+/// failed write leaves no half file.
+pub fn write_image(path: &Path, width: u32, height: u32, pixels: &[[f32; 4]]) -> Result<(), RuntimeError> {
+    let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    let bad = |message: String| RuntimeError::Format {
+        path: path.to_path_buf(),
+        message,
+    };
+    let bytes = match ext.as_deref() {
+        Some("png") => {
+            let rgb: Vec<u8> = pixels
+                .iter()
+                .flat_map(|p| [encode_srgb(p[0]), encode_srgb(p[1]), encode_srgb(p[2])])
+                .collect();
+            let mut out = std::io::Cursor::new(Vec::new());
+            image::RgbImage::from_raw(width, height, rgb)
+                .ok_or_else(|| bad("image size".into()))?
+                .write_to(&mut out, image::ImageFormat::Png)
+                .map_err(|e| bad(e.to_string()))?;
+            out.into_inner()
+        }
+        Some("exr") => {
+            use exr::prelude::*;
+            let layer = Layer::new(
+                (width as usize, height as usize),
+                LayerAttributes::named("preview"),
+                Encoding::SMALL_LOSSLESS,
+                SpecificChannels::rgba(|p: Vec2<usize>| {
+                    let v = pixels[p.y() * width as usize + p.x()];
+                    (v[0], v[1], v[2], v[3])
+                }),
+            );
+            let mut out = std::io::Cursor::new(Vec::new());
+            Image::from_layer(layer)
+                .write()
+                .to_buffered(&mut out)
+                .map_err(|e| bad(e.to_string()))?;
+            out.into_inner()
+        }
+        _ => return Err(bad("the output must end in .png or .exr".into())),
+    };
+    let tmp = path.with_file_name(format!(
+        ".{}.kiln-tmp-{}",
+        path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default(),
+        std::process::id()
+    ));
+    let io = |error| RuntimeError::Io {
+        path: path.to_path_buf(),
+        error,
+    };
+    std::fs::write(&tmp, bytes).map_err(io)?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        io(e)
+    })
+}

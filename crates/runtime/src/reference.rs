@@ -1,0 +1,174 @@
+//! The CPU definition of what the GPU pass draws, for image tests: one primary
+//! ray per pixel centre, exact (perspective-correct) barycentrics at the hit, and
+//! the same shading — base colour (level 0, bilinear, the texture's 8-bit values)
+//! × (bilinear light map + realtime light with the MikkTSpace-mapped normal) +
+//! emission. Brute force over triangles: meant for small test scenes.
+
+use crate::camera::Camera;
+use crate::gpu::FrameParams;
+use crate::mips::{self, Role};
+use crate::scene::{ImageData, MaterialData, SceneData};
+use glam::{DVec3, Vec2, Vec3, Vec4};
+
+/// Texels as the GPU sees them: 8-bit, decoded (sRGB for colour).
+struct Texture {
+    width: u32,
+    height: u32,
+    texels: Vec<Vec4>,
+}
+
+impl Texture {
+    fn new(img: &ImageData, role: Role) -> Texture {
+        let level0 = &mips::chain(img, role)[0].2;
+        let texels = level0
+            .chunks_exact(4)
+            .map(|p| {
+                let f = |v: u8| v as f32 / 255.0;
+                let rgb = |v: u8| match role {
+                    Role::Color => srgb_to_linear(f(v)),
+                    Role::Normal => f(v),
+                };
+                Vec4::new(rgb(p[0]), rgb(p[1]), rgb(p[2]), f(p[3]))
+            })
+            .collect();
+        Texture {
+            width: img.width,
+            height: img.height,
+            texels,
+        }
+    }
+
+    /// Bilinear at `uv` with repeat addressing, texel centres at half-integers.
+    fn sample(&self, uv: Vec2) -> Vec4 {
+        let (w, h) = (self.width as i64, self.height as i64);
+        let (x, y) = (uv.x * w as f32 - 0.5, uv.y * h as f32 - 0.5);
+        let (x0, y0) = (x.floor(), y.floor());
+        let (fx, fy) = (x - x0, y - y0);
+        let at = |i: i64, j: i64| self.texels[(j.rem_euclid(h) * w + i.rem_euclid(w)) as usize];
+        let (i, j) = (x0 as i64, y0 as i64);
+        (at(i, j) * (1.0 - fx) + at(i + 1, j) * fx) * (1.0 - fy)
+            + (at(i, j + 1) * (1.0 - fx) + at(i + 1, j + 1) * fx) * fy
+    }
+}
+
+fn srgb_to_linear(v: f32) -> f32 {
+    if v <= 0.04045 {
+        v / 12.92
+    } else {
+        ((v + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// Render `scene` as the GPU pass would, linear RGBA, top row first; alpha 0 where
+/// no surface is hit (the GPU clears to black there).
+pub fn render(scene: &SceneData, frame: &FrameParams, width: u32, height: u32) -> Vec<[f32; 4]> {
+    let colour: Vec<Option<Texture>> = scene
+        .images
+        .iter()
+        .map(|i| Some(Texture::new(i, Role::Color)))
+        .collect();
+    let normal: Vec<Option<Texture>> = scene
+        .images
+        .iter()
+        .map(|i| Some(Texture::new(i, Role::Normal)))
+        .collect();
+    // World-space triangles with their (instance, mesh).
+    struct Tri {
+        p: [DVec3; 3],
+        inst: usize,
+        mesh: usize,
+        idx: [usize; 3],
+    }
+    let mut tris = Vec::new();
+    for (ii, inst) in scene.instances.iter().enumerate() {
+        for &mi in &inst.meshes {
+            let m = &scene.meshes[mi];
+            for t in m.indices.chunks_exact(3) {
+                let idx = [t[0] as usize, t[1] as usize, t[2] as usize];
+                tris.push(Tri {
+                    p: idx.map(|i| inst.world.transform_point3(m.positions[i]).as_dvec3()),
+                    inst: ii,
+                    mesh: mi,
+                    idx,
+                });
+            }
+        }
+    }
+    let cam: &Camera = &frame.camera;
+    let default_material = MaterialData::default();
+    let mut out = vec![[0.0f32; 4]; (width * height) as usize];
+    for y in 0..height {
+        for x in 0..width {
+            let d = cam.ray(x as f32 + 0.5, y as f32 + 0.5, width, height).as_dvec3();
+            let o = cam.position.as_dvec3();
+            // Closest hit (Möller–Trumbore in f64), both faces.
+            let mut best: Option<(f64, f64, f64, &Tri, bool)> = None;
+            for t in &tris {
+                let (e1, e2) = (t.p[1] - t.p[0], t.p[2] - t.p[0]);
+                let pv = d.cross(e2);
+                let det = e1.dot(pv);
+                if det.abs() < 1e-14 {
+                    continue;
+                }
+                let tv = o - t.p[0];
+                let u = tv.dot(pv) / det;
+                let qv = tv.cross(e1);
+                let v = d.dot(qv) / det;
+                let dist = e2.dot(qv) / det;
+                if u < 0.0 || v < 0.0 || u + v > 1.0 || dist <= 0.0 || best.is_some_and(|b| dist >= b.0) {
+                    continue;
+                }
+                best = Some((dist, u, v, t, det > 0.0));
+            }
+            let Some((dist, b1, b2, t, front)) = best else { continue };
+            let depth = dist * d.dot(cam.forward.as_dvec3());
+            if depth < cam.near as f64 || depth > cam.far as f64 {
+                continue;
+            }
+            let inst = &scene.instances[t.inst];
+            let m = &scene.meshes[t.mesh];
+            let mat = m
+                .material
+                .and_then(|i| scene.materials.get(i))
+                .unwrap_or(&default_material);
+            if !front && !mat.double_sided {
+                continue;
+            }
+            let w = [(1.0 - b1 - b2) as f32, b1 as f32, b2 as f32];
+            let lerp2 = |a: &[Vec2]| t.idx.iter().zip(w).map(|(&i, w)| a[i] * w).sum::<Vec2>();
+            let lerp3 = |a: &[Vec3]| t.idx.iter().zip(w).map(|(&i, w)| a[i] * w).sum::<Vec3>();
+            let (uv0, uv1) = (lerp2(&m.uv0), lerp2(&m.uv1));
+            let nm = glam::Mat3::from_mat4(inst.world).inverse().transpose();
+            let side = if front { 1.0 } else { -1.0 };
+            let mut n = nm * lerp3(&m.normals) * side;
+            if let Some(tex) = mat.normal_texture.and_then(|i| normal.get(i)).and_then(Option::as_ref) {
+                let tan = t.idx.iter().zip(w).map(|(&i, w)| m.tangents[i] * w).sum::<Vec4>();
+                let tv = glam::Mat3::from_mat4(inst.world) * tan.truncate() * side;
+                let bv = tan.w * n.cross(tv);
+                let s = tex.sample(uv0).truncate() * 2.0 - 1.0;
+                let s = Vec3::new(s.x * mat.normal_scale, s.y * mat.normal_scale, s.z);
+                n = s.x * tv + s.y * bv + s.z * n;
+            }
+            let n = n.normalize();
+            let base_tex = mat
+                .base_color_texture
+                .and_then(|i| colour.get(i))
+                .and_then(Option::as_ref)
+                .map_or(Vec4::ONE, |t| t.sample(uv0));
+            let base = mat.base_color * base_tex;
+            let mut light = Vec3::ZERO;
+            if let Some(l) = inst.lightmap.filter(|l| l.atlas < scene.lightmaps.len()) {
+                let so = l.scale_offset;
+                let s = scene.lightmaps[l.atlas].sample_bilinear(uv1.x * so[0] + so[2], uv1.y * so[1] + so[3]);
+                light = Vec3::new(s[0], s[1], s[2]);
+            }
+            if let Some(dl) = frame.light {
+                let to_light = -dl.direction.normalize_or(Vec3::NEG_Y);
+                light += dl.illuminance * n.dot(to_light).max(0.0) * std::f32::consts::FRAC_1_PI;
+            }
+            let c = (base.truncate() * light + mat.emissive) * frame.exposure;
+            out[(y * width + x) as usize] = [c.x, c.y, c.z, 1.0];
+        }
+    }
+    out
+}

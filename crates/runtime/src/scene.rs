@@ -1,0 +1,261 @@
+//! What the GPU pass draws, as plain data: the lower-level API for engines that
+//! load assets themselves, and [`SceneData::load_baked`], the loader for Kiln's own
+//! bake output (the lightmapped glTF beside its `lightmap-<i>.exr` atlases).
+
+use crate::{Lightmap, RuntimeError};
+use glam::{Mat4, Vec2, Vec3, Vec4};
+use std::path::Path;
+
+/// An RGBA image in linear values, top row first. Base-colour images are uploaded
+/// as sRGB (`Rgba8UnormSrgb`), normal maps as `Rgba8Unorm`.
+#[derive(Debug, Clone)]
+pub struct ImageData {
+    pub width: u32,
+    pub height: u32,
+    pub texels: Vec<[f32; 4]>,
+}
+
+/// One triangle list with one material. Every attribute has one entry per vertex.
+#[derive(Debug, Clone, Default)]
+pub struct MeshData {
+    pub positions: Vec<Vec3>,
+    pub normals: Vec<Vec3>,
+    /// MikkTSpace tangents (xyz, handedness w), as glTF TANGENT.
+    pub tangents: Vec<Vec4>,
+    pub uv0: Vec<Vec2>,
+    /// Light-map UVs (TEXCOORD_1), before the instance's `scale_offset`.
+    pub uv1: Vec<Vec2>,
+    pub indices: Vec<u32>,
+    pub material: Option<usize>,
+}
+
+/// The part of a glTF material the pass shades with.
+#[derive(Debug, Clone)]
+pub struct MaterialData {
+    /// Linear RGBA factor.
+    pub base_color: Vec4,
+    pub base_color_texture: Option<usize>,
+    pub normal_texture: Option<usize>,
+    /// glTF `normalTexture.scale`: scales the map's X and Y.
+    pub normal_scale: f32,
+    /// Linear emitted radiance.
+    pub emissive: Vec3,
+    pub double_sided: bool,
+}
+
+impl Default for MaterialData {
+    fn default() -> Self {
+        MaterialData {
+            base_color: Vec4::ONE,
+            base_color_texture: None,
+            normal_texture: None,
+            normal_scale: 1.0,
+            emissive: Vec3::ZERO,
+            double_sided: false,
+        }
+    }
+}
+
+/// A light map bound to an instance: atlas index and `scale_offset`
+/// (atlas uv = TEXCOORD_1 × (sx, sy) + (ox, oy)).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LightmapRef {
+    pub atlas: usize,
+    pub scale_offset: [f32; 4],
+}
+
+/// Meshes placed in the world.
+#[derive(Debug, Clone)]
+pub struct InstanceData {
+    pub name: String,
+    pub meshes: Vec<usize>,
+    pub world: Mat4,
+    pub lightmap: Option<LightmapRef>,
+}
+
+/// A perspective camera from the glTF.
+#[derive(Debug, Clone, Copy)]
+pub struct CameraData {
+    pub world: Mat4,
+    pub yfov: f32,
+    pub znear: f32,
+    pub zfar: Option<f32>,
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct SceneData {
+    pub meshes: Vec<MeshData>,
+    pub materials: Vec<MaterialData>,
+    pub images: Vec<ImageData>,
+    pub lightmaps: Vec<Lightmap>,
+    pub instances: Vec<InstanceData>,
+    pub cameras: Vec<CameraData>,
+}
+
+impl SceneData {
+    /// World-space bounds of every instance's vertices.
+    pub fn bounds(&self) -> Option<(Vec3, Vec3)> {
+        let mut b: Option<(Vec3, Vec3)> = None;
+        for inst in &self.instances {
+            for &m in &inst.meshes {
+                for p in &self.meshes[m].positions {
+                    let q = inst.world.transform_point3(*p);
+                    b = Some(b.map_or((q, q), |(lo, hi)| (lo.min(q), hi.max(q))));
+                }
+            }
+        }
+        b
+    }
+
+    /// Load a lightmapped glTF written by `kiln bake lightmap` (or any glTF whose
+    /// nodes carry `extras.kiln_lightmap`), with the atlases it references.
+    /// Missing normals are computed (area-weighted); missing tangents of
+    /// normal-mapped primitives are generated with MikkTSpace, as the baker does.
+    pub fn load_baked(gltf: &Path) -> Result<SceneData, RuntimeError> {
+        let scene = kiln_scene::load(gltf).map_err(|e| RuntimeError::Format {
+            path: gltf.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let refs = crate::node_lightmaps(gltf)?;
+        let dir = gltf.parent().unwrap_or(Path::new("."));
+        let mut lightmaps = Vec::new();
+        for uri in &refs.atlases {
+            lightmaps.push(Lightmap::load(&dir.join(uri))?);
+        }
+        Ok(Self::from_scene(&scene, &refs.nodes, lightmaps))
+    }
+
+    /// Convert an imported scene; `nodes` binds light maps to glTF nodes.
+    pub fn from_scene(scene: &kiln_scene::Scene, nodes: &[crate::NodeLightmap], lightmaps: Vec<Lightmap>) -> SceneData {
+        let images = scene
+            .textures
+            .iter()
+            .map(|t| ImageData {
+                width: t.width,
+                height: t.height,
+                texels: t.texels.iter().map(|v| v.to_array()).collect(),
+            })
+            .collect();
+        let materials = scene
+            .materials
+            .iter()
+            .map(|m| MaterialData {
+                base_color: m.base_color,
+                base_color_texture: m.base_color_texture.map(|t| t.texture),
+                normal_texture: m.normal_texture.map(|t| t.texture),
+                normal_scale: m.normal_scale,
+                emissive: m.emissive,
+                double_sided: m.double_sided,
+            })
+            .collect();
+        let mut meshes = Vec::new();
+        let mut mesh_prims = Vec::new();
+        for mesh in &scene.meshes {
+            let mut ids = Vec::new();
+            for p in &mesh.primitives {
+                if p.triangles.is_empty() {
+                    continue;
+                }
+                let normal_mapped = p
+                    .material
+                    .and_then(|m| scene.materials.get(m))
+                    .is_some_and(|m| m.normal_texture.is_some());
+                ids.push(meshes.len());
+                meshes.push(mesh_data(p, normal_mapped));
+            }
+            mesh_prims.push(ids);
+        }
+        let instances = scene
+            .instances
+            .iter()
+            .map(|i| InstanceData {
+                name: i.name.clone(),
+                meshes: mesh_prims[i.mesh].clone(),
+                world: i.world.as_mat4(),
+                lightmap: nodes.iter().find(|n| n.node == i.node).map(|n| LightmapRef {
+                    atlas: n.atlas,
+                    scale_offset: n.scale_offset,
+                }),
+            })
+            .collect();
+        let cameras = scene
+            .cameras
+            .iter()
+            .map(|c| CameraData {
+                world: c.world.as_mat4(),
+                yfov: c.yfov,
+                znear: c.znear,
+                zfar: c.zfar,
+            })
+            .collect();
+        SceneData {
+            meshes,
+            materials,
+            images,
+            lightmaps,
+            instances,
+            cameras,
+        }
+    }
+}
+
+/// A primitive as GPU vertex data. A normal-mapped primitive without TANGENT gets
+/// MikkTSpace tangents per face corner, so it is unwelded.
+fn mesh_data(p: &kiln_scene::Primitive, normal_mapped: bool) -> MeshData {
+    let normals = p.normals.clone().unwrap_or_else(|| smooth_normals(p));
+    let n = p.positions.len();
+    let uv0 = p.uv0.clone().unwrap_or_else(|| vec![Vec2::ZERO; n]);
+    let uv1 = p.uv1.clone().unwrap_or_else(|| vec![Vec2::ZERO; n]);
+    let generated = (normal_mapped && p.tangents.is_none())
+        .then(|| {
+            let with_normals = kiln_scene::Primitive {
+                normals: Some(normals.clone()),
+                ..p.clone()
+            };
+            kiln_scene::tangent::mikktspace(&with_normals)
+        })
+        .flatten();
+    if let Some(corner) = generated {
+        let mut m = MeshData {
+            material: p.material,
+            ..Default::default()
+        };
+        for (f, t) in p.triangles.iter().enumerate() {
+            for (k, &v) in t.iter().enumerate() {
+                let v = v as usize;
+                m.positions.push(p.positions[v]);
+                m.normals.push(normals[v]);
+                m.tangents.push(Vec4::from_array(corner[f * 3 + k]));
+                m.uv0.push(uv0[v]);
+                m.uv1.push(uv1[v]);
+                m.indices.push(m.indices.len() as u32);
+            }
+        }
+        return m;
+    }
+    MeshData {
+        positions: p.positions.clone(),
+        normals,
+        tangents: p
+            .tangents
+            .clone()
+            .unwrap_or_else(|| vec![Vec4::new(1.0, 0.0, 0.0, 1.0); n]),
+        uv0,
+        uv1,
+        indices: p.triangles.iter().flatten().copied().collect(),
+        material: p.material,
+    }
+}
+
+/// Area-weighted vertex normals (the cross products' lengths are twice the areas).
+fn smooth_normals(p: &kiln_scene::Primitive) -> Vec<Vec3> {
+    let mut n = vec![Vec3::ZERO; p.positions.len()];
+    for t in &p.triangles {
+        let [a, b, c] = t.map(|i| p.positions[i as usize]);
+        let f = (b - a).cross(c - a);
+        for &i in t {
+            n[i as usize] += f;
+        }
+    }
+    n.into_iter().map(|v| v.normalize_or(Vec3::Y)).collect()
+}
