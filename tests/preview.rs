@@ -9,7 +9,7 @@ use common::*;
 use glam::{Mat4, Vec2, Vec3, Vec4};
 use kiln_runtime::camera::Camera;
 use kiln_runtime::gpu::{DirectionalLight, Filtering, FrameParams};
-use kiln_runtime::offscreen::{Headless, write_image};
+use kiln_runtime::offscreen::{Headless, encode_srgb, write_image};
 use kiln_runtime::scene::{ImageData, InstanceData, LightmapRef, MaterialData, MeshData, SceneData};
 use kiln_runtime::{Lightmap, reference};
 use std::path::PathBuf;
@@ -61,6 +61,35 @@ fn image(w: u32, h: u32, f: impl Fn(u32, u32) -> [f32; 4]) -> ImageData {
     }
 }
 
+/// One mesh with one textured material, lit by a light map of exactly 1 so the
+/// image is the base colour.
+fn unlit_textured(mesh: MeshData, texture: ImageData, double_sided: bool) -> SceneData {
+    SceneData {
+        meshes: vec![mesh],
+        materials: vec![MaterialData {
+            base_color_texture: Some(0),
+            double_sided,
+            ..Default::default()
+        }],
+        images: vec![texture],
+        lightmaps: vec![Lightmap {
+            width: 1,
+            height: 1,
+            texels: vec![[1.0; 4]],
+        }],
+        instances: vec![InstanceData {
+            name: "surface".into(),
+            meshes: vec![0],
+            world: Mat4::IDENTITY,
+            lightmap: Some(LightmapRef {
+                atlas: 0,
+                scale_offset: [1.0, 1.0, 0.0, 0.0],
+            }),
+        }],
+        cameras: vec![],
+    }
+}
+
 /// The CPU reference filters isotropically; how many taps anisotropic filtering
 /// takes, and where, is up to the implementation (lavapipe takes several even
 /// when magnifying), so image comparisons run with it off and
@@ -82,16 +111,6 @@ fn interior(a: &[[f32; 4]], b: &[[f32; 4]], w: u32, h: u32) -> Vec<usize> {
         .collect()
 }
 
-fn srgb8(v: f32) -> f32 {
-    let v = v.clamp(0.0, 1.0);
-    let s = if v <= 0.003_130_8 {
-        v * 12.92
-    } else {
-        1.055 * v.powf(1.0 / 2.4) - 0.055
-    };
-    (s * 255.0).round()
-}
-
 /// Compare GPU and CPU images: relative mean absolute error of the linear values
 /// (the EXR) ≤ 0.5 % and mean absolute error of the sRGB 8-bit encoding (the PNG)
 /// ≤ 1/255, over interior pixels. On failure both images and their difference
@@ -108,7 +127,7 @@ fn assert_matches(name: &str, gpu: &[[f32; 4]], cpu: &[[f32; 4]], w: u32, h: u32
         for c in 0..3 {
             diff += (gpu[i][c] - cpu[i][c]).abs() as f64;
             sum += cpu[i][c].abs() as f64;
-            d8 += (srgb8(gpu[i][c]) - srgb8(cpu[i][c])).abs() as f64;
+            d8 += (encode_srgb(gpu[i][c]) as f64 - encode_srgb(cpu[i][c]) as f64).abs();
         }
     }
     let rel = diff / sum.max(1e-30);
@@ -274,31 +293,7 @@ fn interpolation_is_perspective_correct() {
         indices: vec![0, 1, 2, 0, 2, 3],
         material: Some(0),
     };
-    let scene = SceneData {
-        meshes: vec![mesh],
-        materials: vec![MaterialData {
-            base_color_texture: Some(0),
-            double_sided: true,
-            ..Default::default()
-        }],
-        images: vec![checker],
-        // A light map of exactly 1, so the image is the base colour.
-        lightmaps: vec![Lightmap {
-            width: 1,
-            height: 1,
-            texels: vec![[1.0; 4]],
-        }],
-        instances: vec![InstanceData {
-            name: "floor".into(),
-            meshes: vec![0],
-            world: Mat4::IDENTITY,
-            lightmap: Some(LightmapRef {
-                atlas: 0,
-                scale_offset: [1.0, 1.0, 0.0, 0.0],
-            }),
-        }],
-        cameras: vec![],
-    };
+    let scene = unlit_textured(mesh, checker, true);
     let (w, h) = (64, 512);
     let camera = Camera::look_at(Vec3::ZERO, Vec3::NEG_Z, 60f32.to_radians(), 0.1, 20.0);
     let frame = FrameParams {
@@ -456,6 +451,33 @@ fn kiln_preview_renders_the_baked_demo() {
         }
     }
     assert!((se / sp / 2.0 - 1.0).abs() < 0.02, "EXR / PNG = {}", se / sp);
+    // Forced onto GL (llvmpipe), wgpu's fallback without Vulkan, the same image
+    // comes out (8-bit MAE under 1/255; the GL target is 16-bit float).
+    let gl = dir.path().join("demo-gl.png");
+    let o = kiln()
+        .env("WGPU_BACKEND", "gl")
+        .args(["preview"])
+        .arg(out.join("demo.gltf"))
+        .arg("--out")
+        .arg(&gl)
+        .args(["--width", "320", "--height", "240"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("Gl)"),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    let g = image::open(&gl).unwrap().to_rgb8();
+    let mae = img
+        .as_raw()
+        .iter()
+        .zip(g.as_raw())
+        .map(|(a, b)| a.abs_diff(*b) as f64)
+        .sum::<f64>()
+        / img.as_raw().len() as f64;
+    assert!(mae < 1.0, "GL and Vulkan differ by {mae} on average");
     // Bad input fails cleanly, writing nothing.
     let bad = dir.path().join("nothing.png");
     let o = kiln()
@@ -495,30 +517,7 @@ fn filtering_settings_reach_the_sampler() {
         Vec2::new(1.0, 4.0),
         Vec2::new(1.0, 0.0),
     ];
-    let scene = SceneData {
-        meshes: vec![mesh],
-        materials: vec![MaterialData {
-            base_color_texture: Some(0),
-            double_sided: true,
-            ..Default::default()
-        }],
-        images: vec![checker],
-        lightmaps: vec![Lightmap {
-            width: 1,
-            height: 1,
-            texels: vec![[1.0; 4]],
-        }],
-        instances: vec![InstanceData {
-            name: "floor".into(),
-            meshes: vec![0],
-            world: Mat4::IDENTITY,
-            lightmap: Some(LightmapRef {
-                atlas: 0,
-                scale_offset: [1.0, 1.0, 0.0, 0.0],
-            }),
-        }],
-        cameras: vec![],
-    };
+    let scene = unlit_textured(mesh, checker, true);
     let (w, h) = (128, 128);
     let frame = FrameParams {
         camera: Camera::look_at(Vec3::ZERO, Vec3::new(0.0, -0.3, -4.0), 0.8, 0.05, 50.0),

@@ -43,10 +43,10 @@ struct PreviewArgs {
     #[arg(long, default_value_t = 720)]
     height: u32,
     /// Camera position (default: the glTF's first camera, else one framing the scene).
-    #[arg(long, value_parser = parse_vec3, value_name = "X,Y,Z")]
+    #[arg(long, value_parser = parse_vec3, value_name = "X,Y,Z", allow_hyphen_values = true)]
     camera_pos: Option<[f32; 3]>,
     /// Point the camera looks at (default: the scene's centre).
-    #[arg(long, value_parser = parse_vec3, value_name = "X,Y,Z")]
+    #[arg(long, value_parser = parse_vec3, value_name = "X,Y,Z", allow_hyphen_values = true)]
     look_at: Option<[f32; 3]>,
     /// Vertical field of view in degrees (default 45, or the glTF camera's).
     #[arg(long, value_name = "DEG")]
@@ -55,7 +55,7 @@ struct PreviewArgs {
     #[arg(long, value_name = "E")]
     exposure: Option<f32>,
     /// Realtime directional light: direction it travels (added over the light map).
-    #[arg(long, value_parser = parse_vec3, value_name = "X,Y,Z")]
+    #[arg(long, value_parser = parse_vec3, value_name = "X,Y,Z", allow_hyphen_values = true)]
     light_dir: Option<[f32; 3]>,
     /// Realtime light illuminance, linear RGB.
     #[arg(long, value_parser = parse_rgb, default_value = "3,3,3", requires = "light_dir")]
@@ -302,15 +302,11 @@ fn parse_vec3(s: &str) -> Result<[f32; 3], String> {
 }
 
 fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|t| t.trim().parse::<f32>())
-        .collect::<Result<_, _>>()
-        .map_err(|e| format!("{e} in '{s}'"))?;
-    match v.as_slice() {
-        [r, g, b] if v.iter().all(|x| x.is_finite() && *x >= 0.0) => Ok([*r, *g, *b]),
-        [_, _, _] => Err(format!("'{s}': components must be finite and non-negative")),
-        _ => Err(format!("'{s}': expected R,G,B")),
+    let v = parse_vec3(s).map_err(|_| format!("'{s}': expected R,G,B"))?;
+    if v.iter().all(|x| *x >= 0.0) {
+        Ok(v)
+    } else {
+        Err(format!("'{s}': components must be finite and non-negative"))
     }
 }
 

@@ -8,7 +8,7 @@
 //! The camera orbits the scene; the arrow keys turn it and zoom.
 
 use kiln_runtime::camera::Camera;
-use kiln_runtime::gpu::{DEPTH_FORMAT, Filtering, FrameParams, GpuScene, Renderer};
+use kiln_runtime::gpu::{Filtering, FrameParams, GpuScene, Renderer, depth_view};
 use kiln_runtime::scene::SceneData;
 use std::sync::Arc;
 use winit::application::ApplicationHandler;
@@ -34,25 +34,6 @@ struct App {
     gpu: Option<Gpu>,
     yaw: f32,
     zoom: f32,
-}
-
-fn depth_view(device: &wgpu::Device, w: u32, h: u32) -> wgpu::TextureView {
-    device
-        .create_texture(&wgpu::TextureDescriptor {
-            label: Some("viewer depth"),
-            size: wgpu::Extent3d {
-                width: w.max(1),
-                height: h.max(1),
-                depth_or_array_layers: 1,
-            },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: DEPTH_FORMAT,
-            usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
-            view_formats: &[],
-        })
-        .create_view(&Default::default())
 }
 
 impl App {
@@ -157,7 +138,9 @@ impl ApplicationHandler for App {
                 let view = output.texture.create_view(&Default::default());
                 // The application's frame: its own pass, with Kiln's draws recorded into it.
                 g.renderer.prepare(&g.queue, &frame);
-                let mut encoder = g.device.create_command_encoder(&Default::default());
+                let mut encoder = g.device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("viewer frame"),
+                });
                 {
                     let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                         label: Some("application pass"),

@@ -16,6 +16,29 @@ use wgpu::util::DeviceExt;
 /// Depth format of the pass.
 pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 
+/// A depth attachment for a `width`×`height` pass with the renderer's pipelines.
+pub fn depth_view(device: &wgpu::Device, width: u32, height: u32) -> wgpu::TextureView {
+    device
+        .create_texture(&wgpu::TextureDescriptor {
+            label: Some("kiln depth"),
+            size: wgpu::Extent3d {
+                width: width.max(1),
+                height: height.max(1),
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: DEPTH_FORMAT,
+            usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
+            view_formats: &[],
+        })
+        .create_view(&wgpu::TextureViewDescriptor {
+            label: Some("kiln depth"),
+            ..Default::default()
+        })
+}
+
 /// Material texture filtering (light maps are always bilinear without MIPs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Filtering {

@@ -3,7 +3,7 @@
 //! (lavapipe) or falls back to GL (llvmpipe).
 
 use crate::RuntimeError;
-use crate::gpu::{DEPTH_FORMAT, Filtering, FrameParams, GpuScene, Renderer};
+use crate::gpu::{Filtering, FrameParams, GpuScene, Renderer};
 use crate::scene::SceneData;
 use std::path::Path;
 
@@ -105,20 +105,11 @@ impl Headless {
             usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
             view_formats: &[],
         });
-        let depth = device.create_texture(&wgpu::TextureDescriptor {
-            label: Some("kiln offscreen depth"),
-            size: extent,
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: DEPTH_FORMAT,
-            usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
-            view_formats: &[],
+        let color_view = target.create_view(&wgpu::TextureViewDescriptor {
+            label: Some("kiln offscreen colour"),
+            ..Default::default()
         });
-        let (color_view, depth_view) = (
-            target.create_view(&Default::default()),
-            depth.create_view(&Default::default()),
-        );
+        let depth_view = crate::gpu::depth_view(device, width, height);
         renderer.prepare(queue, frame);
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("kiln offscreen frame"),
@@ -213,8 +204,8 @@ impl Headless {
     }
 }
 
-/// sRGB transfer function (IEC 61966-2-1) of a linear value in [0, 1].
-fn encode_srgb(v: f32) -> u8 {
+/// 8-bit sRGB (IEC 61966-2-1 transfer function) of a linear value, clamped to [0, 1].
+pub fn encode_srgb(v: f32) -> u8 {
     let v = v.clamp(0.0, 1.0);
     let s = if v <= 0.003_130_8 {
         v * 12.92
