@@ -186,6 +186,17 @@ fn an_error_above_the_threshold_and_unreadable_bakes() {
     let o = check(&out, &["--scene", dir.path().join("missing.gltf").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("missing.gltf"));
+    // Settings from another Kiln (a field missing) are not up to date.
+    let mpath = out.join("bake.json");
+    let original = std::fs::read(&mpath).unwrap();
+    let mut m: Value = serde_json::from_slice(&original).unwrap();
+    m["settings"].as_object_mut().unwrap().remove("samples");
+    std::fs::write(&mpath, serde_json::to_vec(&m).unwrap()).unwrap();
+    let (code, v) = json_report(&out, &[]);
+    assert_eq!(code, Some(1));
+    let f = failures(&v, "up to date");
+    assert!(f[0].0.ends_with("bake.json") && f[0].1.contains("settings"), "{f:?}");
+    std::fs::write(&mpath, original).unwrap();
     // A deleted output is incomplete.
     std::fs::remove_file(out.join("lightmap-0.png")).unwrap();
     let (code, v) = json_report(&out, &[]);

@@ -6,7 +6,8 @@
 //! - **complete**: every file bake.json lists exists, with the BLAKE3 it had when
 //!   written;
 //! - **up to date**: the scene and every file it references (and the sky map) hash
-//!   as recorded, with the same Kiln version and output format;
+//!   as recorded, with the same Kiln version and output format, and the recorded
+//!   settings are a complete set of this Kiln's;
 //! - **finite**: every atlas decodes and holds no NaN or Inf;
 //! - **coverage**: every lightmapped primitive of the output glTF covers texels of
 //!   its atlas (through its node's `scale_offset`) and at least one is valid;
@@ -119,6 +120,12 @@ pub fn check(dir: &Path, scene: Option<&Path>, max_error: Option<f64>) -> Result
                 m["format"],
                 env!("CARGO_PKG_VERSION")
             ),
+        ));
+    }
+    if let Err(e) = serde_json::from_value::<crate::LightmapSettings>(m["settings"].clone()) {
+        failures.push(fail(
+            &manifest_path,
+            format!("its settings are not this Kiln's ({e}): rebake"),
         ));
     }
     let mut expected: Vec<PathBuf> = scene.files.clone();

@@ -42,7 +42,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 /// Settings of a light-map bake (the `kiln bake lightmap` flags).
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LightmapSettings {
     /// Width and height of each atlas in texels.
     pub resolution: u32,
