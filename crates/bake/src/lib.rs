@@ -3,7 +3,8 @@
 //! Data flows one way, one module per stage:
 //! [`geometry`] (scene → bake-frame triangles) → [`trace`] (BVH) → [`atlas`]
 //! (instance regions) → [`raster`] (texel sample points) → [`integrate`] (path
-//! tracing per texel, in parallel) → [`dilate`] (gutters and invalid texels) →
+//! tracing per texel, in parallel; [`adaptive`] decides how many paths with
+//! `--target-error`) → [`dilate`] (gutters and invalid texels) →
 //! [`output`] (EXR atlases, lightmapped glTF, bake.json, written atomically).
 //!
 //! The library never prints: progress goes through [`Progress`], problems come
