@@ -161,7 +161,8 @@ fn assert_matches(name: &str, gpu: &[[f32; 4]], cpu: &[[f32; 4]], w: u32, h: u32
 fn textured_lightmapped_plane_matches_the_cpu_reference() {
     // base_color (factor × 8×8 sRGB texture, magnified: MIP level 0) × bilinear
     // light map (16×16, smooth plus a per-texel checker, so bilinear weights
-    // matter) at TEXCOORD_1 × scale_offset, seen obliquely.
+    // matter) at TEXCOORD_1 × scale_offset + emission (factor × 4×4 texture),
+    // seen obliquely.
     let lm = Lightmap {
         width: 16,
         height: 16,
@@ -178,11 +179,14 @@ fn textured_lightmapped_plane_matches_the_cpu_reference() {
         materials: vec![MaterialData {
             base_color: Vec4::new(0.9, 0.8, 1.0, 1.0),
             base_color_texture: Some(0),
+            emissive: Vec3::new(0.3, 0.2, 0.1),
+            emissive_texture: Some(1),
             ..Default::default()
         }],
-        images: vec![image(8, 8, |x, y| {
-            [0.2 + 0.1 * x as f32, 0.9 - 0.1 * y as f32, 0.5, 1.0]
-        })],
+        images: vec![
+            image(8, 8, |x, y| [0.2 + 0.1 * x as f32, 0.9 - 0.1 * y as f32, 0.5, 1.0]),
+            image(4, 4, |x, y| [0.25 * x as f32, 0.25 * y as f32, 1.0, 1.0]),
+        ],
         lightmaps: vec![lm],
         instances: vec![InstanceData {
             name: "plane".into(),
@@ -534,4 +538,37 @@ fn filtering_settings_reach_the_sampler() {
     let base = render(true, 1);
     assert!(differ(&base, &render(false, 1)) > 50, "trilinear vs nearest MIP level");
     assert!(differ(&base, &render(true, 16)) > 50, "anisotropic vs isotropic");
+}
+
+#[test]
+fn supersampling_antialiases_silhouettes_and_keeps_interiors() {
+    // `kiln preview --supersample N` renders N× larger and box-filters: silhouette
+    // pixels get fractional coverage (alpha strictly between 0 and 1), while the
+    // interior of the uniformly lit cube keeps its value.
+    let (_dir, gltf) = baked_cube();
+    let scene = SceneData::load_baked(&gltf).unwrap();
+    let gpu = Headless::new().unwrap();
+    let (w, h) = (96, 72);
+    let frame = FrameParams {
+        camera: Camera::look_at(Vec3::new(1.5, 1.1, 1.9), Vec3::ZERO, 0.8, 0.01, 100.0),
+        aspect: w as f32 / h as f32,
+        light: None,
+        exposure: 1.0,
+    };
+    let one = gpu.render(&scene, &frame, w, h, ISOTROPIC).unwrap();
+    let big = gpu.render(&scene, &frame, 4 * w, 4 * h, ISOTROPIC).unwrap();
+    let four = kiln_runtime::offscreen::downsample(&big, w, h, 4);
+    let partial = |img: &[[f32; 4]]| img.iter().filter(|p| p[3] > 0.0 && p[3] < 1.0).count();
+    assert_eq!(partial(&one), 0);
+    assert!(partial(&four) > 50, "{} anti-aliased edge pixels", partial(&four));
+    for &i in &interior(&one, &one, w, h) {
+        if four[i][3] == 1.0 {
+            assert!(
+                (four[i][0] - one[i][0]).abs() < 0.01,
+                "pixel {i}: {} vs {}",
+                four[i][0],
+                one[i][0]
+            );
+        }
+    }
 }

@@ -66,6 +66,9 @@ struct PreviewArgs {
     /// Bilinear within the nearest MIP level instead of trilinear.
     #[arg(long)]
     no_trilinear: bool,
+    /// Supersampling: N×N samples per pixel, box-filtered (1 = none).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=8))]
+    supersample: u32,
     #[arg(long, short)]
     quiet: bool,
 }
@@ -748,7 +751,12 @@ fn preview(a: PreviewArgs) -> anyhow::Result<()> {
         trilinear: !a.no_trilinear,
         anisotropy: a.anisotropy.clamp(1, 16),
     };
-    let pixels = headless.render(&scene, &frame, a.width, a.height, filtering)?;
+    let n = a.supersample;
+    if a.width * n > 16384 || a.height * n > 16384 {
+        anyhow::bail!("--width and --height times --supersample must be at most 16384");
+    }
+    let big = headless.render(&scene, &frame, a.width * n, a.height * n, filtering)?;
+    let pixels = offscreen::downsample(&big, a.width, a.height, n);
     offscreen::write_image(&a.out, a.width, a.height, &pixels)?;
     if !a.quiet {
         println!(

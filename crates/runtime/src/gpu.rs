@@ -170,7 +170,7 @@ impl Renderer {
         });
         let material_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("kiln material layout"),
-            entries: &[texture_entry(0), texture_entry(1), sampler_entry(2)],
+            entries: &[texture_entry(0), texture_entry(1), sampler_entry(2), texture_entry(3)],
         });
         let lightmap_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("kiln lightmap layout"),
@@ -466,6 +466,7 @@ impl GpuScene {
             .map(|(i, m)| {
                 let base = view_of(m.base_color_texture, Role::Color);
                 let normal = view_of(m.normal_texture, Role::Normal);
+                let emissive = view_of(m.emissive_texture, Role::Color);
                 device.create_bind_group(&wgpu::BindGroupDescriptor {
                     label: Some(&format!("kiln material {i}")),
                     layout: &renderer.material_layout,
@@ -481,6 +482,10 @@ impl GpuScene {
                         wgpu::BindGroupEntry {
                             binding: 2,
                             resource: wgpu::BindingResource::Sampler(&material_sampler),
+                        },
+                        wgpu::BindGroupEntry {
+                            binding: 3,
+                            resource: wgpu::BindingResource::TextureView(&emissive),
                         },
                     ],
                 })

@@ -204,6 +204,28 @@ impl Headless {
     }
 }
 
+/// Box-filter an image rendered at `n`× the size down to `width`×`height`
+/// (supersampling: n² samples per pixel on a regular grid, averaged in linear light).
+pub fn downsample(pixels: &[[f32; 4]], width: u32, height: u32, n: u32) -> Vec<[f32; 4]> {
+    let (n, big_w) = (n.max(1) as usize, (width * n.max(1)) as usize);
+    let inv = 1.0 / (n * n) as f32;
+    (0..height as usize)
+        .flat_map(|y| (0..width as usize).map(move |x| (x, y)))
+        .map(|(x, y)| {
+            let mut s = [0.0f32; 4];
+            for dy in 0..n {
+                for dx in 0..n {
+                    let p = pixels[(y * n + dy) * big_w + x * n + dx];
+                    for c in 0..4 {
+                        s[c] += p[c] * inv;
+                    }
+                }
+            }
+            s
+        })
+        .collect()
+}
+
 /// 8-bit sRGB (IEC 61966-2-1 transfer function) of a linear value, clamped to [0, 1].
 pub fn encode_srgb(v: f32) -> u8 {
     let v = v.clamp(0.0, 1.0);

@@ -2,7 +2,7 @@
 //! ray per pixel centre, exact (perspective-correct) barycentrics at the hit, and
 //! the same shading — base colour (level 0, bilinear, the texture's 8-bit values)
 //! × (bilinear light map + realtime light with the MikkTSpace-mapped normal) +
-//! emission. Brute force over triangles: meant for small test scenes.
+//! emission (factor × texture). Brute force over triangles: meant for small test scenes.
 
 use crate::camera::Camera;
 use crate::gpu::FrameParams;
@@ -166,7 +166,13 @@ pub fn render(scene: &SceneData, frame: &FrameParams, width: u32, height: u32) -
                 let to_light = -dl.direction.normalize_or(Vec3::NEG_Y);
                 light += dl.illuminance * n.dot(to_light).max(0.0) * std::f32::consts::FRAC_1_PI;
             }
-            let c = (base.truncate() * light + mat.emissive) * frame.exposure;
+            let emission = mat.emissive
+                * mat
+                    .emissive_texture
+                    .and_then(|i| colour.get(i))
+                    .and_then(Option::as_ref)
+                    .map_or(Vec3::ONE, |t| t.sample(uv0).truncate());
+            let c = (base.truncate() * light + emission) * frame.exposure;
             out[(y * width + x) as usize] = [c.x, c.y, c.z, 1.0];
         }
     }

@@ -38,8 +38,10 @@ pub struct MaterialData {
     pub normal_texture: Option<usize>,
     /// glTF `normalTexture.scale`: scales the map's X and Y.
     pub normal_scale: f32,
-    /// Linear emitted radiance.
+    /// Linear emitted radiance (factor × KHR_materials_emissive_strength).
     pub emissive: Vec3,
+    /// Multiplies `emissive` (sRGB-encoded like base colour).
+    pub emissive_texture: Option<usize>,
     pub double_sided: bool,
 }
 
@@ -51,6 +53,7 @@ impl Default for MaterialData {
             normal_texture: None,
             normal_scale: 1.0,
             emissive: Vec3::ZERO,
+            emissive_texture: None,
             double_sided: false,
         }
     }
@@ -145,6 +148,7 @@ impl SceneData {
                 normal_texture: m.normal_texture.map(|t| t.texture),
                 normal_scale: m.normal_scale,
                 emissive: m.emissive,
+                emissive_texture: m.emissive_texture.map(|t| t.texture),
                 double_sided: m.double_sided,
             })
             .collect();

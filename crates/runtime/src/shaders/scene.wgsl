@@ -1,6 +1,7 @@
 // Kiln runtime: light-mapped, normal-mapped forward pass.
 //
-// colour = base_color × (lightmap + direct) + emission, all linear, in the light
+// colour = base_color × (lightmap + direct) + emission (factor × emissive texture),
+// all linear, in the light
 // map's units (E/π: the radiance a white Lambertian surface reflects), times the
 // frame's exposure.
 // - lightmap: bilinear, no MIPs, at TEXCOORD_1 × scale_offset.xy + scale_offset.zw;
@@ -38,6 +39,7 @@ struct Draw {
 @group(2) @binding(0) var base_color_texture: texture_2d<f32>;
 @group(2) @binding(1) var normal_texture: texture_2d<f32>;
 @group(2) @binding(2) var material_sampler: sampler;
+@group(2) @binding(3) var emissive_texture: texture_2d<f32>;
 @group(3) @binding(0) var lightmap_texture: texture_2d<f32>;
 @group(3) @binding(1) var lightmap_sampler: sampler;
 
@@ -95,6 +97,7 @@ fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) ve
     if frame.light_dir.w > 0.0 {
         light += frame.light_color.rgb * max(dot(n, frame.light_dir.xyz), 0.0) * INV_PI;
     }
-    let colour = base.rgb * light + draw.emissive.rgb;
+    let emission = draw.emissive.rgb * textureSample(emissive_texture, material_sampler, in.uv0).rgb;
+    let colour = base.rgb * light + emission;
     return vec4<f32>(colour * frame.params.x, 1.0);
 }
