@@ -572,3 +572,32 @@ fn supersampling_antialiases_silhouettes_and_keeps_interiors() {
         }
     }
 }
+
+#[test]
+fn inconsistent_scenes_are_refused_not_drawn() {
+    // The lower-level API checks what it is given: an index past the vertices,
+    // a missing material, a NaN light-map texel each come back as an error.
+    let gpu = Headless::new().unwrap();
+    let frame = FrameParams {
+        camera: Camera::look_at(Vec3::new(0.0, 2.0, 2.0), Vec3::ZERO, 0.8, 0.01, 10.0),
+        aspect: 1.0,
+        light: None,
+        exposure: 1.0,
+    };
+    let good = unlit_textured(plane_mesh(1.0), image(1, 1, |_, _| [1.0; 4]), false);
+    assert!(gpu.render(&good, &frame, 8, 8, ISOTROPIC).is_ok());
+    let mut bad_index = good.clone();
+    bad_index.meshes[0].indices[4] = 9;
+    let mut bad_material = good.clone();
+    bad_material.meshes[0].material = Some(3);
+    let mut nan = good.clone();
+    nan.lightmaps[0].texels[0][1] = f32::NAN;
+    for (scene, needle) in [
+        (bad_index, "index 9 out of range"),
+        (bad_material, "material Some(3) does not exist"),
+        (nan, "texel 0 is NaN or Inf"),
+    ] {
+        let e = gpu.render(&scene, &frame, 8, 8, ISOTROPIC).unwrap_err().to_string();
+        assert!(e.contains(needle), "{e}");
+    }
+}

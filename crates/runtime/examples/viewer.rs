@@ -76,7 +76,7 @@ impl ApplicationHandler for App {
         surface.configure(&device, &config);
         // Kiln writes linear radiance; an sRGB surface encodes it.
         let renderer = Renderer::new(&device, config.format, Filtering::default());
-        let scene = GpuScene::upload(&device, &queue, &renderer, &self.data);
+        let scene = GpuScene::upload(&device, &queue, &renderer, &self.data).expect("scene uploads");
         let depth = depth_view(&device, config.width, config.height);
         self.gpu = Some(Gpu {
             window,

@@ -375,8 +375,15 @@ fn upload_texture(
 }
 
 impl GpuScene {
-    /// Upload `scene` for drawing with `renderer`.
-    pub fn upload(device: &wgpu::Device, queue: &wgpu::Queue, renderer: &Renderer, scene: &SceneData) -> GpuScene {
+    /// Upload `scene` for drawing with `renderer`; a scene that fails
+    /// [`SceneData::validate`] is refused with its message.
+    pub fn upload(
+        device: &wgpu::Device,
+        queue: &wgpu::Queue,
+        renderer: &Renderer,
+        scene: &SceneData,
+    ) -> Result<GpuScene, crate::RuntimeError> {
+        scene.validate().map_err(crate::RuntimeError::InvalidScene)?;
         let meshes = scene
             .meshes
             .iter()
@@ -586,12 +593,12 @@ impl GpuScene {
                 }),
             }],
         });
-        GpuScene {
+        Ok(GpuScene {
             meshes,
             materials,
             lightmaps,
             draw_group,
             draws,
-        }
+        })
     }
 }

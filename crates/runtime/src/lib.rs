@@ -30,6 +30,9 @@ pub enum RuntimeError {
     Io { path: PathBuf, error: std::io::Error },
     #[error("{path}: {message}")]
     Format { path: PathBuf, message: String },
+    /// A scene handed to the GPU pass is inconsistent (see `SceneData::validate`).
+    #[error("invalid scene: {0}")]
+    InvalidScene(String),
     /// No usable graphics adapter, or the GPU failed.
     #[error("GPU: {0}")]
     Gpu(String),

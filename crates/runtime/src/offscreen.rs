@@ -89,7 +89,7 @@ impl Headless {
         // Validation errors come back as errors instead of wgpu's default panic.
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let renderer = Renderer::new(device, format, filtering);
-        let gpu = GpuScene::upload(device, queue, &renderer, scene);
+        let gpu = GpuScene::upload(device, queue, &renderer, scene)?;
         let extent = wgpu::Extent3d {
             width,
             height,

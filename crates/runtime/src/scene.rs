@@ -96,6 +96,85 @@ pub struct SceneData {
 }
 
 impl SceneData {
+    /// Check every cross-reference and attribute length, and that light maps and
+    /// images hold only finite values, so a scene built by hand fails here with a
+    /// message instead of on the GPU.
+    pub fn validate(&self) -> Result<(), String> {
+        for (i, m) in self.meshes.iter().enumerate() {
+            let n = m.positions.len();
+            for (name, len) in [
+                ("normals", m.normals.len()),
+                ("tangents", m.tangents.len()),
+                ("uv0", m.uv0.len()),
+                ("uv1", m.uv1.len()),
+            ] {
+                if len != n {
+                    return Err(format!("mesh {i}: {len} {name} for {n} positions"));
+                }
+            }
+            if m.indices.len() % 3 != 0 {
+                return Err(format!("mesh {i}: {} indices is not a triangle list", m.indices.len()));
+            }
+            if let Some(&bad) = m.indices.iter().find(|&&v| v as usize >= n) {
+                return Err(format!("mesh {i}: index {bad} out of range ({n} vertices)"));
+            }
+            if m.material.is_some_and(|k| k >= self.materials.len()) {
+                return Err(format!("mesh {i}: material {:?} does not exist", m.material));
+            }
+            let finite = m.positions.iter().chain(&m.normals).all(|v| v.is_finite())
+                && m.tangents.iter().all(|v| v.is_finite())
+                && m.uv0.iter().chain(&m.uv1).all(|v| v.is_finite());
+            if !finite {
+                return Err(format!("mesh {i}: a vertex attribute is NaN or Inf"));
+            }
+        }
+        for (i, m) in self.materials.iter().enumerate() {
+            for t in [m.base_color_texture, m.normal_texture, m.emissive_texture]
+                .into_iter()
+                .flatten()
+            {
+                if t >= self.images.len() {
+                    return Err(format!("material {i}: image {t} does not exist"));
+                }
+            }
+        }
+        for (i, img) in self.images.iter().enumerate() {
+            if img.width == 0 || img.height == 0 || img.texels.len() != (img.width * img.height) as usize {
+                return Err(format!(
+                    "image {i}: {} texels for {}×{}",
+                    img.texels.len(),
+                    img.width,
+                    img.height
+                ));
+            }
+        }
+        for (i, lm) in self.lightmaps.iter().enumerate() {
+            if lm.width == 0 || lm.height == 0 || lm.texels.len() != lm.width * lm.height {
+                return Err(format!(
+                    "light map {i}: {} texels for {}×{}",
+                    lm.texels.len(),
+                    lm.width,
+                    lm.height
+                ));
+            }
+            if let Some(k) = lm.texels.iter().position(|t| t.iter().any(|v| !v.is_finite())) {
+                return Err(format!("light map {i}: texel {k} is NaN or Inf"));
+            }
+        }
+        for inst in &self.instances {
+            if let Some(&m) = inst.meshes.iter().find(|&&m| m >= self.meshes.len()) {
+                return Err(format!("instance '{}': mesh {m} does not exist", inst.name));
+            }
+            if inst.lightmap.is_some_and(|l| l.atlas >= self.lightmaps.len()) {
+                return Err(format!("instance '{}': its light-map atlas does not exist", inst.name));
+            }
+            if !inst.world.is_finite() {
+                return Err(format!("instance '{}': transform is NaN or Inf", inst.name));
+            }
+        }
+        Ok(())
+    }
+
     /// World-space bounds of every instance's vertices.
     pub fn bounds(&self) -> Option<(Vec3, Vec3)> {
         let mut b: Option<(Vec3, Vec3)> = None;
@@ -123,9 +202,22 @@ impl SceneData {
         let dir = gltf.parent().unwrap_or(Path::new("."));
         let mut lightmaps = Vec::new();
         for uri in &refs.atlases {
-            lightmaps.push(Lightmap::load(&dir.join(uri))?);
+            let path = dir.join(uri);
+            let lm = Lightmap::load(&path)?;
+            if lm.texels.iter().any(|t| t.iter().any(|v| !v.is_finite())) {
+                return Err(RuntimeError::Format {
+                    path,
+                    message: "light map holds NaN or Inf texels".into(),
+                });
+            }
+            lightmaps.push(lm);
         }
-        Ok(Self::from_scene(&scene, &refs.nodes, lightmaps))
+        let data = Self::from_scene(&scene, &refs.nodes, lightmaps);
+        data.validate().map_err(|message| RuntimeError::Format {
+            path: gltf.to_path_buf(),
+            message,
+        })?;
+        Ok(data)
     }
 
     /// Convert an imported scene; `nodes` binds light maps to glTF nodes.
