@@ -45,19 +45,9 @@ fn open_plane_under_uniform_sky_is_exactly_the_sky() {
     assert!(valid > 500, "the plane covers most of the atlas ({valid} texels)");
 }
 
-/// A closed box, faces inward, every face emitting `le` with albedo `rho`.
+/// The white furnace packed for 32² (see `kiln_fixtures::furnace`).
 fn furnace(rho: f32, le: f32) -> (Scene, usize) {
-    let mut s = Scene::default();
-    let m = s.material("furnace", [rho; 3], [le; 3]);
-    let mut p = Prim {
-        material: m,
-        ..Default::default()
-    };
-    p.cuboid(Vec3::ZERO, Vec3::splat(1.0), true);
-    let mesh = s.mesh("box", vec![p]);
-    s.node("box", mesh, Vec3::ZERO);
-    s.pack(32, 2);
-    (s, mesh)
+    kiln_fixtures::furnace(rho, le, 32)
 }
 
 #[test]

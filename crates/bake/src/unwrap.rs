@@ -52,25 +52,17 @@ pub struct Generated {
 /// Meshes drawn by some receiving instance (`receive[i]`) that lack TEXCOORD_1 on
 /// a primitive with triangles.
 pub fn meshes_needing_uvs(scene: &Scene, receive: &[bool]) -> Vec<usize> {
-    let mut v: Vec<usize> = scene
-        .instances
-        .iter()
-        .zip(receive)
-        .filter(|(_, r)| **r)
-        .map(|(i, _)| i.mesh)
-        .filter(|&m| {
-            scene.meshes[m]
-                .primitives
-                .iter()
-                .any(|p| p.uv1.is_none() && !p.triangles.is_empty())
-        })
-        .collect();
-    v.sort_unstable();
-    v.dedup();
+    let mut v = all_meshes(scene, receive);
+    v.retain(|&m| {
+        scene.meshes[m]
+            .primitives
+            .iter()
+            .any(|p| p.uv1.is_none() && !p.triangles.is_empty())
+    });
     v
 }
 
-/// Every mesh drawn by some receiving instance (for `--repack`).
+/// Every mesh drawn by some receiving instance (for `--repack`), sorted.
 pub fn all_meshes(scene: &Scene, receive: &[bool]) -> Vec<usize> {
     let mut v: Vec<usize> = scene
         .instances

@@ -36,16 +36,7 @@ struct Case {
 
 fn furnace(dir: &Path, res: u32) -> (kiln_scene::Scene, f32) {
     let (rho, le) = (0.5f32, 2.0f32);
-    let mut s = Scene::default();
-    let m = s.material("furnace", [rho; 3], [le; 3]);
-    let mut p = Prim {
-        material: m,
-        ..Default::default()
-    };
-    p.cuboid(Vec3::ZERO, Vec3::splat(1.0), true);
-    let mesh = s.mesh("box", vec![p]);
-    s.node("box", mesh, Vec3::ZERO);
-    s.pack(res, 2);
+    let (s, _) = kiln_fixtures::furnace(rho, le, res);
     let path = dir.join("furnace.gltf");
     s.write(&path, kiln_fixtures::Container::Separate)
         .expect("write furnace");
