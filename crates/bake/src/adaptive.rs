@@ -26,6 +26,7 @@
 
 use crate::integrate::TexelResult;
 use crate::raster::AtlasRaster;
+use rayon::prelude::*;
 
 /// Neyman's c: paths per unit of a texel's standard deviation σᵢ = eᵢ·√nᵢ such
 /// that nᵢ = c·σᵢ meets `target`: c = Σσ / (E²·Σ|E|²), over valid texels.
@@ -56,6 +57,7 @@ pub fn smoothed_err2(rasters: &[AtlasRaster], results: &[Vec<Option<TexelResult>
         .map(|(r, res)| {
             let (w, h) = (r.width as i64, r.height as i64);
             (0..w * h)
+                .into_par_iter()
                 .map(|i| {
                     let Some(ts) = r.texels[i as usize] else {
                         return 0.0;
