@@ -635,7 +635,7 @@ pub fn bake_lightmap(
         }),
         Some(target) => {
             // Adaptive (see the adaptive module): min_samples everywhere, then rounds
-            // that double the paths of every texel whose error is still above τ.
+            // that grow each texel towards its Neyman allocation c·σᵢ.
             let (min_samples, cap) = (settings.min_samples.clamp(2, settings.samples), settings.samples);
             let mut res = per_texel("sampling", &|a, x, y, w| {
                 rasters[a].texels[(y * w + x) as usize].map(|ts| {
