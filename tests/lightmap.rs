@@ -217,20 +217,8 @@ fn emissive_sphere_over_plane_matches_the_sphere_form_factor() {
     // power, not by what the texel sees, so single texels are noisy: σ = 3.3 % at
     // 256 spp measured, 1.6 % at the 1024 spp used here; each is held to 8 % (5σ).
     let dir = tempfile::tempdir().unwrap();
-    let mut s = Scene::default();
-    let white = s.material("white", [0.0, 0.0, 0.0], [0.0; 3]);
-    let lamp = s.material("lamp", [0.0, 0.0, 0.0], [4.0, 4.0, 4.0]);
-    let plane_mesh = plane(&mut s, 1.5, white);
-    s.node("plane", plane_mesh, Vec3::ZERO);
     let (r, c) = (0.5f32, Vec3::new(0.2, 1.6, 0.1));
-    let mut ball = Prim {
-        material: lamp,
-        ..Default::default()
-    };
-    ball.sphere(Vec3::ZERO, r, 128, 64);
-    let ball_mesh = s.mesh("lamp", vec![ball]);
-    s.node("lamp", ball_mesh, c);
-    s.pack(64, 2);
+    let (s, plane_mesh) = kiln_fixtures::emissive_sphere_over_plane(r, c, 4.0, 64);
     let path = write_scene(&s, dir.path(), "sphere.gltf");
     let bake = bake_ok(
         &path,

@@ -19,7 +19,6 @@
 
 use glam::{DVec3, Vec3};
 use kiln_bake::{LightmapBake, LightmapSettings, NoProgress, bake_lightmap};
-use kiln_fixtures::{Prim, Scene};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -50,24 +49,7 @@ const SPHERE: (f32, Vec3, f32) = (0.5, Vec3::new(0.2, 1.6, 0.1), 4.0);
 
 fn sphere(dir: &Path, res: u32) -> kiln_scene::Scene {
     let (r, c, le) = SPHERE;
-    let mut s = Scene::default();
-    let black = s.material("black", [0.0; 3], [0.0; 3]);
-    let lamp = s.material("lamp", [0.0; 3], [le; 3]);
-    let mut p = Prim {
-        material: black,
-        ..Default::default()
-    };
-    p.quad(Vec3::ZERO, Vec3::X * 1.5, Vec3::NEG_Z * 1.5);
-    let plane = s.mesh("plane", vec![p]);
-    s.node("plane", plane, Vec3::ZERO);
-    let mut ball = Prim {
-        material: lamp,
-        ..Default::default()
-    };
-    ball.sphere(Vec3::ZERO, r, 128, 64);
-    let ball_mesh = s.mesh("lamp", vec![ball]);
-    s.node("lamp", ball_mesh, c);
-    s.pack(res, 2);
+    let (s, _) = kiln_fixtures::emissive_sphere_over_plane(r, c, le, res);
     let path = dir.join("sphere.gltf");
     s.write(&path, kiln_fixtures::Container::Separate)
         .expect("write sphere");
