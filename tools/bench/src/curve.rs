@@ -20,10 +20,9 @@
 use glam::{DVec3, Vec3};
 use kiln_bake::{LightmapBake, LightmapSettings, NoProgress, bake_lightmap};
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 /// Per-texel reference E/π (None: not compared).
-type Reference = Vec<Option<Vec3>>;
+pub(crate) type Reference = Vec<Option<Vec3>>;
 
 struct Case {
     name: &'static str,
@@ -75,8 +74,17 @@ fn sample_points(scene: &kiln_scene::Scene, settings: &LightmapSettings) -> Vec<
         .collect()
 }
 
+/// A converged bake's valid texels as a reference.
+pub(crate) fn reference_of(b: &LightmapBake) -> Reference {
+    b.atlases[0]
+        .rgba
+        .iter()
+        .map(|t| (t[3] == 1.0).then_some(Vec3::new(t[0], t[1], t[2])))
+        .collect()
+}
+
 /// Relative RMSE over texels valid in the bake and present in the reference.
-fn rel_rmse(b: &LightmapBake, r: &Reference) -> f64 {
+pub(crate) fn rel_rmse(b: &LightmapBake, r: &Reference) -> f64 {
     let (mut se, mut sr) = (0.0f64, 0.0f64);
     for (x, y) in b.atlases[0].rgba.iter().zip(r) {
         if let (true, Some(y)) = (x[3] == 1.0, y) {
@@ -219,12 +227,7 @@ pub fn run(args: &[String]) {
                     seed: 1,
                     ..case.base.clone()
                 };
-                let b = bake_lightmap(&case.scene, &s, &NoProgress).expect("reference bake");
-                b.atlases[0]
-                    .rgba
-                    .iter()
-                    .map(|t| (t[3] == 1.0).then_some(Vec3::new(t[0], t[1], t[2])))
-                    .collect()
+                reference_of(&bake_lightmap(&case.scene, &s, &NoProgress).expect("reference bake"))
             }
         };
         let fixed = ladder.as_ref().unwrap_or(&case.fixed);
@@ -248,20 +251,12 @@ pub fn run(args: &[String]) {
                     ..case.base.clone()
                 }
             };
-            let mut times = Vec::new();
-            let mut last = None;
-            for _ in 0..repeat {
-                let t = Instant::now();
-                let b = bake_lightmap(&case.scene, &s, &NoProgress).expect("bake");
-                times.push(t.elapsed().as_secs_f64());
-                last = Some(b);
-            }
-            let b = last.expect("one run");
+            let (b, time) = crate::timed(repeat, || bake_lightmap(&case.scene, &s, &NoProgress).expect("bake"));
             let p = Point {
                 scene: case.name,
                 adaptive,
                 budget,
-                time: crate::median(times),
+                time,
                 rays: b.stats.rays,
                 err: rel_rmse(&b, &reference),
                 estimate: b.estimated_rel_rmse,

@@ -18,18 +18,16 @@ pub(crate) fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// Relative RMSE of `a` against reference `r` over texels valid in both.
-fn rel_rmse(a: &kiln_bake::Atlas, r: &kiln_bake::Atlas) -> f64 {
-    let (mut se, mut sr) = (0.0f64, 0.0f64);
-    for (x, y) in a.rgba.iter().zip(&r.rgba) {
-        if x[3] == 1.0 && y[3] == 1.0 {
-            for c in 0..3 {
-                se += ((x[c] - y[c]) as f64).powi(2);
-                sr += (y[c] as f64).powi(2);
-            }
-        }
+/// Run `f` `repeat` times (at least once): its last result and the median time in seconds.
+pub(crate) fn timed<T>(repeat: usize, mut f: impl FnMut() -> T) -> (T, f64) {
+    let mut times = Vec::new();
+    let mut last = None;
+    for _ in 0..repeat.max(1) {
+        let t = Instant::now();
+        last = Some(f());
+        times.push(t.elapsed().as_secs_f64());
     }
-    (se / sr.max(1e-30)).sqrt()
+    (last.expect("at least one run"), median(times))
 }
 
 /// `kiln-bench normal-height [--size N] [--repeat N]`: height → normal per kernel on
@@ -75,14 +73,7 @@ fn normal_height(args: &[String]) {
             kernel,
             ..Default::default()
         };
-        let times: Vec<f64> = (0..repeat)
-            .map(|_| {
-                let t = Instant::now();
-                std::hint::black_box(height_to_normals(&map, &s));
-                t.elapsed().as_secs_f64()
-            })
-            .collect();
-        let t = median(times);
+        let (_, t) = timed(repeat, || std::hint::black_box(height_to_normals(&map, &s)));
         println!("| {name} | {t:.3} | {:.1} |", (n * n) as f64 / t / 1e6);
     }
     let normals = height_to_normals(
@@ -209,19 +200,12 @@ fn unwrap_bench(args: &[String]) {
         resolution: res,
         ..Default::default()
     };
-    let mut times = Vec::new();
-    let mut plan = None;
-    for _ in 0..repeat {
-        let t = Instant::now();
-        plan = Some(kiln_bake::plan_layout(&scene, &settings).expect("unwrap"));
-        times.push(t.elapsed().as_secs_f64());
-    }
-    let plan = plan.expect("at least one run");
+    let (plan, secs) = timed(repeat, || kiln_bake::plan_layout(&scene, &settings).expect("unwrap"));
     let q = &plan.quality;
     println!(
         "unwrap: {tris} triangles into {res}², {} threads: {:.2} s (median of {repeat}; unwrap {:.2} s, raster {:.2} s)",
         rayon::current_num_threads(),
-        median(times),
+        secs,
         plan.timings.unwrap,
         plan.timings.raster
     );
@@ -290,29 +274,17 @@ fn main() {
         &NoProgress,
     )
     .expect("reference bake");
+    let reference = curve::reference_of(&reference);
     let mut rows = Vec::new();
     println!("| samples | time (s) | rays | Mrays/s | rel. RMSE | RMSE × √time |");
     println!("|---:|---:|---:|---:|---:|---:|");
     for &spp in &ladder {
-        let mut times = Vec::new();
-        let mut last = None;
-        for _ in 0..repeat {
-            let t = Instant::now();
-            let b = bake_lightmap(
-                &scene,
-                &LightmapSettings {
-                    samples: spp,
-                    ..base.clone()
-                },
-                &NoProgress,
-            )
-            .expect("bake");
-            times.push(t.elapsed().as_secs_f64());
-            last = Some(b);
-        }
-        let b = last.expect("at least one run");
-        let t = median(times);
-        let err = rel_rmse(&b.atlases[0], &reference.atlases[0]);
+        let settings = LightmapSettings {
+            samples: spp,
+            ..base.clone()
+        };
+        let (b, t) = timed(repeat, || bake_lightmap(&scene, &settings, &NoProgress).expect("bake"));
+        let err = curve::rel_rmse(&b, &reference);
         println!(
             "| {spp} | {t:.3} | {} | {:.2} | {err:.4} | {:.4} |",
             b.stats.rays,
