@@ -293,6 +293,8 @@ pub struct Plan {
     pub rasters: Vec<raster::AtlasRaster>,
     pub relocated: usize,
     pub quality: quality::LayoutQuality,
+    /// Instances that get no light map, and why.
+    pub skipped_receivers: Vec<SkippedNode>,
     pub timings: Timings,
     pub warnings: Vec<String>,
 }
@@ -321,7 +323,7 @@ pub fn plan_layout(scene: &Scene, settings: &LightmapSettings) -> Result<Plan, B
     }
     let mut timings = Timings::default();
     let mut warnings = scene.warnings.clone();
-    let (receive, _) = receivers(scene, settings)?;
+    let (receive, skipped_receivers) = receivers(scene, settings)?;
     if !receive.contains(&true) {
         return Err(BakeError::Settings(
             "no instance receives a light map (extras.kiln.lightmap is false, or none is named by --only)".into(),
@@ -496,6 +498,7 @@ pub fn plan_layout(scene: &Scene, settings: &LightmapSettings) -> Result<Plan, B
         rasters,
         relocated: layout.relocated,
         quality: layout_quality,
+        skipped_receivers,
         timings,
         warnings,
     })
@@ -535,9 +538,8 @@ pub fn bake_lightmap(
     let mut timings = plan.timings.clone();
     let mut warnings = plan.warnings.clone();
     let t = Instant::now();
-    let (_, skipped_receivers) = receivers(scene, settings)?;
     let mut skipped = Skipped {
-        receivers: skipped_receivers,
+        receivers: plan.skipped_receivers.clone(),
         non_casters: scene
             .instances
             .iter()
