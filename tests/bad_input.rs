@@ -2,9 +2,7 @@
 //! accessor where they apply), a non-zero exit, and the output directory exactly
 //! as it was. Degenerate triangles are skipped with a counted warning.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use glam::Vec3;
 use kiln_fixtures::{Prim, Scene};
 use std::collections::BTreeMap;
@@ -195,7 +193,7 @@ fn bad_settings_and_sky_maps() {
     let sky = d.path().join("nan.exr");
     let mut px = vec![[1.0f32; 4]; 8 * 4];
     px[5][1] = f32::NAN;
-    kiln_bake::output::write_exr(&sky, 8, 4, &px).unwrap();
+    kiln_bake::io::image::write_exr(&sky, 8, 4, &px).unwrap();
     let o = bake(&p, &out, &["--sky-map", sky.to_str().unwrap()]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(

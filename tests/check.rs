@@ -2,9 +2,7 @@
 //! truncated EXR, an EXR with a NaN, and an error above `--max-error`, each failure
 //! named with its file; cannot-read cases exit 2.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use glam::Vec3;
 use kiln_fixtures::{Light, Prim, Scene};
 use serde_json::Value;
@@ -160,7 +158,7 @@ fn an_exr_with_a_nan_fails() {
     texels[i][1] = f32::NAN;
     std::fs::write(
         &exr,
-        kiln_bake::output::exr_bytes(lm.width as u32, lm.height as u32, &texels).unwrap(),
+        kiln_bake::io::image::exr_bytes(lm.width as u32, lm.height as u32, &texels).unwrap(),
     )
     .unwrap();
     let (code, v) = json_report(&out, &[]);

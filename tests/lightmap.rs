@@ -1,9 +1,7 @@
 //! Light-map bakes of analytic scenes against their known answers, and the
 //! invariants of the output contract. Every tolerance is argued where it is set.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use glam::{Mat4, Quat, Vec3};
 use kiln_fixtures::{Container, Light, Prim, Scene};
 use std::f32::consts::PI;
@@ -565,12 +563,12 @@ fn sky_map_orientation_and_uniform_map() {
     let path = write_scene(&s, dir.path(), "pair.gltf");
     let (w, h) = (64u32, 32u32);
     let uniform = dir.path().join("uniform.exr");
-    kiln_bake::output::write_exr(&uniform, w, h, &vec![[0.5, 1.0, 2.0, 1.0]; (w * h) as usize]).unwrap();
+    kiln_bake::io::image::write_exr(&uniform, w, h, &vec![[0.5, 1.0, 2.0, 1.0]; (w * h) as usize]).unwrap();
     let half = dir.path().join("half.exr");
     let px: Vec<[f32; 4]> = (0..w * h)
         .map(|i| if i % w >= w / 2 { [1.0; 4] } else { [0.0, 0.0, 0.0, 1.0] })
         .collect();
-    kiln_bake::output::write_exr(&half, w, h, &px).unwrap();
+    kiln_bake::io::image::write_exr(&half, w, h, &px).unwrap();
     let so = IDENTITY;
     let pa = sample_points(&s, a, Mat4::from_translation(Vec3::new(0.0, 0.0, -2.0)), so, 32);
     let pb = sample_points(&s, b, Mat4::from_translation(Vec3::new(0.0, 0.0, 2.0)), so, 32);

@@ -1,9 +1,7 @@
 //! `kiln bake normal` end to end: analytic height fields, high→low bakes of
 //! spheres, the written low-poly glTF, and bad input.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use glam::{DVec3, Vec3};
 use kiln_fixtures::{Prim, Scene};
 use std::path::Path;
@@ -336,7 +334,7 @@ fn bad_normal_inputs_fail_cleanly_and_write_nothing() {
     let nan = d.path().join("nan.exr");
     let mut px = vec![[0.5f32; 4]; 16];
     px[3][0] = f32::NAN;
-    kiln_bake::output::write_exr(&nan, 4, 4, &px).unwrap();
+    kiln_bake::io::image::write_exr(&nan, 4, 4, &px).unwrap();
     assert_fails_cleanly(
         &["--height", nan.to_str().unwrap(), "--out", o],
         &out,

@@ -3,9 +3,7 @@
 //! on whatever adapter wgpu finds: Mesa's lavapipe (software Vulkan) in CI, GL
 //! (llvmpipe) as its fallback. No test is skipped for lack of a GPU.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use glam::{Mat4, Vec2, Vec3, Vec4};
 use kiln_runtime::camera::Camera;
 use kiln_runtime::gpu::{DirectionalLight, Filtering, FrameParams};

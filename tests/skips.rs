@@ -4,9 +4,7 @@
 //! (no randomness) and "unchanged" means bit-identical or equal to the analytic
 //! answer to float precision (1e-4 relative).
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use glam::{Mat4, Vec3};
 use kiln_fixtures::{Light, Prim, Scene};
 use serde_json::{Value, json};

@@ -2,9 +2,7 @@
 //! fixed sampling, geometry that breaks naive bakers, very bright emitters, and
 //! fireflies. Tolerances are argued where they are set.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use glam::{Mat4, Vec3};
 use kiln_fixtures::{Prim, Scene};
 use serde_json::Value;

@@ -2,9 +2,7 @@
 //! exact — every triangle present, no two charts sharing a texel, equal density
 //! across scaled instances — and bakes on them must meet the analytic answers.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use glam::Vec3;
 use kiln_fixtures::{Light, Prim, Scene};
 use std::path::Path;

@@ -3,7 +3,7 @@
 #![allow(dead_code)]
 
 use glam::{Mat4, Vec2, Vec3};
-use kiln_bake::raster::{closest_point_barycentric, for_each_covered_texel};
+use kiln_bake::texel::coverage::{closest_point_barycentric, for_each_covered_texel};
 use kiln_fixtures::{Container, Scene};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

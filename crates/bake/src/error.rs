@@ -14,9 +14,11 @@ pub enum BakeError {
     /// The scene has nothing to bake.
     #[error("{0}: the scene has no triangles to bake")]
     Empty(PathBuf),
-    /// Settings out of range.
-    #[error("invalid setting: {0}")]
-    Settings(String),
+    /// A setting is out of range. `field` names the settings struct's field
+    /// (`resolution`, `target_error`, …); a front end maps it to its own name for
+    /// it (the CLI: `--resolution`, `--target-error`).
+    #[error("invalid setting: {field} {message}")]
+    Setting { field: &'static str, message: String },
     /// A sky map could not be read.
     #[error("{path}: cannot read sky map: {message}")]
     SkyMap { path: PathBuf, message: String },
@@ -26,4 +28,14 @@ pub enum BakeError {
     /// Writing results failed.
     #[error("{path}: {message}")]
     Output { path: PathBuf, message: String },
+}
+
+impl BakeError {
+    /// A [`BakeError::Setting`].
+    pub fn setting(field: &'static str, message: impl Into<String>) -> BakeError {
+        BakeError::Setting {
+            field,
+            message: message.into(),
+        }
+    }
 }

@@ -75,6 +75,46 @@ impl Camera {
         )
     }
 
+    /// The camera a viewer asks for: `default_for` the scene, moved to `position`
+    /// and/or aimed at `look_at` (default: the scene's centre) with near and far
+    /// planes that enclose the scene's bounds from there, and/or given `fov_y`
+    /// (radians). With none of them, the default camera.
+    pub fn framing(
+        scene: &SceneData,
+        aspect: f32,
+        position: Option<Vec3>,
+        look_at: Option<Vec3>,
+        fov_y: Option<f32>,
+    ) -> Camera {
+        let mut camera = Camera::default_for(scene, aspect);
+        if position.is_none() && look_at.is_none() {
+            if let Some(f) = fov_y {
+                camera.fov_y = f;
+            }
+            return camera;
+        }
+        let (lo, hi) = scene.bounds().unwrap_or((Vec3::splat(-1.0), Vec3::ONE));
+        let pos = position.unwrap_or(camera.position);
+        let at = look_at.unwrap_or((lo + hi) * 0.5);
+        let far = (0..8)
+            .map(|k| {
+                let c = Vec3::new(
+                    if k & 1 == 0 { lo.x } else { hi.x },
+                    if k & 2 == 0 { lo.y } else { hi.y },
+                    if k & 4 == 0 { lo.z } else { hi.z },
+                );
+                c.distance(pos)
+            })
+            .fold(0.0f32, f32::max);
+        Camera::look_at(
+            pos,
+            at,
+            fov_y.unwrap_or(camera.fov_y),
+            (far * 1e-4).max(1e-4),
+            far * 1.5 + 1e-3,
+        )
+    }
+
     pub fn view(&self) -> Mat4 {
         glam::camera::rh::view::look_to_mat4(self.position, self.forward, self.up)
     }

@@ -55,23 +55,11 @@ impl Lightmap {
                 error: std::io::ErrorKind::NotFound.into(),
             });
         }
-        let image = exr::prelude::read_first_rgba_layer_from_file(
-            path,
-            |res, _| Lightmap {
-                width: res.width(),
-                height: res.height(),
-                texels: vec![[0.0; 4]; res.width() * res.height()],
-            },
-            |lm: &mut Lightmap, pos, (r, g, b, a): (f32, f32, f32, f32)| {
-                let w = lm.width;
-                lm.texels[pos.y() * w + pos.x()] = [r, g, b, a];
-            },
-        )
-        .map_err(|e| RuntimeError::Format {
+        let (width, height, texels) = kiln_scene::io::read_exr_rgba(path).map_err(|message| RuntimeError::Format {
             path: path.to_path_buf(),
-            message: e.to_string(),
+            message,
         })?;
-        Ok(image.layer_data.channel_data.pixels)
+        Ok(Lightmap { width, height, texels })
     }
 
     pub fn texel(&self, x: usize, y: usize) -> [f32; 4] {
@@ -194,11 +182,11 @@ pub fn node_lightmaps(gltf: &Path) -> Result<NodeLightmaps, RuntimeError> {
             path: gltf.to_path_buf(),
             error,
         })?;
-        let glb = gltf_json_chunk(&bytes).ok_or_else(|| RuntimeError::Format {
+        let glb = kiln_scene::io::glb_json(&bytes).map_err(|e| RuntimeError::Format {
             path: gltf.to_path_buf(),
-            message: "not a GLB file".into(),
+            message: format!("not a GLB file: {e}"),
         })?;
-        serde_json::from_slice(glb).map_err(|e| RuntimeError::Format {
+        serde_json::from_slice(&glb).map_err(|e| RuntimeError::Format {
             path: gltf.to_path_buf(),
             message: e.to_string(),
         })?
@@ -243,15 +231,6 @@ pub fn node_lightmaps(gltf: &Path) -> Result<NodeLightmaps, RuntimeError> {
         });
     }
     Ok(out)
-}
-
-/// The JSON chunk of a GLB container.
-fn gltf_json_chunk(b: &[u8]) -> Option<&[u8]> {
-    if b.len() < 20 || &b[0..4] != b"glTF" {
-        return None;
-    }
-    let len = u32::from_le_bytes(b[12..16].try_into().ok()?) as usize;
-    (&b[16..20] == b"JSON").then(|| b.get(20..20 + len)).flatten()
 }
 
 /// The light-mapped shading the runtime pass computes: base_color × lightmap + emission.

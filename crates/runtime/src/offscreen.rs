@@ -279,18 +279,8 @@ pub fn write_image(path: &Path, width: u32, height: u32, pixels: &[[f32; 4]]) ->
         }
         _ => return Err(bad("the output must end in .png or .exr".into())),
     };
-    let tmp = path.with_file_name(format!(
-        ".{}.kiln-tmp-{}",
-        path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default(),
-        std::process::id()
-    ));
-    let io = |error| RuntimeError::Io {
-        path: path.to_path_buf(),
-        error,
-    };
-    std::fs::write(&tmp, bytes).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        io(e)
+    kiln_scene::io::write_all_or_nothing(&[(path.to_path_buf(), bytes)]).map_err(|e| RuntimeError::Io {
+        path: e.path,
+        error: std::io::Error::other(e.message),
     })
 }

@@ -16,6 +16,7 @@
 
 mod error;
 mod gltf_import;
+pub mod io;
 mod obj_import;
 pub mod tangent;
 pub mod texture;
@@ -273,20 +274,8 @@ pub fn load_float_image(path: &Path) -> Result<FloatImage, SceneError> {
                     error: std::io::ErrorKind::NotFound.into(),
                 });
             }
-            let image = exr::prelude::read_first_rgba_layer_from_file(
-                path,
-                |res, _| FloatImage {
-                    width: res.width(),
-                    height: res.height(),
-                    texels: vec![[0.0; 4]; res.width() * res.height()],
-                },
-                |img: &mut FloatImage, pos, (r, g, b, a): (f32, f32, f32, f32)| {
-                    let w = img.width;
-                    img.texels[pos.y() * w + pos.x()] = [r, g, b, a];
-                },
-            )
-            .map_err(|e| img_err(e.to_string()))?;
-            image.layer_data.channel_data.pixels
+            let (width, height, texels) = io::read_exr_rgba(path).map_err(img_err)?;
+            FloatImage { width, height, texels }
         }
         Some("hdr") => {
             let bytes = std::fs::read(path).map_err(|error| SceneError::Io {
@@ -336,8 +325,7 @@ pub fn read_gltf_raw(path: &Path) -> Result<(serde_json::Value, Vec<Vec<u8>>), S
     };
     let gltf = gltf::Gltf::from_slice(&bytes).map_err(|e| malformed(e.to_string()))?;
     let json_bytes: std::borrow::Cow<[u8]> = if bytes.starts_with(b"glTF") {
-        let glb = gltf::binary::Glb::from_slice(&bytes).map_err(|e| malformed(e.to_string()))?;
-        glb.json
+        io::glb_json(&bytes).map_err(malformed)?
     } else {
         std::borrow::Cow::Borrowed(&bytes[..])
     };

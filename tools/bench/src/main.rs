@@ -161,6 +161,7 @@ fn normal_mesh(args: &[String]) {
             samples,
             ..Default::default()
         },
+        &NoProgress,
     )
     .expect("bake");
     let bake_s = t.elapsed().as_secs_f64();
@@ -299,17 +300,17 @@ fn main() {
     }
 
     // Raw traversal: the same diffuse ray mix without integration.
-    let geom = kiln_bake::geometry::Geometry::build(&scene);
+    let geom = kiln_bake::texel::geometry::Geometry::build(&scene);
     let tracer = kiln_bake::trace::Tracer::build(&geom.positions);
     let n = 2_000_000u32;
     let origins: Vec<(Vec3, Vec3)> = (0..n)
         .map(|i| {
-            let tri = (kiln_bake::sample::mix64(i as u64) % geom.len() as u64) as u32;
+            let tri = (kiln_bake::trace::sample::mix64(i as u64) % geom.len() as u64) as u32;
             let (p, nrm) = geom.surface(tri, 1.0 / 3.0, 1.0 / 3.0);
             let ng = geom.shading[tri as usize].ng;
-            let s = kiln_bake::sample::TexelSampler::new(7, 0, i, 0);
-            let l = kiln_bake::integrate::cosine_hemisphere(s.get_2d(0, 0));
-            let (t, b) = kiln_bake::integrate::onb(nrm);
+            let s = kiln_bake::trace::sample::TexelSampler::new(7, 0, i, 0);
+            let l = kiln_bake::trace::sample::cosine_hemisphere(s.get_2d(0, 0));
+            let (t, b) = kiln_bake::trace::sample::onb(nrm);
             (
                 kiln_bake::trace::offset_ray_origin(p, ng),
                 t * l.x + b * l.y + nrm * l.z,

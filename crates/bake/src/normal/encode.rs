@@ -1,4 +1,4 @@
-//! Normal-map files: encoding, MIP levels, height-map input, atomic writes.
+//! Normal-map files: encoding, MIP levels, height-map input.
 //!
 //! Encoding (docs/CONVENTIONS.md): RGB = n·0.5 + 0.5, linear (no sRGB or gamma
 //! chunk), rounded to nearest so a flat normal is exactly (128, 128, 255) in 8 bit
@@ -8,7 +8,7 @@
 use super::height::HeightMap;
 use crate::BakeError;
 use glam::Vec3;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -16,13 +16,6 @@ pub enum Format {
     #[default]
     Xyz,
     Xy,
-}
-
-fn err(path: &Path, message: impl std::fmt::Display) -> BakeError {
-    BakeError::Output {
-        path: path.to_path_buf(),
-        message: message.to_string(),
-    }
 }
 
 /// Quantise a unit normal to `bits` per channel.
@@ -95,38 +88,6 @@ pub fn png_bytes(w: usize, h: usize, n: &[Vec3], bits: u32, format: Format) -> R
             .map_err(|e| e.to_string())?;
     }
     Ok(out.into_inner())
-}
-
-/// Write several files so that either all appear or none does: each goes to a
-/// temporary name beside its target, and all are renamed once all are written.
-pub fn write_all_or_nothing(files: &[(PathBuf, Vec<u8>)]) -> Result<(), BakeError> {
-    let tmp: Vec<PathBuf> = files
-        .iter()
-        .map(|(p, _)| {
-            let name = p
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default();
-            p.with_file_name(format!(".{name}.kiln-tmp-{}", std::process::id()))
-        })
-        .collect();
-    let cleanup = |upto: usize| tmp[..upto].iter().for_each(|t| drop(std::fs::remove_file(t)));
-    for (i, ((p, bytes), t)) in files.iter().zip(&tmp).enumerate() {
-        if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-            if let Err(e) = std::fs::create_dir_all(dir) {
-                cleanup(i);
-                return Err(err(dir, e));
-            }
-        }
-        if let Err(e) = std::fs::write(t, bytes) {
-            cleanup(i);
-            return Err(err(p, e));
-        }
-    }
-    for ((p, _), t) in files.iter().zip(&tmp) {
-        std::fs::rename(t, p).map_err(|e| err(p, e))?;
-    }
-    Ok(())
 }
 
 /// Which channel of a colour height map to read.

@@ -69,6 +69,25 @@ impl Default for HeightSettings {
     }
 }
 
+impl HeightSettings {
+    /// The settings a height bake needs to be meaningful.
+    pub fn validate(&self) -> Result<(), crate::BakeError> {
+        if !(self.size > 0.0 && self.size.is_finite()) {
+            return Err(crate::BakeError::setting(
+                "size",
+                format!("must be positive, got {}", self.size),
+            ));
+        }
+        if !self.height_scale.is_finite() {
+            return Err(crate::BakeError::setting(
+                "height_scale",
+                format!("must be finite, got {}", self.height_scale),
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl HeightMap {
     /// Value at integer coordinates, extended beyond the edges by `wrap`.
     #[inline]

@@ -1,6 +1,301 @@
-//! Normal maps: from height maps ([`height`]) and from high-poly meshes onto a
-//! low-poly's UV layout ([`mesh`]), encoded as [`encode`] describes.
+//! Normal maps: a [`NormalJob`] (from a height map, [`height`], or from a
+//! high-poly mesh onto a low-poly's TEXCOORD_0 layout, [`mesh`]) run to its files,
+//! encoded as [`encode`] describes, with an incremental-rebake manifest
+//! (`<out stem>.bake.json`, [`crate::io::manifest`]) written beside them, all or
+//! nothing.
 
 pub mod encode;
 pub mod height;
 pub mod mesh;
+
+use crate::io::manifest::{self, Kind, Manifest};
+use crate::io::{gltf_fresh, image, out_err};
+use crate::{BakeError, Progress};
+use glam::Vec3;
+use kiln_scene::Scene;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// One normal-map bake: where it writes, what it reads and how. The manifest's
+/// `settings` record this struct field for field.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct NormalJob {
+    /// The normal map (.png); the manifest goes beside it as `<stem>.bake.json`.
+    pub out: PathBuf,
+    /// Bits per channel of the PNG (8 or 16).
+    pub bits: u32,
+    pub source: Source,
+}
+
+/// Where the detail comes from.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Source {
+    Height(HeightJob),
+    Mesh(MeshJob),
+}
+
+/// A height map turned into a normal map.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct HeightJob {
+    pub height: PathBuf,
+    pub channel: encode::Channel,
+    pub settings: height::HeightSettings,
+    pub format: encode::Format,
+    /// Also write renormalised MIP levels as `<stem>.mip<k>.png`.
+    pub mips: bool,
+}
+
+/// A high-poly baked onto a low-poly's TEXCOORD_0 layout.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MeshJob {
+    pub high: PathBuf,
+    pub low: PathBuf,
+    pub cage: Option<PathBuf>,
+    pub settings: mesh::MeshSettings,
+    /// Write DirectX-style green-down tangent-space normals.
+    pub y_down: bool,
+    /// Also write signed displacement (world units) as this EXR.
+    pub height_out: Option<PathBuf>,
+    /// Also write ambient occlusion as this 8-bit PNG.
+    pub ao_out: Option<PathBuf>,
+    /// Also write the miss mask (255 where no high-poly surface was found) as this PNG.
+    pub miss_mask: Option<PathBuf>,
+    /// Also write the low-poly with its TANGENTs as `<out stem>.gltf/.bin`.
+    pub write_mesh: bool,
+}
+
+/// What a job did.
+#[derive(Debug, Clone)]
+pub enum Outcome {
+    /// The outputs already match the inputs and settings; nothing was written.
+    UpToDate,
+    Baked {
+        /// Every file written, the manifest last.
+        files: Vec<PathBuf>,
+        /// One line on the result ("512×512 texels", rays, misses).
+        summary: String,
+        warnings: Vec<String>,
+    },
+}
+
+/// The bake's files, not yet written.
+struct Files {
+    files: Vec<(PathBuf, Vec<u8>)>,
+    summary: String,
+    warnings: Vec<String>,
+}
+
+impl NormalJob {
+    /// `<out stem>`, for sibling outputs.
+    fn stem(&self) -> String {
+        self.out
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "normal".into())
+    }
+
+    fn sibling(&self, name: String) -> PathBuf {
+        self.out.with_file_name(name)
+    }
+
+    /// The incremental-rebake manifest, `<out stem>.bake.json` beside the map.
+    pub fn manifest_path(&self) -> PathBuf {
+        self.sibling(format!("{}.bake.json", self.stem()))
+    }
+
+    fn png(&self, w: usize, h: usize, n: &[Vec3], format: encode::Format) -> Result<Vec<u8>, BakeError> {
+        encode::png_bytes(w, h, n, self.bits, format).map_err(|e| out_err(&self.out, e))
+    }
+
+    /// Run the job: validate, skip when up to date (unless `force`), bake, and
+    /// write every output and the manifest all or nothing.
+    pub fn run(&self, force: bool, progress: &dyn Progress) -> Result<Outcome, BakeError> {
+        if self.bits != 8 && self.bits != 16 {
+            return Err(BakeError::setting(
+                "bits",
+                format!("must be 8 or 16, got {}", self.bits),
+            ));
+        }
+        let settings = serde_json::to_value(self).map_err(|e| out_err(&self.out, e))?;
+        let manifest_path = self.manifest_path();
+        let current = |inputs: &[PathBuf]| {
+            !force
+                && manifest::read(&manifest_path)
+                    .is_some_and(|m| m.is_current(&manifest_path, Kind::Normal, None, &settings, inputs))
+        };
+        let (inputs, mut out) = match &self.source {
+            Source::Height(h) => {
+                h.settings.validate()?;
+                let inputs = vec![h.height.clone()];
+                if current(&inputs) {
+                    return Ok(Outcome::UpToDate);
+                }
+                (inputs, self.bake_height(h)?)
+            }
+            Source::Mesh(m) => {
+                let scenes = m.load()?;
+                let inputs = scenes.inputs();
+                if current(&inputs) {
+                    return Ok(Outcome::UpToDate);
+                }
+                (inputs, self.bake_mesh(m, &scenes, progress)?)
+            }
+        };
+        let dir = manifest_path.parent().unwrap_or(Path::new(""));
+        let mut record = Manifest::new(
+            Kind::Normal,
+            None,
+            settings,
+            manifest::inputs(&inputs),
+            Summary {
+                summary: out.summary.clone(),
+            },
+        );
+        let name = manifest_path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        record.list_files(
+            out.files
+                .iter()
+                .map(|(p, b)| (manifest::file_entry(dir, p), b.as_slice())),
+            &name,
+        );
+        let json = record.to_json().map_err(|e| out_err(&manifest_path, e))?;
+        out.files.push((manifest_path, json));
+        crate::io::write_all_or_nothing(&out.files)?;
+        Ok(Outcome::Baked {
+            files: out.files.into_iter().map(|(p, _)| p).collect(),
+            summary: out.summary,
+            warnings: out.warnings,
+        })
+    }
+
+    /// Height → normals (and MIP levels).
+    fn bake_height(&self, h: &HeightJob) -> Result<Files, BakeError> {
+        let (map, _step) = encode::load_height(&h.height, h.channel)?;
+        let normals = height::height_to_normals(&map, &h.settings);
+        let mut files = vec![(self.out.clone(), self.png(map.width, map.height, &normals, h.format)?)];
+        if h.mips {
+            let (mut w, mut ht, mut level) = (map.width, map.height, normals);
+            let mut k = 1;
+            while w > 1 || ht > 1 {
+                let (w2, h2, next) = encode::downsample(w, ht, &level);
+                let path = self.sibling(format!("{}.mip{k}.png", self.stem()));
+                files.push((path, self.png(w2, h2, &next, h.format)?));
+                (w, ht, level, k) = (w2, h2, next, k + 1);
+            }
+        }
+        Ok(Files {
+            files,
+            summary: format!("{}×{} texels", map.width, map.height),
+            warnings: Vec::new(),
+        })
+    }
+
+    /// High → low: the normal map and every extra output asked for.
+    fn bake_mesh(&self, m: &MeshJob, scenes: &MeshScenes, progress: &dyn Progress) -> Result<Files, BakeError> {
+        let mut s = m.settings.clone();
+        s.displacement = m.height_out.is_some();
+        s.ao_samples = if m.ao_out.is_some() { s.ao_samples.max(1) } else { 0 };
+        let mut b = mesh::bake_from_mesh(&scenes.high, &scenes.low, scenes.cage.as_ref(), &s, progress)?;
+        if m.y_down && s.space == mesh::Space::Tangent {
+            b.normals.iter_mut().for_each(|n| n.y = -n.y);
+        }
+        let r = b.size as usize;
+        let mut files = vec![(self.out.clone(), self.png(r, r, &b.normals, encode::Format::Xyz)?)];
+        let grey = |p: &Path, v: Vec<u8>| image::png_bytes(b.size, b.size, 1, v).map_err(|e| out_err(p, e));
+        if let Some(p) = &m.miss_mask {
+            files.push((
+                p.clone(),
+                grey(p, b.miss.iter().map(|&m| if m { 255 } else { 0 }).collect())?,
+            ));
+        }
+        if let (Some(p), Some(d)) = (&m.height_out, &b.displacement) {
+            let rgba: Vec<[f32; 4]> = d
+                .iter()
+                .zip(&b.covered)
+                .map(|(v, c)| [*v, *v, *v, if *c { 1.0 } else { 0.0 }])
+                .collect();
+            files.push((
+                p.clone(),
+                image::exr_bytes(b.size, b.size, &rgba).map_err(|e| out_err(p, e))?,
+            ));
+        }
+        if let (Some(p), Some(ao)) = (&m.ao_out, &b.ao) {
+            let bytes: Vec<u8> = ao.iter().map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8).collect();
+            files.push((p.clone(), grey(p, bytes)?));
+        }
+        if m.write_mesh {
+            files.extend(self.low_poly_files(&scenes.low, &b, s.space)?);
+        }
+        Ok(Files {
+            files,
+            summary: format!(
+                "{r}×{r}, {} texels covered, {} missed, {} rays, max distance {:.4}",
+                b.covered_count, b.miss_count, b.rays, b.max_distance
+            ),
+            warnings: b.warnings,
+        })
+    }
+
+    /// `--write-mesh`: the low-poly with the exact TANGENTs the map was baked in.
+    fn low_poly_files(
+        &self,
+        low: &Scene,
+        b: &mesh::MeshBake,
+        space: mesh::Space,
+    ) -> Result<Vec<(PathBuf, Vec<u8>)>, BakeError> {
+        let map_name = self
+            .out
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let extras = gltf_fresh::Extras {
+            tangents: Some(&b.tangents),
+            normal_map_uri: (space == mesh::Space::Tangent).then_some(map_name.as_str()),
+            ..Default::default()
+        };
+        let stem = self.stem();
+        let (json, bin) = gltf_fresh::scene_gltf(low, &extras, &format!("{stem}.bin"))?;
+        Ok(vec![
+            (self.sibling(format!("{stem}.gltf")), json),
+            (self.sibling(format!("{stem}.bin")), bin),
+        ])
+    }
+}
+
+/// The scenes of a high → low bake.
+pub struct MeshScenes {
+    pub high: Scene,
+    pub low: Scene,
+    pub cage: Option<Scene>,
+}
+
+impl MeshScenes {
+    /// Every file the scenes read, high first.
+    fn inputs(&self) -> Vec<PathBuf> {
+        [&self.high, &self.low]
+            .into_iter()
+            .chain(self.cage.as_ref())
+            .flat_map(|s| s.files.iter().cloned())
+            .collect()
+    }
+}
+
+impl MeshJob {
+    fn load(&self) -> Result<MeshScenes, BakeError> {
+        Ok(MeshScenes {
+            high: kiln_scene::load(&self.high)?,
+            low: kiln_scene::load(&self.low)?,
+            cage: self.cage.as_deref().map(kiln_scene::load).transpose()?,
+        })
+    }
+}
+
+/// What a normal bake records in its manifest besides the common fields.
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+pub struct Summary {
+    pub summary: String,
+}

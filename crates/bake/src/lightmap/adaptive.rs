@@ -10,7 +10,7 @@
 //! σᵢ is not known, and for the Owen-scrambled Sobol sampler the error falls faster
 //! than σ/√n on smoothly lit texels, so Kiln works with an effective σᵢ = eᵢ·√nᵢ
 //! from each texel's error estimate eᵢ = |I_n − I_{n/2}| (see
-//! [`TexelResult::err2`](crate::integrate::TexelResult::err2)), which sees that
+//! [`TexelResult::err2`]), which sees that
 //! convergence. One such difference is noisy, so eᵢ² is averaged over the texel's
 //! 9×9 neighbourhood within its chart (lighting, and with it the error, varies
 //! smoothly across a chart; Dammertz et al. 2010, "A Hierarchical Automatic
@@ -24,9 +24,62 @@
 //! on the texels' own sample sequences, summed in texel order, so the result is
 //! deterministic on any thread count.
 
-use crate::integrate::TexelResult;
-use crate::raster::AtlasRaster;
+use super::LightmapSettings;
+use super::integrate::{Context, TexelResult};
+use crate::texel::driver::{self, Progress};
+use crate::texel::raster::AtlasRaster;
 use rayon::prelude::*;
+
+/// Texel results per atlas, in texel order.
+type Results = Vec<Vec<Option<TexelResult>>>;
+
+/// Sample every texel of `rasters` adaptively towards `target` (see the module
+/// docs): `min_samples` everywhere (with a checkpoint halfway), then rounds.
+pub fn sample(
+    ctx: &Context,
+    rasters: &[AtlasRaster],
+    settings: &LightmapSettings,
+    target: f32,
+    progress: &dyn Progress,
+) -> Results {
+    let (min_samples, cap) = (settings.min_samples.clamp(2, settings.samples), settings.samples);
+    let total = driver::covered_texels(rasters);
+    let mut res = driver::run(rasters, "sampling", total, progress, |at| {
+        rasters[at.atlas as usize].texels[at.index].map(|ts| {
+            let mut r = ctx.start_texel(&ts);
+            ctx.trace_texel(&mut r, at.atlas, at.x, at.y, min_samples / 2);
+            r.checkpoint();
+            ctx.trace_texel(&mut r, at.atlas, at.x, at.y, min_samples);
+            r
+        })
+    });
+    let step = min_samples as f64;
+    loop {
+        let e2 = smoothed_err2(rasters, &res);
+        let c = samples_per_sigma(&res, &e2, target);
+        // Each texel's allocation c·σᵢ, in whole steps of min_samples, at most
+        // doubling per round and never above the cap.
+        let wanted = |a: usize, i: usize| -> Option<u32> {
+            let r = res[a][i]?;
+            let n = (c * (e2[a][i] as f64 * r.samples as f64).sqrt() / step).ceil() * step;
+            let n = (n.min(cap as f64) as u32).min(2 * r.samples.max(1)).min(cap);
+            (n > r.samples).then_some(n)
+        };
+        if !(0..res.len()).any(|a| (0..res[a].len()).any(|i| wanted(a, i).is_some())) {
+            return res;
+        }
+        let next = driver::run(rasters, "refining", total, progress, |at| {
+            let (a, i) = (at.atlas as usize, at.index);
+            let mut r = res[a][i]?;
+            if let Some(n) = wanted(a, i) {
+                r.checkpoint();
+                ctx.trace_texel(&mut r, at.atlas, at.x, at.y, n);
+            }
+            Some(r)
+        });
+        res = next;
+    }
+}
 
 /// Neyman's c: paths per unit of a texel's standard deviation σᵢ = eᵢ·√nᵢ such
 /// that nᵢ = c·σᵢ meets `target`: c = Σσ / (E²·Σ|E|²), over valid texels.

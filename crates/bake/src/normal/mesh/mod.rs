@@ -7,23 +7,29 @@
 //! `max_distance` (or from the cage's matching point towards the low-poly). The hit
 //! nearest the low-poly surface wins, preferring faces that agree with the low-poly's
 //! orientation. Its interpolated high-poly normal is expressed in the low-poly's
-//! MikkTSpace frame ([`super::tangent`]) by solving [t b n]·c = N exactly (so the
+//! MikkTSpace frame ([`kiln_scene::tangent`], [`frames`]) by solving [t b n]·c = N exactly (so the
 //! runtime's normalize(x·t + y·b + z·n) reproduces N), or in the low-poly's object
 //! space. Samples are averaged and renormalised. Texels whose rays all miss get the
 //! low-poly's own normal and are counted in the miss mask. Gutters within `padding`
 //! texels take the nearest covered texel of their chart.
 
-use crate::BakeError;
-use crate::dilate;
-use crate::geometry::{Frame, Geometry};
-use crate::raster::{closest_point_barycentric, rasterize};
-use crate::sample::TexelSampler;
-use crate::trace::{Tracer, offset_ray_origin};
-use glam::{DMat3, Mat3, Vec2, Vec3};
-use kiln_scene::tangent::mikktspace;
+mod ao;
+pub mod frames;
+mod search;
+
+use crate::texel::coverage::closest_point_barycentric;
+use crate::texel::dilate;
+use crate::texel::driver::{self, Progress};
+use crate::texel::geometry::{Frame, Geometry, UvSet};
+use crate::texel::placement::Placement;
+use crate::texel::raster::{AtlasRaster, TexelSample, rasterize};
+use crate::trace::Tracer;
+use crate::trace::sample::TexelSampler;
+use crate::{BakeError, lightmap::settings::MAX_RESOLUTION};
+use frames::{Tangents, TriFrame};
+use glam::{Mat3, Vec2, Vec3};
 use kiln_scene::{Location, Scene};
-use rayon::prelude::*;
-use std::collections::HashMap;
+use search::Search;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -89,15 +95,8 @@ pub struct MeshBake {
     /// Search distance used, world units.
     pub max_distance: f32,
     /// Per low-poly (mesh, primitive): MikkTSpace tangents per face corner (for writing the mesh).
-    pub tangents: HashMap<(usize, usize), Vec<[f32; 4]>>,
+    pub tangents: Tangents,
     pub warnings: Vec<String>,
-}
-
-/// The low-poly frame at one triangle: per-corner tangents (bake frame) and sign.
-#[derive(Clone, Copy)]
-struct Frame3 {
-    t: [Vec3; 3],
-    w: f32,
 }
 
 fn input_err(scene: &Scene, mesh: usize, prim: usize, problem: &str) -> BakeError {
@@ -127,37 +126,11 @@ pub fn bake_from_mesh(
     low: &Scene,
     cage: Option<&Scene>,
     s: &MeshSettings,
+    progress: &dyn Progress,
 ) -> Result<MeshBake, BakeError> {
-    if s.resolution == 0 || s.resolution > 16384 {
-        return Err(BakeError::Settings(format!(
-            "--resolution must be 1..=16384, got {}",
-            s.resolution
-        )));
-    }
-    if s.samples == 0 {
-        return Err(BakeError::Settings("--samples must be at least 1".into()));
-    }
-    // The low-poly must carry what engines need to read the map.
-    let mut tangents = HashMap::new();
-    for inst in &low.instances {
-        for (pi, prim) in low.meshes[inst.mesh].primitives.iter().enumerate() {
-            if prim.triangles.is_empty() || tangents.contains_key(&(inst.mesh, pi)) {
-                continue;
-            }
-            if prim.uv0.is_none() {
-                return Err(input_err(low, inst.mesh, pi, "low-poly has no TEXCOORD_0 to bake into"));
-            }
-            if prim.normals.is_none() {
-                return Err(input_err(
-                    low,
-                    inst.mesh,
-                    pi,
-                    "low-poly has no NORMAL (its shading normals define the bake)",
-                ));
-            }
-            tangents.insert((inst.mesh, pi), mikktspace(prim).expect("normals and uv0 present"));
-        }
-    }
+    s.validate()?;
+    // 1. The low-poly's tangents, and all three meshes in one bake frame.
+    let tangents = frames::low_poly_tangents(low)?;
     let mut scenes = vec![high, low];
     scenes.extend(cage);
     let frame = Frame::enclosing(&scenes);
@@ -165,82 +138,23 @@ pub fn bake_from_mesh(
     if hg.is_empty() {
         return Err(BakeError::Empty(high.path.clone()));
     }
-    let mut lg = Geometry::build_in(low, frame);
+    let lg = Geometry::build_in(low, frame);
     if lg.is_empty() {
         return Err(BakeError::Empty(low.path.clone()));
     }
-    // The rasterizer reads the light-map UV slot: give it TEXCOORD_0.
-    lg.uv1 = lg.shading.iter().map(|s| Some(s.uv0)).collect();
-    let cage_tris: Option<Vec<[Vec3; 3]>> = match cage {
-        None => None,
-        Some(c) => {
-            let cg = Geometry::build_in(c, frame);
-            let index: HashMap<_, _> = cg.source.iter().enumerate().map(|(i, s)| (*s, i)).collect();
-            let mut out = Vec::with_capacity(lg.len());
-            for src in &lg.source {
-                let Some(&i) = index.get(src) else {
-                    return Err(BakeError::Input {
-                        path: c.path.clone(),
-                        message: format!(
-                            "cage does not match the low-poly: no triangle {} of primitive {} of instance {}",
-                            src.triangle, src.primitive, src.instance
-                        ),
-                    });
-                };
-                out.push(cg.positions[i]);
-            }
-            Some(out)
-        }
-    };
+    let cage_tris = cage.map(|c| cage_triangles(c, frame, &lg)).transpose()?;
     let tracer = Tracer::build(&hg.positions);
-
-    // Per low-poly triangle: tangent frame in the bake frame (t transformed like a
-    // direction by the node's matrix, then normalised per vertex).
-    let frames: Vec<Frame3> = lg
-        .source
-        .iter()
-        .map(|src| {
-            let inst = &low.instances[src.instance as usize];
-            let m3 = DMat3::from_mat4(inst.world);
-            let flip = m3.determinant() < 0.0;
-            let corners = if flip { [0, 2, 1] } else { [0, 1, 2] };
-            let tg = &tangents[&(inst.mesh, src.primitive as usize)];
-            let t = corners.map(|c| {
-                let v = tg[src.triangle as usize * 3 + c];
-                (m3 * Vec3::new(v[0], v[1], v[2]).as_dvec3())
-                    .as_vec3()
-                    .normalize_or_zero()
-            });
-            Frame3 {
-                t,
-                w: tg[src.triangle as usize * 3][3],
-            }
-        })
-        .collect();
-    // Object space: world normal → the low-poly node's object space (n_obj ∝ Mᵀ n_world).
-    let to_object: Vec<Mat3> = low
-        .instances
-        .iter()
-        .map(|i| DMat3::from_mat4(i.world).transpose().as_mat3())
-        .collect();
-
+    // 2. Texels of the low-poly's TEXCOORD_0 layout.
     let res = s.resolution;
     let by_instance: Vec<Vec<u32>> = {
         let mut v = vec![Vec::new(); low.instances.len()];
-        lg.source
-            .iter()
-            .enumerate()
-            .for_each(|(i, src)| v[src.instance as usize].push(i as u32));
+        for (i, src) in lg.source.iter().enumerate() {
+            v[src.instance as usize].push(i as u32);
+        }
         v
     };
-    let placements: Vec<crate::atlas::Placement> = (0..low.instances.len() as u32)
-        .map(|instance| crate::atlas::Placement {
-            instance,
-            atlas: 0,
-            scale_offset: [1.0, 1.0, 0.0, 0.0],
-        })
-        .collect();
-    let raster = rasterize(&lg, &by_instance, &placements, 0, res, res);
+    let placements = Placement::identity_for(low.instances.len());
+    let raster = rasterize(&lg, UvSet::Material, &by_instance, &placements, 0, res, res);
     let mut warnings = Vec::new();
     if raster.overlapping_texels > 0 {
         warnings.push(format!(
@@ -248,39 +162,113 @@ pub fn bake_from_mesh(
             raster.overlapping_texels
         ));
     }
-
-    let diag = {
-        let (lo, hi) = hg
-            .positions
-            .iter()
-            .chain(&lg.positions)
-            .flatten()
-            .fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(a, b), p| {
-                (a.min(*p), b.max(*p))
-            });
-        (hi - lo).length()
-    };
+    // 3. Every texel: search, frame, AO.
+    let (lo, hi) = hg
+        .positions
+        .iter()
+        .chain(&lg.positions)
+        .flatten()
+        .fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(a, b), p| {
+            (a.min(*p), b.max(*p))
+        });
     let scale = frame.scale as f32;
-    let dist = s.max_distance.map_or(0.05 * diag, |d| d / scale);
-    let ao_dist = s.ao_distance.map_or(0.1, |d| d / scale);
+    let dist = s.max_distance.map_or(0.05 * (hi - lo).length(), |d| d / scale);
     // Rays start a little behind the low-poly so a coincident high-poly surface is
     // found. obvhs ignores box entries closer than f32::EPSILON (in bake-frame units:
     // the scene spans 1), so the start offset never goes below 1e-5.
-    let eps = (1e-4 * dist).max(1e-5);
+    let baker = TexelBaker {
+        s,
+        lg: &lg,
+        frames: frames::triangle_frames(low, &lg, &tangents),
+        to_object: frames::to_object(low),
+        search: Search {
+            tracer: &tracer,
+            high: &hg,
+            cage: cage_tris.as_deref(),
+            dist,
+            eps: (1e-4 * dist).max(1e-5),
+        },
+        ao_dist: s.ao_distance.map_or(0.1, |d| d / scale),
+        scale,
+    };
+    let rasters = [raster];
+    let total = driver::covered_texels(&rasters);
+    let texels = driver::run(&rasters, "baking", total, progress, |at| {
+        rasters[0].texels[at.index]
+            .as_ref()
+            .map(|ts| baker.texel(at.x, at.y, ts))
+    })
+    .pop()
+    .expect("one atlas");
+    // 4. Gutters, and the result.
+    Ok(assemble(s, &rasters[0], texels, tangents, dist * scale, warnings))
+}
 
-    struct TexelOut {
-        n: Vec3,
-        miss: bool,
-        disp: f32,
-        ao: f32,
-        rays: u64,
+impl MeshSettings {
+    pub fn validate(&self) -> Result<(), BakeError> {
+        if self.resolution == 0 || self.resolution > MAX_RESOLUTION {
+            return Err(BakeError::setting(
+                "resolution",
+                format!("must be 1..={MAX_RESOLUTION}, got {}", self.resolution),
+            ));
+        }
+        if self.samples == 0 {
+            return Err(BakeError::setting("samples", "must be at least 1"));
+        }
+        Ok(())
     }
-    let bake_texel = |x: u32, y: u32, ts: &crate::raster::TexelSample| -> TexelOut {
+}
+
+/// The cage's triangle matching each low-poly triangle (same topology required).
+fn cage_triangles(c: &Scene, frame: Frame, lg: &Geometry) -> Result<Vec<[Vec3; 3]>, BakeError> {
+    let cg = Geometry::build_in(c, frame);
+    let index: std::collections::HashMap<_, _> = cg.source.iter().enumerate().map(|(i, s)| (*s, i)).collect();
+    let mut out = Vec::with_capacity(lg.len());
+    for src in &lg.source {
+        let Some(&i) = index.get(src) else {
+            return Err(BakeError::Input {
+                path: c.path.clone(),
+                message: format!(
+                    "cage does not match the low-poly: no triangle {} of primitive {} of instance {}",
+                    src.triangle, src.primitive, src.instance
+                ),
+            });
+        };
+        out.push(cg.positions[i]);
+    }
+    Ok(out)
+}
+
+/// One texel's result.
+struct TexelOut {
+    n: Vec3,
+    miss: bool,
+    disp: f32,
+    ao: f32,
+    rays: u64,
+}
+
+/// What every texel reads.
+struct TexelBaker<'a> {
+    s: &'a MeshSettings,
+    lg: &'a Geometry,
+    frames: Vec<TriFrame>,
+    to_object: Vec<Mat3>,
+    search: Search<'a>,
+    ao_dist: f32,
+    scale: f32,
+}
+
+impl TexelBaker<'_> {
+    /// `samples` points over texel (x, y) (Owen-scrambled Sobol; the texel's own
+    /// sample point with one), each searched, expressed in the requested space and
+    /// averaged; the low-poly's own normal where every ray misses.
+    fn texel(&self, x: u32, y: u32, ts: &TexelSample) -> TexelOut {
+        let (s, lg) = (self.s, self.lg);
         let tri = ts.tri as usize;
-        let uv = lg.shading[tri].uv0.map(|u| u * res as f32);
+        let uv = lg.shading[tri].uv0.map(|u| u * s.resolution as f32);
         let sampler = TexelSampler::new(s.seed, 0, x, y);
         let (mut sum, mut hits, mut disp, mut ao, mut rays) = (Vec3::ZERO, 0u32, 0.0f32, 0.0f32, 0u64);
-        let fr = &frames[tri];
         let sh = &lg.shading[tri];
         for k in 0..s.samples {
             let (b1, b2) = if s.samples == 1 {
@@ -291,85 +279,42 @@ pub fn bake_from_mesh(
                 (b1, b2)
             };
             let (b1, b2) = inset(b1, b2);
-            let b0 = 1.0 - b1 - b2;
-            let p = lg.positions[tri][0] * b0 + lg.positions[tri][1] * b1 + lg.positions[tri][2] * b2;
-            let n_i = sh.n[0] * b0 + sh.n[1] * b1 + sh.n[2] * b2;
+            let b = [1.0 - b1 - b2, b1, b2];
+            let p = lg.positions[tri][0] * b[0] + lg.positions[tri][1] * b[1] + lg.positions[tri][2] * b[2];
+            let n_i = sh.n[0] * b[0] + sh.n[1] * b[1] + sh.n[2] * b[2];
             let n = n_i.normalize_or(sh.ng);
-            // Find the high-poly surface.
-            let found = match &cage_tris {
-                Some(c) => {
-                    let cp = c[tri][0] * b0 + c[tri][1] * b1 + c[tri][2] * b2;
-                    let d = p - cp;
-                    rays += 1;
-                    tracer.closest_hit(cp, d, 2.0).map(|h| (h, (1.0 - h.t) * d.length()))
-                }
-                None => {
-                    rays += 2;
-                    let fwd = tracer.closest_hit(p - n * eps, n, dist + eps).map(|h| (h, h.t - eps));
-                    let back = tracer
-                        .closest_hit(p + n * eps, -n, dist + eps)
-                        .map(|h| (h, -(h.t - eps)));
-                    let agrees = |h: &crate::trace::Hit| hg.shading[h.tri as usize].ng.dot(n) > 0.0;
-                    match (fwd, back) {
-                        (Some(f), Some(b)) => {
-                            let (fa, ba) = (agrees(&f.0), agrees(&b.0));
-                            if fa != ba {
-                                Some(if fa { f } else { b })
-                            } else if f.1.abs() <= b.1.abs() {
-                                Some(f)
-                            } else {
-                                Some(b)
-                            }
-                        }
-                        (f, b) => f.or(b),
-                    }
-                }
+            let Some((h, signed)) = self.search.find(tri, b, p, n, &mut rays) else {
+                continue;
             };
-            let Some((h, signed)) = found else { continue };
-            let (q, nh) = hg.surface(h.tri, h.b1, h.b2);
+            let (q, nh) = self.search.high.surface(h.tri, h.b1, h.b2);
             let c = match s.space {
-                Space::Object => to_object[lg.source[tri].instance as usize] * nh,
-                Space::Tangent => {
-                    let t = fr.t[0] * b0 + fr.t[1] * b1 + fr.t[2] * b2;
-                    let b = n_i.cross(t) * fr.w;
-                    let m = Mat3::from_cols(t, b, n_i);
-                    if m.determinant().abs() > 1e-12 {
-                        m.inverse() * nh
-                    } else {
-                        let tn = t.normalize_or(Vec3::X);
-                        Vec3::new(nh.dot(tn), nh.dot(n.cross(tn) * fr.w), nh.dot(n))
-                    }
-                }
+                Space::Object => self.to_object[lg.source[tri].instance as usize] * nh,
+                Space::Tangent => frames::to_tangent(&self.frames[tri], b, n_i, n, nh),
             };
             sum += c.normalize_or(Vec3::Z);
             hits += 1;
-            disp += signed * scale;
+            disp += signed * self.scale;
             if s.ao_samples > 0 {
-                let ng = hg.shading[h.tri as usize].ng;
-                let ng = if ng.dot(nh) < 0.0 { -ng } else { ng };
-                let origin = offset_ray_origin(q, ng);
-                let (ta, ba) = crate::integrate::onb(nh);
-                // Cosine-weighted around the shading normal; directions below the facet's
-                // geometric plane are an artefact of faceting, not occlusion, and are not counted.
-                let (mut open, mut counted) = (0u32, 0u32);
-                for a in 0..s.ao_samples {
-                    let l = crate::integrate::cosine_hemisphere(sampler.get_2d(k * s.ao_samples + a, 1));
-                    let d = ta * l.x + ba * l.y + nh * l.z;
-                    if d.dot(ng) <= 0.0 {
-                        continue;
-                    }
-                    rays += 1;
-                    counted += 1;
-                    open += !tracer.occluded(origin, d, ao_dist) as u32;
-                }
-                ao += if counted > 0 { open as f32 / counted as f32 } else { 1.0 };
+                let t = self.search.tracer;
+                ao += ao::occlusion(
+                    t,
+                    self.search.high,
+                    &h,
+                    q,
+                    nh,
+                    &sampler,
+                    k,
+                    s.ao_samples,
+                    self.ao_dist,
+                    &mut rays,
+                );
             }
         }
         if hits == 0 {
             let n = (sh.n[0] * (1.0 - ts.b1 - ts.b2) + sh.n[1] * ts.b1 + sh.n[2] * ts.b2).normalize_or(sh.ng);
             let own = match s.space {
                 Space::Tangent => Vec3::Z,
-                Space::Object => (to_object[lg.source[tri].instance as usize] * n).normalize_or(Vec3::Z),
+                Space::Object => (self.to_object[lg.source[tri].instance as usize] * n).normalize_or(Vec3::Z),
             };
             return TexelOut {
                 n: own,
@@ -386,30 +331,24 @@ pub fn bake_from_mesh(
             ao: ao / hits as f32,
             rays,
         }
-    };
-    let rows: Vec<Vec<Option<TexelOut>>> = (0..res)
-        .into_par_iter()
-        .map(|y| {
-            (0..res)
-                .map(|x| {
-                    raster.texels[(y * res + x) as usize]
-                        .as_ref()
-                        .map(|ts| bake_texel(x, y, ts))
-                })
-                .collect()
-        })
-        .collect();
-    let texels: Vec<Option<TexelOut>> = rows.into_iter().flatten().collect();
+    }
+}
 
-    // Gutters: nearest covered texel of the same chart, within `padding`.
+/// Gutters within `padding` texels take the nearest covered texel of their chart
+/// (flat elsewhere); the maps, masks and counts of the bake.
+fn assemble(
+    s: &MeshSettings,
+    raster: &AtlasRaster,
+    texels: Vec<Option<TexelOut>>,
+    tangents: Tangents,
+    max_distance: f32,
+    mut warnings: Vec<String>,
+) -> MeshBake {
+    let res = s.resolution;
     let n = (res * res) as usize;
     let chart: Vec<Option<u32>> = raster.texels.iter().map(|t| t.map(|t| t.chart)).collect();
     let covered: Vec<bool> = texels.iter().map(Option::is_some).collect();
     let src = dilate::dilate(res as usize, res as usize, &chart, &covered);
-    let background = match s.space {
-        Space::Tangent => Vec3::Z,
-        Space::Object => Vec3::Z,
-    };
     let pick = |i: usize| -> Option<&TexelOut> {
         let j = src[i];
         if j == u32::MAX {
@@ -426,7 +365,8 @@ pub fn bake_from_mesh(
             .then(|| texels[j as usize].as_ref())
             .flatten()
     };
-    let normals: Vec<Vec3> = (0..n).map(|i| pick(i).map_or(background, |t| t.n)).collect();
+    // Flat (+Z) outside every chart's padding, in either space.
+    let normals: Vec<Vec3> = (0..n).map(|i| pick(i).map_or(Vec3::Z, |t| t.n)).collect();
     let miss: Vec<bool> = texels.iter().map(|t| t.as_ref().is_some_and(|t| t.miss)).collect();
     let displacement = s
         .displacement
@@ -440,7 +380,7 @@ pub fn bake_from_mesh(
         ));
     }
     let rays = texels.iter().flatten().map(|t| t.rays).sum();
-    Ok(MeshBake {
+    MeshBake {
         size: res,
         normals,
         covered,
@@ -450,14 +390,17 @@ pub fn bake_from_mesh(
         displacement,
         ao,
         rays,
-        max_distance: dist * scale,
+        max_distance,
         tangents,
         warnings,
-    })
+    }
 }
 
 #[cfg(test)]
 mod tests {
+    fn bake(high: &Scene, low: &Scene, cage: Option<&Scene>, s: &MeshSettings) -> Result<MeshBake, BakeError> {
+        bake_from_mesh(high, low, cage, s, &crate::NoProgress)
+    }
     use super::*;
     use crate::normal::encode::{Format, angle_deg, quantize};
     use glam::DMat4;
@@ -525,21 +468,15 @@ mod tests {
 
     /// (texel, low-poly point, low-poly unit normal) of every covered texel, as the bake samples them with 1 spp.
     fn texel_points(low: &Scene, res: u32) -> Vec<(usize, Vec3, Vec3)> {
-        let mut g = Geometry::build_in(
+        let g = Geometry::build_in(
             low,
             Frame {
                 center: glam::DVec3::ZERO,
                 scale: 1.0,
             },
         );
-        g.uv1 = g.shading.iter().map(|s| Some(s.uv0)).collect();
         let by: Vec<Vec<u32>> = vec![(0..g.len() as u32).collect()];
-        let pl = [crate::atlas::Placement {
-            instance: 0,
-            atlas: 0,
-            scale_offset: [1.0, 1.0, 0.0, 0.0],
-        }];
-        let r = rasterize(&g, &by, &pl, 0, res, res);
+        let r = rasterize(&g, UvSet::Material, &by, &Placement::identity_for(1), 0, res, res);
         r.texels
             .iter()
             .enumerate()
@@ -579,7 +516,7 @@ mod tests {
         // a 256-gon: ≈ 0.02°).
         let high = scene_of(sphere(1.0, 256, 128), DMat4::IDENTITY);
         let low = scene_of(sphere(1.0, 24, 12), DMat4::IDENTITY);
-        let b = bake_from_mesh(&high, &low, None, &settings(Space::Object)).unwrap();
+        let b = bake(&high, &low, None, &settings(Space::Object)).unwrap();
         assert_eq!(b.miss_count, 0);
         let pts = texel_points(&low, 128);
         let mean = pts
@@ -595,7 +532,7 @@ mod tests {
     fn a_smooth_low_poly_baked_against_itself_is_flat() {
         let s = sphere(1.0, 32, 16);
         let (high, low) = (scene_of(s.clone(), DMat4::IDENTITY), scene_of(s, DMat4::IDENTITY));
-        let b = bake_from_mesh(
+        let b = bake(
             &high,
             &low,
             None,
@@ -626,23 +563,19 @@ mod tests {
         bumpy.normals = None;
         let high = scene_of(bumpy, DMat4::IDENTITY);
         let low = scene_of(sphere(1.0, 24, 12), DMat4::IDENTITY);
-        let ts = bake_from_mesh(&high, &low, None, &settings(Space::Tangent)).unwrap();
-        let os = bake_from_mesh(&high, &low, None, &settings(Space::Object)).unwrap();
-        let mut g = Geometry::build_in(&low, Frame::enclosing(&[&high, &low]));
-        g.uv1 = g.shading.iter().map(|s| Some(s.uv0)).collect();
+        let ts = bake(&high, &low, None, &settings(Space::Tangent)).unwrap();
+        let os = bake(&high, &low, None, &settings(Space::Object)).unwrap();
+        let g = Geometry::build_in(&low, Frame::enclosing(&[&high, &low]));
         let r = rasterize(
             &g,
+            UvSet::Material,
             &[(0..g.len() as u32).collect()],
-            &[crate::atlas::Placement {
-                instance: 0,
-                atlas: 0,
-                scale_offset: [1.0, 1.0, 0.0, 0.0],
-            }],
+            &Placement::identity_for(1),
             0,
             128,
             128,
         );
-        let tg = mikktspace(&low.meshes[0].primitives[0]).unwrap();
+        let tg = kiln_scene::tangent::mikktspace(&low.meshes[0].primitives[0]).unwrap();
         let (mut worst, mut flat) = (0.0f64, 0usize);
         for (i, t) in r.texels.iter().enumerate() {
             let Some(t) = t else { continue };
@@ -704,7 +637,7 @@ mod tests {
         let tilt = Vec3::new(0.2, 1.0, -0.3).normalize();
         let high = scene_of(plane(tilt, 0.0), DMat4::IDENTITY);
         let low = scene_of(plane(Vec3::Y, 0.0), DMat4::IDENTITY);
-        let b = bake_from_mesh(
+        let b = bake(
             &high,
             &low,
             None,
@@ -728,7 +661,7 @@ mod tests {
             DMat4::from_translation(glam::DVec3::new(50.0, 0.0, 0.0)),
         );
         let low = scene_of(plane(Vec3::Y, 0.0), DMat4::IDENTITY);
-        let b = bake_from_mesh(
+        let b = bake(
             &high,
             &low,
             None,
@@ -751,8 +684,8 @@ mod tests {
         let high = scene_of(sphere(1.0, 256, 128), DMat4::IDENTITY);
         let low = scene_of(sphere(1.0, 24, 12), DMat4::IDENTITY);
         let cage = scene_of(sphere(1.2, 24, 12), DMat4::IDENTITY);
-        let a = bake_from_mesh(&high, &low, None, &settings(Space::Object)).unwrap();
-        let c = bake_from_mesh(&high, &low, Some(&cage), &settings(Space::Object)).unwrap();
+        let a = bake(&high, &low, None, &settings(Space::Object)).unwrap();
+        let c = bake(&high, &low, Some(&cage), &settings(Space::Object)).unwrap();
         assert_eq!(c.miss_count, 0);
         let mut sum = 0.0;
         let mut n = 0;
@@ -772,7 +705,7 @@ mod tests {
         // faceting at 256 segments is 1.05·(1 − cos(π/256)) ≈ 8e-5, plus float).
         let high = scene_of(sphere(1.05, 256, 128), DMat4::IDENTITY);
         let low = scene_of(sphere(1.0, 24, 12), DMat4::IDENTITY);
-        let b = bake_from_mesh(
+        let b = bake(
             &high,
             &low,
             None,
@@ -794,7 +727,7 @@ mod tests {
     #[test]
     fn ambient_occlusion_is_one_in_the_open_and_zero_in_a_closed_box() {
         let open = scene_of(plane(Vec3::Y, 0.0), DMat4::IDENTITY);
-        let b = bake_from_mesh(
+        let b = bake(
             &open,
             &open,
             None,
@@ -816,7 +749,7 @@ mod tests {
         });
         let mut high = scene_of(plane(Vec3::Y, 0.0), DMat4::IDENTITY);
         high.meshes[0].primitives.push(lid);
-        let b = bake_from_mesh(
+        let b = bake(
             &high,
             &open,
             None,
@@ -861,7 +794,7 @@ mod tests {
             Vec2::new(0.103, 0.893),
         ]);
         let s = scene_of(q, DMat4::IDENTITY);
-        let b = bake_from_mesh(&s, &s, None, &settings(Space::Tangent)).unwrap();
+        let b = bake(&s, &s, None, &settings(Space::Tangent)).unwrap();
         assert!(b.covered_count > 10_000);
         assert_eq!(b.miss_count, 0);
     }

@@ -11,11 +11,12 @@
 //! - `padding_texels`: the fewest empty texels between two charts (Chebyshev),
 //!   searched up to 8 texels; `overlaps`: texels covered by two charts.
 
-use crate::atlas::Placement;
-use crate::geometry::Geometry;
-use crate::raster::{AtlasRaster, atlas_texel_coords, charts_of};
+use crate::texel::coverage::texel_coords;
+use crate::texel::geometry::{Geometry, UvSet};
+use crate::texel::placement::Placement;
+use crate::texel::raster::{AtlasRaster, charts_of};
 
-#[derive(Debug, Clone, Default, serde::Serialize)]
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct LayoutQuality {
     pub charts: u64,
     /// Covered texels / atlas texels, in percent.
@@ -45,12 +46,12 @@ pub fn measure(
     for pl in placements {
         let r = &rasters[pl.atlas as usize];
         let list = &by_instance[pl.instance as usize];
-        let charts = charts_of(geom, list);
+        let charts = charts_of(geom, UvSet::Lightmap, list);
         let base = chart_area.len();
         let n_charts = charts.iter().copied().max().map_or(0, |m| m as usize + 1);
         chart_area.resize(base + n_charts, (0.0, 0.0));
         for (k, &t) in list.iter().enumerate() {
-            let Some(st) = atlas_texel_coords(geom, t as usize, pl.scale_offset, r.width, r.height) else {
+            let Some(st) = texel_coords(geom, UvSet::Lightmap, t as usize, pl.scale_offset, r.width, r.height) else {
                 continue;
             };
             let q = geom.positions[t as usize].map(|p| p.as_dvec3() * scale);

@@ -2,7 +2,7 @@
 //! emissive triangles (area lights, chosen in proportion to their power) and the
 //! sky (constant radiance or an importance-sampled equirectangular map).
 
-use crate::geometry::{Frame, Geometry};
+use crate::texel::geometry::{Frame, Geometry};
 use glam::{Vec2, Vec3};
 use kiln_scene::{LightKind, Scene};
 use std::f32::consts::PI;
@@ -463,5 +463,77 @@ mod tests {
             s2 += b2;
         }
         assert!((s1 / n as f32 - 1.0 / 3.0).abs() < 0.01 && (s2 / n as f32 - 1.0 / 3.0).abs() < 0.01);
+    }
+}
+
+impl Sky {
+    /// The sky of a bake: `sky_map` when given (negative texels clamped to 0), else
+    /// the constant `sky`.
+    pub fn from_settings(settings: &super::LightmapSettings) -> Result<Sky, crate::BakeError> {
+        let Some(p) = &settings.sky_map else {
+            return Ok(Sky::Constant(Vec3::from_array(settings.sky)));
+        };
+        let img = kiln_scene::load_float_image(p).map_err(|e| crate::BakeError::SkyMap {
+            path: p.clone(),
+            message: e.to_string(),
+        })?;
+        let texels = img
+            .texels
+            .iter()
+            .map(|t| Vec3::new(t[0], t[1], t[2]).max(Vec3::ZERO))
+            .collect();
+        Ok(Sky::Map(EnvMap::new(img.width, img.height, texels)))
+    }
+}
+
+/// Every light of a bake: punctual lights that can reach a surface (the rest
+/// are dropped, with their reason), emissive triangles and the sky.
+pub struct SceneLights {
+    pub punctual: Vec<Punctual>,
+    pub dropped: Vec<super::SkippedLight>,
+    pub emitters: Emitters,
+    pub sky: Sky,
+}
+
+impl SceneLights {
+    /// Lights that cannot reach any surface (zero intensity, or a `range` that
+    /// ends before the geometry's bounds) are dropped here; the rest are culled per
+    /// shading point (range, cone, horizon) before any shadow ray.
+    pub fn gather(scene: &Scene, geom: &Geometry, sky: Sky) -> SceneLights {
+        let (lo, hi) = geom
+            .positions
+            .iter()
+            .flatten()
+            .fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), p| {
+                (lo.min(*p), hi.max(*p))
+            });
+        let (mut punctual, mut dropped) = (Vec::new(), Vec::new());
+        for (l, p) in scene.lights.iter().zip(Punctual::from_scene(scene, &geom.frame)) {
+            let reason = if p.intensity.max_element() <= 0.0 {
+                Some("zero intensity")
+            } else if !p.reaches_box(lo, hi) {
+                Some("its range reaches no surface")
+            } else {
+                None
+            };
+            match reason {
+                Some(r) => dropped.push(super::SkippedLight {
+                    name: l.name.clone(),
+                    reason: r.into(),
+                }),
+                None => punctual.push(p),
+            }
+        }
+        SceneLights {
+            punctual,
+            dropped,
+            emitters: Emitters::build(geom, scene),
+            sky,
+        }
+    }
+
+    /// No light reaches anything: the light maps will be black.
+    pub fn is_dark(&self) -> bool {
+        self.punctual.is_empty() && self.emitters.is_empty() && self.sky.is_black()
     }
 }

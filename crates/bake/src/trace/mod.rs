@@ -1,6 +1,7 @@
 //! Ray tracing against the scene: an obvhs CWBVH with a watertight ray–triangle
 //! test and self-intersection-free ray origins. This is the only module that
-//! knows about obvhs, so the BVH can be swapped.
+//! knows about obvhs, so the BVH can be swapped. [`sample`] holds the per-texel
+//! sample sequences and the directions drawn from them.
 //!
 //! - Watertight intersection: Woop, Benthin, Wald, "Watertight Ray/Triangle
 //!   Intersection", JCGT 2(1), 2013. Rays through a shared edge or vertex hit at
@@ -8,6 +9,8 @@
 //! - Origin offset: Wächter & Binder, "A Fast and Robust Method for Avoiding
 //!   Self-Intersection", Ray Tracing Gems ch. 6 (2019): the offset grows with the
 //!   coordinate's magnitude (a fixed number of ulps), so it works at any scale.
+
+pub mod sample;
 
 use glam::{Vec3, Vec3A};
 use obvhs::{BvhBuildParams, cwbvh::CwBvh, ray::Ray, ray::RayHit};
@@ -294,7 +297,7 @@ mod tests {
         // A closed octahedron under pseudo-random rotation, scale (1e-3 … 1e3) and
         // offset (up to 1e4). Rays from the centre towards points on its edges and at
         // its vertices must hit it, as must rays from outside aimed at the same points.
-        use crate::sample::mix64;
+        use crate::trace::sample::mix64;
         let unit = |k: u64, i: u64| (mix64(k * 7919 + i) >> 40) as f32 / (1u64 << 24) as f32;
         let v = [Vec3::X, Vec3::NEG_X, Vec3::Y, Vec3::NEG_Y, Vec3::Z, Vec3::NEG_Z];
         let faces = [

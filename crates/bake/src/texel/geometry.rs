@@ -78,6 +78,15 @@ pub struct TriShading {
     pub material: u32,
 }
 
+/// Which texture-coordinate set a texel stage reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum UvSet {
+    /// TEXCOORD_1 (light maps; `None` on triangles without it).
+    Lightmap,
+    /// TEXCOORD_0 (material textures, normal maps).
+    Material,
+}
+
 /// All bakeable triangles of a scene in the bake frame.
 pub struct Geometry {
     pub frame: Frame,
@@ -208,6 +217,15 @@ impl Geometry {
             .try_normalize()
             .unwrap_or(s.ng);
         (pos, n)
+    }
+
+    /// Triangle `tri`'s uvs in `set`.
+    #[inline]
+    pub fn uv(&self, set: UvSet, tri: usize) -> Option<[Vec2; 3]> {
+        match set {
+            UvSet::Lightmap => self.uv1[tri],
+            UvSet::Material => Some(self.shading[tri].uv0),
+        }
     }
 
     #[inline]

@@ -6,6 +6,9 @@
 //! (seed, atlas, x, y), so a texel's samples do not depend on which thread runs it
 //! or in which order: bakes are bit-identical on any thread count.
 
+use glam::Vec3;
+use std::f32::consts::PI;
+
 /// 64-bit finaliser (splitmix64 / Stafford variant 13): a fast, well-mixed hash.
 #[inline]
 pub fn mix64(mut z: u64) -> u64 {
@@ -96,6 +99,38 @@ impl TexelSampler {
             ((y >> 8) as f32) * (TO_UNIT * 256.0),
         ]
     }
+}
+
+// Directions from uniform samples, shared by the light-map integrator and the
+// normal bake's ambient occlusion.
+
+/// Orthonormal basis around unit `n` (Duff et al., "Building an Orthonormal Basis,
+/// Revisited", JCGT 6(1), 2017).
+#[inline]
+pub fn onb(n: Vec3) -> (Vec3, Vec3) {
+    let sign = 1.0f32.copysign(n.z);
+    let a = -1.0 / (sign + n.z);
+    let b = n.x * n.y * a;
+    (
+        Vec3::new(1.0 + sign * n.x * n.x * a, sign * b, -sign * n.x),
+        Vec3::new(b, sign + n.y * n.y * a, -n.y),
+    )
+}
+
+/// Cosine-weighted hemisphere direction around +Z (Shirley–Chiu concentric mapping).
+#[inline]
+pub fn cosine_hemisphere(u: [f32; 2]) -> Vec3 {
+    let (a, b) = (2.0 * u[0] - 1.0, 2.0 * u[1] - 1.0);
+    let (r, phi) = if a == 0.0 && b == 0.0 {
+        (0.0, 0.0)
+    } else if a * a > b * b {
+        (a, (PI / 4.0) * (b / a))
+    } else {
+        (b, (PI / 2.0) - (PI / 4.0) * (a / b))
+    };
+    let (s, c) = phi.sin_cos();
+    let (x, y) = (r * c, r * s);
+    Vec3::new(x, y, (1.0 - x * x - y * y).max(0.0).sqrt())
 }
 
 #[cfg(test)]

@@ -8,19 +8,11 @@
 //! atlas 0 or of further atlases. `scale_offset` maps TEXCOORD_1 into the atlas:
 //! atlas uv = TEXCOORD_1 × (sx, sy) + (ox, oy).
 
-use crate::error::BakeError;
-use crate::geometry::Geometry;
-use crate::raster::{atlas_texel_coords, for_each_covered_texel};
+use crate::BakeError;
+use crate::texel::coverage::{for_each_covered_texel, texel_coords};
+use crate::texel::geometry::{Geometry, UvSet};
+use crate::texel::placement::{IDENTITY, Placement};
 use kiln_scene::Scene;
-
-/// Where one instance's light-map texels live.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Placement {
-    pub instance: u32,
-    pub atlas: u32,
-    /// (sx, sy, ox, oy): atlas uv = TEXCOORD_1 × (sx, sy) + (ox, oy).
-    pub scale_offset: [f32; 4],
-}
 
 pub struct Layout {
     pub placements: Vec<Placement>,
@@ -32,15 +24,13 @@ pub struct Layout {
     pub unplaced: Vec<u32>,
 }
 
-const IDENTITY: [f32; 4] = [1.0, 1.0, 0.0, 0.0];
-
 struct Page {
     occupied: Vec<bool>,
 }
 
 /// Lay out every instance that has triangles. `by_instance[i]` lists instance `i`'s
 /// bake triangles; every one of them has TEXCOORD_1 (meshes without it are
-/// unwrapped first, see [`crate::unwrap`]).
+/// unwrapped first, see [`super::unwrap`]).
 pub fn layout(
     scene: &Scene,
     geom: &Geometry,
@@ -61,23 +51,7 @@ pub fn layout(
             continue;
         }
         let mesh = scene.instances[ii].mesh;
-        // Texels this instance covers with the identity transform.
-        let mut mask = Vec::new();
-        let mut outside = false;
-        for &t in tris {
-            let uv = geom.uv1[t as usize].expect("checked above");
-            outside |= uv.iter().any(|u| u.x < 0.0 || u.y < 0.0 || u.x > 1.0 || u.y > 1.0);
-            let tc = atlas_texel_coords(geom, t as usize, IDENTITY, res, res).expect("checked above");
-            // Coverage of the unclipped layout in a frame large enough for any offset.
-            let lo = tc[0].min(tc[1]).min(tc[2]).floor();
-            let shifted = tc.map(|v| v - lo);
-            let hi = shifted[0].max(shifted[1]).max(shifted[2]).ceil();
-            for_each_covered_texel(shifted, hi.x as u32 + 1, hi.y as u32 + 1, |x, y| {
-                mask.push((x as i64 + lo.x as i64, y as i64 + lo.y as i64));
-            });
-        }
-        mask.sort_unstable();
-        mask.dedup();
+        let (mask, outside) = identity_mask(geom, tris, res);
         if mask.is_empty() {
             continue;
         }
@@ -91,35 +65,13 @@ pub fn layout(
             (0u32, 0i64, 0i64)
         } else {
             relocated += 1;
-            let (x0, y0) = mask
-                .iter()
-                .fold((i64::MAX, i64::MAX), |(a, b), &(x, y)| (a.min(x), b.min(y)));
-            let (x1, y1) = mask
-                .iter()
-                .fold((i64::MIN, i64::MIN), |(a, b), &(x, y)| (a.max(x), b.max(y)));
-            let (rw, rh) = ((x1 - x0 + 1) as u32 + 2 * padding, (y1 - y0 + 1) as u32 + 2 * padding);
-            if rw > res || rh > res {
-                unplaced.push(ii as u32);
-                continue;
-            }
-            let mut found = None;
-            for (pi, page) in pages.iter().enumerate() {
-                if let Some((px, py)) = find_free(&page.occupied, res, rw, rh) {
-                    found = Some((pi, px, py));
-                    break;
+            match free_region(&mut pages, &mask, res, padding) {
+                Some(r) => r,
+                None => {
+                    unplaced.push(ii as u32);
+                    continue;
                 }
             }
-            let (pi, px, py) = found.unwrap_or_else(|| {
-                pages.push(Page {
-                    occupied: vec![false; n],
-                });
-                (pages.len() - 1, 0, 0)
-            });
-            (
-                pi as u32,
-                px as i64 + padding as i64 - x0,
-                py as i64 + padding as i64 - y0,
-            )
         };
         let page = &mut pages[atlas as usize];
         for &(x, y) in &mask {
@@ -140,6 +92,60 @@ pub fn layout(
         relocated,
         unplaced,
     })
+}
+
+/// Texels an instance covers with the identity transform (of the unclipped
+/// layout, in a frame large enough for any offset), sorted, and whether any of
+/// its uvs lie outside [0, 1].
+fn identity_mask(geom: &Geometry, tris: &[u32], res: u32) -> (Vec<(i64, i64)>, bool) {
+    let mut mask = Vec::new();
+    let mut outside = false;
+    for &t in tris {
+        let uv = geom.uv1[t as usize].expect("authored layouts have TEXCOORD_1");
+        outside |= uv.iter().any(|u| u.x < 0.0 || u.y < 0.0 || u.x > 1.0 || u.y > 1.0);
+        let tc = texel_coords(geom, UvSet::Lightmap, t as usize, IDENTITY, res, res)
+            .expect("authored layouts have TEXCOORD_1");
+        let lo = tc[0].min(tc[1]).min(tc[2]).floor();
+        let shifted = tc.map(|v| v - lo);
+        let hi = shifted[0].max(shifted[1]).max(shifted[2]).ceil();
+        for_each_covered_texel(shifted, hi.x as u32 + 1, hi.y as u32 + 1, |x, y| {
+            mask.push((x as i64 + lo.x as i64, y as i64 + lo.y as i64));
+        });
+    }
+    mask.sort_unstable();
+    mask.dedup();
+    (mask, outside)
+}
+
+/// A free region for a moved copy of `mask` with `padding` around it, in the first
+/// page that has one (a new page when none has): (page, dx, dy). None when the
+/// layout with its padding is larger than a page.
+fn free_region(pages: &mut Vec<Page>, mask: &[(i64, i64)], res: u32, padding: u32) -> Option<(u32, i64, i64)> {
+    let (x0, y0) = mask
+        .iter()
+        .fold((i64::MAX, i64::MAX), |(a, b), &(x, y)| (a.min(x), b.min(y)));
+    let (x1, y1) = mask
+        .iter()
+        .fold((i64::MIN, i64::MIN), |(a, b), &(x, y)| (a.max(x), b.max(y)));
+    let (rw, rh) = ((x1 - x0 + 1) as u32 + 2 * padding, (y1 - y0 + 1) as u32 + 2 * padding);
+    if rw > res || rh > res {
+        return None;
+    }
+    let found = pages
+        .iter()
+        .enumerate()
+        .find_map(|(pi, page)| find_free(&page.occupied, res, rw, rh).map(|(px, py)| (pi, px, py)));
+    let (pi, px, py) = found.unwrap_or_else(|| {
+        pages.push(Page {
+            occupied: vec![false; (res * res) as usize],
+        });
+        (pages.len() - 1, 0, 0)
+    });
+    Some((
+        pi as u32,
+        px as i64 + padding as i64 - x0,
+        py as i64 + padding as i64 - y0,
+    ))
 }
 
 /// First (row-major) position where a `rw`×`rh` rectangle is entirely free, using a

@@ -18,10 +18,10 @@
 //! [`MAX_BACKFACE_FRACTION`] back faces is invalid (Unity's texel validity) and is
 //! refilled from valid neighbours of its chart by the dilation stage.
 
-use crate::geometry::{BakeMaterial, Geometry};
-use crate::lights::{Cull, Emitters, Punctual, Sky, sample_triangle};
-use crate::raster::TexelSample;
-use crate::sample::TexelSampler;
+use super::lights::{Cull, Emitters, Punctual, Sky, sample_triangle};
+use crate::texel::geometry::{BakeMaterial, Geometry};
+use crate::texel::raster::TexelSample;
+use crate::trace::sample::{TexelSampler, cosine_hemisphere, onb};
 use crate::trace::{Tracer, offset_ray_origin};
 use glam::{Vec2, Vec3};
 use kiln_scene::Scene;
@@ -39,14 +39,14 @@ pub struct Context<'a> {
     pub punctual: &'a [Punctual],
     pub emitters: &'a Emitters,
     pub sky: &'a Sky,
-    /// Paths per texel (the cap when sampling adaptively, see [`crate::adaptive`]).
+    /// Paths per texel (the cap when sampling adaptively, see [`super::adaptive`]).
     pub samples: u32,
     pub bounces: u32,
     pub seed: u64,
 }
 
 /// Shadow rays not traced because a light could not reach the shading point.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Culled {
     /// Beyond the light's KHR_lights_punctual `range`.
     pub range: u64,
@@ -127,35 +127,6 @@ impl TexelResult {
         }
         (self.value - self.half).length_squared() * (m / (n - m)).max(1.0 / n)
     }
-}
-
-/// Orthonormal basis around unit `n` (Duff et al., "Building an Orthonormal Basis,
-/// Revisited", JCGT 6(1), 2017).
-#[inline]
-pub fn onb(n: Vec3) -> (Vec3, Vec3) {
-    let sign = 1.0f32.copysign(n.z);
-    let a = -1.0 / (sign + n.z);
-    let b = n.x * n.y * a;
-    (
-        Vec3::new(1.0 + sign * n.x * n.x * a, sign * b, -sign * n.x),
-        Vec3::new(b, sign + n.y * n.y * a, -n.y),
-    )
-}
-
-/// Cosine-weighted hemisphere direction around +Z (Shirley–Chiu concentric mapping).
-#[inline]
-pub fn cosine_hemisphere(u: [f32; 2]) -> Vec3 {
-    let (a, b) = (2.0 * u[0] - 1.0, 2.0 * u[1] - 1.0);
-    let (r, phi) = if a == 0.0 && b == 0.0 {
-        (0.0, 0.0)
-    } else if a * a > b * b {
-        (a, (PI / 4.0) * (b / a))
-    } else {
-        (b, (PI / 2.0) - (PI / 4.0) * (a / b))
-    };
-    let (s, c) = phi.sin_cos();
-    let (x, y) = (r * c, r * s);
-    Vec3::new(x, y, (1.0 - x * x - y * y).max(0.0).sqrt())
 }
 
 /// Work counted while tracing one texel.

@@ -10,7 +10,7 @@
 //! new vertex copies its attributes from.
 
 use crate::BakeError;
-use crate::atlas::Placement;
+use crate::texel::placement::Placement;
 use glam::{DMat3, Vec2};
 use kiln_scene::{Primitive, Scene};
 

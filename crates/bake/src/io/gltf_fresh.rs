@@ -1,0 +1,252 @@
+//! A scene written as a fresh glTF: positions, normals, TEXCOORD_0/1, optional
+//! MikkTSpace TANGENTs, indices, factor-only materials and one node per instance.
+//!
+//! Used for `kiln bake normal --write-mesh` (the low-poly with the exact tangents
+//! the map was baked in, and the map as normalTexture) and for light-map output of
+//! scenes that were not glTF to begin with (OBJ). Vertices are split where face
+//! corners sharing a vertex got different tangents, as MikkTSpace requires.
+
+use crate::BakeError;
+use glam::{Vec2, Vec3, Vec4};
+use kiln_scene::{Primitive, Scene};
+use serde_json::{Value, json};
+use std::collections::HashMap;
+
+/// What to add to the written scene.
+#[derive(Default)]
+pub struct Extras<'a> {
+    /// MikkTSpace tangents per (mesh, primitive) face corner: written as TANGENT.
+    pub tangents: Option<&'a HashMap<(usize, usize), Vec<[f32; 4]>>>,
+    /// A tangent-space normal map every material references as normalTexture.
+    pub normal_map_uri: Option<&'a str>,
+    /// Per node index: JSON merged into that node's `extras`.
+    pub node_extras: HashMap<usize, Value>,
+    /// JSON merged into the root's `extras`.
+    pub root_extras: Option<Value>,
+}
+
+/// (glTF JSON, binary buffer) for `scene`; the buffer is referenced as `bin_uri`.
+pub fn scene_gltf(low: &Scene, extras: &Extras, bin_uri: &str) -> Result<(Vec<u8>, Vec<u8>), BakeError> {
+    let no_tangents = HashMap::new();
+    let tangents = extras.tangents.unwrap_or(&no_tangents);
+    let tangent_space = extras.normal_map_uri.is_some();
+    let mut w = Buffers::default();
+    let mut materials = Vec::new();
+    let mut uses_strength = false;
+    let mut meshes = Vec::new();
+    let mut mesh_index = HashMap::new();
+    for inst in &low.instances {
+        if mesh_index.contains_key(&inst.mesh) {
+            continue;
+        }
+        let mut prims = Vec::new();
+        for (pi, p) in low.meshes[inst.mesh].primitives.iter().enumerate() {
+            let Some(mut prim) = primitive(&mut w, p, tangents.get(&(inst.mesh, pi))) else {
+                continue;
+            };
+            let (m, strength) = material(low.material(p), tangent_space);
+            uses_strength |= strength;
+            materials.push(m);
+            prim["material"] = json!(materials.len() - 1);
+            prims.push(prim);
+        }
+        mesh_index.insert(inst.mesh, meshes.len());
+        meshes.push(json!({"name": low.meshes[inst.mesh].name, "primitives": prims}));
+    }
+    let nodes: Vec<Value> = low
+        .instances
+        .iter()
+        .map(|i| {
+            let mut n = json!({"name": i.name, "mesh": mesh_index[&i.mesh]});
+            if let Some(e) = extras.node_extras.get(&i.node) {
+                n["extras"] = e.clone();
+            }
+            if i.world != glam::DMat4::IDENTITY {
+                n["matrix"] = json!(i.world.as_mat4().to_cols_array());
+            }
+            n
+        })
+        .collect();
+    w.pad();
+    let mut root = json!({
+        "asset": {"version": "2.0", "generator": concat!("Kiln ", env!("CARGO_PKG_VERSION"))},
+        "scene": 0,
+        "scenes": [{"nodes": (0..nodes.len()).collect::<Vec<_>>()}],
+        "nodes": nodes,
+        "meshes": meshes,
+        "materials": materials,
+        "accessors": w.accessors,
+        "bufferViews": w.views,
+        "buffers": [{"byteLength": w.bin.len(), "uri": bin_uri}],
+    });
+    if uses_strength {
+        root["extensionsUsed"] = json!(["KHR_materials_emissive_strength"]);
+    }
+    if let Some(e) = &extras.root_extras {
+        root["extras"] = e.clone();
+    }
+    if let Some(map_uri) = extras.normal_map_uri {
+        root["images"] = json!([{"uri": map_uri}]);
+        root["textures"] = json!([{"source": 0, "sampler": 0}]);
+        root["samplers"] = json!([{"magFilter": 9729, "minFilter": 9987, "wrapS": 10497, "wrapT": 10497}]);
+    }
+    let text = serde_json::to_vec_pretty(&root).map_err(|e| BakeError::Output {
+        path: bin_uri.into(),
+        message: e.to_string(),
+    })?;
+    Ok((text, w.bin))
+}
+
+/// The buffer being written, with its views and accessors.
+#[derive(Default)]
+struct Buffers {
+    bin: Vec<u8>,
+    views: Vec<Value>,
+    accessors: Vec<Value>,
+}
+
+impl Buffers {
+    fn pad(&mut self) {
+        while self.bin.len() % 4 != 0 {
+            self.bin.push(0);
+        }
+    }
+
+    /// Append `bytes` as a view and an accessor of `count` elements; its index.
+    fn add(
+        &mut self,
+        bytes: Vec<u8>,
+        count: usize,
+        ty: &str,
+        ctype: u32,
+        target: u32,
+        mm: Option<(Vec3, Vec3)>,
+    ) -> usize {
+        self.pad();
+        let v = json!({"buffer": 0, "byteOffset": self.bin.len(), "byteLength": bytes.len(), "target": target});
+        self.views.push(v);
+        self.bin.extend_from_slice(&bytes);
+        let mut a = json!({"bufferView": self.views.len() - 1, "componentType": ctype, "count": count, "type": ty});
+        if let Some((lo, hi)) = mm {
+            a["min"] = json!(lo.to_array());
+            a["max"] = json!(hi.to_array());
+        }
+        self.accessors.push(a);
+        self.accessors.len() - 1
+    }
+
+    /// A float vertex attribute (`ty` VEC2/VEC3/VEC4).
+    fn floats(&mut self, values: impl Iterator<Item = f32>, count: usize, ty: &str, mm: Option<(Vec3, Vec3)>) -> usize {
+        self.add(values.flat_map(f32::to_le_bytes).collect(), count, ty, 5126, 34962, mm)
+    }
+}
+
+/// A primitive's vertices split where face corners sharing a vertex got
+/// different tangents (as MikkTSpace requires), and its triangle indices.
+#[derive(Default)]
+struct Split {
+    pos: Vec<Vec3>,
+    nor: Vec<Vec3>,
+    tex: Vec<Vec2>,
+    tex1: Vec<Vec2>,
+    tan: Vec<Vec4>,
+    idx: Vec<u32>,
+}
+
+fn split_vertices(p: &Primitive, tg: Option<&Vec<[f32; 4]>>) -> Split {
+    let mut s = Split::default();
+    let mut remap: HashMap<(u32, [u32; 4]), u32> = HashMap::new();
+    for (t, tri) in p.triangles.iter().enumerate() {
+        for c in 0..3 {
+            let v = tri[c];
+            let tv = tg.map_or([0.0; 4], |tg| tg[t * 3 + c]);
+            let next = s.pos.len() as u32;
+            let id = *remap.entry((v, tv.map(f32::to_bits))).or_insert_with(|| {
+                s.pos.push(p.positions[v as usize]);
+                if let Some(n) = &p.normals {
+                    s.nor.push(n[v as usize].normalize_or(Vec3::Z));
+                }
+                if let Some(uv) = &p.uv0 {
+                    s.tex.push(uv[v as usize]);
+                }
+                if let Some(uv) = &p.uv1 {
+                    s.tex1.push(uv[v as usize]);
+                }
+                let t3 = Vec3::new(tv[0], tv[1], tv[2]).normalize_or(Vec3::X);
+                s.tan
+                    .push(Vec4::new(t3.x, t3.y, t3.z, if tv[3] < 0.0 { -1.0 } else { 1.0 }));
+                next
+            });
+            s.idx.push(id);
+        }
+    }
+    s
+}
+
+/// One primitive's attributes and indices written into `w` (None when empty).
+fn primitive(w: &mut Buffers, p: &Primitive, tg: Option<&Vec<[f32; 4]>>) -> Option<Value> {
+    if p.triangles.is_empty() {
+        return None;
+    }
+    let mut s = split_vertices(p, tg);
+    if s.pos.is_empty() {
+        return None;
+    }
+    let (lo, hi) = s
+        .pos
+        .iter()
+        .fold((Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)), |(a, b), p| {
+            (a.min(*p), b.max(*p))
+        });
+    let n = s.pos.len();
+    let a_pos = w.floats(s.pos.iter().flat_map(|v| v.to_array()), n, "VEC3", Some((lo, hi)));
+    let mut attributes = json!({"POSITION": a_pos});
+    if !s.nor.is_empty() {
+        attributes["NORMAL"] = json!(w.floats(s.nor.iter().flat_map(|v| v.to_array()), n, "VEC3", None));
+    }
+    if s.tex.is_empty() && !s.tex1.is_empty() {
+        // glTF texture-coordinate sets must be continuous from 0: without
+        // material UVs, TEXCOORD_0 repeats the light-map UVs.
+        s.tex = s.tex1.clone();
+    }
+    if !s.tex.is_empty() {
+        attributes["TEXCOORD_0"] = json!(w.floats(s.tex.iter().flat_map(|v| v.to_array()), n, "VEC2", None));
+    }
+    if !s.tex1.is_empty() {
+        attributes["TEXCOORD_1"] = json!(w.floats(s.tex1.iter().flat_map(|v| v.to_array()), n, "VEC2", None));
+    }
+    if tg.is_some() {
+        attributes["TANGENT"] = json!(w.floats(s.tan.iter().flat_map(|v| v.to_array()), n, "VEC4", None));
+    }
+    let indices = w.add(
+        s.idx.iter().flat_map(|i| i.to_le_bytes()).collect(),
+        s.idx.len(),
+        "SCALAR",
+        5125,
+        34963,
+        None,
+    );
+    Some(json!({"attributes": attributes, "indices": indices}))
+}
+
+/// A factor-only material; true when it needs KHR_materials_emissive_strength.
+fn material(src: &kiln_scene::Material, tangent_space: bool) -> (Value, bool) {
+    let mut m = json!({
+        "name": src.name,
+        "pbrMetallicRoughness": {"baseColorFactor": src.base_color.to_array(), "metallicFactor": 0.0, "roughnessFactor": 1.0},
+        "doubleSided": src.double_sided,
+    });
+    let peak = src.emissive.max_element();
+    let mut strength = false;
+    if peak > 0.0 {
+        m["emissiveFactor"] = json!((src.emissive / peak.max(1.0)).to_array());
+        if peak > 1.0 {
+            m["extensions"] = json!({"KHR_materials_emissive_strength": {"emissiveStrength": peak}});
+            strength = true;
+        }
+    }
+    if tangent_space {
+        m["normalTexture"] = json!({"index": 0});
+    }
+    (m, strength)
+}

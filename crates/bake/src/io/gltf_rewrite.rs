@@ -1,0 +1,390 @@
+//! The lightmapped glTF: the input scene rewritten, keeping everything Kiln does
+//! not understand (docs/CONVENTIONS.md, "Bake output").
+//!
+//! Every buffer is merged into one `<stem>.bin`, external images are embedded so
+//! the output directory is self-contained, primitives whose light-map UVs Kiln
+//! generated are re-indexed with their new TEXCOORD_1, and every lightmapped node
+//! gets `extras.kiln_lightmap` (the root `extras.kiln_lightmaps`). OBJ input has no
+//! glTF to rewrite and is written afresh ([`super::gltf_fresh`]).
+
+use super::out_err;
+use crate::BakeError;
+use crate::lightmap::unwrap::{Generated, GeneratedPrimitive};
+use crate::texel::placement::Placement;
+use kiln_scene::{Scene, SourceFormat};
+use serde_json::{Value, json};
+use std::collections::HashMap;
+use std::path::Path;
+
+/// Per node: its `kiln_lightmap` extras; and the root's `kiln_lightmaps`.
+fn lightmap_refs(scene: &Scene, placements: &[Placement], sizes: &[(u32, u32)]) -> (HashMap<usize, Value>, Value) {
+    let nodes = placements
+        .iter()
+        .map(|p| {
+            let lm = json!({"atlas": p.atlas, "scale_offset": p.scale_offset, "uri": super::lightmap::atlas_file(p.atlas as usize)});
+            (scene.instances[p.instance as usize].node, lm)
+        })
+        .collect();
+    let atlases: Vec<Value> = sizes
+        .iter()
+        .enumerate()
+        .map(|(i, (w, h))| json!({"uri": super::lightmap::atlas_file(i), "width": w, "height": h}))
+        .collect();
+    let root = json!({
+        "format": super::manifest::FORMAT_VERSION,
+        "encoding": "RGBA32F: RGB = irradiance / pi (scene-linear), A = 1 valid texel, 0 gutter or invalid",
+        "texcoord": 1,
+        "atlases": atlases,
+    });
+    (nodes, root)
+}
+
+/// glTF component size in bytes and component count of an accessor.
+fn element_layout(accessor: &Value) -> Option<(usize, usize)> {
+    let size = match accessor["componentType"].as_u64()? {
+        5120 | 5121 => 1,
+        5122 | 5123 => 2,
+        5125 | 5126 => 4,
+        _ => return None,
+    };
+    let comps = match accessor["type"].as_str()? {
+        "SCALAR" => 1,
+        "VEC2" => 2,
+        "VEC3" => 3,
+        "VEC4" | "MAT2" => 4,
+        "MAT3" => 9,
+        "MAT4" => 16,
+        _ => return None,
+    };
+    Some((size, comps))
+}
+
+/// Append an accessor holding `elements` (each `elem` bytes, 4-byte aligned as
+/// glTF requires of vertex attributes) to the document. Returns its index.
+fn push_accessor(
+    root: &mut Value,
+    bin: &mut Vec<u8>,
+    template: Value,
+    elements: &[&[u8]],
+    elem: usize,
+    target: u32,
+) -> usize {
+    while bin.len() % 4 != 0 {
+        bin.push(0);
+    }
+    let stride = if target == 34962 { elem.div_ceil(4) * 4 } else { elem };
+    let offset = bin.len();
+    for e in elements {
+        bin.extend_from_slice(e);
+        bin.extend(std::iter::repeat_n(0u8, stride - elem));
+    }
+    let mut view = json!({"buffer": 0, "byteOffset": offset, "byteLength": bin.len() - offset, "target": target});
+    if stride != elem {
+        view["byteStride"] = json!(stride);
+    }
+    let views = root["bufferViews"].as_array_mut().expect("bufferViews is an array");
+    views.push(view);
+    let mut a = template;
+    a["bufferView"] = json!(views.len() - 1);
+    a["count"] = json!(elements.len());
+    let accessors = root["accessors"].as_array_mut().expect("accessors is an array");
+    accessors.push(a);
+    accessors.len() - 1
+}
+
+/// Copies of the elements `xref` picks from accessor `ai` (raw bytes, any type).
+fn gather(root: &Value, bin: &[u8], ai: usize, xref: &[u32]) -> Result<(Value, Vec<Vec<u8>>, usize), String> {
+    let a = &root["accessors"][ai];
+    if a.get("sparse").is_some() {
+        return Err(format!(
+            "accessor {ai} is sparse; sparse attributes on meshes that need generated light-map UVs are not supported"
+        ));
+    }
+    let (size, comps) = element_layout(a).ok_or_else(|| format!("accessor {ai} has an unknown type"))?;
+    let elem = size * comps;
+    let (base, stride) = match a["bufferView"].as_u64() {
+        Some(v) => {
+            let view = &root["bufferViews"][v as usize];
+            let base =
+                view["byteOffset"].as_u64().unwrap_or(0) as usize + a["byteOffset"].as_u64().unwrap_or(0) as usize;
+            (Some(base), view["byteStride"].as_u64().map_or(elem, |s| s as usize))
+        }
+        None => (None, elem),
+    };
+    let mut out = Vec::with_capacity(xref.len());
+    for &x in xref {
+        out.push(match base {
+            None => vec![0u8; elem],
+            Some(b) => {
+                let o = b + x as usize * stride;
+                bin.get(o..o + elem)
+                    .ok_or_else(|| format!("accessor {ai} lies outside its buffer"))?
+                    .to_vec()
+            }
+        });
+    }
+    let mut template = json!({"componentType": a["componentType"], "type": a["type"]});
+    if a["normalized"].as_bool() == Some(true) {
+        template["normalized"] = json!(true);
+    }
+    Ok((template, out, elem))
+}
+
+/// Rewrite each generated primitive: every attribute (and morph target) re-indexed
+/// through `xref`, the generated TEXCOORD_1, and a triangle-list index buffer.
+fn rewrite_generated(scene: &Scene, root: &mut Value, bin: &mut Vec<u8>, g: &Generated) -> Result<(), BakeError> {
+    for key in ["bufferViews", "accessors"] {
+        if root.get(key).is_none() {
+            root[key] = json!([]);
+        }
+    }
+    for ((m, pi), gp) in &g.primitives {
+        let bad = |msg: String| out_err(&scene.path, format!("mesh {m}, primitive {pi}: {msg}"));
+        let prim = root["meshes"][*m]["primitives"][*pi].clone();
+        let mut new_prim = prim.clone();
+        let mut attributes = remap_attributes(&prim["attributes"], root, bin, gp).map_err(&bad)?;
+        let uv: Vec<Vec<u8>> = gp
+            .uv1
+            .iter()
+            .map(|u| [u.x.to_le_bytes(), u.y.to_le_bytes()].concat())
+            .collect();
+        let refs: Vec<&[u8]> = uv.iter().map(Vec::as_slice).collect();
+        let uv1 = push_accessor(
+            root,
+            bin,
+            json!({"componentType": 5126, "type": "VEC2"}),
+            &refs,
+            8,
+            34962,
+        );
+        attributes["TEXCOORD_1"] = json!(uv1);
+        if attributes.get("TEXCOORD_0").is_none() {
+            // Texture-coordinate sets must be continuous from 0 (glTF §3.7.2.1).
+            attributes["TEXCOORD_0"] = json!(uv1);
+        }
+        new_prim["attributes"] = attributes;
+        if let Some(targets) = prim["targets"].as_array() {
+            let mut nt = Vec::new();
+            for t in targets {
+                nt.push(remap_attributes(t, root, bin, gp).map_err(&bad)?);
+            }
+            new_prim["targets"] = json!(nt);
+        }
+        let idx: Vec<[u8; 4]> = gp.triangles.iter().flatten().map(|i| i.to_le_bytes()).collect();
+        let refs: Vec<&[u8]> = idx.iter().map(|b| b.as_slice()).collect();
+        let indices = push_accessor(
+            root,
+            bin,
+            json!({"componentType": 5125, "type": "SCALAR"}),
+            &refs,
+            4,
+            34963,
+        );
+        new_prim["indices"] = json!(indices);
+        new_prim["mode"] = json!(4);
+        root["meshes"][*m]["primitives"][*pi] = new_prim;
+    }
+    Ok(())
+}
+
+/// One attribute set (a primitive's `attributes` or a morph target) re-indexed
+/// through the generated primitive's `xref`, as new accessors.
+fn remap_attributes(
+    set: &Value,
+    root: &mut Value,
+    bin: &mut Vec<u8>,
+    gp: &GeneratedPrimitive,
+) -> Result<Value, String> {
+    let mut out = serde_json::Map::new();
+    for (name, acc) in set.as_object().into_iter().flatten() {
+        let ai = acc
+            .as_u64()
+            .ok_or_else(|| format!("attribute {name} is not an accessor index"))? as usize;
+        let (mut template, elements, elem) = gather(root, bin, ai, &gp.xref).map_err(|e| format!("{name}: {e}"))?;
+        if name == "POSITION" {
+            let f = |e: &[u8], c: usize| f32::from_le_bytes(e[c * 4..c * 4 + 4].try_into().expect("4 bytes"));
+            let lo: Vec<f32> = (0..3)
+                .map(|c| elements.iter().map(|e| f(e, c)).fold(f32::MAX, f32::min))
+                .collect();
+            let hi: Vec<f32> = (0..3)
+                .map(|c| elements.iter().map(|e| f(e, c)).fold(f32::MIN, f32::max))
+                .collect();
+            template["min"] = json!(lo);
+            template["max"] = json!(hi);
+        }
+        let refs: Vec<&[u8]> = elements.iter().map(Vec::as_slice).collect();
+        out.insert(
+            name.clone(),
+            json!(push_accessor(root, bin, template, &refs, elem, 34962)),
+        );
+    }
+    Ok(Value::Object(out))
+}
+
+/// The output glTF as (JSON bytes, buffer), its buffer named `<bin_stem>.bin`.
+pub fn lightmapped_gltf(
+    scene: &Scene,
+    bin_stem: &str,
+    placements: &[Placement],
+    sizes: &[(u32, u32)],
+    generated: Option<&Generated>,
+    warnings: &mut Vec<String>,
+) -> Result<(Vec<u8>, Vec<u8>), BakeError> {
+    let (node_refs, root_refs) = lightmap_refs(scene, placements, sizes);
+    if scene.format == SourceFormat::Obj {
+        return fresh_gltf(
+            generated.map_or(scene, |g| &g.scene),
+            bin_stem,
+            node_refs,
+            root_refs,
+            warnings,
+        );
+    }
+    let (mut root, buffers) = kiln_scene::read_gltf_raw(&scene.path)?;
+    let mut bin = merge_buffers(&mut root, &buffers);
+    embed_images(
+        &mut root,
+        &mut bin,
+        scene.path.parent().unwrap_or(Path::new(".")),
+        warnings,
+    )
+    .map_err(|e| out_err(&scene.path, e))?;
+    if let Some(g) = generated {
+        rewrite_generated(scene, &mut root, &mut bin, g)?;
+    }
+    root["buffers"] = json!([{"byteLength": bin.len(), "uri": format!("{bin_stem}.bin")}]);
+    attach_refs(&mut root, node_refs, root_refs).map_err(|e| out_err(&scene.path, e))?;
+    let text = serde_json::to_vec_pretty(&root).map_err(|e| out_err(&scene.path, e))?;
+    Ok((text, bin))
+}
+
+/// A scene that was not glTF to begin with (OBJ), written afresh with its references.
+fn fresh_gltf(
+    s: &Scene,
+    bin_stem: &str,
+    node_refs: HashMap<usize, Value>,
+    root_refs: Value,
+    warnings: &mut Vec<String>,
+) -> Result<(Vec<u8>, Vec<u8>), BakeError> {
+    if !s.textures.is_empty() {
+        warnings.push(
+            "OBJ textures (map_Kd) are not carried into the output glTF; its materials keep their factors".into(),
+        );
+    }
+    let extras = super::gltf_fresh::Extras {
+        node_extras: node_refs
+            .into_iter()
+            .map(|(n, lm)| (n, json!({"kiln_lightmap": lm})))
+            .collect(),
+        root_extras: Some(json!({"kiln_lightmaps": root_refs})),
+        ..Default::default()
+    };
+    super::gltf_fresh::scene_gltf(s, &extras, &format!("{bin_stem}.bin"))
+}
+
+fn pad4(bin: &mut Vec<u8>) {
+    while bin.len() % 4 != 0 {
+        bin.push(0);
+    }
+}
+
+/// Every buffer appended into one (4-byte aligned), bufferViews pointed into it.
+fn merge_buffers(root: &mut Value, buffers: &[Vec<u8>]) -> Vec<u8> {
+    let mut bin: Vec<u8> = Vec::new();
+    let mut base = Vec::new();
+    for b in buffers {
+        base.push(bin.len());
+        bin.extend_from_slice(b);
+        pad4(&mut bin);
+    }
+    if let Some(views) = root.get_mut("bufferViews").and_then(Value::as_array_mut) {
+        for v in views {
+            let old = v.get("buffer").and_then(Value::as_u64).unwrap_or(0) as usize;
+            let off = v.get("byteOffset").and_then(Value::as_u64).unwrap_or(0) as usize;
+            v["buffer"] = json!(0);
+            v["byteOffset"] = json!(base.get(old).copied().unwrap_or(0) + off);
+        }
+    }
+    bin
+}
+
+/// Embed external images so the output directory is self-contained. Their new
+/// bufferViews go after the existing ones; an unreadable image stays external,
+/// with a warning.
+fn embed_images(
+    root: &mut Value,
+    bin: &mut Vec<u8>,
+    base_dir: &Path,
+    warnings: &mut Vec<String>,
+) -> Result<(), String> {
+    if root.get("bufferViews").is_none() {
+        root["bufferViews"] = json!([]);
+    }
+    let first_view = root["bufferViews"].as_array().map_or(0, Vec::len);
+    let mut new_views = Vec::new();
+    if let Some(images) = root.get_mut("images").and_then(Value::as_array_mut) {
+        for (i, img) in images.iter_mut().enumerate() {
+            let Some(uri) = img.get("uri").and_then(Value::as_str).map(str::to_string) else {
+                continue;
+            };
+            if uri.starts_with("data:") {
+                continue;
+            }
+            let p = base_dir.join(uri.replace("%20", " "));
+            match std::fs::read(&p) {
+                Ok(bytes) => {
+                    let mime = if bytes.starts_with(&[0x89, b'P', b'N', b'G']) {
+                        "image/png"
+                    } else {
+                        "image/jpeg"
+                    };
+                    let off = bin.len();
+                    bin.extend_from_slice(&bytes);
+                    pad4(bin);
+                    let obj = img.as_object_mut().expect("image is an object");
+                    obj.remove("uri");
+                    obj.insert("bufferView".into(), json!(first_view + new_views.len()));
+                    obj.insert("mimeType".into(), json!(mime));
+                    new_views.push(json!({"buffer": 0, "byteOffset": off, "byteLength": bytes.len()}));
+                }
+                Err(e) => warnings.push(format!(
+                    "image {i} ({}): {e}; left as an external reference",
+                    p.display()
+                )),
+            }
+        }
+    }
+    root["bufferViews"]
+        .as_array_mut()
+        .ok_or("bufferViews is not an array")?
+        .extend(new_views);
+    Ok(())
+}
+
+/// Light-map references: per node, and the atlas list at the root.
+fn attach_refs(root: &mut Value, node_refs: HashMap<usize, Value>, root_refs: Value) -> Result<(), String> {
+    let nodes = root.get_mut("nodes").and_then(Value::as_array_mut).ok_or("no nodes")?;
+    // Tidy what the validator rejects and Kiln would pass through: empty `children` arrays.
+    for n in nodes.iter_mut().filter_map(Value::as_object_mut) {
+        if n.get("children").and_then(Value::as_array).is_some_and(Vec::is_empty) {
+            n.remove("children");
+        }
+    }
+    for (node_index, lm) in node_refs {
+        let Some(node) = nodes.get_mut(node_index).and_then(Value::as_object_mut) else {
+            continue;
+        };
+        let extras = node.entry("extras").or_insert_with(|| json!({}));
+        if !extras.is_object() {
+            let old = extras.take();
+            *extras = json!({"kiln_original_extras": old});
+        }
+        extras["kiln_lightmap"] = lm;
+    }
+    let obj = root.as_object_mut().ok_or("the glTF root is not an object")?;
+    let extras = obj.entry("extras").or_insert_with(|| json!({}));
+    if extras.is_object() {
+        extras["kiln_lightmaps"] = root_refs;
+    }
+    Ok(())
+}

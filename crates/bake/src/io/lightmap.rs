@@ -1,0 +1,256 @@
+//! Writing a light-map bake: the output contract (docs/CONVENTIONS.md, "Bake output").
+//!
+//! `DIR/lightmap-<i>.exr` (RGBA f32: RGB = E/π, A = validity), a tone-mapped
+//! `DIR/lightmap-<i>.png` preview, optionally `DIR/atlas-<i>.png`, `DIR/<stem>.gltf`
+//! + `DIR/<stem>.bin` (the input scene with `extras.kiln_lightmap` on every
+//! lightmapped node) and `DIR/bake.json` ([`LightmapManifest`]). Every file is
+//! encoded in memory, then the directory is replaced all or nothing
+//! ([`kiln_scene::io::replace_dir`]): `bake.json` goes last, so a directory with a
+//! `bake.json` is always a complete bake, and files in DIR that are not outputs of
+//! a Kiln bake are never overwritten or deleted.
+
+use super::manifest::{self, Kind, Manifest};
+use super::{gltf_rewrite, image, out_err};
+use crate::BakeError;
+use crate::lightmap::{AtlasStats, BakeStats, LightmapBake, LightmapSettings, Plan, Skipped, Timings, quality};
+use kiln_scene::Scene;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// The manifest's name in a bake directory.
+pub const MANIFEST: &str = "bake.json";
+
+/// File name of atlas `i`'s EXR.
+pub fn atlas_file(i: usize) -> String {
+    format!("lightmap-{i}.exr")
+}
+
+/// What a light-map bake records in bake.json besides the common manifest fields.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct LightmapRecord {
+    pub atlases: Vec<AtlasRecord>,
+    pub instances: Vec<InstanceRecord>,
+    pub stats: BakeStats,
+    pub layout: quality::LayoutQuality,
+    pub skipped: Skipped,
+    pub error: ErrorRecord,
+    pub timings_s: TimingsRecord,
+    pub warnings: Vec<String>,
+}
+
+/// bake.json: the manifest of a light-map bake.
+pub type LightmapManifest = Manifest<LightmapRecord>;
+
+/// One atlas: its statistics, file and size.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct AtlasRecord {
+    #[serde(flatten)]
+    pub stats: AtlasStats,
+    pub file: String,
+    pub width: u32,
+    pub height: u32,
+}
+
+/// One lightmapped instance: its node, atlas and `scale_offset`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct InstanceRecord {
+    pub node: usize,
+    pub name: String,
+    pub atlas: u32,
+    pub scale_offset: [f32; 4],
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ErrorRecord {
+    /// Estimated relative RMSE of the whole bake (what `kiln check --max-error` reads).
+    pub estimated_rel_rmse: f64,
+}
+
+/// Seconds per stage, and for writing.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TimingsRecord {
+    #[serde(flatten)]
+    pub stages: Timings,
+    pub write: f64,
+}
+
+/// What [`write`] produced.
+#[derive(Debug, Clone)]
+pub struct Written {
+    pub dir: PathBuf,
+    pub files: Vec<String>,
+    pub warnings: Vec<String>,
+}
+
+/// Scene file stem used for the output glTF.
+fn stem(scene: &Scene) -> String {
+    scene
+        .path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "scene".into())
+}
+
+/// Every input a bake reads: the scene's files and the sky map.
+pub fn input_paths(scene: &Scene, settings: &LightmapSettings) -> Vec<PathBuf> {
+    let mut inputs = scene.files.clone();
+    inputs.extend(settings.sky_map.clone());
+    inputs
+}
+
+/// Write all outputs of `bake` into `dir` atomically (see module docs).
+pub fn write(scene: &Scene, bake: &LightmapBake, dir: &Path) -> Result<Written, BakeError> {
+    let start = std::time::Instant::now();
+    let mut warnings = bake.warnings.clone();
+    let mut files = atlas_files(bake)?;
+    let sizes: Vec<(u32, u32)> = bake.atlases.iter().map(|a| (a.width, a.height)).collect();
+    let stem = stem(scene);
+    let (gltf, bin) = gltf_rewrite::lightmapped_gltf(
+        scene,
+        &stem,
+        &bake.placements,
+        &sizes,
+        bake.generated.as_ref(),
+        &mut warnings,
+    )?;
+    files.push((format!("{stem}.gltf"), gltf));
+    files.push((format!("{stem}.bin"), bin));
+    let mut m = manifest(scene, bake, start.elapsed().as_secs_f64(), &warnings);
+    m.list_files(files.iter().map(|(f, b)| (f.clone(), b.as_slice())), MANIFEST);
+    let json = m.to_json().map_err(|e| out_err(&dir.join(MANIFEST), e))?;
+    files.push((MANIFEST.into(), json));
+    kiln_scene::io::replace_dir(dir, &files, MANIFEST, || {
+        manifest::read(&dir.join(MANIFEST)).map(|m| m.files).unwrap_or_default()
+    })
+    .map_err(|e| out_err(&e.path, e.message))?;
+    Ok(Written {
+        dir: dir.to_path_buf(),
+        files: files.into_iter().map(|(f, _)| f).collect(),
+        warnings,
+    })
+}
+
+/// Each atlas's EXR, preview PNG and (when asked) chart picture.
+fn atlas_files(bake: &LightmapBake) -> Result<Vec<(String, Vec<u8>)>, BakeError> {
+    let mut files = Vec::new();
+    for (i, a) in bake.atlases.iter().enumerate() {
+        let bad = |name: &str, e: String| out_err(Path::new(name), e);
+        if a.rgba.iter().any(|t| t.iter().any(|v| !v.is_finite())) {
+            return Err(bad(&atlas_file(i), "internal error: non-finite texel".into()));
+        }
+        let exr = image::exr_bytes(a.width, a.height, &a.rgba).map_err(|e| bad(&atlas_file(i), e))?;
+        files.push((atlas_file(i), exr));
+        let png = format!("lightmap-{i}.png");
+        let bytes = image::preview_png(a.width, a.height, &a.rgba).map_err(|e| bad(&png, e))?;
+        files.push((png, bytes));
+        if bake.settings.atlas_picture {
+            let pic = format!("atlas-{i}.png");
+            let bytes = image::atlas_picture_png(a.width, a.height, &a.charts).map_err(|e| bad(&pic, e))?;
+            files.push((pic, bytes));
+        }
+    }
+    Ok(files)
+}
+
+/// bake.json of `bake`, before its file list.
+fn manifest(scene: &Scene, bake: &LightmapBake, write_s: f64, warnings: &[String]) -> LightmapManifest {
+    let atlases = bake
+        .atlases
+        .iter()
+        .enumerate()
+        .map(|(i, a)| AtlasRecord {
+            stats: a.stats.clone(),
+            file: atlas_file(i),
+            width: a.width,
+            height: a.height,
+        })
+        .collect();
+    let instances = bake
+        .placements
+        .iter()
+        .map(|p| {
+            let inst = &scene.instances[p.instance as usize];
+            InstanceRecord {
+                node: inst.node,
+                name: inst.name.clone(),
+                atlas: p.atlas,
+                scale_offset: p.scale_offset,
+            }
+        })
+        .collect();
+    let record = LightmapRecord {
+        atlases,
+        instances,
+        stats: bake.stats.clone(),
+        layout: bake.layout.clone(),
+        skipped: bake.skipped.clone(),
+        error: ErrorRecord {
+            estimated_rel_rmse: bake.estimated_rel_rmse,
+        },
+        timings_s: TimingsRecord {
+            stages: bake.timings.clone(),
+            write: write_s,
+        },
+        warnings: warnings.to_vec(),
+    };
+    Manifest::new(
+        Kind::Lightmap,
+        Some(scene.path.to_string_lossy().into_owned()),
+        serde_json::to_value(&bake.settings).expect("settings serialise"),
+        manifest::inputs(&input_paths(scene, &bake.settings)),
+        record,
+    )
+}
+
+/// True when `dir` holds a complete Kiln bake of exactly this scene (every input
+/// file's BLAKE3 unchanged), these settings and this Kiln version, with all its
+/// files as written: re-baking would reproduce it bit for bit, so it can be skipped.
+pub fn up_to_date(scene: &Scene, settings: &LightmapSettings, dir: &Path) -> bool {
+    let path = dir.join(MANIFEST);
+    let Some(m) = manifest::read(&path) else {
+        return false;
+    };
+    let Ok(s) = serde_json::to_value(settings) else {
+        return false;
+    };
+    let scene_path = scene.path.to_string_lossy();
+    m.is_current(
+        &path,
+        Kind::Lightmap,
+        Some(&scene_path),
+        &s,
+        &input_paths(scene, settings),
+    )
+}
+
+/// `kiln unwrap`: write `scene` with its generated TEXCOORD_1 and light-map
+/// references (no bake) to `gltf` (+ `.bin`), and a picture of each atlas's
+/// charts as `<stem>.atlas-<i>.png` beside it, all or nothing.
+pub fn write_unwrapped(scene: &Scene, plan: &Plan, gltf: &Path) -> Result<Vec<PathBuf>, BakeError> {
+    let sizes: Vec<(u32, u32)> = plan.rasters.iter().map(|r| (r.width, r.height)).collect();
+    let mut warnings = Vec::new();
+    let stem = gltf
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "scene".into());
+    let (text, bin) = gltf_rewrite::lightmapped_gltf(
+        scene,
+        &stem,
+        &plan.placements,
+        &sizes,
+        plan.generated.as_ref(),
+        &mut warnings,
+    )?;
+    let mut files = vec![
+        (gltf.to_path_buf(), text),
+        (gltf.with_file_name(format!("{stem}.bin")), bin),
+    ];
+    for (i, r) in plan.rasters.iter().enumerate() {
+        let charts: Vec<u32> = r.texels.iter().map(|t| t.map_or(u32::MAX, |t| t.chart)).collect();
+        let p = gltf.with_file_name(format!("{stem}.atlas-{i}.png"));
+        let bytes = image::atlas_picture_png(r.width, r.height, &charts).map_err(|e| out_err(&p, e))?;
+        files.push((p, bytes));
+    }
+    super::write_all_or_nothing(&files)?;
+    Ok(files.into_iter().map(|(p, _)| p).collect())
+}

@@ -1,0 +1,26 @@
+//! Everything a bake writes, for both bake kinds: the typed [`manifest`], image
+//! encoding ([`image`]), the lightmapped glTF rewritten from the input
+//! ([`gltf_rewrite`]) or written afresh ([`gltf_fresh`]), and the light-map output
+//! directory ([`lightmap`]). Every write is all or nothing, through
+//! [`kiln_scene::io`].
+
+pub mod gltf_fresh;
+pub mod gltf_rewrite;
+pub mod image;
+pub mod lightmap;
+pub mod manifest;
+
+use crate::BakeError;
+use std::path::{Path, PathBuf};
+
+pub(crate) fn out_err(path: &Path, e: impl std::fmt::Display) -> BakeError {
+    BakeError::Output {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// Write several files so that either all appear or none does.
+pub fn write_all_or_nothing(files: &[(PathBuf, Vec<u8>)]) -> Result<(), BakeError> {
+    kiln_scene::io::write_all_or_nothing(files).map_err(|e| out_err(&e.path, e.message))
+}

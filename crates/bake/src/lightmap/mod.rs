@@ -1,0 +1,244 @@
+//! Light maps: path-traced E/π into UV atlases, in named stages.
+//!
+//! [`settings`] (validated first) → [`plan`] (receivers, [`unwrap`] for meshes
+//! without TEXCOORD_1, [`authored`] placement, rasterization, [`quality`]) →
+//! [`lights`] (punctual lights dropped when they reach nothing, emitters, sky) →
+//! BVH ([`crate::trace`]) → [`integrate`] every texel through the texel driver,
+//! with [`adaptive`] sampling when a target error is set → [`reduce`] each atlas
+//! (statistics, error estimate, dilation into RGBA). [`crate::io::lightmap`]
+//! writes the result; [`check`] verifies a written bake.
+
+pub mod adaptive;
+pub mod authored;
+pub mod check;
+pub mod integrate;
+pub mod lights;
+pub mod plan;
+pub mod quality;
+pub mod reduce;
+pub mod settings;
+pub mod unwrap;
+
+pub use plan::{Plan, plan_layout};
+pub use settings::LightmapSettings;
+
+use crate::BakeError;
+use crate::texel::driver::{self, Progress};
+use crate::texel::placement::Placement;
+use crate::trace::Tracer;
+use kiln_scene::Scene;
+use std::time::Instant;
+
+/// Statistics of one atlas.
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+pub struct AtlasStats {
+    pub covered_texels: u64,
+    pub valid_texels: u64,
+    pub invalid_texels: u64,
+    pub unoccluded_texels: u64,
+    pub charts: u32,
+    pub overlapping_texels: u64,
+    /// Texels touched by two different charts (see [`crate::texel::raster::AtlasRaster::shared_texels`]).
+    pub shared_texels: u64,
+    /// Mean and maximum E/π over valid texels.
+    pub mean: [f32; 3],
+    pub max: [f32; 3],
+    /// Estimated relative RMSE of the atlas, √(Σ eᵢ²) / √(Σ |Eᵢ|²) over valid texels
+    /// and RGB, from each texel's error estimate eᵢ = |I_n − I_{n/2}| (see
+    /// [`integrate::TexelResult::err2`]): the error measure of the benchmarks.
+    pub estimated_rel_rmse: f64,
+    /// Mean path samples per covered texel.
+    pub mean_samples: f64,
+}
+
+/// One baked atlas: RGBA, RGB = E/π, A = 1 for valid texels and 0 elsewhere.
+#[derive(Debug, Clone)]
+pub struct Atlas {
+    pub width: u32,
+    pub height: u32,
+    /// Chart of each texel (u32::MAX in gutters), for pictures of the layout.
+    pub charts: Vec<u32>,
+    pub rgba: Vec<[f32; 4]>,
+    pub stats: AtlasStats,
+}
+
+/// Time spent per stage, in seconds.
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+pub struct Timings {
+    pub unwrap: f64,
+    pub geometry: f64,
+    pub bvh: f64,
+    pub layout: f64,
+    pub raster: f64,
+    pub trace: f64,
+    pub dilate: f64,
+}
+
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+pub struct BakeStats {
+    pub triangles: u64,
+    pub degenerate_triangles: u64,
+    pub texels: u64,
+    pub rays: u64,
+    pub mrays_per_s: f64,
+    pub dropped_samples: u64,
+    pub relocated_instances: u64,
+    /// Path samples traced over all texels (pilot included).
+    pub samples_traced: u64,
+}
+
+/// What the bake skipped, and why (the end-of-bake summary and bake.json `skipped`).
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+pub struct Skipped {
+    /// Instances with no light map: (node, name, reason).
+    pub receivers: Vec<SkippedNode>,
+    /// Instances rays pass through (`extras.kiln.cast_shadows = false`).
+    pub non_casters: Vec<SkippedNode>,
+    /// Punctual lights dropped before the bake: (name, reason).
+    pub lights: Vec<SkippedLight>,
+    /// Shadow rays not traced because a light could not reach the shading point.
+    pub light_samples_culled: integrate::Culled,
+    /// Adaptive sampling: texels that stopped before the cap, and path samples not
+    /// traced compared with `samples` everywhere.
+    pub converged_texels: u64,
+    pub samples_saved: u64,
+}
+
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct SkippedNode {
+    pub node: usize,
+    pub name: String,
+    pub reason: String,
+}
+
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct SkippedLight {
+    pub name: String,
+    pub reason: String,
+}
+
+/// A finished bake, not yet written.
+#[derive(Debug, Clone)]
+pub struct LightmapBake {
+    pub settings: LightmapSettings,
+    pub atlases: Vec<Atlas>,
+    pub placements: Vec<Placement>,
+    pub stats: BakeStats,
+    pub timings: Timings,
+    pub warnings: Vec<String>,
+    /// Light-map UVs Kiln generated, for meshes that had none.
+    pub generated: Option<unwrap::Generated>,
+    /// Quality of the layout the bake used.
+    pub layout: quality::LayoutQuality,
+    pub skipped: Skipped,
+    /// Estimated relative RMSE of the whole bake (see [`AtlasStats::estimated_rel_rmse`]).
+    pub estimated_rel_rmse: f64,
+}
+
+/// Bake light maps for every mesh instance of `scene`.
+pub fn bake_lightmap(
+    scene: &Scene,
+    settings: &LightmapSettings,
+    progress: &dyn Progress,
+) -> Result<LightmapBake, BakeError> {
+    // 1. Settings and sky, before any work.
+    settings.validate()?;
+    let sky = lights::Sky::from_settings(settings)?;
+    // 2. Layout: UVs, placements, texel rasters.
+    let plan = plan_layout(scene, settings)?;
+    let scene = plan.scene(scene);
+    let geom = &plan.geom;
+    let mut timings = plan.timings.clone();
+    let mut warnings = plan.warnings.clone();
+    // 3. Lights that can reach a surface, and what rays pass through.
+    let t = Instant::now();
+    let lights = lights::SceneLights::gather(scene, geom, sky);
+    if lights.is_dark() {
+        warnings.push(
+            "the scene has no lights, no emissive materials and a black sky: the light maps will be black".into(),
+        );
+    }
+    let mut skipped = Skipped {
+        receivers: plan.skipped_receivers.clone(),
+        non_casters: non_casters(scene),
+        lights: lights.dropped.clone(),
+        ..Default::default()
+    };
+    timings.geometry += t.elapsed().as_secs_f64();
+    // 4. BVH of the instances that cast shadows.
+    let t = Instant::now();
+    let casts: Vec<bool> = scene.instances.iter().map(|i| i.flags.cast_shadows).collect();
+    let tracer = Tracer::build_subset(&geom.positions, |t| casts[geom.source[t].instance as usize]);
+    timings.bvh = t.elapsed().as_secs_f64();
+    // 5. Every texel, fixed or adaptive.
+    let ctx = integrate::Context {
+        scene,
+        geom,
+        tracer: &tracer,
+        punctual: &lights.punctual,
+        emitters: &lights.emitters,
+        sky: &lights.sky,
+        samples: settings.samples,
+        bounces: settings.bounces,
+        seed: settings.seed,
+    };
+    let t = Instant::now();
+    let results = match settings.target_error {
+        None => {
+            let total = driver::covered_texels(&plan.rasters);
+            driver::run(&plan.rasters, "tracing", total, progress, |at| {
+                plan.rasters[at.atlas as usize].texels[at.index].map(|ts| ctx.bake_texel(&ts, at.atlas, at.x, at.y))
+            })
+        }
+        Some(target) => adaptive::sample(&ctx, &plan.rasters, settings, target, progress),
+    };
+    timings.trace = t.elapsed().as_secs_f64();
+    // 6. Per atlas: statistics, error estimate, dilation.
+    let t = Instant::now();
+    let reduced = reduce::reduce(&plan.rasters, &results, settings.samples);
+    timings.dilate = t.elapsed().as_secs_f64();
+    let stats = BakeStats {
+        triangles: geom.len() as u64,
+        degenerate_triangles: geom.degenerate as u64,
+        relocated_instances: plan.relocated as u64,
+        mrays_per_s: if timings.trace > 0.0 {
+            reduced.rays as f64 / timings.trace / 1e6
+        } else {
+            0.0
+        },
+        texels: reduced.texels,
+        rays: reduced.rays,
+        dropped_samples: reduced.dropped_samples,
+        samples_traced: reduced.samples_traced,
+    };
+    skipped.light_samples_culled = reduced.culled;
+    skipped.converged_texels = reduced.converged_texels;
+    skipped.samples_saved = reduced.samples_saved;
+    warnings.extend(reduced.warnings(&stats));
+    Ok(LightmapBake {
+        settings: settings.clone(),
+        atlases: reduced.atlases,
+        placements: plan.placements.clone(),
+        stats,
+        timings,
+        warnings,
+        layout: plan.quality.clone(),
+        generated: plan.generated,
+        skipped,
+        estimated_rel_rmse: reduced.estimated_rel_rmse,
+    })
+}
+
+/// Instances every ray passes through, and why.
+fn non_casters(scene: &Scene) -> Vec<SkippedNode> {
+    scene
+        .instances
+        .iter()
+        .filter(|i| !i.flags.cast_shadows)
+        .map(|i| SkippedNode {
+            node: i.node,
+            name: i.name.clone(),
+            reason: "extras.kiln.cast_shadows is false".into(),
+        })
+        .collect()
+}

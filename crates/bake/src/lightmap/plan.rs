@@ -1,0 +1,316 @@
+//! The layout stage of a light-map bake (and all of `kiln unwrap`), in named
+//! steps: which instances receive light maps, which meshes need generated UVs
+//! (including authored layouts too large to move), the generated UVs, bake-frame
+//! geometry, atlas placements (authored first, generated after) and the texel
+//! rasterization with its quality.
+
+use super::authored::{self, Layout};
+use super::{LightmapSettings, SkippedNode, Timings, quality, unwrap};
+use crate::BakeError;
+use crate::texel::geometry::{Geometry, UvSet};
+use crate::texel::placement::Placement;
+use crate::texel::raster::{self, AtlasRaster};
+use kiln_scene::Scene;
+use std::time::Instant;
+
+/// The layout of a light-map bake: generated UVs where needed, bake-frame
+/// geometry, atlas placements and the texel rasterization, with its quality.
+pub struct Plan {
+    pub generated: Option<unwrap::Generated>,
+    pub geom: Geometry,
+    /// Bake triangles of each instance.
+    pub by_instance: Vec<Vec<u32>>,
+    pub placements: Vec<Placement>,
+    pub rasters: Vec<AtlasRaster>,
+    pub relocated: usize,
+    pub quality: quality::LayoutQuality,
+    /// Instances that get no light map, and why.
+    pub skipped_receivers: Vec<SkippedNode>,
+    pub timings: Timings,
+    pub warnings: Vec<String>,
+}
+
+impl Plan {
+    /// The scene the plan refers to: `input`, or its copy with generated UVs.
+    pub fn scene<'a>(&'a self, input: &'a Scene) -> &'a Scene {
+        self.generated.as_ref().map_or(input, |g| &g.scene)
+    }
+}
+
+/// Lay out `scene`'s light maps.
+pub fn plan_layout(scene: &Scene, settings: &LightmapSettings) -> Result<Plan, BakeError> {
+    settings.validate_layout()?;
+    let mut timings = Timings::default();
+    let mut warnings = scene.warnings.clone();
+    // 1. Receivers.
+    let (receive, skipped_receivers) = receivers(scene, settings)?;
+    if !receive.contains(&true) {
+        return Err(BakeError::Layout(
+            "no instance receives a light map (extras.kiln.lightmap is false, or none is named by --only)".into(),
+        ));
+    }
+    // 2. Meshes that need generated UVs, and those UVs.
+    let t = Instant::now();
+    let (needs, trial_geom) = meshes_to_unwrap(scene, settings, &receive, &mut warnings)?;
+    let generated = generate(scene, settings, &receive, &needs, &mut warnings)?;
+    let scene = generated.as_ref().map_or(scene, |g| &g.scene);
+    timings.unwrap = t.elapsed().as_secs_f64();
+    // 3. Bake-frame geometry (without generated UVs the scene is the input, whose
+    //    geometry the trial layout built).
+    let t = Instant::now();
+    let geom = match trial_geom {
+        Some(g) if generated.is_none() => g,
+        _ => Geometry::build(scene),
+    };
+    if geom.is_empty() {
+        return Err(BakeError::Empty(scene.path.clone()));
+    }
+    if geom.degenerate > 0 {
+        warnings.push(format!(
+            "{} degenerate triangles (zero area, repeated vertices or slivers) skipped",
+            geom.degenerate
+        ));
+    }
+    let by_instance = triangles_by_instance(scene, &geom, |_| true);
+    timings.geometry = t.elapsed().as_secs_f64();
+    // 4. Placements: authored layouts first (atlas 0 onwards), generated ones after.
+    let t = Instant::now();
+    let (layout, sizes) = place(
+        scene,
+        &geom,
+        &by_instance,
+        &receive,
+        &needs,
+        generated.as_ref(),
+        settings,
+    )?;
+    timings.layout = t.elapsed().as_secs_f64();
+    // 5. Texels, and the layout's quality.
+    let t = Instant::now();
+    let rasters: Vec<AtlasRaster> = (0..layout.atlases)
+        .map(|a| {
+            let s = sizes[a as usize];
+            raster::rasterize(&geom, UvSet::Lightmap, &by_instance, &layout.placements, a, s, s)
+        })
+        .collect();
+    let quality = quality::measure(&geom, &by_instance, &layout.placements, &rasters);
+    timings.raster = t.elapsed().as_secs_f64();
+    warnings.extend(raster_warnings(&rasters));
+    Ok(Plan {
+        generated,
+        geom,
+        by_instance,
+        placements: layout.placements,
+        rasters,
+        relocated: layout.relocated,
+        quality,
+        skipped_receivers,
+        timings,
+        warnings,
+    })
+}
+
+/// Instances that get light maps: `extras.kiln.lightmap` and `only` (see
+/// [`LightmapSettings::only`]), with the skipped ones and why.
+pub fn receivers(scene: &Scene, settings: &LightmapSettings) -> Result<(Vec<bool>, Vec<SkippedNode>), BakeError> {
+    for name in &settings.only {
+        if !scene.instances.iter().any(|i| &i.name == name) {
+            let mut names: Vec<&str> = scene.instances.iter().map(|i| i.name.as_str()).collect();
+            names.dedup();
+            let more = if names.len() > 12 { ", …" } else { "" };
+            names.truncate(12);
+            return Err(BakeError::setting(
+                "only",
+                format!(
+                    "{name}: no node with a mesh has that name (nodes: {}{more})",
+                    names.join(", ")
+                ),
+            ));
+        }
+    }
+    let mut skipped = Vec::new();
+    let flags = scene
+        .instances
+        .iter()
+        .map(|i| {
+            let reason = if !i.flags.lightmap {
+                Some("extras.kiln.lightmap is false")
+            } else if !settings.only.is_empty() && !settings.only.contains(&i.name) {
+                Some("not named by --only")
+            } else {
+                None
+            };
+            if let Some(r) = reason {
+                skipped.push(SkippedNode {
+                    node: i.node,
+                    name: i.name.clone(),
+                    reason: r.into(),
+                });
+            }
+            reason.is_none()
+        })
+        .collect();
+    Ok((flags, skipped))
+}
+
+/// Each instance's bake triangles, for the instances `keep` selects.
+fn triangles_by_instance(scene: &Scene, geom: &Geometry, keep: impl Fn(usize) -> bool) -> Vec<Vec<u32>> {
+    let mut by = vec![Vec::new(); scene.instances.len()];
+    for (i, s) in geom.source.iter().enumerate() {
+        if keep(s.instance as usize) {
+            by[s.instance as usize].push(i as u32);
+        }
+    }
+    by
+}
+
+/// Meshes whose light-map UVs Kiln generates: those without TEXCOORD_1 (all with
+/// `repack`), plus authored layouts that would have to move (they collide with
+/// another mesh's, or belong to a further instance) but are too large to fit an
+/// atlas whole — the unwrapper repacks those, keeping their islands. Also returns
+/// the geometry of the trial layout, when one was needed.
+fn meshes_to_unwrap(
+    scene: &Scene,
+    settings: &LightmapSettings,
+    receive: &[bool],
+    warnings: &mut Vec<String>,
+) -> Result<(Vec<usize>, Option<Geometry>), BakeError> {
+    let mut needs = if settings.repack {
+        unwrap::all_meshes(scene, receive)
+    } else {
+        unwrap::meshes_needing_uvs(scene, receive)
+    };
+    if needs.len() >= unwrap::all_meshes(scene, receive).len() {
+        return Ok((needs, None));
+    }
+    let geom = Geometry::build(scene);
+    let authored = triangles_by_instance(scene, &geom, |i| {
+        receive[i] && !needs.contains(&scene.instances[i].mesh)
+    });
+    let trial = authored::layout(scene, &geom, &authored, settings.resolution, settings.padding)?;
+    let mut moved: Vec<usize> = trial
+        .unplaced
+        .iter()
+        .map(|&i| scene.instances[i as usize].mesh)
+        .collect();
+    moved.sort_unstable();
+    moved.dedup();
+    if !moved.is_empty() {
+        warnings.push(format!(
+            "{} meshes' authored TEXCOORD_1 could not be placed whole in {r}² atlases (layouts overlapping others' and too large to move); their islands were repacked at uniform density",
+            moved.len(),
+            r = settings.resolution
+        ));
+        needs.extend(moved);
+        needs.sort_unstable();
+        needs.dedup();
+    }
+    Ok((needs, Some(geom)))
+}
+
+/// Generated light-map UVs for `needs` (None when no mesh needs them).
+fn generate(
+    scene: &Scene,
+    settings: &LightmapSettings,
+    receive: &[bool],
+    needs: &[usize],
+    warnings: &mut Vec<String>,
+) -> Result<Option<unwrap::Generated>, BakeError> {
+    if needs.is_empty() {
+        return Ok(None);
+    }
+    let density = match settings.texel_density {
+        Some(texels_per_unit) => unwrap::Density::Fixed {
+            texels_per_unit,
+            max_resolution: settings.max_resolution,
+        },
+        None => unwrap::Density::Fit {
+            resolution: settings.resolution,
+        },
+    };
+    let g = unwrap::generate(scene, receive, needs, density, settings.padding, 0)?;
+    warnings.push(format!(
+        "generated light-map UVs for {} meshes without TEXCOORD_1: {} charts in {} atlases of {}², {:.2} texels per unit",
+        needs.len(),
+        g.charts,
+        g.atlases,
+        g.atlas_size,
+        g.texels_per_unit
+    ));
+    Ok(Some(g))
+}
+
+/// Authored layouts placed into atlases 0.., generated ones appended after them.
+/// Returns the layout and each atlas's side.
+fn place(
+    scene: &Scene,
+    geom: &Geometry,
+    by_instance: &[Vec<u32>],
+    receive: &[bool],
+    needs: &[usize],
+    generated: Option<&unwrap::Generated>,
+    settings: &LightmapSettings,
+) -> Result<(Layout, Vec<u32>), BakeError> {
+    let res = settings.resolution;
+    let authored: Vec<Vec<u32>> = by_instance
+        .iter()
+        .zip(&scene.instances)
+        .zip(receive)
+        .map(|((tris, inst), &r)| {
+            if !r || needs.contains(&inst.mesh) {
+                Vec::new()
+            } else {
+                tris.clone()
+            }
+        })
+        .collect();
+    let mut layout = if authored.iter().any(|t| !t.is_empty()) {
+        let l = authored::layout(scene, geom, &authored, res, settings.padding)?;
+        if let Some(&i) = l.unplaced.first() {
+            let inst = &scene.instances[i as usize];
+            return Err(BakeError::Layout(format!(
+                "instance '{}' (node {}): its light-map UVs do not fit a {res}² atlas",
+                inst.name, inst.node
+            )));
+        }
+        l
+    } else {
+        Layout {
+            placements: Vec::new(),
+            atlases: 0,
+            relocated: 0,
+            unplaced: Vec::new(),
+        }
+    };
+    let mut sizes = vec![res; layout.atlases as usize];
+    if let Some(g) = generated {
+        let first = layout.atlases;
+        layout.placements.extend(g.placements.iter().map(|p| Placement {
+            atlas: p.atlas + first,
+            ..*p
+        }));
+        sizes.extend(std::iter::repeat_n(g.atlas_size, g.atlases as usize));
+        layout.atlases += g.atlases;
+    }
+    Ok((layout, sizes))
+}
+
+/// Warnings about texels two charts share.
+fn raster_warnings(rasters: &[AtlasRaster]) -> Vec<String> {
+    let mut w = Vec::new();
+    for (a, r) in rasters.iter().enumerate() {
+        if r.shared_texels > 0 {
+            w.push(format!(
+                "atlas {a}: {} texels are touched by two charts, so filtering blends them; raise --padding",
+                r.shared_texels
+            ));
+        }
+        if r.overlapping_texels > 0 {
+            w.push(format!(
+                "atlas {a}: {} texels lie inside triangles of two different charts (overlapping TEXCOORD_1)",
+                r.overlapping_texels
+            ));
+        }
+    }
+    w
+}

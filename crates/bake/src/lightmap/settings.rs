@@ -1,0 +1,117 @@
+//! Settings of a light-map bake and their validation, before any work starts.
+
+use crate::BakeError;
+use std::path::PathBuf;
+
+/// Largest atlas side Kiln bakes (texels).
+pub const MAX_RESOLUTION: u32 = 16384;
+/// Most indirect bounces.
+pub const MAX_BOUNCES: u32 = 64;
+
+/// Settings of a light-map bake (the `kiln bake lightmap` flags; bake.json
+/// `settings` records them field for field).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LightmapSettings {
+    /// Width and height of each atlas in texels.
+    pub resolution: u32,
+    /// Paths per texel (the cap with `target_error`).
+    pub samples: u32,
+    /// Indirect bounces (0 = direct light only).
+    pub bounces: u32,
+    /// Constant sky radiance (linear RGB), used when `sky_map` is None.
+    pub sky: [f32; 3],
+    /// Equirectangular environment map (.exr or .hdr).
+    pub sky_map: Option<PathBuf>,
+    /// Seed of the per-texel sample sequences: same seed, same bits.
+    pub seed: u64,
+    /// Texels kept free around each chart of a generated layout and around a
+    /// copied instance layout.
+    pub padding: u32,
+    /// Generated layouts: texels per world unit (None: fit everything into
+    /// `resolution`²).
+    pub texel_density: Option<f32>,
+    /// Generated layouts at a fixed density: largest atlas side; more atlases when
+    /// the charts do not fit one.
+    pub max_resolution: u32,
+    /// Repack authored TEXCOORD_1 islands at uniform density too.
+    pub repack: bool,
+    /// Also write a picture of each atlas's charts (`atlas-<i>.png`).
+    pub atlas_picture: bool,
+    /// Adaptive sampling: aim for this estimated relative RMSE over the bake,
+    /// spending paths where texels are noisy (see [`super::adaptive`]); `samples`
+    /// stays the cap. None: `samples` everywhere.
+    pub target_error: Option<f32>,
+    /// Adaptive sampling: paths every texel traces first.
+    pub min_samples: u32,
+    /// Bake light maps only for instances whose node name is listed (empty: all).
+    /// The rest of the scene still occludes and bounces light.
+    pub only: Vec<String>,
+}
+
+impl Default for LightmapSettings {
+    fn default() -> Self {
+        LightmapSettings {
+            resolution: 512,
+            samples: 256,
+            bounces: 3,
+            sky: [0.0; 3],
+            sky_map: None,
+            seed: 0,
+            padding: 2,
+            texel_density: None,
+            max_resolution: 4096,
+            repack: false,
+            atlas_picture: false,
+            target_error: None,
+            min_samples: 32,
+            only: Vec::new(),
+        }
+    }
+}
+
+impl LightmapSettings {
+    /// The settings the layout stage reads (`kiln unwrap` needs no more).
+    pub fn validate_layout(&self) -> Result<(), BakeError> {
+        if self.resolution == 0 || self.resolution > MAX_RESOLUTION {
+            return Err(BakeError::setting(
+                "resolution",
+                format!("must be 1..={MAX_RESOLUTION}, got {}", self.resolution),
+            ));
+        }
+        if let Some(t) = self.texel_density {
+            if !(t > 0.0 && t.is_finite()) {
+                return Err(BakeError::setting(
+                    "texel_density",
+                    format!("must be positive, got {t}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Every setting of a bake, before any work starts.
+    pub fn validate(&self) -> Result<(), BakeError> {
+        self.validate_layout()?;
+        if self.samples == 0 {
+            return Err(BakeError::setting("samples", "must be at least 1"));
+        }
+        if let Some(e) = self.target_error {
+            if !(e > 0.0 && e.is_finite()) {
+                return Err(BakeError::setting("target_error", format!("must be positive, got {e}")));
+            }
+        }
+        if self.bounces > MAX_BOUNCES {
+            return Err(BakeError::setting(
+                "bounces",
+                format!("must be at most {MAX_BOUNCES}, got {}", self.bounces),
+            ));
+        }
+        if !self.sky.iter().all(|c| c.is_finite() && *c >= 0.0) {
+            return Err(BakeError::setting(
+                "sky",
+                format!("must be finite and non-negative, got {:?}", self.sky),
+            ));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,81 @@
+//! The texel driver: owns the parallel loop over texels and the progress report,
+//! for every bake kind (pbrt-v4's split: `ImageTileIntegrator::Render` owns the
+//! loop, an integrator supplies one pixel; here a bake supplies one texel).
+//!
+//! Rows run in parallel (rayon); each texel's result depends only on its own
+//! inputs and rayon's ordered collect keeps the output in texel order, so a bake is
+//! bit-identical on any thread count.
+
+use super::raster::AtlasRaster;
+use rayon::prelude::*;
+
+/// Progress of the long stages; implemented by the CLI's progress bar.
+pub trait Progress: Sync {
+    /// A stage of `total` texels begins.
+    fn stage(&self, _name: &str, _total: u64) {}
+    /// `n` more texels are done.
+    fn advance(&self, _n: u64) {}
+    fn finish_stage(&self) {}
+}
+
+/// Reports nothing.
+pub struct NoProgress;
+impl Progress for NoProgress {}
+
+/// One texel of one atlas, as the driver hands it to a bake.
+#[derive(Debug, Clone, Copy)]
+pub struct TexelAt {
+    pub atlas: u32,
+    pub x: u32,
+    pub y: u32,
+    /// Row-major index within the atlas (`y · width + x`).
+    pub index: usize,
+}
+
+/// Texels that get a result, over all atlases (the progress total).
+pub fn covered_texels(rasters: &[AtlasRaster]) -> u64 {
+    rasters
+        .iter()
+        .map(|r| r.texels.iter().filter(|t| t.is_some()).count() as u64)
+        .sum()
+}
+
+/// Run `f` on every texel of every atlas (rows in parallel) and collect its
+/// results per atlas in texel order. A stage named `stage` of `total` texels is
+/// reported to `progress`, advanced by the texels that returned a result.
+pub fn run<R: Send>(
+    rasters: &[AtlasRaster],
+    stage: &str,
+    total: u64,
+    progress: &dyn Progress,
+    f: impl Fn(TexelAt) -> Option<R> + Sync,
+) -> Vec<Vec<Option<R>>> {
+    progress.stage(stage, total);
+    let out = rasters
+        .iter()
+        .enumerate()
+        .map(|(a, r)| {
+            let rows: Vec<Vec<Option<R>>> = (0..r.height)
+                .into_par_iter()
+                .map(|y| {
+                    let row: Vec<Option<R>> = (0..r.width)
+                        .map(|x| {
+                            let index = (y * r.width + x) as usize;
+                            f(TexelAt {
+                                atlas: a as u32,
+                                x,
+                                y,
+                                index,
+                            })
+                        })
+                        .collect();
+                    progress.advance(row.iter().filter(|t| t.is_some()).count() as u64);
+                    row
+                })
+                .collect();
+            rows.into_iter().flatten().collect()
+        })
+        .collect();
+    progress.finish_stage();
+    out
+}

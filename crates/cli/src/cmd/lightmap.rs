@@ -1,0 +1,143 @@
+//! `kiln bake lightmap`: flags → [`kiln_bake::LightmapSettings`] → bake → write.
+
+use super::{RunArgs, parse_rgb};
+use crate::progress::Bar;
+use clap::Args;
+use kiln_bake::LightmapSettings;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Light-map layout flags shared by `bake lightmap` and `unwrap`.
+#[derive(Args)]
+pub struct LayoutArgs {
+    /// Atlas width and height in texels.
+    #[arg(long, default_value_t = 512)]
+    pub resolution: u32,
+    /// Generated light-map UVs: texels per world unit (default: fit into --resolution).
+    #[arg(long)]
+    pub texel_density: Option<f32>,
+    /// Generated light-map UVs at a --texel-density: largest atlas side; more atlases when needed.
+    #[arg(long, default_value_t = 4096)]
+    pub max_resolution: u32,
+    /// Texels between charts of generated layouts and around copied instance layouts.
+    #[arg(long, default_value_t = 2)]
+    pub padding: u32,
+    /// Also repack authored TEXCOORD_1 islands at uniform density.
+    #[arg(long)]
+    pub repack: bool,
+}
+
+impl LayoutArgs {
+    pub fn settings(&self) -> LightmapSettings {
+        LightmapSettings {
+            resolution: self.resolution,
+            texel_density: self.texel_density,
+            max_resolution: self.max_resolution,
+            padding: self.padding,
+            repack: self.repack,
+            ..Default::default()
+        }
+    }
+}
+
+#[derive(Args)]
+pub struct LightmapArgs {
+    /// Scene to bake (.gltf, .glb or .obj).
+    pub scene: PathBuf,
+    /// Output directory (created; replaced atomically when it holds an earlier bake).
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub layout: LayoutArgs,
+    /// Also write a picture of each atlas's charts (DIR/atlas-<i>.png).
+    #[arg(long)]
+    pub atlas_picture: bool,
+    /// Bake even when DIR already holds this bake of the unchanged scene and settings.
+    #[arg(long)]
+    pub force: bool,
+    /// Paths per texel (the cap with --target-error).
+    #[arg(long, default_value_t = 256)]
+    pub samples: u32,
+    /// Adaptive sampling: aim for an estimated relative RMSE of E over the bake (e.g. 0.05),
+    /// spending paths where texels are noisy.
+    #[arg(long, value_name = "E")]
+    pub target_error: Option<f32>,
+    /// Adaptive sampling: paths every texel traces first.
+    #[arg(long, default_value_t = 32, requires = "target_error")]
+    pub min_samples: u32,
+    /// Bake light maps only for these nodes (by name); the whole scene still occludes and bounces light.
+    #[arg(long, num_args = 1.., value_name = "NAME")]
+    pub only: Vec<String>,
+    /// Indirect bounces (0 = direct light only).
+    #[arg(long, default_value_t = 3)]
+    pub bounces: u32,
+    /// Constant sky radiance, linear RGB.
+    #[arg(long, value_parser = parse_rgb, default_value = "0,0,0", conflicts_with = "sky_map")]
+    pub sky: [f32; 3],
+    /// Equirectangular sky (.exr or .hdr); see docs/CONVENTIONS.md for its orientation.
+    #[arg(long)]
+    pub sky_map: Option<PathBuf>,
+    #[command(flatten)]
+    pub run: RunArgs,
+}
+
+impl LightmapArgs {
+    pub fn settings(&self) -> LightmapSettings {
+        LightmapSettings {
+            atlas_picture: self.atlas_picture,
+            samples: self.samples,
+            bounces: self.bounces,
+            sky: self.sky,
+            sky_map: self.sky_map.clone(),
+            seed: self.run.seed,
+            target_error: self.target_error,
+            min_samples: self.min_samples,
+            only: self.only.clone(),
+            ..self.layout.settings()
+        }
+    }
+}
+
+/// What a `bake lightmap` run did.
+pub enum Outcome {
+    UpToDate { out: PathBuf, quiet: bool },
+    Baked(Box<Baked>),
+}
+
+pub struct Baked {
+    pub scene: PathBuf,
+    pub settings: LightmapSettings,
+    pub bake: kiln_bake::LightmapBake,
+    pub written: kiln_bake::io::lightmap::Written,
+    pub threads: usize,
+    pub import_s: f64,
+    pub total_s: f64,
+    pub quiet: bool,
+}
+
+pub fn run(a: LightmapArgs) -> anyhow::Result<Outcome> {
+    let settings = a.settings();
+    let t0 = Instant::now();
+    let scene = kiln_scene::load(&a.scene)?;
+    let import_s = t0.elapsed().as_secs_f64();
+    if !a.force && kiln_bake::io::lightmap::up_to_date(&scene, &settings, &a.out) {
+        return Ok(Outcome::UpToDate {
+            out: a.out,
+            quiet: a.run.quiet,
+        });
+    }
+    let bar = Bar::new(a.run.quiet);
+    let (bake, threads) = a.run.in_pool(|| kiln_bake::bake_lightmap(&scene, &settings, &bar))?;
+    let bake = bake?;
+    let written = kiln_bake::io::lightmap::write(&scene, &bake, &a.out)?;
+    Ok(Outcome::Baked(Box::new(Baked {
+        scene: a.scene,
+        settings,
+        bake,
+        written,
+        threads,
+        import_s,
+        total_s: t0.elapsed().as_secs_f64(),
+        quiet: a.run.quiet,
+    })))
+}

@@ -1,0 +1,169 @@
+//! Everything `kiln` prints: summaries on stdout (none with --quiet), errors on
+//! stderr.
+
+use crate::cmd::{lightmap, normal, preview, unwrap};
+use kiln_bake::lightmap::check::Report;
+use kiln_bake::lightmap::quality::LayoutQuality;
+
+pub fn error(message: &str) {
+    eprintln!("kiln: error: {message}");
+}
+
+fn layout(q: &LayoutQuality) {
+    println!(
+        "  layout: {} charts, {:.1} % used, L2 stretch mean {:.3} max {:.3}, density spread {:.2}, padding {} texels, overlaps {}",
+        q.charts, q.utilization_percent, q.stretch_mean, q.stretch_max, q.density_spread, q.padding_texels, q.overlaps
+    );
+}
+
+fn warnings(w: &[String]) {
+    for w in w {
+        println!("  warning: {w}");
+    }
+}
+
+pub fn unwrap(o: &unwrap::Outcome) {
+    if o.args.quiet {
+        return;
+    }
+    println!(
+        "unwrapped {} → {} in {:.2}s",
+        o.args.scene.display(),
+        o.args.out.display(),
+        o.seconds
+    );
+    layout(&o.plan.quality);
+    for f in &o.files[2..] {
+        println!("  atlas picture: {}", f.display());
+    }
+    warnings(&o.plan.warnings);
+}
+
+pub fn lightmap(o: &lightmap::Outcome) {
+    let b = match o {
+        lightmap::Outcome::UpToDate { quiet: true, .. } => return,
+        lightmap::Outcome::UpToDate { out, .. } => {
+            println!(
+                "up to date: {} (scene, inputs and settings unchanged; --force rebakes)",
+                out.display()
+            );
+            return;
+        }
+        lightmap::Outcome::Baked(b) if b.quiet => return,
+        lightmap::Outcome::Baked(b) => b,
+    };
+    let (s, t, bake) = (&b.bake.stats, &b.bake.timings, &b.bake);
+    println!("baked {} → {}", b.scene.display(), b.written.dir.display());
+    println!(
+        "  {} atlases of {r}×{r}, {} texels, {} triangles ({} degenerate skipped)",
+        bake.atlases.len(),
+        s.texels,
+        s.triangles,
+        s.degenerate_triangles,
+        r = b.settings.resolution
+    );
+    println!(
+        "  {} rays, {:.2} Mrays/s on {} threads",
+        s.rays, s.mrays_per_s, b.threads
+    );
+    println!(
+        "  time: import {:.2}s, unwrap {:.2}s, geometry {:.2}s, bvh {:.2}s, layout {:.2}s, raster {:.2}s, trace {:.2}s, dilate {:.2}s, total {:.2}s",
+        b.import_s, t.unwrap, t.geometry, t.bvh, t.layout, t.raster, t.trace, t.dilate, b.total_s
+    );
+    layout(&bake.layout);
+    skipped(bake, &b.settings);
+    warnings(&b.written.warnings);
+}
+
+/// The end-of-bake list of what was skipped and why.
+fn skipped(bake: &kiln_bake::LightmapBake, settings: &kiln_bake::LightmapSettings) {
+    let k = &bake.skipped;
+    let s = &bake.stats;
+    for n in &k.receivers {
+        println!(
+            "  skipped: node {} '{}' gets no light map ({})",
+            n.node, n.name, n.reason
+        );
+    }
+    for n in &k.non_casters {
+        println!(
+            "  skipped: node {} '{}' casts no shadows ({})",
+            n.node, n.name, n.reason
+        );
+    }
+    for l in &k.lights {
+        println!("  skipped: light '{}' ({})", l.name, l.reason);
+    }
+    let c = &k.light_samples_culled;
+    if c.total() > 0 {
+        println!(
+            "  skipped: {} shadow rays to lights that cannot reach the point ({} out of range, {} outside the cone, {} behind the surface)",
+            c.total(),
+            c.range,
+            c.cone,
+            c.behind
+        );
+    }
+    if let Some(e) = settings.target_error {
+        let full = s.texels * settings.samples as u64;
+        println!(
+            "  adaptive: {} of {} texels converged to {e} before {} samples; {} of {} path samples saved ({:.1} %), {:.1} per texel",
+            k.converged_texels,
+            s.texels,
+            settings.samples,
+            k.samples_saved,
+            full,
+            100.0 * k.samples_saved as f64 / full.max(1) as f64,
+            s.samples_traced as f64 / s.texels.max(1) as f64
+        );
+    }
+    println!("  estimated error: relative RMSE {:.4}", bake.estimated_rel_rmse);
+}
+
+pub fn normal(r: &normal::Ran) {
+    if r.quiet {
+        return;
+    }
+    match &r.outcome {
+        kiln_bake::normal::Outcome::UpToDate => println!(
+            "up to date: {} (inputs and settings unchanged; --force rebakes)",
+            r.out.display()
+        ),
+        kiln_bake::normal::Outcome::Baked {
+            summary, warnings: w, ..
+        } => {
+            warnings(w);
+            println!("baked {} ({summary}) in {:.2}s", r.out.display(), r.seconds);
+        }
+    }
+}
+
+pub fn check(report: &Report, json: bool) {
+    if json {
+        println!("{}", serde_json::to_string_pretty(report).expect("report serialises"));
+        return;
+    }
+    println!("checking {} against {}", report.dir.display(), report.scene.display());
+    for c in &report.checks {
+        println!("  {:<10} {}  {}", c.name, if c.ok { "ok  " } else { "FAIL" }, c.summary);
+        for f in &c.failures {
+            println!("      {}: {}", f.file.display(), f.message);
+        }
+    }
+    println!("{}", if report.ok { "bake ok" } else { "bake check failed" });
+}
+
+pub fn preview(r: &preview::Rendered) {
+    if r.args.quiet {
+        return;
+    }
+    println!(
+        "rendered {} → {} ({}×{}) on {} in {:.2}s",
+        r.args.gltf.display(),
+        r.args.out.display(),
+        r.args.width,
+        r.args.height,
+        r.adapter,
+        r.seconds
+    );
+}

@@ -1,0 +1,15 @@
+//! Kiln's end-to-end tests, built as one binary (ripgrep's layout): each file
+//! below is a module, so the suite compiles and links the `kiln` dependencies
+//! (wgpu through kiln-runtime among them) once.
+
+mod common;
+
+mod bad_input;
+mod check;
+mod docs;
+mod lightmap;
+mod normal;
+mod preview;
+mod skips;
+mod stress;
+mod unwrap;
