@@ -8,13 +8,13 @@
 //!            → driver (parallel texel loop, progress) → dilate (gutters, per chart)
 //! trace/     the BVH (the only module that knows obvhs) and the per-texel samplers
 //! lightmap/  settings → plan (receivers, unwrap, authored, quality) → lights
-//!            → integrate (+ adaptive) → reduce (stats, error, dilation); check
+//!            → integrate (+ adaptive) → reduce (stats, error, dilation) → output; check
 //! normal/    NormalJob (height | mesh) → height / mesh (frames, search, ao) → encode
-//! io/        all-or-nothing writes, the typed Manifest, images, glTF out
+//! io/        the typed Manifest, images, glTF out (no bake kind inside)
 //! ```
 //!
 //! The light-map bake never imports from the normal bake or back: what both need
-//! lives in `texel/`, `trace/` and `io/`. The library never prints: progress goes
+//! lives in `texel/`, `trace/` and `io/`, which import neither. The library never prints: progress goes
 //! through [`Progress`], problems come back as [`BakeError`] or as warnings in the
 //! results.
 //!
@@ -22,7 +22,7 @@
 //! use kiln_bake::{bake_lightmap, LightmapSettings, NoProgress};
 //! let scene = kiln_scene::load("fixtures/demo/demo.gltf".as_ref()).unwrap();
 //! let bake = bake_lightmap(&scene, &LightmapSettings::default(), &NoProgress).unwrap();
-//! kiln_bake::io::lightmap::write(&scene, &bake, "out/demo".as_ref()).unwrap();
+//! kiln_bake::lightmap::output::write(&scene, &bake, "out/demo".as_ref()).unwrap();
 //! ```
 
 #![deny(rustdoc::broken_intra_doc_links)]

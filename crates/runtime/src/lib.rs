@@ -12,7 +12,9 @@
 //! Kiln's bake output), [`camera`], [`mips`] (MIP chains), [`gpu`] (pipelines,
 //! upload, draws into the caller's render pass, WGSL in `src/shaders/`),
 //! [`offscreen`] (headless rendering for `kiln preview` and tests) and
-//! [`reference`] (the CPU definition of the same image, for tests).
+//! [`reference`](mod@reference) (the CPU definition of the same image, for tests).
+
+#![deny(rustdoc::broken_intra_doc_links)]
 
 pub mod camera;
 pub mod gpu;

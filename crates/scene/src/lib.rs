@@ -14,6 +14,8 @@
 //! println!("{} instances, {} lights", scene.instances.len(), scene.lights.len());
 //! ```
 
+#![deny(rustdoc::broken_intra_doc_links)]
+
 mod error;
 mod gltf_import;
 pub mod io;

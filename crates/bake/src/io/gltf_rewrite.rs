@@ -9,26 +9,49 @@
 
 use super::out_err;
 use crate::BakeError;
-use crate::lightmap::unwrap::{Generated, GeneratedPrimitive};
 use crate::texel::placement::Placement;
+use glam::Vec2;
 use kiln_scene::{Scene, SourceFormat};
 use serde_json::{Value, json};
 use std::collections::HashMap;
 use std::path::Path;
+
+/// One primitive after unwrapping.
+#[derive(Debug, Clone)]
+pub struct GeneratedPrimitive {
+    /// Input vertex of each output vertex.
+    pub xref: Vec<u32>,
+    pub triangles: Vec<[u32; 3]>,
+    /// Light-map UVs in [0, 1] of the mesh's own layout.
+    pub uv1: Vec<Vec2>,
+}
+
+/// Primitives whose light-map UVs were generated, and the scene with them in place.
+#[derive(Clone, Copy)]
+pub struct Rewrite<'a> {
+    pub scene: &'a Scene,
+    /// `(mesh, primitive)` → what was generated for it.
+    pub primitives: &'a [((usize, usize), GeneratedPrimitive)],
+}
+
+/// File name of light-map atlas `i`'s EXR (docs/CONVENTIONS.md, "Bake output").
+pub fn atlas_file(i: usize) -> String {
+    format!("lightmap-{i}.exr")
+}
 
 /// Per node: its `kiln_lightmap` extras; and the root's `kiln_lightmaps`.
 fn lightmap_refs(scene: &Scene, placements: &[Placement], sizes: &[(u32, u32)]) -> (HashMap<usize, Value>, Value) {
     let nodes = placements
         .iter()
         .map(|p| {
-            let lm = json!({"atlas": p.atlas, "scale_offset": p.scale_offset, "uri": super::lightmap::atlas_file(p.atlas as usize)});
+            let lm = json!({"atlas": p.atlas, "scale_offset": p.scale_offset, "uri": atlas_file(p.atlas as usize)});
             (scene.instances[p.instance as usize].node, lm)
         })
         .collect();
     let atlases: Vec<Value> = sizes
         .iter()
         .enumerate()
-        .map(|(i, (w, h))| json!({"uri": super::lightmap::atlas_file(i), "width": w, "height": h}))
+        .map(|(i, (w, h))| json!({"uri": atlas_file(i), "width": w, "height": h}))
         .collect();
     let root = json!({
         "format": super::manifest::FORMAT_VERSION,
@@ -132,13 +155,13 @@ fn gather(root: &Value, bin: &[u8], ai: usize, xref: &[u32]) -> Result<(Value, V
 
 /// Rewrite each generated primitive: every attribute (and morph target) re-indexed
 /// through `xref`, the generated TEXCOORD_1, and a triangle-list index buffer.
-fn rewrite_generated(scene: &Scene, root: &mut Value, bin: &mut Vec<u8>, g: &Generated) -> Result<(), BakeError> {
+fn rewrite_generated(scene: &Scene, root: &mut Value, bin: &mut Vec<u8>, g: Rewrite) -> Result<(), BakeError> {
     for key in ["bufferViews", "accessors"] {
         if root.get(key).is_none() {
             root[key] = json!([]);
         }
     }
-    for ((m, pi), gp) in &g.primitives {
+    for ((m, pi), gp) in g.primitives {
         let bad = |msg: String| out_err(&scene.path, format!("mesh {m}, primitive {pi}: {msg}"));
         let prim = root["meshes"][*m]["primitives"][*pi].clone();
         let mut new_prim = prim.clone();
@@ -227,13 +250,13 @@ pub fn lightmapped_gltf(
     bin_stem: &str,
     placements: &[Placement],
     sizes: &[(u32, u32)],
-    generated: Option<&Generated>,
+    generated: Option<Rewrite>,
     warnings: &mut Vec<String>,
 ) -> Result<(Vec<u8>, Vec<u8>), BakeError> {
     let (node_refs, root_refs) = lightmap_refs(scene, placements, sizes);
     if scene.format == SourceFormat::Obj {
         return fresh_gltf(
-            generated.map_or(scene, |g| &g.scene),
+            generated.map_or(scene, |g| g.scene),
             bin_stem,
             node_refs,
             root_refs,

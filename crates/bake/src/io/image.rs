@@ -40,12 +40,13 @@ pub fn png_bytes(width: u32, height: u32, channels: u8, data: Vec<u8>) -> Result
 }
 
 /// sRGB preview of an atlas: exposure puts the 99th percentile of valid luminance
+/// (Rec. 709, docs/CONVENTIONS.md)
 /// at 0.9; dilated texels are shown as they are (what bilinear filtering reads).
 pub fn preview_png(width: u32, height: u32, rgba: &[[f32; 4]]) -> Result<Vec<u8>, String> {
     let mut lum: Vec<f32> = rgba
         .iter()
         .filter(|t| t[3] > 0.0)
-        .map(|t| crate::lightmap::lights::luminance(glam::Vec3::new(t[0], t[1], t[2])))
+        .map(|t| 0.2126 * t[0] + 0.7152 * t[1] + 0.0722 * t[2])
         .collect();
     lum.sort_by(f32::total_cmp);
     let p99 = lum.get((lum.len() as f64 * 0.99) as usize).copied().unwrap_or(1.0);

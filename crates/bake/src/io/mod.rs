@@ -1,13 +1,12 @@
-//! Everything a bake writes, for both bake kinds: the typed [`manifest`], image
-//! encoding ([`image`]), the lightmapped glTF rewritten from the input
-//! ([`gltf_rewrite`]) or written afresh ([`gltf_fresh`]), and the light-map output
-//! directory ([`lightmap`]). Every write is all or nothing, through
-//! [`kiln_scene::io`].
+//! What both bake kinds write with: the typed [`manifest`], image encoding
+//! ([`image`]), the lightmapped glTF rewritten from the input ([`gltf_rewrite`]) or
+//! written afresh ([`gltf_fresh`]). Every write is all or nothing, through
+//! [`kiln_scene::io`]. This module depends on the shared texel stages only, never
+//! on a bake kind: each kind's output writer (`lightmap::output`, `normal`) calls in.
 
 pub mod gltf_fresh;
 pub mod gltf_rewrite;
 pub mod image;
-pub mod lightmap;
 pub mod manifest;
 
 use crate::BakeError;

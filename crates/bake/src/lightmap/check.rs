@@ -17,8 +17,8 @@
 //! failed checks are reported in the [`Report`] (exit 1).
 
 use super::LightmapSettings;
+use super::output::{LightmapManifest, MANIFEST, atlas_file};
 use crate::BakeError;
-use crate::io::lightmap::{LightmapManifest, MANIFEST, atlas_file};
 use crate::io::manifest::{FORMAT_VERSION, Kind, hash_file};
 use crate::texel::coverage::{for_each_covered_texel, texel_coords};
 use crate::texel::geometry::{Geometry, UvSet};

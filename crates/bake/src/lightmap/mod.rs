@@ -5,14 +5,15 @@
 //! [`lights`] (punctual lights dropped when they reach nothing, emitters, sky) →
 //! BVH ([`crate::trace`]) → [`integrate`] every texel through the texel driver,
 //! with [`adaptive`] sampling when a target error is set → [`reduce`] each atlas
-//! (statistics, error estimate, dilation into RGBA). [`crate::io::lightmap`]
-//! writes the result; [`check`] verifies a written bake.
+//! (statistics, error estimate, dilation into RGBA). [`output`] writes the
+//! result (through [`crate::io`]); [`check`] verifies a written bake.
 
 pub mod adaptive;
 pub mod authored;
 pub mod check;
 pub mod integrate;
 pub mod lights;
+pub mod output;
 pub mod plan;
 pub mod quality;
 pub mod reduce;
@@ -197,20 +198,7 @@ pub fn bake_lightmap(
     let t = Instant::now();
     let reduced = reduce::reduce(&plan.rasters, &results, settings.samples);
     timings.dilate = t.elapsed().as_secs_f64();
-    let stats = BakeStats {
-        triangles: geom.len() as u64,
-        degenerate_triangles: geom.degenerate as u64,
-        relocated_instances: plan.relocated as u64,
-        mrays_per_s: if timings.trace > 0.0 {
-            reduced.rays as f64 / timings.trace / 1e6
-        } else {
-            0.0
-        },
-        texels: reduced.texels,
-        rays: reduced.rays,
-        dropped_samples: reduced.dropped_samples,
-        samples_traced: reduced.samples_traced,
-    };
+    let stats = BakeStats::of(&plan, &reduced, timings.trace);
     skipped.light_samples_culled = reduced.culled;
     skipped.converged_texels = reduced.converged_texels;
     skipped.samples_saved = reduced.samples_saved;
@@ -227,6 +215,25 @@ pub fn bake_lightmap(
         skipped,
         estimated_rel_rmse: reduced.estimated_rel_rmse,
     })
+}
+
+impl BakeStats {
+    fn of(plan: &Plan, reduced: &reduce::Reduced, trace_s: f64) -> BakeStats {
+        BakeStats {
+            triangles: plan.geom.len() as u64,
+            degenerate_triangles: plan.geom.degenerate as u64,
+            relocated_instances: plan.relocated as u64,
+            mrays_per_s: if trace_s > 0.0 {
+                reduced.rays as f64 / trace_s / 1e6
+            } else {
+                0.0
+            },
+            texels: reduced.texels,
+            rays: reduced.rays,
+            dropped_samples: reduced.dropped_samples,
+            samples_traced: reduced.samples_traced,
+        }
+    }
 }
 
 /// Instances every ray passes through, and why.

@@ -3,8 +3,7 @@
 use crate::BakeError;
 use std::path::PathBuf;
 
-/// Largest atlas side Kiln bakes (texels).
-pub const MAX_RESOLUTION: u32 = 16384;
+pub use crate::texel::MAX_RESOLUTION;
 /// Most indirect bounces.
 pub const MAX_BOUNCES: u32 = 64;
 

@@ -10,6 +10,7 @@
 //! new vertex copies its attributes from.
 
 use crate::BakeError;
+use crate::io::gltf_rewrite;
 use crate::texel::placement::Placement;
 use glam::{DMat3, Vec2};
 use kiln_scene::{Primitive, Scene};
@@ -23,14 +24,16 @@ pub enum Density {
     Fixed { texels_per_unit: f32, max_resolution: u32 },
 }
 
-/// One primitive after unwrapping.
-#[derive(Debug, Clone)]
-pub struct GeneratedPrimitive {
-    /// Input vertex of each output vertex.
-    pub xref: Vec<u32>,
-    pub triangles: Vec<[u32; 3]>,
-    /// Light-map UVs in [0, 1] of the mesh's own layout.
-    pub uv1: Vec<Vec2>,
+pub use crate::io::gltf_rewrite::GeneratedPrimitive;
+
+impl Generated {
+    /// What the glTF writer needs to rewrite the generated primitives.
+    pub fn rewrite(&self) -> gltf_rewrite::Rewrite<'_> {
+        gltf_rewrite::Rewrite {
+            scene: &self.scene,
+            primitives: &self.primitives,
+        }
+    }
 }
 
 /// The generated layouts of a scene.
@@ -76,29 +79,20 @@ pub fn all_meshes(scene: &Scene, receive: &[bool]) -> Vec<usize> {
     v
 }
 
-/// Unwrap `meshes` of `scene`. Primitives that have TEXCOORD_1 keep their islands
-/// (repacked at uniform density, rotated, flipped if mirrored); the others are
-/// unwrapped from scratch. Only instances with `receive[i]` get a rectangle. Atlas
-/// indices of the result start at `first_atlas`.
-pub fn generate(
-    scene: &Scene,
-    receive: &[bool],
-    meshes: &[usize],
-    density: Density,
-    padding: u32,
-    first_atlas: u32,
-) -> Result<Generated, BakeError> {
-    // Per mesh: concatenated positions and triangles of all its primitives.
-    struct Input {
-        positions: Vec<[f32; 3]>,
-        indices: Vec<u32>,
-        materials: Vec<u32>,
-        scales: Vec<f32>,
-        existing: Option<Vec<[f32; 2]>>,
-        ranges: Vec<(u32, usize, usize)>, // (vertex base, first triangle, triangle count) per primitive
-    }
-    let mut inputs = Vec::new();
-    for &m in meshes {
+/// Per mesh: concatenated positions and triangles of all its primitives, as
+/// uvunwrap takes them.
+struct Input {
+    positions: Vec<[f32; 3]>,
+    indices: Vec<u32>,
+    materials: Vec<u32>,
+    scales: Vec<f32>,
+    existing: Option<Vec<[f32; 2]>>,
+    /// (vertex base, first triangle, triangle count) per primitive.
+    ranges: Vec<(u32, usize, usize)>,
+}
+
+impl Input {
+    fn of_mesh(scene: &Scene, receive: &[bool], m: usize) -> Input {
         let prims = &scene.meshes[m].primitives;
         // A mesh whose primitives partly have TEXCOORD_1 keeps those islands (repacked
         // with the new charts: a node's light map lives in one atlas); the zero UVs of
@@ -123,7 +117,7 @@ pub fn generate(
             existing,
             ranges: vec![],
         };
-        for (pi, p) in scene.meshes[m].primitives.iter().enumerate() {
+        for (pi, p) in prims.iter().enumerate() {
             let base = inp.positions.len() as u32;
             inp.ranges.push((base, inp.materials.len(), p.triangles.len()));
             inp.positions.extend(p.positions.iter().map(|v| v.to_array()));
@@ -137,8 +131,69 @@ pub fn generate(
             let s = DMat3::from_mat4(inst.world).determinant().abs().cbrt() as f32;
             inp.scales.push(if s > 0.0 && s.is_finite() { s } else { 1.0 });
         }
-        inputs.push(inp);
+        inp
     }
+}
+
+/// Unwrap `meshes` of `scene`. Primitives that have TEXCOORD_1 keep their islands
+/// (repacked at uniform density, rotated, flipped if mirrored); the others are
+/// unwrapped from scratch. Only instances with `receive[i]` get a rectangle. Atlas
+/// indices of the result start at `first_atlas`.
+pub fn generate(
+    scene: &Scene,
+    receive: &[bool],
+    meshes: &[usize],
+    density: Density,
+    padding: u32,
+    first_atlas: u32,
+) -> Result<Generated, BakeError> {
+    let inputs: Vec<Input> = meshes.iter().map(|&m| Input::of_mesh(scene, receive, m)).collect();
+    let (atlas, size) = unwrap_inputs(&inputs, density, padding)?;
+    // Kiln's atlases are square: a page cropped to fewer rows keeps its texel grid
+    // and gains empty rows, so page v is rescaled by height / size.
+    let (sx, sy) = (atlas.width as f32 / size as f32, atlas.height as f32 / size as f32);
+    let mut out_scene = scene.clone();
+    let mut primitives = Vec::new();
+    let mut placements = Vec::new();
+    for (k, &m) in meshes.iter().enumerate() {
+        let om = &atlas.meshes[k];
+        for (pi, &range) in inputs[k].ranges.iter().enumerate() {
+            let (prim, generated) = rewrite_primitive(&scene.meshes[m].primitives[pi], om, range);
+            out_scene.meshes[m].primitives[pi] = prim;
+            primitives.push(((m, pi), generated));
+        }
+        let instances = scene
+            .instances
+            .iter()
+            .enumerate()
+            .filter(|(j, i)| i.mesh == m && receive[*j])
+            .map(|(j, _)| j);
+        for (j, rect) in instances.zip(&om.instances) {
+            placements.push(Placement {
+                instance: j as u32,
+                atlas: first_atlas + rect.page,
+                scale_offset: [
+                    (rect.max[0] - rect.min[0]) * sx,
+                    (rect.max[1] - rect.min[1]) * sy,
+                    rect.min[0] * sx,
+                    rect.min[1] * sy,
+                ],
+            });
+        }
+    }
+    Ok(Generated {
+        scene: out_scene,
+        primitives,
+        placements,
+        atlases: atlas.page_count,
+        atlas_size: size,
+        charts: atlas.chart_count,
+        texels_per_unit: atlas.texels_per_unit,
+    })
+}
+
+/// Run uvunwrap on the meshes; the atlas and Kiln's (square) atlas side.
+fn unwrap_inputs(inputs: &[Input], density: Density, padding: u32) -> Result<(uvunwrap::Atlas, u32), BakeError> {
     let mesh_inputs: Vec<uvunwrap::MeshInput> = inputs
         .iter()
         .map(|i| uvunwrap::MeshInput {
@@ -179,79 +234,46 @@ pub fn generate(
         )),
         (e, _) => BakeError::Layout(format!("generating light-map UVs: {e}")),
     })?;
-    // Kiln's atlases are square: a page cropped to fewer rows keeps its texel grid
-    // and gains empty rows, so page v is rescaled by height / size.
     let size = square.unwrap_or(atlas.width).max(atlas.width);
-    let (sx, sy) = (atlas.width as f32 / size as f32, atlas.height as f32 / size as f32);
+    Ok((atlas, size))
+}
 
-    let mut out_scene = scene.clone();
-    let mut primitives = Vec::new();
-    let mut placements = Vec::new();
-    for (k, &m) in meshes.iter().enumerate() {
-        let om = &atlas.meshes[k];
-        let inp = &inputs[k];
-        for (pi, &(base, first, count)) in inp.ranges.iter().enumerate() {
-            let src: &Primitive = &scene.meshes[m].primitives[pi];
-            // Output vertices this primitive's triangles use, compacted in first-use order.
-            let mut remap = std::collections::HashMap::new();
-            let mut xref = Vec::new();
-            let mut uv1 = Vec::new();
-            let mut triangles = Vec::with_capacity(count);
-            for t in first..first + count {
-                let tri: [u32; 3] = std::array::from_fn(|c| {
-                    let ov = om.indices[t * 3 + c];
-                    *remap.entry(ov).or_insert_with(|| {
-                        let v = &om.vertices[ov as usize];
-                        xref.push(v.xref - base);
-                        uv1.push(Vec2::new(v.uv[0], v.uv[1]));
-                        (xref.len() - 1) as u32
-                    })
-                });
-                triangles.push(tri);
-            }
-            let pick3 = |v: &Vec<glam::Vec3>| xref.iter().map(|&i| v[i as usize]).collect::<Vec<_>>();
-            let pick2 = |v: &Vec<Vec2>| xref.iter().map(|&i| v[i as usize]).collect::<Vec<_>>();
-            out_scene.meshes[m].primitives[pi] = Primitive {
-                positions: pick3(&src.positions),
-                normals: src.normals.as_ref().map(pick3),
-                uv0: src.uv0.as_ref().map(pick2),
-                uv1: Some(uv1.clone()),
-                tangents: src
-                    .tangents
-                    .as_ref()
-                    .map(|v| xref.iter().map(|&i| v[i as usize]).collect()),
-                triangles: triangles.clone(),
-                material: src.material,
-            };
-            primitives.push(((m, pi), GeneratedPrimitive { xref, triangles, uv1 }));
-        }
-        let instances: Vec<usize> = scene
-            .instances
-            .iter()
-            .enumerate()
-            .filter(|(j, i)| i.mesh == m && receive[*j])
-            .map(|(j, _)| j)
-            .collect();
-        for (j, rect) in instances.iter().zip(&om.instances) {
-            placements.push(Placement {
-                instance: *j as u32,
-                atlas: first_atlas + rect.page,
-                scale_offset: [
-                    (rect.max[0] - rect.min[0]) * sx,
-                    (rect.max[1] - rect.min[1]) * sy,
-                    rect.min[0] * sx,
-                    rect.min[1] * sy,
-                ],
-            });
-        }
+/// One primitive re-indexed onto the unwrapped vertices its triangles use
+/// (compacted in first-use order), with the generated TEXCOORD_1.
+fn rewrite_primitive(
+    src: &Primitive,
+    om: &uvunwrap::OutputMesh,
+    (base, first, count): (u32, usize, usize),
+) -> (Primitive, GeneratedPrimitive) {
+    let mut remap = std::collections::HashMap::new();
+    let mut xref = Vec::new();
+    let mut uv1 = Vec::new();
+    let mut triangles = Vec::with_capacity(count);
+    for t in first..first + count {
+        let tri: [u32; 3] = std::array::from_fn(|c| {
+            let ov = om.indices[t * 3 + c];
+            *remap.entry(ov).or_insert_with(|| {
+                let v = &om.vertices[ov as usize];
+                xref.push(v.xref - base);
+                uv1.push(Vec2::new(v.uv[0], v.uv[1]));
+                (xref.len() - 1) as u32
+            })
+        });
+        triangles.push(tri);
     }
-    Ok(Generated {
-        scene: out_scene,
-        primitives,
-        placements,
-        atlases: atlas.page_count,
-        atlas_size: size,
-        charts: atlas.chart_count,
-        texels_per_unit: atlas.texels_per_unit,
-    })
+    let pick3 = |v: &Vec<glam::Vec3>| xref.iter().map(|&i| v[i as usize]).collect::<Vec<_>>();
+    let pick2 = |v: &Vec<Vec2>| xref.iter().map(|&i| v[i as usize]).collect::<Vec<_>>();
+    let prim = Primitive {
+        positions: pick3(&src.positions),
+        normals: src.normals.as_ref().map(pick3),
+        uv0: src.uv0.as_ref().map(pick2),
+        uv1: Some(uv1.clone()),
+        tangents: src
+            .tangents
+            .as_ref()
+            .map(|v| xref.iter().map(|&i| v[i as usize]).collect()),
+        triangles: triangles.clone(),
+        material: src.material,
+    };
+    (prim, GeneratedPrimitive { xref, triangles, uv1 })
 }

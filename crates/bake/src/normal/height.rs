@@ -14,7 +14,7 @@
 //! - `sobel`: 3×3 Sobel / 8; `scharr`: 3×3 Scharr / 32 (both smooth across).
 //!
 //! Edges: `repeat` treats the map as tileable; `clamp` extends it by point
-//! reflection about the edge texel (h[−i] = 2h[0] − h[i]), which keeps the
+//! reflection about the edge texel (h\[−i\] = 2h\[0\] − h\[i\]), which keeps the
 //! slope continuous at the border, so a linear ramp stays exact there too.
 
 use glam::Vec3;

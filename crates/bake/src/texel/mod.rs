@@ -10,3 +10,6 @@ pub mod driver;
 pub mod geometry;
 pub mod placement;
 pub mod raster;
+
+/// Largest atlas (or normal-map) side Kiln bakes, in texels.
+pub const MAX_RESOLUTION: u32 = 16384;

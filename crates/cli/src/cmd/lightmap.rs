@@ -108,7 +108,7 @@ pub struct Baked {
     pub scene: PathBuf,
     pub settings: LightmapSettings,
     pub bake: kiln_bake::LightmapBake,
-    pub written: kiln_bake::io::lightmap::Written,
+    pub written: kiln_bake::lightmap::output::Written,
     pub threads: usize,
     pub import_s: f64,
     pub total_s: f64,
@@ -120,7 +120,7 @@ pub fn run(a: LightmapArgs) -> anyhow::Result<Outcome> {
     let t0 = Instant::now();
     let scene = kiln_scene::load(&a.scene)?;
     let import_s = t0.elapsed().as_secs_f64();
-    if !a.force && kiln_bake::io::lightmap::up_to_date(&scene, &settings, &a.out) {
+    if !a.force && kiln_bake::lightmap::output::up_to_date(&scene, &settings, &a.out) {
         return Ok(Outcome::UpToDate {
             out: a.out,
             quiet: a.run.quiet,
@@ -129,7 +129,7 @@ pub fn run(a: LightmapArgs) -> anyhow::Result<Outcome> {
     let bar = Bar::new(a.run.quiet);
     let (bake, threads) = a.run.in_pool(|| kiln_bake::bake_lightmap(&scene, &settings, &bar))?;
     let bake = bake?;
-    let written = kiln_bake::io::lightmap::write(&scene, &bake, &a.out)?;
+    let written = kiln_bake::lightmap::output::write(&scene, &bake, &a.out)?;
     Ok(Outcome::Baked(Box::new(Baked {
         scene: a.scene,
         settings,

@@ -28,7 +28,7 @@ pub fn run(a: UnwrapArgs) -> anyhow::Result<Outcome> {
     let t0 = std::time::Instant::now();
     let scene = kiln_scene::load(&a.scene)?;
     let plan = kiln_bake::plan_layout(&scene, &a.layout.settings())?;
-    let files = kiln_bake::io::lightmap::write_unwrapped(plan.scene(&scene), &plan, &a.out)?;
+    let files = kiln_bake::lightmap::output::write_unwrapped(plan.scene(&scene), &plan, &a.out)?;
     Ok(Outcome {
         args: a,
         plan,

@@ -17,6 +17,8 @@ mod ao;
 pub mod frames;
 mod search;
 
+use crate::BakeError;
+use crate::texel::MAX_RESOLUTION;
 use crate::texel::coverage::closest_point_barycentric;
 use crate::texel::dilate;
 use crate::texel::driver::{self, Progress};
@@ -25,7 +27,6 @@ use crate::texel::placement::Placement;
 use crate::texel::raster::{AtlasRaster, TexelSample, rasterize};
 use crate::trace::Tracer;
 use crate::trace::sample::TexelSampler;
-use crate::{BakeError, lightmap::settings::MAX_RESOLUTION};
 use frames::{Tangents, TriFrame};
 use glam::{Mat3, Vec2, Vec3};
 use kiln_scene::{Location, Scene};

@@ -9,10 +9,10 @@
 //! `bake.json` is always a complete bake, and files in DIR that are not outputs of
 //! a Kiln bake are never overwritten or deleted.
 
-use super::manifest::{self, Kind, Manifest};
-use super::{gltf_rewrite, image, out_err};
+use super::{AtlasStats, BakeStats, LightmapBake, LightmapSettings, Plan, Skipped, Timings, quality};
 use crate::BakeError;
-use crate::lightmap::{AtlasStats, BakeStats, LightmapBake, LightmapSettings, Plan, Skipped, Timings, quality};
+use crate::io::manifest::{self, Kind, Manifest};
+use crate::io::{gltf_rewrite, image, out_err};
 use kiln_scene::Scene;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -20,10 +20,7 @@ use std::path::{Path, PathBuf};
 /// The manifest's name in a bake directory.
 pub const MANIFEST: &str = "bake.json";
 
-/// File name of atlas `i`'s EXR.
-pub fn atlas_file(i: usize) -> String {
-    format!("lightmap-{i}.exr")
-}
+pub use crate::io::gltf_rewrite::atlas_file;
 
 /// What a light-map bake records in bake.json besides the common manifest fields.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -74,7 +71,7 @@ pub struct TimingsRecord {
     pub write: f64,
 }
 
-/// What [`write`] produced.
+/// What [`write`](fn@write) produced.
 #[derive(Debug, Clone)]
 pub struct Written {
     pub dir: PathBuf,
@@ -110,7 +107,7 @@ pub fn write(scene: &Scene, bake: &LightmapBake, dir: &Path) -> Result<Written, 
         &stem,
         &bake.placements,
         &sizes,
-        bake.generated.as_ref(),
+        bake.generated.as_ref().map(|g| g.rewrite()),
         &mut warnings,
     )?;
     files.push((format!("{stem}.gltf"), gltf));
@@ -238,7 +235,7 @@ pub fn write_unwrapped(scene: &Scene, plan: &Plan, gltf: &Path) -> Result<Vec<Pa
         &stem,
         &plan.placements,
         &sizes,
-        plan.generated.as_ref(),
+        plan.generated.as_ref().map(|g| g.rewrite()),
         &mut warnings,
     )?;
     let mut files = vec![
@@ -251,6 +248,6 @@ pub fn write_unwrapped(scene: &Scene, plan: &Plan, gltf: &Path) -> Result<Vec<Pa
         let bytes = image::atlas_picture_png(r.width, r.height, &charts).map_err(|e| out_err(&p, e))?;
         files.push((p, bytes));
     }
-    super::write_all_or_nothing(&files)?;
+    crate::io::write_all_or_nothing(&files)?;
     Ok(files.into_iter().map(|(p, _)| p).collect())
 }
