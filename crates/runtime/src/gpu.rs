@@ -153,6 +153,60 @@ fn uniform_entry(dynamic: bool, size: u64) -> wgpu::BindGroupLayoutEntry {
     }
 }
 
+/// The scene pipeline for a colour target of `format`, culling `cull`.
+fn scene_pipeline(
+    device: &wgpu::Device,
+    layout: &wgpu::PipelineLayout,
+    shader: &wgpu::ShaderModule,
+    format: wgpu::TextureFormat,
+    label: &str,
+    cull: Option<wgpu::Face>,
+) -> wgpu::RenderPipeline {
+    let attributes = wgpu::vertex_attr_array![
+        0 => Float32x3, 1 => Float32x3, 2 => Float32x4, 3 => Float32x2, 4 => Float32x2
+    ];
+    device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+        label: Some(label),
+        layout: Some(layout),
+        vertex: wgpu::VertexState {
+            module: shader,
+            entry_point: Some("vs_main"),
+            compilation_options: Default::default(),
+            buffers: &[Some(wgpu::VertexBufferLayout {
+                array_stride: VERTEX_STRIDE,
+                step_mode: wgpu::VertexStepMode::Vertex,
+                attributes: &attributes,
+            })],
+        },
+        primitive: wgpu::PrimitiveState {
+            topology: wgpu::PrimitiveTopology::TriangleList,
+            front_face: wgpu::FrontFace::Ccw,
+            cull_mode: cull,
+            ..Default::default()
+        },
+        depth_stencil: Some(wgpu::DepthStencilState {
+            format: DEPTH_FORMAT,
+            depth_write_enabled: Some(true),
+            depth_compare: Some(wgpu::CompareFunction::Less),
+            stencil: Default::default(),
+            bias: Default::default(),
+        }),
+        multisample: Default::default(),
+        fragment: Some(wgpu::FragmentState {
+            module: shader,
+            entry_point: Some("fs_main"),
+            compilation_options: Default::default(),
+            targets: &[Some(wgpu::ColorTargetState {
+                format,
+                blend: None,
+                write_mask: wgpu::ColorWrites::ALL,
+            })],
+        }),
+        multiview_mask: None,
+        cache: None,
+    })
+}
+
 impl Renderer {
     /// Build the pipelines for a colour target of `format` (and [`DEPTH_FORMAT`]).
     pub fn new(device: &wgpu::Device, format: wgpu::TextureFormat, filtering: Filtering) -> Renderer {
@@ -186,51 +240,7 @@ impl Renderer {
             ],
             ..Default::default()
         });
-        let attributes = wgpu::vertex_attr_array![
-            0 => Float32x3, 1 => Float32x3, 2 => Float32x4, 3 => Float32x2, 4 => Float32x2
-        ];
-        let make = |label: &str, cull: Option<wgpu::Face>| {
-            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                label: Some(label),
-                layout: Some(&layout),
-                vertex: wgpu::VertexState {
-                    module: &shader,
-                    entry_point: Some("vs_main"),
-                    compilation_options: Default::default(),
-                    buffers: &[Some(wgpu::VertexBufferLayout {
-                        array_stride: VERTEX_STRIDE,
-                        step_mode: wgpu::VertexStepMode::Vertex,
-                        attributes: &attributes,
-                    })],
-                },
-                primitive: wgpu::PrimitiveState {
-                    topology: wgpu::PrimitiveTopology::TriangleList,
-                    front_face: wgpu::FrontFace::Ccw,
-                    cull_mode: cull,
-                    ..Default::default()
-                },
-                depth_stencil: Some(wgpu::DepthStencilState {
-                    format: DEPTH_FORMAT,
-                    depth_write_enabled: Some(true),
-                    depth_compare: Some(wgpu::CompareFunction::Less),
-                    stencil: Default::default(),
-                    bias: Default::default(),
-                }),
-                multisample: Default::default(),
-                fragment: Some(wgpu::FragmentState {
-                    module: &shader,
-                    entry_point: Some("fs_main"),
-                    compilation_options: Default::default(),
-                    targets: &[Some(wgpu::ColorTargetState {
-                        format,
-                        blend: None,
-                        write_mask: wgpu::ColorWrites::ALL,
-                    })],
-                }),
-                multiview_mask: None,
-                cache: None,
-            })
-        };
+        let make = |label: &str, cull| scene_pipeline(device, &layout, &shader, format, label, cull);
         let frame_buffer = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("kiln frame uniforms"),
             size: std::mem::size_of::<FrameUniform>() as u64,
@@ -384,221 +394,250 @@ impl GpuScene {
         scene: &SceneData,
     ) -> Result<GpuScene, crate::RuntimeError> {
         scene.validate().map_err(crate::RuntimeError::InvalidScene)?;
-        let meshes = scene
-            .meshes
-            .iter()
-            .enumerate()
-            .map(|(i, m)| {
-                let mut v: Vec<f32> = Vec::with_capacity(m.positions.len() * 14);
-                for k in 0..m.positions.len() {
-                    v.extend(m.positions[k].to_array());
-                    v.extend(m.normals[k].to_array());
-                    v.extend(m.tangents[k].to_array());
-                    v.extend(m.uv0[k].to_array());
-                    v.extend(m.uv1[k].to_array());
-                }
-                let bytes: Vec<u8> = v.iter().flat_map(|f| f.to_le_bytes()).collect();
-                let ibytes: Vec<u8> = m.indices.iter().flat_map(|i| i.to_le_bytes()).collect();
-                GpuMesh {
-                    vertices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                        label: Some(&format!("kiln mesh {i} vertices")),
-                        contents: &bytes,
-                        usage: wgpu::BufferUsages::VERTEX,
-                    }),
-                    indices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                        label: Some(&format!("kiln mesh {i} indices")),
-                        contents: &ibytes,
-                        usage: wgpu::BufferUsages::INDEX,
-                    }),
-                    index_count: m.indices.len() as u32,
-                }
-            })
-            .collect();
-
-        // Textures: each image once per role it is used in.
-        let f = renderer.filtering;
-        let material_sampler = device.create_sampler(&wgpu::SamplerDescriptor {
-            label: Some("kiln material sampler"),
-            address_mode_u: wgpu::AddressMode::Repeat,
-            address_mode_v: wgpu::AddressMode::Repeat,
-            address_mode_w: wgpu::AddressMode::Repeat,
-            mag_filter: wgpu::FilterMode::Linear,
-            min_filter: wgpu::FilterMode::Linear,
-            mipmap_filter: if f.trilinear {
-                wgpu::MipmapFilterMode::Linear
-            } else {
-                wgpu::MipmapFilterMode::Nearest
-            },
-            anisotropy_clamp: f.anisotropy.clamp(1, 16),
-            ..Default::default()
-        });
-        let lightmap_sampler = device.create_sampler(&wgpu::SamplerDescriptor {
-            label: Some("kiln lightmap sampler"),
-            address_mode_u: wgpu::AddressMode::ClampToEdge,
-            address_mode_v: wgpu::AddressMode::ClampToEdge,
-            mag_filter: wgpu::FilterMode::Linear,
-            min_filter: wgpu::FilterMode::Linear,
-            ..Default::default()
-        });
-        let mut views = std::collections::HashMap::new();
-        let mut view_of = |img: Option<usize>, role: Role| -> wgpu::TextureView {
-            let key = (img, role == Role::Normal);
-            views
-                .entry(key)
-                .or_insert_with(|| {
-                    let (levels, label) = match img.and_then(|i| scene.images.get(i)) {
-                        Some(im) => (mips::chain(im, role), format!("kiln image {img:?} ({role:?})")),
-                        None => {
-                            let flat = match role {
-                                Role::Color => [255u8, 255, 255, 255],
-                                Role::Normal => [128u8, 128, 255, 255],
-                            };
-                            (vec![(1, 1, flat.to_vec())], format!("kiln default {role:?} texture"))
-                        }
-                    };
-                    let format = match role {
-                        Role::Color => wgpu::TextureFormat::Rgba8UnormSrgb,
-                        Role::Normal => wgpu::TextureFormat::Rgba8Unorm,
-                    };
-                    upload_texture(device, queue, &label, format, &levels, 4)
-                })
-                .clone()
-        };
-        let default_material = crate::scene::MaterialData::default();
-        let materials: Vec<wgpu::BindGroup> = scene
-            .materials
-            .iter()
-            .chain(std::iter::once(&default_material))
-            .enumerate()
-            .map(|(i, m)| {
-                let base = view_of(m.base_color_texture, Role::Color);
-                let normal = view_of(m.normal_texture, Role::Normal);
-                let emissive = view_of(m.emissive_texture, Role::Color);
-                device.create_bind_group(&wgpu::BindGroupDescriptor {
-                    label: Some(&format!("kiln material {i}")),
-                    layout: &renderer.material_layout,
-                    entries: &[
-                        wgpu::BindGroupEntry {
-                            binding: 0,
-                            resource: wgpu::BindingResource::TextureView(&base),
-                        },
-                        wgpu::BindGroupEntry {
-                            binding: 1,
-                            resource: wgpu::BindingResource::TextureView(&normal),
-                        },
-                        wgpu::BindGroupEntry {
-                            binding: 2,
-                            resource: wgpu::BindingResource::Sampler(&material_sampler),
-                        },
-                        wgpu::BindGroupEntry {
-                            binding: 3,
-                            resource: wgpu::BindingResource::TextureView(&emissive),
-                        },
-                    ],
-                })
-            })
-            .collect();
-        let black = crate::Lightmap {
-            width: 1,
-            height: 1,
-            texels: vec![[0.0; 4]],
-        };
-        let lightmaps: Vec<wgpu::BindGroup> = scene
-            .lightmaps
-            .iter()
-            .chain(std::iter::once(&black))
-            .enumerate()
-            .map(|(i, lm)| {
-                // E/π as half floats (filterable everywhere, unlike 32-bit float).
-                let data: Vec<u8> = lm
-                    .texels
-                    .iter()
-                    .flat_map(|t| t.map(|v| half::f16::from_f32(v).to_le_bytes()))
-                    .flatten()
-                    .collect();
-                let view = upload_texture(
-                    device,
-                    queue,
-                    &format!("kiln lightmap {i}"),
-                    wgpu::TextureFormat::Rgba16Float,
-                    &[(lm.width as u32, lm.height as u32, data)],
-                    8,
-                );
-                device.create_bind_group(&wgpu::BindGroupDescriptor {
-                    label: Some(&format!("kiln lightmap {i}")),
-                    layout: &renderer.lightmap_layout,
-                    entries: &[
-                        wgpu::BindGroupEntry {
-                            binding: 0,
-                            resource: wgpu::BindingResource::TextureView(&view),
-                        },
-                        wgpu::BindGroupEntry {
-                            binding: 1,
-                            resource: wgpu::BindingResource::Sampler(&lightmap_sampler),
-                        },
-                    ],
-                })
-            })
-            .collect();
-
-        // One uniform block per (instance, mesh) draw, at 256-byte offsets.
-        let align = device.limits().min_uniform_buffer_offset_alignment.max(1) as usize;
-        let stride = std::mem::size_of::<DrawUniform>().div_ceil(align) * align;
-        let mut blocks = Vec::new();
-        let mut draws = Vec::new();
-        for inst in &scene.instances {
-            let normal_matrix = Mat4::from_mat3(glam::Mat3::from_mat4(inst.world).inverse().transpose());
-            for &mi in &inst.meshes {
-                let mesh = &scene.meshes[mi];
-                let mat_index = mesh.material.filter(|&m| m < scene.materials.len());
-                let mat = mat_index.map_or(&default_material, |m| &scene.materials[m]);
-                let lm = inst.lightmap.filter(|l| l.atlas < scene.lightmaps.len());
-                let u = DrawUniform {
-                    model: inst.world.to_cols_array(),
-                    normal_matrix: normal_matrix.to_cols_array(),
-                    lightmap_scale_offset: lm.map_or([1.0, 1.0, 0.0, 0.0], |l| l.scale_offset),
-                    base_color: mat.base_color.to_array(),
-                    emissive: [mat.emissive.x, mat.emissive.y, mat.emissive.z, mat.normal_scale],
-                    flags: [lm.is_some() as u32, mat.normal_texture.is_some() as u32, 0, 0],
-                };
-                let offset = blocks.len();
-                blocks.extend_from_slice(bytes_of(&u));
-                blocks.resize(offset + stride, 0);
-                draws.push(GpuDraw {
-                    mesh: mi,
-                    material: mat_index.unwrap_or(scene.materials.len()),
-                    lightmap: lm.map_or(scene.lightmaps.len(), |l| l.atlas),
-                    uniform_offset: offset as u32,
-                    double_sided: mat.double_sided,
-                });
-            }
-        }
-        if blocks.is_empty() {
-            blocks.resize(stride, 0);
-        }
-        let draw_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("kiln draw uniforms"),
-            contents: &blocks,
-            usage: wgpu::BufferUsages::UNIFORM,
-        });
-        let draw_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("kiln draw bind group"),
-            layout: &renderer.draw_layout,
-            entries: &[wgpu::BindGroupEntry {
-                binding: 0,
-                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                    buffer: &draw_buffer,
-                    offset: 0,
-                    size: wgpu::BufferSize::new(std::mem::size_of::<DrawUniform>() as u64),
-                }),
-            }],
-        });
+        let (draw_group, draws) = draw_uniforms(device, renderer, scene);
         Ok(GpuScene {
-            meshes,
-            materials,
-            lightmaps,
+            meshes: upload_meshes(device, scene),
+            materials: material_groups(device, queue, renderer, scene),
+            lightmaps: lightmap_groups(device, queue, renderer, scene),
             draw_group,
             draws,
         })
     }
+}
+
+/// Vertex (position, normal, tangent, uv0, uv1: 14 floats) and index buffers of every mesh.
+fn upload_meshes(device: &wgpu::Device, scene: &SceneData) -> Vec<GpuMesh> {
+    scene
+        .meshes
+        .iter()
+        .enumerate()
+        .map(|(i, m)| {
+            let mut v: Vec<f32> = Vec::with_capacity(m.positions.len() * 14);
+            for k in 0..m.positions.len() {
+                v.extend(m.positions[k].to_array());
+                v.extend(m.normals[k].to_array());
+                v.extend(m.tangents[k].to_array());
+                v.extend(m.uv0[k].to_array());
+                v.extend(m.uv1[k].to_array());
+            }
+            let bytes: Vec<u8> = v.iter().flat_map(|f| f.to_le_bytes()).collect();
+            let ibytes: Vec<u8> = m.indices.iter().flat_map(|i| i.to_le_bytes()).collect();
+            GpuMesh {
+                vertices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some(&format!("kiln mesh {i} vertices")),
+                    contents: &bytes,
+                    usage: wgpu::BufferUsages::VERTEX,
+                }),
+                indices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some(&format!("kiln mesh {i} indices")),
+                    contents: &ibytes,
+                    usage: wgpu::BufferUsages::INDEX,
+                }),
+                index_count: m.indices.len() as u32,
+            }
+        })
+        .collect()
+}
+
+/// One bind group per material, then the default material's: base colour, normal
+/// and emissive textures (each image uploaded once per role, with its MIP chain)
+/// and the material sampler (trilinear and anisotropic as configured).
+fn material_groups(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    renderer: &Renderer,
+    scene: &SceneData,
+) -> Vec<wgpu::BindGroup> {
+    let f = renderer.filtering;
+    let material_sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+        label: Some("kiln material sampler"),
+        address_mode_u: wgpu::AddressMode::Repeat,
+        address_mode_v: wgpu::AddressMode::Repeat,
+        address_mode_w: wgpu::AddressMode::Repeat,
+        mag_filter: wgpu::FilterMode::Linear,
+        min_filter: wgpu::FilterMode::Linear,
+        mipmap_filter: if f.trilinear {
+            wgpu::MipmapFilterMode::Linear
+        } else {
+            wgpu::MipmapFilterMode::Nearest
+        },
+        anisotropy_clamp: f.anisotropy.clamp(1, 16),
+        ..Default::default()
+    });
+    let mut views = std::collections::HashMap::new();
+    let mut view_of = |img: Option<usize>, role: Role| -> wgpu::TextureView {
+        let key = (img, role == Role::Normal);
+        views
+            .entry(key)
+            .or_insert_with(|| {
+                let (levels, label) = match img.and_then(|i| scene.images.get(i)) {
+                    Some(im) => (mips::chain(im, role), format!("kiln image {img:?} ({role:?})")),
+                    None => {
+                        let flat = match role {
+                            Role::Color => [255u8, 255, 255, 255],
+                            Role::Normal => [128u8, 128, 255, 255],
+                        };
+                        (vec![(1, 1, flat.to_vec())], format!("kiln default {role:?} texture"))
+                    }
+                };
+                let format = match role {
+                    Role::Color => wgpu::TextureFormat::Rgba8UnormSrgb,
+                    Role::Normal => wgpu::TextureFormat::Rgba8Unorm,
+                };
+                upload_texture(device, queue, &label, format, &levels, 4)
+            })
+            .clone()
+    };
+    let default_material = crate::scene::MaterialData::default();
+    scene
+        .materials
+        .iter()
+        .chain(std::iter::once(&default_material))
+        .enumerate()
+        .map(|(i, m)| {
+            let base = view_of(m.base_color_texture, Role::Color);
+            let normal = view_of(m.normal_texture, Role::Normal);
+            let emissive = view_of(m.emissive_texture, Role::Color);
+            device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some(&format!("kiln material {i}")),
+                layout: &renderer.material_layout,
+                entries: &[
+                    wgpu::BindGroupEntry {
+                        binding: 0,
+                        resource: wgpu::BindingResource::TextureView(&base),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 1,
+                        resource: wgpu::BindingResource::TextureView(&normal),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 2,
+                        resource: wgpu::BindingResource::Sampler(&material_sampler),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 3,
+                        resource: wgpu::BindingResource::TextureView(&emissive),
+                    },
+                ],
+            })
+        })
+        .collect()
+}
+
+/// One bind group per light map, then a black one for unlit instances: E/π as
+/// `Rgba16Float`, one level (MIPs would bleed across charts), clamped bilinear.
+fn lightmap_groups(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    renderer: &Renderer,
+    scene: &SceneData,
+) -> Vec<wgpu::BindGroup> {
+    let lightmap_sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+        label: Some("kiln lightmap sampler"),
+        address_mode_u: wgpu::AddressMode::ClampToEdge,
+        address_mode_v: wgpu::AddressMode::ClampToEdge,
+        mag_filter: wgpu::FilterMode::Linear,
+        min_filter: wgpu::FilterMode::Linear,
+        ..Default::default()
+    });
+    let black = crate::Lightmap {
+        width: 1,
+        height: 1,
+        texels: vec![[0.0; 4]],
+    };
+    scene
+        .lightmaps
+        .iter()
+        .chain(std::iter::once(&black))
+        .enumerate()
+        .map(|(i, lm)| {
+            // E/π as half floats (filterable everywhere, unlike 32-bit float).
+            let data: Vec<u8> = lm
+                .texels
+                .iter()
+                .flat_map(|t| t.map(|v| half::f16::from_f32(v).to_le_bytes()))
+                .flatten()
+                .collect();
+            let view = upload_texture(
+                device,
+                queue,
+                &format!("kiln lightmap {i}"),
+                wgpu::TextureFormat::Rgba16Float,
+                &[(lm.width as u32, lm.height as u32, data)],
+                8,
+            );
+            device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some(&format!("kiln lightmap {i}")),
+                layout: &renderer.lightmap_layout,
+                entries: &[
+                    wgpu::BindGroupEntry {
+                        binding: 0,
+                        resource: wgpu::BindingResource::TextureView(&view),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 1,
+                        resource: wgpu::BindingResource::Sampler(&lightmap_sampler),
+                    },
+                ],
+            })
+        })
+        .collect()
+}
+
+/// One uniform block per (instance, mesh) draw at the device's offset alignment,
+/// in one buffer, and the draws that index it.
+fn draw_uniforms(device: &wgpu::Device, renderer: &Renderer, scene: &SceneData) -> (wgpu::BindGroup, Vec<GpuDraw>) {
+    let default_material = crate::scene::MaterialData::default();
+    let align = device.limits().min_uniform_buffer_offset_alignment.max(1) as usize;
+    let stride = std::mem::size_of::<DrawUniform>().div_ceil(align) * align;
+    let mut blocks = Vec::new();
+    let mut draws = Vec::new();
+    for inst in &scene.instances {
+        let normal_matrix = Mat4::from_mat3(glam::Mat3::from_mat4(inst.world).inverse().transpose());
+        for &mi in &inst.meshes {
+            let mesh = &scene.meshes[mi];
+            let mat_index = mesh.material.filter(|&m| m < scene.materials.len());
+            let mat = mat_index.map_or(&default_material, |m| &scene.materials[m]);
+            let lm = inst.lightmap.filter(|l| l.atlas < scene.lightmaps.len());
+            let u = DrawUniform {
+                model: inst.world.to_cols_array(),
+                normal_matrix: normal_matrix.to_cols_array(),
+                lightmap_scale_offset: lm.map_or([1.0, 1.0, 0.0, 0.0], |l| l.scale_offset),
+                base_color: mat.base_color.to_array(),
+                emissive: [mat.emissive.x, mat.emissive.y, mat.emissive.z, mat.normal_scale],
+                flags: [lm.is_some() as u32, mat.normal_texture.is_some() as u32, 0, 0],
+            };
+            let offset = blocks.len();
+            blocks.extend_from_slice(bytes_of(&u));
+            blocks.resize(offset + stride, 0);
+            draws.push(GpuDraw {
+                mesh: mi,
+                material: mat_index.unwrap_or(scene.materials.len()),
+                lightmap: lm.map_or(scene.lightmaps.len(), |l| l.atlas),
+                uniform_offset: offset as u32,
+                double_sided: mat.double_sided,
+            });
+        }
+    }
+    if blocks.is_empty() {
+        blocks.resize(stride, 0);
+    }
+    let draw_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("kiln draw uniforms"),
+        contents: &blocks,
+        usage: wgpu::BufferUsages::UNIFORM,
+    });
+    let draw_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("kiln draw bind group"),
+        layout: &renderer.draw_layout,
+        entries: &[wgpu::BindGroupEntry {
+            binding: 0,
+            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                buffer: &draw_buffer,
+                offset: 0,
+                size: wgpu::BufferSize::new(std::mem::size_of::<DrawUniform>() as u64),
+            }),
+        }],
+    });
+    (draw_group, draws)
 }

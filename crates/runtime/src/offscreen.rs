@@ -114,66 +114,105 @@ impl Headless {
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("kiln offscreen frame"),
         });
-        {
-            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("kiln offscreen pass"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: &color_view,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
-                        store: wgpu::StoreOp::Store,
-                    },
-                })],
-                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: &depth_view,
-                    depth_ops: Some(wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(1.0),
-                        store: wgpu::StoreOp::Store,
-                    }),
-                    stencil_ops: None,
-                }),
-                ..Default::default()
-            });
-            renderer.draw(&mut pass, &gpu);
+        record_pass(&mut encoder, &color_view, &depth_view, &renderer, &gpu);
+        let readback = Readback::new(device, format, width, height);
+        readback.copy(&mut encoder, &target, extent);
+        queue.submit([encoder.finish()]);
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(gpu_err(e));
         }
-        // Read back, rows padded to wgpu's copy alignment.
+        readback.read(device)
+    }
+}
+
+/// The frame's one pass: clear colour and depth, draw the scene.
+fn record_pass(
+    encoder: &mut wgpu::CommandEncoder,
+    color_view: &wgpu::TextureView,
+    depth_view: &wgpu::TextureView,
+    renderer: &Renderer,
+    gpu: &GpuScene,
+) {
+    let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+        label: Some("kiln offscreen pass"),
+        color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+            view: color_view,
+            depth_slice: None,
+            resolve_target: None,
+            ops: wgpu::Operations {
+                load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                store: wgpu::StoreOp::Store,
+            },
+        })],
+        depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+            view: depth_view,
+            depth_ops: Some(wgpu::Operations {
+                load: wgpu::LoadOp::Clear(1.0),
+                store: wgpu::StoreOp::Store,
+            }),
+            stencil_ops: None,
+        }),
+        ..Default::default()
+    });
+    renderer.draw(&mut pass, gpu);
+}
+
+/// A buffer the frame is copied into, rows padded to wgpu's copy alignment.
+struct Readback {
+    buffer: wgpu::Buffer,
+    width: u32,
+    height: u32,
+    /// Bytes per texel: 16 (Rgba32Float) or 8 (Rgba16Float).
+    texel: u32,
+    padded: u32,
+}
+
+impl Readback {
+    fn new(device: &wgpu::Device, format: wgpu::TextureFormat, width: u32, height: u32) -> Readback {
         let texel = if format == wgpu::TextureFormat::Rgba32Float {
             16
         } else {
             8
         };
-        let row = width * texel;
-        let padded = row.div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
-        let readback = device.create_buffer(&wgpu::BufferDescriptor {
+        let padded = (width * texel).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+        let buffer = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("kiln offscreen readback"),
             size: padded as u64 * height as u64,
             usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
             mapped_at_creation: false,
         });
+        Readback {
+            buffer,
+            width,
+            height,
+            texel,
+            padded,
+        }
+    }
+
+    fn copy(&self, encoder: &mut wgpu::CommandEncoder, target: &wgpu::Texture, extent: wgpu::Extent3d) {
         encoder.copy_texture_to_buffer(
             wgpu::TexelCopyTextureInfo {
-                texture: &target,
+                texture: target,
                 mip_level: 0,
                 origin: wgpu::Origin3d::ZERO,
                 aspect: wgpu::TextureAspect::All,
             },
             wgpu::TexelCopyBufferInfo {
-                buffer: &readback,
+                buffer: &self.buffer,
                 layout: wgpu::TexelCopyBufferLayout {
                     offset: 0,
-                    bytes_per_row: Some(padded),
-                    rows_per_image: Some(height),
+                    bytes_per_row: Some(self.padded),
+                    rows_per_image: Some(self.height),
                 },
             },
             extent,
         );
-        queue.submit([encoder.finish()]);
-        if let Some(e) = pollster::block_on(scope.pop()) {
-            return Err(gpu_err(e));
-        }
-        let slice = readback.slice(..);
+    }
+
+    /// Wait for the copy and decode it to linear RGBA f32, top row first.
+    fn read(&self, device: &wgpu::Device) -> Result<Vec<[f32; 4]>, RuntimeError> {
+        let slice = self.buffer.slice(..);
         let (tx, rx) = std::sync::mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
@@ -187,10 +226,14 @@ impl Headless {
         let data = slice
             .get_mapped_range()
             .map_err(|e| gpu_err(format!("mapping the frame: {e}")))?;
-        let mut out = Vec::with_capacity((width * height) as usize);
-        for y in 0..height as usize {
-            let r = &data[y * padded as usize..y * padded as usize + row as usize];
-            for px in r.chunks_exact(texel as usize) {
+        let (texel, padded, row) = (
+            self.texel as usize,
+            self.padded as usize,
+            (self.width * self.texel) as usize,
+        );
+        let mut out = Vec::with_capacity((self.width * self.height) as usize);
+        for y in 0..self.height as usize {
+            for px in data[y * padded..y * padded + row].chunks_exact(texel) {
                 out.push(std::array::from_fn(|c| {
                     if texel == 16 {
                         f32::from_le_bytes(px[c * 4..c * 4 + 4].try_into().expect("4 bytes"))

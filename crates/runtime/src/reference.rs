@@ -59,26 +59,60 @@ fn srgb_to_linear(v: f32) -> f32 {
     }
 }
 
+/// A world-space triangle with its (instance, mesh) and vertex indices.
+struct Tri {
+    p: [DVec3; 3],
+    inst: usize,
+    mesh: usize,
+    idx: [usize; 3],
+}
+
+/// The closest hit along a ray: distance, barycentrics (b1, b2), triangle, front face.
+type Hit<'a> = (f64, f64, f64, &'a Tri, bool);
+
+/// What a shaded pixel reads: the decoded textures, per image and role.
+struct Textures {
+    colour: Vec<Option<Texture>>,
+    normal: Vec<Option<Texture>>,
+}
+
 /// Render `scene` as the GPU pass would, linear RGBA, top row first; alpha 0 where
 /// no surface is hit (the GPU clears to black there).
 pub fn render(scene: &SceneData, frame: &FrameParams, width: u32, height: u32) -> Vec<[f32; 4]> {
-    let colour: Vec<Option<Texture>> = scene
-        .images
-        .iter()
-        .map(|i| Some(Texture::new(i, Role::Color)))
-        .collect();
-    let normal: Vec<Option<Texture>> = scene
-        .images
-        .iter()
-        .map(|i| Some(Texture::new(i, Role::Normal)))
-        .collect();
-    // World-space triangles with their (instance, mesh).
-    struct Tri {
-        p: [DVec3; 3],
-        inst: usize,
-        mesh: usize,
-        idx: [usize; 3],
+    let textures = Textures {
+        colour: scene
+            .images
+            .iter()
+            .map(|i| Some(Texture::new(i, Role::Color)))
+            .collect(),
+        normal: scene
+            .images
+            .iter()
+            .map(|i| Some(Texture::new(i, Role::Normal)))
+            .collect(),
+    };
+    let tris = world_triangles(scene);
+    let cam: &Camera = &frame.camera;
+    let mut out = vec![[0.0f32; 4]; (width * height) as usize];
+    for y in 0..height {
+        for x in 0..width {
+            let d = cam.ray(x as f32 + 0.5, y as f32 + 0.5, width, height).as_dvec3();
+            let Some(hit) = closest_hit(&tris, cam.position.as_dvec3(), d) else {
+                continue;
+            };
+            let depth = hit.0 * d.dot(cam.forward.as_dvec3());
+            if depth < cam.near as f64 || depth > cam.far as f64 {
+                continue;
+            }
+            if let Some(c) = shade(scene, frame, &textures, hit) {
+                out[(y * width + x) as usize] = [c.x, c.y, c.z, 1.0];
+            }
+        }
     }
+    out
+}
+
+fn world_triangles(scene: &SceneData) -> Vec<Tri> {
     let mut tris = Vec::new();
     for (ii, inst) in scene.instances.iter().enumerate() {
         for &mi in &inst.meshes {
@@ -94,87 +128,77 @@ pub fn render(scene: &SceneData, frame: &FrameParams, width: u32, height: u32) -
             }
         }
     }
-    let cam: &Camera = &frame.camera;
-    let default_material = MaterialData::default();
-    let mut out = vec![[0.0f32; 4]; (width * height) as usize];
-    for y in 0..height {
-        for x in 0..width {
-            let d = cam.ray(x as f32 + 0.5, y as f32 + 0.5, width, height).as_dvec3();
-            let o = cam.position.as_dvec3();
-            // Closest hit (Möller–Trumbore in f64), both faces.
-            let mut best: Option<(f64, f64, f64, &Tri, bool)> = None;
-            for t in &tris {
-                let (e1, e2) = (t.p[1] - t.p[0], t.p[2] - t.p[0]);
-                let pv = d.cross(e2);
-                let det = e1.dot(pv);
-                if det.abs() < 1e-14 {
-                    continue;
-                }
-                let tv = o - t.p[0];
-                let u = tv.dot(pv) / det;
-                let qv = tv.cross(e1);
-                let v = d.dot(qv) / det;
-                let dist = e2.dot(qv) / det;
-                if u < 0.0 || v < 0.0 || u + v > 1.0 || dist <= 0.0 || best.is_some_and(|b| dist >= b.0) {
-                    continue;
-                }
-                best = Some((dist, u, v, t, det > 0.0));
-            }
-            let Some((dist, b1, b2, t, front)) = best else { continue };
-            let depth = dist * d.dot(cam.forward.as_dvec3());
-            if depth < cam.near as f64 || depth > cam.far as f64 {
-                continue;
-            }
-            let inst = &scene.instances[t.inst];
-            let m = &scene.meshes[t.mesh];
-            let mat = m
-                .material
-                .and_then(|i| scene.materials.get(i))
-                .unwrap_or(&default_material);
-            if !front && !mat.double_sided {
-                continue;
-            }
-            let w = [(1.0 - b1 - b2) as f32, b1 as f32, b2 as f32];
-            let lerp2 = |a: &[Vec2]| t.idx.iter().zip(w).map(|(&i, w)| a[i] * w).sum::<Vec2>();
-            let lerp3 = |a: &[Vec3]| t.idx.iter().zip(w).map(|(&i, w)| a[i] * w).sum::<Vec3>();
-            let (uv0, uv1) = (lerp2(&m.uv0), lerp2(&m.uv1));
-            let nm = glam::Mat3::from_mat4(inst.world).inverse().transpose();
-            let side = if front { 1.0 } else { -1.0 };
-            let mut n = nm * lerp3(&m.normals) * side;
-            if let Some(tex) = mat.normal_texture.and_then(|i| normal.get(i)).and_then(Option::as_ref) {
-                let tan = t.idx.iter().zip(w).map(|(&i, w)| m.tangents[i] * w).sum::<Vec4>();
-                let tv = glam::Mat3::from_mat4(inst.world) * tan.truncate() * side;
-                let bv = tan.w * n.cross(tv);
-                let s = tex.sample(uv0).truncate() * 2.0 - 1.0;
-                let s = Vec3::new(s.x * mat.normal_scale, s.y * mat.normal_scale, s.z);
-                n = s.x * tv + s.y * bv + s.z * n;
-            }
-            let n = n.normalize();
-            let base_tex = mat
-                .base_color_texture
-                .and_then(|i| colour.get(i))
-                .and_then(Option::as_ref)
-                .map_or(Vec4::ONE, |t| t.sample(uv0));
-            let base = mat.base_color * base_tex;
-            let mut light = Vec3::ZERO;
-            if let Some(l) = inst.lightmap.filter(|l| l.atlas < scene.lightmaps.len()) {
-                let so = l.scale_offset;
-                let s = scene.lightmaps[l.atlas].sample_bilinear(uv1.x * so[0] + so[2], uv1.y * so[1] + so[3]);
-                light = Vec3::new(s[0], s[1], s[2]);
-            }
-            if let Some(dl) = frame.light {
-                let to_light = -dl.direction.normalize_or(Vec3::NEG_Y);
-                light += dl.illuminance * n.dot(to_light).max(0.0) * std::f32::consts::FRAC_1_PI;
-            }
-            let emission = mat.emissive
-                * mat
-                    .emissive_texture
-                    .and_then(|i| colour.get(i))
-                    .and_then(Option::as_ref)
-                    .map_or(Vec3::ONE, |t| t.sample(uv0).truncate());
-            let c = (base.truncate() * light + emission) * frame.exposure;
-            out[(y * width + x) as usize] = [c.x, c.y, c.z, 1.0];
+    tris
+}
+
+/// Closest hit (Möller–Trumbore in f64), both faces.
+fn closest_hit(tris: &[Tri], o: DVec3, d: DVec3) -> Option<Hit<'_>> {
+    let mut best: Option<Hit> = None;
+    for t in tris {
+        let (e1, e2) = (t.p[1] - t.p[0], t.p[2] - t.p[0]);
+        let pv = d.cross(e2);
+        let det = e1.dot(pv);
+        if det.abs() < 1e-14 {
+            continue;
         }
+        let tv = o - t.p[0];
+        let u = tv.dot(pv) / det;
+        let qv = tv.cross(e1);
+        let v = d.dot(qv) / det;
+        let dist = e2.dot(qv) / det;
+        if u < 0.0 || v < 0.0 || u + v > 1.0 || dist <= 0.0 || best.is_some_and(|b| dist >= b.0) {
+            continue;
+        }
+        best = Some((dist, u, v, t, det > 0.0));
     }
-    out
+    best
+}
+
+/// `base_color × (lightmap + realtime light) + emission`, times exposure, at a hit
+/// (None for the back of a single-sided material).
+fn shade(scene: &SceneData, frame: &FrameParams, tex: &Textures, (_, b1, b2, t, front): Hit) -> Option<Vec3> {
+    let default_material = MaterialData::default();
+    let inst = &scene.instances[t.inst];
+    let m = &scene.meshes[t.mesh];
+    let mat = m
+        .material
+        .and_then(|i| scene.materials.get(i))
+        .unwrap_or(&default_material);
+    if !front && !mat.double_sided {
+        return None;
+    }
+    let w = [(1.0 - b1 - b2) as f32, b1 as f32, b2 as f32];
+    let lerp2 = |a: &[Vec2]| t.idx.iter().zip(w).map(|(&i, w)| a[i] * w).sum::<Vec2>();
+    let lerp3 = |a: &[Vec3]| t.idx.iter().zip(w).map(|(&i, w)| a[i] * w).sum::<Vec3>();
+    let (uv0, uv1) = (lerp2(&m.uv0), lerp2(&m.uv1));
+    let nm = glam::Mat3::from_mat4(inst.world).inverse().transpose();
+    let side = if front { 1.0 } else { -1.0 };
+    let mut n = nm * lerp3(&m.normals) * side;
+    if let Some(nt) = mat
+        .normal_texture
+        .and_then(|i| tex.normal.get(i))
+        .and_then(Option::as_ref)
+    {
+        let tan = t.idx.iter().zip(w).map(|(&i, w)| m.tangents[i] * w).sum::<Vec4>();
+        let tv = glam::Mat3::from_mat4(inst.world) * tan.truncate() * side;
+        let bv = tan.w * n.cross(tv);
+        let s = nt.sample(uv0).truncate() * 2.0 - 1.0;
+        let s = Vec3::new(s.x * mat.normal_scale, s.y * mat.normal_scale, s.z);
+        n = s.x * tv + s.y * bv + s.z * n;
+    }
+    let n = n.normalize();
+    let colour = |i: Option<usize>| i.and_then(|i| tex.colour.get(i)).and_then(Option::as_ref);
+    let base = mat.base_color * colour(mat.base_color_texture).map_or(Vec4::ONE, |t| t.sample(uv0));
+    let mut light = Vec3::ZERO;
+    if let Some(l) = inst.lightmap.filter(|l| l.atlas < scene.lightmaps.len()) {
+        let so = l.scale_offset;
+        let s = scene.lightmaps[l.atlas].sample_bilinear(uv1.x * so[0] + so[2], uv1.y * so[1] + so[3]);
+        light = Vec3::new(s[0], s[1], s[2]);
+    }
+    if let Some(dl) = frame.light {
+        let to_light = -dl.direction.normalize_or(Vec3::NEG_Y);
+        light += dl.illuminance * n.dot(to_light).max(0.0) * std::f32::consts::FRAC_1_PI;
+    }
+    let emission = mat.emissive * colour(mat.emissive_texture).map_or(Vec3::ONE, |t| t.sample(uv0).truncate());
+    Some((base.truncate() * light + emission) * frame.exposure)
 }

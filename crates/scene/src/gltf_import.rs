@@ -53,12 +53,38 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
         meshes.push(importer.mesh(&mesh)?);
     }
 
-    // Walk the default scene (or, without one, every root node) accumulating
-    // transforms in f64 so that scenes far from the origin keep their precision.
-    let mut instances = Vec::new();
-    let mut cameras = Vec::new();
-    let mut lights = Vec::new();
-    let roots: Vec<gltf::Node> = match doc.default_scene().or_else(|| doc.scenes().next()) {
+    let placed = walk(&doc, path, &mut importer.warnings)?;
+    let Importer {
+        textures,
+        files,
+        warnings,
+        ..
+    } = importer;
+    Ok(Scene {
+        path: path.to_path_buf(),
+        format,
+        meshes,
+        instances: placed.instances,
+        materials,
+        textures,
+        lights: placed.lights,
+        cameras: placed.cameras,
+        files,
+        warnings,
+    })
+}
+
+/// What the node hierarchy places in the world.
+struct Placed {
+    instances: Vec<Instance>,
+    lights: Vec<Light>,
+    cameras: Vec<Camera>,
+}
+
+/// The root nodes: the default scene's (or the first scene's), else every node
+/// that is nobody's child.
+fn roots<'a>(doc: &'a gltf::Document) -> Vec<gltf::Node<'a>> {
+    match doc.default_scene().or_else(|| doc.scenes().next()) {
         Some(s) => s.nodes().collect(),
         None => {
             let mut is_child = vec![false; doc.nodes().len()];
@@ -67,8 +93,19 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
                 .for_each(|c| is_child[c.index()] = true);
             doc.nodes().filter(|n| !is_child[n.index()]).collect()
         }
+    }
+}
+
+/// Walk the hierarchy from the roots, accumulating transforms in f64 so that
+/// scenes far from the origin keep their precision.
+fn walk(doc: &gltf::Document, path: &Path, warnings: &mut Vec<String>) -> Result<Placed, SceneError> {
+    let mut placed = Placed {
+        instances: Vec::new(),
+        lights: Vec::new(),
+        cameras: Vec::new(),
     };
-    let mut stack: Vec<(gltf::Node, DMat4, usize)> = roots.into_iter().rev().map(|n| (n, DMat4::IDENTITY, 0)).collect();
+    let mut stack: Vec<(gltf::Node, DMat4, usize)> =
+        roots(doc).into_iter().rev().map(|n| (n, DMat4::IDENTITY, 0)).collect();
     while let Some((node, parent, depth)) = stack.pop() {
         if depth > 256 {
             return Err(SceneError::Gltf {
@@ -88,56 +125,50 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
             });
         }
         let world = parent * local;
-        let name = node
-            .name()
-            .map(str::to_string)
-            .unwrap_or_else(|| format!("node{}", node.index()));
-        if let Some(mesh) = node.mesh() {
-            instances.push(Instance {
-                node: node.index(),
-                name: name.clone(),
-                mesh: mesh.index(),
-                world,
-                flags: bake_flags(path, &node, &mut importer.warnings)?,
-            });
-        }
-        if let Some(light) = node.light() {
-            lights.push(light_from(&light, &name, world));
-        }
-        if let Some(cam) = node.camera() {
-            if let gltf::camera::Projection::Perspective(p) = cam.projection() {
-                cameras.push(Camera {
-                    name: name.clone(),
-                    yfov: p.yfov(),
-                    znear: p.znear(),
-                    zfar: p.zfar(),
-                    world,
-                });
-            }
-        }
+        place(&node, world, path, warnings, &mut placed)?;
         for child in node.children().collect::<Vec<_>>().into_iter().rev() {
             stack.push((child, world, depth + 1));
         }
     }
+    Ok(placed)
+}
 
-    let Importer {
-        textures,
-        files,
-        warnings,
-        ..
-    } = importer;
-    Ok(Scene {
-        path: path.to_path_buf(),
-        format,
-        meshes,
-        instances,
-        materials,
-        textures,
-        lights,
-        cameras,
-        files,
-        warnings,
-    })
+/// The mesh instance, light and camera a node with transform `world` places.
+fn place(
+    node: &gltf::Node,
+    world: DMat4,
+    path: &Path,
+    warnings: &mut Vec<String>,
+    out: &mut Placed,
+) -> Result<(), SceneError> {
+    let name = node
+        .name()
+        .map(str::to_string)
+        .unwrap_or_else(|| format!("node{}", node.index()));
+    if let Some(mesh) = node.mesh() {
+        out.instances.push(Instance {
+            node: node.index(),
+            name: name.clone(),
+            mesh: mesh.index(),
+            world,
+            flags: bake_flags(path, node, warnings)?,
+        });
+    }
+    if let Some(light) = node.light() {
+        out.lights.push(light_from(&light, &name, world));
+    }
+    if let Some(cam) = node.camera() {
+        if let gltf::camera::Projection::Perspective(p) = cam.projection() {
+            out.cameras.push(Camera {
+                name,
+                yfov: p.yfov(),
+                znear: p.znear(),
+                zfar: p.zfar(),
+                world,
+            });
+        }
+    }
+    Ok(())
 }
 
 fn uri_to_path(uri: &str) -> PathBuf {
@@ -353,110 +384,116 @@ impl Importer<'_> {
     fn primitive(&mut self, prim: &gltf::Primitive, at: &Location) -> Result<Primitive, SceneError> {
         let buffers = self.buffers;
         let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
-        let with_accessor = |acc: &gltf::Accessor, attr: &str| {
-            let mut l = at.clone();
-            l.accessor = Some((acc.index(), attr.to_string()));
-            l
-        };
-        let bad = |l: Location, problem: String| SceneError::BadData { at: l, problem };
-
         let pos_acc = prim
             .get(&gltf::Semantic::Positions)
-            .ok_or_else(|| bad(at.clone(), "primitive has no POSITION attribute".into()))?;
-        let pos_at = with_accessor(&pos_acc, "POSITION");
-        let positions: Vec<Vec3> = reader
-            .read_positions()
-            .ok_or_else(|| bad(pos_at.clone(), "accessor data lies outside its buffer".into()))?
+            .ok_or_else(|| SceneError::BadData {
+                at: at.clone(),
+                problem: "primitive has no POSITION attribute".into(),
+            })?;
+        let pos_at = located(at, &pos_acc, "POSITION");
+        let read = reader.read_positions().map(|i| i.collect());
+        let positions: Vec<Vec3> = checked(&pos_at, read, Len::Count(pos_acc.count()))?
+            .into_iter()
             .map(Vec3::from_array)
             .collect();
-        if positions.len() != pos_acc.count() {
-            return Err(bad(pos_at, "accessor data lies outside its buffer".into()));
-        }
-        check_finite(positions.iter().map(|p| p.to_array()), &pos_at)?;
-        let n = positions.len();
-
-        let check_len = |len: usize, l: &Location| {
-            if len == n {
-                Ok(())
-            } else {
-                Err(bad(l.clone(), format!("{len} elements, but POSITION has {n}")))
-            }
-        };
-        let normals = match prim.get(&gltf::Semantic::Normals) {
+        let n = Len::Vertices(positions.len());
+        let attr = |semantic: gltf::Semantic, name: &str| prim.get(&semantic).map(|acc| located(at, &acc, name));
+        let normals = match attr(gltf::Semantic::Normals, "NORMAL") {
             None => None,
-            Some(acc) => {
-                let l = with_accessor(&acc, "NORMAL");
-                let v: Vec<Vec3> = reader
-                    .read_normals()
-                    .ok_or_else(|| bad(l.clone(), "accessor data lies outside its buffer".into()))?
+            Some(l) => Some(
+                checked(&l, reader.read_normals().map(|i| i.collect()), n)?
+                    .into_iter()
                     .map(Vec3::from_array)
-                    .collect();
-                check_len(v.len(), &l)?;
-                check_finite(v.iter().map(|p| p.to_array()), &l)?;
-                Some(v)
-            }
+                    .collect(),
+            ),
         };
         let uv = |set: u32| -> Result<Option<Vec<Vec2>>, SceneError> {
-            let Some(acc) = prim.get(&gltf::Semantic::TexCoords(set)) else {
+            let Some(l) = attr(gltf::Semantic::TexCoords(set), &format!("TEXCOORD_{set}")) else {
                 return Ok(None);
             };
-            let l = with_accessor(&acc, &format!("TEXCOORD_{set}"));
-            let v: Vec<Vec2> = reader
-                .read_tex_coords(set)
-                .ok_or_else(|| bad(l.clone(), "accessor data lies outside its buffer".into()))?
-                .into_f32()
-                .map(Vec2::from_array)
-                .collect();
-            check_len(v.len(), &l)?;
-            check_finite(v.iter().map(|p| p.to_array()), &l)?;
-            Ok(Some(v))
+            let read = reader.read_tex_coords(set).map(|i| i.into_f32().collect());
+            Ok(Some(checked(&l, read, n)?.into_iter().map(Vec2::from_array).collect()))
         };
-        let uv0 = uv(0)?;
-        let uv1 = uv(1)?;
-        let tangents = match prim.get(&gltf::Semantic::Tangents) {
+        let (uv0, uv1) = (uv(0)?, uv(1)?);
+        let tangents = match attr(gltf::Semantic::Tangents, "TANGENT") {
             None => None,
-            Some(acc) => {
-                let l = with_accessor(&acc, "TANGENT");
-                let v: Vec<Vec4> = reader
-                    .read_tangents()
-                    .ok_or_else(|| bad(l.clone(), "accessor data lies outside its buffer".into()))?
+            Some(l) => Some(
+                checked(&l, reader.read_tangents().map(|i| i.collect()), n)?
+                    .into_iter()
                     .map(Vec4::from_array)
-                    .collect();
-                check_len(v.len(), &l)?;
-                check_finite(v.iter().map(|p| p.to_array()), &l)?;
-                Some(v)
-            }
+                    .collect(),
+            ),
         };
-
-        let raw: Vec<u32> = match prim.indices() {
-            Some(acc) => {
-                let l = with_accessor(&acc, "indices");
-                let idx: Vec<u32> = reader
-                    .read_indices()
-                    .ok_or_else(|| bad(l.clone(), "accessor data lies outside its buffer".into()))?
-                    .into_u32()
-                    .collect();
-                if let Some((i, v)) = idx.iter().enumerate().find(|(_, v)| **v as usize >= n) {
-                    return Err(bad(
-                        l,
-                        format!("index {v} at element {i} is out of range (vertex count {n})"),
-                    ));
-                }
-                idx
-            }
-            None => (0..n as u32).collect(),
-        };
-        let triangles = assemble(prim.mode(), &raw);
+        let raw = indices(prim, &reader, at, positions.len())?;
         Ok(Primitive {
             positions,
             normals,
             uv0,
             uv1,
             tangents,
-            triangles,
+            triangles: assemble(prim.mode(), &raw),
             material: prim.material().index(),
         })
     }
+}
+
+/// `at`, narrowed to accessor `acc` feeding attribute `attr`.
+fn located(at: &Location, acc: &gltf::Accessor, attr: &str) -> Location {
+    let mut l = at.clone();
+    l.accessor = Some((acc.index(), attr.to_string()));
+    l
+}
+
+/// How many elements an attribute must have.
+#[derive(Clone, Copy)]
+enum Len {
+    /// As many as its accessor declares (POSITION).
+    Count(usize),
+    /// As many as POSITION has (every other attribute).
+    Vertices(usize),
+}
+
+/// An attribute as read (None: its data lies outside its buffer), checked for its
+/// length and for NaN and Inf.
+fn checked<const N: usize>(l: &Location, data: Option<Vec<[f32; N]>>, len: Len) -> Result<Vec<[f32; N]>, SceneError> {
+    let bad = |problem: String| SceneError::BadData { at: l.clone(), problem };
+    let v = data.ok_or_else(|| bad("accessor data lies outside its buffer".into()))?;
+    match len {
+        Len::Count(c) if v.len() != c => return Err(bad("accessor data lies outside its buffer".into())),
+        Len::Vertices(n) if v.len() != n => return Err(bad(format!("{} elements, but POSITION has {n}", v.len()))),
+        _ => {}
+    }
+    check_finite(v.iter().copied(), l)?;
+    Ok(v)
+}
+
+/// The primitive's indices (0..n without an index accessor), each checked against
+/// the vertex count `n`.
+fn indices<'a, 's, F>(
+    prim: &gltf::Primitive,
+    reader: &gltf::mesh::Reader<'a, 's, F>,
+    at: &Location,
+    n: usize,
+) -> Result<Vec<u32>, SceneError>
+where
+    F: Clone + Fn(gltf::Buffer<'a>) -> Option<&'s [u8]>,
+{
+    let Some(acc) = prim.indices() else {
+        return Ok((0..n as u32).collect());
+    };
+    let l = located(at, &acc, "indices");
+    let bad = |problem: String| SceneError::BadData { at: l.clone(), problem };
+    let idx: Vec<u32> = reader
+        .read_indices()
+        .ok_or_else(|| bad("accessor data lies outside its buffer".into()))?
+        .into_u32()
+        .collect();
+    if let Some((i, v)) = idx.iter().enumerate().find(|(_, v)| **v as usize >= n) {
+        return Err(bad(format!(
+            "index {v} at element {i} is out of range (vertex count {n})"
+        )));
+    }
+    Ok(idx)
 }
 
 /// Triangle lists from glTF's three triangle modes (spec §3.7.2.1: strip winding alternates).

@@ -12,14 +12,59 @@ use std::collections::HashMap;
 use std::path::Path;
 
 pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
+    let base = path.parent().unwrap_or(Path::new(".")).to_path_buf();
+    let mut files = vec![path.to_path_buf()];
+    let mut warnings = Vec::new();
+    let (models, mtl) = parse(path, &base, &mut files, &mut warnings)?;
+    let mut textures = Vec::new();
+    let materials = materials(&mtl, &base, &mut textures, &mut files, &mut warnings);
+    let primitives = models
+        .iter()
+        .enumerate()
+        .map(|(mi, model)| primitive(path, mi, model, materials.len()))
+        .collect::<Result<Vec<_>, _>>()?;
+    let name = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let meshes = vec![Mesh {
+        name: name.clone(),
+        primitives,
+    }];
+    let instances = vec![Instance {
+        node: 0,
+        name,
+        mesh: 0,
+        world: DMat4::IDENTITY,
+        flags: Default::default(),
+    }];
+    Ok(Scene {
+        path: path.to_path_buf(),
+        format: SourceFormat::Obj,
+        meshes,
+        instances,
+        materials,
+        textures,
+        lights: Vec::new(),
+        cameras: Vec::new(),
+        files,
+        warnings,
+    })
+}
+
+/// The OBJ's models and its material libraries (default materials, with a
+/// warning, when a library cannot be read). Libraries read are added to `files`.
+fn parse(
+    path: &Path,
+    base: &Path,
+    files: &mut Vec<std::path::PathBuf>,
+    warnings: &mut Vec<String>,
+) -> Result<(Vec<tobj::Model>, Vec<tobj::Material>), SceneError> {
     let opts = tobj::LoadOptions {
         triangulate: true,
         single_index: true,
         ..Default::default()
     };
-    let base = path.parent().unwrap_or(Path::new(".")).to_path_buf();
-    let mut files = vec![path.to_path_buf()];
-    let mut warnings = Vec::new();
     // Read the OBJ ourselves so a missing file is an I/O error, not a parse error.
     let text = std::fs::read(path).map_err(|error| SceneError::Io {
         path: path.to_path_buf(),
@@ -52,11 +97,19 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
             Vec::new()
         }
     };
+    Ok((models, mtl))
+}
 
-    let mut textures = Vec::new();
+/// Kiln materials from MTL: Kd (and map_Kd, decoded once per file), Ke.
+fn materials(
+    mtl: &[tobj::Material],
+    base: &Path,
+    textures: &mut Vec<Texture>,
+    files: &mut Vec<std::path::PathBuf>,
+    warnings: &mut Vec<String>,
+) -> Vec<Material> {
     let mut tex_cache: HashMap<String, Option<usize>> = HashMap::new();
-    let materials: Vec<Material> = mtl
-        .iter()
+    mtl.iter()
         .map(|m| {
             let kd = m.diffuse.unwrap_or([0.8, 0.8, 0.8]);
             let ke = m.emissive.unwrap_or([0.0; 3]);
@@ -98,85 +151,57 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
                 double_sided: false,
             }
         })
-        .collect();
+        .collect()
+}
 
-    let mut primitives = Vec::new();
-    for (mi, model) in models.iter().enumerate() {
-        let m = &model.mesh;
-        let at = Location {
-            file: path.to_path_buf(),
-            mesh: Some((mi, model.name.clone())),
-            primitive: Some(0),
-            accessor: None,
-        };
-        let positions: Vec<Vec3> = m
-            .positions
+/// One OBJ model as a primitive: finite positions, normals and (v-flipped) uvs,
+/// indices in range.
+fn primitive(path: &Path, mi: usize, model: &tobj::Model, materials: usize) -> Result<Primitive, SceneError> {
+    let m = &model.mesh;
+    let at = Location {
+        file: path.to_path_buf(),
+        mesh: Some((mi, model.name.clone())),
+        primitive: Some(0),
+        accessor: None,
+    };
+    let positions: Vec<Vec3> = m
+        .positions
+        .chunks_exact(3)
+        .map(|c| Vec3::new(c[0], c[1], c[2]))
+        .collect();
+    check_finite(positions.iter().map(|p| p.to_array()), &at)?;
+    let n = positions.len();
+    let normals = (m.normals.len() == m.positions.len() && !m.normals.is_empty()).then(|| {
+        m.normals
             .chunks_exact(3)
             .map(|c| Vec3::new(c[0], c[1], c[2]))
-            .collect();
-        check_finite(positions.iter().map(|p| p.to_array()), &at)?;
-        let n = positions.len();
-        let normals = (m.normals.len() == m.positions.len() && !m.normals.is_empty()).then(|| {
-            m.normals
-                .chunks_exact(3)
-                .map(|c| Vec3::new(c[0], c[1], c[2]))
-                .collect::<Vec<_>>()
-        });
-        if let Some(nr) = &normals {
-            check_finite(nr.iter().map(|p| p.to_array()), &at)?;
-        }
-        let uv0 = (m.texcoords.len() / 2 == n && n > 0).then(|| {
-            m.texcoords
-                .chunks_exact(2)
-                .map(|c| Vec2::new(c[0], 1.0 - c[1]))
-                .collect::<Vec<_>>()
-        });
-        if let Some(uv) = &uv0 {
-            check_finite(uv.iter().map(|p| p.to_array()), &at)?;
-        }
-        if let Some(i) = m.indices.iter().position(|&i| i as usize >= n) {
-            return Err(SceneError::BadData {
-                at,
-                problem: format!("face index {} out of range (vertex count {n})", m.indices[i]),
-            });
-        }
-        let triangles = m.indices.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-        let material = m.material_id.filter(|&i| i < materials.len());
-        primitives.push(Primitive {
-            positions,
-            normals,
-            uv0,
-            uv1: None,
-            tangents: None,
-            triangles,
-            material,
+            .collect::<Vec<_>>()
+    });
+    if let Some(nr) = &normals {
+        check_finite(nr.iter().map(|p| p.to_array()), &at)?;
+    }
+    let uv0 = (m.texcoords.len() / 2 == n && n > 0).then(|| {
+        m.texcoords
+            .chunks_exact(2)
+            .map(|c| Vec2::new(c[0], 1.0 - c[1]))
+            .collect::<Vec<_>>()
+    });
+    if let Some(uv) = &uv0 {
+        check_finite(uv.iter().map(|p| p.to_array()), &at)?;
+    }
+    if let Some(i) = m.indices.iter().position(|&i| i as usize >= n) {
+        return Err(SceneError::BadData {
+            at,
+            problem: format!("face index {} out of range (vertex count {n})", m.indices[i]),
         });
     }
-    let name = path
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let meshes = vec![Mesh {
-        name: name.clone(),
-        primitives,
-    }];
-    let instances = vec![Instance {
-        node: 0,
-        name,
-        mesh: 0,
-        world: DMat4::IDENTITY,
-        flags: Default::default(),
-    }];
-    Ok(Scene {
-        path: path.to_path_buf(),
-        format: SourceFormat::Obj,
-        meshes,
-        instances,
-        materials,
-        textures,
-        lights: Vec::new(),
-        cameras: Vec::new(),
-        files,
-        warnings,
+    Ok(Primitive {
+        positions,
+        normals,
+        uv0,
+        uv1: None,
+        tangents: None,
+        triangles: m.indices.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        material: m.material_id.filter(|&i| i < materials),
     })
 }

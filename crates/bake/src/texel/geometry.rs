@@ -106,6 +106,46 @@ pub struct Geometry {
 /// sliver (aspect ratio beyond ~10⁷): nothing samples it reliably, so it is skipped.
 const SLIVER: f64 = 1e-7;
 
+/// The scene's materials as the integrator reads them, and a default (white,
+/// single-sided) material last.
+fn bake_materials(scene: &Scene) -> Vec<BakeMaterial> {
+    let mut materials: Vec<BakeMaterial> = scene
+        .materials
+        .iter()
+        .map(|m| BakeMaterial {
+            albedo: m.base_color.truncate().clamp(Vec3::ZERO, Vec3::ONE),
+            albedo_texture: m.base_color_texture.map(|t| t.texture),
+            emission: m.emissive,
+            emission_texture: m.emissive_texture.map(|t| t.texture),
+            double_sided: m.double_sided,
+        })
+        .collect();
+    materials.push(BakeMaterial {
+        albedo: Vec3::ONE,
+        albedo_texture: None,
+        emission: Vec3::ZERO,
+        emission_texture: None,
+        double_sided: false,
+    });
+
+    materials
+}
+
+/// The (unnormalised) world-space cross product of a triangle's edges, or None for a
+/// degenerate triangle: repeated vertices, non-finite, zero area or a sliver.
+fn non_degenerate(idx: [u32; 3], wp: [DVec3; 3]) -> Option<DVec3> {
+    let e1 = wp[1] - wp[0];
+    let e2 = wp[2] - wp[0];
+    let cross = e1.cross(e2);
+    let longest = e1
+        .length_squared()
+        .max(e2.length_squared())
+        .max((wp[2] - wp[1]).length_squared());
+    let repeated = idx[0] == idx[1] || idx[1] == idx[2] || idx[0] == idx[2];
+    let bad = repeated || !cross.is_finite() || cross.length() <= SLIVER * longest || longest == 0.0;
+    (!bad).then_some(cross)
+}
+
 impl Geometry {
     pub fn build(scene: &Scene) -> Geometry {
         Geometry::build_in(scene, Frame::enclosing(&[scene]))
@@ -113,26 +153,8 @@ impl Geometry {
 
     /// Build in a given frame (several scenes baked against each other share one).
     pub fn build_in(scene: &Scene, frame: Frame) -> Geometry {
-        let mut materials: Vec<BakeMaterial> = scene
-            .materials
-            .iter()
-            .map(|m| BakeMaterial {
-                albedo: m.base_color.truncate().clamp(Vec3::ZERO, Vec3::ONE),
-                albedo_texture: m.base_color_texture.map(|t| t.texture),
-                emission: m.emissive,
-                emission_texture: m.emissive_texture.map(|t| t.texture),
-                double_sided: m.double_sided,
-            })
-            .collect();
-        let default_material = materials.len() as u32;
-        materials.push(BakeMaterial {
-            albedo: Vec3::ONE,
-            albedo_texture: None,
-            emission: Vec3::ZERO,
-            emission_texture: None,
-            double_sided: false,
-        });
-
+        let materials = bake_materials(scene);
+        let default_material = (materials.len() - 1) as u32;
         let mut g = Geometry {
             frame,
             positions: Vec::new(),
@@ -156,18 +178,10 @@ impl Geometry {
                     // glTF §3.7.2.1: a negative determinant flips the winding.
                     let idx = if flip { [tri[0], tri[2], tri[1]] } else { *tri };
                     let wp = idx.map(|i| inst.world.transform_point3(prim.positions[i as usize].as_dvec3()));
-                    let e1 = wp[1] - wp[0];
-                    let e2 = wp[2] - wp[0];
-                    let cross = e1.cross(e2);
-                    let longest = e1
-                        .length_squared()
-                        .max(e2.length_squared())
-                        .max((wp[2] - wp[1]).length_squared());
-                    let repeated = idx[0] == idx[1] || idx[1] == idx[2] || idx[0] == idx[2];
-                    if repeated || !cross.is_finite() || cross.length() <= SLIVER * longest || longest == 0.0 {
+                    let Some(cross) = non_degenerate(idx, wp) else {
                         g.degenerate += 1;
                         continue;
-                    }
+                    };
                     let ng = cross.normalize().as_vec3();
                     let n = match &prim.normals {
                         Some(ns) => idx.map(|i| {
