@@ -524,3 +524,68 @@ fn authored_layouts_too_large_to_move_are_repacked_not_rejected() {
         );
     }
 }
+
+#[test]
+fn generated_charts_in_a_mixed_scene_match_the_authored_density() {
+    // The demo with the sphere's TEXCOORD_1 removed (a mesh without light-map UVs
+    // next to authored ones, like a lamp exported without UV2): the sphere's
+    // generated charts get the authored layouts' texels per unit instead of filling
+    // an atlas of their own. Measured at 128²: before this rule the sphere filled
+    // its own atlas and the layout's density spread (max/min texels per unit) grew
+    // with it; now the spread is the authored layout's own (bound: 2 % above it)
+    // and the sphere holds under a tenth of the bake's texels.
+    let d = tempfile::tempdir().unwrap();
+    let mut s = kiln_fixtures::demo_room();
+    s.pack(128, 2);
+    let sphere = s.meshes.iter().position(|(n, _)| n == "sphere").unwrap();
+    s.meshes[sphere].1.iter_mut().for_each(|p| p.uv1 = None);
+    let p = write_scene(&s, d.path(), "mixed.gltf");
+    let b = bake_ok(&p, &d.path().join("m"), &["--resolution", "128", "--samples", "1"]);
+    let q = &b.manifest["layout"];
+    let spread = q["density_spread"].as_f64().unwrap();
+    // The authored demo alone: its own charts already spread 1.25 (whole-texel
+    // shelf packing of small charts); the generated sphere must not widen that.
+    let mut all = kiln_fixtures::demo_room();
+    all.pack(128, 2);
+    let pa = write_scene(&all, d.path(), "authored.gltf");
+    let a = bake_ok(&pa, &d.path().join("a"), &["--resolution", "128", "--samples", "1"]);
+    let authored = a.manifest["layout"]["density_spread"].as_f64().unwrap();
+    assert!(
+        spread <= authored * 1.02,
+        "density spread {spread} (authored alone {authored}): {q:#}"
+    );
+    let sphere_atlas = b.node("sphere").unwrap().atlas;
+    let covered = |a: usize| b.manifest["atlases"][a]["covered_texels"].as_u64().unwrap();
+    let total: u64 = (0..b.atlases.len()).map(covered).sum();
+    assert!(
+        covered(sphere_atlas) * 10 < total,
+        "the sphere has {} of {total} texels",
+        covered(sphere_atlas)
+    );
+    let w = b.manifest["warnings"].as_array().unwrap();
+    assert!(
+        w.iter()
+            .any(|w| w.as_str().unwrap().contains("the authored layouts' density")),
+        "{w:?}"
+    );
+    // An explicit --texel-density still wins.
+    let b = bake_ok(
+        &p,
+        &d.path().join("t"),
+        &[
+            "--resolution",
+            "128",
+            "--samples",
+            "1",
+            "--texel-density",
+            "3",
+            "--max-resolution",
+            "128",
+        ],
+    );
+    let w = b.manifest["warnings"].as_array().unwrap();
+    assert!(
+        w.iter()
+            .all(|w| !w.as_str().unwrap().contains("authored layouts' density"))
+    );
+}

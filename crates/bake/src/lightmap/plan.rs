@@ -51,8 +51,14 @@ pub fn plan_layout(scene: &Scene, settings: &LightmapSettings) -> Result<Plan, B
     }
     // 2. Meshes that need generated UVs, and those UVs.
     let t = Instant::now();
-    let (needs, trial_geom) = meshes_to_unwrap(scene, settings, &receive, &mut warnings)?;
-    let generated = generate(scene, settings, &receive, &needs, &mut warnings)?;
+    let (needs, trial_geom, moved) = meshes_to_unwrap(scene, settings, &receive, &mut warnings)?;
+    // Meshes without TEXCOORD_1 next to authored layouts take their density; not
+    // when authored layouts had to be repacked (their islands keep filling the atlas).
+    let matched = trial_geom
+        .as_ref()
+        .filter(|_| !moved)
+        .and_then(|g| authored_density(scene, g, &receive, &needs, settings.resolution));
+    let generated = generate(scene, settings, &receive, &needs, matched, &mut warnings)?;
     let scene = generated.as_ref().map_or(scene, |g| &g.scene);
     timings.unwrap = t.elapsed().as_secs_f64();
     // 3. Bake-frame geometry (without generated UVs the scene is the input, whose
@@ -168,20 +174,21 @@ fn triangles_by_instance(scene: &Scene, geom: &Geometry, keep: impl Fn(usize) ->
 /// `repack`), plus authored layouts that would have to move (they collide with
 /// another mesh's, or belong to a further instance) but are too large to fit an
 /// atlas whole — the unwrapper repacks those, keeping their islands. Also returns
-/// the geometry of the trial layout, when one was needed.
+/// the geometry of the trial layout, when one was needed, and whether any authored
+/// layout had to be repacked.
 fn meshes_to_unwrap(
     scene: &Scene,
     settings: &LightmapSettings,
     receive: &[bool],
     warnings: &mut Vec<String>,
-) -> Result<(Vec<usize>, Option<Geometry>), BakeError> {
+) -> Result<(Vec<usize>, Option<Geometry>, bool), BakeError> {
     let mut needs = if settings.repack {
         unwrap::all_meshes(scene, receive)
     } else {
         unwrap::meshes_needing_uvs(scene, receive)
     };
     if needs.len() >= unwrap::all_meshes(scene, receive).len() {
-        return Ok((needs, None));
+        return Ok((needs, None, false));
     }
     let geom = Geometry::build(scene);
     let authored = triangles_by_instance(scene, &geom, |i| {
@@ -195,7 +202,8 @@ fn meshes_to_unwrap(
         .collect();
     moved.sort_unstable();
     moved.dedup();
-    if !moved.is_empty() {
+    let any_moved = !moved.is_empty();
+    if any_moved {
         warnings.push(format!(
             "{} meshes' authored TEXCOORD_1 could not be placed whole in {r}² atlases (layouts overlapping others' and too large to move); their islands were repacked at uniform density",
             moved.len(),
@@ -205,32 +213,79 @@ fn meshes_to_unwrap(
         needs.sort_unstable();
         needs.dedup();
     }
-    Ok((needs, Some(geom)))
+    Ok((needs, Some(geom), any_moved))
+}
+
+/// Texels per world unit of the authored light-map layouts that receive light
+/// maps (area-weighted over their triangles), None when there are none.
+fn authored_density(scene: &Scene, geom: &Geometry, receive: &[bool], needs: &[usize], res: u32) -> Option<f32> {
+    let (mut texels, mut world) = (0.0f64, 0.0f64);
+    let scale2 = geom.frame.scale * geom.frame.scale;
+    for (t, src) in geom.source.iter().enumerate() {
+        let i = src.instance as usize;
+        let Some(uv) = geom.uv1[t] else { continue };
+        if !receive[i] || needs.contains(&scene.instances[i].mesh) {
+            continue;
+        }
+        texels += 0.5 * (uv[1] - uv[0]).perp_dot(uv[2] - uv[0]).abs() as f64 * (res as f64 * res as f64);
+        world += geom.area[t] as f64 * scale2;
+    }
+    let d = (texels / world).sqrt() as f32;
+    (texels > 0.0 && world > 0.0 && d.is_finite() && d > 0.0).then_some(d)
 }
 
 /// Generated light-map UVs for `needs` (None when no mesh needs them).
+///
+/// Density: `texel_density` when set. Otherwise, in a scene that also has authored
+/// layouts, the generated charts get the authored layouts' density (`matched`), so
+/// a small mesh without TEXCOORD_1 (a lamp, a prop) does not get an atlas's worth
+/// of texels; a mesh that cannot fit one atlas at that density falls back to
+/// filling the atlas, with a warning. Without authored layouts everything is
+/// fitted into `resolution`².
 fn generate(
     scene: &Scene,
     settings: &LightmapSettings,
     receive: &[bool],
     needs: &[usize],
+    matched: Option<f32>,
     warnings: &mut Vec<String>,
 ) -> Result<Option<unwrap::Generated>, BakeError> {
     if needs.is_empty() {
         return Ok(None);
     }
-    let density = match settings.texel_density {
-        Some(texels_per_unit) => unwrap::Density::Fixed {
-            texels_per_unit,
-            max_resolution: settings.max_resolution,
-        },
-        None => unwrap::Density::Fit {
-            resolution: settings.resolution,
-        },
+    let fit = unwrap::Density::Fit {
+        resolution: settings.resolution,
     };
-    let g = unwrap::generate(scene, receive, needs, density, settings.padding, 0)?;
+    let (density, how) = match (settings.texel_density, matched) {
+        (Some(texels_per_unit), _) => (
+            unwrap::Density::Fixed {
+                texels_per_unit,
+                max_resolution: settings.max_resolution,
+            },
+            "",
+        ),
+        (None, Some(texels_per_unit)) => (
+            unwrap::Density::Fixed {
+                texels_per_unit,
+                max_resolution: settings.resolution,
+            },
+            " (the authored layouts' density)",
+        ),
+        (None, None) => (fit, ""),
+    };
+    let g = match unwrap::generate(scene, receive, needs, density, settings.padding, 0) {
+        Err(BakeError::Layout(e)) if matched.is_some() && settings.texel_density.is_none() => {
+            warnings.push(format!(
+                "generated light-map UVs cannot match the authored layouts' {:.2} texels per unit in {r}² atlases ({e}); they fill their atlas instead",
+                matched.unwrap_or_default(),
+                r = settings.resolution
+            ));
+            unwrap::generate(scene, receive, needs, fit, settings.padding, 0)?
+        }
+        other => other?,
+    };
     warnings.push(format!(
-        "generated light-map UVs for {} meshes without TEXCOORD_1: {} charts in {} atlases of {}², {:.2} texels per unit",
+        "generated light-map UVs for {} meshes without TEXCOORD_1: {} charts in {} atlases of {}², {:.2} texels per unit{how}",
         needs.len(),
         g.charts,
         g.atlases,

@@ -13,7 +13,8 @@ pub struct LayoutArgs {
     /// Atlas width and height in texels.
     #[arg(long, default_value_t = 512)]
     pub resolution: u32,
-    /// Generated light-map UVs: texels per world unit (default: fit into --resolution).
+    /// Generated light-map UVs: texels per world unit (default: fit into --resolution, or the authored
+    /// layouts' density in a scene that has some).
     #[arg(long)]
     pub texel_density: Option<f32>,
     /// Generated light-map UVs at a --texel-density: largest atlas side; more atlases when needed.
