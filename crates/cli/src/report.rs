@@ -67,8 +67,8 @@ pub fn lightmap(o: &lightmap::Outcome) {
         s.rays, s.mrays_per_s, b.threads
     );
     println!(
-        "  time: import {:.2}s, unwrap {:.2}s, geometry {:.2}s, bvh {:.2}s, layout {:.2}s, raster {:.2}s, trace {:.2}s, dilate {:.2}s, total {:.2}s",
-        b.import_s, t.unwrap, t.geometry, t.bvh, t.layout, t.raster, t.trace, t.dilate, b.total_s
+        "  time: import {:.2}s, unwrap {:.2}s, geometry {:.2}s, bvh {:.2}s, layout {:.2}s, raster {:.2}s, trace {:.2}s, denoise {:.2}s, dilate {:.2}s, total {:.2}s",
+        b.import_s, t.unwrap, t.geometry, t.bvh, t.layout, t.raster, t.trace, t.denoise, t.dilate, b.total_s
     );
     layout(&bake.layout);
     skipped(bake, &b.settings);

@@ -97,9 +97,36 @@ pub(crate) fn rel_rmse(b: &LightmapBake, r: &Reference) -> f64 {
     (se / sr.max(1e-30)).sqrt()
 }
 
+/// How a curve point was sampled.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Sampling {
+    /// `samples` paths everywhere (the unbiased estimate).
+    Fixed,
+    /// `--target-error`.
+    Adaptive,
+    /// `samples` paths everywhere, then `--denoise on`.
+    Denoised,
+}
+
+impl Sampling {
+    fn name(self) -> &'static str {
+        match self {
+            Sampling::Fixed => "fixed",
+            Sampling::Adaptive => "adaptive",
+            Sampling::Denoised => "denoised",
+        }
+    }
+
+    fn parse(s: &str) -> Option<Sampling> {
+        [Sampling::Fixed, Sampling::Adaptive, Sampling::Denoised]
+            .into_iter()
+            .find(|m| m.name() == s)
+    }
+}
+
 struct Point {
     scene: &'static str,
-    adaptive: bool,
+    sampling: Sampling,
     budget: f64,
     time: f64,
     rays: u64,
@@ -134,7 +161,7 @@ pub fn run(args: &[String]) {
                         let scene = ["demo", "furnace", "sphere"].into_iter().find(|n| *n == f[0])?;
                         Some(Point {
                             scene,
-                            adaptive: f[1] == "adaptive",
+                            sampling: Sampling::parse(f[1])?,
                             budget: f[2].parse().ok()?,
                             time: f[3].parse().ok()?,
                             rays: f[4].parse().ok()?,
@@ -231,30 +258,34 @@ pub fn run(args: &[String]) {
             }
         };
         let fixed = ladder.as_ref().unwrap_or(&case.fixed);
-        let runs = fixed.iter().map(|&n| (false, n as f64)).chain(
-            targets
-                .as_ref()
-                .unwrap_or(&case.targets)
-                .iter()
-                .map(|&e| (true, e as f64)),
-        );
-        for (adaptive, budget) in runs {
-            let s = if adaptive {
-                LightmapSettings {
+        let runs = fixed
+            .iter()
+            .map(|&n| (Sampling::Fixed, n as f64))
+            .chain(
+                targets
+                    .as_ref()
+                    .unwrap_or(&case.targets)
+                    .iter()
+                    .map(|&e| (Sampling::Adaptive, e as f64)),
+            )
+            .chain(fixed.iter().map(|&n| (Sampling::Denoised, n as f64)));
+        for (sampling, budget) in runs {
+            let s = match sampling {
+                Sampling::Adaptive => LightmapSettings {
                     samples: 4096,
                     target_error: Some(budget as f32),
                     ..case.base.clone()
-                }
-            } else {
-                LightmapSettings {
+                },
+                Sampling::Fixed | Sampling::Denoised => LightmapSettings {
                     samples: budget as u32,
+                    denoise: sampling == Sampling::Denoised,
                     ..case.base.clone()
-                }
+                },
             };
             let (b, time) = crate::timed(repeat, || bake_lightmap(&case.scene, &s, &NoProgress).expect("bake"));
             let p = Point {
                 scene: case.name,
-                adaptive,
+                sampling,
                 budget,
                 time,
                 rays: b.stats.rays,
@@ -264,8 +295,8 @@ pub fn run(args: &[String]) {
             println!(
                 "| {} | {} | {} | {:.3} | {} | {:.4} | {:.4} |",
                 p.scene,
-                if adaptive { "adaptive" } else { "fixed" },
-                if adaptive {
+                sampling.name(),
+                if sampling == Sampling::Adaptive {
                     format!("E = {}", budget as f32)
                 } else {
                     format!("{budget} spp")
@@ -283,7 +314,7 @@ pub fn run(args: &[String]) {
         csv += &format!(
             "{},{},{},{},{},{},{}\n",
             p.scene,
-            if p.adaptive { "adaptive" } else { "fixed" },
+            p.sampling.name(),
             p.budget,
             p.time,
             p.rays,
@@ -343,19 +374,31 @@ fn plot(points: &[Point], path: &Path, res: u32, threads: usize) -> Result<(), S
         let colours = [RGBColor(200, 60, 40), RGBColor(40, 110, 200), RGBColor(40, 150, 70)];
         for (k, name) in ["demo", "furnace", "sphere"].iter().enumerate() {
             let c = colours[k];
-            for adaptive in [false, true] {
+            for sampling in [Sampling::Fixed, Sampling::Adaptive, Sampling::Denoised] {
+                let adaptive = sampling == Sampling::Adaptive;
                 let mut pts: Vec<(f64, f64)> = points
                     .iter()
-                    .filter(|p| p.scene == *name && p.adaptive == adaptive)
+                    .filter(|p| p.scene == *name && p.sampling == sampling)
                     .map(|p| (p.time, p.err))
                     .collect();
                 pts.sort_by(|a, b| a.0.total_cmp(&b.0));
                 if pts.is_empty() {
                     continue;
                 }
-                let label = format!("{name}, {}", if adaptive { "adaptive" } else { "fixed" });
+                let label = format!("{name}, {}", sampling.name());
                 let style = c.stroke_width(if adaptive { 3 } else { 2 });
-                if adaptive {
+                if sampling == Sampling::Denoised {
+                    chart
+                        .draw_series(DashedLineSeries::new(pts.clone(), 2, 4, c.stroke_width(2)))
+                        .map_err(|e| e.to_string())?
+                        .label(label)
+                        .legend(move |(x, y)| {
+                            PathElement::new(vec![(x, y), (x + 4, y), (x + 8, y)], c.stroke_width(2))
+                        });
+                    chart
+                        .draw_series(pts.iter().map(|&p| Cross::new(p, 5, c.stroke_width(2))))
+                        .map_err(|e| e.to_string())?;
+                } else if adaptive {
                     chart
                         .draw_series(DashedLineSeries::new(pts.clone(), 8, 5, style))
                         .map_err(|e| e.to_string())?

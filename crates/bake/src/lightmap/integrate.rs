@@ -107,6 +107,39 @@ impl TexelResult {
         self.half_samples = self.samples;
     }
 
+    /// The texel's sample point and shading normal (after unocclusion).
+    pub fn point(&self) -> (Vec3, Vec3) {
+        (self.v0.p, self.v0.n)
+    }
+
+    /// Replace the value by a filtered one. The checkpoint mean moves with it, so
+    /// [`Self::err2`] keeps estimating the traced texel's error (see the denoise
+    /// module).
+    pub fn set_filtered(&mut self, value: Vec3) {
+        self.half += value - self.value;
+        self.value = value;
+    }
+
+    /// A texel with a given value, checkpoint mean (at half of `samples`), point and
+    /// normal, for tests of the stages after tracing.
+    #[cfg(test)]
+    pub(crate) fn synthetic(value: Vec3, half: Vec3, samples: u32, p: Vec3, n: Vec3, valid: bool) -> TexelResult {
+        TexelResult {
+            value,
+            valid,
+            rays: 0,
+            unoccluded: false,
+            dropped: 0,
+            samples,
+            culled: Culled::default(),
+            half,
+            half_samples: samples / 2,
+            v0: Vertex { p, n, ng: n },
+            kept: samples,
+            backfaces: 0,
+        }
+    }
+
     /// Estimated squared error of `value` (RGB): |I_n − I_{n/2}|², the change since
     /// the checkpoint at half the samples.
     ///

@@ -4,13 +4,15 @@
 //! without TEXCOORD_1, [`authored`] placement, rasterization, [`quality`]) →
 //! [`lights`] (punctual lights dropped when they reach nothing, emitters, sky) →
 //! BVH ([`crate::trace`]) → [`integrate`] every texel through the texel driver,
-//! with [`adaptive`] sampling when a target error is set → [`reduce`] each atlas
+//! with [`adaptive`] sampling when a target error is set → [`denoise`] (when
+//! asked) → [`reduce`] each atlas
 //! (statistics, error estimate, dilation into RGBA). [`output`] writes the
 //! result (through [`crate::io`]); [`check`] verifies a written bake.
 
 pub mod adaptive;
 pub mod authored;
 pub mod check;
+pub mod denoise;
 pub mod integrate;
 pub mod lights;
 pub mod output;
@@ -72,6 +74,7 @@ pub struct Timings {
     pub layout: f64,
     pub raster: f64,
     pub trace: f64,
+    pub denoise: f64,
     pub dilate: f64,
 }
 
@@ -184,7 +187,7 @@ pub fn bake_lightmap(
         seed: settings.seed,
     };
     let t = Instant::now();
-    let results = match settings.target_error {
+    let mut results = match settings.target_error {
         None => {
             let total = driver::covered_texels(&plan.rasters);
             driver::run(&plan.rasters, "tracing", total, progress, |at| {
@@ -194,7 +197,15 @@ pub fn bake_lightmap(
         Some(target) => adaptive::sample(&ctx, &plan.rasters, settings, target, progress),
     };
     timings.trace = t.elapsed().as_secs_f64();
-    // 6. Per atlas: statistics, error estimate, dilation.
+    // 6. Denoise within charts, before dilation.
+    let t = Instant::now();
+    if settings.denoise {
+        for (r, res) in plan.rasters.iter().zip(results.iter_mut()) {
+            denoise::denoise(r, res);
+        }
+    }
+    timings.denoise = t.elapsed().as_secs_f64();
+    // 7. Per atlas: statistics, error estimate, dilation.
     let t = Instant::now();
     let reduced = reduce::reduce(&plan.rasters, &results, settings.samples);
     timings.dilate = t.elapsed().as_secs_f64();

@@ -45,6 +45,9 @@ pub struct LightmapSettings {
     /// Bake light maps only for instances whose node name is listed (empty: all).
     /// The rest of the scene still occludes and bounces light.
     pub only: Vec<String>,
+    /// Denoise each atlas within its charts after tracing (see [`super::denoise`]).
+    /// Off: the unbiased estimate as traced.
+    pub denoise: bool,
 }
 
 impl Default for LightmapSettings {
@@ -64,6 +67,7 @@ impl Default for LightmapSettings {
             target_error: None,
             min_samples: 32,
             only: Vec::new(),
+            denoise: false,
         }
     }
 }

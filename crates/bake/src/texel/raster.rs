@@ -27,6 +27,21 @@ pub struct TexelSample {
     dist2: f32,
 }
 
+impl TexelSample {
+    /// A texel sample on triangle `tri` of `chart`, for tests of later stages.
+    #[cfg(test)]
+    pub(crate) fn synthetic(tri: u32, chart: u32, texel_size: f32) -> TexelSample {
+        TexelSample {
+            tri,
+            b1: 1.0 / 3.0,
+            b2: 1.0 / 3.0,
+            chart,
+            texel_size,
+            dist2: 0.0,
+        }
+    }
+}
+
 /// The rasterized texels of one atlas.
 pub struct AtlasRaster {
     pub width: u32,

@@ -78,6 +78,10 @@ pub struct LightmapArgs {
     /// Equirectangular sky (.exr or .hdr); see docs/CONVENTIONS.md for its orientation.
     #[arg(long)]
     pub sky_map: Option<PathBuf>,
+    /// Denoise each atlas within its charts after tracing (edge-avoiding à-trous, guided by
+    /// normal, position and each texel's noise); off keeps the unbiased estimate.
+    #[arg(long, value_enum, default_value = "off")]
+    pub denoise: Switch,
     #[command(flatten)]
     pub run: RunArgs,
 }
@@ -94,9 +98,17 @@ impl LightmapArgs {
             target_error: self.target_error,
             min_samples: self.min_samples,
             only: self.only.clone(),
+            denoise: self.denoise == Switch::On,
             ..self.layout.settings()
         }
     }
+}
+
+/// An on/off flag value.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Switch {
+    On,
+    Off,
 }
 
 /// What a `bake lightmap` run did.
