@@ -568,24 +568,25 @@ fn generated_charts_in_a_mixed_scene_match_the_authored_density() {
             .any(|w| w.as_str().unwrap().contains("the authored layouts' density")),
         "{w:?}"
     );
-    // An explicit --texel-density still wins.
+    // Its atlas is halved while its charts fit, not a full 128² page of gutter.
+    let side = b.atlases[sphere_atlas].width;
+    assert!(side <= 64, "sphere atlas {side}²");
+    // An explicit --texel-density still wins (its atlas is halved too: at the
+    // default 4096 --max-resolution this bake once rasterized and dilated 16M
+    // texels of gutter).
     let b = bake_ok(
         &p,
         &d.path().join("t"),
-        &[
-            "--resolution",
-            "128",
-            "--samples",
-            "1",
-            "--texel-density",
-            "3",
-            "--max-resolution",
-            "128",
-        ],
+        &["--resolution", "128", "--samples", "1", "--texel-density", "3"],
     );
     let w = b.manifest["warnings"].as_array().unwrap();
     assert!(
         w.iter()
             .all(|w| !w.as_str().unwrap().contains("authored layouts' density"))
+    );
+    assert!(
+        b.atlases.last().unwrap().width <= 64,
+        "{}²",
+        b.atlases.last().unwrap().width
     );
 }

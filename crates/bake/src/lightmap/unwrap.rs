@@ -234,7 +234,20 @@ fn unwrap_inputs(inputs: &[Input], density: Density, padding: u32) -> Result<(uv
         )),
         (e, _) => BakeError::Layout(format!("generating light-map UVs: {e}")),
     })?;
-    let size = square.unwrap_or(atlas.width).max(atlas.width);
+    let mut size = square.unwrap_or(atlas.width).max(atlas.width);
+    if let Density::Fixed { .. } = density {
+        // A fixed density fills pages of at most `max_resolution`: halve them while
+        // their charts (plus padding) still fit, so a small layout does not bake and
+        // store an atlas of empty gutter. Halving keeps uv × (page / size) × size
+        // exact in floating point, so every chart keeps its texels exactly.
+        let used = atlas.meshes.iter().flat_map(|m| &m.instances).fold(0.0f32, |e, r| {
+            e.max(r.max[0] * atlas.width as f32).max(r.max[1] * atlas.height as f32)
+        });
+        let need = used.ceil() as u32 + padding;
+        while size % 2 == 0 && size / 2 >= need.max(4) {
+            size /= 2;
+        }
+    }
     Ok((atlas, size))
 }
 
