@@ -113,17 +113,7 @@ fn a_hard_shadow_edge_keeps_its_width_and_the_estimate_stays_conservative() {
         (wd - wr).abs() <= 1.0,
         "10–90 % edge width {wd} texels denoised vs {wr} unbiased"
     );
-    let err = |b: &kiln_runtime::Bake| {
-        let (mut se, mut sr) = (0.0f64, 0.0f64);
-        for (t, r) in b.atlases[0].texels.iter().zip(&reference.atlases[0].texels) {
-            if t[3] == 1.0 && r[3] == 1.0 {
-                se += (rgb(*t) - rgb(*r)).length_squared() as f64;
-                sr += rgb(*r).length_squared() as f64;
-            }
-        }
-        (se / sr).sqrt()
-    };
-    let (en, ed) = (err(&noisy), err(&den));
+    let (en, ed) = (rel_rmse(&noisy, &reference), rel_rmse(&den, &reference));
     eprintln!(
         "rel. RMSE: noisy {en:.4}, denoised {ed:.4}; estimate {}",
         den.manifest["error"]["estimated_rel_rmse"]

@@ -12,18 +12,6 @@ fn manifest(out: &Path) -> Value {
     serde_json::from_slice(&std::fs::read(out.join("bake.json")).unwrap()).unwrap()
 }
 
-/// Relative RMSE of atlas 0 against a reference, over texels valid in both.
-fn rel_rmse(a: &kiln_runtime::Bake, r: &kiln_runtime::Bake) -> f64 {
-    let (mut se, mut sr) = (0.0f64, 0.0f64);
-    for (x, y) in a.atlases[0].texels.iter().zip(&r.atlases[0].texels) {
-        if x[3] == 1.0 && y[3] == 1.0 {
-            se += (rgb(*x) - rgb(*y)).length_squared() as f64;
-            sr += rgb(*y).length_squared() as f64;
-        }
-    }
-    (se / sr).sqrt()
-}
-
 #[test]
 fn adaptive_sampling_beats_fixed_sampling_on_the_demo() {
     // The bundled demo at 64², 3 bounces, against a 1024-spp bake with another seed.

@@ -96,6 +96,18 @@ pub fn plane(scene: &mut Scene, h: f32, material: usize) -> usize {
     scene.mesh("plane", vec![p])
 }
 
+/// Relative RMSE of atlas 0 against a reference, over texels valid in both.
+pub fn rel_rmse(a: &kiln_runtime::Bake, r: &kiln_runtime::Bake) -> f64 {
+    let (mut se, mut sr) = (0.0f64, 0.0f64);
+    for (x, y) in a.atlases[0].texels.iter().zip(&r.atlases[0].texels) {
+        if x[3] == 1.0 && y[3] == 1.0 {
+            se += (rgb(*x) - rgb(*y)).length_squared() as f64;
+            sr += rgb(*y).length_squared() as f64;
+        }
+    }
+    (se / sr).sqrt()
+}
+
 pub fn rgb(t: [f32; 4]) -> Vec3 {
     Vec3::new(t[0], t[1], t[2])
 }
