@@ -261,3 +261,26 @@ fn user_files_are_never_overwritten_and_rebakes_replace_their_own_outputs() {
     // The input scene is untouched by all of this.
     assert!(p.exists());
 }
+
+#[test]
+fn a_bake_from_an_older_kiln_is_replaced_not_refused() {
+    // An earlier Kiln's bake.json may lack fields this one records (file_hashes,
+    // new settings): its `files` still say which files a rebake may replace, so the
+    // rebake goes through and a user file beside them stays untouched.
+    let d = tempfile::tempdir().unwrap();
+    let (p, _, _) = written(d.path());
+    let out = d.path().join("o");
+    bake_ok(&p, &out, &["--resolution", "16", "--samples", "1"]);
+    let mpath = out.join("bake.json");
+    let mut m: serde_json::Value = serde_json::from_slice(&std::fs::read(&mpath).unwrap()).unwrap();
+    let o = m.as_object_mut().unwrap();
+    o.remove("file_hashes");
+    o["settings"].as_object_mut().unwrap().remove("denoise");
+    std::fs::write(&mpath, serde_json::to_vec(&m).unwrap()).unwrap();
+    std::fs::write(out.join("notes.txt"), b"mine").unwrap();
+    let b = bake_ok(&p, &out, &["--resolution", "16", "--samples", "2"]);
+    assert!(b.atlases[0].texels.iter().any(|t| t[3] == 1.0));
+    assert_eq!(std::fs::read(out.join("notes.txt")).unwrap(), b"mine");
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(&mpath).unwrap()).unwrap();
+    assert!(m["file_hashes"].is_object(), "rebaked with this Kiln's manifest");
+}

@@ -143,6 +143,22 @@ pub fn read(path: &Path) -> Option<AnyManifest> {
     serde_json::from_slice(&text).ok()
 }
 
+/// The `files` an earlier manifest lists, read leniently (any Kiln version's
+/// manifest, even one this Kiln would not take as current): the files a rebake may
+/// replace. Empty when there is no readable manifest.
+pub fn listed_files(path: &Path) -> Vec<String> {
+    let Some(v) = std::fs::read(path)
+        .ok()
+        .and_then(|t| serde_json::from_slice::<serde_json::Value>(&t).ok())
+    else {
+        return Vec::new();
+    };
+    v["files"]
+        .as_array()
+        .map(|f| f.iter().filter_map(|f| f.as_str().map(str::to_string)).collect())
+        .unwrap_or_default()
+}
+
 impl AnyManifest {
     /// True when this manifest (read from `path`) records a bake that re-running
     /// would reproduce bit for bit: this Kiln version and format, the same kind,

@@ -116,10 +116,8 @@ pub fn write(scene: &Scene, bake: &LightmapBake, dir: &Path) -> Result<Written, 
     m.list_files(files.iter().map(|(f, b)| (f.clone(), b.as_slice())), MANIFEST);
     let json = m.to_json().map_err(|e| out_err(&dir.join(MANIFEST), e))?;
     files.push((MANIFEST.into(), json));
-    kiln_scene::io::replace_dir(dir, &files, MANIFEST, || {
-        manifest::read(&dir.join(MANIFEST)).map(|m| m.files).unwrap_or_default()
-    })
-    .map_err(|e| out_err(&e.path, e.message))?;
+    kiln_scene::io::replace_dir(dir, &files, MANIFEST, || manifest::listed_files(&dir.join(MANIFEST)))
+        .map_err(|e| out_err(&e.path, e.message))?;
     Ok(Written {
         dir: dir.to_path_buf(),
         files: files.into_iter().map(|(f, _)| f).collect(),
