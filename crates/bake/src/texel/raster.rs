@@ -7,6 +7,12 @@
 //! surface. Where several triangles cover one texel, one whose interior holds the
 //! centre wins, else the nearest; ties go to the earlier triangle, so the result
 //! is deterministic.
+//!
+//! Material UVs (TEXCOORD_0) repeat, as glTF's default sampler wraps them: a
+//! triangle whose uvs lie outside [0, 1]² (DamagedHelmet's v runs 1..2) is
+//! rasterized once per whole tile it overlaps, shifted into the map, so every
+//! texel the runtime samples through the wrap is baked. Light-map UVs do not
+//! repeat (authored layouts outside [0, 1] are moved, see `lightmap::authored`).
 
 use super::coverage::{closest_point_barycentric, for_each_covered_texel, texel_coords};
 use super::geometry::{Geometry, UvSet};
@@ -23,6 +29,10 @@ pub struct TexelSample {
     pub chart: u32,
     /// World (bake-frame) length of one texel edge on this triangle.
     pub texel_size: f32,
+    /// The whole-tile offset the triangle's uvs were shifted by to land on this
+    /// texel (material UVs repeat; always (0, 0) for light maps): the texel samples
+    /// uv − tile.
+    pub tile: [i32; 2],
     /// Squared texel-space distance from the texel centre to the sample point (0 = inside).
     dist2: f32,
 }
@@ -37,6 +47,7 @@ impl TexelSample {
             b2: 1.0 / 3.0,
             chart,
             texel_size,
+            tile: [0, 0],
             dist2: 0.0,
         }
     }
@@ -100,6 +111,32 @@ pub fn charts_of(geom: &Geometry, set: UvSet, tris: &[u32]) -> Vec<u32> {
         .collect()
 }
 
+/// Most tiles one triangle is repeated over (a triangle spanning more than this
+/// many whole uv tiles per axis is clipped to the first ones).
+const MAX_TILES: i32 = 8;
+
+/// The whole-tile offsets at which a triangle (in texel coordinates of a `w`×`h`
+/// map) overlaps the map: just (0, 0) for light-map UVs, every tile its bounds
+/// touch for material UVs (they repeat).
+fn tiles(set: UvSet, tc: [Vec2; 3], w: u32, h: u32) -> Vec<[i32; 2]> {
+    if set == UvSet::Lightmap {
+        return vec![[0, 0]];
+    }
+    let lo = tc[0].min(tc[1]).min(tc[2]) / Vec2::new(w as f32, h as f32);
+    let hi = tc[0].max(tc[1]).max(tc[2]) / Vec2::new(w as f32, h as f32);
+    if !(lo.is_finite() && hi.is_finite()) {
+        return Vec::new();
+    }
+    let range = |l: f32, h: f32| {
+        let a = l.floor() as i32;
+        let b = ((h.ceil() as i32) - 1).max(a).min(a + MAX_TILES - 1);
+        a..=b
+    };
+    range(lo.y, hi.y)
+        .flat_map(|ty| range(lo.x, hi.x).map(move |tx| [tx, ty]))
+        .collect()
+}
+
 /// Rasterize every triangle placed into atlas `atlas`, by its `set` UVs.
 pub fn rasterize(
     geom: &Geometry,
@@ -126,32 +163,36 @@ pub fn rasterize(
             let texel_area = 0.5 * (tc[1] - tc[0]).perp_dot(tc[2] - tc[0]).abs();
             let texel_size = (geom.area[tri as usize] / texel_area).sqrt();
             let chart = chart_base + charts[k];
-            for_each_covered_texel(tc, w, h, |x, y| {
-                let centre = Vec2::new(x as f32 + 0.5, y as f32 + 0.5);
-                let (b1, b2, dist2) = closest_point_barycentric(tc, centre);
-                let i = (y * w + x) as usize;
-                match first_chart[i] {
-                    u32::MAX => first_chart[i] = chart,
-                    c if c != chart => shared[i] = true,
-                    _ => {}
-                }
-                let cand = TexelSample {
-                    tri,
-                    b1,
-                    b2,
-                    chart,
-                    texel_size,
-                    dist2,
-                };
-                match &texels[i] {
-                    Some(cur) if cur.dist2 <= dist2 => {
-                        if cur.dist2 == 0.0 && dist2 == 0.0 && cur.chart != chart {
-                            overlapping[i] = true;
-                        }
+            for tile in tiles(set, tc, w, h) {
+                let tc = tc.map(|v| v - Vec2::new((tile[0] * w as i32) as f32, (tile[1] * h as i32) as f32));
+                for_each_covered_texel(tc, w, h, |x, y| {
+                    let centre = Vec2::new(x as f32 + 0.5, y as f32 + 0.5);
+                    let (b1, b2, dist2) = closest_point_barycentric(tc, centre);
+                    let i = (y * w + x) as usize;
+                    match first_chart[i] {
+                        u32::MAX => first_chart[i] = chart,
+                        c if c != chart => shared[i] = true,
+                        _ => {}
                     }
-                    _ => texels[i] = Some(cand),
-                }
-            });
+                    let cand = TexelSample {
+                        tri,
+                        b1,
+                        b2,
+                        chart,
+                        texel_size,
+                        tile,
+                        dist2,
+                    };
+                    match &texels[i] {
+                        Some(cur) if cur.dist2 <= dist2 => {
+                            if cur.dist2 == 0.0 && dist2 == 0.0 && cur.chart != chart {
+                                overlapping[i] = true;
+                            }
+                        }
+                        _ => texels[i] = Some(cand),
+                    }
+                });
+            }
         }
         chart_base += n_charts;
     }

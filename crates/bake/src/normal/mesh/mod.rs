@@ -267,7 +267,10 @@ impl TexelBaker<'_> {
     fn texel(&self, x: u32, y: u32, ts: &TexelSample) -> TexelOut {
         let (s, lg) = (self.s, self.lg);
         let tri = ts.tri as usize;
-        let uv = lg.shading[tri].uv0.map(|u| u * s.resolution as f32);
+        // The texel's copy of the triangle: its uvs shifted by the whole tile it
+        // was rasterized at (material UVs repeat).
+        let tile = Vec2::new(ts.tile[0] as f32, ts.tile[1] as f32);
+        let uv = lg.shading[tri].uv0.map(|u| (u - tile) * s.resolution as f32);
         let sampler = TexelSampler::new(s.seed, 0, x, y);
         let (mut sum, mut hits, mut disp, mut ao, mut rays) = (Vec3::ZERO, 0u32, 0.0f32, 0.0f32, 0u64);
         let sh = &lg.shading[tri];
@@ -653,6 +656,49 @@ mod tests {
         assert!(angle_deg(centre, expected) < 1e-3, "{centre} vs {expected}");
         let q = quantize(centre, 8, Format::Xyz);
         assert!(q[0] > 128 && q[1] > 128, "red and green above 128: {q:?}");
+    }
+
+    #[test]
+    fn texture_coordinates_outside_the_unit_square_wrap_into_the_map() {
+        // glTF's default sampler repeats TEXCOORD_0, so a low-poly whose uvs sit in
+        // [1, 2]² (DamagedHelmet's v does) must bake exactly the map of the same
+        // mesh in [0, 1]²: before, it covered no texel. Uvs shifted by half a tile
+        // straddle the map's edge and give that map rolled by half its width.
+        let tilt = Vec3::new(0.2, 1.0, -0.3).normalize();
+        let high = scene_of(plane(tilt, 0.0), DMat4::IDENTITY);
+        let shifted = |d: Vec2| {
+            let mut p = plane(Vec3::Y, 0.0);
+            p.uv0.as_mut().unwrap().iter_mut().for_each(|u| *u += d);
+            scene_of(p, DMat4::IDENTITY)
+        };
+        let s = MeshSettings {
+            max_distance: Some(1.0),
+            samples: 4,
+            ..settings(Space::Tangent)
+        };
+        let base = bake(&high, &shifted(Vec2::ZERO), None, &s).unwrap();
+        let tile = bake(&high, &shifted(Vec2::ONE), None, &s).unwrap();
+        assert_eq!(base.covered_count, 128 * 128);
+        assert_eq!(tile.covered_count, base.covered_count);
+        assert_eq!(tile.normals, base.normals, "uv + (1, 1) bakes the same map");
+        let half = bake(&high, &shifted(Vec2::new(0.5, 0.0)), None, &s).unwrap();
+        assert_eq!(half.covered_count, base.covered_count);
+        // The tilted high-poly does not reach under the low-poly's rim (rays there
+        // miss in every bake; the jitter is seeded per texel, so which rim texels
+        // miss differs with the roll): compare where both found the surface.
+        let mut compared = 0;
+        for y in 0..128 {
+            for x in 0..128 {
+                let (i, j) = (y * 128 + x, y * 128 + (x + 64) % 128);
+                if base.miss[i] || half.miss[j] {
+                    continue;
+                }
+                let (a, b) = (base.normals[i], half.normals[j]);
+                assert!(angle_deg(a, b) < 1e-3, "texel ({x}, {y}): {a} vs {b}");
+                compared += 1;
+            }
+        }
+        assert!(compared > 15_000, "{compared} texels compared");
     }
 
     #[test]
