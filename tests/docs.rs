@@ -22,7 +22,11 @@ fn help_flags(command: &str) -> BTreeSet<String> {
     text.lines()
         .filter_map(|l| {
             let t = l.trim_start();
-            let t = t.strip_prefix("-q, ").unwrap_or(t);
+            // "-q, --quiet": skip a short flag before the long one.
+            let t = match t.as_bytes() {
+                [b'-', c, b',', b' ', ..] if c.is_ascii_alphabetic() => &t[4..],
+                _ => t,
+            };
             let flag: String = t
                 .strip_prefix("--")?
                 .chars()

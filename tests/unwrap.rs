@@ -5,7 +5,7 @@
 use crate::common::*;
 use glam::Vec3;
 use kiln_fixtures::{Light, Prim, Scene};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 fn strip_uv1(s: &mut Scene) {
     for (_, prims) in &mut s.meshes {
@@ -343,17 +343,24 @@ fn curved_meshes_unwrap_with_low_stretch_and_repack_evens_density() {
     assert!(repacked < 1.02, "repacked spread {repacked}");
 }
 
+/// The demo packed at 128² with the sphere's TEXCOORD_1 removed (a mesh without
+/// light-map UVs beside authored ones), written to `dir/mixed.gltf`.
+fn demo_without_sphere_uv1(dir: &Path) -> (Scene, PathBuf) {
+    let mut s = kiln_fixtures::demo_room();
+    s.pack(128, 2);
+    let sphere = s.meshes.iter().position(|(n, _)| n == "sphere").unwrap();
+    s.meshes[sphere].1.iter_mut().for_each(|p| p.uv1 = None);
+    let p = write_scene(&s, dir, "mixed.gltf");
+    (s, p)
+}
+
 #[test]
 fn mixed_input_keeps_authored_uvs_and_density_overflow_makes_more_atlases() {
     // The demo with the sphere's TEXCOORD_1 removed: the authored meshes keep atlas 0
     // exactly (identity scale_offset; the second short-box instance's copy may need a
     // page of its own at 128²), the sphere goes to a generated atlas after them.
     let d = tempfile::tempdir().unwrap();
-    let mut s = kiln_fixtures::demo_room();
-    s.pack(128, 2);
-    let sphere = s.meshes.iter().position(|(n, _)| n == "sphere").unwrap();
-    s.meshes[sphere].1.iter_mut().for_each(|p| p.uv1 = None);
-    let p = write_scene(&s, d.path(), "mixed.gltf");
+    let (mut s, p) = demo_without_sphere_uv1(d.path());
     let b = bake_ok(
         &p,
         &d.path().join("m"),
@@ -535,11 +542,7 @@ fn generated_charts_in_a_mixed_scene_match_the_authored_density() {
     // with it; now the spread is the authored layout's own (bound: 2 % above it)
     // and the sphere holds under a tenth of the bake's texels.
     let d = tempfile::tempdir().unwrap();
-    let mut s = kiln_fixtures::demo_room();
-    s.pack(128, 2);
-    let sphere = s.meshes.iter().position(|(n, _)| n == "sphere").unwrap();
-    s.meshes[sphere].1.iter_mut().for_each(|p| p.uv1 = None);
-    let p = write_scene(&s, d.path(), "mixed.gltf");
+    let (_, p) = demo_without_sphere_uv1(d.path());
     let b = bake_ok(&p, &d.path().join("m"), &["--resolution", "128", "--samples", "1"]);
     let q = &b.manifest["layout"];
     let spread = q["density_spread"].as_f64().unwrap();

@@ -213,7 +213,7 @@ pub fn bake_lightmap(
     skipped.light_samples_culled = reduced.culled;
     skipped.converged_texels = reduced.converged_texels;
     skipped.samples_saved = reduced.samples_saved;
-    warnings.extend(reduced.warnings(&stats));
+    warnings.extend(reduced.warnings());
     Ok(LightmapBake {
         settings: settings.clone(),
         atlases: reduced.atlases,

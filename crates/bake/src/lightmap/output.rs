@@ -99,7 +99,7 @@ pub fn input_paths(scene: &Scene, settings: &LightmapSettings) -> Vec<PathBuf> {
 pub fn write(scene: &Scene, bake: &LightmapBake, dir: &Path) -> Result<Written, BakeError> {
     let start = std::time::Instant::now();
     let mut warnings = bake.warnings.clone();
-    let mut files = atlas_files(bake)?;
+    let mut files = atlas_files(bake, dir)?;
     let sizes: Vec<(u32, u32)> = bake.atlases.iter().map(|a| (a.width, a.height)).collect();
     let stem = stem(scene);
     let (gltf, bin) = gltf_rewrite::lightmapped_gltf(
@@ -126,10 +126,10 @@ pub fn write(scene: &Scene, bake: &LightmapBake, dir: &Path) -> Result<Written, 
 }
 
 /// Each atlas's EXR, preview PNG and (when asked) chart picture.
-fn atlas_files(bake: &LightmapBake) -> Result<Vec<(String, Vec<u8>)>, BakeError> {
+fn atlas_files(bake: &LightmapBake, dir: &Path) -> Result<Vec<(String, Vec<u8>)>, BakeError> {
     let mut files = Vec::new();
     for (i, a) in bake.atlases.iter().enumerate() {
-        let bad = |name: &str, e: String| out_err(Path::new(name), e);
+        let bad = |name: &str, e: String| out_err(&dir.join(name), e);
         if a.rgba.iter().any(|t| t.iter().any(|v| !v.is_finite())) {
             return Err(bad(&atlas_file(i), "internal error: non-finite texel".into()));
         }

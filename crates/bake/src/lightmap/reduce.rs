@@ -3,7 +3,7 @@
 //! of their own chart ([`crate::texel::dilate`]).
 
 use super::integrate::{Culled, TexelResult};
-use super::{Atlas, AtlasStats, BakeStats};
+use super::{Atlas, AtlasStats};
 use crate::texel::dilate;
 use crate::texel::raster::AtlasRaster;
 use glam::{DVec3, Vec3};
@@ -73,7 +73,7 @@ pub fn reduce(rasters: &[AtlasRaster], results: &[Vec<Option<TexelResult>>], cap
 
 impl Reduced {
     /// What the user should hear about the texels.
-    pub fn warnings(&self, stats: &BakeStats) -> Vec<String> {
+    pub fn warnings(&self) -> Vec<String> {
         let mut w = Vec::new();
         let invalid: u64 = self.atlases.iter().map(|a| a.stats.invalid_texels).sum();
         if invalid > 0 {
@@ -81,8 +81,8 @@ impl Reduced {
                 "{invalid} texels sample inside or behind geometry; filled from valid neighbours"
             ));
         }
-        if stats.dropped_samples > 0 {
-            w.push(format!("{} non-finite path samples dropped", stats.dropped_samples));
+        if self.dropped_samples > 0 {
+            w.push(format!("{} non-finite path samples dropped", self.dropped_samples));
         }
         w
     }

@@ -11,8 +11,8 @@ pub mod unwrap;
 use clap::Args;
 
 /// The flag that sets a library settings field: `target_error` → `--target-error`.
-/// Every command names its flags after the fields they set (tested in
-/// `tests/docs.rs`).
+/// Every command names its flags after the settings fields they set;
+/// `tests/docs.rs` checks that out-of-range settings come back naming their flag.
 pub fn flag(field: &str) -> String {
     format!("--{}", field.replace('_', "-"))
 }
