@@ -79,25 +79,37 @@ fn edge_width(bake: &kiln_runtime::Bake, scene: &Scene, mesh: usize) -> f32 {
 }
 
 #[test]
-fn a_hard_shadow_edge_keeps_its_width_and_the_estimate_stays_conservative() {
+fn a_hard_shadow_edge_keeps_its_width_and_the_error_estimate_holds() {
     // The unbiased bake at 1024 paths is the reference edge; the denoised 32-path
     // bake must keep its 10–90 % width within one texel (the bound) and
     // land closer to the reference than the noisy 32-path bake it came from. Its
-    // reported error estimate is the traced one, so it must not fall below the
-    // measured error.
+    // reported error estimate must lie within 0.8–1.25× of its measured error
+    // (the bound), the reference's own noise (its bake.json estimate,
+    // reliable for unfiltered bakes) taken out in quadrature: measured 0.0083
+    // against 0.0094.
     let d = tempfile::tempdir().unwrap();
     let (s, mesh) = shadowed_plane();
     let p = write_scene(&s, d.path(), "edge.gltf");
-    let common = ["--resolution", "64", "--bounces", "2", "--sky", "0.3,0.3,0.3"];
+    // The unbiased estimator throughout: this is the denoiser's test.
+    let common = [
+        "--resolution",
+        "64",
+        "--bounces",
+        "2",
+        "--sky",
+        "0.3,0.3,0.3",
+        "--estimator",
+        "path",
+    ];
     let reference = bake_ok(
         &p,
         &d.path().join("ref"),
-        &[&common[..], &["--samples", "1024", "--seed", "1"]].concat(),
+        &[&common[..], &["--samples", "1024", "--seed", "1", "--denoise", "off"]].concat(),
     );
     let noisy = bake_ok(
         &p,
         &d.path().join("noisy"),
-        &[&common[..], &["--samples", "32"]].concat(),
+        &[&common[..], &["--samples", "32", "--denoise", "off"]].concat(),
     );
     let den = bake_ok(
         &p,
@@ -120,7 +132,12 @@ fn a_hard_shadow_edge_keeps_its_width_and_the_estimate_stays_conservative() {
     );
     assert!(ed < 0.7 * en, "denoised error {ed:.4} vs noisy {en:.4}");
     let estimate = den.manifest["error"]["estimated_rel_rmse"].as_f64().unwrap();
-    assert!(estimate >= ed, "estimate {estimate:.4} below the measured {ed:.4}");
+    let ref_noise = reference.manifest["error"]["estimated_rel_rmse"].as_f64().unwrap();
+    let measured = (ed * ed - ref_noise * ref_noise).max(0.0).sqrt();
+    assert!(
+        (0.8..=1.25).contains(&(estimate / measured)),
+        "estimate {estimate:.4} vs measured {measured:.4} (reference noise {ref_noise:.4} removed)"
+    );
 }
 
 #[test]
@@ -145,6 +162,10 @@ fn denoised_bakes_are_bit_identical_across_thread_counts() {
     bake_ok(&p, &d.path().join("t2"), &args("2"));
     let read = |n: &str| std::fs::read(d.path().join(n).join("lightmap-0.exr")).unwrap();
     assert_eq!(read("t1"), read("t2"));
-    bake_ok(&p, &d.path().join("off"), &["--resolution", "48", "--samples", "8"]);
+    bake_ok(
+        &p,
+        &d.path().join("off"),
+        &["--resolution", "48", "--samples", "8", "--denoise", "off"],
+    );
     assert_ne!(read("t1"), read("off"), "--denoise on changed nothing");
 }

@@ -23,7 +23,7 @@ fn open_plane_under_uniform_sky_is_exactly_the_sky() {
     let bake = bake_ok(
         &path,
         &dir.path().join("out"),
-        &["--resolution", "32", "--samples", "8", "--sky", "0.5,0.7,1.0"],
+        &unbiased(&["--resolution", "32", "--samples", "8", "--sky", "0.5,0.7,1.0"]),
     );
     let lm = &bake.atlases[0];
     let pts = sample_points(&s, mesh, Mat4::IDENTITY, IDENTITY, 32);
@@ -57,10 +57,19 @@ fn white_furnace_matches_the_geometric_series_per_bounce_count() {
     // 2 % at B = 8) and every texel within 10 % (≈ 5σ at B = 8).
     let dir = tempfile::tempdir().unwrap();
     let (rho, le) = (0.5f32, 2.0f32);
+    // The radiance cache (`--estimator cache`) is held to the same bounds: the
+    // furnace's light is constant, so reading it from the previous pass's light
+    // map is exact up to that pass's noise.
     let (s, _) = furnace(rho, le);
     let path = write_scene(&s, dir.path(), "furnace.gltf");
-    for bounces in [0u32, 1, 3, 8] {
-        let out = dir.path().join(format!("out{bounces}"));
+    for (estimator, bounces) in ["path", "cache"]
+        .into_iter()
+        .flat_map(|e| [0u32, 1, 3, 8].map(|b| (e, b)))
+    {
+        let out = dir.path().join(format!("out-{estimator}-{bounces}"));
+        // The path estimator undenoised (the unbiased mode); the cache with the
+        // default denoiser (the default).
+        let denoise = if estimator == "path" { "off" } else { "on" };
         let bake = bake_ok(
             &path,
             &out,
@@ -71,6 +80,10 @@ fn white_furnace_matches_the_geometric_series_per_bounce_count() {
                 "256",
                 "--bounces",
                 &bounces.to_string(),
+                "--estimator",
+                estimator,
+                "--denoise",
+                denoise,
             ],
         );
         let expected: f32 = (0..=bounces).map(|k| le * rho.powi(k as i32)).sum();
@@ -87,10 +100,13 @@ fn white_furnace_matches_the_geometric_series_per_bounce_count() {
         assert_eq!(ratios.len(), 384, "six faces of 8×8 texels, all valid");
         let mean = ratios.iter().sum::<f64>() / ratios.len() as f64;
         let sigma = (ratios.iter().map(|r| (r - mean) * (r - mean)).sum::<f64>() / ratios.len() as f64).sqrt();
-        assert!((mean - 1.0).abs() < 0.005, "B={bounces}: mean ratio {mean}");
-        assert!(sigma < 0.025, "B={bounces}: spread {sigma}");
+        assert!(
+            (mean - 1.0).abs() < 0.005,
+            "{estimator}, B={bounces}: mean ratio {mean}"
+        );
+        assert!(sigma < 0.025, "{estimator}, B={bounces}: spread {sigma}");
         let worst = ratios.iter().map(|r| (r - 1.0).abs()).fold(0.0, f64::max);
-        assert!(worst < 0.10, "B={bounces}: worst texel off by {worst}");
+        assert!(worst < 0.10, "{estimator}, B={bounces}: worst texel off by {worst}");
     }
 }
 
@@ -120,7 +136,7 @@ fn point_light_over_plane_gives_inverse_square_cosine() {
     let bake = bake_ok(
         &path,
         &dir.path().join("out"),
-        &["--resolution", "48", "--samples", "4", "--bounces", "2"],
+        &unbiased(&["--resolution", "48", "--samples", "4", "--bounces", "2"]),
     );
     let pts = sample_points(&s, mesh, Mat4::IDENTITY, IDENTITY, 48);
     let mut checked = 0;
@@ -177,7 +193,7 @@ fn spot_and_directional_lights_follow_khr_lights_punctual() {
     let bake = bake_ok(
         &path,
         &dir.path().join("out"),
-        &["--resolution", "48", "--samples", "2", "--bounces", "0"],
+        &unbiased(&["--resolution", "48", "--samples", "2", "--bounces", "0"]),
     );
     let pts = sample_points(&s, mesh, Mat4::IDENTITY, IDENTITY, 48);
     let (scale, offset) = (
@@ -218,24 +234,29 @@ fn emissive_sphere_over_plane_matches_the_sphere_form_factor() {
     let (r, c) = (0.5f32, Vec3::new(0.2, 1.6, 0.1));
     let (s, plane_mesh) = kiln_fixtures::emissive_sphere_over_plane(r, c, 4.0, 64);
     let path = write_scene(&s, dir.path(), "sphere.gltf");
-    let bake = bake_ok(
-        &path,
-        &dir.path().join("out"),
-        &["--resolution", "64", "--samples", "1024", "--bounces", "1"],
-    );
     let pts = sample_points(&s, plane_mesh, Mat4::IDENTITY, IDENTITY, 64);
-    let (mut sum, mut n) = (0.0f64, 0);
-    for (i, t) in bake.atlases[0].texels.iter().enumerate() {
-        let Some((p, _)) = pts[i] else { continue };
-        let d = c - p;
-        let expected = 4.0 * (r * r / d.length_squared()) * (d.y / d.length());
-        let ratio = t[0] / expected;
-        assert!((ratio - 1.0).abs() < 0.08, "texel {i} at {p}: {} vs {expected}", t[0]);
-        sum += ratio as f64;
-        n += 1;
+    // In the unbiased mode and with the defaults (cache and denoiser), which must
+    // keep the same bounds (measured means 0.9994 and 1.0003).
+    let args = ["--resolution", "64", "--samples", "1024", "--bounces", "1"];
+    for (mode, args) in [("unbiased", unbiased(&args)), ("default", args.to_vec())] {
+        let bake = bake_ok(&path, &dir.path().join(mode), &args);
+        let (mut sum, mut n) = (0.0f64, 0);
+        for (i, t) in bake.atlases[0].texels.iter().enumerate() {
+            let Some((p, _)) = pts[i] else { continue };
+            let d = c - p;
+            let expected = 4.0 * (r * r / d.length_squared()) * (d.y / d.length());
+            let ratio = t[0] / expected;
+            assert!(
+                (ratio - 1.0).abs() < 0.08,
+                "{mode}: texel {i} at {p}: {} vs {expected}",
+                t[0]
+            );
+            sum += ratio as f64;
+            n += 1;
+        }
+        let mean = sum / n as f64;
+        assert!((mean - 1.0).abs() < 0.006, "{mode}: mean ratio {mean} over {n} texels");
     }
-    let mean = sum / n as f64;
-    assert!((mean - 1.0).abs() < 0.006, "mean ratio {mean} over {n} texels");
 }
 
 /// A 2 m room of 2 cm walls (closed boxes) on a 6 m floor that runs under the
@@ -286,43 +307,57 @@ fn sealed_room_does_not_leak_sun_or_sky() {
     // filled: the walls reach 10 cm below the floor, so without unocclusion and texel
     // validity the texels straddling the floor line see the sky from underneath and
     // bilinear filtering would draw a bright line along the base of every wall.
+    // The same holds for the radiance cache: a cached hit reads only valid texels
+    // of its own chart, so no light leaks in through the cache either.
     let dir = tempfile::tempdir().unwrap();
     let (s, floor) = sealed_room(0.02);
     let path = write_scene(&s, dir.path(), "room.gltf");
-    let bake = bake_ok(
-        &path,
-        &dir.path().join("out"),
-        &[
-            "--resolution",
-            "128",
-            "--samples",
-            "64",
-            "--bounces",
-            "3",
-            "--sky",
-            "0.3,0.4,0.6",
-        ],
-    );
+    for estimator in ["path", "cache"] {
+        let bake = bake_ok(
+            &path,
+            &dir.path().join(estimator),
+            &[
+                "--resolution",
+                "128",
+                "--samples",
+                "64",
+                "--bounces",
+                "3",
+                "--sky",
+                "0.3,0.4,0.6",
+                "--estimator",
+                estimator,
+            ],
+        );
+        check_sealed_room(&s, floor, &bake, estimator);
+    }
+}
+
+fn check_sealed_room(s: &Scene, floor: usize, bake: &kiln_runtime::Bake, estimator: &str) {
     let lm = &bake.atlases[0].texels;
     let texel = 6.0 / {
         // Floor chart size in texels along one side; all charts share the density.
         let uv = s.meshes[floor].1[0].uv1.as_ref().unwrap();
         (uv[1].x - uv[0].x).abs() * 128.0
     };
-    let pts = sample_points(&s, floor, Mat4::IDENTITY, IDENTITY, 128);
+    let pts = sample_points(s, floor, Mat4::IDENTITY, IDENTITY, 128);
     let (mut inside, mut outside_lit) = (0, 0);
     for (i, t) in lm.iter().enumerate() {
         let Some((p, _)) = pts[i] else { continue };
         let m = p.x.abs().max(p.z.abs());
         if m < 1.0 - texel {
-            assert_eq!(rgb(*t), Vec3::ZERO, "light leaked onto the floor at {p} (texel {i})");
+            assert_eq!(
+                rgb(*t),
+                Vec3::ZERO,
+                "{estimator}: light leaked onto the floor at {p} (texel {i})"
+            );
             inside += 1;
         } else if m > 1.04 + texel && t[3] == 1.0 && t[0] > 0.5 {
             outside_lit += 1;
         }
     }
     let walls = s.meshes.iter().position(|(n, _)| n == "walls").unwrap();
-    let wpts = sample_points(&s, walls, Mat4::IDENTITY, IDENTITY, 128);
+    let wpts = sample_points(s, walls, Mat4::IDENTITY, IDENTITY, 128);
     let mut inner = 0;
     for (i, t) in lm.iter().enumerate() {
         let Some((p, n)) = wpts[i] else { continue };
@@ -333,7 +368,7 @@ fn sealed_room_does_not_leak_sun_or_sky() {
             assert_eq!(
                 rgb(*t),
                 Vec3::ZERO,
-                "light leaked onto an inner wall at {p} (texel {i}, A = {})",
+                "{estimator}: light leaked onto an inner wall at {p} (texel {i}, A = {})",
                 t[3]
             );
             inner += 1;
@@ -438,6 +473,27 @@ fn output_is_bit_identical_across_thread_counts_and_containers() {
         &["--resolution", "48", "--samples", "16", "--seed", "8"],
     );
     assert_ne!(one, read("s8"));
+    // The unbiased path estimator without the denoiser is as deterministic, and
+    // another estimate.
+    let path = |t: &'static str| {
+        let out = format!("path-t{t}");
+        let mut a = args(t).to_vec();
+        a.extend(["--estimator", "path", "--denoise", "off"]);
+        bake_ok(&sep, &dir.path().join(&out), &a);
+        read(&out)
+    };
+    let p1 = path("1");
+    assert_eq!(p1, path("2"), "path: 1 vs 2 threads");
+    assert_ne!(p1, one, "the path estimator is another estimate");
+    // Without bounces there is nothing to cache: both estimators give the same bits.
+    let direct = |e: &str| {
+        let out = format!("direct-{e}");
+        let mut a = args("2").to_vec();
+        a.extend(["--bounces", "0", "--denoise", "off", "--estimator", e]);
+        bake_ok(&sep, &dir.path().join(&out), &a);
+        read(&out)
+    };
+    assert_eq!(direct("path"), direct("cache"), "--bounces 0: cache vs path");
 }
 
 #[test]

@@ -22,7 +22,17 @@ fn adaptive_sampling_beats_fixed_sampling_on_the_demo() {
     // comparison is exact, not statistical; the rays ratio is held to 0.98.
     let dir = tempfile::tempdir().unwrap();
     let scene = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/demo/demo.gltf"));
-    let base = ["--resolution", "64", "--bounces", "3"];
+    // Sampling alone: the unbiased estimator, not denoised.
+    let base = [
+        "--resolution",
+        "64",
+        "--bounces",
+        "3",
+        "--estimator",
+        "path",
+        "--denoise",
+        "off",
+    ];
     let run = |name: &str, extra: &[&str]| {
         let out = dir.path().join(name);
         let b = bake_ok(scene, &out, &[&base[..], extra].concat());
@@ -100,28 +110,43 @@ fn geometry_that_breaks_naive_bakers_keeps_the_furnace_answer() {
     // bounces. Interpenetrating plates, a coplanar duplicate face, a sliver and a
     // near-degenerate triangle must not change it: no NaN or Inf, mean within 0.5 %
     // (the bias bound of the plain furnace test), and no texel more than 15 % above
-    // (about 5σ at 256 spp: no energy gain anywhere).
+    // (about 5σ at 256 spp: no energy gain anywhere) — for both estimators, denoised
+    // or not (measured means: 1.0042 path, 1.0046 cache; the cache read past a hit
+    // without texels had gained 1.4 %).
     let dir = tempfile::tempdir().unwrap();
     let (rho, le) = (0.5f32, 1.0f32);
     let s = broken_furnace(rho, le);
     let path = write_scene(&s, dir.path(), "broken.gltf");
-    let out = dir.path().join("out");
-    let b = bake_ok(
-        &path,
-        &out,
-        &["--resolution", "64", "--samples", "256", "--bounces", "3"],
-    );
-    let expected: f32 = (0..=3).map(|k| le * rho.powi(k)).sum();
-    let texels = &b.atlases[0].texels;
-    assert!(texels.iter().all(|t| t.iter().all(|v| v.is_finite())), "no NaN or Inf");
-    let valid: Vec<f32> = texels.iter().filter(|t| t[3] == 1.0).map(|t| t[0] / expected).collect();
-    assert!(valid.len() > 1500, "{} valid texels", valid.len());
-    let mean = valid.iter().map(|&r| r as f64).sum::<f64>() / valid.len() as f64;
-    assert!((mean - 1.0).abs() < 0.005, "mean ratio {mean}");
-    let worst = valid.iter().cloned().fold(0.0f32, f32::max);
-    assert!(worst < 1.15, "a texel gained energy: {worst}×");
-    let m = manifest(&out);
-    assert_eq!(m["stats"]["dropped_samples"], 0);
+    for (estimator, denoise) in [("path", "off"), ("cache", "off"), ("path", "on"), ("cache", "on")] {
+        let out = dir.path().join(format!("{estimator}-{denoise}"));
+        let b = bake_ok(
+            &path,
+            &out,
+            &[
+                "--resolution",
+                "64",
+                "--samples",
+                "256",
+                "--bounces",
+                "3",
+                "--estimator",
+                estimator,
+                "--denoise",
+                denoise,
+            ],
+        );
+        let expected: f32 = (0..=3).map(|k| le * rho.powi(k)).sum();
+        let texels = &b.atlases[0].texels;
+        assert!(texels.iter().all(|t| t.iter().all(|v| v.is_finite())), "no NaN or Inf");
+        let valid: Vec<f32> = texels.iter().filter(|t| t[3] == 1.0).map(|t| t[0] / expected).collect();
+        assert!(valid.len() > 1500, "{} valid texels", valid.len());
+        let mean = valid.iter().map(|&r| r as f64).sum::<f64>() / valid.len() as f64;
+        let worst = valid.iter().cloned().fold(0.0f32, f32::max);
+        assert!((mean - 1.0).abs() < 0.005, "{estimator}/{denoise}: mean ratio {mean}");
+        assert!(worst < 1.15, "{estimator}/{denoise}: a texel gained energy: {worst}×");
+        let m = manifest(&out);
+        assert_eq!(m["stats"]["dropped_samples"], 0);
+    }
 }
 
 #[test]

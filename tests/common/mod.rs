@@ -108,6 +108,16 @@ pub fn rel_rmse(a: &kiln_runtime::Bake, r: &kiln_runtime::Bake) -> f64 {
     (se / sr).sqrt()
 }
 
+/// The unbiased mode: full paths, not denoised. Analytic tests hold their
+/// tolerances in it; the default estimator is tested beside it where the issue
+/// asks (the furnace, the form-factor sphere, the broken furnace).
+pub const UNBIASED: [&str; 4] = ["--estimator", "path", "--denoise", "off"];
+
+/// `args` followed by [`UNBIASED`].
+pub fn unbiased<'a>(args: &[&'a str]) -> Vec<&'a str> {
+    [args, &UNBIASED[..]].concat()
+}
+
 pub fn rgb(t: [f32; 4]) -> Vec3 {
     Vec3::new(t[0], t[1], t[2])
 }

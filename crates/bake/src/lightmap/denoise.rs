@@ -5,9 +5,10 @@
 //! HPG 2017).
 //!
 //! Five passes of the 5×5 B3-spline kernel with taps 1, 2, 4, 8 and 16 texels
-//! apart. A neighbour contributes only if it is a valid texel of the same chart
-//! (so nothing is pulled across a chart border, a gutter or from texels inside
-//! geometry), weighted by how alike the two texels are:
+//! apart. A neighbour contributes only if it is a valid texel of the same region
+//! — the same chart, on the same side of every wall ([`super::links`]) — so
+//! nothing is pulled across a chart border, a gutter, a thin wall, or from texels
+//! inside geometry; it is weighted by how alike the two texels are:
 //! - normal: max(0, nᵢ·nⱼ)^128;
 //! - position: exp(−|pᵢ − pⱼ|² / (4·step·sᵢ)²), sᵢ the texel's world size, so UV
 //!   neighbours that are far apart on the surface do not mix;
@@ -16,14 +17,19 @@
 //!   as Σw²σ²/(Σw)²): differences the noise cannot explain — a shadow edge, a
 //!   change of colour — stop the filter.
 //!
-//! The error estimate stays that of the traced texels: the checkpoint mean moves
-//! with the value, so |I_n − I_{n/2}| is unchanged. Filtering the checkpoint with
-//! the same weights would measure only the noise left after filtering and miss the
-//! filter's bias (on the demo it read 0.46× the measured error); the traced
-//! estimate was above the measured denoised error in every `kiln-bench curve`
-//! case, so `kiln check --max-error` stays conservative. Every texel's result
-//! depends only on its neighbours' inputs, so the filter is deterministic on any
-//! thread count.
+//! The error estimate (Cycles' and OIDN's "half buffers", here with a bias term):
+//! the two parts of each texel's samples, before and after its checkpoint, are
+//! independent estimates of its value; each is filtered on its own (its own noise
+//! steers its own weights, as the full buffer's does), and the difference of the
+//! two filtered parts, scaled as for the traced halves, estimates the filtered
+//! value's noise — correlation between neighbouring texels and the value weights'
+//! dependence on the noise included, which filtering the checkpoint with the full
+//! buffer's weights misses (that read 0.46× the measured error on the demo). The
+//! filter's bias is common to both parts, so it is estimated apart: per block of
+//! [`BLOCK`]² texels of a chart, the filter's change summed over the block is bias
+//! plus noise, the parts give that noise, and what is left is bias² (see
+//! [`denoise`]). Every texel's result depends only on its neighbours' inputs, so
+//! the filter is deterministic on any thread count.
 
 use super::integrate::TexelResult;
 use crate::texel::raster::AtlasRaster;
@@ -37,10 +43,16 @@ const KERNEL: [f32; 5] = [1.0 / 16.0, 1.0 / 4.0, 3.0 / 8.0, 1.0 / 4.0, 1.0 / 16.
 const SIGMA_NORMAL: i32 = 128;
 const SIGMA_VALUE: f32 = 4.0;
 const SIGMA_POSITION: f32 = 4.0;
+/// Side of the blocks the bias is estimated over (see [`denoise`]): small enough
+/// to see a shadow edge's blur, large enough that bias adds up over the noise.
+/// Measured on the demo and the Cornell box (`kiln-bench curve`): 8² blocks read
+/// 0.77–0.92× the measured error, 4² blocks 0.81–1.08×.
+pub const BLOCK: usize = 4;
 
 /// What the filter reads of one valid texel.
 #[derive(Clone, Copy)]
 struct Guide {
+    /// The texel's region: its chart, split by walls.
     chart: u32,
     p: Vec3,
     n: Vec3,
@@ -54,18 +66,21 @@ struct State {
     var: f32,
 }
 
-/// Denoise one atlas's texel results in place (valid texels only).
-pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>]) {
+/// Denoise one atlas's texel results in place (valid texels only), mixing texels
+/// of one region only (`regions`: [`super::links`], charts split where a wall
+/// stands between texels).
+pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], regions: &[u32]) {
     let (w, h) = (raster.width as usize, raster.height as usize);
     let guides: Vec<Option<Guide>> = results
         .iter()
         .zip(&raster.texels)
-        .map(|(r, ts)| {
+        .zip(regions)
+        .map(|((r, ts), &region)| {
             let (r, ts) = (r.as_ref()?, ts.as_ref()?);
-            r.valid.then(|| {
+            (r.valid && region != super::links::NO_REGION).then(|| {
                 let (p, n) = r.point();
                 Guide {
-                    chart: ts.chart,
+                    chart: region,
                     p,
                     n,
                     size: ts.texel_size,
@@ -73,24 +88,91 @@ pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>]) {
             })
         })
         .collect();
-    let raw: Vec<Option<State>> = results
-        .iter()
-        .map(|r| {
-            r.as_ref().filter(|r| r.valid).map(|r| State {
-                value: r.value,
-                var: r.err2(),
+    let full = filter(w, h, &guides, results, |r| (r.value, r.err2()));
+    // The two parts of each texel's samples (before and after its checkpoint),
+    // each filtered on its own: independent estimates whose difference, scaled
+    // like the traced halves', estimates the filtered value's error.
+    let part = |k: usize| {
+        filter(w, h, &guides, results, move |r| {
+            let ((a, ma), (b, mb)) = r.halves();
+            let (v, m) = if k == 0 { (a, ma) } else { (b, mb) };
+            (v, r.err2() * r.samples as f32 / m.max(1) as f32)
+        })
+    };
+    let (fa, fb) = (part(0), part(1));
+    // Per texel: the filtered value's noise, and what the bias estimate sums.
+    struct Split {
+        noise2: f32,
+        /// The filter's change d = filtered − traced, and the halves' estimate of
+        /// d's noise (scaled so that its square estimates d's variance).
+        d: Vec3,
+        dn: Vec3,
+    }
+    let split: Vec<Option<Split>> = (0..w * h)
+        .map(|i| {
+            let (r, f, fa, fb) = (results[i].as_ref()?, full[i]?, fa[i]?, fb[i]?);
+            let ((a, ma), (b, mb)) = r.halves();
+            if ma == 0 || mb == 0 {
+                return None;
+            }
+            // Var(X_n) = |X_A − X_B|² · m_A·m_B / n² for means of m_A and m_B
+            // independent samples.
+            let k = (ma as f32 * mb as f32) / ((ma + mb) as f32).powi(2);
+            Some(Split {
+                noise2: (fa.value - fb.value).length_squared() * k,
+                d: f.value - r.value,
+                dn: ((fa.value - a) - (fb.value - b)) * k.sqrt(),
             })
         })
         .collect();
-    let mut state = smooth_variance(w, h, &guides, &raw);
-    for pass in 0..PASSES {
-        state = atrous_pass(w, h, 1 << pass, &guides, &state);
-    }
-    for (r, s) in results.iter_mut().zip(&state) {
-        if let (Some(r), Some(s)) = (r.as_mut(), s) {
-            r.set_filtered(s.value);
+    // Bias, per block of BLOCK² texels of one chart: Σd over the block is bias
+    // plus noise, Σdn estimates that noise with its correlation between texels,
+    // and the rest, |Σd|² − |Σdn|² (at least 0), is the block's bias² summed.
+    // Sums run in texel order: deterministic.
+    let block = |i: usize| guides[i].map(|g| (g.chart, (i % w) / BLOCK, (i / w) / BLOCK));
+    let mut blocks: std::collections::HashMap<(u32, usize, usize), (Vec3, Vec3, u32)> =
+        std::collections::HashMap::new();
+    for (i, sp) in split.iter().enumerate() {
+        if let (Some(sp), Some(key)) = (sp, block(i)) {
+            let e = blocks.entry(key).or_default();
+            (e.0, e.1, e.2) = (e.0 + sp.d, e.1 + sp.dn, e.2 + 1);
         }
     }
+    for (i, r) in results.iter_mut().enumerate() {
+        let (Some(r), Some(f), Some(sp)) = (r.as_mut(), full[i], split[i].as_ref()) else {
+            continue;
+        };
+        // Each texel carries its block's bias² / texels, so sums add up.
+        let bias2 = block(i).and_then(|k| blocks.get(&k)).map_or(0.0, |(d, dn, n)| {
+            (d.length_squared() - dn.length_squared()).max(0.0) / (*n as f32).powi(2)
+        });
+        r.set_filtered(f.value, sp.noise2, bias2);
+    }
+}
+
+/// The filter over one buffer: `of` gives each valid texel's value and noise
+/// variance.
+fn filter(
+    w: usize,
+    h: usize,
+    guides: &[Option<Guide>],
+    results: &[Option<TexelResult>],
+    of: impl Fn(&TexelResult) -> (Vec3, f32),
+) -> Vec<Option<State>> {
+    let raw: Vec<Option<State>> = results
+        .iter()
+        .map(|r| {
+            r.as_ref().filter(|r| r.valid).map(|r| {
+                let (value, var) = of(r);
+                State { value, var }
+            })
+        })
+        .collect();
+    let mut state = smooth_variance(w, h, guides, &raw);
+    for pass in 0..PASSES {
+        state = atrous_pass(w, h, 1 << pass, guides, &state);
+    }
+    state
 }
 
 /// Each texel's noise variance as the mean over its 3×3 neighbours of the same chart.
@@ -171,6 +253,14 @@ mod tests {
     use crate::texel::raster::TexelSample;
     use crate::trace::sample::mix64;
 
+    /// Regions as the charts (no walls).
+    fn charts(r: &AtlasRaster) -> Vec<u32> {
+        r.texels
+            .iter()
+            .map(|t| t.map_or(super::super::links::NO_REGION, |t| t.chart))
+            .collect()
+    }
+
     /// A 32×16 atlas: chart 0 in columns 0–15, chart 1 in 16–31 (touching, as
     /// charts two texels apart do after dilation), texels 0.1 world units wide on a
     /// plane facing +Y; values `v(chart)` plus ±30 % hash noise, `invalid` texels
@@ -203,13 +293,14 @@ mod tests {
             charts: 2,
             overlapping_texels: 0,
             shared_texels: 0,
+            triangle_charts: Vec::new(),
         };
         (raster, results)
     }
 
     fn denoised(v: [f32; 2], invalid: &[usize]) -> Vec<Vec3> {
         let (raster, mut results) = atlas(v, invalid);
-        denoise(&raster, &mut results);
+        denoise(&raster, &mut results, &charts(&raster));
         results.iter().map(|r| r.unwrap().value).collect()
     }
 
@@ -234,9 +325,9 @@ mod tests {
         let (raster, mut hot) = atlas([1.0, 1.0], &block);
         for &i in &block {
             let r = hot[i].as_mut().unwrap();
-            r.set_filtered(r.value * 10.0);
+            r.set_filtered(r.value * 10.0, 0.0, 0.0);
         }
-        denoise(&raster, &mut hot);
+        denoise(&raster, &mut hot, &charts(&raster));
         let cold = denoised([1.0, 1.0], &block);
         for i in (0..cold.len()).filter(|i| !block.contains(i)) {
             assert_eq!(
@@ -247,19 +338,83 @@ mod tests {
         }
     }
 
+    /// A `w`×`h` single-chart atlas whose texels have true value `mu(x, y)` and
+    /// two independent halves of 32 samples, each `mu` × (1 ± 30 % hash noise).
+    fn halves_atlas(
+        w: u32,
+        h: u32,
+        seed: u64,
+        mu: impl Fn(usize, usize) -> f32,
+    ) -> (AtlasRaster, Vec<Option<TexelResult>>, Vec<f32>) {
+        let (mut texels, mut results, mut truth) = (Vec::new(), Vec::new(), Vec::new());
+        for i in 0..(w * h) as usize {
+            let (x, y) = (i % w as usize, i / w as usize);
+            texels.push(Some(TexelSample::synthetic(0, 0, 0.1)));
+            let noise = |k: u64| (mix64(seed ^ (i as u64 * 2 + k)) >> 40) as f32 / (1u64 << 24) as f32 - 0.5;
+            let m = mu(x, y);
+            let (a, b) = (m * (1.0 + 0.6 * noise(0)), m * (1.0 + 0.6 * noise(1)));
+            let p = Vec3::new(x as f32 * 0.1, 0.0, y as f32 * 0.1);
+            results.push(Some(TexelResult::synthetic(
+                Vec3::splat((a + b) / 2.0),
+                Vec3::splat(a),
+                64,
+                p,
+                Vec3::Y,
+                true,
+            )));
+            truth.push(m);
+        }
+        let raster = AtlasRaster {
+            width: w,
+            height: h,
+            texels,
+            charts: 1,
+            overlapping_texels: 0,
+            shared_texels: 0,
+            triangle_charts: Vec::new(),
+        };
+        (raster, results, truth)
+    }
+
     #[test]
-    fn the_error_estimate_stays_the_traced_one() {
-        let (raster, mut results) = atlas([1.0, 2.0], &[]);
-        let before: Vec<f32> = results.iter().map(|r| r.unwrap().err2()).collect();
-        denoise(&raster, &mut results);
-        // Equal up to the rounding of moving the checkpoint: |I − I½| ≈ 0.3 from
-        // values near 1, a few ulps of 1 each, so 1e-4 relative on its square.
-        for (b, r) in before.iter().zip(&results) {
-            assert!(
-                (r.unwrap().err2() - b).abs() <= 1e-4 * b.max(1e-6),
-                "{b} vs {}",
-                r.unwrap().err2()
-            );
+    fn the_error_estimate_follows_the_filtered_error() {
+        // Σ(err2 + bias2) against the true Σ|E − μ|², before and after the filter,
+        // on a smooth ramp and on a ramp with a hard step (a shadow edge, where the
+        // filter's bias shows). Measured √ratios: 1.00 traced, 1.38–1.46 filtered
+        // (the bias term is clamped at 0 per block, which adds its noise: on the
+        // bench scenes, with less noise per texel, 0.81–1.08); the bound is
+        // 0.8–1.6. Before this estimator the bake kept the traced estimate
+        // (several times the filtered error here), and filtering the checkpoint with
+        // the full buffer's weights read under half of it.
+        let ramp = |x: usize, _: usize| 1.0 + x as f32 / 64.0;
+        let step = |x: usize, y: usize| if x < 64 { 0.2 } else { 2.0 } + y as f32 / 64.0;
+        for (name, mu) in [("ramp", &ramp as &dyn Fn(usize, usize) -> f32), ("step", &step)] {
+            for seed in [1u64, 2] {
+                let (raster, mut results, truth) = halves_atlas(128, 64, seed, mu);
+                let actual = |r: &[Option<TexelResult>]| -> f64 {
+                    r.iter()
+                        .zip(&truth)
+                        .map(|(r, m)| (r.unwrap().value - Vec3::splat(*m)).length_squared() as f64)
+                        .sum()
+                };
+                let estimated = |r: &[Option<TexelResult>]| -> f64 {
+                    r.iter().map(|r| (r.unwrap().err2() + r.unwrap().bias2()) as f64).sum()
+                };
+                let traced = (actual(&results), estimated(&results));
+                denoise(&raster, &mut results, &charts(&raster));
+                let filtered = (actual(&results), estimated(&results));
+                assert!(
+                    filtered.0 < 0.25 * traced.0,
+                    "{name}/{seed}: the filter removed little noise"
+                );
+                for (what, (a, e)) in [("traced", traced), ("filtered", filtered)] {
+                    let ratio = (e / a).sqrt();
+                    assert!(
+                        (0.8..=1.6).contains(&ratio),
+                        "{name}/{seed} {what}: estimate/actual = {ratio}"
+                    );
+                }
+            }
         }
     }
 }

@@ -18,6 +18,7 @@
 //! [`MAX_BACKFACE_FRACTION`] back faces is invalid (Unity's texel validity) and is
 //! refilled from valid neighbours of its chart by the dilation stage.
 
+use super::cache::RadianceCache;
 use super::lights::{Cull, Emitters, Punctual, Sky, sample_triangle};
 use crate::texel::geometry::{BakeMaterial, Geometry};
 use crate::texel::raster::TexelSample;
@@ -43,6 +44,9 @@ pub struct Context<'a> {
     pub samples: u32,
     pub bounces: u32,
     pub seed: u64,
+    /// The previous pass's light maps, read at hits instead of tracing on (see
+    /// [`super::cache`]); None: full paths.
+    pub cache: Option<&'a RadianceCache<'a>>,
 }
 
 /// Shadow rays not traced because a light could not reach the shading point.
@@ -98,6 +102,8 @@ pub struct TexelResult {
     v0: Vertex,
     kept: u32,
     backfaces: u32,
+    filtered_err2: Option<f32>,
+    bias2: f32,
 }
 
 impl TexelResult {
@@ -112,12 +118,31 @@ impl TexelResult {
         (self.v0.p, self.v0.n)
     }
 
-    /// Replace the value by a filtered one. The checkpoint mean moves with it, so
-    /// [`Self::err2`] keeps estimating the traced texel's error (see the denoise
-    /// module).
-    pub fn set_filtered(&mut self, value: Vec3) {
-        self.half += value - self.value;
+    /// The means of the two parts of the texel's samples, before and after the
+    /// checkpoint (independent estimates of its value), and the number of samples
+    /// in each.
+    pub fn halves(&self) -> ((Vec3, u32), (Vec3, u32)) {
+        let (m, n) = (self.half_samples, self.samples);
+        if n <= m {
+            return ((self.value, n), (self.value, 0));
+        }
+        let b = (self.value * n as f32 - self.half * m as f32) / (n - m) as f32;
+        ((self.half, m), (b, n - m))
+    }
+
+    /// Replace the value by a filtered one, with the estimated squared noise (RGB)
+    /// of the filtered value, which [`Self::err2`] then returns, and an estimate
+    /// of its squared bias, [`Self::bias2`] (see the denoise module).
+    pub fn set_filtered(&mut self, value: Vec3, noise2: f32, bias2: f32) {
         self.value = value;
+        self.filtered_err2 = Some(noise2);
+        self.bias2 = bias2;
+    }
+
+    /// The filter's estimated squared bias (RGB), 0 when not filtered: estimated
+    /// per block of texels and spread over them, so only sums are meaningful.
+    pub fn bias2(&self) -> f32 {
+        self.bias2
     }
 
     /// A texel with a given value, checkpoint mean (at half of `samples`), point and
@@ -137,6 +162,8 @@ impl TexelResult {
             v0: Vertex { p, n, ng: n },
             kept: samples,
             backfaces: 0,
+            filtered_err2: None,
+            bias2: 0.0,
         }
     }
 
@@ -153,7 +180,12 @@ impl TexelResult {
     /// With the checkpoint at m ≠ n/2 samples the difference is rescaled by
     /// m/(n − m), which keeps it unbiased for independent samples
     /// (Var(I_n − I_m) = σ²(1/m − 1/n)).
+    ///
+    /// After denoising, the filtered value's own estimate (see [`Self::set_filtered`]).
     pub fn err2(&self) -> f32 {
+        if let Some(e) = self.filtered_err2 {
+            return e;
+        }
         let (m, n) = (self.half_samples as f32, self.samples as f32);
         if n <= m {
             return 0.0;
@@ -351,6 +383,8 @@ impl Context<'_> {
             v0,
             kept: 0,
             backfaces: 0,
+            filtered_err2: None,
+            bias2: 0.0,
         }
     }
 
@@ -438,6 +472,18 @@ impl Context<'_> {
             };
             albedo = self.albedo(m, h.tri, h.b1, h.b2);
             if albedo == Vec3::ZERO {
+                break;
+            }
+            // The radiance cache: the first hit's reflected light from the previous
+            // pass, which holds `bounces` − 1 bounces; a path that went on past a
+            // hit without texels reads it no more (it would gain bounces). Light
+            // maps hold the front side's irradiance only.
+            let cached = self
+                .cache
+                .filter(|_| front && depth == 0)
+                .and_then(|c| c.lookup(h.tri, h.b1, h.b2, v.p, v.ng, self.tracer, &mut counts.rays));
+            if let Some(e) = cached {
+                l += beta * albedo * e;
                 break;
             }
             // Russian roulette (pbrt-v4 §13.4): unbiased, survivors carry 1/q.

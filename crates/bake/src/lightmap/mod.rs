@@ -4,17 +4,21 @@
 //! without TEXCOORD_1, [`authored`] placement, rasterization, [`quality`]) →
 //! [`lights`] (punctual lights dropped when they reach nothing, emitters, sky) →
 //! BVH ([`crate::trace`]) → [`integrate`] every texel through the texel driver,
-//! with [`adaptive`] sampling when a target error is set → [`denoise`] (when
-//! asked) → [`reduce`] each atlas
+//! in one pass of full paths or in [`cache`] passes that read the previous
+//! pass's light maps, with [`adaptive`] sampling when a target error is set →
+//! [`links`] between texels that see each other → [`denoise`] within them →
+//! [`reduce`] each atlas
 //! (statistics, error estimate, dilation into RGBA). [`output`] writes the
 //! result (through [`crate::io`]); [`check`] verifies a written bake.
 
 pub mod adaptive;
 pub mod authored;
+pub mod cache;
 pub mod check;
 pub mod denoise;
 pub mod integrate;
 pub mod lights;
+pub mod links;
 pub mod output;
 pub mod plan;
 pub mod quality;
@@ -23,7 +27,7 @@ pub mod settings;
 pub mod unwrap;
 
 pub use plan::{Plan, plan_layout};
-pub use settings::LightmapSettings;
+pub use settings::{Estimator, LightmapSettings};
 
 use crate::BakeError;
 use crate::texel::driver::{self, Progress};
@@ -89,6 +93,9 @@ pub struct BakeStats {
     pub relocated_instances: u64,
     /// Path samples traced over all texels (pilot included).
     pub samples_traced: u64,
+    /// `--estimator cache`: samples traced by the passes before the last.
+    #[serde(default)]
+    pub cache_samples: u64,
 }
 
 /// What the bake skipped, and why (the end-of-bake summary and bake.json `skipped`).
@@ -174,7 +181,8 @@ pub fn bake_lightmap(
     let casts: Vec<bool> = scene.instances.iter().map(|i| i.flags.cast_shadows).collect();
     let tracer = Tracer::build_subset(&geom.positions, |t| casts[geom.source[t].instance as usize]);
     timings.bvh = t.elapsed().as_secs_f64();
-    // 5. Every texel, fixed or adaptive.
+    // 5. Every texel, fixed or adaptive: in one pass of full paths, or in passes
+    //    that read the previous pass's light maps (the radiance cache).
     let ctx = integrate::Context {
         scene,
         geom,
@@ -185,23 +193,83 @@ pub fn bake_lightmap(
         samples: settings.samples,
         bounces: settings.bounces,
         seed: settings.seed,
+        cache: None,
     };
     let t = Instant::now();
-    let mut results = match settings.target_error {
+    let trace = |ctx: &integrate::Context, adaptive: Option<f32>, what: &str| match adaptive {
         None => {
             let total = driver::covered_texels(&plan.rasters);
-            driver::run(&plan.rasters, "tracing", total, progress, |at| {
+            driver::run(&plan.rasters, what, total, progress, |at| {
                 plan.rasters[at.atlas as usize].texels[at.index].map(|ts| ctx.bake_texel(&ts, at.atlas, at.x, at.y))
             })
         }
-        Some(target) => adaptive::sample(&ctx, &plan.rasters, settings, target, progress),
+        Some(target) => adaptive::sample(ctx, &plan.rasters, settings, target, progress),
+    };
+    let mut cache_samples = 0;
+    let mut texel_links = None;
+    let mut results = match settings.estimator {
+        Estimator::Path => trace(&ctx, settings.target_error, "tracing"),
+        Estimator::Cache if settings.bounces > 0 => {
+            // Pass 0, direct light: the texels' sample points, their links, and the
+            // cache's first contents.
+            let pass_ctx = |pass: u32| integrate::Context {
+                samples: (settings.samples / cache::CACHE_SAMPLE_FRACTION).max(1),
+                bounces: pass,
+                seed: crate::trace::sample::mix64(settings.seed ^ (0xcac4e << 8 | pass as u64)),
+                ..ctx
+            };
+            let label = |pass: u32| format!("cache pass {}/{}", pass + 1, settings.bounces);
+            let res = trace(&pass_ctx(0), None, &label(0));
+            let mut earlier = (0u64, 0u64);
+            let mut count = |res: &Vec<Vec<Option<integrate::TexelResult>>>| {
+                for r in res.iter().flatten().flatten() {
+                    earlier.0 += r.rays;
+                    earlier.1 += r.samples as u64;
+                }
+            };
+            count(&res);
+            let built = links::TexelLinks::build(&plan.rasters, &res, &tracer);
+            let mut cache = cache::RadianceCache::new(geom, &plan.placements, &plan.rasters, &built);
+            cache.update(&plan.rasters, &res);
+            for pass in 1..settings.bounces {
+                let pass_ctx = integrate::Context {
+                    cache: Some(&cache),
+                    ..pass_ctx(pass)
+                };
+                let res = trace(&pass_ctx, None, &label(pass));
+                count(&res);
+                cache.update(&plan.rasters, &res);
+            }
+            let mut res = trace(
+                &integrate::Context {
+                    cache: Some(&cache),
+                    ..ctx
+                },
+                settings.target_error,
+                "tracing",
+            );
+            // The earlier passes' rays count as this bake's (reduce sums them).
+            let covered = driver::covered_texels(&plan.rasters).max(1);
+            add_rays(&mut res, earlier.0 + built.rays, covered);
+            cache_samples = earlier.1;
+            texel_links = Some(built);
+            res
+        }
+        Estimator::Cache => trace(&ctx, settings.target_error, "tracing"),
     };
     timings.trace = t.elapsed().as_secs_f64();
     // 6. Denoise within charts, before dilation.
     let t = Instant::now();
     if settings.denoise {
-        for (r, res) in plan.rasters.iter().zip(results.iter_mut()) {
-            denoise::denoise(r, res);
+        // Regions of texels that see each other: the filter never mixes across
+        // a wall (built here unless the cache built them).
+        let built = texel_links.unwrap_or_else(|| {
+            let l = links::TexelLinks::build(&plan.rasters, &results, &tracer);
+            add_rays(&mut results, l.rays, driver::covered_texels(&plan.rasters).max(1));
+            l
+        });
+        for ((r, res), l) in plan.rasters.iter().zip(results.iter_mut()).zip(&built.atlases) {
+            denoise::denoise(r, res, &l.regions);
         }
     }
     timings.denoise = t.elapsed().as_secs_f64();
@@ -209,7 +277,10 @@ pub fn bake_lightmap(
     let t = Instant::now();
     let reduced = reduce::reduce(&plan.rasters, &results, settings.samples);
     timings.dilate = t.elapsed().as_secs_f64();
-    let stats = BakeStats::of(&plan, &reduced, timings.trace);
+    let stats = BakeStats {
+        cache_samples,
+        ..BakeStats::of(&plan, &reduced, timings.trace)
+    };
     skipped.light_samples_culled = reduced.culled;
     skipped.converged_texels = reduced.converged_texels;
     skipped.samples_saved = reduced.samples_saved;
@@ -243,7 +314,19 @@ impl BakeStats {
             rays: reduced.rays,
             dropped_samples: reduced.dropped_samples,
             samples_traced: reduced.samples_traced,
+            cache_samples: 0,
         }
+    }
+}
+
+/// Spread rays traced outside the texel loop (earlier cache passes, texel links)
+/// over the texels' ray counts, so bake statistics count every ray traced (evenly:
+/// the total is exact).
+fn add_rays(results: &mut [Vec<Option<integrate::TexelResult>>], rays: u64, covered: u64) {
+    let (per, mut rest) = (rays / covered, rays % covered);
+    for r in results.iter_mut().flatten().flatten() {
+        r.rays += per + u64::from(rest > 0);
+        rest = rest.saturating_sub(1);
     }
 }
 

@@ -32,6 +32,8 @@ struct Sums {
     culled: Culled,
     converged: u64,
     err2: f64,
+    /// Σ of the denoiser's squared-bias estimates.
+    bias2: f64,
     ref2: f64,
 }
 
@@ -112,12 +114,15 @@ fn atlas_stats(r: &AtlasRaster, res: &[Option<TexelResult>], cap: u32) -> (Atlas
             sum += t.value.as_dvec3();
             max = max.max(t.value);
             sums.err2 += t.err2() as f64;
+            sums.bias2 += t.bias2() as f64;
             sums.ref2 += t.value.as_dvec3().length_squared();
         } else {
             st.invalid_texels += 1;
         }
     }
     st.mean_samples = sums.samples as f64 / st.covered_texels.max(1) as f64;
+    // The noise, plus the denoiser's bias.
+    sums.err2 += sums.bias2;
     st.estimated_rel_rmse = (sums.err2 / sums.ref2.max(1e-30)).sqrt();
     if st.valid_texels > 0 {
         st.mean = (sum / st.valid_texels as f64).as_vec3().to_array();

@@ -46,8 +46,42 @@ pub struct LightmapSettings {
     /// The rest of the scene still occludes and bounces light.
     pub only: Vec<String>,
     /// Denoise each atlas within its charts after tracing (see [`super::denoise`]).
-    /// Off: the unbiased estimate as traced.
+    /// Off: the estimate as traced.
     pub denoise: bool,
+    /// How indirect light is estimated. Manifests written before the field
+    /// existed were path-traced.
+    #[serde(default = "Estimator::path")]
+    pub estimator: Estimator,
+}
+
+/// How a bake estimates indirect light (`--estimator`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Estimator {
+    /// Every sample a full path to its end (pbrt-v4's path integrator): unbiased,
+    /// the mode of reference bakes and the exact analytic tests.
+    Path,
+    /// Bounces in passes, each reading the previous pass's light maps at its hits
+    /// (see [`super::cache`]): biased by the light map's resolution, consistent.
+    /// The default: on the benchmark scenes it reaches the path estimator's error
+    /// 6–11× sooner.
+    #[default]
+    Cache,
+}
+
+impl Estimator {
+    pub const ALL: [Estimator; 2] = [Estimator::Path, Estimator::Cache];
+
+    fn path() -> Estimator {
+        Estimator::Path
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Estimator::Path => "path",
+            Estimator::Cache => "cache",
+        }
+    }
 }
 
 impl Default for LightmapSettings {
@@ -67,7 +101,8 @@ impl Default for LightmapSettings {
             target_error: None,
             min_samples: 32,
             only: Vec::new(),
-            denoise: false,
+            denoise: true,
+            estimator: Estimator::Cache,
         }
     }
 }

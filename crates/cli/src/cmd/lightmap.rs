@@ -3,7 +3,7 @@
 use super::{RunArgs, parse_rgb};
 use crate::progress::Bar;
 use clap::Args;
-use kiln_bake::LightmapSettings;
+use kiln_bake::{Estimator, LightmapSettings};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -79,9 +79,13 @@ pub struct LightmapArgs {
     #[arg(long)]
     pub sky_map: Option<PathBuf>,
     /// Denoise each atlas within its charts after tracing (edge-avoiding à-trous, guided by
-    /// normal, position and each texel's noise); off keeps the unbiased estimate.
-    #[arg(long, value_enum, default_value = "off")]
+    /// normal, position and each texel's noise); off keeps the estimate as traced.
+    #[arg(long, value_enum, default_value = "on")]
     pub denoise: Switch,
+    /// How indirect light is estimated: `cache` gathers bounces in passes from the previous
+    /// pass's light maps; `path` traces every sample to its end (unbiased: reference bakes).
+    #[arg(long, value_enum, default_value = "cache")]
+    pub estimator: EstimatorArg,
     #[command(flatten)]
     pub run: RunArgs,
 }
@@ -99,9 +103,20 @@ impl LightmapArgs {
             min_samples: self.min_samples,
             only: self.only.clone(),
             denoise: self.denoise == Switch::On,
+            estimator: match self.estimator {
+                EstimatorArg::Path => Estimator::Path,
+                EstimatorArg::Cache => Estimator::Cache,
+            },
             ..self.layout.settings()
         }
     }
+}
+
+/// `--estimator` values (kiln_bake::Estimator).
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum EstimatorArg {
+    Path,
+    Cache,
 }
 
 /// An on/off flag value.

@@ -1,0 +1,345 @@
+//! The light maps as their own radiance cache (`--estimator cache`): bounces in
+//! passes, as Godot 4 LightmapGI and Enlighten gather them.
+//!
+//! Pass 0 traces direct light only. Pass k (1 ≤ k ≤ `bounces`) traces, per path
+//! sample, next-event estimation at the receiver and one BSDF ray; where that ray
+//! hits the front face of a light-mapped triangle, the hit's outgoing radiance is
+//! read from pass k − 1's light map instead of being traced on:
+//! L_o = ρ(hit) · (E/π)(hit), the texels bilinearly interpolated around the hit's
+//! light-map uv. Only texels of the hit triangle's own chart that are valid take
+//! part, so nothing is read across a chart border, from a gutter, or from a texel
+//! that sees back faces. A thin wall standing on a floor is narrower than a texel,
+//! so the floor texels on its two sides are neighbours in one chart: the texel
+//! nearest the hit is used only when a short ray from the hit reaches its sample
+//! point, and the other texels of the bilinear quad only when a ray between their
+//! sample points and the nearest one's is clear ([`super::links`], traced once). Without that, light bleeds under walls into a sealed room
+//! (`sealed_room_does_not_leak_sun_or_sky`). A hit with no such
+//! texel (a back face of a double-sided surface, an instance without a light map,
+//! a chart whose texels round the hit are all invalid) continues as a full path
+//! with the bounces left, and reads the cache no more (a cached value further on
+//! would add bounces: +1.4 % in the broken-geometry furnace). The last pass is the
+//! bake.
+//!
+//! Why it is cheaper: a pass-k sample costs the receiver's light samples and one
+//! ray, where a full path costs that per vertex, and the cached value at the hit is
+//! already a mean over many paths, so the per-vertex light-sampling noise of a path
+//! is gone from the indirect estimate. Passes before the last trace
+//! [`CACHE_SAMPLE_FRACTION`] of the paths: their noise reaches the last pass only
+//! averaged over every hit of a hemisphere.
+//!
+//! Bias: the cached E/π is that of the texel's sample point, not of the hit point,
+//! so the light map's resolution limits the indirect light's detail (contact
+//! shadows under objects are blurred by a texel in the *bounced* light; direct
+//! light stays per texel), and the noise of pass k − 1 is shared by neighbouring
+//! texels of pass k (low-frequency, not averaged out by pass k's samples). Both are
+//! measured on the time–error curve (`kiln-bench curve`) against the path
+//! estimator; a closed furnace, whose light is constant, is exact up to noise.
+
+use super::integrate::TexelResult;
+use super::links::{LIFT, TexelLinks};
+use crate::texel::coverage::texel_coords;
+use crate::texel::geometry::{Geometry, UvSet};
+use crate::texel::placement::Placement;
+use crate::texel::raster::AtlasRaster;
+use crate::trace::Tracer;
+use glam::{Vec2, Vec3};
+
+/// Paths per texel of a pass before the last: `samples` / this. Measured on the
+/// Cornell box at 256², 8 bounces (`kiln-bench curve`): the final error at 256 spp
+/// is 0.0139 with passes at 1/2 of the samples, 0.0141 at 1/16, 0.0145 at 1/32 and
+/// 0.0153 at 1/64, while the passes' cost falls from 4× to 1/8 of the last pass's;
+/// at 64 spp 1/16 keeps the error within 6 % of 1/2's (0.0307 vs 0.0291), where
+/// 1/32 is 14 % above it. 1/32 reaches 1.5 % about 12 % sooner; 1/16 gives up
+/// that for the small budgets.
+pub const CACHE_SAMPLE_FRACTION: u32 = 16;
+
+/// Chart marker of a texel that is not in the cache.
+const NONE: u32 = u32::MAX;
+
+/// Where a light-mapped triangle's texels are.
+#[derive(Debug, Clone, Copy)]
+struct CachedTri {
+    atlas: u32,
+    chart: u32,
+    /// Texel-space coordinates of its three vertices.
+    tc: [Vec2; 3],
+    /// World (bake-frame) length of a texel edge on it.
+    texel_size: f32,
+}
+
+/// One atlas of the previous pass.
+struct CacheAtlas {
+    width: u32,
+    height: u32,
+    /// E/π of each texel.
+    values: Vec<Vec3>,
+    /// Chart of each valid texel, [`NONE`] elsewhere.
+    charts: Vec<u32>,
+}
+
+/// The previous pass's light maps, looked up by triangle and barycentrics.
+pub struct RadianceCache<'a> {
+    tris: Vec<Option<CachedTri>>,
+    atlases: Vec<CacheAtlas>,
+    /// The texels' sample points and which neighbours see each other.
+    links: &'a TexelLinks,
+}
+
+impl<'a> RadianceCache<'a> {
+    /// An empty cache over the layout of `rasters` (every lookup misses until
+    /// [`Self::update`]).
+    pub fn new(
+        geom: &Geometry,
+        placements: &[Placement],
+        rasters: &[AtlasRaster],
+        links: &'a TexelLinks,
+    ) -> RadianceCache<'a> {
+        let mut tris = vec![None; geom.len()];
+        let at: std::collections::HashMap<(u32, u32), [f32; 4]> = placements
+            .iter()
+            .map(|p| ((p.instance, p.atlas), p.scale_offset))
+            .collect();
+        for (a, r) in rasters.iter().enumerate() {
+            for &(tri, chart) in &r.triangle_charts {
+                let Some(&so) = at.get(&(geom.source[tri as usize].instance, a as u32)) else {
+                    continue;
+                };
+                if let Some(tc) = texel_coords(geom, UvSet::Lightmap, tri as usize, so, r.width, r.height) {
+                    let texel_area = 0.5 * (tc[1] - tc[0]).perp_dot(tc[2] - tc[0]).abs();
+                    tris[tri as usize] = Some(CachedTri {
+                        atlas: a as u32,
+                        chart,
+                        tc,
+                        texel_size: (geom.area[tri as usize] / texel_area).sqrt(),
+                    });
+                }
+            }
+        }
+        let atlases = rasters
+            .iter()
+            .map(|r| CacheAtlas {
+                width: r.width,
+                height: r.height,
+                values: vec![Vec3::ZERO; r.texels.len()],
+                charts: vec![NONE; r.texels.len()],
+            })
+            .collect();
+        RadianceCache { tris, atlases, links }
+    }
+
+    /// Take a finished pass's texels as the cache.
+    pub fn update(&mut self, rasters: &[AtlasRaster], results: &[Vec<Option<TexelResult>>]) {
+        for ((c, r), res) in self.atlases.iter_mut().zip(rasters).zip(results) {
+            for (i, (t, x)) in r.texels.iter().zip(res).enumerate() {
+                match (t, x) {
+                    (Some(t), Some(x)) if x.valid && x.value.is_finite() => {
+                        c.values[i] = x.value;
+                        c.charts[i] = t.chart;
+                    }
+                    _ => c.charts[i] = NONE,
+                }
+            }
+        }
+    }
+
+    /// E/π at barycentrics (b1, b2) of triangle `tri`, hit at `p` with geometric
+    /// normal `ng` (facing the ray): bilinear over the valid texels of its chart
+    /// round the point that the hit sees (see the module docs); None when there are
+    /// none. `rays` counts the visibility ray.
+    #[inline]
+    pub fn lookup(
+        &self,
+        tri: u32,
+        b1: f32,
+        b2: f32,
+        p: Vec3,
+        ng: Vec3,
+        tracer: &Tracer,
+        rays: &mut u64,
+    ) -> Option<Vec3> {
+        let t = self.tris.get(tri as usize)?.as_ref()?;
+        let a = &self.atlases[t.atlas as usize];
+        let links = &self.links.atlases[t.atlas as usize];
+        // Texel centres sit at half-integers.
+        let uv = t.tc[0] * (1.0 - b1 - b2) + t.tc[1] * b1 + t.tc[2] * b2 - Vec2::splat(0.5);
+        let (x0, y0) = (uv.x.floor(), uv.y.floor());
+        let (fx, fy) = (uv.x - x0, uv.y - y0);
+        let (x0, y0) = (x0 as i64, y0 as i64);
+        let mut quad = [(0usize, 0i64, 0i64, 0.0f32); 4];
+        let mut n = 0;
+        for (dx, dy, w) in [
+            (0, 0, (1.0 - fx) * (1.0 - fy)),
+            (1, 0, fx * (1.0 - fy)),
+            (0, 1, (1.0 - fx) * fy),
+            (1, 1, fx * fy),
+        ] {
+            let (x, y) = (x0 + dx, y0 + dy);
+            if x < 0 || y < 0 || x >= a.width as i64 || y >= a.height as i64 {
+                continue;
+            }
+            let i = (y as usize) * a.width as usize + x as usize;
+            if a.charts[i] == t.chart {
+                // A floor on the weight keeps a lone valid texel in use when the
+                // point sits exactly on its neighbour's centre.
+                quad[n] = (i, x, y, w.max(1e-3));
+                n += 1;
+            }
+        }
+        let quad = &quad[..n];
+        let &(ni, nx, ny, _) = quad.iter().fold(None, |best: Option<&(usize, i64, i64, f32)>, q| {
+            Some(best.map_or(q, |b| if q.3 > b.3 { q } else { b }))
+        })?;
+        // The hit must see the nearest texel's sample point.
+        let from = p + ng * (LIFT * t.texel_size);
+        *rays += 1;
+        if tracer.occluded(from, links.points[ni] - from, 1.0) {
+            return None;
+        }
+        let (mut sum, mut wsum) = (Vec3::ZERO, 0.0f32);
+        for &(i, x, y, w) in quad {
+            if i == ni || links.linked((nx, ny), (x, y)) {
+                sum += a.values[i] * w;
+                wsum += w;
+            }
+        }
+        Some(sum / wsum)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::links::{AtlasLinks, DOWN, DOWN_LEFT, DOWN_RIGHT, RIGHT};
+    use super::*;
+
+    /// Two 4×4 charts side by side with no gutter (chart 0 at x 0..4 = 1.0, chart 1
+    /// at x 4..8 = 5.0), one triangle on each covering its chart, and one texel of
+    /// chart 0 invalid (holding 100).
+    fn two_charts() -> RadianceCache<'static> {
+        two_charts_linked(|_| RIGHT | DOWN_LEFT | DOWN | DOWN_RIGHT)
+    }
+
+    /// [`two_charts`] with the link bits `bits(texel)`; the texels' sample points
+    /// at their centres on z = 0.
+    fn two_charts_linked(bits: impl Fn(usize) -> u8) -> RadianceCache<'static> {
+        let (w, h) = (8u32, 4u32);
+        let mut values = vec![Vec3::ZERO; 32];
+        let mut charts = vec![NONE; 32];
+        for y in 0..h {
+            for x in 0..w {
+                let i = (y * w + x) as usize;
+                (values[i], charts[i]) = if x < 4 { (Vec3::ONE, 0) } else { (Vec3::splat(5.0), 1) };
+            }
+        }
+        // The invalid texel: next to the border, where lookups on chart 0 land.
+        values[(2 * w + 3) as usize] = Vec3::splat(100.0);
+        charts[(2 * w + 3) as usize] = NONE;
+        let tri = |x0: f32, chart| CachedTri {
+            atlas: 0,
+            chart,
+            tc: [Vec2::new(x0, 0.0), Vec2::new(x0 + 4.0, 0.0), Vec2::new(x0, 4.0)],
+            texel_size: 1.0,
+        };
+        RadianceCache {
+            tris: vec![Some(tri(0.0, 0)), Some(tri(4.0, 1))],
+            atlases: vec![CacheAtlas {
+                width: w,
+                height: h,
+                values,
+                charts,
+            }],
+            links: Box::leak(Box::new(TexelLinks {
+                atlases: vec![AtlasLinks {
+                    width: w,
+                    points: (0..32)
+                        .map(|i| Vec3::new((i % 8) as f32 + 0.5, (i / 8) as f32 + 0.5, 0.0))
+                        .collect(),
+                    bits: (0..32).map(bits).collect(),
+                    regions: vec![0; 32],
+                }],
+                rays: 0,
+            })),
+        }
+    }
+
+    /// No geometry: every visibility ray is clear.
+    fn open() -> Tracer {
+        Tracer::build_subset(&[], |_| true)
+    }
+
+    fn close(a: Option<Vec3>, b: f32) -> bool {
+        a.is_some_and(|a| (a - Vec3::splat(b)).abs().max_element() <= 1e-5 * b)
+    }
+
+    /// A lookup at barycentrics (b1, b2) of `tri` (its point is not needed
+    /// without geometry).
+    fn at(c: &RadianceCache, tri: u32, b1: f32, b2: f32) -> Option<Vec3> {
+        c.lookup(tri, b1, b2, Vec3::ZERO, Vec3::Z, &open(), &mut 0)
+    }
+
+    #[test]
+    fn lookups_read_only_valid_texels_of_the_hit_triangles_chart() {
+        let c = two_charts();
+        // Everywhere on each triangle, the border edge and the corner at the
+        // invalid texel included: exactly its own chart's value.
+        for i in 0..=16 {
+            for j in 0..=(16 - i) {
+                let (b1, b2) = (i as f32 / 16.0, j as f32 / 16.0);
+                assert!(close(at(&c, 0, b1, b2), 1.0), "chart 0 at ({b1}, {b2})");
+                assert!(close(at(&c, 1, b1, b2), 5.0), "chart 1 at ({b1}, {b2})");
+            }
+        }
+        // No such triangle, or no triangle in the cache: a miss, not a value.
+        assert_eq!(at(&c, 2, 0.2, 0.2), None);
+    }
+
+    #[test]
+    fn a_chart_with_no_valid_texel_round_the_hit_misses() {
+        let mut c = two_charts();
+        c.atlases[0].charts.iter_mut().for_each(|ch| {
+            if *ch == 0 {
+                *ch = NONE
+            }
+        });
+        assert_eq!(at(&c, 0, 0.3, 0.3), None);
+        assert!(close(at(&c, 1, 0.3, 0.3), 5.0));
+    }
+
+    #[test]
+    fn texels_the_nearest_one_does_not_see_are_not_read() {
+        // Texel (1, 1) of chart 0 is behind a wall from texel (0, 1): their link is
+        // cut. A lookup between them, nearer (0, 1), reads (0, 1) only.
+        let (a, b) = (8, 9);
+        let all = RIGHT | DOWN_LEFT | DOWN | DOWN_RIGHT;
+        let mut c = two_charts_linked(|i| if i == a { all & !RIGHT } else { all });
+        c.atlases[0].values[b] = Vec3::splat(50.0);
+        // Texel-space (0.8, 1.5): 70 % (0, 1), 30 % (1, 1), and the row below at
+        // the weight floor of 1e-3 each.
+        let (b1, b2) = (0.8 / 4.0, 1.5 / 4.0);
+        assert!(close(at(&c, 0, b1, b2), 1.0));
+        // Linked, the same lookup blends them.
+        let mut c = two_charts();
+        c.atlases[0].values[b] = Vec3::splat(50.0);
+        assert!(close(at(&c, 0, b1, b2), (0.7 + 0.3 * 50.0 + 0.002) / 1.002));
+    }
+
+    #[test]
+    fn a_hit_that_does_not_see_the_nearest_texel_misses() {
+        // A wall (a large triangle at z = 0.5) between the hit at z = 1 and the
+        // texels' sample points at z = 0.
+        let wall = [[
+            Vec3::new(-100.0, -100.0, 0.5),
+            Vec3::new(100.0, -100.0, 0.5),
+            Vec3::new(0.0, 100.0, 0.5),
+        ]];
+        let tracer = Tracer::build_subset(&wall, |_| true);
+        let c = two_charts();
+        assert_eq!(
+            c.lookup(0, 0.3, 0.3, Vec3::new(1.5, 1.5, 1.0), Vec3::Z, &tracer, &mut 0),
+            None
+        );
+        assert!(close(
+            c.lookup(0, 0.3, 0.3, Vec3::new(1.5, 1.5, 0.2), Vec3::Z, &tracer, &mut 0),
+            1.0
+        ));
+    }
+}
