@@ -18,14 +18,19 @@
 //! 1/√t line through each scene's first fixed point.
 
 use glam::{DVec3, Vec3};
-use kiln_bake::{LightmapBake, LightmapSettings, NoProgress, bake_lightmap};
+use kiln_bake::{Estimator, LightmapBake, LightmapSettings, NoProgress, bake_lightmap};
 use std::path::{Path, PathBuf};
 
 /// Per-texel reference E/π (None: not compared).
 pub(crate) type Reference = Vec<Option<Vec3>>;
 
+/// The scenes of the curve, in plot order.
+const SCENES: [&str; 4] = ["demo", "cornell", "furnace", "sphere"];
+
 struct Case {
     name: &'static str,
+    /// The fixture file the scene loads (keys the cached reference).
+    fixture: PathBuf,
     scene: kiln_scene::Scene,
     base: LightmapSettings,
     fixed: Vec<u32>,
@@ -97,30 +102,152 @@ pub(crate) fn rel_rmse(b: &LightmapBake, r: &Reference) -> f64 {
     (se / sr.max(1e-30)).sqrt()
 }
 
+/// Mean bias relative to the reference's mean: Σ(x − y) / Σ y over the same texels.
+pub(crate) fn mean_bias(b: &LightmapBake, r: &Reference) -> f64 {
+    let (mut d, mut sr) = (0.0f64, 0.0f64);
+    for (x, y) in b.atlases[0].rgba.iter().zip(r) {
+        if let (true, Some(y)) = (x[3] == 1.0, y) {
+            for c in 0..3 {
+                d += (x[c] - y[c]) as f64;
+                sr += y[c] as f64;
+            }
+        }
+    }
+    d / sr.max(1e-30)
+}
+
+/// A converged reference bake, cached under target/bench-reference (keyed by the
+/// scene's name, the settings and the bytes of its fixture file) so that reruns
+/// of the curve skip it.
+fn cached_reference(name: &str, fixture: &Path, scene: &kiln_scene::Scene, s: &LightmapSettings) -> Reference {
+    let bytes = std::fs::read(fixture).unwrap_or_default();
+    let key = format!(
+        "{name}-{}-{}spp-{}b-seed{}-{:016x}",
+        s.resolution,
+        s.samples,
+        s.bounces,
+        s.seed,
+        bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64)
+            .wrapping_mul(0x100_0000_01b3))
+    );
+    let path = PathBuf::from("target/bench-reference").join(format!("{key}.f32"));
+    if let Ok(raw) = std::fs::read(&path) {
+        let f: Vec<f32> = raw
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        println!("reference: {} (cached)", path.display());
+        return f
+            .chunks_exact(3)
+            .map(|c| (!c[0].is_nan()).then(|| Vec3::new(c[0], c[1], c[2])))
+            .collect();
+    }
+    let t = std::time::Instant::now();
+    let r = reference_of(&bake_lightmap(scene, s, &NoProgress).expect("reference bake"));
+    println!(
+        "reference: {} spp, {:.1} s → {}",
+        s.samples,
+        t.elapsed().as_secs_f64(),
+        path.display()
+    );
+    let raw: Vec<u8> = r
+        .iter()
+        .flat_map(|v| v.map_or([f32::NAN; 3], |v| v.to_array()))
+        .flat_map(f32::to_le_bytes)
+        .collect();
+    std::fs::create_dir_all(path.parent().expect("parent")).expect("create target/bench-reference");
+    std::fs::write(&path, raw).expect("write reference");
+    r
+}
+
+/// How a row reached an error.
+#[derive(Clone, Copy, PartialEq)]
+enum Reached {
+    /// Between two of its points (log–log interpolation).
+    Between,
+    /// Already at its first point.
+    First,
+    /// Past its last point, extrapolated at the Monte Carlo rate (error ∝ 1/√t).
+    Extrapolated,
+}
+
+/// Time at which a row's error falls to `target` (see [`Reached`]).
+fn time_to(points: &[&Point], target: f64) -> Option<(f64, Reached)> {
+    let mut pts: Vec<(f64, f64)> = points.iter().map(|p| (p.time, p.err)).collect();
+    pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+    if pts.first()?.1 <= target {
+        return Some((pts[0].0, Reached::First));
+    }
+    let between = pts.windows(2).find_map(|w| {
+        let ((t0, e0), (t1, e1)) = (w[0], w[1]);
+        (e0 > target && e1 <= target).then(|| {
+            let f = (target.ln() - e0.ln()) / (e1.ln() - e0.ln());
+            ((t0.ln() + f * (t1.ln() - t0.ln())).exp(), Reached::Between)
+        })
+    });
+    between.or_else(|| {
+        let &(t, e) = pts.last()?;
+        Some((t * (e / target).powi(2), Reached::Extrapolated))
+    })
+}
+
 /// How a curve point was sampled.
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Sampling {
-    /// `samples` paths everywhere (the unbiased estimate).
+    /// `samples` paths everywhere (the unbiased estimate; today's default).
     Fixed,
     /// `--target-error`.
     Adaptive,
     /// `samples` paths everywhere, then `--denoise on`.
     Denoised,
+    /// `--estimator cache`, `samples` paths everywhere.
+    Cache,
+    /// `--estimator cache --denoise on`.
+    CacheDenoised,
 }
 
 impl Sampling {
+    const ALL: [Sampling; 5] = [
+        Sampling::Fixed,
+        Sampling::Adaptive,
+        Sampling::Denoised,
+        Sampling::Cache,
+        Sampling::CacheDenoised,
+    ];
+
     fn name(self) -> &'static str {
         match self {
             Sampling::Fixed => "fixed",
             Sampling::Adaptive => "adaptive",
             Sampling::Denoised => "denoised",
+            Sampling::Cache => "cache",
+            Sampling::CacheDenoised => "cache+denoised",
         }
     }
 
     fn parse(s: &str) -> Option<Sampling> {
-        [Sampling::Fixed, Sampling::Adaptive, Sampling::Denoised]
-            .into_iter()
-            .find(|m| m.name() == s)
+        Sampling::ALL.into_iter().find(|m| m.name() == s)
+    }
+
+    /// The bake settings of one point at `budget` (spp, or the target error).
+    fn settings(self, base: &LightmapSettings, budget: f64) -> LightmapSettings {
+        match self {
+            Sampling::Adaptive => LightmapSettings {
+                samples: 4096,
+                target_error: Some(budget as f32),
+                ..base.clone()
+            },
+            _ => LightmapSettings {
+                samples: budget as u32,
+                denoise: matches!(self, Sampling::Denoised | Sampling::CacheDenoised),
+                estimator: if matches!(self, Sampling::Cache | Sampling::CacheDenoised) {
+                    Estimator::Cache
+                } else {
+                    Estimator::Path
+                },
+                ..base.clone()
+            },
+        }
     }
 }
 
@@ -131,6 +258,7 @@ struct Point {
     time: f64,
     rays: u64,
     err: f64,
+    bias: f64,
     estimate: f64,
 }
 
@@ -140,6 +268,7 @@ pub fn run(args: &[String]) {
     let mut only: Option<Vec<String>> = None;
     let mut targets: Option<Vec<f32>> = None;
     let mut ladder: Option<Vec<u32>> = None;
+    let mut samplings: Vec<Sampling> = Sampling::ALL.to_vec();
     let mut it = args.iter();
     while let Some(a) = it.next() {
         let mut val = || it.next().cloned().unwrap_or_else(|| panic!("{a} needs a value"));
@@ -158,7 +287,7 @@ pub fn run(args: &[String]) {
                     .skip(1)
                     .filter_map(|l| {
                         let f: Vec<&str> = l.split(',').collect();
-                        let scene = ["demo", "furnace", "sphere"].into_iter().find(|n| *n == f[0])?;
+                        let scene = SCENES.into_iter().find(|n| *n == f[0])?;
                         Some(Point {
                             scene,
                             sampling: Sampling::parse(f[1])?,
@@ -167,6 +296,7 @@ pub fn run(args: &[String]) {
                             rays: f[4].parse().ok()?,
                             err: f[5].parse().ok()?,
                             estimate: f[6].parse().ok()?,
+                            bias: f.get(7).and_then(|b| b.parse().ok()).unwrap_or(0.0),
                         })
                     })
                     .collect();
@@ -175,6 +305,12 @@ pub fn run(args: &[String]) {
                 return;
             }
             "--scenes" => only = Some(val().split(',').map(str::to_string).collect()),
+            "--samplings" => {
+                samplings = val()
+                    .split(',')
+                    .map(|v| Sampling::parse(v).unwrap_or_else(|| panic!("unknown sampling {v}")))
+                    .collect()
+            }
             s => panic!("unknown argument {s}"),
         }
     }
@@ -189,13 +325,28 @@ pub fn run(args: &[String]) {
     let cases = vec![
         Case {
             name: "demo",
+            fixture: "fixtures/demo/demo.gltf".into(),
             scene: kiln_scene::load("fixtures/demo/demo.gltf".as_ref()).expect("demo scene (run from the repo root)"),
             base: base.clone(),
             fixed: vec![16, 32, 64, 128, 256, 512],
             targets: vec![0.12, 0.08, 0.06, 0.04, 0.03, 0.02],
         },
+        // The Cornell box of issue 11: 8 bounces, as Cycles and Mitsuba were run.
+        Case {
+            name: "cornell",
+            fixture: "fixtures/cornell-box/CornellBox-Original.obj".into(),
+            scene: kiln_scene::load("fixtures/cornell-box/CornellBox-Original.obj".as_ref())
+                .expect("Cornell box (run from the repo root)"),
+            base: LightmapSettings {
+                bounces: 8,
+                ..base.clone()
+            },
+            fixed: vec![16, 32, 64, 128, 256, 512],
+            targets: vec![0.12, 0.08, 0.06, 0.04, 0.03, 0.02],
+        },
         Case {
             name: "furnace",
+            fixture: PathBuf::new(),
             scene: furnace_scene,
             base: base.clone(),
             fixed: vec![16, 32, 64, 128, 256, 512],
@@ -203,6 +354,7 @@ pub fn run(args: &[String]) {
         },
         Case {
             name: "sphere",
+            fixture: PathBuf::new(),
             scene: sphere(tmp.path(), res),
             base: LightmapSettings {
                 bounces: 0,
@@ -214,8 +366,8 @@ pub fn run(args: &[String]) {
     ];
     let threads = rayon::current_num_threads();
     println!("{res}×{res}, {threads} threads, median of {repeat} runs\n");
-    println!("| scene | sampling | budget | time (s) | rays | rel. RMSE | estimated |");
-    println!("|---|---|---:|---:|---:|---:|---:|");
+    println!("| scene | sampling | budget | time (s) | rays | Mrays/s/thread | rel. RMSE | mean bias | estimated |");
+    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|");
     let mut points = Vec::new();
     for case in cases
         .iter()
@@ -254,34 +406,21 @@ pub fn run(args: &[String]) {
                     seed: 1,
                     ..case.base.clone()
                 };
-                reference_of(&bake_lightmap(&case.scene, &s, &NoProgress).expect("reference bake"))
+                cached_reference(case.name, &case.fixture, &case.scene, &s)
             }
         };
         let fixed = ladder.as_ref().unwrap_or(&case.fixed);
-        let runs = fixed
-            .iter()
-            .map(|&n| (Sampling::Fixed, n as f64))
-            .chain(
-                targets
-                    .as_ref()
-                    .unwrap_or(&case.targets)
-                    .iter()
-                    .map(|&e| (Sampling::Adaptive, e as f64)),
-            )
-            .chain(fixed.iter().map(|&n| (Sampling::Denoised, n as f64)));
-        for (sampling, budget) in runs {
-            let s = match sampling {
-                Sampling::Adaptive => LightmapSettings {
-                    samples: 4096,
-                    target_error: Some(budget as f32),
-                    ..case.base.clone()
-                },
-                Sampling::Fixed | Sampling::Denoised => LightmapSettings {
-                    samples: budget as u32,
-                    denoise: sampling == Sampling::Denoised,
-                    ..case.base.clone()
-                },
+        let targets = targets.as_ref().unwrap_or(&case.targets);
+        let runs = samplings.iter().flat_map(|&sampling| {
+            let budgets: Vec<f64> = if sampling == Sampling::Adaptive {
+                targets.iter().map(|&e| e as f64).collect()
+            } else {
+                fixed.iter().map(|&n| n as f64).collect()
             };
+            budgets.into_iter().map(move |b| (sampling, b))
+        });
+        for (sampling, budget) in runs {
+            let s = sampling.settings(&case.base, budget);
             let (b, time) = crate::timed(repeat, || bake_lightmap(&case.scene, &s, &NoProgress).expect("bake"));
             let p = Point {
                 scene: case.name,
@@ -290,10 +429,11 @@ pub fn run(args: &[String]) {
                 time,
                 rays: b.stats.rays,
                 err: rel_rmse(&b, &reference),
+                bias: mean_bias(&b, &reference),
                 estimate: b.estimated_rel_rmse,
             };
             println!(
-                "| {} | {} | {} | {:.3} | {} | {:.4} | {:.4} |",
+                "| {} | {} | {} | {:.3} | {} | {:.2} | {:.4} | {:+.4} | {:.4} |",
                 p.scene,
                 sampling.name(),
                 if sampling == Sampling::Adaptive {
@@ -303,23 +443,58 @@ pub fn run(args: &[String]) {
                 },
                 p.time,
                 p.rays,
+                p.rays as f64 / p.time / 1e6 / threads as f64,
                 p.err,
+                p.bias,
                 p.estimate
             );
             points.push(p);
         }
     }
-    let mut csv = String::from("scene,sampling,budget,time_s,rays,rel_rmse,estimated_rel_rmse\n");
+    // Time to reach 3 % and 1.5 %, per scene and sampling, and fixed sampling's time
+    // over it (the speed-up); "~" marks a time extrapolated past the row's last point
+    // at error ∝ 1/√t, "≤" one its first point already beats.
+    println!("\n| scene | sampling | time to 3 % (s) | × fixed | time to 1.5 % (s) | × fixed |");
+    println!("|---|---|---:|---:|---:|---:|");
+    for scene in SCENES {
+        let row = |sampling: Sampling, target: f64| {
+            let pts: Vec<&Point> = points
+                .iter()
+                .filter(|p| p.scene == scene && p.sampling == sampling)
+                .collect();
+            time_to(&pts, target)
+        };
+        for &sampling in &samplings {
+            if !points.iter().any(|p| p.scene == scene && p.sampling == sampling) {
+                continue;
+            }
+            let cell = |target: f64| match (row(sampling, target), row(Sampling::Fixed, target)) {
+                (Some((t, how)), base) => (
+                    match how {
+                        Reached::First => format!("≤ {t:.3}"),
+                        Reached::Between => format!("{t:.3}"),
+                        Reached::Extrapolated => format!("~{t:.3}"),
+                    },
+                    base.map_or("".into(), |(b, _)| format!("{:.2}", b / t)),
+                ),
+                (None, _) => ("—".into(), String::new()),
+            };
+            let ((a, ar), (b, br)) = (cell(0.03), cell(0.015));
+            println!("| {scene} | {} | {a} | {ar} | {b} | {br} |", sampling.name());
+        }
+    }
+    let mut csv = String::from("scene,sampling,budget,time_s,rays,rel_rmse,estimated_rel_rmse,mean_bias\n");
     for p in &points {
         csv += &format!(
-            "{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{}\n",
             p.scene,
             p.sampling.name(),
             p.budget,
             p.time,
             p.rays,
             p.err,
-            p.estimate
+            p.estimate,
+            p.bias
         );
     }
     std::fs::write(out.join("curve.csv"), csv).expect("write curve.csv");
@@ -371,10 +546,15 @@ fn plot(points: &[Point], path: &Path, res: u32, threads: usize) -> Result<(), S
             .label_style(("sans-serif", 14))
             .draw()
             .map_err(|e| e.to_string())?;
-        let colours = [RGBColor(200, 60, 40), RGBColor(40, 110, 200), RGBColor(40, 150, 70)];
-        for (k, name) in ["demo", "furnace", "sphere"].iter().enumerate() {
+        let colours = [
+            RGBColor(200, 60, 40),
+            RGBColor(150, 60, 170),
+            RGBColor(40, 110, 200),
+            RGBColor(40, 150, 70),
+        ];
+        for (k, name) in SCENES.iter().enumerate() {
             let c = colours[k];
-            for sampling in [Sampling::Fixed, Sampling::Adaptive, Sampling::Denoised] {
+            for sampling in Sampling::ALL {
                 let adaptive = sampling == Sampling::Adaptive;
                 let mut pts: Vec<(f64, f64)> = points
                     .iter()
@@ -387,9 +567,10 @@ fn plot(points: &[Point], path: &Path, res: u32, threads: usize) -> Result<(), S
                 }
                 let label = format!("{name}, {}", sampling.name());
                 let style = c.stroke_width(if adaptive { 3 } else { 2 });
-                if sampling == Sampling::Denoised {
+                if matches!(sampling, Sampling::Denoised | Sampling::CacheDenoised) {
+                    let (dash, gap) = if sampling == Sampling::Denoised { (2, 4) } else { (5, 2) };
                     chart
-                        .draw_series(DashedLineSeries::new(pts.clone(), 2, 4, c.stroke_width(2)))
+                        .draw_series(DashedLineSeries::new(pts.clone(), dash, gap, c.stroke_width(2)))
                         .map_err(|e| e.to_string())?
                         .label(label)
                         .legend(move |(x, y)| {
@@ -397,6 +578,19 @@ fn plot(points: &[Point], path: &Path, res: u32, threads: usize) -> Result<(), S
                         });
                     chart
                         .draw_series(pts.iter().map(|&p| Cross::new(p, 5, c.stroke_width(2))))
+                        .map_err(|e| e.to_string())?;
+                } else if sampling == Sampling::Cache {
+                    chart
+                        .draw_series(LineSeries::new(pts.clone(), c.stroke_width(3)))
+                        .map_err(|e| e.to_string())?
+                        .label(label)
+                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+                    chart
+                        .draw_series(
+                            pts.iter().map(|&(t, e)| {
+                                Rectangle::new([(t * 0.97, e * 0.97), (t * 1.03, e * 1.03)], c.filled())
+                            }),
+                        )
                         .map_err(|e| e.to_string())?;
                 } else if adaptive {
                     chart
