@@ -116,6 +116,45 @@ fn a_node_without_a_light_map_still_casts_its_shadow() {
 }
 
 #[test]
+fn a_black_emitter_gets_no_texels_and_changes_nothing_else() {
+    // A black emissive block (a lamp modelled as pure emission, base colour 0)
+    // reflects no light: the runtime shows its emission alone. It gets no texels
+    // and is reported, and the plane's light map is bit-identical to a bake where
+    // the block is skipped by extras.kiln.lightmap = false; the block still casts
+    // its shadow and emits (3 bounces, so its light reaches the plane).
+    let dir = tempfile::tempdir().unwrap();
+    let scene = |extras: Option<Value>| {
+        let (mut s, _, _) = plane_and_block(extras, SUN, Vec3::Y * 5.0, sun_dir());
+        let black = s.material("black lamp", [0.0; 3], [2.0; 3]);
+        let block = s.meshes.iter().position(|(n, _)| n == "block").unwrap();
+        s.meshes[block].1[0].material = black;
+        s
+    };
+    let (auto, flagged) = (scene(None), scene(Some(json!({"kiln": {"lightmap": false}}))));
+    let (p_auto, p_flag) = (
+        write_scene(&auto, dir.path(), "auto.gltf"),
+        write_scene(&flagged, dir.path(), "flag.gltf"),
+    );
+    let args = ["--resolution", "64", "--samples", "16", "--bounces", "3"];
+    let (o_auto, o_flag) = (dir.path().join("auto"), dir.path().join("flag"));
+    let b_auto = bake_ok(&p_auto, &o_auto, &args);
+    bake_ok(&p_flag, &o_flag, &args);
+    assert_eq!(
+        std::fs::read(o_auto.join("lightmap-0.exr")).unwrap(),
+        std::fs::read(o_flag.join("lightmap-0.exr")).unwrap(),
+        "the plane's light map"
+    );
+    let m = manifest(&o_auto);
+    assert_eq!(m["skipped"]["receivers"][0]["name"], "block");
+    assert_eq!(
+        m["skipped"]["receivers"][0]["reason"],
+        "emissive with a black base colour: reflects no light"
+    );
+    assert_eq!(m["instances"].as_array().unwrap().len(), 1);
+    assert_eq!(b_auto.atlases.len(), 1);
+}
+
+#[test]
 fn a_node_that_casts_no_shadows_lets_all_light_through() {
     // With cast_shadows = false every plane texel is the unoccluded answer
     // E/π = I cos θ / π (exact NEE), while the block's own lit top still receives.

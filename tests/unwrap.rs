@@ -46,6 +46,29 @@ fn the_cornell_box_obj_bakes_with_generated_uvs_and_a_valid_gltf() {
             .flat_map(|m| &m.primitives)
             .all(|p| p.triangles.is_empty() || p.uv1.is_some())
     );
+    // Texels where they matter (issue 11): the lamp, whose reflected light is
+    // nothing next to its emission, holds under 10 % of the texels. Texels are
+    // proportional to light-map uv area (measured: 0.67 %, at the density of the
+    // walls).
+    let uv_area = |lamp: bool| -> f32 {
+        back.meshes
+            .iter()
+            .flat_map(|m| &m.primitives)
+            .filter(|p| p.material.is_some_and(|m| back.materials[m].name == "light") == lamp)
+            .flat_map(|p| {
+                let uv = p.uv1.as_ref().unwrap();
+                p.triangles.iter().map(move |t| {
+                    let (a, b, c) = (uv[t[0] as usize], uv[t[1] as usize], uv[t[2] as usize]);
+                    0.5 * (b - a).perp_dot(c - a).abs()
+                })
+            })
+            .sum()
+    };
+    let (lamp, rest) = (uv_area(true), uv_area(false));
+    assert!(
+        lamp > 0.0 && lamp / (lamp + rest) < 0.10,
+        "the lamp holds {lamp} of {rest} uv area"
+    );
 }
 
 #[test]

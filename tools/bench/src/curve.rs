@@ -1,28 +1,42 @@
 //! `kiln-bench curve [--resolution N] [--reference-samples N] [--repeat N] [--out DIR] [--scenes a,b]
-//!  [--ladder 16,32,… --targets 0.1,0.05,…] [--plot CSV]`
+//!  [--samplings fixed,adaptive,…] [--ladder 16,32,… --targets 0.1,0.05,…] [--plot CSV]`
 //!
 //! `--plot CSV` redraws the plot from an earlier run's CSV without baking.
 //!
-//! Time against error, fixed and adaptive sampling, for three scenes:
-//! - `demo`: the bundled demo room, against a converged bake (`--reference-samples`,
-//!   another seed);
+//! Time against error for four scenes:
+//! - `demo`: the bundled demo room, 3 bounces;
+//! - `cornell`: the Cornell box fixture (OBJ, generated layout), 8 bounces, as
+//!   issue 11 measured it against Cycles;
 //! - `furnace`: a closed box, every face emitting Le with albedo ρ, 3 bounces:
 //!   every texel is exactly Le·Σ₀³ρᵏ;
 //! - `sphere`: an emissive sphere over a black plane, direct light only: every
 //!   texel is Le·(R/d)²·cos θ at its sample point.
 //!
-//! Fixed sampling runs a ladder of sample counts; adaptive sampling a ladder of
-//! `--target-error` values with a 4096-sample cap. Each point is the median time of
-//! `--repeat` runs and the relative RMSE against the reference (as in `lightmap`).
-//! Writes DIR/curve.csv and DIR/curve.png: log-log, time on x, error on y, with a
-//! 1/√t line through each scene's first fixed point.
+//! The demo and the Cornell box are scored against a converged bake of the
+//! unbiased estimator (`--reference-samples`, another seed, not denoised), cached
+//! under target/bench-reference; the reference's own estimated noise is taken out
+//! of each measured error in quadrature (both are independent), and the raw
+//! figure is printed beside it.
+//!
+//! Rows (`--samplings`): `fixed` (the path estimator, `samples` everywhere: the
+//! default before issue 11), `adaptive` (`--target-error`, a 4096 cap), `denoised`
+//! (fixed, then the denoiser), `cache` (the radiance-cache estimator) and
+//! `cache+denoised` (today's default). Each point is the median time of `--repeat`
+//! runs. Per row: time, rays, Mrays/s per thread, relative RMSE, mean bias and
+//! bake.json's estimate; then each row's time to reach 3 % and 1.5 % and its
+//! speed-up over fixed sampling. Writes DIR/curve.csv and DIR/curve.png: log-log,
+//! time on x, error on y, with a 1/√t line through each scene's first fixed point.
 
 use glam::{DVec3, Vec3};
 use kiln_bake::{Estimator, LightmapBake, LightmapSettings, NoProgress, bake_lightmap};
 use std::path::{Path, PathBuf};
 
-/// Per-texel reference E/π (None: not compared).
-pub(crate) type Reference = Vec<Option<Vec3>>;
+/// Per-texel reference E/π (None: not compared), and the reference's own
+/// estimated relative RMSE (0 for the analytic references).
+pub(crate) struct Reference {
+    pub values: Vec<Option<Vec3>>,
+    pub noise: f64,
+}
 
 /// The scenes of the curve, in plot order.
 const SCENES: [&str; 4] = ["demo", "cornell", "furnace", "sphere"];
@@ -81,15 +95,18 @@ fn sample_points(scene: &kiln_scene::Scene, settings: &LightmapSettings) -> Vec<
 
 /// A converged bake's valid texels as a reference.
 pub(crate) fn reference_of(b: &LightmapBake) -> Reference {
-    b.atlases[0]
-        .rgba
-        .iter()
-        .map(|t| (t[3] == 1.0).then_some(Vec3::new(t[0], t[1], t[2])))
-        .collect()
+    Reference {
+        values: b.atlases[0]
+            .rgba
+            .iter()
+            .map(|t| (t[3] == 1.0).then_some(Vec3::new(t[0], t[1], t[2])))
+            .collect(),
+        noise: b.atlases[0].stats.estimated_rel_rmse,
+    }
 }
 
 /// Relative RMSE over texels valid in the bake and present in the reference.
-pub(crate) fn rel_rmse(b: &LightmapBake, r: &Reference) -> f64 {
+pub(crate) fn rel_rmse(b: &LightmapBake, r: &[Option<Vec3>]) -> f64 {
     let (mut se, mut sr) = (0.0f64, 0.0f64);
     for (x, y) in b.atlases[0].rgba.iter().zip(r) {
         if let (true, Some(y)) = (x[3] == 1.0, y) {
@@ -103,7 +120,7 @@ pub(crate) fn rel_rmse(b: &LightmapBake, r: &Reference) -> f64 {
 }
 
 /// Mean bias relative to the reference's mean: Σ(x − y) / Σ y over the same texels.
-pub(crate) fn mean_bias(b: &LightmapBake, r: &Reference) -> f64 {
+pub(crate) fn mean_bias(b: &LightmapBake, r: &[Option<Vec3>]) -> f64 {
     let (mut d, mut sr) = (0.0f64, 0.0f64);
     for (x, y) in b.atlases[0].rgba.iter().zip(r) {
         if let (true, Some(y)) = (x[3] == 1.0, y) {
@@ -122,11 +139,12 @@ pub(crate) fn mean_bias(b: &LightmapBake, r: &Reference) -> f64 {
 fn cached_reference(name: &str, fixture: &Path, scene: &kiln_scene::Scene, s: &LightmapSettings) -> Reference {
     let bytes = std::fs::read(fixture).unwrap_or_default();
     let key = format!(
-        "{name}-{}-{}spp-{}b-seed{}-{:016x}",
+        "{name}-{}-{}spp-{}b-seed{}-{}-{:016x}",
         s.resolution,
         s.samples,
         s.bounces,
         s.seed,
+        s.estimator.name(),
         bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64)
             .wrapping_mul(0x100_0000_01b3))
     );
@@ -137,22 +155,30 @@ fn cached_reference(name: &str, fixture: &Path, scene: &kiln_scene::Scene, s: &L
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect();
         println!("reference: {} (cached)", path.display());
-        return f
-            .chunks_exact(3)
-            .map(|c| (!c[0].is_nan()).then(|| Vec3::new(c[0], c[1], c[2])))
-            .collect();
+        // Texels, then the reference's estimated error.
+        let (texels, noise) = f.split_at(f.len() - 1);
+        return Reference {
+            values: texels
+                .chunks_exact(3)
+                .map(|c| (!c[0].is_nan()).then(|| Vec3::new(c[0], c[1], c[2])))
+                .collect(),
+            noise: noise[0] as f64,
+        };
     }
     let t = std::time::Instant::now();
     let r = reference_of(&bake_lightmap(scene, s, &NoProgress).expect("reference bake"));
     println!(
-        "reference: {} spp, {:.1} s → {}",
+        "reference: {} spp, {:.1} s, estimated rel. RMSE {:.4} → {}",
         s.samples,
         t.elapsed().as_secs_f64(),
+        r.noise,
         path.display()
     );
     let raw: Vec<u8> = r
+        .values
         .iter()
         .flat_map(|v| v.map_or([f32::NAN; 3], |v| v.to_array()))
+        .chain([r.noise as f32])
         .flat_map(f32::to_le_bytes)
         .collect();
     std::fs::create_dir_all(path.parent().expect("parent")).expect("create target/bench-reference");
@@ -235,6 +261,8 @@ impl Sampling {
             Sampling::Adaptive => LightmapSettings {
                 samples: 4096,
                 target_error: Some(budget as f32),
+                estimator: Estimator::Path,
+                denoise: false,
                 ..base.clone()
             },
             _ => LightmapSettings {
@@ -257,7 +285,10 @@ struct Point {
     budget: f64,
     time: f64,
     rays: u64,
+    /// Relative RMSE against the reference, its own noise removed.
     err: f64,
+    /// The same, as measured.
+    err_raw: f64,
     bias: f64,
     estimate: f64,
 }
@@ -297,6 +328,7 @@ pub fn run(args: &[String]) {
                             err: f[5].parse().ok()?,
                             estimate: f[6].parse().ok()?,
                             bias: f.get(7).and_then(|b| b.parse().ok()).unwrap_or(0.0),
+                            err_raw: f.get(8).and_then(|b| b.parse().ok()).unwrap_or(f64::NAN),
                         })
                     })
                     .collect();
@@ -366,8 +398,10 @@ pub fn run(args: &[String]) {
     ];
     let threads = rayon::current_num_threads();
     println!("{res}×{res}, {threads} threads, median of {repeat} runs\n");
-    println!("| scene | sampling | budget | time (s) | rays | Mrays/s/thread | rel. RMSE | mean bias | estimated |");
-    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|");
+    println!(
+        "| scene | sampling | budget | time (s) | rays | Mrays/s/thread | rel. RMSE | (as measured) | mean bias | estimated |"
+    );
+    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|");
     let mut points = Vec::new();
     for case in cases
         .iter()
@@ -376,11 +410,14 @@ pub fn run(args: &[String]) {
         let reference: Reference = match case.name {
             "furnace" => {
                 let b = bake_lightmap(&case.scene, &case.base, &NoProgress).expect("bake");
-                b.atlases[0]
-                    .rgba
-                    .iter()
-                    .map(|t| (t[3] == 1.0).then_some(Vec3::splat(furnace_value)))
-                    .collect()
+                Reference {
+                    values: b.atlases[0]
+                        .rgba
+                        .iter()
+                        .map(|t| (t[3] == 1.0).then_some(Vec3::splat(furnace_value)))
+                        .collect(),
+                    noise: 0.0,
+                }
             }
             "sphere" => {
                 let (r, c, le) = SPHERE;
@@ -390,20 +427,26 @@ pub fn run(args: &[String]) {
                     .iter()
                     .position(|i| i.name == "plane")
                     .expect("plane") as u32;
-                sample_points(&case.scene, &case.base)
-                    .into_iter()
-                    .map(|p| {
-                        let (p, inst) = p?;
-                        let d = c.as_dvec3() - p;
-                        let e = le as f64 * (r as f64 * r as f64 / d.length_squared()) * (d.y / d.length());
-                        (inst == plane).then_some(Vec3::splat(e as f32))
-                    })
-                    .collect()
+                Reference {
+                    values: sample_points(&case.scene, &case.base)
+                        .into_iter()
+                        .map(|p| {
+                            let (p, inst) = p?;
+                            let d = c.as_dvec3() - p;
+                            let e = le as f64 * (r as f64 * r as f64 / d.length_squared()) * (d.y / d.length());
+                            (inst == plane).then_some(Vec3::splat(e as f32))
+                        })
+                        .collect(),
+                    noise: 0.0,
+                }
             }
             _ => {
+                // The unbiased estimator, not denoised, another seed.
                 let s = LightmapSettings {
                     samples: ref_spp,
                     seed: 1,
+                    estimator: Estimator::Path,
+                    denoise: false,
                     ..case.base.clone()
                 };
                 cached_reference(case.name, &case.fixture, &case.scene, &s)
@@ -428,12 +471,17 @@ pub fn run(args: &[String]) {
                 budget,
                 time,
                 rays: b.stats.rays,
-                err: rel_rmse(&b, &reference),
-                bias: mean_bias(&b, &reference),
+                err_raw: rel_rmse(&b, &reference.values),
+                // The reference's own noise, independent of the bake's, taken out
+                // in quadrature.
+                err: (rel_rmse(&b, &reference.values).powi(2) - reference.noise.powi(2))
+                    .max(0.0)
+                    .sqrt(),
+                bias: mean_bias(&b, &reference.values),
                 estimate: b.estimated_rel_rmse,
             };
             println!(
-                "| {} | {} | {} | {:.3} | {} | {:.2} | {:.4} | {:+.4} | {:.4} |",
+                "| {} | {} | {} | {:.3} | {} | {:.2} | {:.4} | {:.4} | {:+.4} | {:.4} |",
                 p.scene,
                 sampling.name(),
                 if sampling == Sampling::Adaptive {
@@ -445,6 +493,7 @@ pub fn run(args: &[String]) {
                 p.rays,
                 p.rays as f64 / p.time / 1e6 / threads as f64,
                 p.err,
+                p.err_raw,
                 p.bias,
                 p.estimate
             );
@@ -483,10 +532,11 @@ pub fn run(args: &[String]) {
             println!("| {scene} | {} | {a} | {ar} | {b} | {br} |", sampling.name());
         }
     }
-    let mut csv = String::from("scene,sampling,budget,time_s,rays,rel_rmse,estimated_rel_rmse,mean_bias\n");
+    let mut csv =
+        String::from("scene,sampling,budget,time_s,rays,rel_rmse,estimated_rel_rmse,mean_bias,rel_rmse_raw\n");
     for p in &points {
         csv += &format!(
-            "{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{}\n",
             p.scene,
             p.sampling.name(),
             p.budget,
@@ -494,7 +544,8 @@ pub fn run(args: &[String]) {
             p.rays,
             p.err,
             p.estimate,
-            p.bias
+            p.bias,
+            p.err_raw
         );
     }
     std::fs::write(out.join("curve.csv"), csv).expect("write curve.csv");

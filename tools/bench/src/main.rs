@@ -258,9 +258,12 @@ fn main() {
             std::process::exit(1);
         }
     };
+    // The unbiased path estimator, not denoised: this measures the tracer.
     let base = LightmapSettings {
         resolution: res,
         bounces: 3,
+        estimator: kiln_bake::Estimator::Path,
+        denoise: false,
         ..Default::default()
     };
     let threads = rayon::current_num_threads();
@@ -275,7 +278,7 @@ fn main() {
         &NoProgress,
     )
     .expect("reference bake");
-    let reference = curve::reference_of(&reference);
+    let reference = curve::reference_of(&reference).values;
     let mut rows = Vec::new();
     println!("| samples | time (s) | rays | Mrays/s | rel. RMSE | RMSE × √time |");
     println!("|---:|---:|---:|---:|---:|---:|");

@@ -24,8 +24,17 @@
 //! ray, where a full path costs that per vertex, and the cached value at the hit is
 //! already a mean over many paths, so the per-vertex light-sampling noise of a path
 //! is gone from the indirect estimate. Passes before the last trace
-//! [`CACHE_SAMPLE_FRACTION`] of the paths: their noise reaches the last pass only
+//! 1/[`CACHE_SAMPLE_FRACTION`] of the paths: their noise reaches the last pass only
 //! averaged over every hit of a hemisphere.
+//!
+//! The error estimate: the passes run as two independent chains, each with half
+//! those paths, and the last pass's first half of samples reads one chain's cache,
+//! its second half the other's (the odd and even samples under adaptive sampling,
+//! whose checkpoints move). The two halves of each texel then carry independent
+//! cache noise, so the half-buffer estimate |I_n − I_{n/2}| (and the denoiser's,
+//! which filters the halves apart) sees it; one chain would hide that noise from
+//! both halves. Its variance in the result is that of one chain at the full
+//! cache budget.
 //!
 //! Bias: the cached E/π is that of the texel's sample point, not of the hit point,
 //! so the light map's resolution limits the indirect light's detail (contact
@@ -44,7 +53,8 @@ use crate::texel::raster::AtlasRaster;
 use crate::trace::Tracer;
 use glam::{Vec2, Vec3};
 
-/// Paths per texel of a pass before the last: `samples` / this. Measured on the
+/// Paths per texel of a pass before the last, over both chains: `samples` / this
+/// (each chain traces half, at least 1). Measured (with one chain) on the
 /// Cornell box at 256², 8 bounces (`kiln-bench curve`): the final error at 256 spp
 /// is 0.0139 with passes at 1/2 of the samples, 0.0141 at 1/16, 0.0145 at 1/32 and
 /// 0.0153 at 1/64, while the passes' cost falls from 4× to 1/8 of the last pass's;

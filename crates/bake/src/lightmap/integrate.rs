@@ -47,6 +47,13 @@ pub struct Context<'a> {
     /// The previous pass's light maps, read at hits instead of tracing on (see
     /// [`super::cache`]); None: full paths.
     pub cache: Option<&'a RadianceCache<'a>>,
+    /// A second, independent cache, read by the samples [`Self::second_from`]
+    /// selects, so that the two halves of a texel's samples see independent cache
+    /// noise and its error estimate includes that noise (see [`super::cache`]).
+    pub second: Option<&'a RadianceCache<'a>>,
+    /// Samples from this index on read [`Self::second`] (the halves of a fixed
+    /// bake); None: the odd ones do (adaptive sampling, whose checkpoints move).
+    pub second_from: Option<u32>,
 }
 
 /// Shadow rays not traced because a light could not reach the shading point.
@@ -478,8 +485,15 @@ impl Context<'_> {
             // pass, which holds `bounces` − 1 bounces; a path that went on past a
             // hit without texels reads it no more (it would gain bounces). Light
             // maps hold the front side's irradiance only.
-            let cached = self
-                .cache
+            let cache = match (self.cache, self.second) {
+                (Some(a), Some(b)) => Some(if self.second_from.map_or(s % 2 == 1, |f| s >= f) {
+                    b
+                } else {
+                    a
+                }),
+                (a, _) => a,
+            };
+            let cached = cache
                 .filter(|_| front && depth == 0)
                 .and_then(|c| c.lookup(h.tri, h.b1, h.b2, v.p, v.ng, self.tracer, &mut counts.rays));
             if let Some(e) = cached {

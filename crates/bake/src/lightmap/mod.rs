@@ -194,6 +194,8 @@ pub fn bake_lightmap(
         bounces: settings.bounces,
         seed: settings.seed,
         cache: None,
+        second: None,
+        second_from: None,
     };
     let t = Instant::now();
     let trace = |ctx: &integrate::Context, adaptive: Option<f32>, what: &str| match adaptive {
@@ -210,16 +212,17 @@ pub fn bake_lightmap(
     let mut results = match settings.estimator {
         Estimator::Path => trace(&ctx, settings.target_error, "tracing"),
         Estimator::Cache if settings.bounces > 0 => {
-            // Pass 0, direct light: the texels' sample points, their links, and the
-            // cache's first contents.
-            let pass_ctx = |pass: u32| integrate::Context {
-                samples: (settings.samples / cache::CACHE_SAMPLE_FRACTION).max(1),
+            // Two independent chains of cache passes, each with half the cache
+            // samples: the two halves of the last pass read one each (see the
+            // cache module). Pass 0 (direct light) of chain 0 also gives the
+            // texels' sample points for their links.
+            let pass_ctx = |chain: u64, pass: u32| integrate::Context {
+                samples: (settings.samples / (2 * cache::CACHE_SAMPLE_FRACTION)).max(1),
                 bounces: pass,
-                seed: crate::trace::sample::mix64(settings.seed ^ (0xcac4e << 8 | pass as u64)),
+                seed: crate::trace::sample::mix64(settings.seed ^ (chain << 40 | 0xcac4e << 8 | pass as u64)),
                 ..ctx
             };
-            let label = |pass: u32| format!("cache pass {}/{}", pass + 1, settings.bounces);
-            let res = trace(&pass_ctx(0), None, &label(0));
+            let label = |chain: u64, pass: u32| format!("cache {}, pass {}/{}", chain + 1, pass + 1, settings.bounces);
             let mut earlier = (0u64, 0u64);
             let mut count = |res: &Vec<Vec<Option<integrate::TexelResult>>>| {
                 for r in res.iter().flatten().flatten() {
@@ -227,27 +230,39 @@ pub fn bake_lightmap(
                     earlier.1 += r.samples as u64;
                 }
             };
-            count(&res);
-            let built = links::TexelLinks::build(&plan.rasters, &res, &tracer);
-            let mut cache = cache::RadianceCache::new(geom, &plan.placements, &plan.rasters, &built);
-            cache.update(&plan.rasters, &res);
+            let first: Vec<_> = (0..2).map(|c| trace(&pass_ctx(c, 0), None, &label(c, 0))).collect();
+            first.iter().for_each(&mut count);
+            let built = links::TexelLinks::build(&plan.rasters, &first[0], &tracer);
+            let mut caches: Vec<cache::RadianceCache> = first
+                .iter()
+                .map(|res| {
+                    let mut c = cache::RadianceCache::new(geom, &plan.placements, &plan.rasters, &built);
+                    c.update(&plan.rasters, res);
+                    c
+                })
+                .collect();
             for pass in 1..settings.bounces {
-                let pass_ctx = integrate::Context {
-                    cache: Some(&cache),
-                    ..pass_ctx(pass)
-                };
-                let res = trace(&pass_ctx, None, &label(pass));
-                count(&res);
-                cache.update(&plan.rasters, &res);
+                for (chain, c) in caches.iter_mut().enumerate() {
+                    let pass_ctx = integrate::Context {
+                        cache: Some(&*c),
+                        ..pass_ctx(chain as u64, pass)
+                    };
+                    let res = trace(&pass_ctx, None, &label(chain as u64, pass));
+                    count(&res);
+                    c.update(&plan.rasters, &res);
+                }
             }
             let mut res = trace(
                 &integrate::Context {
-                    cache: Some(&cache),
+                    cache: Some(&caches[0]),
+                    second: Some(&caches[1]),
+                    second_from: settings.target_error.is_none().then_some(settings.samples / 2),
                     ..ctx
                 },
                 settings.target_error,
                 "tracing",
             );
+            drop(caches);
             // The earlier passes' rays count as this bake's (reduce sums them).
             let covered = driver::covered_texels(&plan.rasters).max(1);
             add_rays(&mut res, earlier.0 + built.rays, covered);

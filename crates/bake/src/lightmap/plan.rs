@@ -46,7 +46,7 @@ pub fn plan_layout(scene: &Scene, settings: &LightmapSettings) -> Result<Plan, B
     let (receive, skipped_receivers) = receivers(scene, settings)?;
     if !receive.contains(&true) {
         return Err(BakeError::Layout(
-            "no instance receives a light map (extras.kiln.lightmap is false, or none is named by --only)".into(),
+            "no instance receives a light map (extras.kiln.lightmap is false, none is named by --only, or every mesh is a black emitter)".into(),
         ));
     }
     // 2. Meshes that need generated UVs, and those UVs.
@@ -143,6 +143,10 @@ pub fn receivers(scene: &Scene, settings: &LightmapSettings) -> Result<(Vec<bool
                 Some("extras.kiln.lightmap is false")
             } else if !settings.only.is_empty() && !settings.only.contains(&i.name) {
                 Some("not named by --only")
+            } else if black_emitter(scene, i.mesh) {
+                // A lamp modelled as pure emission: base colour × light map is 0
+                // whatever the light, so a runtime shows its emission alone.
+                Some("emissive with a black base colour: reflects no light")
             } else {
                 None
             };
@@ -157,6 +161,20 @@ pub fn receivers(scene: &Scene, settings: &LightmapSettings) -> Result<(Vec<bool
         })
         .collect();
     Ok((flags, skipped))
+}
+
+/// Every primitive of `mesh` is emissive with a black base colour factor (which
+/// the base colour texture multiplies): a lamp that reflects no light. Black
+/// surfaces that do not emit keep their texels: E/π is the light a white surface
+/// would reflect there, which tools and tests read.
+fn black_emitter(scene: &Scene, mesh: usize) -> bool {
+    let prims = &scene.meshes[mesh].primitives;
+    !prims.is_empty()
+        && prims.iter().all(|p| {
+            p.material
+                .and_then(|m| scene.materials.get(m))
+                .is_some_and(|m| m.base_color.truncate() == glam::Vec3::ZERO && (m.emissive != glam::Vec3::ZERO))
+        })
 }
 
 /// Each instance's bake triangles, for the instances `keep` selects.
