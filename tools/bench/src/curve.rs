@@ -677,7 +677,7 @@ fn plot(points: &[Point], path: &Path, res: u32, threads: usize) -> Result<(), S
         }
         chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
+            .position(SeriesLabelPosition::LowerLeft)
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .label_font(("sans-serif", 14))
