@@ -359,7 +359,12 @@ impl Context<'_> {
 
     /// Bake one texel of atlas `atlas` at (x, y) with [`Context::samples`] paths.
     pub fn bake_texel(&self, ts: &TexelSample, atlas: u32, x: u32, y: u32) -> TexelResult {
-        let mut r = self.start_texel(ts);
+        self.bake_from(self.start_texel(ts), atlas, x, y)
+    }
+
+    /// Bake a texel from its [`Self::start_texel`] (which passes of the radiance
+    /// cache share: unocclusion depends on the geometry alone).
+    pub fn bake_from(&self, mut r: TexelResult, atlas: u32, x: u32, y: u32) -> TexelResult {
         self.trace_texel(&mut r, atlas, x, y, self.samples / 2);
         r.checkpoint();
         self.trace_texel(&mut r, atlas, x, y, self.samples);

@@ -223,6 +223,22 @@ pub fn bake_lightmap(
                 ..ctx
             };
             let label = |chain: u64, pass: u32| format!("cache {}, pass {}/{}", chain + 1, pass + 1, settings.bounces);
+            // Every pass starts each texel from the same unoccluded sample point:
+            // found once (8 rays a texel), not once per pass.
+            let total = driver::covered_texels(&plan.rasters);
+            let starts = driver::run(&plan.rasters, "unoccluding", total, progress, |at| {
+                plan.rasters[at.atlas as usize].texels[at.index].map(|ts| ctx.start_texel(&ts))
+            });
+            let start_rays: u64 = starts.iter().flatten().flatten().map(|r| r.rays).sum();
+            let trace = |ctx: &integrate::Context, adaptive: Option<f32>, what: &str| match adaptive {
+                None => driver::run(&plan.rasters, what, total, progress, |at| {
+                    starts[at.atlas as usize][at.index].map(|mut r| {
+                        r.rays = 0;
+                        ctx.bake_from(r, at.atlas, at.x, at.y)
+                    })
+                }),
+                Some(target) => adaptive::sample(ctx, &plan.rasters, settings, target, progress),
+            };
             let mut earlier = (0u64, 0u64);
             let mut count = |res: &Vec<Vec<Option<integrate::TexelResult>>>| {
                 for r in res.iter().flatten().flatten() {
@@ -265,7 +281,9 @@ pub fn bake_lightmap(
             drop(caches);
             // The earlier passes' rays count as this bake's (reduce sums them).
             let covered = driver::covered_texels(&plan.rasters).max(1);
-            add_rays(&mut res, earlier.0 + built.rays, covered);
+            // The shared unocclusion rays count once (adaptive sampling unoccludes
+            // its texels again, counted in its results).
+            add_rays(&mut res, earlier.0 + built.rays + start_rays, covered);
             cache_samples = earlier.1;
             texel_links = Some(built);
             res
