@@ -44,9 +44,11 @@
 //! measured on the time–error curve (`kiln-bench curve`) against the path
 //! estimator; a closed furnace, whose light is constant, is exact up to noise.
 
-use super::integrate::TexelResult;
+use super::integrate::{Context, TexelResult};
 use super::links::{LIFT, TexelLinks};
+use super::{LightmapSettings, Plan, adaptive};
 use crate::texel::coverage::texel_coords;
+use crate::texel::driver::{self, Progress};
 use crate::texel::geometry::{Geometry, UvSet};
 use crate::texel::placement::Placement;
 use crate::texel::raster::AtlasRaster;
@@ -65,6 +67,99 @@ pub const CACHE_SAMPLE_FRACTION: u32 = 16;
 
 /// Chart marker of a texel that is not in the cache.
 const NONE: u32 = u32::MAX;
+
+/// Texel results per atlas, in texel order.
+type Results = Vec<Vec<Option<TexelResult>>>;
+
+/// What [`trace_passes`] hands on.
+pub struct Passes {
+    /// The last pass: the bake's texels (rays of the earlier passes included).
+    pub results: Results,
+    /// Which texels see each other (the denoiser's regions).
+    pub links: TexelLinks,
+    /// Samples traced by the passes before the last.
+    pub cache_samples: u64,
+}
+
+/// Trace the passes (see the module docs): two independent chains of passes 0 …
+/// `bounces` − 1, then the last pass reading both, fixed or adaptive as
+/// `settings` asks. `ctx` is the last pass's context.
+pub fn trace_passes(ctx: &Context, plan: &Plan, settings: &LightmapSettings, progress: &dyn Progress) -> Passes {
+    let rasters = &plan.rasters;
+    let total = driver::covered_texels(rasters);
+    let pass_ctx = |chain: u64, pass: u32| Context {
+        samples: (settings.samples / (2 * CACHE_SAMPLE_FRACTION)).max(1),
+        bounces: pass,
+        seed: crate::trace::sample::mix64(settings.seed ^ (chain << 40 | 0xcac4e << 8 | pass as u64)),
+        ..*ctx
+    };
+    let label = |chain: u64, pass: u32| format!("cache {}, pass {}/{}", chain + 1, pass + 1, settings.bounces);
+    // Every pass starts each texel from the same unoccluded sample point: found
+    // once (8 rays a texel), not once per pass and chain.
+    let starts = driver::run(rasters, "unoccluding", total, progress, |at| {
+        rasters[at.atlas as usize].texels[at.index].map(|ts| ctx.start_texel(&ts))
+    });
+    let start_rays: u64 = starts.iter().flatten().flatten().map(|r| r.rays).sum();
+    let fixed = |ctx: &Context, what: &str| {
+        driver::run(rasters, what, total, progress, |at| {
+            starts[at.atlas as usize][at.index].map(|mut r| {
+                r.rays = 0;
+                ctx.bake_from(r, at.atlas, at.x, at.y)
+            })
+        })
+    };
+    let (mut rays, mut samples) = (0u64, 0u64);
+    let mut count = |res: &Results| {
+        for r in res.iter().flatten().flatten() {
+            rays += r.rays;
+            samples += r.samples as u64;
+        }
+    };
+    // Pass 0, direct light, of both chains; chain 0's sample points give the links.
+    let first: Vec<Results> = (0..2).map(|c| fixed(&pass_ctx(c, 0), &label(c, 0))).collect();
+    first.iter().for_each(&mut count);
+    let links = TexelLinks::build(rasters, &first[0], ctx.tracer);
+    let mut caches: Vec<RadianceCache> = first
+        .iter()
+        .map(|res| {
+            let mut c = RadianceCache::new(ctx.geom, &plan.placements, rasters, &links);
+            c.update(rasters, res);
+            c
+        })
+        .collect();
+    for pass in 1..settings.bounces {
+        for (chain, c) in caches.iter_mut().enumerate() {
+            let pass_ctx = Context {
+                cache: Some(&*c),
+                ..pass_ctx(chain as u64, pass)
+            };
+            let res = fixed(&pass_ctx, &label(chain as u64, pass));
+            count(&res);
+            c.update(rasters, &res);
+        }
+    }
+    // The last pass: its first half of samples reads chain 0, its second chain 1
+    // (odd samples under adaptive sampling, whose checkpoints move).
+    let last = Context {
+        cache: Some(&caches[0]),
+        second: Some(&caches[1]),
+        second_from: settings.target_error.is_none().then_some(settings.samples / 2),
+        ..*ctx
+    };
+    let mut results = match settings.target_error {
+        None => fixed(&last, "tracing"),
+        Some(target) => adaptive::sample(&last, rasters, settings, target, progress),
+    };
+    drop(caches);
+    // The earlier passes' and the links' rays count as this bake's, and the shared
+    // unocclusion once (adaptive sampling unoccludes again, counted in its results).
+    super::add_rays(&mut results, rays + links.rays + start_rays, total.max(1));
+    Passes {
+        results,
+        links,
+        cache_samples: samples,
+    }
+}
 
 /// Where a light-mapped triangle's texels are.
 #[derive(Debug, Clone, Copy)]

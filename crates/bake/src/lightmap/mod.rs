@@ -198,97 +198,28 @@ pub fn bake_lightmap(
         second_from: None,
     };
     let t = Instant::now();
-    let trace = |ctx: &integrate::Context, adaptive: Option<f32>, what: &str| match adaptive {
-        None => {
-            let total = driver::covered_texels(&plan.rasters);
-            driver::run(&plan.rasters, what, total, progress, |at| {
-                plan.rasters[at.atlas as usize].texels[at.index].map(|ts| ctx.bake_texel(&ts, at.atlas, at.x, at.y))
-            })
-        }
-        Some(target) => adaptive::sample(ctx, &plan.rasters, settings, target, progress),
-    };
-    let mut cache_samples = 0;
-    let mut texel_links = None;
-    let mut results = match settings.estimator {
-        Estimator::Path => trace(&ctx, settings.target_error, "tracing"),
+    let (mut results, cache_samples, texel_links) = match settings.estimator {
         Estimator::Cache if settings.bounces > 0 => {
-            // Two independent chains of cache passes, each with half the cache
-            // samples: the two halves of the last pass read one each (see the
-            // cache module). Pass 0 (direct light) of chain 0 also gives the
-            // texels' sample points for their links.
-            let pass_ctx = |chain: u64, pass: u32| integrate::Context {
-                samples: (settings.samples / (2 * cache::CACHE_SAMPLE_FRACTION)).max(1),
-                bounces: pass,
-                seed: crate::trace::sample::mix64(settings.seed ^ (chain << 40 | 0xcac4e << 8 | pass as u64)),
-                ..ctx
-            };
-            let label = |chain: u64, pass: u32| format!("cache {}, pass {}/{}", chain + 1, pass + 1, settings.bounces);
-            // Every pass starts each texel from the same unoccluded sample point:
-            // found once (8 rays a texel), not once per pass.
-            let total = driver::covered_texels(&plan.rasters);
-            let starts = driver::run(&plan.rasters, "unoccluding", total, progress, |at| {
-                plan.rasters[at.atlas as usize].texels[at.index].map(|ts| ctx.start_texel(&ts))
-            });
-            let start_rays: u64 = starts.iter().flatten().flatten().map(|r| r.rays).sum();
-            let trace = |ctx: &integrate::Context, adaptive: Option<f32>, what: &str| match adaptive {
-                None => driver::run(&plan.rasters, what, total, progress, |at| {
-                    starts[at.atlas as usize][at.index].map(|mut r| {
-                        r.rays = 0;
-                        ctx.bake_from(r, at.atlas, at.x, at.y)
-                    })
-                }),
-                Some(target) => adaptive::sample(ctx, &plan.rasters, settings, target, progress),
-            };
-            let mut earlier = (0u64, 0u64);
-            let mut count = |res: &Vec<Vec<Option<integrate::TexelResult>>>| {
-                for r in res.iter().flatten().flatten() {
-                    earlier.0 += r.rays;
-                    earlier.1 += r.samples as u64;
-                }
-            };
-            let first: Vec<_> = (0..2).map(|c| trace(&pass_ctx(c, 0), None, &label(c, 0))).collect();
-            first.iter().for_each(&mut count);
-            let built = links::TexelLinks::build(&plan.rasters, &first[0], &tracer);
-            let mut caches: Vec<cache::RadianceCache> = first
-                .iter()
-                .map(|res| {
-                    let mut c = cache::RadianceCache::new(geom, &plan.placements, &plan.rasters, &built);
-                    c.update(&plan.rasters, res);
-                    c
-                })
-                .collect();
-            for pass in 1..settings.bounces {
-                for (chain, c) in caches.iter_mut().enumerate() {
-                    let pass_ctx = integrate::Context {
-                        cache: Some(&*c),
-                        ..pass_ctx(chain as u64, pass)
-                    };
-                    let res = trace(&pass_ctx, None, &label(chain as u64, pass));
-                    count(&res);
-                    c.update(&plan.rasters, &res);
-                }
-            }
-            let mut res = trace(
-                &integrate::Context {
-                    cache: Some(&caches[0]),
-                    second: Some(&caches[1]),
-                    second_from: settings.target_error.is_none().then_some(settings.samples / 2),
-                    ..ctx
-                },
-                settings.target_error,
-                "tracing",
-            );
-            drop(caches);
-            // The earlier passes' rays count as this bake's (reduce sums them).
-            let covered = driver::covered_texels(&plan.rasters).max(1);
-            // The shared unocclusion rays count once (adaptive sampling unoccludes
-            // its texels again, counted in its results).
-            add_rays(&mut res, earlier.0 + built.rays + start_rays, covered);
-            cache_samples = earlier.1;
-            texel_links = Some(built);
-            res
+            let passes = cache::trace_passes(&ctx, &plan, settings, progress);
+            (passes.results, passes.cache_samples, Some(passes.links))
         }
-        Estimator::Cache => trace(&ctx, settings.target_error, "tracing"),
+        // Full paths (with no bounces the cache has nothing to hold).
+        _ => {
+            let res = match settings.target_error {
+                None => driver::run(
+                    &plan.rasters,
+                    "tracing",
+                    driver::covered_texels(&plan.rasters),
+                    progress,
+                    |at| {
+                        plan.rasters[at.atlas as usize].texels[at.index]
+                            .map(|ts| ctx.bake_texel(&ts, at.atlas, at.x, at.y))
+                    },
+                ),
+                Some(target) => adaptive::sample(&ctx, &plan.rasters, settings, target, progress),
+            };
+            (res, 0, None)
+        }
     };
     timings.trace = t.elapsed().as_secs_f64();
     // 6. Denoise within charts, before dilation.
@@ -355,7 +286,7 @@ impl BakeStats {
 /// Spread rays traced outside the texel loop (earlier cache passes, texel links)
 /// over the texels' ray counts, so bake statistics count every ray traced (evenly:
 /// the total is exact).
-fn add_rays(results: &mut [Vec<Option<integrate::TexelResult>>], rays: u64, covered: u64) {
+pub(crate) fn add_rays(results: &mut [Vec<Option<integrate::TexelResult>>], rays: u64, covered: u64) {
     let (per, mut rest) = (rays / covered, rays % covered);
     for r in results.iter_mut().flatten().flatten() {
         r.rays += per + u64::from(rest > 0);
