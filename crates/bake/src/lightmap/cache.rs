@@ -47,10 +47,8 @@
 use super::integrate::{Context, TexelResult};
 use super::links::{LIFT, TexelLinks};
 use super::{LightmapSettings, Plan, adaptive};
-use crate::texel::coverage::texel_coords;
 use crate::texel::driver::{self, Progress};
-use crate::texel::geometry::{Geometry, UvSet};
-use crate::texel::placement::Placement;
+use crate::texel::geometry::Geometry;
 use crate::texel::raster::AtlasRaster;
 use crate::trace::Tracer;
 use glam::{Vec2, Vec3};
@@ -122,7 +120,7 @@ pub fn trace_passes(ctx: &Context, plan: &Plan, settings: &LightmapSettings, pro
     let mut caches: Vec<RadianceCache> = first
         .iter()
         .map(|res| {
-            let mut c = RadianceCache::new(ctx.geom, &plan.placements, rasters, &links);
+            let mut c = RadianceCache::new(ctx.geom, rasters, &links);
             c.update(rasters, res);
             c
         })
@@ -193,31 +191,16 @@ pub struct RadianceCache<'a> {
 impl<'a> RadianceCache<'a> {
     /// An empty cache over the layout of `rasters` (every lookup misses until
     /// [`Self::update`]).
-    pub fn new(
-        geom: &Geometry,
-        placements: &[Placement],
-        rasters: &[AtlasRaster],
-        links: &'a TexelLinks,
-    ) -> RadianceCache<'a> {
+    pub fn new(geom: &Geometry, rasters: &[AtlasRaster], links: &'a TexelLinks) -> RadianceCache<'a> {
         let mut tris = vec![None; geom.len()];
-        let at: std::collections::HashMap<(u32, u32), [f32; 4]> = placements
-            .iter()
-            .map(|p| ((p.instance, p.atlas), p.scale_offset))
-            .collect();
         for (a, r) in rasters.iter().enumerate() {
-            for &(tri, chart) in &r.triangle_charts {
-                let Some(&so) = at.get(&(geom.source[tri as usize].instance, a as u32)) else {
-                    continue;
-                };
-                if let Some(tc) = texel_coords(geom, UvSet::Lightmap, tri as usize, so, r.width, r.height) {
-                    let texel_area = 0.5 * (tc[1] - tc[0]).perp_dot(tc[2] - tc[0]).abs();
-                    tris[tri as usize] = Some(CachedTri {
-                        atlas: a as u32,
-                        chart,
-                        tc,
-                        texel_size: (geom.area[tri as usize] / texel_area).sqrt(),
-                    });
-                }
+            for t in &r.triangles {
+                tris[t.tri as usize] = Some(CachedTri {
+                    atlas: a as u32,
+                    chart: t.chart,
+                    tc: t.tc,
+                    texel_size: t.texel_size,
+                });
             }
         }
         let atlases = rasters

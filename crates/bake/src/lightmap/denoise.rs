@@ -295,7 +295,7 @@ mod tests {
             charts: 2,
             overlapping_texels: 0,
             shared_texels: 0,
-            triangle_charts: Vec::new(),
+            triangles: Vec::new(),
         };
         (raster, results)
     }
@@ -373,7 +373,7 @@ mod tests {
             charts: 1,
             overlapping_texels: 0,
             shared_texels: 0,
-            triangle_charts: Vec::new(),
+            triangles: Vec::new(),
         };
         (raster, results, truth)
     }

@@ -430,6 +430,15 @@ impl Context<'_> {
         let mut albedo = Vec3::ONE;
         let mut l = Vec3::ZERO;
         let mut first_back = false;
+        // The cache this sample reads (see `second`).
+        let cache = match (self.cache, self.second) {
+            (Some(a), Some(b)) => Some(if self.second_from.map_or(s % 2 == 1, |f| s >= f) {
+                b
+            } else {
+                a
+            }),
+            (a, _) => a,
+        };
         for depth in 0..=self.bounces {
             let pair = depth * 4;
             l += self.direct(v, beta * albedo * FRAC_1_PI, sampler, s, pair, counts);
@@ -490,14 +499,6 @@ impl Context<'_> {
             // pass, which holds `bounces` − 1 bounces; a path that went on past a
             // hit without texels reads it no more (it would gain bounces). Light
             // maps hold the front side's irradiance only.
-            let cache = match (self.cache, self.second) {
-                (Some(a), Some(b)) => Some(if self.second_from.map_or(s % 2 == 1, |f| s >= f) {
-                    b
-                } else {
-                    a
-                }),
-                (a, _) => a,
-            };
             let cached = cache
                 .filter(|_| front && depth == 0)
                 .and_then(|c| c.lookup(h.tri, h.b1, h.b2, v.p, v.ng, self.tracer, &mut counts.rays));

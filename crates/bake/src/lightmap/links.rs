@@ -195,7 +195,7 @@ mod tests {
             charts: 1,
             overlapping_texels: 0,
             shared_texels: 0,
-            triangle_charts: Vec::new(),
+            triangles: Vec::new(),
         };
         let results: Vec<Option<TexelResult>> = (0..6)
             .map(|x| {

@@ -70,8 +70,6 @@ pub enum Estimator {
 }
 
 impl Estimator {
-    pub const ALL: [Estimator; 2] = [Estimator::Path, Estimator::Cache];
-
     fn path() -> Estimator {
         Estimator::Path
     }

@@ -64,9 +64,20 @@ pub struct AtlasRaster {
     /// Texels touched (conservatively) by triangles of two different charts: charts
     /// closer than a texel. Zero for every layout Kiln generates.
     pub shared_texels: usize,
-    /// (triangle, chart) of every triangle placed in this atlas, in placement order
-    /// (the radiance cache finds a hit's texels by it).
-    pub triangle_charts: Vec<(u32, u32)>,
+    /// Every triangle placed in this atlas, in placement order (the radiance
+    /// cache finds a hit's texels by it).
+    pub triangles: Vec<PlacedTriangle>,
+}
+
+/// One triangle as the rasterizer placed it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlacedTriangle {
+    pub tri: u32,
+    pub chart: u32,
+    /// Texel-space coordinates of its vertices (before any material-UV tile shift).
+    pub tc: [Vec2; 3],
+    /// World (bake-frame) length of one texel edge on it.
+    pub texel_size: f32,
 }
 
 /// Union–find over a placement's triangles: two triangles belong to one chart when
@@ -155,7 +166,7 @@ pub fn rasterize(
     let mut overlapping = vec![false; (w * h) as usize];
     let mut first_chart = vec![u32::MAX; (w * h) as usize];
     let mut shared = vec![false; (w * h) as usize];
-    let mut triangle_charts = Vec::new();
+    let mut triangles = Vec::new();
     for pl in placements.iter().filter(|p| p.atlas == atlas) {
         let tris = &by_instance[pl.instance as usize];
         let charts = charts_of(geom, set, tris);
@@ -167,7 +178,12 @@ pub fn rasterize(
             let texel_area = 0.5 * (tc[1] - tc[0]).perp_dot(tc[2] - tc[0]).abs();
             let texel_size = (geom.area[tri as usize] / texel_area).sqrt();
             let chart = chart_base + charts[k];
-            triangle_charts.push((tri, chart));
+            triangles.push(PlacedTriangle {
+                tri,
+                chart,
+                tc,
+                texel_size,
+            });
             for tile in tiles(set, tc, w, h) {
                 let tc = tc.map(|v| v - Vec2::new((tile[0] * w as i32) as f32, (tile[1] * h as i32) as f32));
                 for_each_covered_texel(tc, w, h, |x, y| {
@@ -210,6 +226,6 @@ pub fn rasterize(
         charts: chart_base,
         overlapping_texels,
         shared_texels,
-        triangle_charts,
+        triangles,
     }
 }
