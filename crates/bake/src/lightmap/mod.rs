@@ -198,43 +198,16 @@ pub fn bake_lightmap(
         second_from: None,
     };
     let t = Instant::now();
-    let (mut results, cache_samples, texel_links) = match settings.estimator {
-        Estimator::Cache if settings.bounces > 0 => {
-            let passes = cache::trace_passes(&ctx, &plan, settings, progress);
-            (passes.results, passes.cache_samples, Some(passes.links))
-        }
-        // Full paths (with no bounces the cache has nothing to hold).
-        _ => {
-            let res = match settings.target_error {
-                None => driver::run(
-                    &plan.rasters,
-                    "tracing",
-                    driver::covered_texels(&plan.rasters),
-                    progress,
-                    |at| {
-                        plan.rasters[at.atlas as usize].texels[at.index]
-                            .map(|ts| ctx.bake_texel(&ts, at.atlas, at.x, at.y))
-                    },
-                ),
-                Some(target) => adaptive::sample(&ctx, &plan.rasters, settings, target, progress),
-            };
-            (res, 0, None)
-        }
-    };
+    let Traced {
+        mut results,
+        cache_samples,
+        links: texel_links,
+    } = trace_texels(&ctx, &plan, settings, progress);
     timings.trace = t.elapsed().as_secs_f64();
     // 6. Denoise within charts, before dilation.
     let t = Instant::now();
     if settings.denoise {
-        // Regions of texels that see each other: the filter never mixes across
-        // a wall (built here unless the cache built them).
-        let built = texel_links.unwrap_or_else(|| {
-            let l = links::TexelLinks::build(&plan.rasters, &results, &tracer);
-            add_rays(&mut results, l.rays, driver::covered_texels(&plan.rasters).max(1));
-            l
-        });
-        for ((r, res), l) in plan.rasters.iter().zip(results.iter_mut()).zip(&built.atlases) {
-            denoise::denoise(r, res, &l.regions);
-        }
+        denoise_atlases(&plan, &mut results, texel_links, &tracer);
     }
     timings.denoise = t.elapsed().as_secs_f64();
     // 7. Per atlas: statistics, error estimate, dilation.
@@ -280,6 +253,62 @@ impl BakeStats {
             samples_traced: reduced.samples_traced,
             cache_samples: 0,
         }
+    }
+}
+
+/// Stage 5's results: every texel, the cache passes' samples, and the texel links
+/// when the cache built them.
+struct Traced {
+    results: Vec<Vec<Option<integrate::TexelResult>>>,
+    cache_samples: u64,
+    links: Option<links::TexelLinks>,
+}
+
+/// Stage 5: every texel, fixed or adaptive, by full paths or by the radiance
+/// cache's passes.
+fn trace_texels(ctx: &integrate::Context, plan: &Plan, settings: &LightmapSettings, progress: &dyn Progress) -> Traced {
+    if settings.estimator == Estimator::Cache && settings.bounces > 0 {
+        let passes = cache::trace_passes(ctx, plan, settings, progress);
+        return Traced {
+            results: passes.results,
+            cache_samples: passes.cache_samples,
+            links: Some(passes.links),
+        };
+    }
+    // Full paths (with no bounces the cache has nothing to hold).
+    let results = match settings.target_error {
+        None => driver::run(
+            &plan.rasters,
+            "tracing",
+            driver::covered_texels(&plan.rasters),
+            progress,
+            |at| plan.rasters[at.atlas as usize].texels[at.index].map(|ts| ctx.bake_texel(&ts, at.atlas, at.x, at.y)),
+        ),
+        Some(target) => adaptive::sample(ctx, &plan.rasters, settings, target, progress),
+    };
+    Traced {
+        results,
+        cache_samples: 0,
+        links: None,
+    }
+}
+
+/// Stage 6: denoise every atlas within its regions of texels that see each other,
+/// so the filter never mixes across a wall (the links are built here unless the
+/// cache built them).
+fn denoise_atlases(
+    plan: &Plan,
+    results: &mut [Vec<Option<integrate::TexelResult>>],
+    built: Option<links::TexelLinks>,
+    tracer: &Tracer,
+) {
+    let built = built.unwrap_or_else(|| {
+        let l = links::TexelLinks::build(&plan.rasters, results, tracer);
+        add_rays(results, l.rays, driver::covered_texels(&plan.rasters).max(1));
+        l
+    });
+    for ((r, res), l) in plan.rasters.iter().zip(results.iter_mut()).zip(&built.atlases) {
+        denoise::denoise(r, res, &l.regions);
     }
 }
 
