@@ -9,6 +9,7 @@ mod check;
 mod denoise;
 mod docs;
 mod lightmap;
+mod mapping;
 mod normal;
 mod preview;
 mod skips;

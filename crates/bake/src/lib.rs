@@ -9,7 +9,8 @@
 //! trace/     the BVH (the only module that knows obvhs) and the per-texel samplers
 //! lightmap/  settings → plan (receivers, unwrap, authored, quality) → lights
 //!            → integrate (+ adaptive) → reduce (stats, error, dilation) → output; check
-//! normal/    NormalJob (height | mesh) → height / mesh (frames, search, ao) → encode
+//! normal/    NormalJob (height | mesh | procedural) → height / mesh / procedural → encode
+//! mapping    projection mappings (planar, box, cylindrical, spherical) → glTF out
 //! io/        the typed Manifest, images, glTF out (no bake kind inside)
 //! ```
 //!
@@ -30,6 +31,7 @@
 mod error;
 pub mod io;
 pub mod lightmap;
+pub mod mapping;
 pub mod normal;
 pub mod texel;
 pub mod trace;

@@ -23,20 +23,55 @@ fn warnings(w: &[String]) {
 }
 
 pub fn unwrap(o: &unwrap::Outcome) {
-    if o.args.quiet {
-        return;
+    match o {
+        unwrap::Outcome::Layout { args, .. } | unwrap::Outcome::Projected { args, .. } if args.quiet => {}
+        unwrap::Outcome::Layout {
+            args,
+            plan,
+            files,
+            seconds,
+        } => {
+            println!(
+                "unwrapped {} → {} in {seconds:.2}s",
+                args.scene.display(),
+                args.out.display()
+            );
+            layout(&plan.quality);
+            for f in &files[2..] {
+                println!("  atlas picture: {}", f.display());
+            }
+            warnings(&plan.warnings);
+        }
+        unwrap::Outcome::Projected {
+            args,
+            stats: s,
+            seconds,
+            files,
+        } => {
+            println!(
+                "projected {} → {} in {seconds:.2}s",
+                args.scene.display(),
+                args.out.display()
+            );
+            println!(
+                "  {} nodes ({} mesh copies), {} primitives, {} triangles; vertices {} → {}",
+                s.nodes, s.clones, s.primitives, s.triangles, s.vertices_in, s.vertices_out
+            );
+            if s.seam_triangles + s.pole_corners > 0 {
+                println!(
+                    "  seam: {} triangles moved across u = 0/1, {} corners on the axis or a pole",
+                    s.seam_triangles, s.pole_corners
+                );
+            }
+            if s.tangent_primitives > 0 {
+                println!("  MikkTSpace TANGENTs on {} primitives", s.tangent_primitives);
+            }
+            for f in files {
+                println!("  wrote {}", f.display());
+            }
+            warnings(&s.warnings);
+        }
     }
-    println!(
-        "unwrapped {} → {} in {:.2}s",
-        o.args.scene.display(),
-        o.args.out.display(),
-        o.seconds
-    );
-    layout(&o.plan.quality);
-    for f in &o.files[2..] {
-        println!("  atlas picture: {}", f.display());
-    }
-    warnings(&o.plan.warnings);
 }
 
 pub fn lightmap(o: &lightmap::Outcome) {

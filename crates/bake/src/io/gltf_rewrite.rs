@@ -16,22 +16,44 @@ use serde_json::{Value, json};
 use std::collections::HashMap;
 use std::path::Path;
 
-/// One primitive after unwrapping.
+/// One primitive after generating texture coordinates for it (a light-map
+/// unwrap, or a projection mapping): its vertices split where the new UVs need
+/// it, every other attribute carried over through `xref`.
 #[derive(Debug, Clone)]
 pub struct GeneratedPrimitive {
     /// Input vertex of each output vertex.
     pub xref: Vec<u32>,
     pub triangles: Vec<[u32; 3]>,
-    /// Light-map UVs in [0, 1] of the mesh's own layout.
-    pub uv1: Vec<Vec2>,
+    /// The set `uv` is written as: TEXCOORD_`texcoord`.
+    pub texcoord: u32,
+    /// The generated UVs, one per output vertex.
+    pub uv: Vec<Vec2>,
+    /// What becomes of the TANGENT attribute.
+    pub tangents: Tangents,
 }
 
-/// Primitives whose light-map UVs were generated, and the scene with them in place.
+/// TANGENT of a [`GeneratedPrimitive`].
+#[derive(Debug, Clone, PartialEq)]
+pub enum Tangents {
+    /// Carried over through `xref` (the UVs generated are not the ones tangents follow).
+    Keep,
+    /// Regenerated (MikkTSpace), one per output vertex.
+    Write(Vec<[f32; 4]>),
+    /// Removed: new TEXCOORD_0 without the NORMAL that tangents need.
+    Drop,
+}
+
+/// Primitives whose UVs were generated, and the scene with them in place.
 #[derive(Clone, Copy)]
 pub struct Rewrite<'a> {
     pub scene: &'a Scene,
-    /// `(mesh, primitive)` → what was generated for it.
+    /// `(mesh, primitive)` → what was generated for it. Mesh indices at or past
+    /// the input's mesh count name the `clones`.
     pub primitives: &'a [((usize, usize), GeneratedPrimitive)],
+    /// `(node, mesh)`: a copy of `mesh` appended to the meshes (in this order, so
+    /// clone k is mesh `meshes.len() + k`) and given to `node` alone, for a node
+    /// whose UVs differ from the other nodes drawing that mesh.
+    pub clones: &'a [(usize, usize)],
 }
 
 /// File name of light-map atlas `i`'s EXR (docs/CONVENTIONS.md, "Bake output").
@@ -154,25 +176,35 @@ fn gather(root: &Value, bin: &[u8], ai: usize, xref: &[u32]) -> Result<(Value, V
 }
 
 /// Rewrite each generated primitive: every attribute (and morph target) re-indexed
-/// through `xref`, the generated TEXCOORD_1, and a triangle-list index buffer.
+/// through `xref`, the generated TEXCOORD_n (and TANGENT), and a triangle-list
+/// index buffer. Clones are made first, so their primitives can be rewritten.
 fn rewrite_generated(scene: &Scene, root: &mut Value, bin: &mut Vec<u8>, g: Rewrite) -> Result<(), BakeError> {
-    for key in ["bufferViews", "accessors"] {
+    for key in ["bufferViews", "accessors", "meshes"] {
         if root.get(key).is_none() {
             root[key] = json!([]);
         }
+    }
+    for &(node, mesh) in g.clones {
+        let copy = root["meshes"][mesh].clone();
+        let meshes = root["meshes"].as_array_mut().expect("meshes is an array");
+        meshes.push(copy);
+        let index = meshes.len() - 1;
+        root["nodes"][node]["mesh"] = json!(index);
     }
     for ((m, pi), gp) in g.primitives {
         let bad = |msg: String| out_err(&scene.path, format!("mesh {m}, primitive {pi}: {msg}"));
         let prim = root["meshes"][*m]["primitives"][*pi].clone();
         let mut new_prim = prim.clone();
-        let mut attributes = remap_attributes(&prim["attributes"], root, bin, gp).map_err(&bad)?;
-        let uv: Vec<Vec<u8>> = gp
-            .uv1
-            .iter()
-            .map(|u| [u.x.to_le_bytes(), u.y.to_le_bytes()].concat())
-            .collect();
+        let uv_name = format!("TEXCOORD_{}", gp.texcoord);
+        let mut replaced = vec![uv_name.as_str()];
+        if gp.tangents != Tangents::Keep {
+            replaced.push("TANGENT");
+        }
+        let mut attributes = remap_attributes(&prim["attributes"], root, bin, gp, &replaced).map_err(&bad)?;
+        let floats = |v: &mut dyn Iterator<Item = f32>| -> Vec<u8> { v.flat_map(f32::to_le_bytes).collect() };
+        let uv: Vec<Vec<u8>> = gp.uv.iter().map(|u| floats(&mut u.to_array().into_iter())).collect();
         let refs: Vec<&[u8]> = uv.iter().map(Vec::as_slice).collect();
-        let uv1 = push_accessor(
+        let uv_acc = push_accessor(
             root,
             bin,
             json!({"componentType": 5126, "type": "VEC2"}),
@@ -180,16 +212,29 @@ fn rewrite_generated(scene: &Scene, root: &mut Value, bin: &mut Vec<u8>, g: Rewr
             8,
             34962,
         );
-        attributes["TEXCOORD_1"] = json!(uv1);
+        attributes[uv_name.as_str()] = json!(uv_acc);
         if attributes.get("TEXCOORD_0").is_none() {
             // Texture-coordinate sets must be continuous from 0 (glTF §3.7.2.1).
-            attributes["TEXCOORD_0"] = json!(uv1);
+            attributes["TEXCOORD_0"] = json!(uv_acc);
+        }
+        if let Tangents::Write(t) = &gp.tangents {
+            let tb: Vec<Vec<u8>> = t.iter().map(|t| floats(&mut t.iter().copied())).collect();
+            let refs: Vec<&[u8]> = tb.iter().map(Vec::as_slice).collect();
+            let acc = push_accessor(
+                root,
+                bin,
+                json!({"componentType": 5126, "type": "VEC4"}),
+                &refs,
+                16,
+                34962,
+            );
+            attributes["TANGENT"] = json!(acc);
         }
         new_prim["attributes"] = attributes;
         if let Some(targets) = prim["targets"].as_array() {
             let mut nt = Vec::new();
             for t in targets {
-                nt.push(remap_attributes(t, root, bin, gp).map_err(&bad)?);
+                nt.push(remap_attributes(t, root, bin, gp, &replaced).map_err(&bad)?);
             }
             new_prim["targets"] = json!(nt);
         }
@@ -211,15 +256,20 @@ fn rewrite_generated(scene: &Scene, root: &mut Value, bin: &mut Vec<u8>, g: Rewr
 }
 
 /// One attribute set (a primitive's `attributes` or a morph target) re-indexed
-/// through the generated primitive's `xref`, as new accessors.
+/// through the generated primitive's `xref`, as new accessors; the attributes
+/// named in `replaced` are left out (the caller writes new ones).
 fn remap_attributes(
     set: &Value,
     root: &mut Value,
     bin: &mut Vec<u8>,
     gp: &GeneratedPrimitive,
+    replaced: &[&str],
 ) -> Result<Value, String> {
     let mut out = serde_json::Map::new();
     for (name, acc) in set.as_object().into_iter().flatten() {
+        if replaced.contains(&name.as_str()) {
+            continue;
+        }
         let ai = acc
             .as_u64()
             .ok_or_else(|| format!("attribute {name} is not an accessor index"))? as usize;
@@ -255,14 +305,48 @@ pub fn lightmapped_gltf(
 ) -> Result<(Vec<u8>, Vec<u8>), BakeError> {
     let (node_refs, root_refs) = lightmap_refs(scene, placements, sizes);
     if scene.format == SourceFormat::Obj {
-        return fresh_gltf(
-            generated.map_or(scene, |g| g.scene),
-            bin_stem,
-            node_refs,
-            root_refs,
-            warnings,
-        );
+        let extras = super::gltf_fresh::Extras {
+            node_extras: node_refs
+                .into_iter()
+                .map(|(n, lm)| (n, json!({"kiln_lightmap": lm})))
+                .collect(),
+            root_extras: Some(json!({"kiln_lightmaps": root_refs})),
+            ..Default::default()
+        };
+        return fresh_gltf(generated.map_or(scene, |g| g.scene), bin_stem, &extras, warnings);
     }
+    let mut root_bin = rewritten(scene, generated, warnings)?;
+    attach_refs(&mut root_bin.0, node_refs, root_refs).map_err(|e| out_err(&scene.path, e))?;
+    finish(scene, root_bin, bin_stem)
+}
+
+/// The scene with generated texture coordinates (`kiln unwrap --project`) as
+/// (JSON bytes, buffer). OBJ input is written afresh with `tangents` (per face
+/// corner of the generated scene's primitives) as TANGENT.
+pub fn projected_gltf(
+    g: Rewrite,
+    tangents: &HashMap<(usize, usize), Vec<[f32; 4]>>,
+    bin_stem: &str,
+    warnings: &mut Vec<String>,
+) -> Result<(Vec<u8>, Vec<u8>), BakeError> {
+    if g.scene.format == SourceFormat::Obj {
+        let extras = super::gltf_fresh::Extras {
+            tangents: Some(tangents),
+            ..Default::default()
+        };
+        return fresh_gltf(g.scene, bin_stem, &extras, warnings);
+    }
+    let root_bin = rewritten(g.scene, Some(g), warnings)?;
+    finish(g.scene, root_bin, bin_stem)
+}
+
+/// The input glTF with its buffers merged, images embedded and the generated
+/// primitives rewritten.
+fn rewritten(
+    scene: &Scene,
+    generated: Option<Rewrite>,
+    warnings: &mut Vec<String>,
+) -> Result<(Value, Vec<u8>), BakeError> {
     let (mut root, buffers) = kiln_scene::read_gltf_raw(&scene.path)?;
     let mut bin = merge_buffers(&mut root, &buffers);
     embed_images(
@@ -275,18 +359,33 @@ pub fn lightmapped_gltf(
     if let Some(g) = generated {
         rewrite_generated(scene, &mut root, &mut bin, g)?;
     }
+    Ok((root, bin))
+}
+
+/// The one buffer named, what the validator rejects tidied, and the JSON text.
+fn finish(scene: &Scene, (mut root, bin): (Value, Vec<u8>), bin_stem: &str) -> Result<(Vec<u8>, Vec<u8>), BakeError> {
     root["buffers"] = json!([{"byteLength": bin.len(), "uri": format!("{bin_stem}.bin")}]);
-    attach_refs(&mut root, node_refs, root_refs).map_err(|e| out_err(&scene.path, e))?;
+    // Tidy what the validator rejects and Kiln would pass through: empty `children` arrays.
+    for n in root
+        .get_mut("nodes")
+        .and_then(Value::as_array_mut)
+        .into_iter()
+        .flatten()
+        .filter_map(Value::as_object_mut)
+    {
+        if n.get("children").and_then(Value::as_array).is_some_and(Vec::is_empty) {
+            n.remove("children");
+        }
+    }
     let text = serde_json::to_vec_pretty(&root).map_err(|e| out_err(&scene.path, e))?;
     Ok((text, bin))
 }
 
-/// A scene that was not glTF to begin with (OBJ), written afresh with its references.
+/// A scene that was not glTF to begin with (OBJ), written afresh.
 fn fresh_gltf(
     s: &Scene,
     bin_stem: &str,
-    node_refs: HashMap<usize, Value>,
-    root_refs: Value,
+    extras: &super::gltf_fresh::Extras,
     warnings: &mut Vec<String>,
 ) -> Result<(Vec<u8>, Vec<u8>), BakeError> {
     if !s.textures.is_empty() {
@@ -294,15 +393,7 @@ fn fresh_gltf(
             "OBJ textures (map_Kd) are not carried into the output glTF; its materials keep their factors".into(),
         );
     }
-    let extras = super::gltf_fresh::Extras {
-        node_extras: node_refs
-            .into_iter()
-            .map(|(n, lm)| (n, json!({"kiln_lightmap": lm})))
-            .collect(),
-        root_extras: Some(json!({"kiln_lightmaps": root_refs})),
-        ..Default::default()
-    };
-    super::gltf_fresh::scene_gltf(s, &extras, &format!("{bin_stem}.bin"))
+    super::gltf_fresh::scene_gltf(s, extras, &format!("{bin_stem}.bin"))
 }
 
 fn pad4(bin: &mut Vec<u8>) {
@@ -387,12 +478,6 @@ fn embed_images(
 /// Light-map references: per node, and the atlas list at the root.
 fn attach_refs(root: &mut Value, node_refs: HashMap<usize, Value>, root_refs: Value) -> Result<(), String> {
     let nodes = root.get_mut("nodes").and_then(Value::as_array_mut).ok_or("no nodes")?;
-    // Tidy what the validator rejects and Kiln would pass through: empty `children` arrays.
-    for n in nodes.iter_mut().filter_map(Value::as_object_mut) {
-        if n.get("children").and_then(Value::as_array).is_some_and(Vec::is_empty) {
-            n.remove("children");
-        }
-    }
     for (node_index, lm) in node_refs {
         let Some(node) = nodes.get_mut(node_index).and_then(Value::as_object_mut) else {
             continue;

@@ -32,6 +32,7 @@ impl Generated {
         gltf_rewrite::Rewrite {
             scene: &self.scene,
             primitives: &self.primitives,
+            clones: &[],
         }
     }
 }
@@ -288,5 +289,14 @@ fn rewrite_primitive(
         triangles: triangles.clone(),
         material: src.material,
     };
-    (prim, GeneratedPrimitive { xref, triangles, uv1 })
+    (
+        prim,
+        GeneratedPrimitive {
+            xref,
+            triangles,
+            texcoord: 1,
+            uv: uv1,
+            tangents: gltf_rewrite::Tangents::Keep,
+        },
+    )
 }
