@@ -439,3 +439,280 @@ fn unchanged_normal_bakes_are_up_to_date_and_edits_rebake() {
         "an edited buffer is not up to date"
     );
 }
+
+/// The analytic normal of `sine:fx,fy` at texel (x, y) of an n² map: the field
+/// h = ½ + ½ sin(2π·fx·u) sin(2π·fy·v) at the texel centre, written out again here.
+fn procedural_sine_normal(x: u32, y: u32, n: u32, f: (f64, f64), size: f64, scale: f64) -> Vec3 {
+    let (u, v) = ((x as f64 + 0.5) / n as f64, (y as f64 + 0.5) / n as f64);
+    let (a, b) = (2.0 * std::f64::consts::PI * f.0, 2.0 * std::f64::consts::PI * f.1);
+    let (hu, hv) = (
+        0.5 * a * (a * u).cos() * (b * v).sin(),
+        0.5 * b * (a * u).sin() * (b * v).cos(),
+    );
+    let k = scale / size;
+    // x right = u·size, y up = −v·size: n = normalize(−k·∂h/∂u, +k·∂h/∂v, 1).
+    DVec3::new(-k * hu, k * hv, 1.0).normalize().as_vec3()
+}
+
+#[test]
+fn procedural_sine_matches_its_analytic_normal_and_beats_the_height_map_route() {
+    // 512², 8×8 periods, 2 cm of relief over 1 m: slopes up to 0.5 rad. The
+    // procedural map is the analytic gradient rounded to 16 bits (mean error
+    // ~0.001°); the same field through its 16-bit --height-out and --height
+    // carries the height's rounding into a finite difference, and so is worse.
+    let d = tempfile::tempdir().unwrap();
+    let (map, hmap, via) = (d.path().join("n.png"), d.path().join("h.png"), d.path().join("via.png"));
+    let common = ["--size", "1", "--height-scale", "0.02", "--bits", "16"];
+    let mut args = vec!["--procedural", "sine:fx=8,fy=8", "--resolution", "512", "--out"];
+    args.push(map.to_str().unwrap());
+    args.extend(["--height-out", hmap.to_str().unwrap()]);
+    args.extend(common);
+    run_ok(&args);
+    let mut args = vec!["--height", hmap.to_str().unwrap(), "--out", via.to_str().unwrap()];
+    args.extend(common);
+    run_ok(&args);
+    let mean_error = |p: &Path| {
+        let (w, h, n) = decode(p);
+        assert_eq!((w, h), (512, 512));
+        let sum: f64 = (0..h)
+            .flat_map(|y| (0..w).map(move |x| (x, y)))
+            .map(|(x, y)| {
+                angle(
+                    n[(y * w + x) as usize],
+                    procedural_sine_normal(x, y, 512, (8.0, 8.0), 1.0, 0.02),
+                )
+            })
+            .sum();
+        sum / (w * h) as f64
+    };
+    let (exact, route) = (mean_error(&map), mean_error(&via));
+    eprintln!("sine: procedural {exact:.5}° mean, via a 16-bit height map {route:.5}°");
+    assert!(exact < 0.01, "procedural sine: {exact}° mean");
+    assert!(
+        route > exact,
+        "the height-map route ({route}°) is no worse than the analytic map ({exact}°)"
+    );
+    // --y-down flips green; --format xy writes B = 0; --mips writes down to 1×1.
+    let (down, xy) = (d.path().join("down.png"), d.path().join("xy.png"));
+    run_ok(&[
+        "--procedural",
+        "sine:fx=2,fy=3",
+        "--resolution",
+        "64",
+        "--y-down",
+        "--out",
+        down.to_str().unwrap(),
+    ]);
+    run_ok(&[
+        "--procedural",
+        "sine:fx=2,fy=3",
+        "--resolution",
+        "64",
+        "--format",
+        "xy",
+        "--mips",
+        "--out",
+        xy.to_str().unwrap(),
+    ]);
+    let (a, b) = (
+        image::open(&down).unwrap().to_rgb8(),
+        image::open(&xy).unwrap().to_rgb8(),
+    );
+    for (p, q) in a.pixels().zip(b.pixels()) {
+        assert_eq!(p[0], q[0]);
+        assert!(
+            (p[1] as i32 + q[1] as i32 - 256).abs() <= 1,
+            "green flips: {} vs {}",
+            p[1],
+            q[1]
+        );
+        assert_eq!(q[2], 0);
+    }
+    assert!(d.path().join("xy.mip6.png").exists() && !d.path().join("xy.mip7.png").exists());
+}
+
+/// Mean angle between column `a` and column `b` of a w×h normal map.
+fn column_difference(n: &[Vec3], w: usize, h: usize, a: usize, b: usize) -> f64 {
+    (0..h).map(|y| angle(n[y * w + a], n[y * w + b])).sum::<f64>() / h as f64
+}
+
+#[test]
+fn fbm_and_cells_maps_tile() {
+    // Wrap-around: the last column next to the first (and the bottom row next to
+    // the top) differ no more than neighbouring interior columns (rows) do. The
+    // control: columns half a map apart differ several times more, so the
+    // measure would see a seam.
+    let d = tempfile::tempdir().unwrap();
+    for spec in [
+        "fbm:octaves=5,frequency=4,seed=1",
+        "cells:count=32,seed=2",
+        "fbm:octaves=3,frequency=3,lacunarity=3,gain=0.7,seed=9",
+    ] {
+        let out = d.path().join("t.png");
+        run_ok(&[
+            "--procedural",
+            spec,
+            "--resolution",
+            "256",
+            "--height-scale",
+            "0.05",
+            "--bits",
+            "16",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        let (w, h, n) = decode(&out);
+        let (w, h) = (w as usize, h as usize);
+        let transposed: Vec<Vec3> = (0..w * h).map(|i| n[(i % h) * w + i / h]).collect();
+        for (what, m) in [("columns", &n), ("rows", &transposed)] {
+            let interior: Vec<f64> = (0..w - 1).map(|x| column_difference(m, w, h, x, x + 1)).collect();
+            let max = interior.iter().copied().fold(0.0, f64::max);
+            let mean = interior.iter().sum::<f64>() / interior.len() as f64;
+            let wrap = column_difference(m, w, h, w - 1, 0);
+            let far = column_difference(m, w, h, 0, w / 2);
+            eprintln!(
+                "{spec} {what}: wrap {wrap:.3}°, interior mean {mean:.3}° max {max:.3}°, half a map apart {far:.3}°"
+            );
+            assert!(
+                wrap <= max,
+                "{spec}: the {what} seam differs by {wrap}°, neighbours by at most {max}°"
+            );
+            assert!(
+                far > 3.0 * mean,
+                "{spec}: the control does not differ ({far}° vs {mean}°)"
+            );
+        }
+    }
+}
+
+#[test]
+fn procedural_bakes_are_deterministic_up_to_date_and_reject_bad_specs() {
+    let d = tempfile::tempdir().unwrap();
+    let (a, b, he) = (d.path().join("a.png"), d.path().join("b.png"), d.path().join("h.exr"));
+    let spec = "cells:count=16,seed=5";
+    run_ok(&[
+        "--procedural",
+        spec,
+        "--resolution",
+        "128",
+        "--samples",
+        "4",
+        "--out",
+        a.to_str().unwrap(),
+        "--height-out",
+        he.to_str().unwrap(),
+    ]);
+    run_ok(&[
+        "--procedural",
+        spec,
+        "--resolution",
+        "128",
+        "--samples",
+        "4",
+        "--out",
+        b.to_str().unwrap(),
+        "--threads",
+        "1",
+    ]);
+    assert_eq!(
+        std::fs::read(&a).unwrap(),
+        std::fs::read(&b).unwrap(),
+        "same spec, same bits on any thread count"
+    );
+    let h = kiln_runtime::Lightmap::load(&he).unwrap();
+    assert!(h.texels.iter().all(|t| (0.0..=1.0).contains(&t[0]) && t[3] == 1.0));
+    let o = kiln()
+        .args([
+            "bake",
+            "normal",
+            "--procedural",
+            spec,
+            "--resolution",
+            "128",
+            "--samples",
+            "4",
+            "--out",
+        ])
+        .arg(&a)
+        .arg("--height-out")
+        .arg(&he)
+        .output()
+        .unwrap();
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("up to date"),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    let bad = d.path().join("bad.png");
+    for (spec, says) in [
+        ("noise:octaves=3", "unknown generator 'noise'"),
+        ("fbm:octaves=40", "octaves=40 is outside 1..=16"),
+        ("bricks:rows=5", "rows=5 is odd"),
+        ("cells:count=-1", "count=-1 is not a whole number"),
+        ("sine:fz=3", "sine has no parameter 'fz'"),
+    ] {
+        assert_fails_cleanly(
+            &["--procedural", spec, "--out", bad.to_str().unwrap()],
+            &bad,
+            &[
+                says,
+                "fbm:octaves=5,frequency=4",
+                "cells:count=32",
+                "bricks:rows=8",
+                "sine:fx=8",
+            ],
+        );
+    }
+    assert_fails_cleanly(
+        &["--procedural", "sine", "--samples", "3", "--out", bad.to_str().unwrap()],
+        &bad,
+        &["--samples must be a square number"],
+    );
+    assert_fails_cleanly(
+        &[
+            "--procedural",
+            "sine",
+            "--height-out",
+            "h.tif",
+            "--out",
+            bad.to_str().unwrap(),
+        ],
+        &bad,
+        &["--height-out h.tif: must end in .png (16-bit grey) or .exr"],
+    );
+    assert_fails_cleanly(
+        &[
+            "--procedural",
+            "sine",
+            "--kernel",
+            "sobel",
+            "--out",
+            bad.to_str().unwrap(),
+        ],
+        &bad,
+        &["cannot be used with"],
+    );
+    assert!(!d.path().join("bad.bake.json").exists());
+    // Detail finer than the samples is baked, with a warning: the default bevel
+    // (0.02 of a row of 1/8) spans 0.64 texels of a 256² map, 2.56 with 4×4 samples.
+    let warn = |samples: &str| {
+        let o = kiln()
+            .args([
+                "bake",
+                "normal",
+                "--procedural",
+                "bricks",
+                "--resolution",
+                "256",
+                "--samples",
+                samples,
+                "--out",
+            ])
+            .arg(&a)
+            .output()
+            .unwrap();
+        assert!(o.status.success());
+        String::from_utf8_lossy(&o.stdout).contains("a bevel spans 0.64 sample points")
+    };
+    assert!(warn("1") && !warn("16"));
+}

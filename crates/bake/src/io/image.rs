@@ -39,6 +39,16 @@ pub fn png_bytes(width: u32, height: u32, channels: u8, data: Vec<u8>) -> Result
     }
 }
 
+/// A 16-bit grey PNG, row-major.
+pub fn png16_grey_bytes(width: u32, height: u32, data: Vec<u16>) -> Result<Vec<u8>, String> {
+    let img =
+        image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(width, height, data).ok_or("bad image size")?;
+    let mut out = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut out, image::ImageFormat::Png)
+        .map_err(|e| e.to_string())?;
+    Ok(out.into_inner())
+}
+
 /// sRGB preview of an atlas: exposure puts the 99th percentile of valid luminance
 /// (Rec. 709, docs/CONVENTIONS.md)
 /// at 0.9; dilated texels are shown as they are (what bilinear filtering reads).

@@ -1,5 +1,6 @@
-//! Normal maps: a [`NormalJob`] (from a height map, [`height`], or from a
-//! high-poly mesh onto a low-poly's TEXCOORD_0 layout, [`mesh`]) run to its files,
+//! Normal maps: a [`NormalJob`] (from a height map, [`height`]; from a
+//! high-poly mesh onto a low-poly's TEXCOORD_0 layout, [`mesh`]; or from a
+//! formula, [`procedural`]) run to its files,
 //! encoded as [`encode`] describes, with an incremental-rebake manifest
 //! (`<out stem>.bake.json`, [`crate::io::manifest`]) written beside them, all or
 //! nothing.
@@ -7,6 +8,7 @@
 pub mod encode;
 pub mod height;
 pub mod mesh;
+pub mod procedural;
 
 use crate::io::manifest::{self, Kind, Manifest};
 use crate::io::{gltf_fresh, image, out_err};
@@ -33,6 +35,66 @@ pub struct NormalJob {
 pub enum Source {
     Height(HeightJob),
     Mesh(MeshJob),
+    Procedural(ProceduralJob),
+}
+
+/// A procedural height field evaluated at every texel (docs/CONVENTIONS.md,
+/// "Procedural height sources").
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ProceduralJob {
+    pub generator: procedural::Generator,
+    /// Width and height of the map.
+    pub resolution: u32,
+    /// Samples per texel on a k×k grid (1, 4, 9, …): the map of the box-filtered height.
+    pub samples: u32,
+    /// World units spanned by the map's width and height.
+    pub size: f32,
+    /// World units of a height of 1.0.
+    pub height_scale: f32,
+    /// Write DirectX-style green-down normals.
+    pub y_down: bool,
+    pub format: encode::Format,
+    /// Also write renormalised MIP levels as `<stem>.mip<k>.png`.
+    pub mips: bool,
+    /// Also write the height itself: a 16-bit grey PNG (65535 = 1.0) or an EXR (R = G = B = h).
+    pub height_out: Option<PathBuf>,
+}
+
+impl ProceduralJob {
+    fn validate(&self) -> Result<(), BakeError> {
+        if self.resolution == 0 || self.resolution > crate::texel::MAX_RESOLUTION {
+            return Err(BakeError::setting(
+                "resolution",
+                format!("must be 1..={}, got {}", crate::texel::MAX_RESOLUTION, self.resolution),
+            ));
+        }
+        let k = self.samples.isqrt();
+        if self.samples == 0 || k * k != self.samples || k > 16 {
+            return Err(BakeError::setting(
+                "samples",
+                format!(
+                    "must be a square number of samples per texel (a k×k grid: 1, 4, 9, … 256), got {}",
+                    self.samples
+                ),
+            ));
+        }
+        height::HeightSettings {
+            size: self.size,
+            height_scale: self.height_scale,
+            ..Default::default()
+        }
+        .validate()?;
+        if let Some(p) = &self.height_out {
+            let ext = p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+            if !matches!(ext.as_deref(), Some("png" | "exr")) {
+                return Err(BakeError::setting(
+                    "height_out",
+                    format!("{}: must end in .png (16-bit grey) or .exr", p.display()),
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// A height map turned into a normal map.
@@ -141,6 +203,13 @@ impl NormalJob {
                 }
                 (inputs, self.bake_mesh(m, &scenes, progress)?)
             }
+            Source::Procedural(p) => {
+                p.validate()?;
+                if current(&[]) {
+                    return Ok(Outcome::UpToDate);
+                }
+                (Vec::new(), self.bake_procedural(p)?)
+            }
         };
         let dir = manifest_path.parent().unwrap_or(Path::new(""));
         let mut record = Manifest::new(
@@ -176,21 +245,71 @@ impl NormalJob {
     fn bake_height(&self, h: &HeightJob) -> Result<Files, BakeError> {
         let (map, _step) = encode::load_height(&h.height, h.channel)?;
         let normals = height::height_to_normals(&map, &h.settings);
-        let mut files = vec![(self.out.clone(), self.png(map.width, map.height, &normals, h.format)?)];
-        if h.mips {
-            let (mut w, mut ht, mut level) = (map.width, map.height, normals);
+        Ok(Files {
+            files: self.normal_files(map.width, map.height, normals, h.format, h.mips)?,
+            summary: format!("{}×{} texels", map.width, map.height),
+            warnings: Vec::new(),
+        })
+    }
+
+    /// The map and, with `mips`, its renormalised MIP levels down to 1×1.
+    fn normal_files(
+        &self,
+        w: usize,
+        h: usize,
+        normals: Vec<Vec3>,
+        format: encode::Format,
+        mips: bool,
+    ) -> Result<Vec<(PathBuf, Vec<u8>)>, BakeError> {
+        let mut files = vec![(self.out.clone(), self.png(w, h, &normals, format)?)];
+        if mips {
+            let (mut w, mut ht, mut level) = (w, h, normals);
             let mut k = 1;
             while w > 1 || ht > 1 {
                 let (w2, h2, next) = encode::downsample(w, ht, &level);
                 let path = self.sibling(format!("{}.mip{k}.png", self.stem()));
-                files.push((path, self.png(w2, h2, &next, h.format)?));
+                files.push((path, self.png(w2, h2, &next, format)?));
                 (w, ht, level, k) = (w2, h2, next, k + 1);
             }
         }
+        Ok(files)
+    }
+
+    /// Formula → heights and exact gradients → normals (and the height, and MIP levels).
+    fn bake_procedural(&self, p: &ProceduralJob) -> Result<Files, BakeError> {
+        let field = procedural::Field::new(&p.generator);
+        let r = p.resolution as usize;
+        let baked = procedural::bake(&field, r, p.samples.isqrt() as usize);
+        let normals = procedural::normals(&baked.gradients, p.size as f64, p.height_scale as f64, p.y_down);
+        let mut files = self.normal_files(r, r, normals, p.format, p.mips)?;
+        if let Some(hp) = &p.height_out {
+            let is_exr = hp.extension().is_some_and(|e| e.eq_ignore_ascii_case("exr"));
+            let bytes = if is_exr {
+                let rgba: Vec<[f32; 4]> = baked.heights.iter().map(|&h| [h, h, h, 1.0]).collect();
+                image::exr_bytes(p.resolution, p.resolution, &rgba)
+            } else {
+                let grey: Vec<u16> = baked
+                    .heights
+                    .iter()
+                    .map(|&h| (h.clamp(0.0, 1.0) * 65535.0).round() as u16)
+                    .collect();
+                image::png16_grey_bytes(p.resolution, p.resolution, grey)
+            }
+            .map_err(|e| out_err(hp, e))?;
+            files.push((hp.clone(), bytes));
+        }
+        let (lo, hi) = baked
+            .heights
+            .iter()
+            .fold((f32::MAX, f32::MIN), |(a, b), &h| (a.min(h), b.max(h)));
         Ok(Files {
             files,
-            summary: format!("{}×{} texels", map.width, map.height),
-            warnings: Vec::new(),
+            summary: format!("{r}×{r} texels, {} samples each, height {lo:.3}..{hi:.3}", p.samples),
+            warnings: p
+                .generator
+                .aliasing(p.resolution, p.samples.isqrt())
+                .into_iter()
+                .collect(),
         })
     }
 

@@ -3,7 +3,9 @@
 use super::RunArgs;
 use crate::progress::Bar;
 use clap::Args;
-use kiln_bake::normal::{HeightJob, MeshJob, NormalJob, Outcome, Source, encode, height as nh, mesh as nm};
+use kiln_bake::normal::{
+    HeightJob, MeshJob, NormalJob, Outcome, ProceduralJob, Source, encode, height as nh, mesh as nm, procedural,
+};
 use std::path::PathBuf;
 
 #[derive(Args)]
@@ -17,13 +19,24 @@ pub struct NormalArgs {
     /// Low-poly scene whose TEXCOORD_0 layout receives the map.
     #[arg(long, requires = "high")]
     pub low: Option<PathBuf>,
+    /// A tileable height field from a formula, NAME:KEY=VALUE,…: fbm:octaves=5,frequency=4,lacunarity=2,gain=0.5,seed=0
+    /// | cells:count=32,seed=0 | bricks:rows=8,columns=4,mortar=0.05,bevel=0.02 | sine:fx=8,fy=8
+    /// (docs/CONVENTIONS.md, "Procedural height sources").
+    #[arg(
+        long,
+        value_name = "SPEC",
+        value_parser = procedural::parse,
+        conflicts_with_all = ["height", "high", "low", "cage", "kernel", "wrap", "channel", "space", "max_distance",
+            "ao_out", "miss_mask", "write_mesh"]
+    )]
+    pub procedural: Option<procedural::Generator>,
     /// Output normal map (.png).
     #[arg(long)]
     pub out: PathBuf,
-    /// Height: world units spanned by the map.
+    /// Height, procedural: world units spanned by the map.
     #[arg(long, default_value_t = 1.0)]
     pub size: f32,
-    /// Height: world units of a height value of 1.0.
+    /// Height, procedural: world units of a height value of 1.0.
     #[arg(long, default_value_t = 1.0)]
     pub height_scale: f32,
     /// Height: derivative kernel.
@@ -35,10 +48,10 @@ pub struct NormalArgs {
     /// Height: channel of a colour height map.
     #[arg(long, value_enum, default_value = "r")]
     pub channel: ChannelArg,
-    /// Height: `xy` writes a two-channel map (B = 0), Z reconstructed by the consumer.
+    /// Height, procedural: `xy` writes a two-channel map (B = 0), Z reconstructed by the consumer.
     #[arg(long, value_enum, default_value = "xyz")]
     pub format: FormatArg,
-    /// Height: also write renormalised MIP levels as <stem>.mip<k>.png.
+    /// Height, procedural: also write renormalised MIP levels as <stem>.mip<k>.png.
     #[arg(long)]
     pub mips: bool,
     /// Write DirectX-style green-down normals (default: OpenGL, as glTF).
@@ -47,7 +60,7 @@ pub struct NormalArgs {
     /// Bits per channel of the PNG.
     #[arg(long, default_value_t = 8, value_parser = parse_bits)]
     pub bits: u32,
-    /// Mesh: width and height of the map.
+    /// Mesh, procedural: width and height of the map.
     #[arg(long, default_value_t = 1024)]
     pub resolution: u32,
     /// Mesh: tangent (MikkTSpace) or object space.
@@ -59,9 +72,10 @@ pub struct NormalArgs {
     /// Mesh: cage scene (the low-poly pushed outwards, same topology); rays go from it to the low-poly.
     #[arg(long)]
     pub cage: Option<PathBuf>,
-    /// Mesh: rays per texel (supersampling).
-    #[arg(long, default_value_t = 4)]
-    pub samples: u32,
+    /// Mesh: rays per texel (default 4). Procedural: points per texel on a k×k grid, 1, 4, 9, …
+    /// (default 1: the texel centre).
+    #[arg(long)]
+    pub samples: Option<u32>,
     /// Mesh: gutter texels filled around each chart.
     #[arg(long, default_value_t = 16)]
     pub padding: u32,
@@ -69,6 +83,7 @@ pub struct NormalArgs {
     #[arg(long)]
     pub write_mesh: bool,
     /// Mesh: also write signed displacement along the low-poly normal (world units) as an EXR.
+    /// Procedural: also write the height itself, .png (16-bit grey, 65535 = 1.0) or .exr.
     #[arg(long)]
     pub height_out: Option<PathBuf>,
     /// Mesh: also write ambient occlusion of the high-poly as an 8-bit PNG.
@@ -115,7 +130,19 @@ fn parse_bits(s: &str) -> Result<u32, String> {
 impl NormalArgs {
     /// The job these flags describe.
     pub fn job(&self) -> anyhow::Result<NormalJob> {
-        let source = if let Some(height) = &self.height {
+        let source = if let Some(generator) = &self.procedural {
+            Source::Procedural(ProceduralJob {
+                generator: generator.clone(),
+                resolution: self.resolution,
+                samples: self.samples.unwrap_or(1),
+                size: self.size,
+                height_scale: self.height_scale,
+                y_down: self.y_down,
+                format: self.format.into(),
+                mips: self.mips,
+                height_out: self.height_out.clone(),
+            })
+        } else if let Some(height) = &self.height {
             Source::Height(HeightJob {
                 height: height.clone(),
                 channel: self.channel.into(),
@@ -131,7 +158,7 @@ impl NormalArgs {
             })
         } else {
             let (Some(high), Some(low)) = (&self.high, &self.low) else {
-                anyhow::bail!("give --height H, or --high HIGH and --low LOW");
+                anyhow::bail!("give --height H, --procedural SPEC, or --high HIGH and --low LOW");
             };
             Source::Mesh(MeshJob {
                 high: high.clone(),
@@ -141,7 +168,7 @@ impl NormalArgs {
                     resolution: self.resolution,
                     space: self.space.into(),
                     max_distance: self.max_distance,
-                    samples: self.samples,
+                    samples: self.samples.unwrap_or(4),
                     padding: self.padding,
                     seed: self.run.seed,
                     displacement: self.height_out.is_some(),
