@@ -438,15 +438,16 @@ fn crossings(line: &[f32], mid: f32) -> Vec<f64> {
 fn a_box_projected_cube_shows_square_checks_of_the_right_size_on_all_six_faces() {
     // A unit cube with an 8×8 checker texture, box-projected at --scale 1 (one
     // texture tile per world unit: checks of 0.125), light-mapped under a uniform
-    // sky of 1 (a convex object sees the whole sky: E/π = 1 exactly, so the picture
-    // is the base colour), and seen head-on through each face with `kiln preview`.
+    // sky of 1 (a convex object sees the whole sky: E/π = 1 but for the two
+    // shapes beside it, so the picture is the base colour), and seen head-on
+    // through each face with `kiln preview`.
     // The checks measure 1 ± 2 % of their expected size in pixels, in both
     // directions, on every face.
     let d = tempfile::tempdir().unwrap();
     let mut s = Scene::default();
-    let px = 64u32;
+    let px = 256u32;
     let checker = image::RgbImage::from_fn(px, px, |x, y| {
-        if (x / 8 + y / 8) % 2 == 0 {
+        if (x / 32 + y / 32) % 2 == 0 {
             image::Rgb([230, 230, 230])
         } else {
             image::Rgb([20, 20, 20])
@@ -467,15 +468,23 @@ fn a_box_projected_cube_shows_square_checks_of_the_right_size_on_all_six_faces()
     cube.cuboid(Vec3::ZERO, Vec3::splat(0.5), false);
     let mesh = s.mesh("cube", vec![cube]);
     s.node("cube", mesh, Vec3::ZERO);
+    // Beside it, out of every head-on view (28.6° off axis or behind, the views
+    // span ±15°): a cylinder and a sphere, for the picture; each node gets its own
+    // projection through --only, one run after another (box first for all, so
+    // every step has the TEXCOORD_0 its textured material needs).
+    let mesh = s.mesh("cylinder", vec![cylinder(0.5, 1.2, 48, 1, true)]);
+    s.node("cylinder", mesh, Vec3::new(3.0, 0.0, -3.0));
+    let mesh = s.mesh("sphere", vec![sphere(0.6, 48, 24)]);
+    s.node("sphere", mesh, Vec3::new(-3.0, 0.0, -3.0));
     let src = write_scene(&s, d.path(), "cube.gltf");
     let projected = d.path().join("cube-box.gltf");
+    let step = d.path().join("step.gltf");
     unwrap_ok(&src, &projected, &["--project", "box"]);
+    unwrap_ok(&projected, &step, &["--project", "cylindrical", "--only", "cylinder", "--scale", "3.14159"]);
+    let back = unwrap_ok(&step, &projected, &["--project", "spherical", "--only", "sphere"]);
+    assert_eq!(back.meshes.len(), 3);
     let baked = d.path().join("baked");
-    bake_ok(
-        &projected,
-        &baked,
-        &["--resolution", "64", "--samples", "8", "--sky", "1,1,1"],
-    );
+    bake_ok(&projected, &baked, &["--resolution", "128", "--samples", "8", "--sky", "1,1,1"]);
     let gltf = baked.join("cube-box.gltf");
     let (size, dist, fov) = (240usize, 2.5f64, 30f64);
     // Pixels per world unit on the face plane, at distance dist − 0.5.
@@ -522,6 +531,19 @@ fn a_box_projected_cube_shows_square_checks_of_the_right_size_on_all_six_faces()
             "face {axis}: {pv:.2} px, expected {expect:.2}"
         );
     }
+    // The three projections in one picture (docs/images/projections.png).
+    let picture = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("../test-output/projections.png");
+    std::fs::create_dir_all(picture.parent().unwrap()).unwrap();
+    let o = kiln()
+        .arg("preview")
+        .arg(&gltf)
+        .arg("--out")
+        .arg(&picture)
+        .args(["--width", "960", "--height", "400", "--camera-pos", "0,3.0,5.5", "--look-at", "0,-0.3,-1.5"])
+        .args(["--fov-y", "30", "--supersample", "2", "--quiet"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
 #[test]

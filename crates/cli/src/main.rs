@@ -27,7 +27,8 @@ enum Command {
     /// Bake maps for a scene.
     #[command(subcommand)]
     Bake(Bake),
-    /// Generate light-map UVs (TEXCOORD_1) and write the scene without baking, with a picture of the charts.
+    /// Generate texture coordinates and write the scene without baking: light-map UVs (TEXCOORD_1) with a
+    /// picture of the charts, or with --project a planar, box, cylindrical or spherical mapping (TEXCOORD_0 or _1).
     Unwrap(cmd::unwrap::UnwrapArgs),
     /// Verify a committed light-map bake: complete, up to date with its scene, finite, covering every
     /// lightmapped primitive, under an error threshold. Exit 0 when all hold, 1 when a check fails,
