@@ -480,11 +480,19 @@ fn a_box_projected_cube_shows_square_checks_of_the_right_size_on_all_six_faces()
     let projected = d.path().join("cube-box.gltf");
     let step = d.path().join("step.gltf");
     unwrap_ok(&src, &projected, &["--project", "box"]);
-    unwrap_ok(&projected, &step, &["--project", "cylindrical", "--only", "cylinder", "--scale", "3.14159"]);
+    unwrap_ok(
+        &projected,
+        &step,
+        &["--project", "cylindrical", "--only", "cylinder", "--scale", "3.14159"],
+    );
     let back = unwrap_ok(&step, &projected, &["--project", "spherical", "--only", "sphere"]);
     assert_eq!(back.meshes.len(), 3);
     let baked = d.path().join("baked");
-    bake_ok(&projected, &baked, &["--resolution", "128", "--samples", "8", "--sky", "1,1,1"]);
+    bake_ok(
+        &projected,
+        &baked,
+        &["--resolution", "128", "--samples", "8", "--sky", "1,1,1"],
+    );
     let gltf = baked.join("cube-box.gltf");
     let (size, dist, fov) = (240usize, 2.5f64, 30f64);
     // Pixels per world unit on the face plane, at distance dist − 0.5.
@@ -539,7 +547,16 @@ fn a_box_projected_cube_shows_square_checks_of_the_right_size_on_all_six_faces()
         .arg(&gltf)
         .arg("--out")
         .arg(&picture)
-        .args(["--width", "960", "--height", "400", "--camera-pos", "0,3.0,5.5", "--look-at", "0,-0.3,-1.5"])
+        .args([
+            "--width",
+            "960",
+            "--height",
+            "400",
+            "--camera-pos",
+            "0,3.0,5.5",
+            "--look-at",
+            "0,-0.3,-1.5",
+        ])
         .args(["--fov-y", "30", "--supersample", "2", "--quiet"])
         .output()
         .unwrap();
@@ -572,6 +589,10 @@ fn bad_projection_flags_are_clear_errors_and_write_nothing() {
         (vec!["--texcoord", "0"], "--texcoord 0 needs --project"),
         (vec!["--project", "planar", "--texcoord", "2"], "2 is not in 0..=1"),
         (vec!["--project", "conical"], "invalid value 'conical'"),
+        (
+            vec!["--project", "planar", "--scale", "1e-40"],
+            "beyond the range of f32",
+        ),
     ] {
         let o = unwrap(&src, &out, &args);
         let err = String::from_utf8_lossy(&o.stderr);
@@ -581,6 +602,8 @@ fn bad_projection_flags_are_clear_errors_and_write_nothing() {
             "{args:?} wrote output"
         );
     }
+    let o = unwrap(&src, &d.path().join("out.glb"), &["--project", "planar"]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--out must name a .gltf"));
     let o = unwrap(&src, &src, &["--project", "planar"]);
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("would overwrite the input"));
 }

@@ -241,6 +241,12 @@ pub fn project(scene: &Scene, s: &ProjectionSettings) -> Result<Projected, BakeE
             }
             let at = format!("node {} (mesh {}, primitive {pi})", inst.name, inst.mesh);
             let (gp, new_prim, corners) = project_primitive(prim, &inst.world, center, s, &mut stats);
+            if gp.uv.iter().any(|t| !t.is_finite()) {
+                return Err(BakeError::setting(
+                    "scale",
+                    format!("gives {at} texture coordinates beyond the range of f32 (make it larger or move --center)"),
+                ));
+            }
             if s.texcoord == 0 && corners.is_none() {
                 no_normal.push(at);
             }

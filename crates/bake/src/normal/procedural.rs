@@ -419,7 +419,7 @@ pub struct Baked {
     pub heights: Vec<f32>,
     /// (∂h/∂u, ∂h/∂v) per texel (the mean over its samples: the gradient of the
     /// texel-box-filtered height).
-    pub gradients: Vec<[f64; 2]>,
+    pub gradients: Vec<[f32; 2]>,
 }
 
 /// Evaluate `field` at every texel of a `resolution`² map: at the texel centre
@@ -429,7 +429,7 @@ pub fn bake(field: &Field, resolution: usize, grid: usize) -> Baked {
     use rayon::prelude::*;
     let n = resolution as f64;
     let k = grid.max(1);
-    let rows: Vec<Vec<(f32, [f64; 2])>> = (0..resolution)
+    let rows: Vec<Vec<(f32, [f32; 2])>> = (0..resolution)
         .into_par_iter()
         .map(|y| {
             (0..resolution)
@@ -444,7 +444,7 @@ pub fn bake(field: &Field, resolution: usize, grid: usize) -> Baked {
                         }
                     }
                     let m = (k * k) as f64;
-                    ((acc[0] / m) as f32, [acc[1] / m, acc[2] / m])
+                    ((acc[0] / m) as f32, [(acc[1] / m) as f32, (acc[2] / m) as f32])
                 })
                 .collect()
         })
@@ -460,12 +460,16 @@ pub fn bake(field: &Field, resolution: usize, grid: usize) -> Baked {
 /// Unit normals from gradients in uv units (docs/CONVENTIONS.md, "From a height
 /// map"): with H = height_scale·h over a map `size` world units wide, x = u·size
 /// and y = −v·size (y up the image), n = normalize(−∂H/∂x, −∂H/∂y, 1).
-pub fn normals(gradients: &[[f64; 2]], size: f64, height_scale: f64, y_down: bool) -> Vec<glam::Vec3> {
+pub fn normals(gradients: &[[f32; 2]], size: f64, height_scale: f64, y_down: bool) -> Vec<glam::Vec3> {
     let k = height_scale / size;
     let flip = if y_down { -1.0 } else { 1.0 };
     gradients
         .iter()
-        .map(|g| glam::DVec3::new(-k * g[0], flip * k * g[1], 1.0).normalize().as_vec3())
+        .map(|g| {
+            glam::DVec3::new(-k * g[0] as f64, flip * k * g[1] as f64, 1.0)
+                .normalize()
+                .as_vec3()
+        })
         .collect()
 }
 

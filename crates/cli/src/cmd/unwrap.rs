@@ -91,6 +91,12 @@ pub enum Outcome {
 
 pub fn run(a: UnwrapArgs) -> anyhow::Result<Outcome> {
     let t0 = std::time::Instant::now();
+    if a.out.extension().is_some_and(|e| e.eq_ignore_ascii_case("glb")) {
+        anyhow::bail!(
+            "{}: --out must name a .gltf file: kiln unwrap writes JSON glTF with its .bin beside it",
+            a.out.display()
+        );
+    }
     if same_file(&a.scene, &a.out) {
         anyhow::bail!("{}: --out would overwrite the input scene", a.out.display());
     }
