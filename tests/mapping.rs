@@ -607,3 +607,32 @@ fn bad_projection_flags_are_clear_errors_and_write_nothing() {
     let o = unwrap(&src, &src, &["--project", "planar"]);
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("would overwrite the input"));
 }
+
+#[test]
+fn degenerate_triangles_get_unit_tangents() {
+    // A triangle with (almost) no uv area: MikkTSpace gives its corners a zero
+    // tangent; glTF requires unit TANGENTs (the validator checks), so they get a
+    // unit vector perpendicular to the normal.
+    let d = tempfile::tempdir().unwrap();
+    let mut q = Prim::default();
+    q.quad(Vec3::ZERO, Vec3::X * 0.5, Vec3::Y * 0.5);
+    // A sliver from the DamagedHelmet whose box-projected corners MikkTSpace left at zero.
+    for p in [
+        [0.911399, 0.414210, 0.104132],
+        [0.910528, 0.413896, 0.107833],
+        [0.942180, 0.425288, -0.027454],
+    ] {
+        q.positions.push(Vec3::from_array(p));
+        q.normals.push(Vec3::X);
+        q.uv0.push(Vec2::ZERO);
+        q.chart_uv.push(Vec2::ZERO);
+        q.chart.push(0);
+    }
+    q.indices.extend([4, 5, 6]);
+    let src = write_scene(&one_mesh_scene(q, Vec3::ZERO), d.path(), "degenerate.gltf");
+    let s = unwrap_ok(&src, &d.path().join("out.gltf"), &["--project", "box"]);
+    let p = &s.meshes[0].primitives[0];
+    for (t, n) in p.tangents.as_ref().unwrap().iter().zip(p.normals.as_ref().unwrap()) {
+        assert!((t.truncate().length() - 1.0).abs() < 1e-5 && t.truncate().dot(*n).abs() < 1e-5, "{t}");
+    }
+}

@@ -390,11 +390,27 @@ fn project_primitive(
     }
     // New material UVs: MikkTSpace tangents for them, vertices split again where
     // corners sharing a vertex got different tangents.
-    let Some(corners) = kiln_scene::tangent::mikktspace(&new_prim) else {
+    let Some(mut corners) = kiln_scene::tangent::mikktspace(&new_prim) else {
         gp.tangents = Tangents::Drop;
         new_prim.tangents = None;
         return (gp, new_prim, None);
     };
+    // MikkTSpace leaves corners of triangles without uv area (degenerate in 3-D,
+    // or seen edge-on) with a zero tangent; glTF wants unit ones, so those get
+    // any unit vector perpendicular to their normal.
+    if let Some(normals) = &new_prim.normals {
+        for (t, tri) in gp.triangles.iter().enumerate() {
+            for c in 0..3 {
+                let tg = &mut corners[t * 3 + c];
+                let v = glam::Vec3::new(tg[0], tg[1], tg[2]);
+                if !(v.length() > 0.5) {
+                    let n = normals[tri[c] as usize].normalize_or(glam::Vec3::Z);
+                    let p = n.any_orthonormal_vector();
+                    *tg = [p.x, p.y, p.z, 1.0];
+                }
+            }
+        }
+    }
     let mut remap: HashMap<(u32, [u32; 4]), u32> = HashMap::new();
     let (mut xref, mut uv, mut tangents) = (Vec::new(), Vec::new(), Vec::new());
     let triangles: Vec<[u32; 3]> = gp
