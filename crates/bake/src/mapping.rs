@@ -262,6 +262,14 @@ pub fn project(scene: &Scene, s: &ProjectionSettings) -> Result<Projected, BakeE
         }
     }
     stats.clones = clones.len();
+    if s.texcoord == 1 && matches!(s.projection, Projection::Planar | Projection::Box) && stats.nodes > 0 {
+        stats.warnings.push(
+            "a planar or box projection gives surfaces facing opposite ways the same TEXCOORD_1, so their \
+             light-map texels overlap: light maps need unique UVs (kiln unwrap without --project generates \
+             them; kiln bake lightmap --repack packs these islands apart)"
+                .into(),
+        );
+    }
     if !no_normal.is_empty() {
         let more = if no_normal.len() > 3 { ", …" } else { "" };
         stats.warnings.push(format!(
