@@ -633,6 +633,9 @@ fn degenerate_triangles_get_unit_tangents() {
     let s = unwrap_ok(&src, &d.path().join("out.gltf"), &["--project", "box"]);
     let p = &s.meshes[0].primitives[0];
     for (t, n) in p.tangents.as_ref().unwrap().iter().zip(p.normals.as_ref().unwrap()) {
-        assert!((t.truncate().length() - 1.0).abs() < 1e-5 && t.truncate().dot(*n).abs() < 1e-5, "{t}");
+        assert!(
+            (t.truncate().length() - 1.0).abs() < 1e-5 && t.truncate().dot(*n).abs() < 1e-5,
+            "{t}"
+        );
     }
 }

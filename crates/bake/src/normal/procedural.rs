@@ -10,8 +10,8 @@
 //!   of 2-D gradient noise (Perlin 2002, "Improving noise": quintic fade,
 //!   analytic derivatives as in Quílez, "Gradient noise derivatives") on a
 //!   lattice of `frequency·lacunarity^k` cells per map at octave k, its
-//!   gradients hashed from the lattice point taken modulo that period, so every
-//!   octave wraps. With unit gradients |noise| ≤ √2/2, so
+//!   gradients (one of 256 unit directions) hashed from the lattice point taken
+//!   modulo that period, so every octave wraps. With unit gradients |noise| ≤ √2/2, so
 //!   h = ½ + (√2/2)·Σ gain^k·n_k / Σ gain^k stays in [0, 1] without clamping.
 //! - `cells:count,seed`: Worley (1996) F1, the distance to the nearest of
 //!   `count` hashed feature points on the torus (points copied into the 3×3
@@ -233,10 +233,13 @@ fn unit(h: u32) -> f64 {
 
 type Delaunay = spade::DelaunayTriangulation<spade::Point2<f64>, (), (), (), spade::HierarchyHintGenerator<f64>>;
 
-/// A generator made ready to evaluate (the cells' triangulation built once).
+/// A generator made ready to evaluate (the cells' triangulation, the noise's
+/// gradient directions, built once).
 pub struct Field {
     generator: Generator,
     cells: Option<(Delaunay, f64)>,
+    /// 256 unit gradients at angles 2π(i + ½)/256; a lattice point's hash picks one.
+    gradients: Vec<(f64, f64)>,
 }
 
 /// Height and gradient at a point: (h, ∂h/∂u, ∂h/∂v).
@@ -248,9 +251,16 @@ impl Field {
             Generator::Cells { count, seed } => Some(cell_points(count, seed)),
             _ => None,
         };
+        let gradients = (0..256)
+            .map(|i| {
+                let (s, c) = (TAU * (i as f64 + 0.5) / 256.0).sin_cos();
+                (c, s)
+            })
+            .collect();
         Field {
             generator: generator.clone(),
             cells,
+            gradients,
         }
     }
 
@@ -273,7 +283,14 @@ impl Field {
                 let (mut h, mut du, mut dv, mut amp, mut norm) = (0.0, 0.0, 0.0, 1.0, 0.0);
                 let mut period = frequency as u64;
                 for k in 0..octaves {
-                    let [n, nx, ny] = gradient_noise(u * period as f64, v * period as f64, period as u32, k, seed);
+                    let key = hash(k ^ hash(seed));
+                    let [n, nx, ny] = gradient_noise(
+                        u * period as f64,
+                        v * period as f64,
+                        period as u32,
+                        key,
+                        &self.gradients,
+                    );
                     h += amp * n;
                     du += amp * nx * period as f64;
                     dv += amp * ny * period as f64;
@@ -309,19 +326,16 @@ impl Field {
 }
 
 /// 2-D gradient noise at (x, y) on a lattice repeating every `period` cells, and
-/// its derivatives in lattice units: (n, ∂n/∂x, ∂n/∂y).
-fn gradient_noise(x: f64, y: f64, period: u32, octave: u32, seed: u32) -> Sample {
+/// its derivatives in lattice units: (n, ∂n/∂x, ∂n/∂y). `key` (octave and seed
+/// hashed) and the lattice point pick each corner's gradient from `table`.
+fn gradient_noise(x: f64, y: f64, period: u32, key: u32, table: &[(f64, f64)]) -> Sample {
     let (ix, iy) = (x.floor(), y.floor());
     let (fx, fy) = (x - ix, y - iy);
     let p = period as i64;
     let wrap = |i: f64| (i as i64).rem_euclid(p) as u32;
     let (x0, y0) = (wrap(ix), wrap(iy));
     let (x1, y1) = ((x0 + 1) % period, (y0 + 1) % period);
-    let grad = |gx: u32, gy: u32| {
-        let a = TAU * unit(hash4(gx, gy, octave, seed));
-        let (s, c) = a.sin_cos();
-        (c, s)
-    };
+    let grad = |gx: u32, gy: u32| table[(hash(gx ^ hash(gy ^ key)) & 255) as usize];
     let (g00, g10, g01, g11) = (grad(x0, y0), grad(x1, y0), grad(x0, y1), grad(x1, y1));
     let a = g00.0 * fx + g00.1 * fy;
     let b = g10.0 * (fx - 1.0) + g10.1 * fy;
