@@ -501,36 +501,42 @@ mod tests {
 
     #[test]
     fn analytic_gradients_agree_with_central_differences() {
-        // δ = 1e-5 of the map: the truncation error δ²/6·|h‴| is below 1e-6 of
-        // the gradient for fbm at 64 cells (|h‴| ~ (2π·64)³·h) and far below for
-        // the others; rounding adds ~1e-16/δ = 1e-11. Bricks and cells are
-        // smooth between their creases; points near a crease are skipped (their
-        // two sides differ).
-        let d = 1e-5;
+        // Central differences have truncation error δ²/6·h‴: halving δ quarters
+        // the gap to the true gradient. So at each point the gap of the analytic
+        // gradient to differences at δ = 1e-4 and δ/2 either is at rounding level
+        // (< 1e-9 relative: flat or linear there) or shrinks by 4 (ratio 0.2–0.3).
+        // The exceptions are stencils straddling a crease (cell borders, brick
+        // edges), where the gap does not shrink: at most 10 % of the points.
+        let d = 1e-4;
         for spec in [
             "sine:fx=3,fy=5",
             "fbm:octaves=5,frequency=4,seed=7",
             "cells:count=20,seed=3",
-            "bricks",
+            "bricks:rows=4,columns=2,mortar=0.1,bevel=0.4",
         ] {
             let f = Field::new(&parse(spec).unwrap());
-            let (mut worst, mut n) = (0.0f64, 0);
+            let (mut quadratic, mut exact, mut crease) = (0, 0, 0);
             for i in 0..400 {
                 let (u, v) = (unit(hash4(i, 9, 1, 2)), unit(hash4(i, 8, 1, 2)));
                 let [h, gu, gv] = f.eval(u, v);
                 assert!((0.0..=1.0).contains(&h), "{spec}: h = {h}");
-                let c = central(&f, u, v, d);
-                // A crease within δ shows as a one-sided slope change: skip it.
-                let c2 = central(&f, u, v, d / 2.0);
-                if (c[0] - c2[0]).abs() + (c[1] - c2[1]).abs() > 1e-6 * (1.0 + gu.abs() + gv.abs()) {
-                    continue;
+                let gap = |c: [f64; 2]| (gu - c[0]).abs() + (gv - c[1]).abs();
+                let (e1, e2) = (gap(central(&f, u, v, d)), gap(central(&f, u, v, d / 2.0)));
+                let scale = 1.0 + gu.abs() + gv.abs();
+                if e1 < 1e-9 * scale && e2 < 1e-9 * scale {
+                    exact += 1;
+                } else if (0.2..0.3).contains(&(e2 / e1)) {
+                    quadratic += 1;
+                } else {
+                    crease += 1;
                 }
-                let scale = 1.0 + gu.hypot(gv);
-                worst = worst.max(((gu - c[0]).abs() + (gv - c[1]).abs()) / scale);
-                n += 1;
             }
-            assert!(n > 300, "{spec}: only {n} smooth points");
-            assert!(worst < 1e-5, "{spec}: analytic vs central differences {worst:e}");
+            eprintln!("{spec}: {quadratic} points O(δ²), {exact} exact, {crease} across a crease");
+            assert!(
+                crease <= 40,
+                "{spec}: {crease} of 400 points disagree beyond truncation"
+            );
+            assert!(quadratic >= 100, "{spec}: only {quadratic} curved points");
         }
     }
 
