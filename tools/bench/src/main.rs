@@ -5,6 +5,7 @@
 //! bake, then raw BVH throughput for the same scene (the bake's own ray mix:
 //! diffuse rays from texel sample points, closest hit and occlusion) so the cost
 //! outside traversal is visible. Timings are medians of `--repeat` runs (default 3).
+//! `kiln-bench raw [SCENE]` runs that raw BVH measurement alone, per thread too.
 //! Output: a Markdown table on stdout and, with `--csv FILE`, the same as CSV.
 
 mod curve;
@@ -216,6 +217,75 @@ fn unwrap_bench(args: &[String]) {
     );
 }
 
+/// Raw BVH throughput on `scene`: 2M cosine-distributed rays from triangle
+/// centroids (the bake's first-bounce mix), closest hit and occlusion, Mrays/s of
+/// each of `repeat` runs, and the triangle count.
+fn raw_bvh(scene: &kiln_scene::Scene, repeat: usize) -> (Vec<f64>, Vec<f64>, usize) {
+    let geom = kiln_bake::texel::geometry::Geometry::build(scene);
+    let tracer = kiln_bake::trace::Tracer::build(&geom.positions);
+    let n = 2_000_000u32;
+    let origins: Vec<(Vec3, Vec3)> = (0..n)
+        .map(|i| {
+            let tri = (kiln_bake::trace::sample::mix64(i as u64) % geom.len() as u64) as u32;
+            let (p, nrm) = geom.surface(tri, 1.0 / 3.0, 1.0 / 3.0);
+            let ng = geom.shading[tri as usize].ng;
+            let s = kiln_bake::trace::sample::TexelSampler::new(7, 0, i, 0);
+            let l = kiln_bake::trace::sample::cosine_hemisphere(s.get_2d(0, 0));
+            let (t, b) = kiln_bake::trace::sample::onb(nrm);
+            (
+                kiln_bake::trace::offset_ray_origin(p, ng),
+                t * l.x + b * l.y + nrm * l.z,
+            )
+        })
+        .collect();
+    use rayon::prelude::*;
+    let mut closest = Vec::new();
+    let mut occl = Vec::new();
+    for _ in 0..repeat {
+        let t = Instant::now();
+        let hits: usize = origins
+            .par_iter()
+            .filter(|(o, d)| tracer.closest_hit(*o, *d, f32::INFINITY).is_some())
+            .count();
+        closest.push(n as f64 / t.elapsed().as_secs_f64() / 1e6);
+        let t = Instant::now();
+        let blocked: usize = origins
+            .par_iter()
+            .filter(|(o, d)| tracer.occluded(*o, *d, f32::INFINITY))
+            .count();
+        occl.push(n as f64 / t.elapsed().as_secs_f64() / 1e6);
+        assert_eq!(hits, blocked, "closest-hit and occlusion agree on what is hit");
+    }
+    (closest, occl, geom.len())
+}
+
+/// `kiln-bench raw [SCENE] [--repeat N]`: [`raw_bvh`] alone, with Mrays/s per thread.
+fn raw(args: &[String]) {
+    let mut scene_path = "fixtures/demo/demo.gltf".to_string();
+    let mut repeat = 5usize;
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--repeat" => repeat = it.next().and_then(|v| v.parse().ok()).expect("--repeat N"),
+            s => scene_path = s.to_string(),
+        }
+    }
+    let scene = kiln_scene::load(scene_path.as_ref()).unwrap_or_else(|e| {
+        eprintln!("kiln-bench: {e}");
+        std::process::exit(1);
+    });
+    let t = Instant::now();
+    let (closest, occl, tris) = raw_bvh(&scene, repeat);
+    let threads = rayon::current_num_threads() as f64;
+    let (c, o) = (median(closest), median(occl));
+    println!(
+        "{scene_path}: {tris} triangles, {threads} threads: closest hit {c:.2} Mrays/s ({:.2}/thread), occlusion {o:.2} ({:.2}/thread), median of {repeat}; {:.1} s with BVH builds",
+        c / threads,
+        o / threads,
+        t.elapsed().as_secs_f64()
+    );
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.first().map(String::as_str) {
@@ -223,6 +293,7 @@ fn main() {
         Some("curve") => return curve::run(&args[1..]),
         Some("normal-height") => return normal_height(&args[1..]),
         Some("normal-mesh") => return normal_mesh(&args[1..]),
+        Some("raw") => return raw(&args[1..]),
         Some("lightmap") => {}
         _ => {
             eprintln!(
@@ -232,6 +303,7 @@ fn main() {
             eprintln!("       kiln-bench normal-height [--size N] [--repeat N]");
             eprintln!("       kiln-bench normal-mesh [--segments N] [--resolution R] [--samples S]");
             eprintln!("       kiln-bench unwrap [--segments N] [--resolution R] [--repeat N]");
+            eprintln!("       kiln-bench raw [SCENE] [--repeat N]");
             std::process::exit(2);
         }
     }
@@ -303,44 +375,11 @@ fn main() {
     }
 
     // Raw traversal: the same diffuse ray mix without integration.
-    let geom = kiln_bake::texel::geometry::Geometry::build(&scene);
-    let tracer = kiln_bake::trace::Tracer::build(&geom.positions);
-    let n = 2_000_000u32;
-    let origins: Vec<(Vec3, Vec3)> = (0..n)
-        .map(|i| {
-            let tri = (kiln_bake::trace::sample::mix64(i as u64) % geom.len() as u64) as u32;
-            let (p, nrm) = geom.surface(tri, 1.0 / 3.0, 1.0 / 3.0);
-            let ng = geom.shading[tri as usize].ng;
-            let s = kiln_bake::trace::sample::TexelSampler::new(7, 0, i, 0);
-            let l = kiln_bake::trace::sample::cosine_hemisphere(s.get_2d(0, 0));
-            let (t, b) = kiln_bake::trace::sample::onb(nrm);
-            (
-                kiln_bake::trace::offset_ray_origin(p, ng),
-                t * l.x + b * l.y + nrm * l.z,
-            )
-        })
-        .collect();
-    use rayon::prelude::*;
-    let mut closest = Vec::new();
-    let mut occl = Vec::new();
-    for _ in 0..repeat {
-        let t = Instant::now();
-        let hits: usize = origins
-            .par_iter()
-            .filter(|(o, d)| tracer.closest_hit(*o, *d, f32::INFINITY).is_some())
-            .count();
-        closest.push(n as f64 / t.elapsed().as_secs_f64() / 1e6);
-        let t = Instant::now();
-        let blocked: usize = origins
-            .par_iter()
-            .filter(|(o, d)| tracer.occluded(*o, *d, f32::INFINITY))
-            .count();
-        occl.push(n as f64 / t.elapsed().as_secs_f64() / 1e6);
-        assert_eq!(hits, blocked, "closest-hit and occlusion agree on what is hit");
-    }
+    let (closest, occl, tris) = raw_bvh(&scene, repeat);
+
     println!(
         "\nraw BVH ({} triangles, {threads} threads): closest hit {:.2} Mrays/s, occlusion {:.2} Mrays/s (median of {repeat})",
-        geom.len(),
+        tris,
         median(closest.clone()),
         median(occl.clone())
     );
