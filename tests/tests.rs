@@ -8,6 +8,7 @@ mod bad_input;
 mod check;
 mod denoise;
 mod docs;
+mod fuzz;
 mod lightmap;
 mod mapping;
 mod normal;

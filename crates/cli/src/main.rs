@@ -59,6 +59,15 @@ fn exit_error(e: anyhow::Error) -> ExitCode {
 }
 
 fn main() -> ExitCode {
+    // A panic inside a dependency that the libraries isolate becomes an error
+    // naming the file; its backtrace is not for the user. Any other panic is a
+    // Kiln bug and keeps the default report.
+    let default_hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        if !kiln_scene::in_isolated_call() {
+            default_hook(info)
+        }
+    }));
     let result = match Cli::parse().command {
         Command::Bake(Bake::Lightmap(a)) => cmd::lightmap::run(a).map(|o| report::lightmap(&o)),
         Command::Bake(Bake::Normal(a)) => cmd::normal::run(a).map(|o| report::normal(&o)),

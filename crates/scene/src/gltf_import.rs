@@ -19,7 +19,16 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
         path: path.to_path_buf(),
         message: e.to_string(),
     };
-    let gltf = gltf::Gltf::from_slice(&bytes).map_err(malformed)?;
+    precheck(path, &bytes)?;
+    // gltf's own validation and readers still have panicking corners beyond what
+    // `precheck` and the accessor checks below rule out: those become errors
+    // naming the file instead of a backtrace.
+    let gltf = crate::isolate(|| gltf::Gltf::from_slice(&bytes))
+        .map_err(|why| SceneError::Gltf {
+            path: path.to_path_buf(),
+            message: format!("malformed input: the glTF library failed reading it ({why})"),
+        })?
+        .map_err(malformed)?;
     let format = if bytes.starts_with(b"glTF") {
         SourceFormat::Glb
     } else {
@@ -391,14 +400,22 @@ impl Importer<'_> {
                 problem: "primitive has no POSITION attribute".into(),
             })?;
         let pos_at = located(at, &pos_acc, "POSITION");
+        check_layout(&pos_at, &pos_acc, "POSITION")?;
         let read = reader.read_positions().map(|i| i.collect());
         let positions: Vec<Vec3> = checked(&pos_at, read, Len::Count(pos_acc.count()))?
             .into_iter()
             .map(Vec3::from_array)
             .collect();
         let n = Len::Vertices(positions.len());
-        let attr = |semantic: gltf::Semantic, name: &str| prim.get(&semantic).map(|acc| located(at, &acc, name));
-        let normals = match attr(gltf::Semantic::Normals, "NORMAL") {
+        let attr = |semantic: gltf::Semantic, name: &str| -> Result<Option<Location>, SceneError> {
+            let Some(acc) = prim.get(&semantic) else {
+                return Ok(None);
+            };
+            let l = located(at, &acc, name);
+            check_layout(&l, &acc, name)?;
+            Ok(Some(l))
+        };
+        let normals = match attr(gltf::Semantic::Normals, "NORMAL")? {
             None => None,
             Some(l) => Some(
                 checked(&l, reader.read_normals().map(|i| i.collect()), n)?
@@ -408,14 +425,14 @@ impl Importer<'_> {
             ),
         };
         let uv = |set: u32| -> Result<Option<Vec<Vec2>>, SceneError> {
-            let Some(l) = attr(gltf::Semantic::TexCoords(set), &format!("TEXCOORD_{set}")) else {
+            let Some(l) = attr(gltf::Semantic::TexCoords(set), &format!("TEXCOORD_{set}"))? else {
                 return Ok(None);
             };
             let read = reader.read_tex_coords(set).map(|i| i.into_f32().collect());
             Ok(Some(checked(&l, read, n)?.into_iter().map(Vec2::from_array).collect()))
         };
         let (uv0, uv1) = (uv(0)?, uv(1)?);
-        let tangents = match attr(gltf::Semantic::Tangents, "TANGENT") {
+        let tangents = match attr(gltf::Semantic::Tangents, "TANGENT")? {
             None => None,
             Some(l) => Some(
                 checked(&l, reader.read_tangents().map(|i| i.collect()), n)?
@@ -435,6 +452,78 @@ impl Importer<'_> {
             material: prim.material().index(),
         })
     }
+}
+
+/// What `gltf` assumes of the JSON before it checks it: every accessor a mesh
+/// primitive names exists (gltf-json 1.4's validation indexes `accessors` with
+/// the POSITION index unchecked). Unparsable JSON is left for gltf to report.
+fn precheck(path: &Path, bytes: &[u8]) -> Result<(), SceneError> {
+    let json = if bytes.starts_with(b"glTF") {
+        match crate::io::glb_json(bytes) {
+            Ok(j) => j,
+            Err(_) => return Ok(()),
+        }
+    } else {
+        std::borrow::Cow::Borrowed(bytes)
+    };
+    let Ok(root) = serde_json::from_slice::<serde_json::Value>(&json) else {
+        return Ok(());
+    };
+    let accessors = root["accessors"].as_array().map_or(0, Vec::len);
+    for (m, mesh) in root["meshes"].as_array().into_iter().flatten().enumerate() {
+        for (p, prim) in mesh["primitives"].as_array().into_iter().flatten().enumerate() {
+            let at = Location {
+                file: path.to_path_buf(),
+                mesh: Some((m, mesh["name"].as_str().unwrap_or_default().to_string())),
+                primitive: Some(p),
+                accessor: None,
+            };
+            let mut refs: Vec<(String, &serde_json::Value)> = Vec::new();
+            for (name, v) in prim["attributes"].as_object().into_iter().flatten() {
+                refs.push((name.clone(), v));
+            }
+            if let Some(v) = prim.get("indices") {
+                refs.push(("indices".into(), v));
+            }
+            for (t, target) in prim["targets"].as_array().into_iter().flatten().enumerate() {
+                for (name, v) in target.as_object().into_iter().flatten() {
+                    refs.push((format!("morph target {t} {name}"), v));
+                }
+            }
+            for (name, v) in refs {
+                if v.as_u64().is_none_or(|i| i as usize >= accessors) {
+                    return Err(SceneError::BadData {
+                        at,
+                        problem: format!("{name} names accessor {v}, but the file has {accessors} accessors"),
+                    });
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The component types and element types glTF allows for `attr` (spec §3.7.2.1,
+/// "Meshes"); gltf's readers assume them (and reach `unreachable!` otherwise).
+fn check_layout(l: &Location, acc: &gltf::Accessor, attr: &str) -> Result<(), SceneError> {
+    use gltf::accessor::{DataType as D, Dimensions as N};
+    let (types, dims): (&[D], N) = match attr {
+        "POSITION" | "NORMAL" => (&[D::F32], N::Vec3),
+        "TANGENT" => (&[D::F32], N::Vec4),
+        "indices" => (&[D::U8, D::U16, D::U32], N::Scalar),
+        _ => (&[D::F32, D::U8, D::U16], N::Vec2), // TEXCOORD_n
+    };
+    if !types.contains(&acc.data_type()) || acc.dimensions() != dims {
+        return Err(SceneError::BadData {
+            at: l.clone(),
+            problem: format!(
+                "{:?} {:?} elements, but {attr} must be {dims:?} of {types:?} (glTF 2.0 §3.7.2.1)",
+                acc.dimensions(),
+                acc.data_type()
+            ),
+        });
+    }
+    Ok(())
 }
 
 /// `at`, narrowed to accessor `acc` feeding attribute `attr`.
@@ -482,6 +571,7 @@ where
         return Ok((0..n as u32).collect());
     };
     let l = located(at, &acc, "indices");
+    check_layout(&l, &acc, "indices")?;
     let bad = |problem: String| SceneError::BadData { at: l.clone(), problem };
     let idx: Vec<u32> = reader
         .read_indices()

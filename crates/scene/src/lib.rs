@@ -192,6 +192,36 @@ pub struct Camera {
     pub world: DMat4,
 }
 
+/// Calls inside [`isolate`] now, on any thread.
+static ISOLATED: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+/// Run a call into a dependency that may panic on malformed input, turning the
+/// panic into its message, for an error naming the file. While it runs,
+/// [`in_isolated_call`] is true, so a front end's panic hook can stay quiet
+/// about a panic that becomes an error (`kiln` does).
+pub fn isolate<T>(f: impl FnOnce() -> T) -> Result<T, String> {
+    use std::sync::atomic::Ordering;
+    struct Guard;
+    impl Drop for Guard {
+        fn drop(&mut self) {
+            ISOLATED.fetch_sub(1, Ordering::SeqCst);
+        }
+    }
+    ISOLATED.fetch_add(1, Ordering::SeqCst);
+    let _guard = Guard;
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).map_err(|e| {
+        e.downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| e.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "a panic".into())
+    })
+}
+
+/// True while some thread runs inside [`isolate`] (its panics become errors).
+pub fn in_isolated_call() -> bool {
+    ISOLATED.load(std::sync::atomic::Ordering::SeqCst) > 0
+}
+
 /// Load a scene, choosing the importer by extension.
 pub fn load(path: &Path) -> Result<Scene, SceneError> {
     let ext = path

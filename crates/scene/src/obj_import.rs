@@ -72,23 +72,38 @@ fn parse(
     })?;
     let mut reader = std::io::BufReader::new(&text[..]);
     let mtl_files = std::cell::RefCell::new(Vec::new());
-    let (models, mtl) = tobj::load_obj_buf(&mut reader, &opts, |p| {
-        let full = base.join(p);
-        mtl_files.borrow_mut().push(full.clone());
-        tobj::load_mtl(&full)
+    let mtl_problems = std::cell::RefCell::new(Vec::new());
+    let loaded = crate::isolate(|| {
+        tobj::load_obj_buf(&mut reader, &opts, |p| {
+            let full = base.join(p);
+            mtl_files.borrow_mut().push(full.clone());
+            let bytes = std::fs::read(&full).map_err(|_| tobj::LoadError::OpenFileFailed)?;
+            if let Some(problem) = mtl_problem(&bytes) {
+                mtl_problems.borrow_mut().push(format!("{}: {problem}", full.display()));
+                return Err(tobj::LoadError::MaterialParseError);
+            }
+            tobj::load_mtl_buf(&mut std::io::BufReader::new(&bytes[..]))
+        })
     })
-    .map_err(|e| SceneError::Obj {
+    .map_err(|why| SceneError::Obj {
+        path: path.to_path_buf(),
+        message: format!("malformed input: the OBJ library failed reading it ({why})"),
+    })?;
+    let (models, mtl) = loaded.map_err(|e| SceneError::Obj {
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;
     let mtl_files = mtl_files.into_inner();
+    let mtl_problems = mtl_problems.into_inner();
     let mtl = match mtl {
         Ok(m) => {
             files.extend(mtl_files.iter().filter(|p| p.exists()).cloned());
             m
         }
         Err(e) => {
-            if !mtl_files.is_empty() {
+            if let Some(problem) = mtl_problems.first() {
+                warnings.push(format!("{problem}; using default materials"));
+            } else if !mtl_files.is_empty() {
                 warnings.push(format!(
                     "{}: material library: {e}; using default materials",
                     path.display()
@@ -98,6 +113,22 @@ fn parse(
         }
     };
     Ok((models, mtl))
+}
+
+/// What tobj 4.0 assumes of an MTL and does not check: a colour statement
+/// (`Ka`, `Kd`, `Ks`, `Ke`) has three values (with fewer it panics on an
+/// `unwrap`). The first line that breaks it, named.
+fn mtl_problem(bytes: &[u8]) -> Option<String> {
+    String::from_utf8_lossy(bytes)
+        .lines()
+        .enumerate()
+        .find_map(|(i, line)| {
+            let mut words = line.split_whitespace();
+            let key = words.next()?;
+            let n = words.count();
+            (["Ka", "Kd", "Ks", "Ke"].contains(&key) && n < 3)
+                .then(|| format!("line {}: {key} needs three numbers (R G B), got {n}", i + 1))
+        })
 }
 
 /// Kiln materials from MTL: Kd (and map_Kd, decoded once per file), Ke.

@@ -12,6 +12,7 @@ use crate::BakeError;
 use crate::texel::coverage::{for_each_covered_texel, texel_coords};
 use crate::texel::geometry::{Geometry, UvSet};
 use crate::texel::placement::{IDENTITY, Placement};
+use glam::Vec2;
 use kiln_scene::Scene;
 
 pub struct Layout {
@@ -51,7 +52,12 @@ pub fn layout(
             continue;
         }
         let mesh = scene.instances[ii].mesh;
-        let (mask, outside) = identity_mask(geom, tris, res);
+        let Some((mask, outside)) = identity_mask(geom, tris, res) else {
+            // Wider than a page: it cannot be placed whole (and is repacked).
+            first_of_mesh[mesh] = false;
+            unplaced.push(ii as u32);
+            continue;
+        };
         if mask.is_empty() {
             continue;
         }
@@ -96,15 +102,23 @@ pub fn layout(
 
 /// Texels an instance covers with the identity transform (of the unclipped
 /// layout, in a frame large enough for any offset), sorted, and whether any of
-/// its uvs lie outside [0, 1].
-fn identity_mask(geom: &Geometry, tris: &[u32], res: u32) -> (Vec<(i64, i64)>, bool) {
+/// its uvs lie outside [0, 1]. None when the layout spans more than a page: it
+/// cannot be placed whole, and is not rasterised (a stray uv of 10⁶ would
+/// otherwise cover 10¹⁵ texels).
+fn identity_mask(geom: &Geometry, tris: &[u32], res: u32) -> Option<(Vec<(i64, i64)>, bool)> {
     let mut mask = Vec::new();
     let mut outside = false;
+    let (mut span_lo, mut span_hi) = (Vec2::splat(f32::MAX), Vec2::splat(f32::MIN));
     for &t in tris {
         let uv = geom.uv1[t as usize].expect("authored layouts have TEXCOORD_1");
         outside |= uv.iter().any(|u| u.x < 0.0 || u.y < 0.0 || u.x > 1.0 || u.y > 1.0);
         let tc = texel_coords(geom, UvSet::Lightmap, t as usize, IDENTITY, res, res)
             .expect("authored layouts have TEXCOORD_1");
+        span_lo = span_lo.min(tc[0].min(tc[1]).min(tc[2]));
+        span_hi = span_hi.max(tc[0].max(tc[1]).max(tc[2]));
+        if (span_hi - span_lo).max_element() > res as f32 + 2.0 || !(span_hi - span_lo).is_finite() {
+            return None;
+        }
         let lo = tc[0].min(tc[1]).min(tc[2]).floor();
         let shifted = tc.map(|v| v - lo);
         let hi = shifted[0].max(shifted[1]).max(shifted[2]).ceil();
@@ -114,7 +128,7 @@ fn identity_mask(geom: &Geometry, tris: &[u32], res: u32) -> (Vec<(i64, i64)>, b
     }
     mask.sort_unstable();
     mask.dedup();
-    (mask, outside)
+    Some((mask, outside))
 }
 
 /// A free region for a moved copy of `mask` with `padding` around it, in the first

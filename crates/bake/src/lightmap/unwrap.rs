@@ -222,7 +222,15 @@ fn unwrap_inputs(inputs: &[Input], density: Density, padding: u32) -> Result<(uv
         padding,
         ..Default::default()
     };
-    let atlas = uvunwrap::generate(&mesh_inputs, &options).map_err(|e| match (e, density) {
+    // uvunwrap 0.3's packer can index an empty page list (seen on a scene with one
+    // vertex at 4e9 among unit-sized geometry): a panic there is an error here.
+    let generated = kiln_scene::isolate(|| uvunwrap::generate(&mesh_inputs, &options)).map_err(|why| {
+        BakeError::Layout(format!(
+            "generating light-map UVs: the unwrapper failed ({why}); a scene whose sizes span many orders of \
+             magnitude is the known cause: check for stray vertices"
+        ))
+    })?;
+    let atlas = generated.map_err(|e| match (e, density) {
         (
             uvunwrap::Error::ChartTooLarge { .. },
             Density::Fixed {

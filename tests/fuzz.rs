@@ -1,0 +1,74 @@
+//! The fuzz regression run: every input `kiln-fuzz` (tools/fuzz) found that made
+//! `kiln` panic inside a dependency or run away with memory, saved under
+//! tests/fuzz-corpus/<case>/ (the files, `ENTRY` naming the scene, `EXPECT` a
+//! piece of what `kiln` must now say), run through `kiln unwrap`: the import and
+//! layout stages where each one failed. Each must end within 30 s with exit 0
+//! or 1, no panic report, and the expected words.
+
+use crate::common::*;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap().flatten() {
+        std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+    }
+}
+
+#[test]
+fn saved_fuzz_inputs_fail_cleanly() {
+    let corpus = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fuzz-corpus");
+    let mut cases: Vec<_> = std::fs::read_dir(&corpus)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    cases.sort();
+    assert!(cases.len() >= 6, "the corpus is missing: {}", corpus.display());
+    for case in cases {
+        let name = case.file_name().unwrap().to_string_lossy().into_owned();
+        let d = tempfile::tempdir().unwrap();
+        copy_dir(&case, d.path());
+        let entry = std::fs::read_to_string(case.join("ENTRY")).unwrap();
+        let expect = std::fs::read_to_string(case.join("EXPECT")).unwrap();
+        let mut child = kiln()
+            .current_dir(d.path())
+            .args(["unwrap", entry.trim(), "--out", "out.gltf"])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let t0 = Instant::now();
+        while child.try_wait().unwrap().is_none() {
+            if t0.elapsed() > Duration::from_secs(30) {
+                child.kill().unwrap();
+                panic!("{name}: still running after 30 s");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let o = child.wait_with_output().unwrap();
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let code = o.status.code();
+        assert!(matches!(code, Some(0 | 1)), "{name}: exit {code:?}: {text}");
+        assert!(
+            !text.contains("panicked"),
+            "{name}: a panic report reached the user: {text}"
+        );
+        assert!(
+            text.contains(expect.trim()),
+            "{name}: output lacks {:?}: {text}",
+            expect.trim()
+        );
+        if code == Some(1) {
+            assert!(
+                !d.path().join("out.gltf").exists(),
+                "{name}: failed but wrote its output"
+            );
+        }
+    }
+}

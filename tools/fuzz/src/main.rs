@@ -1,0 +1,530 @@
+//! `kiln-fuzz`: mutation fuzzing of Kiln's input entry points on stable Rust.
+//!
+//! ```text
+//! kiln-fuzz TARGET [--iterations N] [--seed S] [--save DIR]   mutate and run
+//! kiln-fuzz replay DIR                                        run saved inputs
+//! ```
+//!
+//! Targets and what each input goes through, in-process:
+//! - `gltf`: the demo's glTF JSON (structural and textual mutations) with its
+//!   buffer (byte mutations) → `kiln_scene::load` → `kiln_bake::plan_layout`;
+//! - `glb`: the demo packed as GLB, byte mutations → the same;
+//! - `obj`: the Cornell box OBJ and its MTL, textual mutations → the same;
+//! - `height`: 8- and 16-bit PNG and EXR height maps → `normal::encode::load_height`;
+//! - `sky`: EXR and Radiance HDR environment maps → `kiln_scene::load_float_image`.
+//!
+//! Each input runs under `catch_unwind` with a quiet panic hook: a panic is
+//! counted, its location printed once, and the input saved (with `--save`) as
+//! `DIR/<target>-<n>/` holding the files the entry point read. Inputs slower
+//! than 2 s are counted as hangs. Mutations come from a seeded splitmix64, so a
+//! run is reproducible. `replay` runs every saved input and exits 1 if any
+//! still panics: the regression run `tests/fuzz.rs` drives through `kiln`.
+
+use std::collections::BTreeMap;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// splitmix64 (Steele, Lea, Flood 2014).
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+    fn below(&mut self, n: usize) -> usize {
+        (self.next() % n.max(1) as u64) as usize
+    }
+    fn pick<'a, T>(&mut self, v: &'a [T]) -> &'a T {
+        &v[self.below(v.len())]
+    }
+}
+
+const NUMBERS: &[&str] = &[
+    "-1",
+    "0",
+    "1",
+    "2",
+    "3",
+    "-0",
+    "1e39",
+    "-1e39",
+    "nan",
+    "inf",
+    "4294967295",
+    "4294967296",
+    "2147483648",
+    "65535",
+    "1e-45",
+    "99999999999",
+    "0.5",
+    "-2147483649",
+    "18446744073709551615",
+];
+
+/// Byte-level mutations: bit flips, interesting bytes, deletions, duplications, truncation.
+fn mutate_bytes(rng: &mut Rng, data: &mut Vec<u8>) {
+    for _ in 0..1 + rng.below(4) {
+        if data.is_empty() {
+            data.push(0);
+        }
+        let i = rng.below(data.len());
+        match rng.below(7) {
+            0 => data[i] ^= 1 << rng.below(8),
+            1 => data[i] = *rng.pick(&[0u8, 0xff, 0x7f, 0x80, 0x01, 0xfe]),
+            2 => {
+                let n = 1 + rng.below(16.min(data.len() - i));
+                data.drain(i..i + n);
+            }
+            3 => {
+                let n = 1 + rng.below(64.min(data.len() - i));
+                let chunk = data[i..i + n].to_vec();
+                let at = rng.below(data.len());
+                data.splice(at..at, chunk);
+            }
+            4 => data.truncate(i),
+            5 => {
+                let v = (rng.next() as u32).to_le_bytes();
+                for (k, b) in v.iter().enumerate() {
+                    if i + k < data.len() {
+                        data[i + k] = *b;
+                    }
+                }
+            }
+            _ => {
+                let v = *rng.pick(&[0u32, u32::MAX, 0x7fff_ffff, 0x8000_0000, 1 << 20, 1 << 30]);
+                for (k, b) in v.to_le_bytes().iter().enumerate() {
+                    if i + k < data.len() {
+                        data[i + k] = *b;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Text mutations for line-based formats (OBJ, MTL): numbers swapped for
+/// interesting ones, tokens and lines dropped or repeated.
+fn mutate_text(rng: &mut Rng, text: &str) -> String {
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    if lines.is_empty() {
+        lines.push(String::new());
+    }
+    for _ in 0..1 + rng.below(3) {
+        let i = rng.below(lines.len());
+        let mut words: Vec<String> = lines[i].split_whitespace().map(str::to_string).collect();
+        match rng.below(6) {
+            0 if !words.is_empty() => {
+                let w = rng.below(words.len());
+                words[w] = rng.pick(NUMBERS).to_string();
+            }
+            1 if words.len() > 1 => {
+                let w = 1 + rng.below(words.len() - 1);
+                words.truncate(w);
+            }
+            2 => {
+                let l = lines[i].clone();
+                lines.insert(rng.below(lines.len()), l);
+                continue;
+            }
+            3 => {
+                lines.remove(i);
+                if lines.is_empty() {
+                    lines.push(String::new());
+                }
+                continue;
+            }
+            4 if !words.is_empty() => {
+                let w = rng.below(words.len());
+                let extra = rng.pick(NUMBERS).to_string();
+                words.insert(w, extra);
+            }
+            _ => {
+                let mut b = lines[i].clone().into_bytes();
+                mutate_bytes(rng, &mut b);
+                lines[i] = String::from_utf8_lossy(&b).into_owned();
+                continue;
+            }
+        }
+        lines[i] = words.join(" ");
+    }
+    lines.join("\n") + "\n"
+}
+
+/// Structural JSON mutations: a random value replaced by an interesting one, or removed.
+fn mutate_json(rng: &mut Rng, v: &mut serde_json::Value) {
+    use serde_json::{Value, json};
+    // Collect paths to every value, then change one.
+    fn paths(v: &Value, at: &mut Vec<String>, out: &mut Vec<Vec<String>>) {
+        out.push(at.clone());
+        match v {
+            Value::Object(m) => {
+                for (k, c) in m {
+                    at.push(k.clone());
+                    paths(c, at, out);
+                    at.pop();
+                }
+            }
+            Value::Array(a) => {
+                for (i, c) in a.iter().enumerate() {
+                    at.push(format!("#{i}"));
+                    paths(c, at, out);
+                    at.pop();
+                }
+            }
+            _ => {}
+        }
+    }
+    let mut all = Vec::new();
+    paths(v, &mut Vec::new(), &mut all);
+    for _ in 0..1 + rng.below(3) {
+        let path = rng.pick(&all).clone();
+        let replacement = match rng.below(12) {
+            0 => json!(-1),
+            1 => json!(0),
+            2 => json!(1_000_000_000u64),
+            3 => json!(4294967295u64),
+            4 => json!(""),
+            5 => json!([]),
+            6 => json!({}),
+            7 => Value::Null,
+            8 => json!(1e39),
+            9 => json!(3),
+            10 => json!(rng.below(40)),
+            _ => json!("data:application/octet-stream;base64,AAAA"),
+        };
+        let remove = rng.below(4) == 0;
+        let mut cur = &mut *v;
+        for (k, key) in path.iter().enumerate() {
+            let last = k + 1 == path.len();
+            let next = match (key.strip_prefix('#'), &mut *cur) {
+                (Some(i), Value::Array(a)) => {
+                    let i: usize = i.parse().unwrap_or(0);
+                    if last && remove && i < a.len() {
+                        a.remove(i);
+                        break;
+                    }
+                    a.get_mut(i)
+                }
+                (None, Value::Object(m)) => {
+                    if last && remove {
+                        m.remove(key);
+                        break;
+                    }
+                    m.get_mut(key)
+                }
+                _ => None,
+            };
+            match next {
+                Some(n) => cur = n,
+                None => break,
+            }
+            if last {
+                *cur = replacement.clone();
+            }
+        }
+    }
+}
+
+/// The files of one input: (name in the input's directory, bytes); the first is the entry point.
+type Input = Vec<(String, Vec<u8>)>;
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn glb(json: &[u8], bin: &[u8]) -> Vec<u8> {
+    let pad = |mut v: Vec<u8>, with: u8| {
+        while v.len() % 4 != 0 {
+            v.push(with);
+        }
+        v
+    };
+    let (j, b) = (pad(json.to_vec(), b' '), pad(bin.to_vec(), 0));
+    let mut out = Vec::new();
+    out.extend(b"glTF");
+    out.extend(2u32.to_le_bytes());
+    out.extend(((12 + 8 + j.len() + 8 + b.len()) as u32).to_le_bytes());
+    out.extend((j.len() as u32).to_le_bytes());
+    out.extend(b"JSON");
+    out.extend(&j);
+    out.extend((b.len() as u32).to_le_bytes());
+    out.extend(b"BIN\0");
+    out.extend(&b);
+    out
+}
+
+/// Seeds per target.
+struct Seeds {
+    gltf: serde_json::Value,
+    bin: Vec<u8>,
+    obj: String,
+    mtl: String,
+    png8: Vec<u8>,
+    png16: Vec<u8>,
+    exr: Vec<u8>,
+    hdr: Vec<u8>,
+}
+
+impl Seeds {
+    fn load() -> Seeds {
+        let r = repo();
+        let read = |p: &str| std::fs::read(r.join(p)).unwrap_or_else(|e| panic!("seed {p}: {e}"));
+        let gltf = serde_json::from_slice(&read("fixtures/demo/demo.gltf")).expect("demo glTF is JSON");
+        let (w, h) = (16u32, 16u32);
+        let grey: Vec<u8> = (0..w * h).map(|i| (i * 7 % 256) as u8).collect();
+        let png8 = kiln_bake::io::image::png_bytes(w, h, 1, grey).expect("png");
+        let png16 =
+            kiln_bake::io::image::png16_grey_bytes(w, h, (0..w * h).map(|i| (i * 997 % 65536) as u16).collect())
+                .expect("png16");
+        let rgba: Vec<[f32; 4]> = (0..w * h).map(|i| [i as f32 / 256.0, 0.5, 0.25, 1.0]).collect();
+        let exr = kiln_bake::io::image::exr_bytes(w, h, &rgba).expect("exr");
+        // A flat-RGB Radiance HDR: header, then 16×16 RGBE pixels (uncompressed scanlines).
+        let mut hdr = b"#?RADIANCE\nFORMAT=32-bit_rle_rgbe\n\n-Y 16 +X 16\n".to_vec();
+        for i in 0..w * h {
+            hdr.extend([128, (i % 256) as u8, 64, 129]);
+        }
+        Seeds {
+            gltf,
+            bin: read("fixtures/demo/demo.bin"),
+            obj: String::from_utf8_lossy(&read("fixtures/cornell-box/CornellBox-Original.obj")).into_owned(),
+            mtl: String::from_utf8_lossy(&read("fixtures/cornell-box/CornellBox-Original.mtl")).into_owned(),
+            png8,
+            png16,
+            exr,
+            hdr,
+        }
+    }
+
+    fn input(&self, target: &str, rng: &mut Rng) -> Input {
+        match target {
+            "gltf" => {
+                let mut json = self.gltf.clone();
+                let mut bin = self.bin.clone();
+                match rng.below(4) {
+                    0 => mutate_bytes(rng, &mut bin),
+                    1 => {
+                        let mut text = serde_json::to_vec(&json).expect("json");
+                        mutate_bytes(rng, &mut text);
+                        return vec![("scene.gltf".into(), text), ("demo.bin".into(), bin)];
+                    }
+                    _ => mutate_json(rng, &mut json),
+                }
+                vec![
+                    ("scene.gltf".into(), serde_json::to_vec(&json).expect("json")),
+                    ("demo.bin".into(), bin),
+                ]
+            }
+            "glb" => {
+                let mut json = self.gltf.clone();
+                json["buffers"][0].as_object_mut().map(|b| b.remove("uri"));
+                if rng.below(2) == 0 {
+                    mutate_json(rng, &mut json);
+                }
+                let mut g = glb(&serde_json::to_vec(&json).expect("json"), &self.bin);
+                mutate_bytes(rng, &mut g);
+                vec![("scene.glb".into(), g)]
+            }
+            "obj" => {
+                let (mut obj, mut mtl) = (self.obj.clone(), self.mtl.clone());
+                if rng.below(2) == 0 {
+                    obj = mutate_text(rng, &obj);
+                } else {
+                    mtl = mutate_text(rng, &mtl);
+                }
+                vec![
+                    ("scene.obj".into(), obj.into_bytes()),
+                    ("CornellBox-Original.mtl".into(), mtl.into_bytes()),
+                ]
+            }
+            "height" => {
+                let (name, mut b) = match rng.below(3) {
+                    0 => ("height.png", self.png8.clone()),
+                    1 => ("height.png", self.png16.clone()),
+                    _ => ("height.exr", self.exr.clone()),
+                };
+                mutate_bytes(rng, &mut b);
+                vec![(name.into(), b)]
+            }
+            _ => {
+                let (name, mut b) = if rng.below(2) == 0 {
+                    ("sky.exr", self.exr.clone())
+                } else {
+                    ("sky.hdr", self.hdr.clone())
+                };
+                mutate_bytes(rng, &mut b);
+                vec![(name.into(), b)]
+            }
+        }
+    }
+}
+
+/// Run the entry point of `target` on the input at `entry`; errors are fine, panics are not.
+fn run(target: &str, entry: &Path) {
+    match target {
+        "gltf" | "glb" | "obj" => {
+            if let Ok(scene) = kiln_scene::load(entry) {
+                let settings = kiln_bake::LightmapSettings {
+                    resolution: 64,
+                    ..Default::default()
+                };
+                let _ = kiln_bake::plan_layout(&scene, &settings);
+            }
+        }
+        "height" => {
+            let _ = kiln_bake::normal::encode::load_height(entry, kiln_bake::normal::encode::Channel::R);
+        }
+        _ => {
+            let _ = kiln_scene::load_float_image(entry);
+        }
+    }
+}
+
+/// The last panic's location and message (global: a panic on a rayon worker
+/// reaches the caller through `resume_unwind`, without the hook's thread).
+static LAST_PANIC: std::sync::Mutex<Option<String>> = std::sync::Mutex::new(None);
+
+/// Run one input in `dir`: None, or the panic's location and message.
+fn attempt(target: &str, dir: &Path, input: &Input) -> (Option<String>, Duration) {
+    let _ = std::fs::remove_dir_all(dir);
+    std::fs::create_dir_all(dir).expect("scratch dir");
+    for (name, bytes) in input {
+        std::fs::write(dir.join(name), bytes).expect("write input");
+    }
+    let entry = dir.join(&input[0].0);
+    let t = Instant::now();
+    let r = catch_unwind(AssertUnwindSafe(|| run(target, &entry)));
+    let took = t.elapsed();
+    (
+        r.err().map(|_| {
+            LAST_PANIC
+                .lock()
+                .map_or(None, |mut p| p.take())
+                .unwrap_or_else(|| "panic".into())
+        }),
+        took,
+    )
+}
+
+/// An input's files in `d`, with `ENTRY` naming the one the entry point reads.
+fn save_input(d: &Path, input: &Input) {
+    std::fs::create_dir_all(d).expect("save dir");
+    for (name, bytes) in input {
+        std::fs::write(d.join(name), bytes).expect("save");
+    }
+    std::fs::write(d.join("ENTRY"), &input[0].0).expect("save");
+}
+
+fn target_of(dir_name: &str) -> &str {
+    dir_name.split('-').next().unwrap_or("")
+}
+
+fn main() {
+    std::panic::set_hook(Box::new(|info| {
+        let at = info
+            .location()
+            .map(|l| format!("{}:{}", l.file(), l.line()))
+            .unwrap_or_default();
+        let msg = info
+            .payload()
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| info.payload().downcast_ref::<String>().cloned())
+            .unwrap_or_default();
+        if let Ok(mut p) = LAST_PANIC.lock() {
+            *p = Some(format!("{at}: {msg}"));
+        }
+    }));
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let scratch = std::env::temp_dir().join(format!("kiln-fuzz-{}", std::process::id()));
+    if args.first().map(String::as_str) == Some("replay") {
+        let dir = PathBuf::from(args.get(1).expect("replay DIR"));
+        let mut entries: Vec<_> = std::fs::read_dir(&dir).expect("corpus dir").flatten().collect();
+        entries.sort_by_key(|e| e.file_name());
+        let mut failed = 0;
+        for e in entries {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let mut files: Vec<_> = std::fs::read_dir(e.path()).expect("input dir").flatten().collect();
+            files.sort_by_key(|f| f.file_name());
+            let entry_name = std::fs::read_to_string(e.path().join("ENTRY")).expect("ENTRY file");
+            let mut input: Input = vec![(entry_name.trim().to_string(), Vec::new())];
+            for f in files {
+                let n = f.file_name().to_string_lossy().into_owned();
+                let bytes = std::fs::read(f.path()).expect("read");
+                if n == entry_name.trim() {
+                    input[0].1 = bytes;
+                } else if n != "ENTRY" {
+                    input.push((n, bytes));
+                }
+            }
+            let (p, took) = attempt(target_of(&name), &scratch, &input);
+            match p {
+                Some(p) => {
+                    failed += 1;
+                    println!("{name}: PANIC {p}");
+                }
+                None => println!("{name}: ok ({:.0} ms)", took.as_secs_f64() * 1e3),
+            }
+        }
+        let _ = std::fs::remove_dir_all(&scratch);
+        std::process::exit(if failed > 0 { 1 } else { 0 });
+    }
+    let target = args.first().cloned().unwrap_or_default();
+    if !["gltf", "glb", "obj", "height", "sky"].contains(&target.as_str()) {
+        eprintln!("usage: kiln-fuzz gltf|glb|obj|height|sky [--iterations N] [--seed S] [--save DIR]");
+        eprintln!("       kiln-fuzz replay DIR");
+        std::process::exit(2);
+    }
+    let (mut iterations, mut seed, mut save) = (1000usize, 1u64, None::<PathBuf>);
+    let mut it = args.iter().skip(1);
+    while let Some(a) = it.next() {
+        let v = it.next().expect("flag value");
+        match a.as_str() {
+            "--iterations" => iterations = v.parse().expect("--iterations N"),
+            "--seed" => seed = v.parse().expect("--seed S"),
+            "--save" => save = Some(PathBuf::from(v)),
+            _ => panic!("unknown flag {a}"),
+        }
+    }
+    let seeds = Seeds::load();
+    let mut rng = Rng(seed);
+    let (mut panics, mut hangs) = (0usize, 0usize);
+    let mut sites: BTreeMap<String, usize> = BTreeMap::new();
+    let t0 = Instant::now();
+    for n in 0..iterations {
+        let input = seeds.input(&target, &mut rng);
+        let (p, took) = attempt(&target, &scratch, &input);
+        if took > Duration::from_secs(2) {
+            hangs += 1;
+            println!("input {n}: slow, {:.1} s", took.as_secs_f64());
+            if let Some(dir) = &save {
+                save_input(&dir.join(format!("{target}-{seed}-{n}-slow")), &input);
+            }
+        }
+        if let Some(p) = p {
+            panics += 1;
+            let site = p.split(": ").next().unwrap_or("").to_string();
+            let count = sites.entry(site).or_insert(0);
+            *count += 1;
+            if *count == 1 {
+                println!("input {n}: PANIC {p}");
+                if let Some(dir) = &save {
+                    save_input(&dir.join(format!("{target}-{seed}-{n}")), &input);
+                }
+            }
+        }
+    }
+    let _ = std::fs::remove_dir_all(&scratch);
+    println!(
+        "{target}: {iterations} inputs in {:.1} s, {panics} panics at {} sites, {hangs} over 2 s",
+        t0.elapsed().as_secs_f64(),
+        sites.len()
+    );
+    for (site, count) in &sites {
+        println!("  {count:6} × {site}");
+    }
+}
