@@ -1,9 +1,11 @@
 //! The fuzz regression run: every input `kiln-fuzz` (tools/fuzz) found that made
 //! `kiln` panic inside a dependency or run away with memory, saved under
-//! tests/fuzz-corpus/<case>/ (the files, `ENTRY` naming the scene, `EXPECT` a
-//! piece of what `kiln` must now say), run through `kiln unwrap`: the import and
-//! layout stages where each one failed. Each must end within 30 s with exit 0
-//! or 1, no panic report, and the expected words.
+//! tests/fuzz-corpus/<case>/ (the files, `ENTRY` naming the input, `EXPECT` a
+//! piece of what `kiln` must now say), run through the command that read it:
+//! `kiln unwrap` for scenes (the import and layout stages), `kiln bake normal
+//! --height` for `height-*`, `kiln bake lightmap --sky-map` for `sky-*`. Each
+//! must end within 30 s with exit 0 or 1, no panic or abort report, and the
+//! expected words.
 
 use crate::common::*;
 use std::path::Path;
@@ -25,16 +27,39 @@ fn saved_fuzz_inputs_fail_cleanly() {
         .map(|e| e.path())
         .collect();
     cases.sort();
-    assert!(cases.len() >= 6, "the corpus is missing: {}", corpus.display());
+    assert!(cases.len() >= 8, "the corpus is missing: {}", corpus.display());
     for case in cases {
         let name = case.file_name().unwrap().to_string_lossy().into_owned();
         let d = tempfile::tempdir().unwrap();
         copy_dir(&case, d.path());
         let entry = std::fs::read_to_string(case.join("ENTRY")).unwrap();
         let expect = std::fs::read_to_string(case.join("EXPECT")).unwrap();
+        let demo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/demo/demo.gltf");
+        let args: Vec<String> = if name.starts_with("height-") {
+            ["bake", "normal", "--height", entry.trim(), "--out", "out.gltf"]
+                .map(String::from)
+                .to_vec()
+        } else if name.starts_with("sky-") {
+            let demo = demo.to_string_lossy().into_owned();
+            [
+                "bake",
+                "lightmap",
+                &demo,
+                "--sky-map",
+                entry.trim(),
+                "--out",
+                "out.gltf",
+                "--samples",
+                "1",
+            ]
+            .map(String::from)
+            .to_vec()
+        } else {
+            ["unwrap", entry.trim(), "--out", "out.gltf"].map(String::from).to_vec()
+        };
         let mut child = kiln()
             .current_dir(d.path())
-            .args(["unwrap", entry.trim(), "--out", "out.gltf"])
+            .args(&args)
             .stdout(std::process::Stdio::piped())
             .stderr(std::process::Stdio::piped())
             .spawn()

@@ -135,6 +135,12 @@ pub fn read_exr_rgba(path: &Path) -> Result<Rgba, String> {
     if !path.exists() {
         return Err(std::io::Error::from(std::io::ErrorKind::NotFound).to_string());
     }
+    // The size comes from the file: bound it before the pixels are allocated.
+    let meta = exr::meta::MetaData::read_from_file(path, false).map_err(|e| e.to_string())?;
+    for h in &meta.headers {
+        let size = h.layer_size;
+        crate::texture::check_image_size(size.width() as u64, size.height() as u64)?;
+    }
     let image = exr::prelude::read_first_rgba_layer_from_file(
         path,
         |res, _| (res.width(), res.height(), vec![[0.0f32; 4]; res.width() * res.height()]),

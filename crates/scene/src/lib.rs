@@ -314,8 +314,7 @@ pub fn load_float_image(path: &Path) -> Result<FloatImage, SceneError> {
                 path: path.to_path_buf(),
                 error,
             })?;
-            let dynimg = image::load_from_memory_with_format(&bytes, image::ImageFormat::Hdr)
-                .map_err(|e| img_err(e.to_string()))?;
+            let dynimg = texture::decode_image(&bytes, Some(image::ImageFormat::Hdr)).map_err(img_err)?;
             let rgb = dynimg.to_rgb32f();
             let (w, h) = rgb.dimensions();
             FloatImage {

@@ -74,7 +74,7 @@ impl Texture {
     /// Decode an encoded image (PNG, JPEG, …). `srgb` selects sRGB decoding of the
     /// colour channels (base colour and emissive textures); alpha is always linear.
     pub fn decode(name: &str, bytes: &[u8], srgb: bool) -> Result<Texture, String> {
-        let img = image::load_from_memory(bytes).map_err(|e| e.to_string())?;
+        let img = decode_image(bytes, None)?;
         let rgba = img.to_rgba32f();
         let (width, height) = rgba.dimensions();
         if width == 0 || height == 0 {
@@ -178,4 +178,36 @@ mod tests {
             assert!((linear_to_srgb(srgb_to_linear(v)) - v).abs() < 1e-5);
         }
     }
+}
+
+/// Largest image side Kiln reads (textures, height maps, sky maps, light maps):
+/// the largest atlas or map it writes. A larger size in a file's header is an
+/// error before any pixel is allocated.
+pub const MAX_IMAGE_SIDE: u64 = 16384;
+
+/// An error unless `width`×`height` is a size Kiln reads ([`MAX_IMAGE_SIDE`]).
+pub fn check_image_size(width: u64, height: u64) -> Result<(), String> {
+    if width > MAX_IMAGE_SIDE || height > MAX_IMAGE_SIDE {
+        return Err(format!(
+            "image is {width}×{height}; Kiln reads images of at most {MAX_IMAGE_SIDE} texels a side"
+        ));
+    }
+    Ok(())
+}
+
+/// Decode a PNG, JPEG or Radiance HDR (`format`, or guessed from the bytes),
+/// its size checked from the header first ([`check_image_size`]).
+pub fn decode_image(bytes: &[u8], format: Option<image::ImageFormat>) -> Result<image::DynamicImage, String> {
+    let reader = || -> Result<image::ImageReader<std::io::Cursor<&[u8]>>, String> {
+        let cursor = std::io::Cursor::new(bytes);
+        match format {
+            Some(f) => Ok(image::ImageReader::with_format(cursor, f)),
+            None => image::ImageReader::new(cursor)
+                .with_guessed_format()
+                .map_err(|e| e.to_string()),
+        }
+    };
+    let (w, h) = reader()?.into_dimensions().map_err(|e| e.to_string())?;
+    check_image_size(w as u64, h as u64)?;
+    reader()?.decode().map_err(|e| e.to_string())
 }

@@ -115,7 +115,10 @@ pub fn load_height(path: &Path, channel: Channel) -> Result<(HeightMap, f32), Ba
         .map(|e| e.to_ascii_lowercase());
     let ci = channel as usize;
     let (w, h, values, step) = if ext.as_deref() == Some("exr") {
-        let img = kiln_scene::load_float_image(path).map_err(|e| bad(e.to_string()))?;
+        let img = kiln_scene::load_float_image(path).map_err(|e| match e {
+            kiln_scene::SceneError::Image { message, .. } => bad(message),
+            e => bad(e.to_string()),
+        })?;
         (
             img.width,
             img.height,
@@ -124,7 +127,8 @@ pub fn load_height(path: &Path, channel: Channel) -> Result<(HeightMap, f32), Ba
         )
     } else {
         let bytes = std::fs::read(path).map_err(|e| bad(format!("cannot read: {e}")))?;
-        let img = image::load_from_memory(&bytes).map_err(|e| bad(format!("cannot decode image: {e}")))?;
+        let img =
+            kiln_scene::texture::decode_image(&bytes, None).map_err(|e| bad(format!("cannot decode image: {e}")))?;
         let step = match img.color() {
             image::ColorType::L16 | image::ColorType::La16 | image::ColorType::Rgb16 | image::ColorType::Rgba16 => {
                 1.0 / 65535.0
