@@ -414,7 +414,10 @@ fn kiln_preview_renders_the_baked_demo() {
     let png = output_dir().join("demo-preview.png");
     let exr = dir.path().join("demo-preview.exr");
     for (file, extra) in [(&png, vec![]), (&exr, vec!["--exposure", "2"])] {
+        // Without XDG_RUNTIME_DIR (CI, containers), Mesa's complaint about it
+        // must not reach the user: kiln preview gives itself one.
         let o = kiln()
+            .env_remove("XDG_RUNTIME_DIR")
             .args(["preview"])
             .arg(out.join("demo.gltf"))
             .arg("--out")
@@ -424,6 +427,8 @@ fn kiln_preview_renders_the_baked_demo() {
             .output()
             .unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!err.contains("XDG_RUNTIME_DIR"), "stderr: {err}");
         let text = String::from_utf8_lossy(&o.stdout);
         assert!(
             text.contains(" on ") && text.contains(&*file.to_string_lossy()),

@@ -68,15 +68,49 @@ fn main() -> ExitCode {
             default_hook(info)
         }
     }));
-    let result = match Cli::parse().command {
+    let cli = Cli::parse();
+    // Mesa's drivers print "XDG_RUNTIME_DIR is invalid or not set" to stderr when
+    // it is missing (CI, containers, ssh): give `kiln preview` a private one, made
+    // here before any thread starts and removed when it is done.
+    let runtime_dir = match &cli.command {
+        Command::Preview(_) => private_runtime_dir(),
+        _ => None,
+    };
+    let result = match cli.command {
         Command::Bake(Bake::Lightmap(a)) => cmd::lightmap::run(a).map(|o| report::lightmap(&o)),
         Command::Bake(Bake::Normal(a)) => cmd::normal::run(a).map(|o| report::normal(&o)),
         Command::Unwrap(a) => cmd::unwrap::run(a).map(|o| report::unwrap(&o)),
         Command::Check(a) => return cmd::check::run(a),
         Command::Preview(a) => cmd::preview::run(a).map(|o| report::preview(&o)),
     };
+    if let Some(d) = runtime_dir {
+        let _ = std::fs::remove_dir(d);
+    }
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => exit_error(e),
     }
+}
+
+/// When XDG_RUNTIME_DIR is unset or not a directory: a new empty 0700 directory
+/// under the temp dir, set as XDG_RUNTIME_DIR for this process. Returns it so it
+/// can be removed at exit; None when the variable was fine (or nothing could be made).
+#[cfg(unix)]
+fn private_runtime_dir() -> Option<std::path::PathBuf> {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|d| std::path::Path::new(&d).is_dir()) {
+        return None;
+    }
+    let dir = std::env::temp_dir().join(format!("kiln-runtime-{}", std::process::id()));
+    std::fs::create_dir(&dir).ok()?;
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)).ok()?;
+    // SAFETY: called from main before any other thread exists (clap parsing is
+    // single-threaded and no pool has been built yet).
+    unsafe { std::env::set_var("XDG_RUNTIME_DIR", &dir) };
+    Some(dir)
+}
+
+#[cfg(not(unix))]
+fn private_runtime_dir() -> Option<std::path::PathBuf> {
+    None
 }
