@@ -129,8 +129,9 @@ fn commit_dir(
 pub type Rgba = (usize, usize, Vec<[f32; 4]>);
 
 /// Read the first RGBA layer of an OpenEXR file (missing channels as the exr
-/// crate fills them: RGB 0, A 1). Non-finite texels are returned as they are;
-/// callers decide what they mean.
+/// crate fills them: RGB 0, A 1); a file with a luminance channel `Y` and no
+/// colour (greyscale height maps) reads as R = G = B = Y, A = 1. Non-finite
+/// texels are returned as they are; callers decide what they mean.
 pub fn read_exr_rgba(path: &Path) -> Result<Rgba, String> {
     if !path.exists() {
         return Err(std::io::Error::from(std::io::ErrorKind::NotFound).to_string());
@@ -140,6 +141,14 @@ pub fn read_exr_rgba(path: &Path) -> Result<Rgba, String> {
     for h in &meta.headers {
         let size = h.layer_size;
         crate::texture::check_image_size(size.width() as u64, size.height() as u64)?;
+    }
+    let has = |name: &str| {
+        meta.headers
+            .first()
+            .is_some_and(|h| h.channels.list.iter().any(|c| c.name.eq_case_insensitive(name)))
+    };
+    if has("Y") && !has("R") && !has("G") && !has("B") {
+        return read_exr_luminance(path);
     }
     let image = exr::prelude::read_first_rgba_layer_from_file(
         path,
@@ -153,9 +162,56 @@ pub fn read_exr_rgba(path: &Path) -> Result<Rgba, String> {
     Ok(image.layer_data.channel_data.pixels)
 }
 
+/// The `Y` channel of an OpenEXR file's first layer as R = G = B, A = 1.
+fn read_exr_luminance(path: &Path) -> Result<Rgba, String> {
+    let image = exr::prelude::read_first_flat_layer_from_file(path).map_err(|e| e.to_string())?;
+    let layer = &image.layer_data;
+    let (w, h) = (layer.size.width(), layer.size.height());
+    let y = layer
+        .channel_data
+        .list
+        .iter()
+        .find(|c| c.name.eq_case_insensitive("Y"))
+        .ok_or("no Y channel")?;
+    let values: Vec<f32> = y.sample_data.values_as_f32().collect();
+    if values.len() != w * h {
+        return Err(format!("Y channel has {} samples for {w}×{h} texels", values.len()));
+    }
+    Ok((w, h, values.into_iter().map(|v| [v, v, v, 1.0]).collect()))
+}
+
 /// The JSON chunk of a GLB container (an error when `bytes` is not a valid GLB).
 pub fn glb_json(bytes: &[u8]) -> Result<std::borrow::Cow<'_, [u8]>, String> {
     gltf::binary::Glb::from_slice(bytes)
         .map(|glb| glb.json)
         .map_err(|e| e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_luminance_only_exr_reads_as_grey() {
+        // A Y-only EXR (what greyscale height-map tools write) was refused as
+        // having no RGBA layer; it reads as R = G = B = Y, A = 1.
+        use exr::prelude::*;
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("y.exr");
+        let (w, h) = (5usize, 3usize);
+        let values: Vec<f32> = (0..w * h).map(|i| i as f32 * 0.25).collect();
+        let y = AnyChannel::new("Y", FlatSamples::F32(values.clone()));
+        let layer = Layer::new(
+            (w, h),
+            LayerAttributes::named("height"),
+            Encoding::default(),
+            AnyChannels::sort(SmallVec::from_vec(vec![y])),
+        );
+        Image::from_layer(layer).write().to_file(&p).unwrap();
+        let (rw, rh, texels) = read_exr_rgba(&p).unwrap();
+        assert_eq!((rw, rh), (w, h));
+        for (t, v) in texels.iter().zip(&values) {
+            assert_eq!(*t, [*v, *v, *v, 1.0]);
+        }
+    }
 }
