@@ -616,3 +616,39 @@ fn generated_charts_in_a_mixed_scene_match_the_authored_density() {
         b.atlases.last().unwrap().width
     );
 }
+
+#[test]
+fn obj_textures_are_carried_into_the_output_gltf() {
+    // An OBJ quad with a map_Kd texture: the written glTF embeds that image as
+    // the material's baseColorTexture (it used to keep the factor alone), passes
+    // the validator, and reads back with the same texels.
+    let d = tempfile::tempdir().unwrap();
+    let tex = image::RgbImage::from_fn(8, 4, |x, y| image::Rgb([(x * 30) as u8, (y * 60) as u8, 200]));
+    tex.save(d.path().join("checker.png")).unwrap();
+    std::fs::write(
+        d.path().join("quad.mtl"),
+        "newmtl checker\nKd 1 1 1\nmap_Kd checker.png\n",
+    )
+    .unwrap();
+    std::fs::write(
+        d.path().join("quad.obj"),
+        "mtllib quad.mtl\nv 0 0 0\nv 1 0 0\nv 1 0 -1\nv 0 0 -1\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvn 0 1 0\n\
+         usemtl checker\nf 1/1/1 2/2/1 3/3/1\nf 1/1/1 3/3/1 4/4/1\n",
+    )
+    .unwrap();
+    let obj = d.path().join("quad.obj");
+    let before = kiln_scene::load(&obj).unwrap();
+    let out = d.path().join("out.gltf");
+    let o = kiln().arg("unwrap").arg(&obj).arg("--out").arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(!String::from_utf8_lossy(&o.stdout).contains("not carried"));
+    validate(&out);
+    let after = kiln_scene::load(&out).unwrap();
+    let m = after.material(&after.meshes[0].primitives[0]);
+    let t = m
+        .base_color_texture
+        .expect("the map_Kd texture is the baseColorTexture");
+    let (a, b) = (&before.textures[0], &after.textures[t.texture]);
+    assert_eq!((a.width, a.height), (b.width, b.height));
+    assert_eq!(a.texels, b.texels, "the same image, byte for byte");
+}

@@ -1,5 +1,6 @@
 //! A scene written as a fresh glTF: positions, normals, TEXCOORD_0/1, optional
-//! MikkTSpace TANGENTs, indices, factor-only materials and one node per instance.
+//! MikkTSpace TANGENTs, indices, materials (factors and the base-colour texture,
+//! embedded) and one node per instance.
 //!
 //! Used for `kiln bake normal --write-mesh` (the low-poly with the exact tangents
 //! the map was baked in, and the map as normalTexture) and for light-map output of
@@ -31,6 +32,14 @@ pub fn scene_gltf(low: &Scene, extras: &Extras, bin_uri: &str) -> Result<(Vec<u8
     let tangents = extras.tangents.unwrap_or(&no_tangents);
     let tangent_space = extras.normal_map_uri.is_some();
     let mut w = Buffers::default();
+    let mut images = Vec::new();
+    let mut gltf_textures = Vec::new();
+    if let Some(map_uri) = extras.normal_map_uri {
+        images.push(json!({"uri": map_uri}));
+        gltf_textures.push(json!({"source": 0, "sampler": 0}));
+    }
+    // Base-colour textures (OBJ map_Kd), embedded once each.
+    let mut embedded: HashMap<usize, usize> = HashMap::new();
     let mut materials = Vec::new();
     let mut uses_strength = false;
     let mut meshes = Vec::new();
@@ -44,7 +53,25 @@ pub fn scene_gltf(low: &Scene, extras: &Extras, bin_uri: &str) -> Result<(Vec<u8
             let Some(mut prim) = primitive(&mut w, p, tangents.get(&(inst.mesh, pi))) else {
                 continue;
             };
-            let (m, strength) = material(low.material(p), tangent_space);
+            let src = low.material(p);
+            let base_texture = src.base_color_texture.and_then(|t| {
+                if let Some(&i) = embedded.get(&t.texture) {
+                    return Some(i);
+                }
+                let (bytes, mime) = image_bytes(low, t.texture)?;
+                w.pad();
+                w.views
+                    .push(json!({"buffer": 0, "byteOffset": w.bin.len(), "byteLength": bytes.len()}));
+                w.bin.extend_from_slice(&bytes);
+                images.push(json!({"bufferView": w.views.len() - 1, "mimeType": mime}));
+                gltf_textures.push(json!({"source": images.len() - 1, "sampler": 0}));
+                embedded.insert(t.texture, gltf_textures.len() - 1);
+                Some(gltf_textures.len() - 1)
+            });
+            let (mut m, strength) = material(src, tangent_space);
+            if let Some(i) = base_texture {
+                m["pbrMetallicRoughness"]["baseColorTexture"] = json!({"index": i});
+            }
             uses_strength |= strength;
             materials.push(m);
             prim["material"] = json!(materials.len() - 1);
@@ -85,9 +112,9 @@ pub fn scene_gltf(low: &Scene, extras: &Extras, bin_uri: &str) -> Result<(Vec<u8
     if let Some(e) = &extras.root_extras {
         root["extras"] = e.clone();
     }
-    if let Some(map_uri) = extras.normal_map_uri {
-        root["images"] = json!([{"uri": map_uri}]);
-        root["textures"] = json!([{"source": 0, "sampler": 0}]);
+    if !images.is_empty() {
+        root["images"] = json!(images);
+        root["textures"] = json!(gltf_textures);
         root["samplers"] = json!([{"magFilter": 9729, "minFilter": 9987, "wrapS": 10497, "wrapT": 10497}]);
     }
     let text = serde_json::to_vec_pretty(&root).map_err(|e| BakeError::Output {
@@ -227,6 +254,47 @@ fn primitive(w: &mut Buffers, p: &Primitive, tg: Option<&Vec<[f32; 4]>>) -> Opti
         None,
     );
     Some(json!({"attributes": attributes, "indices": indices}))
+}
+
+/// A texture's image as PNG or JPEG bytes and its MIME type: the file it was
+/// read from when that is a PNG or JPEG (exact), else the decoded texels
+/// re-encoded as an sRGB PNG (what Kiln baked with). None when neither works.
+fn image_bytes(scene: &Scene, texture: usize) -> Option<(Vec<u8>, &'static str)> {
+    let t = scene.textures.get(texture)?;
+    let dir = scene.path.parent().unwrap_or(std::path::Path::new("."));
+    if let Ok(bytes) = std::fs::read(dir.join(&t.name)) {
+        if bytes.starts_with(&[0x89, b'P', b'N', b'G']) {
+            return Some((bytes, "image/png"));
+        }
+        if bytes.starts_with(&[0xff, 0xd8, 0xff]) {
+            return Some((bytes, "image/jpeg"));
+        }
+    }
+    let srgb = |v: f32| {
+        let v = v.clamp(0.0, 1.0);
+        let s = if v <= 0.003_130_8 {
+            v * 12.92
+        } else {
+            1.055 * v.powf(1.0 / 2.4) - 0.055
+        };
+        (s * 255.0).round() as u8
+    };
+    let rgba: Vec<u8> = t
+        .texels
+        .iter()
+        .flat_map(|p| {
+            [
+                srgb(p.x),
+                srgb(p.y),
+                srgb(p.z),
+                (p.w.clamp(0.0, 1.0) * 255.0).round() as u8,
+            ]
+        })
+        .collect();
+    let img = image::RgbaImage::from_raw(t.width, t.height, rgba)?;
+    let mut out = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut out, image::ImageFormat::Png).ok()?;
+    Some((out.into_inner(), "image/png"))
 }
 
 /// A factor-only material; true when it needs KHR_materials_emissive_strength.

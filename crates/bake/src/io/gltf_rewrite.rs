@@ -313,7 +313,7 @@ pub fn lightmapped_gltf(
             root_extras: Some(json!({"kiln_lightmaps": root_refs})),
             ..Default::default()
         };
-        return fresh_gltf(generated.map_or(scene, |g| g.scene), bin_stem, &extras, warnings);
+        return fresh_gltf(generated.map_or(scene, |g| g.scene), bin_stem, &extras);
     }
     let mut root_bin = rewritten(scene, generated, warnings)?;
     attach_refs(&mut root_bin.0, node_refs, root_refs).map_err(|e| out_err(&scene.path, e))?;
@@ -334,7 +334,7 @@ pub fn projected_gltf(
             tangents: Some(tangents),
             ..Default::default()
         };
-        return fresh_gltf(g.scene, bin_stem, &extras, warnings);
+        return fresh_gltf(g.scene, bin_stem, &extras);
     }
     let root_bin = rewritten(g.scene, Some(g), warnings)?;
     finish(g.scene, root_bin, bin_stem)
@@ -382,17 +382,7 @@ fn finish(scene: &Scene, (mut root, bin): (Value, Vec<u8>), bin_stem: &str) -> R
 }
 
 /// A scene that was not glTF to begin with (OBJ), written afresh.
-fn fresh_gltf(
-    s: &Scene,
-    bin_stem: &str,
-    extras: &super::gltf_fresh::Extras,
-    warnings: &mut Vec<String>,
-) -> Result<(Vec<u8>, Vec<u8>), BakeError> {
-    if !s.textures.is_empty() {
-        warnings.push(
-            "OBJ textures (map_Kd) are not carried into the output glTF; its materials keep their factors".into(),
-        );
-    }
+fn fresh_gltf(s: &Scene, bin_stem: &str, extras: &super::gltf_fresh::Extras) -> Result<(Vec<u8>, Vec<u8>), BakeError> {
     super::gltf_fresh::scene_gltf(s, extras, &format!("{bin_stem}.bin"))
 }
 
