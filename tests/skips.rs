@@ -356,3 +356,96 @@ fn bad_extras_and_unknown_only_names_are_clear_errors() {
     assert!(err.contains("--only nosuch") && err.contains("plane, block"), "{err}");
     assert!(!dir.path().join("out").exists(), "nothing written");
 }
+
+#[test]
+fn every_mesh_node_is_light_mapped_or_listed_as_skipped() {
+    // Issue 16's diorama nodes: a mesh whose authored TEXCOORD_1 collapsed onto a
+    // line (every v equal) covered no texel and its node silently got no light
+    // map. It now gets generated UVs, with a warning; and a node whose triangles
+    // are all degenerate is listed in `skipped` with its reason. Checked as the
+    // invariant: every node with a mesh is in `instances` or in `skipped`.
+    let d = tempfile::tempdir().unwrap();
+    let mut s = Scene::default();
+    let m = s.material("white", [0.5; 3], [0.0; 3]);
+    let floor = plane(&mut s, 1.0, m);
+    s.node("floor", floor, Vec3::ZERO);
+    let mut flat = Prim {
+        material: m,
+        ..Default::default()
+    };
+    flat.cuboid(Vec3::ZERO, Vec3::splat(0.1), false);
+    let flat_mesh = s.mesh("flat_uv1", vec![flat]);
+    s.node("flat_uv1", flat_mesh, Vec3::new(0.3, 0.2, 0.0));
+    // Three collinear corners: a triangle with no area.
+    let dead = Prim {
+        positions: vec![Vec3::ZERO, Vec3::X * 0.1, Vec3::X * 0.2],
+        normals: vec![Vec3::Y; 3],
+        uv0: vec![glam::Vec2::ZERO; 3],
+        chart_uv: vec![
+            glam::Vec2::new(0.0, 0.0),
+            glam::Vec2::new(0.1, 0.0),
+            glam::Vec2::new(0.0, 0.1),
+        ],
+        chart: vec![0; 3],
+        indices: vec![0, 1, 2],
+        material: m,
+        ..Default::default()
+    };
+    let dead_mesh = s.mesh("degenerate", vec![dead]);
+    s.node("degenerate", dead_mesh, Vec3::new(-0.3, 0.2, 0.0));
+    s.pack(RES, 2);
+    for (name, prims) in &mut s.meshes {
+        if name == "flat_uv1" {
+            for p in prims.iter_mut() {
+                let uv = p.uv1.as_mut().unwrap();
+                uv.iter_mut().for_each(|t| t.y = 0.25);
+            }
+        }
+    }
+    let path = write_scene(&s, d.path(), "scene.gltf");
+    let out = d.path().join("out");
+    let b = bake_ok(&path, &out, &["--resolution", "64", "--samples", "4", "--sky", "1,1,1"]);
+    let warned = b.manifest["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|w| w.as_str().unwrap().contains("TEXCOORD_1 has no area"));
+    assert!(warned, "{:#}", b.manifest["warnings"]);
+    let gltf: Value = serde_json::from_slice(&std::fs::read(out.join("scene.gltf")).unwrap()).unwrap();
+    let listed = |node: usize| {
+        b.manifest["instances"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|i| i["node"] == node)
+            || b.manifest["skipped"]["receivers"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|r| r["node"] == node)
+    };
+    for (i, n) in gltf["nodes"].as_array().unwrap().iter().enumerate() {
+        if n.get("mesh").is_some() {
+            assert!(
+                listed(i),
+                "node {i} ({}) is neither light-mapped nor skipped",
+                n["name"]
+            );
+        }
+    }
+    let lit = |name: &str| {
+        gltf["nodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|n| n["name"] == name && n["extras"].get("kiln_lightmap").is_some())
+    };
+    assert!(lit("floor") && lit("flat_uv1"));
+    let reason = b.manifest["skipped"]["receivers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["name"] == "degenerate")
+        .map(|r| r["reason"].as_str().unwrap().to_string());
+    assert_eq!(reason.as_deref(), Some("no bakeable triangles (every one degenerate)"));
+}

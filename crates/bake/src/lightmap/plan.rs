@@ -91,6 +91,23 @@ pub fn plan_layout(scene: &Scene, settings: &LightmapSettings) -> Result<Plan, B
         settings,
     )?;
     timings.layout = t.elapsed().as_secs_f64();
+    // Every receiving instance is placed or said to be skipped, never silently
+    // left out (issue 16: three diorama nodes were, by a layout with no area).
+    let mut skipped_receivers = skipped_receivers;
+    for (i, inst) in scene.instances.iter().enumerate() {
+        if receive[i] && !layout.placements.iter().any(|p| p.instance as usize == i) {
+            let reason = if by_instance[i].is_empty() {
+                "no bakeable triangles (every one degenerate)"
+            } else {
+                "its light-map UVs cover no texel"
+            };
+            skipped_receivers.push(SkippedNode {
+                node: inst.node,
+                name: inst.name.clone(),
+                reason: reason.into(),
+            });
+        }
+    }
     // 5. Texels, and the layout's quality.
     let t = Instant::now();
     let rasters: Vec<AtlasRaster> = (0..layout.atlases)
@@ -205,6 +222,25 @@ fn meshes_to_unwrap(
     } else {
         unwrap::meshes_needing_uvs(scene, receive)
     };
+    let flat: Vec<usize> = unwrap::meshes_with_flat_uv1(scene, receive)
+        .into_iter()
+        .filter(|m| !needs.contains(m))
+        .collect();
+    if !flat.is_empty() {
+        let names: Vec<String> = flat
+            .iter()
+            .take(3)
+            .map(|&m| format!("'{}'", scene.meshes[m].name))
+            .collect();
+        let more = if flat.len() > 3 { ", …" } else { "" };
+        warnings.push(format!(
+            "{} meshes' authored TEXCOORD_1 has no area (every triangle degenerate in uv: {}{more}); they get generated light-map UVs",
+            flat.len(),
+            names.join(", ")
+        ));
+        needs.extend(flat);
+        needs.sort_unstable();
+    }
     if needs.len() >= unwrap::all_meshes(scene, receive).len() {
         return Ok((needs, None, false));
     }

@@ -66,6 +66,26 @@ pub fn meshes_needing_uvs(scene: &Scene, receive: &[bool]) -> Vec<usize> {
     v
 }
 
+/// Meshes drawn by some receiving instance whose authored TEXCOORD_1 has no area
+/// on some primitive: every triangle's uv area under 10⁻¹² (a thousandth of one
+/// texel of a 16384² atlas), as when an exporter collapsed a layout onto a line.
+/// Such a layout covers no texel, so those meshes get generated UVs.
+pub fn meshes_with_flat_uv1(scene: &Scene, receive: &[bool]) -> Vec<usize> {
+    let mut v = all_meshes(scene, receive);
+    v.retain(|&m| {
+        scene.meshes[m].primitives.iter().any(|p| {
+            p.uv1.as_ref().is_some_and(|uv| {
+                !p.triangles.is_empty()
+                    && p.triangles.iter().all(|t| {
+                        let [a, b, c] = t.map(|i| uv[i as usize]);
+                        (0.5 * (b - a).perp_dot(c - a)).abs() < 1e-12
+                    })
+            })
+        })
+    });
+    v
+}
+
 /// Every mesh drawn by some receiving instance (for `--repack`), sorted.
 pub fn all_meshes(scene: &Scene, receive: &[bool]) -> Vec<usize> {
     let mut v: Vec<usize> = scene
