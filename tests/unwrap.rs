@@ -652,3 +652,67 @@ fn obj_textures_are_carried_into_the_output_gltf() {
     assert_eq!((a.width, a.height), (b.width, b.height));
     assert_eq!(a.texels, b.texels, "the same image, byte for byte");
 }
+
+#[test]
+fn sparse_accessors_on_meshes_that_need_generated_uvs_are_rewritten() {
+    // POSITION of a mesh without TEXCOORD_1 made sparse (one corner moved by the
+    // sparse substitution): the unwrap re-indexes it densely, with the moved
+    // corner, instead of refusing sparse accessors.
+    let d = tempfile::tempdir().unwrap();
+    let mut s = Scene::default();
+    let m = s.material("white", [0.8; 3], [0.0; 3]);
+    let mesh = plane(&mut s, 1.0, m);
+    s.node("plane", mesh, Vec3::ZERO);
+    strip_uv1(&mut s);
+    let path = write_scene(&s, d.path(), "sparse.gltf");
+    let mut root: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    let bin_path = d.path().join(root["buffers"][0]["uri"].as_str().unwrap());
+    let mut bin = std::fs::read(&bin_path).unwrap();
+    let moved = [0.25f32, 0.5, -0.75];
+    let views = root["bufferViews"].as_array().unwrap().len();
+    let push = |bin: &mut Vec<u8>, bytes: &[u8]| {
+        while bin.len() % 4 != 0 {
+            bin.push(0);
+        }
+        let at = bin.len();
+        bin.extend_from_slice(bytes);
+        serde_json::json!({"buffer": 0, "byteOffset": at, "byteLength": bytes.len()})
+    };
+    let vi = push(&mut bin, &0u32.to_le_bytes());
+    let vv = push(
+        &mut bin,
+        &moved.iter().flat_map(|f| f.to_le_bytes()).collect::<Vec<u8>>(),
+    );
+    root["bufferViews"].as_array_mut().unwrap().extend([vi, vv]);
+    root["buffers"][0]["byteLength"] = serde_json::json!(bin.len());
+    let pa = root["meshes"][0]["primitives"][0]["attributes"]["POSITION"]
+        .as_u64()
+        .unwrap() as usize;
+    root["accessors"][pa]["sparse"] = serde_json::json!({
+        "count": 1,
+        "indices": {"bufferView": views, "componentType": 5125},
+        "values": {"bufferView": views + 1},
+    });
+    root["accessors"][pa]["min"] = serde_json::json!([-1.0, 0.0, -1.0]);
+    root["accessors"][pa]["max"] = serde_json::json!([1.0, 0.5, 1.0]);
+    std::fs::write(&path, serde_json::to_vec(&root).unwrap()).unwrap();
+    std::fs::write(&bin_path, &bin).unwrap();
+    let before = kiln_scene::load(&path).unwrap();
+    assert!(
+        before.meshes[0].primitives[0]
+            .positions
+            .contains(&Vec3::from_array(moved))
+    );
+    let out = d.path().join("out.gltf");
+    let o = kiln().arg("unwrap").arg(&path).arg("--out").arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    validate(&out);
+    let after = kiln_scene::load(&out).unwrap();
+    let p = &after.meshes[0].primitives[0];
+    assert!(p.uv1.is_some() && p.positions.contains(&Vec3::from_array(moved)));
+    assert!(
+        p.positions
+            .iter()
+            .all(|q| before.meshes[0].primitives[0].positions.contains(q))
+    );
+}

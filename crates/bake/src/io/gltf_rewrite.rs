@@ -137,35 +137,69 @@ fn push_accessor(
     accessors.len() - 1
 }
 
-/// Copies of the elements `xref` picks from accessor `ai` (raw bytes, any type).
+/// Copies of the elements `xref` picks from accessor `ai` (raw bytes, any type),
+/// with a sparse accessor's substitutions applied (glTF 2.0 §3.6.2.3).
 fn gather(root: &Value, bin: &[u8], ai: usize, xref: &[u32]) -> Result<(Value, Vec<Vec<u8>>, usize), String> {
     let a = &root["accessors"][ai];
-    if a.get("sparse").is_some() {
-        return Err(format!(
-            "accessor {ai} is sparse; sparse attributes on meshes that need generated light-map UVs are not supported"
-        ));
-    }
     let (size, comps) = element_layout(a).ok_or_else(|| format!("accessor {ai} has an unknown type"))?;
     let elem = size * comps;
+    let view_base = |view: &Value, extra: &Value| -> (usize, Option<usize>) {
+        let base = view["byteOffset"].as_u64().unwrap_or(0) as usize + extra.as_u64().unwrap_or(0) as usize;
+        (base, view["byteStride"].as_u64().map(|s| s as usize))
+    };
     let (base, stride) = match a["bufferView"].as_u64() {
         Some(v) => {
-            let view = &root["bufferViews"][v as usize];
-            let base =
-                view["byteOffset"].as_u64().unwrap_or(0) as usize + a["byteOffset"].as_u64().unwrap_or(0) as usize;
-            (Some(base), view["byteStride"].as_u64().map_or(elem, |s| s as usize))
+            let (b, s) = view_base(&root["bufferViews"][v as usize], &a["byteOffset"]);
+            (Some(b), s.unwrap_or(elem))
         }
         None => (None, elem),
     };
-    let mut out = Vec::with_capacity(xref.len());
-    for &x in xref {
-        out.push(match base {
-            None => vec![0u8; elem],
+    let element = |x: u32| -> Result<Vec<u8>, String> {
+        match base {
+            None => Ok(vec![0u8; elem]),
             Some(b) => {
                 let o = b + x as usize * stride;
                 bin.get(o..o + elem)
-                    .ok_or_else(|| format!("accessor {ai} lies outside its buffer"))?
-                    .to_vec()
+                    .map(<[u8]>::to_vec)
+                    .ok_or_else(|| format!("accessor {ai} lies outside its buffer"))
             }
+        }
+    };
+    // Sparse substitutions: element index → replacement bytes.
+    let mut sparse: HashMap<u32, Vec<u8>> = HashMap::new();
+    if let Some(sp) = a.get("sparse") {
+        let count = sp["count"]
+            .as_u64()
+            .ok_or_else(|| format!("accessor {ai}: sparse without count"))? as usize;
+        let (ib, _) = view_base(
+            &root["bufferViews"][sp["indices"]["bufferView"].as_u64().unwrap_or(u64::MAX) as usize],
+            &sp["indices"]["byteOffset"],
+        );
+        let (vb, _) = view_base(
+            &root["bufferViews"][sp["values"]["bufferView"].as_u64().unwrap_or(u64::MAX) as usize],
+            &sp["values"]["byteOffset"],
+        );
+        let isize = match sp["indices"]["componentType"].as_u64() {
+            Some(5121) => 1,
+            Some(5123) => 2,
+            Some(5125) => 4,
+            _ => return Err(format!("accessor {ai}: sparse indices of an unknown type")),
+        };
+        let outside = || format!("accessor {ai}: sparse data lies outside its buffer");
+        for k in 0..count {
+            let ib = bin.get(ib + k * isize..ib + (k + 1) * isize).ok_or_else(outside)?;
+            let mut le = [0u8; 4];
+            le[..isize].copy_from_slice(ib);
+            let index = u32::from_le_bytes(le);
+            let v = bin.get(vb + k * elem..vb + (k + 1) * elem).ok_or_else(outside)?;
+            sparse.insert(index, v.to_vec());
+        }
+    }
+    let mut out = Vec::with_capacity(xref.len());
+    for &x in xref {
+        out.push(match sparse.get(&x) {
+            Some(v) => v.clone(),
+            None => element(x)?,
         });
     }
     let mut template = json!({"componentType": a["componentType"], "type": a["type"]});
