@@ -201,3 +201,52 @@ fn an_error_above_the_threshold_and_unreadable_bakes() {
     assert_eq!(code, Some(1));
     assert!(failures(&v, "complete")[0].0.ends_with("lightmap-0.png"));
 }
+
+#[test]
+fn a_primitive_sunk_inside_other_geometry_is_expected_not_a_failure() {
+    // A small cube entirely inside a solid block: every one of its texels sees
+    // the block's inside, so none is valid. The bake lists it in
+    // skipped.hidden with a warning, and `kiln check` passes, naming the case
+    // (it used to fail coverage).
+    let d = tempfile::tempdir().unwrap();
+    let mut s = Scene::default();
+    let m = s.material("white", [0.5; 3], [0.0; 3]);
+    let floor = plane(&mut s, 1.0, m);
+    s.node("floor", floor, Vec3::ZERO);
+    let mut big = Prim {
+        material: m,
+        ..Default::default()
+    };
+    big.cuboid(Vec3::ZERO, Vec3::splat(0.4), false);
+    let big = s.mesh("block", vec![big]);
+    s.node("block", big, Vec3::new(0.0, 0.4, 0.0));
+    let mut small = Prim {
+        material: m,
+        ..Default::default()
+    };
+    small.cuboid(Vec3::ZERO, Vec3::splat(0.1), false);
+    let small = s.mesh("sunk", vec![small]);
+    s.node("sunk", small, Vec3::new(0.0, 0.4, 0.0));
+    s.pack(64, 2);
+    let path = write_scene(&s, d.path(), "scene.gltf");
+    let out = d.path().join("out");
+    let b = bake_ok(
+        &path,
+        &out,
+        &["--resolution", "64", "--samples", "16", "--sky", "1,1,1"],
+    );
+    let hidden = b.manifest["skipped"]["hidden"].as_array().unwrap();
+    assert_eq!(hidden.len(), 1, "{hidden:?}");
+    assert_eq!(hidden[0]["name"], "sunk");
+    assert!(
+        b.manifest["warnings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|w| w.as_str().unwrap().contains("entirely inside or behind other geometry"))
+    );
+    let o = check(&out, &[]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(0), "{text}{}", String::from_utf8_lossy(&o.stderr));
+    assert!(text.contains("1 lie entirely inside other geometry"), "{text}");
+}

@@ -236,10 +236,15 @@ fn error(manifest_path: &Path, m: &LightmapManifest, max_error: Option<f64>) -> 
 
 /// Coverage: every lightmapped primitive of the output glTF has valid texels.
 fn coverage(dir: &Path, m: &LightmapManifest, images: &[Option<Rgba>]) -> Check {
-    let (failures, ok) = coverage_failures(dir, m, images);
+    let (failures, ok, hidden) = coverage_failures(dir, m, images);
+    let also = if hidden > 0 {
+        format!("; {hidden} lie entirely inside other geometry, as bake.json records (skipped.hidden)")
+    } else {
+        String::new()
+    };
     named(
         "coverage",
-        format!("{ok} lightmapped primitives have valid texels"),
+        format!("{ok} lightmapped primitives have valid texels{also}"),
         failures,
     )
 }
@@ -283,12 +288,21 @@ fn output_placements(
     Some((out, gpath, placements))
 }
 
-/// Failures of the coverage check and the number of primitives that passed.
-fn coverage_failures(dir: &Path, m: &LightmapManifest, images: &[Option<Rgba>]) -> (Vec<Failure>, usize) {
+/// Failures of the coverage check, the number of primitives that passed, and
+/// the number without valid texels that the bake recorded as hidden.
+fn coverage_failures(dir: &Path, m: &LightmapManifest, images: &[Option<Rgba>]) -> (Vec<Failure>, usize, usize) {
     let mut failures = Vec::new();
     let Some((out, gpath, placements)) = output_placements(dir, m, &mut failures) else {
-        return (failures, 0);
+        return (failures, 0, 0);
     };
+    let recorded_hidden = |node: usize, p: u32| {
+        m.record
+            .skipped
+            .hidden
+            .iter()
+            .any(|h| h.node == node && h.primitive == p as usize)
+    };
+    let mut hidden = 0;
     let geom = Geometry::build(&out);
     // Per (instance, primitive): covered texels and valid ones (A = 1).
     let mut counts = std::collections::BTreeMap::<(u32, u32), (u64, u64)>::new();
@@ -331,6 +345,8 @@ fn coverage_failures(dir: &Path, m: &LightmapManifest, images: &[Option<Rgba>]) 
                 &gpath,
                 format!("{what}: its TEXCOORD_1 covers no texel of its atlas"),
             ));
+        } else if valid == 0 && recorded_hidden(inst.node, p) {
+            hidden += 1;
         } else if valid == 0 {
             let atlas = placements.iter().find(|pl| pl.instance == i).map_or(0, |pl| pl.atlas);
             failures.push(fail(
@@ -341,5 +357,5 @@ fn coverage_failures(dir: &Path, m: &LightmapManifest, images: &[Option<Rgba>]) 
             ok += 1;
         }
     }
-    (failures, ok)
+    (failures, ok, hidden)
 }

@@ -113,6 +113,22 @@ pub struct Skipped {
     /// traced compared with `samples` everywhere.
     pub converged_texels: u64,
     pub samples_saved: u64,
+    /// Light-mapped primitives none of whose texels is valid: they lie entirely
+    /// inside or behind other geometry (a part sunk into a wall). Expected, and
+    /// so not a `kiln check` failure.
+    #[serde(default)]
+    pub hidden: Vec<HiddenPrimitive>,
+}
+
+/// A primitive whose every texel is invalid (see [`Skipped::hidden`]).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct HiddenPrimitive {
+    pub node: usize,
+    pub name: String,
+    pub mesh: usize,
+    pub primitive: usize,
+    /// Its texels (by the triangle at their centre), all invalid.
+    pub texels: u64,
 }
 
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
@@ -204,6 +220,21 @@ pub fn bake_lightmap(
         links: texel_links,
     } = trace_texels(&ctx, &plan, settings, progress);
     timings.trace = t.elapsed().as_secs_f64();
+    skipped.hidden = hidden_primitives(scene, &plan, &results);
+    if !skipped.hidden.is_empty() {
+        let names: Vec<String> = skipped
+            .hidden
+            .iter()
+            .take(3)
+            .map(|h| format!("node '{}' primitive {}", h.name, h.primitive))
+            .collect();
+        let more = if skipped.hidden.len() > 3 { ", …" } else { "" };
+        warnings.push(format!(
+            "{} primitives lie entirely inside or behind other geometry, so none of their texels is valid ({}{more}): expected for parts sunk into other geometry, and listed in bake.json's skipped.hidden",
+            skipped.hidden.len(),
+            names.join(", ")
+        ));
+    }
     // 6. Denoise within charts, before dilation.
     let t = Instant::now();
     if settings.denoise {
@@ -234,6 +265,40 @@ pub fn bake_lightmap(
         skipped,
         estimated_rel_rmse: reduced.estimated_rel_rmse,
     })
+}
+
+/// Primitives whose texels (each counted for the triangle at its centre) are all
+/// invalid, in instance and primitive order.
+fn hidden_primitives(
+    scene: &Scene,
+    plan: &Plan,
+    results: &[Vec<Option<integrate::TexelResult>>],
+) -> Vec<HiddenPrimitive> {
+    let mut counts = std::collections::BTreeMap::<(u32, u32), (u64, u64)>::new();
+    for (raster, res) in plan.rasters.iter().zip(results) {
+        for (t, r) in raster.texels.iter().zip(res) {
+            if let (Some(ts), Some(r)) = (t, r) {
+                let src = &plan.geom.source[ts.tri as usize];
+                let c = counts.entry((src.instance, src.primitive)).or_default();
+                c.0 += 1;
+                c.1 += r.valid as u64;
+            }
+        }
+    }
+    counts
+        .into_iter()
+        .filter(|(_, (n, valid))| *n > 0 && *valid == 0)
+        .map(|((i, p), (n, _))| {
+            let inst = &scene.instances[i as usize];
+            HiddenPrimitive {
+                node: inst.node,
+                name: inst.name.clone(),
+                mesh: inst.mesh,
+                primitive: p as usize,
+                texels: n,
+            }
+        })
+        .collect()
 }
 
 impl BakeStats {
