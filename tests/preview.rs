@@ -604,3 +604,63 @@ fn inconsistent_scenes_are_refused_not_drawn() {
         assert!(e.contains(needle), "{e}");
     }
 }
+
+#[test]
+fn a_mirrored_instance_shades_like_its_unmirrored_twin() {
+    // A normal map tilting every normal towards +y of tangent space (up the
+    // image: −Z on this plane), lit from −Z. The node mirrored in X (det < 0) is
+    // the same surface, so it must shade the same: MikkTSpace's bitangent is
+    // w·sign(det M)·cross(n, t) in world space (as Bevy does), since
+    // cross(Mn, Mt) = det(M)·M(n × t) flips under a reflection. Without the sign
+    // the mirrored plane's tilt points away from the light (≈ 25 % darker here).
+    let tilt = Vec3::new(0.0, 0.5, 1.0).normalize();
+    let normals = image(4, 4, |_, _| {
+        [tilt.x * 0.5 + 0.5, tilt.y * 0.5 + 0.5, tilt.z * 0.5 + 0.5, 1.0]
+    });
+    let scene = |world: Mat4| SceneData {
+        meshes: vec![plane_mesh(1.0)],
+        materials: vec![MaterialData {
+            base_color: Vec4::new(0.8, 0.8, 0.8, 1.0),
+            normal_texture: Some(0),
+            double_sided: true,
+            ..Default::default()
+        }],
+        images: vec![normals.clone()],
+        lightmaps: vec![],
+        instances: vec![InstanceData {
+            name: "plane".into(),
+            meshes: vec![0],
+            world,
+            lightmap: None,
+        }],
+        cameras: vec![],
+    };
+    let (w, h) = (64, 48);
+    let frame = FrameParams {
+        camera: Camera::look_at(Vec3::new(0.0, 2.0, 0.5), Vec3::ZERO, 0.9, 0.05, 10.0),
+        aspect: w as f32 / h as f32,
+        light: Some(DirectionalLight {
+            direction: Vec3::new(0.0, -1.0, 0.8),
+            illuminance: Vec3::splat(3.0),
+        }),
+        exposure: 1.0,
+    };
+    let gpu = Headless::new().unwrap();
+    let centre = |img: &[[f32; 4]]| img[(h / 2 * w + w / 2) as usize][0];
+    let plain = scene(Mat4::IDENTITY);
+    let mirrored = scene(Mat4::from_scale(Vec3::new(-1.0, 1.0, 1.0)));
+    let cpu = |s: &SceneData| reference::render(s, &frame, w, h);
+    let gpu = |s: &SceneData| gpu.render(s, &frame, w, h, ISOTROPIC).unwrap();
+    for (what, a, b) in [
+        ("cpu", centre(&cpu(&plain)), centre(&cpu(&mirrored))),
+        ("gpu", centre(&gpu(&plain)), centre(&gpu(&mirrored))),
+    ] {
+        // Flat would be 3·0.8·(0.78)/π; the tilt towards the light raises it.
+        let flat = 3.0 * 0.8 * Vec3::Y.dot(Vec3::new(0.0, 1.0, -0.8).normalize()) / std::f32::consts::PI;
+        assert!(
+            a > flat * 1.05,
+            "{what}: the tilt does not face the light ({a} vs flat {flat})"
+        );
+        assert!((a - b).abs() < 0.005 * a, "{what}: plain {a}, mirrored {b}");
+    }
+}

@@ -110,6 +110,9 @@ const VERTEX_STRIDE: u64 = 56;
 pub struct Renderer {
     pipeline: wgpu::RenderPipeline,
     pipeline_double_sided: wgpu::RenderPipeline,
+    /// Single-sided draws of mirroring nodes: their front faces are clockwise, so
+    /// the other face is culled.
+    pipeline_mirrored: wgpu::RenderPipeline,
     draw_layout: wgpu::BindGroupLayout,
     material_layout: wgpu::BindGroupLayout,
     lightmap_layout: wgpu::BindGroupLayout,
@@ -258,6 +261,7 @@ impl Renderer {
         Renderer {
             pipeline: make("kiln scene pipeline", Some(wgpu::Face::Back)),
             pipeline_double_sided: make("kiln scene pipeline (double-sided)", None),
+            pipeline_mirrored: make("kiln scene pipeline (mirrored)", Some(wgpu::Face::Front)),
             draw_layout,
             material_layout,
             lightmap_layout,
@@ -295,6 +299,8 @@ impl Renderer {
             let m = &scene.meshes[d.mesh];
             pass.set_pipeline(if d.double_sided {
                 &self.pipeline_double_sided
+            } else if d.mirrored {
+                &self.pipeline_mirrored
             } else {
                 &self.pipeline
             });
@@ -320,6 +326,8 @@ struct GpuDraw {
     lightmap: usize,
     uniform_offset: u32,
     double_sided: bool,
+    /// Drawn by a mirroring node: its front faces are clockwise on screen.
+    mirrored: bool,
 }
 
 /// A scene on the GPU: vertex and index buffers, textures with MIP chains, light
@@ -594,6 +602,8 @@ fn draw_uniforms(device: &wgpu::Device, renderer: &Renderer, scene: &SceneData) 
     let mut draws = Vec::new();
     for inst in &scene.instances {
         let normal_matrix = Mat4::from_mat3(glam::Mat3::from_mat4(inst.world).inverse().transpose());
+        // A mirroring node (det < 0) reverses the winding (glTF 2.0 §3.7.2.1).
+        let mirrored = glam::Mat3::from_mat4(inst.world).determinant() < 0.0;
         for &mi in &inst.meshes {
             let mesh = &scene.meshes[mi];
             let mat_index = mesh.material.filter(|&m| m < scene.materials.len());
@@ -605,7 +615,12 @@ fn draw_uniforms(device: &wgpu::Device, renderer: &Renderer, scene: &SceneData) 
                 lightmap_scale_offset: lm.map_or([1.0, 1.0, 0.0, 0.0], |l| l.scale_offset),
                 base_color: mat.base_color.to_array(),
                 emissive: [mat.emissive.x, mat.emissive.y, mat.emissive.z, mat.normal_scale],
-                flags: [lm.is_some() as u32, mat.normal_texture.is_some() as u32, 0, 0],
+                flags: [
+                    lm.is_some() as u32,
+                    mat.normal_texture.is_some() as u32,
+                    mirrored as u32,
+                    0,
+                ],
             };
             let offset = blocks.len();
             blocks.extend_from_slice(bytes_of(&u));
@@ -616,6 +631,7 @@ fn draw_uniforms(device: &wgpu::Device, renderer: &Renderer, scene: &SceneData) 
                 lightmap: lm.map_or(scene.lightmaps.len(), |l| l.atlas),
                 uniform_offset: offset as u32,
                 double_sided: mat.double_sided,
+                mirrored,
             });
         }
     }

@@ -164,6 +164,10 @@ fn shade(scene: &SceneData, frame: &FrameParams, tex: &Textures, (_, b1, b2, t, 
         .material
         .and_then(|i| scene.materials.get(i))
         .unwrap_or(&default_material);
+    // A mirroring node (det < 0) reverses the winding: its front faces are the
+    // world-space back faces (glTF 2.0 §3.7.2.1).
+    let mirror = glam::Mat3::from_mat4(inst.world).determinant() < 0.0;
+    let front = front != mirror;
     if !front && !mat.double_sided {
         return None;
     }
@@ -181,7 +185,9 @@ fn shade(scene: &SceneData, frame: &FrameParams, tex: &Textures, (_, b1, b2, t, 
     {
         let tan = t.idx.iter().zip(w).map(|(&i, w)| m.tangents[i] * w).sum::<Vec4>();
         let tv = glam::Mat3::from_mat4(inst.world) * tan.truncate() * side;
-        let bv = tan.w * n.cross(tv);
+        // b = w·sign(det M)·cross(n, t): cross(Mn, Mt) = det(M)·M(n × t) flips
+        // under a reflection, so the sign restores M·b.
+        let bv = tan.w * if mirror { -1.0 } else { 1.0 } * n.cross(tv);
         let s = nt.sample(uv0).truncate() * 2.0 - 1.0;
         let s = Vec3::new(s.x * mat.normal_scale, s.y * mat.normal_scale, s.z);
         n = s.x * tv + s.y * bv + s.z * n;

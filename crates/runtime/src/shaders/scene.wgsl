@@ -9,8 +9,10 @@
 //   mapped normal N (the hook directional light maps will replace);
 // - N: tangent-space normal mapping in the MikkTSpace convention: per fragment,
 //   from the interpolated, unnormalised normal n and tangent t,
-//   b = w·cross(n, t) and N = normalize(x·t + y·b + z·n), with x and y scaled by
-//   glTF normalTexture.scale.
+//   b = w·s·cross(n, t) and N = normalize(x·t + y·b + z·n), with x and y scaled by
+//   glTF normalTexture.scale and s = sign(det) of the model matrix (a mirroring
+//   node flips cross(Mn, Mt); Bevy does the same). Such a node also reverses the
+//   winding, so its front faces are the clockwise ones.
 
 struct Frame {
     view_proj: mat4x4<f32>,
@@ -30,7 +32,7 @@ struct Draw {
     base_color: vec4<f32>,
     // rgb: emission; a: normalTexture.scale.
     emissive: vec4<f32>,
-    // x: has a light map; y: has a normal map.
+    // x: has a light map; y: has a normal map; z: the model matrix mirrors (det < 0).
     flags: vec4<u32>,
 };
 
@@ -78,11 +80,12 @@ const INV_PI: f32 = 0.31830988618379067;
 @fragment
 fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
     // Double-sided surfaces seen from behind shade with the flipped normal.
-    let side = select(-1.0, 1.0, front);
+    let mirrored = draw.flags.z != 0u;
+    let side = select(-1.0, 1.0, front != mirrored);
     var n = in.normal * side;
     if draw.flags.y != 0u {
         let t = in.tangent.xyz * side;
-        let b = in.tangent.w * cross(n, t);
+        let b = in.tangent.w * select(1.0, -1.0, mirrored) * cross(n, t);
         var s = textureSample(normal_texture, material_sampler, in.uv0).xyz * 2.0 - 1.0;
         s = vec3<f32>(s.xy * draw.emissive.a, s.z);
         n = s.x * t + s.y * b + s.z * n;

@@ -65,9 +65,13 @@ pub fn triangle_frames(low: &Scene, lg: &Geometry, tangents: &Tangents) -> Vec<T
                     .as_vec3()
                     .normalize_or_zero()
             });
+            // The bitangent w·cross(n, t) flips under a mirroring matrix
+            // (cross(Mn, Mt) = det(M)·M(n × t)); sign(det) restores it, as the
+            // runtime does (docs/CONVENTIONS.md, "Normal maps").
+            let sign = if flip { -1.0 } else { 1.0 };
             TriFrame {
                 t,
-                w: tg[src.triangle as usize * 3][3],
+                w: tg[src.triangle as usize * 3][3] * sign,
             }
         })
         .collect()

@@ -553,6 +553,43 @@ mod tests {
     }
 
     #[test]
+    fn mirroring_high_and_low_together_leaves_the_tangent_space_map_unchanged() {
+        // Mirroring the whole setup in X maps the detail, the surface and its
+        // frame (t, b, n) to (Mt, Mb, Mn): the tangent-space map is the same, if
+        // the bitangent is w·sign(det M)·cross(n, t). Without the sign its y flips
+        // on every texel with detail along b.
+        let mut bumpy = sphere(1.0, 128, 64);
+        bumpy.positions.iter_mut().for_each(|p| {
+            let (th, ph) = (p.y.clamp(-1.0, 1.0).acos(), p.z.atan2(p.x));
+            *p *= 1.0 + 0.03 * (5.0 * ph).sin() * (4.0 * th).sin();
+        });
+        bumpy.normals = None;
+        let mirror = DMat4::from_scale(glam::DVec3::new(-1.0, 1.0, 1.0));
+        let s = settings(Space::Tangent);
+        let plain = bake(
+            &scene_of(bumpy.clone(), DMat4::IDENTITY),
+            &scene_of(sphere(1.0, 24, 12), DMat4::IDENTITY),
+            None,
+            &s,
+        )
+        .unwrap();
+        let mirrored = bake(
+            &scene_of(bumpy, mirror),
+            &scene_of(sphere(1.0, 24, 12), mirror),
+            None,
+            &s,
+        )
+        .unwrap();
+        let (mut worst, mut detail) = (0.0f64, 0usize);
+        for (a, b) in plain.normals.iter().zip(&mirrored.normals) {
+            worst = worst.max(angle_deg(*a, *b));
+            detail += (a.y.abs() > 0.05) as usize;
+        }
+        assert!(detail > 1000, "the map has detail along b on {detail} texels");
+        assert!(worst < 0.05, "mirrored and plain maps differ by up to {worst}°");
+    }
+
+    #[test]
     fn tangent_space_decoded_with_the_same_frames_reproduces_the_high_poly() {
         // Decode each texel as the runtime does, normalize(x·t + y·b + z·n) with the
         // MikkTSpace frame at the sample, and compare with the object-space bake of
