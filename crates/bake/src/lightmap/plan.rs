@@ -410,7 +410,7 @@ fn raster_warnings(rasters: &[AtlasRaster]) -> Vec<String> {
     for (a, r) in rasters.iter().enumerate() {
         if r.shared_texels > 0 {
             w.push(format!(
-                "atlas {a}: {} texels are touched by two charts, so filtering blends them; raise --padding",
+                "atlas {a}: {} texels are touched by two charts, so filtering blends them; raise --padding for generated layouts, or --resolution (or --repack) where authored TEXCOORD_1 islands lie closer than a texel",
                 r.shared_texels
             ));
         }
