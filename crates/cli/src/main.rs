@@ -69,6 +69,9 @@ fn main() -> ExitCode {
         }
     }));
     let cli = Cli::parse();
+    // Ctrl-C or a scheduler's SIGTERM during the swap of an output directory
+    // waits for the swap: the directory is left as it was or complete.
+    kiln_scene::io::defer_termination_during_writes();
     // Mesa's drivers print "XDG_RUNTIME_DIR is invalid or not set" to stderr when
     // it is missing (CI, containers, ssh): give `kiln preview` a private one, made
     // here before any thread starts and removed when it is done.

@@ -49,6 +49,7 @@ pub fn write_all_or_nothing(files: &[(PathBuf, Vec<u8>)]) -> Result<(), WriteErr
             return Err(werr(p, e));
         }
     }
+    let _defer = DeferSignals::new();
     for ((p, _), t) in files.iter().zip(&tmp) {
         std::fs::rename(t, p).map_err(|e| werr(p, e))?;
     }
@@ -79,6 +80,7 @@ pub fn replace_dir(
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp).map_err(|e| werr(&tmp, e))?;
     }
+    remove_stale_temps(&parent, dir);
     std::fs::create_dir(&tmp).map_err(|e| werr(&tmp, e))?;
     let result = files
         .iter()
@@ -90,7 +92,162 @@ pub fn replace_dir(
     result
 }
 
-/// Move the files of `tmp` into `dir` (see [`replace_dir`]).
+/// An exclusive claim on an output path for one process: `.<name>.kiln-lock`
+/// beside it, created with O_EXCL and holding the owner's pid, removed on drop.
+/// A lock whose process is gone (killed) is stale and taken over.
+#[derive(Debug)]
+pub struct OutputLock {
+    path: PathBuf,
+}
+
+impl OutputLock {
+    /// Claim `out`, or fail naming the process that holds it.
+    pub fn acquire(out: &Path) -> Result<OutputLock, WriteError> {
+        let name = out
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "out".into());
+        let path = out.with_file_name(format!(".{name}.kiln-lock"));
+        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent).map_err(|e| werr(parent, e))?;
+        }
+        for _ in 0..2 {
+            match std::fs::OpenOptions::new().write(true).create_new(true).open(&path) {
+                Ok(mut f) => {
+                    use std::io::Write;
+                    let _ = write!(f, "{}", std::process::id());
+                    return Ok(OutputLock { path });
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    let owner = std::fs::read_to_string(&path)
+                        .ok()
+                        .and_then(|s| s.trim().parse::<u32>().ok());
+                    match owner {
+                        Some(pid) if process_alive(pid) => {
+                            return Err(werr(
+                                out,
+                                format!(
+                                    "another kiln (pid {pid}) is writing here; wait for it, or remove {} if it is gone",
+                                    path.display()
+                                ),
+                            ));
+                        }
+                        // Stale (its process is gone) or half-written: take it over.
+                        _ => {
+                            let _ = std::fs::remove_file(&path);
+                        }
+                    }
+                }
+                Err(e) => return Err(werr(&path, e)),
+            }
+        }
+        Err(werr(&path, "could not take the output lock"))
+    }
+}
+
+impl Drop for OutputLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+/// Whether process `pid` exists (Linux: /proc/<pid>; elsewhere assumed alive).
+fn process_alive(pid: u32) -> bool {
+    if cfg!(target_os = "linux") {
+        Path::new(&format!("/proc/{pid}")).exists()
+    } else {
+        true
+    }
+}
+
+/// Output swaps in progress (see [`defer_termination_during_writes`]).
+static CRITICAL: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+/// A termination signal that arrived during a swap, delivered after it.
+static PENDING: std::sync::atomic::AtomicI32 = std::sync::atomic::AtomicI32::new(0);
+
+/// For a program (the `kiln` CLI): SIGINT, SIGTERM and SIGHUP that arrive while
+/// an output directory is being swapped in are delivered when the swap is done,
+/// so an interrupted bake leaves its directory as it was or complete, never
+/// mixed. Outside a swap they act as before (the default action). A library
+/// leaves signals alone unless its program calls this.
+pub fn defer_termination_during_writes() {
+    #[cfg(unix)]
+    {
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        ONCE.call_once(|| {
+            // SAFETY: installs a handler that only touches atomics and calls
+            // async-signal-safe functions (signal, raise).
+            unsafe {
+                for sig in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
+                    libc::signal(sig, on_signal as *const () as libc::sighandler_t);
+                }
+            }
+        });
+    }
+}
+
+#[cfg(unix)]
+extern "C" fn on_signal(sig: libc::c_int) {
+    use std::sync::atomic::Ordering;
+    if CRITICAL.load(Ordering::SeqCst) > 0 {
+        PENDING.store(sig, Ordering::SeqCst);
+    } else {
+        // SAFETY: async-signal-safe; the default action then ends the process.
+        unsafe {
+            libc::signal(sig, libc::SIG_DFL);
+            libc::raise(sig);
+        }
+    }
+}
+
+/// While alive, termination signals wait (when the program asked for it).
+struct DeferSignals;
+
+impl DeferSignals {
+    fn new() -> DeferSignals {
+        CRITICAL.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        DeferSignals
+    }
+}
+
+impl Drop for DeferSignals {
+    fn drop(&mut self) {
+        use std::sync::atomic::Ordering;
+        if CRITICAL.fetch_sub(1, Ordering::SeqCst) == 1 {
+            let sig = PENDING.swap(0, Ordering::SeqCst);
+            #[cfg(unix)]
+            if sig != 0 {
+                // SAFETY: as in `on_signal`.
+                unsafe {
+                    libc::signal(sig, libc::SIG_DFL);
+                    libc::raise(sig);
+                }
+            }
+            #[cfg(not(unix))]
+            let _ = sig;
+        }
+    }
+}
+
+/// Temporary directories of `dir` left by killed processes (`.<name>.kiln-tmp-<pid>`
+/// whose pid is gone) are removed.
+fn remove_stale_temps(parent: &Path, dir: &Path) {
+    let Some(name) = dir.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+        return;
+    };
+    let prefix = format!(".{name}.kiln-tmp-");
+    for e in std::fs::read_dir(parent).into_iter().flatten().flatten() {
+        let n = e.file_name().to_string_lossy().into_owned();
+        if let Some(pid) = n.strip_prefix(&prefix).and_then(|p| p.parse::<u32>().ok()) {
+            if pid != std::process::id() && !process_alive(pid) {
+                let _ = std::fs::remove_dir_all(e.path());
+            }
+        }
+    }
+}
+
+/// Move the files of `tmp` into `dir` (see [`replace_dir`]), with termination
+/// signals deferred until it is done.
 fn commit_dir(
     tmp: &Path,
     dir: &Path,
@@ -98,6 +255,7 @@ fn commit_dir(
     last: &str,
     previous: impl FnOnce() -> Vec<String>,
 ) -> Result<(), WriteError> {
+    let _defer = DeferSignals::new();
     if !dir.exists() {
         return std::fs::rename(tmp, dir).map_err(|e| werr(dir, e));
     }
@@ -116,8 +274,17 @@ fn commit_dir(
     if dir.join(last).exists() {
         std::fs::remove_file(dir.join(last)).map_err(|e| werr(&dir.join(last), e))?;
     }
+    // Fault-injection hook for the tests (tests/faults.rs): a pause after each
+    // file is moved, so a signal can be sent in the middle of the swap.
+    let pause = std::env::var("KILN_FAULT_SWAP_PAUSE_MS")
+        .ok()
+        .and_then(|v| v.parse::<u64>().ok())
+        .map(std::time::Duration::from_millis);
     for f in names.iter().filter(|f| **f != last) {
         std::fs::rename(tmp.join(f), dir.join(f)).map_err(|e| werr(&dir.join(f), e))?;
+        if let Some(p) = pause {
+            std::thread::sleep(p);
+        }
     }
     for old in previous.iter().filter(|f| !names.contains(&f.as_str())) {
         let _ = std::fs::remove_file(dir.join(old));

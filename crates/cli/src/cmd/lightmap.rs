@@ -146,6 +146,8 @@ pub struct Baked {
 pub fn run(a: LightmapArgs) -> anyhow::Result<Outcome> {
     let settings = a.settings();
     let t0 = Instant::now();
+    // One kiln at a time per output directory: a second one stops here, clearly.
+    let _lock = kiln_scene::io::OutputLock::acquire(&a.out)?;
     let scene = kiln_scene::load(&a.scene)?;
     let import_s = t0.elapsed().as_secs_f64();
     if !a.force && kiln_bake::lightmap::output::up_to_date(&scene, &settings, &a.out) {

@@ -1,0 +1,183 @@
+//! Faults: two bakes into one `--out`, and bakes interrupted by SIGTERM at
+//! many moments. The directory is always the earlier complete bake or the new
+//! complete one (`kiln check` passes on it), never mixed.
+
+use crate::common::*;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Stdio};
+use std::time::{Duration, Instant};
+
+fn demo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/demo/demo.gltf")
+}
+
+fn spawn_bake(out: &Path, seed: &str) -> Child {
+    kiln()
+        .args(["bake", "lightmap"])
+        .arg(demo())
+        .arg("--out")
+        .arg(out)
+        .args([
+            "--resolution",
+            "128",
+            "--samples",
+            "64",
+            "--seed",
+            seed,
+            "--quiet",
+            "--force",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Every file in `dir` with its bytes, sorted; bake.json by its record of the
+/// other files' hashes (its timings differ from run to run).
+fn snapshot(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let bytes = std::fs::read(e.path()).unwrap();
+            if name == "bake.json" {
+                let m: serde_json::Value = serde_json::from_slice(&bytes).unwrap_or_default();
+                (name, m["file_hashes"].to_string().into_bytes())
+            } else {
+                (name, bytes)
+            }
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+fn check_passes(out: &Path) {
+    let o = kiln().arg("check").arg(out).output().unwrap();
+    assert!(o.status.success(), "kiln check: {}", String::from_utf8_lossy(&o.stdout));
+}
+
+#[test]
+fn a_second_bake_into_the_same_out_stops_clearly() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("out");
+    let mut first = spawn_bake(&out, "0");
+    let lock = d.path().join(".out.kiln-lock");
+    let t0 = Instant::now();
+    while !lock.exists() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "the first bake never took the lock"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let second = kiln()
+        .args(["bake", "lightmap"])
+        .arg(demo())
+        .arg("--out")
+        .arg(&out)
+        .args(["--resolution", "64", "--samples", "4", "--quiet"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&second.stderr);
+    assert_eq!(second.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains(&format!("another kiln (pid {}) is writing here", first.id())),
+        "{err}"
+    );
+    assert!(first.wait().unwrap().success());
+    check_passes(&out);
+    assert!(!lock.exists(), "the lock is released");
+}
+
+#[test]
+fn sigterm_at_any_moment_leaves_the_earlier_bake_or_the_new_one() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("out");
+    assert!(spawn_bake(&out, "0").wait().unwrap().success());
+    let before = snapshot(&out);
+    // A clean run of the new bake takes about this long; kill at moments across it.
+    let t0 = Instant::now();
+    assert!(spawn_bake(&d.path().join("timing"), "1").wait().unwrap().success());
+    let full = t0.elapsed();
+    let mut outcomes = (0, 0);
+    for k in 0..12 {
+        let at = full.mul_f64(k as f64 / 10.0);
+        let mut child = spawn_bake(&out, "1");
+        std::thread::sleep(at);
+        let _ = std::process::Command::new("kill")
+            .args(["-TERM", &child.id().to_string()])
+            .status();
+        let _ = child.wait();
+        let now = snapshot(&out);
+        if now == before {
+            outcomes.0 += 1;
+        } else {
+            // Not the earlier bake: then it is the whole new one.
+            check_passes(&out);
+            outcomes.1 += 1;
+            // Put the earlier bake back for the next moment.
+            assert!(spawn_bake(&out, "0").wait().unwrap().success());
+            assert!(snapshot(&out) == before, "bakes are deterministic");
+        }
+    }
+    eprintln!(
+        "killed at 12 moments: {} left the earlier bake, {} the new one",
+        outcomes.0, outcomes.1
+    );
+    assert!(outcomes.0 > 0, "no kill landed before the swap");
+    // No lock or temporary directory is left to block or litter the next run.
+    assert!(spawn_bake(&out, "1").wait().unwrap().success());
+    let litter: Vec<_> = std::fs::read_dir(d.path())
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains("kiln-tmp") || n.contains("kiln-lock"))
+        .collect();
+    assert!(litter.is_empty(), "{litter:?}");
+}
+
+#[test]
+fn sigterm_in_the_middle_of_the_swap_waits_for_it() {
+    // The swap of an existing directory moves file after file; a pause after
+    // each (a test hook) opens the window, and SIGTERM is sent inside it. The
+    // signal waits until the swap is done, so the directory is the whole new
+    // bake. Without the deferral it would hold some new files and no bake.json.
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("out");
+    assert!(spawn_bake(&out, "0").wait().unwrap().success());
+    let mut child = kiln()
+        .env("KILN_FAULT_SWAP_PAUSE_MS", "400")
+        .args(["bake", "lightmap"])
+        .arg(demo())
+        .arg("--out")
+        .arg(&out)
+        .args([
+            "--resolution",
+            "128",
+            "--samples",
+            "64",
+            "--seed",
+            "1",
+            "--quiet",
+            "--force",
+        ])
+        .spawn()
+        .unwrap();
+    // The swap has begun when the old bake.json is gone (it is removed first).
+    let t0 = Instant::now();
+    while out.join("bake.json").exists() {
+        assert!(t0.elapsed() < Duration::from_secs(60), "the swap never began");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let _ = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
+    let status = child.wait().unwrap();
+    assert!(!status.success(), "the signal still ends the process, after the swap");
+    check_passes(&out);
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("bake.json")).unwrap()).unwrap();
+    assert_eq!(m["settings"]["seed"], 1, "the directory is the new bake");
+}
