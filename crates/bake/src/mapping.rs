@@ -290,21 +290,7 @@ pub fn project(scene: &Scene, s: &ProjectionSettings) -> Result<Projected, BakeE
 
 /// Which instances `only` names (all when empty); an unknown name is an error.
 fn select(scene: &Scene, only: &[String]) -> Result<Vec<bool>, BakeError> {
-    for name in only {
-        if !scene.instances.iter().any(|i| &i.name == name) {
-            let mut names: Vec<&str> = scene.instances.iter().map(|i| i.name.as_str()).collect();
-            names.dedup();
-            let more = if names.len() > 12 { ", …" } else { "" };
-            names.truncate(12);
-            return Err(BakeError::setting(
-                "only",
-                format!(
-                    "{name}: no node with a mesh has that name (nodes: {}{more})",
-                    names.join(", ")
-                ),
-            ));
-        }
-    }
+    crate::lightmap::plan::check_only(scene, only)?;
     Ok(scene
         .instances
         .iter()
@@ -386,7 +372,7 @@ fn project_primitive(
         0 => new_prim.uv0 = Some(uv.clone()),
         _ => new_prim.uv1 = Some(uv.clone()),
     }
-    let mut gp = GeneratedPrimitive {
+    let gp = GeneratedPrimitive {
         xref,
         triangles,
         texcoord: s.texcoord,
@@ -396,8 +382,18 @@ fn project_primitive(
     if s.texcoord != 0 {
         return (gp, new_prim, None);
     }
-    // New material UVs: MikkTSpace tangents for them, vertices split again where
-    // corners sharing a vertex got different tangents.
+    with_tangents(prim, gp, new_prim, stats)
+}
+
+/// New material UVs: MikkTSpace tangents for them, vertices split again where
+/// corners sharing a vertex got different tangents; TANGENT dropped when the
+/// primitive has no NORMAL to build them from.
+fn with_tangents(
+    prim: &Primitive,
+    mut gp: GeneratedPrimitive,
+    mut new_prim: Primitive,
+    stats: &mut ProjectionStats,
+) -> (GeneratedPrimitive, Primitive, Option<Vec<[f32; 4]>>) {
     let Some(mut corners) = kiln_scene::tangent::mikktspace(&new_prim) else {
         gp.tangents = Tangents::Drop;
         new_prim.tangents = None;

@@ -270,15 +270,7 @@ fn image_bytes(scene: &Scene, texture: usize) -> Option<(Vec<u8>, &'static str)>
             return Some((bytes, "image/jpeg"));
         }
     }
-    let srgb = |v: f32| {
-        let v = v.clamp(0.0, 1.0);
-        let s = if v <= 0.003_130_8 {
-            v * 12.92
-        } else {
-            1.055 * v.powf(1.0 / 2.4) - 0.055
-        };
-        (s * 255.0).round() as u8
-    };
+    let srgb = |v: f32| (kiln_scene::texture::linear_to_srgb(v) * 255.0).round() as u8;
     let rgba: Vec<u8> = t
         .texels
         .iter()

@@ -133,10 +133,10 @@ pub fn plan_layout(scene: &Scene, settings: &LightmapSettings) -> Result<Plan, B
     })
 }
 
-/// Instances that get light maps: `extras.kiln.lightmap` and `only` (see
-/// [`LightmapSettings::only`]), with the skipped ones and why.
-pub fn receivers(scene: &Scene, settings: &LightmapSettings) -> Result<(Vec<bool>, Vec<SkippedNode>), BakeError> {
-    for name in &settings.only {
+/// An error (the setting `only`) for the first name in `only` that no node with
+/// a mesh has, listing some that exist. Shared by every stage that takes `--only`.
+pub(crate) fn check_only(scene: &Scene, only: &[String]) -> Result<(), BakeError> {
+    for name in only {
         if !scene.instances.iter().any(|i| &i.name == name) {
             let mut names: Vec<&str> = scene.instances.iter().map(|i| i.name.as_str()).collect();
             names.dedup();
@@ -151,6 +151,13 @@ pub fn receivers(scene: &Scene, settings: &LightmapSettings) -> Result<(Vec<bool
             ));
         }
     }
+    Ok(())
+}
+
+/// Instances that get light maps: `extras.kiln.lightmap` and `only` (see
+/// [`LightmapSettings::only`]), with the skipped ones and why.
+pub fn receivers(scene: &Scene, settings: &LightmapSettings) -> Result<(Vec<bool>, Vec<SkippedNode>), BakeError> {
+    check_only(scene, &settings.only)?;
     let mut skipped = Vec::new();
     let flags = scene
         .instances
