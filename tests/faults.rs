@@ -181,3 +181,68 @@ fn sigterm_in_the_middle_of_the_swap_waits_for_it() {
     let m: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("bake.json")).unwrap()).unwrap();
     assert_eq!(m["settings"]["seed"], 1, "the directory is the new bake");
 }
+
+#[test]
+fn files_that_change_during_a_bake_are_recorded_as_they_were_read() {
+    // The bake reads the scene (glTF and .bin) and the sky map once; they then
+    // change on disk before the outputs are written. bake.json must record the
+    // BLAKE3 of the bytes the bake used, so `kiln check` sees the change and an
+    // incremental rebake does not skip it. (Before the fix the hashes were taken
+    // at write time, of the new bytes: the check passed on a stale bake.)
+    let d = tempfile::tempdir().unwrap();
+    let fixtures = demo().parent().unwrap().to_path_buf();
+    let (gltf, bin, sky) = (
+        d.path().join("demo.gltf"),
+        d.path().join("demo.bin"),
+        d.path().join("sky.exr"),
+    );
+    std::fs::copy(fixtures.join("demo.gltf"), &gltf).unwrap();
+    std::fs::copy(fixtures.join("demo.bin"), &bin).unwrap();
+    kiln_bake::io::image::write_exr(&sky, 4, 2, &[[0.5, 0.6, 0.7, 1.0]; 8]).unwrap();
+    let read = |p: &Path| std::fs::read(p).unwrap();
+    let before: Vec<String> = [&gltf, &bin, &sky]
+        .iter()
+        .map(|p| kiln_bake::io::manifest::hash_bytes(&read(p)))
+        .collect();
+
+    let scene = kiln_scene::load(&gltf).unwrap();
+    let settings = kiln_bake::LightmapSettings {
+        resolution: 32,
+        samples: 4,
+        sky_map: Some(sky.clone()),
+        ..Default::default()
+    };
+    let bake = kiln_bake::bake_lightmap(&scene, &settings, &kiln_bake::NoProgress).unwrap();
+    // Mid-bake edits: the glTF gains trailing whitespace, one byte of the
+    // buffer flips, the sky is rewritten brighter.
+    let mut g = read(&gltf);
+    g.extend(b"\n\n");
+    std::fs::write(&gltf, g).unwrap();
+    let mut b = read(&bin);
+    b[100] ^= 0x40;
+    std::fs::write(&bin, b).unwrap();
+    kiln_bake::io::image::write_exr(&sky, 4, 2, &[[5.0, 6.0, 7.0, 1.0]; 8]).unwrap();
+
+    let out = d.path().join("out");
+    kiln_bake::lightmap::output::write(&scene, &bake, &out).unwrap();
+    let m: serde_json::Value = serde_json::from_slice(&read(&out.join("bake.json"))).unwrap();
+    let recorded: Vec<&str> = m["inputs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| i["blake3"].as_str().unwrap())
+        .collect();
+    assert_eq!(recorded, before, "bake.json records the inputs as the bake read them");
+
+    let o = kiln().arg("check").arg(&out).output().unwrap();
+    let report = String::from_utf8_lossy(&o.stdout);
+    assert!(!o.status.success(), "kiln check must fail on a stale bake: {report}");
+    for name in ["demo.gltf", "demo.bin", "sky.exr"] {
+        assert!(
+            report
+                .lines()
+                .any(|l| l.contains(name) && l.contains("changed since the bake")),
+            "{name} not reported as changed: {report}"
+        );
+    }
+}

@@ -37,15 +37,8 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
     let base = path.parent().unwrap_or(Path::new("."));
     let doc = gltf.document;
 
-    let mut files = vec![path.to_path_buf()];
-    for buffer in doc.buffers() {
-        if let gltf::buffer::Source::Uri(uri) = buffer.source() {
-            if !uri.starts_with("data:") {
-                files.push(base.join(uri_to_path(uri)));
-            }
-        }
-    }
-    let buffers = gltf::import_buffers(&doc, Some(base), gltf.blob).map_err(malformed)?;
+    let mut files = vec![crate::SourceFile::of(path, &bytes)];
+    let buffers = read_buffers(path, &doc, base, gltf.blob, &mut files)?;
 
     let mut importer = Importer {
         path,
@@ -180,6 +173,65 @@ fn place(
     Ok(())
 }
 
+/// Every buffer's bytes, as `gltf::import_buffers` resolves them (the GLB's BIN
+/// chunk, a base64 data URI, or a file relative to the glTF), each at least its
+/// declared `byteLength` and zero-padded to a multiple of 4; files read are
+/// recorded with the hash of the bytes read, so the bake's record is of what it
+/// baked even if a file changes meanwhile.
+fn read_buffers(
+    path: &Path,
+    doc: &gltf::Document,
+    base: &Path,
+    mut blob: Option<Vec<u8>>,
+    files: &mut Vec<crate::SourceFile>,
+) -> Result<Vec<gltf::buffer::Data>, SceneError> {
+    let bad = |i: usize, message: String| SceneError::Gltf {
+        path: path.to_path_buf(),
+        message: format!("buffer {i}: {message}"),
+    };
+    let mut out = Vec::new();
+    for buffer in doc.buffers() {
+        let i = buffer.index();
+        let mut data = match buffer.source() {
+            gltf::buffer::Source::Bin => blob
+                .take()
+                .ok_or_else(|| bad(i, "no GLB binary chunk to read".into()))?,
+            gltf::buffer::Source::Uri(uri) => {
+                if let Some(rest) = uri.strip_prefix("data:") {
+                    let b64 = rest
+                        .split_once(";base64,")
+                        .map(|(_, d)| d)
+                        .ok_or_else(|| bad(i, "data URI is not base64".into()))?;
+                    base64::engine::general_purpose::STANDARD
+                        .decode(b64)
+                        .map_err(|e| bad(i, format!("bad data URI: {e}")))?
+                } else {
+                    let rel = uri.strip_prefix("file://").unwrap_or(uri);
+                    if rel.contains("://") {
+                        return Err(bad(i, format!("unsupported URI scheme in {uri:?}")));
+                    }
+                    let p = base.join(uri_to_path(rel));
+                    let (bytes, source) =
+                        crate::SourceFile::read(&p).map_err(|error| SceneError::Io { path: p.clone(), error })?;
+                    files.push(source);
+                    bytes
+                }
+            }
+        };
+        if data.len() < buffer.length() {
+            return Err(bad(
+                i,
+                format!("holds {} bytes, its byteLength says {}", data.len(), buffer.length()),
+            ));
+        }
+        while data.len() % 4 != 0 {
+            data.push(0);
+        }
+        out.push(gltf::buffer::Data(data));
+    }
+    Ok(out)
+}
+
 fn uri_to_path(uri: &str) -> PathBuf {
     // Relative URIs may be percent-encoded (spaces as %20).
     let mut out = Vec::with_capacity(uri.len());
@@ -259,7 +311,7 @@ struct Importer<'a> {
     buffers: &'a [gltf::buffer::Data],
     textures: Vec<Texture>,
     cache: HashMap<(usize, bool), Option<usize>>,
-    files: Vec<PathBuf>,
+    files: Vec<crate::SourceFile>,
     warnings: Vec<String>,
 }
 
@@ -348,8 +400,11 @@ impl Importer<'_> {
                         .map_err(|e| format!("bad data URI: {e}"))?
                 } else {
                     let p = self.base.join(uri_to_path(uri));
-                    let bytes = std::fs::read(&p).map_err(|e| format!("cannot read {}: {e}", p.display()))?;
-                    self.files.push(p);
+                    let (bytes, source) =
+                        crate::SourceFile::read(&p).map_err(|e| format!("cannot read {}: {e}", p.display()))?;
+                    if !self.files.contains(&source) {
+                        self.files.push(source);
+                    }
                     bytes
                 }
             }

@@ -300,11 +300,16 @@ pub type Rgba = (usize, usize, Vec<[f32; 4]>);
 /// colour (greyscale height maps) reads as R = G = B = Y, A = 1. Non-finite
 /// texels are returned as they are; callers decide what they mean.
 pub fn read_exr_rgba(path: &Path) -> Result<Rgba, String> {
-    if !path.exists() {
-        return Err(std::io::Error::from(std::io::ErrorKind::NotFound).to_string());
-    }
+    let bytes = std::fs::read(path).map_err(|e| e.to_string())?;
+    decode_exr_rgba(&bytes)
+}
+
+/// [`read_exr_rgba`] of a file's bytes already in memory.
+pub fn decode_exr_rgba(bytes: &[u8]) -> Result<Rgba, String> {
+    use exr::prelude::{ReadChannels as _, ReadLayers as _};
+    let reader = || std::io::Cursor::new(bytes);
     // The size comes from the file: bound it before the pixels are allocated.
-    let meta = exr::meta::MetaData::read_from_file(path, false).map_err(|e| e.to_string())?;
+    let meta = exr::meta::MetaData::read_from_buffered(reader(), false).map_err(|e| e.to_string())?;
     for h in &meta.headers {
         let size = h.layer_size;
         crate::texture::check_image_size(size.width() as u64, size.height() as u64)?;
@@ -315,23 +320,36 @@ pub fn read_exr_rgba(path: &Path) -> Result<Rgba, String> {
             .is_some_and(|h| h.channels.list.iter().any(|c| c.name.eq_case_insensitive(name)))
     };
     if has("Y") && !has("R") && !has("G") && !has("B") {
-        return read_exr_luminance(path);
+        return decode_exr_luminance(bytes);
     }
-    let image = exr::prelude::read_first_rgba_layer_from_file(
-        path,
-        |res, _| (res.width(), res.height(), vec![[0.0f32; 4]; res.width() * res.height()]),
-        |img: &mut Rgba, pos, (r, g, b, a): (f32, f32, f32, f32)| {
-            let w = img.0;
-            img.2[pos.y() * w + pos.x()] = [r, g, b, a];
-        },
-    )
-    .map_err(|e| e.to_string())?;
+    let image = exr::prelude::read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .rgba_channels(
+            |res, _| (res.width(), res.height(), vec![[0.0f32; 4]; res.width() * res.height()]),
+            |img: &mut Rgba, pos, (r, g, b, a): (f32, f32, f32, f32)| {
+                let w = img.0;
+                img.2[pos.y() * w + pos.x()] = [r, g, b, a];
+            },
+        )
+        .first_valid_layer()
+        .all_attributes()
+        .from_buffered(reader())
+        .map_err(|e| e.to_string())?;
     Ok(image.layer_data.channel_data.pixels)
 }
 
 /// The `Y` channel of an OpenEXR file's first layer as R = G = B, A = 1.
-fn read_exr_luminance(path: &Path) -> Result<Rgba, String> {
-    let image = exr::prelude::read_first_flat_layer_from_file(path).map_err(|e| e.to_string())?;
+fn decode_exr_luminance(bytes: &[u8]) -> Result<Rgba, String> {
+    use exr::prelude::{ReadChannels as _, ReadLayers as _};
+    let image = exr::prelude::read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .all_channels()
+        .first_valid_layer()
+        .all_attributes()
+        .from_buffered(std::io::Cursor::new(bytes))
+        .map_err(|e| e.to_string())?;
     let layer = &image.layer_data;
     let (w, h) = (layer.size.width(), layer.size.height());
     let y = layer

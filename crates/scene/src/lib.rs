@@ -49,10 +49,36 @@ pub struct Scene {
     pub lights: Vec<Light>,
     /// Perspective cameras, in node order.
     pub cameras: Vec<Camera>,
-    /// Every file the scene was read from (the scene itself, buffers, images, MTL), for hashing.
-    pub files: Vec<PathBuf>,
+    /// Every file the scene was read from (the scene itself, buffers, images,
+    /// MTL), each with the BLAKE3 of the bytes this import read.
+    pub files: Vec<SourceFile>,
     /// Problems that did not stop the import (a missing texture, unsupported primitive modes…).
     pub warnings: Vec<String>,
+}
+
+/// A file an import read, and the BLAKE3 (hex) of exactly the bytes it read:
+/// a file that changes while a bake runs is recorded as the bake saw it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SourceFile {
+    pub path: PathBuf,
+    pub blake3: String,
+}
+
+impl SourceFile {
+    /// The record of `bytes`, read from `path`.
+    pub fn of(path: &Path, bytes: &[u8]) -> SourceFile {
+        SourceFile {
+            path: path.to_path_buf(),
+            blake3: blake3::hash(bytes).to_hex().to_string(),
+        }
+    }
+
+    /// Read `path` whole and record what was read.
+    pub fn read(path: &Path) -> std::io::Result<(Vec<u8>, SourceFile)> {
+        let bytes = std::fs::read(path)?;
+        let record = SourceFile::of(path, &bytes);
+        Ok((bytes, record))
+    }
 }
 
 /// A mesh: one or more primitives, each with its own material.
@@ -290,6 +316,11 @@ pub struct FloatImage {
 /// Read an HDR image: OpenEXR (`.exr`, first RGB(A) layer) or Radiance (`.hdr`).
 /// Non-finite values are an error naming the file.
 pub fn load_float_image(path: &Path) -> Result<FloatImage, SceneError> {
+    read_float_image(path).map(|(img, _)| img)
+}
+
+/// [`load_float_image`], with the record of the bytes it decoded.
+pub fn read_float_image(path: &Path) -> Result<(FloatImage, SourceFile), SceneError> {
     let img_err = |message: String| SceneError::Image {
         path: path.to_path_buf(),
         message,
@@ -298,32 +329,25 @@ pub fn load_float_image(path: &Path) -> Result<FloatImage, SceneError> {
         .extension()
         .and_then(|e| e.to_str())
         .map(|e| e.to_ascii_lowercase());
-    let img = match ext.as_deref() {
-        Some("exr") => {
-            if !path.exists() {
-                return Err(SceneError::Io {
-                    path: path.to_path_buf(),
-                    error: std::io::ErrorKind::NotFound.into(),
-                });
-            }
-            let (width, height, texels) = io::read_exr_rgba(path).map_err(img_err)?;
-            FloatImage { width, height, texels }
+    if !matches!(ext.as_deref(), Some("exr") | Some("hdr")) {
+        return Err(img_err("expected an .exr or .hdr file".into()));
+    }
+    let (bytes, source) = SourceFile::read(path).map_err(|error| SceneError::Io {
+        path: path.to_path_buf(),
+        error,
+    })?;
+    let img = if ext.as_deref() == Some("exr") {
+        let (width, height, texels) = io::decode_exr_rgba(&bytes).map_err(img_err)?;
+        FloatImage { width, height, texels }
+    } else {
+        let dynimg = texture::decode_image(&bytes, Some(image::ImageFormat::Hdr)).map_err(img_err)?;
+        let rgb = dynimg.to_rgb32f();
+        let (w, h) = rgb.dimensions();
+        FloatImage {
+            width: w as usize,
+            height: h as usize,
+            texels: rgb.pixels().map(|p| [p[0], p[1], p[2], 1.0]).collect(),
         }
-        Some("hdr") => {
-            let bytes = std::fs::read(path).map_err(|error| SceneError::Io {
-                path: path.to_path_buf(),
-                error,
-            })?;
-            let dynimg = texture::decode_image(&bytes, Some(image::ImageFormat::Hdr)).map_err(img_err)?;
-            let rgb = dynimg.to_rgb32f();
-            let (w, h) = rgb.dimensions();
-            FloatImage {
-                width: w as usize,
-                height: h as usize,
-                texels: rgb.pixels().map(|p| [p[0], p[1], p[2], 1.0]).collect(),
-            }
-        }
-        _ => return Err(img_err("expected an .exr or .hdr file".into())),
     };
     if img.width == 0 || img.height == 0 {
         return Err(img_err("image has zero size".into()));
@@ -340,7 +364,7 @@ pub fn load_float_image(path: &Path) -> Result<FloatImage, SceneError> {
             i / img.width
         )));
     }
-    Ok(img)
+    Ok((img, source))
 }
 
 /// The raw glTF JSON and buffer bytes of a `.gltf`/`.glb`, for tools that rewrite a

@@ -13,7 +13,7 @@ use std::path::Path;
 
 pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
     let base = path.parent().unwrap_or(Path::new(".")).to_path_buf();
-    let mut files = vec![path.to_path_buf()];
+    let mut files = Vec::new();
     let mut warnings = Vec::new();
     let (models, mtl) = parse(path, &base, &mut files, &mut warnings)?;
     let mut textures = Vec::new();
@@ -57,7 +57,7 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
 fn parse(
     path: &Path,
     base: &Path,
-    files: &mut Vec<std::path::PathBuf>,
+    files: &mut Vec<crate::SourceFile>,
     warnings: &mut Vec<String>,
 ) -> Result<(Vec<tobj::Model>, Vec<tobj::Material>), SceneError> {
     let opts = tobj::LoadOptions {
@@ -66,18 +66,21 @@ fn parse(
         ..Default::default()
     };
     // Read the OBJ ourselves so a missing file is an I/O error, not a parse error.
-    let text = std::fs::read(path).map_err(|error| SceneError::Io {
+    let (text, source) = crate::SourceFile::read(path).map_err(|error| SceneError::Io {
         path: path.to_path_buf(),
         error,
     })?;
+    files.push(source);
     let mut reader = std::io::BufReader::new(&text[..]);
     let mtl_files = std::cell::RefCell::new(Vec::new());
+    let mtl_named = std::cell::Cell::new(false);
     let mtl_problems = std::cell::RefCell::new(Vec::new());
     let loaded = crate::isolate(|| {
         tobj::load_obj_buf(&mut reader, &opts, |p| {
             let full = base.join(p);
-            mtl_files.borrow_mut().push(full.clone());
-            let bytes = std::fs::read(&full).map_err(|_| tobj::LoadError::OpenFileFailed)?;
+            mtl_named.set(true);
+            let (bytes, source) = crate::SourceFile::read(&full).map_err(|_| tobj::LoadError::OpenFileFailed)?;
+            mtl_files.borrow_mut().push(source);
             if let Some(problem) = mtl_problem(&bytes) {
                 mtl_problems.borrow_mut().push(format!("{}: {problem}", full.display()));
                 return Err(tobj::LoadError::MaterialParseError);
@@ -97,13 +100,13 @@ fn parse(
     let mtl_problems = mtl_problems.into_inner();
     let mtl = match mtl {
         Ok(m) => {
-            files.extend(mtl_files.iter().filter(|p| p.exists()).cloned());
+            files.extend(mtl_files);
             m
         }
         Err(e) => {
             if let Some(problem) = mtl_problems.first() {
                 warnings.push(format!("{problem}; using default materials"));
-            } else if !mtl_files.is_empty() {
+            } else if mtl_named.get() {
                 warnings.push(format!(
                     "{}: material library: {e}; using default materials",
                     path.display()
@@ -136,7 +139,7 @@ fn materials(
     mtl: &[tobj::Material],
     base: &Path,
     textures: &mut Vec<Texture>,
-    files: &mut Vec<std::path::PathBuf>,
+    files: &mut Vec<crate::SourceFile>,
     warnings: &mut Vec<String>,
 ) -> Vec<Material> {
     let mut tex_cache: HashMap<String, Option<usize>> = HashMap::new();
@@ -147,12 +150,12 @@ fn materials(
             let base_color_texture = m.diffuse_texture.as_ref().and_then(|t| {
                 let idx = *tex_cache.entry(t.clone()).or_insert_with(|| {
                     let p = base.join(t);
-                    match std::fs::read(&p)
+                    match crate::SourceFile::read(&p)
                         .map_err(|e| e.to_string())
-                        .and_then(|b| Texture::decode(t, &b, true))
+                        .and_then(|(b, source)| Ok((Texture::decode(t, &b, true)?, source)))
                     {
-                        Ok(tex) => {
-                            files.push(p);
+                        Ok((tex, source)) => {
+                            files.push(source);
                             textures.push(tex);
                             Some(textures.len() - 1)
                         }

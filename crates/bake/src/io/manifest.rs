@@ -62,8 +62,18 @@ pub fn hash_bytes(bytes: &[u8]) -> String {
     blake3::hash(bytes).to_hex().to_string()
 }
 
-/// The inputs' records, hashed now.
-pub fn inputs(paths: &[PathBuf]) -> Vec<Input> {
+impl From<&kiln_scene::SourceFile> for Input {
+    /// The record of a file as an import read it.
+    fn from(f: &kiln_scene::SourceFile) -> Input {
+        Input {
+            path: f.path.to_string_lossy().into_owned(),
+            blake3: Some(f.blake3.clone()),
+        }
+    }
+}
+
+/// The records of files as they are on disk now (for a file not read yet).
+pub fn inputs_now(paths: &[PathBuf]) -> Vec<Input> {
     paths
         .iter()
         .map(|p| Input {
@@ -163,14 +173,15 @@ impl AnyManifest {
     /// True when this manifest (read from `path`) records a bake that re-running
     /// would reproduce bit for bit: this Kiln version and format, the same kind,
     /// scene and settings, these inputs with unchanged hashes, and every output
-    /// still there with the hash it was written with.
+    /// still there with the hash it was written with. `inputs` are the files a
+    /// bake now would read, hashed as read (or as on disk, for one not read yet).
     pub fn is_current(
         &self,
         path: &Path,
         kind: Kind,
         scene: Option<&str>,
         settings: &serde_json::Value,
-        inputs: &[PathBuf],
+        inputs: &[Input],
     ) -> bool {
         let dir = path.parent().unwrap_or(Path::new("."));
         let name = path
@@ -187,7 +198,7 @@ impl AnyManifest {
                 .inputs
                 .iter()
                 .zip(inputs)
-                .all(|(r, p)| r.path == p.to_string_lossy() && r.blake3.is_some() && r.blake3 == hash_file(p))
+                .all(|(r, now)| r.path == now.path && r.blake3.is_some() && r.blake3 == now.blake3)
             && self.files.iter().filter(|f| **f != name).all(|f| {
                 let recorded = self.hash_of(f);
                 recorded.is_some() && recorded == hash_file(&dir.join(f))

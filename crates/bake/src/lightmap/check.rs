@@ -19,7 +19,7 @@
 use super::LightmapSettings;
 use super::output::{LightmapManifest, MANIFEST, atlas_file};
 use crate::BakeError;
-use crate::io::manifest::{FORMAT_VERSION, Kind, hash_file};
+use crate::io::manifest::{FORMAT_VERSION, Input, Kind, hash_file, inputs_now};
 use crate::texel::coverage::{for_each_covered_texel, texel_coords};
 use crate::texel::geometry::{Geometry, UvSet};
 use crate::texel::placement::Placement;
@@ -159,9 +159,10 @@ fn up_to_date(manifest_path: &Path, m: &LightmapManifest, scene: &kiln_scene::Sc
             format!("its settings are not this Kiln's ({e}): rebake"),
         ));
     }
-    let mut expected: Vec<PathBuf> = scene.files.clone();
+    // The scene's files as its import just read them, and the sky map on disk.
+    let mut expected: Vec<Input> = scene.files.iter().map(Input::from).collect();
     if let Some(sky) = m.settings["sky_map"].as_str() {
-        expected.push(PathBuf::from(sky));
+        expected.extend(inputs_now(&[PathBuf::from(sky)]));
     }
     if m.inputs.len() != expected.len() {
         failures.push(fail(
@@ -173,11 +174,11 @@ fn up_to_date(manifest_path: &Path, m: &LightmapManifest, scene: &kiln_scene::Sc
             ),
         ));
     }
-    for (p, r) in expected.iter().zip(&m.inputs) {
-        let now = hash_file(p);
-        if now.is_none() {
+    for (now, r) in expected.iter().zip(&m.inputs) {
+        let p = Path::new(&now.path);
+        if now.blake3.is_none() {
             failures.push(fail(p, "input missing or unreadable"));
-        } else if now != r.blake3 {
+        } else if now.blake3 != r.blake3 {
             failures.push(fail(
                 p,
                 "changed since the bake (BLAKE3 differs from bake.json): rebake",

@@ -468,12 +468,14 @@ mod tests {
 
 impl Sky {
     /// The sky of a bake: `sky_map` when given (negative texels clamped to 0), else
-    /// the constant `sky`.
-    pub fn from_settings(settings: &super::LightmapSettings) -> Result<Sky, crate::BakeError> {
+    /// the constant `sky`; with the record of the sky map's bytes read.
+    pub fn from_settings(
+        settings: &super::LightmapSettings,
+    ) -> Result<(Sky, Option<kiln_scene::SourceFile>), crate::BakeError> {
         let Some(p) = &settings.sky_map else {
-            return Ok(Sky::Constant(Vec3::from_array(settings.sky)));
+            return Ok((Sky::Constant(Vec3::from_array(settings.sky)), None));
         };
-        let img = kiln_scene::load_float_image(p).map_err(|e| crate::BakeError::SkyMap {
+        let (img, source) = kiln_scene::read_float_image(p).map_err(|e| crate::BakeError::SkyMap {
             path: p.clone(),
             message: e.to_string(),
         })?;
@@ -482,7 +484,7 @@ impl Sky {
             .iter()
             .map(|t| Vec3::new(t[0], t[1], t[2]).max(Vec3::ZERO))
             .collect();
-        Ok(Sky::Map(EnvMap::new(img.width, img.height, texels)))
+        Ok((Sky::Map(EnvMap::new(img.width, img.height, texels)), Some(source)))
     }
 }
 

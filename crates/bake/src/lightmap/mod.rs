@@ -160,6 +160,8 @@ pub struct LightmapBake {
     pub skipped: Skipped,
     /// Estimated relative RMSE of the whole bake (see [`AtlasStats::estimated_rel_rmse`]).
     pub estimated_rel_rmse: f64,
+    /// Every file the bake read (the scene's, then the sky map), hashed as read.
+    pub inputs: Vec<kiln_scene::SourceFile>,
 }
 
 /// Bake light maps for every mesh instance of `scene`.
@@ -170,7 +172,8 @@ pub fn bake_lightmap(
 ) -> Result<LightmapBake, BakeError> {
     // 1. Settings and sky, before any work.
     settings.validate()?;
-    let sky = lights::Sky::from_settings(settings)?;
+    let (sky, sky_file) = lights::Sky::from_settings(settings)?;
+    let inputs: Vec<kiln_scene::SourceFile> = scene.files.iter().cloned().chain(sky_file).collect();
     // 2. Layout: UVs, placements, texel rasters.
     let plan = plan_layout(scene, settings)?;
     let scene = plan.scene(scene);
@@ -264,6 +267,7 @@ pub fn bake_lightmap(
         generated: plan.generated,
         skipped,
         estimated_rel_rmse: reduced.estimated_rel_rmse,
+        inputs,
     })
 }
 

@@ -11,7 +11,7 @@
 
 use super::{AtlasStats, BakeStats, LightmapBake, LightmapSettings, Plan, Skipped, Timings, quality};
 use crate::BakeError;
-use crate::io::manifest::{self, Kind, Manifest};
+use crate::io::manifest::{self, Input, Kind, Manifest};
 use crate::io::{gltf_rewrite, image, out_err};
 use kiln_scene::Scene;
 use serde::{Deserialize, Serialize};
@@ -88,10 +88,11 @@ fn stem(scene: &Scene) -> String {
         .unwrap_or_else(|| "scene".into())
 }
 
-/// Every input a bake reads: the scene's files and the sky map.
-pub fn input_paths(scene: &Scene, settings: &LightmapSettings) -> Vec<PathBuf> {
-    let mut inputs = scene.files.clone();
-    inputs.extend(settings.sky_map.clone());
+/// Every input a bake would read now: the scene's files as its import read
+/// them, and the sky map as it is on disk.
+fn inputs_now(scene: &Scene, settings: &LightmapSettings) -> Vec<Input> {
+    let mut inputs: Vec<Input> = scene.files.iter().map(Input::from).collect();
+    inputs.extend(manifest::inputs_now(settings.sky_map.as_slice()));
     inputs
 }
 
@@ -192,7 +193,7 @@ fn manifest(scene: &Scene, bake: &LightmapBake, write_s: f64, warnings: &[String
         Kind::Lightmap,
         Some(scene.path.to_string_lossy().into_owned()),
         serde_json::to_value(&bake.settings).expect("settings serialise"),
-        manifest::inputs(&input_paths(scene, &bake.settings)),
+        bake.inputs.iter().map(Input::from).collect(),
         record,
     )
 }
@@ -214,7 +215,7 @@ pub fn up_to_date(scene: &Scene, settings: &LightmapSettings, dir: &Path) -> boo
         Kind::Lightmap,
         Some(&scene_path),
         &s,
-        &input_paths(scene, settings),
+        &inputs_now(scene, settings),
     )
 }
 

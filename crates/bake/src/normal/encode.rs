@@ -103,8 +103,9 @@ pub enum Channel {
 }
 
 /// Read a height map: 8/16-bit grey or RGB(A) PNG (full precision kept) or float
-/// EXR. Returns the map and its quantisation step (0 for float input).
-pub fn load_height(path: &Path, channel: Channel) -> Result<(HeightMap, f32), BakeError> {
+/// EXR. Returns the map, its quantisation step (0 for float input) and the
+/// record of the bytes decoded.
+pub fn load_height(path: &Path, channel: Channel) -> Result<(HeightMap, f32, kiln_scene::SourceFile), BakeError> {
     let bad = |m: String| BakeError::Input {
         path: path.to_path_buf(),
         message: m,
@@ -114,8 +115,8 @@ pub fn load_height(path: &Path, channel: Channel) -> Result<(HeightMap, f32), Ba
         .and_then(|e| e.to_str())
         .map(|e| e.to_ascii_lowercase());
     let ci = channel as usize;
-    let (w, h, values, step) = if ext.as_deref() == Some("exr") {
-        let img = kiln_scene::load_float_image(path).map_err(|e| match e {
+    let (w, h, values, step, source) = if ext.as_deref() == Some("exr") {
+        let (img, source) = kiln_scene::read_float_image(path).map_err(|e| match e {
             kiln_scene::SceneError::Image { message, .. } => bad(message),
             e => bad(e.to_string()),
         })?;
@@ -124,9 +125,10 @@ pub fn load_height(path: &Path, channel: Channel) -> Result<(HeightMap, f32), Ba
             img.height,
             img.texels.iter().map(|t| t[ci]).collect::<Vec<f32>>(),
             0.0,
+            source,
         )
     } else {
-        let bytes = std::fs::read(path).map_err(|e| bad(format!("cannot read: {e}")))?;
+        let (bytes, source) = kiln_scene::SourceFile::read(path).map_err(|e| bad(format!("cannot read: {e}")))?;
         let img =
             kiln_scene::texture::decode_image(&bytes, None).map_err(|e| bad(format!("cannot decode image: {e}")))?;
         let step = match img.color() {
@@ -138,7 +140,13 @@ pub fn load_height(path: &Path, channel: Channel) -> Result<(HeightMap, f32), Ba
         };
         let rgba = img.to_rgba32f();
         let (w, h) = rgba.dimensions();
-        (w as usize, h as usize, rgba.pixels().map(|p| p[ci]).collect(), step)
+        (
+            w as usize,
+            h as usize,
+            rgba.pixels().map(|p| p[ci]).collect(),
+            step,
+            source,
+        )
     };
     if w == 0 || h == 0 {
         return Err(bad("image has zero size".into()));
@@ -154,6 +162,7 @@ pub fn load_height(path: &Path, channel: Channel) -> Result<(HeightMap, f32), Ba
             values,
         },
         step,
+        source,
     ))
 }
 

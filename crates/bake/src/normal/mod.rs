@@ -144,6 +144,8 @@ pub enum Outcome {
 /// The bake's files, not yet written.
 struct Files {
     files: Vec<(PathBuf, Vec<u8>)>,
+    /// The input files the bake read, hashed as read.
+    read: Vec<kiln_scene::SourceFile>,
     summary: String,
     warnings: Vec<String>,
 }
@@ -181,34 +183,35 @@ impl NormalJob {
         }
         let settings = serde_json::to_value(self).map_err(|e| out_err(&self.out, e))?;
         let manifest_path = self.manifest_path();
-        let current = |inputs: &[PathBuf]| {
+        let current = |inputs: &[manifest::Input]| {
             !force
                 && manifest::read(&manifest_path)
                     .is_some_and(|m| m.is_current(&manifest_path, Kind::Normal, None, &settings, inputs))
         };
-        let (inputs, mut out) = match &self.source {
+        let mut out = match &self.source {
             Source::Height(h) => {
                 h.settings.validate()?;
-                let inputs = vec![h.height.clone()];
-                if current(&inputs) {
+                if current(&manifest::inputs_now(std::slice::from_ref(&h.height))) {
                     return Ok(Outcome::UpToDate);
                 }
-                (inputs, self.bake_height(h)?)
+                self.bake_height(h)?
             }
             Source::Mesh(m) => {
                 let scenes = m.load()?;
-                let inputs = scenes.inputs();
-                if current(&inputs) {
+                let read = scenes.inputs();
+                if current(&read.iter().map(manifest::Input::from).collect::<Vec<_>>()) {
                     return Ok(Outcome::UpToDate);
                 }
-                (inputs, self.bake_mesh(m, &scenes, progress)?)
+                let mut out = self.bake_mesh(m, &scenes, progress)?;
+                out.read = read;
+                out
             }
             Source::Procedural(p) => {
                 p.validate()?;
                 if current(&[]) {
                     return Ok(Outcome::UpToDate);
                 }
-                (Vec::new(), self.bake_procedural(p)?)
+                self.bake_procedural(p)?
             }
         };
         let dir = manifest_path.parent().unwrap_or(Path::new(""));
@@ -216,7 +219,7 @@ impl NormalJob {
             Kind::Normal,
             None,
             settings,
-            manifest::inputs(&inputs),
+            out.read.iter().map(manifest::Input::from).collect(),
             Summary {
                 summary: out.summary.clone(),
             },
@@ -243,12 +246,13 @@ impl NormalJob {
 
     /// Height → normals (and MIP levels).
     fn bake_height(&self, h: &HeightJob) -> Result<Files, BakeError> {
-        let (map, _step) = encode::load_height(&h.height, h.channel)?;
+        let (map, _step, source) = encode::load_height(&h.height, h.channel)?;
         let normals = height::height_to_normals(&map, &h.settings);
         Ok(Files {
             files: self.normal_files(map.width, map.height, normals, h.format, h.mips)?,
             summary: format!("{}×{} texels", map.width, map.height),
             warnings: Vec::new(),
+            read: vec![source],
         })
     }
 
@@ -310,6 +314,7 @@ impl NormalJob {
                 .aliasing(p.resolution, p.samples.isqrt())
                 .into_iter()
                 .collect(),
+            read: Vec::new(),
         })
     }
 
@@ -356,6 +361,7 @@ impl NormalJob {
                 b.covered_count, b.miss_count, b.rays, b.max_distance
             ),
             warnings: b.warnings,
+            read: Vec::new(),
         })
     }
 
@@ -393,8 +399,8 @@ pub struct MeshScenes {
 }
 
 impl MeshScenes {
-    /// Every file the scenes read, high first.
-    fn inputs(&self) -> Vec<PathBuf> {
+    /// Every file the scenes read, high first, hashed as read.
+    fn inputs(&self) -> Vec<kiln_scene::SourceFile> {
         [&self.high, &self.low]
             .into_iter()
             .chain(self.cage.as_ref())
