@@ -246,3 +246,213 @@ fn files_that_change_during_a_bake_are_recorded_as_they_were_read() {
         );
     }
 }
+
+/// Every entry of `dir` (names only, sorted): temporaries and locks show here.
+fn entries(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+/// A copy of the demo scene in `d`, and the BLAKE3 of its two files.
+fn demo_copy(d: &Path) -> (PathBuf, Vec<String>) {
+    let fixtures = demo().parent().unwrap().to_path_buf();
+    for f in ["demo.gltf", "demo.bin"] {
+        std::fs::copy(fixtures.join(f), d.join(f)).unwrap();
+    }
+    (d.join("demo.gltf"), input_hashes(d))
+}
+
+fn input_hashes(d: &Path) -> Vec<String> {
+    ["demo.gltf", "demo.bin"]
+        .iter()
+        .map(|f| kiln_bake::io::manifest::hash_bytes(&std::fs::read(d.join(f)).unwrap()))
+        .collect()
+}
+
+#[test]
+fn a_full_disk_at_any_byte_is_a_clear_error_and_changes_nothing() {
+    // KILN_FAULT_WRITE_BUDGET lets the process write N output bytes, then fails
+    // every write with ENOSPC, as a full disk does. At each budget (nothing,
+    // one byte, a few KB, most of the bake) the command fails naming the output
+    // and the cause, the earlier output is byte for byte as it was, no temporary
+    // or lock is left beside it, and the inputs are untouched.
+    let d = tempfile::tempdir().unwrap();
+    let (scene, inputs) = demo_copy(d.path());
+    let out = d.path().join("out");
+    let args = ["--resolution", "64", "--samples", "4", "--force"];
+    let first = bake(&scene, &out, &args);
+    assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
+    let before = snapshot(&out);
+    let total: usize = before.iter().map(|(_, b)| b.len()).sum();
+    let listing = entries(d.path());
+    // The normal-map and unwrap writers (files beside each other, not a directory).
+    let height = d.path().join("h.png");
+    let grey: Vec<u8> = (0..32 * 32).map(|i| (i * 5 % 256) as u8).collect();
+    std::fs::write(&height, kiln_bake::io::image::png_bytes(32, 32, 1, grey).unwrap()).unwrap();
+    let normal = |budget: Option<usize>| {
+        let mut c = kiln();
+        c.args(["bake", "normal", "--height"])
+            .arg(&height)
+            .arg("--out")
+            .arg(d.path().join("n.png"))
+            .args(["--mips", "--force"]);
+        if let Some(b) = budget {
+            c.env("KILN_FAULT_WRITE_BUDGET", b.to_string());
+        }
+        c.output().unwrap()
+    };
+    let unwrap = |budget: Option<usize>| {
+        let mut c = kiln();
+        c.arg("unwrap").arg(&scene).arg("--out").arg(d.path().join("u.gltf"));
+        if let Some(b) = budget {
+            c.env("KILN_FAULT_WRITE_BUDGET", b.to_string());
+        }
+        c.output().unwrap()
+    };
+    assert!(normal(None).status.success());
+    assert!(unwrap(None).status.success());
+    let beside = |prefix: &str| -> Vec<(String, Vec<u8>)> {
+        entries(d.path())
+            .into_iter()
+            .filter(|n| n.starts_with(prefix))
+            .map(|n| (n.clone(), std::fs::read(d.path().join(&n)).unwrap()))
+            .collect()
+    };
+    let size = |files: &[(String, Vec<u8>)]| files.iter().map(|(_, b)| b.len()).sum::<usize>();
+    let (normal_before, unwrap_before) = (beside("n."), beside("u."));
+    let listing = entries(d.path()).into_iter().chain(listing).collect::<std::collections::BTreeSet<_>>();
+    // Budgets as fractions of each command's own output: none, one byte, a
+    // half, nine tenths.
+    for (num, den) in [(0, 1), (1, usize::MAX), (1, 2), (9, 10)] {
+        let part = |n: usize| (n / den * num).max(if den == usize::MAX { 1 } else { 0 });
+        let budget = part(total);
+        // Seed 1: every file of the new bake differs from the old one.
+        let o = kiln()
+            .env("KILN_FAULT_WRITE_BUDGET", budget.to_string())
+            .args(["bake", "lightmap"])
+            .arg(&scene)
+            .arg("--out")
+            .arg(&out)
+            .args(["--resolution", "64", "--samples", "4", "--seed", "1", "--quiet", "--force"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "budget {budget}: the bake must fail");
+        assert!(
+            err.contains("No space left on device") && err.contains(&*out.to_string_lossy()),
+            "budget {budget}: the error names the output and the cause: {err}"
+        );
+        assert_eq!(snapshot(&out), before, "budget {budget}: the earlier bake is untouched");
+        for (what, before, o) in [
+            ("n.", &normal_before, normal(Some(part(size(&normal_before))))),
+            ("u.", &unwrap_before, unwrap(Some(part(size(&unwrap_before))))),
+        ] {
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert!(!o.status.success(), "{what}*, {num}/{den}: must fail");
+            assert!(err.contains("No space left on device"), "{what}*, {num}/{den}: {err}");
+            assert_eq!(&beside(what), before, "{what}*, {num}/{den}: earlier outputs untouched");
+        }
+        let now: std::collections::BTreeSet<String> = entries(d.path()).into_iter().collect();
+        assert_eq!(now, listing, "budget {budget}: no temporary or lock left behind");
+        assert_eq!(input_hashes(d.path()), inputs, "inputs untouched");
+    }
+}
+
+/// A tmpfs of `size` mounted at `at` for the test's life (needs CAP_SYS_ADMIN:
+/// root, as CI runs); None where mounting is not allowed.
+struct Tmpfs(PathBuf);
+
+impl Tmpfs {
+    fn mount(at: &Path, size: &str) -> Option<Tmpfs> {
+        std::fs::create_dir_all(at).unwrap();
+        let ok = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(at)
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
+        ok.then(|| Tmpfs(at.to_path_buf()))
+    }
+
+    fn remount(&self, opts: &str) {
+        let s = std::process::Command::new("mount")
+            .args(["-o", &format!("remount,{opts}")])
+            .arg(&self.0)
+            .status()
+            .unwrap();
+        assert!(s.success(), "remount {opts}");
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount").arg(&self.0).status();
+    }
+}
+
+#[test]
+fn a_real_full_or_read_only_file_system_is_a_clear_error_and_changes_nothing() {
+    // The same promise on real file systems: a 400 KB tmpfs holds a 64² bake
+    // of the demo (141 KB) but not a 256² one (689 KB); then, remounted read
+    // only, it takes nothing at all. Where mounting is not permitted (not root)
+    // the read-only half runs on a chmod 555 directory instead, and the full
+    // disk is covered by the fault-injection test above.
+    let d = tempfile::tempdir().unwrap();
+    let (scene, inputs) = demo_copy(d.path());
+    let fs = d.path().join("fs");
+    let mounted = Tmpfs::mount(&fs, "400k");
+    if mounted.is_none() {
+        std::fs::create_dir_all(&fs).unwrap();
+    }
+    let out = fs.join("out");
+    let first = bake(&scene, &out, &["--resolution", "64", "--samples", "4", "--force"]);
+    assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
+    let before = snapshot(&out);
+    let listing = entries(&fs);
+    let attempt = |cause: &str| {
+        let o = bake(
+            &scene,
+            &out,
+            &["--resolution", "256", "--samples", "4", "--seed", "1", "--force"],
+        );
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{cause}: the bake must fail");
+        assert!(
+            err.contains(cause) && err.contains(&*fs.to_string_lossy()),
+            "{cause}: the error names the output and the cause: {err}"
+        );
+        assert_eq!(snapshot(&out), before, "{cause}: the earlier bake is untouched");
+        assert_eq!(entries(&fs), listing, "{cause}: no temporary or lock left behind");
+        assert_eq!(input_hashes(d.path()), inputs, "{cause}: inputs untouched");
+    };
+    match &mounted {
+        Some(m) => {
+            attempt("No space left on device");
+            m.remount("ro");
+            attempt("Read-only file system");
+            m.remount("rw");
+        }
+        None if !is_root() => {
+            use std::os::unix::fs::PermissionsExt;
+            std::fs::set_permissions(&fs, std::fs::Permissions::from_mode(0o555)).unwrap();
+            attempt("Permission denied");
+            std::fs::set_permissions(&fs, std::fs::Permissions::from_mode(0o755)).unwrap();
+        }
+        // Root without CAP_SYS_ADMIN (an unprivileged container): permission
+        // bits do not stop root and nothing can be mounted, so only the
+        // injected faults above can run here.
+        None => eprintln!("faults: root without mount rights; real-file-system faults not exercised here"),
+    }
+}
+
+fn is_root() -> bool {
+    std::process::Command::new("id")
+        .arg("-u")
+        .output()
+        .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0")
+}

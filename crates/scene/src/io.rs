@@ -44,8 +44,8 @@ pub fn write_all_or_nothing(files: &[(PathBuf, Vec<u8>)]) -> Result<(), WriteErr
                 return Err(werr(dir, e));
             }
         }
-        if let Err(e) = std::fs::write(t, bytes) {
-            cleanup(i);
+        if let Err(e) = write_synced(t, bytes) {
+            cleanup(i + 1);
             return Err(werr(p, e));
         }
     }
@@ -84,12 +84,62 @@ pub fn replace_dir(
     std::fs::create_dir(&tmp).map_err(|e| werr(&tmp, e))?;
     let result = files
         .iter()
-        .try_for_each(|(f, bytes)| std::fs::write(tmp.join(f), bytes).map_err(|e| werr(&tmp.join(f), e)))
+        .try_for_each(|(f, bytes)| write_synced(&tmp.join(f), bytes).map_err(|e| werr(&dir.join(f), e)))
         .and_then(|()| commit_dir(&tmp, dir, files, last, previous));
     if tmp.exists() {
         let _ = std::fs::remove_dir_all(&tmp);
     }
     result
+}
+
+/// Write one file whole and flush it to the device, so a full disk or quota
+/// (reported by some file systems only at `fsync`) fails here, before anything
+/// is renamed into place, and a rename never exposes a file whose data is not
+/// yet on disk.
+fn write_synced(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write;
+    let mut f = std::fs::File::create(path)?;
+    let allowed = fault_budget_take(bytes.len());
+    f.write_all(&bytes[..allowed])?;
+    if allowed < bytes.len() {
+        return Err(no_space());
+    }
+    f.sync_all()
+}
+
+/// Fault-injection hook for the tests (tests/faults.rs):
+/// `KILN_FAULT_WRITE_BUDGET=N` lets the process write N bytes of output in all,
+/// then every write fails as a full disk does (ENOSPC), after writing what fits.
+/// Without it, every byte is allowed. Returns how many of `n` bytes may be written.
+fn fault_budget_take(n: usize) -> usize {
+    use std::sync::atomic::{AtomicI64, Ordering};
+    static LEFT: AtomicI64 = AtomicI64::new(i64::MIN);
+    static INIT: std::sync::Once = std::sync::Once::new();
+    INIT.call_once(|| {
+        let budget = std::env::var("KILN_FAULT_WRITE_BUDGET")
+            .ok()
+            .and_then(|v| v.parse::<i64>().ok())
+            .unwrap_or(-1);
+        LEFT.store(budget, Ordering::SeqCst);
+    });
+    let left = LEFT.load(Ordering::SeqCst);
+    if left < 0 {
+        return n;
+    }
+    let take = (n as i64).min(left);
+    LEFT.fetch_sub(take, Ordering::SeqCst);
+    take as usize
+}
+
+fn no_space() -> std::io::Error {
+    #[cfg(unix)]
+    {
+        std::io::Error::from_raw_os_error(libc::ENOSPC)
+    }
+    #[cfg(not(unix))]
+    {
+        std::io::Error::new(std::io::ErrorKind::StorageFull, "no space left on device")
+    }
 }
 
 /// An exclusive claim on an output path for one process: `.<name>.kiln-lock`
@@ -138,7 +188,7 @@ impl OutputLock {
                         }
                     }
                 }
-                Err(e) => return Err(werr(&path, e)),
+                Err(e) => return Err(werr(out, format!("cannot create the lock file {}: {e}", path.display()))),
             }
         }
         Err(werr(&path, "could not take the output lock"))
