@@ -325,7 +325,10 @@ fn a_full_disk_at_any_byte_is_a_clear_error_and_changes_nothing() {
     };
     let size = |files: &[(String, Vec<u8>)]| files.iter().map(|(_, b)| b.len()).sum::<usize>();
     let (normal_before, unwrap_before) = (beside("n."), beside("u."));
-    let listing = entries(d.path()).into_iter().chain(listing).collect::<std::collections::BTreeSet<_>>();
+    let listing = entries(d.path())
+        .into_iter()
+        .chain(listing)
+        .collect::<std::collections::BTreeSet<_>>();
     // Budgets as fractions of each command's own output: none, one byte, a
     // half, nine tenths.
     for (num, den) in [(0, 1), (1, usize::MAX), (1, 2), (9, 10)] {
@@ -338,7 +341,16 @@ fn a_full_disk_at_any_byte_is_a_clear_error_and_changes_nothing() {
             .arg(&scene)
             .arg("--out")
             .arg(&out)
-            .args(["--resolution", "64", "--samples", "4", "--seed", "1", "--quiet", "--force"])
+            .args([
+                "--resolution",
+                "64",
+                "--samples",
+                "4",
+                "--seed",
+                "1",
+                "--quiet",
+                "--force",
+            ])
             .output()
             .unwrap();
         let err = String::from_utf8_lossy(&o.stderr);

@@ -4,7 +4,8 @@
 //! piece of what `kiln` must now say), run through the command that read it:
 //! `kiln unwrap` for scenes (the import and layout stages), `kiln bake normal
 //! --height` for `height-*`, `kiln bake lightmap --sky-map` for `sky-*`. Each
-//! must end within 30 s with exit 0 or 1, no panic or abort report, and the
+//! must end within 30 s (or the `LIMIT_S` a case saved as a hang gives: the
+//! fuzzer's 2 s bound) with exit 0 or 1, no panic or abort report, and the
 //! expected words.
 
 use crate::common::*;
@@ -34,6 +35,9 @@ fn saved_fuzz_inputs_fail_cleanly() {
         copy_dir(&case, d.path());
         let entry = std::fs::read_to_string(case.join("ENTRY")).unwrap();
         let expect = std::fs::read_to_string(case.join("EXPECT")).unwrap();
+        let limit = std::fs::read_to_string(case.join("LIMIT_S"))
+            .ok()
+            .map_or(30.0, |s| s.trim().parse::<f64>().expect("LIMIT_S is seconds"));
         let demo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/demo/demo.gltf");
         let args: Vec<String> = if name.starts_with("height-") {
             ["bake", "normal", "--height", entry.trim(), "--out", "out.gltf"]
@@ -66,9 +70,9 @@ fn saved_fuzz_inputs_fail_cleanly() {
             .unwrap();
         let t0 = Instant::now();
         while child.try_wait().unwrap().is_none() {
-            if t0.elapsed() > Duration::from_secs(30) {
+            if t0.elapsed() > Duration::from_secs_f64(limit) {
                 child.kill().unwrap();
-                panic!("{name}: still running after 30 s");
+                panic!("{name}: still running after {limit} s");
             }
             std::thread::sleep(Duration::from_millis(20));
         }

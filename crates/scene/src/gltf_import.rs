@@ -84,18 +84,53 @@ struct Placed {
 }
 
 /// The root nodes: the default scene's (or the first scene's), else every node
-/// that is nobody's child.
-fn roots<'a>(doc: &'a gltf::Document) -> Vec<gltf::Node<'a>> {
-    match doc.default_scene().or_else(|| doc.scenes().next()) {
-        Some(s) => s.nodes().collect(),
-        None => {
-            let mut is_child = vec![false; doc.nodes().len()];
-            doc.nodes()
-                .flat_map(|n| n.children())
-                .for_each(|c| is_child[c.index()] = true);
-            doc.nodes().filter(|n| !is_child[n.index()]).collect()
+/// that is nobody's child. glTF 2.0 §3.5.3 requires the hierarchy to be disjoint
+/// strict trees and a scene to list root nodes: a node with two parents (or
+/// listed twice by one), or a scene naming a child or a node twice, is an error,
+/// so every node is placed at most once and instances never outnumber nodes
+/// (a chain of nodes each listing the next twice would otherwise place 2^depth).
+fn roots<'a>(doc: &'a gltf::Document, path: &Path) -> Result<Vec<gltf::Node<'a>>, SceneError> {
+    let bad = |message: String| SceneError::Gltf {
+        path: path.to_path_buf(),
+        message,
+    };
+    let label = |n: &gltf::Node| format!("node {} '{}'", n.index(), n.name().unwrap_or(""));
+    let mut parent: Vec<Option<usize>> = vec![None; doc.nodes().len()];
+    for n in doc.nodes() {
+        for c in n.children() {
+            if let Some(p) = parent[c.index()] {
+                let twice = if p == n.index() {
+                    format!("is listed twice as a child of node {p}")
+                } else {
+                    format!("is a child of node {p} and of node {}", n.index())
+                };
+                return Err(bad(format!(
+                    "{} {twice}: glTF 2.0 §3.5.3 requires each node to have at most one parent",
+                    label(&c)
+                )));
+            }
+            parent[c.index()] = Some(n.index());
         }
     }
+    let Some(scene) = doc.default_scene().or_else(|| doc.scenes().next()) else {
+        return Ok(doc.nodes().filter(|n| parent[n.index()].is_none()).collect());
+    };
+    let mut listed = vec![false; parent.len()];
+    let mut roots = Vec::new();
+    for n in scene.nodes() {
+        if let Some(p) = parent[n.index()] {
+            return Err(bad(format!(
+                "scene {} lists {}, a child of node {p}: a scene's nodes must be root nodes (glTF 2.0 §3.5.2)",
+                scene.index(),
+                label(&n)
+            )));
+        }
+        if std::mem::replace(&mut listed[n.index()], true) {
+            return Err(bad(format!("scene {} lists {} twice", scene.index(), label(&n))));
+        }
+        roots.push(n);
+    }
+    Ok(roots)
 }
 
 /// Walk the hierarchy from the roots, accumulating transforms in f64 so that
@@ -106,8 +141,11 @@ fn walk(doc: &gltf::Document, path: &Path, warnings: &mut Vec<String>) -> Result
         lights: Vec::new(),
         cameras: Vec::new(),
     };
-    let mut stack: Vec<(gltf::Node, DMat4, usize)> =
-        roots(doc).into_iter().rev().map(|n| (n, DMat4::IDENTITY, 0)).collect();
+    let mut stack: Vec<(gltf::Node, DMat4, usize)> = roots(doc, path)?
+        .into_iter()
+        .rev()
+        .map(|n| (n, DMat4::IDENTITY, 0))
+        .collect();
     while let Some((node, parent, depth)) = stack.pop() {
         if depth > 256 {
             return Err(SceneError::Gltf {
@@ -558,6 +596,10 @@ fn precheck(path: &Path, bytes: &[u8]) -> Result<(), SceneError> {
     Ok(())
 }
 
+/// Most elements read from an accessor that has no bufferView (docs/CONVENTIONS.md,
+/// "Input limits"): 2^24, 192 MiB of positions.
+pub const MAX_UNBACKED_ELEMENTS: usize = 1 << 24;
+
 /// The component types and element types glTF allows for `attr` (spec §3.7.2.1,
 /// "Meshes"); gltf's readers assume them (and reach `unreachable!` otherwise).
 fn check_layout(l: &Location, acc: &gltf::Accessor, attr: &str) -> Result<(), SceneError> {
@@ -568,6 +610,18 @@ fn check_layout(l: &Location, acc: &gltf::Accessor, attr: &str) -> Result<(), Sc
         "indices" => (&[D::U8, D::U16, D::U32], N::Scalar),
         _ => (&[D::F32, D::U8, D::U16], N::Vec2), // TEXCOORD_n
     };
+    // An accessor with a bufferView reads at most its view's bytes; one without
+    // (all zeros, or sparse over zeros) has only its `count` to go by, so that
+    // count is bounded before anything is allocated for it.
+    if acc.view().is_none() && acc.count() > MAX_UNBACKED_ELEMENTS {
+        return Err(SceneError::BadData {
+            at: l.clone(),
+            problem: format!(
+                "{} elements without a bufferView (zeros, or sparse over zeros); at most {MAX_UNBACKED_ELEMENTS} are read",
+                acc.count()
+            ),
+        });
+    }
     if !types.contains(&acc.data_type()) || acc.dimensions() != dims {
         return Err(SceneError::BadData {
             at: l.clone(),

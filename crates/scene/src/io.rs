@@ -188,7 +188,12 @@ impl OutputLock {
                         }
                     }
                 }
-                Err(e) => return Err(werr(out, format!("cannot create the lock file {}: {e}", path.display()))),
+                Err(e) => {
+                    return Err(werr(
+                        out,
+                        format!("cannot create the lock file {}: {e}", path.display()),
+                    ));
+                }
             }
         }
         Err(werr(&path, "could not take the output lock"))

@@ -457,7 +457,7 @@ fn main() {
                 let bytes = std::fs::read(f.path()).expect("read");
                 if n == entry_name.trim() {
                     input[0].1 = bytes;
-                } else if n != "ENTRY" {
+                } else if !["ENTRY", "EXPECT", "LIMIT_S"].contains(&n.as_str()) {
                     input.push((n, bytes));
                 }
             }

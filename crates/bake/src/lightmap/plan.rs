@@ -248,6 +248,26 @@ fn meshes_to_unwrap(
         needs.extend(flat);
         needs.sort_unstable();
     }
+    let stray: Vec<(usize, f32)> = unwrap::meshes_with_stray_uv1(scene, receive)
+        .into_iter()
+        .filter(|(m, _)| !needs.contains(m))
+        .collect();
+    if !stray.is_empty() {
+        let names: Vec<String> = stray
+            .iter()
+            .take(3)
+            .map(|&(m, c)| format!("'{}' ({c:e})", scene.meshes[m].name))
+            .collect();
+        let more = if stray.len() > 3 { ", …" } else { "" };
+        warnings.push(format!(
+            "{} meshes' authored TEXCOORD_1 lies more than {} units outside the unit square ({}{more}): not a light-map layout; they get generated light-map UVs",
+            stray.len(),
+            unwrap::MAX_UV1_OFFSET,
+            names.join(", ")
+        ));
+        needs.extend(stray.iter().map(|&(m, _)| m));
+        needs.sort_unstable();
+    }
     if needs.len() >= unwrap::all_meshes(scene, receive).len() {
         return Ok((needs, None, false));
     }

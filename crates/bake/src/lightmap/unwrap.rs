@@ -86,6 +86,47 @@ pub fn meshes_with_flat_uv1(scene: &Scene, receive: &[bool]) -> Vec<usize> {
     v
 }
 
+/// How far outside the unit square an authored TEXCOORD_1 coordinate may lie
+/// (docs/CONVENTIONS.md, "Input limits"): layouts offset or tiled by exporters
+/// stay within a few units; a coordinate beyond this is a stray value.
+pub const MAX_UV1_OFFSET: f32 = 16.0;
+
+/// Meshes drawn by some receiving instance with an authored TEXCOORD_1
+/// coordinate more than [`MAX_UV1_OFFSET`] outside the unit square, each with
+/// its farthest coordinate. Kept, such a value (2.8·10¹⁰ in a mutated file)
+/// makes one island 10¹⁰ times the size of the rest and the packer spends
+/// seconds and gigabytes on it; those meshes get generated UVs instead.
+pub fn meshes_with_stray_uv1(scene: &Scene, receive: &[bool]) -> Vec<(usize, f32)> {
+    let mut v = all_meshes(scene, receive);
+    v.retain(|&m| {
+        scene.meshes[m]
+            .primitives
+            .iter()
+            .any(|p| p.uv1.is_some() && usable_uv1(p).is_none())
+    });
+    let worst = |m: usize| {
+        scene.meshes[m]
+            .primitives
+            .iter()
+            .filter(|p| !p.triangles.is_empty())
+            .filter_map(|p| p.uv1.as_ref())
+            .flatten()
+            .flat_map(|uv| [uv.x, uv.y])
+            .fold(0.0f32, |w, c| if (c - 0.5).abs() > (w - 0.5).abs() { c } else { w })
+    };
+    v.into_iter().map(|m| (m, worst(m))).collect()
+}
+
+/// A primitive's TEXCOORD_1 when every coordinate lies within
+/// [`MAX_UV1_OFFSET`] of the unit square.
+fn usable_uv1(p: &Primitive) -> Option<&Vec<Vec2>> {
+    let lo = -MAX_UV1_OFFSET;
+    let hi = 1.0 + MAX_UV1_OFFSET;
+    p.uv1
+        .as_ref()
+        .filter(|uv| uv.iter().all(|u| u.x >= lo && u.x <= hi && u.y >= lo && u.y <= hi))
+}
+
 /// Every mesh drawn by some receiving instance (for `--repack`), sorted.
 pub fn all_meshes(scene: &Scene, receive: &[bool]) -> Vec<usize> {
     let mut v: Vec<usize> = scene
@@ -118,13 +159,15 @@ impl Input {
         // A mesh whose primitives partly have TEXCOORD_1 keeps those islands (repacked
         // with the new charts: a node's light map lives in one atlas); the zero UVs of
         // the other primitives are degenerate islands, which uvunwrap unwraps afresh.
+        // A primitive whose TEXCOORD_1 strays (see `meshes_with_stray_uv1`) counts
+        // as having none.
         let existing = prims
             .iter()
-            .any(|p| p.uv1.is_some() && !p.triangles.is_empty())
+            .any(|p| usable_uv1(p).is_some() && !p.triangles.is_empty())
             .then(|| {
                 prims
                     .iter()
-                    .flat_map(|p| match &p.uv1 {
+                    .flat_map(|p| match usable_uv1(p) {
                         Some(uv) => uv.iter().map(|u| u.to_array()).collect::<Vec<_>>(),
                         None => vec![[0.0, 0.0]; p.positions.len()],
                     })
