@@ -1,7 +1,7 @@
 //! `kiln-fuzz`: mutation fuzzing of Kiln's input entry points on stable Rust.
 //!
 //! ```text
-//! kiln-fuzz TARGET [--iterations N] [--seed S] [--save DIR]   mutate and run
+//! kiln-fuzz TARGET [--iterations N] [--seconds T] [--seed S] [--save DIR]
 //! kiln-fuzz replay DIR                                        run saved inputs
 //! ```
 //!
@@ -11,7 +11,12 @@
 //! - `glb`: the demo packed as GLB, byte mutations → the same;
 //! - `obj`: the Cornell box OBJ and its MTL, textual mutations → the same;
 //! - `height`: 8- and 16-bit PNG and EXR height maps → `normal::encode::load_height`;
-//! - `sky`: EXR and Radiance HDR environment maps → `kiln_scene::load_float_image`.
+//! - `sky`: EXR and Radiance HDR environment maps → `kiln_scene::load_float_image`;
+//! - `texture`: the demo with a base-colour texture whose PNG or JPEG bytes are
+//!   mutated → `kiln_scene::load` (which decodes every texture);
+//! - `check`: a real 32² bake of the demo, one of its files mutated (bake.json
+//!   structurally or byte-wise, the atlas EXR and PNG, the output glTF and
+//!   buffer) or deleted → `kiln_bake::lightmap::check::check`.
 //!
 //! Each input runs under `catch_unwind` with a quiet panic hook: a panic is
 //! counted, its location printed once, and the input saved (with `--save`) as
@@ -268,6 +273,9 @@ struct Seeds {
     png16: Vec<u8>,
     exr: Vec<u8>,
     hdr: Vec<u8>,
+    jpeg: Vec<u8>,
+    /// The files of a bake of the demo: `src/` the scene, `out/` the bake.
+    bake: Input,
 }
 
 impl Seeds {
@@ -288,7 +296,14 @@ impl Seeds {
         for i in 0..w * h {
             hdr.extend([128, (i % 256) as u8, 64, 129]);
         }
+        let rgb: Vec<u8> = (0..w * h * 3).map(|i| (i * 13 % 256) as u8).collect();
+        let mut jpeg = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 90)
+            .encode(&rgb, w, h, image::ExtendedColorType::Rgb8)
+            .expect("jpeg");
         Seeds {
+            bake: seed_bake(&r),
+            jpeg,
             gltf,
             bin: read("fixtures/demo/demo.bin"),
             obj: String::from_utf8_lossy(&read("fixtures/cornell-box/CornellBox-Original.obj")).into_owned(),
@@ -341,6 +356,46 @@ impl Seeds {
                     ("CornellBox-Original.mtl".into(), mtl.into_bytes()),
                 ]
             }
+            "texture" => {
+                let (name, mut b) = if rng.below(2) == 0 {
+                    ("base.png", self.png8.clone())
+                } else {
+                    ("base.jpg", self.jpeg.clone())
+                };
+                mutate_bytes(rng, &mut b);
+                let mut json = self.gltf.clone();
+                json["images"] = serde_json::json!([{ "uri": name }]);
+                json["textures"] = serde_json::json!([{ "source": 0 }]);
+                for m in json["materials"].as_array_mut().into_iter().flatten() {
+                    m["pbrMetallicRoughness"]["baseColorTexture"] = serde_json::json!({ "index": 0 });
+                }
+                vec![
+                    ("scene.gltf".into(), serde_json::to_vec(&json).expect("json")),
+                    ("demo.bin".into(), self.bin.clone()),
+                    (name.into(), b),
+                ]
+            }
+            "check" => {
+                let mut input = self.bake.clone();
+                // Mutate one of the bake's own files (never the source scene).
+                let outs: Vec<usize> = (0..input.len()).filter(|&i| input[i].0.starts_with("out/")).collect();
+                let k = *rng.pick(&outs);
+                match rng.below(8) {
+                    0 => {
+                        input.remove(k);
+                    }
+                    1..=3 if input[k].0.ends_with(".json") => {
+                        if let Ok(mut v) = serde_json::from_slice::<serde_json::Value>(&input[k].1) {
+                            mutate_json(rng, &mut v);
+                            input[k].1 = serde_json::to_vec(&v).expect("json");
+                        }
+                    }
+                    _ => mutate_bytes(rng, &mut input[k].1),
+                }
+                // The entry point reads the directory: name it first.
+                input.insert(0, ("out".into(), Vec::new()));
+                input
+            }
             "height" => {
                 let (name, mut b) = match rng.below(3) {
                     0 => ("height.png", self.png8.clone()),
@@ -375,6 +430,13 @@ fn run(target: &str, entry: &Path) {
                 let _ = kiln_bake::plan_layout(&scene, &settings);
             }
         }
+        "texture" => {
+            let _ = kiln_scene::load(entry);
+        }
+        "check" => {
+            let src = entry.parent().unwrap_or(Path::new(".")).join("src/demo.gltf");
+            let _ = kiln_bake::lightmap::check::check(entry, Some(&src), Some(0.5));
+        }
         "height" => {
             let _ = kiln_bake::normal::encode::load_height(entry, kiln_bake::normal::encode::Channel::R);
         }
@@ -392,9 +454,7 @@ static LAST_PANIC: std::sync::Mutex<Option<String>> = std::sync::Mutex::new(None
 fn attempt(target: &str, dir: &Path, input: &Input) -> (Option<String>, Duration) {
     let _ = std::fs::remove_dir_all(dir);
     std::fs::create_dir_all(dir).expect("scratch dir");
-    for (name, bytes) in input {
-        std::fs::write(dir.join(name), bytes).expect("write input");
-    }
+    write_files(dir, input);
     let entry = dir.join(&input[0].0);
     let t = Instant::now();
     let r = catch_unwind(AssertUnwindSafe(|| run(target, &entry)));
@@ -410,14 +470,68 @@ fn attempt(target: &str, dir: &Path, input: &Input) -> (Option<String>, Duration
     )
 }
 
+/// Write an input's files under `d` (names may hold `/`; the entry of a target
+/// that reads a directory, such as `check`'s `out`, is that directory).
+fn write_files(d: &Path, input: &Input) {
+    for (name, bytes) in input {
+        let p = d.join(name);
+        if Some(name) == input.first().map(|f| &f.0) && bytes.is_empty() && !name.contains('.') {
+            std::fs::create_dir_all(&p).expect("input dir");
+            continue;
+        }
+        std::fs::create_dir_all(p.parent().expect("parent")).expect("input dir");
+        std::fs::write(p, bytes).expect("write input");
+    }
+}
+
+/// Every file under `d`, as (path relative to `d` with `/`, bytes), sorted.
+fn read_files(d: &Path) -> Input {
+    let mut out = Vec::new();
+    let mut stack = vec![d.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for e in std::fs::read_dir(&dir).expect("input dir").flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let rel = p.strip_prefix(d).expect("under d").to_string_lossy().replace('\\', "/");
+                out.push((rel, std::fs::read(&p).expect("read")));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// A 32² bake of the demo: the source scene under `src/`, the bake under `out/`.
+fn seed_bake(repo: &Path) -> Input {
+    let d = std::env::temp_dir().join(format!("kiln-fuzz-seed-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(d.join("src")).expect("seed dir");
+    for f in ["demo.gltf", "demo.bin"] {
+        std::fs::copy(repo.join("fixtures/demo").join(f), d.join("src").join(f)).expect("seed scene");
+    }
+    let scene = kiln_scene::load(&d.join("src/demo.gltf")).expect("demo loads");
+    let settings = kiln_bake::LightmapSettings {
+        resolution: 32,
+        samples: 2,
+        ..Default::default()
+    };
+    let bake = kiln_bake::bake_lightmap(&scene, &settings, &kiln_bake::NoProgress).expect("demo bakes");
+    kiln_bake::lightmap::output::write(&scene, &bake, &d.join("out")).expect("demo writes");
+    let files = read_files(&d);
+    let _ = std::fs::remove_dir_all(&d);
+    files
+}
+
 /// An input's files in `d`, with `ENTRY` naming the one the entry point reads.
 fn save_input(d: &Path, input: &Input) {
     std::fs::create_dir_all(d).expect("save dir");
-    for (name, bytes) in input {
-        std::fs::write(d.join(name), bytes).expect("save");
-    }
+    write_files(d, input);
     std::fs::write(d.join("ENTRY"), &input[0].0).expect("save");
 }
+
+const TARGETS: &[&str] = &["gltf", "glb", "obj", "texture", "height", "sky", "check"];
 
 fn target_of(dir_name: &str) -> &str {
     dir_name.split('-').next().unwrap_or("")
@@ -448,14 +562,11 @@ fn main() {
         let mut failed = 0;
         for e in entries {
             let name = e.file_name().to_string_lossy().into_owned();
-            let mut files: Vec<_> = std::fs::read_dir(e.path()).expect("input dir").flatten().collect();
-            files.sort_by_key(|f| f.file_name());
             let entry_name = std::fs::read_to_string(e.path().join("ENTRY")).expect("ENTRY file");
-            let mut input: Input = vec![(entry_name.trim().to_string(), Vec::new())];
-            for f in files {
-                let n = f.file_name().to_string_lossy().into_owned();
-                let bytes = std::fs::read(f.path()).expect("read");
-                if n == entry_name.trim() {
+            let entry_name = entry_name.trim().to_string();
+            let mut input: Input = vec![(entry_name.clone(), Vec::new())];
+            for (n, bytes) in read_files(&e.path()) {
+                if n == entry_name {
                     input[0].1 = bytes;
                 } else if !["ENTRY", "EXPECT", "LIMIT_S"].contains(&n.as_str()) {
                     input.push((n, bytes));
@@ -474,18 +585,23 @@ fn main() {
         std::process::exit(if failed > 0 { 1 } else { 0 });
     }
     let target = args.first().cloned().unwrap_or_default();
-    if !["gltf", "glb", "obj", "height", "sky"].contains(&target.as_str()) {
-        eprintln!("usage: kiln-fuzz gltf|glb|obj|height|sky [--iterations N] [--seed S] [--save DIR]");
+    if !TARGETS.contains(&target.as_str()) {
+        eprintln!(
+            "usage: kiln-fuzz {} [--iterations N] [--seconds T] [--seed S] [--save DIR]",
+            TARGETS.join("|")
+        );
         eprintln!("       kiln-fuzz replay DIR");
         std::process::exit(2);
     }
     let (mut iterations, mut seed, mut save) = (1000usize, 1u64, None::<PathBuf>);
+    let mut seconds = f64::INFINITY;
     let mut it = args.iter().skip(1);
     while let Some(a) = it.next() {
         let v = it.next().expect("flag value");
         match a.as_str() {
             "--iterations" => iterations = v.parse().expect("--iterations N"),
             "--seed" => seed = v.parse().expect("--seed S"),
+            "--seconds" => seconds = v.parse().expect("--seconds T"),
             "--save" => save = Some(PathBuf::from(v)),
             _ => panic!("unknown flag {a}"),
         }
@@ -495,7 +611,18 @@ fn main() {
     let (mut panics, mut hangs) = (0usize, 0usize);
     let mut sites: BTreeMap<String, usize> = BTreeMap::new();
     let t0 = Instant::now();
+    let mut done = 0usize;
     for n in 0..iterations {
+        if t0.elapsed().as_secs_f64() > seconds {
+            break;
+        }
+        done += 1;
+        if n > 0 && n % 100_000 == 0 {
+            println!(
+                "  {n} inputs, {:.0} s, {panics} panics, {hangs} over 2 s",
+                t0.elapsed().as_secs_f64()
+            );
+        }
         let input = seeds.input(&target, &mut rng);
         let (p, took) = attempt(&target, &scratch, &input);
         if took > Duration::from_secs(2) {
@@ -520,7 +647,7 @@ fn main() {
     }
     let _ = std::fs::remove_dir_all(&scratch);
     println!(
-        "{target}: {iterations} inputs in {:.1} s, {panics} panics at {} sites, {hangs} over 2 s",
+        "{target}: {done} inputs in {:.1} s, {panics} panics at {} sites, {hangs} over 2 s",
         t0.elapsed().as_secs_f64(),
         sites.len()
     );
