@@ -284,3 +284,24 @@ fn a_bake_from_an_older_kiln_is_replaced_not_refused() {
     let m: serde_json::Value = serde_json::from_slice(&std::fs::read(&mpath).unwrap()).unwrap();
     assert!(m["file_hashes"].is_object(), "rebaked with this Kiln's manifest");
 }
+
+#[test]
+fn a_layout_beyond_the_texel_bound_is_refused_before_packing() {
+    // At 20000 texels per unit the Cornell box's generated charts would cover
+    // about 1.1·10¹⁰ texels (10⁴ atlases of 1024²): refused from the density
+    // alone, before uvunwrap packs a page, in well under a second; nothing written.
+    let d = tempfile::tempdir().unwrap();
+    let obj = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/cornell-box/CornellBox-Original.obj");
+    let out = d.path().join("out");
+    let t = std::time::Instant::now();
+    let o = bake(
+        &obj,
+        &out,
+        &["--texel-density", "20000", "--max-resolution", "1024", "--samples", "1"],
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("more than the 268435456"), "{err}");
+    assert!(t.elapsed().as_secs_f64() < 10.0, "refused only after {:?}", t.elapsed());
+    assert!(!out.exists());
+}

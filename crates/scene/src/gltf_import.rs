@@ -250,7 +250,7 @@ fn read_buffers(
                     }
                     let p = base.join(uri_to_path(rel));
                     let (bytes, source) =
-                        crate::SourceFile::read(&p).map_err(|error| SceneError::Io { path: p.clone(), error })?;
+                        crate::SourceFile::read(&p).map_err(|e| bad(i, format!("cannot read {}: {e}", p.display())))?;
                     files.push(source);
                     bytes
                 }

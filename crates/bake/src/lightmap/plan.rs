@@ -91,6 +91,10 @@ pub fn plan_layout(scene: &Scene, settings: &LightmapSettings) -> Result<Plan, B
         settings,
     )?;
     timings.layout = t.elapsed().as_secs_f64();
+    let texels: u64 = sizes.iter().map(|&s| s as u64 * s as u64).sum();
+    if texels > MAX_BAKE_TEXELS {
+        return Err(too_many_texels(texels, sizes.len()));
+    }
     // Every receiving instance is placed or said to be skipped, never silently
     // left out (issue 16: three diorama nodes were, by a layout with no area).
     let mut skipped_receivers = skipped_receivers;
@@ -354,6 +358,17 @@ fn generate(
         ),
         (None, None) => (fit, ""),
     };
+    // Bound the packer's work before it starts: a fixed density over a large
+    // scene would otherwise fill thousands of pages.
+    if let unwrap::Density::Fixed { texels_per_unit, .. } = density {
+        let texels = chart_texels(scene, receive, needs, texels_per_unit);
+        if texels > MAX_BAKE_TEXELS as f64 {
+            return Err(too_many_texels(
+                texels as u64,
+                (texels / (settings.max_resolution as f64).powi(2)).ceil() as usize,
+            ));
+        }
+    }
     let g = match unwrap::generate(scene, receive, needs, density, settings.padding, 0) {
         Err(BakeError::Layout(e)) if matched.is_some() && settings.texel_density.is_none() => {
             warnings.push(format!(
@@ -374,6 +389,38 @@ fn generate(
         g.texels_per_unit
     ));
     Ok(Some(g))
+}
+
+/// Most texels one bake holds (docs/CONVENTIONS.md, "Input limits"): those of
+/// one 16384² atlas, about 2.7·10⁸, some 20 GB of bake state. Checked on the
+/// density before generated UVs are packed, and on the atlases before any
+/// texel is rasterised.
+pub const MAX_BAKE_TEXELS: u64 = 1 << 28;
+
+fn too_many_texels(texels: u64, atlases: usize) -> BakeError {
+    BakeError::Layout(format!(
+        "the layout needs about {texels} texels ({atlases} atlases), more than the {MAX_BAKE_TEXELS} (one 16384² atlas) one bake holds: lower --texel-density or --resolution, or bake parts of the scene with --only"
+    ))
+}
+
+/// Texels generated charts at `texels_per_unit` cover (world area × density²,
+/// over every receiving instance of `needs`), before any padding.
+fn chart_texels(scene: &Scene, receive: &[bool], needs: &[usize], texels_per_unit: f32) -> f64 {
+    let mut area = 0.0f64;
+    for (inst, _) in scene
+        .instances
+        .iter()
+        .zip(receive)
+        .filter(|(i, r)| **r && needs.contains(&i.mesh))
+    {
+        for p in &scene.meshes[inst.mesh].primitives {
+            for t in &p.triangles {
+                let [a, b, c] = t.map(|i| inst.world.transform_point3(p.positions[i as usize].as_dvec3()));
+                area += 0.5 * (b - a).cross(c - a).length();
+            }
+        }
+    }
+    area * texels_per_unit as f64 * texels_per_unit as f64
 }
 
 /// Authored layouts placed into atlases 0.., generated ones appended after them.
