@@ -716,3 +716,71 @@ fn sparse_accessors_on_meshes_that_need_generated_uvs_are_rewritten() {
             .all(|q| before.meshes[0].primitives[0].positions.contains(q))
     );
 }
+
+#[test]
+fn a_moved_authored_copy_keeps_the_padding_from_its_neighbours() {
+    // One mesh drawn twice; its authored TEXCOORD_1 fills the left quarter of the
+    // atlas (u 0.01..0.24, v 0.05..0.95). The first node keeps it; the second collides and is
+    // moved by whole texels into the first free rectangle that also holds
+    // --padding 2 around it: so no texel of the copy lies within 2 texels of the
+    // original (with no padding the copy would sit in the very next column).
+    let d = tempfile::tempdir().unwrap();
+    let mut s = Scene::default();
+    let m = s.material("white", [0.7; 3], [0.0; 3]);
+    let mut q = Prim {
+        material: m,
+        ..Default::default()
+    };
+    q.quad(Vec3::ZERO, Vec3::X * 0.5, Vec3::NEG_Z * 0.5);
+    q.uv1 = Some(vec![
+        glam::Vec2::new(0.01, 0.05),
+        glam::Vec2::new(0.24, 0.05),
+        glam::Vec2::new(0.24, 0.95),
+        glam::Vec2::new(0.01, 0.95),
+    ]);
+    let mesh = s.mesh("quarter", vec![q]);
+    s.node("a", mesh, Vec3::ZERO);
+    s.node("b", mesh, Vec3::new(2.0, 0.0, 0.0));
+    let p = write_scene(&s, d.path(), "quarter.gltf");
+    let bake = bake_ok(
+        &p,
+        &d.path().join("out"),
+        &[
+            "--resolution",
+            "128",
+            "--padding",
+            "2",
+            "--samples",
+            "1",
+            "--sky",
+            "1,1,1",
+        ],
+    );
+    let (a, b) = (bake.node("a").unwrap().clone(), bake.node("b").unwrap().clone());
+    assert_eq!(
+        (a.atlas, a.scale_offset),
+        (0, [1.0, 1.0, 0.0, 0.0]),
+        "{}",
+        bake.manifest["warnings"]
+    );
+    assert_eq!(b.atlas, 0, "the copy fits beside the original");
+    let cover = |so| kiln_test_points(&s, mesh, so);
+    let (ta, tb) = (cover(a.scale_offset), cover(b.scale_offset));
+    let gap = tb
+        .iter()
+        .flat_map(|&(x, y)| ta.iter().map(move |&(u, v)| (x - u).abs().max((y - v).abs())))
+        .min()
+        .unwrap();
+    assert!(gap > 2, "the copy is {gap} texels (Chebyshev) from the original");
+    assert_eq!(bake.manifest["atlases"][0]["shared_texels"], 0);
+}
+
+/// Texels (x, y) of a 128² atlas that `mesh` covers at `so`.
+fn kiln_test_points(s: &Scene, mesh: usize, so: [f32; 4]) -> Vec<(i64, i64)> {
+    sample_points(s, mesh, glam::Mat4::IDENTITY, so, 128)
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| c.is_some())
+        .map(|(i, _)| (i as i64 % 128, i as i64 / 128))
+        .collect()
+}
