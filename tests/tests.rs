@@ -8,6 +8,7 @@ mod bad_input;
 mod check;
 mod denoise;
 mod docs;
+mod encodings;
 mod faults;
 mod fuzz;
 mod lightmap;

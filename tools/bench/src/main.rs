@@ -286,6 +286,116 @@ fn raw(args: &[String]) {
     );
 }
 
+/// `kiln-bench encodings [SCENE] [--resolution N] [--samples N]`: bake once, then
+/// per compact encoding the bytes per texel and the error it adds to the EXR:
+/// relative RMSE over valid texels, the largest error relative to its texel's
+/// largest channel, and in the dark
+/// (valid texels below 1 % of the 99th-percentile luminance, where RGBM bands)
+/// the median and 99th percentile of that error, and the texels decoded to black.
+fn encodings(args: &[String]) {
+    use kiln_bake::io::compact;
+    let mut scene_path = "fixtures/demo/demo.gltf".to_string();
+    let (mut res, mut samples) = (256u32, 64u32);
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        let mut v = || {
+            it.next()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or_else(|| panic!("{a} N"))
+        };
+        match a.as_str() {
+            "--resolution" => res = v(),
+            "--samples" => samples = v(),
+            s => scene_path = s.to_string(),
+        }
+    }
+    let scene = kiln_scene::load(scene_path.as_ref()).expect("scene loads");
+    let settings = kiln_bake::LightmapSettings {
+        resolution: res,
+        samples,
+        ..Default::default()
+    };
+    let bake = kiln_bake::bake_lightmap(&scene, &settings, &kiln_bake::NoProgress).expect("bake");
+    let lum = |t: [f32; 3]| 0.2126 * t[0] + 0.7152 * t[1] + 0.0722 * t[2];
+    println!("{scene_path}, {res}², {samples} spp; errors of RGB against the f32 EXR over valid texels");
+    println!("encoding  bytes/texel  rel RMSE   max rel   dark p50   dark p99    dark  crushed to 0");
+    for a in &bake.atlases {
+        let exr = kiln_bake::io::image::exr_bytes(a.width, a.height, &a.rgba).expect("exr");
+        let n = a.rgba.len() as f64;
+        let valid: Vec<usize> = (0..a.rgba.len()).filter(|&i| a.rgba[i][3] > 0.0).collect();
+        let mut l: Vec<f32> = valid
+            .iter()
+            .map(|&i| lum([a.rgba[i][0], a.rgba[i][1], a.rgba[i][2]]))
+            .collect();
+        l.sort_by(f32::total_cmp);
+        let p99 = l[(l.len() as f64 * 0.99) as usize];
+        let max = a.rgba.iter().flat_map(|t| [t[0], t[1], t[2]]).fold(0.0f32, f32::max);
+        let range = compact::rgbm_range(max);
+        let rows: Vec<(&str, usize, Vec<[f32; 3]>)> = vec![
+            ("exr", exr.len(), a.rgba.iter().map(|t| [t[0], t[1], t[2]]).collect()),
+            (
+                "rgbm",
+                compact::rgbm_png(a.width, a.height, &a.rgba, range)
+                    .expect("rgbm")
+                    .len(),
+                a.rgba
+                    .iter()
+                    .map(|t| compact::rgbm_decode(compact::rgbm_encode([t[0], t[1], t[2]], range), range))
+                    .collect(),
+            ),
+            ("ktx2", compact::ktx2_rgba16f(a.width, a.height, &a.rgba).len(), {
+                let b = compact::ktx2_rgba16f(a.width, a.height, &a.rgba);
+                let (_, _, px) = compact::read_ktx2_rgba16f(&b).expect("ktx2");
+                px.iter().map(|p| [p[0], p[1], p[2]]).collect()
+            }),
+        ];
+        for (name, bytes, dec) in rows {
+            let (mut se, mut ss, mut max_rel, mut dark) = (0.0f64, 0.0f64, 0.0f64, 0usize);
+            let (mut dark_rels, mut crushed) = (Vec::new(), 0usize);
+            for &i in &valid {
+                let t = a.rgba[i];
+                let is_dark = lum([t[0], t[1], t[2]]) < 0.01 * p99;
+                dark += is_dark as usize;
+                // Relative to the texel's largest channel (a channel far below
+                // the others may round to 0 without a visible change).
+                let peak = t[0].max(t[1]).max(t[2]) as f64;
+                crushed += (peak > 0.0 && dec[i] == [0.0; 3]) as usize;
+                let mut texel_rel = 0.0f64;
+                for k in 0..3 {
+                    let e = (dec[i][k] - t[k]) as f64;
+                    se += e * e;
+                    ss += (t[k] as f64).powi(2);
+                    if peak > 0.0 {
+                        let r = e.abs() / peak;
+                        max_rel = max_rel.max(r);
+                        texel_rel = texel_rel.max(r);
+                    }
+                }
+                if is_dark {
+                    dark_rels.push(texel_rel);
+                }
+            }
+            dark_rels.sort_by(f64::total_cmp);
+            let pct = |q: f64| {
+                dark_rels
+                    .get(((dark_rels.len() as f64 - 1.0) * q) as usize)
+                    .copied()
+                    .unwrap_or(0.0)
+                    * 100.0
+            };
+            println!(
+                "{name:8}  {:11.3}  {:8.5} %  {:7.3} %  {:8.3} %  {:8.3} %  {dark:6}  {crushed}",
+                bytes as f64 / n,
+                (se / ss).sqrt() * 100.0,
+                max_rel * 100.0,
+                pct(0.5),
+                pct(0.99),
+            );
+        }
+        println!("(RGBM range {range}; 99th-percentile luminance {p99:.4})");
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.first().map(String::as_str) {
@@ -294,6 +404,7 @@ fn main() {
         Some("normal-height") => return normal_height(&args[1..]),
         Some("normal-mesh") => return normal_mesh(&args[1..]),
         Some("raw") => return raw(&args[1..]),
+        Some("encodings") => return encodings(&args[1..]),
         Some("lightmap") => {}
         _ => {
             eprintln!(
@@ -304,6 +415,7 @@ fn main() {
             eprintln!("       kiln-bench normal-mesh [--segments N] [--resolution R] [--samples S]");
             eprintln!("       kiln-bench unwrap [--segments N] [--resolution R] [--repeat N]");
             eprintln!("       kiln-bench raw [SCENE] [--repeat N]");
+            eprintln!("       kiln-bench encodings [SCENE] [--resolution N] [--samples N]");
             std::process::exit(2);
         }
     }

@@ -61,8 +61,16 @@ pub fn atlas_file(i: usize) -> String {
     format!("lightmap-{i}.exr")
 }
 
+/// An atlas as the root's `kiln_lightmaps` lists it: its size and its compact copies.
+#[derive(Debug, Clone, Default)]
+pub struct AtlasRef {
+    pub width: u32,
+    pub height: u32,
+    pub encoded: Vec<super::compact::Encoded>,
+}
+
 /// Per node: its `kiln_lightmap` extras; and the root's `kiln_lightmaps`.
-fn lightmap_refs(scene: &Scene, placements: &[Placement], sizes: &[(u32, u32)]) -> (HashMap<usize, Value>, Value) {
+fn lightmap_refs(scene: &Scene, placements: &[Placement], atlases: &[AtlasRef]) -> (HashMap<usize, Value>, Value) {
     let nodes = placements
         .iter()
         .map(|p| {
@@ -70,10 +78,16 @@ fn lightmap_refs(scene: &Scene, placements: &[Placement], sizes: &[(u32, u32)]) 
             (scene.instances[p.instance as usize].node, lm)
         })
         .collect();
-    let atlases: Vec<Value> = sizes
+    let atlases: Vec<Value> = atlases
         .iter()
         .enumerate()
-        .map(|(i, (w, h))| json!({"uri": atlas_file(i), "width": w, "height": h}))
+        .map(|(i, a)| {
+            let mut v = json!({"uri": atlas_file(i), "width": a.width, "height": a.height});
+            if !a.encoded.is_empty() {
+                v["encoded"] = json!(a.encoded);
+            }
+            v
+        })
         .collect();
     let root = json!({
         "format": super::manifest::FORMAT_VERSION,
@@ -333,11 +347,11 @@ pub fn lightmapped_gltf(
     scene: &Scene,
     bin_stem: &str,
     placements: &[Placement],
-    sizes: &[(u32, u32)],
+    atlases: &[AtlasRef],
     generated: Option<Rewrite>,
     warnings: &mut Vec<String>,
 ) -> Result<(Vec<u8>, Vec<u8>), BakeError> {
-    let (node_refs, root_refs) = lightmap_refs(scene, placements, sizes);
+    let (node_refs, root_refs) = lightmap_refs(scene, placements, atlases);
     if scene.format == SourceFormat::Obj {
         let extras = super::gltf_fresh::Extras {
             node_extras: node_refs

@@ -4,6 +4,7 @@
 //! [`kiln_scene::io`]. This module depends on the shared texel stages only, never
 //! on a bake kind: each kind's output writer (`lightmap::output`, `normal`) calls in.
 
+pub mod compact;
 pub mod gltf_fresh;
 pub mod gltf_rewrite;
 pub mod image;

@@ -82,13 +82,16 @@ pub fn check(dir: &Path, scene: Option<&Path>, max_error: Option<f64>) -> Result
     let scene_path = scene.map_or(recorded_scene, Path::to_path_buf);
     let scene = kiln_scene::load(&scene_path)?;
     let (finite, images) = finite(dir, &m);
-    let checks = vec![
+    let mut checks = vec![
         complete(dir, &m),
         up_to_date(&manifest_path, &m, &scene, &scene_path),
         finite,
         coverage(dir, &m, &images),
         error(&manifest_path, &m, max_error),
     ];
+    if m.record.atlases.iter().any(|a| !a.encoded.is_empty()) {
+        checks.push(encodings(dir, &m, &images));
+    }
     Ok(Report {
         dir: dir.to_path_buf(),
         scene: scene_path,
@@ -214,6 +217,95 @@ fn finite(dir: &Path, m: &LightmapManifest) -> (Check, Vec<Option<Rgba>>) {
     let decoded = images.iter().filter(|i| i.is_some()).count();
     let summary = format!("{decoded} of {} atlases decoded", m.record.atlases.len());
     (named("finite", summary, failures), images)
+}
+
+/// Encodings: every compact copy decodes, has its atlas's size, and holds each
+/// texel's RGB within its documented bound of the EXR (docs/CONVENTIONS.md,
+/// "Compact encodings"); RGBM's range covers the atlas.
+fn encodings(dir: &Path, m: &LightmapManifest, images: &[Option<Rgba>]) -> Check {
+    use crate::io::compact::{self, Encoding};
+    let mut failures = Vec::new();
+    let mut worst: Vec<(Encoding, f32)> = Vec::new();
+    for (a, img) in m.record.atlases.iter().zip(images) {
+        let Some((w, h, exr)) = img else { continue };
+        for e in &a.encoded {
+            let p = dir.join(&e.uri);
+            let bytes = match std::fs::read(&p) {
+                Ok(b) => b,
+                Err(err) => {
+                    failures.push(fail(&p, format!("cannot be read: {err}")));
+                    continue;
+                }
+            };
+            // Per texel: (decoded RGB, the bound of each channel).
+            let decoded: Result<(u32, u32, Vec<([f32; 3], [f32; 3])>), String> = match e.encoding {
+                Encoding::Rgbm => match e.range {
+                    Some(r) if r.is_finite() && r > 0.0 => compact::read_rgbm_png(&bytes).map(|(w, h, px)| {
+                        let t = px
+                            .into_iter()
+                            .map(|p| (compact::rgbm_decode(p, r), [compact::rgbm_bound(p, r); 3]));
+                        (w, h, t.collect())
+                    }),
+                    _ => Err("bake.json gives RGBM no positive range".into()),
+                },
+                Encoding::Ktx2 => compact::read_ktx2_rgba16f(&bytes).map(|(w, h, px)| {
+                    let t = px.into_iter().map(|p| ([p[0], p[1], p[2]], [0.0; 3]));
+                    (w, h, t.collect())
+                }),
+            };
+            let (dw, dh, texels) = match decoded {
+                Ok(d) => d,
+                Err(err) => {
+                    failures.push(fail(&p, format!("cannot be decoded: {err}")));
+                    continue;
+                }
+            };
+            if (dw as usize, dh as usize) != (*w, *h) {
+                failures.push(fail(&p, format!("is {dw}×{dh}, its atlas {w}×{h}")));
+                continue;
+            }
+            let max = exr
+                .iter()
+                .flat_map(|t| [t[0], t[1], t[2]])
+                .fold(0.0f32, f32::max)
+                .max(1e-30);
+            let (mut over, mut err_max) = (0usize, 0.0f32);
+            for (t, (d, bound)) in exr.iter().zip(&texels) {
+                for k in 0..3 {
+                    let bound = if e.encoding == Encoding::Ktx2 {
+                        compact::half_bound(t[k])
+                    } else {
+                        bound[k]
+                    };
+                    let err = (d[k] - t[k]).abs();
+                    if !(err <= bound) {
+                        over += 1;
+                    }
+                    err_max = err_max.max(err);
+                }
+            }
+            if over > 0 {
+                failures.push(fail(
+                    &p,
+                    format!(
+                        "{over} texel channels differ from {} by more than the {} bound: re-bake",
+                        a.file,
+                        e.encoding.name()
+                    ),
+                ));
+            }
+            match worst.iter_mut().find(|(k, _)| *k == e.encoding) {
+                Some((_, w)) => *w = w.max(err_max / max),
+                None => worst.push((e.encoding, err_max / max)),
+            }
+        }
+    }
+    let summary = worst
+        .iter()
+        .map(|(e, w)| format!("{}: largest error {:.3} % of the atlas maximum", e.name(), w * 100.0))
+        .collect::<Vec<_>>()
+        .join(", ");
+    named("encodings", summary, failures)
 }
 
 /// Error: the bake's own estimate against the threshold.

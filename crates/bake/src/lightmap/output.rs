@@ -11,6 +11,7 @@
 
 use super::{AtlasStats, BakeStats, LightmapBake, LightmapSettings, Plan, Skipped, Timings, quality};
 use crate::BakeError;
+use crate::io::compact::{self, Encoded, Encoding};
 use crate::io::manifest::{self, Input, Kind, Manifest};
 use crate::io::{gltf_rewrite, image, out_err};
 use kiln_scene::Scene;
@@ -46,6 +47,9 @@ pub struct AtlasRecord {
     pub file: String,
     pub width: u32,
     pub height: u32,
+    /// Compact copies beside the EXR (`--encoding`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub encoded: Vec<Encoded>,
 }
 
 /// One lightmapped instance: its node, atlas and `scale_offset`.
@@ -100,20 +104,32 @@ fn inputs_now(scene: &Scene, settings: &LightmapSettings) -> Vec<Input> {
 pub fn write(scene: &Scene, bake: &LightmapBake, dir: &Path) -> Result<Written, BakeError> {
     let start = std::time::Instant::now();
     let mut warnings = bake.warnings.clone();
-    let mut files = atlas_files(bake, dir)?;
-    let sizes: Vec<(u32, u32)> = bake.atlases.iter().map(|a| (a.width, a.height)).collect();
+    let (mut files, encoded) = atlas_files(bake, dir)?;
+    let refs: Vec<gltf_rewrite::AtlasRef> = bake
+        .atlases
+        .iter()
+        .zip(&encoded)
+        .map(|(a, e)| gltf_rewrite::AtlasRef {
+            width: a.width,
+            height: a.height,
+            encoded: e.clone(),
+        })
+        .collect();
     let stem = stem(scene);
     let (gltf, bin) = gltf_rewrite::lightmapped_gltf(
         scene,
         &stem,
         &bake.placements,
-        &sizes,
+        &refs,
         bake.generated.as_ref().map(|g| g.rewrite()),
         &mut warnings,
     )?;
     files.push((format!("{stem}.gltf"), gltf));
     files.push((format!("{stem}.bin"), bin));
     let mut m = manifest(scene, bake, start.elapsed().as_secs_f64(), &warnings);
+    for (record, e) in m.record.atlases.iter_mut().zip(encoded) {
+        record.encoded = e;
+    }
     m.list_files(files.iter().map(|(f, b)| (f.clone(), b.as_slice())), MANIFEST);
     let json = m.to_json().map_err(|e| out_err(&dir.join(MANIFEST), e))?;
     files.push((MANIFEST.into(), json));
@@ -126,9 +142,11 @@ pub fn write(scene: &Scene, bake: &LightmapBake, dir: &Path) -> Result<Written, 
     })
 }
 
-/// Each atlas's EXR, preview PNG and (when asked) chart picture.
-fn atlas_files(bake: &LightmapBake, dir: &Path) -> Result<Vec<(String, Vec<u8>)>, BakeError> {
+/// Each atlas's EXR, preview PNG, compact copies (`--encoding`) and (when
+/// asked) chart picture; and each atlas's list of compact copies.
+fn atlas_files(bake: &LightmapBake, dir: &Path) -> Result<(Vec<(String, Vec<u8>)>, Vec<Vec<Encoded>>), BakeError> {
     let mut files = Vec::new();
+    let mut encoded = Vec::new();
     for (i, a) in bake.atlases.iter().enumerate() {
         let bad = |name: &str, e: String| out_err(&dir.join(name), e);
         if a.rgba.iter().any(|t| t.iter().any(|v| !v.is_finite())) {
@@ -139,13 +157,33 @@ fn atlas_files(bake: &LightmapBake, dir: &Path) -> Result<Vec<(String, Vec<u8>)>
         let png = format!("lightmap-{i}.png");
         let bytes = image::preview_png(a.width, a.height, &a.rgba).map_err(|e| bad(&png, e))?;
         files.push((png, bytes));
+        let mut copies = Vec::new();
+        for &e in &bake.settings.encodings {
+            let uri = e.file(i);
+            let (bytes, range) = match e {
+                Encoding::Rgbm => {
+                    let max = a.rgba.iter().flat_map(|t| [t[0], t[1], t[2]]).fold(0.0f32, f32::max);
+                    let range = compact::rgbm_range(max);
+                    let png = compact::rgbm_png(a.width, a.height, &a.rgba, range).map_err(|e| bad(&uri, e))?;
+                    (png, Some(range))
+                }
+                Encoding::Ktx2 => (compact::ktx2_rgba16f(a.width, a.height, &a.rgba), None),
+            };
+            files.push((uri.clone(), bytes));
+            copies.push(Encoded {
+                encoding: e,
+                uri,
+                range,
+            });
+        }
+        encoded.push(copies);
         if bake.settings.atlas_picture {
             let pic = format!("atlas-{i}.png");
             let bytes = image::atlas_picture_png(a.width, a.height, &a.charts).map_err(|e| bad(&pic, e))?;
             files.push((pic, bytes));
         }
     }
-    Ok(files)
+    Ok((files, encoded))
 }
 
 /// bake.json of `bake`, before its file list.
@@ -159,6 +197,7 @@ fn manifest(scene: &Scene, bake: &LightmapBake, write_s: f64, warnings: &[String
             file: atlas_file(i),
             width: a.width,
             height: a.height,
+            encoded: Vec::new(),
         })
         .collect();
     let instances = bake
@@ -223,7 +262,15 @@ pub fn up_to_date(scene: &Scene, settings: &LightmapSettings, dir: &Path) -> boo
 /// references (no bake) to `gltf` (+ `.bin`), and a picture of each atlas's
 /// charts as `<stem>.atlas-<i>.png` beside it, all or nothing.
 pub fn write_unwrapped(scene: &Scene, plan: &Plan, gltf: &Path) -> Result<Vec<PathBuf>, BakeError> {
-    let sizes: Vec<(u32, u32)> = plan.rasters.iter().map(|r| (r.width, r.height)).collect();
+    let atlases: Vec<gltf_rewrite::AtlasRef> = plan
+        .rasters
+        .iter()
+        .map(|r| gltf_rewrite::AtlasRef {
+            width: r.width,
+            height: r.height,
+            encoded: Vec::new(),
+        })
+        .collect();
     let mut warnings = Vec::new();
     let stem = gltf
         .file_stem()
@@ -233,7 +280,7 @@ pub fn write_unwrapped(scene: &Scene, plan: &Plan, gltf: &Path) -> Result<Vec<Pa
         scene,
         &stem,
         &plan.placements,
-        &sizes,
+        &atlases,
         plan.generated.as_ref().map(|g| g.rewrite()),
         &mut warnings,
     )?;

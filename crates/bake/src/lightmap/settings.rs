@@ -52,6 +52,11 @@ pub struct LightmapSettings {
     /// existed were path-traced.
     #[serde(default = "Estimator::path")]
     pub estimator: Estimator,
+    /// Compact copies of every atlas written beside its EXR, sorted, without
+    /// repeats (docs/CONVENTIONS.md, "Compact encodings"). Empty: the EXR alone
+    /// (and a manifest identical to one written before the field existed).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub encodings: Vec<crate::io::compact::Encoding>,
 }
 
 /// How a bake estimates indirect light (`--estimator`).
@@ -101,6 +106,7 @@ impl Default for LightmapSettings {
             only: Vec::new(),
             denoise: true,
             estimator: Estimator::Cache,
+            encodings: Vec::new(),
         }
     }
 }

@@ -3,6 +3,7 @@
 use super::{RunArgs, parse_rgb};
 use crate::progress::Bar;
 use clap::Args;
+use kiln_bake::io::compact::Encoding;
 use kiln_bake::{Estimator, LightmapSettings};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -86,6 +87,10 @@ pub struct LightmapArgs {
     /// pass's light maps; `path` traces every sample to its end (unbiased: reference bakes).
     #[arg(long, value_enum, default_value = "cache")]
     pub estimator: EstimatorArg,
+    /// Atlas encodings: the EXR is always written (the source of truth); `rgbm` adds an
+    /// 8-bit RGBA PNG (three.js RGBMLoader), `ktx2` a KTX 2.0 RGBA16F copy. Comma-separated.
+    #[arg(long = "encoding", value_enum, value_delimiter = ',', default_value = "exr")]
+    pub encodings: Vec<EncodingArg>,
     #[command(flatten)]
     pub run: RunArgs,
 }
@@ -107,6 +112,20 @@ impl LightmapArgs {
                 EstimatorArg::Path => Estimator::Path,
                 EstimatorArg::Cache => Estimator::Cache,
             },
+            encodings: {
+                let mut e: Vec<Encoding> = self
+                    .encodings
+                    .iter()
+                    .filter_map(|e| match e {
+                        EncodingArg::Exr => None,
+                        EncodingArg::Rgbm => Some(Encoding::Rgbm),
+                        EncodingArg::Ktx2 => Some(Encoding::Ktx2),
+                    })
+                    .collect();
+                e.sort();
+                e.dedup();
+                e
+            },
             ..self.layout.settings()
         }
     }
@@ -117,6 +136,14 @@ impl LightmapArgs {
 pub enum EstimatorArg {
     Path,
     Cache,
+}
+
+/// `--encoding` values (kiln_bake::io::compact::Encoding, and the EXR).
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum EncodingArg {
+    Exr,
+    Rgbm,
+    Ktx2,
 }
 
 /// An on/off flag value.
