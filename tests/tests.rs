@@ -17,4 +17,5 @@ mod normal;
 mod preview;
 mod skips;
 mod stress;
+mod threejs;
 mod unwrap;

@@ -1,0 +1,186 @@
+//! Kiln bakes in three.js, in a real browser: tools/threejs/render.mjs draws the
+//! demo bake with `applyKilnLightmaps` (tools/threejs/kiln-lightmaps.js) in
+//! headless Chromium (SwiftShader WebGL), from the camera `kiln preview` uses,
+//! and the two pictures must agree over the pixels both cover: 8-bit mean
+//! absolute difference ≤ 2 and 99th percentile ≤ 8 (of each pixel's largest
+//! channel difference), for the EXR atlas and its RGBM and KTX2 copies. The
+//! tolerance covers what legitimately differs between two rasterisers:
+//! edge pixels (no MSAA in either, different coverage rules), half-float
+//! filtering in WebGL against Kiln's Rgba16Float, and 8-bit rounding. On
+//! failure the diff image goes to target/test-output/threejs-<encoding>-diff.png.
+
+use crate::common::*;
+use std::path::{Path, PathBuf};
+
+fn out_dir() -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("../test-output");
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn rgba(p: &Path) -> image::RgbaImage {
+    image::open(p)
+        .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+        .to_rgba8()
+}
+
+const VIEW: [&str; 6] = ["0,1.5,5.6", "0,1.5,0", "49", "480", "360", "0.01"];
+
+fn three(gltf: &Path, out: &Path, encoding: &str, lambert: bool) {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tools/threejs/render.mjs");
+    let mut c = std::process::Command::new("node");
+    c.arg(&script).arg("--gltf").arg(gltf).arg("--out").arg(out);
+    c.args([
+        "--camera", VIEW[0], "--look", VIEW[1], "--fov", VIEW[2], "--width", VIEW[3], "--height", VIEW[4],
+    ]);
+    c.args(["--encoding", encoding]);
+    if lambert {
+        c.arg("--lambert");
+    }
+    let o = c.output().expect("node runs (bash .ci/run installs it)");
+    assert!(
+        o.status.success(),
+        "render.mjs ({encoding}): {}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// (mean absolute difference over covered channels, 99th percentile of each
+/// covered pixel's largest channel difference, covered pixels), and the diff image.
+fn compare(a: &image::RgbaImage, b: &image::RgbaImage) -> (f64, u8, usize, image::RgbImage) {
+    assert_eq!(a.dimensions(), b.dimensions());
+    let mut diff = image::RgbImage::new(a.width(), a.height());
+    let (mut sum, mut n, mut worst) = (0u64, 0usize, Vec::new());
+    for (x, y, pa) in a.enumerate_pixels() {
+        let pb = b.get_pixel(x, y);
+        if pa[3] < 255 || pb[3] < 255 {
+            continue;
+        }
+        let d: [u8; 3] = std::array::from_fn(|k| pa[k].abs_diff(pb[k]));
+        sum += d.iter().map(|&v| v as u64).sum::<u64>();
+        n += 1;
+        worst.push(*d.iter().max().unwrap());
+        diff.put_pixel(x, y, image::Rgb(d.map(|v| v.saturating_mul(16))));
+    }
+    worst.sort_unstable();
+    let p99 = worst
+        .get((worst.len().saturating_sub(1)) * 99 / 100)
+        .copied()
+        .unwrap_or(255);
+    (sum as f64 / (3 * n.max(1)) as f64, p99, n, diff)
+}
+
+#[test]
+fn the_demo_bake_in_three_js_matches_kiln_preview() {
+    let d = tempfile::tempdir().unwrap();
+    let demo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/demo/demo.gltf");
+    let out = d.path().join("bake");
+    bake_ok(
+        &demo,
+        &out,
+        &["--resolution", "256", "--samples", "16", "--encoding", "rgbm,ktx2"],
+    );
+    let gltf = out.join("demo.gltf");
+    let preview = d.path().join("preview.png");
+    let o = kiln()
+        .arg("preview")
+        .arg(&gltf)
+        .arg("--out")
+        .arg(&preview)
+        .args([
+            "--camera-pos",
+            VIEW[0],
+            "--look-at",
+            VIEW[1],
+            "--fov-y",
+            VIEW[2],
+            "--width",
+            VIEW[3],
+            "--height",
+            VIEW[4],
+        ])
+        .args(["--anisotropy", "1", "--quiet"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let reference = rgba(&preview);
+    let mut report = Vec::new();
+    for encoding in ["exr", "rgbm", "ktx2"] {
+        let shot = d.path().join(format!("three-{encoding}.png"));
+        three(&gltf, &shot, encoding, true);
+        let (mad, p99, n, diff) = compare(&reference, &rgba(&shot));
+        report.push(format!("{encoding}: MAD {mad:.2}, p99 {p99}, {n} pixels"));
+        if !(mad <= 2.0 && p99 <= 8 && n > 100_000) {
+            diff.save(out_dir().join(format!("threejs-{encoding}-diff.png")))
+                .unwrap();
+            std::fs::copy(&shot, out_dir().join(format!("threejs-{encoding}.png"))).unwrap();
+            std::fs::copy(&preview, out_dir().join("threejs-preview.png")).unwrap();
+            panic!("three.js ({encoding}) differs from kiln preview: MAD {mad:.2}, p99 {p99}, {n} covered pixels");
+        }
+    }
+    // three.js's own MeshStandardMaterial (no --lambert) takes its Fresnel share
+    // out of the light map's diffuse and adds part back as multi-scattered
+    // specular: measured, not held to the Lambertian tolerance.
+    let shot = d.path().join("three-standard.png");
+    three(&gltf, &shot, "exr", false);
+    let (mad, p99, n, _) = compare(&reference, &rgba(&shot));
+    report.push(format!(
+        "exr with MeshStandardMaterial: MAD {mad:.2}, p99 {p99}, {n} pixels"
+    ));
+    eprintln!("three.js vs kiln preview: {}", report.join("; "));
+}
+
+#[test]
+fn the_three_js_helper_leaves_unbaked_nodes_alone_and_gives_each_instance_its_own_map() {
+    // Baked with --only room,short_box_a: short_box_b draws the same mesh (and
+    // material) as short_box_a but has no kiln_lightmap. Kiln's runtime draws it
+    // unlit (black: no realtime light); three.js must too, so the helper may not
+    // change the shared material in place, and must skip nodes without the extras.
+    let d = tempfile::tempdir().unwrap();
+    let demo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/demo/demo.gltf");
+    let out = d.path().join("bake");
+    bake_ok(
+        &demo,
+        &out,
+        &["--resolution", "128", "--samples", "8", "--only", "room", "short_box_a"],
+    );
+    let gltf = out.join("demo.gltf");
+    let g: serde_json::Value = serde_json::from_slice(&std::fs::read(&gltf).unwrap()).unwrap();
+    let b = g["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|n| n["name"] == "short_box_b")
+        .unwrap();
+    assert!(b["extras"].get("kiln_lightmap").is_none(), "short_box_b is not baked");
+    let preview = d.path().join("preview.png");
+    let o = kiln()
+        .arg("preview")
+        .arg(&gltf)
+        .arg("--out")
+        .arg(&preview)
+        .args([
+            "--camera-pos",
+            VIEW[0],
+            "--look-at",
+            VIEW[1],
+            "--fov-y",
+            VIEW[2],
+            "--width",
+            VIEW[3],
+            "--height",
+            VIEW[4],
+        ])
+        .args(["--anisotropy", "1", "--quiet"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let shot = d.path().join("three.png");
+    three(&gltf, &shot, "exr", true);
+    let (mad, p99, n, diff) = compare(&rgba(&preview), &rgba(&shot));
+    if !(mad <= 2.0 && p99 <= 8) {
+        diff.save(out_dir().join("threejs-only-diff.png")).unwrap();
+        panic!("three.js differs from kiln preview with unbaked nodes: MAD {mad:.2}, p99 {p99}, {n} pixels");
+    }
+}

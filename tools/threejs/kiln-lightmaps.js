@@ -1,0 +1,162 @@
+// Kiln light maps in three.js: `applyKilnLightmaps(gltf, baseUrl, options)`.
+//
+// A bake written by `kiln bake lightmap` is a glTF whose lightmapped nodes carry
+// `extras.kiln_lightmap = { atlas, scale_offset: [sx, sy, ox, oy], uri }` (GLTFLoader
+// puts node extras in `object.userData`) and whose root lists the atlases in
+// `extras.kiln_lightmaps.atlases[i]` (with their compact copies in `encoded`).
+// docs/CONVENTIONS.md is the contract; docs/ENGINES.md explains the mapping.
+//
+// For each lightmapped mesh this sets `material.lightMap` to its atlas on UV
+// channel 1 (TEXCOORD_1) with `repeat = (sx, sy)`, `offset = (ox, oy)`, and
+// `lightMapIntensity = π`: an atlas texel holds E/π (irradiance over π), three.js
+// adds `lightMap × lightMapIntensity` to the irradiance and its diffuse BRDF
+// divides by π, so the shaded colour is base × E/π, as in Kiln's runtime.
+// Materials are cloned per node (a lightMap belongs to a material, and nodes
+// sharing a mesh have different scale_offset); atlas textures are shared.
+//
+// options.encoding: 'exr' (default, the source of truth), 'rgbm' or 'ktx2'
+// (written with `--encoding`); options.renderer is needed for 'rgbm' (decoded
+// on the GPU) and 'ktx2' (KTX2Loader.detectSupport). options.lambert: replace
+// each MeshStandardMaterial by a MeshLambertMaterial with the same colour, maps
+// and emission (three's standard material splits irradiance with a Fresnel
+// term, which Kiln's Lambertian bake and runtime do not).
+
+import * as THREE from 'three';
+import { EXRLoader } from 'three/addons/loaders/EXRLoader.js';
+import { KTX2Loader } from 'three/addons/loaders/KTX2Loader.js';
+
+export async function applyKilnLightmaps(gltf, baseUrl, options = {}) {
+	const encoding = options.encoding ?? 'exr';
+	const root = gltf.parser.json.extras?.kiln_lightmaps;
+	if (!root) return 0;
+	const atlases = await Promise.all(root.atlases.map((a) => loadAtlas(a, baseUrl, encoding, options)));
+	let lit = 0;
+	gltf.scene.traverse((object) => {
+		const lm = object.userData?.kiln_lightmap;
+		if (!lm) return;
+		// A node's mesh may be a Mesh, or a Group of one Mesh per primitive.
+		const meshes = [];
+		object.traverse((o) => {
+			if (o.isMesh && (o === object || o.parent === object)) meshes.push(o);
+		});
+		for (const mesh of meshes) {
+			const { texture, topFirst } = atlases[lm.atlas];
+			const tex = texture.clone(); // shares the image, own transform
+			const [sx, sy, ox, oy] = lm.scale_offset;
+			tex.channel = 1;
+			// Atlas uv = TEXCOORD_1 × (sx, sy) + (ox, oy), v down from the top row.
+			// A texture whose rows were uploaded bottom first (EXRLoader's) has
+			// t = 1 − v there.
+			tex.repeat.set(sx, topFirst ? sy : -sy);
+			tex.offset.set(ox, topFirst ? oy : 1 - oy);
+			tex.needsUpdate = true;
+			const clone = (m) => {
+				const c = options.lambert && m.isMeshStandardMaterial ? toLambert(m) : m.clone();
+				c.lightMap = tex;
+				c.lightMapIntensity = Math.PI;
+				return c;
+			};
+			mesh.material = Array.isArray(mesh.material) ? mesh.material.map(clone) : clone(mesh.material);
+			lit++;
+		}
+	});
+	return lit;
+}
+
+function toLambert(m) {
+	return new THREE.MeshLambertMaterial({
+		name: m.name,
+		color: m.color,
+		map: m.map,
+		emissive: m.emissive,
+		emissiveMap: m.emissiveMap,
+		emissiveIntensity: m.emissiveIntensity,
+		normalMap: m.normalMap,
+		normalScale: m.normalScale,
+		side: m.side,
+		transparent: m.transparent,
+		opacity: m.opacity,
+		alphaTest: m.alphaTest,
+		vertexColors: m.vertexColors,
+	});
+}
+
+// An atlas texture, linear, bilinear, clamped, no MIP chain (as Kiln's runtime
+// samples it), and whether its first row is the atlas's top row (glTF's UV
+// origin): the KTX2 and RGBM paths keep the file's rows; EXRLoader stores them
+// bottom first.
+async function loadAtlas(atlas, baseUrl, encoding, options) {
+	let tex;
+	let topFirst = true;
+	if (encoding === 'exr') {
+		tex = await new EXRLoader().setDataType(THREE.HalfFloatType).loadAsync(baseUrl + atlas.uri);
+		topFirst = false;
+	} else {
+		const copy = (atlas.encoded ?? []).find((e) => e.encoding === encoding);
+		if (!copy) throw new Error(`atlas ${atlas.uri} has no ${encoding} copy: bake with --encoding ${encoding}`);
+		if (encoding === 'ktx2') {
+			const loader = new KTX2Loader().detectSupport(options.renderer);
+			tex = await loader.loadAsync(baseUrl + copy.uri);
+			loader.dispose();
+		} else if (encoding === 'rgbm') {
+			tex = await decodeRgbm(baseUrl + copy.uri, copy.range, options.renderer);
+		} else {
+			throw new Error(`unknown encoding ${encoding}`);
+		}
+	}
+	tex.colorSpace = THREE.LinearSRGBColorSpace;
+	tex.flipY = false;
+	tex.generateMipmaps = false;
+	tex.minFilter = THREE.LinearFilter;
+	tex.magFilter = THREE.LinearFilter;
+	tex.wrapS = tex.wrapT = THREE.ClampToEdgeWrapping;
+	tex.needsUpdate = true;
+	return { texture: tex, topFirst };
+}
+
+// RGBM (docs/CONVENTIONS.md, "Compact encodings"): rgb/255 × a/255 × range. The
+// PNG's bytes are read as they are (no premultiplication, no colour conversion)
+// and decoded texel by texel on the GPU (nearest sampling: the product is never
+// taken of filtered values) into a float target, read back as a half-float
+// texture that is then filtered as the light map. Rows keep the PNG's order.
+async function decodeRgbm(url, range, renderer) {
+	const blob = await (await fetch(url)).blob();
+	const bitmap = await createImageBitmap(blob, {
+		premultiplyAlpha: 'none',
+		colorSpaceConversion: 'none',
+		imageOrientation: 'none',
+	});
+	const { width, height } = bitmap;
+	const src = new THREE.Texture(bitmap);
+	src.flipY = false;
+	src.premultiplyAlpha = false;
+	src.colorSpace = THREE.NoColorSpace;
+	src.minFilter = src.magFilter = THREE.NearestFilter;
+	src.generateMipmaps = false;
+	src.needsUpdate = true;
+	const target = new THREE.WebGLRenderTarget(width, height, { type: THREE.FloatType, depthBuffer: false });
+	const quad = new THREE.Mesh(
+		new THREE.PlaneGeometry(2, 2),
+		new THREE.ShaderMaterial({
+			uniforms: { rgbm: { value: src }, range: { value: range } },
+			vertexShader: 'varying vec2 vUv; void main() { vUv = uv; gl_Position = vec4(position.xy, 0.0, 1.0); }',
+			fragmentShader:
+				'uniform sampler2D rgbm; uniform float range; varying vec2 vUv;' +
+				'void main() { vec4 p = texture2D(rgbm, vUv); gl_FragColor = vec4(p.rgb * p.a * range, 1.0); }',
+		}),
+	);
+	const previous = renderer.getRenderTarget();
+	renderer.setRenderTarget(target);
+	renderer.render(quad, new THREE.OrthographicCamera(-1, 1, 1, -1, 0, 1));
+	const texels = new Float32Array(width * height * 4);
+	renderer.readRenderTargetPixels(target, 0, 0, width, height, texels);
+	renderer.setRenderTarget(previous);
+	src.dispose();
+	target.dispose();
+	quad.geometry.dispose();
+	quad.material.dispose();
+	bitmap.close();
+	const half = new Uint16Array(texels.length);
+	for (let i = 0; i < texels.length; i++) half[i] = THREE.DataUtils.toHalfFloat(texels[i]);
+	return new THREE.DataTexture(half, width, height, THREE.RGBAFormat, THREE.HalfFloatType);
+}
