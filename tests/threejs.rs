@@ -27,7 +27,16 @@ fn rgba(p: &Path) -> image::RgbaImage {
 const VIEW: [&str; 6] = ["0,1.5,5.6", "0,1.5,0", "49", "480", "360", "0.01"];
 
 fn three(gltf: &Path, out: &Path, encoding: &str, lambert: bool) {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tools/threejs/render.mjs");
+    let tools = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tools/threejs");
+    let chromium = std::env::var_os("CHROMIUM").map_or(PathBuf::from("/usr/bin/chromium"), PathBuf::from);
+    assert!(
+        chromium.exists()
+            && tools.join("node_modules/three").is_dir()
+            && tools.join("node_modules/puppeteer-core").is_dir(),
+        "the three.js test needs Debian's chromium ({}) and `npm ci --prefix tools/threejs`: `bash .ci/run` installs both",
+        chromium.display()
+    );
+    let script = tools.join("render.mjs");
     let mut c = std::process::Command::new("node");
     c.arg(&script).arg("--gltf").arg(gltf).arg("--out").arg(out);
     c.args([
