@@ -43,7 +43,9 @@ fn main() {
 struct Bake(String);
 
 fn setup(mut commands: Commands, assets: Res<AssetServer>, bake: Res<Bake>) {
-    commands.spawn(SceneRoot(assets.load(GltfAssetLabel::Scene(0).from_asset(bake.0.clone()))));
+    commands.spawn(SceneRoot(
+        assets.load(GltfAssetLabel::Scene(0).from_asset(bake.0.clone())),
+    ));
     // The camera of the README's demo picture, exposure factor 1.
     commands.spawn((
         Camera3d::default(),
@@ -52,7 +54,9 @@ fn setup(mut commands: Commands, assets: Res<AssetServer>, bake: Res<Bake>) {
             ..default()
         }),
         Transform::from_xyz(0.0, 1.5, 5.6).looking_at(Vec3::new(0.0, 1.5, 0.0), Vec3::Y),
-        Exposure { ev100: -(1.2f32).log2() },
+        Exposure {
+            ev100: -(1.2f32).log2(),
+        },
     ));
 }
 
