@@ -21,7 +21,7 @@
 //! Each input runs under `catch_unwind` with a quiet panic hook: a panic is
 //! counted, its location printed once, and the input saved (with `--save`) as
 //! `DIR/<target>-<n>/` holding the files the entry point read. Inputs slower
-//! than 2 s are counted as hangs. Mutations come from a seeded splitmix64, so a
+//! than 2 s twice in a row are counted as hangs. Mutations come from a seeded splitmix64, so a
 //! run is reproducible. `replay` runs every saved input and exits 1 if any
 //! still panics: the regression run `tests/fuzz.rs` drives through `kiln`.
 
@@ -626,10 +626,25 @@ fn main() {
         let input = seeds.input(&target, &mut rng);
         let (p, took) = attempt(&target, &scratch, &input);
         if took > Duration::from_secs(2) {
-            hangs += 1;
-            println!("input {n}: slow, {:.1} s", took.as_secs_f64());
-            if let Some(dir) = &save {
-                save_input(&dir.join(format!("{target}-{seed}-{n}-slow")), &input);
+            // A shared machine stalls now and then: an input is a hang only if it
+            // is slow again on a second run.
+            let (_, again) = attempt(&target, &scratch, &input);
+            if again > Duration::from_secs(2) {
+                hangs += 1;
+                println!(
+                    "input {n}: slow, {:.1} s and {:.1} s",
+                    took.as_secs_f64(),
+                    again.as_secs_f64()
+                );
+                if let Some(dir) = &save {
+                    save_input(&dir.join(format!("{target}-{seed}-{n}-slow")), &input);
+                }
+            } else {
+                println!(
+                    "input {n}: {:.1} s once, {:.0} ms on a second run (machine load, not counted)",
+                    took.as_secs_f64(),
+                    again.as_secs_f64() * 1e3
+                );
             }
         }
         if let Some(p) = p {
