@@ -21,9 +21,10 @@
 //! Each input runs under `catch_unwind` with a quiet panic hook: a panic is
 //! counted, its location printed once, and the input saved (with `--save`) as
 //! `DIR/<target>-<n>/` holding the files the entry point read. Inputs slower
-//! than 2 s twice in a row are counted as hangs. Mutations come from a seeded splitmix64, so a
-//! run is reproducible. `replay` runs every saved input and exits 1 if any
-//! still panics: the regression run `tests/fuzz.rs` drives through `kiln`.
+//! than 2 s twice in a row are counted as hangs. Mutations come from a seeded
+//! splitmix64, so a run is reproducible. `replay` runs every saved input and
+//! exits 1 if any still panics: the regression run `tests/fuzz.rs` drives
+//! through `kiln`.
 
 use std::collections::BTreeMap;
 use std::panic::{AssertUnwindSafe, catch_unwind};
