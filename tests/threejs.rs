@@ -55,6 +55,29 @@ fn three(gltf: &Path, out: &Path, encoding: &str, lambert: bool) {
     );
 }
 
+/// The demo baked into `d/bake` with `args`, and its `kiln preview` from
+/// [`VIEW`]: (the bake's glTF, the preview PNG).
+fn bake_and_preview(d: &Path, args: &[&str]) -> (PathBuf, PathBuf) {
+    let demo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/demo/demo.gltf");
+    bake_ok(&demo, &d.join("bake"), args);
+    let (gltf, preview) = (d.join("bake/demo.gltf"), d.join("preview.png"));
+    kiln_preview(&gltf, &preview);
+    (gltf, preview)
+}
+
+fn kiln_preview(gltf: &Path, out: &Path) {
+    let o = kiln()
+        .arg("preview")
+        .arg(gltf)
+        .arg("--out")
+        .arg(out)
+        .args(["--camera-pos", VIEW[0], "--look-at", VIEW[1], "--fov-y", VIEW[2]])
+        .args(["--width", VIEW[3], "--height", VIEW[4], "--anisotropy", "1", "--quiet"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
 /// (mean absolute difference over covered channels, 99th percentile of each
 /// covered pixel's largest channel difference, covered pixels), and the diff image.
 fn compare(a: &image::RgbaImage, b: &image::RgbaImage) -> (f64, u8, usize, image::RgbImage) {
@@ -83,36 +106,10 @@ fn compare(a: &image::RgbaImage, b: &image::RgbaImage) -> (f64, u8, usize, image
 #[test]
 fn the_demo_bake_in_three_js_matches_kiln_preview() {
     let d = tempfile::tempdir().unwrap();
-    let demo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/demo/demo.gltf");
-    let out = d.path().join("bake");
-    bake_ok(
-        &demo,
-        &out,
+    let (gltf, preview) = bake_and_preview(
+        d.path(),
         &["--resolution", "256", "--samples", "16", "--encoding", "rgbm,ktx2"],
     );
-    let gltf = out.join("demo.gltf");
-    let preview = d.path().join("preview.png");
-    let o = kiln()
-        .arg("preview")
-        .arg(&gltf)
-        .arg("--out")
-        .arg(&preview)
-        .args([
-            "--camera-pos",
-            VIEW[0],
-            "--look-at",
-            VIEW[1],
-            "--fov-y",
-            VIEW[2],
-            "--width",
-            VIEW[3],
-            "--height",
-            VIEW[4],
-        ])
-        .args(["--anisotropy", "1", "--quiet"])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let reference = rgba(&preview);
     let mut report = Vec::new();
     for encoding in ["exr", "rgbm", "ktx2"] {
@@ -147,14 +144,10 @@ fn the_three_js_helper_leaves_unbaked_nodes_alone_and_gives_each_instance_its_ow
     // unlit (black: no realtime light); three.js must too, so the helper may not
     // change the shared material in place, and must skip nodes without the extras.
     let d = tempfile::tempdir().unwrap();
-    let demo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/demo/demo.gltf");
-    let out = d.path().join("bake");
-    bake_ok(
-        &demo,
-        &out,
+    let (gltf, preview) = bake_and_preview(
+        d.path(),
         &["--resolution", "128", "--samples", "8", "--only", "room", "short_box_a"],
     );
-    let gltf = out.join("demo.gltf");
     let g: serde_json::Value = serde_json::from_slice(&std::fs::read(&gltf).unwrap()).unwrap();
     let b = g["nodes"]
         .as_array()
@@ -163,28 +156,6 @@ fn the_three_js_helper_leaves_unbaked_nodes_alone_and_gives_each_instance_its_ow
         .find(|n| n["name"] == "short_box_b")
         .unwrap();
     assert!(b["extras"].get("kiln_lightmap").is_none(), "short_box_b is not baked");
-    let preview = d.path().join("preview.png");
-    let o = kiln()
-        .arg("preview")
-        .arg(&gltf)
-        .arg("--out")
-        .arg(&preview)
-        .args([
-            "--camera-pos",
-            VIEW[0],
-            "--look-at",
-            VIEW[1],
-            "--fov-y",
-            VIEW[2],
-            "--width",
-            VIEW[3],
-            "--height",
-            VIEW[4],
-        ])
-        .args(["--anisotropy", "1", "--quiet"])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let shot = d.path().join("three.png");
     three(&gltf, &shot, "exr", true);
     let (mad, p99, n, diff) = compare(&rgba(&preview), &rgba(&shot));
