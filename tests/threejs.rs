@@ -135,6 +135,20 @@ fn the_demo_bake_in_three_js_matches_kiln_preview() {
         "exr with MeshStandardMaterial: MAD {mad:.2}, p99 {p99}, {n} pixels"
     ));
     eprintln!("three.js vs kiln preview: {}", report.join("; "));
+    // Side by side for a person: kiln preview left, three.js (EXR) right.
+    let three_exr = rgba(&d.path().join("three-exr.png"));
+    let (w, h) = reference.dimensions();
+    let mut both = image::RgbImage::new(2 * w, h);
+    for (x, y, p) in both.enumerate_pixels_mut() {
+        let q = if x < w {
+            reference.get_pixel(x, y)
+        } else {
+            three_exr.get_pixel(x - w, y)
+        };
+        // Over black: uncovered pixels are transparent in both.
+        *p = image::Rgb([0, 1, 2].map(|k| (q[k] as u32 * q[3] as u32 / 255) as u8));
+    }
+    both.save(out_dir().join("threejs-vs-preview.png")).unwrap();
 }
 
 #[test]
