@@ -110,6 +110,24 @@ fn the_demo_bake_in_three_js_matches_kiln_preview() {
         d.path(),
         &["--resolution", "256", "--samples", "16", "--encoding", "rgbm,ktx2"],
     );
+    // The demo draws one mesh at two nodes with different scale_offset: the
+    // helper's per-node transform is what puts the second box's light right.
+    let g: serde_json::Value = serde_json::from_slice(&std::fs::read(&gltf).unwrap()).unwrap();
+    let node = |name: &str| {
+        g["nodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|n| n["name"] == name)
+            .unwrap()
+            .clone()
+    };
+    let (a, b) = (node("short_box_a"), node("short_box_b"));
+    assert_eq!(a["mesh"], b["mesh"]);
+    assert_ne!(
+        a["extras"]["kiln_lightmap"]["scale_offset"],
+        b["extras"]["kiln_lightmap"]["scale_offset"]
+    );
     let reference = rgba(&preview);
     let mut report = Vec::new();
     for encoding in ["exr", "rgbm", "ktx2"] {
