@@ -135,6 +135,35 @@ pub fn linear_to_srgb(v: f32) -> f32 {
 mod tests {
     use super::*;
 
+    #[test]
+    fn flat_images_decode_and_small_files_claiming_large_ones_do_not() {
+        // The most compressible real images: flat 4096² grey PNG and 2048² JPEG
+        // (16.7 M and 4.2 M texels in a few KB) are within the bound.
+        let mut png = std::io::Cursor::new(Vec::new());
+        image::GrayImage::from_pixel(4096, 4096, image::Luma([77]))
+            .write_to(&mut png, image::ImageFormat::Png)
+            .unwrap();
+        let png = png.into_inner();
+        assert!(decode_image(&png, None).is_ok(), "{} bytes", png.len());
+        let mut jpg = Vec::new();
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpg, 90)
+            .encode(
+                &vec![200u8; 2048 * 2048 * 3],
+                2048,
+                2048,
+                image::ExtendedColorType::Rgb8,
+            )
+            .unwrap();
+        assert!(decode_image(&jpg, None).is_ok(), "{} bytes", jpg.len());
+        // The same JPEG's frame header rewritten to 8269×10408 and the file cut to
+        // 1 KB: refused before decoding.
+        let sof = jpg.windows(2).position(|w| w == [0xFF, 0xC0]).unwrap();
+        let mut bad = jpg[..1024].to_vec();
+        bad[sof + 5..sof + 9].copy_from_slice(&[0x28, 0xA8, 0x20, 0x4D]);
+        let e = decode_image(&bad, None).unwrap_err();
+        assert!(e.contains("8269×10408") && e.contains("truncated or corrupt"), "{e}");
+    }
+
     fn tex(w: u32, h: u32, f: impl Fn(u32, u32) -> f32, wrap: Wrap) -> Texture {
         let texels = (0..h)
             .flat_map(|y| (0..w).map(move |x| (x, y)))
@@ -207,7 +236,36 @@ pub fn decode_image(bytes: &[u8], format: Option<image::ImageFormat>) -> Result<
                 .map_err(|e| e.to_string()),
         }
     };
-    let (w, h) = reader()?.into_dimensions().map_err(|e| e.to_string())?;
+    let r = reader()?;
+    let guessed = r.format();
+    let (w, h) = r.into_dimensions().map_err(|e| e.to_string())?;
     check_image_size(w as u64, h as u64)?;
+    check_image_data(w as u64, h as u64, bytes.len() as u64, guessed)?;
     reader()?.decode().map_err(|e| e.to_string())
+}
+
+/// Texels a compressed image can hold per byte of its file, at most: PNG,
+/// 1-bit texels under deflate's largest ratio (1032:1: 258-byte matches coded
+/// in 2 bits, RFC 1951), 8 × 1032; JPEG, at least one bit per 8×8 block (its
+/// DC difference, even in a progressive first scan; ITU T.81 §G.1.2.1), 512;
+/// anything else, the PNG figure.
+fn texels_per_byte(format: Option<image::ImageFormat>) -> u64 {
+    match format {
+        Some(image::ImageFormat::Jpeg) => 512,
+        _ => 8 * 1032,
+    }
+}
+
+/// An error unless a `width`×`height` image can be held in `bytes` bytes of its
+/// format ([`texels_per_byte`]): a small file that declares a large image (a
+/// truncated or corrupt header; a 1 KB JPEG claiming 8269×10408 took 5.5 s and
+/// 1.4 GB to decode into noise) is refused before decoding.
+pub fn check_image_data(width: u64, height: u64, bytes: u64, format: Option<image::ImageFormat>) -> Result<(), String> {
+    let most = bytes.saturating_mul(texels_per_byte(format));
+    if width * height > most {
+        return Err(format!(
+            "image declares {width}×{height} texels but its file holds {bytes} bytes, which can encode at most {most}: truncated or corrupt"
+        ));
+    }
+    Ok(())
 }
