@@ -257,7 +257,7 @@ fn texels_per_byte(format: Option<image::ImageFormat>) -> u64 {
 }
 
 /// An error unless a `width`×`height` image can be held in `bytes` bytes of its
-/// format ([`texels_per_byte`]): a small file that declares a large image (a
+/// format (at most `texels_per_byte` a byte): a small file that declares a large image (a
 /// truncated or corrupt header; a 1 KB JPEG claiming 8269×10408 took 5.5 s and
 /// 1.4 GB to decode into noise) is refused before decoding.
 pub fn check_image_data(width: u64, height: u64, bytes: u64, format: Option<image::ImageFormat>) -> Result<(), String> {
