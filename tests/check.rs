@@ -250,3 +250,32 @@ fn a_primitive_sunk_inside_other_geometry_is_expected_not_a_failure() {
     assert_eq!(o.status.code(), Some(0), "{text}{}", String::from_utf8_lossy(&o.stderr));
     assert!(text.contains("1 lie entirely inside other geometry"), "{text}");
 }
+
+#[test]
+fn a_bake_json_from_another_kiln_fails_the_check_instead_of_being_unreadable() {
+    // A bake.json an older Kiln wrote, missing a record this one requires
+    // (`layout`): not current, so check `complete` fails with exit 1 and says
+    // to rebake; the same damage under this Kiln's own version is a corrupt
+    // file (exit 2, cannot read), as before.
+    let d = tempfile::tempdir().unwrap();
+    let (_, out) = fresh(d.path());
+    let mpath = out.join("bake.json");
+    let mut m: Value = serde_json::from_slice(&std::fs::read(&mpath).unwrap()).unwrap();
+    m.as_object_mut().unwrap().remove("layout");
+    std::fs::write(&mpath, serde_json::to_vec(&m).unwrap()).unwrap();
+    assert_eq!(
+        check(&out, &[]).status.code(),
+        Some(2),
+        "same version, damaged: unreadable"
+    );
+    m["kiln_version"] = Value::String("0.0.1".into());
+    std::fs::write(&mpath, serde_json::to_vec(&m).unwrap()).unwrap();
+    let (code, v) = json_report(&out, &[]);
+    assert_eq!(code, Some(1), "{v}");
+    let f = failures(&v, "complete");
+    assert!(
+        f.iter()
+            .any(|(file, msg)| file.ends_with("bake.json") && msg.contains("Kiln 0.0.1") && msg.contains("rebake")),
+        "{f:?}"
+    );
+}

@@ -72,7 +72,37 @@ pub fn check(dir: &Path, scene: Option<&Path>, max_error: Option<f64>) -> Result
             "not a Kiln light-map bake (kind is not \"lightmap\")",
         ));
     }
-    let m: LightmapManifest = serde_json::from_slice(&text).map_err(|e| unreadable(&manifest_path, e))?;
+    let m: LightmapManifest = match serde_json::from_slice(&text) {
+        Ok(m) => m,
+        // A bake.json another Kiln wrote, in a layout this one cannot read: the
+        // bake is not current (a failed check, exit 1), not an unreadable input.
+        Err(e)
+            if kind["kiln_version"]
+                .as_str()
+                .is_some_and(|v| v != env!("CARGO_PKG_VERSION")) =>
+        {
+            let failure = fail(
+                &manifest_path,
+                format!(
+                    "written by Kiln {} (format {}), which this Kiln {} cannot read ({e}): rebake",
+                    kind["kiln_version"].as_str().unwrap_or("?"),
+                    kind["format"],
+                    env!("CARGO_PKG_VERSION")
+                ),
+            );
+            return Ok(Report {
+                dir: dir.to_path_buf(),
+                scene: scene.map_or_else(
+                    || PathBuf::from(kind["scene"].as_str().unwrap_or("")),
+                    Path::to_path_buf,
+                ),
+                ok: false,
+                estimated_rel_rmse: None,
+                checks: vec![named("complete", "bake.json from another Kiln".into(), vec![failure])],
+            });
+        }
+        Err(e) => return Err(unreadable(&manifest_path, e)),
+    };
     debug_assert_eq!(m.kind, Kind::Lightmap);
     let recorded_scene = m
         .scene
