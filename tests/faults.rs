@@ -11,22 +11,24 @@ fn demo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/demo/demo.gltf")
 }
 
+/// `kiln bake lightmap` of the demo into `out` at 128², 64 spp, seed `seed`.
+fn demo_bake(out: &Path, seed: &str) -> std::process::Command {
+    let mut c = kiln();
+    c.args(["bake", "lightmap"]).arg(demo()).arg("--out").arg(out).args([
+        "--resolution",
+        "128",
+        "--samples",
+        "64",
+        "--seed",
+        seed,
+        "--quiet",
+        "--force",
+    ]);
+    c
+}
+
 fn spawn_bake(out: &Path, seed: &str) -> Child {
-    kiln()
-        .args(["bake", "lightmap"])
-        .arg(demo())
-        .arg("--out")
-        .arg(out)
-        .args([
-            "--resolution",
-            "128",
-            "--samples",
-            "64",
-            "--seed",
-            seed,
-            "--quiet",
-            "--force",
-        ])
+    demo_bake(out, seed)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -148,22 +150,8 @@ fn sigterm_in_the_middle_of_the_swap_waits_for_it() {
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("out");
     assert!(spawn_bake(&out, "0").wait().unwrap().success());
-    let mut child = kiln()
+    let mut child = demo_bake(&out, "1")
         .env("KILN_FAULT_SWAP_PAUSE_MS", "400")
-        .args(["bake", "lightmap"])
-        .arg(demo())
-        .arg("--out")
-        .arg(&out)
-        .args([
-            "--resolution",
-            "128",
-            "--samples",
-            "64",
-            "--seed",
-            "1",
-            "--quiet",
-            "--force",
-        ])
         .spawn()
         .unwrap();
     // The swap has begun when the old bake.json is gone (it is removed first).

@@ -122,13 +122,13 @@ fn fault_budget_take(n: usize) -> usize {
             .unwrap_or(-1);
         LEFT.store(budget, Ordering::SeqCst);
     });
-    let left = LEFT.load(Ordering::SeqCst);
-    if left < 0 {
-        return n;
+    // One atomic step: concurrent writers never spend the same bytes twice.
+    match LEFT.fetch_update(Ordering::SeqCst, Ordering::SeqCst, |left| {
+        (left >= 0).then(|| left - (n as i64).min(left))
+    }) {
+        Ok(left) => (n as i64).min(left) as usize,
+        Err(_) => n, // no budget set
     }
-    let take = (n as i64).min(left);
-    LEFT.fetch_sub(take, Ordering::SeqCst);
-    take as usize
 }
 
 fn no_space() -> std::io::Error {

@@ -331,6 +331,7 @@ fn encodings(args: &[String]) {
         let p99 = l[(l.len() as f64 * 0.99) as usize];
         let max = a.rgba.iter().flat_map(|t| [t[0], t[1], t[2]]).fold(0.0f32, f32::max);
         let range = compact::rgbm_range(max);
+        let ktx2 = compact::ktx2_rgba16f(a.width, a.height, &a.rgba);
         let rows: Vec<(&str, usize, Vec<[f32; 3]>)> = vec![
             ("exr", exr.len(), a.rgba.iter().map(|t| [t[0], t[1], t[2]]).collect()),
             (
@@ -343,9 +344,8 @@ fn encodings(args: &[String]) {
                     .map(|t| compact::rgbm_decode(compact::rgbm_encode([t[0], t[1], t[2]], range), range))
                     .collect(),
             ),
-            ("ktx2", compact::ktx2_rgba16f(a.width, a.height, &a.rgba).len(), {
-                let b = compact::ktx2_rgba16f(a.width, a.height, &a.rgba);
-                let (_, _, px) = compact::read_ktx2_rgba16f(&b).expect("ktx2");
+            ("ktx2", ktx2.len(), {
+                let (_, _, px) = compact::read_ktx2_rgba16f(&ktx2).expect("ktx2");
                 px.iter().map(|p| [p[0], p[1], p[2]]).collect()
             }),
         ];

@@ -267,19 +267,20 @@ fn encodings(dir: &Path, m: &LightmapManifest, images: &[Option<Rgba>]) -> Check
                     continue;
                 }
             };
-            // Per texel: (decoded RGB, the bound of each channel).
-            let decoded: Result<(u32, u32, Vec<([f32; 3], [f32; 3])>), String> = match e.encoding {
+            // Per texel: decoded RGB and, for RGBM, its bound (KTX2's depends on
+            // the EXR value: `half_bound`).
+            let decoded: Result<(u32, u32, Vec<([f32; 3], Option<f32>)>), String> = match e.encoding {
                 Encoding::Rgbm => match e.range {
                     Some(r) if r.is_finite() && r > 0.0 => compact::read_rgbm_png(&bytes).map(|(w, h, px)| {
                         let t = px
                             .into_iter()
-                            .map(|p| (compact::rgbm_decode(p, r), [compact::rgbm_bound(p, r); 3]));
+                            .map(|p| (compact::rgbm_decode(p, r), Some(compact::rgbm_bound(p, r))));
                         (w, h, t.collect())
                     }),
                     _ => Err("bake.json gives RGBM no positive range".into()),
                 },
                 Encoding::Ktx2 => compact::read_ktx2_rgba16f(&bytes).map(|(w, h, px)| {
-                    let t = px.into_iter().map(|p| ([p[0], p[1], p[2]], [0.0; 3]));
+                    let t = px.into_iter().map(|p| ([p[0], p[1], p[2]], None));
                     (w, h, t.collect())
                 }),
             };
@@ -302,11 +303,7 @@ fn encodings(dir: &Path, m: &LightmapManifest, images: &[Option<Rgba>]) -> Check
             let (mut over, mut err_max) = (0usize, 0.0f32);
             for (t, (d, bound)) in exr.iter().zip(&texels) {
                 for k in 0..3 {
-                    let bound = if e.encoding == Encoding::Ktx2 {
-                        compact::half_bound(t[k])
-                    } else {
-                        bound[k]
-                    };
+                    let bound = bound.unwrap_or_else(|| compact::half_bound(t[k]));
                     let err = (d[k] - t[k]).abs();
                     if !(err <= bound) {
                         over += 1;
