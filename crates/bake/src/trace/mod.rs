@@ -1,7 +1,7 @@
-//! Ray tracing against the scene: an obvhs CWBVH with a watertight ray–triangle
-//! test and self-intersection-free ray origins. This is the only module that
-//! knows about obvhs, so the BVH can be swapped. [`sample`] holds the per-texel
-//! sample sequences and the directions drawn from them.
+//! Ray tracing against the scene: a 4-wide BVH ([`wide`], built with obvhs) with
+//! a watertight ray–triangle test and self-intersection-free ray origins. This is
+//! the only module that knows about obvhs, so the BVH can be swapped. [`sample`]
+//! holds the per-texel sample sequences and the directions drawn from them.
 //!
 //! - Watertight intersection: Woop, Benthin, Wald, "Watertight Ray/Triangle
 //!   Intersection", JCGT 2(1), 2013. Rays through a shared edge or vertex hit at
@@ -11,9 +11,10 @@
 //!   coordinate's magnitude (a fixed number of ulps), so it works at any scale.
 
 pub mod sample;
+mod wide;
 
 use glam::{Vec3, Vec3A};
-use obvhs::{BvhBuildParams, cwbvh::CwBvh, ray::Ray, ray::RayHit};
+use wide::Bvh4;
 
 /// A closest hit: triangle index (in the caller's order), distance and barycentrics
 /// (weights of vertices 1 and 2; vertex 0 gets `1 - b1 - b2`).
@@ -124,29 +125,18 @@ pub fn offset_ray_origin(p: Vec3, n: Vec3) -> Vec3 {
     Vec3::new(of(p.x, n.x), of(p.y, n.y), of(p.z, n.z))
 }
 
-/// Minimum padding of triangle boxes, in the tracer's length units (the bake frame,
-/// where the scene spans 1): twice obvhs's CWBVH node epsilon of 1e-4.
-pub const BOX_PAD: f32 = 2e-4;
-
-/// Unit direction for traversal. obvhs 0.4 computes 1/d with `signum`, which is
-/// −1 for −0.0, while its slab test picks near and far planes by `d < 0`, false
-/// for −0.0: a −0.0 component inverts that slab and culls the whole tree. Such
-/// components are common (an orthonormal basis around +Y has them), so they are
-/// made +0.0 here.
+/// Unit direction for traversal: the box test's reciprocals stay in range, and
+/// `t` converts back by the length.
 #[inline]
 fn traversal_dir(dir: Vec3, len: f32) -> Vec3A {
-    let d = dir / len;
-    let fix = |c: f32| if c == 0.0 { 0.0 } else { c };
-    Vec3A::new(fix(d.x), fix(d.y), fix(d.z))
+    Vec3A::from(dir / len)
 }
 
-/// The scene's triangles in a CWBVH.
+/// The scene's triangles in a 4-wide BVH ([`wide`]).
 pub struct Tracer {
-    bvh: Option<CwBvh>,
-    /// Triangle vertices in BVH order.
-    tris: Vec<[Vec3A; 3]>,
-    /// BVH order → caller's triangle index.
-    order: Vec<u32>,
+    bvh: Option<Bvh4>,
+    /// Triangles in the tree (before pre-splitting).
+    len: usize,
 }
 
 impl Tracer {
@@ -161,37 +151,19 @@ impl Tracer {
         let ids: Vec<u32> = (0..all.len() as u32).filter(|&i| keep(i as usize)).collect();
         let tris: Vec<[Vec3; 3]> = ids.iter().map(|&i| all[i as usize]).collect();
         if tris.is_empty() {
-            return Tracer {
-                bvh: None,
-                tris: Vec::new(),
-                order: Vec::new(),
-            };
+            return Tracer { bvh: None, len: 0 };
         }
-        // Triangle boxes are padded so the BVH never culls a triangle the watertight
-        // test would hit: by a few ulps of their coordinates' magnitude (a ray through
-        // a vertex or edge on the box face), and by at least BOX_PAD because obvhs's
-        // CWBVH node test ignores boxes whose exit distance is below 1e-4 — without
-        // the pad a flat triangle 1e-5 in front of a ray's origin is invisible to it.
-        let boxes: Vec<obvhs::aabb::Aabb> = tris
-            .iter()
-            .map(|t| {
-                let lo = Vec3A::from(t[0].min(t[1]).min(t[2]));
-                let hi = Vec3A::from(t[0].max(t[1]).max(t[2]));
-                let pad = (lo.abs().max(hi.abs()).max_element() * (16.0 * f32::EPSILON)).max(BOX_PAD);
-                obvhs::aabb::Aabb::new(lo - pad, hi + pad)
-            })
-            .collect();
-        let bvh = obvhs::cwbvh::builder::build_cwbvh(
-            &boxes,
-            BvhBuildParams::medium_build(),
-            &mut std::time::Duration::default(),
-        );
-        let order: Vec<u32> = bvh.primitive_indices.iter().map(|&i| ids[i as usize]).collect();
-        let tris = order.iter().map(|&i| all[i as usize].map(Vec3A::from)).collect();
+        // Boxes are padded by 16 ulps of their coordinates' magnitude so that
+        // the rounding of pre-split boxes never leaves part of a triangle outside
+        // its leaf (whole-triangle boxes are exact already); the box test itself
+        // is made conservative in `wide`.
+        let pad = |lo: Vec3A, hi: Vec3A| {
+            let pad = lo.abs().max(hi.abs()).max_element() * (16.0 * f32::EPSILON);
+            obvhs::aabb::Aabb::new(lo - pad, hi + pad)
+        };
         Tracer {
-            bvh: Some(bvh),
-            tris,
-            order,
+            bvh: Some(Bvh4::build(&tris, &ids, pad)),
+            len: tris.len(),
         }
     }
 
@@ -200,32 +172,17 @@ impl Tracer {
     #[inline]
     pub fn closest_hit(&self, origin: Vec3, dir: Vec3, tmax: f32) -> Option<Hit> {
         let bvh = self.bvh.as_ref()?;
-        // obvhs clamps inverse-direction components below f32::EPSILON in absolute
-        // terms, so traverse with a unit direction and convert t back.
         let len = dir.length();
         if !(len > 0.0 && len.is_finite()) {
             return None;
         }
         let (o, d) = (Vec3A::from(origin), traversal_dir(dir, len));
-        let tmax_unit = tmax * len;
-        let pre = RayPre::new(o, d);
-        let mut bary = (0.0f32, 0.0f32);
-        let mut hit = RayHit::none();
-        let tris = &self.tris;
-        bvh.ray_traverse(Ray::new(o, d, 0.0, tmax_unit), &mut hit, |r, id| {
-            match pre.intersect(&tris[id], r.tmax) {
-                Some((t, b1, b2)) => {
-                    bary = (b1, b2);
-                    t
-                }
-                None => f32::INFINITY,
-            }
-        });
-        (hit.t < tmax_unit).then(|| Hit {
-            tri: self.order[hit.primitive_id as usize],
-            t: hit.t / len,
-            b1: bary.0,
-            b2: bary.1,
+        let h = bvh.closest(o, d, tmax * len)?;
+        Some(Hit {
+            tri: h.tri,
+            t: h.t / len,
+            b1: h.b1,
+            b2: h.b2,
         })
     }
 
@@ -239,21 +196,16 @@ impl Tracer {
         if !(len > 0.0 && len.is_finite()) {
             return false;
         }
-        let (o, d) = (Vec3A::from(origin), traversal_dir(dir, len));
-        let pre = RayPre::new(o, d);
-        let tris = &self.tris;
-        !bvh.ray_traverse_miss(Ray::new(o, d, 0.0, tmax * len), |r, id| {
-            pre.intersect(&tris[id], r.tmax).map_or(f32::INFINITY, |h| h.0)
-        })
+        bvh.any(Vec3A::from(origin), traversal_dir(dir, len), tmax * len)
     }
 
     /// Number of triangles in the BVH.
     pub fn len(&self) -> usize {
-        self.tris.len()
+        self.len
     }
 
     pub fn is_empty(&self) -> bool {
-        self.tris.is_empty()
+        self.len == 0
     }
 }
 
@@ -386,7 +338,8 @@ mod tests {
 
     #[test]
     fn surfaces_right_in_front_of_the_origin_are_hit() {
-        // Regression: obvhs culls node boxes that end within 1e-4 of the origin.
+        // Regression: obvhs 0.4's CWBVH culled node boxes that end within 1e-4 of
+        // the origin; the 4-wide box test starts at 0.
         let a = [
             Vec3::new(-0.5, 0.0, -0.5),
             Vec3::new(0.5, 0.0, 0.5),
@@ -412,7 +365,8 @@ mod tests {
 
     #[test]
     fn negative_zero_direction_components_still_hit() {
-        // Regression: obvhs culls everything for a −0.0 direction component.
+        // Regression: obvhs 0.4's CWBVH culled everything for a −0.0 direction
+        // component; the 4-wide box test picks planes by the same sign as 1/d.
         let t = [[
             Vec3::new(-1.0, -1.0, 1.0),
             Vec3::new(1.0, -1.0, 1.0),
@@ -424,6 +378,59 @@ mod tests {
                 .is_some()
         );
         assert!(tr.occluded(Vec3::ZERO, Vec3::new(-0.0, 0.0, 1.0), f32::INFINITY));
+    }
+
+    #[test]
+    fn the_tree_finds_exactly_what_brute_force_finds() {
+        // A soup of 3000 random triangles of sizes spread over three decades
+        // (many pre-split, many per leaf), 20,000 rays from inside and outside:
+        // the closest hit has exactly the brute-force minimum distance (the same
+        // bits, the same triangle barring exact ties), and occlusion agrees.
+        use crate::trace::sample::mix64;
+        let unit = |i: u64| (mix64(i) >> 40) as f32 / (1u64 << 24) as f32;
+        let p = |i: u64| Vec3::new(unit(3 * i), unit(3 * i + 1), unit(3 * i + 2));
+        let tris: Vec<[Vec3; 3]> = (0..3000u64)
+            .map(|k| {
+                let c = p(k * 10) * 2.0 - Vec3::ONE;
+                let s = 10f32.powf(unit(k * 10 + 9) * 3.0 - 3.0);
+                [c, c + (p(k * 10 + 3) - 0.5) * s, c + (p(k * 10 + 6) - 0.5) * s]
+            })
+            .collect();
+        let tr = Tracer::build(&tris);
+        let (mut hits, mut checked) = (0, 0);
+        for r in 0..20_000u64 {
+            let o = (p(1_000_000 + r) * 2.0 - Vec3::ONE) * if r % 2 == 0 { 1.0 } else { 3.0 };
+            let d = (p(2_000_000 + r) - Vec3::splat(0.5)).normalize_or(Vec3::X);
+            let d = if r % 2 == 1 {
+                (-o + (p(3_000_000 + r) - 0.5) * 0.5).normalize_or(Vec3::X)
+            } else {
+                d
+            };
+            let tmax = if r % 3 == 0 { 0.3 } else { f32::INFINITY };
+            // The tracer's own unit direction, so both sides compute the same bits.
+            let len = d.length();
+            let pre = RayPre::new(Vec3A::from(o), traversal_dir(d, len));
+            let mut best: Option<(f32, u32)> = None;
+            for (i, t) in tris.iter().enumerate() {
+                let lim = best.map_or(tmax * len, |b| b.0);
+                if let Some((t, _, _)) = pre.intersect(&t.map(Vec3A::from), lim) {
+                    best = Some((t, i as u32));
+                }
+            }
+            let best = best.map(|(t, i)| (t / len, i));
+            let got = tr.closest_hit(o, d, tmax);
+            assert_eq!(got.map(|h| h.t.to_bits()), best.map(|b| b.0.to_bits()), "ray {r}");
+            if let (Some(g), Some(b)) = (got, best) {
+                hits += 1;
+                checked += (g.tri == b.1) as u32;
+            }
+            assert_eq!(tr.occluded(o, d, tmax), best.is_some(), "ray {r}: occlusion");
+        }
+        assert!(hits > 5000, "{hits} hits: the test must exercise hits");
+        assert!(
+            checked * 1000 >= hits * 999,
+            "{checked} of {hits} hits on the same triangle"
+        );
     }
 
     #[test]

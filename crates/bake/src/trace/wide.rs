@@ -1,0 +1,513 @@
+//! The tracer's acceleration structure: a 4-wide BVH with float boxes and
+//! 4-triangle leaf packets, traversed and intersected four lanes at a time.
+//!
+//! - Build: obvhs builds the binary tree (PLOC, Meister & Bittner 2018, with
+//!   reinsertion, Meister et al. 2021) over triangle boxes pre-split along their
+//!   longest axis (obvhs `split_aabbs_preset`, after Dammertz & Keller's early
+//!   split clipping), and this module collapses it into 4-wide nodes, opening the
+//!   child of largest surface area first (Wald, Benthin, Boulos, "Getting Rid of
+//!   Packets", 2008). A subtree of at most four triangles becomes one leaf packet.
+//! - Layout: one node is six `Vec4`s of child slab planes and four child
+//!   references, 128 bytes, cache-line aligned; a leaf packet holds its
+//!   triangles' vertices structure-of-arrays (`v[vertex][axis]` over the four
+//!   lanes), so the per-ray axis permutation of the watertight test picks arrays
+//!   instead of shuffling lanes. This is Embree's BVH4 + triangle4 design (Wald et
+//!   al., "Embree: A Kernel Framework for Efficient CPU Ray Tracing", SIGGRAPH 2014).
+//! - Box test: slabs with the reciprocal direction; the far distance is scaled by
+//!   1 + 2γ₃ so that rounding never culls a box the ray touches (Ize, "Robust BVH
+//!   Ray Traversal", JCGT 2(2), 2013). Boxes are also padded at build time
+//!   (see `Tracer::build_subset`).
+//! - Triangle test: Woop, Benthin & Wald's watertight test on four lanes. Every
+//!   lane computes exactly the operations of the scalar [`super::RayPre`] test,
+//!   in the same order and without fused multiply-adds, so it returns the same
+//!   bits; lanes where an edge function is exactly zero are redone by the scalar
+//!   test, which falls back to double precision there.
+//!
+//! `glam::Vec4` is SSE2 on x86-64, NEON on AArch64 and scalar elsewhere, so this
+//! needs no intrinsics and no target features.
+
+use super::RayPre;
+use glam::{Vec3A, Vec4};
+use obvhs::{BvhBuildParams, aabb::Aabb, bvh2::Bvh2, triangle::Triangle};
+use std::mem::MaybeUninit;
+
+/// Child reference: a node index, or `LEAF | packet index`.
+const LEAF: u32 = 1 << 31;
+/// Most triangles in one leaf packet (the lane count).
+const LANES: usize = 4;
+/// 1 + 2γ₃ (γₙ = nu/(1 − nu), u = 2⁻²⁴): Ize's conservative far-distance factor.
+const FAR_SCALE: f32 = 1.0 + 2.0 * (3.0 * f32::EPSILON * 0.5) / (1.0 - 3.0 * f32::EPSILON * 0.5);
+/// Smallest |direction component| before its reciprocal is clamped (keeps
+/// slab distances finite: no 0·∞).
+const MIN_DIR: f32 = 1e-20;
+
+/// Four children's slabs: `b[0..2]` = min/max x, `b[2..4]` y, `b[4..6]` z.
+/// Empty slots hold min = +∞, max = −∞, which no ray hits.
+#[derive(Clone, Copy)]
+#[repr(C, align(64))]
+struct Node {
+    b: [Vec4; 6],
+    child: [u32; 4],
+}
+
+/// Up to four triangles, structure of arrays: `v[vertex][axis]` holds that
+/// coordinate for the four lanes. Unused lanes repeat the last triangle.
+#[derive(Clone, Copy)]
+#[repr(C, align(16))]
+struct Packet {
+    v: [[Vec4; 3]; 3],
+    /// The caller's triangle index per lane.
+    id: [u32; 4],
+}
+
+/// A 4-wide BVH over triangles.
+pub struct Bvh4 {
+    nodes: Vec<Node>,
+    packets: Vec<Packet>,
+    /// The root reference (a node, or a leaf for scenes of up to four triangles).
+    root: u32,
+    /// Scalar copies of each packet lane's vertices, for the exact-zero fallback.
+    tris: Vec<[Vec3A; 3]>,
+}
+
+/// A closest hit in the caller's numbering: triangle, distance, barycentrics.
+pub struct WideHit {
+    pub tri: u32,
+    pub t: f32,
+    pub b1: f32,
+    pub b2: f32,
+}
+
+/// Per-ray constants of the box test.
+struct RayBox {
+    org: [Vec4; 3],
+    inv: [Vec4; 3],
+    /// Index into `Node::b` of the near plane per axis (0/1, 2/3, 4/5).
+    near: [usize; 3],
+}
+
+impl RayBox {
+    #[inline(always)]
+    fn new(org: Vec3A, dir: Vec3A) -> Self {
+        let inv = |d: f32| {
+            let d = if d.abs() < MIN_DIR { MIN_DIR.copysign(d) } else { d };
+            Vec4::splat(1.0 / d)
+        };
+        RayBox {
+            org: [Vec4::splat(org.x), Vec4::splat(org.y), Vec4::splat(org.z)],
+            inv: [inv(dir.x), inv(dir.y), inv(dir.z)],
+            near: [
+                usize::from(dir.x.is_sign_negative()),
+                2 + usize::from(dir.y.is_sign_negative()),
+                4 + usize::from(dir.z.is_sign_negative()),
+            ],
+        }
+    }
+
+    /// Entry distances of the four children and the mask of those the ray
+    /// enters within (0, `tmax`).
+    #[inline(always)]
+    fn hit(&self, n: &Node, tmax: f32) -> (Vec4, u32) {
+        let slab = |axis: usize| {
+            let near = self.near[axis];
+            let far = near ^ 1;
+            (
+                (n.b[near] - self.org[axis]) * self.inv[axis],
+                (n.b[far] - self.org[axis]) * self.inv[axis],
+            )
+        };
+        let (nx, fx) = slab(0);
+        let (ny, fy) = slab(1);
+        let (nz, fz) = slab(2);
+        let t0 = nx.max(ny).max(nz.max(Vec4::ZERO));
+        let t1 = fx.min(fy).min(fz) * FAR_SCALE;
+        let t1 = t1.min(Vec4::splat(tmax));
+        (t0, t0.cmple(t1).bitmask())
+    }
+}
+
+/// Per-ray constants of the four-lane watertight test.
+struct RayTri {
+    pre: RayPre,
+    o: [Vec4; 3],
+    sx: Vec4,
+    sy: Vec4,
+    sz: Vec4,
+}
+
+impl RayTri {
+    #[inline(always)]
+    fn new(pre: RayPre) -> Self {
+        let o = [
+            Vec4::splat(pre.org[pre.kx]),
+            Vec4::splat(pre.org[pre.ky]),
+            Vec4::splat(pre.org[pre.kz]),
+        ];
+        RayTri {
+            o,
+            sx: Vec4::splat(pre.sx),
+            sy: Vec4::splat(pre.sy),
+            sz: Vec4::splat(pre.sz),
+            pre,
+        }
+    }
+
+    /// Distances (∞ where missed) and barycentrics of the four lanes. Lane for
+    /// lane the same arithmetic as `RayPre::intersect`.
+    #[inline(always)]
+    fn hit(&self, p: &Packet, tris: &[[Vec3A; 3]], base: usize, tmax: f32) -> (Vec4, Vec4, Vec4) {
+        let (kx, ky, kz) = (self.pre.kx, self.pre.ky, self.pre.kz);
+        // Vertices relative to the origin, sheared (Woop et al. §3).
+        let shear = |v: &[Vec4; 3]| {
+            let x = v[kx] - self.o[0];
+            let y = v[ky] - self.o[1];
+            let z = v[kz] - self.o[2];
+            (x - self.sx * z, y - self.sy * z, z)
+        };
+        let (ax, ay, az) = shear(&p.v[0]);
+        let (bx, by, bz) = shear(&p.v[1]);
+        let (cx, cy, cz) = shear(&p.v[2]);
+        let u = cx * by - cy * bx;
+        let v = ax * cy - ay * cx;
+        let w = bx * ay - by * ax;
+        let zero = Vec4::ZERO;
+        if (u.cmpeq(zero) | v.cmpeq(zero) | w.cmpeq(zero)).any() {
+            return self.hit_scalar(tris, base, tmax);
+        }
+        let miss_edge =
+            (u.cmplt(zero) | v.cmplt(zero) | w.cmplt(zero)) & (u.cmpgt(zero) | v.cmpgt(zero) | w.cmpgt(zero));
+        let det = u + v + w;
+        let t_scaled = u * (self.sz * az) + v * (self.sz * bz) + w * (self.sz * cz);
+        // Compare before dividing, sign-corrected (multiplying by ±1 is exact).
+        let sign = Vec4::select(det.cmplt(zero), Vec4::NEG_ONE, Vec4::ONE);
+        let ts = t_scaled * sign;
+        let ds = det * sign;
+        let ok = !miss_edge & det.cmpne(zero) & ts.cmpgt(zero) & ts.cmplt(Vec4::splat(tmax) * ds);
+        let inv = Vec4::ONE / det;
+        let t = Vec4::select(ok, t_scaled * inv, Vec4::INFINITY);
+        (t, v * inv, w * inv)
+    }
+
+    /// The packet lane by lane through the scalar test (edge functions exactly 0).
+    #[cold]
+    fn hit_scalar(&self, tris: &[[Vec3A; 3]], base: usize, tmax: f32) -> (Vec4, Vec4, Vec4) {
+        let (mut t, mut b1, mut b2) = ([f32::INFINITY; 4], [0.0; 4], [0.0; 4]);
+        for lane in 0..LANES {
+            if let Some((tl, u, v)) = self.pre.intersect(&tris[base + lane], tmax) {
+                (t[lane], b1[lane], b2[lane]) = (tl, u, v);
+            }
+        }
+        (Vec4::from_array(t), Vec4::from_array(b1), Vec4::from_array(b2))
+    }
+}
+
+/// Traversal stack: 96 entries inline, left uninitialised (zeroing them would
+/// cost as much as a few box tests per ray); deeper trees, which only
+/// pathological inputs build, spill into a vector that allocates only then.
+struct Stack {
+    buf: [MaybeUninit<(u32, f32)>; 96],
+    len: usize,
+    spill: Vec<(u32, f32)>,
+}
+
+impl Stack {
+    #[inline(always)]
+    fn new() -> Self {
+        Stack {
+            buf: [MaybeUninit::uninit(); 96],
+            len: 0,
+            spill: Vec::new(),
+        }
+    }
+    #[inline(always)]
+    fn push(&mut self, e: (u32, f32)) {
+        if self.len < self.buf.len() {
+            self.buf[self.len].write(e);
+            self.len += 1;
+        } else {
+            self.spill.push(e);
+        }
+    }
+    #[inline(always)]
+    fn pop(&mut self) -> Option<(u32, f32)> {
+        if let Some(e) = self.spill.pop() {
+            return Some(e);
+        }
+        if self.len == 0 {
+            return None;
+        }
+        self.len -= 1;
+        // SAFETY: entries below `len` were written by `push`.
+        Some(unsafe { self.buf[self.len].assume_init() })
+    }
+}
+
+/// Lanes of `mask` (bits 0..4) in order of their entry distance, nearest first.
+#[inline(always)]
+fn by_distance(t: Vec4, mut mask: u32, out: &mut [(u32, f32); 4]) -> usize {
+    let t = t.to_array();
+    let mut n = 0;
+    while mask != 0 {
+        let lane = mask.trailing_zeros();
+        mask &= mask - 1;
+        // Insertion into a list of at most four.
+        let e = (lane, t[lane as usize]);
+        let mut i = n;
+        while i > 0 && out[i - 1].1 > e.1 {
+            out[i] = out[i - 1];
+            i -= 1;
+        }
+        out[i] = e;
+        n += 1;
+    }
+    n
+}
+
+impl Bvh4 {
+    /// Build over `tris` (all non-degenerate or not; degenerate ones are never
+    /// hit) with the caller's indices `ids`; `pad(lo, hi)` widens each box.
+    pub fn build(tris: &[[glam::Vec3; 3]], ids: &[u32], pad: impl Fn(Vec3A, Vec3A) -> Aabb) -> Bvh4 {
+        debug_assert!(!tris.is_empty() && tris.len() == ids.len());
+        let ot: Vec<Triangle> = tris
+            .iter()
+            .map(|t| Triangle {
+                v0: t[0].into(),
+                v1: t[1].into(),
+                v2: t[2].into(),
+            })
+            .collect();
+        // Pre-split boxes of large triangles (each piece's box is tight around the
+        // triangle's part inside it), then pad every piece.
+        let mut boxes: Vec<Aabb> = ot.iter().map(Triangle::aabb).collect();
+        let mut refs: Vec<u32> = (0..tris.len() as u32).collect();
+        let (mut largest, mut mean) = (0.0f32, 0.0f64);
+        for b in &boxes {
+            largest = largest.max(b.half_area());
+            mean += b.half_area() as f64;
+        }
+        mean /= boxes.len() as f64;
+        if largest.is_finite() && mean.is_finite() {
+            obvhs::splits::split_aabbs_preset(&mut boxes, &mut refs, &ot, mean as f32, largest);
+        }
+        let boxes: Vec<Aabb> = boxes.iter().map(|b| pad(b.min, b.max)).collect();
+        let p = BvhBuildParams::medium_build();
+        let mut bvh2 = obvhs::ploc::PlocBuilder::with_capacity(boxes.len()).build(
+            p.ploc_search_distance,
+            &boxes,
+            refs,
+            p.sort_precision,
+            p.search_depth_threshold,
+        );
+        bvh2.uses_spatial_splits = true;
+        obvhs::bvh2::reinsertion::ReinsertionOptimizer::default().run(&mut bvh2, p.reinsertion_batch_ratio, None);
+        let mut out = Bvh4 {
+            nodes: Vec::new(),
+            packets: Vec::new(),
+            root: 0,
+            tris: Vec::new(),
+        };
+        out.root = out.collapse(&bvh2, tris, ids);
+        out
+    }
+
+    /// Collapse the binary tree into 4-wide nodes, breadth first, with an
+    /// explicit work list (no recursion, so tree depth cannot overflow a stack).
+    fn collapse(&mut self, bvh2: &Bvh2, tris: &[[glam::Vec3; 3]], ids: &[u32]) -> u32 {
+        let n2 = &bvh2.nodes;
+        // Triangle count under each binary node (children have higher indices
+        // than their parents only after some passes, so count with a post-order walk).
+        let mut count = vec![0u32; n2.len()];
+        let mut order = Vec::with_capacity(n2.len());
+        let mut todo = vec![0usize];
+        while let Some(i) = todo.pop() {
+            order.push(i);
+            if !n2[i].is_leaf() {
+                let c = n2[i].first_index as usize;
+                todo.extend([c, c + 1]);
+            }
+        }
+        for &i in order.iter().rev() {
+            count[i] = if n2[i].is_leaf() {
+                n2[i].prim_count
+            } else {
+                let c = n2[i].first_index as usize;
+                count[c].saturating_add(count[c + 1])
+            };
+        }
+        let is_leaf = |i: usize| n2[i].is_leaf() || count[i] as usize <= LANES;
+        if is_leaf(0) {
+            return self.leaf(bvh2, 0, tris, ids);
+        }
+        // (binary node, slot in `nodes` to fill).
+        self.nodes.push(Self::empty_node());
+        let mut work = vec![(0usize, 0usize)];
+        while let Some((b, slot)) = work.pop() {
+            // Open the largest inner child until there are four.
+            let c = n2[b].first_index as usize;
+            let mut kids = vec![c, c + 1];
+            while kids.len() < 4 {
+                let best = kids
+                    .iter()
+                    .enumerate()
+                    .filter(|&(_, &k)| !is_leaf(k))
+                    .max_by(|a, b| n2[*a.1].aabb.half_area().total_cmp(&n2[*b.1].aabb.half_area()))
+                    .map(|(i, _)| i);
+                let Some(i) = best else { break };
+                let k = kids.swap_remove(i);
+                let kc = n2[k].first_index as usize;
+                kids.extend([kc, kc + 1]);
+            }
+            for (lane, &k) in kids.iter().enumerate() {
+                let bb = n2[k].aabb;
+                let node = &mut self.nodes[slot];
+                for axis in 0..3 {
+                    node.b[2 * axis][lane] = bb.min[axis];
+                    node.b[2 * axis + 1][lane] = bb.max[axis];
+                }
+                let r = if is_leaf(k) {
+                    self.leaf(bvh2, k, tris, ids)
+                } else {
+                    self.nodes.push(Self::empty_node());
+                    let s = self.nodes.len() - 1;
+                    work.push((k, s));
+                    s as u32
+                };
+                self.nodes[slot].child[lane] = r;
+            }
+        }
+        0
+    }
+
+    fn empty_node() -> Node {
+        let (lo, hi) = (Vec4::INFINITY, Vec4::NEG_INFINITY);
+        Node {
+            b: [lo, hi, lo, hi, lo, hi],
+            child: [u32::MAX; 4],
+        }
+    }
+
+    /// One packet of the (at most four, distinct) triangles under binary node `b`.
+    fn leaf(&mut self, bvh2: &Bvh2, b: usize, tris: &[[glam::Vec3; 3]], ids: &[u32]) -> u32 {
+        let mut prims: Vec<u32> = Vec::with_capacity(LANES);
+        let mut todo = vec![b];
+        while let Some(i) = todo.pop() {
+            let n = &bvh2.nodes[i];
+            if n.is_leaf() {
+                for k in 0..n.prim_count {
+                    let p = bvh2.primitive_indices[(n.first_index + k) as usize];
+                    if !prims.contains(&p) {
+                        prims.push(p);
+                    }
+                }
+            } else {
+                todo.extend([n.first_index as usize, n.first_index as usize + 1]);
+            }
+        }
+        debug_assert!(!prims.is_empty() && prims.len() <= LANES);
+        let mut pk = Packet {
+            v: [[Vec4::ZERO; 3]; 3],
+            id: [0; 4],
+        };
+        for lane in 0..LANES {
+            let p = prims[lane.min(prims.len() - 1)] as usize;
+            let t = tris[p];
+            for (vi, v) in t.iter().enumerate() {
+                for axis in 0..3 {
+                    pk.v[vi][axis][lane] = v[axis];
+                }
+            }
+            pk.id[lane] = ids[p];
+            self.tris.push(t.map(Vec3A::from));
+        }
+        self.packets.push(pk);
+        LEAF | (self.packets.len() - 1) as u32
+    }
+
+    /// Closest hit in (0, `tmax`) along a unit direction `dir` from `org`.
+    #[inline]
+    pub fn closest(&self, org: Vec3A, dir: Vec3A, tmax: f32) -> Option<WideHit> {
+        let rb = RayBox::new(org, dir);
+        let rt = RayTri::new(RayPre::new(org, dir));
+        let mut best: Option<WideHit> = None;
+        let mut tmax = tmax;
+        let mut stack = Stack::new();
+        let mut cur = self.root;
+        let mut sorted = [(0u32, 0.0f32); 4];
+        loop {
+            if cur & LEAF == 0 {
+                let n = &self.nodes[cur as usize];
+                let (t0, mask) = rb.hit(n, tmax);
+                let k = by_distance(t0, mask, &mut sorted);
+                if k > 0 {
+                    for &(lane, t) in sorted[1..k].iter().rev() {
+                        stack.push((n.child[lane as usize], t));
+                    }
+                    cur = n.child[sorted[0].0 as usize];
+                    continue;
+                }
+            } else {
+                let pi = (cur & !LEAF) as usize;
+                let (t, b1, b2) = rt.hit(&self.packets[pi], &self.tris, pi * LANES, tmax);
+                let m = t.min_element();
+                if m < tmax {
+                    let lane = t.cmpeq(Vec4::splat(m)).bitmask().trailing_zeros() as usize;
+                    tmax = m;
+                    best = Some(WideHit {
+                        tri: self.packets[pi].id[lane],
+                        t: m,
+                        b1: b1[lane],
+                        b2: b2[lane],
+                    });
+                }
+            }
+            // Next: the nearest pending child still in front of the closest hit.
+            loop {
+                match stack.pop() {
+                    None => return best,
+                    Some((c, t)) if t <= tmax => {
+                        cur = c;
+                        break;
+                    }
+                    Some(_) => {}
+                }
+            }
+        }
+    }
+
+    /// True when anything lies in (0, `tmax`) along a unit direction `dir`.
+    #[inline]
+    pub fn any(&self, org: Vec3A, dir: Vec3A, tmax: f32) -> bool {
+        let rb = RayBox::new(org, dir);
+        let rt = RayTri::new(RayPre::new(org, dir));
+        let mut stack = Stack::new();
+        let mut cur = self.root;
+        loop {
+            if cur & LEAF == 0 {
+                let n = &self.nodes[cur as usize];
+                let (_, mut mask) = rb.hit(n, tmax);
+                // Any occluder will do: no sorting.
+                if mask != 0 {
+                    let first = mask.trailing_zeros();
+                    mask &= mask - 1;
+                    while mask != 0 {
+                        let lane = 31 - mask.leading_zeros();
+                        mask &= !(1 << lane);
+                        stack.push((n.child[lane as usize], 0.0));
+                    }
+                    cur = n.child[first as usize];
+                    continue;
+                }
+            } else {
+                let pi = (cur & !LEAF) as usize;
+                let (t, _, _) = rt.hit(&self.packets[pi], &self.tris, pi * LANES, tmax);
+                if t.cmplt(Vec4::INFINITY).any() {
+                    return true;
+                }
+            }
+            match stack.pop() {
+                None => return false,
+                Some((c, _)) => cur = c,
+            }
+        }
+    }
+}
