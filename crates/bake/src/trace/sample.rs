@@ -52,20 +52,42 @@ const SOBOL_DIM1: [u32; 32] = {
     v
 };
 
+/// Dimension 1 by bytes: `SOBOL_DIM1_BYTES[k][b]` is the XOR of the direction
+/// numbers of the bits set in byte value `b` at byte position `k`, so a point
+/// takes four table reads instead of a loop over its (scrambled, so random)
+/// index bits with a branch on each. Bit for bit the same as that loop (XOR is
+/// exact; the test below compares them).
+const SOBOL_DIM1_BYTES: [[u32; 256]; 4] = {
+    let mut t = [[0u32; 256]; 4];
+    let mut k = 0;
+    while k < 4 {
+        let mut b = 0;
+        while b < 256 {
+            let mut y = 0u32;
+            let mut bit = 0;
+            while bit < 8 {
+                if (b >> bit) & 1 != 0 {
+                    y ^= SOBOL_DIM1[k * 8 + bit];
+                }
+                bit += 1;
+            }
+            t[k][b] = y;
+            b += 1;
+        }
+        k += 1;
+    }
+    t
+};
+
 #[inline]
 fn sobol2d(index: u32) -> (u32, u32) {
     // Dimension 0 is the van der Corput sequence: bit reversal.
     let x = index.reverse_bits();
-    let mut y = 0u32;
-    let mut i = index;
-    let mut k = 0;
-    while i != 0 {
-        if i & 1 != 0 {
-            y ^= SOBOL_DIM1[k];
-        }
-        i >>= 1;
-        k += 1;
-    }
+    let b = index.to_le_bytes();
+    let y = SOBOL_DIM1_BYTES[0][b[0] as usize]
+        ^ SOBOL_DIM1_BYTES[1][b[1] as usize]
+        ^ SOBOL_DIM1_BYTES[2][b[2] as usize]
+        ^ SOBOL_DIM1_BYTES[3][b[3] as usize];
     (x, y)
 }
 
@@ -136,6 +158,27 @@ pub fn cosine_hemisphere(u: [f32; 2]) -> Vec3 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_byte_tables_give_the_direction_number_sum() {
+        // Dimension 1 as the definition has it: XOR of v_k over the set bits.
+        let by_bits = |mut i: u32| {
+            let (mut y, mut k) = (0u32, 0);
+            while i != 0 {
+                if i & 1 != 0 {
+                    y ^= SOBOL_DIM1[k];
+                }
+                i >>= 1;
+                k += 1;
+            }
+            y
+        };
+        for n in 0..200_000u64 {
+            let i = if n < 70_000 { n as u32 } else { (mix64(n) >> 32) as u32 };
+            assert_eq!(sobol2d(i).1, by_bits(i), "index {i}");
+        }
+        assert_eq!(sobol2d(u32::MAX).1, by_bits(u32::MAX));
+    }
 
     #[test]
     fn unscrambled_sobol_matches_the_reference_sequence() {
