@@ -240,8 +240,10 @@ fn emissive_sphere_over_plane_matches_the_sphere_form_factor() {
     // 128×64 tessellation inscribed in radius R: its solid angle is about 0.1 %
     // smaller than the true sphere's, so the mean is held to 0.6 % (tessellation
     // plus the 0.5 % bias bound; measured 0.03 %). Emitter triangles are chosen by
-    // power, not by what the texel sees, so single texels are noisy: σ = 3.3 % at
-    // 256 spp measured, 1.6 % at the 1024 spp used here; each is held to 8 % (5σ).
+    // the light tree, by what each texel sees: σ = 0.86 % per texel at 256 spp in
+    // the unbiased mode (3.3 % when they were chosen by power alone), about 0.43 %
+    // at the 1024 spp used here; each texel is held to 3 % (7σ, so that the
+    // default mode's cache and denoiser have room; power-only selection fails it).
     let dir = tempfile::tempdir().unwrap();
     let (r, c) = (0.5f32, Vec3::new(0.2, 1.6, 0.1));
     let (s, plane_mesh) = kiln_fixtures::emissive_sphere_over_plane(r, c, 4.0, 64);
@@ -259,7 +261,7 @@ fn emissive_sphere_over_plane_matches_the_sphere_form_factor() {
             let expected = 4.0 * (r * r / d.length_squared()) * (d.y / d.length());
             let ratio = t[0] / expected;
             assert!(
-                (ratio - 1.0).abs() < 0.08,
+                (ratio - 1.0).abs() < 0.03,
                 "{mode}: texel {i} at {p}: {} vs {expected}",
                 t[0]
             );

@@ -6,8 +6,9 @@
 //! L_o = ∫ (1/π) L_i cos θ dω with
 //! - cosine-weighted hemisphere sampling (Malley's method, concentric disk);
 //! - next-event estimation to every punctual light, to one emissive triangle
-//!   chosen by power, and to the environment map, combined with BSDF sampling by
-//!   the power heuristic (Veach 1997, §9.2);
+//!   chosen by the light tree for this point ([`super::light_tree`]), and to the
+//!   environment map, combined with BSDF sampling by the power heuristic (Veach
+//!   1997, §9.2);
 //! - `bounces` indirect bounces off Lambertian albedo, with Russian roulette after
 //!   the second bounce, which keeps the estimator unbiased.
 //!
@@ -306,8 +307,7 @@ impl Context<'_> {
                 l += f * ls.irradiance * cos;
             }
         }
-        if !self.emitters.is_empty() {
-            let tri = self.emitters.pick(sampler.get_2d(s, pair + 2)[0]);
+        if let Some((tri, pdf_area)) = self.emitters.pick(sampler.get_2d(s, pair + 2)[0], v.p, v.n) {
             let (b1, b2) = sample_triangle(sampler.get_2d(s, pair + 1));
             let (y, _) = self.geom.surface(tri, b1, b2);
             let sh = &self.geom.shading[tri as usize];
@@ -322,7 +322,7 @@ impl Context<'_> {
             let cos = v.n.dot(wi);
             if cos_l > 0.0 && cos > 0.0 && v.ng.dot(wi) > 0.0 && d2 > 0.0 {
                 let le = self.emission(m, tri, b1, b2);
-                let pdf_l = self.emitters.pdf_area[tri as usize] * d2 / cos_l;
+                let pdf_l = pdf_area * d2 / cos_l;
                 if le != Vec3::ZERO && pdf_l > 0.0 {
                     let toward = if sh.ng.dot(wi) < 0.0 { sh.ng } else { -sh.ng };
                     let target = offset_ray_origin(y, toward);
@@ -471,7 +471,8 @@ impl Context<'_> {
             }
             let le = self.emission(m, h.tri, h.b1, h.b2);
             if le != Vec3::ZERO {
-                let pdf_area = self.emitters.pdf_area[h.tri as usize];
+                // As `direct` would have chosen it from the vertex the ray left.
+                let pdf_area = self.emitters.pdf_area(h.tri, v.p, v.n);
                 let w = if pdf_area > 0.0 {
                     let cos_l = wo.dot(sh.ng).abs();
                     power_heuristic(pdf_b, pdf_area * h.t * h.t / cos_l)

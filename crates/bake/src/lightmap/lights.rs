@@ -1,7 +1,8 @@
 //! Light sources as the integrator samples them: KHR_lights_punctual lights,
-//! emissive triangles (area lights, chosen in proportion to their power) and the
+//! emissive triangles (area lights, chosen per shading point by a light tree) and the
 //! sky (constant radiance or an importance-sampled equirectangular map).
 
+use super::light_tree::{Emitter, LightTree};
 use crate::texel::geometry::{Frame, Geometry};
 use glam::{Vec2, Vec3};
 use kiln_scene::{LightKind, Scene};
@@ -138,14 +139,15 @@ pub enum Cull {
     Behind,
 }
 
-/// Emissive triangles with a power-proportional selection CDF.
+/// Emissive triangles, chosen per shading point through a [`LightTree`].
 pub struct Emitters {
     /// Emissive triangle ids.
     pub tris: Vec<u32>,
-    cdf: Vec<f32>,
-    /// Area-measure pdf of choosing each triangle's points through light sampling
-    /// (selection probability / area), 0 for non-emitters. Indexed by triangle id.
-    pub pdf_area: Vec<f32>,
+    /// Position of each triangle id in `tris` (`u32::MAX` for non-emitters).
+    index: Vec<u32>,
+    /// Area of each emitter (bake frame).
+    area: Vec<f32>,
+    tree: LightTree,
 }
 
 impl Emitters {
@@ -170,34 +172,58 @@ impl Emitters {
             let w = per_material[s.material as usize] * geom.area[i];
             if w > 0.0 && w.is_finite() {
                 tris.push(i as u32);
-                power.push(w as f64);
+                power.push(w);
             }
         }
-        let total: f64 = power.iter().sum();
-        let mut acc = 0.0;
-        let mut cdf = Vec::with_capacity(power.len());
-        let mut pdf_area = vec![0.0f32; geom.len()];
-        for (k, &w) in power.iter().enumerate() {
-            acc += w;
-            cdf.push((acc / total) as f32);
-            let t = tris[k] as usize;
-            pdf_area[t] = ((w / total) / geom.area[t] as f64) as f32;
+        let mut index = vec![u32::MAX; geom.len()];
+        for (k, &t) in tris.iter().enumerate() {
+            index[t as usize] = k as u32;
         }
-        if let Some(last) = cdf.last_mut() {
-            *last = 1.0;
+        let list: Vec<Emitter> = tris
+            .iter()
+            .zip(&power)
+            .map(|(&t, &w)| {
+                let v = geom.positions[t as usize];
+                let sh = &geom.shading[t as usize];
+                Emitter {
+                    lo: v[0].min(v[1]).min(v[2]),
+                    hi: v[0].max(v[1]).max(v[2]),
+                    power: w,
+                    normal: sh.ng,
+                    two_sided: geom.materials[sh.material as usize].double_sided,
+                }
+            })
+            .collect();
+        Emitters {
+            area: tris.iter().map(|&t| geom.area[t as usize]).collect(),
+            tree: LightTree::build(&list),
+            tris,
+            index,
         }
-        Emitters { tris, cdf, pdf_area }
     }
 
     pub fn is_empty(&self) -> bool {
         self.tris.is_empty()
     }
 
-    /// Choose an emitter with `u` in [0, 1).
+    /// Choose an emitter for the receiver at `p` with shading normal `n`, with
+    /// `u` in [0, 1): the triangle and the area-measure pdf of light sampling
+    /// at its points, or None when no emitter can light the point.
     #[inline]
-    pub fn pick(&self, u: f32) -> u32 {
-        let k = self.cdf.partition_point(|&c| c <= u).min(self.tris.len() - 1);
-        self.tris[k]
+    pub fn pick(&self, u: f32, p: Vec3, n: Vec3) -> Option<(u32, f32)> {
+        let (k, pmf) = self.tree.sample(u, p, n)?;
+        Some((self.tris[k as usize], pmf / self.area[k as usize]))
+    }
+
+    /// The area-measure pdf with which [`Self::pick`] at (`p`, `n`) samples the
+    /// points of triangle `tri` (0 for non-emitters).
+    #[inline]
+    pub fn pdf_area(&self, tri: u32, p: Vec3, n: Vec3) -> f32 {
+        let k = self.index[tri as usize];
+        if k == u32::MAX {
+            return 0.0;
+        }
+        self.tree.pmf(k, p, n) / self.area[k as usize]
     }
 }
 

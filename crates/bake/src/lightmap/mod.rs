@@ -17,6 +17,7 @@ pub mod cache;
 pub mod check;
 pub mod denoise;
 pub mod integrate;
+pub mod light_tree;
 pub mod lights;
 pub mod links;
 pub mod output;
