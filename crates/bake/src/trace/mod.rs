@@ -1,4 +1,4 @@
-//! Ray tracing against the scene: a 4-wide BVH ([`wide`], built with obvhs) with
+//! Ray tracing against the scene: a 4-wide BVH (module `wide`, built with obvhs) with
 //! a watertight ray–triangle test and self-intersection-free ray origins. This is
 //! the only module that knows about obvhs, so the BVH can be swapped. [`sample`]
 //! holds the per-texel sample sequences and the directions drawn from them.
@@ -132,7 +132,7 @@ fn traversal_dir(dir: Vec3, len: f32) -> Vec3A {
     Vec3A::from(dir / len)
 }
 
-/// The scene's triangles in a 4-wide BVH ([`wide`]).
+/// The scene's triangles in a 4-wide BVH (module `wide`).
 pub struct Tracer {
     bvh: Option<Bvh4>,
     /// Triangles in the tree (before pre-splitting).
