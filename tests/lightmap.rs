@@ -148,7 +148,7 @@ fn point_light_over_plane_gives_inverse_square_cosine() {
     let bake = bake_ok(
         &path,
         &dir.path().join("out"),
-        &unbiased(&["--resolution", "48", "--samples", "4", "--bounces", "2"]),
+        &at_points(&["--resolution", "48", "--samples", "4", "--bounces", "2"]),
     );
     let pts = sample_points(&s, mesh, Mat4::IDENTITY, IDENTITY, 48);
     let mut checked = 0;
@@ -205,7 +205,7 @@ fn spot_and_directional_lights_follow_khr_lights_punctual() {
     let bake = bake_ok(
         &path,
         &dir.path().join("out"),
-        &unbiased(&["--resolution", "48", "--samples", "2", "--bounces", "0"]),
+        &at_points(&["--resolution", "48", "--samples", "2", "--bounces", "0"]),
     );
     let pts = sample_points(&s, mesh, Mat4::IDENTITY, IDENTITY, 48);
     let (scale, offset) = (
@@ -885,4 +885,104 @@ fn an_unchanged_rebake_does_no_work_and_says_up_to_date() {
     std::thread::sleep(std::time::Duration::from_millis(20));
     bake_ok(&path, &out, &["--resolution", "64", "--samples", "32"]);
     assert_ne!(stamp(), again, "an edited scene is baked again");
+}
+
+#[test]
+fn footprints_box_filter_a_hard_shadow_edge() {
+    // A sun at a slant over a plane, a cube hovering above it: direct light only,
+    // so a texel's exact value is E⊥·cos/π times the fraction of its square that
+    // sees the sun (found here by 32×32 points per texel and an analytic ray–box
+    // test, independent of Kiln's tracer). With footprints each edge texel holds
+    // that fraction; point-sampled (`--footprint off`), it is 0 or 1.
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = Scene::default();
+    let m = s.material("white", [0.5; 3], [0.0; 3]);
+    let plane_mesh = plane(&mut s, 1.0, m);
+    s.node("plane", plane_mesh, Vec3::ZERO);
+    let mut b = Prim {
+        material: m,
+        ..Default::default()
+    };
+    let (bc, bh) = (Vec3::new(0.0, 0.5, 0.0), Vec3::splat(0.25));
+    b.cuboid(Vec3::ZERO, bh, false);
+    let block = s.mesh("block", vec![b]);
+    s.node("block", block, bc);
+    let sun = Vec3::new(0.3, -1.0, 0.17).normalize();
+    s.light(
+        "sun",
+        Light::Directional {
+            color: [1.0; 3],
+            intensity: 3.0,
+        },
+        Vec3::Y * 5.0,
+        sun,
+    );
+    let res = 48;
+    s.pack(res, 2);
+    let path = write_scene(&s, dir.path(), "edge.gltf");
+    let pts = sample_points(&s, plane_mesh, Mat4::IDENTITY, IDENTITY, res);
+    let full = 3.0 * (-sun).dot(Vec3::Y) / PI;
+    // The plane's chart is affine: world position of texel-space (x, y) from
+    // three interior texel centres.
+    let c = |x: u32, y: u32| pts[(y * res + x) as usize].expect("interior texel").0;
+    let (mid, step_x, step_y) = (c(20, 20), c(21, 20) - c(20, 20), c(20, 21) - c(20, 20));
+    let world = |x: f32, y: f32| mid + step_x * (x - 20.5) + step_y * (y - 20.5);
+    let sees_sun = |p: Vec3| {
+        // Slab test of the ray p − t·sun against the cube.
+        let (o, d) = (p - bc, -sun);
+        let (mut t0, mut t1) = (0.0f32, f32::INFINITY);
+        for a in 0..3 {
+            let (lo, hi) = ((-bh[a] - o[a]) / d[a], (bh[a] - o[a]) / d[a]);
+            t0 = t0.max(lo.min(hi));
+            t1 = t1.min(lo.max(hi));
+        }
+        t0 > t1
+    };
+    let fraction = |x: u32, y: u32| {
+        let k = 32;
+        let lit = (0..k * k)
+            .filter(|i| {
+                let (u, v) = ((i % k) as f32 + 0.5, (i / k) as f32 + 0.5);
+                sees_sun(world(x as f32 + u / k as f32, y as f32 + v / k as f32))
+            })
+            .count();
+        lit as f32 / (k * k) as f32
+    };
+    let args = ["--resolution", "48", "--samples", "256", "--bounces", "0"];
+    let boxed = bake_ok(&path, &dir.path().join("boxed"), &unbiased(&args));
+    let point = bake_ok(&path, &dir.path().join("point"), &at_points(&args));
+    let (mut edge, mut err_box, mut err_point, mut worst) = (0, 0.0f32, 0.0f32, 0.0f32);
+    for y in 1..res - 1 {
+        for x in 1..res - 1 {
+            // Texels whose square lies inside the plane's chart: it and its
+            // neighbours all sample the plane.
+            let inside = (y - 1..=y + 1).all(|yy| (x - 1..=x + 1).all(|xx| pts[(yy * res + xx) as usize].is_some()));
+            if !inside {
+                continue;
+            }
+            let f = fraction(x, y);
+            let i = (y * res + x) as usize;
+            let (vb, vp) = (boxed.atlases[0].texels[i][0], point.atlases[0].texels[i][0]);
+            let e = (vb - f * full).abs() / full;
+            worst = worst.max(e);
+            if f > 0.05 && f < 0.95 {
+                edge += 1;
+                err_box += e;
+                err_point += (vp - f * full).abs() / full;
+            }
+        }
+    }
+    let (mb, mp) = (err_box / edge as f32, err_point / edge as f32);
+    eprintln!(
+        "{edge} edge texels: mean |error| {mb:.4} of full sun with footprints, {mp:.4} point-sampled; worst texel {worst:.4}"
+    );
+    assert!(edge > 20, "the shadow's edge crosses {edge} texels (32 measured)");
+    // 256 stratified points per texel find the lit fraction to about 1/64: each
+    // texel, edge or not, within 4 % of full sun (measured worst 1.7 %; the edge
+    // texels' mean error 0.67 %, against 28 % point-sampled).
+    assert!(
+        worst < 0.04,
+        "a texel is {worst} of full sun off its box-filtered value"
+    );
+    assert!(mp > 0.15 && mb < mp / 5.0, "footprints {mb} vs point samples {mp}");
 }

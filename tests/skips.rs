@@ -51,7 +51,18 @@ fn manifest(out: &Path) -> Value {
     serde_json::from_slice(&std::fs::read(out.join("bake.json")).unwrap()).unwrap()
 }
 
-const ARGS: [&str; 6] = ["--resolution", "64", "--samples", "4", "--bounces", "0"];
+/// Point-sampled texels (`--footprint off`), so that each texel is next-event
+/// estimation at one point: exact, and exactly 0 in shadow or outside a cone.
+const ARGS: [&str; 8] = [
+    "--resolution",
+    "64",
+    "--samples",
+    "4",
+    "--bounces",
+    "0",
+    "--footprint",
+    "off",
+];
 
 #[test]
 fn a_node_without_a_light_map_still_casts_its_shadow() {

@@ -118,6 +118,14 @@ pub fn unbiased<'a>(args: &[&'a str]) -> Vec<&'a str> {
     [args, &UNBIASED[..]].concat()
 }
 
+/// The unbiased mode with every sample from the texel's one sample point
+/// (`--footprint off`), for tests that compare a texel exactly (1e-4) with the
+/// analytic value at that point. With footprints a texel is the mean over its
+/// square, which differs from the value at one point by O(texel²) curvature.
+pub fn at_points<'a>(args: &[&'a str]) -> Vec<&'a str> {
+    [args, &UNBIASED[..], &["--footprint", "off"]].concat()
+}
+
 pub fn rgb(t: [f32; 4]) -> Vec3 {
     Vec3::new(t[0], t[1], t[2])
 }

@@ -21,6 +21,7 @@
 
 use super::cache::RadianceCache;
 use super::lights::{Cull, Emitters, Punctual, Sky, sample_triangle};
+use crate::texel::footprint::Footprint;
 use crate::texel::geometry::{BakeMaterial, Geometry};
 use crate::texel::raster::TexelSample;
 use crate::trace::sample::{TexelSampler, cosine_hemisphere, onb};
@@ -55,7 +56,19 @@ pub struct Context<'a> {
     /// Samples from this index on read [`Self::second`] (the halves of a fixed
     /// bake); None: the odd ones do (adaptive sampling, whose checkpoints move).
     pub second_from: Option<u32>,
+    /// Per atlas, the triangles covering each texel's square: samples start at
+    /// points spread over it (`footprint_vertex`). None: every sample
+    /// starts at the texel's one sample point.
+    pub footprints: Option<&'a [Footprint]>,
 }
+
+/// Sampler dimension pair of the point in the texel's footprint (apart from the
+/// path's pairs, `depth · 4 + 0…3`).
+const FOOTPRINT_PAIR: u32 = 0x00f0_0d00;
+/// Points drawn in a texel's square before a sample gives up on its footprint.
+const FOOTPRINT_TRIES: u32 = 8;
+/// Occlusion rays one sample spends on finding a visible footprint point.
+const FOOTPRINT_RAYS: u32 = 2;
 
 /// Shadow rays not traced because a light could not reach the shading point.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -406,8 +419,13 @@ impl Context<'_> {
     pub fn trace_texel(&self, r: &mut TexelResult, atlas: u32, x: u32, y: u32, until: u32) {
         let sampler = TexelSampler::new(self.seed, atlas, x, y);
         let mut counts = Counts::default();
+        let footprint = self.footprints.map(|f| &f[atlas as usize]);
         for s in r.samples..until {
-            let (l, back) = self.path(r.v0, &sampler, s, &mut counts);
+            let v = match footprint {
+                Some(f) => self.footprint_vertex(r.v0, f, x, y, &sampler, s, &mut counts.rays),
+                None => r.v0,
+            };
+            let (l, back) = self.path(v, &sampler, s, &mut counts);
             r.backfaces += back as u32;
             if l.is_finite() {
                 // Running mean.
@@ -421,6 +439,50 @@ impl Context<'_> {
         r.rays += counts.rays;
         r.culled.merge(&counts.culled);
         r.valid = (r.backfaces as f32) <= MAX_BACKFACE_FRACTION * r.samples as f32;
+    }
+
+    /// Where sample `s` of texel (x, y) starts: a point of the texel's square
+    /// (stratified over samples) on its chart's triangle there, that the
+    /// texel's own unoccluded point `v0` sees. Points outside the chart or
+    /// hidden from `v0` (under a wall standing on a floor) are drawn again, up
+    /// to [`FOOTPRINT_TRIES`] points and [`FOOTPRINT_RAYS`] occlusion rays; only
+    /// then does the sample start at `v0`. So the texel averages over the part
+    /// of its square that its chart covers and that lies outside geometry; `v0`,
+    /// which may sit on the chart's boundary where walls meet, takes almost no
+    /// samples (falling back to it at once let light through the corner of the
+    /// demo's room into an otherwise valid texel: a 5.9× firefly).
+    #[allow(clippy::too_many_arguments)]
+    fn footprint_vertex(
+        &self,
+        v0: Vertex,
+        f: &Footprint,
+        x: u32,
+        y: u32,
+        sampler: &TexelSampler,
+        s: u32,
+        rays: &mut u64,
+    ) -> Vertex {
+        let from = offset_ray_origin(v0.p, v0.ng);
+        let mut traced = 0;
+        for k in 0..FOOTPRINT_TRIES {
+            let Some((tri, b1, b2)) = f.locate(x, y, sampler.get_2d(s, FOOTPRINT_PAIR + k)) else {
+                continue;
+            };
+            let (p, n) = self.geom.surface(tri, b1, b2);
+            // As `start_texel` takes the texel's own point: the front side.
+            let ng = self.geom.shading[tri as usize].ng;
+            let n = if n.dot(ng) > 0.0 { n } else { ng };
+            let to = offset_ray_origin(p, ng);
+            *rays += 1;
+            if !self.tracer.occluded(from, to - from, 1.0) {
+                return Vertex { p, n, ng };
+            }
+            traced += 1;
+            if traced == FOOTPRINT_RAYS {
+                break;
+            }
+        }
+        v0
     }
 
     /// One path sample from the receiver. Returns (L, first ray hit a back face).

@@ -341,7 +341,7 @@ fn split(ids: &mut [u32], leaf: &[Bounds]) -> usize {
     let mut best: Option<(f32, usize, usize)> = None;
     for axis in 0..3 {
         let w = chi[axis] - clo[axis];
-        if !(w > 0.0) {
+        if w.is_nan() || w <= 0.0 {
             continue;
         }
         let bucket =

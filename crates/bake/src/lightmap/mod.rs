@@ -32,6 +32,7 @@ pub use settings::{Estimator, LightmapSettings};
 
 use crate::BakeError;
 use crate::texel::driver::{self, Progress};
+use crate::texel::footprint::Footprint;
 use crate::texel::placement::Placement;
 use crate::trace::Tracer;
 use kiln_scene::Scene;
@@ -203,6 +204,13 @@ pub fn bake_lightmap(
     timings.bvh = t.elapsed().as_secs_f64();
     // 5. Every texel, fixed or adaptive: in one pass of full paths, or in passes
     //    that read the previous pass's light maps (the radiance cache).
+    // Footprints of every atlas's texels (light-map UVs: placed triangles are
+    // where they lie).
+    let footprints: Vec<Footprint> = if settings.footprint {
+        plan.rasters.iter().map(Footprint::build).collect()
+    } else {
+        Vec::new()
+    };
     let ctx = integrate::Context {
         scene,
         geom,
@@ -216,6 +224,7 @@ pub fn bake_lightmap(
         cache: None,
         second: None,
         second_from: None,
+        footprints: settings.footprint.then_some(&footprints[..]),
     };
     let t = Instant::now();
     let Traced {

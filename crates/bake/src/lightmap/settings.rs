@@ -57,6 +57,12 @@ pub struct LightmapSettings {
     /// (and a manifest identical to one written before the field existed).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub encodings: Vec<crate::io::compact::Encoding>,
+    /// Spread each texel's samples over its square (the part its chart covers
+    /// and that lies outside geometry): a box-filtered texel. Off: every sample
+    /// from the texel's one sample point. Manifests written before the field
+    /// existed were point-sampled.
+    #[serde(default)]
+    pub footprint: bool,
 }
 
 /// How a bake estimates indirect light (`--estimator`).
@@ -107,6 +113,7 @@ impl Default for LightmapSettings {
             denoise: true,
             estimator: Estimator::Cache,
             encodings: Vec::new(),
+            footprint: true,
         }
     }
 }

@@ -87,6 +87,11 @@ pub struct LightmapArgs {
     /// pass's light maps; `path` traces every sample to its end (unbiased: reference bakes).
     #[arg(long, value_enum, default_value = "cache")]
     pub estimator: EstimatorArg,
+    /// Spread each texel's samples over its square (the part its chart covers, outside
+    /// geometry): box-filtered texels, antialiased shadow and contact edges; off samples
+    /// every path from the texel's one sample point.
+    #[arg(long, value_enum, default_value = "on")]
+    pub footprint: Switch,
     /// Atlas encodings: the EXR is always written (the source of truth); `rgbm` adds an
     /// 8-bit RGBA PNG (three.js RGBMLoader), `ktx2` a KTX 2.0 RGBA16F copy. Comma-separated.
     #[arg(long = "encoding", value_enum, value_delimiter = ',', default_value = "exr")]
@@ -108,6 +113,7 @@ impl LightmapArgs {
             min_samples: self.min_samples,
             only: self.only.clone(),
             denoise: self.denoise == Switch::On,
+            footprint: self.footprint == Switch::On,
             estimator: match self.estimator {
                 EstimatorArg::Path => Estimator::Path,
                 EstimatorArg::Cache => Estimator::Cache,
