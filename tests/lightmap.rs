@@ -895,30 +895,15 @@ fn footprints_box_filter_a_hard_shadow_edge() {
     // test, independent of Kiln's tracer). With footprints each edge texel holds
     // that fraction; point-sampled (`--footprint off`), it is 0 or 1.
     let dir = tempfile::tempdir().unwrap();
-    let mut s = Scene::default();
-    let m = s.material("white", [0.5; 3], [0.0; 3]);
-    let plane_mesh = plane(&mut s, 1.0, m);
-    s.node("plane", plane_mesh, Vec3::ZERO);
-    let mut b = Prim {
-        material: m,
-        ..Default::default()
-    };
-    let (bc, bh) = (Vec3::new(0.0, 0.5, 0.0), Vec3::splat(0.25));
-    b.cuboid(Vec3::ZERO, bh, false);
-    let block = s.mesh("block", vec![b]);
-    s.node("block", block, bc);
     let sun = Vec3::new(0.3, -1.0, 0.17).normalize();
-    s.light(
-        "sun",
-        Light::Directional {
-            color: [1.0; 3],
-            intensity: 3.0,
-        },
-        Vec3::Y * 5.0,
-        sun,
-    );
+    let light = Light::Directional {
+        color: [1.0; 3],
+        intensity: 3.0,
+    };
     let res = 48;
-    s.pack(res, 2);
+    let (s, plane_mesh, _) = plane_and_block(None, light, Vec3::Y * 5.0, sun, res);
+    // The cube's centre and half-size, as `plane_and_block` places it.
+    let (bc, bh) = (Vec3::new(0.0, 0.5, 0.0), Vec3::splat(0.25));
     let path = write_scene(&s, dir.path(), "edge.gltf");
     let pts = sample_points(&s, plane_mesh, Mat4::IDENTITY, IDENTITY, res);
     let full = 3.0 * (-sun).dot(Vec3::Y) / PI;

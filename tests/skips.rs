@@ -14,30 +14,6 @@ use std::path::Path;
 const IDENTITY: [f32; 4] = [1.0, 1.0, 0.0, 0.0];
 const RES: u32 = 64;
 
-/// A plane with a block hovering over it, under a sun (or `light`).
-fn plane_and_block(
-    block_extras: Option<Value>,
-    light: Light,
-    light_pos: Vec3,
-    light_dir: Vec3,
-) -> (Scene, usize, usize) {
-    let mut s = Scene::default();
-    let m = s.material("white", [0.5; 3], [0.0; 3]);
-    let plane_mesh = plane(&mut s, 1.0, m);
-    s.node("plane", plane_mesh, Vec3::ZERO);
-    let mut b = Prim {
-        material: m,
-        ..Default::default()
-    };
-    b.cuboid(Vec3::ZERO, Vec3::splat(0.25), false);
-    let block = s.mesh("block", vec![b]);
-    let n = s.node("block", block, Vec3::new(0.0, 0.5, 0.0));
-    s.nodes[n].extras = block_extras;
-    s.light("light", light, light_pos, light_dir);
-    s.pack(RES, 2);
-    (s, plane_mesh, block)
-}
-
 const SUN: Light = Light::Directional {
     color: [1.0; 3],
     intensity: 3.0,
@@ -70,12 +46,13 @@ fn a_node_without_a_light_map_still_casts_its_shadow() {
     // `--only plane`) gets no texels; the plane's texels are bit-identical to a
     // bake where the block has its own light map: it still occludes.
     let dir = tempfile::tempdir().unwrap();
-    let (all, plane_mesh, _) = plane_and_block(None, SUN, Vec3::Y * 5.0, sun_dir());
+    let (all, plane_mesh, _) = plane_and_block(None, SUN, Vec3::Y * 5.0, sun_dir(), RES);
     let (skip, _, _) = plane_and_block(
         Some(json!({"kiln": {"lightmap": false}})),
         SUN,
         Vec3::Y * 5.0,
         sun_dir(),
+        RES,
     );
     let p_all = write_scene(&all, dir.path(), "all.gltf");
     let p_skip = write_scene(&skip, dir.path(), "skip.gltf");
@@ -135,7 +112,7 @@ fn a_black_emitter_gets_no_texels_and_changes_nothing_else() {
     // its shadow and emits (3 bounces, so its light reaches the plane).
     let dir = tempfile::tempdir().unwrap();
     let scene = |extras: Option<Value>| {
-        let (mut s, _, _) = plane_and_block(extras, SUN, Vec3::Y * 5.0, sun_dir());
+        let (mut s, _, _) = plane_and_block(extras, SUN, Vec3::Y * 5.0, sun_dir(), RES);
         let black = s.material("black lamp", [0.0; 3], [2.0; 3]);
         let block = s.meshes.iter().position(|(n, _)| n == "block").unwrap();
         s.meshes[block].1[0].material = black;
@@ -175,6 +152,7 @@ fn a_node_that_casts_no_shadows_lets_all_light_through() {
         SUN,
         Vec3::Y * 5.0,
         sun_dir(),
+        RES,
     );
     let path = write_scene(&s, dir.path(), "s.gltf");
     let out = dir.path().join("out");
@@ -346,7 +324,13 @@ fn spot_cones_and_lights_behind_the_surface_are_culled() {
 #[test]
 fn bad_extras_and_unknown_only_names_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
-    let (s, _, _) = plane_and_block(Some(json!({"kiln": {"lightmap": "no"}})), SUN, Vec3::Y * 5.0, sun_dir());
+    let (s, _, _) = plane_and_block(
+        Some(json!({"kiln": {"lightmap": "no"}})),
+        SUN,
+        Vec3::Y * 5.0,
+        sun_dir(),
+        RES,
+    );
     let p = write_scene(&s, dir.path(), "bad.gltf");
     let o = bake(&p, &dir.path().join("out"), &ARGS);
     assert_eq!(o.status.code(), Some(1));
@@ -355,7 +339,7 @@ fn bad_extras_and_unknown_only_names_are_clear_errors() {
         err.contains("bad.gltf") && err.contains("node 1 'block'") && err.contains("'lightmap' must be true or false"),
         "{err}"
     );
-    let (s, _, _) = plane_and_block(None, SUN, Vec3::Y * 5.0, sun_dir());
+    let (s, _, _) = plane_and_block(None, SUN, Vec3::Y * 5.0, sun_dir(), RES);
     let p = write_scene(&s, dir.path(), "ok.gltf");
     let o = bake(
         &p,

@@ -155,3 +155,30 @@ pub fn validate(gltf: &Path) {
         report["issues"]["messages"]
     );
 }
+
+/// A plane of half-size 1 at y = 0 with a 0.5 m cube hovering 0.5 m above it
+/// (node extras `block_extras`), under `light`, packed for `res`²; returns the
+/// scene and the plane's and the cube's mesh indices.
+pub fn plane_and_block(
+    block_extras: Option<serde_json::Value>,
+    light: kiln_fixtures::Light,
+    light_pos: Vec3,
+    light_dir: Vec3,
+    res: u32,
+) -> (Scene, usize, usize) {
+    let mut s = Scene::default();
+    let m = s.material("white", [0.5; 3], [0.0; 3]);
+    let plane_mesh = plane(&mut s, 1.0, m);
+    s.node("plane", plane_mesh, Vec3::ZERO);
+    let mut b = kiln_fixtures::Prim {
+        material: m,
+        ..Default::default()
+    };
+    b.cuboid(Vec3::ZERO, Vec3::splat(0.25), false);
+    let block = s.mesh("block", vec![b]);
+    let n = s.node("block", block, Vec3::new(0.0, 0.5, 0.0));
+    s.nodes[n].extras = block_extras;
+    s.light("light", light, light_pos, light_dir);
+    s.pack(res, 2);
+    (s, plane_mesh, block)
+}
