@@ -121,6 +121,10 @@ pub struct TexelResult {
     half: Vec3,
     half_samples: u32,
     v0: Vertex,
+    /// Nothing lies within reach of the texel's square around `v0` (the texel
+    /// samples its centre and no unocclusion ray hit anything): footprint points
+    /// need no visibility ray.
+    open: bool,
     kept: u32,
     backfaces: u32,
     filtered_err2: Option<f32>,
@@ -181,6 +185,7 @@ impl TexelResult {
             half,
             half_samples: samples / 2,
             v0: Vertex { p, n, ng: n },
+            open: false,
             kept: samples,
             backfaces: 0,
             filtered_err2: None,
@@ -266,17 +271,20 @@ impl Context<'_> {
         m.emission * self.texture(m.emission_texture, self.geom.uv0(tri, b1, b2))
     }
 
-    /// Move a texel's sample point out of geometry it lies inside (see module docs).
-    fn unocclude(&self, v: Vertex, texel_size: f32, rays: &mut u64) -> Option<Vec3> {
+    /// Move a texel's sample point out of geometry it lies inside (see module
+    /// docs); and whether any of its rays met anything at all.
+    fn unocclude(&self, v: Vertex, texel_size: f32, rays: &mut u64) -> (Option<Vec3>, bool) {
         let (t, b) = onb(v.ng);
         let origin = offset_ray_origin(v.p, v.ng);
         let reach = 0.75 * texel_size;
         let mut best: Option<(f32, Vec3, Vec3)> = None;
+        let mut near = false;
         for k in 0..8 {
             let (s, c) = (k as f32 * PI / 4.0).sin_cos();
             let dir = t * c + b * s;
             *rays += 1;
             if let Some(h) = self.tracer.closest_hit(origin, dir, reach) {
+                near = true;
                 let sh = &self.geom.shading[h.tri as usize];
                 let single = !self.geom.materials[sh.material as usize].double_sided;
                 if single && dir.dot(sh.ng) > 0.0 && best.is_none_or(|(bt, _, _)| h.t < bt) {
@@ -284,11 +292,12 @@ impl Context<'_> {
                 }
             }
         }
-        best.map(|(t, dir, ng)| {
+        let moved = best.map(|(t, dir, ng)| {
             // Just past the back face, a hundredth of a texel into open space.
             let p = origin + dir * t + ng * (0.01 * texel_size);
             offset_ray_origin(p, ng)
-        })
+        });
+        (moved, near)
     }
 
     /// Next-event estimation at `v` for all light types; `f` is throughput × BRDF.
@@ -391,7 +400,7 @@ impl Context<'_> {
         let ng = self.geom.shading[ts.tri as usize].ng;
         let n = if n.dot(ng) > 0.0 { n } else { ng };
         let mut v0 = Vertex { p, n, ng };
-        let moved = self.unocclude(v0, ts.texel_size, &mut counts.rays);
+        let (moved, near) = self.unocclude(v0, ts.texel_size, &mut counts.rays);
         if let Some(p) = moved {
             v0.p = p;
         }
@@ -406,6 +415,7 @@ impl Context<'_> {
             half: Vec3::ZERO,
             half_samples: 0,
             v0,
+            open: !near && ts.at_centre(),
             kept: 0,
             backfaces: 0,
             filtered_err2: None,
@@ -422,7 +432,7 @@ impl Context<'_> {
         let footprint = self.footprints.map(|f| &f[atlas as usize]);
         for s in r.samples..until {
             let v = match footprint {
-                Some(f) => self.footprint_vertex(r.v0, f, x, y, &sampler, s, &mut counts.rays),
+                Some(f) => self.footprint_vertex(r.v0, r.open, f, x, y, &sampler, s, &mut counts.rays),
                 None => r.v0,
             };
             let (l, back) = self.path(v, &sampler, s, &mut counts);
@@ -451,10 +461,20 @@ impl Context<'_> {
     /// which may sit on the chart's boundary where walls meet, takes almost no
     /// samples (falling back to it at once let light through the corner of the
     /// demo's room into an otherwise valid texel: a 5.9× firefly).
+    ///
+    /// An `open` texel (its point is the texel centre, and none of the eight
+    /// unocclusion rays of ¾ texel met anything) skips the visibility ray: the
+    /// square lies within their reach (≤ 0.71 texel from the centre). Only
+    /// geometry thinner than the 45° gap between those rays (0.77 × its distance)
+    /// standing on the texel could be missed; the samples under it then see its
+    /// inside, darkening the texel by at most the area it covers. This saves
+    /// one ray per sample on most texels (the demo's default bake: 29.3 s with
+    /// the ray on every sample, 21.97 s without footprints).
     #[allow(clippy::too_many_arguments)]
     fn footprint_vertex(
         &self,
         v0: Vertex,
+        open: bool,
         f: &Footprint,
         x: u32,
         y: u32,
@@ -472,6 +492,9 @@ impl Context<'_> {
             // As `start_texel` takes the texel's own point: the front side.
             let ng = self.geom.shading[tri as usize].ng;
             let n = if n.dot(ng) > 0.0 { n } else { ng };
+            if open {
+                return Vertex { p, n, ng };
+            }
             let to = offset_ray_origin(p, ng);
             *rays += 1;
             if !self.tracer.occluded(from, to - from, 1.0) {

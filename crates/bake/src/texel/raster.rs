@@ -38,6 +38,11 @@ pub struct TexelSample {
 }
 
 impl TexelSample {
+    /// The sample point is the texel's centre (inside the triangle).
+    pub fn at_centre(&self) -> bool {
+        self.dist2 == 0.0
+    }
+
     /// A texel sample on triangle `tri` of `chart`, for tests of later stages.
     #[cfg(test)]
     pub(crate) fn synthetic(tri: u32, chart: u32, texel_size: f32) -> TexelSample {
