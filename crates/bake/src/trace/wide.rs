@@ -264,8 +264,9 @@ fn by_distance(t: Vec4, mut mask: u32, out: &mut [(u32, f32); 4]) -> usize {
 }
 
 impl Bvh4 {
-    /// Build over `tris` (all non-degenerate or not; degenerate ones are never
-    /// hit) with the caller's indices `ids`; `pad(lo, hi)` widens each box.
+    /// Build over `tris` (degenerate ones included: the watertight test never
+    /// hits them), reporting hits by the caller's indices `ids`; `pad(lo, hi)`
+    /// widens each box.
     pub fn build(tris: &[[glam::Vec3; 3]], ids: &[u32], pad: impl Fn(Vec3A, Vec3A) -> Aabb) -> Bvh4 {
         debug_assert!(!tris.is_empty() && tris.len() == ids.len());
         let ot: Vec<Triangle> = tris
@@ -310,7 +311,7 @@ impl Bvh4 {
         out
     }
 
-    /// Collapse the binary tree into 4-wide nodes, breadth first, with an
+    /// Collapse the binary tree into 4-wide nodes, depth first, with an
     /// explicit work list (no recursion, so tree depth cannot overflow a stack).
     fn collapse(&mut self, bvh2: &Bvh2, tris: &[[glam::Vec3; 3]], ids: &[u32]) -> u32 {
         let n2 = &bvh2.nodes;
