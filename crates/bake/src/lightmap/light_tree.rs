@@ -212,57 +212,38 @@ impl LightTree {
             return tree;
         }
         let mut ids: Vec<u32> = (0..emitters.len() as u32).collect();
-        // Work list of (range of `ids`, node slot); iterative, so any depth is safe.
-        tree.nodes.push(tree.placeholder());
-        let mut work = vec![(0usize, ids.len(), 0u32, u32::MAX)];
-        while let Some((start, end, slot, parent)) = work.pop() {
-            let range = &mut ids[start..end];
-            let b = range
-                .iter()
+        let union = |ids: &[u32]| {
+            ids.iter()
                 .map(|&i| leaf_bounds[i as usize])
                 .reduce(|a, b| Bounds::union(&a, &b))
-                .expect("non-empty range");
-            if range.len() == 1 {
-                tree.nodes[slot as usize] = Node {
-                    b,
-                    kids: None,
-                    emitter: range[0],
-                    parent,
-                };
-                tree.leaf[range[0] as usize] = slot;
-                continue;
-            }
-            let mid = start + split(range, &leaf_bounds);
-            let (l, r) = (tree.nodes.len() as u32, tree.nodes.len() as u32 + 1);
-            tree.nodes.push(tree.placeholder());
-            tree.nodes.push(tree.placeholder());
-            tree.nodes[slot as usize] = Node {
-                b,
-                kids: Some((l, r)),
-                emitter: u32::MAX,
-                parent,
-            };
-            work.push((start, mid, l, slot));
-            work.push((mid, end, r, slot));
-        }
-        tree
-    }
-
-    fn placeholder(&self) -> Node {
-        Node {
-            b: Bounds {
-                lo: Vec3::ZERO,
-                hi: Vec3::ZERO,
-                phi: 0.0,
-                w: Vec3::Z,
-                cos_o: 1.0,
-                cos_e: 0.0,
-                two_sided: false,
-            },
+                .expect("non-empty range")
+        };
+        // Each node is pushed with its bounds and parent when its range is
+        // known, and becomes a leaf or gets its children when the work list
+        // (iterative, so any depth is safe) reaches it.
+        let node = |b: Bounds, parent: u32| Node {
+            b,
             kids: None,
             emitter: u32::MAX,
-            parent: u32::MAX,
+            parent,
+        };
+        tree.nodes.push(node(union(&ids), u32::MAX));
+        let mut work = vec![(0usize, ids.len(), 0u32)];
+        while let Some((start, end, slot)) = work.pop() {
+            if end - start == 1 {
+                tree.nodes[slot as usize].emitter = ids[start];
+                tree.leaf[ids[start] as usize] = slot;
+                continue;
+            }
+            let mid = start + split(&mut ids[start..end], &tree.nodes[slot as usize].b, &leaf_bounds);
+            let l = tree.nodes.len() as u32;
+            tree.nodes.push(node(union(&ids[start..mid]), slot));
+            tree.nodes.push(node(union(&ids[mid..end]), slot));
+            tree.nodes[slot as usize].kids = Some((l, l + 1));
+            work.push((start, mid, l));
+            work.push((mid, end, l + 1));
         }
+        tree
     }
 
     /// Probability of descending into the left child of interior node `node`
@@ -327,28 +308,24 @@ const ONE_BELOW: f32 = 1.0 - f32::EPSILON / 2.0;
 /// Reorder `ids` and return the split point by the surface-area-orientation
 /// heuristic over [`BUCKETS`] buckets on each axis of the centroid bounds (a
 /// median split where all centroids coincide).
-fn split(ids: &mut [u32], leaf: &[Bounds]) -> usize {
+fn split(ids: &mut [u32], all: &Bounds, leaf: &[Bounds]) -> usize {
     let (clo, chi) = ids.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &i| {
         let c = leaf[i as usize].centre();
         (lo.min(c), hi.max(c))
     });
-    let all = ids
-        .iter()
-        .map(|&i| leaf[i as usize])
-        .reduce(|a, b| Bounds::union(&a, &b))
-        .expect("non-empty");
     let extent = all.hi - all.lo;
+    // The bucket of emitter `i` along `axis`, or None where the centroids do
+    // not spread along it.
+    let bucket = |i: u32, axis: usize| {
+        let w = chi[axis] - clo[axis];
+        (w > 0.0)
+            .then(|| (((leaf[i as usize].centre()[axis] - clo[axis]) / w * BUCKETS as f32) as usize).min(BUCKETS - 1))
+    };
     let mut best: Option<(f32, usize, usize)> = None;
     for axis in 0..3 {
-        let w = chi[axis] - clo[axis];
-        if w.is_nan() || w <= 0.0 {
-            continue;
-        }
-        let bucket =
-            |i: u32| (((leaf[i as usize].centre()[axis] - clo[axis]) / w * BUCKETS as f32) as usize).min(BUCKETS - 1);
         let mut bins: [Option<Bounds>; BUCKETS] = [None; BUCKETS];
         for &i in ids.iter() {
-            let k = bucket(i);
+            let Some(k) = bucket(i, axis) else { break };
             let b = leaf[i as usize];
             bins[k] = Some(bins[k].map_or(b, |a| Bounds::union(&a, &b)));
         }
@@ -366,21 +343,11 @@ fn split(ids: &mut [u32], leaf: &[Bounds]) -> usize {
     }
     let mid = match best {
         Some((_, axis, cut)) => {
-            let w = chi[axis] - clo[axis];
-            let left = |i: &u32| {
-                let k =
-                    (((leaf[*i as usize].centre()[axis] - clo[axis]) / w * BUCKETS as f32) as usize).min(BUCKETS - 1);
-                k < cut
-            };
             // Stable partition: deterministic and order-preserving.
-            let (mut l, mut r): (Vec<u32>, Vec<u32>) = (Vec::new(), Vec::new());
-            for &i in ids.iter() {
-                if left(&i) { l.push(i) } else { r.push(i) }
-            }
-            let mid = l.len();
-            ids[..mid].copy_from_slice(&l);
-            ids[mid..].copy_from_slice(&r);
-            mid
+            let (l, r): (Vec<u32>, Vec<u32>) = ids.iter().partition(|&&i| bucket(i, axis).is_some_and(|k| k < cut));
+            ids[..l.len()].copy_from_slice(&l);
+            ids[l.len()..].copy_from_slice(&r);
+            l.len()
         }
         None => ids.len() / 2,
     };
