@@ -66,8 +66,6 @@ pub struct Bvh4 {
     packets: Vec<Packet>,
     /// The root reference (a node, or a leaf for scenes of up to four triangles).
     root: u32,
-    /// Scalar copies of each packet lane's vertices, for the exact-zero fallback.
-    tris: Vec<[Vec3A; 3]>,
 }
 
 /// A closest hit in the caller's numbering: triangle, distance, barycentrics.
@@ -155,7 +153,7 @@ impl RayTri {
     /// Distances (∞ where missed) and barycentrics of the four lanes. Lane for
     /// lane the same arithmetic as `RayPre::intersect`.
     #[inline(always)]
-    fn hit(&self, p: &Packet, tris: &[[Vec3A; 3]], base: usize, tmax: f32) -> (Vec4, Vec4, Vec4) {
+    fn hit(&self, p: &Packet, tmax: f32) -> (Vec4, Vec4, Vec4) {
         let (kx, ky, kz) = (self.pre.kx, self.pre.ky, self.pre.kz);
         // Vertices relative to the origin, sheared (Woop et al. §3).
         let shear = |v: &[Vec4; 3]| {
@@ -172,7 +170,7 @@ impl RayTri {
         let w = bx * ay - by * ax;
         let zero = Vec4::ZERO;
         if (u.cmpeq(zero) | v.cmpeq(zero) | w.cmpeq(zero)).any() {
-            return self.hit_scalar(tris, base, tmax);
+            return self.hit_scalar(p, tmax);
         }
         let miss_edge =
             (u.cmplt(zero) | v.cmplt(zero) | w.cmplt(zero)) & (u.cmpgt(zero) | v.cmpgt(zero) | w.cmpgt(zero));
@@ -190,11 +188,12 @@ impl RayTri {
 
     /// The packet lane by lane through the scalar test (edge functions exactly 0).
     #[cold]
-    fn hit_scalar(&self, tris: &[[Vec3A; 3]], base: usize, tmax: f32) -> (Vec4, Vec4, Vec4) {
+    fn hit_scalar(&self, p: &Packet, tmax: f32) -> (Vec4, Vec4, Vec4) {
         let (mut t, mut b1, mut b2) = ([f32::INFINITY; 4], [0.0; 4], [0.0; 4]);
         for lane in 0..LANES {
-            if let Some((tl, u, v)) = self.pre.intersect(&tris[base + lane], tmax) {
-                (t[lane], b1[lane], b2[lane]) = (tl, u, v);
+            let v = p.v.map(|c| Vec3A::new(c[0][lane], c[1][lane], c[2][lane]));
+            if let Some((tl, u, w)) = self.pre.intersect(&v, tmax) {
+                (t[lane], b1[lane], b2[lane]) = (tl, u, w);
             }
         }
         (Vec4::from_array(t), Vec4::from_array(b1), Vec4::from_array(b2))
@@ -305,7 +304,6 @@ impl Bvh4 {
             nodes: Vec::new(),
             packets: Vec::new(),
             root: 0,
-            tris: Vec::new(),
         };
         out.root = out.collapse(&bvh2, tris, ids);
         out
@@ -418,7 +416,6 @@ impl Bvh4 {
                 }
             }
             pk.id[lane] = ids[p];
-            self.tris.push(t.map(Vec3A::from));
         }
         self.packets.push(pk);
         LEAF | (self.packets.len() - 1) as u32
@@ -448,7 +445,7 @@ impl Bvh4 {
                 }
             } else {
                 let pi = (cur & !LEAF) as usize;
-                let (t, b1, b2) = rt.hit(&self.packets[pi], &self.tris, pi * LANES, tmax);
+                let (t, b1, b2) = rt.hit(&self.packets[pi], tmax);
                 let m = t.min_element();
                 if m < tmax {
                     let lane = t.cmpeq(Vec4::splat(m)).bitmask().trailing_zeros() as usize;
@@ -500,7 +497,7 @@ impl Bvh4 {
                 }
             } else {
                 let pi = (cur & !LEAF) as usize;
-                let (t, _, _) = rt.hit(&self.packets[pi], &self.tris, pi * LANES, tmax);
+                let (t, _, _) = rt.hit(&self.packets[pi], tmax);
                 if t.cmplt(Vec4::INFINITY).any() {
                     return true;
                 }
