@@ -11,8 +11,8 @@ shift 3
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 for ((i = 0; i < rounds; i++)); do
-  "$old" "$@" 2>/dev/null | grep -o '[0-9.]*/thread' | tr -d '/thread' | paste -sd' ' >>"$tmp/old"
-  "$new" "$@" 2>/dev/null | grep -o '[0-9.]*/thread' | tr -d '/thread' | paste -sd' ' >>"$tmp/new"
+  "$old" "$@" 2>/dev/null | grep -o '[0-9.]*/thread' | sed 's|/thread||' | paste -sd' ' >>"$tmp/old"
+  "$new" "$@" 2>/dev/null | grep -o '[0-9.]*/thread' | sed 's|/thread||' | paste -sd' ' >>"$tmp/new"
 done
 python3 - "$tmp/old" "$tmp/new" <<'PY'
 import sys, statistics as st

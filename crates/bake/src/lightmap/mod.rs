@@ -234,20 +234,7 @@ pub fn bake_lightmap(
     } = trace_texels(&ctx, &plan, settings, progress);
     timings.trace = t.elapsed().as_secs_f64();
     skipped.hidden = hidden_primitives(scene, &plan, &results);
-    if !skipped.hidden.is_empty() {
-        let names: Vec<String> = skipped
-            .hidden
-            .iter()
-            .take(3)
-            .map(|h| format!("node '{}' primitive {}", h.name, h.primitive))
-            .collect();
-        let more = if skipped.hidden.len() > 3 { ", …" } else { "" };
-        warnings.push(format!(
-            "{} primitives lie entirely inside or behind other geometry, so none of their texels is valid ({}{more}): expected for parts sunk into other geometry, and listed in bake.json's skipped.hidden",
-            skipped.hidden.len(),
-            names.join(", ")
-        ));
-    }
+    warnings.extend(hidden_warning(&skipped.hidden));
     // 6. Denoise within charts, before dilation.
     let t = Instant::now();
     if settings.denoise {
@@ -279,6 +266,24 @@ pub fn bake_lightmap(
         estimated_rel_rmse: reduced.estimated_rel_rmse,
         inputs,
     })
+}
+
+/// The warning that names the first hidden primitives, if any.
+fn hidden_warning(hidden: &[HiddenPrimitive]) -> Option<String> {
+    if hidden.is_empty() {
+        return None;
+    }
+    let names: Vec<String> = hidden
+        .iter()
+        .take(3)
+        .map(|h| format!("node '{}' primitive {}", h.name, h.primitive))
+        .collect();
+    let more = if hidden.len() > 3 { ", …" } else { "" };
+    Some(format!(
+        "{} primitives lie entirely inside or behind other geometry, so none of their texels is valid ({}{more}): expected for parts sunk into other geometry, and listed in bake.json's skipped.hidden",
+        hidden.len(),
+        names.join(", ")
+    ))
 }
 
 /// Primitives whose texels (each counted for the triangle at its centre) are all

@@ -82,14 +82,4 @@ impl Footprint {
         }
         None
     }
-
-    /// Footprint entries in all (about one per covered texel where triangles
-    /// are larger than texels).
-    pub fn len(&self) -> usize {
-        self.tris.len()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.tris.is_empty()
-    }
 }
