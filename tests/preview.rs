@@ -74,6 +74,7 @@ fn unlit_textured(mesh: MeshData, texture: ImageData, double_sided: bool) -> Sce
             width: 1,
             height: 1,
             texels: vec![[1.0; 4]],
+            directional: None,
         }],
         instances: vec![InstanceData {
             name: "surface".into(),
@@ -171,6 +172,7 @@ fn textured_lightmapped_plane_matches_the_cpu_reference() {
                 [0.2 + 0.05 * x + c, 0.3 + 0.04 * y, 0.5 + c, 1.0]
             })
             .collect(),
+        directional: None,
     };
     let scene = SceneData {
         meshes: vec![plane_mesh(1.0)],
@@ -203,6 +205,7 @@ fn textured_lightmapped_plane_matches_the_cpu_reference() {
         aspect: w as f32 / h as f32,
         light: None,
         exposure: 1.0,
+        directional: true,
     };
     let gpu = Headless::new().unwrap();
     eprintln!("adapter: {}", gpu.adapter);
@@ -251,6 +254,7 @@ fn normal_mapped_plane_under_the_realtime_light_matches_the_cpu_reference() {
             illuminance: Vec3::new(3.0, 2.5, 2.0),
         }),
         exposure: 1.0,
+        directional: true,
     };
     let g = Headless::new()
         .unwrap()
@@ -303,6 +307,7 @@ fn interpolation_is_perspective_correct() {
         aspect: w as f32 / h as f32,
         light: None,
         exposure: 1.0,
+        directional: true,
     };
     let img = Headless::new()
         .unwrap()
@@ -387,6 +392,7 @@ fn chart_borders_show_no_seams_at_any_zoom() {
             aspect: w as f32 / h as f32,
             light: None,
             exposure: 1.0,
+            directional: true,
         };
         let img = gpu.render(&scene, &frame, w, h, Filtering::default()).unwrap();
         let px = interior(&img, &img, w, h);
@@ -531,6 +537,7 @@ fn filtering_settings_reach_the_sampler() {
         aspect: 1.0,
         light: None,
         exposure: 1.0,
+        directional: true,
     };
     let gpu = Headless::new().unwrap();
     let render = |trilinear, anisotropy| {
@@ -557,6 +564,7 @@ fn supersampling_antialiases_silhouettes_and_keeps_interiors() {
         aspect: w as f32 / h as f32,
         light: None,
         exposure: 1.0,
+        directional: true,
     };
     let one = gpu.render(&scene, &frame, w, h, ISOTROPIC).unwrap();
     let big = gpu.render(&scene, &frame, 4 * w, 4 * h, ISOTROPIC).unwrap();
@@ -586,6 +594,7 @@ fn inconsistent_scenes_are_refused_not_drawn() {
         aspect: 1.0,
         light: None,
         exposure: 1.0,
+        directional: true,
     };
     let good = unlit_textured(plane_mesh(1.0), image(1, 1, |_, _| [1.0; 4]), false);
     assert!(gpu.render(&good, &frame, 8, 8, ISOTROPIC).is_ok());
@@ -644,6 +653,7 @@ fn a_mirrored_instance_shades_like_its_unmirrored_twin() {
             illuminance: Vec3::splat(3.0),
         }),
         exposure: 1.0,
+        directional: true,
     };
     let gpu = Headless::new().unwrap();
     let centre = |img: &[[f32; 4]]| img[(h / 2 * w + w / 2) as usize][0];

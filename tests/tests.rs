@@ -7,6 +7,7 @@ mod common;
 mod bad_input;
 mod check;
 mod denoise;
+mod directional;
 mod docs;
 mod encodings;
 mod faults;

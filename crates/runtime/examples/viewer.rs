@@ -130,6 +130,7 @@ impl ApplicationHandler for App {
                     aspect,
                     light: None,
                     exposure: 1.0,
+                    directional: true,
                 };
                 let wgpu::CurrentSurfaceTexture::Success(output) = g.surface.get_current_texture() else {
                     g.surface.configure(&g.device, &g.config);

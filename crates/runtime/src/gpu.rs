@@ -76,6 +76,9 @@ pub struct FrameParams {
     pub light: Option<DirectionalLight>,
     /// Output = shading × exposure.
     pub exposure: f32,
+    /// Evaluate directional light maps with the mapped normal where a bake
+    /// has them; false reads L0 alone (`kiln preview --no-directional`).
+    pub directional: bool,
 }
 
 #[repr(C)]
@@ -231,7 +234,7 @@ impl Renderer {
         });
         let lightmap_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("kiln lightmap layout"),
-            entries: &[texture_entry(0), sampler_entry(1)],
+            entries: &[texture_entry(0), sampler_entry(1), texture_entry(2)],
         });
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("kiln pipeline layout"),
@@ -287,7 +290,7 @@ impl Renderer {
             view_proj: frame.camera.view_proj(frame.aspect).to_cols_array(),
             light_dir: dir,
             light_color: color,
-            params: [frame.exposure, 0.0, 0.0, 0.0],
+            params: [frame.exposure, frame.directional as u32 as f32, 0.0, 0.0],
         };
         queue.write_buffer(&self.frame_buffer, 0, bytes_of(&u));
     }
@@ -552,6 +555,14 @@ fn lightmap_groups(
         width: 1,
         height: 1,
         texels: vec![[0.0; 4]],
+        directional: None,
+    };
+    let half = |texels: &[[f32; 4]]| -> Vec<u8> {
+        texels
+            .iter()
+            .flat_map(|t| t.map(|v| half::f16::from_f32(v).to_le_bytes()))
+            .flatten()
+            .collect()
     };
     scene
         .lightmaps
@@ -560,18 +571,25 @@ fn lightmap_groups(
         .enumerate()
         .map(|(i, lm)| {
             // E/π as half floats (filterable everywhere, unlike 32-bit float).
-            let data: Vec<u8> = lm
-                .texels
-                .iter()
-                .flat_map(|t| t.map(|v| half::f16::from_f32(v).to_le_bytes()))
-                .flatten()
-                .collect();
             let view = upload_texture(
                 device,
                 queue,
                 &format!("kiln lightmap {i}"),
                 wgpu::TextureFormat::Rgba16Float,
-                &[(lm.width as u32, lm.height as u32, data)],
+                &[(lm.width as u32, lm.height as u32, half(&lm.texels))],
+                8,
+            );
+            // Its L1 layers stacked vertically (a black texel when it has none).
+            let (dw, dh, dir) = match &lm.directional {
+                Some(d) => (lm.width, lm.height * d.mode.layers(), half(&d.texels)),
+                None => (1, 1, half(&[[0.0; 4]])),
+            };
+            let dir_view = upload_texture(
+                device,
+                queue,
+                &format!("kiln lightmap {i} directional"),
+                wgpu::TextureFormat::Rgba16Float,
+                &[(dw as u32, dh as u32, dir)],
                 8,
             );
             device.create_bind_group(&wgpu::BindGroupDescriptor {
@@ -585,6 +603,10 @@ fn lightmap_groups(
                     wgpu::BindGroupEntry {
                         binding: 1,
                         resource: wgpu::BindingResource::Sampler(&lightmap_sampler),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 2,
+                        resource: wgpu::BindingResource::TextureView(&dir_view),
                     },
                 ],
             })
@@ -619,7 +641,9 @@ fn draw_uniforms(device: &wgpu::Device, renderer: &Renderer, scene: &SceneData) 
                     lm.is_some() as u32,
                     mat.normal_texture.is_some() as u32,
                     mirrored as u32,
-                    0,
+                    // Layers of the atlas's directional image (0: none).
+                    lm.and_then(|l| scene.lightmaps[l.atlas].directional.as_ref())
+                        .map_or(0, |d| d.mode.layers() as u32),
                 ],
             };
             let offset = blocks.len();

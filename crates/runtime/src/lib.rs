@@ -46,6 +46,97 @@ pub struct Lightmap {
     pub width: usize,
     pub height: usize,
     pub texels: Vec<[f32; 4]>,
+    /// Its directional L1 image, when the bake wrote one (`--directional`).
+    pub directional: Option<DirectionalMap>,
+}
+
+/// How a directional light map stores L1 (docs/CONVENTIONS.md, "Directional
+/// light maps").
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DirectionalMode {
+    /// One layer: RGB = the luminance's L1 vector (world space).
+    MonoSh,
+    /// Three layers stacked vertically: layer k holds component k (x, y, z) of
+    /// the red, green and blue L1 vectors.
+    Sh,
+}
+
+impl DirectionalMode {
+    pub fn parse(s: &str) -> Option<DirectionalMode> {
+        match s {
+            "mono-sh" => Some(DirectionalMode::MonoSh),
+            "sh" => Some(DirectionalMode::Sh),
+            _ => None,
+        }
+    }
+
+    pub fn layers(self) -> usize {
+        match self {
+            DirectionalMode::MonoSh => 1,
+            DirectionalMode::Sh => 3,
+        }
+    }
+}
+
+/// A directional light map's L1 image: `layers` images of the atlas's size
+/// stacked vertically, top row first.
+#[derive(Debug, Clone)]
+pub struct DirectionalMap {
+    pub mode: DirectionalMode,
+    pub texels: Vec<[f32; 4]>,
+}
+
+/// Rec. 709 luminance weights, as the baker's `mono-sh` uses.
+pub const LUMINANCE: [f32; 3] = [0.2126, 0.7152, 0.0722];
+
+/// Above this ratio of the light along the mapped normal to the light along the
+/// surface normal, the directional lobe is clipped (a light 83° off the normal).
+pub const MAX_DIRECTIONAL_GAIN: f32 = 8.0;
+
+/// E(n′)/π of one channel from its L0 and L1 (docs/CONVENTIONS.md, "Directional
+/// light maps"): `n` is the surface's normal (the interpolated vertex normal),
+/// `np` the normal-mapped one, both unit.
+///
+/// The texel's cosine-weighted moments are explained as a uniform sky over the
+/// surface's hemisphere (L0 share L0 − w, first moment ⅔(L0 − w)·n) plus one
+/// distant light from direction d (share w, moment w·d), which fits any
+/// (L0, L1) with |L1| ≤ L0 exactly: with a = L1·n, b = |L1 − a·n| and
+/// A = a − ⅔L0, w = 0.3·(4A + √(36A² + 20b²)). Then
+/// E(n′)/π = (L0 − w)·(1 + n·n′)/2 + w·max(0, n′·d)/(n·d).
+/// It is exact for a uniform sky and for a single light, never negative, and
+/// returns L0 itself at n′ = n (up to rounding).
+pub fn directional_irradiance(l0: f32, l1: glam::Vec3, n: glam::Vec3, np: glam::Vec3) -> f32 {
+    if l0 <= 0.0 {
+        return l0.max(0.0);
+    }
+    let a = l1.dot(n);
+    let b = (l1 - n * a).length();
+    let big_a = a - (2.0 / 3.0) * l0;
+    let w = (0.3 * (4.0 * big_a + (36.0 * big_a * big_a + 20.0 * b * b).sqrt())).clamp(0.0, l0);
+    let sky = (l0 - w) * 0.5 * (1.0 + n.dot(np));
+    // w·d = L1 − ⅔(L0 − w)·n.
+    let d = l1 - n * ((2.0 / 3.0) * (l0 - w));
+    let along_n = d.dot(n);
+    let gain = if along_n > 0.0 {
+        (d.dot(np).max(0.0) / along_n).min(MAX_DIRECTIONAL_GAIN)
+    } else {
+        0.0
+    };
+    sky.max(0.0) + w * gain
+}
+
+/// E(n′)/π, RGB, of a light-map sample: `l0` the light map's RGB, `l1[c]` the
+/// L1 vector of channel c (for `mono-sh`, pass [`mono_l1`]'s).
+pub fn shade_directional(l0: [f32; 3], l1: [glam::Vec3; 3], n: glam::Vec3, np: glam::Vec3) -> [f32; 3] {
+    std::array::from_fn(|c| directional_irradiance(l0[c], l1[c], n, np))
+}
+
+/// Per channel L1 of a `mono-sh` sample: each channel's L0 times the luminance's
+/// L1 over the luminance's L0.
+pub fn mono_l1(l0: [f32; 3], l1_y: glam::Vec3) -> [glam::Vec3; 3] {
+    let y = l0[0] * LUMINANCE[0] + l0[1] * LUMINANCE[1] + l0[2] * LUMINANCE[2];
+    let k = if y > 0.0 { l1_y / y } else { glam::Vec3::ZERO };
+    l0.map(|c| k * c)
 }
 
 impl Lightmap {
@@ -61,7 +152,39 @@ impl Lightmap {
             path: path.to_path_buf(),
             message,
         })?;
-        Ok(Lightmap { width, height, texels })
+        Ok(Lightmap {
+            width,
+            height,
+            texels,
+            directional: None,
+        })
+    }
+
+    /// Read a light map and, with `dir`, its directional L1 image (which must
+    /// be as wide as the atlas and `mode.layers()` times as tall).
+    pub fn load_with(path: &Path, dir: Option<(&Path, DirectionalMode)>) -> Result<Lightmap, RuntimeError> {
+        let mut lm = Lightmap::load(path)?;
+        if let Some((p, mode)) = dir {
+            let l1 = Lightmap::load(p)?;
+            if l1.width != lm.width || l1.height != lm.height * mode.layers() {
+                return Err(RuntimeError::Format {
+                    path: p.to_path_buf(),
+                    message: format!(
+                        "is {}×{}, not {} layers of its atlas's {}×{}",
+                        l1.width,
+                        l1.height,
+                        mode.layers(),
+                        lm.width,
+                        lm.height
+                    ),
+                });
+            }
+            lm.directional = Some(DirectionalMap {
+                mode,
+                texels: l1.texels,
+            });
+        }
+        Ok(lm)
     }
 
     pub fn texel(&self, x: usize, y: usize) -> [f32; 4] {
@@ -71,18 +194,41 @@ impl Lightmap {
     /// Bilinear lookup at atlas uv (origin top-left, clamp to edge), as the GPU
     /// sampler does it: texel centres at ((x + 0.5)/W, (y + 0.5)/H).
     pub fn sample_bilinear(&self, u: f32, v: f32) -> [f32; 4] {
-        let x = (u * self.width as f32 - 0.5).clamp(0.0, (self.width - 1) as f32);
-        let y = (v * self.height as f32 - 0.5).clamp(0.0, (self.height - 1) as f32);
-        let (x0, y0) = (x.floor() as usize, y.floor() as usize);
-        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
-        let (fx, fy) = (x - x0 as f32, y - y0 as f32);
-        let lerp = |a: [f32; 4], b: [f32; 4], t: f32| std::array::from_fn(|i| a[i] + (b[i] - a[i]) * t);
-        lerp(
-            lerp(self.texel(x0, y0), self.texel(x1, y0), fx),
-            lerp(self.texel(x0, y1), self.texel(x1, y1), fx),
-            fy,
-        )
+        bilinear(self.width, self.height, &self.texels, u, v)
     }
+
+    /// The L1 vector of each channel at atlas uv, bilinear within each layer
+    /// (v clamped to its layer's texel centres, so no layer reads the next),
+    /// given the light map's RGB there; None without a directional image.
+    pub fn sample_l1(&self, u: f32, v: f32, l0: [f32; 3]) -> Option<[glam::Vec3; 3]> {
+        let d = self.directional.as_ref()?;
+        let layers = d.mode.layers();
+        let h = self.height as f32;
+        let v = v.clamp(0.5 / h, 1.0 - 0.5 / h);
+        let layer = |k: usize| {
+            let t = bilinear(self.width, self.height * layers, &d.texels, u, (v + k as f32) / layers as f32);
+            glam::Vec3::new(t[0], t[1], t[2])
+        };
+        Some(match d.mode {
+            DirectionalMode::MonoSh => mono_l1(l0, layer(0)),
+            DirectionalMode::Sh => {
+                let (x, y, z) = (layer(0), layer(1), layer(2));
+                std::array::from_fn(|c| glam::Vec3::new(x[c], y[c], z[c]))
+            }
+        })
+    }
+}
+
+/// Bilinear lookup in a `w`×`h` image at uv, clamp to edge.
+fn bilinear(w: usize, h: usize, texels: &[[f32; 4]], u: f32, v: f32) -> [f32; 4] {
+    let x = (u * w as f32 - 0.5).clamp(0.0, (w - 1) as f32);
+    let y = (v * h as f32 - 0.5).clamp(0.0, (h - 1) as f32);
+    let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+    let (fx, fy) = (x - x0 as f32, y - y0 as f32);
+    let at = |x: usize, y: usize| texels[y * w + x];
+    let lerp = |a: [f32; 4], b: [f32; 4], t: f32| std::array::from_fn(|i| a[i] + (b[i] - a[i]) * t);
+    lerp(lerp(at(x0, y0), at(x1, y0), fx), lerp(at(x0, y1), at(x1, y1), fx), fy)
 }
 
 /// How one glTF node reads its light map.
@@ -139,7 +285,13 @@ impl Bake {
             .iter()
             .map(|a| {
                 let file = a["file"].as_str().ok_or_else(|| bad("atlas without file"))?;
-                Lightmap::load(&dir.join(file))
+                let mode = manifest["settings"]["directional"].as_str().and_then(DirectionalMode::parse);
+                let l1 = match (a["directional"].as_str(), mode) {
+                    (Some(f), Some(m)) => Some((dir.join(f), m)),
+                    (None, None) => None,
+                    _ => return Err(bad("a directional atlas without its file or mode")),
+                };
+                Lightmap::load_with(&dir.join(file), l1.as_ref().map(|(p, m)| (p.as_path(), *m)))
             })
             .collect::<Result<Vec<_>, _>>()?;
         let stem = Path::new(manifest["scene"].as_str().ok_or_else(|| bad("no scene"))?)
@@ -175,6 +327,8 @@ pub struct NodeLightmaps {
     pub nodes: Vec<NodeLightmap>,
     /// URI of each atlas, relative to the glTF (root `extras.kiln_lightmaps.atlases`).
     pub atlases: Vec<String>,
+    /// Per atlas, its directional L1 image's URI and mode (`atlases[i].directional`).
+    pub directional: Vec<Option<(String, DirectionalMode)>>,
 }
 
 /// Read `extras.kiln_lightmap` of every node and the atlas list of a lightmapped glTF.
@@ -211,6 +365,21 @@ pub fn node_lightmaps(gltf: &Path) -> Result<NodeLightmaps, RuntimeError> {
                 .ok_or_else(|| bad("extras.kiln_lightmaps.atlases: an atlas without uri".into()))?
                 .to_string(),
         );
+        let d = &a["directional"];
+        out.directional.push(if d.is_null() {
+            None
+        } else {
+            let uri = d["uri"].as_str();
+            let mode = d["mode"].as_str().and_then(DirectionalMode::parse);
+            match (uri, mode) {
+                (Some(u), Some(m)) => Some((u.to_string(), m)),
+                _ => {
+                    return Err(bad(
+                        "extras.kiln_lightmaps.atlases: directional needs a uri and a mode (mono-sh or sh)".into(),
+                    ));
+                }
+            }
+        });
     }
     for (i, n) in doc["nodes"].as_array().into_iter().flatten().enumerate() {
         let lm = &n["extras"]["kiln_lightmap"];
@@ -244,12 +413,101 @@ pub fn shade(base_color: [f32; 3], lightmap: [f32; 3], emission: [f32; 3]) -> [f
 mod tests {
     use super::*;
 
+    use glam::Vec3;
+
+    /// Geomerics' non-negative L1 reading (Probulator's
+    /// `IrradianceSHNonNegative`, as Bakery and Godot use), applied to the
+    /// cosine-weighted moments and scaled to return L0 at the surface normal.
+    fn geomerics(l0: f32, l1: Vec3, n: Vec3, np: Vec3) -> f32 {
+        let e = |m: Vec3| {
+            let r = (l1.length() / l0).min(1.0);
+            let q = 0.5 * (1.0 + l1.normalize_or_zero().dot(m));
+            let p = 1.0 + 2.0 * r;
+            let a = (1.0 - r) / (1.0 + r);
+            a + (1.0 - a) * (p + 1.0) * q.max(0.0).powf(p)
+        };
+        l0 * e(np) / e(n)
+    }
+
+    /// The linear L1 reading, clamped: exact for a uniform sky.
+    fn linear(l0: f32, l1: Vec3, n: Vec3, np: Vec3) -> f32 {
+        (l0 + 0.75 * l1.dot(np - n)).max(0.0)
+    }
+
+    /// Cosine-weighted moments (L0, L1) of a uniform sky L over the hemisphere
+    /// of n plus suns (direction, E⊥/π), and the exact E(n′)/π.
+    fn lighting(sky: f32, suns: &[(Vec3, f32)], n: Vec3) -> (f32, Vec3, impl Fn(Vec3) -> f32) {
+        let mut l0 = sky;
+        let mut l1 = n * (2.0 / 3.0 * sky);
+        for &(d, e) in suns {
+            l0 += e * d.dot(n);
+            l1 += d * (e * d.dot(n));
+        }
+        let suns = suns.to_vec();
+        let exact = move |np: Vec3| sky * 0.5 * (1.0 + n.dot(np)) + suns.iter().map(|&(d, e)| e * d.dot(np).max(0.0)).sum::<f32>();
+        (l0, l1, exact)
+    }
+
+    #[test]
+    fn the_reconstruction_is_exact_for_a_sky_and_a_sun_and_beats_the_others() {
+        // Tilts of ±15°, ±30°, ±60° in the plane of the sun. Per case, the worst
+        // error of each reading relative to L0: the fit (sky + one light) must be
+        // exact (≤ 1e-4, f32 rounding) where the light is a sky plus one sun, and
+        // so beat the linear and the Geomerics readings there. On two suns no
+        // reading is exact.
+        let n = Vec3::Y;
+        let tilt = |deg: f32| Vec3::new(deg.to_radians().sin(), deg.to_radians().cos(), 0.0);
+        let at45 = tilt(45.0);
+        let cases: [(&str, f32, Vec<(Vec3, f32)>); 4] = [
+            ("sky", 1.0, vec![]),
+            ("sun at 45°", 0.0, vec![(at45, 1.0)]),
+            ("sky + sun", 0.4, vec![(at45, 1.0)]),
+            ("two suns", 0.2, vec![(at45, 1.0), (tilt(-60.0), 0.5)]),
+        ];
+        for (name, sky, suns) in cases {
+            let (l0, l1, exact) = lighting(sky, &suns, n);
+            let worst = |f: &dyn Fn(f32, Vec3, Vec3, Vec3) -> f32| {
+                [-60.0f32, -30.0, -15.0, 0.0, 15.0, 30.0, 60.0]
+                    .iter()
+                    .map(|&d| {
+                        let np = tilt(d);
+                        (f(l0, l1, n, np) - exact(np)).abs() / l0
+                    })
+                    .fold(0.0f32, f32::max)
+            };
+            let (fit, lin, geo) = (worst(&directional_irradiance), worst(&linear), worst(&geomerics));
+            eprintln!("{name}: fit {fit:.4}, linear {lin:.4}, Geomerics {geo:.4}");
+            if suns.len() < 2 {
+                assert!(fit < 1e-4, "{name}: the fit is exact ({fit})");
+                assert!(fit <= lin.min(geo) + 1e-6, "{name}: fit {fit}, linear {lin}, Geomerics {geo}");
+            } else {
+                // Outside the model (suns 105° apart): 0.110 against linear's
+                // 0.083 and Geomerics' 0.221; bounded here so a change shows.
+                assert!(fit < 0.12 && fit < geo, "{name}: fit {fit}, linear {lin}, Geomerics {geo}");
+            }
+            // At the surface normal every reading returns L0.
+            assert!((directional_irradiance(l0, l1, n, n) - l0).abs() <= 1e-6 * l0);
+        }
+    }
+
+    #[test]
+    fn a_dark_texel_and_a_grazing_light_stay_finite() {
+        let n = Vec3::Y;
+        assert_eq!(directional_irradiance(0.0, Vec3::ZERO, n, Vec3::X), 0.0);
+        assert_eq!(mono_l1([0.0; 3], Vec3::ZERO), [Vec3::ZERO; 3]);
+        // A light 89.9° off the normal, tilted towards it: clipped at the gain cap.
+        let d = Vec3::new(89.9f32.to_radians().sin(), 89.9f32.to_radians().cos(), 0.0);
+        let v = directional_irradiance(1e-3, d * 1e-3, n, Vec3::X);
+        assert!(v.is_finite() && v <= 1e-3 * MAX_DIRECTIONAL_GAIN * 1.0001, "{v}");
+    }
+
     #[test]
     fn bilinear_matches_texel_centres_and_midpoints() {
         let lm = Lightmap {
             width: 2,
             height: 1,
             texels: vec![[0.0; 4], [1.0, 2.0, 3.0, 1.0]],
+            directional: None,
         };
         assert_eq!(lm.sample_bilinear(0.25, 0.5), [0.0; 4]);
         assert_eq!(lm.sample_bilinear(0.75, 0.5), [1.0, 2.0, 3.0, 1.0]);

@@ -1,7 +1,8 @@
 //! The CPU definition of what the GPU pass draws, for image tests: one primary
 //! ray per pixel centre, exact (perspective-correct) barycentrics at the hit, and
 //! the same shading — base colour (level 0, bilinear, the texture's 8-bit values)
-//! × (bilinear light map + realtime light with the MikkTSpace-mapped normal) +
+//! × (bilinear light map, evaluated with the MikkTSpace-mapped normal where it is
+//! directional, + realtime light with the same normal) +
 //! emission (factor × texture). Brute force over triangles: meant for small test scenes.
 
 use crate::camera::Camera;
@@ -178,6 +179,8 @@ fn shade(scene: &SceneData, frame: &FrameParams, tex: &Textures, (_, b1, b2, t, 
     let nm = glam::Mat3::from_mat4(inst.world).inverse().transpose();
     let side = if front { 1.0 } else { -1.0 };
     let mut n = nm * lerp3(&m.normals) * side;
+    // The surface's normal before normal mapping (directional light maps read both).
+    let n_surface = n.normalize();
     if let Some(nt) = mat
         .normal_texture
         .and_then(|i| tex.normal.get(i))
@@ -198,8 +201,14 @@ fn shade(scene: &SceneData, frame: &FrameParams, tex: &Textures, (_, b1, b2, t, 
     let mut light = Vec3::ZERO;
     if let Some(l) = inst.lightmap.filter(|l| l.atlas < scene.lightmaps.len()) {
         let so = l.scale_offset;
-        let s = scene.lightmaps[l.atlas].sample_bilinear(uv1.x * so[0] + so[2], uv1.y * so[1] + so[3]);
-        light = Vec3::new(s[0], s[1], s[2]);
+        let lm = &scene.lightmaps[l.atlas];
+        let (u, v) = (uv1.x * so[0] + so[2], uv1.y * so[1] + so[3]);
+        let s = lm.sample_bilinear(u, v);
+        let l0 = [s[0], s[1], s[2]];
+        light = Vec3::from_array(match lm.sample_l1(u, v, l0).filter(|_| frame.directional) {
+            Some(l1) => crate::shade_directional(l0, l1, n_surface, n),
+            None => l0,
+        });
     }
     if let Some(dl) = frame.light {
         let to_light = -dl.direction.normalize_or(Vec3::NEG_Y);

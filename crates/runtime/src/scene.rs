@@ -201,14 +201,23 @@ impl SceneData {
         let refs = crate::node_lightmaps(gltf)?;
         let dir = gltf.parent().unwrap_or(Path::new("."));
         let mut lightmaps = Vec::new();
-        for uri in &refs.atlases {
+        for (i, uri) in refs.atlases.iter().enumerate() {
             let path = dir.join(uri);
-            let lm = Lightmap::load(&path)?;
+            let l1 = refs.directional.get(i).cloned().flatten().map(|(u, m)| (dir.join(u), m));
+            let lm = Lightmap::load_with(&path, l1.as_ref().map(|(p, m)| (p.as_path(), *m)))?;
             if lm.texels.iter().any(|t| t.iter().any(|v| !v.is_finite())) {
                 return Err(RuntimeError::Format {
                     path,
                     message: "light map holds NaN or Inf texels".into(),
                 });
+            }
+            if let (Some((p, _)), Some(d)) = (&l1, &lm.directional) {
+                if d.texels.iter().any(|t| t.iter().any(|v| !v.is_finite())) {
+                    return Err(RuntimeError::Format {
+                        path: p.clone(),
+                        message: "directional light map holds NaN or Inf texels".into(),
+                    });
+                }
             }
             lightmaps.push(lm);
         }

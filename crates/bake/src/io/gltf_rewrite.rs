@@ -61,12 +61,26 @@ pub fn atlas_file(i: usize) -> String {
     format!("lightmap-{i}.exr")
 }
 
+/// File name of directional atlas `i`'s L1 image (docs/CONVENTIONS.md,
+/// "Directional light maps").
+pub fn dir_file(i: usize) -> String {
+    format!("lightmap-{i}-dir.exr")
+}
+
 /// An atlas as the root's `kiln_lightmaps` lists it: its size and its compact copies.
 #[derive(Debug, Clone, Default)]
 pub struct AtlasRef {
     pub width: u32,
     pub height: u32,
     pub encoded: Vec<super::compact::Encoded>,
+    /// A directional bake's mode (`mono-sh`, `sh`); None: L0 only.
+    pub directional: Option<&'static str>,
+}
+
+/// The `directional` object of atlas `i` of a directional bake.
+fn directional_ref(i: usize, mode: &str) -> Value {
+    let layers = if mode == "sh" { 3 } else { 1 };
+    json!({"mode": mode, "uri": dir_file(i), "layers": layers})
 }
 
 /// Per node: its `kiln_lightmap` extras; and the root's `kiln_lightmaps`.
@@ -74,7 +88,11 @@ fn lightmap_refs(scene: &Scene, placements: &[Placement], atlases: &[AtlasRef]) 
     let nodes = placements
         .iter()
         .map(|p| {
-            let lm = json!({"atlas": p.atlas, "scale_offset": p.scale_offset, "uri": atlas_file(p.atlas as usize)});
+            let i = p.atlas as usize;
+            let mut lm = json!({"atlas": p.atlas, "scale_offset": p.scale_offset, "uri": atlas_file(i)});
+            if let Some(mode) = atlases.get(i).and_then(|a| a.directional) {
+                lm["directional"] = directional_ref(i, mode);
+            }
             (scene.instances[p.instance as usize].node, lm)
         })
         .collect();
@@ -85,6 +103,9 @@ fn lightmap_refs(scene: &Scene, placements: &[Placement], atlases: &[AtlasRef]) 
             let mut v = json!({"uri": atlas_file(i), "width": a.width, "height": a.height});
             if !a.encoded.is_empty() {
                 v["encoded"] = json!(a.encoded);
+            }
+            if let Some(mode) = a.directional {
+                v["directional"] = directional_ref(i, mode);
             }
             v
         })

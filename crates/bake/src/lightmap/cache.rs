@@ -89,6 +89,8 @@ pub fn trace_passes(ctx: &Context, plan: &Plan, settings: &LightmapSettings, pro
         samples: (settings.samples / (2 * CACHE_SAMPLE_FRACTION)).max(1),
         bounces: pass,
         seed: crate::trace::sample::mix64(settings.seed ^ (chain << 40 | 0xcac4e << 8 | pass as u64)),
+        // The cache holds L0 only.
+        directional: false,
         ..*ctx
     };
     let label = |chain: u64, pass: u32| format!("cache {}, pass {}/{}", chain + 1, pass + 1, settings.bounces);

@@ -8,7 +8,7 @@
 //! - **up to date**: the scene and every file it references (and the sky map) hash
 //!   as recorded, with the same Kiln version and output format, and the recorded
 //!   settings are a complete set of this Kiln's;
-//! - **finite**: every atlas decodes and holds no NaN or Inf;
+//! - **finite**: every atlas (and directional L1 image) decodes and holds no NaN or Inf;
 //! - **coverage**: every lightmapped primitive of the output glTF covers texels of
 //!   its atlas (through its node's `scale_offset`) and at least one is valid;
 //! - **error**: the bake's estimated relative RMSE is at most a threshold.
@@ -241,6 +241,27 @@ fn finite(dir: &Path, m: &LightmapManifest) -> (Check, Vec<Option<Rgba>>) {
             Err(e) => {
                 failures.push(fail(&p, format!("cannot be decoded: {e}")));
                 images.push(None);
+            }
+        }
+        // A directional bake's L1 image: finite, and as wide as its atlas with
+        // a whole number of layers.
+        if let Some(file) = &a.directional {
+            let p = dir.join(file);
+            match kiln_scene::io::read_exr_rgba(&p) {
+                Ok((w, h, texels)) => {
+                    let bad = texels.iter().filter(|t| t.iter().any(|v| !v.is_finite())).count();
+                    if bad > 0 {
+                        failures.push(fail(&p, format!("{bad} texels are NaN or Inf")));
+                    }
+                    let layers = h / (a.height as usize).max(1);
+                    if w != a.width as usize || !matches!(layers, 1 | 3) || layers * a.height as usize != h {
+                        failures.push(fail(
+                            &p,
+                            format!("is {w}×{h}, not 1 or 3 layers of the atlas's {}×{}", a.width, a.height),
+                        ));
+                    }
+                }
+                Err(e) => failures.push(fail(&p, format!("cannot be decoded: {e}"))),
             }
         }
     }

@@ -31,6 +31,7 @@
 //! [`denoise`]). Every texel's result depends only on its neighbours' inputs, so
 //! the filter is deterministic on any thread count.
 
+use super::directional::L1;
 use super::integrate::TexelResult;
 use crate::texel::raster::AtlasRaster;
 use glam::Vec3;
@@ -66,6 +67,8 @@ struct Guide {
 struct State {
     value: Vec3,
     var: f32,
+    /// The texel's L1, filtered with the value's weights (directional bakes).
+    dir: L1,
 }
 
 /// Denoise one atlas's texel results in place (valid texels only), mixing texels
@@ -90,7 +93,7 @@ pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], region
             })
         })
         .collect();
-    let full = filter(w, h, &guides, results, |r| (r.value, r.err2()));
+    let full = filter(w, h, &guides, results, |r| (r.value, r.err2(), r.l1));
     // The two parts of each texel's samples (before and after its checkpoint),
     // each filtered on its own: independent estimates whose difference, scaled
     // like the traced halves', estimates the filtered value's error.
@@ -98,7 +101,7 @@ pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], region
         filter(w, h, &guides, results, move |r| {
             let ((a, ma), (b, mb)) = r.halves();
             let (v, m) = if k == 0 { (a, ma) } else { (b, mb) };
-            (v, r.err2() * r.samples as f32 / m.max(1) as f32)
+            (v, r.err2() * r.samples as f32 / m.max(1) as f32, L1::ZERO)
         })
     };
     let (fa, fb) = (part(0), part(1));
@@ -149,6 +152,7 @@ pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], region
             (d.length_squared() - dn.length_squared()).max(0.0) / (*n as f32).powi(2)
         });
         r.set_filtered(f.value, sp.noise2, bias2);
+        r.l1 = f.dir;
     }
 }
 
@@ -159,14 +163,14 @@ fn filter(
     h: usize,
     guides: &[Option<Guide>],
     results: &[Option<TexelResult>],
-    of: impl Fn(&TexelResult) -> (Vec3, f32),
+    of: impl Fn(&TexelResult) -> (Vec3, f32, L1),
 ) -> Vec<Option<State>> {
     let raw: Vec<Option<State>> = results
         .iter()
         .map(|r| {
             r.as_ref().filter(|r| r.valid).map(|r| {
-                let (value, var) = of(r);
-                State { value, var }
+                let (value, var, dir) = of(r);
+                State { value, var, dir }
             })
         })
         .collect();
@@ -213,7 +217,7 @@ fn atrous_pass(w: usize, h: usize, step: i64, guides: &[Option<Guide>], state: &
             let (x, y) = ((i % w) as i64, (i / w) as i64);
             let sigma = SIGMA_VALUE * si.var.max(0.0).sqrt() + 1e-6 * si.value.max_element().max(1e-12);
             let sp2 = (SIGMA_POSITION * step as f32 * gi.size).powi(2);
-            let (mut value, mut var, mut wsum) = (Vec3::ZERO, 0.0f32, 0.0f32);
+            let (mut value, mut var, mut wsum, mut dir) = (Vec3::ZERO, 0.0f32, 0.0f32, L1::ZERO);
             for (ky, hy) in KERNEL.iter().enumerate() {
                 let yy = y + (ky as i64 - 2) * step;
                 if yy < 0 || yy >= h as i64 {
@@ -236,6 +240,7 @@ fn atrous_pass(w: usize, h: usize, step: i64, guides: &[Option<Guide>], state: &
                     let wv = (-(si.value - sj.value).length() / sigma).exp();
                     let wt = hx * hy * wn * wp * wv;
                     value += sj.value * wt;
+                    dir = dir.plus(sj.dir.scaled(wt));
                     var += sj.var * wt * wt;
                     wsum += wt;
                 }
@@ -244,6 +249,7 @@ fn atrous_pass(w: usize, h: usize, step: i64, guides: &[Option<Guide>], state: &
             Some(State {
                 value: value / wsum,
                 var: var / (wsum * wsum),
+                dir: dir.scaled(1.0 / wsum),
             })
         })
         .collect()

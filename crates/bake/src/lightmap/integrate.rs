@@ -20,6 +20,7 @@
 //! refilled from valid neighbours of its chart by the dilation stage.
 
 use super::cache::RadianceCache;
+use super::directional::L1;
 use super::lights::{Cull, Emitters, Punctual, Sky, sample_triangle};
 use crate::texel::footprint::Footprint;
 use crate::texel::geometry::{BakeMaterial, Geometry};
@@ -60,6 +61,8 @@ pub struct Context<'a> {
     /// points spread over it (`footprint_vertex`). None: every sample
     /// starts at the texel's one sample point.
     pub footprints: Option<&'a [Footprint]>,
+    /// Also accumulate each texel's L1 (see [`super::directional`]).
+    pub directional: bool,
 }
 
 /// Sampler dimension pair of the point in the texel's footprint (apart from the
@@ -106,6 +109,9 @@ impl Culled {
 pub struct TexelResult {
     /// E/π, linear RGB: the running mean of the samples.
     pub value: Vec3,
+    /// The running mean of the samples' L1 (zero unless the context is
+    /// directional; see [`super::directional`]).
+    pub l1: L1,
     pub valid: bool,
     /// Rays traced for this texel.
     pub rays: u64,
@@ -176,6 +182,7 @@ impl TexelResult {
     pub(crate) fn synthetic(value: Vec3, half: Vec3, samples: u32, p: Vec3, n: Vec3, valid: bool) -> TexelResult {
         TexelResult {
             value,
+            l1: L1::ZERO,
             valid,
             rays: 0,
             unoccluded: false,
@@ -302,7 +309,19 @@ impl Context<'_> {
 
     /// Next-event estimation at `v` for all light types; `f` is throughput × BRDF.
     #[inline]
-    fn direct(&self, v: Vertex, f: Vec3, sampler: &TexelSampler, s: u32, pair: u32, counts: &mut Counts) -> Vec3 {
+    /// With `dir`, each light's contribution is also added to it along the
+    /// direction it arrives from.
+    #[allow(clippy::too_many_arguments)]
+    fn direct(
+        &self,
+        v: Vertex,
+        f: Vec3,
+        sampler: &TexelSampler,
+        s: u32,
+        pair: u32,
+        counts: &mut Counts,
+        mut dir: Option<&mut L1>,
+    ) -> Vec3 {
         let rays = &mut counts.rays;
         let mut l = Vec3::ZERO;
         let origin = offset_ray_origin(v.p, v.ng);
@@ -326,7 +345,11 @@ impl Context<'_> {
                 f32::INFINITY
             };
             if !self.tracer.occluded(origin, ls.wi, tmax) {
-                l += f * ls.irradiance * cos;
+                let c = f * ls.irradiance * cos;
+                l += c;
+                if let Some(d) = dir.as_deref_mut() {
+                    d.add(c, ls.wi);
+                }
             }
         }
         if let Some((tri, pdf_area)) = self.emitters.pick(sampler.get_2d(s, pair + 2)[0], v.p, v.n) {
@@ -359,7 +382,11 @@ impl Context<'_> {
                         } else {
                             1.0
                         };
-                        l += f * le * (cos * w / pdf_l);
+                        let c = f * le * (cos * w / pdf_l);
+                        l += c;
+                        if let Some(d) = dir.as_deref_mut() {
+                            d.add(c, wi);
+                        }
                     }
                 }
             }
@@ -371,7 +398,11 @@ impl Context<'_> {
                     *rays += 1;
                     if !self.tracer.occluded(origin, wi, f32::INFINITY) {
                         let w = power_heuristic(pdf_l, cos * FRAC_1_PI);
-                        l += f * le * (cos * w / pdf_l);
+                        let c = f * le * (cos * w / pdf_l);
+                        l += c;
+                        if let Some(d) = dir {
+                            d.add(c, wi);
+                        }
                     }
                 }
             }
@@ -406,6 +437,7 @@ impl Context<'_> {
         }
         TexelResult {
             value: Vec3::ZERO,
+            l1: L1::ZERO,
             valid: true,
             rays: counts.rays,
             unoccluded: moved.is_some(),
@@ -435,12 +467,16 @@ impl Context<'_> {
                 Some(f) => self.footprint_vertex(r.v0, r.open, f, x, y, &sampler, s, &mut counts.rays),
                 None => r.v0,
             };
-            let (l, back) = self.path(v, &sampler, s, &mut counts);
+            let mut l1 = L1::ZERO;
+            let (l, back) = self.path(v, &sampler, s, &mut counts, self.directional.then_some(&mut l1));
             r.backfaces += back as u32;
-            if l.is_finite() {
+            if l.is_finite() && l1.is_finite() {
                 // Running mean.
                 r.kept += 1;
                 r.value += (l - r.value) / r.kept as f32;
+                if self.directional {
+                    r.l1 = r.l1.plus(l1.plus(r.l1.scaled(-1.0)).scaled(1.0 / r.kept as f32));
+                }
             } else {
                 r.dropped += 1;
             }
@@ -508,8 +544,38 @@ impl Context<'_> {
         v0
     }
 
-    /// One path sample from the receiver. Returns (L, first ray hit a back face).
-    fn path(&self, v0: Vertex, sampler: &TexelSampler, s: u32, counts: &mut Counts) -> (Vec3, bool) {
+    /// One path sample from the receiver. Returns (L, first ray hit a back face);
+    /// with `dir`, adds the sample's L1 to it: each light's next-event term at
+    /// the receiver along its shadow ray, the rest along the first bounce.
+    fn path(
+        &self,
+        v0: Vertex,
+        sampler: &TexelSampler,
+        s: u32,
+        counts: &mut Counts,
+        mut dir: Option<&mut L1>,
+    ) -> (Vec3, bool) {
+        let (mut direct0, mut wo0) = (Vec3::ZERO, Vec3::ZERO);
+        let (l, back) = self.path_from(v0, sampler, s, counts, &mut dir, &mut direct0, &mut wo0);
+        if let Some(d) = dir {
+            d.add(l - direct0, wo0);
+        }
+        (l, back)
+    }
+
+    /// [`Self::path`]'s loop; `direct0` and `wo0` receive the receiver's
+    /// next-event term and first bounce direction.
+    #[allow(clippy::too_many_arguments)]
+    fn path_from(
+        &self,
+        v0: Vertex,
+        sampler: &TexelSampler,
+        s: u32,
+        counts: &mut Counts,
+        dir: &mut Option<&mut L1>,
+        direct0: &mut Vec3,
+        wo0: &mut Vec3,
+    ) -> (Vec3, bool) {
         let mut v = v0;
         let mut beta = Vec3::ONE;
         let mut albedo = Vec3::ONE;
@@ -526,12 +592,16 @@ impl Context<'_> {
         };
         for depth in 0..=self.bounces {
             let pair = depth * 4;
-            l += self.direct(v, beta * albedo * FRAC_1_PI, sampler, s, pair, counts);
+            let d = if depth == 0 { dir.as_deref_mut() } else { None };
+            l += self.direct(v, beta * albedo * FRAC_1_PI, sampler, s, pair, counts, d);
 
             // BSDF sampling: f·cos/pdf = albedo for a Lambertian surface.
             let (t, b) = onb(v.n);
             let local = cosine_hemisphere(sampler.get_2d(s, pair));
             let wo = t * local.x + b * local.y + v.n * local.z;
+            if depth == 0 {
+                (*direct0, *wo0) = (l, wo);
+            }
             if v.ng.dot(wo) <= 0.0 || local.z <= 0.0 {
                 break;
             }

@@ -16,6 +16,7 @@ pub mod authored;
 pub mod cache;
 pub mod check;
 pub mod denoise;
+pub mod directional;
 pub mod integrate;
 pub mod light_tree;
 pub mod lights;
@@ -68,6 +69,9 @@ pub struct Atlas {
     /// Chart of each texel (u32::MAX in gutters), for pictures of the layout.
     pub charts: Vec<u32>,
     pub rgba: Vec<[f32; 4]>,
+    /// The `-dir` image of a directional bake (see [`directional::image`]):
+    /// `width` × `height` × layers RGBA.
+    pub dir: Option<Vec<[f32; 4]>>,
     pub stats: AtlasStats,
 }
 
@@ -225,6 +229,7 @@ pub fn bake_lightmap(
         second: None,
         second_from: None,
         footprints: settings.footprint.then_some(&footprints[..]),
+        directional: !settings.directional.is_none(),
     };
     let t = Instant::now();
     let Traced {
@@ -243,7 +248,7 @@ pub fn bake_lightmap(
     timings.denoise = t.elapsed().as_secs_f64();
     // 7. Per atlas: statistics, error estimate, dilation.
     let t = Instant::now();
-    let reduced = reduce::reduce(&plan.rasters, &results, settings.samples);
+    let reduced = reduce::reduce(&plan.rasters, &results, settings.samples, settings.directional);
     timings.dilate = t.elapsed().as_secs_f64();
     let stats = BakeStats {
         cache_samples,

@@ -1,6 +1,7 @@
 //! Writing a light-map bake: the output contract (docs/CONVENTIONS.md, "Bake output").
 //!
-//! `DIR/lightmap-<i>.exr` (RGBA f32: RGB = E/π, A = validity), a tone-mapped
+//! `DIR/lightmap-<i>.exr` (RGBA f32: RGB = E/π, A = validity), with
+//! `--directional` its L1 in `DIR/lightmap-<i>-dir.exr`, a tone-mapped
 //! `DIR/lightmap-<i>.png` preview, optionally `DIR/atlas-<i>.png`, `DIR/<stem>.gltf`
 //! + `DIR/<stem>.bin` (the input scene with `extras.kiln_lightmap` on every
 //! lightmapped node) and `DIR/bake.json` ([`LightmapManifest`]). Every file is
@@ -21,7 +22,7 @@ use std::path::{Path, PathBuf};
 /// The manifest's name in a bake directory.
 pub const MANIFEST: &str = "bake.json";
 
-pub use crate::io::gltf_rewrite::atlas_file;
+pub use crate::io::gltf_rewrite::{atlas_file, dir_file};
 
 /// What a light-map bake records in bake.json besides the common manifest fields.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -47,6 +48,9 @@ pub struct AtlasRecord {
     pub file: String,
     pub width: u32,
     pub height: u32,
+    /// A directional bake's L1 image (`lightmap-<i>-dir.exr`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub directional: Option<String>,
     /// Compact copies beside the EXR (`--encoding`).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub encoded: Vec<Encoded>,
@@ -113,6 +117,7 @@ pub fn write(scene: &Scene, bake: &LightmapBake, dir: &Path) -> Result<Written, 
             width: a.width,
             height: a.height,
             encoded: e.clone(),
+            directional: a.dir.as_ref().map(|_| bake.settings.directional.name()),
         })
         .collect();
     let stem = stem(scene);
@@ -154,6 +159,16 @@ fn atlas_files(bake: &LightmapBake, dir: &Path) -> Result<(Vec<(String, Vec<u8>)
         }
         let exr = image::exr_bytes(a.width, a.height, &a.rgba).map_err(|e| bad(&atlas_file(i), e))?;
         files.push((atlas_file(i), exr));
+        if let Some(dir) = &a.dir {
+            // W × H × layers, the layers stacked vertically.
+            let name = dir_file(i);
+            if dir.iter().any(|t| t.iter().any(|v| !v.is_finite())) {
+                return Err(bad(&name, "internal error: non-finite directional texel".into()));
+            }
+            let rows = (dir.len() / a.width.max(1) as usize) as u32;
+            let exr = image::exr_bytes(a.width, rows, dir).map_err(|e| bad(&name, e))?;
+            files.push((name, exr));
+        }
         let png = format!("lightmap-{i}.png");
         let bytes = image::preview_png(a.width, a.height, &a.rgba).map_err(|e| bad(&png, e))?;
         files.push((png, bytes));
@@ -197,6 +212,7 @@ fn manifest(scene: &Scene, bake: &LightmapBake, write_s: f64, warnings: &[String
             file: atlas_file(i),
             width: a.width,
             height: a.height,
+            directional: a.dir.as_ref().map(|_| dir_file(i)),
             encoded: Vec::new(),
         })
         .collect();
@@ -269,6 +285,7 @@ pub fn write_unwrapped(scene: &Scene, plan: &Plan, gltf: &Path) -> Result<Vec<Pa
             width: r.width,
             height: r.height,
             encoded: Vec::new(),
+            directional: None,
         })
         .collect();
     let mut warnings = Vec::new();

@@ -2,6 +2,7 @@
 //! estimate, and RGBA with gutters and invalid texels dilated from valid texels
 //! of their own chart ([`crate::texel::dilate`]).
 
+use super::directional::{self, Directional, L1};
 use super::integrate::{Culled, TexelResult};
 use super::{Atlas, AtlasStats};
 use crate::texel::dilate;
@@ -38,7 +39,7 @@ struct Sums {
 }
 
 /// Reduce every atlas; `cap` is the bake's `samples`.
-pub fn reduce(rasters: &[AtlasRaster], results: &[Vec<Option<TexelResult>>], cap: u32) -> Reduced {
+pub fn reduce(rasters: &[AtlasRaster], results: &[Vec<Option<TexelResult>>], cap: u32, mode: Directional) -> Reduced {
     let mut out = Reduced {
         atlases: Vec::with_capacity(rasters.len()),
         texels: 0,
@@ -61,11 +62,13 @@ pub fn reduce(rasters: &[AtlasRaster], results: &[Vec<Option<TexelResult>>], cap
         out.converged_texels += sums.converged;
         out.samples_saved += (stats.covered_texels * cap as u64).saturating_sub(sums.samples);
         (err_sum, ref_sum) = (err_sum + sums.err2, ref_sum + sums.ref2);
+        let (rgba, dir) = dilated_rgba(r, res, mode);
         out.atlases.push(Atlas {
             width: r.width,
             height: r.height,
             charts: r.texels.iter().map(|t| t.map_or(u32::MAX, |t| t.chart)).collect(),
-            rgba: dilated_rgba(r, res),
+            rgba,
+            dir,
             stats,
         });
     }
@@ -132,13 +135,16 @@ fn atlas_stats(r: &AtlasRaster, res: &[Option<TexelResult>], cap: u32) -> (Atlas
 }
 
 /// RGBA of one atlas: each texel shows the nearest valid texel of its chart
-/// (itself when valid); A = 1 on valid texels.
-fn dilated_rgba(r: &AtlasRaster, res: &[Option<TexelResult>]) -> Vec<[f32; 4]> {
+/// (itself when valid); A = 1 on valid texels. And its `-dir` image, dilated the
+/// same way (see [`directional::image`]).
+fn dilated_rgba(r: &AtlasRaster, res: &[Option<TexelResult>], mode: Directional) -> (Vec<[f32; 4]>, Option<Vec<[f32; 4]>>) {
     let (w, h) = (r.width as usize, r.height as usize);
     let chart: Vec<Option<u32>> = r.texels.iter().map(|t| t.map(|t| t.chart)).collect();
     let valid: Vec<bool> = res.iter().map(|t| t.is_some_and(|t| t.valid)).collect();
     let src = dilate::dilate(w, h, &chart, &valid);
-    (0..w * h)
+    let l1: Vec<Option<L1>> = res.iter().map(|t| t.map(|t| t.l1)).collect();
+    let dir = directional::image(mode, w, h, &src, &valid, &l1);
+    let rgba = (0..w * h)
         .map(|i| {
             let a = if valid[i] { 1.0 } else { 0.0 };
             match src[i] {
@@ -149,5 +155,6 @@ fn dilated_rgba(r: &AtlasRaster, res: &[Option<TexelResult>]) -> Vec<[f32; 4]> {
                 }
             }
         })
-        .collect()
+        .collect();
+    (rgba, dir)
 }

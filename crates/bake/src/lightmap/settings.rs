@@ -1,5 +1,6 @@
 //! Settings of a light-map bake and their validation, before any work starts.
 
+use super::directional::Directional;
 use crate::BakeError;
 use std::path::PathBuf;
 
@@ -63,6 +64,11 @@ pub struct LightmapSettings {
     /// existed were point-sampled.
     #[serde(default)]
     pub footprint: bool,
+    /// What the bake stores of the light's direction beside E/π (see
+    /// [`super::directional`]). `none` writes no `-dir` files and a manifest
+    /// identical to one written before the field existed.
+    #[serde(default, skip_serializing_if = "Directional::is_none")]
+    pub directional: Directional,
 }
 
 /// How a bake estimates indirect light (`--estimator`).
@@ -114,6 +120,7 @@ impl Default for LightmapSettings {
             estimator: Estimator::Cache,
             encodings: Vec::new(),
             footprint: true,
+            directional: Directional::None,
         }
     }
 }

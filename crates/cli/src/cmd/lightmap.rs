@@ -4,6 +4,7 @@ use super::{RunArgs, parse_rgb};
 use crate::progress::Bar;
 use clap::Args;
 use kiln_bake::io::compact::Encoding;
+use kiln_bake::lightmap::directional::Directional;
 use kiln_bake::{Estimator, LightmapSettings};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -92,6 +93,11 @@ pub struct LightmapArgs {
     /// every path from the texel's one sample point.
     #[arg(long, value_enum, default_value = "on")]
     pub footprint: Switch,
+    /// Directional light maps, so normal maps answer to baked light: `mono-sh` adds
+    /// lightmap-<i>-dir.exr with one L1 vector of the luminance, `sh` one per colour
+    /// channel (three layers); `none` writes the light maps alone (docs/CONVENTIONS.md).
+    #[arg(long, value_enum, default_value = "none")]
+    pub directional: DirectionalArg,
     /// Atlas encodings: the EXR is always written (the source of truth); `rgbm` adds an
     /// 8-bit RGBA PNG (three.js RGBMLoader), `ktx2` a KTX 2.0 RGBA16F copy. Comma-separated.
     #[arg(long = "encoding", value_enum, value_delimiter = ',', default_value = "exr")]
@@ -114,6 +120,11 @@ impl LightmapArgs {
             only: self.only.clone(),
             denoise: self.denoise == Switch::On,
             footprint: self.footprint == Switch::On,
+            directional: match self.directional {
+                DirectionalArg::None => Directional::None,
+                DirectionalArg::MonoSh => Directional::MonoSh,
+                DirectionalArg::Sh => Directional::Sh,
+            },
             estimator: match self.estimator {
                 EstimatorArg::Path => Estimator::Path,
                 EstimatorArg::Cache => Estimator::Cache,
@@ -142,6 +153,14 @@ impl LightmapArgs {
 pub enum EstimatorArg {
     Path,
     Cache,
+}
+
+/// `--directional` values (kiln_bake::lightmap::directional::Directional).
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DirectionalArg {
+    None,
+    MonoSh,
+    Sh,
 }
 
 /// `--encoding` values (kiln_bake::io::compact::Encoding, and the EXR).

@@ -47,6 +47,9 @@ pub struct PreviewArgs {
     /// Supersampling: N×N samples per pixel, box-filtered (1 = none).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=8))]
     pub supersample: u32,
+    /// Read directional light maps as plain light maps (L0 only), to compare.
+    #[arg(long)]
+    pub no_directional: bool,
     #[arg(long, short)]
     pub quiet: bool,
 }
@@ -87,6 +90,7 @@ pub fn run(a: PreviewArgs) -> anyhow::Result<Rendered> {
             illuminance: Vec3::from_array(a.light_color),
         }),
         exposure: a.exposure.unwrap_or(1.0),
+        directional: !a.no_directional,
     };
     let headless = offscreen::Headless::new()?;
     let filtering = gpu::Filtering {

@@ -5,8 +5,11 @@
 // map's units (E/π: the radiance a white Lambertian surface reflects), times the
 // frame's exposure.
 // - lightmap: bilinear, no MIPs, at TEXCOORD_1 × scale_offset.xy + scale_offset.zw;
+//   A directional light map (flags.w layers of L1, stacked vertically in
+//   lightmap_dir_texture) is evaluated at the mapped normal N: see
+//   directional_irradiance and docs/CONVENTIONS.md, "Directional light maps";
 // - direct: the optional realtime directional light, E⊥·max(N·L, 0)/π with the
-//   mapped normal N (the hook directional light maps will replace);
+//   mapped normal N;
 // - N: tangent-space normal mapping in the MikkTSpace convention: per fragment,
 //   from the interpolated, unnormalised normal n and tangent t,
 //   b = w·s·cross(n, t) and N = normalize(x·t + y·b + z·n), with x and y scaled by
@@ -20,7 +23,7 @@ struct Frame {
     light_dir: vec4<f32>,
     // rgb: illuminance E⊥ of the light (linear); a unused.
     light_color: vec4<f32>,
-    // x: exposure.
+    // x: exposure; y: 1 when directional light maps are evaluated.
     params: vec4<f32>,
 };
 
@@ -32,7 +35,8 @@ struct Draw {
     base_color: vec4<f32>,
     // rgb: emission; a: normalTexture.scale.
     emissive: vec4<f32>,
-    // x: has a light map; y: has a normal map; z: the model matrix mirrors (det < 0).
+    // x: has a light map; y: has a normal map; z: the model matrix mirrors (det < 0);
+    // w: layers of the light map's directional image (0 none, 1 mono-sh, 3 sh).
     flags: vec4<u32>,
 };
 
@@ -44,6 +48,7 @@ struct Draw {
 @group(2) @binding(3) var emissive_texture: texture_2d<f32>;
 @group(3) @binding(0) var lightmap_texture: texture_2d<f32>;
 @group(3) @binding(1) var lightmap_sampler: sampler;
+@group(3) @binding(2) var lightmap_dir_texture: texture_2d<f32>;
 
 struct VertexIn {
     @location(0) position: vec3<f32>,
@@ -76,6 +81,39 @@ fn vs_main(v: VertexIn) -> VertexOut {
 }
 
 const INV_PI: f32 = 0.31830988618379067;
+const LUMINANCE: vec3<f32> = vec3<f32>(0.2126, 0.7152, 0.0722);
+const MAX_DIRECTIONAL_GAIN: f32 = 8.0;
+
+// E(n')/π of one channel from its L0 and L1 (kiln_runtime::directional_irradiance):
+// a uniform sky over the surface's hemisphere (share L0 − w) plus one distant
+// light from d (share w), fitted exactly to (L0, L1); n the surface normal, np
+// the mapped one.
+fn directional_irradiance(l0: f32, l1: vec3<f32>, n: vec3<f32>, np: vec3<f32>) -> f32 {
+    if l0 <= 0.0 {
+        return max(l0, 0.0);
+    }
+    let a = dot(l1, n);
+    let b = length(l1 - n * a);
+    let big_a = a - (2.0 / 3.0) * l0;
+    let w = clamp(0.3 * (4.0 * big_a + sqrt(36.0 * big_a * big_a + 20.0 * b * b)), 0.0, l0);
+    let sky = (l0 - w) * 0.5 * (1.0 + dot(n, np));
+    let d = l1 - n * ((2.0 / 3.0) * (l0 - w));
+    let along_n = dot(d, n);
+    var gain = 0.0;
+    if along_n > 0.0 {
+        gain = min(max(dot(d, np), 0.0) / along_n, MAX_DIRECTIONAL_GAIN);
+    }
+    return max(sky, 0.0) + w * gain;
+}
+
+// Layer k of the directional image at atlas uv: v clamped to the layer's texel
+// centres, so bilinear filtering never reads the next layer.
+fn dir_layer(uv: vec2<f32>, k: u32, layers: u32) -> vec3<f32> {
+    let h = f32(textureDimensions(lightmap_texture).y);
+    let v = clamp(uv.y, 0.5 / h, 1.0 - 0.5 / h);
+    let at = vec2<f32>(uv.x, (v + f32(k)) / f32(layers));
+    return textureSampleLevel(lightmap_dir_texture, lightmap_sampler, at, 0.0).rgb;
+}
 
 @fragment
 fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
@@ -83,6 +121,7 @@ fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) ve
     let mirrored = draw.flags.z != 0u;
     let side = select(-1.0, 1.0, front != mirrored);
     var n = in.normal * side;
+    let n_surface = normalize(n);
     if draw.flags.y != 0u {
         let t = in.tangent.xyz * side;
         let b = in.tangent.w * select(1.0, -1.0, mirrored) * cross(n, t);
@@ -95,7 +134,36 @@ fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) ve
     var light = vec3<f32>(0.0);
     if draw.flags.x != 0u {
         let so = draw.lightmap_scale_offset;
-        light = textureSampleLevel(lightmap_texture, lightmap_sampler, in.uv1 * so.xy + so.zw, 0.0).rgb;
+        let uv = in.uv1 * so.xy + so.zw;
+        light = textureSampleLevel(lightmap_texture, lightmap_sampler, uv, 0.0).rgb;
+        let layers = draw.flags.w;
+        if layers > 0u && frame.params.y > 0.0 {
+            var l1r: vec3<f32>;
+            var l1g: vec3<f32>;
+            var l1b: vec3<f32>;
+            if layers == 3u {
+                let x = dir_layer(uv, 0u, 3u);
+                let y = dir_layer(uv, 1u, 3u);
+                let z = dir_layer(uv, 2u, 3u);
+                l1r = vec3<f32>(x.r, y.r, z.r);
+                l1g = vec3<f32>(x.g, y.g, z.g);
+                l1b = vec3<f32>(x.b, y.b, z.b);
+            } else {
+                let lum = dot(light, LUMINANCE);
+                var k = vec3<f32>(0.0);
+                if lum > 0.0 {
+                    k = dir_layer(uv, 0u, 1u) / lum;
+                }
+                l1r = k * light.r;
+                l1g = k * light.g;
+                l1b = k * light.b;
+            }
+            light = vec3<f32>(
+                directional_irradiance(light.r, l1r, n_surface, n),
+                directional_irradiance(light.g, l1g, n_surface, n),
+                directional_irradiance(light.b, l1b, n_surface, n),
+            );
+        }
     }
     if frame.light_dir.w > 0.0 {
         light += frame.light_color.rgb * max(dot(n, frame.light_dir.xyz), 0.0) * INV_PI;
