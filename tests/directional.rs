@@ -304,3 +304,123 @@ fn dark_texels_stay_finite_and_the_l1_files_are_checked() {
     let (_, h, _) = kiln_scene::io::read_exr_rgba(&out.join("lightmap-0-dir.exr")).unwrap();
     assert_eq!(h, 24);
 }
+
+/// Where the tests leave images a person can open: target/test-output/.
+fn output_dir() -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("../test-output");
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The Khronos NormalTangentMirrorTest fixture copied into `dir` with a
+/// KHR_lights_punctual sun added (travelling along `sun`), as `mirror-sun.gltf`.
+fn mirror_test_with_sun(dir: &Path, sun: Vec3) -> PathBuf {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/normal-tangent-mirror-test");
+    for e in std::fs::read_dir(&src).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), dir.join(e.file_name())).unwrap();
+    }
+    let text = std::fs::read(src.join("NormalTangentMirrorTest.gltf")).unwrap();
+    let mut g: serde_json::Value = serde_json::from_slice(&text).unwrap();
+    let q = glam::Quat::from_rotation_arc(Vec3::NEG_Z, sun.normalize());
+    g["extensionsUsed"] = serde_json::json!(["KHR_lights_punctual"]);
+    g["extensions"] = serde_json::json!({"KHR_lights_punctual": {"lights": [
+        {"type": "directional", "name": "sun", "color": [1.0, 0.95, 0.85], "intensity": 3.0}
+    ]}});
+    let nodes = g["nodes"].as_array_mut().unwrap();
+    nodes.push(serde_json::json!({"name": "sun", "rotation": q.to_array(), "extensions": {"KHR_lights_punctual": {"light": 0}}}));
+    let sun_node = nodes.len() - 1;
+    g["scenes"][0]["nodes"].as_array_mut().unwrap().push(sun_node.into());
+    let p = dir.join("mirror-sun.gltf");
+    std::fs::write(&p, serde_json::to_vec_pretty(&g).unwrap()).unwrap();
+    p
+}
+
+#[test]
+fn normal_mapped_panels_shade_like_the_geometry_column_under_baked_light() {
+    // The Khronos NormalTangentMirrorTest: per row, a hemisphere of real
+    // geometry and three flat panels whose normal maps draw the same
+    // hemisphere (one with plain UVs, one mirrored in V, one in U: the
+    // supplied tangents must be honoured). Baked with `sh` under a sky and a
+    // sun from the upper left and drawn with no realtime light, every panel's
+    // bump must be lit like the geometry beside it: on each of its four
+    // slopes (± x, ± y, 0.06 from the centre of a bump of radius 0.1) the
+    // difference of opposite slopes, over the centre's value, has the
+    // geometry's sign and 0.5–2× its size (measured: 0.69–1.45×). With `--no-directional`
+    // the panels are flat (< 10 % of the geometry's difference): the control.
+    let dir = tempfile::tempdir().unwrap();
+    let scene = mirror_test_with_sun(dir.path(), Vec3::new(0.55, -0.45, -0.7));
+    let out = dir.path().join("out");
+    let args = ["--resolution", "256", "--samples", "64", "--sky", "0.25,0.3,0.4"];
+    let mut a = args.to_vec();
+    a.extend(["--directional", "sh"]);
+    bake_ok(&scene, &out, &a);
+    let data = SceneData::load_baked(&out.join("mirror-sun.gltf")).unwrap();
+    let (w, h) = (512, 384);
+    let camera = Camera::look_at(Vec3::new(0.0, -0.08, 4.0), Vec3::new(0.0, -0.08, 0.0), 0.7, 0.1, 10.0);
+    let render = |directional: bool| {
+        let frame = FrameParams {
+            camera,
+            aspect: w as f32 / h as f32,
+            light: None,
+            exposure: 1.0,
+            directional,
+        };
+        Headless::new().unwrap().render(&data, &frame, w, h, Filtering::default()).unwrap()
+    };
+    let (on, off) = (render(true), render(false));
+    let vp = camera.view_proj(w as f32 / h as f32);
+    // Luminance at a world point on the board (3×3 pixels around it).
+    let lum = |img: &[[f32; 4]], p: Vec3| {
+        let c = vp.project_point3(p);
+        let (x, y) = (((c.x + 1.0) * 0.5 * w as f32) as i64, ((1.0 - c.y) * 0.5 * h as f32) as i64);
+        let mut s = 0.0;
+        for dy in -1..=1 {
+            for dx in -1..=1 {
+                let t = img[((y + dy) * w as i64 + x + dx) as usize];
+                s += 0.2126 * t[0] + 0.7152 * t[1] + 0.0722 * t[2];
+            }
+        }
+        s / 9.0
+    };
+    // (x, y) differences of opposite slopes over the centre's value.
+    let slopes = |img: &[[f32; 4]], c: Vec3| {
+        let (dx, dy) = (Vec3::X * 0.06, Vec3::Y * 0.06);
+        let mid = lum(img, c).max(1e-6);
+        (
+            (lum(img, c + dx) - lum(img, c - dx)) / mid,
+            (lum(img, c + dy) - lum(img, c - dy)) / mid,
+        )
+    };
+    let mut report = Vec::new();
+    for geometry_x in [-1.28f32, 0.30] {
+        for row in [-0.8f32, -0.4, 0.0, 0.4, 0.8] {
+            // Geometry: the top of the hemisphere at z = 0.08; panels: flat at z = 0.
+            let (gx, gy) = slopes(&on, Vec3::new(geometry_x, row, 0.04));
+            assert!(gx < -0.1 && gy > 0.1, "the sun from the upper left lights the geometry so: {gx} {gy}");
+            for (k, name) in [(1.0, "Normal"), (2.0, "V Mirror"), (3.0, "U Mirror")] {
+                let c = Vec3::new(geometry_x + k * 0.325, row, 0.0);
+                let (px, py) = slopes(&on, c);
+                let (fx, fy) = slopes(&off, c);
+                report.push(format!(
+                    "{name} at ({:.2}, {row}): directional ({px:+.3}, {py:+.3}), geometry ({gx:+.3}, {gy:+.3}), L0 only ({fx:+.3}, {fy:+.3})",
+                    c.x
+                ));
+                let (rx, ry) = (px / gx, py / gy);
+                let ok = (0.5..2.0).contains(&rx) && (0.5..2.0).contains(&ry) && fx.abs() < 0.1 * gx.abs() && fy.abs() < 0.1 * gy.abs();
+                assert!(ok, "{}", report.last().unwrap());
+            }
+        }
+    }
+    eprintln!("{}", report.join("\n"));
+    // The picture: L0 only (left) and directional (right).
+    let mut both = vec![[0.0f32; 4]; (2 * w * h) as usize];
+    for y in 0..h as usize {
+        for x in 0..w as usize {
+            both[y * 2 * w as usize + x] = off[y * w as usize + x];
+            both[y * 2 * w as usize + w as usize + x] = on[y * w as usize + x];
+        }
+    }
+    kiln_runtime::offscreen::write_image(&output_dir().join("normal-tangent-mirror-directional.png"), 2 * w, h, &both)
+        .unwrap();
+}
