@@ -205,10 +205,25 @@ fn l0_of_a_directional_bake_is_the_plain_bake_bit_for_bit() {
     let path = write_scene(&scene, dir.path(), "demo.gltf");
     let args = ["--resolution", "64", "--samples", "32"];
     let none = dir.path().join("none");
-    bake_ok(&path, &none, &args);
+    let mut a = args.to_vec();
+    a.extend(["--directional", "none"]);
+    bake_ok(&path, &none, &a);
     assert!(!none.join("lightmap-0-dir.exr").exists());
     let json = |p: &Path| -> serde_json::Value { serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap() };
-    assert!(json(&none.join("bake.json"))["settings"].get("directional").is_none());
+    // `none` leaves bake.json as it was before directional maps existed.
+    let m = json(&none.join("bake.json"));
+    assert!(m["settings"].get("directional").is_none() && m.get("directional").is_none());
+    // The default, `auto`: the demo has no normal maps, so no L1 either (and
+    // the same light maps).
+    let auto = dir.path().join("auto");
+    bake_ok(&path, &auto, &args);
+    assert!(!auto.join("lightmap-0-dir.exr").exists());
+    let m = json(&auto.join("bake.json"));
+    assert_eq!((m["settings"]["directional"].as_str(), m.get("directional")), (Some("auto"), None));
+    assert_eq!(
+        std::fs::read(none.join("lightmap-0.exr")).unwrap(),
+        std::fs::read(auto.join("lightmap-0.exr")).unwrap()
+    );
     for (mode, layers) in [("sh", 3), ("mono-sh", 1)] {
         let out = dir.path().join(mode);
         let mut a = args.to_vec();
@@ -248,7 +263,7 @@ fn l0_of_a_directional_bake_is_the_plain_bake_bit_for_bit() {
             assert!(worst <= 1e-6, "{mode}: |L1| exceeds L0 by {worst}");
         }
         let m = json(&out.join("bake.json"));
-        assert_eq!(m["settings"]["directional"], mode);
+        assert_eq!((&m["settings"]["directional"], &m["directional"]), (&mode.into(), &mode.into()));
         assert_eq!(m["atlases"][0]["directional"], "lightmap-0-dir.exr");
         let g = json(&out.join("demo.gltf"));
         assert_eq!(g["extras"]["kiln_lightmaps"]["atlases"][0]["directional"]["mode"], mode);
@@ -356,6 +371,12 @@ fn normal_mapped_panels_shade_like_the_geometry_column_under_baked_light() {
     a.extend(["--directional", "sh"]);
     bake_ok(&scene, &out, &a);
     let data = SceneData::load_baked(&out.join("mirror-sun.gltf")).unwrap();
+    // The default, `auto`, sees the normal-mapped material: mono-sh.
+    let auto = dir.path().join("auto");
+    let bake = bake_ok(&scene, &auto, &["--resolution", "64", "--samples", "8"]);
+    let mode = bake.atlases[0].directional.as_ref().map(|d| d.mode);
+    assert_eq!(mode, Some(kiln_runtime::DirectionalMode::MonoSh));
+    assert_eq!(bake.manifest["directional"], "mono-sh");
     let (w, h) = (512, 384);
     let camera = Camera::look_at(Vec3::new(0.0, -0.08, 4.0), Vec3::new(0.0, -0.08, 0.0), 0.7, 0.1, 10.0);
     let render = |directional: bool| {

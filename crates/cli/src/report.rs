@@ -1,6 +1,7 @@
 //! Everything `kiln` prints: summaries on stdout (none with --quiet), errors on
 //! stderr.
 
+use kiln_bake::lightmap::directional::Directional;
 use crate::cmd::{lightmap, normal, preview, unwrap};
 use kiln_bake::lightmap::check::Report;
 use kiln_bake::lightmap::quality::LayoutQuality;
@@ -151,6 +152,14 @@ fn skipped(bake: &kiln_bake::LightmapBake, settings: &kiln_bake::LightmapSetting
             100.0 * k.samples_saved as f64 / full.max(1) as f64,
             s.samples_traced as f64 / s.texels.max(1) as f64
         );
+    }
+    if !bake.directional.is_none() {
+        let why = if settings.directional == Directional::Auto {
+            " (auto: light-mapped materials have normal maps)"
+        } else {
+            ""
+        };
+        println!("  directional: {}{why}, L1 in lightmap-<i>-dir.exr", bake.directional.name());
     }
     println!("  estimated error: relative RMSE {:.4}", bake.estimated_rel_rmse);
 }

@@ -279,27 +279,29 @@ impl Bake {
             path: manifest_path.clone(),
             message: message.into(),
         };
-        let atlases = manifest["atlases"]
-            .as_array()
-            .ok_or_else(|| bad("no atlases"))?
-            .iter()
-            .map(|a| {
-                let file = a["file"].as_str().ok_or_else(|| bad("atlas without file"))?;
-                let mode = manifest["settings"]["directional"].as_str().and_then(DirectionalMode::parse);
-                let l1 = match (a["directional"].as_str(), mode) {
-                    (Some(f), Some(m)) => Some((dir.join(f), m)),
-                    (None, None) => None,
-                    _ => return Err(bad("a directional atlas without its file or mode")),
-                };
-                Lightmap::load_with(&dir.join(file), l1.as_ref().map(|(p, m)| (p.as_path(), *m)))
-            })
-            .collect::<Result<Vec<_>, _>>()?;
         let stem = Path::new(manifest["scene"].as_str().ok_or_else(|| bad("no scene"))?)
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default();
         let gltf = dir.join(format!("{stem}.gltf"));
         let refs = node_lightmaps(&gltf)?;
+        let atlases = manifest["atlases"]
+            .as_array()
+            .ok_or_else(|| bad("no atlases"))?
+            .iter()
+            .enumerate()
+            .map(|(i, a)| {
+                let file = a["file"].as_str().ok_or_else(|| bad("atlas without file"))?;
+                // The mode from the glTF's extras, the file from bake.json.
+                let mode = refs.directional.get(i).cloned().flatten().map(|(_, m)| m);
+                let l1 = match (a["directional"].as_str(), mode) {
+                    (Some(f), Some(m)) => Some((dir.join(f), m)),
+                    (None, None) => None,
+                    _ => return Err(bad("bake.json and the glTF disagree on a directional atlas")),
+                };
+                Lightmap::load_with(&dir.join(file), l1.as_ref().map(|(p, m)| (p.as_path(), *m)))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
         if let Some(n) = refs.nodes.iter().find(|n| n.atlas >= atlases.len()) {
             return Err(RuntimeError::Format {
                 path: gltf.clone(),

@@ -123,6 +123,57 @@ impl Headless {
         }
         readback.read(device)
     }
+
+    /// Draw `frames` frames of `scene` (uploaded once) into a `width`×`height`
+    /// target, each submitted and waited for: the seconds each took, for frame
+    /// time benchmarks (`kiln-bench preview`).
+    pub fn time_frames(
+        &self,
+        scene: &SceneData,
+        frame: &FrameParams,
+        (width, height): (u32, u32),
+        filtering: Filtering,
+        frames: u32,
+    ) -> Result<Vec<f64>, RuntimeError> {
+        let (device, queue) = (&self.device, &self.queue);
+        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let renderer = Renderer::new(device, self.format, filtering);
+        let gpu = GpuScene::upload(device, queue, &renderer, scene)?;
+        let target = device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("kiln timed colour"),
+            size: wgpu::Extent3d {
+                width,
+                height,
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: self.format,
+            usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
+            view_formats: &[],
+        });
+        let color_view = target.create_view(&wgpu::TextureViewDescriptor::default());
+        let depth_view = crate::gpu::depth_view(device, width, height);
+        renderer.prepare(queue, frame);
+        let mut times = Vec::with_capacity(frames as usize);
+        for _ in 0..frames {
+            let t = std::time::Instant::now();
+            let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("kiln timed frame"),
+            });
+            record_pass(&mut encoder, &color_view, &depth_view, &renderer, &gpu);
+            queue.submit([encoder.finish()]);
+            device
+                .poll(wgpu::PollType::wait_indefinitely())
+                .map_err(|e| gpu_err(format!("waiting for the frame: {e}")))?;
+            times.push(t.elapsed().as_secs_f64());
+        }
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(gpu_err(e));
+        }
+        Ok(times)
+    }
 }
 
 /// The frame's one pass: clear colour and depth, draw the scene.

@@ -396,6 +396,57 @@ fn encodings(args: &[String]) {
     }
 }
 
+/// `kiln-bench preview`: frame time of the runtime pass (what `kiln preview`
+/// draws) on each baked glTF, from its default camera, in interleaved rounds
+/// of `frames` frames; the median per scene, and its ratio to the first.
+fn preview(args: &[String]) {
+    let (mut w, mut h, mut frames, mut rounds) = (960u32, 720u32, 30u32, 3usize);
+    let mut scenes = Vec::new();
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        let mut val = || it.next().cloned().unwrap_or_else(|| panic!("{a} needs a value"));
+        match a.as_str() {
+            "--width" => w = val().parse().expect("--width W"),
+            "--height" => h = val().parse().expect("--height H"),
+            "--frames" => frames = val().parse().expect("--frames N"),
+            "--rounds" => rounds = val().parse().expect("--rounds N"),
+            s => scenes.push(s.to_string()),
+        }
+    }
+    let gpu = kiln_runtime::offscreen::Headless::new().expect("a wgpu adapter");
+    println!("adapter: {}, {w}×{h}, {frames} frames × {rounds} rounds", gpu.adapter);
+    let loaded: Vec<_> = scenes
+        .iter()
+        .map(|p| kiln_runtime::scene::SceneData::load_baked(p.as_ref()).expect("a baked glTF"))
+        .collect();
+    let mut times: Vec<Vec<f64>> = vec![Vec::new(); loaded.len()];
+    for _ in 0..rounds {
+        for (scene, t) in loaded.iter().zip(&mut times) {
+            let aspect = w as f32 / h as f32;
+            let frame = kiln_runtime::gpu::FrameParams {
+                camera: kiln_runtime::camera::Camera::framing(scene, aspect, None, None, None),
+                aspect,
+                light: None,
+                exposure: 1.0,
+                directional: true,
+            };
+            let f = gpu
+                .time_frames(scene, &frame, (w, h), kiln_runtime::gpu::Filtering::default(), frames)
+                .expect("frames render");
+            // The first frame warms caches and compiles pipelines.
+            t.extend(&f[1..]);
+        }
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let meds: Vec<f64> = times.iter_mut().map(median).collect();
+    for (p, m) in scenes.iter().zip(&meds) {
+        println!("{p}: {:.2} ms/frame median, {:.3}× the first", m * 1e3, m / meds[0]);
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.first().map(String::as_str) {
@@ -405,6 +456,7 @@ fn main() {
         Some("normal-mesh") => return normal_mesh(&args[1..]),
         Some("raw") => return raw(&args[1..]),
         Some("encodings") => return encodings(&args[1..]),
+        Some("preview") => return preview(&args[1..]),
         Some("lightmap") => {}
         _ => {
             eprintln!(
@@ -416,6 +468,7 @@ fn main() {
             eprintln!("       kiln-bench unwrap [--segments N] [--resolution R] [--repeat N]");
             eprintln!("       kiln-bench raw [SCENE] [--repeat N]");
             eprintln!("       kiln-bench encodings [SCENE] [--resolution N] [--samples N]");
+            eprintln!("       kiln-bench preview BAKED.gltf... [--width W] [--height H] [--frames N] [--rounds N]");
             std::process::exit(2);
         }
     }

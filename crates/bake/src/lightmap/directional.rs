@@ -29,8 +29,12 @@ use glam::Vec3;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Directional {
-    /// L0 only: `lightmap-<i>.exr` as before directional maps existed.
+    /// `mono-sh` when a light-mapped instance has a normal-mapped material (the
+    /// only surfaces L1 changes), else `none`: a scene without normal maps
+    /// pays nothing. The default.
     #[default]
+    Auto,
+    /// L0 only: `lightmap-<i>.exr` as before directional maps existed.
     None,
     /// L0 RGB plus one L1 vector of the luminance, shared by the channels (each
     /// channel's L1 is its L0 times L1_Y / L0_Y): `lightmap-<i>-dir.exr` RGB.
@@ -45,8 +49,35 @@ impl Directional {
         *self == Directional::None
     }
 
+    /// What manifests written before the setting existed baked.
+    pub fn none() -> Directional {
+        Directional::None
+    }
+
+    /// The mode a bake of `scene` with light maps for `receivers` (instance
+    /// indices) writes: `Auto` resolved, the others as they are.
+    pub fn resolve(self, scene: &kiln_scene::Scene, receivers: impl IntoIterator<Item = usize>) -> Directional {
+        if self != Directional::Auto {
+            return self;
+        }
+        let normal_mapped = receivers.into_iter().any(|i| {
+            let mesh = &scene.meshes[scene.instances[i].mesh];
+            mesh.primitives.iter().any(|p| {
+                p.material
+                    .and_then(|m| scene.materials.get(m))
+                    .is_some_and(|m| m.normal_texture.is_some())
+            })
+        });
+        if normal_mapped {
+            Directional::MonoSh
+        } else {
+            Directional::None
+        }
+    }
+
     pub fn name(self) -> &'static str {
         match self {
+            Directional::Auto => "auto",
             Directional::None => "none",
             Directional::MonoSh => "mono-sh",
             Directional::Sh => "sh",
@@ -56,7 +87,7 @@ impl Directional {
     /// Layers of the `-dir` image: 0 (no file), 1 or 3.
     pub fn layers(self) -> usize {
         match self {
-            Directional::None => 0,
+            Directional::Auto | Directional::None => 0,
             Directional::MonoSh => 1,
             Directional::Sh => 3,
         }

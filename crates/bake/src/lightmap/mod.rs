@@ -154,6 +154,8 @@ pub struct SkippedLight {
 #[derive(Debug, Clone)]
 pub struct LightmapBake {
     pub settings: LightmapSettings,
+    /// The directional mode written (`settings.directional` with `auto` resolved).
+    pub directional: directional::Directional,
     pub atlases: Vec<Atlas>,
     pub placements: Vec<Placement>,
     pub stats: BakeStats,
@@ -189,6 +191,9 @@ pub fn bake_lightmap(
     // 3. Lights that can reach a surface, and what rays pass through.
     let t = Instant::now();
     let lights = lights::SceneLights::gather(scene, geom, sky);
+    let directional = settings
+        .directional
+        .resolve(scene, plan.placements.iter().map(|p| p.instance as usize));
     if lights.is_dark() {
         warnings.push(
             "the scene has no lights, no emissive materials and a black sky: the light maps will be black".into(),
@@ -229,7 +234,7 @@ pub fn bake_lightmap(
         second: None,
         second_from: None,
         footprints: settings.footprint.then_some(&footprints[..]),
-        directional: !settings.directional.is_none(),
+        directional: !directional.is_none(),
     };
     let t = Instant::now();
     let Traced {
@@ -248,7 +253,7 @@ pub fn bake_lightmap(
     timings.denoise = t.elapsed().as_secs_f64();
     // 7. Per atlas: statistics, error estimate, dilation.
     let t = Instant::now();
-    let reduced = reduce::reduce(&plan.rasters, &results, settings.samples, settings.directional);
+    let reduced = reduce::reduce(&plan.rasters, &results, settings.samples, directional);
     timings.dilate = t.elapsed().as_secs_f64();
     let stats = BakeStats {
         cache_samples,
@@ -260,6 +265,7 @@ pub fn bake_lightmap(
     warnings.extend(reduced.warnings());
     Ok(LightmapBake {
         settings: settings.clone(),
+        directional,
         atlases: reduced.atlases,
         placements: plan.placements.clone(),
         stats,

@@ -10,6 +10,7 @@
 //! `bake.json` is always a complete bake, and files in DIR that are not outputs of
 //! a Kiln bake are never overwritten or deleted.
 
+use super::directional::Directional;
 use super::{AtlasStats, BakeStats, LightmapBake, LightmapSettings, Plan, Skipped, Timings, quality};
 use crate::BakeError;
 use crate::io::compact::{self, Encoded, Encoding};
@@ -27,6 +28,9 @@ pub use crate::io::gltf_rewrite::{atlas_file, dir_file};
 /// What a light-map bake records in bake.json besides the common manifest fields.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct LightmapRecord {
+    /// The directional mode written (`auto` resolved); absent for `none`.
+    #[serde(default = "Directional::none", skip_serializing_if = "Directional::is_none")]
+    pub directional: Directional,
     pub atlases: Vec<AtlasRecord>,
     pub instances: Vec<InstanceRecord>,
     pub stats: BakeStats,
@@ -117,7 +121,7 @@ pub fn write(scene: &Scene, bake: &LightmapBake, dir: &Path) -> Result<Written, 
             width: a.width,
             height: a.height,
             encoded: e.clone(),
-            directional: a.dir.as_ref().map(|_| bake.settings.directional.name()),
+            directional: a.dir.as_ref().map(|_| bake.directional.name()),
         })
         .collect();
     let stem = stem(scene);
@@ -230,6 +234,7 @@ fn manifest(scene: &Scene, bake: &LightmapBake, write_s: f64, warnings: &[String
         })
         .collect();
     let record = LightmapRecord {
+        directional: bake.directional,
         atlases,
         instances,
         stats: bake.stats.clone(),

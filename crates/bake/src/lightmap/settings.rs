@@ -66,8 +66,8 @@ pub struct LightmapSettings {
     pub footprint: bool,
     /// What the bake stores of the light's direction beside E/π (see
     /// [`super::directional`]). `none` writes no `-dir` files and a manifest
-    /// identical to one written before the field existed.
-    #[serde(default, skip_serializing_if = "Directional::is_none")]
+    /// identical to one written before the field existed (which baked none).
+    #[serde(default = "Directional::none", skip_serializing_if = "Directional::is_none")]
     pub directional: Directional,
 }
 
@@ -120,7 +120,7 @@ impl Default for LightmapSettings {
             estimator: Estimator::Cache,
             encodings: Vec::new(),
             footprint: true,
-            directional: Directional::None,
+            directional: Directional::Auto,
         }
     }
 }

@@ -95,8 +95,9 @@ pub struct LightmapArgs {
     pub footprint: Switch,
     /// Directional light maps, so normal maps answer to baked light: `mono-sh` adds
     /// lightmap-<i>-dir.exr with one L1 vector of the luminance, `sh` one per colour
-    /// channel (three layers); `none` writes the light maps alone (docs/CONVENTIONS.md).
-    #[arg(long, value_enum, default_value = "none")]
+    /// channel (three layers); `none` writes the light maps alone; `auto` is mono-sh
+    /// when a light-mapped material has a normal map, else none (docs/CONVENTIONS.md).
+    #[arg(long, value_enum, default_value = "auto")]
     pub directional: DirectionalArg,
     /// Atlas encodings: the EXR is always written (the source of truth); `rgbm` adds an
     /// 8-bit RGBA PNG (three.js RGBMLoader), `ktx2` a KTX 2.0 RGBA16F copy. Comma-separated.
@@ -121,6 +122,7 @@ impl LightmapArgs {
             denoise: self.denoise == Switch::On,
             footprint: self.footprint == Switch::On,
             directional: match self.directional {
+                DirectionalArg::Auto => Directional::Auto,
                 DirectionalArg::None => Directional::None,
                 DirectionalArg::MonoSh => Directional::MonoSh,
                 DirectionalArg::Sh => Directional::Sh,
@@ -158,6 +160,7 @@ pub enum EstimatorArg {
 /// `--directional` values (kiln_bake::lightmap::directional::Directional).
 #[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum DirectionalArg {
+    Auto,
     None,
     MonoSh,
     Sh,
