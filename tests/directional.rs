@@ -79,7 +79,10 @@ fn render_tilted(out: &Path, deg: Option<f32>, directional: bool) -> (Vec3, Vec3
         trilinear: false,
         anisotropy: 1,
     };
-    let g = Headless::new().unwrap().render(&scene, &frame, w, h, filtering).unwrap();
+    let g = Headless::new()
+        .unwrap()
+        .render(&scene, &frame, w, h, filtering)
+        .unwrap();
     let c = reference::render(&scene, &frame, w, h);
     let mean = |img: &[[f32; 4]]| {
         let mut s = Vec3::ZERO;
@@ -126,7 +129,10 @@ fn a_tilted_normal_under_a_uniform_sky_sees_half_a_cosine_more_sky() {
             };
             let (eg, ec) = (rel(gpu, want), rel(cpu, want));
             eprintln!("{mode} θ = {deg}°: GPU {gpu:?}, CPU {cpu:?}, want {want:?}: {eg:.4}, {ec:.4}");
-            assert!(eg < 0.01 && ec < 0.01, "{mode} at {deg}°: GPU {gpu:?} CPU {cpu:?}, want {want:?}");
+            assert!(
+                eg < 0.01 && ec < 0.01,
+                "{mode} at {deg}°: GPU {gpu:?} CPU {cpu:?}, want {want:?}"
+            );
         }
     }
 }
@@ -186,8 +192,13 @@ fn a_tilted_normal_under_one_sun_follows_its_cosine() {
             rel(cpu, Vec3::splat(want)),
             rel(linear, Vec3::splat(want)),
         );
-        eprintln!("tilt {deg:+}°: want {want:.4}, GPU {gpu:?} ({eg:.4}), CPU ({ec:.4}), linear L1 {linear:?} ({el:.4})");
-        assert!(eg < 0.01 && ec < 0.01, "tilt {deg}°: GPU {gpu:?} CPU {cpu:?} want {want}");
+        eprintln!(
+            "tilt {deg:+}°: want {want:.4}, GPU {gpu:?} ({eg:.4}), CPU ({ec:.4}), linear L1 {linear:?} ({el:.4})"
+        );
+        assert!(
+            eg < 0.01 && ec < 0.01,
+            "tilt {deg}°: GPU {gpu:?} CPU {cpu:?} want {want}"
+        );
         if deg != 0.0 {
             assert!(eg < el, "tilt {deg}°: the reconstruction ({eg}) beats linear L1 ({el})");
         }
@@ -219,7 +230,10 @@ fn l0_of_a_directional_bake_is_the_plain_bake_bit_for_bit() {
     bake_ok(&path, &auto, &args);
     assert!(!auto.join("lightmap-0-dir.exr").exists());
     let m = json(&auto.join("bake.json"));
-    assert_eq!((m["settings"]["directional"].as_str(), m.get("directional")), (Some("auto"), None));
+    assert_eq!(
+        (m["settings"]["directional"].as_str(), m.get("directional")),
+        (Some("auto"), None)
+    );
     assert_eq!(
         std::fs::read(none.join("lightmap-0.exr")).unwrap(),
         std::fs::read(auto.join("lightmap-0.exr")).unwrap()
@@ -252,9 +266,10 @@ fn l0_of_a_directional_bake_is_the_plain_bake_bit_for_bit() {
                             d.texels[2 * w * a.height + t][c],
                         )
                     }),
-                    kiln_runtime::DirectionalMode::MonoSh => {
-                        kiln_runtime::mono_l1([l0[0], l0[1], l0[2]], Vec3::new(d.texels[t][0], d.texels[t][1], d.texels[t][2]))
-                    }
+                    kiln_runtime::DirectionalMode::MonoSh => kiln_runtime::mono_l1(
+                        [l0[0], l0[1], l0[2]],
+                        Vec3::new(d.texels[t][0], d.texels[t][1], d.texels[t][2]),
+                    ),
                 };
                 for c in 0..3 {
                     worst = worst.max(l1[c].length() - l0[c] * (1.0 + 1e-5));
@@ -263,11 +278,19 @@ fn l0_of_a_directional_bake_is_the_plain_bake_bit_for_bit() {
             assert!(worst <= 1e-6, "{mode}: |L1| exceeds L0 by {worst}");
         }
         let m = json(&out.join("bake.json"));
-        assert_eq!((&m["settings"]["directional"], &m["directional"]), (&mode.into(), &mode.into()));
+        assert_eq!(
+            (&m["settings"]["directional"], &m["directional"]),
+            (&mode.into(), &mode.into())
+        );
         assert_eq!(m["atlases"][0]["directional"], "lightmap-0-dir.exr");
         let g = json(&out.join("demo.gltf"));
         assert_eq!(g["extras"]["kiln_lightmaps"]["atlases"][0]["directional"]["mode"], mode);
-        let node = g["nodes"].as_array().unwrap().iter().find(|n| !n["extras"]["kiln_lightmap"].is_null()).unwrap();
+        let node = g["nodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|n| !n["extras"]["kiln_lightmap"].is_null())
+            .unwrap();
         assert_eq!(node["extras"]["kiln_lightmap"]["directional"]["layers"], layers);
         validate(&out.join("demo.gltf"));
     }
@@ -287,7 +310,11 @@ fn dark_texels_stay_finite_and_the_l1_files_are_checked() {
         let args = ["--resolution", "8", "--samples", "8", "--directional", mode];
         bake_ok(&scene, &out, &args);
         let (gpu, cpu, _) = render_tilted(&out, Some(40.0), true);
-        assert_eq!((gpu, cpu), (Vec3::ZERO, Vec3::ZERO), "{mode}: a dark bake renders black");
+        assert_eq!(
+            (gpu, cpu),
+            (Vec3::ZERO, Vec3::ZERO),
+            "{mode}: a dark bake renders black"
+        );
         let check = |what: &str| {
             kiln()
                 .args(["check"])
@@ -311,11 +338,18 @@ fn dark_texels_stay_finite_and_the_l1_files_are_checked() {
         let last = bytes.len() - 1;
         bytes[last] ^= 0x40;
         std::fs::write(&l1, &bytes).unwrap();
-        assert!(!check("with a flipped byte in the L1 image"), "{mode}: check sees the edited L1 file");
+        assert!(
+            !check("with a flipped byte in the L1 image"),
+            "{mode}: check sees the edited L1 file"
+        );
     }
     // Another mode into the same directory replaces the bake: 3 layers now.
     let out = dir.path().join("mono-sh");
-    bake_ok(&scene, &out, &["--resolution", "8", "--samples", "8", "--directional", "sh"]);
+    bake_ok(
+        &scene,
+        &out,
+        &["--resolution", "8", "--samples", "8", "--directional", "sh"],
+    );
     let (_, h, _) = kiln_scene::io::read_exr_rgba(&out.join("lightmap-0-dir.exr")).unwrap();
     assert_eq!(h, 24);
 }
@@ -387,14 +421,20 @@ fn normal_mapped_panels_shade_like_the_geometry_column_under_baked_light() {
             exposure: 1.0,
             directional,
         };
-        Headless::new().unwrap().render(&data, &frame, w, h, Filtering::default()).unwrap()
+        Headless::new()
+            .unwrap()
+            .render(&data, &frame, w, h, Filtering::default())
+            .unwrap()
     };
     let (on, off) = (render(true), render(false));
     let vp = camera.view_proj(w as f32 / h as f32);
     // Luminance at a world point on the board (3×3 pixels around it).
     let lum = |img: &[[f32; 4]], p: Vec3| {
         let c = vp.project_point3(p);
-        let (x, y) = (((c.x + 1.0) * 0.5 * w as f32) as i64, ((1.0 - c.y) * 0.5 * h as f32) as i64);
+        let (x, y) = (
+            ((c.x + 1.0) * 0.5 * w as f32) as i64,
+            ((1.0 - c.y) * 0.5 * h as f32) as i64,
+        );
         let mut s = 0.0;
         for dy in -1..=1 {
             for dx in -1..=1 {
@@ -418,7 +458,10 @@ fn normal_mapped_panels_shade_like_the_geometry_column_under_baked_light() {
         for row in [-0.8f32, -0.4, 0.0, 0.4, 0.8] {
             // Geometry: the top of the hemisphere at z = 0.08; panels: flat at z = 0.
             let (gx, gy) = slopes(&on, Vec3::new(geometry_x, row, 0.04));
-            assert!(gx < -0.1 && gy > 0.1, "the sun from the upper left lights the geometry so: {gx} {gy}");
+            assert!(
+                gx < -0.1 && gy > 0.1,
+                "the sun from the upper left lights the geometry so: {gx} {gy}"
+            );
             for (k, name) in [(1.0, "Normal"), (2.0, "V Mirror"), (3.0, "U Mirror")] {
                 let c = Vec3::new(geometry_x + k * 0.325, row, 0.0);
                 let (px, py) = slopes(&on, c);
@@ -428,7 +471,10 @@ fn normal_mapped_panels_shade_like_the_geometry_column_under_baked_light() {
                     c.x
                 ));
                 let (rx, ry) = (px / gx, py / gy);
-                let ok = (0.5..2.0).contains(&rx) && (0.5..2.0).contains(&ry) && fx.abs() < 0.1 * gx.abs() && fy.abs() < 0.1 * gy.abs();
+                let ok = (0.5..2.0).contains(&rx)
+                    && (0.5..2.0).contains(&ry)
+                    && fx.abs() < 0.1 * gx.abs()
+                    && fy.abs() < 0.1 * gy.abs();
                 assert!(ok, "{}", report.last().unwrap());
             }
         }
@@ -442,6 +488,63 @@ fn normal_mapped_panels_shade_like_the_geometry_column_under_baked_light() {
             both[y * 2 * w as usize + w as usize + x] = on[y * w as usize + x];
         }
     }
-    kiln_runtime::offscreen::write_image(&output_dir().join("normal-tangent-mirror-directional.png"), 2 * w, h, &both)
-        .unwrap();
+    kiln_runtime::offscreen::write_image(
+        &output_dir().join("normal-tangent-mirror-directional.png"),
+        2 * w,
+        h,
+        &both,
+    )
+    .unwrap();
+}
+
+#[test]
+fn a_broken_l1_image_is_a_clear_error_in_the_runtime() {
+    // The runtime validates the L1 image before using it: one of the wrong
+    // size, one holding NaN, and a missing one are errors naming the file,
+    // from `kiln preview` too (exit 1, nothing written), never a panic.
+    let dir = tempfile::tempdir().unwrap();
+    let scene = open_plane(dir.path(), None, 8);
+    let out = dir.path().join("out");
+    bake_ok(
+        &scene,
+        &out,
+        &[
+            "--resolution",
+            "8",
+            "--samples",
+            "4",
+            "--sky",
+            "1,1,1",
+            "--directional",
+            "sh",
+        ],
+    );
+    let l1 = out.join("lightmap-0-dir.exr");
+    let good = std::fs::read(&l1).unwrap();
+    let exr = |w: u32, h: u32, v: f32| kiln_bake::io::image::exr_bytes(w, h, &vec![[v; 4]; (w * h) as usize]).unwrap();
+    for (bytes, says) in [
+        (Some(exr(8, 8, 0.0)), "not 3 layers"),
+        (Some(exr(8, 24, f32::NAN)), "NaN or Inf"),
+        (None, "cannot read"),
+    ] {
+        match &bytes {
+            Some(b) => std::fs::write(&l1, b).unwrap(),
+            None => std::fs::remove_file(&l1).unwrap(),
+        }
+        let err = SceneData::load_baked(&out.join("plane.gltf")).unwrap_err().to_string();
+        assert!(err.contains("lightmap-0-dir.exr") && err.contains(says), "{err}");
+        let img = dir.path().join("view.png");
+        let o = kiln()
+            .arg("preview")
+            .arg(out.join("plane.gltf"))
+            .arg("--out")
+            .arg(&img)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.code() == Some(1) && stderr.contains(says), "{stderr}");
+        assert!(!img.exists());
+    }
+    std::fs::write(&l1, good).unwrap();
+    assert!(SceneData::load_baked(&out.join("plane.gltf")).is_ok());
 }

@@ -1,9 +1,9 @@
 //! Everything `kiln` prints: summaries on stdout (none with --quiet), errors on
 //! stderr.
 
-use kiln_bake::lightmap::directional::Directional;
 use crate::cmd::{lightmap, normal, preview, unwrap};
 use kiln_bake::lightmap::check::Report;
+use kiln_bake::lightmap::directional::Directional;
 use kiln_bake::lightmap::quality::LayoutQuality;
 
 pub fn error(message: &str) {
@@ -159,7 +159,10 @@ fn skipped(bake: &kiln_bake::LightmapBake, settings: &kiln_bake::LightmapSetting
         } else {
             ""
         };
-        println!("  directional: {}{why}, L1 in lightmap-<i>-dir.exr", bake.directional.name());
+        println!(
+            "  directional: {}{why}, L1 in lightmap-<i>-dir.exr",
+            bake.directional.name()
+        );
     }
     println!("  estimated error: relative RMSE {:.4}", bake.estimated_rel_rmse);
 }

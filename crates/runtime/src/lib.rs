@@ -206,7 +206,13 @@ impl Lightmap {
         let h = self.height as f32;
         let v = v.clamp(0.5 / h, 1.0 - 0.5 / h);
         let layer = |k: usize| {
-            let t = bilinear(self.width, self.height * layers, &d.texels, u, (v + k as f32) / layers as f32);
+            let t = bilinear(
+                self.width,
+                self.height * layers,
+                &d.texels,
+                u,
+                (v + k as f32) / layers as f32,
+            );
             glam::Vec3::new(t[0], t[1], t[2])
         };
         Some(match d.mode {
@@ -438,7 +444,7 @@ mod tests {
 
     /// Cosine-weighted moments (L0, L1) of a uniform sky L over the hemisphere
     /// of n plus suns (direction, E⊥/π), and the exact E(n′)/π.
-    fn lighting(sky: f32, suns: &[(Vec3, f32)], n: Vec3) -> (f32, Vec3, impl Fn(Vec3) -> f32) {
+    fn lighting(sky: f32, suns: &[(Vec3, f32)], n: Vec3) -> (f32, Vec3, impl Fn(Vec3) -> f32 + use<>) {
         let mut l0 = sky;
         let mut l1 = n * (2.0 / 3.0 * sky);
         for &(d, e) in suns {
@@ -446,7 +452,9 @@ mod tests {
             l1 += d * (e * d.dot(n));
         }
         let suns = suns.to_vec();
-        let exact = move |np: Vec3| sky * 0.5 * (1.0 + n.dot(np)) + suns.iter().map(|&(d, e)| e * d.dot(np).max(0.0)).sum::<f32>();
+        let exact = move |np: Vec3| {
+            sky * 0.5 * (1.0 + n.dot(np)) + suns.iter().map(|&(d, e)| e * d.dot(np).max(0.0)).sum::<f32>()
+        };
         (l0, l1, exact)
     }
 
@@ -481,15 +489,45 @@ mod tests {
             eprintln!("{name}: fit {fit:.4}, linear {lin:.4}, Geomerics {geo:.4}");
             if suns.len() < 2 {
                 assert!(fit < 1e-4, "{name}: the fit is exact ({fit})");
-                assert!(fit <= lin.min(geo) + 1e-6, "{name}: fit {fit}, linear {lin}, Geomerics {geo}");
+                assert!(
+                    fit <= lin.min(geo) + 1e-6,
+                    "{name}: fit {fit}, linear {lin}, Geomerics {geo}"
+                );
             } else {
                 // Outside the model (suns 105° apart): 0.110 against linear's
                 // 0.083 and Geomerics' 0.221; bounded here so a change shows.
-                assert!(fit < 0.12 && fit < geo, "{name}: fit {fit}, linear {lin}, Geomerics {geo}");
+                assert!(
+                    fit < 0.12 && fit < geo,
+                    "{name}: fit {fit}, linear {lin}, Geomerics {geo}"
+                );
             }
             // At the surface normal every reading returns L0.
             assert!((directional_irradiance(l0, l1, n, n) - l0).abs() <= 1e-6 * l0);
         }
+    }
+
+    #[test]
+    fn mono_sh_shares_one_direction_and_sh_keeps_one_per_channel() {
+        // A red sun 45° to one side, a blue one 45° to the other (a red wall's
+        // bounce against a blue window): per channel one light, so `sh` is
+        // exact; `mono-sh` lights both channels from the luminance's mean
+        // direction. At a 30° tilt towards the red sun: its error per channel,
+        // relative to L0, measured 0.20 (red) and 0.51 (blue).
+        let n = Vec3::Y;
+        let tilt = |deg: f32| Vec3::new(deg.to_radians().sin(), deg.to_radians().cos(), 0.0);
+        let (red, blue) = (tilt(45.0), tilt(-45.0));
+        let np = tilt(30.0);
+        let (l0r, l1r, er) = lighting(0.0, &[(red, 1.0)], n);
+        let (l0b, l1b, eb) = lighting(0.0, &[(blue, 1.0)], n);
+        let l0 = [l0r, 0.0, l0b];
+        let sh = shade_directional(l0, [l1r, Vec3::ZERO, l1b], n, np);
+        let l1_y = l1r * LUMINANCE[0] + l1b * LUMINANCE[2];
+        let mono = shade_directional(l0, mono_l1(l0, l1_y), n, np);
+        let (want_r, want_b) = (er(np), eb(np));
+        assert!((sh[0] - want_r).abs() < 1e-5 && (sh[2] - want_b).abs() < 1e-5, "{sh:?}");
+        let (mr, mb) = ((mono[0] - want_r).abs() / l0r, (mono[2] - want_b).abs() / l0b);
+        eprintln!("mono-sh errors: red {mr:.3}, blue {mb:.3} (sh exact)");
+        assert!(mr > 0.1 && mb > 0.1, "mono-sh cannot be exact here: {mr} {mb}");
     }
 
     #[test]

@@ -203,7 +203,12 @@ impl SceneData {
         let mut lightmaps = Vec::new();
         for (i, uri) in refs.atlases.iter().enumerate() {
             let path = dir.join(uri);
-            let l1 = refs.directional.get(i).cloned().flatten().map(|(u, m)| (dir.join(u), m));
+            let l1 = refs
+                .directional
+                .get(i)
+                .cloned()
+                .flatten()
+                .map(|(u, m)| (dir.join(u), m));
             let lm = Lightmap::load_with(&path, l1.as_ref().map(|(p, m)| (p.as_path(), *m)))?;
             if lm.texels.iter().any(|t| t.iter().any(|v| !v.is_finite())) {
                 return Err(RuntimeError::Format {

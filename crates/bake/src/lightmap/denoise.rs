@@ -240,7 +240,7 @@ fn atrous_pass(w: usize, h: usize, step: i64, guides: &[Option<Guide>], state: &
                     let wv = (-(si.value - sj.value).length() / sigma).exp();
                     let wt = hx * hy * wn * wp * wv;
                     value += sj.value * wt;
-                    dir = dir.plus(sj.dir.scaled(wt));
+                    dir = dir + sj.dir * wt;
                     var += sj.var * wt * wt;
                     wsum += wt;
                 }
@@ -249,7 +249,7 @@ fn atrous_pass(w: usize, h: usize, step: i64, guides: &[Option<Guide>], state: &
             Some(State {
                 value: value / wsum,
                 var: var / (wsum * wsum),
-                dir: dir.scaled(1.0 / wsum),
+                dir: dir * (1.0 / wsum),
             })
         })
         .collect()
@@ -323,6 +323,37 @@ mod tests {
         // And the filter did work: chart 0's spread shrank well below its ±30 % noise.
         let spread = a.iter().take(16).fold(0.0f32, |m, v| m.max((v.x - 1.0).abs()));
         assert!(spread < 0.2, "chart 0 still spread by {spread}");
+    }
+
+    #[test]
+    fn l1_is_filtered_with_the_weights_of_l0() {
+        // Every texel's L1 is its (noisy) value times one fixed vector per
+        // chart: filtered with L0's weights, L1 stays that vector times the
+        // filtered value, texel by texel (to f32 rounding), and never takes
+        // chart 1's vector into chart 0.
+        let (raster, mut results) = atlas([1.0, 3.0], &[40, 41]);
+        let k = [Vec3::new(0.1, 0.5, -0.2), Vec3::new(-0.3, 0.2, 0.4)];
+        for (i, r) in results.iter_mut().enumerate() {
+            let r = r.as_mut().unwrap();
+            let c = k[(i % 32 >= 16) as usize];
+            r.l1 = L1 {
+                x: r.value * c.x,
+                y: r.value * c.y,
+                z: r.value * c.z,
+            };
+        }
+        denoise(&raster, &mut results, &charts(&raster));
+        for (i, r) in results.iter().enumerate().filter(|(_, r)| r.unwrap().valid) {
+            let r = r.unwrap();
+            let c = k[(i % 32 >= 16) as usize];
+            let want = [r.value * c.x, r.value * c.y, r.value * c.z];
+            for (got, want) in [r.l1.x, r.l1.y, r.l1.z].iter().zip(want) {
+                assert!(
+                    (*got - want).abs().max_element() <= 1e-5 * r.value.x,
+                    "texel {i}: {got} vs {want}"
+                );
+            }
+        }
     }
 
     #[test]

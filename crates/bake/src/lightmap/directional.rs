@@ -121,24 +121,6 @@ impl L1 {
         self.z += c * w.z;
     }
 
-    #[inline]
-    pub fn scaled(self, s: f32) -> L1 {
-        L1 {
-            x: self.x * s,
-            y: self.y * s,
-            z: self.z * s,
-        }
-    }
-
-    #[inline]
-    pub fn plus(self, o: L1) -> L1 {
-        L1 {
-            x: self.x + o.x,
-            y: self.y + o.y,
-            z: self.z + o.z,
-        }
-    }
-
     pub fn is_finite(&self) -> bool {
         self.x.is_finite() && self.y.is_finite() && self.z.is_finite()
     }
@@ -154,12 +136,55 @@ impl L1 {
     }
 }
 
+impl std::ops::Add for L1 {
+    type Output = L1;
+    #[inline]
+    fn add(self, o: L1) -> L1 {
+        L1 {
+            x: self.x + o.x,
+            y: self.y + o.y,
+            z: self.z + o.z,
+        }
+    }
+}
+
+impl std::ops::Sub for L1 {
+    type Output = L1;
+    #[inline]
+    fn sub(self, o: L1) -> L1 {
+        L1 {
+            x: self.x - o.x,
+            y: self.y - o.y,
+            z: self.z - o.z,
+        }
+    }
+}
+
+impl std::ops::Mul<f32> for L1 {
+    type Output = L1;
+    #[inline]
+    fn mul(self, s: f32) -> L1 {
+        L1 {
+            x: self.x * s,
+            y: self.y * s,
+            z: self.z * s,
+        }
+    }
+}
+
 /// The `-dir` image of one atlas (`None`: no file): `mono-sh`, W×H RGBA with RGB
 /// the luminance's L1 vector; `sh`, W×3H RGBA, rows [kH, (k+1)H) holding
 /// component k (x, y, z) of the red, green and blue L1 vectors. A is the
 /// texel's validity, as in the L0 image. `src[i]` is the texel whose value texel
 /// i shows (the dilation of the L0 image), `l1` each texel's L1.
-pub fn image(mode: Directional, w: usize, h: usize, src: &[u32], valid: &[bool], l1: &[Option<L1>]) -> Option<Vec<[f32; 4]>> {
+pub fn image(
+    mode: Directional,
+    w: usize,
+    h: usize,
+    src: &[u32],
+    valid: &[bool],
+    l1: &[Option<L1>],
+) -> Option<Vec<[f32; 4]>> {
     let layers = mode.layers();
     if layers == 0 {
         return None;

@@ -308,9 +308,9 @@ impl Context<'_> {
     }
 
     /// Next-event estimation at `v` for all light types; `f` is throughput × BRDF.
-    #[inline]
     /// With `dir`, each light's contribution is also added to it along the
     /// direction it arrives from.
+    #[inline]
     #[allow(clippy::too_many_arguments)]
     fn direct(
         &self,
@@ -475,7 +475,7 @@ impl Context<'_> {
                 r.kept += 1;
                 r.value += (l - r.value) / r.kept as f32;
                 if self.directional {
-                    r.l1 = r.l1.plus(l1.plus(r.l1.scaled(-1.0)).scaled(1.0 / r.kept as f32));
+                    r.l1 = r.l1 + (l1 - r.l1) * (1.0 / r.kept as f32);
                 }
             } else {
                 r.dropped += 1;

@@ -137,7 +137,11 @@ fn atlas_stats(r: &AtlasRaster, res: &[Option<TexelResult>], cap: u32) -> (Atlas
 /// RGBA of one atlas: each texel shows the nearest valid texel of its chart
 /// (itself when valid); A = 1 on valid texels. And its `-dir` image, dilated the
 /// same way (see [`directional::image`]).
-fn dilated_rgba(r: &AtlasRaster, res: &[Option<TexelResult>], mode: Directional) -> (Vec<[f32; 4]>, Option<Vec<[f32; 4]>>) {
+fn dilated_rgba(
+    r: &AtlasRaster,
+    res: &[Option<TexelResult>],
+    mode: Directional,
+) -> (Vec<[f32; 4]>, Option<Vec<[f32; 4]>>) {
     let (w, h) = (r.width as usize, r.height as usize);
     let chart: Vec<Option<u32>> = r.texels.iter().map(|t| t.map(|t| t.chart)).collect();
     let valid: Vec<bool> = res.iter().map(|t| t.is_some_and(|t| t.valid)).collect();
