@@ -354,37 +354,6 @@ fn dark_texels_stay_finite_and_the_l1_files_are_checked() {
     assert_eq!(h, 24);
 }
 
-/// Where the tests leave images a person can open: target/test-output/.
-fn output_dir() -> PathBuf {
-    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("../test-output");
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// The Khronos NormalTangentMirrorTest fixture copied into `dir` with a
-/// KHR_lights_punctual sun added (travelling along `sun`), as `mirror-sun.gltf`.
-fn mirror_test_with_sun(dir: &Path, sun: Vec3) -> PathBuf {
-    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/normal-tangent-mirror-test");
-    for e in std::fs::read_dir(&src).unwrap() {
-        let e = e.unwrap();
-        std::fs::copy(e.path(), dir.join(e.file_name())).unwrap();
-    }
-    let text = std::fs::read(src.join("NormalTangentMirrorTest.gltf")).unwrap();
-    let mut g: serde_json::Value = serde_json::from_slice(&text).unwrap();
-    let q = glam::Quat::from_rotation_arc(Vec3::NEG_Z, sun.normalize());
-    g["extensionsUsed"] = serde_json::json!(["KHR_lights_punctual"]);
-    g["extensions"] = serde_json::json!({"KHR_lights_punctual": {"lights": [
-        {"type": "directional", "name": "sun", "color": [1.0, 0.95, 0.85], "intensity": 3.0}
-    ]}});
-    let nodes = g["nodes"].as_array_mut().unwrap();
-    nodes.push(serde_json::json!({"name": "sun", "rotation": q.to_array(), "extensions": {"KHR_lights_punctual": {"light": 0}}}));
-    let sun_node = nodes.len() - 1;
-    g["scenes"][0]["nodes"].as_array_mut().unwrap().push(sun_node.into());
-    let p = dir.join("mirror-sun.gltf");
-    std::fs::write(&p, serde_json::to_vec_pretty(&g).unwrap()).unwrap();
-    p
-}
-
 #[test]
 fn normal_mapped_panels_shade_like_the_geometry_column_under_baked_light() {
     // The Khronos NormalTangentMirrorTest: per row, a hemisphere of real
@@ -489,7 +458,7 @@ fn normal_mapped_panels_shade_like_the_geometry_column_under_baked_light() {
         }
     }
     kiln_runtime::offscreen::write_image(
-        &output_dir().join("normal-tangent-mirror-directional.png"),
+        &test_output_dir().join("normal-tangent-mirror-directional.png"),
         2 * w,
         h,
         &both,

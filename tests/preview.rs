@@ -12,13 +12,6 @@ use kiln_runtime::scene::{ImageData, InstanceData, LightmapRef, MaterialData, Me
 use kiln_runtime::{Lightmap, reference};
 use std::path::PathBuf;
 
-/// Where the tests leave images a person can open: target/test-output/.
-fn output_dir() -> PathBuf {
-    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("../test-output");
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
 /// A quad in the XZ plane (y = 0) facing +Y, half-size h, TEXCOORD_0 and _1 over [0, 1].
 fn plane_mesh(h: f32) -> MeshData {
     MeshData {
@@ -132,7 +125,7 @@ fn assert_matches(name: &str, gpu: &[[f32; 4]], cpu: &[[f32; 4]], w: u32, h: u32
     let rel = diff / sum.max(1e-30);
     let mae8 = d8 / (3 * px.len()) as f64;
     if rel > 0.005 || mae8 > 1.0 {
-        let d = output_dir();
+        let d = test_output_dir();
         let delta: Vec<[f32; 4]> = gpu
             .iter()
             .zip(cpu)
@@ -212,6 +205,100 @@ fn textured_lightmapped_plane_matches_the_cpu_reference() {
     let c = reference::render(&scene, &frame, w, h);
     let g = gpu.render(&scene, &frame, w, h, ISOTROPIC).unwrap();
     assert_matches("lightmapped-plane", &g, &c, w, h);
+}
+
+#[test]
+fn directional_light_maps_match_the_cpu_reference() {
+    // A normal-mapped plane with a directional light map of either layout,
+    // no realtime light: the WGSL's reading (layers sampled bilinearly with
+    // the per-layer clamp, the sky + one light fit at the mapped normal) must
+    // match the CPU reference pixel for pixel to the usual tolerance. L1 varies
+    // per texel in direction and length (|L1| ≤ L0) and differs per channel
+    // for `sh`, and the light map is sampled up to its top and bottom rows, so
+    // a layer reading the next one would show. The flat-normal image differs
+    // by far more than the tolerance: the control.
+    use kiln_runtime::{DirectionalMap, DirectionalMode};
+    let (lw, lh) = (8usize, 8usize);
+    let l0: Vec<[f32; 4]> = (0..lw * lh)
+        .map(|i| [0.3 + 0.05 * (i % lw) as f32, 0.4, 0.2 + 0.06 * (i / lw) as f32, 1.0])
+        .collect();
+    // A unit direction per texel and channel, and a length fraction of L0.
+    let l1 = |i: usize, c: usize| {
+        let (x, y) = ((i % lw) as f32, (i / lw) as f32);
+        let d = Vec3::new(
+            (x * 0.7 + c as f32).sin(),
+            0.8 + 0.2 * (y * 0.5).cos(),
+            (y * 0.9 - c as f32).cos(),
+        )
+        .normalize();
+        d * l0[i][c] * (0.3 + 0.08 * ((i * 7 + c) % 8) as f32)
+    };
+    let normals = image(16, 16, |x, y| {
+        let (u, v) = ((x as f32 + 0.5) / 16.0, (y as f32 + 0.5) / 16.0);
+        let n = Vec3::new(0.6 * (6.28 * u).sin(), 0.5 * (6.28 * v).cos(), 1.0).normalize();
+        [n.x * 0.5 + 0.5, n.y * 0.5 + 0.5, n.z * 0.5 + 0.5, 1.0]
+    });
+    for mode in [DirectionalMode::Sh, DirectionalMode::MonoSh] {
+        let texels: Vec<[f32; 4]> = match mode {
+            DirectionalMode::Sh => (0..3)
+                .flat_map(|k| (0..lw * lh).map(move |i| (k, i)))
+                .map(|(k, i)| {
+                    let v: [f32; 3] = std::array::from_fn(|c| l1(i, c)[k]);
+                    [v[0], v[1], v[2], 1.0]
+                })
+                .collect(),
+            DirectionalMode::MonoSh => (0..lw * lh)
+                .map(|i| {
+                    let y = (0..3).map(|c| l1(i, c) * kiln_runtime::LUMINANCE[c]).sum::<Vec3>();
+                    [y.x, y.y, y.z, 1.0]
+                })
+                .collect(),
+        };
+        let scene = SceneData {
+            meshes: vec![plane_mesh(1.0)],
+            materials: vec![MaterialData {
+                base_color: Vec4::new(0.9, 0.8, 1.0, 1.0),
+                normal_texture: Some(0),
+                normal_scale: 1.0,
+                ..Default::default()
+            }],
+            images: vec![normals.clone()],
+            lightmaps: vec![Lightmap {
+                width: lw,
+                height: lh,
+                texels: l0.clone(),
+                directional: Some(DirectionalMap { mode, texels }),
+            }],
+            instances: vec![InstanceData {
+                name: "plane".into(),
+                meshes: vec![0],
+                world: Mat4::from_rotation_y(0.3),
+                lightmap: Some(LightmapRef {
+                    atlas: 0,
+                    scale_offset: [1.0, 1.0, 0.0, 0.0],
+                }),
+            }],
+            cameras: vec![],
+        };
+        let (w, h) = (256, 192);
+        let frame = |directional| FrameParams {
+            camera: Camera::look_at(Vec3::new(0.2, 1.6, 1.3), Vec3::new(0.0, 0.0, 0.0), 1.2, 0.05, 10.0),
+            aspect: w as f32 / h as f32,
+            light: None,
+            exposure: 1.0,
+            directional,
+        };
+        let g = Headless::new()
+            .unwrap()
+            .render(&scene, &frame(true), w, h, ISOTROPIC)
+            .unwrap();
+        let c = reference::render(&scene, &frame(true), w, h);
+        assert_matches(&format!("directional-{mode:?}"), &g, &c, w, h);
+        let f = reference::render(&scene, &frame(false), w, h);
+        let px = interior(&g, &f, w, h);
+        let d: f64 = px.iter().map(|&i| (g[i][0] - f[i][0]).abs() as f64).sum::<f64>() / px.len() as f64;
+        assert!(d > 0.02, "{mode:?}: L1 changes the shading by {d}");
+    }
 }
 
 #[test]
@@ -417,7 +504,7 @@ fn kiln_preview_renders_the_baked_demo() {
     let scene = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/demo/demo.gltf"));
     let out = dir.path().join("demo");
     bake_ok(&scene, &out, &["--resolution", "128", "--samples", "16"]);
-    let png = output_dir().join("demo-preview.png");
+    let png = test_output_dir().join("demo-preview.png");
     let exr = dir.path().join("demo-preview.exr");
     for (file, extra) in [(&png, vec![]), (&exr, vec!["--exposure", "2"])] {
         // Without XDG_RUNTIME_DIR (CI, containers), Mesa's complaint about it

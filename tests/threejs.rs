@@ -3,7 +3,8 @@
 //! headless Chromium (SwiftShader WebGL), from the camera `kiln preview` uses,
 //! and the two pictures must agree over the pixels both cover: 8-bit mean
 //! absolute difference ≤ 2 and 99th percentile ≤ 8 (of each pixel's largest
-//! channel difference), for the EXR atlas and its RGBM and KTX2 copies. The
+//! channel difference), for the EXR atlas and its RGBM and KTX2 copies, and
+//! for a directional bake of the NormalTangentMirrorTest. The
 //! tolerance covers what legitimately differs between two rasterisers:
 //! edge pixels (no MSAA in either, different coverage rules), half-float
 //! filtering in WebGL against Kiln's Rgba16Float, and 8-bit rounding. On
@@ -11,12 +12,6 @@
 
 use crate::common::*;
 use std::path::{Path, PathBuf};
-
-fn out_dir() -> PathBuf {
-    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("../test-output");
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 fn rgba(p: &Path) -> image::RgbaImage {
     image::open(p)
@@ -27,6 +22,11 @@ fn rgba(p: &Path) -> image::RgbaImage {
 const VIEW: [&str; 6] = ["0,1.5,5.6", "0,1.5,0", "49", "480", "360", "0.01"];
 
 fn three(gltf: &Path, out: &Path, encoding: &str, lambert: bool) {
+    three_from(gltf, out, &VIEW, &["--encoding", encoding], lambert)
+}
+
+/// render.mjs from `view` (camera, look, fov, width, height, near) with `extra` flags.
+fn three_from(gltf: &Path, out: &Path, view: &[&str; 6], extra: &[&str], lambert: bool) {
     let tools = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tools/threejs");
     let chromium = std::env::var_os("CHROMIUM").map_or(PathBuf::from("/usr/bin/chromium"), PathBuf::from);
     assert!(
@@ -40,16 +40,16 @@ fn three(gltf: &Path, out: &Path, encoding: &str, lambert: bool) {
     let mut c = std::process::Command::new("node");
     c.arg(&script).arg("--gltf").arg(gltf).arg("--out").arg(out);
     c.args([
-        "--camera", VIEW[0], "--look", VIEW[1], "--fov", VIEW[2], "--width", VIEW[3], "--height", VIEW[4],
+        "--camera", view[0], "--look", view[1], "--fov", view[2], "--width", view[3], "--height", view[4],
     ]);
-    c.args(["--encoding", encoding]);
+    c.args(extra);
     if lambert {
         c.arg("--lambert");
     }
     let o = c.output().expect("node runs (bash .ci/run installs it)");
     assert!(
         o.status.success(),
-        "render.mjs ({encoding}): {}{}",
+        "render.mjs ({extra:?}): {}{}",
         String::from_utf8_lossy(&o.stdout),
         String::from_utf8_lossy(&o.stderr)
     );
@@ -66,13 +66,17 @@ fn bake_and_preview(d: &Path, args: &[&str]) -> (PathBuf, PathBuf) {
 }
 
 fn kiln_preview(gltf: &Path, out: &Path) {
+    kiln_preview_from(gltf, out, &VIEW)
+}
+
+fn kiln_preview_from(gltf: &Path, out: &Path, view: &[&str; 6]) {
     let o = kiln()
         .arg("preview")
         .arg(gltf)
         .arg("--out")
         .arg(out)
-        .args(["--camera-pos", VIEW[0], "--look-at", VIEW[1], "--fov-y", VIEW[2]])
-        .args(["--width", VIEW[3], "--height", VIEW[4], "--anisotropy", "1", "--quiet"])
+        .args(["--camera-pos", view[0], "--look-at", view[1], "--fov-y", view[2]])
+        .args(["--width", view[3], "--height", view[4], "--anisotropy", "1", "--quiet"])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -136,10 +140,10 @@ fn the_demo_bake_in_three_js_matches_kiln_preview() {
         let (mad, p99, n, diff) = compare(&reference, &rgba(&shot));
         report.push(format!("{encoding}: MAD {mad:.2}, p99 {p99}, {n} pixels"));
         if !(mad <= 2.0 && p99 <= 8 && n > 100_000) {
-            diff.save(out_dir().join(format!("threejs-{encoding}-diff.png")))
+            diff.save(test_output_dir().join(format!("threejs-{encoding}-diff.png")))
                 .unwrap();
-            std::fs::copy(&shot, out_dir().join(format!("threejs-{encoding}.png"))).unwrap();
-            std::fs::copy(&preview, out_dir().join("threejs-preview.png")).unwrap();
+            std::fs::copy(&shot, test_output_dir().join(format!("threejs-{encoding}.png"))).unwrap();
+            std::fs::copy(&preview, test_output_dir().join("threejs-preview.png")).unwrap();
             panic!("three.js ({encoding}) differs from kiln preview: MAD {mad:.2}, p99 {p99}, {n} covered pixels");
         }
     }
@@ -166,7 +170,7 @@ fn the_demo_bake_in_three_js_matches_kiln_preview() {
         // Over black: uncovered pixels are transparent in both.
         *p = image::Rgb([0, 1, 2].map(|k| (q[k] as u32 * q[3] as u32 / 255) as u8));
     }
-    both.save(out_dir().join("threejs-vs-preview.png")).unwrap();
+    both.save(test_output_dir().join("threejs-vs-preview.png")).unwrap();
 }
 
 #[test]
@@ -192,7 +196,62 @@ fn the_three_js_helper_leaves_unbaked_nodes_alone_and_gives_each_instance_its_ow
     three(&gltf, &shot, "exr", true);
     let (mad, p99, n, diff) = compare(&rgba(&preview), &rgba(&shot));
     if !(mad <= 2.0 && p99 <= 8) {
-        diff.save(out_dir().join("threejs-only-diff.png")).unwrap();
+        diff.save(test_output_dir().join("threejs-only-diff.png")).unwrap();
         panic!("three.js differs from kiln preview with unbaked nodes: MAD {mad:.2}, p99 {p99}, {n} pixels");
     }
+}
+
+#[test]
+fn a_directional_bake_in_three_js_matches_kiln_preview() {
+    // The NormalTangentMirrorTest baked with `sh` and with `mono-sh` under a
+    // sky and a sun, no realtime light: three.js (applyKilnLightmaps patching
+    // its light-map chunk, Lambert) against `kiln preview` from the front, to
+    // the demo's tolerance. The control: three.js reading L0 alone
+    // (`--no-directional`) is far off, because the normal-mapped panels are
+    // flat without L1.
+    let d = tempfile::tempdir().unwrap();
+    let scene = mirror_test_with_sun(d.path(), glam::Vec3::new(0.55, -0.45, -0.7));
+    let view = ["0,-0.08,4", "0,-0.08,0", "40", "480", "360", "0.01"];
+    let mut report = Vec::new();
+    for mode in ["sh", "mono-sh"] {
+        let out = d.path().join(mode);
+        bake_ok(
+            &scene,
+            &out,
+            &[
+                "--resolution",
+                "256",
+                "--samples",
+                "32",
+                "--sky",
+                "0.25,0.3,0.4",
+                "--directional",
+                mode,
+            ],
+        );
+        let gltf = out.join("mirror-sun.gltf");
+        let preview = d.path().join(format!("preview-{mode}.png"));
+        kiln_preview_from(&gltf, &preview, &view);
+        let shot = d.path().join(format!("three-{mode}.png"));
+        three_from(&gltf, &shot, &view, &[], true);
+        let (mad, p99, n, diff) = compare(&rgba(&shot), &rgba(&preview));
+        report.push(format!("{mode}: MAD {mad:.2}, p99 {p99}, {n} pixels"));
+        if mad > 2.0 || p99 > 8 {
+            diff.save(test_output_dir().join(format!("threejs-{mode}-diff.png")))
+                .unwrap();
+            std::fs::copy(&shot, test_output_dir().join(format!("threejs-{mode}.png"))).unwrap();
+            std::fs::copy(&preview, test_output_dir().join(format!("threejs-{mode}-preview.png"))).unwrap();
+            panic!("three.js ({mode}) differs from kiln preview: {}", report.join("; "));
+        }
+        let flat = d.path().join(format!("three-{mode}-l0.png"));
+        three_from(&gltf, &flat, &view, &["--no-directional"], true);
+        let (mad_l0, p99_l0, _, _) = compare(&rgba(&flat), &rgba(&preview));
+        report.push(format!("{mode}, three.js without L1: MAD {mad_l0:.2}, p99 {p99_l0}"));
+        assert!(
+            p99_l0 > 3 * p99.max(4),
+            "without L1 three.js must differ: {}",
+            report.join("; ")
+        );
+    }
+    eprintln!("{}", report.join("\n"));
 }

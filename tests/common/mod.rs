@@ -182,3 +182,34 @@ pub fn plane_and_block(
     s.pack(res, 2);
     (s, plane_mesh, block)
 }
+
+/// Where the tests leave images a person can open: target/test-output/.
+pub fn test_output_dir() -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("../test-output");
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The Khronos NormalTangentMirrorTest fixture copied into `dir` with a
+/// KHR_lights_punctual sun added (travelling along `sun`), as `mirror-sun.gltf`.
+pub fn mirror_test_with_sun(dir: &Path, sun: Vec3) -> PathBuf {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/normal-tangent-mirror-test");
+    for e in std::fs::read_dir(&src).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), dir.join(e.file_name())).unwrap();
+    }
+    let text = std::fs::read(src.join("NormalTangentMirrorTest.gltf")).unwrap();
+    let mut g: serde_json::Value = serde_json::from_slice(&text).unwrap();
+    let q = glam::Quat::from_rotation_arc(Vec3::NEG_Z, sun.normalize());
+    g["extensionsUsed"] = serde_json::json!(["KHR_lights_punctual"]);
+    g["extensions"] = serde_json::json!({"KHR_lights_punctual": {"lights": [
+        {"type": "directional", "name": "sun", "color": [1.0, 0.95, 0.85], "intensity": 3.0}
+    ]}});
+    let nodes = g["nodes"].as_array_mut().unwrap();
+    nodes.push(serde_json::json!({"name": "sun", "rotation": q.to_array(), "extensions": {"KHR_lights_punctual": {"light": 0}}}));
+    let sun_node = nodes.len() - 1;
+    g["scenes"][0]["nodes"].as_array_mut().unwrap().push(sun_node.into());
+    let p = dir.join("mirror-sun.gltf");
+    std::fs::write(&p, serde_json::to_vec_pretty(&g).unwrap()).unwrap();
+    p
+}

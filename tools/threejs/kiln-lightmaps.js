@@ -20,6 +20,13 @@
 // each MeshStandardMaterial by a MeshLambertMaterial with the same colour, maps
 // and emission (three's standard material splits irradiance with a Fresnel
 // term, which Kiln's Lambertian bake and runtime do not).
+//
+// Directional bakes (`--directional mono-sh|sh`: `atlases[i].directional`):
+// the L1 image is loaded too and each material's light-map term is evaluated
+// at the mapped normal (docs/CONVENTIONS.md, "Directional light maps"; the
+// GLSL below is Kiln's WGSL `directional_irradiance` line for line), patched
+// into three's `lights_fragment_maps` chunk. options.directional = false reads
+// the light map alone.
 
 import * as THREE from 'three';
 import { EXRLoader } from 'three/addons/loaders/EXRLoader.js';
@@ -30,6 +37,9 @@ export async function applyKilnLightmaps(gltf, baseUrl, options = {}) {
 	const root = gltf.parser.json.extras?.kiln_lightmaps;
 	if (!root) return 0;
 	const atlases = await Promise.all(root.atlases.map((a) => loadAtlas(a, baseUrl, encoding, options)));
+	const dirs = await Promise.all(
+		root.atlases.map((a) => (a.directional && options.directional !== false ? loadDirectional(a, baseUrl) : null)),
+	);
 	let lit = 0;
 	gltf.scene.traverse((object) => {
 		const lm = object.userData?.kiln_lightmap;
@@ -54,6 +64,7 @@ export async function applyKilnLightmaps(gltf, baseUrl, options = {}) {
 				const c = options.lambert && m.isMeshStandardMaterial ? toLambert(m) : m.clone();
 				c.lightMap = tex;
 				c.lightMapIntensity = Math.PI;
+				if (dirs[lm.atlas]) directional(c, dirs[lm.atlas], topFirst, root.atlases[lm.atlas].height);
 				return c;
 			};
 			mesh.material = Array.isArray(mesh.material) ? mesh.material.map(clone) : clone(mesh.material);
@@ -61,6 +72,82 @@ export async function applyKilnLightmaps(gltf, baseUrl, options = {}) {
 		}
 	});
 	return lit;
+}
+
+// The GLSL of Kiln's directional reading (scene.wgsl): E(n')/π of one channel
+// from L0 and L1, n the surface normal and np the mapped one, world space.
+const KILN_DIRECTIONAL = /* glsl */ `
+uniform sampler2D kilnDir;
+uniform float kilnDirLayers;
+uniform float kilnAtlasRows;
+uniform float kilnTopFirst;
+float kilnDirectional(float l0, vec3 l1, vec3 n, vec3 np) {
+	if (l0 <= 0.0) return max(l0, 0.0);
+	float a = dot(l1, n);
+	float b = length(l1 - n * a);
+	float A = a - 2.0 / 3.0 * l0;
+	float w = clamp(0.3 * (4.0 * A + sqrt(36.0 * A * A + 20.0 * b * b)), 0.0, l0);
+	vec3 d = l1 - n * (2.0 / 3.0 * (l0 - w));
+	float dn = dot(d, n);
+	float gain = dn > 0.0 ? min(max(dot(d, np), 0.0) / dn, 8.0) : 0.0;
+	return max((l0 - w) * 0.5 * (1.0 + dot(n, np)), 0.0) + w * gain;
+}
+// Layer k of the L1 image at the light map's uv: v (down from the top row)
+// clamped to the layer's texel centres; the image's rows are bottom first.
+vec3 kilnLayer(vec2 uv, float k) {
+	float v = kilnTopFirst > 0.5 ? uv.y : 1.0 - uv.y;
+	v = clamp(v, 0.5 / kilnAtlasRows, 1.0 - 0.5 / kilnAtlasRows);
+	return texture2D(kilnDir, vec2(uv.x, 1.0 - (v + k) / kilnDirLayers)).rgb;
+}
+vec3 kilnLightmap(vec3 l0, vec2 uv, vec3 n, vec3 np) {
+	vec3 lr, lg, lb;
+	if (kilnDirLayers > 2.0) {
+		vec3 x = kilnLayer(uv, 0.0), y = kilnLayer(uv, 1.0), z = kilnLayer(uv, 2.0);
+		lr = vec3(x.r, y.r, z.r); lg = vec3(x.g, y.g, z.g); lb = vec3(x.b, y.b, z.b);
+	} else {
+		float lum = dot(l0, vec3(0.2126, 0.7152, 0.0722));
+		vec3 k = lum > 0.0 ? kilnLayer(uv, 0.0) / lum : vec3(0.0);
+		lr = k * l0.r; lg = k * l0.g; lb = k * l0.b;
+	}
+	return vec3(kilnDirectional(l0.r, lr, n, np), kilnDirectional(l0.g, lg, n, np), kilnDirectional(l0.b, lb, n, np));
+}
+`;
+
+// Make material `m` read its light map as a directional one: `dir` the L1
+// image and its layer count, `topFirst` how the light map's rows lie.
+function directional(m, dir, topFirst, rows) {
+	const plain = 'vec3 lightMapIrradiance = lightMapTexel.rgb * lightMapIntensity;';
+	const chunk = THREE.ShaderChunk.lights_fragment_maps;
+	if (!chunk.includes(plain)) throw new Error('three.js changed its light-map chunk: update kiln-lightmaps.js');
+	const kiln = chunk.replace(
+		plain,
+		'vec3 lightMapIrradiance = kilnLightmap(lightMapTexel.rgb, vLightMapUv,' +
+			' normalize(inverseTransformDirection(nonPerturbedNormal, viewMatrix)),' +
+			' normalize(inverseTransformDirection(normal, viewMatrix))) * lightMapIntensity;',
+	);
+	m.onBeforeCompile = (shader) => {
+		shader.uniforms.kilnDir = { value: dir.texture };
+		shader.uniforms.kilnDirLayers = { value: dir.layers };
+		shader.uniforms.kilnAtlasRows = { value: rows };
+		shader.uniforms.kilnTopFirst = { value: topFirst ? 1 : 0 };
+		shader.fragmentShader = shader.fragmentShader
+			.replace('void main() {', KILN_DIRECTIONAL + 'void main() {')
+			.replace('#include <lights_fragment_maps>', kiln);
+	};
+	m.customProgramCacheKey = () => `kiln-directional-${dir.layers}`;
+}
+
+// A directional atlas's L1 image (always the EXR, rows bottom first).
+async function loadDirectional(atlas, baseUrl) {
+	const tex = await new EXRLoader().setDataType(THREE.HalfFloatType).loadAsync(baseUrl + atlas.directional.uri);
+	tex.colorSpace = THREE.LinearSRGBColorSpace;
+	tex.flipY = false;
+	tex.generateMipmaps = false;
+	tex.minFilter = THREE.LinearFilter;
+	tex.magFilter = THREE.LinearFilter;
+	tex.wrapS = tex.wrapT = THREE.ClampToEdgeWrapping;
+	tex.needsUpdate = true;
+	return { texture: tex, layers: atlas.directional.layers };
 }
 
 function toLambert(m) {

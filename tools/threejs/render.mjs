@@ -2,7 +2,7 @@
 //
 //   node tools/threejs/render.mjs --gltf DIR/<stem>.gltf --out shot.png
 //        [--width W] [--height H] [--camera X,Y,Z] [--look X,Y,Z] [--fov DEG]
-//        [--near N] [--far F] [--encoding exr|rgbm|ktx2] [--lambert]
+//        [--near N] [--far F] [--encoding exr|rgbm|ktx2] [--lambert] [--no-directional]
 //
 // Serves this directory and the bake's directory on 127.0.0.1 (an ephemeral
 // port), drives Chromium (CHROMIUM, else /usr/bin/chromium) through
@@ -20,10 +20,12 @@ const args = process.argv.slice(2);
 const opt = {};
 for (let i = 0; i < args.length; i++) {
 	const k = args[i].replace(/^--/, '');
-	opt[k] = k === 'lambert' ? '1' : args[++i];
+	if (k === 'lambert') opt[k] = '1';
+	else if (k === 'no-directional') opt.directional = '0';
+	else opt[k] = args[++i];
 }
 if (!opt.gltf || !opt.out) {
-	console.error('usage: render.mjs --gltf DIR/<stem>.gltf --out shot.png [--width W] [--height H] [--camera X,Y,Z] [--look X,Y,Z] [--fov DEG] [--encoding exr|rgbm|ktx2] [--lambert]');
+	console.error('usage: render.mjs --gltf DIR/<stem>.gltf --out shot.png [--width W] [--height H] [--camera X,Y,Z] [--look X,Y,Z] [--fov DEG] [--encoding exr|rgbm|ktx2] [--lambert] [--no-directional]');
 	process.exit(2);
 }
 const bakeDir = path.dirname(path.resolve(opt.gltf));
@@ -46,7 +48,8 @@ const server = http.createServer((req, res) => {
 await new Promise((r) => server.listen(0, '127.0.0.1', r));
 const port = server.address().port;
 const q = new URLSearchParams({ gltf: `/bake/${path.basename(opt.gltf)}` });
-for (const k of ['width', 'height', 'camera', 'look', 'fov', 'near', 'far', 'encoding', 'lambert']) if (opt[k]) q.set(k, opt[k]);
+for (const k of ['width', 'height', 'camera', 'look', 'fov', 'near', 'far', 'encoding', 'lambert', 'directional'])
+	if (opt[k]) q.set(k, opt[k]);
 const browser = await puppeteer.launch({
 	executablePath: process.env.CHROMIUM ?? '/usr/bin/chromium',
 	headless: true,
