@@ -499,6 +499,15 @@ fn output_is_bit_identical_across_thread_counts_and_containers() {
     let p1 = path("1");
     assert_eq!(p1, path("2"), "path: 1 vs 2 threads");
     assert_ne!(p1, one, "the path estimator is another estimate");
+    // Directional bakes: L1 too, through the cache passes and the denoiser.
+    let sh = |t: &'static str| {
+        let out = format!("sh-t{t}");
+        let mut a = args(t).to_vec();
+        a.extend(["--directional", "sh"]);
+        bake_ok(&sep, &dir.path().join(&out), &a);
+        std::fs::read(dir.path().join(&out).join("lightmap-0-dir.exr")).unwrap()
+    };
+    assert_eq!(sh("1"), sh("2"), "sh: 1 vs 2 threads");
     // Without bounces there is nothing to cache: both estimators give the same bits.
     let direct = |e: &str| {
         let out = format!("direct-{e}");
