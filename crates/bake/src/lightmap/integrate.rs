@@ -246,6 +246,15 @@ fn power_heuristic(pa: f32, pb: f32) -> f32 {
     }
 }
 
+/// One path sample: its radiance, whether its first ray hit a back face, and
+/// what its L1 needs: the receiver's next-event term and first bounce direction.
+struct PathSample {
+    l: Vec3,
+    first_back: bool,
+    direct0: Vec3,
+    wo0: Vec3,
+}
+
 /// A shading point: position, shading normal and geometric normal on the side the
 /// light arrives from.
 #[derive(Debug, Clone, Copy)]
@@ -555,27 +564,23 @@ impl Context<'_> {
         counts: &mut Counts,
         mut dir: Option<&mut L1>,
     ) -> (Vec3, bool) {
-        let (mut direct0, mut wo0) = (Vec3::ZERO, Vec3::ZERO);
-        let (l, back) = self.path_from(v0, sampler, s, counts, &mut dir, &mut direct0, &mut wo0);
+        let p = self.path_from(v0, sampler, s, counts, dir.as_deref_mut());
         if let Some(d) = dir {
-            d.add(l - direct0, wo0);
+            d.add(p.l - p.direct0, p.wo0);
         }
-        (l, back)
+        (p.l, p.first_back)
     }
 
-    /// [`Self::path`]'s loop; `direct0` and `wo0` receive the receiver's
-    /// next-event term and first bounce direction.
-    #[allow(clippy::too_many_arguments)]
+    /// [`Self::path`]'s loop; `dir` receives the receiver's next-event terms.
     fn path_from(
         &self,
         v0: Vertex,
         sampler: &TexelSampler,
         s: u32,
         counts: &mut Counts,
-        dir: &mut Option<&mut L1>,
-        direct0: &mut Vec3,
-        wo0: &mut Vec3,
-    ) -> (Vec3, bool) {
+        mut dir: Option<&mut L1>,
+    ) -> PathSample {
+        let (mut direct0, mut wo0) = (Vec3::ZERO, Vec3::ZERO);
         let mut v = v0;
         let mut beta = Vec3::ONE;
         let mut albedo = Vec3::ONE;
@@ -592,15 +597,14 @@ impl Context<'_> {
         };
         for depth in 0..=self.bounces {
             let pair = depth * 4;
-            let d = if depth == 0 { dir.as_deref_mut() } else { None };
-            l += self.direct(v, beta * albedo * FRAC_1_PI, sampler, s, pair, counts, d);
+            l += self.direct(v, beta * albedo * FRAC_1_PI, sampler, s, pair, counts, dir.take());
 
             // BSDF sampling: f·cos/pdf = albedo for a Lambertian surface.
             let (t, b) = onb(v.n);
             let local = cosine_hemisphere(sampler.get_2d(s, pair));
             let wo = t * local.x + b * local.y + v.n * local.z;
             if depth == 0 {
-                (*direct0, *wo0) = (l, wo);
+                (direct0, wo0) = (l, wo);
             }
             if v.ng.dot(wo) <= 0.0 || local.z <= 0.0 {
                 break;
@@ -671,7 +675,12 @@ impl Context<'_> {
                 beta /= q;
             }
         }
-        (l, first_back)
+        PathSample {
+            l,
+            first_back,
+            direct0,
+            wo0,
+        }
     }
 }
 

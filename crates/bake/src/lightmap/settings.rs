@@ -81,7 +81,7 @@ pub enum Estimator {
     /// Bounces in passes, each reading the previous pass's light maps at its hits
     /// (see [`super::cache`]): biased by the light map's resolution, consistent.
     /// The default: on the demo and the Cornell box it reaches the path
-    /// estimator's 3 % and 1.5 % errors 5.5–13× sooner (`kiln-bench curve`).
+    /// estimator's 3 % and 1.5 % errors 4.1–11× sooner (`kiln-bench curve`).
     #[default]
     Cache,
 }
