@@ -137,9 +137,8 @@ function directional(m, dir, topFirst, rows) {
 	m.customProgramCacheKey = () => `kiln-directional-${dir.layers}`;
 }
 
-// A directional atlas's L1 image (always the EXR, rows bottom first).
-async function loadDirectional(atlas, baseUrl) {
-	const tex = await new EXRLoader().setDataType(THREE.HalfFloatType).loadAsync(baseUrl + atlas.directional.uri);
+// Linear data, bilinear, clamped, no MIP chain: how Kiln's runtime samples light maps.
+function sampledAsLightmap(tex) {
 	tex.colorSpace = THREE.LinearSRGBColorSpace;
 	tex.flipY = false;
 	tex.generateMipmaps = false;
@@ -147,7 +146,13 @@ async function loadDirectional(atlas, baseUrl) {
 	tex.magFilter = THREE.LinearFilter;
 	tex.wrapS = tex.wrapT = THREE.ClampToEdgeWrapping;
 	tex.needsUpdate = true;
-	return { texture: tex, layers: atlas.directional.layers };
+	return tex;
+}
+
+// A directional atlas's L1 image (always the EXR, rows bottom first).
+async function loadDirectional(atlas, baseUrl) {
+	const tex = await new EXRLoader().setDataType(THREE.HalfFloatType).loadAsync(baseUrl + atlas.directional.uri);
+	return { texture: sampledAsLightmap(tex), layers: atlas.directional.layers };
 }
 
 function toLambert(m) {
@@ -191,14 +196,7 @@ async function loadAtlas(atlas, baseUrl, encoding, options) {
 			throw new Error(`unknown encoding ${encoding}`);
 		}
 	}
-	tex.colorSpace = THREE.LinearSRGBColorSpace;
-	tex.flipY = false;
-	tex.generateMipmaps = false;
-	tex.minFilter = THREE.LinearFilter;
-	tex.magFilter = THREE.LinearFilter;
-	tex.wrapS = tex.wrapT = THREE.ClampToEdgeWrapping;
-	tex.needsUpdate = true;
-	return { texture: tex, topFirst };
+	return { texture: sampledAsLightmap(tex), topFirst };
 }
 
 // RGBM (docs/CONVENTIONS.md, "Compact encodings"): rgb/255 × a/255 × range. The
