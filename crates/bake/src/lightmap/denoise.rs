@@ -93,12 +93,15 @@ pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], region
             })
         })
         .collect();
-    let full = filter(w, h, &guides, results, |r| (r.value, r.err2(), r.l1));
+    // L1 rides along only where a texel has one (a directional bake): all
+    // zero, it would filter to zero.
+    let l1 = results.iter().flatten().any(|r| r.l1 != L1::ZERO);
+    let full = filter(w, h, &guides, results, l1, |r| (r.value, r.err2(), r.l1));
     // The two parts of each texel's samples (before and after its checkpoint),
     // each filtered on its own: independent estimates whose difference, scaled
     // like the traced halves', estimates the filtered value's error.
     let part = |k: usize| {
-        filter(w, h, &guides, results, move |r| {
+        filter(w, h, &guides, results, false, move |r| {
             let ((a, ma), (b, mb)) = r.halves();
             let (v, m) = if k == 0 { (a, ma) } else { (b, mb) };
             (v, r.err2() * r.samples as f32 / m.max(1) as f32, L1::ZERO)
@@ -156,13 +159,14 @@ pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], region
     }
 }
 
-/// The filter over one buffer: `of` gives each valid texel's value and noise
-/// variance.
+/// The filter over one buffer: `of` gives each valid texel's value, noise
+/// variance and L1 (filtered too when `l1`).
 fn filter(
     w: usize,
     h: usize,
     guides: &[Option<Guide>],
     results: &[Option<TexelResult>],
+    l1: bool,
     of: impl Fn(&TexelResult) -> (Vec3, f32, L1),
 ) -> Vec<Option<State>> {
     let raw: Vec<Option<State>> = results
@@ -176,7 +180,7 @@ fn filter(
         .collect();
     let mut state = smooth_variance(w, h, guides, &raw);
     for pass in 0..PASSES {
-        state = atrous_pass(w, h, 1 << pass, guides, &state);
+        state = atrous_pass(w, h, 1 << pass, guides, &state, l1);
     }
     state
 }
@@ -209,7 +213,15 @@ fn smooth_variance(w: usize, h: usize, guides: &[Option<Guide>], raw: &[Option<S
 }
 
 /// One à-trous pass with taps `step` texels apart.
-fn atrous_pass(w: usize, h: usize, step: i64, guides: &[Option<Guide>], state: &[Option<State>]) -> Vec<Option<State>> {
+/// With `l1`, each texel's L1 is filtered with the same weights.
+fn atrous_pass(
+    w: usize,
+    h: usize,
+    step: i64,
+    guides: &[Option<Guide>],
+    state: &[Option<State>],
+    l1: bool,
+) -> Vec<Option<State>> {
     (0..w * h)
         .into_par_iter()
         .map(|i| {
@@ -240,7 +252,9 @@ fn atrous_pass(w: usize, h: usize, step: i64, guides: &[Option<Guide>], state: &
                     let wv = (-(si.value - sj.value).length() / sigma).exp();
                     let wt = hx * hy * wn * wp * wv;
                     value += sj.value * wt;
-                    dir = dir + sj.dir * wt;
+                    if l1 {
+                        dir = dir + sj.dir * wt;
+                    }
                     var += sj.var * wt * wt;
                     wsum += wt;
                 }

@@ -54,14 +54,14 @@ impl Directional {
         Directional::None
     }
 
-    /// The mode a bake of `scene` with light maps for `receivers` (instance
-    /// indices) writes: `Auto` resolved, the others as they are.
-    pub fn resolve(self, scene: &kiln_scene::Scene, receivers: impl IntoIterator<Item = usize>) -> Directional {
+    /// The mode a bake of `scene` with light maps placed as `placements`
+    /// writes: `Auto` resolved, the others as they are.
+    pub fn resolve(self, scene: &kiln_scene::Scene, placements: &[crate::texel::placement::Placement]) -> Directional {
         if self != Directional::Auto {
             return self;
         }
-        let normal_mapped = receivers.into_iter().any(|i| {
-            let mesh = &scene.meshes[scene.instances[i].mesh];
+        let normal_mapped = placements.iter().any(|p| {
+            let mesh = &scene.meshes[scene.instances[p.instance as usize].mesh];
             mesh.primitives.iter().any(|p| {
                 p.material
                     .and_then(|m| scene.materials.get(m))

@@ -246,15 +246,6 @@ fn power_heuristic(pa: f32, pb: f32) -> f32 {
     }
 }
 
-/// One path sample: its radiance, whether its first ray hit a back face, and
-/// what its L1 needs: the receiver's next-event term and first bounce direction.
-struct PathSample {
-    l: Vec3,
-    first_back: bool,
-    direct0: Vec3,
-    wo0: Vec3,
-}
-
 /// A shading point: position, shading normal and geometric normal on the side the
 /// light arrives from.
 #[derive(Debug, Clone, Copy)]
@@ -553,6 +544,31 @@ impl Context<'_> {
         v0
     }
 
+    /// MIS weight of emission a BSDF ray from `v` along `wo` (pdf `pdf_b`)
+    /// hit at `h`, against light sampling as `direct` would have chosen that
+    /// triangle from `v`.
+    fn emission_weight(&self, v: Vertex, wo: Vec3, pdf_b: f32, h: &crate::trace::Hit) -> f32 {
+        let pdf_area = self.emitters.pdf_area(h.tri, v.p, v.n);
+        if pdf_area > 0.0 {
+            let cos_l = wo.dot(self.geom.shading[h.tri as usize].ng).abs();
+            power_heuristic(pdf_b, pdf_area * h.t * h.t / cos_l)
+        } else {
+            1.0
+        }
+    }
+
+    /// The radiance cache sample `s` reads (see [`Context::second`]).
+    fn cache_for(&self, s: u32) -> Option<&RadianceCache<'_>> {
+        match (self.cache, self.second) {
+            (Some(a), Some(b)) => Some(if self.second_from.map_or(s % 2 == 1, |f| s >= f) {
+                b
+            } else {
+                a
+            }),
+            (a, _) => a,
+        }
+    }
+
     /// One path sample from the receiver. Returns (L, first ray hit a back face);
     /// with `dir`, adds the sample's L1 to it: each light's next-event term at
     /// the receiver along its shadow ray, the rest along the first bounce.
@@ -564,40 +580,18 @@ impl Context<'_> {
         counts: &mut Counts,
         mut dir: Option<&mut L1>,
     ) -> (Vec3, bool) {
-        let p = self.path_from(v0, sampler, s, counts, dir.as_deref_mut());
-        if let Some(d) = dir {
-            d.add(p.l - p.direct0, p.wo0);
-        }
-        (p.l, p.first_back)
-    }
-
-    /// [`Self::path`]'s loop; `dir` receives the receiver's next-event terms.
-    fn path_from(
-        &self,
-        v0: Vertex,
-        sampler: &TexelSampler,
-        s: u32,
-        counts: &mut Counts,
-        mut dir: Option<&mut L1>,
-    ) -> PathSample {
+        // The receiver's next-event term and first bounce direction, for L1.
         let (mut direct0, mut wo0) = (Vec3::ZERO, Vec3::ZERO);
         let mut v = v0;
         let mut beta = Vec3::ONE;
         let mut albedo = Vec3::ONE;
         let mut l = Vec3::ZERO;
         let mut first_back = false;
-        // The cache this sample reads (see `second`).
-        let cache = match (self.cache, self.second) {
-            (Some(a), Some(b)) => Some(if self.second_from.map_or(s % 2 == 1, |f| s >= f) {
-                b
-            } else {
-                a
-            }),
-            (a, _) => a,
-        };
+        let cache = self.cache_for(s);
         for depth in 0..=self.bounces {
             let pair = depth * 4;
-            l += self.direct(v, beta * albedo * FRAC_1_PI, sampler, s, pair, counts, dir.take());
+            let d = dir.as_deref_mut().filter(|_| depth == 0);
+            l += self.direct(v, beta * albedo * FRAC_1_PI, sampler, s, pair, counts, d);
 
             // BSDF sampling: f·cos/pdf = albedo for a Lambertian surface.
             let (t, b) = onb(v.n);
@@ -630,15 +624,7 @@ impl Context<'_> {
             }
             let le = self.emission(m, h.tri, h.b1, h.b2);
             if le != Vec3::ZERO {
-                // As `direct` would have chosen it from the vertex the ray left.
-                let pdf_area = self.emitters.pdf_area(h.tri, v.p, v.n);
-                let w = if pdf_area > 0.0 {
-                    let cos_l = wo.dot(sh.ng).abs();
-                    power_heuristic(pdf_b, pdf_area * h.t * h.t / cos_l)
-                } else {
-                    1.0
-                };
-                l += beta * le * w;
+                l += beta * le * self.emission_weight(v, wo, pdf_b, &h);
             }
             if depth == self.bounces {
                 break;
@@ -675,12 +661,10 @@ impl Context<'_> {
                 beta /= q;
             }
         }
-        PathSample {
-            l,
-            first_back,
-            direct0,
-            wo0,
+        if let Some(d) = dir {
+            d.add(l - direct0, wo0);
         }
+        (l, first_back)
     }
 }
 

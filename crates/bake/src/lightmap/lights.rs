@@ -564,4 +564,11 @@ impl SceneLights {
     pub fn is_dark(&self) -> bool {
         self.punctual.is_empty() && self.emitters.is_empty() && self.sky.is_black()
     }
+
+    /// The warning a bake gives when [`Self::is_dark`].
+    pub fn dark_warning(&self) -> Option<String> {
+        self.is_dark().then(|| {
+            "the scene has no lights, no emissive materials and a black sky: the light maps will be black".into()
+        })
+    }
 }

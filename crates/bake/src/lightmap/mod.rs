@@ -191,14 +191,8 @@ pub fn bake_lightmap(
     // 3. Lights that can reach a surface, and what rays pass through.
     let t = Instant::now();
     let lights = lights::SceneLights::gather(scene, geom, sky);
-    let directional = settings
-        .directional
-        .resolve(scene, plan.placements.iter().map(|p| p.instance as usize));
-    if lights.is_dark() {
-        warnings.push(
-            "the scene has no lights, no emissive materials and a black sky: the light maps will be black".into(),
-        );
-    }
+    let directional = settings.directional.resolve(scene, &plan.placements);
+    warnings.extend(lights.dark_warning());
     let mut skipped = Skipped {
         receivers: plan.skipped_receivers.clone(),
         non_casters: non_casters(scene),
