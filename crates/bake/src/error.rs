@@ -25,6 +25,9 @@ pub enum BakeError {
     /// An input file (height map, mesh) is unreadable or holds unusable data.
     #[error("{path}: {message}")]
     Input { path: PathBuf, message: String },
+    /// Partial bakes that are not one bake's shards (see [`crate::lightmap::part`]).
+    #[error("cannot merge: {0}")]
+    Merge(String),
     /// Writing results failed.
     #[error("{path}: {message}")]
     Output { path: PathBuf, message: String },

@@ -87,9 +87,31 @@ pub fn lightmap(o: &lightmap::Outcome) {
         }
         lightmap::Outcome::Baked(b) if b.quiet => return,
         lightmap::Outcome::Baked(b) => b,
+        lightmap::Outcome::Part(p) if p.quiet => return,
+        lightmap::Outcome::Part(p) => {
+            println!(
+                "baked shard {} of {} → {} (shard from {})",
+                p.shard,
+                p.scene.display(),
+                p.out.display(),
+                p.source
+            );
+            println!(
+                "  {} texels traced in {:.2}s on {} threads, total {:.2}s; join every shard's part with `kiln merge`",
+                p.texels, p.trace_s, p.threads, p.total_s
+            );
+            return;
+        }
     };
     let (s, t, bake) = (&b.bake.stats, &b.bake.timings, &b.bake);
-    println!("baked {} → {}", b.scene.display(), b.written.dir.display());
+    match b.merged {
+        0 => println!("baked {} → {}", b.scene.display(), b.written.dir.display()),
+        n => println!(
+            "merged {n} parts of {} → {}",
+            b.scene.display(),
+            b.written.dir.display()
+        ),
+    }
     println!(
         "  {} atlases of {r}×{r}, {} texels, {} triangles ({} degenerate skipped)",
         bake.atlases.len(),

@@ -20,6 +20,10 @@ pub const FORMAT_VERSION: u32 = 1;
 pub enum Kind {
     Lightmap,
     Normal,
+    /// One shard's partial light-map bake (`part.json`, see
+    /// [`crate::lightmap::part`]).
+    #[serde(rename = "lightmap-part")]
+    LightmapPart,
 }
 
 /// An input file and its BLAKE3 when the bake read it (None: unreadable).

@@ -26,6 +26,7 @@
 
 use super::LightmapSettings;
 use super::integrate::{Context, TexelResult};
+use super::shard::Scope;
 use crate::texel::driver::{self, Progress};
 use crate::texel::raster::AtlasRaster;
 use rayon::prelude::*;
@@ -33,26 +34,56 @@ use rayon::prelude::*;
 /// Texel results per atlas, in texel order.
 type Results = Vec<Vec<Option<TexelResult>>>;
 
-/// Sample every texel of `rasters` adaptively towards `target` (see the module
-/// docs): `min_samples` everywhere (with a checkpoint halfway), then rounds.
+/// Sample the texels of `rasters` adaptively towards `target` (see the module
+/// docs): `min_samples` everywhere (with a checkpoint halfway), then rounds. A
+/// shard traces its own texels' pilot and stops there (the rounds weigh every
+/// texel of the bake); a merge runs the rounds from the shards' pilots.
 pub fn sample(
     ctx: &Context,
     rasters: &[AtlasRaster],
     settings: &LightmapSettings,
     target: f32,
+    scope: Scope,
+    progress: &dyn Progress,
+) -> Results {
+    let pilot = match scope {
+        Scope::Refine(pilot) => pilot,
+        Scope::Shard(..) => return self::pilot(ctx, rasters, settings, &scope, progress),
+        Scope::All => self::pilot(ctx, rasters, settings, &scope, progress),
+    };
+    refine(ctx, rasters, settings, target, pilot, progress)
+}
+
+/// `min_samples` paths in every texel `scope` owns, with a checkpoint halfway.
+fn pilot(
+    ctx: &Context,
+    rasters: &[AtlasRaster],
+    settings: &LightmapSettings,
+    scope: &Scope,
+    progress: &dyn Progress,
+) -> Results {
+    let min_samples = settings.min_samples.clamp(2, settings.samples);
+    driver::run(rasters, "sampling", scope.total(rasters), progress, |at| {
+        let ts = rasters[at.atlas as usize].texels[at.index].filter(|_| scope.owns(at))?;
+        let mut r = ctx.start_texel(&ts);
+        ctx.trace_texel(&mut r, at.atlas, at.x, at.y, min_samples / 2);
+        r.checkpoint();
+        ctx.trace_texel(&mut r, at.atlas, at.x, at.y, min_samples);
+        Some(r)
+    })
+}
+
+/// The rounds after the pilot `res`, until no texel is below its allocation.
+fn refine(
+    ctx: &Context,
+    rasters: &[AtlasRaster],
+    settings: &LightmapSettings,
+    target: f32,
+    mut res: Results,
     progress: &dyn Progress,
 ) -> Results {
     let (min_samples, cap) = (settings.min_samples.clamp(2, settings.samples), settings.samples);
     let total = driver::covered_texels(rasters);
-    let mut res = driver::run(rasters, "sampling", total, progress, |at| {
-        rasters[at.atlas as usize].texels[at.index].map(|ts| {
-            let mut r = ctx.start_texel(&ts);
-            ctx.trace_texel(&mut r, at.atlas, at.x, at.y, min_samples / 2);
-            r.checkpoint();
-            ctx.trace_texel(&mut r, at.atlas, at.x, at.y, min_samples);
-            r
-        })
-    });
     let step = min_samples as f64;
     loop {
         let e2 = smoothed_err2(rasters, &res);

@@ -46,6 +46,7 @@
 
 use super::integrate::{Context, TexelResult};
 use super::links::{LIFT, TexelLinks};
+use super::shard::Scope;
 use super::{LightmapSettings, Plan, adaptive};
 use crate::texel::driver::{self, Progress};
 use crate::texel::geometry::Geometry;
@@ -71,8 +72,12 @@ type Results = Vec<Vec<Option<TexelResult>>>;
 
 /// What [`trace_passes`] hands on.
 pub struct Passes {
-    /// The last pass: the bake's texels (rays of the earlier passes included).
+    /// The last pass: the bake's texels (those `scope` owns).
     pub results: Results,
+    /// Rays of the earlier passes, the links and the shared unocclusion, which
+    /// count as this bake's (spread over every texel's ray count once all texels
+    /// are in: [`super::add_rays`]).
+    pub extra_rays: u64,
     /// Which texels see each other (the denoiser's regions).
     pub links: TexelLinks,
     /// Samples traced by the passes before the last.
@@ -80,9 +85,15 @@ pub struct Passes {
 }
 
 /// Trace the passes (see the module docs): two independent chains of passes 0 …
-/// `bounces` − 1, then the last pass reading both, fixed or adaptive as
-/// `settings` asks. `ctx` is the last pass's context.
-pub fn trace_passes(ctx: &Context, plan: &Plan, settings: &LightmapSettings, progress: &dyn Progress) -> Passes {
+/// `bounces` − 1, then the last pass reading both over the texels `scope` owns,
+/// fixed or adaptive as `settings` asks. `ctx` is the last pass's context.
+pub fn trace_passes(
+    ctx: &Context,
+    plan: &Plan,
+    settings: &LightmapSettings,
+    scope: Scope,
+    progress: &dyn Progress,
+) -> Passes {
     let rasters = &plan.rasters;
     let total = driver::covered_texels(rasters);
     let pass_ctx = |chain: u64, pass: u32| Context {
@@ -146,16 +157,20 @@ pub fn trace_passes(ctx: &Context, plan: &Plan, settings: &LightmapSettings, pro
         second_from: settings.target_error.is_none().then_some(settings.samples / 2),
         ..*ctx
     };
-    let mut results = match settings.target_error {
-        None => fixed(&last, "tracing"),
-        Some(target) => adaptive::sample(&last, rasters, settings, target, progress),
+    let results = match settings.target_error {
+        None => driver::run(rasters, "tracing", scope.total(rasters), progress, |at| {
+            let mut start = starts[at.atlas as usize][at.index].filter(|_| scope.owns(at))?;
+            start.rays = 0;
+            Some(last.bake_from(start, at.atlas, at.x, at.y))
+        }),
+        Some(target) => adaptive::sample(&last, rasters, settings, target, scope, progress),
     };
     drop(caches);
     // The earlier passes' and the links' rays count as this bake's, and the shared
     // unocclusion once (adaptive sampling unoccludes again, counted in its results).
-    super::add_rays(&mut results, rays + links.rays + start_rays, total.max(1));
     Passes {
         results,
+        extra_rays: rays + links.rays + start_rays,
         links,
         cache_samples: samples,
     }

@@ -176,6 +176,88 @@ impl TexelResult {
         self.bias2
     }
 
+    /// Bytes of one traced texel in a partial bake ([`Self::write_record`]).
+    pub const RECORD_BYTES: usize = 4 * 3 * 8 + 8 * 4 + 4 * 6 + 3;
+
+    /// Append the texel as traced (before denoising: no filtered estimate) to
+    /// `out`, little-endian, every float as its bits: a partial bake's record
+    /// (see [`super::part`]), read back bit for bit by [`Self::read_record`].
+    pub fn write_record(&self, out: &mut Vec<u8>) {
+        debug_assert!(self.filtered_err2.is_none(), "records are written before denoising");
+        let vecs = [
+            self.value, self.l1.x, self.l1.y, self.l1.z, self.half, self.v0.p, self.v0.n, self.v0.ng,
+        ];
+        for v in vecs {
+            for c in v.to_array() {
+                out.extend_from_slice(&c.to_bits().to_le_bytes());
+            }
+        }
+        for n in [self.rays, self.culled.range, self.culled.cone, self.culled.behind] {
+            out.extend_from_slice(&n.to_le_bytes());
+        }
+        let words = [
+            self.dropped,
+            self.samples,
+            self.half_samples,
+            self.kept,
+            self.backfaces,
+            self.bias2.to_bits(),
+        ];
+        for n in words {
+            out.extend_from_slice(&n.to_le_bytes());
+        }
+        out.extend_from_slice(&[self.valid as u8, self.unoccluded as u8, self.open as u8]);
+    }
+
+    /// The texel [`Self::write_record`] wrote into `b` ([`Self::RECORD_BYTES`]
+    /// long). None: the record is not one (a flag byte other than 0 or 1, a
+    /// non-finite float, or fewer samples than its checkpoint).
+    pub fn read_record(b: &[u8]) -> Option<TexelResult> {
+        let b: &[u8; Self::RECORD_BYTES] = b.try_into().ok()?;
+        let word = |i: usize| u32::from_le_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]]);
+        let float = |i: usize| f32::from_bits(word(i));
+        let vec = |k: usize| Vec3::new(float(12 * k), float(12 * k + 4), float(12 * k + 8));
+        let long = |k: usize| u64::from(word(96 + 8 * k)) | (u64::from(word(100 + 8 * k)) << 32);
+        let small = |k: usize| word(128 + 4 * k);
+        let flag = |k: usize| match b[152 + k] {
+            0 => Some(false),
+            1 => Some(true),
+            _ => None,
+        };
+        let r = TexelResult {
+            value: vec(0),
+            l1: L1 {
+                x: vec(1),
+                y: vec(2),
+                z: vec(3),
+            },
+            half: vec(4),
+            v0: Vertex {
+                p: vec(5),
+                n: vec(6),
+                ng: vec(7),
+            },
+            rays: long(0),
+            culled: Culled {
+                range: long(1),
+                cone: long(2),
+                behind: long(3),
+            },
+            dropped: small(0),
+            samples: small(1),
+            half_samples: small(2),
+            kept: small(3),
+            backfaces: small(4),
+            bias2: f32::from_bits(small(5)),
+            valid: flag(0)?,
+            unoccluded: flag(1)?,
+            open: flag(2)?,
+            filtered_err2: None,
+        };
+        let finite = (0..8).all(|k| vec(k).is_finite()) && r.bias2.is_finite();
+        (finite && r.half_samples <= r.samples && r.kept <= r.samples).then_some(r)
+    }
+
     /// A texel with a given value, checkpoint mean (at half of `samples`), point and
     /// normal, for tests of the stages after tracing.
     #[cfg(test)]

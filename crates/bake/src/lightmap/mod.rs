@@ -22,10 +22,12 @@ pub mod light_tree;
 pub mod lights;
 pub mod links;
 pub mod output;
+pub mod part;
 pub mod plan;
 pub mod quality;
 pub mod reduce;
 pub mod settings;
+pub mod shard;
 pub mod unwrap;
 
 pub use plan::{Plan, plan_layout};
@@ -37,6 +39,7 @@ use crate::texel::footprint::Footprint;
 use crate::texel::placement::Placement;
 use crate::trace::Tracer;
 use kiln_scene::Scene;
+use shard::Scope;
 use std::time::Instant;
 
 /// Statistics of one atlas.
@@ -178,99 +181,221 @@ pub fn bake_lightmap(
     settings: &LightmapSettings,
     progress: &dyn Progress,
 ) -> Result<LightmapBake, BakeError> {
-    // 1. Settings and sky, before any work.
-    settings.validate()?;
-    let (sky, sky_file) = lights::Sky::from_settings(settings)?;
-    let inputs: Vec<kiln_scene::SourceFile> = scene.files.iter().cloned().chain(sky_file).collect();
-    // 2. Layout: UVs, placements, texel rasters.
-    let plan = plan_layout(scene, settings)?;
-    let scene = plan.scene(scene);
-    let geom = &plan.geom;
-    let mut timings = plan.timings.clone();
-    let mut warnings = plan.warnings.clone();
-    // 3. Lights that can reach a surface, and what rays pass through.
-    let t = Instant::now();
-    let lights = lights::SceneLights::gather(scene, geom, sky);
-    let directional = settings.directional.resolve(scene, &plan.placements);
-    warnings.extend(lights.dark_warning());
-    let mut skipped = Skipped {
-        receivers: plan.skipped_receivers.clone(),
-        non_casters: non_casters(scene),
-        lights: lights.dropped.clone(),
-        ..Default::default()
-    };
-    timings.geometry += t.elapsed().as_secs_f64();
-    // 4. BVH of the instances that cast shadows.
-    let t = Instant::now();
-    let casts: Vec<bool> = scene.instances.iter().map(|i| i.flags.cast_shadows).collect();
-    let tracer = Tracer::build_subset(&geom.positions, |t| casts[geom.source[t].instance as usize]);
-    timings.bvh = t.elapsed().as_secs_f64();
-    // 5. Every texel, fixed or adaptive: in one pass of full paths, or in passes
-    //    that read the previous pass's light maps (the radiance cache).
-    // Footprints of every atlas's texels (light-map UVs: placed triangles are
-    // where they lie).
-    let footprints: Vec<Footprint> = if settings.footprint {
-        plan.rasters.iter().map(Footprint::build).collect()
-    } else {
-        Vec::new()
-    };
-    let ctx = integrate::Context {
+    let setup = Setup::new(scene, settings)?;
+    let traced = setup.trace(Scope::All, progress);
+    Ok(setup.finish(traced))
+}
+
+/// Shard `shard` of a bake of `scene` (see [`shard`]): the last pass of the
+/// texels it owns, as a partial bake for [`merge_parts`].
+pub fn bake_shard(
+    scene: &Scene,
+    settings: &LightmapSettings,
+    shard: shard::Shard,
+    progress: &dyn Progress,
+) -> Result<part::Part, BakeError> {
+    let setup = Setup::new(scene, settings)?;
+    let partition = shard::Partition::new(&setup.plan.rasters, shard.count);
+    let traced = setup.trace(Scope::Shard(&partition, shard.index), progress);
+    Ok(part::Part::new(
+        shard,
         scene,
-        geom,
-        tracer: &tracer,
-        punctual: &lights.punctual,
-        emitters: &lights.emitters,
-        sky: &lights.sky,
-        samples: settings.samples,
-        bounces: settings.bounces,
-        seed: settings.seed,
-        cache: None,
-        second: None,
-        second_from: None,
-        footprints: settings.footprint.then_some(&footprints[..]),
-        directional: !directional.is_none(),
-    };
-    let t = Instant::now();
-    let Traced {
-        mut results,
-        cache_samples,
-        links: texel_links,
-    } = trace_texels(&ctx, &plan, settings, progress);
-    timings.trace = t.elapsed().as_secs_f64();
-    skipped.hidden = hidden_primitives(scene, &plan, &results);
-    warnings.extend(hidden_warning(&skipped.hidden));
-    // 6. Denoise within charts, before dilation.
-    let t = Instant::now();
-    if settings.denoise {
-        denoise_atlases(&plan, &mut results, texel_links, &tracer);
+        &setup.plan.rasters,
+        settings,
+        &setup.inputs,
+        traced,
+    ))
+}
+
+/// The bake the shards `parts` of `scene` add up to, bit for bit that of
+/// [`bake_lightmap`] with their settings: the parts are checked to be of this
+/// scene, these settings and this Kiln, and to cover every texel once
+/// ([`part::check`]); adaptive rounds, links, denoising and dilation run here.
+pub fn merge_parts(scene: &Scene, parts: &[part::Part], progress: &dyn Progress) -> Result<LightmapBake, BakeError> {
+    let settings = part::check(parts)?;
+    let setup = Setup::new(scene, settings)?;
+    part::check_inputs(parts, &setup.inputs)?;
+    let partition = shard::Partition::new(&setup.plan.rasters, parts.len() as u32);
+    let mut traced = part::assemble(parts, &setup.plan.rasters, &partition)?;
+    if settings.target_error.is_some() {
+        let shards_s = traced.trace_s;
+        traced = setup.trace(Scope::Refine(traced.results), progress);
+        traced.trace_s += shards_s;
     }
-    timings.denoise = t.elapsed().as_secs_f64();
-    // 7. Per atlas: statistics, error estimate, dilation.
-    let t = Instant::now();
-    let reduced = reduce::reduce(&plan.rasters, &results, settings.samples, directional);
-    timings.dilate = t.elapsed().as_secs_f64();
-    let stats = BakeStats {
-        cache_samples,
-        ..BakeStats::of(&plan, &reduced, timings.trace)
-    };
-    skipped.light_samples_culled = reduced.culled;
-    skipped.converged_texels = reduced.converged_texels;
-    skipped.samples_saved = reduced.samples_saved;
-    warnings.extend(reduced.warnings());
-    Ok(LightmapBake {
-        settings: settings.clone(),
-        directional,
-        atlases: reduced.atlases,
-        placements: plan.placements.clone(),
-        stats,
-        timings,
-        warnings,
-        layout: plan.quality.clone(),
-        generated: plan.generated,
-        skipped,
-        estimated_rel_rmse: reduced.estimated_rel_rmse,
-        inputs,
-    })
+    Ok(setup.finish(traced))
+}
+
+/// Stages 1–4, which every process of a bake runs alike (a whole bake, a shard,
+/// a merge): settings and sky, layout, lights, BVH.
+struct Setup<'s> {
+    input: &'s Scene,
+    settings: &'s LightmapSettings,
+    plan: Plan,
+    lights: lights::SceneLights,
+    tracer: Tracer,
+    footprints: Vec<Footprint>,
+    directional: directional::Directional,
+    skipped: Skipped,
+    timings: Timings,
+    warnings: Vec<String>,
+    inputs: Vec<kiln_scene::SourceFile>,
+}
+
+impl<'s> Setup<'s> {
+    fn new(input: &'s Scene, settings: &'s LightmapSettings) -> Result<Setup<'s>, BakeError> {
+        // 1. Settings and sky, before any work.
+        settings.validate()?;
+        let (sky, sky_file) = lights::Sky::from_settings(settings)?;
+        let inputs: Vec<kiln_scene::SourceFile> = input.files.iter().cloned().chain(sky_file).collect();
+        // 2. Layout: UVs, placements, texel rasters.
+        let plan = plan_layout(input, settings)?;
+        let scene = plan.scene(input);
+        let geom = &plan.geom;
+        let mut timings = plan.timings.clone();
+        let mut warnings = plan.warnings.clone();
+        // 3. Lights that can reach a surface, and what rays pass through.
+        let t = Instant::now();
+        let lights = lights::SceneLights::gather(scene, geom, sky);
+        let directional = settings.directional.resolve(scene, &plan.placements);
+        warnings.extend(lights.dark_warning());
+        let skipped = Skipped {
+            receivers: plan.skipped_receivers.clone(),
+            non_casters: non_casters(scene),
+            lights: lights.dropped.clone(),
+            ..Default::default()
+        };
+        timings.geometry += t.elapsed().as_secs_f64();
+        // 4. BVH of the instances that cast shadows.
+        let t = Instant::now();
+        let casts: Vec<bool> = scene.instances.iter().map(|i| i.flags.cast_shadows).collect();
+        let tracer = Tracer::build_subset(&geom.positions, |t| casts[geom.source[t].instance as usize]);
+        timings.bvh = t.elapsed().as_secs_f64();
+        // Footprints of every atlas's texels (light-map UVs: placed triangles are
+        // where they lie).
+        let footprints = match settings.footprint {
+            true => plan.rasters.iter().map(Footprint::build).collect(),
+            false => Vec::new(),
+        };
+        Ok(Setup {
+            input,
+            settings,
+            plan,
+            lights,
+            tracer,
+            footprints,
+            directional,
+            skipped,
+            timings,
+            warnings,
+            inputs,
+        })
+    }
+
+    /// Stage 5: the texels `scope` asks for, fixed or adaptive, in one pass of
+    /// full paths or in passes that read the previous pass's light maps (the
+    /// radiance cache; with no bounces it has nothing to hold).
+    fn trace(&self, scope: Scope, progress: &dyn Progress) -> Traced {
+        let (settings, plan) = (self.settings, &self.plan);
+        let ctx = integrate::Context {
+            scene: plan.scene(self.input),
+            geom: &plan.geom,
+            tracer: &self.tracer,
+            punctual: &self.lights.punctual,
+            emitters: &self.lights.emitters,
+            sky: &self.lights.sky,
+            samples: settings.samples,
+            bounces: settings.bounces,
+            seed: settings.seed,
+            cache: None,
+            second: None,
+            second_from: None,
+            footprints: settings.footprint.then_some(&self.footprints[..]),
+            directional: !self.directional.is_none(),
+        };
+        let t = Instant::now();
+        let mut traced = if settings.estimator == Estimator::Cache && settings.bounces > 0 {
+            let passes = cache::trace_passes(&ctx, plan, settings, scope, progress);
+            Traced {
+                results: passes.results,
+                cache_samples: passes.cache_samples,
+                regions: Some(passes.links.atlases.into_iter().map(|a| a.regions).collect()),
+                extra_rays: passes.extra_rays,
+                trace_s: 0.0,
+            }
+        } else {
+            let rasters = &plan.rasters;
+            let results = match settings.target_error {
+                None => driver::run(rasters, "tracing", scope.total(rasters), progress, |at| {
+                    let ts = rasters[at.atlas as usize].texels[at.index].filter(|_| scope.owns(at))?;
+                    Some(ctx.bake_texel(&ts, at.atlas, at.x, at.y))
+                }),
+                Some(target) => adaptive::sample(&ctx, rasters, settings, target, scope, progress),
+            };
+            Traced {
+                results,
+                cache_samples: 0,
+                regions: None,
+                extra_rays: 0,
+                trace_s: 0.0,
+            }
+        };
+        traced.trace_s = t.elapsed().as_secs_f64();
+        traced
+    }
+
+    /// Stages 6 and 7, over every texel's result: denoise within charts, before
+    /// dilation; then per atlas statistics, the error estimate and dilation.
+    fn finish(self, traced: Traced) -> LightmapBake {
+        let Setup {
+            plan,
+            mut skipped,
+            mut timings,
+            mut warnings,
+            ..
+        } = self;
+        let settings = self.settings;
+        let mut results = traced.results;
+        timings.trace = traced.trace_s;
+        add_rays(
+            &mut results,
+            traced.extra_rays,
+            driver::covered_texels(&plan.rasters).max(1),
+        );
+        skipped.hidden = hidden_primitives(plan.scene(self.input), &plan, &results);
+        warnings.extend(hidden_warning(&skipped.hidden));
+        // 6. Denoise within charts, before dilation.
+        let t = Instant::now();
+        if settings.denoise {
+            denoise_atlases(&plan, &mut results, traced.regions, &self.tracer);
+        }
+        timings.denoise = t.elapsed().as_secs_f64();
+        // 7. Per atlas: statistics, error estimate, dilation.
+        let t = Instant::now();
+        let reduced = reduce::reduce(&plan.rasters, &results, settings.samples, self.directional);
+        timings.dilate = t.elapsed().as_secs_f64();
+        let stats = BakeStats {
+            cache_samples: traced.cache_samples,
+            ..BakeStats::of(&plan, &reduced, timings.trace)
+        };
+        skipped.light_samples_culled = reduced.culled;
+        skipped.converged_texels = reduced.converged_texels;
+        skipped.samples_saved = reduced.samples_saved;
+        warnings.extend(reduced.warnings());
+        LightmapBake {
+            settings: settings.clone(),
+            directional: self.directional,
+            atlases: reduced.atlases,
+            placements: plan.placements.clone(),
+            stats,
+            timings,
+            warnings,
+            layout: plan.quality.clone(),
+            generated: plan.generated,
+            skipped,
+            estimated_rel_rmse: reduced.estimated_rel_rmse,
+            inputs: self.inputs,
+        }
+    }
 }
 
 /// The warning that names the first hidden primitives, if any.
@@ -345,41 +470,16 @@ impl BakeStats {
     }
 }
 
-/// Stage 5's results: every texel, the cache passes' samples, and the texel links
-/// when the cache built them.
-struct Traced {
-    results: Vec<Vec<Option<integrate::TexelResult>>>,
-    cache_samples: u64,
-    links: Option<links::TexelLinks>,
-}
-
-/// Stage 5: every texel, fixed or adaptive, by full paths or by the radiance
-/// cache's passes.
-fn trace_texels(ctx: &integrate::Context, plan: &Plan, settings: &LightmapSettings, progress: &dyn Progress) -> Traced {
-    if settings.estimator == Estimator::Cache && settings.bounces > 0 {
-        let passes = cache::trace_passes(ctx, plan, settings, progress);
-        return Traced {
-            results: passes.results,
-            cache_samples: passes.cache_samples,
-            links: Some(passes.links),
-        };
-    }
-    // Full paths (with no bounces the cache has nothing to hold).
-    let results = match settings.target_error {
-        None => driver::run(
-            &plan.rasters,
-            "tracing",
-            driver::covered_texels(&plan.rasters),
-            progress,
-            |at| plan.rasters[at.atlas as usize].texels[at.index].map(|ts| ctx.bake_texel(&ts, at.atlas, at.x, at.y)),
-        ),
-        Some(target) => adaptive::sample(ctx, &plan.rasters, settings, target, progress),
-    };
-    Traced {
-        results,
-        cache_samples: 0,
-        links: None,
-    }
+/// Stage 5's results: the texels traced (every texel's, or a shard's), the
+/// cache passes' samples, the denoiser's regions when the cache built them, the
+/// rays traced outside the texels' own loops, and the seconds it took.
+pub struct Traced {
+    pub results: Vec<Vec<Option<integrate::TexelResult>>>,
+    pub cache_samples: u64,
+    /// Per atlas, each texel's region ([`links::AtlasLinks::regions`]).
+    pub regions: Option<Vec<Vec<u32>>>,
+    pub extra_rays: u64,
+    pub trace_s: f64,
 }
 
 /// Stage 6: denoise every atlas within its regions of texels that see each other,
@@ -388,16 +488,16 @@ fn trace_texels(ctx: &integrate::Context, plan: &Plan, settings: &LightmapSettin
 fn denoise_atlases(
     plan: &Plan,
     results: &mut [Vec<Option<integrate::TexelResult>>],
-    built: Option<links::TexelLinks>,
+    built: Option<Vec<Vec<u32>>>,
     tracer: &Tracer,
 ) {
     let built = built.unwrap_or_else(|| {
         let l = links::TexelLinks::build(&plan.rasters, results, tracer);
         add_rays(results, l.rays, driver::covered_texels(&plan.rasters).max(1));
-        l
+        l.atlases.into_iter().map(|a| a.regions).collect()
     });
-    for ((r, res), l) in plan.rasters.iter().zip(results.iter_mut()).zip(&built.atlases) {
-        denoise::denoise(r, res, &l.regions);
+    for ((r, res), regions) in plan.rasters.iter().zip(results.iter_mut()).zip(&built) {
+        denoise::denoise(r, res, regions);
     }
 }
 

@@ -4,6 +4,7 @@
 
 pub mod check;
 pub mod lightmap;
+pub mod merge;
 pub mod normal;
 pub mod preview;
 pub mod unwrap;
