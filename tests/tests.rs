@@ -16,6 +16,7 @@ mod lightmap;
 mod mapping;
 mod normal;
 mod preview;
+mod shards;
 mod skips;
 mod stress;
 mod threejs;
