@@ -348,3 +348,122 @@ fn shard_auto_reads_slurm_and_kubernetes_variables() {
     fails(&["--shards", "3"], &slurm("3"), "SLURM_ARRAY_TASK_COUNT=2");
     fails(&[], &[("SLURM_ARRAY_TASK_ID", "x")], "not a whole number");
 }
+
+#[test]
+fn normal_map_shards_merge_byte_for_byte() {
+    use kiln_fixtures::{Prim, Scene};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let sphere = |seg: u32, rings: u32| {
+        let mut s = Scene::default();
+        let m = s.material("grey", [0.5; 3], [0.0; 3]);
+        let mut p = Prim {
+            material: m,
+            ..Default::default()
+        };
+        p.sphere(glam::Vec3::ZERO, 1.0, seg, rings);
+        let mesh = s.mesh("sphere", vec![p]);
+        s.node("sphere", mesh, glam::Vec3::ZERO);
+        s
+    };
+    let high = write_scene(&sphere(96, 48), d, "high.gltf");
+    let low = write_scene(&sphere(12, 6), d, "low.glb");
+    let maps = d.join("maps");
+    let at = |f: &str| maps.join(f).to_str().unwrap().to_string();
+    let flags = |out: &str| -> Vec<String> {
+        let mut f: Vec<String> = [
+            "bake",
+            "normal",
+            "--quiet",
+            "--high",
+            high.to_str().unwrap(),
+            "--low",
+            low.to_str().unwrap(),
+        ]
+        .map(String::from)
+        .to_vec();
+        f.extend(["--out".into(), out.to_string()]);
+        f.extend(
+            [
+                "--resolution",
+                "64",
+                "--samples",
+                "4",
+                "--ao-samples",
+                "4",
+                "--write-mesh",
+            ]
+            .map(String::from),
+        );
+        f.extend([
+            "--height-out".into(),
+            at("disp.exr"),
+            "--ao-out".into(),
+            at("ao.png"),
+            "--miss-mask".into(),
+            at("miss.png"),
+        ]);
+        f
+    };
+    let kiln_ok = |args: &[String]| ok(run(&args.iter().map(String::as_str).collect::<Vec<_>>(), &[]));
+    std::fs::create_dir(&maps).unwrap();
+    kiln_ok(&flags(&at("n.png")));
+    let single = d.join("single");
+    std::fs::rename(&maps, &single).unwrap();
+    let expect = snapshot(&single);
+    assert_eq!(
+        expect.len(),
+        7,
+        "map, manifest, three extra maps, glTF and bin: {:?}",
+        expect.keys()
+    );
+    for n in [2u32, 3] {
+        let parts: Vec<PathBuf> = (0..n).map(|i| d.join(format!("npart-{n}-{i}"))).collect();
+        for i in (0..n).rev() {
+            let mut a = flags(parts[i as usize].to_str().unwrap());
+            a.extend(["--shard".into(), format!("{i}/{n}")]);
+            kiln_ok(&a);
+        }
+        std::fs::create_dir(&maps).unwrap();
+        ok(merge(&parts, &maps.join("n.png")));
+        let got = snapshot(&maps);
+        assert_eq!(
+            got.keys().collect::<Vec<_>>(),
+            expect.keys().collect::<Vec<_>>(),
+            "{n} shards: files"
+        );
+        for (f, bytes) in &expect {
+            assert!(got[f] == *bytes, "{n} shards: {f} differs from the single-process bake");
+        }
+        std::fs::remove_dir_all(&maps).unwrap();
+    }
+    // A light-map part is not a normal-map part, and a height map has no shards.
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/demo/demo.gltf");
+    ok(shard(
+        &scene,
+        &d.join("lm"),
+        "1/2",
+        &["--resolution", "32", "--samples", "4"],
+    ));
+    let o = merge(&[d.join("npart-2-0"), d.join("lm")], &d.join("mixed.png"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        o.status.code() == Some(1) && err.contains("a light-map bake's part, not a normal-map bake's"),
+        "{err}"
+    );
+    let o = run(
+        &[
+            "bake",
+            "normal",
+            "--height",
+            high.to_str().unwrap(),
+            "--out",
+            d.join("h.png").to_str().unwrap(),
+            "--shard",
+            "0/2",
+        ],
+        &[],
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.code() == Some(1) && err.contains("high → low bakes"), "{err}");
+}

@@ -34,9 +34,9 @@ enum Command {
     /// lightmapped primitive, under an error threshold. Exit 0 when all hold, 1 when a check fails,
     /// 2 when the bake or scene cannot be read.
     Check(cmd::check::CheckArgs),
-    /// Join the partial bakes of `bake lightmap --shard I/N` into the bake one process would have written
-    /// (every file byte for byte; bake.json's timings aside), after checking that they are all the shards of
-    /// one scene, settings and Kiln version.
+    /// Join the partial bakes of `bake lightmap --shard I/N` (or `bake normal --high --low --shard I/N`) into
+    /// the bake one process would have written (every file byte for byte; bake.json's timings aside), after
+    /// checking that they are all the shards of one scene, settings and Kiln version.
     Merge(cmd::merge::MergeArgs),
     /// Render a picture of a bake with the runtime crate's wgpu pass (headless; software Vulkan or GL without a GPU).
     Preview(cmd::preview::PreviewArgs),
@@ -87,7 +87,10 @@ fn main() -> ExitCode {
         Command::Bake(Bake::Lightmap(a)) => cmd::lightmap::run(a).map(|o| report::lightmap(&o)),
         Command::Bake(Bake::Normal(a)) => cmd::normal::run(a).map(|o| report::normal(&o)),
         Command::Unwrap(a) => cmd::unwrap::run(a).map(|o| report::unwrap(&o)),
-        Command::Merge(a) => cmd::merge::run(a).map(|o| report::lightmap(&o)),
+        Command::Merge(a) => cmd::merge::run(a).map(|o| match o {
+            cmd::merge::Merged::Lightmap(o) => report::lightmap(&o),
+            cmd::merge::Merged::Normal(r) => report::normal(&r),
+        }),
         Command::Check(a) => return cmd::check::run(a),
         Command::Preview(a) => cmd::preview::run(a).map(|o| report::preview(&o)),
     };

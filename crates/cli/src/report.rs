@@ -193,7 +193,23 @@ pub fn normal(r: &normal::Ran) {
     if r.quiet {
         return;
     }
-    match &r.outcome {
+    let (verb, outcome) = match &r.outcome {
+        normal::Done::Part {
+            shard,
+            source,
+            texels,
+            trace_s,
+        } => {
+            println!(
+                "baked shard {shard} → {} (shard from {source}): {texels} texels in {trace_s:.2}s; join every shard's part with `kiln merge`",
+                r.out.display()
+            );
+            return;
+        }
+        normal::Done::Job(o) => ("baked".to_string(), o),
+        normal::Done::Merged(n, o) => (format!("merged {n} parts →"), o),
+    };
+    match outcome {
         kiln_bake::normal::Outcome::UpToDate => println!(
             "up to date: {} (inputs and settings unchanged; --force rebakes)",
             r.out.display()
@@ -202,7 +218,7 @@ pub fn normal(r: &normal::Ran) {
             summary, warnings: w, ..
         } => {
             warnings(w);
-            println!("baked {} ({summary}) in {:.2}s", r.out.display(), r.seconds);
+            println!("{verb} {} ({summary}) in {:.2}s", r.out.display(), r.seconds);
         }
     }
 }

@@ -24,6 +24,9 @@ pub enum Kind {
     /// [`crate::lightmap::part`]).
     #[serde(rename = "lightmap-part")]
     LightmapPart,
+    /// One shard's partial high → low normal-map bake.
+    #[serde(rename = "normal-part")]
+    NormalPart,
 }
 
 /// An input file and its BLAKE3 when the bake read it (None: unreadable).

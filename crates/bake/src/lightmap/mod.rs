@@ -193,7 +193,7 @@ pub fn bake_shard(
     settings: &LightmapSettings,
     shard: shard::Shard,
     progress: &dyn Progress,
-) -> Result<part::Part, BakeError> {
+) -> Result<part::LightmapPart, BakeError> {
     let setup = Setup::new(scene, settings)?;
     let partition = shard::Partition::new(&setup.plan.rasters, shard.count);
     let traced = setup.trace(Scope::Shard(&partition, shard.index), progress);
@@ -211,7 +211,11 @@ pub fn bake_shard(
 /// [`bake_lightmap`] with their settings: the parts are checked to be of this
 /// scene, these settings and this Kiln, and to cover every texel once
 /// ([`part::check`]); adaptive rounds, links, denoising and dilation run here.
-pub fn merge_parts(scene: &Scene, parts: &[part::Part], progress: &dyn Progress) -> Result<LightmapBake, BakeError> {
+pub fn merge_parts(
+    scene: &Scene,
+    parts: &[part::LightmapPart],
+    progress: &dyn Progress,
+) -> Result<LightmapBake, BakeError> {
     let settings = part::check(parts)?;
     let setup = Setup::new(scene, settings)?;
     part::check_inputs(parts, &setup.inputs)?;

@@ -1,15 +1,17 @@
-//! Partial bakes: what one shard ([`super::shard`]) writes and `kiln merge` reads
-//! (docs/CONVENTIONS.md, "Shards and partial bakes").
+//! Partial bakes: what one shard ([`super::shard`]) of a light-map or a high →
+//! low normal-map bake writes and `kiln merge` reads (docs/CONVENTIONS.md,
+//! "Shards and partial bakes").
 //!
 //! A part is a directory with `texels.bin`, every texel the shard traced as it
-//! left stage 5 (before denoising), and `part.json`, a manifest like bake.json's
-//! (Kiln version, scene, settings, input hashes, files with their BLAKE3) whose
-//! record names the shard and the totals the merge needs. It is written as a bake
-//! is, all or nothing, `part.json` last. `texels.bin`: the 8 bytes `KILNPRT1`, the
-//! texel count (u64), then per texel its atlas, texel index and denoiser region
-//! (u32 each; the region is `u32::MAX` unless the radiance cache built the links)
-//! and [`TexelResult::write_record`]'s bytes; all little-endian, floats as
-//! their bits, so a merge sees exactly what the shard traced.
+//! left the tracing stage (for light maps: before denoising), and `part.json`, a
+//! manifest like bake.json's (Kiln version, kind, scene, settings, input hashes,
+//! files with their BLAKE3) whose record names the shard and the totals the merge
+//! needs. It is written as a bake is, all or nothing, `part.json` last.
+//! `texels.bin`: the 8 bytes `KILNPRT1`, the texel count (u64), then per texel
+//! its atlas, texel index and denoiser region (u32 each; the region is
+//! `u32::MAX` unless the radiance cache built the links) and the bake's
+//! [`Record`] bytes; all little-endian, floats as their bits, so a merge sees
+//! exactly what the shard traced.
 //!
 //! A merge takes parts only when together they are one bake: the same Kiln, the
 //! same settings, the same inputs (by BLAKE3, and the same as the scene's now),
@@ -23,6 +25,7 @@ use super::{LightmapSettings, Traced};
 use crate::BakeError;
 use crate::io::manifest::{self, Input, Kind, Manifest};
 use crate::texel::raster::AtlasRaster;
+use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -31,8 +34,29 @@ pub const PART_MANIFEST: &str = "part.json";
 /// The texels of a part.
 pub const TEXELS: &str = "texels.bin";
 const MAGIC: &[u8; 8] = b"KILNPRT1";
-/// Bytes per texel in [`TEXELS`]: atlas, index, region, record.
-const TEXEL_BYTES: usize = 12 + TexelResult::RECORD_BYTES;
+
+/// One traced texel as a part stores it: a fixed number of bytes, read back bit
+/// for bit.
+pub trait Record: Sized + Copy {
+    /// Bytes of one record.
+    const BYTES: usize;
+    /// The manifest kind of a part holding these records.
+    const KIND: Kind;
+    fn write(&self, out: &mut Vec<u8>);
+    /// None: the bytes are not a record (see each implementation).
+    fn read(b: &[u8]) -> Option<Self>;
+}
+
+impl Record for TexelResult {
+    const BYTES: usize = TexelResult::RECORD_BYTES;
+    const KIND: Kind = Kind::LightmapPart;
+    fn write(&self, out: &mut Vec<u8>) {
+        self.write_record(out)
+    }
+    fn read(b: &[u8]) -> Option<Self> {
+        TexelResult::read_record(b)
+    }
+}
 
 /// What part.json records besides the common manifest fields.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -54,43 +78,48 @@ type PartManifest = Manifest<PartRecord>;
 
 /// One traced texel of a part.
 #[derive(Debug, Clone, Copy)]
-pub struct PartTexel {
+pub struct PartTexel<T> {
     pub atlas: u32,
     pub index: u32,
     pub region: u32,
-    pub result: TexelResult,
+    pub result: T,
 }
 
-/// A shard's partial bake.
+/// A shard's partial bake of texels `T`, with settings `S`.
 #[derive(Debug, Clone)]
-pub struct Part {
+pub struct Part<T, S = LightmapSettings> {
     /// Where it was read from (empty for a part just baked).
     pub dir: PathBuf,
     /// Kiln's version that wrote it.
     pub kiln_version: String,
-    /// The scene, as the shard was given it.
+    /// The scene, as the shard was given it (a normal bake's: the low-poly).
     pub scene: String,
-    pub settings: LightmapSettings,
+    pub settings: S,
     pub inputs: Vec<Input>,
     pub record: PartRecord,
-    pub texels: Vec<PartTexel>,
+    pub texels: Vec<PartTexel<T>>,
 }
 
-impl Part {
-    /// The part of shard `shard` from its stage-5 results.
-    pub fn new(
+/// A light-map bake's part.
+pub type LightmapPart = Part<TexelResult>;
+
+impl<T: Copy, S> Part<T, S> {
+    /// The part of shard `shard` from its traced texels (`results`, per atlas in
+    /// texel order, with their regions if any).
+    pub fn from_results(
         shard: Shard,
-        scene: &kiln_scene::Scene,
-        rasters: &[AtlasRaster],
-        settings: &LightmapSettings,
+        scene: &Path,
+        settings: S,
         inputs: &[kiln_scene::SourceFile],
-        traced: Traced,
-    ) -> Part {
+        results: &[Vec<Option<T>>],
+        regions: Option<&[Vec<u32>]>,
+        totals: PartRecord,
+    ) -> Self {
         let mut texels = Vec::new();
-        for (a, res) in traced.results.iter().enumerate() {
+        for (a, res) in results.iter().enumerate() {
             for (i, r) in res.iter().enumerate() {
                 if let Some(result) = r {
-                    let region = traced.regions.as_ref().map_or(NO_REGION, |g| g[a][i]);
+                    let region = regions.map_or(NO_REGION, |g| g[a][i]);
                     texels.push(PartTexel {
                         atlas: a as u32,
                         index: i as u32,
@@ -103,21 +132,51 @@ impl Part {
         Part {
             dir: PathBuf::new(),
             kiln_version: env!("CARGO_PKG_VERSION").into(),
-            scene: scene.path.to_string_lossy().into_owned(),
-            settings: settings.clone(),
+            scene: scene.to_string_lossy().into_owned(),
+            settings,
             inputs: inputs.iter().map(Input::from).collect(),
             record: PartRecord {
                 shard,
                 texels: texels.len() as u64,
-                covered_texels: crate::texel::driver::covered_texels(rasters),
-                extra_rays: traced.extra_rays,
-                cache_samples: traced.cache_samples,
-                trace_s: traced.trace_s,
+                ..totals
             },
             texels,
         }
     }
+}
 
+impl LightmapPart {
+    /// The part of shard `shard` from its stage-5 results.
+    pub fn new(
+        shard: Shard,
+        scene: &kiln_scene::Scene,
+        rasters: &[AtlasRaster],
+        settings: &LightmapSettings,
+        inputs: &[kiln_scene::SourceFile],
+        traced: Traced,
+    ) -> LightmapPart {
+        let totals = PartRecord {
+            shard,
+            texels: 0,
+            covered_texels: crate::texel::driver::covered_texels(rasters),
+            extra_rays: traced.extra_rays,
+            cache_samples: traced.cache_samples,
+            trace_s: traced.trace_s,
+        };
+        let regions = traced.regions.as_deref();
+        Part::from_results(
+            shard,
+            &scene.path,
+            settings.clone(),
+            inputs,
+            &traced.results,
+            regions,
+            totals,
+        )
+    }
+}
+
+impl<T, S> Part<T, S> {
     /// Shown in errors: the part's directory, or its shard.
     fn name(&self) -> String {
         match self.dir.as_os_str().is_empty() {
@@ -128,19 +187,19 @@ impl Part {
 }
 
 /// Write `part` into `dir`, all or nothing (`part.json` last).
-pub fn write(part: &Part, dir: &Path) -> Result<(), BakeError> {
-    let mut bin = Vec::with_capacity(16 + part.texels.len() * TEXEL_BYTES);
+pub fn write<T: Record, S: Serialize>(part: &Part<T, S>, dir: &Path) -> Result<(), BakeError> {
+    let mut bin = Vec::with_capacity(16 + part.texels.len() * (12 + T::BYTES));
     bin.extend_from_slice(MAGIC);
     bin.extend_from_slice(&(part.texels.len() as u64).to_le_bytes());
     for t in &part.texels {
         for w in [t.atlas, t.index, t.region] {
             bin.extend_from_slice(&w.to_le_bytes());
         }
-        t.result.write_record(&mut bin);
+        t.result.write(&mut bin);
     }
     let settings = serde_json::to_value(&part.settings).map_err(|e| crate::io::out_err(dir, e.to_string()))?;
     let mut m = PartManifest::new(
-        Kind::LightmapPart,
+        T::KIND,
         Some(part.scene.clone()),
         settings,
         part.inputs.clone(),
@@ -165,7 +224,7 @@ const MAX_MANIFEST_BYTES: u64 = 1 << 20;
 
 /// Read the part in `dir`: its manifest, then its texels, checked against the
 /// manifest (count, BLAKE3) and decoded.
-pub fn read(dir: &Path) -> Result<Part, BakeError> {
+pub fn read<T: Record, S: DeserializeOwned>(dir: &Path) -> Result<Part<T, S>, BakeError> {
     let bad = |file: &str, m: String| BakeError::Input {
         path: dir.join(file),
         message: m,
@@ -180,10 +239,17 @@ pub fn read(dir: &Path) -> Result<Part, BakeError> {
     })?;
     let m: PartManifest =
         serde_json::from_slice(&text).map_err(|e| bad(PART_MANIFEST, format!("not a Kiln part manifest: {e}")))?;
-    if m.kind != Kind::LightmapPart {
-        return Err(bad(PART_MANIFEST, "not a light-map part".into()));
+    if m.kind != T::KIND {
+        let what = |k: Kind| match k {
+            Kind::NormalPart => "a normal-map bake's",
+            _ => "a light-map bake's",
+        };
+        return Err(bad(
+            PART_MANIFEST,
+            format!("{} part, not {}", what(m.kind), what(T::KIND)),
+        ));
     }
-    let settings: LightmapSettings =
+    let settings: S =
         serde_json::from_value(m.settings.clone()).map_err(|e| bad(PART_MANIFEST, format!("settings: {e}")))?;
     let n = m.record.texels;
     if n > m.record.covered_texels {
@@ -192,7 +258,7 @@ pub fn read(dir: &Path) -> Result<Part, BakeError> {
             format!("{n} texels, more than the bake's {}", m.record.covered_texels),
         ));
     }
-    let want = 16 + n * TEXEL_BYTES as u64;
+    let want = 16 + n * (12 + T::BYTES) as u64;
     let bin = read_bounded(&dir.join(TEXELS), want).map_err(|e| bad(TEXELS, e))?;
     if bin.len() as u64 != want || &bin[..8] != MAGIC || bin[8..16] != n.to_le_bytes() {
         return Err(bad(
@@ -207,12 +273,11 @@ pub fn read(dir: &Path) -> Result<Part, BakeError> {
         ));
     }
     let texels = bin[16..]
-        .chunks_exact(TEXEL_BYTES)
+        .chunks_exact(12 + T::BYTES)
         .enumerate()
         .map(|(k, c)| {
             let w = |i: usize| u32::from_le_bytes([c[i], c[i + 1], c[i + 2], c[i + 3]]);
-            let result = TexelResult::read_record(&c[12..])
-                .ok_or_else(|| bad(TEXELS, format!("texel record {k} is damaged")))?;
+            let result = T::read(&c[12..]).ok_or_else(|| bad(TEXELS, format!("texel record {k} is damaged")))?;
             Ok(PartTexel {
                 atlas: w(0),
                 index: w(4),
@@ -232,6 +297,24 @@ pub fn read(dir: &Path) -> Result<Part, BakeError> {
     })
 }
 
+/// The kind of part in `dir` (light map or normal map), from its part.json.
+pub fn kind(dir: &Path) -> Result<Kind, BakeError> {
+    #[derive(Deserialize)]
+    struct Head {
+        kind: Kind,
+    }
+    let path = dir.join(PART_MANIFEST);
+    let text = read_bounded(&path, MAX_MANIFEST_BYTES).map_err(|m| BakeError::Input {
+        path: path.clone(),
+        message: m,
+    })?;
+    let head: Head = serde_json::from_slice(&text).map_err(|e| BakeError::Input {
+        path: path.clone(),
+        message: format!("not a Kiln part manifest: {e}"),
+    })?;
+    Ok(head.kind)
+}
+
 /// The bytes of `path`, refused past `max` bytes before any is read.
 fn read_bounded(path: &Path, max: u64) -> Result<Vec<u8>, String> {
     let len = std::fs::metadata(path).map_err(|e| e.to_string())?.len();
@@ -243,13 +326,13 @@ fn read_bounded(path: &Path, max: u64) -> Result<Vec<u8>, String> {
 
 /// Check that `parts` are one bake's shards: this Kiln's, with the same settings
 /// and inputs, indices 0..N each once. Returns their settings.
-pub fn check(parts: &[Part]) -> Result<&LightmapSettings, BakeError> {
+pub fn check<T, S: PartialEq + Serialize>(parts: &[Part<T, S>]) -> Result<&S, BakeError> {
     let err = |m: String| Err(BakeError::Merge(m));
     let Some(first) = parts.first() else {
         return err("no parts given".into());
     };
     let count = first.record.shard.count;
-    let mut seen: Vec<Option<&Part>> = vec![None; count as usize];
+    let mut seen: Vec<Option<&Part<T, S>>> = vec![None; count as usize];
     for p in parts {
         let ours = env!("CARGO_PKG_VERSION");
         if p.kiln_version != ours {
@@ -300,7 +383,7 @@ pub fn check(parts: &[Part]) -> Result<&LightmapSettings, BakeError> {
 }
 
 /// Check that the scene read now (`inputs`) is the one the parts were baked from.
-pub fn check_inputs(parts: &[Part], inputs: &[kiln_scene::SourceFile]) -> Result<(), BakeError> {
+pub fn check_inputs<T, S>(parts: &[Part<T, S>], inputs: &[kiln_scene::SourceFile]) -> Result<(), BakeError> {
     let now: Vec<Input> = inputs.iter().map(Input::from).collect();
     match parts.iter().find(|p| !same_hashes(&p.inputs, &now)) {
         None => Ok(()),
@@ -324,7 +407,7 @@ fn same_hashes(a: &[Input], b: &[Input]) -> bool {
 }
 
 /// The settings fields in which `a` and `b` differ, by name.
-fn differing_settings(a: &LightmapSettings, b: &LightmapSettings) -> String {
+fn differing_settings<S: Serialize>(a: &S, b: &S) -> String {
     let (Ok(serde_json::Value::Object(a)), Ok(serde_json::Value::Object(b))) =
         (serde_json::to_value(a), serde_json::to_value(b))
     else {
@@ -339,13 +422,15 @@ fn differing_settings(a: &LightmapSettings, b: &LightmapSettings) -> String {
     d.join(", ")
 }
 
-/// Every texel's stage-5 result from `parts` (checked by [`check`]), each part
-/// holding exactly the texels `partition` gives its shard: what the merge's
-/// stages 6 and 7 take.
-pub fn assemble(parts: &[Part], rasters: &[AtlasRaster], partition: &Partition) -> Result<Traced, BakeError> {
-    let mut results: Vec<Vec<Option<TexelResult>>> = rasters.iter().map(|r| vec![None; r.texels.len()]).collect();
-    let cached = parts[0].settings.estimator == super::Estimator::Cache && parts[0].settings.bounces > 0;
-    let mut regions: Vec<Vec<u32>> = rasters.iter().map(|r| vec![NO_REGION; r.texels.len()]).collect();
+/// Every texel's result from `parts` (checked by [`check`]), with its region,
+/// per atlas in texel order; each part must hold exactly the texels `partition`
+/// gives its shard.
+pub fn texels<T: Copy, S>(
+    parts: &[Part<T, S>],
+    rasters: &[AtlasRaster],
+    partition: &Partition,
+) -> Result<Vec<Vec<Option<(T, u32)>>>, BakeError> {
+    let mut out: Vec<Vec<Option<(T, u32)>>> = rasters.iter().map(|r| vec![None; r.texels.len()]).collect();
     let covered = crate::texel::driver::covered_texels(rasters);
     for p in parts {
         let s = p.record.shard.index;
@@ -366,20 +451,36 @@ pub fn assemble(parts: &[Part], rasters: &[AtlasRaster], partition: &Partition) 
                 return Err(foreign(format!("texel {i} of atlas {a} is not a covered texel")));
             };
             let (x, y) = (t.index % r.width, t.index / r.width);
-            if partition.owner(t.atlas, x, y) != s || results[a][i].is_some() {
+            if partition.owner(t.atlas, x, y) != s || out[a][i].is_some() {
                 return Err(foreign(format!(
                     "texel ({x}, {y}) of atlas {a} is not shard {s}'s, or is given twice"
                 )));
             }
-            results[a][i] = Some(t.result);
-            regions[a][i] = t.region;
+            out[a][i] = Some((t.result, t.region));
         }
     }
+    Ok(out)
+}
+
+/// A light-map bake's stage-5 results from its `parts` (see [`texels`]): what
+/// the merge's stages 6 and 7 take.
+pub fn assemble(parts: &[LightmapPart], rasters: &[AtlasRaster], partition: &Partition) -> Result<Traced, BakeError> {
+    let all = texels(parts, rasters, partition)?;
+    let s = &parts[0].settings;
+    let cached = s.estimator == super::Estimator::Cache && s.bounces > 0;
+    let regions = cached.then(|| {
+        all.iter()
+            .map(|a| a.iter().map(|t| t.map_or(NO_REGION, |(_, g)| g)).collect())
+            .collect()
+    });
     let r = &parts[0].record;
     Ok(Traced {
-        results,
+        results: all
+            .into_iter()
+            .map(|a| a.into_iter().map(|t| t.map(|(r, _)| r)).collect())
+            .collect(),
         cache_samples: r.cache_samples,
-        regions: cached.then_some(regions),
+        regions,
         extra_rays: r.extra_rays,
         trace_s: parts.iter().map(|p| p.record.trace_s).sum(),
     })

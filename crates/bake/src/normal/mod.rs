@@ -12,6 +12,8 @@ pub mod procedural;
 
 use crate::io::manifest::{self, Kind, Manifest};
 use crate::io::{gltf_fresh, image, out_err};
+use crate::lightmap::part::{self, Part, PartRecord};
+use crate::lightmap::shard::Shard;
 use crate::{BakeError, Progress};
 use glam::Vec3;
 use kiln_scene::Scene;
@@ -109,7 +111,7 @@ pub struct HeightJob {
 }
 
 /// A high-poly baked onto a low-poly's TEXCOORD_0 layout.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct MeshJob {
     pub high: PathBuf,
     pub low: PathBuf,
@@ -125,6 +127,14 @@ pub struct MeshJob {
     pub miss_mask: Option<PathBuf>,
     /// Also write the low-poly with its TANGENTs as `<out stem>.gltf/.bin`.
     pub write_mesh: bool,
+}
+
+/// A high → low bake's settings as its parts record them: the job but its
+/// `out`, which the merge is given.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+pub struct NormalPartSettings {
+    pub bits: u32,
+    pub mesh: MeshJob,
 }
 
 /// What a job did.
@@ -175,12 +185,82 @@ impl NormalJob {
     /// Run the job: validate, skip when up to date (unless `force`), bake, and
     /// write every output and the manifest all or nothing.
     pub fn run(&self, force: bool, progress: &dyn Progress) -> Result<Outcome, BakeError> {
-        if self.bits != 8 && self.bits != 16 {
+        self.run_texels(force, None, progress)
+    }
+
+    /// Shard `shard` of a high → low bake (see [`crate::lightmap::shard`]): the
+    /// texels it owns, as a part for [`NormalJob::merge`] (not written).
+    pub fn bake_shard(&self, shard: Shard, progress: &dyn Progress) -> Result<mesh::NormalPart, BakeError> {
+        let Source::Mesh(m) = &self.source else {
             return Err(BakeError::setting(
-                "bits",
-                format!("must be 8 or 16, got {}", self.bits),
+                "shard",
+                "splits high → low bakes (--high/--low) only: a height or procedural map is one cheap pass over its pixels",
             ));
+        };
+        self.check_bits()?;
+        let scenes = m.load()?;
+        let s = m.bake_settings();
+        let which = mesh::Texels::Shard(shard);
+        match mesh::bake_scoped(&scenes.high, &scenes.low, scenes.cage.as_ref(), &s, which, progress)? {
+            mesh::Scoped::Part {
+                texels,
+                covered,
+                trace_s,
+            } => {
+                let totals = PartRecord {
+                    shard,
+                    texels: 0,
+                    covered_texels: covered,
+                    extra_rays: 0,
+                    cache_samples: 0,
+                    trace_s,
+                };
+                let settings = NormalPartSettings {
+                    bits: self.bits,
+                    mesh: m.clone(),
+                };
+                Ok(Part::from_results(
+                    shard,
+                    &m.low,
+                    settings,
+                    &scenes.inputs(),
+                    &[texels],
+                    None,
+                    totals,
+                ))
+            }
+            mesh::Scoped::Bake(_) => Err(BakeError::Merge("internal error: a shard gave a whole bake".into())),
         }
+    }
+
+    /// The bake the shards `parts` add up to, written to `out` (with the
+    /// outputs the shards' flags named) byte for byte as one process writes it,
+    /// after checking that they are one bake's shards of the scenes as they are.
+    pub fn merge(out: PathBuf, parts: &[mesh::NormalPart], progress: &dyn Progress) -> Result<Outcome, BakeError> {
+        let s = part::check(parts)?;
+        let job = NormalJob {
+            out,
+            bits: s.bits,
+            source: Source::Mesh(s.mesh.clone()),
+        };
+        job.run_texels(true, Some(parts), progress)
+    }
+
+    fn check_bits(&self) -> Result<(), BakeError> {
+        match self.bits {
+            8 | 16 => Ok(()),
+            b => Err(BakeError::setting("bits", format!("must be 8 or 16, got {b}"))),
+        }
+    }
+
+    /// [`Self::run`], or with `parts` a merge of them.
+    fn run_texels(
+        &self,
+        force: bool,
+        parts: Option<&[mesh::NormalPart]>,
+        progress: &dyn Progress,
+    ) -> Result<Outcome, BakeError> {
+        self.check_bits()?;
         let settings = serde_json::to_value(self).map_err(|e| out_err(&self.out, e))?;
         let manifest_path = self.manifest_path();
         let current = |inputs: &[manifest::Input]| {
@@ -199,10 +279,13 @@ impl NormalJob {
             Source::Mesh(m) => {
                 let scenes = m.load()?;
                 let read = scenes.inputs();
-                if current(&read.iter().map(manifest::Input::from).collect::<Vec<_>>()) {
+                if let Some(parts) = parts {
+                    part::check_inputs(parts, &read)?;
+                } else if current(&read.iter().map(manifest::Input::from).collect::<Vec<_>>()) {
                     return Ok(Outcome::UpToDate);
                 }
-                let mut out = self.bake_mesh(m, &scenes, progress)?;
+                let which = parts.map_or(mesh::Texels::All, mesh::Texels::Merged);
+                let mut out = self.bake_mesh(m, &scenes, which, progress)?;
                 out.read = read;
                 out
             }
@@ -319,11 +402,18 @@ impl NormalJob {
     }
 
     /// High → low: the normal map and every extra output asked for.
-    fn bake_mesh(&self, m: &MeshJob, scenes: &MeshScenes, progress: &dyn Progress) -> Result<Files, BakeError> {
-        let mut s = m.settings.clone();
-        s.displacement = m.height_out.is_some();
-        s.ao_samples = if m.ao_out.is_some() { s.ao_samples.max(1) } else { 0 };
-        let mut b = mesh::bake_from_mesh(&scenes.high, &scenes.low, scenes.cage.as_ref(), &s, progress)?;
+    fn bake_mesh(
+        &self,
+        m: &MeshJob,
+        scenes: &MeshScenes,
+        which: mesh::Texels,
+        progress: &dyn Progress,
+    ) -> Result<Files, BakeError> {
+        let s = m.bake_settings();
+        let mut b = match mesh::bake_scoped(&scenes.high, &scenes.low, scenes.cage.as_ref(), &s, which, progress)? {
+            mesh::Scoped::Bake(b) => b,
+            mesh::Scoped::Part { .. } => return Err(BakeError::Merge("internal error: a bake gave a part".into())),
+        };
         if m.y_down && s.space == mesh::Space::Tangent {
             b.normals.iter_mut().for_each(|n| n.y = -n.y);
         }
@@ -410,6 +500,15 @@ impl MeshScenes {
 }
 
 impl MeshJob {
+    /// The mesh settings the bake runs with: displacement and AO only when
+    /// their outputs are asked for.
+    fn bake_settings(&self) -> mesh::MeshSettings {
+        let mut s = self.settings.clone();
+        s.displacement = self.height_out.is_some();
+        s.ao_samples = if self.ao_out.is_some() { s.ao_samples.max(1) } else { 0 };
+        s
+    }
+
     fn load(&self) -> Result<MeshScenes, BakeError> {
         Ok(MeshScenes {
             high: kiln_scene::load(&self.high)?,

@@ -1,6 +1,6 @@
 //! `kiln bake lightmap`: flags → [`kiln_bake::LightmapSettings`] → bake → write.
 
-use super::{RunArgs, parse_rgb};
+use super::{RunArgs, ShardArgs, parse_rgb};
 use crate::progress::Bar;
 use clap::Args;
 use kiln_bake::io::compact::Encoding;
@@ -104,15 +104,8 @@ pub struct LightmapArgs {
     /// 8-bit RGBA PNG (three.js RGBMLoader), `ktx2` a KTX 2.0 RGBA16F copy. Comma-separated.
     #[arg(long = "encoding", value_enum, value_delimiter = ',', default_value = "exr")]
     pub encodings: Vec<EncodingArg>,
-    /// Bake only shard I of N (0-based) and write a partial bake to --out for `kiln merge`;
-    /// `auto` reads I and N from a Slurm job array (SLURM_ARRAY_TASK_ID, _COUNT, _MIN,
-    /// _STEP) or a Kubernetes Indexed Job (JOB_COMPLETION_INDEX, with --shards N).
-    #[arg(long, value_name = "I/N|auto")]
-    pub shard: Option<String>,
-    /// With --shard auto under a Kubernetes Indexed Job: the number of shards (the Job's
-    /// completions); under Slurm, checked against SLURM_ARRAY_TASK_COUNT.
-    #[arg(long, value_name = "N", requires = "shard")]
-    pub shards: Option<u32>,
+    #[command(flatten)]
+    pub shard: ShardArgs,
     #[command(flatten)]
     pub run: RunArgs,
 }
@@ -226,8 +219,8 @@ pub struct Baked {
 }
 
 pub fn run(a: LightmapArgs) -> anyhow::Result<Outcome> {
-    if a.shard.is_some() {
-        return run_shard(a);
+    if let Some(shard) = a.shard.resolve()? {
+        return run_shard(a, shard);
     }
     let settings = a.settings();
     let t0 = Instant::now();
@@ -260,14 +253,9 @@ pub fn run(a: LightmapArgs) -> anyhow::Result<Outcome> {
 
 /// `--shard`: bake one shard's texels and write its partial bake (always: a part
 /// is cheap to redo and a rerun writes the same bytes).
-fn run_shard(a: LightmapArgs) -> anyhow::Result<Outcome> {
+fn run_shard(a: LightmapArgs, (shard, source): (Shard, String)) -> anyhow::Result<Outcome> {
     let settings = a.settings();
     let t0 = Instant::now();
-    let spec = a.shard.as_deref().unwrap_or_default();
-    let (shard, source) = match spec {
-        "auto" => auto_shard(a.shards, &|k| std::env::var(k).ok())?,
-        s => (Shard::parse(s)?, format!("--shard {s}")),
-    };
     let _lock = kiln_scene::io::OutputLock::acquire(&a.out)?;
     let scene = kiln_scene::load(&a.scene)?;
     let bar = Bar::new(a.run.quiet);
@@ -287,58 +275,4 @@ fn run_shard(a: LightmapArgs) -> anyhow::Result<Outcome> {
         total_s: t0.elapsed().as_secs_f64(),
         quiet: a.run.quiet,
     })))
-}
-
-/// `--shard auto`: the shard a scheduler gave this process, from its variables
-/// (read through `var`), and which it was.
-///
-/// Slurm job arrays (`sbatch --array=A-B[:S]`) export SLURM_ARRAY_TASK_ID,
-/// SLURM_ARRAY_TASK_COUNT, SLURM_ARRAY_TASK_MIN and SLURM_ARRAY_TASK_STEP: the
-/// shard is (ID − MIN) / STEP of COUNT. Kubernetes Indexed Jobs export only
-/// JOB_COMPLETION_INDEX (0-based); the count, the Job's `completions`, comes from
-/// `--shards`.
-pub fn auto_shard(shards: Option<u32>, var: &dyn Fn(&str) -> Option<String>) -> anyhow::Result<(Shard, String)> {
-    let num = |k: &str| -> anyhow::Result<Option<u32>> {
-        var(k)
-            .map(|v| {
-                v.trim()
-                    .parse::<u32>()
-                    .map_err(|_| anyhow::anyhow!("--shard auto: {k}='{v}' is not a whole number"))
-            })
-            .transpose()
-    };
-    if let Some(id) = num("SLURM_ARRAY_TASK_ID")? {
-        let Some(count) = num("SLURM_ARRAY_TASK_COUNT")? else {
-            anyhow::bail!("--shard auto: SLURM_ARRAY_TASK_ID is set but SLURM_ARRAY_TASK_COUNT is not");
-        };
-        let (min, step) = (
-            num("SLURM_ARRAY_TASK_MIN")?.unwrap_or(0),
-            num("SLURM_ARRAY_TASK_STEP")?.unwrap_or(1).max(1),
-        );
-        if id < min || (id - min) % step != 0 {
-            anyhow::bail!("--shard auto: SLURM_ARRAY_TASK_ID={id} is not in the array {min}..(step {step})");
-        }
-        if let Some(n) = shards.filter(|n| *n != count) {
-            anyhow::bail!("--shard auto: --shards {n} but the Slurm array has SLURM_ARRAY_TASK_COUNT={count} tasks");
-        }
-        let shard = Shard::new((id - min) / step, count)?;
-        return Ok((
-            shard,
-            format!("Slurm array task {id} of {count} (SLURM_ARRAY_TASK_MIN={min}, STEP={step})"),
-        ));
-    }
-    if let Some(index) = num("JOB_COMPLETION_INDEX")? {
-        let Some(count) = shards else {
-            anyhow::bail!(
-                "--shard auto: JOB_COMPLETION_INDEX={index} (a Kubernetes Indexed Job) needs --shards N, the Job's completions"
-            );
-        };
-        return Ok((
-            Shard::new(index, count)?,
-            format!("Kubernetes JOB_COMPLETION_INDEX={index} of --shards {count}"),
-        ));
-    }
-    anyhow::bail!(
-        "--shard auto: no scheduler variables: neither SLURM_ARRAY_TASK_ID (sbatch --array) nor JOB_COMPLETION_INDEX (a Kubernetes Indexed Job) is set; give --shard I/N"
-    )
 }

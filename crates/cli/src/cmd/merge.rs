@@ -12,17 +12,60 @@ pub struct MergeArgs {
     /// Partial bakes written by `kiln bake lightmap --shard I/N --out PART`, one per shard, in any order.
     #[arg(required = true, value_name = "PART")]
     pub parts: Vec<PathBuf>,
-    /// Output directory of the merged bake (as `bake lightmap --out`; untouched when the parts are refused).
+    /// Output of the merged bake: the directory of a light-map bake (as `bake lightmap --out`), the normal
+    /// map of a high → low bake (as `bake normal --out`); untouched when the parts are refused.
     #[arg(long)]
     pub out: PathBuf,
-    /// The scene, where it is not at the path the shards were given (relative to this directory).
+    /// Light-map parts: the scene, where it is not at the path the shards were given (relative to this
+    /// directory).
     #[arg(long)]
     pub scene: Option<PathBuf>,
     #[command(flatten)]
     pub run: RunArgs,
 }
 
-pub fn run(a: MergeArgs) -> anyhow::Result<Outcome> {
+/// What a merge wrote: a light-map bake, or a normal map.
+pub enum Merged {
+    Lightmap(Outcome),
+    Normal(super::normal::Ran),
+}
+
+pub fn run(a: MergeArgs) -> anyhow::Result<Merged> {
+    // Anything but a normal-map part goes the light-map way, whose reader says
+    // what is wrong with it.
+    let first = a.parts.first().and_then(|p| kiln_bake::lightmap::part::kind(p).ok());
+    if first == Some(kiln_bake::io::manifest::Kind::NormalPart) {
+        return merge_normal(a).map(Merged::Normal);
+    }
+    merge_lightmap(a).map(Merged::Lightmap)
+}
+
+/// Normal-map parts: the job they record writes its outputs, the map at --out.
+fn merge_normal(a: MergeArgs) -> anyhow::Result<super::normal::Ran> {
+    let t0 = Instant::now();
+    if a.scene.is_some() {
+        anyhow::bail!("--scene: normal-map parts record their --high and --low (and --cage) as the shards read them");
+    }
+    let parts = a
+        .parts
+        .iter()
+        .map(|p| kiln_bake::lightmap::part::read(p))
+        .collect::<Result<Vec<_>, _>>()?;
+    let bar = Bar::new(a.run.quiet);
+    let out = a.out.clone();
+    let outcome = a
+        .run
+        .in_pool(|| kiln_bake::normal::NormalJob::merge(out, &parts, &bar))?
+        .0?;
+    Ok(super::normal::Ran {
+        out: a.out,
+        outcome: super::normal::Done::Merged(parts.len(), outcome),
+        seconds: t0.elapsed().as_secs_f64(),
+        quiet: a.run.quiet,
+    })
+}
+
+fn merge_lightmap(a: MergeArgs) -> anyhow::Result<Outcome> {
     let t0 = Instant::now();
     let parts = a
         .parts

@@ -1,8 +1,9 @@
 //! `kiln bake normal`: flags → [`kiln_bake::normal::NormalJob`] → run.
 
-use super::RunArgs;
+use super::{RunArgs, ShardArgs};
 use crate::progress::Bar;
 use clap::Args;
+use kiln_bake::lightmap::shard::Shard;
 use kiln_bake::normal::{
     HeightJob, MeshJob, NormalJob, Outcome, ProceduralJob, Source, encode, height as nh, mesh as nm, procedural,
 };
@@ -98,6 +99,9 @@ pub struct NormalArgs {
     /// Bake even when the outputs are up to date with the inputs and settings (<out stem>.bake.json).
     #[arg(long)]
     pub force: bool,
+    /// High → low only: bake shard I of N into the directory --out (see `bake lightmap --shard`).
+    #[command(flatten)]
+    pub shard: ShardArgs,
     #[command(flatten)]
     pub run: RunArgs,
 }
@@ -192,19 +196,46 @@ impl NormalArgs {
 
 pub struct Ran {
     pub out: PathBuf,
-    pub outcome: Outcome,
+    pub outcome: Done,
     pub seconds: f64,
     pub quiet: bool,
+}
+
+/// What a `bake normal` (or a merge of its parts) did.
+pub enum Done {
+    Job(Outcome),
+    /// `--shard`: one shard's part, written to the directory `out`.
+    Part {
+        shard: Shard,
+        source: String,
+        texels: usize,
+        trace_s: f64,
+    },
+    /// `kiln merge` of this many parts.
+    Merged(usize, Outcome),
 }
 
 pub fn run(a: NormalArgs) -> anyhow::Result<Ran> {
     let t0 = std::time::Instant::now();
     let job = a.job()?;
     let bar = Bar::new(a.run.quiet);
-    let (outcome, _) = a.run.in_pool(|| job.run(a.force, &bar))?;
+    let outcome = match a.shard.resolve()? {
+        None => Done::Job(a.run.in_pool(|| job.run(a.force, &bar))?.0?),
+        Some((shard, source)) => {
+            let _lock = kiln_scene::io::OutputLock::acquire(&a.out)?;
+            let part = a.run.in_pool(|| job.bake_shard(shard, &bar))?.0?;
+            kiln_bake::lightmap::part::write(&part, &a.out)?;
+            Done::Part {
+                shard,
+                source,
+                texels: part.texels.len(),
+                trace_s: part.record.trace_s,
+            }
+        }
+    };
     Ok(Ran {
         out: a.out,
-        outcome: outcome?,
+        outcome,
         seconds: t0.elapsed().as_secs_f64(),
         quiet: a.run.quiet,
     })

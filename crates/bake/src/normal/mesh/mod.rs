@@ -18,6 +18,9 @@ pub mod frames;
 mod search;
 
 use crate::BakeError;
+use crate::io::manifest::Kind;
+use crate::lightmap::part::{self, Part, Record};
+use crate::lightmap::shard::{Partition, Shard};
 use crate::texel::MAX_RESOLUTION;
 use crate::texel::coverage::closest_point_barycentric;
 use crate::texel::dilate;
@@ -32,7 +35,7 @@ use glam::{Mat3, Vec2, Vec3};
 use kiln_scene::{Location, Scene};
 use search::Search;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Space {
     #[default]
@@ -40,7 +43,7 @@ pub enum Space {
     Object,
 }
 
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MeshSettings {
     pub resolution: u32,
     pub space: Space,
@@ -129,6 +132,48 @@ pub fn bake_from_mesh(
     s: &MeshSettings,
     progress: &dyn Progress,
 ) -> Result<MeshBake, BakeError> {
+    match bake_scoped(high, low, cage, s, Texels::All, progress)? {
+        Scoped::Bake(b) => Ok(b),
+        Scoped::Part { .. } => Err(BakeError::Merge("internal error: a whole bake gave a part".into())),
+    }
+}
+
+/// Which texels [`bake_scoped`] traces.
+pub enum Texels<'p> {
+    /// Every texel: a whole bake.
+    All,
+    /// The texels this shard owns ([`crate::lightmap::shard`]'s partition of the
+    /// map): a part.
+    Shard(Shard),
+    /// None: every texel comes from the shards' parts (a merge).
+    Merged(&'p [NormalPart]),
+}
+
+/// What [`bake_scoped`] gives: a whole bake, or one shard's texels.
+pub enum Scoped {
+    Bake(MeshBake),
+    Part {
+        /// The shard's texels (others None), in texel order.
+        texels: Vec<Option<TexelOut>>,
+        /// Covered texels of the whole map.
+        covered: u64,
+        trace_s: f64,
+    },
+}
+
+/// A shard's part of a high → low bake: its texels, and the job that gives the
+/// rest of the outputs.
+pub type NormalPart = Part<TexelOut, super::NormalPartSettings>;
+
+/// Bake `high` onto `low`'s TEXCOORD_0 layout, for the texels `which` asks for.
+pub fn bake_scoped(
+    high: &Scene,
+    low: &Scene,
+    cage: Option<&Scene>,
+    s: &MeshSettings,
+    which: Texels,
+    progress: &dyn Progress,
+) -> Result<Scoped, BakeError> {
     s.validate()?;
     // 1. The low-poly's tangents, and all three meshes in one bake frame.
     let tangents = frames::low_poly_tangents(low)?;
@@ -193,16 +238,45 @@ pub fn bake_from_mesh(
         scale,
     };
     let rasters = [raster];
-    let total = driver::covered_texels(&rasters);
-    let texels = driver::run(&rasters, "baking", total, progress, |at| {
-        rasters[0].texels[at.index]
-            .as_ref()
-            .map(|ts| baker.texel(at.x, at.y, ts))
-    })
-    .pop()
-    .expect("one atlas");
+    let covered = driver::covered_texels(&rasters);
+    let (partition, shard) = match &which {
+        Texels::All => (None, 0),
+        Texels::Shard(sh) => (Some(Partition::new(&rasters, sh.count)), sh.index),
+        Texels::Merged(parts) => (Some(Partition::new(&rasters, parts.len() as u32)), 0),
+    };
+    let t = std::time::Instant::now();
+    let mut texels = match (&which, &partition) {
+        (Texels::Merged(parts), Some(p)) => part::texels(parts, &rasters, p)?
+            .into_iter()
+            .map(|a| a.into_iter().map(|t| t.map(|(r, _)| r)).collect())
+            .collect(),
+        _ => {
+            let total = partition.as_ref().map_or(covered, |p| p.texels[shard as usize]);
+            driver::run(&rasters, "baking", total, progress, |at| {
+                let owned = partition.as_ref().is_none_or(|p| p.owner(0, at.x, at.y) == shard);
+                let ts = rasters[0].texels[at.index].as_ref().filter(|_| owned)?;
+                Some(baker.texel(at.x, at.y, ts))
+            })
+        }
+    };
+    let texels = texels.pop().unwrap_or_default();
+    if let Texels::Shard(_) = which {
+        let trace_s = t.elapsed().as_secs_f64();
+        return Ok(Scoped::Part {
+            texels,
+            covered,
+            trace_s,
+        });
+    }
     // 4. Gutters, and the result.
-    Ok(assemble(s, &rasters[0], texels, tangents, dist * scale, warnings))
+    Ok(Scoped::Bake(assemble(
+        s,
+        &rasters[0],
+        texels,
+        tangents,
+        dist * scale,
+        warnings,
+    )))
 }
 
 impl MeshSettings {
@@ -241,12 +315,45 @@ fn cage_triangles(c: &Scene, frame: Frame, lg: &Geometry) -> Result<Vec<[Vec3; 3
 }
 
 /// One texel's result.
-struct TexelOut {
+#[derive(Debug, Clone, Copy)]
+pub struct TexelOut {
     n: Vec3,
     miss: bool,
     disp: f32,
     ao: f32,
     rays: u64,
+}
+
+/// A part's record of a texel: n, displacement and AO as float bits, rays, miss.
+impl Record for TexelOut {
+    const BYTES: usize = 4 * 5 + 8 + 1;
+    const KIND: Kind = Kind::NormalPart;
+    fn write(&self, out: &mut Vec<u8>) {
+        for f in [self.n.x, self.n.y, self.n.z, self.disp, self.ao] {
+            out.extend_from_slice(&f.to_bits().to_le_bytes());
+        }
+        out.extend_from_slice(&self.rays.to_le_bytes());
+        out.push(self.miss as u8);
+    }
+    /// None where a float is not finite or the miss flag is not 0 or 1.
+    fn read(b: &[u8]) -> Option<Self> {
+        let b: &[u8; Self::BYTES] = b.try_into().ok()?;
+        let f = |i: usize| f32::from_bits(u32::from_le_bytes([b[4 * i], b[4 * i + 1], b[4 * i + 2], b[4 * i + 3]]));
+        let mut rays = [0u8; 8];
+        rays.copy_from_slice(&b[20..28]);
+        let t = TexelOut {
+            n: Vec3::new(f(0), f(1), f(2)),
+            disp: f(3),
+            ao: f(4),
+            rays: u64::from_le_bytes(rays),
+            miss: match b[28] {
+                0 => false,
+                1 => true,
+                _ => return None,
+            },
+        };
+        (t.n.is_finite() && t.disp.is_finite() && t.ao.is_finite()).then_some(t)
+    }
 }
 
 /// What every texel reads.
