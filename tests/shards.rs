@@ -169,10 +169,16 @@ fn merged_shards_equal_a_single_bake_byte_for_byte() {
             }
         }
     }
-    // A merged bake is a bake: `kiln check` passes it.
+    // A merged bake is a bake: `kiln check` passes it, and says what a part is.
     let merged = dir.path().join("merged-0-3");
     let o = run(&["check", merged.to_str().unwrap()], &[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+    let o = run(&["check", dir.path().join("part-0-3-1").to_str().unwrap()], &[]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        o.status.code() == Some(2) && err.contains("join all the parts with `kiln merge`"),
+        "{err}"
+    );
 }
 
 /// Every file under `dir` with its bytes.

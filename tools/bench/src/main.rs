@@ -9,6 +9,13 @@
 //! Output: a Markdown table on stdout and, with `--csv FILE`, the same as CSV.
 
 mod curve;
+mod scale;
+
+/// Counts heap bytes for `kiln-bench scale` (two relaxed atomic operations per
+/// allocation; nothing in a bake allocates per ray, so the other benchmarks'
+/// times do not see it).
+#[global_allocator]
+static ALLOC: scale::Counting = scale::Counting;
 
 use glam::Vec3;
 use kiln_bake::{LightmapSettings, NoProgress, bake_lightmap};
@@ -457,6 +464,7 @@ fn main() {
         Some("raw") => return raw(&args[1..]),
         Some("encodings") => return encodings(&args[1..]),
         Some("preview") => return preview(&args[1..]),
+        Some("scale") => return scale::run(&args[1..]),
         Some("lightmap") => {}
         _ => {
             eprintln!(
@@ -469,6 +477,7 @@ fn main() {
             eprintln!("       kiln-bench raw [SCENE] [--repeat N]");
             eprintln!("       kiln-bench encodings [SCENE] [--resolution N] [--samples N]");
             eprintln!("       kiln-bench preview BAKED.gltf... [--width W] [--height H] [--frames N] [--rounds N]");
+            eprintln!("       kiln-bench scale [--max-segments N] [--max-resolution R]");
             std::process::exit(2);
         }
     }

@@ -76,7 +76,7 @@ pub struct Passes {
     pub results: Results,
     /// Rays of the earlier passes, the links and the shared unocclusion, which
     /// count as this bake's (spread over every texel's ray count once all texels
-    /// are in: [`super::add_rays`]).
+    /// are in: `add_rays` in the lightmap module).
     pub extra_rays: u64,
     /// Which texels see each other (the denoiser's regions).
     pub links: TexelLinks,

@@ -64,6 +64,12 @@ fn unreadable(path: &Path, message: impl std::fmt::Display) -> BakeError {
 /// `max_error` is the largest acceptable estimated relative RMSE.
 pub fn check(dir: &Path, scene: Option<&Path>, max_error: Option<f64>) -> Result<Report, BakeError> {
     let manifest_path = dir.join(MANIFEST);
+    if !manifest_path.exists() && dir.join(super::part::PART_MANIFEST).exists() {
+        return Err(unreadable(
+            &manifest_path,
+            "missing: this is one shard's partial bake (part.json); join all the parts with `kiln merge` and check the result",
+        ));
+    }
     let text = std::fs::read(&manifest_path).map_err(|e| unreadable(&manifest_path, e))?;
     let kind: serde_json::Value = serde_json::from_slice(&text).map_err(|e| unreadable(&manifest_path, e))?;
     if kind["kind"] != "lightmap" {

@@ -20,8 +20,23 @@ pub struct MergeArgs {
     /// directory).
     #[arg(long)]
     pub scene: Option<PathBuf>,
-    #[command(flatten)]
-    pub run: RunArgs,
+    /// Worker threads (default: all cores). The output does not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// No progress bar and no summary.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+impl MergeArgs {
+    /// The pool and reporting flags (the seed is the parts').
+    fn run_args(&self) -> RunArgs {
+        RunArgs {
+            seed: 0,
+            threads: self.threads,
+            quiet: self.quiet,
+        }
+    }
 }
 
 /// What a merge wrote: a light-map bake, or a normal map.
@@ -51,17 +66,17 @@ fn merge_normal(a: MergeArgs) -> anyhow::Result<super::normal::Ran> {
         .iter()
         .map(|p| kiln_bake::lightmap::part::read(p))
         .collect::<Result<Vec<_>, _>>()?;
-    let bar = Bar::new(a.run.quiet);
+    let bar = Bar::new(a.quiet);
     let out = a.out.clone();
     let outcome = a
-        .run
+        .run_args()
         .in_pool(|| kiln_bake::normal::NormalJob::merge(out, &parts, &bar))?
         .0?;
     Ok(super::normal::Ran {
         out: a.out,
         outcome: super::normal::Done::Merged(parts.len(), outcome),
         seconds: t0.elapsed().as_secs_f64(),
-        quiet: a.run.quiet,
+        quiet: a.quiet,
     })
 }
 
@@ -78,9 +93,9 @@ fn merge_lightmap(a: MergeArgs) -> anyhow::Result<Outcome> {
     let scene_path = a.scene.clone().unwrap_or_else(|| PathBuf::from(&parts[0].scene));
     let scene = kiln_scene::load(&scene_path)?;
     let import_s = t0.elapsed().as_secs_f64();
-    let bar = Bar::new(a.run.quiet);
+    let bar = Bar::new(a.quiet);
     let (bake, threads) = a
-        .run
+        .run_args()
         .in_pool(|| kiln_bake::lightmap::merge_parts(&scene, &parts, &bar))?;
     let bake = bake?;
     let _lock = kiln_scene::io::OutputLock::acquire(&a.out)?;
@@ -93,7 +108,7 @@ fn merge_lightmap(a: MergeArgs) -> anyhow::Result<Outcome> {
         threads,
         import_s,
         total_s: t0.elapsed().as_secs_f64(),
-        quiet: a.run.quiet,
+        quiet: a.quiet,
         merged: parts.len(),
     })))
 }
