@@ -156,17 +156,7 @@ fn merged_shards_equal_a_single_bake_byte_for_byte() {
         for f in ["texels.bin", "part.json"] {
             let a = std::fs::read(again.join(f)).unwrap();
             let b = std::fs::read(dir.path().join(format!("part-{k}-3-1")).join(f)).unwrap();
-            if f == "texels.bin" {
-                assert!(a == b, "{what}: a rerun shard's {f} differs");
-            } else {
-                // part.json records the shard's own seconds of tracing.
-                let strip = |b: &[u8]| {
-                    let mut v: serde_json::Value = serde_json::from_slice(b).unwrap();
-                    v.as_object_mut().unwrap().remove("trace_s");
-                    v
-                };
-                assert_eq!(strip(&a), strip(&b), "{what}: a rerun shard's {f} differs");
-            }
+            assert!(a == b, "{what}: a rerun shard's {f} differs");
         }
     }
     // A merged bake is a bake: `kiln check` passes it, and says what a part is.

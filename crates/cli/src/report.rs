@@ -120,10 +120,16 @@ pub fn lightmap(o: &lightmap::Outcome) {
         s.degenerate_triangles,
         r = b.settings.resolution
     );
-    println!(
-        "  {} rays, {:.2} Mrays/s on {} threads",
-        s.rays, s.mrays_per_s, b.threads
-    );
+    match b.merged {
+        0 => println!(
+            "  {} rays, {:.2} Mrays/s on {} threads",
+            s.rays, s.mrays_per_s, b.threads
+        ),
+        n => println!(
+            "  {} rays, traced by the {n} shards (and the merge's adaptive rounds)",
+            s.rays
+        ),
+    }
     println!(
         "  time: import {:.2}s, unwrap {:.2}s, geometry {:.2}s, bvh {:.2}s, layout {:.2}s, raster {:.2}s, trace {:.2}s, denoise {:.2}s, dilate {:.2}s, total {:.2}s",
         b.import_s, t.unwrap, t.geometry, t.bvh, t.layout, t.raster, t.trace, t.denoise, t.dilate, b.total_s

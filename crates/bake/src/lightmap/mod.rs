@@ -211,6 +211,7 @@ pub fn bake_shard(
 /// [`bake_lightmap`] with their settings: the parts are checked to be of this
 /// scene, these settings and this Kiln, and to cover every texel once
 /// ([`part::check`]); adaptive rounds, links, denoising and dilation run here.
+/// Its timings are the merge's own, and `stats.mrays_per_s` is 0.
 pub fn merge_parts(
     scene: &Scene,
     parts: &[part::LightmapPart],
@@ -222,11 +223,12 @@ pub fn merge_parts(
     let partition = shard::Partition::new(&setup.plan.rasters, parts.len() as u32);
     let mut traced = part::assemble(parts, &setup.plan.rasters, &partition)?;
     if settings.target_error.is_some() {
-        let shards_s = traced.trace_s;
         traced = setup.trace(Scope::Refine(traced.results), progress);
-        traced.trace_s += shards_s;
     }
-    Ok(setup.finish(traced))
+    let mut bake = setup.finish(traced);
+    // Most rays were traced in other processes: no rate of this one means anything.
+    bake.stats.mrays_per_s = 0.0;
+    Ok(bake)
 }
 
 /// Stages 1–4, which every process of a bake runs alike (a whole bake, a shard,

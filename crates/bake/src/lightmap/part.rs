@@ -70,7 +70,9 @@ pub struct PartRecord {
     pub extra_rays: u64,
     /// Samples of the radiance cache's passes (the same in every shard).
     pub cache_samples: u64,
-    /// Seconds this shard spent tracing.
+    /// Seconds this shard spent tracing, for its own report. Not written: a
+    /// rerun of a shard writes the same bytes.
+    #[serde(skip)]
     pub trace_s: f64,
 }
 
@@ -482,6 +484,6 @@ pub fn assemble(parts: &[LightmapPart], rasters: &[AtlasRaster], partition: &Par
         cache_samples: r.cache_samples,
         regions,
         extra_rays: r.extra_rays,
-        trace_s: parts.iter().map(|p| p.record.trace_s).sum(),
+        trace_s: 0.0,
     })
 }
