@@ -112,6 +112,18 @@ fn sphere_scene(
     seg: u32,
     bumps: Option<(f32, f32, f32)>,
 ) -> (kiln_scene::Scene, f64) {
+    sphere_scene_with(dir, name, seg, bumps, false)
+}
+
+/// [`sphere_scene`], with `uv1` an authored TEXCOORD_1: its latitude–longitude
+/// UVs inset by 2 % (a light-map layout that needs no unwrap).
+fn sphere_scene_with(
+    dir: &std::path::Path,
+    name: &str,
+    seg: u32,
+    bumps: Option<(f32, f32, f32)>,
+    uv1: bool,
+) -> (kiln_scene::Scene, f64) {
     let mut s = kiln_fixtures::Scene::default();
     let m = s.material("grey", [0.5; 3], [0.0; 3]);
     let mut p = kiln_fixtures::Prim {
@@ -125,6 +137,9 @@ fn sphere_scene(
             *q *= 1.0 + a * (kp * ph).sin() * (kt * th).sin();
             *n = q.normalize();
         }
+    }
+    if uv1 {
+        p.uv1 = Some(p.uv0.iter().map(|uv| glam::Vec2::splat(0.02) + *uv * 0.96).collect());
     }
     let mesh = s.mesh(name, vec![p]);
     s.node(name, mesh, Vec3::ZERO);

@@ -9,7 +9,6 @@
 //! crevices. Rows over triangles bake 256² at 16 spp, 3 bounces; rows over
 //! texels bake the 102k-triangle sphere at 8 spp, 1 bounce.
 
-use glam::{Vec2, Vec3};
 use kiln_bake::{LightmapSettings, NoProgress};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -71,26 +70,10 @@ fn peak() -> usize {
     PEAK.load(Ordering::Relaxed)
 }
 
-/// The bumpy sphere of `seg` segments, written as GLB into `dir` and loaded.
+/// The bumpy sphere of `seg` segments with its TEXCOORD_1, written as GLB into
+/// `dir` and loaded.
 fn sphere(dir: &std::path::Path, seg: u32) -> kiln_scene::Scene {
-    let mut s = kiln_fixtures::Scene::default();
-    let m = s.material("grey", [0.6; 3], [0.0; 3]);
-    let mut p = kiln_fixtures::Prim {
-        material: m,
-        ..Default::default()
-    };
-    p.sphere(Vec3::ZERO, 1.0, seg, seg / 2);
-    for (q, n) in p.positions.iter_mut().zip(p.normals.iter_mut()) {
-        let (th, ph) = (q.y.clamp(-1.0, 1.0).acos(), q.z.atan2(q.x));
-        *q *= 1.0 + 0.05 * (24.0 * ph).sin() * (24.0 * th).sin();
-        *n = q.normalize();
-    }
-    p.uv1 = Some(p.uv0.iter().map(|uv| Vec2::splat(0.02) + *uv * 0.96).collect());
-    let mesh = s.mesh("sphere", vec![p]);
-    s.node("sphere", mesh, Vec3::ZERO);
-    let path = dir.join(format!("sphere-{seg}.glb"));
-    s.write(&path, kiln_fixtures::Container::Glb).expect("write");
-    kiln_scene::load(&path).expect("load")
+    super::sphere_scene_with(dir, &format!("sphere-{seg}"), seg, Some((0.05, 24.0, 24.0)), true).0
 }
 
 const MB: f64 = 1024.0 * 1024.0;
