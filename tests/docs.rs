@@ -7,7 +7,7 @@
 use crate::common::*;
 use std::collections::BTreeSet;
 
-const COMMANDS: [&str; 5] = ["bake lightmap", "bake normal", "unwrap", "check", "preview"];
+const COMMANDS: [&str; 6] = ["bake lightmap", "bake normal", "unwrap", "check", "preview", "merge"];
 
 fn readme() -> String {
     std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../README.md")).expect("README.md")
