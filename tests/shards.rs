@@ -126,8 +126,19 @@ fn merged_shards_equal_a_single_bake_byte_for_byte() {
         "--min-samples",
         "8",
     ];
-    let cases: [(&str, &Path, &[&str]); 4] = [
+    let mask = [
+        "--resolution",
+        "64",
+        "--samples",
+        "16",
+        "--light-mode",
+        "sun=mixed",
+        "--mixed",
+        "shadowmask",
+    ];
+    let cases: [(&str, &Path, &[&str]); 5] = [
         ("demo, cache, fixed, sh", &demo, &fixed),
+        ("demo, mixed sun, shadow mask", &demo, &mask),
         ("demo, cache, adaptive", &demo, &adaptive),
         ("generated, path, fixed", &generated, &path),
         ("generated, path, adaptive", &generated, &path_adaptive),

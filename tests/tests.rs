@@ -14,6 +14,7 @@ mod faults;
 mod fuzz;
 mod lightmap;
 mod mapping;
+mod mixed;
 mod normal;
 mod preview;
 mod shards;

@@ -1,7 +1,7 @@
 //! glTF 2.0 import (`.gltf` with external or data-URI buffers, and `.glb`).
 
 use crate::{
-    BakeFlags, Camera, Instance, Light, LightKind, Location, Material, Mesh, Primitive, Scene, SceneError,
+    BakeFlags, Camera, Instance, Light, LightKind, LightMode, Location, Material, Mesh, Primitive, Scene, SceneError,
     SourceFormat, Texture, TextureRef, Wrap, check_finite,
 };
 use base64::Engine as _;
@@ -195,7 +195,9 @@ fn place(
         });
     }
     if let Some(light) = node.light() {
-        out.lights.push(light_from(&light, &name, world));
+        let mut l = light_from(&light, &name, world);
+        l.mode = light_mode(path, node)?;
+        out.lights.push(l);
     }
     if let Some(cam) = node.camera() {
         if let gltf::camera::Projection::Perspective(p) = cam.projection() {
@@ -340,6 +342,7 @@ fn light_from(light: &gltf::khr_lights_punctual::Light, name: &str, world: DMat4
         position: world.transform_point3(DVec3::ZERO),
         direction,
         range: light.range(),
+        mode: LightMode::Baked,
     }
 }
 
@@ -740,6 +743,30 @@ mod tests {
     }
 }
 
+/// The bake mode of the light on `node`: its `extras.kiln.mode`, `baked` when
+/// there is none.
+fn light_mode(path: &Path, node: &gltf::Node) -> Result<LightMode, SceneError> {
+    let err = |message: String| SceneError::Gltf {
+        path: path.to_path_buf(),
+        message: format!(
+            "node {} '{}': extras.kiln.mode: {message}",
+            node.index(),
+            node.name().unwrap_or("")
+        ),
+    };
+    let Some(raw) = node.extras() else {
+        return Ok(LightMode::Baked);
+    };
+    let extras: serde_json::Value = serde_json::from_str(raw.get()).map_err(|e| err(e.to_string()))?;
+    match extras.get("kiln").and_then(|k| k.get("mode")) {
+        None => Ok(LightMode::Baked),
+        Some(v) => v
+            .as_str()
+            .and_then(LightMode::parse)
+            .ok_or_else(|| err(format!("must be \"baked\", \"mixed\" or \"realtime\", got {v}"))),
+    }
+}
+
 /// A node's `extras.kiln` bake switches (see [`BakeFlags`]).
 fn bake_flags(path: &Path, node: &gltf::Node, warnings: &mut Vec<String>) -> Result<BakeFlags, SceneError> {
     let mut flags = BakeFlags::default();
@@ -765,9 +792,11 @@ fn bake_flags(path: &Path, node: &gltf::Node, warnings: &mut Vec<String>) -> Res
         let slot = match key.as_str() {
             "lightmap" => &mut flags.lightmap,
             "cast_shadows" => &mut flags.cast_shadows,
+            // A light's bake mode, read by [`light_mode`].
+            "mode" if node.light().is_some() => continue,
             _ => {
                 warnings.push(format!(
-                    "{}: node {} '{}': unknown extras.kiln key '{key}' ignored (known: lightmap, cast_shadows)",
+                    "{}: node {} '{}': unknown extras.kiln key '{key}' ignored (known: lightmap, cast_shadows; mode on a light's node)",
                     path.display(),
                     node.index(),
                     node.name().unwrap_or("")

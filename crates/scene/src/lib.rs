@@ -191,10 +191,48 @@ pub enum LightKind {
     Directional,
 }
 
+/// How a light is baked (docs/CONVENTIONS.md, "Mixed lighting"): from its
+/// node's `extras.kiln.mode`, or `kiln bake lightmap --light-mode NAME=MODE`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LightMode {
+    /// Direct and indirect light in the light map.
+    #[default]
+    Baked,
+    /// Indirect light in the light map; its direct light is drawn in real time
+    /// (with a shadow map), and with `--mixed shadowmask` its static shadows are
+    /// baked into a shadow mask.
+    Mixed,
+    /// Not baked at all: drawn in real time only.
+    Realtime,
+}
+
+impl LightMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            LightMode::Baked => "baked",
+            LightMode::Mixed => "mixed",
+            LightMode::Realtime => "realtime",
+        }
+    }
+
+    /// `baked`, `mixed` or `realtime`.
+    pub fn parse(s: &str) -> Option<LightMode> {
+        match s {
+            "baked" => Some(LightMode::Baked),
+            "mixed" => Some(LightMode::Mixed),
+            "realtime" => Some(LightMode::Realtime),
+            _ => None,
+        }
+    }
+}
+
 /// A punctual light placed in the world.
 #[derive(Debug, Clone)]
 pub struct Light {
     pub name: String,
+    /// How it is baked.
+    pub mode: LightMode,
     pub kind: LightKind,
     /// Linear RGB colour.
     pub color: Vec3,

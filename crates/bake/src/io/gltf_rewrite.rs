@@ -67,6 +67,11 @@ pub fn dir_file(i: usize) -> String {
     format!("lightmap-{i}-dir.exr")
 }
 
+/// File name of atlas `i`'s shadow mask (docs/CONVENTIONS.md, "Mixed lighting").
+pub fn mask_file(i: usize) -> String {
+    format!("shadowmask-{i}.png")
+}
+
 /// An atlas as the root's `kiln_lightmaps` lists it: its size and its compact copies.
 #[derive(Debug, Clone, Default)]
 pub struct AtlasRef {
@@ -75,6 +80,13 @@ pub struct AtlasRef {
     pub encoded: Vec<super::compact::Encoded>,
     /// A directional bake's mode (`mono-sh`, `sh`); None: L0 only.
     pub directional: Option<&'static str>,
+    /// A shadow mask's channels (light names); None: no mask.
+    pub shadowmask: Option<Vec<String>>,
+}
+
+/// The `shadowmask` object of atlas `i`.
+fn mask_ref(i: usize, channels: &[String]) -> Value {
+    json!({"uri": mask_file(i), "channels": channels})
 }
 
 /// The `directional` object of atlas `i` of a directional bake.
@@ -93,6 +105,9 @@ fn lightmap_refs(scene: &Scene, placements: &[Placement], atlases: &[AtlasRef]) 
             if let Some(mode) = atlases.get(i).and_then(|a| a.directional) {
                 lm["directional"] = directional_ref(i, mode);
             }
+            if let Some(ch) = atlases.get(i).and_then(|a| a.shadowmask.as_ref()) {
+                lm["shadowmask"] = mask_ref(i, ch);
+            }
             (scene.instances[p.instance as usize].node, lm)
         })
         .collect();
@@ -106,6 +121,9 @@ fn lightmap_refs(scene: &Scene, placements: &[Placement], atlases: &[AtlasRef]) 
             }
             if let Some(mode) = a.directional {
                 v["directional"] = directional_ref(i, mode);
+            }
+            if let Some(ch) = &a.shadowmask {
+                v["shadowmask"] = mask_ref(i, ch);
             }
             v
         })

@@ -25,12 +25,13 @@ pub fn write_exr(path: &Path, width: u32, height: u32, rgba: &[[f32; 4]]) -> Res
     super::write_all_or_nothing(&[(path.to_path_buf(), bytes)])
 }
 
-/// An 8-bit PNG of `channels`-channel data (1 grey, 3 RGB), row-major.
+/// An 8-bit PNG of `channels`-channel data (1 grey, 3 RGB, 4 RGBA), row-major.
 pub fn png_bytes(width: u32, height: u32, channels: u8, data: Vec<u8>) -> Result<Vec<u8>, String> {
     let mut out = std::io::Cursor::new(Vec::new());
     let written = match channels {
         1 => image::GrayImage::from_raw(width, height, data).map(|i| i.write_to(&mut out, image::ImageFormat::Png)),
         3 => image::RgbImage::from_raw(width, height, data).map(|i| i.write_to(&mut out, image::ImageFormat::Png)),
+        4 => image::RgbaImage::from_raw(width, height, data).map(|i| i.write_to(&mut out, image::ImageFormat::Png)),
         _ => None,
     };
     match written {

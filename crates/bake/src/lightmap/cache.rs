@@ -100,8 +100,11 @@ pub fn trace_passes(
         samples: (settings.samples / (2 * CACHE_SAMPLE_FRACTION)).max(1),
         bounces: pass,
         seed: crate::trace::sample::mix64(settings.seed ^ (chain << 40 | 0xcac4e << 8 | pass as u64)),
-        // The cache holds L0 only.
+        // The cache holds L0 only, of all the light leaving a surface (mixed
+        // lights' direct light included: it bounces).
         directional: false,
+        receiver_mixed: true,
+        shadowmask: false,
         ..*ctx
     };
     let label = |chain: u64, pass: u32| format!("cache {}, pass {}/{}", chain + 1, pass + 1, settings.bounces);

@@ -9,6 +9,7 @@
 //!   as recorded, with the same Kiln version and output format, and the recorded
 //!   settings are a complete set of this Kiln's;
 //! - **finite**: every atlas (and directional L1 image) decodes and holds no NaN or Inf;
+//!   a shadow mask decodes as an RGBA8 PNG of its atlas's size;
 //! - **coverage**: every lightmapped primitive of the output glTF covers texels of
 //!   its atlas (through its node's `scale_offset`) and at least one is valid;
 //! - **error**: the bake's estimated relative RMSE is at most a threshold.
@@ -270,10 +271,34 @@ fn finite(dir: &Path, m: &LightmapManifest) -> (Check, Vec<Option<Rgba>>) {
                 Err(e) => failures.push(fail(&p, format!("cannot be decoded: {e}"))),
             }
         }
+        if let Some(file) = &a.shadowmask {
+            failures.extend(shadowmask_failure(&dir.join(file), a.width, a.height));
+        }
     }
     let decoded = images.iter().filter(|i| i.is_some()).count();
     let summary = format!("{decoded} of {} atlases decoded", m.record.atlases.len());
     (named("finite", summary, failures), images)
+}
+
+/// A shadow mask that does not decode as an 8-bit RGBA PNG of its atlas's size.
+fn shadowmask_failure(p: &Path, width: u32, height: u32) -> Option<Failure> {
+    let img = match image::ImageReader::open(p).and_then(|r| r.with_guessed_format()) {
+        Ok(r) => r.decode(),
+        Err(e) => return Some(fail(p, format!("cannot be read: {e}"))),
+    };
+    match img {
+        Ok(image::DynamicImage::ImageRgba8(i)) if i.dimensions() == (width, height) => None,
+        Ok(i) => Some(fail(
+            p,
+            format!(
+                "is a {}×{} {:?} image, not the atlas's {width}×{height} RGBA8",
+                i.width(),
+                i.height(),
+                i.color()
+            ),
+        )),
+        Err(e) => Some(fail(p, format!("cannot be decoded: {e}"))),
+    }
 }
 
 /// Encodings: every compact copy decodes, has its atlas's size, and holds each

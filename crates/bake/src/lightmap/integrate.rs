@@ -28,7 +28,7 @@ use crate::texel::raster::TexelSample;
 use crate::trace::sample::{TexelSampler, cosine_hemisphere, onb};
 use crate::trace::{Tracer, offset_ray_origin};
 use glam::{Vec2, Vec3};
-use kiln_scene::Scene;
+use kiln_scene::{LightMode, Scene};
 use std::f32::consts::{FRAC_1_PI, PI};
 
 /// Above this fraction of first-hit back faces a texel is invalid (Unity's default
@@ -63,6 +63,13 @@ pub struct Context<'a> {
     pub footprints: Option<&'a [Footprint]>,
     /// Also accumulate each texel's L1 (see [`super::directional`]).
     pub directional: bool,
+    /// Mixed lights' direct light at the receiver counts: true in the radiance
+    /// cache's passes (the light leaving a surface, all of it, which later
+    /// bounces gather), false in the last pass, whose texels the runtime adds
+    /// that light to (docs/CONVENTIONS.md, "Mixed lighting").
+    pub receiver_mixed: bool,
+    /// Count each texel's samples that see each mixed light ([`Punctual::mask`]).
+    pub shadowmask: bool,
 }
 
 /// Sampler dimension pair of the point in the texel's footprint (apart from the
@@ -135,9 +142,18 @@ pub struct TexelResult {
     backfaces: u32,
     filtered_err2: Option<f32>,
     bias2: f32,
+    /// Per shadow-mask channel: samples whose start sees the channel's light.
+    visible: [u32; 4],
 }
 
 impl TexelResult {
+    /// The texel's unoccluded fraction of the light of each shadow-mask channel
+    /// (0 where it has no samples).
+    pub fn mask(&self) -> [f32; 4] {
+        let n = self.samples.max(1) as f32;
+        self.visible.map(|v| v as f32 / n)
+    }
+
     /// Remember the current mean as the checkpoint [`Self::err2`] compares against.
     pub fn checkpoint(&mut self) {
         self.half = self.value;
@@ -177,7 +193,7 @@ impl TexelResult {
     }
 
     /// Bytes of one traced texel in a partial bake ([`Self::write_record`]).
-    pub const RECORD_BYTES: usize = 4 * 3 * 8 + 8 * 4 + 4 * 6 + 3;
+    pub const RECORD_BYTES: usize = 4 * 3 * 8 + 8 * 4 + 4 * 10 + 3;
 
     /// Append the texel as traced (before denoising: no filtered estimate) to
     /// `out`, little-endian, every float as its bits: a partial bake's record
@@ -202,6 +218,10 @@ impl TexelResult {
             self.kept,
             self.backfaces,
             self.bias2.to_bits(),
+            self.visible[0],
+            self.visible[1],
+            self.visible[2],
+            self.visible[3],
         ];
         for n in words {
             out.extend_from_slice(&n.to_le_bytes());
@@ -219,7 +239,7 @@ impl TexelResult {
         let vec = |k: usize| Vec3::new(float(12 * k), float(12 * k + 4), float(12 * k + 8));
         let long = |k: usize| u64::from(word(96 + 8 * k)) | (u64::from(word(100 + 8 * k)) << 32);
         let small = |k: usize| word(128 + 4 * k);
-        let flag = |k: usize| match b[152 + k] {
+        let flag = |k: usize| match b[168 + k] {
             0 => Some(false),
             1 => Some(true),
             _ => None,
@@ -249,13 +269,15 @@ impl TexelResult {
             kept: small(3),
             backfaces: small(4),
             bias2: f32::from_bits(small(5)),
+            visible: [small(6), small(7), small(8), small(9)],
             valid: flag(0)?,
             unoccluded: flag(1)?,
             open: flag(2)?,
             filtered_err2: None,
         };
         let finite = (0..8).all(|k| vec(k).is_finite()) && r.bias2.is_finite();
-        (finite && r.half_samples <= r.samples && r.kept <= r.samples).then_some(r)
+        let counts = r.half_samples <= r.samples && r.kept <= r.samples && r.visible.iter().all(|v| *v <= r.samples);
+        (finite && counts).then_some(r)
     }
 
     /// A texel with a given value, checkpoint mean (at half of `samples`), point and
@@ -279,6 +301,7 @@ impl TexelResult {
             backfaces: 0,
             filtered_err2: None,
             bias2: 0.0,
+            visible: [0; 4],
         }
     }
 
@@ -314,6 +337,8 @@ impl TexelResult {
 struct Counts {
     rays: u64,
     culled: Culled,
+    /// Per shadow-mask channel: samples that see its light.
+    visible: [u32; 4],
 }
 
 #[inline]
@@ -399,15 +424,22 @@ impl Context<'_> {
         v: Vertex,
         f: Vec3,
         sampler: &TexelSampler,
-        s: u32,
-        pair: u32,
+        (s, pair, receiver): (u32, u32, bool),
         counts: &mut Counts,
         mut dir: Option<&mut L1>,
     ) -> Vec3 {
-        let rays = &mut counts.rays;
         let mut l = Vec3::ZERO;
         let origin = offset_ray_origin(v.p, v.ng);
         for light in self.punctual {
+            if light.mode == LightMode::Mixed && receiver && !self.receiver_mixed {
+                // The runtime draws this light here; the shadow mask keeps its
+                // visibility.
+                if let Some(ch) = light.mask.filter(|_| self.shadowmask) {
+                    counts.visible[ch as usize] += self.sees(light, v, origin, &mut counts.rays) as u32;
+                }
+                continue;
+            }
+            let rays = &mut counts.rays;
             let ls = match light.sample(v.p) {
                 Ok(ls) => ls,
                 Err(c) => {
@@ -434,6 +466,7 @@ impl Context<'_> {
                 }
             }
         }
+        let rays = &mut counts.rays;
         if let Some((tri, pdf_area)) = self.emitters.pick(sampler.get_2d(s, pair + 2)[0], v.p, v.n) {
             let (b1, b2) = sample_triangle(sampler.get_2d(s, pair + 1));
             let (y, _) = self.geom.surface(tri, b1, b2);
@@ -492,6 +525,25 @@ impl Context<'_> {
         l
     }
 
+    /// Whether `v` sees the punctual `light` (one shadow ray; no ray where the
+    /// light's range or cone ends before `v`, which counts as seeing it, or
+    /// where `v` faces away from it, which does not): a shadow-mask sample.
+    fn sees(&self, light: &Punctual, v: Vertex, origin: Vec3, rays: &mut u64) -> bool {
+        let Ok(ls) = light.sample(v.p) else {
+            return true;
+        };
+        if v.ng.dot(ls.wi) <= 0.0 {
+            return false;
+        }
+        *rays += 1;
+        let tmax = if ls.dist.is_finite() {
+            (light.position - origin).length()
+        } else {
+            f32::INFINITY
+        };
+        !self.tracer.occluded(origin, ls.wi, tmax)
+    }
+
     /// Bake one texel of atlas `atlas` at (x, y) with [`Context::samples`] paths.
     pub fn bake_texel(&self, ts: &TexelSample, atlas: u32, x: u32, y: u32) -> TexelResult {
         self.bake_from(self.start_texel(ts), atlas, x, y)
@@ -534,6 +586,7 @@ impl Context<'_> {
             backfaces: 0,
             filtered_err2: None,
             bias2: 0.0,
+            visible: [0; 4],
         }
     }
 
@@ -566,6 +619,9 @@ impl Context<'_> {
         r.samples = r.samples.max(until);
         r.rays += counts.rays;
         r.culled.merge(&counts.culled);
+        for (v, c) in r.visible.iter_mut().zip(counts.visible) {
+            *v += c;
+        }
         r.valid = (r.backfaces as f32) <= MAX_BACKFACE_FRACTION * r.samples as f32;
     }
 
@@ -673,7 +729,7 @@ impl Context<'_> {
         for depth in 0..=self.bounces {
             let pair = depth * 4;
             let d = dir.as_deref_mut().filter(|_| depth == 0);
-            l += self.direct(v, beta * albedo * FRAC_1_PI, sampler, s, pair, counts, d);
+            l += self.direct(v, beta * albedo * FRAC_1_PI, sampler, (s, pair, depth == 0), counts, d);
 
             // BSDF sampling: f·cos/pdf = albedo for a Lambertian surface.
             let (t, b) = onb(v.n);

@@ -5,7 +5,7 @@
 use super::light_tree::{Emitter, LightTree};
 use crate::texel::geometry::{Frame, Geometry};
 use glam::{Vec2, Vec3};
-use kiln_scene::{LightKind, Scene};
+use kiln_scene::{LightKind, LightMode, Scene};
 use std::f32::consts::PI;
 
 /// Rec. 709 luminance of linear RGB.
@@ -25,6 +25,10 @@ pub struct Punctual {
     pub intensity: Vec3,
     /// Range in the bake frame (infinite when unset).
     pub range: f32,
+    /// Baked or mixed (realtime lights are not in the bake).
+    pub mode: LightMode,
+    /// Its channel of the shadow mask (`--mixed shadowmask`, mixed lights).
+    pub mask: Option<u8>,
     spot_scale: f32,
     spot_offset: f32,
 }
@@ -66,6 +70,8 @@ impl Punctual {
                         .range
                         .filter(|r| *r > 0.0)
                         .map_or(f32::INFINITY, |r| (r as f64 / frame.scale) as f32),
+                    mode: l.mode,
+                    mask: None,
                     spot_scale,
                     spot_offset,
                 }
@@ -464,6 +470,8 @@ mod tests {
             direction: Vec3::NEG_Y,
             intensity: Vec3::ONE,
             range: f32::INFINITY,
+            mode: LightMode::Baked,
+            mask: None,
             spot_scale: 1.0 / (0.2f32.cos() - 0.4f32.cos()),
             spot_offset: -0.4f32.cos() / (0.2f32.cos() - 0.4f32.cos()),
         };
@@ -514,6 +522,73 @@ impl Sky {
     }
 }
 
+/// How a bake treats its mixed lights (`--mixed`; docs/CONVENTIONS.md, "Mixed
+/// lighting").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MixedMode {
+    /// The light map holds a mixed light's indirect light only.
+    #[default]
+    BakedIndirect,
+    /// As baked-indirect, plus each texel's unoccluded fraction of every mixed
+    /// light in a shadow mask (one RGBA8 channel per light).
+    Shadowmask,
+}
+
+impl MixedMode {
+    pub fn is_baked_indirect(&self) -> bool {
+        *self == MixedMode::BakedIndirect
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            MixedMode::BakedIndirect => "baked-indirect",
+            MixedMode::Shadowmask => "shadowmask",
+        }
+    }
+}
+
+/// Most mixed lights of a shadow-mask bake: one per channel of its RGBA8 mask.
+pub const MAX_MASK_LIGHTS: usize = 4;
+
+/// Each scene light's bake mode: `overrides` (`--light-mode NAME=MODE`, each
+/// naming a light) over its node's `extras.kiln.mode`. A shadow mask holds at
+/// most [`MAX_MASK_LIGHTS`] mixed lights.
+pub fn light_modes(
+    scene: &Scene,
+    overrides: &[(String, LightMode)],
+    mixed: MixedMode,
+) -> Result<Vec<LightMode>, crate::BakeError> {
+    let mut modes: Vec<LightMode> = scene.lights.iter().map(|l| l.mode).collect();
+    for (name, mode) in overrides {
+        let hits: Vec<usize> = (0..scene.lights.len())
+            .filter(|&i| scene.lights[i].name == *name)
+            .collect();
+        if hits.is_empty() {
+            let names: Vec<&str> = scene.lights.iter().map(|l| l.name.as_str()).collect();
+            // Named after the flag that sets one entry, `--light-mode`.
+            return Err(crate::BakeError::setting(
+                "light_mode",
+                format!(
+                    "'{name}': no KHR_lights_punctual light of that name (lights: {})",
+                    names.join(", ")
+                ),
+            ));
+        }
+        hits.into_iter().for_each(|i| modes[i] = *mode);
+    }
+    let n = modes.iter().filter(|m| **m == LightMode::Mixed).count();
+    if mixed == MixedMode::Shadowmask && n > MAX_MASK_LIGHTS {
+        return Err(crate::BakeError::setting(
+            "mixed",
+            format!(
+                "shadowmask holds at most {MAX_MASK_LIGHTS} mixed lights (one per RGBA channel), the scene has {n}: make the others baked or realtime"
+            ),
+        ));
+    }
+    Ok(modes)
+}
+
 /// Every light of a bake: punctual lights that can reach a surface (the rest
 /// are dropped, with their reason), emissive triangles and the sky.
 pub struct SceneLights {
@@ -521,13 +596,18 @@ pub struct SceneLights {
     pub dropped: Vec<super::SkippedLight>,
     pub emitters: Emitters,
     pub sky: Sky,
+    /// The lights of the shadow mask's channels, by name (empty without one).
+    pub mask_channels: Vec<String>,
 }
 
 impl SceneLights {
     /// Lights that cannot reach any surface (zero intensity, or a `range` that
     /// ends before the geometry's bounds) are dropped here; the rest are culled per
     /// shading point (range, cone, horizon) before any shadow ray.
-    pub fn gather(scene: &Scene, geom: &Geometry, sky: Sky) -> SceneLights {
+    /// `modes` gives each scene light's bake mode ([`light_modes`]): realtime
+    /// lights are dropped, and with `--mixed shadowmask` each mixed light gets
+    /// the next channel of the mask, in scene order.
+    pub fn gather(scene: &Scene, geom: &Geometry, sky: Sky, modes: &[LightMode], mixed: MixedMode) -> SceneLights {
         let (lo, hi) = geom
             .positions
             .iter()
@@ -535,9 +615,21 @@ impl SceneLights {
             .fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), p| {
                 (lo.min(*p), hi.max(*p))
             });
-        let (mut punctual, mut dropped) = (Vec::new(), Vec::new());
-        for (l, p) in scene.lights.iter().zip(Punctual::from_scene(scene, &geom.frame)) {
-            let reason = if p.intensity.max_element() <= 0.0 {
+        let (mut punctual, mut dropped, mut mask_channels) = (Vec::new(), Vec::new(), Vec::new());
+        for ((l, mut p), &mode) in scene
+            .lights
+            .iter()
+            .zip(Punctual::from_scene(scene, &geom.frame))
+            .zip(modes)
+        {
+            p.mode = mode;
+            if mode == LightMode::Mixed && mixed == MixedMode::Shadowmask {
+                p.mask = Some(mask_channels.len() as u8);
+                mask_channels.push(l.name.clone());
+            }
+            let reason = if mode == LightMode::Realtime {
+                Some("mode realtime: drawn by the runtime, not baked")
+            } else if p.intensity.max_element() <= 0.0 {
                 Some("zero intensity")
             } else if !p.reaches_box(lo, hi) {
                 Some("its range reaches no surface")
@@ -557,6 +649,7 @@ impl SceneLights {
             dropped,
             emitters: Emitters::build(geom, scene),
             sky,
+            mask_channels,
         }
     }
 

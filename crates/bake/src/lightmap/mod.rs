@@ -75,6 +75,9 @@ pub struct Atlas {
     /// The `-dir` image of a directional bake (see [`directional::image`]):
     /// `width` × `height` × layers RGBA.
     pub dir: Option<Vec<[f32; 4]>>,
+    /// The shadow mask (`--mixed shadowmask` with mixed lights): per texel,
+    /// the unoccluded fraction of each channel's light × 255, dilated as RGB is.
+    pub shadowmask: Option<Vec<[u8; 4]>>,
     pub stats: AtlasStats,
 }
 
@@ -173,6 +176,10 @@ pub struct LightmapBake {
     pub estimated_rel_rmse: f64,
     /// Every file the bake read (the scene's, then the sky map), hashed as read.
     pub inputs: Vec<kiln_scene::SourceFile>,
+    /// Every scene light's bake mode, by name, when any is not `baked` (else empty).
+    pub light_modes: Vec<(String, kiln_scene::LightMode)>,
+    /// The lights of the shadow mask's channels (empty without a mask).
+    pub shadowmask: Vec<String>,
 }
 
 /// Bake light maps for every mesh instance of `scene`.
@@ -241,6 +248,8 @@ struct Setup<'s> {
     tracer: Tracer,
     footprints: Vec<Footprint>,
     directional: directional::Directional,
+    /// Each scene light's bake mode.
+    modes: Vec<kiln_scene::LightMode>,
     skipped: Skipped,
     timings: Timings,
     warnings: Vec<String>,
@@ -261,7 +270,8 @@ impl<'s> Setup<'s> {
         let mut warnings = plan.warnings.clone();
         // 3. Lights that can reach a surface, and what rays pass through.
         let t = Instant::now();
-        let lights = lights::SceneLights::gather(scene, geom, sky);
+        let modes = lights::light_modes(scene, &settings.light_modes, settings.mixed)?;
+        let lights = lights::SceneLights::gather(scene, geom, sky, &modes, settings.mixed);
         let directional = settings.directional.resolve(scene, &plan.placements);
         warnings.extend(lights.dark_warning());
         let skipped = Skipped {
@@ -290,6 +300,7 @@ impl<'s> Setup<'s> {
             tracer,
             footprints,
             directional,
+            modes,
             skipped,
             timings,
             warnings,
@@ -317,6 +328,8 @@ impl<'s> Setup<'s> {
             second_from: None,
             footprints: settings.footprint.then_some(&self.footprints[..]),
             directional: !self.directional.is_none(),
+            receiver_mixed: false,
+            shadowmask: !self.lights.mask_channels.is_empty(),
         };
         let t = Instant::now();
         let mut traced = if settings.estimator == Estimator::Cache && settings.bounces > 0 {
@@ -377,7 +390,8 @@ impl<'s> Setup<'s> {
         timings.denoise = t.elapsed().as_secs_f64();
         // 7. Per atlas: statistics, error estimate, dilation.
         let t = Instant::now();
-        let reduced = reduce::reduce(&plan.rasters, &results, settings.samples, self.directional);
+        let channels = self.lights.mask_channels.len();
+        let reduced = reduce::reduce(&plan.rasters, &results, settings.samples, self.directional, channels);
         timings.dilate = t.elapsed().as_secs_f64();
         let stats = BakeStats {
             cache_samples: traced.cache_samples,
@@ -387,6 +401,7 @@ impl<'s> Setup<'s> {
         skipped.converged_texels = reduced.converged_texels;
         skipped.samples_saved = reduced.samples_saved;
         warnings.extend(reduced.warnings());
+        let light_modes = light_modes(plan.scene(self.input), &self.modes);
         LightmapBake {
             settings: settings.clone(),
             directional: self.directional,
@@ -400,8 +415,23 @@ impl<'s> Setup<'s> {
             skipped,
             estimated_rel_rmse: reduced.estimated_rel_rmse,
             inputs: self.inputs,
+            light_modes,
+            shadowmask: self.lights.mask_channels,
         }
     }
+}
+
+/// Every light's mode by name, when any is not `baked`.
+fn light_modes(scene: &Scene, modes: &[kiln_scene::LightMode]) -> Vec<(String, kiln_scene::LightMode)> {
+    if modes.iter().all(|m| *m == kiln_scene::LightMode::Baked) {
+        return Vec::new();
+    }
+    scene
+        .lights
+        .iter()
+        .zip(modes)
+        .map(|(l, m)| (l.name.clone(), *m))
+        .collect()
 }
 
 /// The warning that names the first hidden primitives, if any.

@@ -23,7 +23,7 @@ use std::path::{Path, PathBuf};
 /// The manifest's name in a bake directory.
 pub const MANIFEST: &str = "bake.json";
 
-pub use crate::io::gltf_rewrite::{atlas_file, dir_file};
+pub use crate::io::gltf_rewrite::{atlas_file, dir_file, mask_file};
 
 /// What a light-map bake records in bake.json besides the common manifest fields.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -39,6 +39,26 @@ pub struct LightmapRecord {
     pub error: ErrorRecord,
     pub timings_s: TimingsRecord,
     pub warnings: Vec<String>,
+    /// Every light's bake mode, when any is not `baked`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub lights: Vec<LightRecord>,
+    /// The shadow mask's channels (`--mixed shadowmask` with mixed lights).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shadowmask: Option<ShadowmaskRecord>,
+}
+
+/// A light and how it was baked.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct LightRecord {
+    pub name: String,
+    pub mode: kiln_scene::LightMode,
+}
+
+/// The lights of a shadow mask's R, G, B and A channels, in order (unused
+/// channels hold 255).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ShadowmaskRecord {
+    pub channels: Vec<String>,
 }
 
 /// bake.json: the manifest of a light-map bake.
@@ -55,6 +75,9 @@ pub struct AtlasRecord {
     /// A directional bake's L1 image (`lightmap-<i>-dir.exr`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub directional: Option<String>,
+    /// The atlas's shadow mask (`shadowmask-<i>.png`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shadowmask: Option<String>,
     /// Compact copies beside the EXR (`--encoding`).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub encoded: Vec<Encoded>,
@@ -122,6 +145,7 @@ pub fn write(scene: &Scene, bake: &LightmapBake, dir: &Path) -> Result<Written, 
             height: a.height,
             encoded: e.clone(),
             directional: a.dir.as_ref().map(|_| bake.directional.name()),
+            shadowmask: a.shadowmask.as_ref().map(|_| bake.shadowmask.clone()),
         })
         .collect();
     let stem = stem(scene);
@@ -173,6 +197,12 @@ fn atlas_files(bake: &LightmapBake, dir: &Path) -> Result<(Vec<(String, Vec<u8>)
             let exr = image::exr_bytes(a.width, rows, dir).map_err(|e| bad(&name, e))?;
             files.push((name, exr));
         }
+        if let Some(mask) = &a.shadowmask {
+            let name = mask_file(i);
+            let bytes = image::png_bytes(a.width, a.height, 4, mask.iter().flatten().copied().collect())
+                .map_err(|e| bad(&name, e))?;
+            files.push((name, bytes));
+        }
         let png = format!("lightmap-{i}.png");
         let bytes = image::preview_png(a.width, a.height, &a.rgba).map_err(|e| bad(&png, e))?;
         files.push((png, bytes));
@@ -217,6 +247,7 @@ fn manifest(scene: &Scene, bake: &LightmapBake, write_s: f64, warnings: &[String
             width: a.width,
             height: a.height,
             directional: a.dir.as_ref().map(|_| dir_file(i)),
+            shadowmask: a.shadowmask.as_ref().map(|_| mask_file(i)),
             encoded: Vec::new(),
         })
         .collect();
@@ -248,6 +279,17 @@ fn manifest(scene: &Scene, bake: &LightmapBake, write_s: f64, warnings: &[String
             write: write_s,
         },
         warnings: warnings.to_vec(),
+        lights: bake
+            .light_modes
+            .iter()
+            .map(|(name, mode)| LightRecord {
+                name: name.clone(),
+                mode: *mode,
+            })
+            .collect(),
+        shadowmask: (!bake.shadowmask.is_empty()).then(|| ShadowmaskRecord {
+            channels: bake.shadowmask.clone(),
+        }),
     };
     Manifest::new(
         Kind::Lightmap,
@@ -291,6 +333,7 @@ pub fn write_unwrapped(scene: &Scene, plan: &Plan, gltf: &Path) -> Result<Vec<Pa
             height: r.height,
             encoded: Vec::new(),
             directional: None,
+            shadowmask: None,
         })
         .collect();
     let mut warnings = Vec::new();

@@ -38,8 +38,15 @@ struct Sums {
     ref2: f64,
 }
 
-/// Reduce every atlas; `cap` is the bake's `samples`.
-pub fn reduce(rasters: &[AtlasRaster], results: &[Vec<Option<TexelResult>>], cap: u32, mode: Directional) -> Reduced {
+/// Reduce every atlas; `cap` is the bake's `samples`, `channels` the shadow
+/// mask's lights (0: no mask).
+pub fn reduce(
+    rasters: &[AtlasRaster],
+    results: &[Vec<Option<TexelResult>>],
+    cap: u32,
+    mode: Directional,
+    channels: usize,
+) -> Reduced {
     let mut out = Reduced {
         atlases: Vec::with_capacity(rasters.len()),
         texels: 0,
@@ -62,13 +69,14 @@ pub fn reduce(rasters: &[AtlasRaster], results: &[Vec<Option<TexelResult>>], cap
         out.converged_texels += sums.converged;
         out.samples_saved += (stats.covered_texels * cap as u64).saturating_sub(sums.samples);
         (err_sum, ref_sum) = (err_sum + sums.err2, ref_sum + sums.ref2);
-        let (rgba, dir) = dilated_rgba(r, res, mode);
+        let (rgba, dir, shadowmask) = dilated_rgba(r, res, mode, channels);
         out.atlases.push(Atlas {
             width: r.width,
             height: r.height,
             charts: r.texels.iter().map(|t| t.map_or(u32::MAX, |t| t.chart)).collect(),
             rgba,
             dir,
+            shadowmask,
             stats,
         });
     }
@@ -134,14 +142,18 @@ fn atlas_stats(r: &AtlasRaster, res: &[Option<TexelResult>], cap: u32) -> (Atlas
     (st, sums)
 }
 
-/// RGBA of one atlas: each texel shows the nearest valid texel of its chart
-/// (itself when valid); A = 1 on valid texels. And its `-dir` image, dilated the
-/// same way (see [`directional::image`]).
+/// The images of one atlas, RGBA: each texel shows the nearest valid texel of
+/// its chart (itself when valid); A = 1 on valid texels. Its `-dir` image
+/// (see [`directional::image`]) and its shadow mask (`channels` > 0; unused
+/// channels and texels outside every chart 255, unshadowed) are dilated the
+/// same way.
+#[allow(clippy::type_complexity)]
 fn dilated_rgba(
     r: &AtlasRaster,
     res: &[Option<TexelResult>],
     mode: Directional,
-) -> (Vec<[f32; 4]>, Option<Vec<[f32; 4]>>) {
+    channels: usize,
+) -> (Vec<[f32; 4]>, Option<Vec<[f32; 4]>>, Option<Vec<[u8; 4]>>) {
     let (w, h) = (r.width as usize, r.height as usize);
     let chart: Vec<Option<u32>> = r.texels.iter().map(|t| t.map(|t| t.chart)).collect();
     let valid: Vec<bool> = res.iter().map(|t| t.is_some_and(|t| t.valid)).collect();
@@ -160,5 +172,19 @@ fn dilated_rgba(
             }
         })
         .collect();
-    (rgba, dir)
+    let mask = (channels > 0).then(|| {
+        src.iter()
+            .map(|&j| {
+                let m = res.get(j as usize).copied().flatten().map_or([1.0; 4], |t| t.mask());
+                std::array::from_fn(|k| {
+                    if k < channels {
+                        (m[k].clamp(0.0, 1.0) * 255.0).round() as u8
+                    } else {
+                        255
+                    }
+                })
+            })
+            .collect()
+    });
+    (rgba, dir, mask)
 }

@@ -1,7 +1,9 @@
 //! Settings of a light-map bake and their validation, before any work starts.
 
 use super::directional::Directional;
+use super::lights::MixedMode;
 use crate::BakeError;
+use kiln_scene::LightMode;
 use std::path::PathBuf;
 
 pub use crate::texel::MAX_RESOLUTION;
@@ -69,6 +71,15 @@ pub struct LightmapSettings {
     /// identical to one written before the field existed (which baked none).
     #[serde(default = "Directional::none", skip_serializing_if = "Directional::is_none")]
     pub directional: Directional,
+    /// Bake modes by light name (`--light-mode NAME=MODE`), over the scene's
+    /// `extras.kiln.mode` (see docs/CONVENTIONS.md, "Mixed lighting"). Absent
+    /// from manifests when empty.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub light_modes: Vec<(String, LightMode)>,
+    /// What a mixed light leaves in the bake (`--mixed`). Absent from manifests
+    /// when baked-indirect (the default).
+    #[serde(default, skip_serializing_if = "MixedMode::is_baked_indirect")]
+    pub mixed: MixedMode,
 }
 
 /// How a bake estimates indirect light (`--estimator`).
@@ -121,6 +132,8 @@ impl Default for LightmapSettings {
             encodings: Vec::new(),
             footprint: true,
             directional: Directional::Auto,
+            light_modes: Vec::new(),
+            mixed: MixedMode::BakedIndirect,
         }
     }
 }

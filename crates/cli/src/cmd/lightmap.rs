@@ -5,8 +5,10 @@ use crate::progress::Bar;
 use clap::Args;
 use kiln_bake::io::compact::Encoding;
 use kiln_bake::lightmap::directional::Directional;
+use kiln_bake::lightmap::lights::MixedMode;
 use kiln_bake::lightmap::shard::Shard;
 use kiln_bake::{Estimator, LightmapSettings};
+use kiln_scene::LightMode;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -104,6 +106,16 @@ pub struct LightmapArgs {
     /// 8-bit RGBA PNG (three.js RGBMLoader), `ktx2` a KTX 2.0 RGBA16F copy. Comma-separated.
     #[arg(long = "encoding", value_enum, value_delimiter = ',', default_value = "exr")]
     pub encodings: Vec<EncodingArg>,
+    /// A light's bake mode, by its name (repeatable), over its node's extras.kiln.mode:
+    /// `baked` (direct and indirect in the light map), `mixed` (indirect only: the runtime
+    /// draws its direct light with a shadow map) or `realtime` (not baked).
+    #[arg(long = "light-mode", value_name = "NAME=MODE", value_parser = parse_light_mode)]
+    pub light_modes: Vec<(String, LightMode)>,
+    /// What mixed lights leave in the bake: `baked-indirect` their indirect light;
+    /// `shadowmask` also each texel's unoccluded fraction of up to 4 mixed lights in
+    /// shadowmask-<i>.png (one channel per light).
+    #[arg(long, value_enum, default_value = "baked-indirect")]
+    pub mixed: MixedArg,
     #[command(flatten)]
     pub shard: ShardArgs,
     #[command(flatten)]
@@ -148,9 +160,30 @@ impl LightmapArgs {
                 e.dedup();
                 e
             },
+            light_modes: self.light_modes.clone(),
+            mixed: match self.mixed {
+                MixedArg::BakedIndirect => MixedMode::BakedIndirect,
+                MixedArg::Shadowmask => MixedMode::Shadowmask,
+            },
             ..self.layout.settings()
         }
     }
+}
+
+/// `--light-mode NAME=MODE`.
+fn parse_light_mode(s: &str) -> Result<(String, LightMode), String> {
+    let (name, mode) = s
+        .rsplit_once('=')
+        .ok_or_else(|| format!("'{s}': expected NAME=MODE (MODE: baked, mixed or realtime)"))?;
+    let mode = LightMode::parse(mode.trim()).ok_or_else(|| format!("'{mode}': expected baked, mixed or realtime"))?;
+    Ok((name.to_string(), mode))
+}
+
+/// `--mixed` values (kiln_bake::lightmap::lights::MixedMode).
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum MixedArg {
+    BakedIndirect,
+    Shadowmask,
 }
 
 /// `--estimator` values (kiln_bake::Estimator).
