@@ -414,22 +414,19 @@ impl Context<'_> {
         (moved, near)
     }
 
-    /// Next-event estimation at `v` for all light types; `f` is throughput × BRDF.
-    /// With `dir`, each light's contribution is also added to it along the
-    /// direction it arrives from.
-    #[inline]
-    #[allow(clippy::too_many_arguments)]
-    fn direct(
+    /// Next-event estimation of every punctual light at `v` (shadow rays from
+    /// `origin`); at the texel's own vertex (`receiver`) of the last pass a mixed
+    /// light only counts towards the shadow mask.
+    fn punctual_direct(
         &self,
         v: Vertex,
+        origin: Vec3,
         f: Vec3,
-        sampler: &TexelSampler,
-        (s, pair, receiver): (u32, u32, bool),
+        receiver: bool,
         counts: &mut Counts,
         mut dir: Option<&mut L1>,
     ) -> Vec3 {
         let mut l = Vec3::ZERO;
-        let origin = offset_ray_origin(v.p, v.ng);
         for light in self.punctual {
             if light.mode == LightMode::Mixed && receiver && !self.receiver_mixed {
                 // The runtime draws this light here; the shadow mask keeps its
@@ -466,6 +463,25 @@ impl Context<'_> {
                 }
             }
         }
+        l
+    }
+
+    /// Next-event estimation at `v` for all light types; `f` is throughput × BRDF.
+    /// With `dir`, each light's contribution is also added to it along the
+    /// direction it arrives from.
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    fn direct(
+        &self,
+        v: Vertex,
+        f: Vec3,
+        sampler: &TexelSampler,
+        (s, pair, receiver): (u32, u32, bool),
+        counts: &mut Counts,
+        mut dir: Option<&mut L1>,
+    ) -> Vec3 {
+        let origin = offset_ray_origin(v.p, v.ng);
+        let mut l = self.punctual_direct(v, origin, f, receiver, counts, dir.as_deref_mut());
         let rays = &mut counts.rays;
         if let Some((tri, pdf_area)) = self.emitters.pick(sampler.get_2d(s, pair + 2)[0], v.p, v.n) {
             let (b1, b2) = sample_triangle(sampler.get_2d(s, pair + 1));

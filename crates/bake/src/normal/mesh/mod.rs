@@ -138,6 +138,38 @@ pub fn bake_from_mesh(
     }
 }
 
+/// Stage 3 over the texels `which` asks for, in texel order (None elsewhere):
+/// traced by `baker`, or taken from the parts of a merge.
+fn texels_of(
+    which: &Texels,
+    rasters: &[AtlasRaster; 1],
+    baker: &TexelBaker,
+    progress: &dyn Progress,
+) -> Result<Vec<Option<TexelOut>>, BakeError> {
+    let (partition, shard) = match which {
+        Texels::All => (None, 0),
+        Texels::Shard(sh) => (Some(Partition::new(rasters, sh.count)), sh.index),
+        Texels::Merged(parts) => (Some(Partition::new(rasters, parts.len() as u32)), 0),
+    };
+    let mut texels = match (which, &partition) {
+        (Texels::Merged(parts), Some(p)) => part::texels(parts, rasters, p)?
+            .into_iter()
+            .map(|a| a.into_iter().map(|t| t.map(|(r, _)| r)).collect())
+            .collect(),
+        _ => {
+            let total = partition
+                .as_ref()
+                .map_or(driver::covered_texels(rasters), |p| p.texels[shard as usize]);
+            driver::run(rasters, "baking", total, progress, |at| {
+                let owned = partition.as_ref().is_none_or(|p| p.owner(0, at.x, at.y) == shard);
+                let ts = rasters[0].texels[at.index].as_ref().filter(|_| owned)?;
+                Some(baker.texel(at.x, at.y, ts))
+            })
+        }
+    };
+    Ok(texels.pop().unwrap_or_default())
+}
+
 /// Which texels [`bake_scoped`] traces.
 pub enum Texels<'p> {
     /// Every texel: a whole bake.
@@ -239,27 +271,8 @@ pub fn bake_scoped(
     };
     let rasters = [raster];
     let covered = driver::covered_texels(&rasters);
-    let (partition, shard) = match &which {
-        Texels::All => (None, 0),
-        Texels::Shard(sh) => (Some(Partition::new(&rasters, sh.count)), sh.index),
-        Texels::Merged(parts) => (Some(Partition::new(&rasters, parts.len() as u32)), 0),
-    };
     let t = std::time::Instant::now();
-    let mut texels = match (&which, &partition) {
-        (Texels::Merged(parts), Some(p)) => part::texels(parts, &rasters, p)?
-            .into_iter()
-            .map(|a| a.into_iter().map(|t| t.map(|(r, _)| r)).collect())
-            .collect(),
-        _ => {
-            let total = partition.as_ref().map_or(covered, |p| p.texels[shard as usize]);
-            driver::run(&rasters, "baking", total, progress, |at| {
-                let owned = partition.as_ref().is_none_or(|p| p.owner(0, at.x, at.y) == shard);
-                let ts = rasters[0].texels[at.index].as_ref().filter(|_| owned)?;
-                Some(baker.texel(at.x, at.y, ts))
-            })
-        }
-    };
-    let texels = texels.pop().unwrap_or_default();
+    let texels = texels_of(&which, &rasters, &baker, progress)?;
     if let Texels::Shard(_) = which {
         let trace_s = t.elapsed().as_secs_f64();
         return Ok(Scoped::Part {
