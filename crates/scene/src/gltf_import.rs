@@ -743,17 +743,22 @@ mod tests {
     }
 }
 
-/// The bake mode of the light on `node`: its `extras.kiln.mode`, `baked` when
-/// there is none.
-fn light_mode(path: &Path, node: &gltf::Node) -> Result<LightMode, SceneError> {
-    let err = |message: String| SceneError::Gltf {
+/// An error in `what` (`extras.kiln`, `extras.kiln.mode`) of `node`, naming it.
+fn extras_err(path: &Path, node: &gltf::Node, what: &str, message: String) -> SceneError {
+    SceneError::Gltf {
         path: path.to_path_buf(),
         message: format!(
-            "node {} '{}': extras.kiln.mode: {message}",
+            "node {} '{}': {what}: {message}",
             node.index(),
             node.name().unwrap_or("")
         ),
-    };
+    }
+}
+
+/// The bake mode of the light on `node`: its `extras.kiln.mode`, `baked` when
+/// there is none.
+fn light_mode(path: &Path, node: &gltf::Node) -> Result<LightMode, SceneError> {
+    let err = |message: String| extras_err(path, node, "extras.kiln.mode", message);
     let Some(raw) = node.extras() else {
         return Ok(LightMode::Baked);
     };
@@ -773,14 +778,7 @@ fn bake_flags(path: &Path, node: &gltf::Node, warnings: &mut Vec<String>) -> Res
     let Some(raw) = node.extras() else {
         return Ok(flags);
     };
-    let err = |message: String| SceneError::Gltf {
-        path: path.to_path_buf(),
-        message: format!(
-            "node {} '{}': extras.kiln: {message}",
-            node.index(),
-            node.name().unwrap_or("")
-        ),
-    };
+    let err = |message: String| extras_err(path, node, "extras.kiln", message);
     let extras: serde_json::Value = serde_json::from_str(raw.get()).map_err(|e| err(e.to_string()))?;
     let Some(kiln) = extras.get("kiln") else {
         return Ok(flags);
