@@ -91,12 +91,16 @@ fn a_mixed_sun_leaves_the_light_map_and_its_visibility_goes_to_the_shadow_mask()
     let sm_dir = dir.path().join("sm");
     let sm = bake_ok(&scene, &sm_dir, &a);
     assert_eq!(sm.manifest["shadowmask"]["channels"], serde_json::json!(["sun"]));
+    // The sun is the scene's third node (plane, board, sun).
+    let light = serde_json::json!([{"name": "sun", "node": 2, "mode": "mixed"}]);
+    assert_eq!(sm.manifest["lights"], light);
+    let gltf: serde_json::Value = serde_json::from_slice(&std::fs::read(sm_dir.join("scene.gltf")).unwrap()).unwrap();
     assert_eq!(
-        sm.manifest["lights"],
-        serde_json::json!([{"name": "sun", "mode": "mixed"}])
+        gltf["extras"]["kiln_lightmaps"]["lights"], light,
+        "what a runtime draws in real time"
     );
-    let node = &serde_json::from_slice::<serde_json::Value>(&std::fs::read(sm_dir.join("scene.gltf")).unwrap())
-        .unwrap()["nodes"];
+    assert_eq!(gltf["nodes"][2]["name"], "sun");
+    let node = &gltf["nodes"];
     let plane_node = node.as_array().unwrap().iter().find(|n| n["name"] == "plane").unwrap();
     assert_eq!(
         plane_node["extras"]["kiln_lightmap"]["shadowmask"],

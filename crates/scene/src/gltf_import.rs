@@ -197,6 +197,7 @@ fn place(
     if let Some(light) = node.light() {
         let mut l = light_from(&light, &name, world);
         l.mode = light_mode(path, node)?;
+        l.node = Some(node.index());
         out.lights.push(l);
     }
     if let Some(cam) = node.camera() {
@@ -342,6 +343,7 @@ fn light_from(light: &gltf::khr_lights_punctual::Light, name: &str, world: DMat4
         position: world.transform_point3(DVec3::ZERO),
         direction,
         range: light.range(),
+        node: None,
         mode: LightMode::Baked,
     }
 }

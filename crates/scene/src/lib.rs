@@ -231,6 +231,8 @@ impl LightMode {
 #[derive(Debug, Clone)]
 pub struct Light {
     pub name: String,
+    /// The glTF node that places it (None for formats without nodes).
+    pub node: Option<usize>,
     /// How it is baked.
     pub mode: LightMode,
     pub kind: LightKind,

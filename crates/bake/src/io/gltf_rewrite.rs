@@ -381,16 +381,22 @@ fn remap_attributes(
     Ok(Value::Object(out))
 }
 
-/// The output glTF as (JSON bytes, buffer), its buffer named `<bin_stem>.bin`.
+/// The output glTF as (JSON bytes, buffer), its buffer named `<bin_stem>.bin`;
+/// `lights` (a JSON array, may be empty) becomes the root's `kiln_lightmaps.lights`.
 pub fn lightmapped_gltf(
     scene: &Scene,
     bin_stem: &str,
     placements: &[Placement],
-    atlases: &[AtlasRef],
+    (atlases, lights): (&[AtlasRef], &Value),
     generated: Option<Rewrite>,
     warnings: &mut Vec<String>,
 ) -> Result<(Vec<u8>, Vec<u8>), BakeError> {
-    let (node_refs, root_refs) = lightmap_refs(scene, placements, atlases);
+    let (node_refs, mut root_refs) = lightmap_refs(scene, placements, atlases);
+    // Every light's bake mode (and node), when any is not `baked`: what a runtime
+    // draws in real time (docs/CONVENTIONS.md, "Mixed lighting").
+    if lights.as_array().is_some_and(|l| !l.is_empty()) {
+        root_refs["lights"] = lights.clone();
+    }
     if scene.format == SourceFormat::Obj {
         let extras = super::gltf_fresh::Extras {
             node_extras: node_refs

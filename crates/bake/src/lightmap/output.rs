@@ -51,7 +51,23 @@ pub struct LightmapRecord {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct LightRecord {
     pub name: String,
+    /// The glTF node that places it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub node: Option<usize>,
     pub mode: kiln_scene::LightMode,
+}
+
+/// Every scene light's record, when any light is not `baked` (else empty).
+fn light_records(scene: &Scene, bake: &LightmapBake) -> Vec<LightRecord> {
+    bake.light_modes
+        .iter()
+        .zip(&scene.lights)
+        .map(|((name, mode), l)| LightRecord {
+            name: name.clone(),
+            node: l.node,
+            mode: *mode,
+        })
+        .collect()
 }
 
 /// The lights of a shadow mask's R, G, B and A channels, in order (unused
@@ -149,11 +165,12 @@ pub fn write(scene: &Scene, bake: &LightmapBake, dir: &Path) -> Result<Written, 
         })
         .collect();
     let stem = stem(scene);
+    let lights = serde_json::to_value(light_records(scene, bake)).map_err(|e| out_err(dir, e))?;
     let (gltf, bin) = gltf_rewrite::lightmapped_gltf(
         scene,
         &stem,
         &bake.placements,
-        &refs,
+        (&refs, &lights),
         bake.generated.as_ref().map(|g| g.rewrite()),
         &mut warnings,
     )?;
@@ -279,14 +296,7 @@ fn manifest(scene: &Scene, bake: &LightmapBake, write_s: f64, warnings: &[String
             write: write_s,
         },
         warnings: warnings.to_vec(),
-        lights: bake
-            .light_modes
-            .iter()
-            .map(|(name, mode)| LightRecord {
-                name: name.clone(),
-                mode: *mode,
-            })
-            .collect(),
+        lights: light_records(scene, bake),
         shadowmask: (!bake.shadowmask.is_empty()).then(|| ShadowmaskRecord {
             channels: bake.shadowmask.clone(),
         }),
@@ -345,7 +355,7 @@ pub fn write_unwrapped(scene: &Scene, plan: &Plan, gltf: &Path) -> Result<Vec<Pa
         scene,
         &stem,
         &plan.placements,
-        &atlases,
+        (&atlases, &serde_json::Value::Array(Vec::new())),
         plan.generated.as_ref().map(|g| g.rewrite()),
         &mut warnings,
     )?;
