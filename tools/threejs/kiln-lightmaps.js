@@ -245,3 +245,55 @@ async function decodeRgbm(url, range, renderer) {
 	for (let i = 0; i < texels.length; i++) half[i] = THREE.DataUtils.toHalfFloat(texels[i]);
 	return new THREE.DataTexture(half, width, height, THREE.RGBAFormat, THREE.HalfFloatType);
 }
+
+// The glTF's punctual lights as a Kiln bake left them: `applyKilnLights(gltf,
+// options)` removes every light the bake holds (`baked`, the default) and keeps
+// the `mixed` and `realtime` ones listed in the root's
+// `extras.kiln_lightmaps.lights` ({name, node, mode}; docs/CONVENTIONS.md,
+// "Mixed lighting") for three.js to draw in real time, with shadow maps: a
+// mixed sun then adds its direct light, shadowed, to a light map that holds
+// only its bounces. Directional lights get an orthographic shadow camera fitted
+// to the scene's bounds (options.shadowMapSize, default 2048). Every mesh casts
+// and receives shadows; the caller enables `renderer.shadowMap`. Returns the
+// lights kept.
+export function applyKilnLights(gltf, options = {}) {
+	const listed = gltf.parser.json.extras?.kiln_lightmaps?.lights ?? [];
+	const modes = new Map(listed.map((l) => [l.node, l.mode]));
+	const node = (o) => gltf.parser.associations.get(o)?.nodes;
+	const lights = [];
+	gltf.scene.traverse((o) => o.isLight && lights.push(o));
+	gltf.scene.updateMatrixWorld(true);
+	const bounds = new THREE.Box3().setFromObject(gltf.scene);
+	const sphere = bounds.getBoundingSphere(new THREE.Sphere());
+	const size = options.shadowMapSize ?? 2048;
+	let kept = 0;
+	for (const l of lights) {
+		// GLTFLoader makes a light-only node the light itself, else its child.
+		const mode = modes.get(node(l) ?? node(l.parent)) ?? 'baked';
+		if (mode === 'baked') {
+			l.removeFromParent();
+			continue;
+		}
+		kept++;
+		if (!l.isDirectionalLight) continue;
+		// The light's direction is target − position: move both back along it,
+		// outside the scene, and fit the shadow camera's box to the scene's sphere.
+		const from = l.getWorldPosition(new THREE.Vector3());
+		const dir = l.target.getWorldPosition(new THREE.Vector3()).sub(from).normalize();
+		const to = sphere.center.clone().addScaledVector(dir, -2 * sphere.radius);
+		l.position.add(l.parent.worldToLocal(to.clone()).sub(l.parent.worldToLocal(from.clone())));
+		l.castShadow = true;
+		const cam = l.shadow.camera;
+		[cam.left, cam.right, cam.bottom, cam.top] = [-1, 1, -1, 1].map((s) => s * sphere.radius);
+		[cam.near, cam.far] = [sphere.radius, 3 * sphere.radius];
+		cam.updateProjectionMatrix();
+		l.shadow.mapSize.set(size, size);
+		// Constant bias against acne, and a normal offset of one shadow-map texel.
+		l.shadow.bias = -0.0005;
+		l.shadow.normalBias = (2 * sphere.radius) / size;
+	}
+	gltf.scene.traverse((o) => {
+		if (o.isMesh) o.castShadow = o.receiveShadow = true;
+	});
+	return kept;
+}

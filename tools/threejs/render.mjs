@@ -3,6 +3,7 @@
 //   node tools/threejs/render.mjs --gltf DIR/<stem>.gltf --out shot.png
 //        [--width W] [--height H] [--camera X,Y,Z] [--look X,Y,Z] [--fov DEG]
 //        [--near N] [--far F] [--encoding exr|rgbm|ktx2] [--lambert] [--no-directional]
+//        [--lights [--shadowmap N]]   (draw the lights the bake left to the runtime)
 //
 // Serves this directory and the bake's directory on 127.0.0.1 (an ephemeral
 // port), drives Chromium (CHROMIUM, else /usr/bin/chromium) through
@@ -20,7 +21,7 @@ const args = process.argv.slice(2);
 const opt = {};
 for (let i = 0; i < args.length; i++) {
 	const k = args[i].replace(/^--/, '');
-	if (k === 'lambert') opt[k] = '1';
+	if (k === 'lambert' || k === 'lights') opt[k] = '1';
 	else if (k === 'no-directional') opt.directional = '0';
 	else opt[k] = args[++i];
 }
@@ -48,7 +49,7 @@ const server = http.createServer((req, res) => {
 await new Promise((r) => server.listen(0, '127.0.0.1', r));
 const port = server.address().port;
 const q = new URLSearchParams({ gltf: `/bake/${path.basename(opt.gltf)}` });
-for (const k of ['width', 'height', 'camera', 'look', 'fov', 'near', 'far', 'encoding', 'lambert', 'directional'])
+for (const k of ['width', 'height', 'camera', 'look', 'fov', 'near', 'far', 'encoding', 'lambert', 'directional', 'lights', 'shadowmap'])
 	if (opt[k]) q.set(k, opt[k]);
 const browser = await puppeteer.launch({
 	executablePath: process.env.CHROMIUM ?? '/usr/bin/chromium',
