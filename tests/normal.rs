@@ -3,7 +3,6 @@
 
 use crate::common::*;
 use glam::{DVec3, Vec3};
-use kiln_fixtures::{Prim, Scene};
 use std::path::Path;
 
 fn run(args: &[&str]) -> std::process::Output {
@@ -188,19 +187,6 @@ fn flat_height_gives_exactly_128_128_255_and_mips_and_xy_are_written() {
             .zip(b.pixels())
             .all(|(p, q)| p[0] == q[0] && p[1] == q[1] && q[2] == 0)
     );
-}
-
-fn sphere_scene(r: f32, seg: u32, rings: u32) -> Scene {
-    let mut s = Scene::default();
-    let m = s.material("grey", [0.5; 3], [0.0; 3]);
-    let mut p = Prim {
-        material: m,
-        ..Default::default()
-    };
-    p.sphere(Vec3::ZERO, r, seg, rings);
-    let mesh = s.mesh("sphere", vec![p]);
-    s.node("sphere", mesh, Vec3::ZERO);
-    s
 }
 
 #[test]

@@ -358,23 +358,10 @@ fn shard_auto_reads_slurm_and_kubernetes_variables() {
 
 #[test]
 fn normal_map_shards_merge_byte_for_byte() {
-    use kiln_fixtures::{Prim, Scene};
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let sphere = |seg: u32, rings: u32| {
-        let mut s = Scene::default();
-        let m = s.material("grey", [0.5; 3], [0.0; 3]);
-        let mut p = Prim {
-            material: m,
-            ..Default::default()
-        };
-        p.sphere(glam::Vec3::ZERO, 1.0, seg, rings);
-        let mesh = s.mesh("sphere", vec![p]);
-        s.node("sphere", mesh, glam::Vec3::ZERO);
-        s
-    };
-    let high = write_scene(&sphere(96, 48), d, "high.gltf");
-    let low = write_scene(&sphere(12, 6), d, "low.glb");
+    let high = write_scene(&sphere_scene(1.0, 96, 48), d, "high.gltf");
+    let low = write_scene(&sphere_scene(1.0, 12, 6), d, "low.glb");
     let maps = d.join("maps");
     let at = |f: &str| maps.join(f).to_str().unwrap().to_string();
     let flags = |out: &str| -> Vec<String> {

@@ -213,3 +213,18 @@ pub fn mirror_test_with_sun(dir: &Path, sun: Vec3) -> PathBuf {
     std::fs::write(&p, serde_json::to_vec_pretty(&g).unwrap()).unwrap();
     p
 }
+
+/// A grey UV sphere of radius `r` (`seg` × `rings` quads, TEXCOORD_0 only) at
+/// the origin, node and mesh "sphere": the high and low polys of normal bakes.
+pub fn sphere_scene(r: f32, seg: u32, rings: u32) -> Scene {
+    let mut s = Scene::default();
+    let m = s.material("grey", [0.5; 3], [0.0; 3]);
+    let mut p = kiln_fixtures::Prim {
+        material: m,
+        ..Default::default()
+    };
+    p.sphere(Vec3::ZERO, r, seg, rings);
+    let mesh = s.mesh("sphere", vec![p]);
+    s.node("sphere", mesh, Vec3::ZERO);
+    s
+}
