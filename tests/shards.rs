@@ -254,6 +254,15 @@ fn wrong_sets_of_parts_are_refused_and_the_output_is_untouched() {
     bytes[100] ^= 1;
     std::fs::write(damaged.join("texels.bin"), bytes).unwrap();
     refused(&[p0.clone(), damaged], "BLAKE3 differs", "damaged texels");
+    // A part.json whose counts overflow any file size.
+    let huge = d.join("huge");
+    std::fs::create_dir(&huge).unwrap();
+    std::fs::copy(p1.join("texels.bin"), huge.join("texels.bin")).unwrap();
+    let mut m: serde_json::Value = serde_json::from_slice(&std::fs::read(p1.join("part.json")).unwrap()).unwrap();
+    m["texels"] = serde_json::json!(u64::MAX);
+    m["covered_texels"] = serde_json::json!(u64::MAX);
+    std::fs::write(huge.join("part.json"), serde_json::to_vec(&m).unwrap()).unwrap();
+    refused(&[p0.clone(), huge], "cannot be a part", "overflowing counts");
     // The scene edited after the shards ran (one more node name character).
     let text = std::fs::read_to_string(&scene).unwrap();
     let edited = text.replacen("\"name\"", " \"name\"", 1);

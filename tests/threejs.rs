@@ -384,7 +384,7 @@ fn a_mixed_sun_drawn_by_three_js_over_baked_indirect_light_matches_the_baked_sun
         "relative difference: mean {mean:.4}, p95 {p95:.4}"
     );
     assert!(
-        far_mismatch.len() <= rel.len() / 1000,
+        far_mismatch.is_empty(),
         "{} pixels off the shadow boundary by more than 1.5 px: {:?}",
         far_mismatch.len(),
         &far_mismatch[..far_mismatch.len().min(10)]

@@ -21,7 +21,7 @@
 
 use super::cache::RadianceCache;
 use super::directional::L1;
-use super::lights::{Cull, Emitters, Punctual, Sky, sample_triangle};
+use super::lights::{Cull, Emitters, Punctual, PunctualSample, Sky, sample_triangle};
 use crate::texel::footprint::Footprint;
 use crate::texel::geometry::{BakeMaterial, Geometry};
 use crate::texel::raster::TexelSample;
@@ -450,12 +450,7 @@ impl Context<'_> {
                 continue;
             }
             *rays += 1;
-            let tmax = if ls.dist.is_finite() {
-                (light.position - origin).length()
-            } else {
-                f32::INFINITY
-            };
-            if !self.tracer.occluded(origin, ls.wi, tmax) {
+            if self.unshadowed(light, &ls, origin) {
                 let c = f * ls.irradiance * cos;
                 l += c;
                 if let Some(d) = dir.as_deref_mut() {
@@ -552,6 +547,13 @@ impl Context<'_> {
             return false;
         }
         *rays += 1;
+        self.unshadowed(light, &ls, origin)
+    }
+
+    /// The shadow ray from `origin` towards the punctual `light` (sampled as
+    /// `ls`) is clear: up to the light's position, or unbounded for a
+    /// directional light.
+    fn unshadowed(&self, light: &Punctual, ls: &PunctualSample, origin: Vec3) -> bool {
         let tmax = if ls.dist.is_finite() {
             (light.position - origin).length()
         } else {

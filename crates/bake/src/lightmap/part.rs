@@ -260,7 +260,11 @@ pub fn read<T: Record, S: DeserializeOwned>(dir: &Path) -> Result<Part<T, S>, Ba
             format!("{n} texels, more than the bake's {}", m.record.covered_texels),
         ));
     }
-    let want = 16 + n * (12 + T::BYTES) as u64;
+    // Both counts come from the file: refuse a size that does not fit a u64.
+    let want = n
+        .checked_mul((12 + T::BYTES) as u64)
+        .and_then(|b| b.checked_add(16))
+        .ok_or_else(|| bad(PART_MANIFEST, format!("{n} texels cannot be a part")))?;
     let bin = read_bounded(&dir.join(TEXELS), want).map_err(|e| bad(TEXELS, e))?;
     if bin.len() as u64 != want || &bin[..8] != MAGIC || bin[8..16] != n.to_le_bytes() {
         return Err(bad(
