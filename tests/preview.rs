@@ -13,7 +13,7 @@ use kiln_runtime::{Lightmap, reference};
 use std::path::PathBuf;
 
 /// A quad in the XZ plane (y = 0) facing +Y, half-size h, TEXCOORD_0 and _1 over [0, 1].
-fn plane_mesh(h: f32) -> MeshData {
+pub(crate) fn plane_mesh(h: f32) -> MeshData {
     MeshData {
         positions: vec![
             Vec3::new(-h, 0.0, -h),
@@ -68,6 +68,7 @@ fn unlit_textured(mesh: MeshData, texture: ImageData, double_sided: bool) -> Sce
             height: 1,
             texels: vec![[1.0; 4]],
             directional: None,
+            shadowmask: None,
         }],
         instances: vec![InstanceData {
             name: "surface".into(),
@@ -79,6 +80,7 @@ fn unlit_textured(mesh: MeshData, texture: ImageData, double_sided: bool) -> Sce
             }),
         }],
         cameras: vec![],
+        lights: vec![],
     }
 }
 
@@ -166,6 +168,7 @@ fn textured_lightmapped_plane_matches_the_cpu_reference() {
             })
             .collect(),
         directional: None,
+        shadowmask: None,
     };
     let scene = SceneData {
         meshes: vec![plane_mesh(1.0)],
@@ -191,6 +194,7 @@ fn textured_lightmapped_plane_matches_the_cpu_reference() {
             }),
         }],
         cameras: vec![],
+        lights: vec![],
     };
     let (w, h) = (256, 192);
     let frame = FrameParams {
@@ -268,6 +272,7 @@ fn directional_light_maps_match_the_cpu_reference() {
                 height: lh,
                 texels: l0.clone(),
                 directional: Some(DirectionalMap { mode, texels }),
+                shadowmask: None,
             }],
             instances: vec![InstanceData {
                 name: "plane".into(),
@@ -279,6 +284,7 @@ fn directional_light_maps_match_the_cpu_reference() {
                 }),
             }],
             cameras: vec![],
+            lights: vec![],
         };
         let (w, h) = (256, 192);
         let frame = |directional| FrameParams {
@@ -331,15 +337,16 @@ fn normal_mapped_plane_under_the_realtime_light_matches_the_cpu_reference() {
             lightmap: None,
         }],
         cameras: vec![],
+        lights: vec![],
     };
     let (w, h) = (256, 192);
     let frame = FrameParams {
         camera: Camera::look_at(Vec3::new(-0.4, 1.5, 1.6), Vec3::ZERO, 0.9, 0.05, 10.0),
         aspect: w as f32 / h as f32,
-        light: Some(DirectionalLight {
-            direction: Vec3::new(0.6, -1.0, 0.3),
-            illuminance: Vec3::new(3.0, 2.5, 2.0),
-        }),
+        light: Some(DirectionalLight::new(
+            Vec3::new(0.6, -1.0, 0.3),
+            Vec3::new(3.0, 2.5, 2.0),
+        )),
         exposure: 1.0,
         directional: true,
     };
@@ -730,15 +737,13 @@ fn a_mirrored_instance_shades_like_its_unmirrored_twin() {
             lightmap: None,
         }],
         cameras: vec![],
+        lights: vec![],
     };
     let (w, h) = (64, 48);
     let frame = FrameParams {
         camera: Camera::look_at(Vec3::new(0.0, 2.0, 0.5), Vec3::ZERO, 0.9, 0.05, 10.0),
         aspect: w as f32 / h as f32,
-        light: Some(DirectionalLight {
-            direction: Vec3::new(0.0, -1.0, 0.8),
-            illuminance: Vec3::splat(3.0),
-        }),
+        light: Some(DirectionalLight::new(Vec3::new(0.0, -1.0, 0.8), Vec3::splat(3.0))),
         exposure: 1.0,
         directional: true,
     };

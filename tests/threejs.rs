@@ -13,12 +13,6 @@
 use crate::common::*;
 use std::path::{Path, PathBuf};
 
-fn rgba(p: &Path) -> image::RgbaImage {
-    image::open(p)
-        .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
-        .to_rgba8()
-}
-
 const VIEW: [&str; 6] = ["0,1.5,5.6", "0,1.5,0", "49", "480", "360", "0.01"];
 
 fn three(gltf: &Path, out: &Path, encoding: &str, lambert: bool) {
@@ -66,20 +60,7 @@ fn bake_and_preview(d: &Path, args: &[&str]) -> (PathBuf, PathBuf) {
 }
 
 fn kiln_preview(gltf: &Path, out: &Path) {
-    kiln_preview_from(gltf, out, &VIEW)
-}
-
-fn kiln_preview_from(gltf: &Path, out: &Path, view: &[&str; 6]) {
-    let o = kiln()
-        .arg("preview")
-        .arg(gltf)
-        .arg("--out")
-        .arg(out)
-        .args(["--camera-pos", view[0], "--look-at", view[1], "--fov-y", view[2]])
-        .args(["--width", view[3], "--height", view[4], "--anisotropy", "1", "--quiet"])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    kiln_preview_from(gltf, out, &VIEW, &[])
 }
 
 /// (mean absolute difference over covered channels, 99th percentile of each
@@ -231,7 +212,7 @@ fn a_directional_bake_in_three_js_matches_kiln_preview() {
         );
         let gltf = out.join("mirror-sun.gltf");
         let preview = d.path().join(format!("preview-{mode}.png"));
-        kiln_preview_from(&gltf, &preview, &view);
+        kiln_preview_from(&gltf, &preview, &view, &[]);
         let shot = d.path().join(format!("three-{mode}.png"));
         three_from(&gltf, &shot, &view, &[], true);
         let (mad, p99, n, diff) = compare(&rgba(&shot), &rgba(&preview));
@@ -254,47 +235,6 @@ fn a_directional_bake_in_three_js_matches_kiln_preview() {
         );
     }
     eprintln!("{}", report.join("\n"));
-}
-
-/// sRGB 8-bit → linear.
-fn linear(c: u8) -> f32 {
-    let c = c as f32 / 255.0;
-    if c <= 0.04045 {
-        c / 12.92
-    } else {
-        ((c + 0.055) / 1.055).powf(2.4)
-    }
-}
-
-/// A 4×4 white plane, a light-mapped white board floating above it and a sun
-/// at ~60° elevation of illuminance 3, `mode` on its node; black sky.
-fn mixed_sun_scene(mode: Option<&str>) -> kiln_fixtures::Scene {
-    use glam::Vec3;
-    let mut s = kiln_fixtures::Scene::default();
-    let white = s.material("white", [0.6; 3], [0.0; 3]);
-    let mesh = plane(&mut s, 2.0, white);
-    s.node("plane", mesh, Vec3::ZERO);
-    let mut board = kiln_fixtures::Prim {
-        material: white,
-        ..Default::default()
-    };
-    board.cuboid(Vec3::new(-0.3, 0.6, 0.0), Vec3::new(0.5, 0.05, 0.5), false);
-    let bm = s.mesh("board", vec![board]);
-    s.node("board", bm, Vec3::ZERO);
-    let sun = s.light(
-        "sun",
-        kiln_fixtures::Light::Directional {
-            color: [1.0; 3],
-            intensity: 3.0,
-        },
-        Vec3::new(0.0, 4.0, 0.0),
-        Vec3::new(0.5, -1.0, 0.2),
-    );
-    if let Some(m) = mode {
-        s.nodes[sun].extras = Some(serde_json::json!({"kiln": {"mode": m}}));
-    }
-    s.pack(128, 2);
-    s
 }
 
 #[test]
@@ -335,58 +275,7 @@ fn a_mixed_sun_drawn_by_three_js_over_baked_indirect_light_matches_the_baked_sun
         )
         .unwrap();
     }
-    let lum = |p: &image::Rgba<u8>| 0.2126 * linear(p[0]) + 0.7152 * linear(p[1]) + 0.0722 * linear(p[2]);
-    // The sun's direct light on the plane: ρ·E·cos θ/π, cos θ = 1/|(0.5, −1, 0.2)|.
-    let direct = 0.6 * 3.0 / (0.25f32 + 1.0 + 0.04).sqrt() / std::f32::consts::PI;
-    let (w, h) = b.dimensions();
-    let mut rel = Vec::new();
-    let class =
-        |img: &image::RgbaImage, x: u32, y: u32| lum(img.get_pixel(x, y)) - lum(i.get_pixel(x, y)) > 0.5 * direct;
-    let mut far_mismatch = Vec::new();
-    for y in 1..h - 1 {
-        for x in 1..w - 1 {
-            let (pb, pm) = (b.get_pixel(x, y), m.get_pixel(x, y));
-            if pb[3] < 255 || pm[3] < 255 {
-                continue;
-            }
-            let lb = lum(pb);
-            if lb > 0.05 {
-                rel.push((lum(pm) - lb).abs() / lb);
-            }
-            if class(&b, x, y) != class(&m, x, y) {
-                // Within 1.5 px of the baked boundary: a neighbour of another class.
-                let near = (-1i32..=1).any(|dy| {
-                    (-1i32..=1).any(|dx| class(&b, (x as i32 + dx) as u32, (y as i32 + dy) as u32) != class(&b, x, y))
-                });
-                if !near {
-                    far_mismatch.push((x, y));
-                }
-            }
-        }
-    }
-    rel.sort_by(f32::total_cmp);
-    let mean = rel.iter().sum::<f32>() / rel.len() as f32;
-    let p95 = rel[rel.len() * 95 / 100];
-    let lit = (0..w * h).filter(|&k| class(&b, k % w, k / w)).count();
-    eprintln!(
-        "mixed sun in three.js: {} lit pixels, mean {mean:.4}, p95 {p95:.4}, {} sunlit by the bake, {} far mismatches",
-        rel.len(),
-        lit,
-        far_mismatch.len()
-    );
-    assert!(
-        rel.len() > 20_000 && lit > 10_000,
-        "{} pixels compared, {lit} sunlit",
-        rel.len()
-    );
-    assert!(
-        mean <= 0.02 && p95 <= 0.05,
-        "relative difference: mean {mean:.4}, p95 {p95:.4}"
-    );
-    assert!(
-        far_mismatch.is_empty(),
-        "{} pixels off the shadow boundary by more than 1.5 px: {:?}",
-        far_mismatch.len(),
-        &far_mismatch[..far_mismatch.len().min(10)]
-    );
+    let c = mixed_consistency(&b, &m, &i, MIXED_SUN_DIRECT);
+    eprintln!("mixed sun in three.js: {c:?}");
+    c.assert_within_bounds();
 }

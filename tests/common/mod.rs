@@ -228,3 +228,158 @@ pub fn sphere_scene(r: f32, seg: u32, rings: u32) -> Scene {
     s.node("sphere", mesh, Vec3::ZERO);
     s
 }
+
+/// sRGB 8-bit → linear.
+pub fn linear(c: u8) -> f32 {
+    let c = c as f32 / 255.0;
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// A 4×4 white plane, a light-mapped white board floating above it and a sun
+/// at ~60° elevation of illuminance 3, `mode` on its node; black sky.
+pub fn mixed_sun_scene(mode: Option<&str>) -> kiln_fixtures::Scene {
+    use glam::Vec3;
+    let mut s = kiln_fixtures::Scene::default();
+    let white = s.material("white", [0.6; 3], [0.0; 3]);
+    let mesh = plane(&mut s, 2.0, white);
+    s.node("plane", mesh, Vec3::ZERO);
+    let mut board = kiln_fixtures::Prim {
+        material: white,
+        ..Default::default()
+    };
+    board.cuboid(Vec3::new(-0.3, 0.6, 0.0), Vec3::new(0.5, 0.05, 0.5), false);
+    let bm = s.mesh("board", vec![board]);
+    s.node("board", bm, Vec3::ZERO);
+    let sun = s.light(
+        "sun",
+        kiln_fixtures::Light::Directional {
+            color: [1.0; 3],
+            intensity: 3.0,
+        },
+        Vec3::new(0.0, 4.0, 0.0),
+        Vec3::new(0.5, -1.0, 0.2),
+    );
+    if let Some(m) = mode {
+        s.nodes[sun].extras = Some(serde_json::json!({"kiln": {"mode": m}}));
+    }
+    s.pack(128, 2);
+    s
+}
+
+/// The mixed-sun scene's direct light on its plane, ρ·E·cos θ/π with
+/// cos θ = 1/|(0.5, −1, 0.2)|: what separates sunlit from shadowed pixels.
+pub const MIXED_SUN_DIRECT: f32 = 0.6 * 3.0 / 1.135_781_7 / std::f32::consts::PI;
+
+/// A runtime's picture of a mixed sun against the fully baked one.
+#[derive(Debug)]
+pub struct Consistency {
+    /// Lit pixels compared (baked luminance above 0.05).
+    pub compared: usize,
+    /// Pixels the baked picture has in sunlight.
+    pub sunlit: usize,
+    /// Relative luminance difference: mean and 95th percentile.
+    pub mean: f32,
+    pub p95: f32,
+    /// Pixels whose sunlit/shadowed class differs from the baked picture's
+    /// more than 1.5 px from its boundary (no 3×3 neighbour of the other class).
+    pub far_mismatch: Vec<(u32, u32)>,
+}
+
+impl Consistency {
+    /// The bounds: 2 % mean, 5 % at the 95th percentile, no pixel off
+    /// the shadow boundary by more than 1.5 px; and enough of the picture lit
+    /// for the numbers to mean something.
+    pub fn assert_within_bounds(&self) {
+        assert!(
+            self.compared > 20_000 && self.sunlit > 10_000,
+            "{} pixels compared, {} sunlit",
+            self.compared,
+            self.sunlit
+        );
+        assert!(
+            self.mean <= 0.02 && self.p95 <= 0.05,
+            "relative difference: mean {:.4}, p95 {:.4}",
+            self.mean,
+            self.p95
+        );
+        assert!(
+            self.far_mismatch.is_empty(),
+            "{} pixels off the shadow boundary by more than 1.5 px: {:?}",
+            self.far_mismatch.len(),
+            &self.far_mismatch[..self.far_mismatch.len().min(10)]
+        );
+    }
+}
+
+/// Compare `mixed` (baked-indirect light map + a runtime's sun) with `baked` (the
+/// sun in the light map); `indirect` is the light map alone, and a pixel is
+/// sunlit where it exceeds `indirect` by half of `direct`.
+pub fn mixed_consistency(
+    baked: &image::RgbaImage,
+    mixed: &image::RgbaImage,
+    indirect: &image::RgbaImage,
+    direct: f32,
+) -> Consistency {
+    let lum = |p: &image::Rgba<u8>| 0.2126 * linear(p[0]) + 0.7152 * linear(p[1]) + 0.0722 * linear(p[2]);
+    let (w, h) = baked.dimensions();
+    let class = |img: &image::RgbaImage, x: u32, y: u32| {
+        lum(img.get_pixel(x, y)) - lum(indirect.get_pixel(x, y)) > 0.5 * direct
+    };
+    let (mut rel, mut far_mismatch) = (Vec::new(), Vec::new());
+    for y in 1..h - 1 {
+        for x in 1..w - 1 {
+            let (pb, pm) = (baked.get_pixel(x, y), mixed.get_pixel(x, y));
+            if pb[3] < 255 || pm[3] < 255 {
+                continue;
+            }
+            let lb = lum(pb);
+            if lb > 0.05 {
+                rel.push((lum(pm) - lb).abs() / lb);
+            }
+            if class(baked, x, y) != class(mixed, x, y) {
+                let near = (-1i32..=1).any(|dy| {
+                    (-1i32..=1)
+                        .any(|dx| class(baked, (x as i32 + dx) as u32, (y as i32 + dy) as u32) != class(baked, x, y))
+                });
+                if !near {
+                    far_mismatch.push((x, y));
+                }
+            }
+        }
+    }
+    rel.sort_by(f32::total_cmp);
+    Consistency {
+        compared: rel.len(),
+        sunlit: (0..w * h).filter(|&k| class(baked, k % w, k / w)).count(),
+        mean: rel.iter().sum::<f32>() / rel.len().max(1) as f32,
+        p95: rel.get(rel.len() * 95 / 100).copied().unwrap_or(f32::INFINITY),
+        far_mismatch,
+    }
+}
+
+/// `kiln preview` of `gltf` into `out` from `view` (camera, look-at, fov,
+/// width, height, near), with `extra` flags.
+pub fn kiln_preview_from(gltf: &Path, out: &Path, view: &[&str; 6], extra: &[&str]) {
+    let o = kiln()
+        .arg("preview")
+        .arg(gltf)
+        .arg("--out")
+        .arg(out)
+        .args(["--camera-pos", view[0], "--look-at", view[1], "--fov-y", view[2]])
+        .args(["--width", view[3], "--height", view[4], "--anisotropy", "1", "--quiet"])
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// An image file as RGBA8.
+pub fn rgba(p: &Path) -> image::RgbaImage {
+    image::open(p)
+        .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+        .to_rgba8()
+}

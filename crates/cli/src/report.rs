@@ -257,4 +257,15 @@ pub fn preview(r: &preview::Rendered) {
         r.adapter,
         r.seconds
     );
+    if let Some(s) = &r.sun {
+        let shadows = if r.args.no_shadows {
+            "unshadowed"
+        } else {
+            "with its shadow map"
+        };
+        println!("realtime light: {s}, {shadows}");
+    }
+    for u in &r.undrawn {
+        println!("warning: light {u}; it is missing from the image");
+    }
 }

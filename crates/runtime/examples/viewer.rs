@@ -2,14 +2,21 @@
 //! `cargo run --release -p kiln-runtime --example viewer -- out/demo/demo.gltf`.
 //!
 //! The application owns the window (winit), the surface and the frame loop; Kiln
-//! builds its pipelines once ([`Renderer::new`]), uploads the scene once
-//! ([`GpuScene::upload`]), and each frame writes the camera ([`Renderer::prepare`])
-//! and records its draws into the application's render pass ([`Renderer::draw`]).
+//! builds its pipelines once ([`Renderer::new`]) and uploads the scene once
+//! ([`GpuScene::upload`]). Each frame:
+//! 1. the application moves its own objects ([`GpuScene::set_world`]): here a
+//!    box circling over the scene, uploaded as a second, unlit-by-light-map scene;
+//! 2. [`Renderer::prepare`] writes the camera and the bake's mixed or realtime
+//!    sun ([`SceneData::sun`]) and fits the shadow cascades to both scenes;
+//! 3. [`Renderer::draw_shadows`] records the shadow passes: the application
+//!    schedules them before its own pass;
+//! 4. [`Renderer::draw`] records the draws into the application's render pass.
+//!
 //! The camera orbits the scene; the arrow keys turn it and zoom.
 
 use kiln_runtime::camera::Camera;
 use kiln_runtime::gpu::{Filtering, FrameParams, GpuScene, Renderer, depth_view};
-use kiln_runtime::scene::SceneData;
+use kiln_runtime::scene::{InstanceData, MaterialData, MeshData, SceneData};
 use std::sync::Arc;
 use winit::application::ApplicationHandler;
 use winit::event::{ElementState, KeyEvent, WindowEvent};
@@ -26,6 +33,8 @@ struct Gpu {
     depth: wgpu::TextureView,
     renderer: Renderer,
     scene: GpuScene,
+    /// The application's moving box.
+    dynamic: GpuScene,
 }
 
 struct App {
@@ -34,6 +43,26 @@ struct App {
     gpu: Option<Gpu>,
     yaw: f32,
     zoom: f32,
+    start: std::time::Instant,
+}
+
+/// A box a tenth of the scene's size, as the application's own moving object.
+fn moving_box(scene: &SceneData) -> SceneData {
+    let (lo, hi) = scene.bounds().unwrap_or((glam::Vec3::splat(-1.0), glam::Vec3::ONE));
+    SceneData {
+        meshes: vec![MeshData {
+            material: Some(0),
+            ..MeshData::cuboid(glam::Vec3::splat((hi - lo).length() * 0.05))
+        }],
+        materials: vec![MaterialData::default()],
+        instances: vec![InstanceData {
+            name: "moving box".into(),
+            meshes: vec![0],
+            world: glam::Mat4::IDENTITY,
+            lightmap: None,
+        }],
+        ..Default::default()
+    }
 }
 
 impl App {
@@ -77,6 +106,7 @@ impl ApplicationHandler for App {
         // Kiln writes linear radiance; an sRGB surface encodes it.
         let renderer = Renderer::new(&device, config.format, Filtering::default());
         let scene = GpuScene::upload(&device, &queue, &renderer, &self.data).expect("scene uploads");
+        let dynamic = GpuScene::upload(&device, &queue, &renderer, &moving_box(&self.data)).expect("box uploads");
         let depth = depth_view(&device, config.width, config.height);
         self.gpu = Some(Gpu {
             window,
@@ -87,7 +117,11 @@ impl ApplicationHandler for App {
             depth,
             renderer,
             scene,
+            dynamic,
         });
+        if let Some(g) = &self.gpu {
+            g.window.request_redraw();
+        }
     }
 
     fn window_event(&mut self, event_loop: &ActiveEventLoop, _id: WindowId, event: WindowEvent) {
@@ -123,12 +157,25 @@ impl ApplicationHandler for App {
                 }
             }
             WindowEvent::RedrawRequested => {
-                let Some(g) = self.gpu.as_ref() else { return };
-                let aspect = g.config.width as f32 / g.config.height as f32;
+                let aspect = self
+                    .gpu
+                    .as_ref()
+                    .map_or(1.0, |g| g.config.width as f32 / g.config.height as f32);
+                let camera = self.camera(aspect);
+                let (lo, hi) = self.data.bounds().unwrap_or((glam::Vec3::splat(-1.0), glam::Vec3::ONE));
+                let light = self.data.sun();
+                let t = self.start.elapsed().as_secs_f32();
+                let Some(g) = self.gpu.as_mut() else { return };
+                // The application's object moves: a circle over the scene's centre.
+                let (c, r) = ((lo + hi) * 0.5, (hi - lo).length() * 0.25);
+                let at = c + glam::Vec3::new(t.cos() * r, (hi.y - c.y) * 0.5, t.sin() * r);
+                g.dynamic
+                    .set_world(&g.queue, 0, glam::Mat4::from_translation(at))
+                    .expect("instance 0 exists");
                 let frame = FrameParams {
-                    camera: self.camera(aspect),
+                    camera,
                     aspect,
-                    light: None,
+                    light,
                     exposure: 1.0,
                     directional: true,
                 };
@@ -137,11 +184,14 @@ impl ApplicationHandler for App {
                     return;
                 };
                 let view = output.texture.create_view(&Default::default());
-                // The application's frame: its own pass, with Kiln's draws recorded into it.
-                g.renderer.prepare(&g.queue, &frame);
+                // The application's frame: Kiln's shadow passes, then its own pass
+                // with Kiln's draws recorded into it.
+                let scenes = [&g.scene, &g.dynamic];
+                g.renderer.prepare(&g.queue, &frame, &scenes);
                 let mut encoder = g.device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
                     label: Some("viewer frame"),
                 });
+                g.renderer.draw_shadows(&mut encoder, &scenes);
                 {
                     let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                         label: Some("application pass"),
@@ -165,9 +215,11 @@ impl ApplicationHandler for App {
                         ..Default::default()
                     });
                     g.renderer.draw(&mut pass, &g.scene);
+                    g.renderer.draw(&mut pass, &g.dynamic);
                 }
                 g.queue.submit([encoder.finish()]);
                 g.queue.present(output);
+                g.window.request_redraw();
             }
             _ => {}
         }
@@ -190,6 +242,7 @@ fn main() {
         gpu: None,
         yaw: 0.0,
         zoom: 1.0,
+        start: std::time::Instant::now(),
     };
     event_loop.run_app(&mut app).expect("event loop");
 }

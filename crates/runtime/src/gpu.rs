@@ -2,15 +2,24 @@
 //! ([`GpuScene`]), and draws recorded into a render pass the caller owns.
 //!
 //! The caller owns the device, queue, surface and frame loop; this module never
-//! creates a window. Per frame: [`Renderer::prepare`] writes the camera and light,
-//! then [`Renderer::draw`] records every instance into the caller's pass (which
-//! must have a colour attachment of the renderer's format and a depth attachment of
-//! [`DEPTH_FORMAT`]).
+//! creates a window. Per frame:
+//! 1. [`Renderer::prepare`] writes the camera and light, and fits the shadow
+//!    cascades to the scenes the frame draws;
+//! 2. [`Renderer::draw_shadows`] records the shadow map's depth passes (its own
+//!    passes, into the renderer's shadow map: schedule it before the main pass);
+//! 3. [`Renderer::draw`] records every instance into the caller's pass (which
+//!    must have a colour attachment of the renderer's format and a depth
+//!    attachment of [`DEPTH_FORMAT`]).
+//!
+//! Moving objects are instances of a [`GpuScene`] moved with
+//! [`GpuScene::set_world`]; they cast into the shadow map and receive it.
 
 use crate::camera::Camera;
 use crate::mips::{self, Role};
 use crate::scene::SceneData;
+use crate::shadow::{Cascade, Casters, MAX_CASCADES, ShadowMap, ShadowSettings};
 use glam::{Mat4, Vec3};
+use std::sync::atomic::{AtomicU32, Ordering};
 use wgpu::util::DeviceExt;
 
 /// Depth format of the pass.
@@ -57,14 +66,31 @@ impl Default for Filtering {
     }
 }
 
-/// The optional realtime directional light, added over the baked term (the hook
-/// for directional light maps; for checking normal maps now).
+/// The realtime directional light, added over the baked term: a bake's mixed or
+/// realtime sun ([`SceneData::sun`]), or any light the game draws.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DirectionalLight {
     /// Direction the light travels (from the light into the scene).
     pub direction: Vec3,
     /// Illuminance on a surface facing the light, linear RGB (lux for glTF).
     pub illuminance: Vec3,
+    /// Shadowed by the renderer's shadow map ([`Renderer::draw_shadows`]).
+    pub shadows: bool,
+    /// The light's channel (0..4) in the bake's shadow masks: light-mapped
+    /// receivers take min(mask, shadow map) (docs/CONVENTIONS.md, "Mixed lighting").
+    pub shadowmask: Option<u8>,
+}
+
+impl DirectionalLight {
+    /// A shadowed light without a shadow-mask channel.
+    pub fn new(direction: Vec3, illuminance: Vec3) -> DirectionalLight {
+        DirectionalLight {
+            direction,
+            illuminance,
+            shadows: true,
+            shadowmask: None,
+        }
+    }
 }
 
 /// What changes per frame.
@@ -88,6 +114,16 @@ struct FrameUniform {
     light_dir: [f32; 4],
     light_color: [f32; 4],
     params: [f32; 4],
+    /// Camera forward (xyz) and −forward·position: view depth = dot(xyz, p) + w.
+    view_depth: [f32; 4],
+    /// Cascades in use (0: unshadowed), shadow-mask channel (−1: none), depth
+    /// and slope bias in texels.
+    shadow: [f32; 4],
+    /// View depth where each cascade ends.
+    cascade_far: [f32; 4],
+    /// World size of a texel of each cascade.
+    cascade_texel: [f32; 4],
+    cascades: [[f32; 16]; MAX_CASCADES],
 }
 
 #[repr(C)]
@@ -107,7 +143,7 @@ fn bytes_of<T: Copy>(v: &T) -> &[u8] {
 }
 
 /// Vertex layout: position, normal, tangent, uv0, uv1 (56 bytes).
-const VERTEX_STRIDE: u64 = 56;
+pub(crate) const VERTEX_STRIDE: u64 = 56;
 
 /// Pipelines and layouts, built once per colour format.
 pub struct Renderer {
@@ -122,6 +158,9 @@ pub struct Renderer {
     frame_buffer: wgpu::Buffer,
     frame_group: wgpu::BindGroup,
     filtering: Filtering,
+    shadow: ShadowMap,
+    /// Cascades fitted by the last `prepare` (0: no shadow pass this frame).
+    active_cascades: AtomicU32,
 }
 
 fn texture_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
@@ -214,15 +253,44 @@ fn scene_pipeline(
 }
 
 impl Renderer {
-    /// Build the pipelines for a colour target of `format` (and [`DEPTH_FORMAT`]).
+    /// Build the pipelines for a colour target of `format` (and [`DEPTH_FORMAT`]),
+    /// with the default shadow map ([`ShadowSettings::default`]).
     pub fn new(device: &wgpu::Device, format: wgpu::TextureFormat, filtering: Filtering) -> Renderer {
+        Renderer::with_shadows(device, format, filtering, ShadowSettings::default())
+    }
+
+    /// [`Renderer::new`] with a shadow map built by `shadows`.
+    pub fn with_shadows(
+        device: &wgpu::Device,
+        format: wgpu::TextureFormat,
+        filtering: Filtering,
+        shadows: ShadowSettings,
+    ) -> Renderer {
         let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("kiln scene shader"),
             source: wgpu::ShaderSource::Wgsl(include_str!("shaders/scene.wgsl").into()),
         });
         let frame_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("kiln frame layout"),
-            entries: &[uniform_entry(false, std::mem::size_of::<FrameUniform>() as u64)],
+            entries: &[
+                uniform_entry(false, std::mem::size_of::<FrameUniform>() as u64),
+                wgpu::BindGroupLayoutEntry {
+                    binding: 1,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Depth,
+                        view_dimension: wgpu::TextureViewDimension::D2Array,
+                        multisampled: false,
+                    },
+                    count: None,
+                },
+                wgpu::BindGroupLayoutEntry {
+                    binding: 2,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Comparison),
+                    count: None,
+                },
+            ],
         });
         let draw_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("kiln draw layout"),
@@ -234,7 +302,7 @@ impl Renderer {
         });
         let lightmap_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("kiln lightmap layout"),
-            entries: &[texture_entry(0), sampler_entry(1), texture_entry(2)],
+            entries: &[texture_entry(0), sampler_entry(1), texture_entry(2), texture_entry(3)],
         });
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("kiln pipeline layout"),
@@ -253,13 +321,24 @@ impl Renderer {
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
+        let shadow = ShadowMap::new(device, &shader, &draw_layout, shadows);
         let frame_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("kiln frame bind group"),
             layout: &frame_layout,
-            entries: &[wgpu::BindGroupEntry {
-                binding: 0,
-                resource: frame_buffer.as_entire_binding(),
-            }],
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: frame_buffer.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: wgpu::BindingResource::TextureView(&shadow.array),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 2,
+                    resource: wgpu::BindingResource::Sampler(&shadow.sampler),
+                },
+            ],
         });
         Renderer {
             pipeline: make("kiln scene pipeline", Some(wgpu::Face::Back)),
@@ -271,11 +350,20 @@ impl Renderer {
             frame_buffer,
             frame_group,
             filtering,
+            shadow,
+            active_cascades: AtomicU32::new(0),
         }
     }
 
-    /// Write this frame's camera, light and exposure (before the pass begins).
-    pub fn prepare(&self, queue: &wgpu::Queue, frame: &FrameParams) {
+    /// The shadow map's settings (clamped to their ranges).
+    pub fn shadow_settings(&self) -> ShadowSettings {
+        self.shadow.settings
+    }
+
+    /// Write this frame's camera, light and exposure, and fit the shadow cascades
+    /// to `scenes` (every scene the frame draws: their casters and receivers),
+    /// before the passes begin.
+    pub fn prepare(&self, queue: &wgpu::Queue, frame: &FrameParams, scenes: &[&GpuScene]) {
         let (dir, color) = match frame.light {
             Some(l) => {
                 let to_light = -l.direction.normalize_or(Vec3::NEG_Y);
@@ -286,13 +374,68 @@ impl Renderer {
             }
             None => ([0.0; 4], [0.0; 4]),
         };
+        let bounds = scenes
+            .iter()
+            .filter_map(|s| s.bounds())
+            .reduce(|(a, b), (c, d)| (a.min(c), b.max(d)));
+        let s = &self.shadow.settings;
+        let cascades: Vec<Cascade> = match (frame.light.filter(|l| l.shadows), bounds) {
+            (Some(l), Some(b)) => crate::shadow::fit_cascades(&frame.camera, frame.aspect, l.direction, b, s),
+            _ => Vec::new(),
+        };
+        self.shadow.write(queue, &cascades);
+        self.active_cascades.store(cascades.len() as u32, Ordering::Relaxed);
+        let at = |i: usize, f: fn(&Cascade) -> f32| cascades.get(i).map_or(0.0, f);
+        let (fwd, pos) = (frame.camera.forward, frame.camera.position);
+        let channel = frame.light.and_then(|l| l.shadowmask).map_or(-1.0, |c| c.min(3) as f32);
         let u = FrameUniform {
             view_proj: frame.camera.view_proj(frame.aspect).to_cols_array(),
             light_dir: dir,
             light_color: color,
             params: [frame.exposure, frame.directional as u32 as f32, 0.0, 0.0],
+            view_depth: [fwd.x, fwd.y, fwd.z, -fwd.dot(pos)],
+            shadow: [cascades.len() as f32, channel, s.depth_bias, s.slope_bias],
+            cascade_far: std::array::from_fn(|i| at(i, |c| c.far)),
+            cascade_texel: std::array::from_fn(|i| at(i, |c| c.texel)),
+            cascades: std::array::from_fn(|i| cascades.get(i).map_or([0.0; 16], |c| c.view_proj.to_cols_array())),
         };
         queue.write_buffer(&self.frame_buffer, 0, bytes_of(&u));
+    }
+
+    /// Record the shadow map's depth passes: every caster of `scenes` into each
+    /// cascade `prepare` fitted (nothing when the frame's light casts no
+    /// shadows). Its own passes: record it before the pass that calls [`draw`](Self::draw).
+    pub fn draw_shadows(&self, encoder: &mut wgpu::CommandEncoder, scenes: &[&GpuScene]) {
+        let n = self.active_cascades.load(Ordering::Relaxed) as usize;
+        for (i, layer) in self.shadow.layers.iter().enumerate().take(n) {
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("kiln shadow pass"),
+                color_attachments: &[],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: layer,
+                    depth_ops: Some(wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(1.0),
+                        store: wgpu::StoreOp::Store,
+                    }),
+                    stencil_ops: None,
+                }),
+                ..Default::default()
+            });
+            pass.set_pipeline(&self.shadow.pipeline);
+            pass.set_bind_group(0, &self.shadow.cascade_group, &[(i as u64 * self.shadow.stride) as u32]);
+            for scene in scenes {
+                for d in &scene.draws {
+                    if self.shadow.settings.casters == Casters::Dynamic && d.lightmapped {
+                        continue;
+                    }
+                    let m = &scene.meshes[d.mesh];
+                    pass.set_bind_group(1, &scene.draw_group, &[d.uniform_offset]);
+                    pass.set_vertex_buffer(0, m.vertices.slice(..));
+                    pass.set_index_buffer(m.indices.slice(..), wgpu::IndexFormat::Uint32);
+                    pass.draw_indexed(0..m.index_count, 0, 0..1);
+                }
+            }
+        }
     }
 
     /// Record every draw of `scene` into the caller's pass.
@@ -324,10 +467,15 @@ struct GpuMesh {
 }
 
 struct GpuDraw {
+    /// The scene instance that draws it.
+    instance: usize,
     mesh: usize,
     material: usize,
     lightmap: usize,
+    /// Has a light map (a static receiver); without one it is dynamic.
+    lightmapped: bool,
     uniform_offset: u32,
+    uniform: DrawUniform,
     double_sided: bool,
     /// Drawn by a mirroring node: its front faces are clockwise on screen.
     mirrored: bool,
@@ -342,7 +490,10 @@ pub struct GpuScene {
     /// Bind groups: one per light map, then a black one for unlit instances.
     lightmaps: Vec<wgpu::BindGroup>,
     draw_group: wgpu::BindGroup,
+    draw_buffer: wgpu::Buffer,
     draws: Vec<GpuDraw>,
+    /// Per instance: its meshes' bounds in its own space, and its transform.
+    instances: Vec<(Option<(Vec3, Vec3)>, Mat4)>,
 }
 
 fn upload_texture(
@@ -405,15 +556,79 @@ impl GpuScene {
         scene: &SceneData,
     ) -> Result<GpuScene, crate::RuntimeError> {
         scene.validate().map_err(crate::RuntimeError::InvalidScene)?;
-        let (draw_group, draws) = draw_uniforms(device, renderer, scene);
+        let (draw_group, draw_buffer, draws) = draw_uniforms(device, renderer, scene);
+        let instances = scene
+            .instances
+            .iter()
+            .map(|inst| {
+                let local = inst
+                    .meshes
+                    .iter()
+                    .flat_map(|&m| &scene.meshes[m].positions)
+                    .fold(None, |b: Option<(Vec3, Vec3)>, &p| {
+                        Some(b.map_or((p, p), |(lo, hi)| (lo.min(p), hi.max(p))))
+                    });
+                (local, inst.world)
+            })
+            .collect();
         Ok(GpuScene {
             meshes: upload_meshes(device, scene),
             materials: material_groups(device, queue, renderer, scene),
             lightmaps: lightmap_groups(device, queue, renderer, scene),
             draw_group,
+            draw_buffer,
             draws,
+            instances,
         })
     }
+
+    /// Move instance `instance` (an index into the uploaded
+    /// [`SceneData::instances`]) to `world`: a moving object's transform, written
+    /// before the frame's passes. Its light map, if any, stays where it was baked.
+    pub fn set_world(&mut self, queue: &wgpu::Queue, instance: usize, world: Mat4) -> Result<(), crate::RuntimeError> {
+        let bad = |m: String| crate::RuntimeError::InvalidScene(m);
+        if instance >= self.instances.len() {
+            return Err(bad(format!(
+                "instance {instance} does not exist ({} uploaded)",
+                self.instances.len()
+            )));
+        }
+        if !world.is_finite() || glam::Mat3::from_mat4(world).determinant() == 0.0 {
+            return Err(bad(format!(
+                "instance {instance}: the transform is singular, NaN or Inf"
+            )));
+        }
+        self.instances[instance].1 = world;
+        let (normal_matrix, mirrored) = normal_matrix(world);
+        for d in self.draws.iter_mut().filter(|d| d.instance == instance) {
+            d.uniform.model = world.to_cols_array();
+            d.uniform.normal_matrix = normal_matrix.to_cols_array();
+            d.uniform.flags[2] = mirrored as u32;
+            d.mirrored = mirrored;
+            queue.write_buffer(&self.draw_buffer, d.uniform_offset as u64, bytes_of(&d.uniform));
+        }
+        Ok(())
+    }
+
+    /// World bounds of every instance as placed now (None for an empty scene).
+    pub fn bounds(&self) -> Option<(Vec3, Vec3)> {
+        self.instances
+            .iter()
+            .filter_map(|(local, world)| {
+                let pts = crate::shadow::corners((*local)?).map(|c| world.transform_point3(c));
+                pts.into_iter().fold(None, |b: Option<(Vec3, Vec3)>, q| {
+                    Some(b.map_or((q, q), |(lo, hi)| (lo.min(q), hi.max(q))))
+                })
+            })
+            .reduce(|(a, b), (c, d)| (a.min(c), b.max(d)))
+    }
+}
+
+/// The normal matrix (inverse transpose, in a mat4) of `world`, and whether it
+/// mirrors (det < 0 reverses the winding, glTF 2.0 §3.7.2.1).
+fn normal_matrix(world: Mat4) -> (Mat4, bool) {
+    let m = glam::Mat3::from_mat4(world);
+    (Mat4::from_mat3(m.inverse().transpose()), m.determinant() < 0.0)
 }
 
 /// Vertex (position, normal, tangent, uv0, uv1: 14 floats) and index buffers of every mesh.
@@ -536,7 +751,8 @@ fn material_groups(
 }
 
 /// One bind group per light map, then a black one for unlit instances: E/π as
-/// `Rgba16Float`, one level (MIPs would bleed across charts), clamped bilinear.
+/// `Rgba16Float`, one level (MIPs would bleed across charts), clamped bilinear;
+/// its L1 image and its shadow mask (`Rgba8Unorm`) beside it.
 fn lightmap_groups(
     device: &wgpu::Device,
     queue: &wgpu::Queue,
@@ -556,6 +772,7 @@ fn lightmap_groups(
         height: 1,
         texels: vec![[0.0; 4]],
         directional: None,
+        shadowmask: None,
     };
     let half = |texels: &[[f32; 4]]| -> Vec<u8> {
         texels
@@ -592,6 +809,25 @@ fn lightmap_groups(
                 &[(dw as u32, dh as u32, dir)],
                 8,
             );
+            // Its shadow mask (white, no shadow, when it has none).
+            let (mw, mh, mask) = match &lm.shadowmask {
+                Some(m) => (
+                    lm.width,
+                    lm.height,
+                    m.iter()
+                        .flat_map(|t| t.map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8))
+                        .collect(),
+                ),
+                None => (1, 1, vec![255u8; 4]),
+            };
+            let mask_view = upload_texture(
+                device,
+                queue,
+                &format!("kiln shadowmask {i}"),
+                wgpu::TextureFormat::Rgba8Unorm,
+                &[(mw as u32, mh as u32, mask)],
+                4,
+            );
             device.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some(&format!("kiln lightmap {i}")),
                 layout: &renderer.lightmap_layout,
@@ -608,6 +844,10 @@ fn lightmap_groups(
                         binding: 2,
                         resource: wgpu::BindingResource::TextureView(&dir_view),
                     },
+                    wgpu::BindGroupEntry {
+                        binding: 3,
+                        resource: wgpu::BindingResource::TextureView(&mask_view),
+                    },
                 ],
             })
         })
@@ -616,16 +856,18 @@ fn lightmap_groups(
 
 /// One uniform block per (instance, mesh) draw at the device's offset alignment,
 /// in one buffer, and the draws that index it.
-fn draw_uniforms(device: &wgpu::Device, renderer: &Renderer, scene: &SceneData) -> (wgpu::BindGroup, Vec<GpuDraw>) {
+fn draw_uniforms(
+    device: &wgpu::Device,
+    renderer: &Renderer,
+    scene: &SceneData,
+) -> (wgpu::BindGroup, wgpu::Buffer, Vec<GpuDraw>) {
     let default_material = crate::scene::MaterialData::default();
     let align = device.limits().min_uniform_buffer_offset_alignment.max(1) as usize;
     let stride = std::mem::size_of::<DrawUniform>().div_ceil(align) * align;
     let mut blocks = Vec::new();
     let mut draws = Vec::new();
-    for inst in &scene.instances {
-        let normal_matrix = Mat4::from_mat3(glam::Mat3::from_mat4(inst.world).inverse().transpose());
-        // A mirroring node (det < 0) reverses the winding (glTF 2.0 §3.7.2.1).
-        let mirrored = glam::Mat3::from_mat4(inst.world).determinant() < 0.0;
+    for (ii, inst) in scene.instances.iter().enumerate() {
+        let (normal_matrix, mirrored) = normal_matrix(inst.world);
         for &mi in &inst.meshes {
             let mesh = &scene.meshes[mi];
             let mat_index = mesh.material.filter(|&m| m < scene.materials.len());
@@ -650,10 +892,13 @@ fn draw_uniforms(device: &wgpu::Device, renderer: &Renderer, scene: &SceneData) 
             blocks.extend_from_slice(bytes_of(&u));
             blocks.resize(offset + stride, 0);
             draws.push(GpuDraw {
+                instance: ii,
                 mesh: mi,
                 material: mat_index.unwrap_or(scene.materials.len()),
                 lightmap: lm.map_or(scene.lightmaps.len(), |l| l.atlas),
+                lightmapped: lm.is_some(),
                 uniform_offset: offset as u32,
+                uniform: u,
                 double_sided: mat.double_sided,
                 mirrored,
             });
@@ -665,7 +910,7 @@ fn draw_uniforms(device: &wgpu::Device, renderer: &Renderer, scene: &SceneData) 
     let draw_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
         label: Some("kiln draw uniforms"),
         contents: &blocks,
-        usage: wgpu::BufferUsages::UNIFORM,
+        usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
     });
     let draw_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
         label: Some("kiln draw bind group"),
@@ -679,5 +924,5 @@ fn draw_uniforms(device: &wgpu::Device, renderer: &Renderer, scene: &SceneData) 
             }),
         }],
     });
-    (draw_group, draws)
+    (draw_group, draw_buffer, draws)
 }

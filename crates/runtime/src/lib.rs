@@ -22,6 +22,7 @@ pub mod mips;
 pub mod offscreen;
 pub mod reference;
 pub mod scene;
+pub mod shadow;
 
 use std::path::{Path, PathBuf};
 
@@ -48,6 +49,10 @@ pub struct Lightmap {
     pub texels: Vec<[f32; 4]>,
     /// Its directional L1 image, when the bake wrote one (`--directional`).
     pub directional: Option<DirectionalMap>,
+    /// Its shadow mask (`--mixed shadowmask`) in the atlas's layout, top row
+    /// first: channel k the unoccluded fraction (0..=1, 8-bit steps) of mixed
+    /// light k.
+    pub shadowmask: Option<Vec<[f32; 4]>>,
 }
 
 /// How a directional light map stores L1 (docs/CONVENTIONS.md, "Directional
@@ -157,7 +162,47 @@ impl Lightmap {
             height,
             texels,
             directional: None,
+            shadowmask: None,
         })
+    }
+
+    /// Attach the shadow mask at `path` (a PNG as large as the atlas; its size
+    /// is read and checked before it is decoded).
+    pub fn load_shadowmask(&mut self, path: &Path) -> Result<(), RuntimeError> {
+        let bad = |message: String| RuntimeError::Format {
+            path: path.to_path_buf(),
+            message,
+        };
+        let open = || {
+            image::ImageReader::open(path)
+                .map_err(|error| RuntimeError::Io {
+                    path: path.to_path_buf(),
+                    error,
+                })?
+                .with_guessed_format()
+                .map_err(|error| RuntimeError::Io {
+                    path: path.to_path_buf(),
+                    error,
+                })
+        };
+        let (w, h) = open()?.into_dimensions().map_err(|e| bad(e.to_string()))?;
+        if (w as usize, h as usize) != (self.width, self.height) {
+            return Err(bad(format!(
+                "shadow mask is {w}×{h}, its atlas {}×{}",
+                self.width, self.height
+            )));
+        }
+        let img = open()?.decode().map_err(|e| bad(e.to_string()))?.into_rgba8();
+        self.shadowmask = Some(img.pixels().map(|p| p.0.map(|v| v as f32 / 255.0)).collect());
+        Ok(())
+    }
+
+    /// The shadow mask's value (0..=1) of `channel` at atlas uv, bilinear as the
+    /// GPU filters it; 1 without a mask.
+    pub fn sample_shadowmask(&self, u: f32, v: f32, channel: usize) -> f32 {
+        self.shadowmask
+            .as_ref()
+            .map_or(1.0, |m| bilinear(self.width, self.height, m, u, v)[channel.min(3)])
     }
 
     /// Read a light map and, with `dir`, its directional L1 image (which must
@@ -337,6 +382,14 @@ pub struct NodeLightmaps {
     pub atlases: Vec<String>,
     /// Per atlas, its directional L1 image's URI and mode (`atlases[i].directional`).
     pub directional: Vec<Option<(String, DirectionalMode)>>,
+    /// Per atlas, its shadow mask's URI and channels, light names
+    /// (`atlases[i].shadowmask`).
+    pub shadowmasks: Vec<Option<(String, Vec<String>)>>,
+    /// The bake mode of each light, by glTF node (root `kiln_lightmaps.lights`;
+    /// written when any light is not `baked`).
+    pub light_modes: Vec<(usize, kiln_scene::LightMode)>,
+    /// Whether the glTF has a root `extras.kiln_lightmaps` (a Kiln bake's output).
+    pub baked_by_kiln: bool,
 }
 
 /// Read `extras.kiln_lightmap` of every node and the atlas list of a lightmapped glTF.
@@ -361,7 +414,28 @@ pub fn node_lightmaps(gltf: &Path) -> Result<NodeLightmaps, RuntimeError> {
         path: gltf.to_path_buf(),
         message,
     };
-    let mut out = NodeLightmaps::default();
+    let mut out = NodeLightmaps {
+        baked_by_kiln: doc["extras"]["kiln_lightmaps"].is_object(),
+        ..Default::default()
+    };
+    for l in doc["extras"]["kiln_lightmaps"]["lights"]
+        .as_array()
+        .into_iter()
+        .flatten()
+    {
+        let node = l["node"].as_u64().map(|n| n as usize);
+        let mode = l["mode"].as_str().and_then(kiln_scene::LightMode::parse);
+        match (node, mode) {
+            (Some(n), Some(m)) => out.light_modes.push((n, m)),
+            (None, _) => {}
+            (_, None) => {
+                return Err(bad(format!(
+                    "extras.kiln_lightmaps.lights: light {:?} has no mode baked, mixed or realtime",
+                    l["name"]
+                )));
+            }
+        }
+    }
     for a in doc["extras"]["kiln_lightmaps"]["atlases"]
         .as_array()
         .into_iter()
@@ -384,6 +458,23 @@ pub fn node_lightmaps(gltf: &Path) -> Result<NodeLightmaps, RuntimeError> {
                 _ => {
                     return Err(bad(
                         "extras.kiln_lightmaps.atlases: directional needs a uri and a mode (mono-sh or sh)".into(),
+                    ));
+                }
+            }
+        });
+        let m = &a["shadowmask"];
+        out.shadowmasks.push(if m.is_null() {
+            None
+        } else {
+            let uri = m["uri"].as_str();
+            let channels: Option<Vec<String>> = m["channels"]
+                .as_array()
+                .and_then(|c| c.iter().map(|v| v.as_str().map(String::from)).collect());
+            match (uri, channels) {
+                (Some(u), Some(c)) if c.len() <= 4 => Some((u.to_string(), c)),
+                _ => {
+                    return Err(bad(
+                        "extras.kiln_lightmaps.atlases: shadowmask needs a uri and at most 4 channel names".into(),
                     ));
                 }
             }
@@ -548,6 +639,7 @@ mod tests {
             height: 1,
             texels: vec![[0.0; 4], [1.0, 2.0, 3.0, 1.0]],
             directional: None,
+            shadowmask: None,
         };
         assert_eq!(lm.sample_bilinear(0.25, 0.5), [0.0; 4]);
         assert_eq!(lm.sample_bilinear(0.75, 0.5), [1.0, 2.0, 3.0, 1.0]);

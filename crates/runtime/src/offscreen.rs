@@ -5,6 +5,7 @@
 use crate::RuntimeError;
 use crate::gpu::{Filtering, FrameParams, GpuScene, Renderer};
 use crate::scene::SceneData;
+use crate::shadow::ShadowSettings;
 use std::path::Path;
 
 /// A device to render with, and what it is.
@@ -75,7 +76,8 @@ impl Headless {
         })
     }
 
-    /// Render `scene` at `width`×`height` into linear RGBA f32, top row first.
+    /// Render `scene` at `width`×`height` into linear RGBA f32, top row first,
+    /// with the default shadow map.
     pub fn render(
         &self,
         scene: &SceneData,
@@ -84,12 +86,38 @@ impl Headless {
         height: u32,
         filtering: Filtering,
     ) -> Result<Vec<[f32; 4]>, RuntimeError> {
+        self.render_shadowed(scene, frame, (width, height), filtering, ShadowSettings::default())
+    }
+
+    /// [`render`](Self::render) with the shadow map built by `shadows`: the
+    /// frame's shadow passes, then its scene pass, as a game schedules them.
+    pub fn render_shadowed(
+        &self,
+        scene: &SceneData,
+        frame: &FrameParams,
+        (width, height): (u32, u32),
+        filtering: Filtering,
+        shadows: ShadowSettings,
+    ) -> Result<Vec<[f32; 4]>, RuntimeError> {
+        let renderer = Renderer::with_shadows(&self.device, self.format, filtering, shadows);
+        let gpu = GpuScene::upload(&self.device, &self.queue, &renderer, scene)?;
+        self.draw(&renderer, &[&gpu], frame, (width, height))
+    }
+
+    /// One frame of `scenes`, already uploaded for `renderer` (a renderer of
+    /// this device's [`format`](Self::format)): prepare, the shadow passes, and
+    /// one scene pass drawing every scene; linear RGBA f32, top row first.
+    pub fn draw(
+        &self,
+        renderer: &Renderer,
+        scenes: &[&GpuScene],
+        frame: &FrameParams,
+        (width, height): (u32, u32),
+    ) -> Result<Vec<[f32; 4]>, RuntimeError> {
         let (device, queue) = (&self.device, &self.queue);
         let format = self.format;
         // Validation errors come back as errors instead of wgpu's default panic.
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let renderer = Renderer::new(device, format, filtering);
-        let gpu = GpuScene::upload(device, queue, &renderer, scene)?;
         let extent = wgpu::Extent3d {
             width,
             height,
@@ -110,11 +138,12 @@ impl Headless {
             ..Default::default()
         });
         let depth_view = crate::gpu::depth_view(device, width, height);
-        renderer.prepare(queue, frame);
+        renderer.prepare(queue, frame, scenes);
         let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("kiln offscreen frame"),
         });
-        record_pass(&mut encoder, &color_view, &depth_view, &renderer, &gpu);
+        renderer.draw_shadows(&mut encoder, scenes);
+        record_pass(&mut encoder, &color_view, &depth_view, renderer, scenes);
         let readback = Readback::new(device, format, width, height);
         readback.copy(&mut encoder, &target, extent);
         queue.submit([encoder.finish()]);
@@ -125,19 +154,19 @@ impl Headless {
     }
 
     /// Draw `frames` frames of `scene` (uploaded once) into a `width`×`height`
-    /// target, each submitted and waited for: the seconds each took, for frame
-    /// time benchmarks (`kiln-bench preview`).
+    /// target, the shadow passes and the scene pass each submitted and waited
+    /// for: the seconds each took, for frame time benchmarks (`kiln-bench preview`).
     pub fn time_frames(
         &self,
         scene: &SceneData,
         frame: &FrameParams,
         (width, height): (u32, u32),
-        filtering: Filtering,
+        (filtering, shadows): (Filtering, ShadowSettings),
         frames: u32,
-    ) -> Result<Vec<f64>, RuntimeError> {
+    ) -> Result<FrameTimes, RuntimeError> {
         let (device, queue) = (&self.device, &self.queue);
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let renderer = Renderer::new(device, self.format, filtering);
+        let renderer = Renderer::with_shadows(device, self.format, filtering, shadows);
         let gpu = GpuScene::upload(device, queue, &renderer, scene)?;
         let target = device.create_texture(&wgpu::TextureDescriptor {
             label: Some("kiln timed colour"),
@@ -155,19 +184,25 @@ impl Headless {
         });
         let color_view = target.create_view(&wgpu::TextureViewDescriptor::default());
         let depth_view = crate::gpu::depth_view(device, width, height);
-        renderer.prepare(queue, frame);
-        let mut times = Vec::with_capacity(frames as usize);
-        for _ in 0..frames {
+        renderer.prepare(queue, frame, &[&gpu]);
+        let mut times = FrameTimes::default();
+        let submit = |record: &dyn Fn(&mut wgpu::CommandEncoder)| -> Result<f64, RuntimeError> {
             let t = std::time::Instant::now();
             let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("kiln timed frame"),
             });
-            record_pass(&mut encoder, &color_view, &depth_view, &renderer, &gpu);
+            record(&mut encoder);
             queue.submit([encoder.finish()]);
             device
                 .poll(wgpu::PollType::wait_indefinitely())
                 .map_err(|e| gpu_err(format!("waiting for the frame: {e}")))?;
-            times.push(t.elapsed().as_secs_f64());
+            Ok(t.elapsed().as_secs_f64())
+        };
+        for _ in 0..frames {
+            times.shadow.push(submit(&|e| renderer.draw_shadows(e, &[&gpu]))?);
+            times.main.push(submit(&|e| {
+                record_pass(e, &color_view, &depth_view, &renderer, &[&gpu])
+            })?);
         }
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(gpu_err(e));
@@ -176,13 +211,21 @@ impl Headless {
     }
 }
 
-/// The frame's one pass: clear colour and depth, draw the scene.
+/// Seconds per frame of [`Headless::time_frames`]: its shadow passes and its
+/// scene pass, each submitted and waited for on its own.
+#[derive(Debug, Clone, Default)]
+pub struct FrameTimes {
+    pub shadow: Vec<f64>,
+    pub main: Vec<f64>,
+}
+
+/// The frame's one scene pass: clear colour and depth, draw the scenes.
 fn record_pass(
     encoder: &mut wgpu::CommandEncoder,
     color_view: &wgpu::TextureView,
     depth_view: &wgpu::TextureView,
     renderer: &Renderer,
-    gpu: &GpuScene,
+    scenes: &[&GpuScene],
 ) {
     let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
         label: Some("kiln offscreen pass"),
@@ -205,7 +248,9 @@ fn record_pass(
         }),
         ..Default::default()
     });
-    renderer.draw(&mut pass, gpu);
+    for gpu in scenes {
+        renderer.draw(&mut pass, gpu);
+    }
 }
 
 /// A buffer the frame is copied into, rows padded to wgpu's copy alignment.

@@ -2,13 +2,17 @@
 //! ray per pixel centre, exact (perspective-correct) barycentrics at the hit, and
 //! the same shading — base colour (level 0, bilinear, the texture's 8-bit values)
 //! × (bilinear light map, evaluated with the MikkTSpace-mapped normal where it is
-//! directional, + realtime light with the same normal) +
-//! emission (factor × texture). Brute force over triangles: meant for small test scenes.
+//! directional, + realtime light with the same normal × its visibility) +
+//! emission (factor × texture). The visibility is what a shadow map
+//! approximates: a ray from the hit towards the light, against every caster
+//! (exact, no bias, no filter), and with a shadow-mask channel min(mask, ray).
+//! Brute force over triangles: meant for small test scenes.
 
 use crate::camera::Camera;
 use crate::gpu::FrameParams;
 use crate::mips::{self, Role};
 use crate::scene::{ImageData, MaterialData, SceneData};
+use crate::shadow::Casters;
 use glam::{DVec3, Vec2, Vec3, Vec4};
 
 /// Texels as the GPU sees them: 8-bit, decoded (sRGB for colour).
@@ -78,8 +82,13 @@ struct Textures {
 }
 
 /// Render `scene` as the GPU pass would, linear RGBA, top row first; alpha 0 where
-/// no surface is hit (the GPU clears to black there).
+/// no surface is hit (the GPU clears to black there). Every instance casts.
 pub fn render(scene: &SceneData, frame: &FrameParams, width: u32, height: u32) -> Vec<[f32; 4]> {
+    render_with(scene, frame, width, height, Casters::All)
+}
+
+/// [`render`] with the realtime light's shadows cast by `casters` only.
+pub fn render_with(scene: &SceneData, frame: &FrameParams, width: u32, height: u32, casters: Casters) -> Vec<[f32; 4]> {
     let textures = Textures {
         colour: scene
             .images
@@ -93,19 +102,24 @@ pub fn render(scene: &SceneData, frame: &FrameParams, width: u32, height: u32) -
             .collect(),
     };
     let tris = world_triangles(scene);
+    let shadow_tris: Vec<&Tri> = tris
+        .iter()
+        .filter(|t| casters == Casters::All || scene.instances[t.inst].lightmap.is_none())
+        .collect();
     let cam: &Camera = &frame.camera;
     let mut out = vec![[0.0f32; 4]; (width * height) as usize];
     for y in 0..height {
         for x in 0..width {
             let d = cam.ray(x as f32 + 0.5, y as f32 + 0.5, width, height).as_dvec3();
-            let Some(hit) = closest_hit(&tris, cam.position.as_dvec3(), d) else {
+            let Some(hit) = closest_hit(tris.iter(), cam.position.as_dvec3(), d) else {
                 continue;
             };
             let depth = hit.0 * d.dot(cam.forward.as_dvec3());
             if depth < cam.near as f64 || depth > cam.far as f64 {
                 continue;
             }
-            if let Some(c) = shade(scene, frame, &textures, hit) {
+            let p = cam.position.as_dvec3() + d * hit.0;
+            if let Some(c) = shade(scene, frame, &textures, hit, &|l| visible(&shadow_tris, hit.3, p, l)) {
                 out[(y * width + x) as usize] = [c.x, c.y, c.z, 1.0];
             }
         }
@@ -132,8 +146,20 @@ fn world_triangles(scene: &SceneData) -> Vec<Tri> {
     tris
 }
 
+/// Whether the point `p` on triangle `on` sees a distant light in direction
+/// `to_light` past every triangle of `casters`: a ray from `p`, lifted off its
+/// triangle's plane towards the light by a relative 1e-6 (rounding, not a bias).
+fn visible(casters: &[&Tri], on: &Tri, p: DVec3, to_light: DVec3) -> bool {
+    let mut ng = (on.p[1] - on.p[0]).cross(on.p[2] - on.p[0]).normalize_or_zero();
+    if ng.dot(to_light) < 0.0 {
+        ng = -ng;
+    }
+    let o = p + ng * (1e-6 * (1.0 + p.abs().max_element()));
+    closest_hit(casters.iter().copied(), o, to_light).is_none()
+}
+
 /// Closest hit (Möller–Trumbore in f64), both faces.
-fn closest_hit(tris: &[Tri], o: DVec3, d: DVec3) -> Option<Hit<'_>> {
+fn closest_hit<'a>(tris: impl Iterator<Item = &'a Tri>, o: DVec3, d: DVec3) -> Option<Hit<'a>> {
     let mut best: Option<Hit> = None;
     for t in tris {
         let (e1, e2) = (t.p[1] - t.p[0], t.p[2] - t.p[0]);
@@ -155,9 +181,16 @@ fn closest_hit(tris: &[Tri], o: DVec3, d: DVec3) -> Option<Hit<'_>> {
     best
 }
 
-/// `base_color × (lightmap + realtime light) + emission`, times exposure, at a hit
-/// (None for the back of a single-sided material).
-fn shade(scene: &SceneData, frame: &FrameParams, tex: &Textures, (_, b1, b2, t, front): Hit) -> Option<Vec3> {
+/// `base_color × (lightmap + realtime light × visibility) + emission`, times
+/// exposure, at a hit (None for the back of a single-sided material); `sees`
+/// tells whether the hit sees a light in a direction.
+fn shade(
+    scene: &SceneData,
+    frame: &FrameParams,
+    tex: &Textures,
+    (_, b1, b2, t, front): Hit,
+    sees: &dyn Fn(DVec3) -> bool,
+) -> Option<Vec3> {
     let default_material = MaterialData::default();
     let inst = &scene.instances[t.inst];
     let m = &scene.meshes[t.mesh];
@@ -212,7 +245,19 @@ fn shade(scene: &SceneData, frame: &FrameParams, tex: &Textures, (_, b1, b2, t, 
     }
     if let Some(dl) = frame.light {
         let to_light = -dl.direction.normalize_or(Vec3::NEG_Y);
-        light += dl.illuminance * n.dot(to_light).max(0.0) * std::f32::consts::FRAC_1_PI;
+        let cos = n.dot(to_light).max(0.0);
+        let mut shadow: f32 = if dl.shadows && cos > 0.0 && !sees(to_light.as_dvec3()) {
+            0.0
+        } else {
+            1.0
+        };
+        if let (Some(k), Some(l)) = (dl.shadowmask, inst.lightmap.filter(|l| l.atlas < scene.lightmaps.len())) {
+            let so = l.scale_offset;
+            let mask =
+                scene.lightmaps[l.atlas].sample_shadowmask(uv1.x * so[0] + so[2], uv1.y * so[1] + so[3], k as usize);
+            shadow = shadow.min(mask);
+        }
+        light += dl.illuminance * cos * shadow * std::f32::consts::FRAC_1_PI;
     }
     let emission = mat.emissive * colour(mat.emissive_texture).map_or(Vec3::ONE, |t| t.sample(uv0).truncate());
     Some((base.truncate() * light + emission) * frame.exposure)

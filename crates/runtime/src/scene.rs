@@ -29,6 +29,36 @@ pub struct MeshData {
     pub material: Option<usize>,
 }
 
+impl MeshData {
+    /// An axis-aligned box of half-extents `half` about the origin: 24 vertices
+    /// (flat normals, tangents along each face's u), uv0 and uv1 over [0, 1] per
+    /// face, counter-clockwise outside. For a game's own moving objects, and tests.
+    pub fn cuboid(half: Vec3) -> MeshData {
+        let mut m = MeshData::default();
+        for axis in 0..3 {
+            for sign in [1.0f32, -1.0] {
+                let mut n = Vec3::ZERO;
+                n[axis] = sign;
+                // u and v span the face so that u × v = n.
+                let mut u = Vec3::ZERO;
+                u[(axis + 1) % 3] = 1.0;
+                let v = n.cross(u);
+                let base = m.positions.len() as u32;
+                for (a, b) in [(-1.0f32, -1.0f32), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)] {
+                    m.positions.push((n + u * a + v * b) * half);
+                    m.normals.push(n);
+                    m.tangents.push(u.extend(1.0));
+                    let uv = Vec2::new((a + 1.0) * 0.5, (1.0 - b) * 0.5);
+                    m.uv0.push(uv);
+                    m.uv1.push(uv);
+                }
+                m.indices.extend([base, base + 1, base + 2, base, base + 2, base + 3]);
+            }
+        }
+        m
+    }
+}
+
 /// The part of a glTF material the pass shades with.
 #[derive(Debug, Clone)]
 pub struct MaterialData {
@@ -85,6 +115,24 @@ pub struct CameraData {
     pub zfar: Option<f32>,
 }
 
+/// A KHR_lights_punctual light and how the bake treated it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LightData {
+    pub name: String,
+    /// The glTF node that places it.
+    pub node: Option<usize>,
+    /// The mode the bake used: a runtime draws `Mixed` and `Realtime` lights.
+    pub mode: kiln_scene::LightMode,
+    pub kind: kiln_scene::LightKind,
+    /// Linear RGB × intensity (lux for directional lights, candela otherwise).
+    pub color: Vec3,
+    pub position: Vec3,
+    /// Unit direction the light travels.
+    pub direction: Vec3,
+    /// Its channel in the bake's shadow masks.
+    pub shadowmask: Option<u8>,
+}
+
 #[derive(Debug, Clone, Default)]
 pub struct SceneData {
     pub meshes: Vec<MeshData>,
@@ -93,6 +141,7 @@ pub struct SceneData {
     pub lightmaps: Vec<Lightmap>,
     pub instances: Vec<InstanceData>,
     pub cameras: Vec<CameraData>,
+    pub lights: Vec<LightData>,
 }
 
 impl SceneData {
@@ -160,6 +209,19 @@ impl SceneData {
             if let Some(k) = lm.texels.iter().position(|t| t.iter().any(|v| !v.is_finite())) {
                 return Err(format!("light map {i}: texel {k} is NaN or Inf"));
             }
+            if let Some(m) = &lm.shadowmask {
+                if m.len() != lm.width * lm.height {
+                    return Err(format!(
+                        "light map {i}: shadow mask of {} texels for {}×{}",
+                        m.len(),
+                        lm.width,
+                        lm.height
+                    ));
+                }
+                if m.iter().flatten().any(|v| !(0.0..=1.0).contains(v)) {
+                    return Err(format!("light map {i}: a shadow-mask value is outside 0..=1"));
+                }
+            }
         }
         for inst in &self.instances {
             if let Some(&m) = inst.meshes.iter().find(|&&m| m >= self.meshes.len()) {
@@ -173,6 +235,53 @@ impl SceneData {
             }
         }
         Ok(())
+    }
+
+    /// The directional light a runtime draws in real time with shadows: the first
+    /// `mixed` or `realtime` directional light, with its shadow-mask channel.
+    pub fn sun(&self) -> Option<crate::gpu::DirectionalLight> {
+        self.sun_light().map(|l| crate::gpu::DirectionalLight {
+            shadowmask: l.shadowmask,
+            ..crate::gpu::DirectionalLight::new(l.direction, l.color)
+        })
+    }
+
+    /// The name of the light [`sun`](Self::sun) draws.
+    pub fn sun_name(&self) -> Option<&str> {
+        self.sun_light().map(|l| l.name.as_str())
+    }
+
+    fn sun_light(&self) -> Option<&LightData> {
+        self.lights
+            .iter()
+            .find(|l| l.mode != kiln_scene::LightMode::Baked && l.kind == kiln_scene::LightKind::Directional)
+    }
+
+    /// Add the instances of `other` as dynamic objects (no light maps) placed by
+    /// `world` × their own transforms; their meshes, materials and images are
+    /// appended. Returns the indices of the new instances.
+    pub fn add_dynamic(&mut self, other: SceneData, world: Mat4) -> std::ops::Range<usize> {
+        let (m0, mat0, img0) = (self.meshes.len(), self.materials.len(), self.images.len());
+        let shift = |t: Option<usize>| t.map(|i| i + img0);
+        self.images.extend(other.images);
+        self.materials.extend(other.materials.into_iter().map(|m| MaterialData {
+            base_color_texture: shift(m.base_color_texture),
+            normal_texture: shift(m.normal_texture),
+            emissive_texture: shift(m.emissive_texture),
+            ..m
+        }));
+        self.meshes.extend(other.meshes.into_iter().map(|m| MeshData {
+            material: m.material.map(|k| k + mat0),
+            ..m
+        }));
+        let first = self.instances.len();
+        self.instances.extend(other.instances.into_iter().map(|i| InstanceData {
+            meshes: i.meshes.iter().map(|k| k + m0).collect(),
+            world: world * i.world,
+            lightmap: None,
+            ..i
+        }));
+        first..self.instances.len()
     }
 
     /// World-space bounds of every instance's vertices.
@@ -224,9 +333,30 @@ impl SceneData {
                     });
                 }
             }
+            let mut lm = lm;
+            if let Some((uri, _)) = refs.shadowmasks.get(i).cloned().flatten() {
+                lm.load_shadowmask(&dir.join(uri))?;
+            }
             lightmaps.push(lm);
         }
-        let data = Self::from_scene(&scene, &refs.nodes, lightmaps);
+        let mut data = Self::from_scene(&scene, &refs.nodes, lightmaps);
+        // A Kiln bake's output says how it baked each light: the root list where
+        // any light is not `baked`, else every light was baked.
+        if refs.baked_by_kiln {
+            for l in &mut data.lights {
+                l.mode = l
+                    .node
+                    .and_then(|n| refs.light_modes.iter().find(|(k, _)| *k == n))
+                    .map_or(kiln_scene::LightMode::Baked, |(_, m)| *m);
+            }
+        }
+        let channels = refs.shadowmasks.iter().flatten().next().map(|(_, c)| c.clone());
+        for l in &mut data.lights {
+            l.shadowmask = channels
+                .as_ref()
+                .and_then(|c| c.iter().position(|n| *n == l.name))
+                .map(|k| k as u8);
+        }
         data.validate().map_err(|message| RuntimeError::Format {
             path: gltf.to_path_buf(),
             message,
@@ -298,6 +428,20 @@ impl SceneData {
                 zfar: c.zfar,
             })
             .collect();
+        let lights = scene
+            .lights
+            .iter()
+            .map(|l| LightData {
+                name: l.name.clone(),
+                node: l.node,
+                mode: l.mode,
+                kind: l.kind,
+                color: l.color * l.intensity,
+                position: l.position.as_vec3(),
+                direction: l.direction.as_vec3().normalize_or(Vec3::NEG_Y),
+                shadowmask: None,
+            })
+            .collect();
         SceneData {
             meshes,
             materials,
@@ -305,6 +449,7 @@ impl SceneData {
             lightmaps,
             instances,
             cameras,
+            lights,
         }
     }
 }

@@ -453,10 +453,16 @@ fn preview(args: &[String]) {
                 directional: true,
             };
             let f = gpu
-                .time_frames(scene, &frame, (w, h), kiln_runtime::gpu::Filtering::default(), frames)
+                .time_frames(
+                    scene,
+                    &frame,
+                    (w, h),
+                    (kiln_runtime::gpu::Filtering::default(), Default::default()),
+                    frames,
+                )
                 .expect("frames render");
             // The first frame warms caches and compiles pipelines.
-            t.extend(&f[1..]);
+            t.extend(&f.main[1..]);
         }
     }
     let median = |v: &mut Vec<f64>| {
@@ -466,6 +472,89 @@ fn preview(args: &[String]) {
     let meds: Vec<f64> = times.iter_mut().map(median).collect();
     for (p, m) in scenes.iter().zip(&meds) {
         println!("{p}: {:.2} ms/frame median, {:.3}× the first", m * 1e3, m / meds[0]);
+    }
+}
+
+/// `kiln-bench shadows`: the runtime's shadow passes and scene pass on one baked
+/// glTF, drawn with its mixed or realtime sun (else a sun along −Y, tilted), for
+/// each shadow-map size and with shadows off, in interleaved rounds; medians,
+/// and each one's ratio to the unshadowed scene pass.
+fn shadows(args: &[String]) {
+    use kiln_runtime::shadow::ShadowSettings;
+    let (mut w, mut h, mut frames, mut rounds) = (960u32, 720u32, 20u32, 3usize);
+    let mut sizes = vec![1024u32, 4096];
+    let mut scene_path = None;
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        let mut val = || it.next().cloned().unwrap_or_else(|| panic!("{a} needs a value"));
+        match a.as_str() {
+            "--width" => w = val().parse().expect("--width W"),
+            "--height" => h = val().parse().expect("--height H"),
+            "--frames" => frames = val().parse().expect("--frames N"),
+            "--rounds" => rounds = val().parse().expect("--rounds N"),
+            "--sizes" => sizes = val().split(',').map(|v| v.parse().expect("--sizes N,N")).collect(),
+            s => scene_path = Some(s.to_string()),
+        }
+    }
+    let path = scene_path.expect("kiln-bench shadows BAKED.gltf");
+    let gpu = kiln_runtime::offscreen::Headless::new().expect("a wgpu adapter");
+    let scene = kiln_runtime::scene::SceneData::load_baked(path.as_ref()).expect("a baked glTF");
+    let aspect = w as f32 / h as f32;
+    let sun = scene.sun().unwrap_or_else(|| {
+        kiln_runtime::gpu::DirectionalLight::new(glam::Vec3::new(0.4, -1.0, 0.3), glam::Vec3::splat(3.0))
+    });
+    println!(
+        "adapter: {}, {path}, {w}×{h}, sun {}, {frames} frames × {rounds} rounds",
+        gpu.adapter,
+        scene.sun_name().unwrap_or("(none in the bake: a default one)")
+    );
+    // Off first, then each size: (label, shadows on, settings).
+    let mut cases: Vec<(String, bool, ShadowSettings)> = vec![("off".into(), false, ShadowSettings::default())];
+    for &s in &sizes {
+        let settings = ShadowSettings {
+            size: s,
+            ..Default::default()
+        };
+        cases.push((format!("{s}² × {} cascades", settings.cascades), true, settings));
+    }
+    let mut times: Vec<(Vec<f64>, Vec<f64>)> = vec![(Vec::new(), Vec::new()); cases.len()];
+    for _ in 0..rounds {
+        for ((_, on, settings), t) in cases.iter().zip(&mut times) {
+            let frame = kiln_runtime::gpu::FrameParams {
+                camera: kiln_runtime::camera::Camera::framing(&scene, aspect, None, None, None),
+                aspect,
+                light: Some(kiln_runtime::gpu::DirectionalLight { shadows: *on, ..sun }),
+                exposure: 1.0,
+                directional: true,
+            };
+            let f = gpu
+                .time_frames(
+                    &scene,
+                    &frame,
+                    (w, h),
+                    (kiln_runtime::gpu::Filtering::default(), *settings),
+                    frames,
+                )
+                .expect("frames render");
+            // The first frame warms caches and compiles pipelines.
+            t.0.extend(&f.shadow[1..]);
+            t.1.extend(&f.main[1..]);
+        }
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let base = median(&mut times[0].1.clone());
+    for ((label, _, _), (sh, main)) in cases.iter().zip(&mut times) {
+        let (s, m) = (median(sh), median(main));
+        println!(
+            "{label}: shadow passes {:.2} ms, scene pass {:.2} ms ({:.3}× unshadowed), frame {:.3}× unshadowed",
+            s * 1e3,
+            m * 1e3,
+            m / base,
+            (s + m) / base
+        );
     }
 }
 
@@ -479,6 +568,7 @@ fn main() {
         Some("raw") => return raw(&args[1..]),
         Some("encodings") => return encodings(&args[1..]),
         Some("preview") => return preview(&args[1..]),
+        Some("shadows") => return shadows(&args[1..]),
         Some("scale") => return scale::run(&args[1..]),
         Some("lightmap") => {}
         _ => {
@@ -492,6 +582,9 @@ fn main() {
             eprintln!("       kiln-bench raw [SCENE] [--repeat N]");
             eprintln!("       kiln-bench encodings [SCENE] [--resolution N] [--samples N]");
             eprintln!("       kiln-bench preview BAKED.gltf... [--width W] [--height H] [--frames N] [--rounds N]");
+            eprintln!(
+                "       kiln-bench shadows BAKED.gltf [--sizes 1024,4096] [--width W] [--height H] [--frames N] [--rounds N]"
+            );
             eprintln!("       kiln-bench scale [--max-segments N] [--max-resolution R]");
             std::process::exit(2);
         }

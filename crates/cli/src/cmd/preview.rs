@@ -3,6 +3,7 @@
 use super::{parse_rgb, parse_vec3};
 use clap::Args;
 use glam::Vec3;
+use kiln_runtime::shadow::{Casters, ShadowSettings};
 use kiln_runtime::{camera::Camera, gpu, offscreen, scene::SceneData};
 use std::path::PathBuf;
 
@@ -32,9 +33,34 @@ pub struct PreviewArgs {
     /// Multiply the image by E (default: 1, none for EXR).
     #[arg(long, value_name = "E")]
     pub exposure: Option<f32>,
-    /// Realtime directional light: direction it travels (added over the light map).
+    /// Realtime directional light: direction it travels (added over the light
+    /// map, shadowed). Replaces the bake's mixed or realtime sun, which is drawn
+    /// by default.
     #[arg(long, value_parser = parse_vec3, value_name = "X,Y,Z", allow_hyphen_values = true)]
     pub light_dir: Option<[f32; 3]>,
+    /// Do not draw the bake's mixed or realtime sun.
+    #[arg(long, conflicts_with = "light_dir")]
+    pub no_sun: bool,
+    /// Draw the realtime light without its shadow map (the shadow mask still applies).
+    #[arg(long)]
+    pub no_shadows: bool,
+    /// Side of each shadow cascade's map, texels.
+    #[arg(long, value_name = "N", default_value_t = 2048, value_parser = clap::value_parser!(u32).range(16..=8192))]
+    pub shadow_map: u32,
+    /// Shadow cascades (1 to 4).
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=4))]
+    pub cascades: u32,
+    /// Realtime shadows end this far from the camera (default: as far as the scene reaches).
+    #[arg(long, value_name = "D")]
+    pub shadow_distance: Option<f32>,
+    /// What casts into the shadow map: all (default) or dynamic (only objects
+    /// without a light map; static shadows then come from a shadow mask).
+    #[arg(long, value_parser = parse_casters, default_value = "all")]
+    pub casters: Casters,
+    /// A moving object: a glTF or OBJ drawn as a dynamic object (no light map,
+    /// casts and receives the realtime shadow), translated by X,Y,Z. Repeatable.
+    #[arg(long, value_name = "FILE[@X,Y,Z]")]
+    pub dynamic: Vec<String>,
     /// Realtime light illuminance, linear RGB.
     #[arg(long, value_parser = parse_rgb, default_value = "3,3,3", requires = "light_dir")]
     pub light_color: [f32; 3],
@@ -58,6 +84,30 @@ pub struct Rendered {
     pub args: PreviewArgs,
     pub adapter: String,
     pub seconds: f64,
+    /// The realtime light drawn: the bake's sun's name, or "--light-dir".
+    pub sun: Option<String>,
+    /// Mixed or realtime lights of the bake this pass does not draw (it draws
+    /// one directional light), with why.
+    pub undrawn: Vec<String>,
+}
+
+fn parse_casters(s: &str) -> Result<Casters, String> {
+    match s {
+        "all" => Ok(Casters::All),
+        "dynamic" => Ok(Casters::Dynamic),
+        _ => Err(format!("'{s}': expected all or dynamic")),
+    }
+}
+
+/// `FILE[@X,Y,Z]` of `--dynamic`.
+fn parse_dynamic(s: &str) -> anyhow::Result<(PathBuf, Vec3)> {
+    match s.rsplit_once('@') {
+        Some((file, at)) => {
+            let v = parse_vec3(at).map_err(|e| anyhow::anyhow!("--dynamic {s}: {e}"))?;
+            Ok((PathBuf::from(file), Vec3::from_array(v)))
+        }
+        None => Ok((PathBuf::from(s), Vec3::ZERO)),
+    }
 }
 
 pub fn run(a: PreviewArgs) -> anyhow::Result<Rendered> {
@@ -73,7 +123,18 @@ pub fn run(a: PreviewArgs) -> anyhow::Result<Rendered> {
     if fov.is_some_and(|f| !(f > 0.0 && f < std::f32::consts::PI)) {
         anyhow::bail!("--fov-y must be between 0 and 180 degrees");
     }
-    let scene = SceneData::load_baked(&a.gltf)?;
+    if a.shadow_distance.is_some_and(|d| !(d.is_finite() && d > 0.0)) {
+        anyhow::bail!("--shadow-distance must be a positive number");
+    }
+    let mut scene = SceneData::load_baked(&a.gltf)?;
+    for d in &a.dynamic {
+        let (file, at) = parse_dynamic(d)?;
+        let loaded = kiln_scene::load(&file)?;
+        let data = SceneData::from_scene(&loaded, &[], Vec::new());
+        data.validate()
+            .map_err(|e| anyhow::anyhow!("--dynamic {}: {e}", file.display()))?;
+        scene.add_dynamic(data, glam::Mat4::from_translation(at));
+    }
     let aspect = a.width as f32 / a.height as f32;
     let camera = Camera::framing(
         &scene,
@@ -82,27 +143,61 @@ pub fn run(a: PreviewArgs) -> anyhow::Result<Rendered> {
         a.look_at.map(Vec3::from_array),
         fov,
     );
+    let (light, sun) = match (a.light_dir, a.no_sun) {
+        (Some(d), _) => (
+            Some(gpu::DirectionalLight::new(
+                Vec3::from_array(d),
+                Vec3::from_array(a.light_color),
+            )),
+            Some("--light-dir".to_string()),
+        ),
+        (None, true) => (None, None),
+        (None, false) => (scene.sun(), scene.sun_name().map(String::from)),
+    };
+    let light = light.map(|l| gpu::DirectionalLight {
+        shadows: !a.no_shadows,
+        ..l
+    });
+    let undrawn = scene
+        .lights
+        .iter()
+        .filter(|l| l.mode != kiln_scene::LightMode::Baked && Some(&l.name) != sun.as_ref())
+        .map(|l| {
+            let why = if l.kind == kiln_scene::LightKind::Directional {
+                "the pass draws one directional light"
+            } else {
+                "the pass draws directional lights only"
+            };
+            format!("{} ({}): {why}", l.name, l.mode.name())
+        })
+        .collect();
     let frame = gpu::FrameParams {
         camera,
         aspect,
-        light: a.light_dir.map(|d| gpu::DirectionalLight {
-            direction: Vec3::from_array(d),
-            illuminance: Vec3::from_array(a.light_color),
-        }),
+        light,
         exposure: a.exposure.unwrap_or(1.0),
         directional: !a.no_directional,
+    };
+    let shadows = ShadowSettings {
+        size: a.shadow_map,
+        cascades: a.cascades,
+        distance: a.shadow_distance,
+        casters: a.casters,
+        ..Default::default()
     };
     let headless = offscreen::Headless::new()?;
     let filtering = gpu::Filtering {
         trilinear: !a.no_trilinear,
         anisotropy: a.anisotropy.clamp(1, 16),
     };
-    let big = headless.render(&scene, &frame, a.width * n, a.height * n, filtering)?;
+    let big = headless.render_shadowed(&scene, &frame, (a.width * n, a.height * n), filtering, shadows)?;
     let pixels = offscreen::downsample(&big, a.width, a.height, n);
     offscreen::write_image(&a.out, a.width, a.height, &pixels)?;
     Ok(Rendered {
         adapter: headless.adapter.to_string(),
         args: a,
         seconds: t0.elapsed().as_secs_f64(),
+        sun,
+        undrawn,
     })
 }

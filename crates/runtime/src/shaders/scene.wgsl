@@ -8,8 +8,11 @@
 //   A directional light map (flags.w layers of L1, stacked vertically in
 //   lightmap_dir_texture) is evaluated at the mapped normal N: see
 //   directional_irradiance and docs/CONVENTIONS.md, "Directional light maps";
-// - direct: the optional realtime directional light, E⊥·max(N·L, 0)/π with the
-//   mapped normal N;
+// - direct: the optional realtime directional light, E⊥·max(N·L, 0)/π × shadow
+//   with the mapped normal N; shadow = the shadow map's PCF term (shadow_term),
+//   and with a shadow-mask channel min(mask, shadow map) on light-mapped
+//   receivers (docs/CONVENTIONS.md, "Mixed lighting"; the CPU definition is
+//   kiln_runtime::reference);
 // - N: tangent-space normal mapping in the MikkTSpace convention: per fragment,
 //   from the interpolated, unnormalised normal n and tangent t,
 //   b = w·s·cross(n, t) and N = normalize(x·t + y·b + z·n), with x and y scaled by
@@ -25,6 +28,16 @@ struct Frame {
     light_color: vec4<f32>,
     // x: exposure; y: 1 when directional light maps are evaluated.
     params: vec4<f32>,
+    // xyz: camera forward; w: −forward·position (view depth = dot(xyz, p) + w).
+    view_depth: vec4<f32>,
+    // x: cascades in use (0: no shadow map); y: shadow-mask channel (−1: none);
+    // z: depth bias and w: slope bias (per unit tan θ), in texels of the cascade.
+    shadow: vec4<f32>,
+    // View depth where cascade i ends.
+    cascade_far: vec4<f32>,
+    // World size of a texel of cascade i.
+    cascade_texel: vec4<f32>,
+    cascades: array<mat4x4<f32>, 4>,
 };
 
 struct Draw {
@@ -41,6 +54,10 @@ struct Draw {
 };
 
 @group(0) @binding(0) var<uniform> frame: Frame;
+@group(0) @binding(1) var shadow_map: texture_depth_2d_array;
+@group(0) @binding(2) var shadow_sampler: sampler_comparison;
+// The caster pass's own group 0: the cascade being drawn.
+@group(0) @binding(3) var<uniform> caster_view_proj: mat4x4<f32>;
 @group(1) @binding(0) var<uniform> draw: Draw;
 @group(2) @binding(0) var base_color_texture: texture_2d<f32>;
 @group(2) @binding(1) var normal_texture: texture_2d<f32>;
@@ -49,6 +66,7 @@ struct Draw {
 @group(3) @binding(0) var lightmap_texture: texture_2d<f32>;
 @group(3) @binding(1) var lightmap_sampler: sampler;
 @group(3) @binding(2) var lightmap_dir_texture: texture_2d<f32>;
+@group(3) @binding(3) var shadowmask_texture: texture_2d<f32>;
 
 struct VertexIn {
     @location(0) position: vec3<f32>,
@@ -64,6 +82,7 @@ struct VertexOut {
     @location(1) tangent: vec4<f32>,
     @location(2) uv0: vec2<f32>,
     @location(3) uv1: vec2<f32>,
+    @location(4) world: vec3<f32>,
 };
 
 @vertex
@@ -77,7 +96,54 @@ fn vs_main(v: VertexIn) -> VertexOut {
     out.tangent = vec4<f32>(m * v.tangent.xyz, v.tangent.w);
     out.uv0 = v.uv0;
     out.uv1 = v.uv1;
+    out.world = world.xyz;
     return out;
+}
+
+// The shadow map's caster pass: depth only, from the light.
+@vertex
+fn vs_shadow(@location(0) position: vec3<f32>) -> @builtin(position) vec4<f32> {
+    return caster_view_proj * draw.model * vec4<f32>(position, 1.0);
+}
+
+// Visibility (0..1) of the realtime light at world point p with surface normal n
+// (unit, facing the viewer's side): the cascade holding p's view depth, p moved
+// towards the light by (depth bias + slope bias × tan θ) texels of that cascade
+// (tan θ of n against the light, at most 10), then 3×3 taps one texel apart of
+// the 2×2 bilinear comparison (kiln_runtime::shadow). 1 beyond the last
+// cascade and outside the map. The light-space position is computed per
+// fragment from the interpolated world position, so it is perspective-correct.
+fn shadow_term(p: vec3<f32>, n: vec3<f32>) -> f32 {
+    let count = u32(frame.shadow.x);
+    let depth = dot(frame.view_depth.xyz, p) + frame.view_depth.w;
+    var c = 0u;
+    loop {
+        if c >= count || depth <= frame.cascade_far[c] {
+            break;
+        }
+        c += 1u;
+    }
+    if c >= count {
+        return 1.0;
+    }
+    let texel = frame.cascade_texel[c];
+    let cos_t = clamp(dot(n, frame.light_dir.xyz), 1e-4, 1.0);
+    let tan_t = min(sqrt(1.0 - cos_t * cos_t) / cos_t, 10.0);
+    let q = p + frame.light_dir.xyz * ((frame.shadow.z + frame.shadow.w * tan_t) * texel);
+    let clip = frame.cascades[c] * vec4<f32>(q, 1.0);
+    let uv = vec2<f32>(clip.x * 0.5 + 0.5, 0.5 - clip.y * 0.5);
+    if any(uv < vec2<f32>(0.0)) || any(uv > vec2<f32>(1.0)) || clip.z > 1.0 {
+        return 1.0;
+    }
+    let step = 1.0 / vec2<f32>(textureDimensions(shadow_map));
+    var lit = 0.0;
+    for (var j = -1; j <= 1; j += 1) {
+        for (var i = -1; i <= 1; i += 1) {
+            let at = uv + vec2<f32>(f32(i), f32(j)) * step;
+            lit += textureSampleCompareLevel(shadow_map, shadow_sampler, at, c, clip.z);
+        }
+    }
+    return lit / 9.0;
 }
 
 const INV_PI: f32 = 0.31830988618379067;
@@ -166,7 +232,18 @@ fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) ve
         }
     }
     if frame.light_dir.w > 0.0 {
-        light += frame.light_color.rgb * max(dot(n, frame.light_dir.xyz), 0.0) * INV_PI;
+        let cos_l = max(dot(n, frame.light_dir.xyz), 0.0);
+        var shadow = 1.0;
+        if cos_l > 0.0 {
+            shadow = shadow_term(in.world, n_surface);
+            let channel = i32(frame.shadow.y);
+            if channel >= 0 && draw.flags.x != 0u {
+                let so = draw.lightmap_scale_offset;
+                let mask = textureSampleLevel(shadowmask_texture, lightmap_sampler, in.uv1 * so.xy + so.zw, 0.0);
+                shadow = min(shadow, mask[channel]);
+            }
+        }
+        light += frame.light_color.rgb * cos_l * shadow * INV_PI;
     }
     let emission = draw.emissive.rgb * textureSample(emissive_texture, material_sampler, in.uv0).rgb;
     let colour = base.rgb * light + emission;
