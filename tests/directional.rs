@@ -74,6 +74,7 @@ fn render_tilted(out: &Path, deg: Option<f32>, directional: bool) -> (Vec3, Vec3
         light: None,
         exposure: 1.0,
         directional,
+        punctual: Vec::new(),
     };
     let filtering = Filtering {
         trilinear: false,
@@ -389,6 +390,7 @@ fn normal_mapped_panels_shade_like_the_geometry_column_under_baked_light() {
             light: None,
             exposure: 1.0,
             directional,
+            punctual: Vec::new(),
         };
         Headless::new()
             .unwrap()

@@ -203,6 +203,7 @@ fn textured_lightmapped_plane_matches_the_cpu_reference() {
         light: None,
         exposure: 1.0,
         directional: true,
+        punctual: Vec::new(),
     };
     let gpu = Headless::new().unwrap();
     eprintln!("adapter: {}", gpu.adapter);
@@ -293,6 +294,7 @@ fn directional_light_maps_match_the_cpu_reference() {
             light: None,
             exposure: 1.0,
             directional,
+            punctual: Vec::new(),
         };
         let g = Headless::new()
             .unwrap()
@@ -349,6 +351,7 @@ fn normal_mapped_plane_under_the_realtime_light_matches_the_cpu_reference() {
         )),
         exposure: 1.0,
         directional: true,
+        punctual: Vec::new(),
     };
     let g = Headless::new()
         .unwrap()
@@ -402,6 +405,7 @@ fn interpolation_is_perspective_correct() {
         light: None,
         exposure: 1.0,
         directional: true,
+        punctual: Vec::new(),
     };
     let img = Headless::new()
         .unwrap()
@@ -487,6 +491,7 @@ fn chart_borders_show_no_seams_at_any_zoom() {
             light: None,
             exposure: 1.0,
             directional: true,
+            punctual: Vec::new(),
         };
         let img = gpu.render(&scene, &frame, w, h, Filtering::default()).unwrap();
         let px = interior(&img, &img, w, h);
@@ -632,6 +637,7 @@ fn filtering_settings_reach_the_sampler() {
         light: None,
         exposure: 1.0,
         directional: true,
+        punctual: Vec::new(),
     };
     let gpu = Headless::new().unwrap();
     let render = |trilinear, anisotropy| {
@@ -659,6 +665,7 @@ fn supersampling_antialiases_silhouettes_and_keeps_interiors() {
         light: None,
         exposure: 1.0,
         directional: true,
+        punctual: Vec::new(),
     };
     let one = gpu.render(&scene, &frame, w, h, ISOTROPIC).unwrap();
     let big = gpu.render(&scene, &frame, 4 * w, 4 * h, ISOTROPIC).unwrap();
@@ -689,6 +696,7 @@ fn inconsistent_scenes_are_refused_not_drawn() {
         light: None,
         exposure: 1.0,
         directional: true,
+        punctual: Vec::new(),
     };
     let good = unlit_textured(plane_mesh(1.0), image(1, 1, |_, _| [1.0; 4]), false);
     assert!(gpu.render(&good, &frame, 8, 8, ISOTROPIC).is_ok());
@@ -746,6 +754,7 @@ fn a_mirrored_instance_shades_like_its_unmirrored_twin() {
         light: Some(DirectionalLight::new(Vec3::new(0.0, -1.0, 0.8), Vec3::splat(3.0))),
         exposure: 1.0,
         directional: true,
+        punctual: Vec::new(),
     };
     let gpu = Headless::new().unwrap();
     let centre = |img: &[[f32; 4]]| img[(h / 2 * w + w / 2) as usize][0];

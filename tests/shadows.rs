@@ -99,6 +99,7 @@ fn frame(camera: Camera, (w, h): (u32, u32), light: Option<DirectionalLight>) ->
         light,
         exposure: 1.0,
         directional: true,
+        punctual: Vec::new(),
     }
 }
 
@@ -405,7 +406,7 @@ fn baked_indirect_plus_the_realtime_sun_matches_the_fully_baked_sun() {
         rgba(&p)
     };
     let b = shot("baked", "baked.png", &[]);
-    let i = shot("mixed", "indirect.png", &["--no-sun"]);
+    let i = shot("mixed", "indirect.png", &["--no-lights"]);
     for (bake, out, extra) in [
         ("mixed", "mixed.png", &[][..]),
         ("mask", "mask-all.png", &[][..]),
@@ -508,4 +509,100 @@ fn a_damaged_shadow_mask_or_a_bad_transform_is_an_error_not_a_panic() {
         gpu.set_world(&headless.queue, 0, Mat4::from_translation(Vec3::X))
             .is_ok()
     );
+}
+
+#[test]
+fn spot_and_point_lights_match_the_reference_falloff_and_shadow() {
+    // A shadowed spot (cone 25°–40°, range 8) over a floating board and an
+    // unshadowed point light (range 5): the GPU's falloff, range window, cone
+    // and spot shadow map against the reference's exact formulas and rays, on
+    // every pixel 2 px from any edge of the reference image.
+    let size = (320, 240);
+    let mut s = floor_scene(4.0, false);
+    add_box(&mut s, Vec3::new(0.2, 1.0, 0.1), Vec3::new(0.5, 0.05, 0.4), false);
+    let cam = Camera::look_at(Vec3::new(0.0, 4.5, 4.0), Vec3::ZERO, 0.9, 0.1, 40.0);
+    let mut f = frame(cam, size, None);
+    f.punctual = vec![
+        kiln_runtime::gpu::PunctualLight {
+            position: Vec3::new(-0.5, 3.0, -0.3),
+            direction: Vec3::new(0.15, -1.0, 0.1).normalize(),
+            intensity: Vec3::splat(20.0),
+            range: Some(8.0),
+            cone: Some((25f32.to_radians(), 40f32.to_radians())),
+            shadows: true,
+            shadowmask: None,
+        },
+        kiln_runtime::gpu::PunctualLight {
+            position: Vec3::new(2.0, 0.8, 1.5),
+            direction: Vec3::NEG_Z,
+            intensity: Vec3::new(2.0, 1.0, 0.5),
+            range: Some(5.0),
+            cone: None,
+            shadows: false,
+            shadowmask: None,
+        },
+    ];
+    let gpu = Headless::new()
+        .unwrap()
+        .render(&s, &f, size.0, size.1, Filtering::default())
+        .unwrap();
+    let cpu = reference::render(&s, &f, size.0, size.1);
+    save("shadows-spot-gpu.png", size, &gpu);
+    save("shadows-spot-cpu.png", size, &cpu);
+    // Classes by the spot's share: shadowed floor reads the point light and
+    // indirect light only, far below the spot's lit value under its axis.
+    let (far, worst, n) = against_reference(&gpu, &cpu, size, (1.5, ALBEDO * INDIRECT), 2);
+    let floor_lit = cpu.iter().filter(|p| p[1] > 0.5).count();
+    eprintln!(
+        "spot + point: {n} flat pixels compared, {floor_lit} in the spot's light, worst {worst:.4}, {} class mismatches off edges",
+        far.len()
+    );
+    assert!(
+        n > 20_000 && floor_lit > 5_000,
+        "{n} compared, {floor_lit} lit by the spot"
+    );
+    assert!(worst < 0.01, "GPU and reference differ by {worst} away from edges");
+    assert!(far.is_empty(), "{} pixels off the spot's shadow edge", far.len());
+}
+
+/// The mixed-sun scene with a spot straight above the plane instead of its sun
+/// (cone 40°–50°, 27 cd: 3 lux under it, the sun's illuminance).
+fn mixed_spot_scene(mode: Option<&str>) -> kiln_fixtures::Scene {
+    let spot = kiln_fixtures::Light::Spot {
+        color: [1.0; 3],
+        intensity: 27.0,
+        inner: 40f32.to_radians(),
+        outer: 50f32.to_radians(),
+    };
+    mixed_light_scene(
+        mode,
+        ("spot", spot),
+        Vec3::new(0.3, 3.0, 0.2),
+        Vec3::new(-0.1, -1.0, 0.0),
+    )
+}
+
+#[test]
+fn baked_indirect_plus_the_realtime_spot_matches_the_fully_baked_spot() {
+    // The consistency test with a spot: its shadow map is a perspective one.
+    let d = tempfile::tempdir().unwrap();
+    let args = ["--resolution", "128", "--samples", "64", "--denoise", "off"];
+    let baked = write_scene(&mixed_spot_scene(None), d.path(), "baked.gltf");
+    bake_ok(&baked, &d.path().join("baked"), &args);
+    let mixed = write_scene(&mixed_spot_scene(Some("mixed")), d.path(), "mixed.gltf");
+    bake_ok(&mixed, &d.path().join("mixed"), &args);
+    let view: [&str; 6] = ["0,5,4", "0,0,0", "40", "480", "360", "0.1"];
+    let shot = |bake: &str, out: &str, extra: &[&str]| {
+        let p = d.path().join(out);
+        kiln_preview_from(&d.path().join(bake).join(format!("{bake}.gltf")), &p, &view, extra);
+        std::fs::copy(&p, test_output_dir().join(format!("shadows-spot-consistency-{out}"))).unwrap();
+        rgba(&p)
+    };
+    let b = shot("baked", "baked.png", &[]);
+    let i = shot("mixed", "indirect.png", &["--no-lights"]);
+    let m = shot("mixed", "mixed.png", &[]);
+    // The spot's direct light on the plane under it: ρ·E/π with E = 3 lux.
+    let c = mixed_consistency(&b, &m, &i, 0.6 * 3.0 / std::f32::consts::PI);
+    eprintln!("mixed spot: {c:?}");
+    c.assert_within_bounds();
 }

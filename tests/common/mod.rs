@@ -242,7 +242,20 @@ pub fn linear(c: u8) -> f32 {
 /// A 4×4 white plane, a light-mapped white board floating above it and a sun
 /// at ~60° elevation of illuminance 3, `mode` on its node; black sky.
 pub fn mixed_sun_scene(mode: Option<&str>) -> kiln_fixtures::Scene {
-    use glam::Vec3;
+    let sun = kiln_fixtures::Light::Directional {
+        color: [1.0; 3],
+        intensity: 3.0,
+    };
+    mixed_light_scene(mode, ("sun", sun), Vec3::new(0.0, 4.0, 0.0), Vec3::new(0.5, -1.0, 0.2))
+}
+
+/// [`mixed_sun_scene`] with `light` (name, light) at `pos` pointing along `dir`.
+pub fn mixed_light_scene(
+    mode: Option<&str>,
+    (name, light): (&str, kiln_fixtures::Light),
+    pos: Vec3,
+    dir: Vec3,
+) -> kiln_fixtures::Scene {
     let mut s = kiln_fixtures::Scene::default();
     let white = s.material("white", [0.6; 3], [0.0; 3]);
     let mesh = plane(&mut s, 2.0, white);
@@ -254,15 +267,7 @@ pub fn mixed_sun_scene(mode: Option<&str>) -> kiln_fixtures::Scene {
     board.cuboid(Vec3::new(-0.3, 0.6, 0.0), Vec3::new(0.5, 0.05, 0.5), false);
     let bm = s.mesh("board", vec![board]);
     s.node("board", bm, Vec3::ZERO);
-    let sun = s.light(
-        "sun",
-        kiln_fixtures::Light::Directional {
-            color: [1.0; 3],
-            intensity: 3.0,
-        },
-        Vec3::new(0.0, 4.0, 0.0),
-        Vec3::new(0.5, -1.0, 0.2),
-    );
+    let sun = s.light(name, light, pos, dir);
     if let Some(m) = mode {
         s.nodes[sun].extras = Some(serde_json::json!({"kiln": {"mode": m}}));
     }

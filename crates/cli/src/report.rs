@@ -257,15 +257,15 @@ pub fn preview(r: &preview::Rendered) {
         r.adapter,
         r.seconds
     );
-    if let Some(s) = &r.sun {
+    if !r.drawn.is_empty() {
         let shadows = if r.args.no_shadows {
-            "unshadowed"
+            "without shadow maps"
         } else {
-            "with its shadow map"
+            "with shadow maps"
         };
-        println!("realtime light: {s}, {shadows}");
+        println!("realtime lights: {} ({shadows})", r.drawn.join(", "));
     }
     for u in &r.undrawn {
-        println!("warning: light {u}; it is missing from the image");
+        println!("warning: light {u}");
     }
 }

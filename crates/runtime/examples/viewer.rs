@@ -178,6 +178,7 @@ impl ApplicationHandler for App {
                     light,
                     exposure: 1.0,
                     directional: true,
+                    punctual: Vec::new(),
                 };
                 let wgpu::CurrentSurfaceTexture::Success(output) = g.surface.get_current_texture() else {
                     g.surface.configure(&g.device, &g.config);

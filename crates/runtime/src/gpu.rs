@@ -93,13 +93,43 @@ impl DirectionalLight {
     }
 }
 
-/// What changes per frame.
+/// The most point and spot lights a frame draws, and of them the most spots
+/// with shadow maps.
+pub const MAX_PUNCTUAL: usize = 8;
+pub const MAX_SPOT_SHADOWS: usize = 4;
+
+/// A realtime point or spot light, in KHR_lights_punctual's units as the baker
+/// reads them (docs/CONVENTIONS.md, "Lights"): E = I·cos θ / r², the spec's
+/// range window and cone falloff.
 #[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PunctualLight {
+    pub position: Vec3,
+    /// Unit direction a spot points along (unused by a point light).
+    pub direction: Vec3,
+    /// Intensity × colour, linear RGB, candela.
+    pub intensity: Vec3,
+    /// Distance beyond which it has no effect (None: infinite).
+    pub range: Option<f32>,
+    /// A spot's inner and outer cone angles from its axis, radians; None: a
+    /// point light.
+    pub cone: Option<(f32, f32)>,
+    /// Shadowed by a perspective shadow map (spots only; points are drawn
+    /// unshadowed: their static shadows come from a shadow mask).
+    pub shadows: bool,
+    /// The light's channel in the bake's shadow masks.
+    pub shadowmask: Option<u8>,
+}
+
+/// What changes per frame.
+#[derive(Debug, Clone, PartialEq)]
 pub struct FrameParams {
     pub camera: Camera,
     /// Width / height of the target.
     pub aspect: f32,
     pub light: Option<DirectionalLight>,
+    /// Realtime point and spot lights (the first [`MAX_PUNCTUAL`] are drawn;
+    /// the first [`MAX_SPOT_SHADOWS`] shadowed spots get shadow maps).
+    pub punctual: Vec<PunctualLight>,
     /// Output = shading × exposure.
     pub exposure: f32,
     /// Evaluate directional light maps with the mapped normal where a bake
@@ -124,6 +154,24 @@ struct FrameUniform {
     /// World size of a texel of each cascade.
     cascade_texel: [f32; 4],
     cascades: [[f32; 16]; MAX_CASCADES],
+    /// x: punctual lights drawn.
+    counts: [f32; 4],
+    punctual: [PunctualUniform; MAX_PUNCTUAL],
+    spot_view_proj: [[f32; 16]; MAX_SPOT_SHADOWS],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Default)]
+struct PunctualUniform {
+    /// xyz position, w range (0: infinite).
+    position: [f32; 4],
+    /// xyz spot direction, w 1 for a spot.
+    direction: [f32; 4],
+    /// rgb intensity, w the spot's shadow layer (−1: none).
+    intensity: [f32; 4],
+    /// x, y: the cone's scale and offset (s, o); z: shadow-mask channel (−1:
+    /// none); w: the shadow map's texel at unit distance.
+    cone: [f32; 4],
 }
 
 #[repr(C)]
@@ -161,6 +209,48 @@ pub struct Renderer {
     shadow: ShadowMap,
     /// Cascades fitted by the last `prepare` (0: no shadow pass this frame).
     active_cascades: AtomicU32,
+    /// Spot shadow maps the last `prepare` set up.
+    active_spots: AtomicU32,
+}
+
+/// The frame's point and spot lights as the shader reads them; `spots` gives
+/// the shadowed ones' indices in `lights` and their shadow layers by position.
+fn punctual_uniforms(
+    lights: &[PunctualLight],
+    spots: &[(usize, crate::shadow::SpotShadow)],
+) -> [PunctualUniform; MAX_PUNCTUAL] {
+    std::array::from_fn(|i| {
+        let Some(l) = lights.get(i) else {
+            return PunctualUniform::default();
+        };
+        let layer = spots.iter().position(|(k, _)| *k == i);
+        // The spec's cone falloff: clamp(c·s + o, 0, 1)², s = 1/max(0.001,
+        // cos inner − cos outer), o = −cos outer · s; a point light: s = 0, o = 1.
+        let (scale, offset) = match l.cone {
+            Some((inner, outer)) => {
+                let s = 1.0 / (inner.cos() - outer.cos()).max(0.001);
+                (s, -outer.cos() * s)
+            }
+            None => (0.0, 1.0),
+        };
+        let d = l.direction.normalize_or(Vec3::NEG_Z);
+        PunctualUniform {
+            position: [l.position.x, l.position.y, l.position.z, l.range.unwrap_or(0.0)],
+            direction: [d.x, d.y, d.z, l.cone.is_some() as u32 as f32],
+            intensity: [
+                l.intensity.x,
+                l.intensity.y,
+                l.intensity.z,
+                layer.map_or(-1.0, |k| k as f32),
+            ],
+            cone: [
+                scale,
+                offset,
+                l.shadowmask.map_or(-1.0, |c| c.min(3) as f32),
+                layer.map_or(0.0, |k| spots[k].1.texel),
+            ],
+        }
+    })
 }
 
 fn texture_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
@@ -290,6 +380,16 @@ impl Renderer {
                     ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Comparison),
                     count: None,
                 },
+                wgpu::BindGroupLayoutEntry {
+                    binding: 4,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Depth,
+                        view_dimension: wgpu::TextureViewDimension::D2Array,
+                        multisampled: false,
+                    },
+                    count: None,
+                },
             ],
         });
         let draw_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
@@ -338,6 +438,10 @@ impl Renderer {
                     binding: 2,
                     resource: wgpu::BindingResource::Sampler(&shadow.sampler),
                 },
+                wgpu::BindGroupEntry {
+                    binding: 4,
+                    resource: wgpu::BindingResource::TextureView(&shadow.spot_array),
+                },
             ],
         });
         Renderer {
@@ -352,6 +456,7 @@ impl Renderer {
             filtering,
             shadow,
             active_cascades: AtomicU32::new(0),
+            active_spots: AtomicU32::new(0),
         }
     }
 
@@ -383,8 +488,22 @@ impl Renderer {
             (Some(l), Some(b)) => crate::shadow::fit_cascades(&frame.camera, frame.aspect, l.direction, b, s),
             _ => Vec::new(),
         };
-        self.shadow.write(queue, &cascades);
+        // The first MAX_SPOT_SHADOWS shadowed spots: a perspective map each.
+        let spots: Vec<(usize, crate::shadow::SpotShadow)> = match bounds {
+            Some(b) => frame
+                .punctual
+                .iter()
+                .take(MAX_PUNCTUAL)
+                .enumerate()
+                .filter(|(_, l)| l.shadows && l.cone.is_some())
+                .filter_map(|(i, l)| Some((i, crate::shadow::fit_spot(l, b, self.shadow.spot_size)?)))
+                .take(MAX_SPOT_SHADOWS)
+                .collect(),
+            None => Vec::new(),
+        };
+        self.shadow.write(queue, &cascades, &spots);
         self.active_cascades.store(cascades.len() as u32, Ordering::Relaxed);
+        self.active_spots.store(spots.len() as u32, Ordering::Relaxed);
         let at = |i: usize, f: fn(&Cascade) -> f32| cascades.get(i).map_or(0.0, f);
         let (fwd, pos) = (frame.camera.forward, frame.camera.position);
         let channel = frame.light.and_then(|l| l.shadowmask).map_or(-1.0, |c| c.min(3) as f32);
@@ -398,6 +517,11 @@ impl Renderer {
             cascade_far: std::array::from_fn(|i| at(i, |c| c.far)),
             cascade_texel: std::array::from_fn(|i| at(i, |c| c.texel)),
             cascades: std::array::from_fn(|i| cascades.get(i).map_or([0.0; 16], |c| c.view_proj.to_cols_array())),
+            counts: [frame.punctual.len().min(MAX_PUNCTUAL) as f32, 0.0, 0.0, 0.0],
+            punctual: punctual_uniforms(&frame.punctual, &spots),
+            spot_view_proj: std::array::from_fn(|k| {
+                spots.get(k).map_or([0.0; 16], |(_, m)| m.view_proj.to_cols_array())
+            }),
         };
         queue.write_buffer(&self.frame_buffer, 0, bytes_of(&u));
     }
@@ -407,7 +531,17 @@ impl Renderer {
     /// shadows). Its own passes: record it before the pass that calls [`draw`](Self::draw).
     pub fn draw_shadows(&self, encoder: &mut wgpu::CommandEncoder, scenes: &[&GpuScene]) {
         let n = self.active_cascades.load(Ordering::Relaxed) as usize;
-        for (i, layer) in self.shadow.layers.iter().enumerate().take(n) {
+        let spots = self.active_spots.load(Ordering::Relaxed) as usize;
+        // Cascades use the matrices in slots 0.., spots those from MAX_CASCADES.
+        let passes = (self.shadow.layers.iter().enumerate().take(n)).chain(
+            self.shadow
+                .spot_layers
+                .iter()
+                .enumerate()
+                .take(spots)
+                .map(|(k, l)| (MAX_CASCADES + k, l)),
+        );
+        for (i, layer) in passes {
             let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("kiln shadow pass"),
                 color_attachments: &[],

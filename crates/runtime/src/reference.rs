@@ -119,7 +119,9 @@ pub fn render_with(scene: &SceneData, frame: &FrameParams, width: u32, height: u
                 continue;
             }
             let p = cam.position.as_dvec3() + d * hit.0;
-            if let Some(c) = shade(scene, frame, &textures, hit, &|l| visible(&shadow_tris, hit.3, p, l)) {
+            if let Some(c) = shade(scene, frame, &textures, hit, &|l, r| {
+                visible(&shadow_tris, hit.3, p, l, r)
+            }) {
                 out[(y * width + x) as usize] = [c.x, c.y, c.z, 1.0];
             }
         }
@@ -146,16 +148,17 @@ fn world_triangles(scene: &SceneData) -> Vec<Tri> {
     tris
 }
 
-/// Whether the point `p` on triangle `on` sees a distant light in direction
-/// `to_light` past every triangle of `casters`: a ray from `p`, lifted off its
-/// triangle's plane towards the light by a relative 1e-6 (rounding, not a bias).
-fn visible(casters: &[&Tri], on: &Tri, p: DVec3, to_light: DVec3) -> bool {
+/// Whether the point `p` on triangle `on` sees a light in direction `to_light`
+/// at distance `r` (infinite for a distant light) past every triangle of
+/// `casters`: a ray from `p`, lifted off its triangle's plane towards the light
+/// by a relative 1e-6 (rounding, not a bias).
+fn visible(casters: &[&Tri], on: &Tri, p: DVec3, to_light: DVec3, r: f64) -> bool {
     let mut ng = (on.p[1] - on.p[0]).cross(on.p[2] - on.p[0]).normalize_or_zero();
     if ng.dot(to_light) < 0.0 {
         ng = -ng;
     }
     let o = p + ng * (1e-6 * (1.0 + p.abs().max_element()));
-    closest_hit(casters.iter().copied(), o, to_light).is_none()
+    closest_hit(casters.iter().copied(), o, to_light).is_none_or(|h| h.0 >= r)
 }
 
 /// Closest hit (Möller–Trumbore in f64), both faces.
@@ -189,7 +192,7 @@ fn shade(
     frame: &FrameParams,
     tex: &Textures,
     (_, b1, b2, t, front): Hit,
-    sees: &dyn Fn(DVec3) -> bool,
+    sees: &dyn Fn(DVec3, f64) -> bool,
 ) -> Option<Vec3> {
     let default_material = MaterialData::default();
     let inst = &scene.instances[t.inst];
@@ -243,21 +246,45 @@ fn shade(
             None => l0,
         });
     }
+    let mask = |k: Option<u8>| match (k, inst.lightmap.filter(|l| l.atlas < scene.lightmaps.len())) {
+        (Some(k), Some(l)) => {
+            let so = l.scale_offset;
+            scene.lightmaps[l.atlas].sample_shadowmask(uv1.x * so[0] + so[2], uv1.y * so[1] + so[3], k as usize)
+        }
+        _ => 1.0,
+    };
     if let Some(dl) = frame.light {
         let to_light = -dl.direction.normalize_or(Vec3::NEG_Y);
         let cos = n.dot(to_light).max(0.0);
-        let mut shadow: f32 = if dl.shadows && cos > 0.0 && !sees(to_light.as_dvec3()) {
+        let mut shadow: f32 = if dl.shadows && cos > 0.0 && !sees(to_light.as_dvec3(), f64::INFINITY) {
             0.0
         } else {
             1.0
         };
-        if let (Some(k), Some(l)) = (dl.shadowmask, inst.lightmap.filter(|l| l.atlas < scene.lightmaps.len())) {
-            let so = l.scale_offset;
-            let mask =
-                scene.lightmaps[l.atlas].sample_shadowmask(uv1.x * so[0] + so[2], uv1.y * so[1] + so[3], k as usize);
-            shadow = shadow.min(mask);
-        }
+        shadow = shadow.min(mask(dl.shadowmask));
         light += dl.illuminance * cos * shadow * std::f32::consts::FRAC_1_PI;
+    }
+    let p = t.p[0] * (1.0 - b1 - b2) + t.p[1] * b1 + t.p[2] * b2;
+    for pl in frame.punctual.iter().take(crate::gpu::MAX_PUNCTUAL) {
+        let to = pl.position.as_dvec3() - p;
+        let r = to.length();
+        let wi = (to / r).as_vec3();
+        let cos = n.dot(wi);
+        if !(cos > 0.0) {
+            continue;
+        }
+        let mut k = 1.0 / (r * r) as f32;
+        if let Some(range) = pl.range {
+            k *= (1.0 - (r as f32 / range).powi(4)).clamp(0.0, 1.0);
+        }
+        if let Some((inner, outer)) = pl.cone {
+            let s = 1.0 / (inner.cos() - outer.cos()).max(0.001);
+            let a = (pl.direction.normalize_or(Vec3::NEG_Z).dot(-wi) * s - outer.cos() * s).clamp(0.0, 1.0);
+            k *= a * a;
+        }
+        let lit = !(pl.shadows && pl.cone.is_some()) || sees(wi.as_dvec3(), r);
+        let shadow = if lit { 1.0f32 } else { 0.0 }.min(mask(pl.shadowmask));
+        light += pl.intensity * (k * cos * shadow * std::f32::consts::FRAC_1_PI);
     }
     let emission = mat.emissive * colour(mat.emissive_texture).map_or(Vec3::ONE, |t| t.sample(uv0).truncate());
     Some((base.truncate() * light + emission) * frame.exposure)

@@ -129,6 +129,8 @@ pub struct LightData {
     pub position: Vec3,
     /// Unit direction the light travels.
     pub direction: Vec3,
+    /// Distance beyond which a point or spot light has no effect.
+    pub range: Option<f32>,
     /// Its channel in the bake's shadow masks.
     pub shadowmask: Option<u8>,
 }
@@ -244,6 +246,31 @@ impl SceneData {
             shadowmask: l.shadowmask,
             ..crate::gpu::DirectionalLight::new(l.direction, l.color)
         })
+    }
+
+    /// The point and spot lights a runtime draws in real time: every `mixed` or
+    /// `realtime` one, spots with shadow maps, with their shadow-mask channels.
+    pub fn punctual_lights(&self) -> Vec<crate::gpu::PunctualLight> {
+        self.lights
+            .iter()
+            .filter(|l| l.mode != kiln_scene::LightMode::Baked)
+            .filter_map(|l| {
+                let cone = match l.kind {
+                    kiln_scene::LightKind::Directional => return None,
+                    kiln_scene::LightKind::Point => None,
+                    kiln_scene::LightKind::Spot { inner_cone, outer_cone } => Some((inner_cone, outer_cone)),
+                };
+                Some(crate::gpu::PunctualLight {
+                    position: l.position,
+                    direction: l.direction,
+                    intensity: l.color,
+                    range: l.range,
+                    cone,
+                    shadows: cone.is_some(),
+                    shadowmask: l.shadowmask,
+                })
+            })
+            .collect()
     }
 
     /// The name of the light [`sun`](Self::sun) draws.
@@ -439,6 +466,7 @@ impl SceneData {
                 color: l.color * l.intensity,
                 position: l.position.as_vec3(),
                 direction: l.direction.as_vec3().normalize_or(Vec3::NEG_Y),
+                range: l.range,
                 shadowmask: None,
             })
             .collect();

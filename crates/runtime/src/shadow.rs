@@ -197,14 +197,52 @@ pub fn fit_cascades(
         .collect()
 }
 
-/// The GPU shadow map: a depth layer per cascade, the caster pipeline, and the
-/// scene pass's comparison sampler.
+/// A spot light's shadow map: its projection, and the world size of a texel
+/// at unit distance from the light.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpotShadow {
+    pub view_proj: Mat4,
+    pub texel: f32,
+}
+
+/// A perspective projection from a spot light along its axis covering its
+/// outer cone (plus a texel), from 1/1000 of its reach to its reach: its range,
+/// else the farthest corner of `bounds`. None for a point light, or a spot
+/// wider than 170° (no single perspective map holds it).
+pub fn fit_spot(light: &crate::gpu::PunctualLight, bounds: (Vec3, Vec3), size: u32) -> Option<SpotShadow> {
+    let (_, outer) = light.cone?;
+    let d = light.direction.normalize_or(Vec3::NEG_Z);
+    let reach = corners(bounds)
+        .iter()
+        .map(|c| c.distance(light.position))
+        .fold(0.0f32, f32::max);
+    let far = light.range.map_or(reach, |r| r.min(reach)).max(1e-3);
+    let half = outer + 2.0 * (outer.tan() / size as f32).atan();
+    if !(half.is_finite() && half > 0.0 && half < 85f32.to_radians()) {
+        return None;
+    }
+    let up = if d.y.abs() > 0.99 { Vec3::Z } else { Vec3::Y };
+    let view = glam::camera::rh::view::look_to_mat4(light.position, d, up);
+    let proj = glam::camera::rh::proj::directx::perspective(2.0 * half, 1.0, far * 1e-3, far);
+    Some(SpotShadow {
+        view_proj: proj * view,
+        texel: 2.0 * half.tan() / size as f32,
+    })
+}
+
+/// The GPU shadow maps: a depth layer per cascade, one per shadowed spot, the
+/// caster pipeline, and the scene pass's comparison sampler.
 pub(crate) struct ShadowMap {
     pub settings: ShadowSettings,
     /// One view per cascade, for the caster passes.
     pub layers: Vec<wgpu::TextureView>,
     /// Every layer, for the scene pass.
     pub array: wgpu::TextureView,
+    /// Spot shadow maps: a layer per shadowed spot, and all of them.
+    pub spot_layers: Vec<wgpu::TextureView>,
+    pub spot_array: wgpu::TextureView,
+    /// Side of a spot's map: half the cascades' (a spot covers less).
+    pub spot_size: u32,
     pub sampler: wgpu::Sampler,
     pub pipeline: wgpu::RenderPipeline,
     /// Each cascade's view-projection at a stride of `stride` bytes.
@@ -221,7 +259,14 @@ impl ShadowMap {
         settings: ShadowSettings,
     ) -> ShadowMap {
         let settings = settings.clamped();
-        let (layers, array) = depth_layers(device, &settings);
+        let (layers, array) = depth_layers(device, settings.size, settings.cascades, "kiln shadow cascade");
+        let spot_size = (settings.size / 2).max(16);
+        let (spot_layers, spot_array) = depth_layers(
+            device,
+            spot_size,
+            crate::gpu::MAX_SPOT_SHADOWS as u32,
+            "kiln spot shadow",
+        );
         // Lit where the receiver's depth ≤ the stored one; bilinear = 2×2 PCF.
         let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
             label: Some("kiln shadow sampler"),
@@ -236,7 +281,7 @@ impl ShadowMap {
         let stride = 64u64.div_ceil(align) * align;
         let cascade_buffer = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("kiln shadow cascades"),
-            size: stride * MAX_CASCADES as u64,
+            size: stride * SLOTS as u64,
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
@@ -270,6 +315,9 @@ impl ShadowMap {
             settings,
             layers,
             array,
+            spot_layers,
+            spot_array,
+            spot_size,
             sampler,
             pipeline,
             cascade_buffer,
@@ -278,12 +326,18 @@ impl ShadowMap {
         }
     }
 
-    /// Write the cascades' matrices for the caster passes.
-    pub fn write(&self, queue: &wgpu::Queue, cascades: &[Cascade]) {
-        let mut bytes = vec![0u8; (self.stride * MAX_CASCADES as u64) as usize];
-        for (i, c) in cascades.iter().take(MAX_CASCADES).enumerate() {
+    /// Write the caster passes' matrices: cascades in slots 0.., spots (by
+    /// their order in `spots`) from slot MAX_CASCADES.
+    pub fn write(&self, queue: &wgpu::Queue, cascades: &[Cascade], spots: &[(usize, SpotShadow)]) {
+        let mut bytes = vec![0u8; (self.stride * SLOTS as u64) as usize];
+        let cascades = cascades.iter().take(MAX_CASCADES).map(|c| c.view_proj).enumerate();
+        let spots = spots
+            .iter()
+            .take(crate::gpu::MAX_SPOT_SHADOWS)
+            .map(|(_, s)| s.view_proj);
+        for (i, m) in cascades.chain(spots.enumerate().map(|(k, m)| (MAX_CASCADES + k, m))) {
             let at = i * self.stride as usize;
-            for (k, v) in c.view_proj.to_cols_array().iter().enumerate() {
+            for (k, v) in m.to_cols_array().iter().enumerate() {
                 bytes[at + 4 * k..at + 4 * k + 4].copy_from_slice(&v.to_le_bytes());
             }
         }
@@ -291,14 +345,23 @@ impl ShadowMap {
     }
 }
 
-/// The shadow map's texture: a view per cascade (attachments) and one of all.
-fn depth_layers(device: &wgpu::Device, settings: &ShadowSettings) -> (Vec<wgpu::TextureView>, wgpu::TextureView) {
+/// Matrix slots of the caster passes: the cascades', then the spots'.
+const SLOTS: usize = MAX_CASCADES + crate::gpu::MAX_SPOT_SHADOWS;
+
+/// A `size`² depth texture of `count` layers: a view per layer (attachments)
+/// and one of all (the scene pass).
+fn depth_layers(
+    device: &wgpu::Device,
+    size: u32,
+    count: u32,
+    label: &str,
+) -> (Vec<wgpu::TextureView>, wgpu::TextureView) {
     let texture = device.create_texture(&wgpu::TextureDescriptor {
-        label: Some("kiln shadow map"),
+        label: Some(label),
         size: wgpu::Extent3d {
-            width: settings.size,
-            height: settings.size,
-            depth_or_array_layers: settings.cascades,
+            width: size,
+            height: size,
+            depth_or_array_layers: count,
         },
         mip_level_count: 1,
         sample_count: 1,
@@ -307,10 +370,10 @@ fn depth_layers(device: &wgpu::Device, settings: &ShadowSettings) -> (Vec<wgpu::
         usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
         view_formats: &[],
     });
-    let layers = (0..settings.cascades)
+    let layers = (0..count)
         .map(|i| {
             texture.create_view(&wgpu::TextureViewDescriptor {
-                label: Some("kiln shadow cascade"),
+                label: Some(label),
                 dimension: Some(wgpu::TextureViewDimension::D2),
                 base_array_layer: i,
                 array_layer_count: Some(1),
@@ -319,7 +382,7 @@ fn depth_layers(device: &wgpu::Device, settings: &ShadowSettings) -> (Vec<wgpu::
         })
         .collect();
     let array = texture.create_view(&wgpu::TextureViewDescriptor {
-        label: Some("kiln shadow map (all cascades)"),
+        label: Some(label),
         dimension: Some(wgpu::TextureViewDimension::D2Array),
         ..Default::default()
     });

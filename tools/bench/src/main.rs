@@ -451,6 +451,7 @@ fn preview(args: &[String]) {
                 light: None,
                 exposure: 1.0,
                 directional: true,
+                punctual: Vec::new(),
             };
             let f = gpu
                 .time_frames(
@@ -526,6 +527,7 @@ fn shadows(args: &[String]) {
                 light: Some(kiln_runtime::gpu::DirectionalLight { shadows: *on, ..sun }),
                 exposure: 1.0,
                 directional: true,
+                punctual: Vec::new(),
             };
             let f = gpu
                 .time_frames(

@@ -34,14 +34,14 @@ pub struct PreviewArgs {
     #[arg(long, value_name = "E")]
     pub exposure: Option<f32>,
     /// Realtime directional light: direction it travels (added over the light
-    /// map, shadowed). Replaces the bake's mixed or realtime sun, which is drawn
-    /// by default.
+    /// map, shadowed). Replaces the bake's mixed or realtime sun.
     #[arg(long, value_parser = parse_vec3, value_name = "X,Y,Z", allow_hyphen_values = true)]
     pub light_dir: Option<[f32; 3]>,
-    /// Do not draw the bake's mixed or realtime sun.
+    /// Draw none of the lights the bake left to the runtime (its mixed and
+    /// realtime lights, drawn by default): the light map alone.
     #[arg(long, conflicts_with = "light_dir")]
-    pub no_sun: bool,
-    /// Draw the realtime light without its shadow map (the shadow mask still applies).
+    pub no_lights: bool,
+    /// Draw the realtime lights without shadow maps (shadow masks still apply).
     #[arg(long)]
     pub no_shadows: bool,
     /// Side of each shadow cascade's map, texels.
@@ -84,10 +84,10 @@ pub struct Rendered {
     pub args: PreviewArgs,
     pub adapter: String,
     pub seconds: f64,
-    /// The realtime light drawn: the bake's sun's name, or "--light-dir".
-    pub sun: Option<String>,
-    /// Mixed or realtime lights of the bake this pass does not draw (it draws
-    /// one directional light), with why.
+    /// The realtime lights drawn: name (kind, mode).
+    pub drawn: Vec<String>,
+    /// Mixed or realtime lights of the bake this pass leaves out or draws
+    /// without a shadow map, with why.
     pub undrawn: Vec<String>,
 }
 
@@ -143,38 +143,12 @@ pub fn run(a: PreviewArgs) -> anyhow::Result<Rendered> {
         a.look_at.map(Vec3::from_array),
         fov,
     );
-    let (light, sun) = match (a.light_dir, a.no_sun) {
-        (Some(d), _) => (
-            Some(gpu::DirectionalLight::new(
-                Vec3::from_array(d),
-                Vec3::from_array(a.light_color),
-            )),
-            Some("--light-dir".to_string()),
-        ),
-        (None, true) => (None, None),
-        (None, false) => (scene.sun(), scene.sun_name().map(String::from)),
-    };
-    let light = light.map(|l| gpu::DirectionalLight {
-        shadows: !a.no_shadows,
-        ..l
-    });
-    let undrawn = scene
-        .lights
-        .iter()
-        .filter(|l| l.mode != kiln_scene::LightMode::Baked && Some(&l.name) != sun.as_ref())
-        .map(|l| {
-            let why = if l.kind == kiln_scene::LightKind::Directional {
-                "the pass draws one directional light"
-            } else {
-                "the pass draws directional lights only"
-            };
-            format!("{} ({}): {why}", l.name, l.mode.name())
-        })
-        .collect();
+    let (light, punctual, drawn, undrawn) = realtime_lights(&a, &scene);
     let frame = gpu::FrameParams {
         camera,
         aspect,
         light,
+        punctual,
         exposure: a.exposure.unwrap_or(1.0),
         directional: !a.no_directional,
     };
@@ -197,7 +171,83 @@ pub fn run(a: PreviewArgs) -> anyhow::Result<Rendered> {
         adapter: headless.adapter.to_string(),
         args: a,
         seconds: t0.elapsed().as_secs_f64(),
-        sun,
+        drawn,
         undrawn,
     })
+}
+
+/// The realtime lights of a frame: the bake's mixed or realtime sun (or
+/// `--light-dir`'s), its point and spot lights; the names of those drawn, and
+/// the ones left out with why.
+fn realtime_lights(
+    a: &PreviewArgs,
+    scene: &SceneData,
+) -> (
+    Option<gpu::DirectionalLight>,
+    Vec<gpu::PunctualLight>,
+    Vec<String>,
+    Vec<String>,
+) {
+    let (mut drawn, mut undrawn) = (Vec::new(), Vec::new());
+    if a.no_lights {
+        return (None, Vec::new(), drawn, undrawn);
+    }
+    let sun = match a.light_dir {
+        Some(d) => {
+            drawn.push("--light-dir (directional)".to_string());
+            Some(gpu::DirectionalLight::new(
+                Vec3::from_array(d),
+                Vec3::from_array(a.light_color),
+            ))
+        }
+        None => scene.sun(),
+    }
+    .map(|l| gpu::DirectionalLight {
+        shadows: !a.no_shadows,
+        ..l
+    });
+    let mut punctual = scene.punctual_lights();
+    for p in &mut punctual {
+        p.shadows &= !a.no_shadows;
+    }
+    let (mut spots, mut points) = (0, 0);
+    for l in scene.lights.iter().filter(|l| l.mode != kiln_scene::LightMode::Baked) {
+        let label = format!("{} ({}, {})", l.name, kind_name(l.kind), l.mode.name());
+        let spot = matches!(l.kind, kiln_scene::LightKind::Spot { .. });
+        if l.kind == kiln_scene::LightKind::Directional {
+            if a.light_dir.is_some() {
+                undrawn.push(format!("{label}: replaced by --light-dir"));
+            } else if scene.sun_name() == Some(&l.name) {
+                drawn.push(label);
+            } else {
+                undrawn.push(format!("{label}: the pass draws one directional light"));
+            }
+            continue;
+        }
+        points += 1;
+        if points > gpu::MAX_PUNCTUAL {
+            undrawn.push(format!(
+                "{label}: the pass draws {} point and spot lights",
+                gpu::MAX_PUNCTUAL
+            ));
+            continue;
+        }
+        spots += spot as usize;
+        if spot && !a.no_shadows && spots > gpu::MAX_SPOT_SHADOWS {
+            undrawn.push(format!(
+                "{label}: drawn without a shadow map (the pass shadows {} spots)",
+                gpu::MAX_SPOT_SHADOWS
+            ));
+        }
+        drawn.push(label);
+    }
+    (sun, punctual, drawn, undrawn)
+}
+
+fn kind_name(k: kiln_scene::LightKind) -> &'static str {
+    match k {
+        kiln_scene::LightKind::Directional => "directional",
+        kiln_scene::LightKind::Point => "point",
+        kiln_scene::LightKind::Spot { .. } => "spot",
+    }
 }

@@ -13,6 +13,9 @@
 //   and with a shadow-mask channel min(mask, shadow map) on light-mapped
 //   receivers (docs/CONVENTIONS.md, "Mixed lighting"; the CPU definition is
 //   kiln_runtime::reference);
+// - punctual: Σ realtime point and spot lights, I·cos θ/r²/π × range window ×
+//   cone falloff × shadow (spots: a perspective shadow map; points: the shadow
+//   mask only), as the baker's lights (docs/CONVENTIONS.md, "Lights");
 // - N: tangent-space normal mapping in the MikkTSpace convention: per fragment,
 //   from the interpolated, unnormalised normal n and tangent t,
 //   b = w·s·cross(n, t) and N = normalize(x·t + y·b + z·n), with x and y scaled by
@@ -38,6 +41,22 @@ struct Frame {
     // World size of a texel of cascade i.
     cascade_texel: vec4<f32>,
     cascades: array<mat4x4<f32>, 4>,
+    // x: point and spot lights drawn.
+    counts: vec4<f32>,
+    punctual: array<Punctual, 8>,
+    spot_view_proj: array<mat4x4<f32>, 4>,
+};
+
+struct Punctual {
+    // xyz: position; w: range (0: infinite).
+    position: vec4<f32>,
+    // xyz: spot direction; w: 1 for a spot.
+    direction: vec4<f32>,
+    // rgb: intensity (candela); w: spot shadow layer (−1: none).
+    intensity: vec4<f32>,
+    // x, y: cone scale and offset; z: shadow-mask channel (−1: none);
+    // w: the spot map's texel at unit distance.
+    cone: vec4<f32>,
 };
 
 struct Draw {
@@ -58,6 +77,7 @@ struct Draw {
 @group(0) @binding(2) var shadow_sampler: sampler_comparison;
 // The caster pass's own group 0: the cascade being drawn.
 @group(0) @binding(3) var<uniform> caster_view_proj: mat4x4<f32>;
+@group(0) @binding(4) var spot_shadow_map: texture_depth_2d_array;
 @group(1) @binding(0) var<uniform> draw: Draw;
 @group(2) @binding(0) var base_color_texture: texture_2d<f32>;
 @group(2) @binding(1) var normal_texture: texture_2d<f32>;
@@ -135,15 +155,82 @@ fn shadow_term(p: vec3<f32>, n: vec3<f32>) -> f32 {
     if any(uv < vec2<f32>(0.0)) || any(uv > vec2<f32>(1.0)) || clip.z > 1.0 {
         return 1.0;
     }
-    let step = 1.0 / vec2<f32>(textureDimensions(shadow_map));
+    return pcf(shadow_map, i32(c), uv, clip.z);
+}
+
+// PCF: 3×3 taps one texel apart of the 2×2 bilinear comparison in layer
+// `layer` of `map` at uv, against depth z.
+fn pcf(map: texture_depth_2d_array, layer: i32, uv: vec2<f32>, z: f32) -> f32 {
+    let step = 1.0 / vec2<f32>(textureDimensions(map));
     var lit = 0.0;
     for (var j = -1; j <= 1; j += 1) {
         for (var i = -1; i <= 1; i += 1) {
             let at = uv + vec2<f32>(f32(i), f32(j)) * step;
-            lit += textureSampleCompareLevel(shadow_map, shadow_sampler, at, c, clip.z);
+            lit += textureSampleCompareLevel(map, shadow_sampler, at, layer, z);
         }
     }
     return lit / 9.0;
+}
+
+// Visibility of spot light `l` at p (unit normal n, unit wi towards the light at
+// distance r): p moved towards the light by the same constant + slope bias, in
+// texels of the spot's map at that distance, then PCF. 1 outside its map.
+fn spot_shadow(l: Punctual, p: vec3<f32>, n: vec3<f32>, wi: vec3<f32>, r: f32) -> f32 {
+    let layer = i32(l.intensity.w);
+    let cos_t = clamp(dot(n, wi), 1e-4, 1.0);
+    let tan_t = min(sqrt(1.0 - cos_t * cos_t) / cos_t, 10.0);
+    let texel = l.cone.w * r;
+    let q = p + wi * ((frame.shadow.z + frame.shadow.w * tan_t) * texel);
+    let clip = frame.spot_view_proj[layer] * vec4<f32>(q, 1.0);
+    if clip.w <= 0.0 {
+        return 1.0;
+    }
+    let ndc = clip.xyz / clip.w;
+    let uv = vec2<f32>(ndc.x * 0.5 + 0.5, 0.5 - ndc.y * 0.5);
+    if any(uv < vec2<f32>(0.0)) || any(uv > vec2<f32>(1.0)) || ndc.z > 1.0 {
+        return 1.0;
+    }
+    return pcf(spot_shadow_map, layer, uv, ndc.z);
+}
+
+// The point and spot lights at p: Σ I·cos θ/r² × window × falloff × shadow / π.
+// n: the mapped normal; n_surface: the surface's, for the bias; uv: the
+// light-map uv (the shadow mask) when `lightmapped`.
+fn punctual_light(p: vec3<f32>, n: vec3<f32>, n_surface: vec3<f32>, uv: vec2<f32>, lightmapped: bool) -> vec3<f32> {
+    var sum = vec3<f32>(0.0);
+    for (var i = 0u; i < u32(frame.counts.x); i += 1u) {
+        let l = frame.punctual[i];
+        let to = l.position.xyz - p;
+        let r2 = max(dot(to, to), 1e-12);
+        let r = sqrt(r2);
+        let wi = to / r;
+        let cos_l = dot(n, wi);
+        if cos_l <= 0.0 {
+            continue;
+        }
+        var k = 1.0 / r2;
+        if l.position.w > 0.0 {
+            let q = r / l.position.w;
+            k *= clamp(1.0 - q * q * q * q, 0.0, 1.0);
+        }
+        if l.direction.w > 0.0 {
+            let a = clamp(dot(l.direction.xyz, -wi) * l.cone.x + l.cone.y, 0.0, 1.0);
+            k *= a * a;
+        }
+        if k <= 0.0 {
+            continue;
+        }
+        var shadow = 1.0;
+        if l.intensity.w >= 0.0 {
+            shadow = spot_shadow(l, p, n_surface, wi, r);
+        }
+        let channel = i32(l.cone.z);
+        if channel >= 0 && lightmapped {
+            shadow = min(shadow, textureSampleLevel(shadowmask_texture, lightmap_sampler, uv, 0.0)[channel]);
+        }
+        sum += l.intensity.rgb * (k * cos_l * shadow * INV_PI);
+    }
+    return sum;
 }
 
 const INV_PI: f32 = 0.31830988618379067;
@@ -244,6 +331,10 @@ fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) ve
             }
         }
         light += frame.light_color.rgb * cos_l * shadow * INV_PI;
+    }
+    if frame.counts.x > 0.0 {
+        let so = draw.lightmap_scale_offset;
+        light += punctual_light(in.world, n, n_surface, in.uv1 * so.xy + so.zw, draw.flags.x != 0u);
     }
     let emission = draw.emissive.rgb * textureSample(emissive_texture, material_sampler, in.uv0).rgb;
     let colour = base.rgb * light + emission;
