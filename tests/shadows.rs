@@ -368,7 +368,7 @@ fn a_dynamic_box_takes_exactly_the_suns_share_and_nothing_else() {
                 }
             }
             eprintln!(
-                "mask {mask}, {casters:?}: {n} compared, {in_box} px in the box's shadow only, {overlap} in both shadows, {unchanged} lit and unchanged"
+                "mask {mask}, {casters:?}: {n} compared (worst {worst:.4}), {in_box} px in the box's shadow only, {overlap} in both shadows, {unchanged} lit and unchanged"
             );
             assert!(
                 in_box > 500 && unchanged > 10_000,

@@ -270,7 +270,7 @@ fn shade(
         let r = to.length();
         let wi = (to / r).as_vec3();
         let cos = n.dot(wi);
-        if !(cos > 0.0) {
+        if cos.is_nan() || cos <= 0.0 {
             continue;
         }
         let mut k = 1.0 / (r * r) as f32;

@@ -218,6 +218,7 @@ fn realtime_lights(
             if a.light_dir.is_some() {
                 undrawn.push(format!("{label}: replaced by --light-dir"));
             } else if scene.sun_name() == Some(&l.name) {
+                warn_unmasked(a, l, &label, &mut undrawn);
                 drawn.push(label);
             } else {
                 undrawn.push(format!("{label}: the pass draws one directional light"));
@@ -239,9 +240,20 @@ fn realtime_lights(
                 gpu::MAX_SPOT_SHADOWS
             ));
         }
+        warn_unmasked(a, l, &label, &mut undrawn);
         drawn.push(label);
     }
     (sun, punctual, drawn, undrawn)
+}
+
+/// With `--casters dynamic` a light without a shadow-mask channel gets no
+/// static shadows at all: say so.
+fn warn_unmasked(a: &PreviewArgs, l: &kiln_runtime::scene::LightData, label: &str, out: &mut Vec<String>) {
+    if a.casters == Casters::Dynamic && !a.no_shadows && l.shadowmask.is_none() {
+        out.push(format!(
+            "{label}: no shadow-mask channel, so with --casters dynamic static objects cast no shadow for it (bake with --mixed shadowmask)"
+        ));
+    }
 }
 
 fn kind_name(k: kiln_scene::LightKind) -> &'static str {
