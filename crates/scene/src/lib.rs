@@ -20,6 +20,7 @@ mod error;
 mod gltf_import;
 pub mod io;
 mod obj_import;
+pub mod probes;
 pub mod tangent;
 pub mod texture;
 

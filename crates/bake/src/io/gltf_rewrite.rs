@@ -382,16 +382,21 @@ fn remap_attributes(
 }
 
 /// The output glTF as (JSON bytes, buffer), its buffer named `<bin_stem>.bin`;
-/// `lights` (a JSON array, may be empty) becomes the root's `kiln_lightmaps.lights`.
+/// `lights` (a JSON array, may be empty) becomes the root's `kiln_lightmaps.lights`,
+/// and each field of `extra` (a JSON object, may be empty or null) a field of
+/// `kiln_lightmaps` (`probes`).
 pub fn lightmapped_gltf(
     scene: &Scene,
     bin_stem: &str,
     placements: &[Placement],
-    (atlases, lights): (&[AtlasRef], &Value),
+    (atlases, lights, extra): (&[AtlasRef], &Value, &Value),
     generated: Option<Rewrite>,
     warnings: &mut Vec<String>,
 ) -> Result<(Vec<u8>, Vec<u8>), BakeError> {
     let (node_refs, mut root_refs) = lightmap_refs(scene, placements, atlases);
+    for (k, v) in extra.as_object().into_iter().flatten() {
+        root_refs[k] = v.clone();
+    }
     // Every light's bake mode (and node), when any is not `baked`: what a runtime
     // draws in real time (docs/CONVENTIONS.md, "Mixed lighting").
     if lights.as_array().is_some_and(|l| !l.is_empty()) {

@@ -725,6 +725,44 @@ impl Context<'_> {
         }
     }
 
+    /// Radiance arriving at the free point `p` from direction `wo` (a light
+    /// probe's sample `s`, sampler pairs from 0 as a path's): the sky where
+    /// the ray escapes, else the hit's emission plus its albedo × the E/π a
+    /// path from it gathers with this context's bounces. Returns (radiance,
+    /// distance to the hit or ∞, the hit is a single-sided back face, rays).
+    pub(crate) fn incident(&self, p: Vec3, wo: Vec3, sampler: &TexelSampler, s: u32, reflect: bool) -> (Vec3, f32, bool, u64) {
+        let mut counts = Counts::default();
+        counts.rays += 1;
+        let Some(h) = self.tracer.closest_hit(p, wo, f32::INFINITY) else {
+            return (self.sky.eval(wo), f32::INFINITY, false, counts.rays);
+        };
+        let sh = &self.geom.shading[h.tri as usize];
+        let m = &self.geom.materials[sh.material as usize];
+        let front = wo.dot(sh.ng) < 0.0;
+        if !front && !m.double_sided {
+            return (Vec3::ZERO, h.t, true, counts.rays);
+        }
+        let mut l = self.emission(m, h.tri, h.b1, h.b2);
+        let albedo = self.albedo(m, h.tri, h.b1, h.b2);
+        if reflect && albedo != Vec3::ZERO {
+            let (q, n) = self.geom.surface(h.tri, h.b1, h.b2);
+            let ng = if front { sh.ng } else { -sh.ng };
+            let n = if front { n } else { -n };
+            let v = Vertex {
+                p: q,
+                n: if n.dot(ng) > 0.0 { n } else { ng },
+                ng,
+            };
+            l += albedo * self.path(v, sampler, s, &mut counts, None).0;
+        }
+        (l, h.t, false, counts.rays)
+    }
+
+    /// Whether `origin` sees punctual light `light` (sampled there as `ls`).
+    pub(crate) fn sees_from(&self, light: &Punctual, ls: &PunctualSample, origin: Vec3) -> bool {
+        self.unshadowed(light, ls, origin)
+    }
+
     /// One path sample from the receiver. Returns (L, first ray hit a back face);
     /// with `dir`, adds the sample's L1 to it: each light's next-event term at
     /// the receiver along its shadow ray, the rest along the first bounce.

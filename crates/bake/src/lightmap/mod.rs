@@ -24,6 +24,7 @@ pub mod links;
 pub mod output;
 pub mod part;
 pub mod plan;
+pub mod probes;
 pub mod quality;
 pub mod reduce;
 pub mod settings;
@@ -92,6 +93,13 @@ pub struct Timings {
     pub trace: f64,
     pub denoise: f64,
     pub dilate: f64,
+    /// Light probes (`--probes`); absent from manifests without them.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub probes: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 #[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
@@ -180,6 +188,8 @@ pub struct LightmapBake {
     pub light_modes: Vec<(String, kiln_scene::LightMode)>,
     /// The lights of the shadow mask's channels (empty without a mask).
     pub shadowmask: Vec<String>,
+    /// Light probes (`--probes`): `probes.json` and its visibility bytes.
+    pub probes: Option<(kiln_scene::probes::ProbeFile, Vec<u8>)>,
 }
 
 /// Bake light maps for every mesh instance of `scene`.
@@ -190,7 +200,7 @@ pub fn bake_lightmap(
 ) -> Result<LightmapBake, BakeError> {
     let setup = Setup::new(scene, settings)?;
     let traced = setup.trace(Scope::All, progress);
-    Ok(setup.finish(traced))
+    setup.finish(traced)
 }
 
 /// Shard `shard` of a bake of `scene` (see [`shard`]): the last pass of the
@@ -232,7 +242,7 @@ pub fn merge_parts(
     if settings.target_error.is_some() {
         traced = setup.trace(Scope::Refine(traced.results), progress);
     }
-    let mut bake = setup.finish(traced);
+    let mut bake = setup.finish(traced)?;
     // Most rays were traced in other processes: no rate of this one means anything.
     bake.stats.mrays_per_s = 0.0;
     Ok(bake)
@@ -362,9 +372,49 @@ impl<'s> Setup<'s> {
         traced
     }
 
-    /// Stages 6 and 7, over every texel's result: denoise within charts, before
-    /// dilation; then per atlas statistics, the error estimate and dilation.
-    fn finish(self, traced: Traced) -> LightmapBake {
+    /// Stage 8 (`--probes`): light probes over the scene's bounds, with the
+    /// light maps' lights, bounces and seed (see [`probes`]); (probes, rays).
+    fn probes(&self) -> Result<Option<((kiln_scene::probes::ProbeFile, Vec<u8>), u64)>, BakeError> {
+        let Some(ps) = &self.settings.probes else {
+            return Ok(None);
+        };
+        let scene = self.plan.scene(self.input);
+        let Some((lo, hi)) = scene.world_bounds() else {
+            return Ok(None);
+        };
+        let grid = probes::grid((lo.as_vec3(), hi.as_vec3()), ps.spacing)?;
+        let settings = self.settings;
+        let ctx = integrate::Context {
+            scene,
+            geom: &self.plan.geom,
+            tracer: &self.tracer,
+            punctual: &self.lights.punctual,
+            emitters: &self.lights.emitters,
+            sky: &self.lights.sky,
+            samples: ps.samples,
+            // The probe's ray is the first bounce.
+            bounces: settings.bounces.saturating_sub(1),
+            seed: settings.seed,
+            cache: None,
+            second: None,
+            second_from: None,
+            footprints: None,
+            directional: false,
+            // A mixed light's light reflected at the hit is the probe's indirect light.
+            receiver_mixed: true,
+            shadowmask: false,
+        };
+        let (file, vis, rays) = probes::bake(&ctx, settings.bounces > 0, grid, ps, self.plan.geom.frame);
+        Ok(Some(((file, vis), rays)))
+    }
+
+    /// Stages 6–8, over every texel's result: denoise within charts, before
+    /// dilation; then per atlas statistics, the error estimate and dilation;
+    /// then the light probes.
+    fn finish(self, traced: Traced) -> Result<LightmapBake, BakeError> {
+        let t = Instant::now();
+        let probes = self.probes()?;
+        let probe_s = t.elapsed().as_secs_f64();
         let Setup {
             plan,
             mut skipped,
@@ -402,7 +452,13 @@ impl<'s> Setup<'s> {
         skipped.samples_saved = reduced.samples_saved;
         warnings.extend(reduced.warnings());
         let light_modes = light_modes(plan.scene(self.input), &self.modes);
-        LightmapBake {
+        timings.probes = probe_s;
+        let mut stats = stats;
+        let probes = probes.map(|(p, rays)| {
+            stats.rays += rays;
+            p
+        });
+        Ok(LightmapBake {
             settings: settings.clone(),
             directional: self.directional,
             atlases: reduced.atlases,
@@ -417,7 +473,8 @@ impl<'s> Setup<'s> {
             inputs: self.inputs,
             light_modes,
             shadowmask: self.lights.mask_channels,
-        }
+            probes,
+        })
     }
 }
 

@@ -45,6 +45,22 @@ pub struct LightmapRecord {
     /// The shadow mask's channels (`--mixed shadowmask` with mixed lights).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub shadowmask: Option<ShadowmaskRecord>,
+    /// Light probes (`--probes`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub probes: Option<ProbesRecord>,
+}
+
+/// File name of the light probes (docs/CONVENTIONS.md, "Light probes").
+pub const PROBES: &str = "probes.json";
+
+/// bake.json `probes`: the files, the grid and how many probes lie inside geometry.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ProbesRecord {
+    pub file: String,
+    pub visibility: String,
+    pub grid: kiln_scene::probes::ProbeGrid,
+    pub count: usize,
+    pub invalid: u32,
 }
 
 /// A light and how it was baked.
@@ -166,11 +182,19 @@ pub fn write(scene: &Scene, bake: &LightmapBake, dir: &Path) -> Result<Written, 
         .collect();
     let stem = stem(scene);
     let lights = serde_json::to_value(light_records(scene, bake)).map_err(|e| out_err(dir, e))?;
+    // Light probes: their file, and the glTF's root names it.
+    let mut extra = serde_json::json!({});
+    if let Some((p, vis)) = &bake.probes {
+        let json = serde_json::to_vec_pretty(p).map_err(|e| out_err(&dir.join(PROBES), e))?;
+        files.push((PROBES.into(), json));
+        files.push((p.visibility.clone(), vis.clone()));
+        extra["probes"] = serde_json::json!({"uri": PROBES});
+    }
     let (gltf, bin) = gltf_rewrite::lightmapped_gltf(
         scene,
         &stem,
         &bake.placements,
-        (&refs, &lights),
+        (&refs, &lights, &extra),
         bake.generated.as_ref().map(|g| g.rewrite()),
         &mut warnings,
     )?;
@@ -300,6 +324,13 @@ fn manifest(scene: &Scene, bake: &LightmapBake, write_s: f64, warnings: &[String
         shadowmask: (!bake.shadowmask.is_empty()).then(|| ShadowmaskRecord {
             channels: bake.shadowmask.clone(),
         }),
+        probes: bake.probes.as_ref().map(|(p, _)| ProbesRecord {
+            file: PROBES.into(),
+            visibility: p.visibility.clone(),
+            grid: p.grid.clone(),
+            count: p.probes.len(),
+            invalid: p.invalid,
+        }),
     };
     Manifest::new(
         Kind::Lightmap,
@@ -355,7 +386,7 @@ pub fn write_unwrapped(scene: &Scene, plan: &Plan, gltf: &Path) -> Result<Vec<Pa
         scene,
         &stem,
         &plan.placements,
-        (&atlases, &serde_json::Value::Array(Vec::new())),
+        (&atlases, &serde_json::Value::Array(Vec::new()), &serde_json::Value::Null),
         plan.generated.as_ref().map(|g| g.rewrite()),
         &mut warnings,
     )?;

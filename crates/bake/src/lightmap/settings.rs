@@ -80,6 +80,10 @@ pub struct LightmapSettings {
     /// when baked-indirect (the default).
     #[serde(default, skip_serializing_if = "MixedMode::is_baked_indirect")]
     pub mixed: MixedMode,
+    /// Light probes baked beside the light maps (`--probes`, see
+    /// [`super::probes`]). Absent from manifests when None.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub probes: Option<super::probes::ProbeSettings>,
 }
 
 /// How a bake estimates indirect light (`--estimator`).
@@ -134,6 +138,7 @@ impl Default for LightmapSettings {
             directional: Directional::Auto,
             light_modes: Vec::new(),
             mixed: MixedMode::BakedIndirect,
+            probes: None,
         }
     }
 }
@@ -174,6 +179,9 @@ impl LightmapSettings {
                 "bounces",
                 format!("must be at most {MAX_BOUNCES}, got {}", self.bounces),
             ));
+        }
+        if let Some(p) = &self.probes {
+            p.validate()?;
         }
         if !self.sky.iter().all(|c| c.is_finite() && *c >= 0.0) {
             return Err(BakeError::setting(

@@ -116,6 +116,16 @@ pub struct LightmapArgs {
     /// shadowmask-<i>.png (one channel per light).
     #[arg(long, value_enum, default_value = "baked-indirect")]
     pub mixed: MixedArg,
+    /// Also bake light probes (probes.json): SH L2 of the light arriving on a grid
+    /// over the scene, for objects without light maps (docs/CONVENTIONS.md).
+    #[arg(long)]
+    pub probes: bool,
+    /// Probe grid spacing in scene units (default: the scene's largest extent / 8).
+    #[arg(long, value_name = "S", requires = "probes", allow_hyphen_values = true)]
+    pub probe_spacing: Option<f32>,
+    /// Directions traced per probe.
+    #[arg(long, value_name = "N", default_value_t = 1024)]
+    pub probe_samples: u32,
     #[command(flatten)]
     pub shard: ShardArgs,
     #[command(flatten)]
@@ -165,6 +175,10 @@ impl LightmapArgs {
                 MixedArg::BakedIndirect => MixedMode::BakedIndirect,
                 MixedArg::Shadowmask => MixedMode::Shadowmask,
             },
+            probes: self.probes.then(|| kiln_bake::lightmap::probes::ProbeSettings {
+                spacing: self.probe_spacing,
+                samples: self.probe_samples,
+            }),
             ..self.layout.settings()
         }
     }
