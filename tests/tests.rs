@@ -17,6 +17,7 @@ mod mapping;
 mod mixed;
 mod normal;
 mod preview;
+mod probes;
 mod shadows;
 mod shards;
 mod skips;

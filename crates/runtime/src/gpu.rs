@@ -183,7 +183,16 @@ struct DrawUniform {
     base_color: [f32; 4],
     emissive: [f32; 4],
     flags: [u32; 4],
+    /// Light probes: grid origin (xyz) and spacing (w).
+    probe_grid: [f32; 4],
+    /// Probes along x, y, z; w: 1 when this draw is lit by them (it has no
+    /// light map and the scene has probes).
+    probe_counts: [u32; 4],
 }
+
+/// Probes per row of the probe textures: SH texels (9 per probe, RGBA32F, A of
+/// the first = validity) and visibility blocks (16×16 per probe, RG32F).
+const PROBES_PER_ROW: usize = 64;
 
 fn bytes_of<T: Copy>(v: &T) -> &[u8] {
     // SAFETY: T is a #[repr(C)] struct of f32/u32 arrays without padding.
@@ -263,6 +272,18 @@ fn texture_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
             multisampled: false,
         },
         count: None,
+    }
+}
+
+/// A float texture read with textureLoad only (32-bit float is not filterable everywhere).
+fn unfiltered_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        ty: wgpu::BindingType::Texture {
+            sample_type: wgpu::TextureSampleType::Float { filterable: false },
+            view_dimension: wgpu::TextureViewDimension::D2,
+            multisampled: false,
+        },
+        ..texture_entry(binding)
     }
 }
 
@@ -402,7 +423,14 @@ impl Renderer {
         });
         let lightmap_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("kiln lightmap layout"),
-            entries: &[texture_entry(0), sampler_entry(1), texture_entry(2), texture_entry(3)],
+            entries: &[
+                texture_entry(0),
+                sampler_entry(1),
+                texture_entry(2),
+                texture_entry(3),
+                unfiltered_entry(4),
+                unfiltered_entry(5),
+            ],
         });
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("kiln pipeline layout"),
@@ -690,6 +718,7 @@ impl GpuScene {
         scene: &SceneData,
     ) -> Result<GpuScene, crate::RuntimeError> {
         scene.validate().map_err(crate::RuntimeError::InvalidScene)?;
+        let probes = probe_textures(device, queue, scene)?;
         let (draw_group, draw_buffer, draws) = draw_uniforms(device, renderer, scene);
         let instances = scene
             .instances
@@ -708,7 +737,7 @@ impl GpuScene {
         Ok(GpuScene {
             meshes: upload_meshes(device, scene),
             materials: material_groups(device, queue, renderer, scene),
-            lightmaps: lightmap_groups(device, queue, renderer, scene),
+            lightmaps: lightmap_groups(device, queue, renderer, scene, &probes),
             draw_group,
             draw_buffer,
             draws,
@@ -892,6 +921,7 @@ fn lightmap_groups(
     queue: &wgpu::Queue,
     renderer: &Renderer,
     scene: &SceneData,
+    (probe_sh, probe_vis): &(wgpu::TextureView, wgpu::TextureView),
 ) -> Vec<wgpu::BindGroup> {
     let lightmap_sampler = device.create_sampler(&wgpu::SamplerDescriptor {
         label: Some("kiln lightmap sampler"),
@@ -982,10 +1012,91 @@ fn lightmap_groups(
                         binding: 3,
                         resource: wgpu::BindingResource::TextureView(&mask_view),
                     },
+                    wgpu::BindGroupEntry {
+                        binding: 4,
+                        resource: wgpu::BindingResource::TextureView(probe_sh),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 5,
+                        resource: wgpu::BindingResource::TextureView(probe_vis),
+                    },
                 ],
             })
         })
         .collect()
+}
+
+/// The scene's light probes as two textures (see [`PROBES_PER_ROW`]); 1×1
+/// zeros without probes. A grid too large for the device's textures is an error.
+fn probe_textures(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    scene: &SceneData,
+) -> Result<(wgpu::TextureView, wgpu::TextureView), crate::RuntimeError> {
+    use kiln_scene::probes::VISIBILITY_SIDE as SIDE;
+    let Some(p) = &scene.probes else {
+        let sh = upload_texture(
+            device,
+            queue,
+            "kiln probes (none)",
+            wgpu::TextureFormat::Rgba32Float,
+            &[(1, 1, vec![0; 16])],
+            16,
+        );
+        let vis = upload_texture(
+            device,
+            queue,
+            "kiln probe visibility (none)",
+            wgpu::TextureFormat::Rg32Float,
+            &[(1, 1, vec![0; 8])],
+            8,
+        );
+        return Ok((sh, vis));
+    };
+    let n = p.file.probes.len();
+    let rows = n.div_ceil(PROBES_PER_ROW);
+    let max = device.limits().max_texture_dimension_2d as usize;
+    if rows * SIDE > max {
+        return Err(crate::RuntimeError::InvalidScene(format!(
+            "{n} light probes: their visibility texture would be {} texels tall, this device allows {max}",
+            rows * SIDE
+        )));
+    }
+    let (w_sh, w_vis) = (PROBES_PER_ROW * 9, PROBES_PER_ROW * SIDE);
+    let mut sh = vec![0f32; w_sh * rows * 4];
+    let mut vis = vec![0f32; w_vis * rows * SIDE * 2];
+    for (i, probe) in p.file.probes.iter().enumerate() {
+        let (col, row) = (i % PROBES_PER_ROW, i / PROBES_PER_ROW);
+        for (k, c) in probe.sh.iter().enumerate() {
+            let at = (row * w_sh + col * 9 + k) * 4;
+            sh[at..at + 3].copy_from_slice(c);
+            sh[at + 3] = if k == 0 { probe.valid as u32 as f32 } else { 0.0 };
+        }
+        for (t, m) in p.visibility[i * SIDE * SIDE..(i + 1) * SIDE * SIDE].iter().enumerate() {
+            let (x, y) = (col * SIDE + t % SIDE, row * SIDE + t / SIDE);
+            let at = (y * w_vis + x) * 2;
+            vis[at..at + 2].copy_from_slice(m);
+        }
+    }
+    let bytes = |v: &[f32]| v.iter().flat_map(|f| f.to_le_bytes()).collect::<Vec<u8>>();
+    Ok((
+        upload_texture(
+            device,
+            queue,
+            "kiln probes",
+            wgpu::TextureFormat::Rgba32Float,
+            &[(w_sh as u32, rows as u32, bytes(&sh))],
+            16,
+        ),
+        upload_texture(
+            device,
+            queue,
+            "kiln probe visibility",
+            wgpu::TextureFormat::Rg32Float,
+            &[(w_vis as u32, (rows * SIDE) as u32, bytes(&vis))],
+            8,
+        ),
+    ))
 }
 
 /// One uniform block per (instance, mesh) draw at the device's offset alignment,
@@ -1021,6 +1132,14 @@ fn draw_uniforms(
                     lm.and_then(|l| scene.lightmaps[l.atlas].directional.as_ref())
                         .map_or(0, |d| d.mode.layers() as u32),
                 ],
+                probe_grid: scene.probes.as_ref().map_or([0.0; 4], |p| {
+                    let g = &p.file.grid;
+                    [g.origin[0], g.origin[1], g.origin[2], g.spacing]
+                }),
+                probe_counts: scene.probes.as_ref().map_or([0; 4], |p| {
+                    let c = p.file.grid.counts;
+                    [c[0], c[1], c[2], lm.is_none() as u32]
+                }),
             };
             let offset = blocks.len();
             blocks.extend_from_slice(bytes_of(&u));

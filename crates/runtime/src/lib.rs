@@ -390,6 +390,8 @@ pub struct NodeLightmaps {
     pub light_modes: Vec<(usize, kiln_scene::LightMode)>,
     /// Whether the glTF has a root `extras.kiln_lightmaps` (a Kiln bake's output).
     pub baked_by_kiln: bool,
+    /// URI of the bake's light probes (root `kiln_lightmaps.probes.uri`).
+    pub probes: Option<String>,
 }
 
 /// Read `extras.kiln_lightmap` of every node and the atlas list of a lightmapped glTF.
@@ -416,6 +418,9 @@ pub fn node_lightmaps(gltf: &Path) -> Result<NodeLightmaps, RuntimeError> {
     };
     let mut out = NodeLightmaps {
         baked_by_kiln: doc["extras"]["kiln_lightmaps"].is_object(),
+        probes: doc["extras"]["kiln_lightmaps"]["probes"]["uri"]
+            .as_str()
+            .map(String::from),
         ..Default::default()
     };
     for l in doc["extras"]["kiln_lightmaps"]["lights"]

@@ -2,7 +2,8 @@
 //! ray per pixel centre, exact (perspective-correct) barycentrics at the hit, and
 //! the same shading — base colour (level 0, bilinear, the texture's 8-bit values)
 //! × (bilinear light map, evaluated with the MikkTSpace-mapped normal where it is
-//! directional, + realtime light with the same normal × its visibility) +
+//! directional, or the light probes without a light map, + realtime light with
+//! the same normal × its visibility) +
 //! emission (factor × texture). The visibility is what a shadow map
 //! approximates: a ray from the hit towards the light, against every caster
 //! (exact, no bias, no filter), and with a shadow-mask channel min(mask, ray).
@@ -234,7 +235,12 @@ fn shade(
     let n = n.normalize();
     let colour = |i: Option<usize>| i.and_then(|i| tex.colour.get(i)).and_then(Option::as_ref);
     let base = mat.base_color * colour(mat.base_color_texture).map_or(Vec4::ONE, |t| t.sample(uv0));
+    let p = t.p[0] * (1.0 - b1 - b2) + t.p[1] * b1 + t.p[2] * b2;
     let mut light = Vec3::ZERO;
+    // An instance without a light map is lit by the probes, if any.
+    if let (None, Some(probes)) = (inst.lightmap, &scene.probes) {
+        light = probes.irradiance(p.as_vec3(), n);
+    }
     if let Some(l) = inst.lightmap.filter(|l| l.atlas < scene.lightmaps.len()) {
         let so = l.scale_offset;
         let lm = &scene.lightmaps[l.atlas];
@@ -264,7 +270,6 @@ fn shade(
         shadow = shadow.min(mask(dl.shadowmask));
         light += dl.illuminance * cos * shadow * std::f32::consts::FRAC_1_PI;
     }
-    let p = t.p[0] * (1.0 - b1 - b2) + t.p[1] * b1 + t.p[2] * b2;
     for pl in frame.punctual.iter().take(crate::gpu::MAX_PUNCTUAL) {
         let to = pl.position.as_dvec3() - p;
         let r = to.length();

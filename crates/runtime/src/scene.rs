@@ -135,6 +135,121 @@ pub struct LightData {
     pub shadowmask: Option<u8>,
 }
 
+/// A bake's light probes (`--probes`): the grid, each probe's SH and validity,
+/// and per probe its 16×16 octahedral hit-distance moments.
+#[derive(Debug, Clone)]
+pub struct ProbeData {
+    pub file: kiln_scene::probes::ProbeFile,
+    /// Probe-major, row-major texels: (mean, mean square) of hit distances.
+    pub visibility: Vec<[f32; 2]>,
+}
+
+/// Share of a probe's weight that stays however far its direction turns
+/// from the normal (DDGI's smooth back-face term, +0.2).
+const BACKFACE_FLOOR: f32 = 0.2;
+/// The fragment moves this many grid spacings along its normal before the
+/// visibility test (it lies on the very surfaces the probes' rays hit).
+pub const PROBE_NORMAL_BIAS: f32 = 0.05;
+
+impl ProbeData {
+    /// E/π at world point `p` with unit normal `n` from the 8 probes of its grid
+    /// cell (clamped at the grid's edges): trilinear weights × validity ×
+    /// DDGI's smooth back-face term ((1 + cos)/2)² + 0.2 × the Chebyshev
+    /// visibility (σ² / (σ² + (d − μ)²))³ of the probe's hit distances towards
+    /// the point (1 when d ≤ μ), normalised. The GPU pass's `probe_light` is
+    /// the same arithmetic.
+    pub fn irradiance(&self, p: Vec3, n: Vec3) -> Vec3 {
+        use kiln_scene::probes::{VISIBILITY_SIDE, sh_irradiance, visibility_texel};
+        let g = &self.file.grid;
+        let counts = glam::IVec3::from_array(g.counts.map(|c| c as i32));
+        let origin = Vec3::from_array(g.origin);
+        let q = p + n * (PROBE_NORMAL_BIAS * g.spacing);
+        let cell = (q - origin) / g.spacing;
+        let base = cell
+            .floor()
+            .as_ivec3()
+            .clamp(glam::IVec3::ZERO, (counts - 2).max(glam::IVec3::ZERO));
+        let f = (cell - base.as_vec3()).clamp(Vec3::ZERO, Vec3::ONE);
+        let (mut sum, mut wsum) = (Vec3::ZERO, 0.0f32);
+        for corner in 0..8 {
+            let o = glam::IVec3::new(corner & 1, (corner >> 1) & 1, (corner >> 2) & 1);
+            let idx = (base + o).min(counts - 1);
+            let i = (idx.x + counts.x * (idx.y + counts.y * idx.z)) as usize;
+            let probe = &self.file.probes[i];
+            if !probe.valid {
+                continue;
+            }
+            let tri = Vec3::select(o.cmpeq(glam::IVec3::ONE), f, Vec3::ONE - f);
+            let mut w = tri.x * tri.y * tri.z;
+            let to_probe = origin + idx.as_vec3() * g.spacing - q;
+            let dist = to_probe.length();
+            if dist > 1e-6 * g.spacing {
+                let dir = to_probe / dist;
+                let c = 0.5 * (1.0 + dir.dot(n));
+                w *= c * c + BACKFACE_FLOOR;
+                let [mean, mean2] = self.visibility[i * VISIBILITY_SIDE * VISIBILITY_SIDE + visibility_texel(-dir)];
+                if dist > mean {
+                    let var = (mean2 - mean * mean).abs().max(1e-4 * g.spacing * g.spacing);
+                    let cheb = var / (var + (dist - mean) * (dist - mean));
+                    w *= cheb * cheb * cheb;
+                }
+            }
+            let w = w.max(1e-6 * tri.x * tri.y * tri.z);
+            sum += sh_irradiance(&probe.sh, n) * w;
+            wsum += w;
+        }
+        if wsum > 0.0 {
+            (sum / wsum).max(Vec3::ZERO) * std::f32::consts::FRAC_1_PI
+        } else {
+            Vec3::ZERO
+        }
+    }
+
+    /// Read `probes.json` and its visibility file at `path`, their sizes checked
+    /// before they are read (the grid's probe count bounds both).
+    pub fn load(path: &Path) -> Result<ProbeData, RuntimeError> {
+        use kiln_scene::probes::{MAX_PROBES, ProbeFile};
+        let bad = |path: &Path, message: String| RuntimeError::Format {
+            path: path.to_path_buf(),
+            message,
+        };
+        let io = |path: &Path, error: std::io::Error| RuntimeError::Io {
+            path: path.to_path_buf(),
+            error,
+        };
+        // A probe is at most ~40 numbers of JSON, 1 KiB with pretty-printing.
+        let limit = (MAX_PROBES as u64 + 1) * 1024;
+        let len = std::fs::metadata(path).map_err(|e| io(path, e))?.len();
+        if len > limit {
+            return Err(bad(path, format!("{len} bytes: more than {MAX_PROBES} probes hold")));
+        }
+        let bytes = std::fs::read(path).map_err(|e| io(path, e))?;
+        let file: ProbeFile = serde_json::from_slice(&bytes).map_err(|e| bad(path, e.to_string()))?;
+        file.validate().map_err(|m| bad(path, m))?;
+        let vis_path = path.parent().unwrap_or(Path::new(".")).join(&file.visibility);
+        let want = file.visibility_bytes() as u64;
+        let got = std::fs::metadata(&vis_path).map_err(|e| io(&vis_path, e))?.len();
+        if got != want {
+            return Err(bad(
+                &vis_path,
+                format!("{got} bytes, {want} expected for {} probes", file.probes.len()),
+            ));
+        }
+        let raw = std::fs::read(&vis_path).map_err(|e| io(&vis_path, e))?;
+        let visibility: Vec<[f32; 2]> = raw
+            .chunks_exact(8)
+            .map(|c| {
+                let v = |k: usize| f32::from_le_bytes([c[k], c[k + 1], c[k + 2], c[k + 3]]);
+                [v(0), v(4)]
+            })
+            .collect();
+        if visibility.iter().flatten().any(|v| !v.is_finite() || *v < 0.0) {
+            return Err(bad(&vis_path, "a distance moment is negative, NaN or Inf".into()));
+        }
+        Ok(ProbeData { file, visibility })
+    }
+}
+
 #[derive(Debug, Clone, Default)]
 pub struct SceneData {
     pub meshes: Vec<MeshData>,
@@ -144,6 +259,8 @@ pub struct SceneData {
     pub instances: Vec<InstanceData>,
     pub cameras: Vec<CameraData>,
     pub lights: Vec<LightData>,
+    /// Light probes: what lights instances without a light map.
+    pub probes: Option<ProbeData>,
 }
 
 impl SceneData {
@@ -223,6 +340,16 @@ impl SceneData {
                 if m.iter().flatten().any(|v| !(0.0..=1.0).contains(v)) {
                     return Err(format!("light map {i}: a shadow-mask value is outside 0..=1"));
                 }
+            }
+        }
+        if let Some(p) = &self.probes {
+            p.file.validate().map_err(|m| format!("light probes: {m}"))?;
+            let want = p.file.probes.len() * kiln_scene::probes::VISIBILITY_SIDE * kiln_scene::probes::VISIBILITY_SIDE;
+            if p.visibility.len() != want {
+                return Err(format!(
+                    "light probes: {} visibility texels, {want} expected",
+                    p.visibility.len()
+                ));
             }
         }
         for inst in &self.instances {
@@ -377,6 +504,9 @@ impl SceneData {
                     .map_or(kiln_scene::LightMode::Baked, |(_, m)| *m);
             }
         }
+        if let Some(uri) = &refs.probes {
+            data.probes = Some(ProbeData::load(&dir.join(uri))?);
+        }
         let channels = refs.shadowmasks.iter().flatten().next().map(|(_, c)| c.clone());
         for l in &mut data.lights {
             l.shadowmask = channels
@@ -478,6 +608,7 @@ impl SceneData {
             instances,
             cameras,
             lights,
+            probes: None,
         }
     }
 }

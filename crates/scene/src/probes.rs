@@ -13,8 +13,8 @@ use glam::{Vec2, Vec3};
 
 /// SH L2: nine coefficients.
 pub const SH_COEFFS: usize = 9;
-/// Side of each probe's octahedral visibility map (texels).
-pub const VISIBILITY_SIDE: usize = 8;
+/// Side of each probe's octahedral visibility map (texels): DDGI's 16, so a texel spans ~15°.
+pub const VISIBILITY_SIDE: usize = 16;
 /// Most probes a grid may hold.
 pub const MAX_PROBES: usize = 1 << 16;
 
@@ -142,7 +142,11 @@ impl ProbeFile {
         if self.format != PROBE_FORMAT {
             return Err(format!("format {:?}, expected {PROBE_FORMAT:?}", self.format));
         }
-        let n = self.grid.counts.iter().try_fold(1usize, |a, &c| a.checked_mul(c as usize));
+        let n = self
+            .grid
+            .counts
+            .iter()
+            .try_fold(1usize, |a, &c| a.checked_mul(c as usize));
         if n.is_none_or(|n| n == 0 || n > MAX_PROBES) {
             return Err(format!("grid counts {:?}: 1..={MAX_PROBES} probes", self.grid.counts));
         }
@@ -162,7 +166,10 @@ impl ProbeFile {
             return Err("a grid value or an SH coefficient is not a finite number".into());
         }
         if self.visibility_side as usize != VISIBILITY_SIDE {
-            return Err(format!("visibility_side {}, expected {VISIBILITY_SIDE}", self.visibility_side));
+            return Err(format!(
+                "visibility_side {}, expected {VISIBILITY_SIDE}",
+                self.visibility_side
+            ));
         }
         Ok(())
     }
@@ -207,7 +214,10 @@ mod tests {
         for (t, ds) in dirs.iter().enumerate() {
             let mean = ds.iter().copied().sum::<Vec3>().normalize();
             let spread = ds.iter().map(|d| d.dot(mean)).fold(1.0f32, f32::min);
-            assert!(spread > 0.7, "texel {t}: directions within 46° of their mean ({spread})");
+            assert!(
+                spread > 0.7,
+                "texel {t}: directions within 46° of their mean ({spread})"
+            );
         }
     }
 }

@@ -730,7 +730,14 @@ impl Context<'_> {
     /// the ray escapes, else the hit's emission plus its albedo × the E/π a
     /// path from it gathers with this context's bounces. Returns (radiance,
     /// distance to the hit or ∞, the hit is a single-sided back face, rays).
-    pub(crate) fn incident(&self, p: Vec3, wo: Vec3, sampler: &TexelSampler, s: u32, reflect: bool) -> (Vec3, f32, bool, u64) {
+    pub(crate) fn incident(
+        &self,
+        p: Vec3,
+        wo: Vec3,
+        sampler: &TexelSampler,
+        s: u32,
+        reflect: bool,
+    ) -> (Vec3, f32, bool, u64) {
         let mut counts = Counts::default();
         counts.rays += 1;
         let Some(h) = self.tracer.closest_hit(p, wo, f32::INFINITY) else {

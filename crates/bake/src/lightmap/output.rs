@@ -386,7 +386,11 @@ pub fn write_unwrapped(scene: &Scene, plan: &Plan, gltf: &Path) -> Result<Vec<Pa
         scene,
         &stem,
         &plan.placements,
-        (&atlases, &serde_json::Value::Array(Vec::new()), &serde_json::Value::Null),
+        (
+            &atlases,
+            &serde_json::Value::Array(Vec::new()),
+            &serde_json::Value::Null,
+        ),
         plan.generated.as_ref().map(|g| g.rewrite()),
         &mut warnings,
     )?;

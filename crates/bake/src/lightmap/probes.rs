@@ -18,7 +18,7 @@
 //! 4. Validity: a probe more than 10 % of whose rays hit back faces of
 //!    single-sided surfaces is inside geometry: kept with `valid: false`
 //!    (no weight at runtime) and counted.
-//! 5. Visibility: an 8×8 octahedral map of the mean and mean square of its rays'
+//! 5. Visibility: a 16×16 octahedral map of the mean and mean square of its rays'
 //!    hit distances (clamped at 1.5 diagonal cell sizes), for the Chebyshev test
 //!    against leaks through walls (DDGI: Majercik et al., "Dynamic Diffuse Global
 //!    Illumination with Ray-Traced Irradiance Fields", JCGT 2019).
@@ -66,7 +66,10 @@ impl ProbeSettings {
     pub fn validate(&self) -> Result<(), BakeError> {
         if let Some(s) = self.spacing {
             if !(s.is_finite() && s > 0.0) {
-                return Err(BakeError::setting("probe_spacing", format!("must be positive, got {s}")));
+                return Err(BakeError::setting(
+                    "probe_spacing",
+                    format!("must be positive, got {s}"),
+                ));
             }
         }
         if self.samples == 0 || self.samples > MAX_PROBE_SAMPLES {
@@ -125,7 +128,17 @@ pub fn bake(
     let max_distance = 1.5 * grid.spacing * 3f32.sqrt();
     let results: Vec<(Probe, Vec<[f32; 2]>, u64)> = (0..grid.len())
         .into_par_iter()
-        .map(|i| bake_one(ctx, reflect, grid.position(i), i as u32, settings.samples, max_distance, frame))
+        .map(|i| {
+            bake_one(
+                ctx,
+                reflect,
+                grid.position(i),
+                i as u32,
+                settings.samples,
+                max_distance,
+                frame,
+            )
+        })
         .collect();
     let mut vis = Vec::with_capacity(results.len() * VISIBILITY_SIDE * VISIBILITY_SIDE * 8);
     let mut rays = 0;
@@ -228,7 +241,21 @@ mod tests {
         assert_eq!(g.position(g.len() - 1), Vec3::new(1.75, 0.25, 0.75));
         assert!(grid((Vec3::ZERO, Vec3::splat(100.0)), Some(0.01)).is_err());
         assert!(grid((Vec3::ZERO, Vec3::ONE), Some(f32::MIN_POSITIVE)).is_err());
-        assert!(ProbeSettings { spacing: Some(f32::NAN), samples: 4 }.validate().is_err());
-        assert!(ProbeSettings { spacing: None, samples: 0 }.validate().is_err());
+        assert!(
+            ProbeSettings {
+                spacing: Some(f32::NAN),
+                samples: 4
+            }
+            .validate()
+            .is_err()
+        );
+        assert!(
+            ProbeSettings {
+                spacing: None,
+                samples: 0
+            }
+            .validate()
+            .is_err()
+        );
     }
 }

@@ -70,6 +70,10 @@ struct Draw {
     // x: has a light map; y: has a normal map; z: the model matrix mirrors (det < 0);
     // w: layers of the light map's directional image (0 none, 1 mono-sh, 3 sh).
     flags: vec4<u32>,
+    // Light probes: grid origin (xyz), spacing (w).
+    probe_grid: vec4<f32>,
+    // Probes along x, y, z; w: 1 when this draw is lit by them.
+    probe_counts: vec4<u32>,
 };
 
 @group(0) @binding(0) var<uniform> frame: Frame;
@@ -87,6 +91,10 @@ struct Draw {
 @group(3) @binding(1) var lightmap_sampler: sampler;
 @group(3) @binding(2) var lightmap_dir_texture: texture_2d<f32>;
 @group(3) @binding(3) var shadowmask_texture: texture_2d<f32>;
+// Light probes (kiln_runtime::scene::ProbeData): 9 SH texels per probe (A of
+// the first: validity), 64 probes a row; VIS_SIDE² visibility moments per probe.
+@group(3) @binding(4) var probe_sh: texture_2d<f32>;
+@group(3) @binding(5) var probe_visibility: texture_2d<f32>;
 
 struct VertexIn {
     @location(0) position: vec3<f32>,
@@ -193,6 +201,93 @@ fn spot_shadow(l: Punctual, p: vec3<f32>, n: vec3<f32>, wi: vec3<f32>, r: f32) -
     return pcf(spot_shadow_map, layer, uv, ndc.z);
 }
 
+const PROBES_PER_ROW: u32 = 64u;
+// kiln_scene::probes::VISIBILITY_SIDE.
+const VIS_SIDE: u32 = 16u;
+const PROBE_NORMAL_BIAS: f32 = 0.05;
+
+// Octahedral map of a unit direction to [0, 1]² (kiln_scene::probes::octahedral).
+fn octahedral(d0: vec3<f32>) -> vec2<f32> {
+    let d = d0 / max(abs(d0.x) + abs(d0.y) + abs(d0.z), 1e-20);
+    var p = vec2<f32>(d.x, d.z);
+    if d.y < 0.0 {
+        let s = select(vec2<f32>(-1.0), vec2<f32>(1.0), vec2<f32>(d.x, d.z) >= vec2<f32>(0.0));
+        p = vec2<f32>(1.0 - abs(d.z), 1.0 - abs(d.x)) * s;
+    }
+    return p * 0.5 + 0.5;
+}
+
+// SH irradiance at n of probe i (kiln_scene::probes::sh_irradiance).
+fn probe_irradiance(i: u32, n: vec3<f32>) -> vec3<f32> {
+    let at = vec2<i32>(i32((i % PROBES_PER_ROW) * 9u), i32(i / PROBES_PER_ROW));
+    let w = array<f32, 9>(
+        0.886227,
+        2.0 * 0.511664 * n.y,
+        2.0 * 0.511664 * n.z,
+        2.0 * 0.511664 * n.x,
+        2.0 * 0.429043 * n.x * n.y,
+        2.0 * 0.429043 * n.y * n.z,
+        0.743125 * n.z * n.z - 0.247708,
+        2.0 * 0.429043 * n.x * n.z,
+        0.429043 * (n.x * n.x - n.y * n.y),
+    );
+    var e = vec3<f32>(0.0);
+    for (var k = 0; k < 9; k += 1) {
+        e += textureLoad(probe_sh, at + vec2<i32>(k, 0), 0).rgb * w[k];
+    }
+    return e;
+}
+
+// E/π at p (unit normal n) from the light probes of its grid cell: trilinear ×
+// validity × ((1 + cos)/2)² + 0.2 × Chebyshev visibility³, normalised
+// (kiln_runtime::scene::ProbeData::irradiance).
+fn probe_light(p: vec3<f32>, n: vec3<f32>) -> vec3<f32> {
+    let counts = vec3<i32>(draw.probe_counts.xyz);
+    let origin = draw.probe_grid.xyz;
+    let spacing = draw.probe_grid.w;
+    let q = p + n * (PROBE_NORMAL_BIAS * spacing);
+    let cell = (q - origin) / spacing;
+    let base = clamp(vec3<i32>(floor(cell)), vec3<i32>(0), max(counts - 2, vec3<i32>(0)));
+    let f = clamp(cell - vec3<f32>(base), vec3<f32>(0.0), vec3<f32>(1.0));
+    var sum = vec3<f32>(0.0);
+    var wsum = 0.0;
+    for (var corner = 0; corner < 8; corner += 1) {
+        let o = vec3<i32>(corner & 1, (corner >> 1u) & 1, (corner >> 2u) & 1);
+        let idx = min(base + o, counts - 1);
+        let i = u32(idx.x + counts.x * (idx.y + counts.y * idx.z));
+        let valid = textureLoad(probe_sh, vec2<i32>(i32((i % PROBES_PER_ROW) * 9u), i32(i / PROBES_PER_ROW)), 0).a;
+        if valid <= 0.0 {
+            continue;
+        }
+        let tri3 = select(vec3<f32>(1.0) - f, f, o == vec3<i32>(1));
+        let tri = tri3.x * tri3.y * tri3.z;
+        var w = tri;
+        let to_probe = origin + vec3<f32>(idx) * spacing - q;
+        let dist = length(to_probe);
+        if dist > 1e-6 * spacing {
+            let dir = to_probe / dist;
+            let c = 0.5 * (1.0 + dot(dir, n));
+            w *= c * c + 0.2;
+            let uv = octahedral(-dir) * f32(VIS_SIDE);
+            let t = min(vec2<i32>(uv), vec2<i32>(i32(VIS_SIDE) - 1));
+            let block = vec2<i32>(i32((i % PROBES_PER_ROW) * VIS_SIDE), i32((i / PROBES_PER_ROW) * VIS_SIDE));
+            let m = textureLoad(probe_visibility, block + t, 0).rg;
+            if dist > m.x {
+                let v = max(abs(m.y - m.x * m.x), 1e-4 * spacing * spacing);
+                let cheb = v / (v + (dist - m.x) * (dist - m.x));
+                w *= cheb * cheb * cheb;
+            }
+        }
+        w = max(w, 1e-6 * tri);
+        sum += probe_irradiance(i, n) * w;
+        wsum += w;
+    }
+    if wsum <= 0.0 {
+        return vec3<f32>(0.0);
+    }
+    return max(sum / wsum, vec3<f32>(0.0)) * INV_PI;
+}
+
 // The point and spot lights at p: Σ I·cos θ/r² × window × falloff × shadow / π.
 // n: the mapped normal; n_surface: the surface's, for the bias; uv: the
 // light-map uv (the shadow mask) when `lightmapped`.
@@ -285,6 +380,9 @@ fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) ve
     n = normalize(n);
     let base = draw.base_color * textureSample(base_color_texture, material_sampler, in.uv0);
     var light = vec3<f32>(0.0);
+    if draw.probe_counts.w != 0u {
+        light = probe_light(in.world, n);
+    }
     if draw.flags.x != 0u {
         let so = draw.lightmap_scale_offset;
         let uv = in.uv1 * so.xy + so.zw;
