@@ -433,3 +433,104 @@ fn probes_are_bit_identical_on_any_thread_count() {
     }
     assert!(outs[0] == outs[1], "probes differ between 1 and 2 threads");
 }
+
+#[test]
+fn a_mixed_sun_leaves_the_probes_its_bounced_light_and_the_runtime_its_direct_light() {
+    // The same split as the light maps' (docs/CONVENTIONS.md, "Mixed
+    // lighting"): a probe of the bake with the sun baked holds, beyond what the
+    // mixed bake's probe holds, exactly the sun's direct light (a delta
+    // E·Y_k(ω_sun) where the probe sees the sun, nothing where it does not):
+    // the bounced light is the same paths with the same seed in both.
+    let d = tempfile::tempdir().unwrap();
+    let args = [
+        "--resolution",
+        "32",
+        "--samples",
+        "4",
+        "--probes",
+        "--probe-samples",
+        "256",
+    ];
+    let mut got = Vec::new();
+    for (mode, name) in [(None, "baked"), (Some("mixed"), "mixed")] {
+        let scene = write_scene(&mixed_sun_scene(mode), d.path(), &format!("{name}.gltf"));
+        let out = d.path().join(name);
+        bake_ok(&scene, &out, &args);
+        got.push(probes_of(&out));
+    }
+    let l = -Vec3::new(0.5, -1.0, 0.2).normalize();
+    let y = kiln_scene::probes::sh_basis(l);
+    let (mut lit, mut shadowed) = (0, 0);
+    for (i, (b, m)) in got[0].file.probes.iter().zip(&got[1].file.probes).enumerate() {
+        let diff: Vec<f32> = (0..9).map(|k| b.sh[k][0] - m.sh[k][0]).collect();
+        // 3 lux along l, or nothing (the board shadows it, or it is inside).
+        let sees = (diff[0] - 3.0 * y[0]).abs() < 1e-3;
+        if sees {
+            for k in 0..9 {
+                assert!(
+                    (diff[k] - 3.0 * y[k]).abs() < 1e-3,
+                    "probe {i} coefficient {k}: {} vs {}",
+                    diff[k],
+                    3.0 * y[k]
+                );
+            }
+            lit += 1;
+        } else {
+            assert!(diff.iter().all(|v| v.abs() < 1e-4), "probe {i}: {diff:?}");
+            shadowed += 1;
+        }
+    }
+    eprintln!("mixed split: {lit} probes see the sun, {shadowed} do not");
+    assert!(lit > 100 && shadowed > 0, "{lit} lit, {shadowed} in shadow");
+}
+
+#[test]
+fn kiln_check_reads_the_probes_and_names_a_damaged_file() {
+    let d = tempfile::tempdir().unwrap();
+    let scene = write_scene(&mixed_sun_scene(None), d.path(), "s.gltf");
+    let out = d.path().join("b");
+    bake_ok(
+        &scene,
+        &out,
+        &[
+            "--resolution",
+            "16",
+            "--samples",
+            "4",
+            "--probes",
+            "--probe-samples",
+            "64",
+        ],
+    );
+    let check = |dir: &Path| kiln().arg("check").arg(dir).output().unwrap();
+    let o = check(&out);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+    let json = out.join("probes.json");
+    let vis = out.join("probes-visibility.bin");
+    let (good_json, good_vis) = (std::fs::read(&json).unwrap(), std::fs::read(&vis).unwrap());
+    for (what, file, bytes) in [
+        ("truncated visibility", &vis, good_vis[..good_vis.len() - 8].to_vec()),
+        (
+            "a NaN coefficient",
+            &json,
+            String::from_utf8(good_json.clone())
+                .unwrap()
+                .replacen(
+                    "\"sh\": [\n        [\n          ",
+                    "\"sh\": [\n        [\n          NaN, ",
+                    1,
+                )
+                .into_bytes(),
+        ),
+        ("not JSON", &json, b"{".to_vec()),
+    ] {
+        std::fs::write(file, &bytes).unwrap();
+        let o = check(&out);
+        let text = String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{what}: {text}");
+        let name = file.file_name().unwrap().to_str().unwrap();
+        assert!(text.contains(name) && !text.contains("panicked"), "{what}: {text}");
+        std::fs::write(&json, &good_json).unwrap();
+        std::fs::write(&vis, &good_vis).unwrap();
+    }
+}

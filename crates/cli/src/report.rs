@@ -134,6 +134,18 @@ pub fn lightmap(o: &lightmap::Outcome) {
         "  time: import {:.2}s, unwrap {:.2}s, geometry {:.2}s, bvh {:.2}s, layout {:.2}s, raster {:.2}s, trace {:.2}s, denoise {:.2}s, dilate {:.2}s, total {:.2}s",
         b.import_s, t.unwrap, t.geometry, t.bvh, t.layout, t.raster, t.trace, t.denoise, t.dilate, b.total_s
     );
+    if let Some(((p, _), rays)) = &bake.probes {
+        println!(
+            "  probes: {} on a {:?} grid at spacing {}, {} inside geometry, {} rays in {:.2}s ({:.2} ms per probe)",
+            p.probes.len(),
+            p.grid.counts,
+            p.grid.spacing,
+            p.invalid,
+            rays,
+            t.probes,
+            t.probes * 1e3 / p.probes.len().max(1) as f64
+        );
+    }
     layout(&bake.layout);
     skipped(bake, &b.settings);
     warnings(&b.written.warnings);

@@ -205,47 +205,11 @@ impl ProbeData {
         }
     }
 
-    /// Read `probes.json` and its visibility file at `path`, their sizes checked
-    /// before they are read (the grid's probe count bounds both).
+    /// Read `probes.json` and its visibility file at `path`
+    /// ([`kiln_scene::probes::read`]: sizes checked before reading).
     pub fn load(path: &Path) -> Result<ProbeData, RuntimeError> {
-        use kiln_scene::probes::{MAX_PROBES, ProbeFile};
-        let bad = |path: &Path, message: String| RuntimeError::Format {
-            path: path.to_path_buf(),
-            message,
-        };
-        let io = |path: &Path, error: std::io::Error| RuntimeError::Io {
-            path: path.to_path_buf(),
-            error,
-        };
-        // A probe is at most ~40 numbers of JSON, 1 KiB with pretty-printing.
-        let limit = (MAX_PROBES as u64 + 1) * 1024;
-        let len = std::fs::metadata(path).map_err(|e| io(path, e))?.len();
-        if len > limit {
-            return Err(bad(path, format!("{len} bytes: more than {MAX_PROBES} probes hold")));
-        }
-        let bytes = std::fs::read(path).map_err(|e| io(path, e))?;
-        let file: ProbeFile = serde_json::from_slice(&bytes).map_err(|e| bad(path, e.to_string()))?;
-        file.validate().map_err(|m| bad(path, m))?;
-        let vis_path = path.parent().unwrap_or(Path::new(".")).join(&file.visibility);
-        let want = file.visibility_bytes() as u64;
-        let got = std::fs::metadata(&vis_path).map_err(|e| io(&vis_path, e))?.len();
-        if got != want {
-            return Err(bad(
-                &vis_path,
-                format!("{got} bytes, {want} expected for {} probes", file.probes.len()),
-            ));
-        }
-        let raw = std::fs::read(&vis_path).map_err(|e| io(&vis_path, e))?;
-        let visibility: Vec<[f32; 2]> = raw
-            .chunks_exact(8)
-            .map(|c| {
-                let v = |k: usize| f32::from_le_bytes([c[k], c[k + 1], c[k + 2], c[k + 3]]);
-                [v(0), v(4)]
-            })
-            .collect();
-        if visibility.iter().flatten().any(|v| !v.is_finite() || *v < 0.0) {
-            return Err(bad(&vis_path, "a distance moment is negative, NaN or Inf".into()));
-        }
+        let (file, visibility) =
+            kiln_scene::probes::read(path).map_err(|(path, message)| RuntimeError::Format { path, message })?;
         Ok(ProbeData { file, visibility })
     }
 }

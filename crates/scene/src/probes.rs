@@ -180,6 +180,50 @@ impl ProbeFile {
     }
 }
 
+/// Read `probes.json` at `path` and the visibility file beside it, each size
+/// checked before it is read (the grid's probe count bounds both), the file
+/// validated and every moment finite and non-negative. Errors name the file.
+pub fn read(path: &std::path::Path) -> Result<(ProbeFile, Vec<[f32; 2]>), (std::path::PathBuf, String)> {
+    let bad = |p: &std::path::Path, m: String| (p.to_path_buf(), m);
+    // A probe is at most ~40 numbers of JSON: 1 KiB with pretty-printing.
+    let limit = (MAX_PROBES as u64 + 1) * 1024;
+    let len = std::fs::metadata(path)
+        .map_err(|e| bad(path, format!("cannot be read: {e}")))?
+        .len();
+    if len > limit {
+        return Err(bad(path, format!("{len} bytes: more than {MAX_PROBES} probes hold")));
+    }
+    let bytes = std::fs::read(path).map_err(|e| bad(path, format!("cannot be read: {e}")))?;
+    let file: ProbeFile = serde_json::from_slice(&bytes).map_err(|e| bad(path, e.to_string()))?;
+    file.validate().map_err(|m| bad(path, m))?;
+    let vis_path = path
+        .parent()
+        .unwrap_or(std::path::Path::new("."))
+        .join(&file.visibility);
+    let want = file.visibility_bytes() as u64;
+    let got = std::fs::metadata(&vis_path)
+        .map_err(|e| bad(&vis_path, format!("cannot be read: {e}")))?
+        .len();
+    if got != want {
+        return Err(bad(
+            &vis_path,
+            format!("{got} bytes, {want} expected for {} probes", file.probes.len()),
+        ));
+    }
+    let raw = std::fs::read(&vis_path).map_err(|e| bad(&vis_path, format!("cannot be read: {e}")))?;
+    let visibility: Vec<[f32; 2]> = raw
+        .chunks_exact(8)
+        .map(|c| {
+            let v = |k: usize| f32::from_le_bytes([c[k], c[k + 1], c[k + 2], c[k + 3]]);
+            [v(0), v(4)]
+        })
+        .collect();
+    if visibility.iter().flatten().any(|v| !v.is_finite() || *v < 0.0) {
+        return Err(bad(&vis_path, "a distance moment is negative, NaN or Inf".into()));
+    }
+    Ok((file, visibility))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

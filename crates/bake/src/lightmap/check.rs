@@ -275,6 +275,19 @@ fn finite(dir: &Path, m: &LightmapManifest) -> (Check, Vec<Option<Rgba>>) {
             failures.extend(shadowmask_failure(&dir.join(file), a.width, a.height));
         }
     }
+    // Light probes: the file and its visibility read and validated, and as
+    // many probes as bake.json says.
+    if let Some(p) = &m.record.probes {
+        let path = dir.join(&p.file);
+        match kiln_scene::probes::read(&path) {
+            Ok((file, _)) if file.probes.len() != p.count => failures.push(fail(
+                &path,
+                format!("{} probes, bake.json says {}", file.probes.len(), p.count),
+            )),
+            Ok(_) => {}
+            Err((path, message)) => failures.push(fail(&path, message)),
+        }
+    }
     let decoded = images.iter().filter(|i| i.is_some()).count();
     let summary = format!("{decoded} of {} atlases decoded", m.record.atlases.len());
     (named("finite", summary, failures), images)

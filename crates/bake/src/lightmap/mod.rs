@@ -188,8 +188,9 @@ pub struct LightmapBake {
     pub light_modes: Vec<(String, kiln_scene::LightMode)>,
     /// The lights of the shadow mask's channels (empty without a mask).
     pub shadowmask: Vec<String>,
-    /// Light probes (`--probes`): `probes.json` and its visibility bytes.
-    pub probes: Option<(kiln_scene::probes::ProbeFile, Vec<u8>)>,
+    /// Light probes (`--probes`): `probes.json`, its visibility bytes, and the
+    /// rays they took (not in `stats.rays`, the light maps').
+    pub probes: Option<((kiln_scene::probes::ProbeFile, Vec<u8>), u64)>,
 }
 
 /// Bake light maps for every mesh instance of `scene`.
@@ -453,11 +454,6 @@ impl<'s> Setup<'s> {
         warnings.extend(reduced.warnings());
         let light_modes = light_modes(plan.scene(self.input), &self.modes);
         timings.probes = probe_s;
-        let mut stats = stats;
-        let probes = probes.map(|(p, rays)| {
-            stats.rays += rays;
-            p
-        });
         Ok(LightmapBake {
             settings: settings.clone(),
             directional: self.directional,

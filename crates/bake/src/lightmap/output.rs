@@ -61,6 +61,9 @@ pub struct ProbesRecord {
     pub grid: kiln_scene::probes::ProbeGrid,
     pub count: usize,
     pub invalid: u32,
+    /// Directions per probe, and rays traced for all probes.
+    pub samples: u32,
+    pub rays: u64,
 }
 
 /// A light and how it was baked.
@@ -184,7 +187,7 @@ pub fn write(scene: &Scene, bake: &LightmapBake, dir: &Path) -> Result<Written, 
     let lights = serde_json::to_value(light_records(scene, bake)).map_err(|e| out_err(dir, e))?;
     // Light probes: their file, and the glTF's root names it.
     let mut extra = serde_json::json!({});
-    if let Some((p, vis)) = &bake.probes {
+    if let Some(((p, vis), _)) = &bake.probes {
         let json = serde_json::to_vec_pretty(p).map_err(|e| out_err(&dir.join(PROBES), e))?;
         files.push((PROBES.into(), json));
         files.push((p.visibility.clone(), vis.clone()));
@@ -324,12 +327,14 @@ fn manifest(scene: &Scene, bake: &LightmapBake, write_s: f64, warnings: &[String
         shadowmask: (!bake.shadowmask.is_empty()).then(|| ShadowmaskRecord {
             channels: bake.shadowmask.clone(),
         }),
-        probes: bake.probes.as_ref().map(|(p, _)| ProbesRecord {
+        probes: bake.probes.as_ref().map(|((p, _), rays)| ProbesRecord {
             file: PROBES.into(),
             visibility: p.visibility.clone(),
             grid: p.grid.clone(),
             count: p.probes.len(),
             invalid: p.invalid,
+            samples: p.samples,
+            rays: *rays,
         }),
     };
     Manifest::new(
