@@ -560,6 +560,86 @@ fn shadows(args: &[String]) {
     }
 }
 
+/// `kiln-bench probes`: the scene pass's cost of probe lighting on one baked
+/// glTF with probes: a dynamic box at the scene's centre lit by the probes,
+/// against the same frame with the probes taken away (the box black), in
+/// interleaved rounds; medians and the ratio.
+fn probes(args: &[String]) {
+    use kiln_runtime::scene::{InstanceData, MaterialData, MeshData, SceneData};
+    let (mut frames, mut rounds) = (20u32, 3usize);
+    let mut path = None;
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        let mut val = || it.next().cloned().unwrap_or_else(|| panic!("{a} needs a value"));
+        match a.as_str() {
+            "--frames" => frames = val().parse().expect("--frames N"),
+            "--rounds" => rounds = val().parse().expect("--rounds N"),
+            s => path = Some(s.to_string()),
+        }
+    }
+    let path = path.expect("kiln-bench probes BAKED.gltf (baked with --probes)");
+    let gpu = kiln_runtime::offscreen::Headless::new().expect("a wgpu adapter");
+    let mut with = SceneData::load_baked(path.as_ref()).expect("a baked glTF");
+    assert!(
+        with.probes.is_some(),
+        "{path} has no light probes: bake it with --probes"
+    );
+    let (w, h) = (960u32, 720u32);
+    let aspect = w as f32 / h as f32;
+    let camera = kiln_runtime::camera::Camera::framing(&with, aspect, None, None, None);
+    let (lo, hi) = with.bounds().expect("a scene with geometry");
+    let half = glam::Vec3::splat((hi - lo).length() * 0.08);
+    let cube = SceneData {
+        meshes: vec![MeshData {
+            material: Some(0),
+            ..MeshData::cuboid(half)
+        }],
+        materials: vec![MaterialData::default()],
+        instances: vec![InstanceData {
+            name: "box".into(),
+            meshes: vec![0],
+            world: glam::Mat4::IDENTITY,
+            lightmap: None,
+        }],
+        ..Default::default()
+    };
+    with.add_dynamic(cube, glam::Mat4::from_translation((lo + hi) * 0.5));
+    let mut without = with.clone();
+    without.probes = None;
+    println!(
+        "adapter: {}, {path}, {w}×{h}, {frames} frames × {rounds} rounds",
+        gpu.adapter
+    );
+    let frame = kiln_runtime::gpu::FrameParams {
+        camera,
+        aspect,
+        light: None,
+        punctual: Vec::new(),
+        exposure: 1.0,
+        directional: true,
+    };
+    let mut times = [Vec::new(), Vec::new()];
+    for _ in 0..rounds {
+        for (scene, t) in [&without, &with].into_iter().zip(&mut times) {
+            let f = gpu
+                .time_frames(scene, &frame, (w, h), (Default::default(), Default::default()), frames)
+                .expect("frames render");
+            t.extend(&f.main[1..]);
+        }
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (a, b) = (median(&mut times[0]), median(&mut times[1]));
+    println!(
+        "scene pass without probes {:.2} ms, with probes {:.2} ms: {:.3}×",
+        a * 1e3,
+        b * 1e3,
+        b / a
+    );
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.first().map(String::as_str) {
@@ -571,6 +651,7 @@ fn main() {
         Some("encodings") => return encodings(&args[1..]),
         Some("preview") => return preview(&args[1..]),
         Some("shadows") => return shadows(&args[1..]),
+        Some("probes") => return probes(&args[1..]),
         Some("scale") => return scale::run(&args[1..]),
         Some("lightmap") => {}
         _ => {
@@ -587,6 +668,7 @@ fn main() {
             eprintln!(
                 "       kiln-bench shadows BAKED.gltf [--sizes 1024,4096] [--width W] [--height H] [--frames N] [--rounds N]"
             );
+            eprintln!("       kiln-bench probes BAKED.gltf [--frames N] [--rounds N]");
             eprintln!("       kiln-bench scale [--max-segments N] [--max-resolution R]");
             std::process::exit(2);
         }
