@@ -81,6 +81,77 @@ impl App {
     }
 }
 
+impl App {
+    /// One frame: move the box, then Kiln's shadow passes and the application's
+    /// pass with Kiln's draws in it.
+    fn redraw(&mut self) {
+        let aspect = self
+            .gpu
+            .as_ref()
+            .map_or(1.0, |g| g.config.width as f32 / g.config.height as f32);
+        let camera = self.camera(aspect);
+        let (lo, hi) = self.data.bounds().unwrap_or((glam::Vec3::splat(-1.0), glam::Vec3::ONE));
+        let light = self.data.sun();
+        let t = self.start.elapsed().as_secs_f32();
+        let Some(g) = self.gpu.as_mut() else { return };
+        // The application's object moves: a circle over the scene's centre.
+        let (c, r) = ((lo + hi) * 0.5, (hi - lo).length() * 0.25);
+        let at = c + glam::Vec3::new(t.cos() * r, (hi.y - c.y) * 0.5, t.sin() * r);
+        g.dynamic
+            .set_world(&g.queue, 0, glam::Mat4::from_translation(at))
+            .expect("instance 0 exists");
+        let frame = FrameParams {
+            camera,
+            aspect,
+            light,
+            exposure: 1.0,
+            directional: true,
+            punctual: Vec::new(),
+        };
+        let wgpu::CurrentSurfaceTexture::Success(output) = g.surface.get_current_texture() else {
+            g.surface.configure(&g.device, &g.config);
+            return;
+        };
+        let view = output.texture.create_view(&Default::default());
+        // The application's frame: Kiln's shadow passes, then its own pass
+        // with Kiln's draws recorded into it.
+        let scenes = [&g.scene, &g.dynamic];
+        g.renderer.prepare(&g.queue, &frame, &scenes);
+        let mut encoder = g.device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("viewer frame"),
+        });
+        g.renderer.draw_shadows(&mut encoder, &scenes);
+        {
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("application pass"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view: &view,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
+                        store: wgpu::StoreOp::Store,
+                    },
+                })],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &g.depth,
+                    depth_ops: Some(wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(1.0),
+                        store: wgpu::StoreOp::Store,
+                    }),
+                    stencil_ops: None,
+                }),
+                ..Default::default()
+            });
+            g.renderer.draw(&mut pass, &g.scene);
+            g.renderer.draw(&mut pass, &g.dynamic);
+        }
+        g.queue.submit([encoder.finish()]);
+        g.queue.present(output);
+        g.window.request_redraw();
+    }
+}
+
 impl ApplicationHandler for App {
     fn resumed(&mut self, event_loop: &ActiveEventLoop) {
         if self.gpu.is_some() {
@@ -156,72 +227,7 @@ impl ApplicationHandler for App {
                     g.window.request_redraw();
                 }
             }
-            WindowEvent::RedrawRequested => {
-                let aspect = self
-                    .gpu
-                    .as_ref()
-                    .map_or(1.0, |g| g.config.width as f32 / g.config.height as f32);
-                let camera = self.camera(aspect);
-                let (lo, hi) = self.data.bounds().unwrap_or((glam::Vec3::splat(-1.0), glam::Vec3::ONE));
-                let light = self.data.sun();
-                let t = self.start.elapsed().as_secs_f32();
-                let Some(g) = self.gpu.as_mut() else { return };
-                // The application's object moves: a circle over the scene's centre.
-                let (c, r) = ((lo + hi) * 0.5, (hi - lo).length() * 0.25);
-                let at = c + glam::Vec3::new(t.cos() * r, (hi.y - c.y) * 0.5, t.sin() * r);
-                g.dynamic
-                    .set_world(&g.queue, 0, glam::Mat4::from_translation(at))
-                    .expect("instance 0 exists");
-                let frame = FrameParams {
-                    camera,
-                    aspect,
-                    light,
-                    exposure: 1.0,
-                    directional: true,
-                    punctual: Vec::new(),
-                };
-                let wgpu::CurrentSurfaceTexture::Success(output) = g.surface.get_current_texture() else {
-                    g.surface.configure(&g.device, &g.config);
-                    return;
-                };
-                let view = output.texture.create_view(&Default::default());
-                // The application's frame: Kiln's shadow passes, then its own pass
-                // with Kiln's draws recorded into it.
-                let scenes = [&g.scene, &g.dynamic];
-                g.renderer.prepare(&g.queue, &frame, &scenes);
-                let mut encoder = g.device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                    label: Some("viewer frame"),
-                });
-                g.renderer.draw_shadows(&mut encoder, &scenes);
-                {
-                    let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                        label: Some("application pass"),
-                        color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                            view: &view,
-                            depth_slice: None,
-                            resolve_target: None,
-                            ops: wgpu::Operations {
-                                load: wgpu::LoadOp::Clear(wgpu::Color::BLACK),
-                                store: wgpu::StoreOp::Store,
-                            },
-                        })],
-                        depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                            view: &g.depth,
-                            depth_ops: Some(wgpu::Operations {
-                                load: wgpu::LoadOp::Clear(1.0),
-                                store: wgpu::StoreOp::Store,
-                            }),
-                            stencil_ops: None,
-                        }),
-                        ..Default::default()
-                    });
-                    g.renderer.draw(&mut pass, &g.scene);
-                    g.renderer.draw(&mut pass, &g.dynamic);
-                }
-                g.queue.submit([encoder.finish()]);
-                g.queue.present(output);
-                g.window.request_redraw();
-            }
+            WindowEvent::RedrawRequested => self.redraw(),
             _ => {}
         }
     }

@@ -309,6 +309,43 @@ fn uniform_entry(dynamic: bool, size: u64) -> wgpu::BindGroupLayoutEntry {
     }
 }
 
+/// Group 0 of the scene pass: the frame's uniforms, the cascades' and the spots'
+/// shadow maps and their comparison sampler.
+fn frame_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout {
+    device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("kiln frame layout"),
+        entries: &[
+            uniform_entry(false, std::mem::size_of::<FrameUniform>() as u64),
+            wgpu::BindGroupLayoutEntry {
+                binding: 1,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Texture {
+                    sample_type: wgpu::TextureSampleType::Depth,
+                    view_dimension: wgpu::TextureViewDimension::D2Array,
+                    multisampled: false,
+                },
+                count: None,
+            },
+            wgpu::BindGroupLayoutEntry {
+                binding: 2,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Comparison),
+                count: None,
+            },
+            wgpu::BindGroupLayoutEntry {
+                binding: 4,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Texture {
+                    sample_type: wgpu::TextureSampleType::Depth,
+                    view_dimension: wgpu::TextureViewDimension::D2Array,
+                    multisampled: false,
+                },
+                count: None,
+            },
+        ],
+    })
+}
+
 /// The scene pipeline for a colour target of `format`, culling `cull`.
 fn scene_pipeline(
     device: &wgpu::Device,
@@ -381,38 +418,7 @@ impl Renderer {
             label: Some("kiln scene shader"),
             source: wgpu::ShaderSource::Wgsl(include_str!("shaders/scene.wgsl").into()),
         });
-        let frame_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("kiln frame layout"),
-            entries: &[
-                uniform_entry(false, std::mem::size_of::<FrameUniform>() as u64),
-                wgpu::BindGroupLayoutEntry {
-                    binding: 1,
-                    visibility: wgpu::ShaderStages::FRAGMENT,
-                    ty: wgpu::BindingType::Texture {
-                        sample_type: wgpu::TextureSampleType::Depth,
-                        view_dimension: wgpu::TextureViewDimension::D2Array,
-                        multisampled: false,
-                    },
-                    count: None,
-                },
-                wgpu::BindGroupLayoutEntry {
-                    binding: 2,
-                    visibility: wgpu::ShaderStages::FRAGMENT,
-                    ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Comparison),
-                    count: None,
-                },
-                wgpu::BindGroupLayoutEntry {
-                    binding: 4,
-                    visibility: wgpu::ShaderStages::FRAGMENT,
-                    ty: wgpu::BindingType::Texture {
-                        sample_type: wgpu::TextureSampleType::Depth,
-                        view_dimension: wgpu::TextureViewDimension::D2Array,
-                        multisampled: false,
-                    },
-                    count: None,
-                },
-            ],
-        });
+        let frame_layout = frame_layout(device);
         let draw_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("kiln draw layout"),
             entries: &[uniform_entry(true, std::mem::size_of::<DrawUniform>() as u64)],
@@ -973,25 +979,7 @@ fn lightmap_groups(
                 &[(dw as u32, dh as u32, dir)],
                 8,
             );
-            // Its shadow mask (white, no shadow, when it has none).
-            let (mw, mh, mask) = match &lm.shadowmask {
-                Some(m) => (
-                    lm.width,
-                    lm.height,
-                    m.iter()
-                        .flat_map(|t| t.map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8))
-                        .collect(),
-                ),
-                None => (1, 1, vec![255u8; 4]),
-            };
-            let mask_view = upload_texture(
-                device,
-                queue,
-                &format!("kiln shadowmask {i}"),
-                wgpu::TextureFormat::Rgba8Unorm,
-                &[(mw as u32, mh as u32, mask)],
-                4,
-            );
+            let mask_view = upload_mask(device, queue, i, lm);
             device.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some(&format!("kiln lightmap {i}")),
                 layout: &renderer.lightmap_layout,
@@ -1024,6 +1012,28 @@ fn lightmap_groups(
             })
         })
         .collect()
+}
+
+/// Light map `i`'s shadow mask as `Rgba8Unorm` (white, no shadow, without one).
+fn upload_mask(device: &wgpu::Device, queue: &wgpu::Queue, i: usize, lm: &crate::Lightmap) -> wgpu::TextureView {
+    let (mw, mh, mask) = match &lm.shadowmask {
+        Some(m) => (
+            lm.width,
+            lm.height,
+            m.iter()
+                .flat_map(|t| t.map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8))
+                .collect(),
+        ),
+        None => (1, 1, vec![255u8; 4]),
+    };
+    upload_texture(
+        device,
+        queue,
+        &format!("kiln shadowmask {i}"),
+        wgpu::TextureFormat::Rgba8Unorm,
+        &[(mw as u32, mh as u32, mask)],
+        4,
+    )
 }
 
 /// The scene's light probes as two textures (see [`PROBES_PER_ROW`]); 1×1

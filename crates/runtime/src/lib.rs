@@ -394,6 +394,41 @@ pub struct NodeLightmaps {
     pub probes: Option<String>,
 }
 
+/// Root `kiln_lightmaps.lights`: each light's bake mode by glTF node.
+fn light_modes(lights: &serde_json::Value) -> Result<Vec<(usize, kiln_scene::LightMode)>, String> {
+    let mut out = Vec::new();
+    for l in lights.as_array().into_iter().flatten() {
+        let node = l["node"].as_u64().map(|n| n as usize);
+        let mode = l["mode"].as_str().and_then(kiln_scene::LightMode::parse);
+        match (node, mode) {
+            (Some(n), Some(m)) => out.push((n, m)),
+            (None, _) => {}
+            (_, None) => {
+                return Err(format!(
+                    "extras.kiln_lightmaps.lights: light {:?} has no mode baked, mixed or realtime",
+                    l["name"]
+                ));
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// An atlas's `shadowmask` object: (uri, channel light names), None when absent.
+fn shadowmask_ref(m: &serde_json::Value) -> Result<Option<(String, Vec<String>)>, String> {
+    if m.is_null() {
+        return Ok(None);
+    }
+    let uri = m["uri"].as_str();
+    let channels: Option<Vec<String>> = m["channels"]
+        .as_array()
+        .and_then(|c| c.iter().map(|v| v.as_str().map(String::from)).collect());
+    match (uri, channels) {
+        (Some(u), Some(c)) if c.len() <= 4 => Ok(Some((u.to_string(), c))),
+        _ => Err("extras.kiln_lightmaps.atlases: shadowmask needs a uri and at most 4 channel names".into()),
+    }
+}
+
 /// Read `extras.kiln_lightmap` of every node and the atlas list of a lightmapped glTF.
 pub fn node_lightmaps(gltf: &Path) -> Result<NodeLightmaps, RuntimeError> {
     let doc = if gltf.extension().is_some_and(|e| e.eq_ignore_ascii_case("glb")) {
@@ -423,24 +458,7 @@ pub fn node_lightmaps(gltf: &Path) -> Result<NodeLightmaps, RuntimeError> {
             .map(String::from),
         ..Default::default()
     };
-    for l in doc["extras"]["kiln_lightmaps"]["lights"]
-        .as_array()
-        .into_iter()
-        .flatten()
-    {
-        let node = l["node"].as_u64().map(|n| n as usize);
-        let mode = l["mode"].as_str().and_then(kiln_scene::LightMode::parse);
-        match (node, mode) {
-            (Some(n), Some(m)) => out.light_modes.push((n, m)),
-            (None, _) => {}
-            (_, None) => {
-                return Err(bad(format!(
-                    "extras.kiln_lightmaps.lights: light {:?} has no mode baked, mixed or realtime",
-                    l["name"]
-                )));
-            }
-        }
-    }
+    out.light_modes = light_modes(&doc["extras"]["kiln_lightmaps"]["lights"]).map_err(bad)?;
     for a in doc["extras"]["kiln_lightmaps"]["atlases"]
         .as_array()
         .into_iter()
@@ -467,23 +485,7 @@ pub fn node_lightmaps(gltf: &Path) -> Result<NodeLightmaps, RuntimeError> {
                 }
             }
         });
-        let m = &a["shadowmask"];
-        out.shadowmasks.push(if m.is_null() {
-            None
-        } else {
-            let uri = m["uri"].as_str();
-            let channels: Option<Vec<String>> = m["channels"]
-                .as_array()
-                .and_then(|c| c.iter().map(|v| v.as_str().map(String::from)).collect());
-            match (uri, channels) {
-                (Some(u), Some(c)) if c.len() <= 4 => Some((u.to_string(), c)),
-                _ => {
-                    return Err(bad(
-                        "extras.kiln_lightmaps.atlases: shadowmask needs a uri and at most 4 channel names".into(),
-                    ));
-                }
-            }
-        });
+        out.shadowmasks.push(shadowmask_ref(&a["shadowmask"]).map_err(bad)?);
     }
     for (i, n) in doc["nodes"].as_array().into_iter().flatten().enumerate() {
         let lm = &n["extras"]["kiln_lightmap"];

@@ -271,26 +271,33 @@ fn shade(
         light += dl.illuminance * cos * shadow * std::f32::consts::FRAC_1_PI;
     }
     for pl in frame.punctual.iter().take(crate::gpu::MAX_PUNCTUAL) {
-        let to = pl.position.as_dvec3() - p;
-        let r = to.length();
-        let wi = (to / r).as_vec3();
-        let cos = n.dot(wi);
-        if cos.is_nan() || cos <= 0.0 {
-            continue;
-        }
-        let mut k = 1.0 / (r * r) as f32;
-        if let Some(range) = pl.range {
-            k *= (1.0 - (r as f32 / range).powi(4)).clamp(0.0, 1.0);
-        }
-        if let Some((inner, outer)) = pl.cone {
-            let s = 1.0 / (inner.cos() - outer.cos()).max(0.001);
-            let a = (pl.direction.normalize_or(Vec3::NEG_Z).dot(-wi) * s - outer.cos() * s).clamp(0.0, 1.0);
-            k *= a * a;
-        }
-        let lit = !(pl.shadows && pl.cone.is_some()) || sees(wi.as_dvec3(), r);
-        let shadow = if lit { 1.0f32 } else { 0.0 }.min(mask(pl.shadowmask));
-        light += pl.intensity * (k * cos * shadow * std::f32::consts::FRAC_1_PI);
+        light += punctual(pl, p, n, sees, mask(pl.shadowmask));
     }
     let emission = mat.emissive * colour(mat.emissive_texture).map_or(Vec3::ONE, |t| t.sample(uv0).truncate());
     Some((base.truncate() * light + emission) * frame.exposure)
+}
+
+/// E/π of point or spot light `pl` at `p` (mapped normal `n`): I·cos/r² ×
+/// range window × cone falloff × visibility (`sees`, spots with shadows) ×
+/// min with the shadow mask's value `mask`.
+fn punctual(pl: &crate::gpu::PunctualLight, p: DVec3, n: Vec3, sees: &dyn Fn(DVec3, f64) -> bool, mask: f32) -> Vec3 {
+    let to = pl.position.as_dvec3() - p;
+    let r = to.length();
+    let wi = (to / r).as_vec3();
+    let cos = n.dot(wi);
+    if cos.is_nan() || cos <= 0.0 {
+        return Vec3::ZERO;
+    }
+    let mut k = 1.0 / (r * r) as f32;
+    if let Some(range) = pl.range {
+        k *= (1.0 - (r as f32 / range).powi(4)).clamp(0.0, 1.0);
+    }
+    if let Some((inner, outer)) = pl.cone {
+        let s = 1.0 / (inner.cos() - outer.cos()).max(0.001);
+        let a = (pl.direction.normalize_or(Vec3::NEG_Z).dot(-wi) * s - outer.cos() * s).clamp(0.0, 1.0);
+        k *= a * a;
+    }
+    let lit = !(pl.shadows && pl.cone.is_some()) || sees(wi.as_dvec3(), r);
+    let shadow = if lit { 1.0f32 } else { 0.0 }.min(mask);
+    pl.intensity * (k * cos * shadow * std::f32::consts::FRAC_1_PI)
 }

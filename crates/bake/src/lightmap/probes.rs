@@ -7,7 +7,7 @@
 //! 1. [`grid`]: cells of `spacing` over the scene's bounds, a probe at each
 //!    cell's centre (default spacing: the largest extent / 8).
 //! 2. `samples` directions, uniform over the sphere (the sampler's Sobol points
-//!    through the equal-area map), each traced as [`Context::incident`]: the
+//!    through the equal-area map), each traced as `Context::incident`: the
 //!    sky, or the hit's emission plus its albedo × the E/π a light-map path from
 //!    there gathers with `bounces − 1` bounces. Projected onto SH L2 with weight
 //!    4π/N (Monte Carlo, unbiased).
