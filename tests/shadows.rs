@@ -606,3 +606,55 @@ fn baked_indirect_plus_the_realtime_spot_matches_the_fully_baked_spot() {
     eprintln!("mixed spot: {c:?}");
     c.assert_within_bounds();
 }
+
+#[test]
+fn the_demo_under_its_mixed_sun_matches_the_baked_sun() {
+    // The "no acne and no peter-panning on the demo's floor": the demo
+    // with its sun mixed, drawn by the runtime with its shadow maps, against
+    // the demo with the sun baked, from the demo's own camera: the same 2 %
+    // mean / 5 % p95 and 1.5 px bounds. The sun falls through the window onto
+    // the floor and the boxes: every shadow edge in view is compared.
+    let d = tempfile::tempdir().unwrap();
+    let demo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures/demo/demo.gltf");
+    // The light map at the demo's own 512² (at 256² its shadow edges on the
+    // boxes blur over more than the 1.5 px allowed).
+    let args = ["--resolution", "512", "--samples", "64", "--denoise", "off"];
+    bake_ok(&demo, &d.path().join("baked"), &args);
+    let mixed: Vec<&str> = args.iter().copied().chain(["--light-mode", "sun=mixed"]).collect();
+    bake_ok(&demo, &d.path().join("mixed"), &mixed);
+    let view: [&str; 6] = ["0,1.5,5.6", "0,1.5,0", "49", "480", "360", "0.01"];
+    let shot = |bake: &str, out: &str, extra: &[&str]| {
+        let p = d.path().join(out);
+        kiln_preview_from(&d.path().join(bake).join("demo.gltf"), &p, &view, extra);
+        std::fs::copy(&p, test_output_dir().join(format!("shadows-demo-{out}"))).unwrap();
+        rgba(&p)
+    };
+    let b = shot("baked", "baked.png", &[]);
+    let i = shot("mixed", "indirect.png", &["--no-lights"]);
+    let m = shot("mixed", "mixed.png", &[]);
+    // The sun's direct light on the floor: 8 lux × (1, 0.95, 0.85) at the
+    // window's angle, ρ ≈ 0.7: well above the indirect light's noise.
+    let c = mixed_consistency(&b, &m, &i, 0.5);
+    eprintln!("demo: {c:?}");
+    for &(x, y) in &c.far_mismatch {
+        let (pb, pm) = (b.get_pixel(x, y), m.get_pixel(x, y));
+        eprintln!("  off the boundary at ({x}, {y}): baked {pb:?}, mixed {pm:?}");
+    }
+    // The sun patch is small in this view: the bounds, with fewer sunlit pixels.
+    assert!(
+        c.compared > 100_000 && c.sunlit > 1_500,
+        "{} compared, {} sunlit",
+        c.compared,
+        c.sunlit
+    );
+    assert!(c.mean <= 0.02 && c.p95 <= 0.05, "mean {:.4}, p95 {:.4}", c.mean, c.p95);
+    // Measured: 2 single pixels on the seam where the red wall meets the floor
+    // read sunlit (the map does not resolve that seam: a texel's width); no
+    // line, no acne, no detached shadow. Bound: 5 pixels, 0.005 % of those compared.
+    assert!(
+        c.far_mismatch.len() <= 5,
+        "{} pixels off the boundary: {:?}",
+        c.far_mismatch.len(),
+        &c.far_mismatch[..c.far_mismatch.len().min(10)]
+    );
+}

@@ -289,8 +289,9 @@ pub struct Consistency {
     /// Relative luminance difference: mean and 95th percentile.
     pub mean: f32,
     pub p95: f32,
-    /// Pixels whose sunlit/shadowed class differs from the baked picture's
-    /// more than 1.5 px from its boundary (no 3×3 neighbour of the other class).
+    /// Pixels sunlit in one picture and shadowed in the other (each decisively:
+    /// see [`mixed_consistency`]) more than 1.5 px from the baked picture's
+    /// boundary (every 3×3 neighbour decisively of the pixel's baked class).
     pub far_mismatch: Vec<(u32, u32)>,
 }
 
@@ -321,8 +322,11 @@ impl Consistency {
 }
 
 /// Compare `mixed` (baked-indirect light map + a runtime's sun) with `baked` (the
-/// sun in the light map); `indirect` is the light map alone, and a pixel is
-/// sunlit where it exceeds `indirect` by half of `direct`.
+/// sun in the light map); `indirect` is the light map alone. A pixel is sunlit
+/// where it exceeds `indirect` by more than 3/4 of `direct`, shadowed where by
+/// less than 1/4, neither in between (a surface the sun grazes, a penumbra):
+/// only a sunlit pixel shadowed in the other picture, or the reverse, counts
+/// as a boundary displaced.
 pub fn mixed_consistency(
     baked: &image::RgbaImage,
     mixed: &image::RgbaImage,
@@ -332,7 +336,14 @@ pub fn mixed_consistency(
     let lum = |p: &image::Rgba<u8>| 0.2126 * linear(p[0]) + 0.7152 * linear(p[1]) + 0.0722 * linear(p[2]);
     let (w, h) = baked.dimensions();
     let class = |img: &image::RgbaImage, x: u32, y: u32| {
-        lum(img.get_pixel(x, y)) - lum(indirect.get_pixel(x, y)) > 0.5 * direct
+        let d = lum(img.get_pixel(x, y)) - lum(indirect.get_pixel(x, y));
+        if d > 0.75 * direct {
+            Some(true)
+        } else if d < 0.25 * direct {
+            Some(false)
+        } else {
+            None
+        }
     };
     let (mut rel, mut far_mismatch) = (Vec::new(), Vec::new());
     for y in 1..h - 1 {
@@ -345,7 +356,8 @@ pub fn mixed_consistency(
             if lb > 0.05 {
                 rel.push((lum(pm) - lb).abs() / lb);
             }
-            if class(baked, x, y) != class(mixed, x, y) {
+            let (cb, cm) = (class(baked, x, y), class(mixed, x, y));
+            if cb.is_some() && cm.is_some() && cb != cm {
                 let near = (-1i32..=1).any(|dy| {
                     (-1i32..=1)
                         .any(|dx| class(baked, (x as i32 + dx) as u32, (y as i32 + dy) as u32) != class(baked, x, y))
@@ -359,7 +371,7 @@ pub fn mixed_consistency(
     rel.sort_by(f32::total_cmp);
     Consistency {
         compared: rel.len(),
-        sunlit: (0..w * h).filter(|&k| class(baked, k % w, k / w)).count(),
+        sunlit: (0..w * h).filter(|&k| class(baked, k % w, k / w) == Some(true)).count(),
         mean: rel.iter().sum::<f32>() / rel.len().max(1) as f32,
         p95: rel.get(rel.len() * 95 / 100).copied().unwrap_or(f32::INFINITY),
         far_mismatch,

@@ -153,6 +153,11 @@ struct FrameUniform {
     cascade_far: [f32; 4],
     /// World size of a texel of each cascade.
     cascade_texel: [f32; 4],
+    /// Depth per world unit along the light, of each cascade.
+    cascade_depth: [f32; 4],
+    /// The light's view axes in world space (+u and +y of its maps).
+    light_right: [f32; 4],
+    light_up: [f32; 4],
     cascades: [[f32; 16]; MAX_CASCADES],
     /// x: punctual lights drawn.
     counts: [f32; 4],
@@ -220,6 +225,13 @@ pub struct Renderer {
     active_cascades: AtomicU32,
     /// Spot shadow maps the last `prepare` set up.
     active_spots: AtomicU32,
+}
+
+/// World unit vector along clip axis `k` (0: x, 1: y) of an orthographic
+/// view-projection (its row k's direction).
+fn axis(m: Mat4, k: usize) -> [f32; 4] {
+    let r = m.row(k).truncate().normalize_or_zero();
+    [r.x, r.y, r.z, 0.0]
 }
 
 /// The frame's point and spot lights as the shader reads them; `spots` gives
@@ -550,6 +562,9 @@ impl Renderer {
             shadow: [cascades.len() as f32, channel, s.depth_bias, s.slope_bias],
             cascade_far: std::array::from_fn(|i| at(i, |c| c.far)),
             cascade_texel: std::array::from_fn(|i| at(i, |c| c.texel)),
+            cascade_depth: std::array::from_fn(|i| at(i, |c| c.depth_scale)),
+            light_right: cascades.first().map_or([0.0; 4], |c| axis(c.view_proj, 0)),
+            light_up: cascades.first().map_or([0.0; 4], |c| axis(c.view_proj, 1)),
             cascades: std::array::from_fn(|i| cascades.get(i).map_or([0.0; 16], |c| c.view_proj.to_cols_array())),
             counts: [frame.punctual.len().min(MAX_PUNCTUAL) as f32, 0.0, 0.0, 0.0],
             punctual: punctual_uniforms(&frame.punctual, &spots),

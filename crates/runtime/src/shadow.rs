@@ -13,14 +13,16 @@
 //!   sampler the scene pass filters it with.
 //!
 //! The scene pass (`shaders/scene.wgsl`, `shadow_term`) picks the cascade by view
-//! depth, moves the receiver towards the light by a constant plus a
-//! slope-scaled bias in texels of that cascade (the depth a surface at angle θ
-//! to the light gains across the filter's footprint: `slope_bias × tan θ`,
-//! tan θ clamped at 10), and filters with PCF: 3×3 taps one texel apart of the
-//! hardware's 2×2 bilinear comparison, a 4×4-texel footprint with tent-like
-//! weights. The offset is along the light, so it moves no shadow edge sideways
-//! (a normal offset would: by its length / tan(elevation) on a floor, 5.7× at
-//! 10°); it only lets light through occluders thinner than the bias.
+//! depth and filters with PCF over the 4×4 texels around the receiver, weighted
+//! as 3×3 taps one texel apart of a 2×2 bilinear comparison, each texel compared
+//! with the depth the receiver's triangle plane (from screen-space derivatives)
+//! has at that texel's centre: receiver-plane depth bias (Isidoro, GDC 2006).
+//! Exact for flat receivers, it needs only a small constant and slope bias
+//! (`depth_bias`, `slope_bias`), so light leaks only within half a texel of an
+//! occluder (into a room's corners, say), and nothing moves a shadow edge
+//! sideways (a normal offset would: by its length / tan(elevation) on a floor,
+//! 5.7× at 10°). Spots keep a plain constant + slope-scaled bias (a perspective
+//! map's depth is not linear across the plane).
 
 use crate::camera::Camera;
 use glam::{Mat4, Vec3};
@@ -53,10 +55,11 @@ pub struct ShadowSettings {
     /// only a shadow mask shadows. None: as far as the scene reaches in view.
     pub distance: Option<f32>,
     pub casters: Casters,
-    /// Receiver offset towards the light, in texels of its cascade.
+    /// Depth bias of the cascades, in texels (world size of one) of each: what
+    /// the receiver-plane depth leaves to cover (depth rounding, curved receivers).
     pub depth_bias: f32,
-    /// Further offset towards the light per unit of tan θ (θ: the angle between
-    /// the surface normal and the light; tan θ clamped at 10), in texels.
+    /// Further bias per unit of tan θ (θ: the angle between the receiver's
+    /// normal and the light; tan θ clamped at 10), in texels.
     pub slope_bias: f32,
 }
 
@@ -67,11 +70,11 @@ impl Default for ShadowSettings {
             cascades: 3,
             distance: None,
             casters: Casters::All,
-            // The PCF footprint reaches 2 texels, the stored depth is the
-            // texel's centre: 2.5 texels of slope, and a margin (no acne at 10°
-            // elevation, tests/shadows.rs).
-            depth_bias: 1.0,
-            slope_bias: 3.0,
+            // The receiver-plane depth is exact for flat receivers: a little
+            // for rounding and curvature (no acne at 10° elevation, and light
+            // leaks into corners no wider than this, tests/shadows.rs).
+            depth_bias: 0.5,
+            slope_bias: 0.2,
         }
     }
 }
@@ -104,6 +107,8 @@ pub struct Cascade {
     pub view_proj: Mat4,
     /// World size of one shadow-map texel.
     pub texel: f32,
+    /// Depth (0..1) per world unit along the light.
+    pub depth_scale: f32,
 }
 
 /// The view-space depth of `p` from `camera`.
@@ -192,6 +197,7 @@ pub fn fit_cascades(
                 far: z1,
                 view_proj: proj * view,
                 texel,
+                depth_scale: 1.0 / (z_far - z_near),
             }
         })
         .collect()

@@ -40,6 +40,11 @@ struct Frame {
     cascade_far: vec4<f32>,
     // World size of a texel of cascade i.
     cascade_texel: vec4<f32>,
+    // Depth (0..1) per world unit along the light, of cascade i.
+    cascade_depth: vec4<f32>,
+    // The light's view axes in world space: +u (right) and +y (up) of its maps.
+    light_right: vec4<f32>,
+    light_up: vec4<f32>,
     cascades: array<mat4x4<f32>, 4>,
     // x: point and spot lights drawn.
     counts: vec4<f32>,
@@ -134,14 +139,20 @@ fn vs_shadow(@location(0) position: vec3<f32>) -> @builtin(position) vec4<f32> {
     return caster_view_proj * draw.model * vec4<f32>(position, 1.0);
 }
 
-// Visibility (0..1) of the realtime light at world point p with surface normal n
-// (unit, facing the viewer's side): the cascade holding p's view depth, p moved
-// towards the light by (depth bias + slope bias × tan θ) texels of that cascade
-// (tan θ of n against the light, at most 10), then 3×3 taps one texel apart of
-// the 2×2 bilinear comparison (kiln_runtime::shadow). 1 beyond the last
-// cascade and outside the map. The light-space position is computed per
-// fragment from the interpolated world position, so it is perspective-correct.
-fn shadow_term(p: vec3<f32>, n: vec3<f32>) -> f32 {
+// Visibility (0..1) of the realtime light at world point p on a triangle of
+// unit normal ng (its geometric normal, facing the viewer's side): the cascade
+// holding p's view depth, then PCF with receiver-plane depth: the 4×4 texels
+// around p, each compared with the depth p's triangle plane has at that
+// texel's centre (Isidoro, "Shadow Mapping: GPU-based Tips and Techniques",
+// GDC 2006), weighted (1 − f, 1, 1, f) per axis: the 3×3 taps of a 2×2 bilinear
+// comparison, each exact for a planar receiver; 0 where any of the 4 texels
+// nearest the receiver is occluded (the penumbra lies on the lit side). A bias of frame.shadow.z
+// texels plus frame.shadow.w texels per unit tan θ (at most 10) covers curved
+// receivers and depth rounding; it only lets light through occluders that
+// close. 1 beyond the last cascade and outside the map. The light-space
+// position is computed per fragment from the interpolated world position, so it
+// is perspective-correct.
+fn shadow_term(p: vec3<f32>, ng: vec3<f32>) -> f32 {
     let count = u32(frame.shadow.x);
     let depth = dot(frame.view_depth.xyz, p) + frame.view_depth.w;
     var c = 0u;
@@ -155,15 +166,47 @@ fn shadow_term(p: vec3<f32>, n: vec3<f32>) -> f32 {
         return 1.0;
     }
     let texel = frame.cascade_texel[c];
-    let cos_t = clamp(dot(n, frame.light_dir.xyz), 1e-4, 1.0);
-    let tan_t = min(sqrt(1.0 - cos_t * cos_t) / cos_t, 10.0);
-    let q = p + frame.light_dir.xyz * ((frame.shadow.z + frame.shadow.w * tan_t) * texel);
-    let clip = frame.cascades[c] * vec4<f32>(q, 1.0);
+    let scale = frame.cascade_depth[c];
+    let l = frame.light_dir.xyz;
+    let cos_t = max(dot(ng, l), 0.1);
+    let tan_t = min(sqrt(max(1.0 - cos_t * cos_t, 0.0)) / cos_t, 10.0);
+    // The receiver plane's depth per texel step in +u and +v (v runs down the
+    // map, against the light's up).
+    let dz_du = dot(ng, frame.light_right.xyz) / cos_t * texel * scale;
+    let dz_dv = -dot(ng, frame.light_up.xyz) / cos_t * texel * scale;
+    let bias = (frame.shadow.z + frame.shadow.w * tan_t) * texel * scale;
+    let clip = frame.cascades[c] * vec4<f32>(p, 1.0);
     let uv = vec2<f32>(clip.x * 0.5 + 0.5, 0.5 - clip.y * 0.5);
     if any(uv < vec2<f32>(0.0)) || any(uv > vec2<f32>(1.0)) || clip.z > 1.0 {
         return 1.0;
     }
-    return pcf(shadow_map, i32(c), uv, clip.z);
+    let size = vec2<i32>(textureDimensions(shadow_map));
+    let f = uv * vec2<f32>(size) - 0.5;
+    let base = vec2<i32>(floor(f));
+    let fr = f - floor(f);
+    let wx = array<f32, 4>(1.0 - fr.x, 1.0, 1.0, fr.x);
+    let wy = array<f32, 4>(1.0 - fr.y, 1.0, 1.0, fr.y);
+    var lit = 0.0;
+    var own_lit = 1.0;
+    for (var j = 0; j < 4; j += 1) {
+        for (var i = 0; i < 4; i += 1) {
+            let at = clamp(base + vec2<i32>(i - 1, j - 1), vec2<i32>(0), size - 1);
+            let stored = textureLoad(shadow_map, at, i32(c), 0);
+            let off = vec2<f32>(f32(i - 1), f32(j - 1)) - fr;
+            let z = clip.z + dz_du * off.x + dz_dv * off.y - bias;
+            let s = select(0.0, 1.0, z <= stored);
+            lit += s * wx[i] * wy[j];
+            if i >= 1 && i <= 2 && j >= 1 && j <= 2 {
+                own_lit = min(own_lit, s);
+            }
+        }
+    }
+    // A receiver any of whose 4 nearest texels is occluded stays dark: within a
+    // texel of an occluder's silhouette the map cannot tell, and where nothing
+    // lies behind that edge (a floor meeting a wall, a room's corner from
+    // inside) the kernel would let light in that cannot reach the point.
+    // Shadows grow by at most a texel; contact shadows hold.
+    return select(lit / 9.0, 0.0, own_lit == 0.0);
 }
 
 // PCF: 3×3 taps one texel apart of the 2×2 bilinear comparison in layer
@@ -180,15 +223,21 @@ fn pcf(map: texture_depth_2d_array, layer: i32, uv: vec2<f32>, z: f32) -> f32 {
     return lit / 9.0;
 }
 
+// Spot maps' bias in texels: constant and per unit tan θ (the 2×2 bilinear
+// taps reach 2 texels, the stored depth is a texel's centre: 2.5, and a margin).
+const SPOT_DEPTH_BIAS: f32 = 1.0;
+const SPOT_SLOPE_BIAS: f32 = 3.0;
+
 // Visibility of spot light `l` at p (unit normal n, unit wi towards the light at
-// distance r): p moved towards the light by the same constant + slope bias, in
-// texels of the spot's map at that distance, then PCF. 1 outside its map.
+// distance r): p moved towards the light by a constant + slope bias (the
+// receiver-plane depth of a perspective map is not linear), in texels of the
+// spot's map at that distance, then PCF. 1 outside its map.
 fn spot_shadow(l: Punctual, p: vec3<f32>, n: vec3<f32>, wi: vec3<f32>, r: f32) -> f32 {
     let layer = i32(l.intensity.w);
     let cos_t = clamp(dot(n, wi), 1e-4, 1.0);
     let tan_t = min(sqrt(1.0 - cos_t * cos_t) / cos_t, 10.0);
     let texel = l.cone.w * r;
-    let q = p + wi * ((frame.shadow.z + frame.shadow.w * tan_t) * texel);
+    let q = p + wi * ((SPOT_DEPTH_BIAS + SPOT_SLOPE_BIAS * tan_t) * texel);
     let clip = frame.spot_view_proj[layer] * vec4<f32>(q, 1.0);
     if clip.w <= 0.0 {
         return 1.0;
@@ -370,6 +419,13 @@ fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) ve
     let side = select(-1.0, 1.0, front != mirrored);
     var n = in.normal * side;
     let n_surface = normalize(n);
+    // The triangle's plane (derivatives: here, in uniform control flow).
+    var ng = cross(dpdx(in.world), dpdy(in.world));
+    if dot(ng, ng) > 0.0 {
+        ng = normalize(ng) * select(-1.0, 1.0, dot(ng, n_surface) >= 0.0);
+    } else {
+        ng = n_surface;
+    }
     if draw.flags.y != 0u {
         let t = in.tangent.xyz * side;
         let b = in.tangent.w * select(1.0, -1.0, mirrored) * cross(n, t);
@@ -420,7 +476,7 @@ fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) ve
         let cos_l = max(dot(n, frame.light_dir.xyz), 0.0);
         var shadow = 1.0;
         if cos_l > 0.0 {
-            shadow = shadow_term(in.world, n_surface);
+            shadow = shadow_term(in.world, ng);
             let channel = i32(frame.shadow.y);
             if channel >= 0 && draw.flags.x != 0u {
                 let so = draw.lightmap_scale_offset;
