@@ -16,10 +16,27 @@ use kiln_runtime::camera::Camera;
 use kiln_runtime::gpu::{Filtering, FrameParams};
 use kiln_runtime::offscreen::{Headless, write_image};
 use kiln_runtime::reference;
-use kiln_runtime::scene::{InstanceData, MaterialData, MeshData, ProbeData, SceneData};
+use kiln_runtime::scene::{ProbeData, SceneData};
 use kiln_scene::probes::sh_irradiance;
 use std::f32::consts::PI;
 use std::path::Path;
+
+/// `data` from `camera` at `size` by the GPU pass and by the CPU reference.
+fn gpu_and_reference(data: &SceneData, camera: Camera, size: (u32, u32)) -> (Vec<[f32; 4]>, Vec<[f32; 4]>) {
+    let f = FrameParams {
+        camera,
+        aspect: size.0 as f32 / size.1 as f32,
+        light: None,
+        punctual: Vec::new(),
+        exposure: 1.0,
+        directional: true,
+    };
+    let gpu = Headless::new()
+        .unwrap()
+        .render(data, &f, size.0, size.1, Filtering::default())
+        .unwrap();
+    (gpu, reference::render(data, &f, size.0, size.1))
+}
 
 fn probes_of(dir: &Path) -> ProbeData {
     ProbeData::load(&dir.join("probes.json")).expect("probes.json loads")
@@ -196,35 +213,10 @@ fn two_rooms() -> kiln_fixtures::Scene {
 /// looking at it: (GPU picture, reference picture, pixels on the box).
 fn box_in_rooms(gltf: &Path, at: Vec3, camera: Vec3) -> (Vec<[f32; 4]>, Vec<[f32; 4]>, Vec<usize>) {
     let mut data = SceneData::load_baked(gltf).unwrap();
-    let cube = SceneData {
-        meshes: vec![MeshData {
-            material: Some(0),
-            ..MeshData::cuboid(Vec3::splat(0.1))
-        }],
-        materials: vec![MaterialData::default()],
-        instances: vec![InstanceData {
-            name: "box".into(),
-            meshes: vec![0],
-            world: Mat4::IDENTITY,
-            lightmap: None,
-        }],
-        ..Default::default()
-    };
+    let cube = SceneData::box_object(Vec3::splat(0.1));
     data.add_dynamic(cube, Mat4::from_translation(at));
     let size = (96, 72);
-    let f = FrameParams {
-        camera: Camera::look_at(camera, at, 0.6, 0.01, 10.0),
-        aspect: 96.0 / 72.0,
-        light: None,
-        punctual: Vec::new(),
-        exposure: 1.0,
-        directional: true,
-    };
-    let gpu = Headless::new()
-        .unwrap()
-        .render(&data, &f, size.0, size.1, Filtering::default())
-        .unwrap();
-    let cpu = reference::render(&data, &f, size.0, size.1);
+    let (gpu, cpu) = gpu_and_reference(&data, Camera::look_at(camera, at, 0.6, 0.01, 10.0), size);
     // The box fills the centre of the view (15 px across from 1.6 away).
     let on_box = (0..cpu.len())
         .filter(|&k| (44..52).contains(&(k % 96)) && (32..40).contains(&(k / 96)))
@@ -323,36 +315,15 @@ fn the_runtime_lights_a_dynamic_object_from_the_probes_as_the_reference_does() {
     );
     let mut data = SceneData::load_baked(&out.join("demo.gltf")).unwrap();
     let probes = data.probes.clone().expect("the bake has probes");
-    let cube = SceneData {
-        meshes: vec![MeshData {
-            material: Some(0),
-            ..MeshData::cuboid(Vec3::splat(0.3))
-        }],
-        materials: vec![MaterialData::default()],
-        instances: vec![InstanceData {
-            name: "box".into(),
-            meshes: vec![0],
-            world: Mat4::IDENTITY,
-            lightmap: None,
-        }],
-        ..Default::default()
-    };
+    let cube = SceneData::box_object(Vec3::splat(0.3));
     let placed = data.add_dynamic(cube, Mat4::from_translation(Vec3::new(0.2, 0.8, 0.6)));
     assert_eq!(placed.len(), 1);
     let size = (160, 120);
-    let f = FrameParams {
-        camera: Camera::look_at(Vec3::new(0.6, 1.4, 2.4), Vec3::new(0.2, 0.8, 0.6), 0.7, 0.05, 20.0),
-        aspect: 160.0 / 120.0,
-        light: None,
-        punctual: Vec::new(),
-        exposure: 1.0,
-        directional: true,
-    };
-    let gpu = Headless::new()
-        .unwrap()
-        .render(&data, &f, size.0, size.1, Filtering::default())
-        .unwrap();
-    let cpu = reference::render(&data, &f, size.0, size.1);
+    let (gpu, cpu) = gpu_and_reference(
+        &data,
+        Camera::look_at(Vec3::new(0.6, 1.4, 2.4), Vec3::new(0.2, 0.8, 0.6), 0.7, 0.05, 20.0),
+        size,
+    );
     write_image(&test_output_dir().join("probes-demo-box.png"), size.0, size.1, &gpu).unwrap();
     // The box's pixels: centre of the view (the box fills it).
     let (mut worst, mut n) = (0.0f32, 0);

@@ -391,19 +391,13 @@ fn baked_indirect_plus_the_realtime_sun_matches_the_fully_baked_sun() {
     // pixels, no pixel off the shadow boundary by more than 1.5 px.
     let d = tempfile::tempdir().unwrap();
     let args = ["--resolution", "128", "--samples", "64", "--denoise", "off"];
-    let baked = write_scene(&mixed_sun_scene(None), d.path(), "baked.gltf");
-    bake_ok(&baked, &d.path().join("baked"), &args);
-    let mixed = write_scene(&mixed_sun_scene(Some("mixed")), d.path(), "mixed.gltf");
-    bake_ok(&mixed, &d.path().join("mixed"), &args);
+    let mixed = bake_baked_and_mixed(d.path(), mixed_sun_scene, &args);
     let mask_args: Vec<&str> = args.iter().copied().chain(["--mixed", "shadowmask"]).collect();
     bake_ok(&mixed, &d.path().join("mask"), &mask_args);
     let view: [&str; 6] = ["0,5,4", "0,0,0", "40", "480", "360", "0.1"];
     let shot = |bake: &str, out: &str, extra: &[&str]| {
-        let p = d.path().join(out);
         let stem = if bake == "baked" { "baked" } else { "mixed" };
-        kiln_preview_from(&d.path().join(bake).join(format!("{stem}.gltf")), &p, &view, extra);
-        std::fs::copy(&p, test_output_dir().join(format!("shadows-consistency-{out}"))).unwrap();
-        rgba(&p)
+        preview_shot(d.path(), (bake, stem), out, &view, extra, "shadows-consistency")
     };
     let b = shot("baked", "baked.png", &[]);
     let i = shot("mixed", "indirect.png", &["--no-lights"]);
@@ -587,17 +581,10 @@ fn baked_indirect_plus_the_realtime_spot_matches_the_fully_baked_spot() {
     // The consistency test with a spot: its shadow map is a perspective one.
     let d = tempfile::tempdir().unwrap();
     let args = ["--resolution", "128", "--samples", "64", "--denoise", "off"];
-    let baked = write_scene(&mixed_spot_scene(None), d.path(), "baked.gltf");
-    bake_ok(&baked, &d.path().join("baked"), &args);
-    let mixed = write_scene(&mixed_spot_scene(Some("mixed")), d.path(), "mixed.gltf");
-    bake_ok(&mixed, &d.path().join("mixed"), &args);
+    bake_baked_and_mixed(d.path(), mixed_spot_scene, &args);
     let view: [&str; 6] = ["0,5,4", "0,0,0", "40", "480", "360", "0.1"];
-    let shot = |bake: &str, out: &str, extra: &[&str]| {
-        let p = d.path().join(out);
-        kiln_preview_from(&d.path().join(bake).join(format!("{bake}.gltf")), &p, &view, extra);
-        std::fs::copy(&p, test_output_dir().join(format!("shadows-spot-consistency-{out}"))).unwrap();
-        rgba(&p)
-    };
+    let shot =
+        |bake: &str, out: &str, extra: &[&str]| preview_shot(d.path(), (bake, bake), out, &view, extra, "shadows-spot");
     let b = shot("baked", "baked.png", &[]);
     let i = shot("mixed", "indirect.png", &["--no-lights"]);
     let m = shot("mixed", "mixed.png", &[]);
@@ -624,10 +611,7 @@ fn the_demo_under_its_mixed_sun_matches_the_baked_sun() {
     bake_ok(&demo, &d.path().join("mixed"), &mixed);
     let view: [&str; 6] = ["0,1.5,5.6", "0,1.5,0", "49", "480", "360", "0.01"];
     let shot = |bake: &str, out: &str, extra: &[&str]| {
-        let p = d.path().join(out);
-        kiln_preview_from(&d.path().join(bake).join("demo.gltf"), &p, &view, extra);
-        std::fs::copy(&p, test_output_dir().join(format!("shadows-demo-{out}"))).unwrap();
-        rgba(&p)
+        preview_shot(d.path(), (bake, "demo"), out, &view, extra, "shadows-demo")
     };
     let b = shot("baked", "baked.png", &[]);
     let i = shot("mixed", "indirect.png", &["--no-lights"]);

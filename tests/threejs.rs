@@ -248,10 +248,7 @@ fn a_mixed_sun_drawn_by_three_js_over_baked_indirect_light_matches_the_baked_sun
     // boundary).
     let d = tempfile::tempdir().unwrap();
     let args = ["--resolution", "128", "--samples", "64", "--denoise", "off"];
-    let baked = write_scene(&mixed_sun_scene(None), d.path(), "baked.gltf");
-    bake_ok(&baked, &d.path().join("baked"), &args);
-    let mixed = write_scene(&mixed_sun_scene(Some("mixed")), d.path(), "mixed.gltf");
-    bake_ok(&mixed, &d.path().join("mixed"), &args);
+    bake_baked_and_mixed(d.path(), mixed_sun_scene, &args);
     let view: [&str; 6] = ["0,5,4", "0,0,0", "40", "480", "360", "0.1"];
     let shot = |bake: &str, lights: bool, out: &str| {
         let p = d.path().join(out);

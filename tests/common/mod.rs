@@ -249,6 +249,35 @@ pub fn mixed_sun_scene(mode: Option<&str>) -> kiln_fixtures::Scene {
     mixed_light_scene(mode, ("sun", sun), Vec3::new(0.0, 4.0, 0.0), Vec3::new(0.5, -1.0, 0.2))
 }
 
+/// `scene(None)` and `scene(Some("mixed"))` written as `d/baked.gltf` and
+/// `d/mixed.gltf` and baked with `args` into `d/baked` and `d/mixed`; returns
+/// the mixed scene's path.
+pub fn bake_baked_and_mixed(d: &Path, scene: fn(Option<&str>) -> kiln_fixtures::Scene, args: &[&str]) -> PathBuf {
+    let mut mixed = PathBuf::new();
+    for (mode, name) in [(None, "baked"), (Some("mixed"), "mixed")] {
+        let p = write_scene(&scene(mode), d, &format!("{name}.gltf"));
+        bake_ok(&p, &d.join(name), args);
+        mixed = p;
+    }
+    mixed
+}
+
+/// `kiln preview` of `d/<bake>/<stem>.gltf` from `view` with `extra` into
+/// `d/<out>`, copied to the test output as `<prefix>-<out>`, read back.
+pub fn preview_shot(
+    d: &Path,
+    (bake, stem): (&str, &str),
+    out: &str,
+    view: &[&str; 6],
+    extra: &[&str],
+    prefix: &str,
+) -> image::RgbaImage {
+    let p = d.join(out);
+    kiln_preview_from(&d.join(bake).join(format!("{stem}.gltf")), &p, view, extra);
+    std::fs::copy(&p, test_output_dir().join(format!("{prefix}-{out}"))).unwrap();
+    rgba(&p)
+}
+
 /// [`mixed_sun_scene`] with `light` (name, light) at `pos` pointing along `dir`.
 pub fn mixed_light_scene(
     mode: Option<&str>,

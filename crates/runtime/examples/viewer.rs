@@ -16,7 +16,7 @@
 
 use kiln_runtime::camera::Camera;
 use kiln_runtime::gpu::{Filtering, FrameParams, GpuScene, Renderer, depth_view};
-use kiln_runtime::scene::{InstanceData, MaterialData, MeshData, SceneData};
+use kiln_runtime::scene::SceneData;
 use std::sync::Arc;
 use winit::application::ApplicationHandler;
 use winit::event::{ElementState, KeyEvent, WindowEvent};
@@ -49,20 +49,7 @@ struct App {
 /// A box a tenth of the scene's size, as the application's own moving object.
 fn moving_box(scene: &SceneData) -> SceneData {
     let (lo, hi) = scene.bounds().unwrap_or((glam::Vec3::splat(-1.0), glam::Vec3::ONE));
-    SceneData {
-        meshes: vec![MeshData {
-            material: Some(0),
-            ..MeshData::cuboid(glam::Vec3::splat((hi - lo).length() * 0.05))
-        }],
-        materials: vec![MaterialData::default()],
-        instances: vec![InstanceData {
-            name: "moving box".into(),
-            meshes: vec![0],
-            world: glam::Mat4::IDENTITY,
-            lightmap: None,
-        }],
-        ..Default::default()
-    }
+    SceneData::box_object(glam::Vec3::splat((hi - lo).length() * 0.05))
 }
 
 impl App {

@@ -375,6 +375,25 @@ impl SceneData {
             .find(|l| l.mode != kiln_scene::LightMode::Baked && l.kind == kiln_scene::LightKind::Directional)
     }
 
+    /// A scene of one white box of half-extents `half` at the origin, no light
+    /// map: an object to drop into a baked scene with [`add_dynamic`](Self::add_dynamic).
+    pub fn box_object(half: Vec3) -> SceneData {
+        SceneData {
+            meshes: vec![MeshData {
+                material: Some(0),
+                ..MeshData::cuboid(half)
+            }],
+            materials: vec![MaterialData::default()],
+            instances: vec![InstanceData {
+                name: "box".into(),
+                meshes: vec![0],
+                world: Mat4::IDENTITY,
+                lightmap: None,
+            }],
+            ..Default::default()
+        }
+    }
+
     /// Add the instances of `other` as dynamic objects (no light maps) placed by
     /// `world` × their own transforms; their meshes, materials and images are
     /// appended. Returns the indices of the new instances.

@@ -180,10 +180,13 @@ impl ProbeFile {
     }
 }
 
+/// A probe file that cannot be read: the file and the problem.
+pub type ReadError = (std::path::PathBuf, String);
+
 /// Read `probes.json` at `path` and the visibility file beside it, each size
 /// checked before it is read (the grid's probe count bounds both), the file
 /// validated and every moment finite and non-negative. Errors name the file.
-pub fn read(path: &std::path::Path) -> Result<(ProbeFile, Vec<[f32; 2]>), (std::path::PathBuf, String)> {
+pub fn read(path: &std::path::Path) -> Result<(ProbeFile, Vec<[f32; 2]>), ReadError> {
     let bad = |p: &std::path::Path, m: String| (p.to_path_buf(), m);
     // A probe is at most ~40 numbers of JSON: 1 KiB with pretty-printing.
     let limit = (MAX_PROBES as u64 + 1) * 1024;

@@ -466,11 +466,7 @@ fn preview(args: &[String]) {
             t.extend(&f.main[1..]);
         }
     }
-    let median = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
-    let meds: Vec<f64> = times.iter_mut().map(median).collect();
+    let meds: Vec<f64> = times.iter().cloned().map(median).collect();
     for (p, m) in scenes.iter().zip(&meds) {
         println!("{p}: {:.2} ms/frame median, {:.3}× the first", m * 1e3, m / meds[0]);
     }
@@ -543,13 +539,9 @@ fn shadows(args: &[String]) {
             t.1.extend(&f.main[1..]);
         }
     }
-    let median = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
-    let base = median(&mut times[0].1.clone());
+    let base = median(times[0].1.clone());
     for ((label, _, _), (sh, main)) in cases.iter().zip(&mut times) {
-        let (s, m) = (median(sh), median(main));
+        let (s, m) = (median(sh.clone()), median(main.clone()));
         println!(
             "{label}: shadow passes {:.2} ms, scene pass {:.2} ms ({:.3}× unshadowed), frame {:.3}× unshadowed",
             s * 1e3,
@@ -565,7 +557,7 @@ fn shadows(args: &[String]) {
 /// against the same frame with the probes taken away (the box black), in
 /// interleaved rounds; medians and the ratio.
 fn probes(args: &[String]) {
-    use kiln_runtime::scene::{InstanceData, MaterialData, MeshData, SceneData};
+    use kiln_runtime::scene::SceneData;
     let (mut frames, mut rounds) = (20u32, 3usize);
     let mut path = None;
     let mut it = args.iter();
@@ -589,20 +581,7 @@ fn probes(args: &[String]) {
     let camera = kiln_runtime::camera::Camera::framing(&with, aspect, None, None, None);
     let (lo, hi) = with.bounds().expect("a scene with geometry");
     let half = glam::Vec3::splat((hi - lo).length() * 0.08);
-    let cube = SceneData {
-        meshes: vec![MeshData {
-            material: Some(0),
-            ..MeshData::cuboid(half)
-        }],
-        materials: vec![MaterialData::default()],
-        instances: vec![InstanceData {
-            name: "box".into(),
-            meshes: vec![0],
-            world: glam::Mat4::IDENTITY,
-            lightmap: None,
-        }],
-        ..Default::default()
-    };
+    let cube = SceneData::box_object(half);
     with.add_dynamic(cube, glam::Mat4::from_translation((lo + hi) * 0.5));
     let mut without = with.clone();
     without.probes = None;
@@ -627,11 +606,7 @@ fn probes(args: &[String]) {
             t.extend(&f.main[1..]);
         }
     }
-    let median = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
-    let (a, b) = (median(&mut times[0]), median(&mut times[1]));
+    let [a, b] = times.map(median);
     println!(
         "scene pass without probes {:.2} ms, with probes {:.2} ms: {:.3}×",
         a * 1e3,
