@@ -642,3 +642,59 @@ fn the_demo_under_its_mixed_sun_matches_the_baked_sun() {
         &c.far_mismatch[..c.far_mismatch.len().min(10)]
     );
 }
+
+#[test]
+fn beyond_the_shadow_distance_only_the_shadow_mask_shadows() {
+    // A dynamic board shadows a light-mapped floor near the camera and far from
+    // it. With a shadow distance between the two, the far shadow is gone
+    // (baked-indirect: nothing shadows there) while the near one holds; with a
+    // shadow mask the mask alone shadows beyond the distance (Unity's
+    // Shadowmask), so its static shadow (x < 0) stays everywhere.
+    let size = (320, 240);
+    let headless = Headless::new().unwrap();
+    let dir = sun_at(60.0);
+    let (lit, dark) = floor_values(dir);
+    let cam = Camera::look_at(Vec3::new(0.0, 1.5, 4.0), Vec3::new(0.0, 0.0, -2.0), 0.9, 0.1, 40.0);
+    for mask in [false, true] {
+        let mut s = floor_scene(6.0, mask);
+        // Near (view depth ≈ 3) and far (≈ 8) boards over x > 0.
+        add_box(&mut s, Vec3::new(1.5, 1.0, 1.0), Vec3::new(0.6, 0.05, 0.6), true);
+        add_box(&mut s, Vec3::new(1.5, 1.0, -4.0), Vec3::new(0.6, 0.05, 0.6), true);
+        let light = DirectionalLight {
+            shadowmask: mask.then_some(0),
+            ..DirectionalLight::new(dir, Vec3::splat(SUN))
+        };
+        let f = frame(cam, size, Some(light));
+        let shadows = ShadowSettings {
+            distance: Some(5.0),
+            ..Default::default()
+        };
+        let gpu = headless
+            .render_shadowed(&s, &f, size, Filtering::default(), shadows)
+            .unwrap();
+        // Reference without the far board: what a shadow map ending at 5 sees.
+        let mut near_only = s.clone();
+        near_only.instances.pop();
+        let cpu = reference::render(&near_only, &f, size.0, size.1);
+        save(&format!("shadows-distance-mask{mask}.png"), size, &gpu);
+        let (far, worst, n) = against_reference(&gpu, &cpu, size, (lit, dark), 2);
+        // The far board itself (no light map, lit by the sun alone) is in
+        // both pictures; count the floor's shadowed pixels in each half.
+        let dark_px = |img: &[[f32; 4]]| {
+            img.iter()
+                .filter(|p| p[3] > 0.0 && (p[1] - dark).abs() < 0.02 * dark)
+                .count()
+        };
+        eprintln!(
+            "mask {mask}: {n} compared, worst {worst:.4}, {} off the boundary, {} shadowed floor px (reference {})",
+            far.len(),
+            dark_px(&gpu),
+            dark_px(&cpu)
+        );
+        assert!(
+            far.is_empty() && worst < 0.01,
+            "mask {mask}: {} off, worst {worst}",
+            far.len()
+        );
+    }
+}
