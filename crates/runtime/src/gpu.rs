@@ -348,6 +348,12 @@ fn frame_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout {
                 count: None,
             },
             depth_array_entry(4),
+            wgpu::BindGroupLayoutEntry {
+                binding: 5,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Comparison),
+                count: None,
+            },
         ],
     })
 }
@@ -481,6 +487,10 @@ impl Renderer {
                 wgpu::BindGroupEntry {
                     binding: 4,
                     resource: wgpu::BindingResource::TextureView(&shadow.spot_array),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 5,
+                    resource: wgpu::BindingResource::Sampler(&shadow.point_sampler),
                 },
             ],
         });

@@ -250,6 +250,8 @@ pub(crate) struct ShadowMap {
     /// Side of a spot's map: half the cascades' (a spot covers less).
     pub spot_size: u32,
     pub sampler: wgpu::Sampler,
+    /// The same comparison at one texel (nearest), for the receiver-plane taps.
+    pub point_sampler: wgpu::Sampler,
     pub pipeline: wgpu::RenderPipeline,
     /// Each cascade's view-projection at a stride of `stride` bytes.
     pub cascade_buffer: wgpu::Buffer,
@@ -280,6 +282,15 @@ impl ShadowMap {
             address_mode_v: wgpu::AddressMode::ClampToEdge,
             mag_filter: wgpu::FilterMode::Linear,
             min_filter: wgpu::FilterMode::Linear,
+            compare: Some(wgpu::CompareFunction::LessEqual),
+            ..Default::default()
+        });
+        let point_sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+            label: Some("kiln shadow point sampler"),
+            address_mode_u: wgpu::AddressMode::ClampToEdge,
+            address_mode_v: wgpu::AddressMode::ClampToEdge,
+            mag_filter: wgpu::FilterMode::Nearest,
+            min_filter: wgpu::FilterMode::Nearest,
             compare: Some(wgpu::CompareFunction::LessEqual),
             ..Default::default()
         });
@@ -325,6 +336,7 @@ impl ShadowMap {
             spot_array,
             spot_size,
             sampler,
+            point_sampler,
             pipeline,
             cascade_buffer,
             cascade_group,

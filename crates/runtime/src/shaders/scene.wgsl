@@ -87,6 +87,8 @@ struct Draw {
 // The caster pass's own group 0: the cascade being drawn.
 @group(0) @binding(3) var<uniform> caster_view_proj: mat4x4<f32>;
 @group(0) @binding(4) var spot_shadow_map: texture_depth_2d_array;
+// Nearest-texel comparison (textureLoad of depth textures is not in GLSL).
+@group(0) @binding(5) var shadow_point_sampler: sampler_comparison;
 @group(1) @binding(0) var<uniform> draw: Draw;
 @group(2) @binding(0) var base_color_texture: texture_2d<f32>;
 @group(2) @binding(1) var normal_texture: texture_2d<f32>;
@@ -191,10 +193,11 @@ fn shadow_term(p: vec3<f32>, ng: vec3<f32>) -> f32 {
     for (var j = 0; j < 4; j += 1) {
         for (var i = 0; i < 4; i += 1) {
             let at = clamp(base + vec2<i32>(i - 1, j - 1), vec2<i32>(0), size - 1);
-            let stored = textureLoad(shadow_map, at, i32(c), 0);
+            let centre = (vec2<f32>(at) + 0.5) / vec2<f32>(size);
             let off = vec2<f32>(f32(i - 1), f32(j - 1)) - fr;
             let z = clip.z + dz_du * off.x + dz_dv * off.y - bias;
-            let s = select(0.0, 1.0, z <= stored);
+            // 1 where z ≤ the texel's stored depth.
+            let s = textureSampleCompareLevel(shadow_map, shadow_point_sampler, centre, i32(c), z);
             lit += s * wx[i] * wy[j];
             if i >= 1 && i <= 2 && j >= 1 && j <= 2 {
                 own_lit = min(own_lit, s);
