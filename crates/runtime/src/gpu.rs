@@ -209,11 +209,12 @@ pub(crate) const VERTEX_STRIDE: u64 = 56;
 
 /// Pipelines and layouts, built once per colour format.
 pub struct Renderer {
-    pipeline: wgpu::RenderPipeline,
-    pipeline_double_sided: wgpu::RenderPipeline,
-    /// Single-sided draws of mirroring nodes: their front faces are clockwise, so
-    /// the other face is culled.
-    pipeline_mirrored: wgpu::RenderPipeline,
+    /// Per variant (bit 0: realtime lights, bit 1: probes), per culling: back
+    /// faces, none (double-sided), front faces (single-sided draws of
+    /// mirroring nodes, whose front faces are clockwise).
+    pipelines: [[wgpu::RenderPipeline; 3]; 4],
+    /// The last `prepare` drew realtime lights.
+    realtime: std::sync::atomic::AtomicBool,
     draw_layout: wgpu::BindGroupLayout,
     material_layout: wgpu::BindGroupLayout,
     lightmap_layout: wgpu::BindGroupLayout,
@@ -365,8 +366,12 @@ fn scene_pipeline(
     shader: &wgpu::ShaderModule,
     format: wgpu::TextureFormat,
     label: &str,
-    cull: Option<wgpu::Face>,
+    (cull, variant): (Option<wgpu::Face>, usize),
 ) -> wgpu::RenderPipeline {
+    let constants = [
+        ("REALTIME", (variant & 1) as f64),
+        ("PROBES", ((variant >> 1) & 1) as f64),
+    ];
     let attributes = wgpu::vertex_attr_array![
         0 => Float32x3, 1 => Float32x3, 2 => Float32x4, 3 => Float32x2, 4 => Float32x2
     ];
@@ -400,7 +405,10 @@ fn scene_pipeline(
         fragment: Some(wgpu::FragmentState {
             module: shader,
             entry_point: Some("fs_main"),
-            compilation_options: Default::default(),
+            compilation_options: wgpu::PipelineCompilationOptions {
+                constants: &constants,
+                ..Default::default()
+            },
             targets: &[Some(wgpu::ColorTargetState {
                 format,
                 blend: None,
@@ -460,7 +468,14 @@ impl Renderer {
             ],
             ..Default::default()
         });
-        let make = |label: &str, cull| scene_pipeline(device, &layout, &shader, format, label, cull);
+        let make = |variant: usize| {
+            [
+                ("kiln scene pipeline", Some(wgpu::Face::Back)),
+                ("kiln scene pipeline (double-sided)", None),
+                ("kiln scene pipeline (mirrored)", Some(wgpu::Face::Front)),
+            ]
+            .map(|(label, cull)| scene_pipeline(device, &layout, &shader, format, label, (cull, variant)))
+        };
         let frame_buffer = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("kiln frame uniforms"),
             size: std::mem::size_of::<FrameUniform>() as u64,
@@ -495,9 +510,8 @@ impl Renderer {
             ],
         });
         Renderer {
-            pipeline: make("kiln scene pipeline", Some(wgpu::Face::Back)),
-            pipeline_double_sided: make("kiln scene pipeline (double-sided)", None),
-            pipeline_mirrored: make("kiln scene pipeline (mirrored)", Some(wgpu::Face::Front)),
+            pipelines: [make(0), make(1), make(2), make(3)],
+            realtime: std::sync::atomic::AtomicBool::new(true),
             draw_layout,
             material_layout,
             lightmap_layout,
@@ -554,6 +568,8 @@ impl Renderer {
         self.shadow.write(queue, &cascades, &spots);
         self.active_cascades.store(cascades.len() as u32, Ordering::Relaxed);
         self.active_spots.store(spots.len() as u32, Ordering::Relaxed);
+        let realtime = frame.light.is_some() || !frame.punctual.is_empty();
+        self.realtime.store(realtime, Ordering::Relaxed);
         let at = |i: usize, f: fn(&Cascade) -> f32| cascades.get(i).map_or(0.0, f);
         let (fwd, pos) = (frame.camera.forward, frame.camera.position);
         let channel = frame.light.and_then(|l| l.shadowmask).map_or(-1.0, |c| c.min(3) as f32);
@@ -630,13 +646,15 @@ impl Renderer {
         pass.set_bind_group(0, &self.frame_group, &[]);
         for d in &scene.draws {
             let m = &scene.meshes[d.mesh];
-            pass.set_pipeline(if d.double_sided {
-                &self.pipeline_double_sided
+            let variant = self.realtime.load(Ordering::Relaxed) as usize | ((d.probe_lit as usize) << 1);
+            let cull = if d.double_sided {
+                1
             } else if d.mirrored {
-                &self.pipeline_mirrored
+                2
             } else {
-                &self.pipeline
-            });
+                0
+            };
+            pass.set_pipeline(&self.pipelines[variant][cull]);
             pass.set_bind_group(1, &scene.draw_group, &[d.uniform_offset]);
             pass.set_bind_group(2, &scene.materials[d.material], &[]);
             pass.set_bind_group(3, &scene.lightmaps[d.lightmap], &[]);
@@ -661,6 +679,8 @@ struct GpuDraw {
     lightmap: usize,
     /// Has a light map (a static receiver); without one it is dynamic.
     lightmapped: bool,
+    /// Lit by the scene's probes (dynamic, and the scene has some).
+    probe_lit: bool,
     uniform_offset: u32,
     uniform: DrawUniform,
     double_sided: bool,
@@ -1179,6 +1199,7 @@ fn draw_uniforms(
                 material: mat_index.unwrap_or(scene.materials.len()),
                 lightmap: lm.map_or(scene.lightmaps.len(), |l| l.atlas),
                 lightmapped: lm.is_some(),
+                probe_lit: lm.is_none() && scene.probes.is_some(),
                 uniform_offset: offset as u32,
                 uniform: u,
                 double_sided: mat.double_sided,

@@ -81,6 +81,11 @@ struct Draw {
     probe_counts: vec4<u32>,
 };
 
+// Pipeline variants (gpu.rs): without realtime lights or probes a draw runs a
+// shader without their code (software rasterisers pay for untaken branches).
+override REALTIME: bool = true;
+override PROBES: bool = true;
+
 @group(0) @binding(0) var<uniform> frame: Frame;
 @group(0) @binding(1) var shadow_map: texture_depth_2d_array;
 @group(0) @binding(2) var shadow_sampler: sampler_comparison;
@@ -439,7 +444,7 @@ fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) ve
     n = normalize(n);
     let base = draw.base_color * textureSample(base_color_texture, material_sampler, in.uv0);
     var light = vec3<f32>(0.0);
-    if draw.probe_counts.w != 0u {
+    if PROBES && draw.probe_counts.w != 0u {
         light = probe_light(in.world, n);
     }
     if draw.flags.x != 0u {
@@ -475,7 +480,7 @@ fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) ve
             );
         }
     }
-    if frame.light_dir.w > 0.0 {
+    if REALTIME && frame.light_dir.w > 0.0 {
         let cos_l = max(dot(n, frame.light_dir.xyz), 0.0);
         var shadow = 1.0;
         if cos_l > 0.0 {
@@ -489,7 +494,7 @@ fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) ve
         }
         light += frame.light_color.rgb * cos_l * shadow * INV_PI;
     }
-    if frame.counts.x > 0.0 {
+    if REALTIME && frame.counts.x > 0.0 {
         let so = draw.lightmap_scale_offset;
         light += punctual_light(in.world, n, n_surface, in.uv1 * so.xy + so.zw, draw.flags.x != 0u);
     }
