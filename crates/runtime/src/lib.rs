@@ -11,6 +11,7 @@
 //! The GPU side, one module per step: [`scene`] (plain data, and the loader for
 //! Kiln's bake output), [`camera`], [`mips`] (MIP chains), [`gpu`] (pipelines,
 //! upload, draws into the caller's render pass, WGSL in `src/shaders/`),
+//! [`shadow`] (shadow-map cascades and spot maps for the realtime lights),
 //! [`offscreen`] (headless rendering for `kiln preview` and tests) and
 //! [`reference`](mod@reference) (the CPU definition of the same image, for tests).
 
