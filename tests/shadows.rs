@@ -299,7 +299,9 @@ fn a_dynamic_box_takes_exactly_the_suns_share_and_nothing_else() {
     //   without the box, to f32 rounding;
     // - shadowmask (static shadow on x < 0 in the mask, casters: dynamic only,
     //   and casters: all): where the box's shadow overlaps the static one the
-    //   floor loses the sun once (min, not a product: no double darkening).
+    //   floor loses the sun once, reading base × indirect, not less. (Both
+    //   shadows are hard here, so this holds for min and for a product alike;
+    //   it rules out a composition that subtracts the sun per shadow.)
     let size = (320, 240);
     let headless = Headless::new().unwrap();
     let dir = sun_at(60.0);
