@@ -16,9 +16,11 @@
 
 #![deny(rustdoc::broken_intra_doc_links)]
 
+pub mod cube;
 mod error;
 mod gltf_import;
 pub mod io;
+pub mod ktx;
 mod obj_import;
 pub mod probes;
 pub mod tangent;

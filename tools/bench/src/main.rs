@@ -353,7 +353,7 @@ fn encodings(args: &[String]) {
         let p99 = l[(l.len() as f64 * 0.99) as usize];
         let max = a.rgba.iter().flat_map(|t| [t[0], t[1], t[2]]).fold(0.0f32, f32::max);
         let range = compact::rgbm_range(max);
-        let ktx2 = compact::ktx2_rgba16f(a.width, a.height, &a.rgba);
+        let ktx2 = compact::ktx2_rgba16f(a.width, a.height, &a.rgba).expect("ktx2");
         let rows: Vec<(&str, usize, Vec<[f32; 3]>)> = vec![
             ("exr", exr.len(), a.rgba.iter().map(|t| [t[0], t[1], t[2]]).collect()),
             (

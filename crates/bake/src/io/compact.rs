@@ -96,105 +96,32 @@ pub fn read_rgbm_png(bytes: &[u8]) -> Result<(u32, u32, Vec<[u8; 4]>), String> {
     Ok((w, h, img.pixels().map(|p| p.0).collect()))
 }
 
-/// VK_FORMAT_R16G16B16A16_SFLOAT (Vulkan 1.0 §"Formats").
-const VK_FORMAT_R16G16B16A16_SFLOAT: u32 = 97;
-const KTX2_IDENTIFIER: [u8; 12] = [0xAB, 0x4B, 0x54, 0x58, 0x20, 0x32, 0x30, 0xBB, 0x0D, 0x0A, 0x1A, 0x0A];
-
-/// The KTX 2.0 file of an atlas: RGBA16F, one level, no supercompression, rows
-/// top first (`KTXorientation` "rd"), the basic data format descriptor of a
-/// linear RGBA float texel (Khronos KTX 2.0 §3, Data Format 1.3 §5).
-/// Values beyond ±65504 (half's largest) are clamped to it.
-pub fn ktx2_rgba16f(width: u32, height: u32, rgba: &[[f32; 4]]) -> Vec<u8> {
-    fn u32s(out: &mut Vec<u8>, v: &[u32]) {
-        v.iter().for_each(|x| out.extend(x.to_le_bytes()));
-    }
-    // Data format descriptor: its total size, then the basic block the ktx2
-    // crate derives from the format (linear, BT.709, four float samples).
-    let (basic, type_size) =
-        ktx2::dfd::Basic::from_format(ktx2::Format::R16G16B16A16_SFLOAT).expect("a format the DFD table knows");
-    let block = ktx2::dfd::Block::Basic(basic).to_vec();
-    let mut dfd = (4 + block.len() as u32).to_le_bytes().to_vec();
-    dfd.extend(block);
-    // Key/value data, keys in byte order, each entry padded to 4 bytes.
-    let mut kvd = Vec::new();
-    for (k, v) in [
-        ("KTXorientation", "rd"),
-        ("KTXwriter", concat!("Kiln ", env!("CARGO_PKG_VERSION"))),
-    ] {
-        let entry = [k.as_bytes(), &[0], v.as_bytes(), &[0]].concat();
-        kvd.extend((entry.len() as u32).to_le_bytes());
-        kvd.extend(entry);
-        while kvd.len() % 4 != 0 {
-            kvd.push(0);
-        }
-    }
-    let texels: Vec<u8> = rgba
-        .iter()
-        .flat_map(|t| t.map(|v| half::f16::from_f32(v.clamp(-65504.0, 65504.0)).to_bits()))
-        .flat_map(u16::to_le_bytes)
-        .collect();
-    let dfd_offset = 12 + 36 + 32 + 24;
-    let kvd_offset = dfd_offset + dfd.len();
-    let level_offset = (kvd_offset + kvd.len()).div_ceil(8) * 8;
-    let mut out = KTX2_IDENTIFIER.to_vec();
-    u32s(
-        &mut out,
-        &[VK_FORMAT_R16G16B16A16_SFLOAT, type_size, width, height, 0, 0, 1, 1, 0],
-    );
-    u32s(
-        &mut out,
-        &[dfd_offset as u32, dfd.len() as u32, kvd_offset as u32, kvd.len() as u32],
-    );
-    out.extend(0u64.to_le_bytes()); // no supercompression global data
-    out.extend(0u64.to_le_bytes());
-    for v in [level_offset as u64, texels.len() as u64, texels.len() as u64] {
-        out.extend(v.to_le_bytes());
-    }
-    out.extend(dfd);
-    out.extend(kvd);
-    out.resize(level_offset, 0);
-    out.extend(texels);
-    out
+/// The KTX 2.0 file of an atlas: RGBA16F, one level, rows top first
+/// ([`kiln_scene::ktx`] writes it). Values beyond ±65504 (half's largest) are
+/// clamped to it.
+pub fn ktx2_rgba16f(width: u32, height: u32, rgba: &[[f32; 4]]) -> Result<Vec<u8>, String> {
+    let image = kiln_scene::ktx::Image {
+        width,
+        height,
+        faces: 1,
+        levels: vec![rgba.to_vec()],
+    };
+    kiln_scene::ktx::write_rgba16f(&image)
 }
 
 /// Read a KTX2 file Kiln wrote (through the `ktx2` crate's parser): its size and
 /// RGBA texels as f32.
 pub fn read_ktx2_rgba16f(bytes: &[u8]) -> Result<(u32, u32, Vec<[f32; 4]>), String> {
-    let r = ktx2::Reader::new(bytes).map_err(|e| format!("not a KTX2 file: {e:?}"))?;
-    let h = r.header();
-    if h.format != Some(ktx2::Format::R16G16B16A16_SFLOAT) {
-        return Err(format!("format {:?}, expected R16G16B16A16_SFLOAT", h.format));
+    let image = kiln_scene::ktx::read_rgba16f(bytes, kiln_scene::texture::MAX_IMAGE_SIDE as u32)?;
+    if image.faces != 1 || image.levels.len() != 1 {
+        return Err("expected one level of one face".into());
     }
-    if h.supercompression_scheme.is_some() || h.level_count != 1 || h.face_count != 1 {
-        return Err("expected one uncompressed level of one face".into());
-    }
-    kiln_scene::texture::check_image_size(h.pixel_width as u64, h.pixel_height as u64)?;
-    let level = r.levels().next().ok_or("no level")?;
-    let n = h.pixel_width as usize * h.pixel_height.max(1) as usize;
-    if level.data.len() != n * 8 {
-        return Err(format!(
-            "level holds {} bytes, {n} texels need {}",
-            level.data.len(),
-            n * 8
-        ));
-    }
-    let texels = level
-        .data
-        .chunks_exact(8)
-        .map(|t| std::array::from_fn(|k| half::f16::from_le_bytes([t[2 * k], t[2 * k + 1]]).to_f32()))
-        .collect();
-    Ok((h.pixel_width, h.pixel_height.max(1), texels))
+    let (w, h) = (image.width, image.height);
+    let texels = image.levels.into_iter().next().unwrap_or_default();
+    Ok((w, h, texels))
 }
 
-/// The largest error RGBA16F may add to a value `v`: half a unit in the last
-/// place of binary16 (2⁻¹¹ relative, 2⁻²⁵ absolute below the normal range),
-/// and clamping beyond 65504.
-pub fn half_bound(v: f32) -> f32 {
-    if v.abs() > 65504.0 {
-        return v.abs() - 65504.0 + 32.0;
-    }
-    (v.abs() * 2f32.powi(-11)).max(2f32.powi(-25)) * (1.0 + 1e-5)
-}
+pub use kiln_scene::ktx::half_bound;
 
 #[cfg(test)]
 mod tests {
@@ -225,29 +152,5 @@ mod tests {
         assert_eq!(rgbm_range(5.0), 8.0);
         assert_eq!(rgbm_range(16.0), 16.0);
         assert_eq!(rgbm_range(f32::NAN), 1.0);
-    }
-
-    #[test]
-    fn ktx2_round_trips_through_an_independent_parser() {
-        let (w, h) = (5u32, 3u32);
-        let rgba: Vec<[f32; 4]> = (0..w * h)
-            .map(|i| [i as f32 * 0.37, 1e-6 * i as f32, 7e4, (i % 2) as f32])
-            .collect();
-        let bytes = ktx2_rgba16f(w, h, &rgba);
-        let r = ktx2::Reader::new(&bytes[..]).expect("ktx2 parses it");
-        let dfd = r.basic_dfd().expect("a basic DFD block");
-        assert_eq!(dfd.sample_information.len(), 4);
-        assert_eq!(r.transfer_function(), Some(ktx2::TransferFunction::Linear));
-        assert_eq!(r.header().type_size, 2);
-        let kv: Vec<(&str, &[u8])> = r.key_value_data().collect();
-        assert_eq!(kv[0], ("KTXorientation", &b"rd\0"[..]));
-        let (rw, rh, back) = read_ktx2_rgba16f(&bytes).unwrap();
-        assert_eq!((rw, rh), (w, h));
-        for (a, b) in rgba.iter().zip(&back) {
-            for k in 0..4 {
-                assert!((a[k] - b[k]).abs() <= half_bound(a[k]), "{a:?} vs {b:?}");
-            }
-        }
-        assert_eq!(back[1][2], 65504.0, "clamped to half's largest");
     }
 }

@@ -260,7 +260,10 @@ fn atlas_files(bake: &LightmapBake, dir: &Path) -> Result<(Vec<(String, Vec<u8>)
                     let png = compact::rgbm_png(a.width, a.height, &a.rgba, range).map_err(|e| bad(&uri, e))?;
                     (png, Some(range))
                 }
-                Encoding::Ktx2 => (compact::ktx2_rgba16f(a.width, a.height, &a.rgba), None),
+                Encoding::Ktx2 => (
+                    compact::ktx2_rgba16f(a.width, a.height, &a.rgba).map_err(|e| bad(&uri, e))?,
+                    None,
+                ),
             };
             files.push((uri.clone(), bytes));
             copies.push(Encoded {
