@@ -146,6 +146,20 @@ pub fn lightmap(o: &lightmap::Outcome) {
             t.probes * 1e3 / p.probes.len().max(1) as f64
         );
     }
+    if let Some((r, _, rays)) = &bake.reflections {
+        let sizes: Vec<String> = r
+            .probes
+            .iter()
+            .map(|p| format!("{}² × {} levels", p.size, p.levels))
+            .collect();
+        println!(
+            "  reflection probes: {} ({}), {} rays, captured and prefiltered in {:.2}s",
+            r.probes.len(),
+            sizes.join(", "),
+            rays,
+            t.reflections
+        );
+    }
     layout(&bake.layout);
     skipped(bake, &b.settings);
     warnings(&b.written.warnings);

@@ -71,6 +71,7 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
         textures,
         lights: placed.lights,
         cameras: placed.cameras,
+        reflection_probes: placed.probes,
         files,
         warnings,
     })
@@ -81,6 +82,7 @@ struct Placed {
     instances: Vec<Instance>,
     lights: Vec<Light>,
     cameras: Vec<Camera>,
+    probes: Vec<crate::ReflectionProbeNode>,
 }
 
 /// The root nodes: the default scene's (or the first scene's), else every node
@@ -140,6 +142,7 @@ fn walk(doc: &gltf::Document, path: &Path, warnings: &mut Vec<String>) -> Result
         instances: Vec::new(),
         lights: Vec::new(),
         cameras: Vec::new(),
+        probes: Vec::new(),
     };
     let mut stack: Vec<(gltf::Node, DMat4, usize)> = roots(doc, path)?
         .into_iter()
@@ -199,6 +202,9 @@ fn place(
         l.mode = light_mode(path, node)?;
         l.node = Some(node.index());
         out.lights.push(l);
+    }
+    if let Some(probe) = reflection_probe(path, node, &name, world)? {
+        out.probes.push(probe);
     }
     if let Some(cam) = node.camera() {
         if let gltf::camera::Projection::Perspective(p) = cam.projection() {
@@ -774,6 +780,82 @@ fn light_mode(path: &Path, node: &gltf::Node) -> Result<LightMode, SceneError> {
     }
 }
 
+/// The reflection probe `node` places, if its `extras.kiln.probe` is
+/// "reflection" (see [`crate::ReflectionProbeNode`]); "light" is not baked
+/// from nodes (the grid is) and is an error rather than silently dropped.
+fn reflection_probe(
+    path: &Path,
+    node: &gltf::Node,
+    name: &str,
+    world: DMat4,
+) -> Result<Option<crate::ReflectionProbeNode>, SceneError> {
+    let err = |message: String| extras_err(path, node, "extras.kiln.probe", message);
+    let Some(raw) = node.extras() else {
+        return Ok(None);
+    };
+    let extras: serde_json::Value = serde_json::from_str(raw.get()).map_err(|e| err(e.to_string()))?;
+    let Some(kiln) = extras.get("kiln") else {
+        return Ok(None);
+    };
+    match kiln.get("probe").map(|p| p.as_str()) {
+        None => return Ok(None),
+        Some(Some("reflection")) => {}
+        Some(_) => {
+            return Err(err(format!(
+                "must be \"reflection\" (light probes come from the grid, --probes), got {}",
+                kiln["probe"]
+            )));
+        }
+    }
+    let size = match kiln.get("size") {
+        None => None,
+        Some(v) => Some(
+            v.as_u64()
+                .filter(|&s| (1..=crate::reflection::MAX_REFLECTION_SIZE as u64).contains(&s))
+                .ok_or_else(|| {
+                    err(format!(
+                        "size must be 1..={}, got {v}",
+                        crate::reflection::MAX_REFLECTION_SIZE
+                    ))
+                })? as u32,
+        ),
+    };
+    let corner = |k: &str| -> Result<DVec3, SceneError> {
+        let v = kiln["box"].get(k).and_then(|c| c.as_array()).filter(|a| a.len() == 3);
+        let a = v.ok_or_else(|| err(format!("box.{k} must be [x, y, z]")))?;
+        let f: Vec<f64> = a.iter().filter_map(|x| x.as_f64()).filter(|x| x.is_finite()).collect();
+        (f.len() == 3)
+            .then(|| DVec3::new(f[0], f[1], f[2]))
+            .ok_or_else(|| err(format!("box.{k} must be three finite numbers")))
+    };
+    let parallax_box = match kiln.get("box") {
+        None => None,
+        Some(_) => {
+            let (lo, hi) = (corner("min")?, corner("max")?);
+            if !lo.cmplt(hi).all() {
+                return Err(err(format!("box.min {lo} must lie below box.max {hi} on every axis")));
+            }
+            let corners = (0..8).map(|i| {
+                let c = DVec3::new(
+                    if i & 1 == 0 { lo.x } else { hi.x },
+                    if i & 2 == 0 { lo.y } else { hi.y },
+                    if i & 4 == 0 { lo.z } else { hi.z },
+                );
+                world.transform_point3(c)
+            });
+            let (a, b) = corners.fold((DVec3::INFINITY, DVec3::NEG_INFINITY), |(a, b), c| (a.min(c), b.max(c)));
+            Some((a, b))
+        }
+    };
+    Ok(Some(crate::ReflectionProbeNode {
+        name: name.to_string(),
+        node: node.index(),
+        position: world.transform_point3(DVec3::ZERO),
+        size,
+        parallax_box,
+    }))
+}
+
 /// A node's `extras.kiln` bake switches (see [`BakeFlags`]).
 fn bake_flags(path: &Path, node: &gltf::Node, warnings: &mut Vec<String>) -> Result<BakeFlags, SceneError> {
     let mut flags = BakeFlags::default();
@@ -794,9 +876,11 @@ fn bake_flags(path: &Path, node: &gltf::Node, warnings: &mut Vec<String>) -> Res
             "cast_shadows" => &mut flags.cast_shadows,
             // A light's bake mode, read by [`light_mode`].
             "mode" if node.light().is_some() => continue,
+            // A probe's, read by [`reflection_probe`].
+            "probe" | "size" | "box" if kiln.get("probe").is_some() => continue,
             _ => {
                 warnings.push(format!(
-                    "{}: node {} '{}': unknown extras.kiln key '{key}' ignored (known: lightmap, cast_shadows; mode on a light's node)",
+                    "{}: node {} '{}': unknown extras.kiln key '{key}' ignored (known: lightmap, cast_shadows; mode on a light's node; probe, size, box)",
                     path.display(),
                     node.index(),
                     node.name().unwrap_or("")

@@ -23,6 +23,7 @@ pub mod io;
 pub mod ktx;
 mod obj_import;
 pub mod probes;
+pub mod reflection;
 pub mod tangent;
 pub mod texture;
 
@@ -52,6 +53,8 @@ pub struct Scene {
     pub lights: Vec<Light>,
     /// Perspective cameras, in node order.
     pub cameras: Vec<Camera>,
+    /// Reflection probes the scene's nodes place (`extras.kiln.probe`).
+    pub reflection_probes: Vec<ReflectionProbeNode>,
     /// Every file the scene was read from (the scene itself, buffers, images,
     /// MTL), each with the BLAKE3 of the bytes this import read.
     pub files: Vec<SourceFile>,
@@ -140,6 +143,23 @@ impl Default for BakeFlags {
             cast_shadows: true,
         }
     }
+}
+
+/// A reflection probe a glTF node places: `extras.kiln = {"probe":
+/// "reflection", "size": 256, "box": {"min": [x, y, z], "max": [x, y, z]}}`
+/// (size and box optional; docs/CONVENTIONS.md, "Reflection probes").
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReflectionProbeNode {
+    pub name: String,
+    pub node: usize,
+    /// The node's world origin: where the cube map is seen from.
+    pub position: DVec3,
+    /// Face size in texels, when the node gives one.
+    pub size: Option<u32>,
+    /// The box its reflections are parallax-corrected against: the node's
+    /// local min and max corners through its world transform, bounded on the
+    /// world axes.
+    pub parallax_box: Option<(DVec3, DVec3)>,
 }
 
 /// Reference from a material slot to a texture and the UV set it reads.

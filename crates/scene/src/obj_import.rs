@@ -47,6 +47,7 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
         textures,
         lights: Vec::new(),
         cameras: Vec::new(),
+        reflection_probes: Vec::new(),
         files,
         warnings,
     })

@@ -384,7 +384,7 @@ fn remap_attributes(
 /// The output glTF as (JSON bytes, buffer), its buffer named `<bin_stem>.bin`;
 /// `lights` (a JSON array, may be empty) becomes the root's `kiln_lightmaps.lights`,
 /// and each field of `extra` (a JSON object, may be empty or null) a field of
-/// `kiln_lightmaps` (`probes`).
+/// `kiln_lightmaps` (`probes`, `reflections`).
 pub fn lightmapped_gltf(
     scene: &Scene,
     bin_stem: &str,

@@ -288,6 +288,19 @@ fn finite(dir: &Path, m: &LightmapManifest) -> (Check, Vec<Option<Rgba>>) {
             Err((path, message)) => failures.push(fail(&path, message)),
         }
     }
+    // Reflection probes: the file and every cube map read and validated, and
+    // as many probes as bake.json says.
+    if let Some(r) = &m.record.reflections {
+        let path = dir.join(&r.file);
+        match kiln_scene::reflection::read(&path) {
+            Ok((file, _)) if file.probes.len() != r.count => failures.push(fail(
+                &path,
+                format!("{} reflection probes, bake.json says {}", file.probes.len(), r.count),
+            )),
+            Ok(_) => {}
+            Err((path, message)) => failures.push(fail(&path, message)),
+        }
+    }
     let decoded = images.iter().filter(|i| i.is_some()).count();
     let summary = format!("{decoded} of {} atlases decoded", m.record.atlases.len());
     (named("finite", summary, failures), images)

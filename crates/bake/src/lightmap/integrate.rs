@@ -765,6 +765,65 @@ impl Context<'_> {
         (l, h.t, false, counts.rays)
     }
 
+    /// Radiance arriving at the free point `p` from direction `wo`, as a
+    /// reflection probe sees it (sample `s`): the sky where the ray escapes, else
+    /// the hit's emission plus its albedo × E/π, where E/π is what `lit` reads
+    /// from the finished light maps at a front face of a light-mapped triangle
+    /// (plus the mixed lights' direct light there, which those light maps leave
+    /// to the runtime), and elsewhere what a path from the hit gathers, as in
+    /// [`Self::incident`]. Single-sided back faces are black. Returns (radiance, rays).
+    pub(crate) fn seen(
+        &self,
+        p: Vec3,
+        wo: Vec3,
+        sampler: &TexelSampler,
+        s: u32,
+        lit: &dyn Fn(u32, f32, f32) -> Option<Vec3>,
+    ) -> (Vec3, u64) {
+        let mut counts = Counts::default();
+        counts.rays += 1;
+        let Some(h) = self.tracer.closest_hit(p, wo, f32::INFINITY) else {
+            return (self.sky.eval(wo), counts.rays);
+        };
+        let sh = &self.geom.shading[h.tri as usize];
+        let m = &self.geom.materials[sh.material as usize];
+        let front = wo.dot(sh.ng) < 0.0;
+        if !front && !m.double_sided {
+            return (Vec3::ZERO, counts.rays);
+        }
+        let mut l = self.emission(m, h.tri, h.b1, h.b2);
+        let albedo = self.albedo(m, h.tri, h.b1, h.b2);
+        if albedo == Vec3::ZERO {
+            return (l, counts.rays);
+        }
+        let (q, n) = self.geom.surface(h.tri, h.b1, h.b2);
+        let ng = if front { sh.ng } else { -sh.ng };
+        let n = if front { n } else { -n };
+        let v = Vertex {
+            p: q,
+            n: if n.dot(ng) > 0.0 { n } else { ng },
+            ng,
+        };
+        match lit(h.tri, h.b1, h.b2).filter(|_| front) {
+            Some(e) => {
+                l += albedo * e;
+                let origin = offset_ray_origin(v.p, v.ng);
+                for light in self.punctual.iter().filter(|l| l.mode == LightMode::Mixed) {
+                    let Ok(ls) = light.sample(v.p) else { continue };
+                    let cos = v.n.dot(ls.wi);
+                    if cos > 0.0 && v.ng.dot(ls.wi) > 0.0 {
+                        counts.rays += 1;
+                        if self.unshadowed(light, &ls, origin) {
+                            l += albedo * ls.irradiance * (cos * FRAC_1_PI);
+                        }
+                    }
+                }
+            }
+            None => l += albedo * self.path(v, sampler, s, &mut counts, None).0,
+        }
+        (l, counts.rays)
+    }
+
     /// Whether `origin` sees punctual light `light` (sampled there as `ls`).
     pub(crate) fn sees_from(&self, light: &Punctual, ls: &PunctualSample, origin: Vec3) -> bool {
         self.unshadowed(light, ls, origin)

@@ -27,6 +27,7 @@ pub mod plan;
 pub mod probes;
 pub mod quality;
 pub mod reduce;
+pub mod reflection;
 pub mod settings;
 pub mod shard;
 pub mod unwrap;
@@ -96,6 +97,9 @@ pub struct Timings {
     /// Light probes (`--probes`); absent from manifests without them.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub probes: f64,
+    /// Reflection probes: capture and prefilter; absent from manifests without them.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub reflections: f64,
 }
 
 fn is_zero(v: &f64) -> bool {
@@ -191,6 +195,9 @@ pub struct LightmapBake {
     /// Light probes (`--probes`): `probes.json`, its visibility bytes, and the
     /// rays they took (not in `stats.rays`, the light maps').
     pub probes: Option<((kiln_scene::probes::ProbeFile, Vec<u8>), u64)>,
+    /// Reflection probes: `reflections.json`, each probe's cube map with its
+    /// MIP chain, and the rays they took (not in `stats.rays`).
+    pub reflections: Option<(kiln_scene::reflection::ReflectionFile, Vec<kiln_scene::ktx::Image>, u64)>,
 }
 
 /// Bake light maps for every mesh instance of `scene`.
@@ -385,14 +392,23 @@ impl<'s> Setup<'s> {
         };
         let grid = probes::grid((lo.as_vec3(), hi.as_vec3()), ps.spacing)?;
         let settings = self.settings;
-        let ctx = integrate::Context {
-            scene,
+        let ctx = self.probe_context(ps.samples);
+        let (file, vis, rays) = probes::bake(&ctx, settings.bounces > 0, grid, ps, self.plan.geom.frame);
+        Ok(Some(((file, vis), rays)))
+    }
+
+    /// The context probes trace in: the light maps' lights, seed and scene; the
+    /// probe's ray is the first bounce.
+    fn probe_context(&self, samples: u32) -> integrate::Context<'_> {
+        let settings = self.settings;
+        integrate::Context {
+            scene: self.plan.scene(self.input),
             geom: &self.plan.geom,
             tracer: &self.tracer,
             punctual: &self.lights.punctual,
             emitters: &self.lights.emitters,
             sky: &self.lights.sky,
-            samples: ps.samples,
+            samples,
             // The probe's ray is the first bounce.
             bounces: settings.bounces.saturating_sub(1),
             seed: settings.seed,
@@ -404,25 +420,57 @@ impl<'s> Setup<'s> {
             // A mixed light's light reflected at the hit is the probe's indirect light.
             receiver_mixed: true,
             shadowmask: false,
+        }
+    }
+
+    /// Stage 9: reflection probes, the scene's nodes' and `--reflection-probe`'s,
+    /// seeing the finished light maps `atlases` (see [`reflection`]).
+    #[allow(clippy::type_complexity)]
+    fn reflections(
+        &self,
+        atlases: &[Atlas],
+    ) -> Result<Option<(kiln_scene::reflection::ReflectionFile, Vec<kiln_scene::ktx::Image>, u64)>, BakeError> {
+        let scene = self.plan.scene(self.input);
+        let defaults = reflection::ReflectionSettings::default();
+        let rs = self.settings.reflections.as_ref().unwrap_or(&defaults);
+        let Some((lo, hi)) = scene.world_bounds() else {
+            return Ok(None);
         };
-        let (file, vis, rays) = probes::bake(&ctx, settings.bounces > 0, grid, ps, self.plan.geom.frame);
-        Ok(Some(((file, vis), rays)))
+        let list = reflection::probes(&scene.reflection_probes, rs, (lo.as_vec3(), hi.as_vec3()))?;
+        if list.is_empty() {
+            return Ok(None);
+        }
+        let ctx = self.probe_context(rs.samples);
+        let lit = reflection::LitAtlases::new(self.plan.geom.len(), &self.plan.rasters, atlases);
+        let (probes, cubes, rays) = reflection::bake(&ctx, &lit, &list, rs.samples, self.plan.geom.frame);
+        let files = probes
+            .iter()
+            .zip(cubes)
+            .map(|(p, levels)| kiln_scene::ktx::Image {
+                width: p.size,
+                height: p.size,
+                faces: 6,
+                levels,
+            })
+            .collect();
+        let file = kiln_scene::reflection::ReflectionFile {
+            format: kiln_scene::reflection::REFLECTION_FORMAT.into(),
+            probes,
+        };
+        Ok(Some((file, files, rays)))
     }
 
     /// Stages 6–8, over every texel's result: denoise within charts, before
     /// dilation; then per atlas statistics, the error estimate and dilation;
     /// then the light probes.
-    fn finish(self, traced: Traced) -> Result<LightmapBake, BakeError> {
+    fn finish(mut self, traced: Traced) -> Result<LightmapBake, BakeError> {
         let t = Instant::now();
         let probes = self.probes()?;
         let probe_s = t.elapsed().as_secs_f64();
-        let Setup {
-            plan,
-            mut skipped,
-            mut timings,
-            mut warnings,
-            ..
-        } = self;
+        let mut skipped = std::mem::take(&mut self.skipped);
+        let mut timings = std::mem::take(&mut self.timings);
+        let mut warnings = std::mem::take(&mut self.warnings);
+        let plan = &self.plan;
         let settings = self.settings;
         let mut results = traced.results;
         timings.trace = traced.trace_s;
@@ -431,12 +479,12 @@ impl<'s> Setup<'s> {
             traced.extra_rays,
             driver::covered_texels(&plan.rasters).max(1),
         );
-        skipped.hidden = hidden_primitives(plan.scene(self.input), &plan, &results);
+        skipped.hidden = hidden_primitives(plan.scene(self.input), plan, &results);
         warnings.extend(hidden_warning(&skipped.hidden));
         // 6. Denoise within charts, before dilation.
         let t = Instant::now();
         if settings.denoise {
-            denoise_atlases(&plan, &mut results, traced.regions, &self.tracer);
+            denoise_atlases(plan, &mut results, traced.regions, &self.tracer);
         }
         timings.denoise = t.elapsed().as_secs_f64();
         // 7. Per atlas: statistics, error estimate, dilation.
@@ -454,6 +502,10 @@ impl<'s> Setup<'s> {
         warnings.extend(reduced.warnings());
         let light_modes = light_modes(plan.scene(self.input), &self.modes);
         timings.probes = probe_s;
+        // 9. Reflection probes see the finished light maps.
+        let t = Instant::now();
+        let reflections = self.reflections(&reduced.atlases)?;
+        timings.reflections = t.elapsed().as_secs_f64();
         Ok(LightmapBake {
             settings: settings.clone(),
             directional: self.directional,
@@ -463,13 +515,14 @@ impl<'s> Setup<'s> {
             timings,
             warnings,
             layout: plan.quality.clone(),
-            generated: plan.generated,
+            generated: self.plan.generated.take(),
             skipped,
             estimated_rel_rmse: reduced.estimated_rel_rmse,
             inputs: self.inputs,
             light_modes,
             shadowmask: self.lights.mask_channels,
             probes,
+            reflections,
         })
     }
 }

@@ -48,6 +48,24 @@ pub struct LightmapRecord {
     /// Light probes (`--probes`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub probes: Option<ProbesRecord>,
+    /// Reflection probes (`--reflection-probe`, probe nodes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reflections: Option<ReflectionsRecord>,
+}
+
+/// File name of the reflection probes (docs/CONVENTIONS.md, "Reflection probes").
+pub const REFLECTIONS: &str = "reflections.json";
+
+/// bake.json `reflections`: the file, the probes' cube maps and their cost.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ReflectionsRecord {
+    pub file: String,
+    pub count: usize,
+    /// Each probe's KTX2 file.
+    pub cubes: Vec<String>,
+    /// Rays per level-0 texel, and rays traced for all probes.
+    pub samples: u32,
+    pub rays: u64,
 }
 
 /// File name of the light probes (docs/CONVENTIONS.md, "Light probes").
@@ -193,6 +211,20 @@ pub fn write(scene: &Scene, bake: &LightmapBake, dir: &Path) -> Result<Written, 
         files.push((p.visibility.clone(), vis.clone()));
         extra["probes"] = serde_json::json!({"uri": PROBES});
     }
+    if let Some((r, cubes, _)) = &bake.reflections {
+        let json = serde_json::to_vec_pretty(r).map_err(|e| out_err(&dir.join(REFLECTIONS), e))?;
+        files.push((REFLECTIONS.into(), json));
+        for (i, (p, cube)) in r.probes.iter().zip(cubes).enumerate() {
+            let ktx = kiln_scene::ktx::write_rgba16f(cube).map_err(|e| out_err(&dir.join(&p.uri), e))?;
+            files.push((p.uri.clone(), ktx));
+            // A picture of level 0, for people.
+            let (w, h, cross) = super::reflection::cross_picture(&cube.levels[0], p.size as usize);
+            let png = format!("reflection-{i}.png");
+            let bytes = image::preview_png(w, h, &cross).map_err(|e| out_err(&dir.join(&png), e))?;
+            files.push((png, bytes));
+        }
+        extra["reflections"] = serde_json::json!({"uri": REFLECTIONS});
+    }
     let (gltf, bin) = gltf_rewrite::lightmapped_gltf(
         scene,
         &stem,
@@ -337,6 +369,13 @@ fn manifest(scene: &Scene, bake: &LightmapBake, write_s: f64, warnings: &[String
             count: p.probes.len(),
             invalid: p.invalid,
             samples: p.samples,
+            rays: *rays,
+        }),
+        reflections: bake.reflections.as_ref().map(|(r, _, rays)| ReflectionsRecord {
+            file: REFLECTIONS.into(),
+            count: r.probes.len(),
+            cubes: r.probes.iter().map(|p| p.uri.clone()).collect(),
+            samples: r.probes.first().map_or(0, |p| p.samples),
             rays: *rays,
         }),
     };

@@ -84,6 +84,11 @@ pub struct LightmapSettings {
     /// [`super::probes`]). Absent from manifests when None.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub probes: Option<super::probes::ProbeSettings>,
+    /// Reflection probes (`--reflection-probe`, `--reflection-size`,
+    /// `--reflection-samples`, see [`super::reflection`]). The scene's probe
+    /// nodes are baked with the defaults when None. Absent from manifests when None.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reflections: Option<super::reflection::ReflectionSettings>,
 }
 
 /// How a bake estimates indirect light (`--estimator`).
@@ -139,6 +144,7 @@ impl Default for LightmapSettings {
             light_modes: Vec::new(),
             mixed: MixedMode::BakedIndirect,
             probes: None,
+            reflections: None,
         }
     }
 }
@@ -182,6 +188,9 @@ impl LightmapSettings {
         }
         if let Some(p) = &self.probes {
             p.validate()?;
+        }
+        if let Some(r) = &self.reflections {
+            r.validate()?;
         }
         if !self.sky.iter().all(|c| c.is_finite() && *c >= 0.0) {
             return Err(BakeError::setting(

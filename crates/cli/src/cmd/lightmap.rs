@@ -126,6 +126,18 @@ pub struct LightmapArgs {
     /// Directions traced per probe.
     #[arg(long, value_name = "N", default_value_t = 1024)]
     pub probe_samples: u32,
+    /// Bake a reflection probe at this point (repeatable): a GGX-prefiltered HDR cube
+    /// map in reflection-<i>.ktx2, listed in reflections.json; the face size is
+    /// --reflection-size unless given. Nodes with extras.kiln.probe = "reflection"
+    /// are baked too (docs/CONVENTIONS.md, "Reflection probes").
+    #[arg(long = "reflection-probe", value_name = "X,Y,Z[,SIZE]", value_parser = parse_reflection_probe, allow_hyphen_values = true)]
+    pub reflection_probes: Vec<kiln_bake::lightmap::reflection::ReflectionProbeSpec>,
+    /// Face size of reflection probes that give none, in texels [default: 128].
+    #[arg(long, value_name = "N")]
+    pub reflection_size: Option<u32>,
+    /// Rays per reflection-probe texel, spread over its square [default: 4].
+    #[arg(long, value_name = "N")]
+    pub reflection_samples: Option<u32>,
     #[command(flatten)]
     pub shard: ShardArgs,
     #[command(flatten)]
@@ -179,9 +191,49 @@ impl LightmapArgs {
                 spacing: self.probe_spacing,
                 samples: self.probe_samples,
             }),
+            reflections: self.reflections(),
             ..self.layout.settings()
         }
     }
+}
+
+impl LightmapArgs {
+    /// The reflection-probe settings when any flag names them; None leaves the
+    /// scene's probe nodes to the defaults.
+    fn reflections(&self) -> Option<kiln_bake::lightmap::reflection::ReflectionSettings> {
+        let any =
+            !self.reflection_probes.is_empty() || self.reflection_size.is_some() || self.reflection_samples.is_some();
+        let d = kiln_bake::lightmap::reflection::ReflectionSettings::default();
+        any.then(|| kiln_bake::lightmap::reflection::ReflectionSettings {
+            probes: self.reflection_probes.clone(),
+            size: self.reflection_size.unwrap_or(d.size),
+            samples: self.reflection_samples.unwrap_or(d.samples),
+        })
+    }
+}
+
+/// `--reflection-probe X,Y,Z[,SIZE]`.
+fn parse_reflection_probe(s: &str) -> Result<kiln_bake::lightmap::reflection::ReflectionProbeSpec, String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 3 && parts.len() != 4 {
+        return Err(format!("'{s}': expected X,Y,Z or X,Y,Z,SIZE"));
+    }
+    let mut position = [0.0f32; 3];
+    for (p, v) in position.iter_mut().zip(&parts) {
+        *p = v
+            .parse::<f32>()
+            .ok()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| format!("'{v}': expected a finite number"))?;
+    }
+    let size = match parts.get(3) {
+        Some(v) => Some(
+            v.parse::<u32>()
+                .map_err(|_| format!("'{v}': expected a face size in texels"))?,
+        ),
+        None => None,
+    };
+    Ok(kiln_bake::lightmap::reflection::ReflectionProbeSpec { position, size })
 }
 
 /// `--light-mode NAME=MODE`.

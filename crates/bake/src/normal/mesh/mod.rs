@@ -585,6 +585,7 @@ mod tests {
             textures: vec![],
             lights: vec![],
             cameras: vec![],
+            reflection_probes: vec![],
             files: vec![],
             warnings: vec![],
         }
