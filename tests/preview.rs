@@ -82,6 +82,7 @@ fn unlit_textured(mesh: MeshData, texture: ImageData, double_sided: bool) -> Sce
         cameras: vec![],
         lights: vec![],
         probes: None,
+        reflections: None,
     }
 }
 
@@ -197,6 +198,7 @@ fn textured_lightmapped_plane_matches_the_cpu_reference() {
         cameras: vec![],
         lights: vec![],
         probes: None,
+        reflections: None,
     };
     let (w, h) = (256, 192);
     let frame = FrameParams {
@@ -289,6 +291,7 @@ fn directional_light_maps_match_the_cpu_reference() {
             cameras: vec![],
             lights: vec![],
             probes: None,
+            reflections: None,
         };
         let (w, h) = (256, 192);
         let frame = |directional| FrameParams {
@@ -344,6 +347,7 @@ fn normal_mapped_plane_under_the_realtime_light_matches_the_cpu_reference() {
         cameras: vec![],
         lights: vec![],
         probes: None,
+        reflections: None,
     };
     let (w, h) = (256, 192);
     let frame = FrameParams {
@@ -751,6 +755,7 @@ fn a_mirrored_instance_shades_like_its_unmirrored_twin() {
         cameras: vec![],
         lights: vec![],
         probes: None,
+        reflections: None,
     };
     let (w, h) = (64, 48);
     let frame = FrameParams {

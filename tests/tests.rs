@@ -18,6 +18,7 @@ mod mixed;
 mod normal;
 mod preview;
 mod probes;
+mod reflections;
 mod shadows;
 mod shards;
 mod skips;

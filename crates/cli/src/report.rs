@@ -146,18 +146,20 @@ pub fn lightmap(o: &lightmap::Outcome) {
             t.probes * 1e3 / p.probes.len().max(1) as f64
         );
     }
-    if let Some((r, _, rays)) = &bake.reflections {
+    if let Some(r) = &bake.reflections {
         let sizes: Vec<String> = r
+            .file
             .probes
             .iter()
             .map(|p| format!("{}² × {} levels", p.size, p.levels))
             .collect();
         println!(
-            "  reflection probes: {} ({}), {} rays, captured and prefiltered in {:.2}s",
-            r.probes.len(),
+            "  reflection probes: {} ({}), {} rays: captured in {:.2}s, prefiltered in {:.2}s",
+            r.file.probes.len(),
             sizes.join(", "),
-            rays,
-            t.reflections
+            r.rays,
+            r.capture_s,
+            r.prefilter_s
         );
     }
     layout(&bake.layout);

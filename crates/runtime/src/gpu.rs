@@ -163,6 +163,8 @@ struct FrameUniform {
     counts: [f32; 4],
     punctual: [PunctualUniform; MAX_PUNCTUAL],
     spot_view_proj: [[f32; 16]; MAX_SPOT_SHADOWS],
+    /// xyz: the camera's position (specular light's view direction).
+    camera: [f32; 4],
 }
 
 #[repr(C)]
@@ -193,6 +195,11 @@ struct DrawUniform {
     /// Probes along x, y, z; w: 1 when this draw is lit by them (it has no
     /// light map and the scene has probes).
     probe_counts: [u32; 4],
+    /// x: metallic, y: perceptual roughness (factors); z: 1 with a
+    /// metallic-roughness texture.
+    material: [f32; 4],
+    /// The reflection probe it reads (see [`crate::reflection`]).
+    reflection: crate::reflection::ReflectionUniform,
 }
 
 /// Probes per row of the probe textures: SH texels (9 per probe, RGBA32F, A of
@@ -209,10 +216,11 @@ pub(crate) const VERTEX_STRIDE: u64 = 56;
 
 /// Pipelines and layouts, built once per colour format.
 pub struct Renderer {
-    /// Per variant (bit 0: realtime lights, bit 1: probes), per culling: back
-    /// faces, none (double-sided), front faces (single-sided draws of
-    /// mirroring nodes, whose front faces are clockwise).
-    pipelines: [[wgpu::RenderPipeline; 3]; 4],
+    /// Per variant (bit 0: realtime lights, bit 1: light probes, bit 2:
+    /// reflection probes), per culling: back faces, none (double-sided), front
+    /// faces (single-sided draws of mirroring nodes, whose front faces are
+    /// clockwise).
+    pipelines: [[wgpu::RenderPipeline; 3]; 8],
     /// The last `prepare` drew realtime lights.
     realtime: std::sync::atomic::AtomicBool,
     draw_layout: wgpu::BindGroupLayout,
@@ -371,6 +379,7 @@ fn scene_pipeline(
     let constants = [
         ("REALTIME", (variant & 1) as f64),
         ("PROBES", ((variant >> 1) & 1) as f64),
+        ("REFLECT", ((variant >> 2) & 1) as f64),
     ];
     let attributes = wgpu::vertex_attr_array![
         0 => Float32x3, 1 => Float32x3, 2 => Float32x4, 3 => Float32x2, 4 => Float32x2
@@ -445,7 +454,13 @@ impl Renderer {
         });
         let material_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("kiln material layout"),
-            entries: &[texture_entry(0), texture_entry(1), sampler_entry(2), texture_entry(3)],
+            entries: &[
+                texture_entry(0),
+                texture_entry(1),
+                sampler_entry(2),
+                texture_entry(3),
+                texture_entry(4),
+            ],
         });
         let lightmap_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("kiln lightmap layout"),
@@ -456,6 +471,8 @@ impl Renderer {
                 texture_entry(3),
                 unfiltered_entry(4),
                 unfiltered_entry(5),
+                crate::reflection::cube_entry(6),
+                sampler_entry(7),
             ],
         });
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -510,7 +527,7 @@ impl Renderer {
             ],
         });
         Renderer {
-            pipelines: [make(0), make(1), make(2), make(3)],
+            pipelines: std::array::from_fn(make),
             realtime: std::sync::atomic::AtomicBool::new(true),
             draw_layout,
             material_layout,
@@ -591,6 +608,7 @@ impl Renderer {
             spot_view_proj: std::array::from_fn(|k| {
                 spots.get(k).map_or([0.0; 16], |(_, m)| m.view_proj.to_cols_array())
             }),
+            camera: [pos.x, pos.y, pos.z, 1.0],
         };
         queue.write_buffer(&self.frame_buffer, 0, bytes_of(&u));
     }
@@ -646,7 +664,9 @@ impl Renderer {
         pass.set_bind_group(0, &self.frame_group, &[]);
         for d in &scene.draws {
             let m = &scene.meshes[d.mesh];
-            let variant = self.realtime.load(Ordering::Relaxed) as usize | ((d.probe_lit as usize) << 1);
+            let variant = self.realtime.load(Ordering::Relaxed) as usize
+                | ((d.probe_lit as usize) << 1)
+                | ((d.reflection.is_some() as usize) << 2);
             let cull = if d.double_sided {
                 1
             } else if d.mirrored {
@@ -657,7 +677,8 @@ impl Renderer {
             pass.set_pipeline(&self.pipelines[variant][cull]);
             pass.set_bind_group(1, &scene.draw_group, &[d.uniform_offset]);
             pass.set_bind_group(2, &scene.materials[d.material], &[]);
-            pass.set_bind_group(3, &scene.lightmaps[d.lightmap], &[]);
+            let group = d.lightmap * scene.reflection_slots + d.reflection.unwrap_or(scene.reflection_slots - 1);
+            pass.set_bind_group(3, &scene.lightmaps[group], &[]);
             pass.set_vertex_buffer(0, m.vertices.slice(..));
             pass.set_index_buffer(m.indices.slice(..), wgpu::IndexFormat::Uint32);
             pass.draw_indexed(0..m.index_count, 0, 0..1);
@@ -681,6 +702,8 @@ struct GpuDraw {
     lightmapped: bool,
     /// Lit by the scene's probes (dynamic, and the scene has some).
     probe_lit: bool,
+    /// The reflection probe it reads, if the scene has any.
+    reflection: Option<usize>,
     uniform_offset: u32,
     uniform: DrawUniform,
     double_sided: bool,
@@ -694,8 +717,14 @@ pub struct GpuScene {
     meshes: Vec<GpuMesh>,
     /// Bind groups: one per material, then the default material last.
     materials: Vec<wgpu::BindGroup>,
-    /// Bind groups: one per light map, then a black one for unlit instances.
+    /// Bind groups: per light map (then a black one for unlit instances), one
+    /// per reflection probe and one without: group `lightmap ×
+    /// reflection_slots + probe`.
     lightmaps: Vec<wgpu::BindGroup>,
+    /// Reflection probes + 1.
+    reflection_slots: usize,
+    /// The scene's reflection probes' positions and boxes, for moving objects.
+    reflections: Vec<kiln_scene::reflection::ReflectionProbe>,
     draw_group: wgpu::BindGroup,
     draw_buffer: wgpu::Buffer,
     draws: Vec<GpuDraw>,
@@ -764,6 +793,7 @@ impl GpuScene {
     ) -> Result<GpuScene, crate::RuntimeError> {
         scene.validate().map_err(crate::RuntimeError::InvalidScene)?;
         let probes = probe_textures(device, queue, scene)?;
+        let cubes = crate::reflection::upload(device, queue, scene.reflections.as_ref())?;
         let (draw_group, draw_buffer, draws) = draw_uniforms(device, renderer, scene);
         let instances = scene
             .instances
@@ -782,7 +812,9 @@ impl GpuScene {
         Ok(GpuScene {
             meshes: upload_meshes(device, scene),
             materials: material_groups(device, queue, renderer, scene),
-            lightmaps: lightmap_groups(device, queue, renderer, scene, &probes),
+            lightmaps: lightmap_groups(device, queue, renderer, scene, &probes, &cubes),
+            reflection_slots: cubes.len(),
+            reflections: scene.reflections.as_ref().map_or(Vec::new(), |r| r.file.probes.clone()),
             draw_group,
             draw_buffer,
             draws,
@@ -808,7 +840,16 @@ impl GpuScene {
         }
         self.instances[instance].1 = world;
         let (normal_matrix, mirrored) = normal_matrix(world);
+        // A moving object reads the probe nearest its new centre.
+        let centre = self.instances[instance].0.map_or(world.w_axis.truncate(), |(lo, hi)| {
+            world.transform_point3((lo + hi) * 0.5)
+        });
+        let probe = crate::reflection::nearest(&self.reflections, centre);
         for d in self.draws.iter_mut().filter(|d| d.instance == instance) {
+            if let Some(k) = probe {
+                d.reflection = Some(k);
+                d.uniform.reflection = crate::reflection::ReflectionUniform::of(&self.reflections[k]);
+            }
             d.uniform.model = world.to_cols_array();
             d.uniform.normal_matrix = normal_matrix.to_cols_array();
             d.uniform.flags[2] = mirrored as u32;
@@ -900,7 +941,7 @@ fn material_groups(
     });
     let mut views = std::collections::HashMap::new();
     let mut view_of = |img: Option<usize>, role: Role| -> wgpu::TextureView {
-        let key = (img, role == Role::Normal);
+        let key = (img, role as u8);
         views
             .entry(key)
             .or_insert_with(|| {
@@ -908,7 +949,7 @@ fn material_groups(
                     Some(im) => (mips::chain(im, role), format!("kiln image {img:?} ({role:?})")),
                     None => {
                         let flat = match role {
-                            Role::Color => [255u8, 255, 255, 255],
+                            Role::Color | Role::Data => [255u8, 255, 255, 255],
                             Role::Normal => [128u8, 128, 255, 255],
                         };
                         (vec![(1, 1, flat.to_vec())], format!("kiln default {role:?} texture"))
@@ -916,7 +957,7 @@ fn material_groups(
                 };
                 let format = match role {
                     Role::Color => wgpu::TextureFormat::Rgba8UnormSrgb,
-                    Role::Normal => wgpu::TextureFormat::Rgba8Unorm,
+                    Role::Normal | Role::Data => wgpu::TextureFormat::Rgba8Unorm,
                 };
                 upload_texture(device, queue, &label, format, &levels, 4)
             })
@@ -932,6 +973,7 @@ fn material_groups(
             let base = view_of(m.base_color_texture, Role::Color);
             let normal = view_of(m.normal_texture, Role::Normal);
             let emissive = view_of(m.emissive_texture, Role::Color);
+            let metallic_roughness = view_of(m.metallic_roughness_texture, Role::Data);
             device.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some(&format!("kiln material {i}")),
                 layout: &renderer.material_layout,
@@ -952,6 +994,10 @@ fn material_groups(
                         binding: 3,
                         resource: wgpu::BindingResource::TextureView(&emissive),
                     },
+                    wgpu::BindGroupEntry {
+                        binding: 4,
+                        resource: wgpu::BindingResource::TextureView(&metallic_roughness),
+                    },
                 ],
             })
         })
@@ -967,7 +1013,9 @@ fn lightmap_groups(
     renderer: &Renderer,
     scene: &SceneData,
     (probe_sh, probe_vis): &(wgpu::TextureView, wgpu::TextureView),
+    cubes: &[wgpu::TextureView],
 ) -> Vec<wgpu::BindGroup> {
+    let cube_sampler = crate::reflection::sampler(device);
     let lightmap_sampler = device.create_sampler(&wgpu::SamplerDescriptor {
         label: Some("kiln lightmap sampler"),
         address_mode_u: wgpu::AddressMode::ClampToEdge,
@@ -995,7 +1043,7 @@ fn lightmap_groups(
         .iter()
         .chain(std::iter::once(&black))
         .enumerate()
-        .map(|(i, lm)| {
+        .flat_map(|(i, lm)| {
             // E/π as half floats (filterable everywhere, unlike 32-bit float).
             let view = upload_texture(
                 device,
@@ -1019,6 +1067,12 @@ fn lightmap_groups(
                 8,
             );
             let mask_view = upload_mask(device, queue, i, lm);
+            cubes
+                .iter()
+                .map(|cube| (i, view.clone(), dir_view.clone(), mask_view.clone(), cube))
+                .collect::<Vec<_>>()
+        })
+        .map(|(i, view, dir_view, mask_view, cube)| {
             device.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some(&format!("kiln lightmap {i}")),
                 layout: &renderer.lightmap_layout,
@@ -1046,6 +1100,14 @@ fn lightmap_groups(
                     wgpu::BindGroupEntry {
                         binding: 5,
                         resource: wgpu::BindingResource::TextureView(probe_vis),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 6,
+                        resource: wgpu::BindingResource::TextureView(cube),
+                    },
+                    wgpu::BindGroupEntry {
+                        binding: 7,
+                        resource: wgpu::BindingResource::Sampler(&cube_sampler),
                     },
                 ],
             })
@@ -1160,8 +1222,21 @@ fn draw_uniforms(
     let stride = std::mem::size_of::<DrawUniform>().div_ceil(align) * align;
     let mut blocks = Vec::new();
     let mut draws = Vec::new();
+    let probes_list = scene.reflections.as_ref().map_or(&[][..], |r| &r.file.probes[..]);
     for (ii, inst) in scene.instances.iter().enumerate() {
         let (normal_matrix, mirrored) = normal_matrix(inst.world);
+        // Each instance reads the reflection probe nearest its bounds' centre.
+        let centre = inst
+            .meshes
+            .iter()
+            .flat_map(|&m| &scene.meshes[m].positions)
+            .fold(None, |b: Option<(Vec3, Vec3)>, &p| {
+                Some(b.map_or((p, p), |(lo, hi)| (lo.min(p), hi.max(p))))
+            })
+            .map_or(inst.world.w_axis.truncate(), |(lo, hi)| {
+                inst.world.transform_point3((lo + hi) * 0.5)
+            });
+        let reflection = crate::reflection::nearest(probes_list, centre);
         for &mi in &inst.meshes {
             let mesh = &scene.meshes[mi];
             let mat_index = mesh.material.filter(|&m| m < scene.materials.len());
@@ -1189,6 +1264,15 @@ fn draw_uniforms(
                     let c = p.file.grid.counts;
                     [c[0], c[1], c[2], lm.is_none() as u32]
                 }),
+                material: [
+                    mat.metallic,
+                    mat.roughness,
+                    mat.metallic_roughness_texture.is_some() as u32 as f32,
+                    0.0,
+                ],
+                reflection: reflection.map_or_else(Default::default, |k| {
+                    crate::reflection::ReflectionUniform::of(&probes_list[k])
+                }),
             };
             let offset = blocks.len();
             blocks.extend_from_slice(bytes_of(&u));
@@ -1200,6 +1284,7 @@ fn draw_uniforms(
                 lightmap: lm.map_or(scene.lightmaps.len(), |l| l.atlas),
                 lightmapped: lm.is_some(),
                 probe_lit: lm.is_none() && scene.probes.is_some(),
+                reflection,
                 uniform_offset: offset as u32,
                 uniform: u,
                 double_sided: mat.double_sided,

@@ -22,6 +22,7 @@ pub mod gpu;
 pub mod mips;
 pub mod offscreen;
 pub mod reference;
+mod reflection;
 pub mod scene;
 pub mod shadow;
 
@@ -393,6 +394,8 @@ pub struct NodeLightmaps {
     pub baked_by_kiln: bool,
     /// URI of the bake's light probes (root `kiln_lightmaps.probes.uri`).
     pub probes: Option<String>,
+    /// URI of the bake's reflection probes (root `kiln_lightmaps.reflections.uri`).
+    pub reflections: Option<String>,
 }
 
 /// Root `kiln_lightmaps.lights`: each light's bake mode by glTF node.
@@ -455,6 +458,9 @@ pub fn node_lightmaps(gltf: &Path) -> Result<NodeLightmaps, RuntimeError> {
     let mut out = NodeLightmaps {
         baked_by_kiln: doc["extras"]["kiln_lightmaps"].is_object(),
         probes: doc["extras"]["kiln_lightmaps"]["probes"]["uri"]
+            .as_str()
+            .map(String::from),
+        reflections: doc["extras"]["kiln_lightmaps"]["reflections"]["uri"]
             .as_str()
             .map(String::from),
         ..Default::default()

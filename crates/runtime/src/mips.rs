@@ -17,6 +17,8 @@ pub enum Role {
     Color,
     /// Tangent-space normals: RGB = n·0.5 + 0.5, linear 8-bit.
     Normal,
+    /// Other data (metallic-roughness): linear 8-bit, plainly averaged.
+    Data,
 }
 
 fn linear_to_srgb(v: f32) -> f32 {
@@ -64,7 +66,7 @@ pub fn chain(img: &ImageData, role: Role) -> Vec<(u32, u32, Vec<u8>)> {
             .flat_map(|v| {
                 let rgb = |c: f32| match role {
                     Role::Color => unorm8(linear_to_srgb(c)),
-                    Role::Normal => unorm8(c),
+                    Role::Normal | Role::Data => unorm8(c),
                 };
                 [rgb(v[0]), rgb(v[1]), rgb(v[2]), unorm8(v[3])]
             })

@@ -32,7 +32,7 @@ impl Texture {
                 let f = |v: u8| v as f32 / 255.0;
                 let rgb = |v: u8| match role {
                     Role::Color => srgb_to_linear(f(v)),
-                    Role::Normal => f(v),
+                    Role::Normal | Role::Data => f(v),
                 };
                 Vec4::new(rgb(p[0]), rgb(p[1]), rgb(p[2]), f(p[3]))
             })
@@ -76,10 +76,13 @@ struct Tri {
 /// The closest hit along a ray: distance, barycentrics (b1, b2), triangle, front face.
 type Hit<'a> = (f64, f64, f64, &'a Tri, bool);
 
-/// What a shaded pixel reads: the decoded textures, per image and role.
+/// What a shaded pixel reads: the decoded textures, per image and role, and
+/// the reflection probe of each instance.
 struct Textures {
     colour: Vec<Option<Texture>>,
     normal: Vec<Option<Texture>>,
+    data: Vec<Option<Texture>>,
+    reflection: Vec<Option<usize>>,
 }
 
 /// Render `scene` as the GPU pass would, linear RGBA, top row first; alpha 0 where
@@ -100,6 +103,26 @@ pub fn render_with(scene: &SceneData, frame: &FrameParams, width: u32, height: u
             .images
             .iter()
             .map(|i| Some(Texture::new(i, Role::Normal)))
+            .collect(),
+        data: scene.images.iter().map(|i| Some(Texture::new(i, Role::Data))).collect(),
+        // The probe nearest each instance's bounds' centre, as the GPU pass picks it.
+        reflection: scene
+            .instances
+            .iter()
+            .map(|inst| {
+                let r = scene.reflections.as_ref()?;
+                let bounds = inst
+                    .meshes
+                    .iter()
+                    .flat_map(|&m| &scene.meshes[m].positions)
+                    .fold(None, |b: Option<(Vec3, Vec3)>, &p| {
+                        Some(b.map_or((p, p), |(lo, hi)| (lo.min(p), hi.max(p))))
+                    });
+                let centre = bounds.map_or(inst.world.w_axis.truncate(), |(lo, hi)| {
+                    inst.world.transform_point3((lo + hi) * 0.5)
+                });
+                r.nearest(centre)
+            })
             .collect(),
     };
     let tris = world_triangles(scene);
@@ -274,7 +297,25 @@ fn shade(
         light += punctual(pl, p, n, sees, mask(pl.shadowmask));
     }
     let emission = mat.emissive * colour(mat.emissive_texture).map_or(Vec3::ONE, |t| t.sample(uv0).truncate());
-    Some((base.truncate() * light + emission) * frame.exposure)
+    let mut c = base.truncate() * light + emission;
+    if let (Some(r), Some(k)) = (&scene.reflections, tex.reflection[t.inst]) {
+        // Specular light from the instance's reflection probe, as the GPU pass.
+        let mr = mat
+            .metallic_roughness_texture
+            .and_then(|i| tex.data.get(i))
+            .and_then(Option::as_ref)
+            .map_or(Vec4::ONE, |t| t.sample(uv0));
+        let metallic = (mat.metallic * mr.z).clamp(0.0, 1.0);
+        let roughness = (mat.roughness * mr.y).clamp(0.0, 1.0);
+        let pf = p.as_vec3();
+        let v = (frame.camera.position - pf).normalize();
+        let refl = -v + 2.0 * n.dot(v) * n;
+        let pre = r.sample(k, r.lookup_direction(k, pf, refl), roughness);
+        let (spec, diffuse) =
+            kiln_scene::reflection::shade_specular(base.truncate(), metallic, roughness, n.dot(v), pre);
+        c = diffuse * light + emission + spec;
+    }
+    Some(c * frame.exposure)
 }
 
 /// E/π of point or spot light `pl` at `p` (mapped normal `n`): I·cos/r² ×

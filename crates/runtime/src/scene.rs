@@ -73,6 +73,12 @@ pub struct MaterialData {
     /// Multiplies `emissive` (sRGB-encoded like base colour).
     pub emissive_texture: Option<usize>,
     pub double_sided: bool,
+    /// glTF `metallicFactor` and perceptual `roughnessFactor`, times the
+    /// `metallicRoughnessTexture` (B and G, linear); read where the scene has
+    /// reflection probes.
+    pub metallic: f32,
+    pub roughness: f32,
+    pub metallic_roughness_texture: Option<usize>,
 }
 
 impl Default for MaterialData {
@@ -85,6 +91,10 @@ impl Default for MaterialData {
             emissive: Vec3::ZERO,
             emissive_texture: None,
             double_sided: false,
+            // glTF's default material.
+            metallic: 1.0,
+            roughness: 1.0,
+            metallic_roughness_texture: None,
         }
     }
 }
@@ -214,6 +224,113 @@ impl ProbeData {
     }
 }
 
+/// A bake's reflection probes: their file and each one's cube map with its
+/// GGX MIP chain (docs/CONVENTIONS.md, "Reflection probes").
+#[derive(Debug, Clone)]
+pub struct ReflectionData {
+    pub file: kiln_scene::reflection::ReflectionFile,
+    /// Per probe: six faces of every level, [`kiln_scene::cube`]'s order.
+    pub cubes: Vec<kiln_scene::ktx::Image>,
+}
+
+impl ReflectionData {
+    /// Read `reflections.json` and its cube maps at `path`
+    /// ([`kiln_scene::reflection::read`]: sizes checked before reading).
+    pub fn load(path: &Path) -> Result<ReflectionData, RuntimeError> {
+        let (file, cubes) =
+            kiln_scene::reflection::read(path).map_err(|(path, message)| RuntimeError::Format { path, message })?;
+        Ok(ReflectionData { file, cubes })
+    }
+
+    /// The file valid and each cube map of its probe's size and levels.
+    pub fn validate(&self) -> Result<(), String> {
+        self.file.validate()?;
+        if self.cubes.len() != self.file.probes.len() {
+            return Err(format!(
+                "{} cube maps for {} probes",
+                self.cubes.len(),
+                self.file.probes.len()
+            ));
+        }
+        for (p, c) in self.file.probes.iter().zip(&self.cubes) {
+            c.check()?;
+            if c.faces != 6 || c.width != p.size || c.levels.len() != p.levels as usize {
+                return Err(format!(
+                    "probe '{}': its cube map is not 6 faces of {}² in {} levels",
+                    p.name, p.size, p.levels
+                ));
+            }
+            if c.levels.iter().flatten().flatten().any(|v| !v.is_finite()) {
+                return Err(format!("probe '{}': a texel is NaN or Inf", p.name));
+            }
+        }
+        Ok(())
+    }
+
+    /// The probe nearest world point `p` (the first of equals): the one a
+    /// draw centred there reads.
+    pub fn nearest(&self, p: Vec3) -> Option<usize> {
+        crate::reflection::nearest(&self.file.probes, p)
+    }
+
+    /// The direction probe `i`'s cube map is read along for a ray from `p`
+    /// along unit `r`: with a box, towards where the ray leaves the box, as seen
+    /// from the probe (Lagarde and Zanuttini, "Local Image-based Lighting With
+    /// Parallax-corrected Cubemap", 2012); without one, `r` itself.
+    pub fn lookup_direction(&self, i: usize, p: Vec3, r: Vec3) -> Vec3 {
+        let probe = &self.file.probes[i];
+        let Some([lo, hi]) = probe.parallax_box else {
+            return r;
+        };
+        let (lo, hi) = (Vec3::from_array(lo), Vec3::from_array(hi));
+        let inv = r.recip();
+        let far = ((hi - p) * inv).max((lo - p) * inv);
+        let t = far.min_element();
+        if !(t.is_finite() && t > 0.0) {
+            return r;
+        }
+        (p + r * t - Vec3::from_array(probe.position)).normalize_or(r)
+    }
+
+    /// Radiance of probe `i` along `d` at perceptual `roughness`, as the GPU's
+    /// trilinear sampler reads it: bilinear on the two levels around
+    /// roughness × (levels − 1), blended linearly; seamless across faces (a
+    /// texel beyond a face's edge is the neighbouring face's texel in that
+    /// direction, as Vulkan's cube-map edge rule takes it).
+    pub fn sample(&self, i: usize, d: Vec3, roughness: f32) -> Vec3 {
+        let cube = &self.cubes[i];
+        let last = cube.levels.len() - 1;
+        let lod = (roughness.clamp(0.0, 1.0) * last as f32).min(last as f32);
+        let (l0, f) = (lod.floor() as usize, lod.fract());
+        let at = |level: usize| {
+            let side = (cube.width as usize >> level).max(1);
+            let (face, st) = kiln_scene::cube::face_st(d);
+            let (x, y) = (st.x * side as f32 - 0.5, st.y * side as f32 - 0.5);
+            let (x0, y0) = (x.floor(), y.floor());
+            let (fx, fy) = (x - x0, y - y0);
+            let texel = |tx: f32, ty: f32| {
+                let inside = |v: f32| v >= 0.0 && v < side as f32;
+                let (f2, tx, ty) = if inside(tx) && inside(ty) {
+                    (face, tx as usize, ty as usize)
+                } else {
+                    let st = glam::Vec2::new(tx + 0.5, ty + 0.5) / side as f32;
+                    kiln_scene::cube::texel_of(kiln_scene::cube::direction(face, st), side)
+                };
+                let t = cube.levels[level][f2 * side * side + ty * side + tx];
+                Vec3::new(t[0], t[1], t[2])
+            };
+            let top = texel(x0, y0).lerp(texel(x0 + 1.0, y0), fx);
+            let bottom = texel(x0, y0 + 1.0).lerp(texel(x0 + 1.0, y0 + 1.0), fx);
+            top.lerp(bottom, fy)
+        };
+        if f > 0.0 && l0 < last {
+            at(l0).lerp(at(l0 + 1), f)
+        } else {
+            at(l0)
+        }
+    }
+}
+
 #[derive(Debug, Clone, Default)]
 pub struct SceneData {
     pub meshes: Vec<MeshData>,
@@ -225,6 +342,8 @@ pub struct SceneData {
     pub lights: Vec<LightData>,
     /// Light probes: what lights instances without a light map.
     pub probes: Option<ProbeData>,
+    /// Reflection probes: the specular light of every surface.
+    pub reflections: Option<ReflectionData>,
 }
 
 impl SceneData {
@@ -261,9 +380,14 @@ impl SceneData {
             }
         }
         for (i, m) in self.materials.iter().enumerate() {
-            for t in [m.base_color_texture, m.normal_texture, m.emissive_texture]
-                .into_iter()
-                .flatten()
+            for t in [
+                m.base_color_texture,
+                m.normal_texture,
+                m.emissive_texture,
+                m.metallic_roughness_texture,
+            ]
+            .into_iter()
+            .flatten()
             {
                 if t >= self.images.len() {
                     return Err(format!("material {i}: image {t} does not exist"));
@@ -315,6 +439,9 @@ impl SceneData {
                     p.visibility.len()
                 ));
             }
+        }
+        if let Some(r) = &self.reflections {
+            r.validate().map_err(|m| format!("reflection probes: {m}"))?;
         }
         for inst in &self.instances {
             if let Some(&m) = inst.meshes.iter().find(|&&m| m >= self.meshes.len()) {
@@ -405,6 +532,7 @@ impl SceneData {
             base_color_texture: shift(m.base_color_texture),
             normal_texture: shift(m.normal_texture),
             emissive_texture: shift(m.emissive_texture),
+            metallic_roughness_texture: shift(m.metallic_roughness_texture),
             ..m
         }));
         self.meshes.extend(other.meshes.into_iter().map(|m| MeshData {
@@ -490,6 +618,9 @@ impl SceneData {
         if let Some(uri) = &refs.probes {
             data.probes = Some(ProbeData::load(&dir.join(uri))?);
         }
+        if let Some(uri) = &refs.reflections {
+            data.reflections = Some(ReflectionData::load(&dir.join(uri))?);
+        }
         let channels = refs.shadowmasks.iter().flatten().next().map(|(_, c)| c.clone());
         for l in &mut data.lights {
             l.shadowmask = channels
@@ -526,6 +657,9 @@ impl SceneData {
                 emissive: m.emissive,
                 emissive_texture: m.emissive_texture.map(|t| t.texture),
                 double_sided: m.double_sided,
+                metallic: m.metallic,
+                roughness: m.roughness,
+                metallic_roughness_texture: m.metallic_roughness_texture.map(|t| t.texture),
             })
             .collect();
         let mut meshes = Vec::new();
@@ -592,6 +726,7 @@ impl SceneData {
             cameras,
             lights,
             probes: None,
+            reflections: None,
         }
     }
 }

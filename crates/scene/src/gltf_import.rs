@@ -378,6 +378,10 @@ impl Importer<'_> {
         let normal_texture = normal.and_then(|n| self.texture_ref_of(&name, n.texture(), n.tex_coord(), false));
         let strength = m.emissive_strength().unwrap_or(1.0);
         let sanitize = |v: f32| if v.is_finite() { v.max(0.0) } else { 0.0 };
+        let metallic_roughness_texture = pbr
+            .metallic_roughness_texture()
+            .and_then(|t| self.texture_ref(&name, &t, false));
+        let unit = |v: f32, default: f32| if v.is_finite() { v.clamp(0.0, 1.0) } else { default };
         Material {
             name,
             base_color: Vec4::from_array(pbr.base_color_factor().map(sanitize)),
@@ -387,6 +391,9 @@ impl Importer<'_> {
             normal_texture,
             normal_scale: if normal_scale.is_finite() { normal_scale } else { 1.0 },
             double_sided: m.double_sided(),
+            metallic: unit(pbr.metallic_factor(), 1.0),
+            roughness: unit(pbr.roughness_factor(), 1.0),
+            metallic_roughness_texture,
         }
     }
 

@@ -185,11 +185,18 @@ pub struct Material {
     /// glTF `normalTexture.scale`.
     pub normal_scale: f32,
     pub double_sided: bool,
+    /// glTF `metallicFactor` and `roughnessFactor` (perceptual), and the
+    /// `metallicRoughnessTexture` they multiply (B metallic, G roughness, linear).
+    /// The light-map bake treats every surface as Lambertian with the base
+    /// colour; the runtime's specular light reads these.
+    pub metallic: f32,
+    pub roughness: f32,
+    pub metallic_roughness_texture: Option<TextureRef>,
 }
 
 impl Default for Material {
     fn default() -> Self {
-        // glTF's default material: white, not emissive, single-sided.
+        // glTF's default material: white, not emissive, single-sided, metallic 1, roughness 1.
         Material {
             name: "default".into(),
             base_color: Vec4::ONE,
@@ -199,6 +206,9 @@ impl Default for Material {
             normal_texture: None,
             normal_scale: 1.0,
             double_sided: false,
+            metallic: 1.0,
+            roughness: 1.0,
+            metallic_roughness_texture: None,
         }
     }
 }

@@ -184,6 +184,10 @@ fn materials(
                 // OBJ has no notion of face culling; treat its faces as single-sided
                 // like glTF's default so back faces mark texels invalid.
                 double_sided: false,
+                // MTL's Kd is a diffuse colour: a dielectric, fully rough.
+                metallic: 0.0,
+                roughness: 1.0,
+                metallic_roughness_texture: None,
             }
         })
         .collect()

@@ -9,6 +9,7 @@
 //! Output: a Markdown table on stdout and, with `--csv FILE`, the same as CSV.
 
 mod curve;
+mod reflections;
 mod scale;
 
 /// Counts heap bytes for `kiln-bench scale` (two relaxed atomic operations per
@@ -627,6 +628,7 @@ fn main() {
         Some("preview") => return preview(&args[1..]),
         Some("shadows") => return shadows(&args[1..]),
         Some("probes") => return probes(&args[1..]),
+        Some("reflections") => return reflections::run(&args[1..]),
         Some("scale") => return scale::run(&args[1..]),
         Some("lightmap") => {}
         _ => {
@@ -644,6 +646,9 @@ fn main() {
                 "       kiln-bench shadows BAKED.gltf [--sizes 1024,4096] [--width W] [--height H] [--frames N] [--rounds N]"
             );
             eprintln!("       kiln-bench probes BAKED.gltf [--frames N] [--rounds N]");
+            eprintln!(
+                "       kiln-bench reflections [SCENE] [--sizes 64,128,256,512,1024] [--repeat N] [--frames N] [--rounds N]"
+            );
             eprintln!("       kiln-bench scale [--max-segments N] [--max-resolution R]");
             std::process::exit(2);
         }

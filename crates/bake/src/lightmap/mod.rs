@@ -97,7 +97,8 @@ pub struct Timings {
     /// Light probes (`--probes`); absent from manifests without them.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub probes: f64,
-    /// Reflection probes: capture and prefilter; absent from manifests without them.
+    /// Reflection probes: capture and prefilter (split in the bake's
+    /// `reflections`); absent from manifests without them.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub reflections: f64,
 }
@@ -195,9 +196,8 @@ pub struct LightmapBake {
     /// Light probes (`--probes`): `probes.json`, its visibility bytes, and the
     /// rays they took (not in `stats.rays`, the light maps').
     pub probes: Option<((kiln_scene::probes::ProbeFile, Vec<u8>), u64)>,
-    /// Reflection probes: `reflections.json`, each probe's cube map with its
-    /// MIP chain, and the rays they took (not in `stats.rays`).
-    pub reflections: Option<(kiln_scene::reflection::ReflectionFile, Vec<kiln_scene::ktx::Image>, u64)>,
+    /// Reflection probes (`--reflection-probe`, probe nodes).
+    pub reflections: Option<reflection::ReflectionBake>,
 }
 
 /// Bake light maps for every mesh instance of `scene`.
@@ -425,11 +425,7 @@ impl<'s> Setup<'s> {
 
     /// Stage 9: reflection probes, the scene's nodes' and `--reflection-probe`'s,
     /// seeing the finished light maps `atlases` (see [`reflection`]).
-    #[allow(clippy::type_complexity)]
-    fn reflections(
-        &self,
-        atlases: &[Atlas],
-    ) -> Result<Option<(kiln_scene::reflection::ReflectionFile, Vec<kiln_scene::ktx::Image>, u64)>, BakeError> {
+    fn reflections(&self, atlases: &[Atlas]) -> Result<Option<reflection::ReflectionBake>, BakeError> {
         let scene = self.plan.scene(self.input);
         let defaults = reflection::ReflectionSettings::default();
         let rs = self.settings.reflections.as_ref().unwrap_or(&defaults);
@@ -442,22 +438,13 @@ impl<'s> Setup<'s> {
         }
         let ctx = self.probe_context(rs.samples);
         let lit = reflection::LitAtlases::new(self.plan.geom.len(), &self.plan.rasters, atlases);
-        let (probes, cubes, rays) = reflection::bake(&ctx, &lit, &list, rs.samples, self.plan.geom.frame);
-        let files = probes
-            .iter()
-            .zip(cubes)
-            .map(|(p, levels)| kiln_scene::ktx::Image {
-                width: p.size,
-                height: p.size,
-                faces: 6,
-                levels,
-            })
-            .collect();
-        let file = kiln_scene::reflection::ReflectionFile {
-            format: kiln_scene::reflection::REFLECTION_FORMAT.into(),
-            probes,
-        };
-        Ok(Some((file, files, rays)))
+        Ok(Some(reflection::bake(
+            &ctx,
+            &lit,
+            &list,
+            rs.samples,
+            self.plan.geom.frame,
+        )))
     }
 
     /// Stages 6–8, over every texel's result: denoise within charts, before

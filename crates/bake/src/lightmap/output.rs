@@ -211,10 +211,10 @@ pub fn write(scene: &Scene, bake: &LightmapBake, dir: &Path) -> Result<Written, 
         files.push((p.visibility.clone(), vis.clone()));
         extra["probes"] = serde_json::json!({"uri": PROBES});
     }
-    if let Some((r, cubes, _)) = &bake.reflections {
-        let json = serde_json::to_vec_pretty(r).map_err(|e| out_err(&dir.join(REFLECTIONS), e))?;
+    if let Some(rb) = &bake.reflections {
+        let json = serde_json::to_vec_pretty(&rb.file).map_err(|e| out_err(&dir.join(REFLECTIONS), e))?;
         files.push((REFLECTIONS.into(), json));
-        for (i, (p, cube)) in r.probes.iter().zip(cubes).enumerate() {
+        for (i, (p, cube)) in rb.file.probes.iter().zip(&rb.cubes).enumerate() {
             let ktx = kiln_scene::ktx::write_rgba16f(cube).map_err(|e| out_err(&dir.join(&p.uri), e))?;
             files.push((p.uri.clone(), ktx));
             // A picture of level 0, for people.
@@ -371,12 +371,12 @@ fn manifest(scene: &Scene, bake: &LightmapBake, write_s: f64, warnings: &[String
             samples: p.samples,
             rays: *rays,
         }),
-        reflections: bake.reflections.as_ref().map(|(r, _, rays)| ReflectionsRecord {
+        reflections: bake.reflections.as_ref().map(|r| ReflectionsRecord {
             file: REFLECTIONS.into(),
-            count: r.probes.len(),
-            cubes: r.probes.iter().map(|p| p.uri.clone()).collect(),
-            samples: r.probes.first().map_or(0, |p| p.samples),
-            rays: *rays,
+            count: r.file.probes.len(),
+            cubes: r.file.probes.iter().map(|p| p.uri.clone()).collect(),
+            samples: r.file.probes.first().map_or(0, |p| p.samples),
+            rays: r.rays,
         }),
     };
     Manifest::new(

@@ -170,6 +170,15 @@ pub fn probes(
                 ),
             ));
         }
+        if let Some([a, b]) = p.parallax_box {
+            let (a, b) = (Vec3::from_array(a), Vec3::from_array(b));
+            if !(p.position.cmpge(a).all() && p.position.cmple(b).all()) {
+                return Err(BakeError::setting(
+                    "reflection_probe",
+                    format!("'{}' at {} lies outside its box {a}..{b}", p.name, p.position),
+                ));
+            }
+        }
     }
     Ok(out)
 }
@@ -215,24 +224,33 @@ impl<'a> LitAtlases<'a> {
     }
 }
 
-/// Bake every probe: the file's entries (uri `reflection-<i>.ktx2`), each
-/// probe's levels, and the rays traced.
-pub fn bake(
-    ctx: &Context,
-    lit: &LitAtlases,
-    probes: &[Probe],
-    samples: u32,
-    frame: Frame,
-) -> (Vec<schema::ReflectionProbe>, Vec<Vec<Vec<[f32; 4]>>>, u64) {
+/// A bake's reflection probes: `reflections.json`, each probe's cube map with
+/// its MIP chain, the rays they took (not in the light maps' `stats.rays`), and
+/// the seconds spent capturing level 0 and prefiltering the rest.
+#[derive(Debug, Clone)]
+pub struct ReflectionBake {
+    pub file: schema::ReflectionFile,
+    pub cubes: Vec<kiln_scene::ktx::Image>,
+    pub rays: u64,
+    pub capture_s: f64,
+    pub prefilter_s: f64,
+}
+
+/// Bake every probe (uri `reflection-<i>.ktx2`).
+pub fn bake(ctx: &Context, lit: &LitAtlases, probes: &[Probe], samples: u32, frame: Frame) -> ReflectionBake {
     let mut entries = Vec::with_capacity(probes.len());
     let mut cubes = Vec::with_capacity(probes.len());
-    let mut rays = 0;
+    let (mut rays, mut capture_s, mut prefilter_s) = (0, 0.0, 0.0);
     for (i, p) in probes.iter().enumerate() {
         let at = ((p.position.as_dvec3() - frame.center) / frame.scale).as_vec3();
+        let t = std::time::Instant::now();
         let (base, r) = capture(ctx, lit, at, p.size as usize, samples, i as u32);
+        capture_s += t.elapsed().as_secs_f64();
         rays += r;
+        let t = std::time::Instant::now();
         let sh = project_sh(&base, p.size as usize);
         let levels = prefilter(base, p.size as usize);
+        prefilter_s += t.elapsed().as_secs_f64();
         entries.push(schema::ReflectionProbe {
             name: p.name.clone(),
             position: p.position.to_array(),
@@ -243,9 +261,23 @@ pub fn bake(
             sh: sh.map(|c| c.to_array()),
             samples,
         });
-        cubes.push(levels);
+        cubes.push(kiln_scene::ktx::Image {
+            width: p.size,
+            height: p.size,
+            faces: 6,
+            levels,
+        });
     }
-    (entries, cubes, rays)
+    ReflectionBake {
+        file: schema::ReflectionFile {
+            format: schema::REFLECTION_FORMAT.into(),
+            probes: entries,
+        },
+        cubes,
+        rays,
+        capture_s,
+        prefilter_s,
+    }
 }
 
 /// Level 0 of the probe at bake-frame point `at`: 6 faces of size² texels,
@@ -306,74 +338,142 @@ fn project_sh(base: &[[f32; 4]], size: usize) -> [Vec3; SH_COEFFS] {
     sh
 }
 
-/// A cube map level as the prefilter reads it: per texel its direction,
-/// solid angle and radiance, and per 8×8 tile its centre and angular radius.
+/// A cube map level as the prefilter reads it: its texels tile by tile (8×8
+/// texels of a face), each with its direction, solid angle and radiance, and
+/// per tile its centre, angular radius and texel range.
 struct Source {
-    dirs: Vec<Vec3>,
-    weights: Vec<f32>,
-    values: Vec<Vec3>,
-    tiles: Vec<(Vec3, f32, Vec<u32>)>,
+    texels: Vec<(Vec3, f32, Vec3)>,
+    tiles: Vec<(Vec3, f32, std::ops::Range<usize>)>,
 }
 
 impl Source {
     fn new(faces: &[[f32; 4]], size: usize) -> Source {
-        let n = FACES * size * size;
         let mut s = Source {
-            dirs: Vec::with_capacity(n),
-            weights: Vec::with_capacity(n),
-            values: Vec::with_capacity(n),
+            texels: Vec::with_capacity(FACES * size * size),
             tiles: Vec::new(),
         };
-        for (i, t) in faces.iter().enumerate() {
-            let (face, x, y) = (i / (size * size), i % size, (i / size) % size);
-            s.dirs.push(cube::texel_direction(face, x, y, size));
-            s.weights.push(cube::texel_solid_angle(x, y, size));
-            s.values.push(Vec3::new(t[0], t[1], t[2]));
-        }
         let tile = size.min(8);
         for face in 0..FACES {
             for ty in (0..size).step_by(tile) {
                 for tx in (0..size).step_by(tile) {
-                    let members: Vec<u32> = (ty..ty + tile)
-                        .flat_map(|y| (tx..tx + tile).map(move |x| (face * size * size + y * size + x) as u32))
-                        .collect();
-                    let centre = members.iter().map(|&k| s.dirs[k as usize]).sum::<Vec3>().normalize();
+                    let first = s.texels.len();
+                    for y in ty..ty + tile {
+                        for x in tx..tx + tile {
+                            let t = faces[face * size * size + y * size + x];
+                            s.texels.push((
+                                cube::texel_direction(face, x, y, size),
+                                cube::texel_solid_angle(x, y, size),
+                                Vec3::new(t[0], t[1], t[2]),
+                            ));
+                        }
+                    }
+                    let members = &s.texels[first..];
+                    let centre = members.iter().map(|t| t.0).sum::<Vec3>().normalize();
                     let radius = members
                         .iter()
-                        .map(|&k| centre.dot(s.dirs[k as usize]).clamp(-1.0, 1.0).acos())
+                        .map(|t| centre.dot(t.0).clamp(-1.0, 1.0).acos())
                         .fold(0.0f32, f32::max);
                     // Texel corners lie up to a half diagonal beyond their centres.
                     let half = std::f32::consts::SQRT_2 / size as f32;
-                    s.tiles.push((centre, radius + half, members));
+                    s.tiles.push((centre, radius + half, first..s.texels.len()));
                 }
             }
         }
         s
     }
 
+    /// The tiles that may hold texels at angles in [`inner`, `outer`) from
+    /// some direction within `spread` of `centre`.
+    fn candidates(&self, centre: Vec3, spread: f32, (inner, outer): (f32, f32)) -> Vec<u32> {
+        (0..self.tiles.len() as u32)
+            .filter(|&t| {
+                let (c, radius, _) = &self.tiles[t as usize];
+                let angle = centre.dot(*c).clamp(-1.0, 1.0).acos();
+                angle <= outer + radius + spread && angle + radius + spread >= inner
+            })
+            .collect()
+    }
+
     /// Add the GGX weights and weighted radiance around `n` at roughness α of
-    /// this source's texels whose centres lie at angles in [`inner`, `outer`).
-    fn gather(&self, n: Vec3, alpha: f32, (inner, outer): (f32, f32), acc: &mut (Vec3, f32)) {
+    /// the texels of `tiles` whose centres lie at angles in [`inner`, `outer`):
+    /// D(h)·(n·l)·Ω up to D's constant factor α²/π, which the normalisation
+    /// cancels; n·h² = (1 + n·l)/2 for h halfway between n and l.
+    fn gather(&self, n: Vec3, alpha: f32, (inner, outer): (f32, f32), tiles: &[u32], acc: &mut (Vec3, f32)) {
         let (max_cos, min_cos) = (inner.cos(), outer.cos());
-        for (centre, radius, members) in &self.tiles {
-            let angle = n.dot(*centre).clamp(-1.0, 1.0).acos();
-            if angle > outer + radius || angle + radius < inner {
-                continue;
-            }
-            for &k in members {
-                let l = self.dirs[k as usize];
+        let a2m1 = (alpha * alpha).max(1e-12) - 1.0;
+        for &t in tiles {
+            for &(l, omega, value) in &self.texels[self.tiles[t as usize].2.clone()] {
                 let c = n.dot(l);
                 if c <= 0.0 || c < min_cos || (inner > 0.0 && c >= max_cos) {
                     continue;
                 }
-                // n·h for h halfway between n and l: cos(θ/2).
-                let nh = ((1.0 + c) * 0.5).sqrt();
-                let w = schema::ggx_d(nh, alpha) * c * self.weights[k as usize];
-                acc.0 += self.values[k as usize] * w;
+                let d = (1.0 + c) * 0.5 * a2m1 + 1.0;
+                let w = c * omega / (d * d);
+                acc.0 += value * w;
                 acc.1 += w;
             }
         }
     }
+}
+
+/// One level of the prefilter: per 8×8 tile of output texels (in parallel),
+/// the source tiles near the output tile's cone, then each texel's sum over
+/// them: the lobe's core from `fine`, its tail from `coarse`.
+fn filter_level(
+    side: usize,
+    alpha: f32,
+    (fine, coarse): (&Source, Option<&Source>),
+    (core, tail): (f32, f32),
+) -> Vec<[f32; 4]> {
+    let tile = side.min(8);
+    let per_face = side.div_ceil(tile);
+    let tiles: Vec<Vec<(usize, [f32; 4])>> = (0..FACES * per_face * per_face)
+        .into_par_iter()
+        .map(|t| {
+            let (face, tx, ty) = (t / (per_face * per_face), t % per_face, (t / per_face) % per_face);
+            let texels: Vec<(usize, Vec3)> = (ty * tile..((ty + 1) * tile).min(side))
+                .flat_map(|y| (tx * tile..((tx + 1) * tile).min(side)).map(move |x| (x, y)))
+                .map(|(x, y)| {
+                    (
+                        face * side * side + y * side + x,
+                        cube::texel_direction(face, x, y, side),
+                    )
+                })
+                .collect();
+            let centre = texels.iter().map(|t| t.1).sum::<Vec3>().normalize();
+            let spread = texels
+                .iter()
+                .map(|t| centre.dot(t.1).clamp(-1.0, 1.0).acos())
+                .fold(0.0f32, f32::max);
+            let (near_fine, near_coarse) = match coarse {
+                Some(c) => (
+                    fine.candidates(centre, spread, (0.0, core)),
+                    c.candidates(centre, spread, (core, tail)),
+                ),
+                None => (fine.candidates(centre, spread, (0.0, tail)), Vec::new()),
+            };
+            texels
+                .into_iter()
+                .map(|(i, n)| {
+                    let mut acc = (Vec3::ZERO, 0.0f32);
+                    match coarse {
+                        Some(c) => {
+                            fine.gather(n, alpha, (0.0, core), &near_fine, &mut acc);
+                            c.gather(n, alpha, (core, tail), &near_coarse, &mut acc);
+                        }
+                        None => fine.gather(n, alpha, (0.0, tail), &near_fine, &mut acc),
+                    }
+                    let l = if acc.1 > 0.0 { acc.0 / acc.1 } else { Vec3::ZERO };
+                    (i, l.extend(1.0).to_array())
+                })
+                .collect()
+        })
+        .collect();
+    let mut level = vec![[0.0f32; 4]; FACES * side * side];
+    for (i, v) in tiles.into_iter().flatten() {
+        level[i] = v;
+    }
+    level
 }
 
 /// Halve a level: each texel the solid-angle-weighted mean of its 2×2.
@@ -428,23 +528,7 @@ pub fn prefilter(base: Vec<[f32; 4]>, size: usize) -> Vec<Vec<[f32; 4]>> {
         let ring = |t: f32| (2.0 * (t * alpha).atan()).min(std::f32::consts::PI);
         let (core, tail) = (ring(CORE), ring(TAIL));
         let side = cube::level_size(size, m);
-        let level: Vec<[f32; 4]> = (0..FACES * side * side)
-            .into_par_iter()
-            .map(|i| {
-                let (face, x, y) = (i / (side * side), i % side, (i / side) % side);
-                let n = cube::texel_direction(face, x, y, side);
-                let mut acc = (Vec3::ZERO, 0.0f32);
-                match &coarse {
-                    Some(c) => {
-                        fine.gather(n, alpha, (0.0, core), &mut acc);
-                        c.gather(n, alpha, (core, tail), &mut acc);
-                    }
-                    None => fine.gather(n, alpha, (0.0, tail), &mut acc),
-                }
-                let l = if acc.1 > 0.0 { acc.0 / acc.1 } else { Vec3::ZERO };
-                l.extend(1.0).to_array()
-            })
-            .collect();
+        let level = filter_level(side, alpha, (&fine, coarse.as_ref()), (core, tail));
         out.push(level);
     }
     out

@@ -41,6 +41,10 @@ pub struct PreviewArgs {
     /// realtime lights, drawn by default): the light map alone.
     #[arg(long, conflicts_with = "light_dir")]
     pub no_lights: bool,
+    /// Draw without the bake's reflection probes: no specular light, every
+    /// surface its base colour × light (as bakes without probes draw).
+    #[arg(long)]
+    pub no_reflections: bool,
     /// Draw the realtime lights without shadow maps (shadow masks still apply).
     #[arg(long)]
     pub no_shadows: bool,
@@ -127,6 +131,9 @@ pub fn run(a: PreviewArgs) -> anyhow::Result<Rendered> {
         anyhow::bail!("--shadow-distance must be a positive number");
     }
     let mut scene = SceneData::load_baked(&a.gltf)?;
+    if a.no_reflections {
+        scene.reflections = None;
+    }
     for d in &a.dynamic {
         let (file, at) = parse_dynamic(d)?;
         let loaded = kiln_scene::load(&file)?;

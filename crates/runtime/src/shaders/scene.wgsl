@@ -22,6 +22,12 @@
 //   glTF normalTexture.scale and s = sign(det) of the model matrix (a mirroring
 //   node flips cross(Mn, Mt); Bevy does the same). Such a node also reverses the
 //   winding, so its front faces are the clockwise ones.
+// - specular (REFLECT, where the scene has reflection probes): glTF
+//   metallic-roughness; colour = base × (1 − metallic) × light + emission +
+//   prefiltered × (F0·A + B), F0 = mix(0.04, base, metallic), prefiltered the
+//   draw's probe read at level roughness × (levels − 1) along the reflected
+//   view direction (parallax-corrected by the probe's box), (A, B) Karis's
+//   split-sum environment BRDF in Lazarov's fit (kiln_scene::reflection).
 
 struct Frame {
     view_proj: mat4x4<f32>,
@@ -50,6 +56,8 @@ struct Frame {
     counts: vec4<f32>,
     punctual: array<Punctual, 8>,
     spot_view_proj: array<mat4x4<f32>, 4>,
+    // xyz: the camera's position.
+    camera: vec4<f32>,
 };
 
 struct Punctual {
@@ -79,12 +87,20 @@ struct Draw {
     probe_grid: vec4<f32>,
     // Probes along x, y, z; w: 1 when this draw is lit by them.
     probe_counts: vec4<u32>,
+    // x: metallic, y: perceptual roughness; z: 1 with a metallic-roughness texture.
+    material: vec4<f32>,
+    // The reflection probe: position (xyz) and MIP levels (w, 0: none); its
+    // box's min (xyz) and whether it has one (w); its box's max (xyz).
+    reflection_position: vec4<f32>,
+    reflection_box_min: vec4<f32>,
+    reflection_box_max: vec4<f32>,
 };
 
 // Pipeline variants (gpu.rs): without realtime lights or probes a draw runs a
 // shader without their code (software rasterisers pay for untaken branches).
 override REALTIME: bool = true;
 override PROBES: bool = true;
+override REFLECT: bool = true;
 
 @group(0) @binding(0) var<uniform> frame: Frame;
 @group(0) @binding(1) var shadow_map: texture_depth_2d_array;
@@ -99,6 +115,7 @@ override PROBES: bool = true;
 @group(2) @binding(1) var normal_texture: texture_2d<f32>;
 @group(2) @binding(2) var material_sampler: sampler;
 @group(2) @binding(3) var emissive_texture: texture_2d<f32>;
+@group(2) @binding(4) var metallic_roughness_texture: texture_2d<f32>;
 @group(3) @binding(0) var lightmap_texture: texture_2d<f32>;
 @group(3) @binding(1) var lightmap_sampler: sampler;
 @group(3) @binding(2) var lightmap_dir_texture: texture_2d<f32>;
@@ -107,6 +124,9 @@ override PROBES: bool = true;
 // the first: validity), 64 probes a row; VIS_SIDE² visibility moments per probe.
 @group(3) @binding(4) var probe_sh: texture_2d<f32>;
 @group(3) @binding(5) var probe_visibility: texture_2d<f32>;
+// The draw's reflection probe: its GGX MIP chain by roughness.
+@group(3) @binding(6) var reflection_cube: texture_cube<f32>;
+@group(3) @binding(7) var reflection_sampler: sampler;
 
 struct VertexIn {
     @location(0) position: vec3<f32>,
@@ -420,6 +440,35 @@ fn dir_layer(uv: vec2<f32>, k: u32, layers: u32) -> vec3<f32> {
     return textureSampleLevel(lightmap_dir_texture, lightmap_sampler, at, 0.0).rgb;
 }
 
+// The direction the probe is read along for a ray from p along r: towards
+// where r leaves the probe's box, seen from the probe (Lagarde and Zanuttini
+// 2012); r itself without a box. kiln_runtime::ReflectionData::lookup_direction.
+fn reflection_direction(p: vec3<f32>, r: vec3<f32>) -> vec3<f32> {
+    if draw.reflection_box_min.w == 0.0 {
+        return r;
+    }
+    let inv = 1.0 / r;
+    let far = max((draw.reflection_box_max.xyz - p) * inv, (draw.reflection_box_min.xyz - p) * inv);
+    let t = min(min(far.x, far.y), far.z);
+    if !(t > 0.0) || t > 3.0e38 {
+        return r;
+    }
+    let d = p + r * t - draw.reflection_position.xyz;
+    if dot(d, d) <= 0.0 {
+        return r;
+    }
+    return normalize(d);
+}
+
+// Karis's split-sum environment BRDF in Lazarov's fit: (scale, bias) of F0.
+fn env_brdf(roughness: f32, n_dot_v: f32) -> vec2<f32> {
+    let c0 = vec4<f32>(-1.0, -0.0275, -0.572, 0.022);
+    let c1 = vec4<f32>(1.0, 0.0425, 1.04, -0.04);
+    let r = roughness * c0 + c1;
+    let a004 = min(r.x * r.x, exp2(-9.28 * n_dot_v)) * r.x + r.y;
+    return vec2<f32>(-1.04, 1.04) * a004 + r.zw;
+}
+
 @fragment
 fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) vec4<f32> {
     // Double-sided surfaces seen from behind shade with the flipped normal.
@@ -499,6 +548,18 @@ fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) ve
         light += punctual_light(in.world, n, n_surface, in.uv1 * so.xy + so.zw, draw.flags.x != 0u);
     }
     let emission = draw.emissive.rgb * textureSample(emissive_texture, material_sampler, in.uv0).rgb;
-    let colour = base.rgb * light + emission;
+    var colour = base.rgb * light + emission;
+    if REFLECT && draw.reflection_position.w > 0.0 {
+        let mr = textureSample(metallic_roughness_texture, material_sampler, in.uv0);
+        let metallic = clamp(draw.material.x * mr.b, 0.0, 1.0);
+        let roughness = clamp(draw.material.y * mr.g, 0.0, 1.0);
+        let v = normalize(frame.camera.xyz - in.world);
+        let r = reflect(-v, n);
+        let lod = roughness * (draw.reflection_position.w - 1.0);
+        let pre = textureSampleLevel(reflection_cube, reflection_sampler, reflection_direction(in.world, r), lod).rgb;
+        let ab = env_brdf(roughness, clamp(dot(n, v), 0.0, 1.0));
+        let f0 = mix(vec3<f32>(0.04), base.rgb, metallic);
+        colour = base.rgb * (1.0 - metallic) * light + emission + pre * (f0 * ab.x + ab.y);
+    }
     return vec4<f32>(colour * frame.params.x, 1.0);
 }
