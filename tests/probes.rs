@@ -87,6 +87,31 @@ fn a_probe_over_an_open_plane_sees_the_sky_above_and_the_plane_below() {
     }
     eprintln!("open plane: {n} central probes, worst relative error up and down {worst:.4}");
     assert_eq!(n, 16);
+    // The same probes in Bevy's irradiance-volume layout, read with the ktx2
+    // crate: (nx, 2ny, 3nz) texels; probe (x, 0, z) facing +Y at (x, 0, z + nz)
+    // reads E(up)/π = L, facing −Y at (x, 1, z + nz) ρL, as Bevy's shader
+    // indexes it; the Transform puts the unit cube over the probes' cells.
+    let bytes = std::fs::read(d.path().join("b").join("probes-bevy.ktx2")).unwrap();
+    let k = ktx2::Reader::new(&bytes[..]).expect("the ktx2 crate parses it");
+    let h = k.header();
+    assert_eq!((h.pixel_width, h.pixel_height, h.pixel_depth), (80, 2, 240));
+    assert_eq!(h.format, Some(ktx2::Format::R16G16B16A16_SFLOAT));
+    let vol = kiln_scene::ktx::read_rgba16f(&bytes, 1024).unwrap();
+    let texel = |x: usize, y: usize, z: usize| vol.levels[0][(z * 2 + y) * 80 + x];
+    for (x, z) in [(40, 40), (39, 41)] {
+        let i = z * 80 + x;
+        assert!(p.file.grid.position(i).x.abs() < 1.5, "a central probe");
+        let (up, down) = (texel(x, 0, z + 80)[0], texel(x, 1, z + 80)[0]);
+        assert!((up - 1.0).abs() < 0.01 && (down - 0.5).abs() < 0.01, "{up} {down}");
+        let side = texel(x, 0, z)[1];
+        assert!((side - 0.75).abs() < 0.015, "+X: {side}");
+    }
+    let (t, scale) = p.file.grid.bevy_transform();
+    assert!(
+        (scale - Vec3::new(80.0, 1.0, 80.0)).abs().max_element() < 1e-3,
+        "{scale}"
+    );
+    assert!((t - Vec3::new(0.0, 0.5, 0.0)).abs().max_element() < 1e-3, "{t}");
 }
 
 #[test]
@@ -504,4 +529,63 @@ fn kiln_check_reads_the_probes_and_names_a_damaged_file() {
         std::fs::write(&json, &good_json).unwrap();
         std::fs::write(&vis, &good_vis).unwrap();
     }
+}
+
+#[test]
+fn probes_placed_by_nodes_are_baked_beside_the_grid_and_checked() {
+    // A light-probe node 0.5 above the open plane of the first test: the same
+    // answers (πL up, πρL down), in probes.json's `points` under its name.
+    let d = tempfile::tempdir().unwrap();
+    let write = |y: f32, name: &str| {
+        let mut s = kiln_fixtures::Scene::default();
+        let grey = s.material("grey", [0.5; 3], [0.0; 3]);
+        let m = plane(&mut s, 40.0, grey);
+        s.node("plane", m, Vec3::ZERO);
+        // A 1 m block in a far corner gives the bounds height (3·10⁻⁴ sr seen
+        // from the probe: nothing at 1 %).
+        let mut block = kiln_fixtures::Prim::default();
+        block.cuboid(Vec3::ZERO, Vec3::splat(0.5), false);
+        let b = s.mesh("block", vec![block]);
+        s.node("block", b, Vec3::new(39.0, 0.5, 39.0));
+        s.nodes.push(kiln_fixtures::Node {
+            name: "here".into(),
+            translation: Vec3::new(0.3, y, -0.2),
+            extras: Some(serde_json::json!({"kiln": {"probe": "light"}})),
+            ..Default::default()
+        });
+        s.pack(32, 2);
+        write_scene(&s, d.path(), name)
+    };
+    let scene = write(0.5, "plane.gltf");
+    let args = ["--resolution", "32", "--samples", "4", "--sky", "1,1,1", "--probes"];
+    let more = ["--probe-spacing", "20", "--probe-samples", "4096"];
+    let all: Vec<&str> = args.iter().chain(&more).copied().collect();
+    bake_ok(&scene, &d.path().join("b"), &all);
+    let p = probes_of(&d.path().join("b"));
+    assert_eq!(p.file.points.len(), 1);
+    let point = &p.file.points[0];
+    assert_eq!((point.name.as_str(), point.position), ("here", [0.3, 0.5, -0.2]));
+    assert!(point.valid);
+    for (normal, want) in [(Vec3::Y, PI), (Vec3::NEG_Y, PI * 0.5)] {
+        let e = sh_irradiance(&point.sh, normal);
+        assert!(
+            ((e - Vec3::splat(want)).abs() / want).max_element() < 0.01,
+            "{normal}: {e}"
+        );
+    }
+    // Without --probes the node is named in bake.json's warnings, not baked.
+    let o = bake(&scene, &d.path().join("c"), &args[..6]);
+    assert!(o.status.success());
+    let manifest = std::fs::read_to_string(d.path().join("c").join("bake.json")).unwrap();
+    assert!(manifest.contains("not baked without --probes"), "{manifest}");
+    assert!(!d.path().join("c").join("probes.json").exists());
+    // Outside the scene's bounds: an error naming the node; nothing written.
+    let far = write(30.0, "far.gltf");
+    let o = bake(&far, &d.path().join("e"), &all);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("'here'") && err.contains("outside"),
+        "{err}"
+    );
+    assert!(!d.path().join("e").exists());
 }

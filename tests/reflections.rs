@@ -107,7 +107,8 @@ fn an_octant_sky_fills_every_face_texel_and_each_level_is_its_ggx_filter() {
         // Level 0: each texel is the sky in its direction.
         for (i, t) in c.levels[0].iter().enumerate() {
             let (face, x, y) = (i / (size * size), i % size, (i / size) % size);
-            let want = octant(cube::texel_direction(face, x, y, size));
+            // The texel of cube direction c holds the world's (c.x, c.y, −c.z).
+            let want = octant(cube::cube_to_world(cube::texel_direction(face, x, y, size)));
             for k in 0..3 {
                 assert!(
                     (t[k] - want[k]).abs() <= want[k] * 2f32.powi(-11) * 1.01,

@@ -86,6 +86,7 @@ pub(crate) fn upload(
     let black = kiln_scene::ktx::Image {
         width: 1,
         height: 1,
+        depth: 1,
         faces: 6,
         levels: vec![vec![[0.0; 4]; 6]],
     };

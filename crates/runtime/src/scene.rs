@@ -292,13 +292,15 @@ impl ReflectionData {
         (p + r * t - Vec3::from_array(probe.position)).normalize_or(r)
     }
 
-    /// Radiance of probe `i` along `d` at perceptual `roughness`, as the GPU's
-    /// trilinear sampler reads it: bilinear on the two levels around
+    /// Radiance of probe `i` along world direction `d` (read at the cube
+    /// direction [`kiln_scene::cube::world_to_cube`] of it) at perceptual
+    /// `roughness`, as the GPU's trilinear sampler reads it: bilinear on the two levels around
     /// roughness × (levels − 1), blended linearly; seamless across faces (a
     /// texel beyond a face's edge is the neighbouring face's texel in that
     /// direction, as Vulkan's cube-map edge rule takes it).
     pub fn sample(&self, i: usize, d: Vec3, roughness: f32) -> Vec3 {
         let cube = &self.cubes[i];
+        let d = kiln_scene::cube::world_to_cube(d);
         let last = cube.levels.len() - 1;
         let lod = (roughness.clamp(0.0, 1.0) * last as f32).min(last as f32);
         let (l0, f) = (lod.floor() as usize, lod.fract());

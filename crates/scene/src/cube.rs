@@ -21,11 +21,28 @@
 //! s = (s_c/m + 1)/2, t = (t_c/m + 1)/2. Ties (edges and corners) go to the
 //! first axis of x, y, z among the largest; either face's (s, t) lies on its
 //! border and names the same direction.
+//!
+//! These are directions in the cube map's own space, which is left-handed as
+//! KTX2's and OpenGL's cube maps are: a direction (x, y, z) of the right-handed
+//! glTF world (Y up) is stored at the cube direction (x, y, −z)
+//! ([`world_to_cube`]), the lookup Bevy's environment maps and light probes make
+//! (`vec3(R.xy, -R.z)`), so Kiln's cube maps load into Bevy as they are.
 
 use glam::{Vec2, Vec3};
 
 /// Faces of a cube map.
 pub const FACES: usize = 6;
+
+/// The cube-map direction a world direction is stored at: (x, y, −z) (see
+/// the module docs). Its own inverse.
+pub fn world_to_cube(d: Vec3) -> Vec3 {
+    Vec3::new(d.x, d.y, -d.z)
+}
+
+/// The world direction of a cube-map direction: (x, y, −z).
+pub fn cube_to_world(c: Vec3) -> Vec3 {
+    world_to_cube(c)
+}
 
 /// The face and (s, t) ∈ [0, 1]² of a non-zero direction `d`.
 pub fn face_st(d: Vec3) -> (usize, Vec2) {

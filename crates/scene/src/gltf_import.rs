@@ -72,6 +72,7 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
         lights: placed.lights,
         cameras: placed.cameras,
         reflection_probes: placed.probes,
+        light_probes: placed.light_probes,
         files,
         warnings,
     })
@@ -83,6 +84,7 @@ struct Placed {
     lights: Vec<Light>,
     cameras: Vec<Camera>,
     probes: Vec<crate::ReflectionProbeNode>,
+    light_probes: Vec<crate::LightProbeNode>,
 }
 
 /// The root nodes: the default scene's (or the first scene's), else every node
@@ -143,6 +145,7 @@ fn walk(doc: &gltf::Document, path: &Path, warnings: &mut Vec<String>) -> Result
         lights: Vec::new(),
         cameras: Vec::new(),
         probes: Vec::new(),
+        light_probes: Vec::new(),
     };
     let mut stack: Vec<(gltf::Node, DMat4, usize)> = roots(doc, path)?
         .into_iter()
@@ -203,8 +206,10 @@ fn place(
         l.node = Some(node.index());
         out.lights.push(l);
     }
-    if let Some(probe) = reflection_probe(path, node, &name, world)? {
-        out.probes.push(probe);
+    match probe_node(path, node, &name, world)? {
+        Some(ProbeNode::Reflection(p)) => out.probes.push(p),
+        Some(ProbeNode::Light(p)) => out.light_probes.push(p),
+        None => {}
     }
     if let Some(cam) = node.camera() {
         if let gltf::camera::Projection::Perspective(p) = cam.projection() {
@@ -787,15 +792,15 @@ fn light_mode(path: &Path, node: &gltf::Node) -> Result<LightMode, SceneError> {
     }
 }
 
-/// The reflection probe `node` places, if its `extras.kiln.probe` is
-/// "reflection" (see [`crate::ReflectionProbeNode`]); "light" is not baked
-/// from nodes (the grid is) and is an error rather than silently dropped.
-fn reflection_probe(
-    path: &Path,
-    node: &gltf::Node,
-    name: &str,
-    world: DMat4,
-) -> Result<Option<crate::ReflectionProbeNode>, SceneError> {
+/// A probe a node places.
+enum ProbeNode {
+    Reflection(crate::ReflectionProbeNode),
+    Light(crate::LightProbeNode),
+}
+
+/// The probe `node` places, if it has `extras.kiln.probe`: "reflection" (see
+/// [`crate::ReflectionProbeNode`]) or "light" ([`crate::LightProbeNode`]).
+fn probe_node(path: &Path, node: &gltf::Node, name: &str, world: DMat4) -> Result<Option<ProbeNode>, SceneError> {
     let err = |message: String| extras_err(path, node, "extras.kiln.probe", message);
     let Some(raw) = node.extras() else {
         return Ok(None);
@@ -807,9 +812,16 @@ fn reflection_probe(
     match kiln.get("probe").map(|p| p.as_str()) {
         None => return Ok(None),
         Some(Some("reflection")) => {}
+        Some(Some("light")) => {
+            return Ok(Some(ProbeNode::Light(crate::LightProbeNode {
+                name: name.to_string(),
+                node: node.index(),
+                position: world.transform_point3(DVec3::ZERO),
+            })));
+        }
         Some(_) => {
             return Err(err(format!(
-                "must be \"reflection\" (light probes come from the grid, --probes), got {}",
+                "must be \"reflection\" or \"light\", got {}",
                 kiln["probe"]
             )));
         }
@@ -854,13 +866,13 @@ fn reflection_probe(
             Some((a, b))
         }
     };
-    Ok(Some(crate::ReflectionProbeNode {
+    Ok(Some(ProbeNode::Reflection(crate::ReflectionProbeNode {
         name: name.to_string(),
         node: node.index(),
         position: world.transform_point3(DVec3::ZERO),
         size,
         parallax_box,
-    }))
+    })))
 }
 
 /// A node's `extras.kiln` bake switches (see [`BakeFlags`]).
@@ -883,7 +895,7 @@ fn bake_flags(path: &Path, node: &gltf::Node, warnings: &mut Vec<String>) -> Res
             "cast_shadows" => &mut flags.cast_shadows,
             // A light's bake mode, read by [`light_mode`].
             "mode" if node.light().is_some() => continue,
-            // A probe's, read by [`reflection_probe`].
+            // A probe's, read by [`probe_node`].
             "probe" | "size" | "box" if kiln.get("probe").is_some() => continue,
             _ => {
                 warnings.push(format!(

@@ -19,13 +19,15 @@ const IDENTIFIER: [u8; 12] = [0xAB, 0x4B, 0x54, 0x58, 0x20, 0x32, 0x30, 0xBB, 0x
 /// Most MIP levels a file may hold (a 2¹⁵-texel side has 16).
 pub const MAX_LEVELS: usize = 16;
 
-/// An RGBA float image with `faces` faces (1, or 6 for a cube map) and a MIP
-/// chain: `levels[l]` holds faces × (width >> l) × (height >> l) texels (each
-/// side at least 1), face by face.
+/// An RGBA float image: 2D (`depth` 1) or 3D, with `faces` faces (1, or 6 for
+/// a cube map) and a MIP chain: `levels[l]` holds faces × (width >> l) ×
+/// (height >> l) × (depth >> l) texels (each side at least 1), face by face,
+/// each slice by slice (z), row by row.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Image {
     pub width: u32,
     pub height: u32,
+    pub depth: u32,
     pub faces: u32,
     pub levels: Vec<Vec<[f32; 4]>>,
 }
@@ -33,19 +35,21 @@ pub struct Image {
 impl Image {
     /// Texels of one face at level `l`.
     pub fn face_len(&self, l: usize) -> usize {
-        ((self.width >> l).max(1) * (self.height >> l).max(1)) as usize
+        (self.width >> l).max(1) as usize
+            * (self.height >> l).max(1) as usize
+            * (self.depth.max(1) >> l).max(1) as usize
     }
 
     /// What the writer and the reader require: 1 or 6 faces (square for 6),
     /// 1..=[`MAX_LEVELS`] levels no smaller than 1×1, each of the right size.
     pub fn check(&self) -> Result<(), String> {
-        if !(self.faces == 1 || (self.faces == 6 && self.width == self.height)) {
+        if !(self.faces == 1 || (self.faces == 6 && self.width == self.height && self.depth == 1)) || self.depth == 0 {
             return Err(format!(
-                "{} faces of {}×{}: 1, or 6 square ones",
-                self.faces, self.width, self.height
+                "{} faces of {}×{}×{}: 1, or 6 square 2D ones",
+                self.faces, self.width, self.height, self.depth
             ));
         }
-        let most = 32 - self.width.max(self.height).max(1).leading_zeros() as usize;
+        let most = 32 - self.width.max(self.height).max(self.depth).max(1).leading_zeros() as usize;
         if self.levels.is_empty() || self.levels.len() > most.min(MAX_LEVELS) {
             return Err(format!(
                 "{} levels for {}×{}: 1..={}",
@@ -83,7 +87,11 @@ pub fn write_rgba16f(image: &Image) -> Result<Vec<u8>, String> {
     let mut kvd = Vec::new();
     let writer = concat!("Kiln ", env!("CARGO_PKG_VERSION"));
     let orientation = [("KTXorientation", "rd")];
-    let keys = if image.faces == 1 { &orientation[..] } else { &[] };
+    let keys = if image.faces == 1 && image.depth == 1 {
+        &orientation[..]
+    } else {
+        &[]
+    };
     for (k, v) in keys.iter().copied().chain([("KTXwriter", writer)]) {
         let entry = [k.as_bytes(), &[0], v.as_bytes(), &[0]].concat();
         kvd.extend((entry.len() as u32).to_le_bytes());
@@ -114,7 +122,7 @@ pub fn write_rgba16f(image: &Image) -> Result<Vec<u8>, String> {
         end = offsets[l] + levels[l].len();
     }
     let mut out = IDENTIFIER.to_vec();
-    let depth_layers = [0, 0];
+    let depth_layers = [if image.depth > 1 { image.depth } else { 0 }, 0];
     u32s(
         &mut out,
         &[VK_FORMAT_R16G16B16A16_SFLOAT, type_size, image.width, image.height],
@@ -143,7 +151,7 @@ pub fn write_rgba16f(image: &Image) -> Result<Vec<u8>, String> {
 
 /// Read an RGBA16F KTX2 file (through the `ktx2` crate's parser) of at most
 /// `max_side` texels a side: its faces and levels as f32. Anything else (another
-/// format, supercompression, arrays, 3D, sizes that do not match) is an error,
+/// format, supercompression, arrays, sizes that do not match) is an error,
 /// found before any texel is converted.
 pub fn read_rgba16f(bytes: &[u8], max_side: u32) -> Result<Image, String> {
     let r = ktx2::Reader::new(bytes).map_err(|e| format!("not a KTX2 file: {e:?}"))?;
@@ -151,16 +159,17 @@ pub fn read_rgba16f(bytes: &[u8], max_side: u32) -> Result<Image, String> {
     if h.format != Some(ktx2::Format::R16G16B16A16_SFLOAT) {
         return Err(format!("format {:?}, expected R16G16B16A16_SFLOAT", h.format));
     }
-    if h.supercompression_scheme.is_some() || h.layer_count > 1 || h.pixel_depth > 1 {
-        return Err("expected an uncompressed 2D texture or cube map, not an array or a 3D one".into());
+    if h.supercompression_scheme.is_some() || h.layer_count > 1 {
+        return Err("expected an uncompressed texture, not an array".into());
     }
-    let (width, height) = (h.pixel_width, h.pixel_height.max(1));
-    if width == 0 || width > max_side || height > max_side {
-        return Err(format!("{width}×{height}: 1..={max_side} texels a side"));
+    let (width, height, depth) = (h.pixel_width, h.pixel_height.max(1), h.pixel_depth.max(1));
+    if width == 0 || width > max_side || height > max_side || depth > max_side {
+        return Err(format!("{width}×{height}×{depth}: 1..={max_side} texels a side"));
     }
     let shape = Image {
         width,
         height,
+        depth,
         faces: h.face_count,
         levels: Vec::new(),
     };
@@ -213,6 +222,7 @@ mod tests {
         let image = Image {
             width: w,
             height: h,
+            depth: 1,
             faces: 1,
             levels: vec![ramp(15, 1.0)],
         };
@@ -248,6 +258,7 @@ mod tests {
         let image = Image {
             width: 8,
             height: 8,
+            depth: 1,
             faces: 6,
             levels,
         };
@@ -279,6 +290,7 @@ mod tests {
         let cube = |levels: usize, w: u32, h: u32| Image {
             width: w,
             height: h,
+            depth: 1,
             faces: 6,
             levels: (0..levels)
                 .map(|l| vec![[0.0; 4]; 6 * ((w >> l).max(1) * (h >> l).max(1)) as usize])

@@ -55,6 +55,8 @@ pub struct Scene {
     pub cameras: Vec<Camera>,
     /// Reflection probes the scene's nodes place (`extras.kiln.probe`).
     pub reflection_probes: Vec<ReflectionProbeNode>,
+    /// Light probes the scene's nodes place (`extras.kiln.probe = "light"`).
+    pub light_probes: Vec<LightProbeNode>,
     /// Every file the scene was read from (the scene itself, buffers, images,
     /// MTL), each with the BLAKE3 of the bytes this import read.
     pub files: Vec<SourceFile>,
@@ -143,6 +145,15 @@ impl Default for BakeFlags {
             cast_shadows: true,
         }
     }
+}
+
+/// A light probe a glTF node places: `extras.kiln = {"probe": "light"}`, baked
+/// with the grid (`--probes`) at the node's world origin.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LightProbeNode {
+    pub name: String,
+    pub node: usize,
+    pub position: DVec3,
 }
 
 /// A reflection probe a glTF node places: `extras.kiln = {"probe":

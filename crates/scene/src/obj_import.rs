@@ -48,6 +48,7 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
         lights: Vec::new(),
         cameras: Vec::new(),
         reflection_probes: Vec::new(),
+        light_probes: Vec::new(),
         files,
         warnings,
     })

@@ -103,6 +103,92 @@ impl ProbeGrid {
     }
 }
 
+impl ProbeGrid {
+    /// Where Bevy's `IrradianceVolume` of this grid goes: its light probe's
+    /// `Transform` (translation, scale), the unit cube stretched over the
+    /// probes' cells (Bevy puts voxel centres at (i + 0.5)/R of it).
+    pub fn bevy_transform(&self) -> (Vec3, Vec3) {
+        let counts = Vec3::from_array(self.counts.map(|c| c as f32));
+        let lo = Vec3::from_array(self.origin) - Vec3::splat(self.spacing * 0.5);
+        let size = counts * self.spacing;
+        (lo + size * 0.5, size)
+    }
+}
+
+/// The grid as Bevy's irradiance volume (`bevy_pbr::irradiance_volume`): a 3D
+/// RGBA16F texture of (nx, 2·ny, 3·nz) texels holding each probe's ambient
+/// cube (Valve's, Mitchell 2006), the E/π a surface facing ±X, ±Y, ±Z
+/// receives, from its SH: probe (x, y, z) facing +a (a = 0, 1, 2 for X, Y, Z)
+/// at texel (x, y, z + a·nz), facing −a at (x, y + ny, z + a·nz), as Bevy's
+/// shader reads it. Probes inside geometry take the mean of their valid
+/// neighbours (repeatedly, outwards), as Bevy has no validity; a grid without
+/// any valid probe is black.
+pub fn bevy_volume(file: &ProbeFile) -> crate::ktx::Image {
+    let [nx, ny, nz] = file.grid.counts.map(|c| c as usize);
+    let mut cubes: Vec<Option<[Vec3; 6]>> = file
+        .probes
+        .iter()
+        .map(|p| {
+            p.valid.then(|| {
+                std::array::from_fn(|k| {
+                    let mut n = Vec3::ZERO;
+                    n[k % 3] = if k < 3 { 1.0 } else { -1.0 };
+                    (sh_irradiance(&p.sh, n) / std::f32::consts::PI).max(Vec3::ZERO)
+                })
+            })
+        })
+        .collect();
+    // Fill invalid probes from valid 6-neighbours, one ring per pass.
+    let at = |x: usize, y: usize, z: usize| (z * ny + y) * nx + x;
+    while cubes.iter().any(Option::is_none) && cubes.iter().any(Option::is_some) {
+        let prev = cubes.clone();
+        for z in 0..nz {
+            for y in 0..ny {
+                for x in 0..nx {
+                    if prev[at(x, y, z)].is_some() {
+                        continue;
+                    }
+                    let near = [
+                        (x > 0).then(|| at(x - 1, y, z)),
+                        (x + 1 < nx).then(|| at(x + 1, y, z)),
+                        (y > 0).then(|| at(x, y - 1, z)),
+                        (y + 1 < ny).then(|| at(x, y + 1, z)),
+                        (z > 0).then(|| at(x, y, z - 1)),
+                        (z + 1 < nz).then(|| at(x, y, z + 1)),
+                    ];
+                    let valid: Vec<[Vec3; 6]> = near.into_iter().flatten().filter_map(|i| prev[i]).collect();
+                    if !valid.is_empty() {
+                        let mean =
+                            std::array::from_fn(|k| valid.iter().map(|c| c[k]).sum::<Vec3>() / valid.len() as f32);
+                        cubes[at(x, y, z)] = Some(mean);
+                    }
+                }
+            }
+        }
+    }
+    let (w, h, d) = (nx, 2 * ny, 3 * nz);
+    let mut texels = vec![[0.0f32, 0.0, 0.0, 1.0]; w * h * d];
+    for z in 0..nz {
+        for y in 0..ny {
+            for x in 0..nx {
+                let Some(c) = cubes[at(x, y, z)] else { continue };
+                for a in 0..3 {
+                    for (k, dy) in [(a, 0), (a + 3, ny)] {
+                        texels[((z + a * nz) * h + y + dy) * w + x] = c[k].extend(1.0).to_array();
+                    }
+                }
+            }
+        }
+    }
+    crate::ktx::Image {
+        width: w as u32,
+        height: h as u32,
+        depth: d as u32,
+        faces: 1,
+        levels: vec![texels],
+    }
+}
+
 /// One probe: its radiance SH and whether it lies in open space.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Probe {
@@ -121,7 +207,7 @@ pub struct ProbeFile {
     pub grid: ProbeGrid,
     /// Directions traced per probe.
     pub samples: u32,
-    /// Probes inside geometry (`valid: false`).
+    /// Probes inside geometry (`valid: false`), of the grid and the points.
     pub invalid: u32,
     /// The visibility file beside it: per probe, side² texels (row-major,
     /// octahedral, [`octahedral`]) of (mean, mean square) of the distance to
@@ -130,6 +216,21 @@ pub struct ProbeFile {
     pub visibility_side: u32,
     pub max_distance: f32,
     pub probes: Vec<Probe>,
+    /// Probes the scene's nodes place (`extras.kiln.probe = "light"`), baked
+    /// as the grid's are; for engines that light an object from the probe
+    /// nearest it (three.js `LightProbe`). Kiln's runtime reads the grid.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub points: Vec<PointProbe>,
+}
+
+/// A light probe at a point a scene node places.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PointProbe {
+    /// The node's name.
+    pub name: String,
+    pub position: [f32; 3],
+    pub sh: [[f32; 3]; SH_COEFFS],
+    pub valid: bool,
 }
 
 /// The `format` of a [`ProbeFile`].
@@ -161,9 +262,16 @@ impl ProbeFile {
             && self.grid.spacing.is_finite()
             && self.grid.spacing > 0.0
             && self.max_distance.is_finite()
-            && self.probes.iter().all(|p| p.sh.iter().flatten().all(|v| v.is_finite()));
+            && self.probes.iter().all(|p| p.sh.iter().flatten().all(|v| v.is_finite()))
+            && self
+                .points
+                .iter()
+                .all(|p| p.position.iter().chain(p.sh.iter().flatten()).all(|v| v.is_finite()));
         if !finite {
             return Err("a grid value or an SH coefficient is not a finite number".into());
+        }
+        if self.points.len() > MAX_PROBES {
+            return Err(format!("{} point probes: at most {MAX_PROBES}", self.points.len()));
         }
         if self.visibility_side as usize != VISIBILITY_SIDE {
             return Err(format!(
@@ -241,6 +349,45 @@ mod tests {
             let e = sh_irradiance(&c, n);
             assert!((e.x - std::f32::consts::PI * l).abs() < 1e-4 * l, "{e}");
         }
+    }
+
+    #[test]
+    fn the_bevy_volume_holds_ambient_cubes_and_fills_probes_inside_geometry() {
+        // Three probes along x: uniform radiance 1, (inside), 3; the middle one
+        // takes its neighbours' mean, 2, on all six sides.
+        let uniform = |l: f32| {
+            let mut c = [[0.0f32; 3]; SH_COEFFS];
+            c[0] = [l * 0.282_095 * 4.0 * std::f32::consts::PI; 3];
+            Probe { sh: c, valid: true }
+        };
+        let mut middle = uniform(100.0);
+        middle.valid = false;
+        let file = ProbeFile {
+            format: PROBE_FORMAT.into(),
+            grid: ProbeGrid {
+                origin: [0.5, 0.5, 0.5],
+                spacing: 1.0,
+                counts: [3, 1, 1],
+            },
+            samples: 1,
+            invalid: 1,
+            visibility: "v.bin".into(),
+            visibility_side: VISIBILITY_SIDE as u32,
+            max_distance: 1.0,
+            probes: vec![uniform(1.0), middle, uniform(3.0)],
+            points: Vec::new(),
+        };
+        let v = bevy_volume(&file);
+        assert_eq!((v.width, v.height, v.depth), (3, 2, 3));
+        for side in 0..6 {
+            let (dy, a) = (side / 3, side % 3);
+            let row = |x: usize| v.levels[0][(a * 2 + dy) * 3 + x][0];
+            assert!((row(0) - 1.0).abs() < 1e-4 && (row(1) - 2.0).abs() < 1e-4 && (row(2) - 3.0).abs() < 1e-4);
+        }
+        assert_eq!(
+            file.grid.bevy_transform(),
+            (Vec3::new(1.5, 0.5, 0.5), Vec3::new(3.0, 1.0, 1.0))
+        );
     }
 
     #[test]

@@ -50,6 +50,38 @@ pub struct ReflectionProbe {
     pub sh: [[f32; 3]; SH_COEFFS],
     /// Rays per level-0 texel.
     pub samples: u32,
+    /// The probe's diffuse cube map beside this file ([`diffuse_cube`]), for
+    /// engines that take one (Bevy's `EnvironmentMapLight::diffuse_map`).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub diffuse: String,
+}
+
+/// Face side of a probe's diffuse cube map.
+pub const DIFFUSE_SIZE: u32 = 32;
+
+/// A probe's diffuse light as a cube map of `size`² faces, one level: each
+/// texel the E/π its SH gives a surface facing the texel's world direction
+/// ([`crate::cube::cube_to_world`]), clamped at 0; the Lambertian map that
+/// Bevy's `EnvironmentMapLight` reads beside the specular one.
+pub fn diffuse_cube(sh: &[[f32; 3]; SH_COEFFS], size: u32) -> crate::ktx::Image {
+    let s = size as usize;
+    let texels = (0..crate::cube::FACES * s * s)
+        .map(|i| {
+            let (face, x, y) = (i / (s * s), i % s, (i / s) % s);
+            let n = crate::cube::cube_to_world(crate::cube::texel_direction(face, x, y, s));
+            (crate::probes::sh_irradiance(sh, n) / std::f32::consts::PI)
+                .max(Vec3::ZERO)
+                .extend(1.0)
+                .to_array()
+        })
+        .collect();
+    crate::ktx::Image {
+        width: size,
+        height: size,
+        depth: 1,
+        faces: 6,
+        levels: vec![texels],
+    }
 }
 
 impl ReflectionFile {
@@ -83,8 +115,12 @@ impl ReflectionFile {
                     return Err(at(format!("box {lo:?}..{hi:?} must be finite and hold the probe")));
                 }
             }
-            if p.uri.is_empty() || p.uri.contains(['/', '\\']) || p.uri.starts_with('.') {
-                return Err(at(format!("uri {:?} must name a file beside reflections.json", p.uri)));
+            let bare = |u: &str| !(u.contains(['/', '\\']) || u.starts_with('.'));
+            if p.uri.is_empty() || !bare(&p.uri) || !bare(&p.diffuse) {
+                return Err(at(format!(
+                    "uri {:?} and diffuse {:?} must name files beside reflections.json",
+                    p.uri, p.diffuse
+                )));
             }
         }
         Ok(())

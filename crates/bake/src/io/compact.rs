@@ -103,6 +103,7 @@ pub fn ktx2_rgba16f(width: u32, height: u32, rgba: &[[f32; 4]]) -> Result<Vec<u8
     let image = kiln_scene::ktx::Image {
         width,
         height,
+        depth: 1,
         faces: 1,
         levels: vec![rgba.to_vec()],
     };
@@ -113,8 +114,8 @@ pub fn ktx2_rgba16f(width: u32, height: u32, rgba: &[[f32; 4]]) -> Result<Vec<u8
 /// RGBA texels as f32.
 pub fn read_ktx2_rgba16f(bytes: &[u8]) -> Result<(u32, u32, Vec<[f32; 4]>), String> {
     let image = kiln_scene::ktx::read_rgba16f(bytes, kiln_scene::texture::MAX_IMAGE_SIDE as u32)?;
-    if image.faces != 1 || image.levels.len() != 1 {
-        return Err("expected one level of one face".into());
+    if image.faces != 1 || image.depth != 1 || image.levels.len() != 1 {
+        return Err("expected one level of one 2D face".into());
     }
     let (w, h) = (image.width, image.height);
     let texels = image.levels.into_iter().next().unwrap_or_default();

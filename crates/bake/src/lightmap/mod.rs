@@ -391,9 +391,16 @@ impl<'s> Setup<'s> {
             return Ok(None);
         };
         let grid = probes::grid((lo.as_vec3(), hi.as_vec3()), ps.spacing)?;
+        probes::check_points(&scene.light_probes, (lo, hi))?;
         let settings = self.settings;
         let ctx = self.probe_context(ps.samples);
-        let (file, vis, rays) = probes::bake(&ctx, settings.bounces > 0, grid, ps, self.plan.geom.frame);
+        let (file, vis, rays) = probes::bake(
+            &ctx,
+            settings.bounces > 0,
+            (grid, &scene.light_probes),
+            ps,
+            self.plan.geom.frame,
+        );
         Ok(Some(((file, vis), rays)))
     }
 
@@ -457,6 +464,12 @@ impl<'s> Setup<'s> {
         let mut skipped = std::mem::take(&mut self.skipped);
         let mut timings = std::mem::take(&mut self.timings);
         let mut warnings = std::mem::take(&mut self.warnings);
+        let light_nodes = self.plan.scene(self.input).light_probes.len();
+        if self.settings.probes.is_none() && light_nodes > 0 {
+            warnings.push(format!(
+                "{light_nodes} nodes place light probes (extras.kiln.probe = \"light\"): not baked without --probes"
+            ));
+        }
         let plan = &self.plan;
         let settings = self.settings;
         let mut results = traced.results;

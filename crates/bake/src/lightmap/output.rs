@@ -70,6 +70,8 @@ pub struct ReflectionsRecord {
 
 /// File name of the light probes (docs/CONVENTIONS.md, "Light probes").
 pub const PROBES: &str = "probes.json";
+/// The light probes as Bevy's irradiance volume (KTX2, 3D).
+pub const PROBES_BEVY: &str = "probes-bevy.ktx2";
 
 /// bake.json `probes`: the files, the grid and how many probes lie inside geometry.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -209,6 +211,10 @@ pub fn write(scene: &Scene, bake: &LightmapBake, dir: &Path) -> Result<Written, 
         let json = serde_json::to_vec_pretty(p).map_err(|e| out_err(&dir.join(PROBES), e))?;
         files.push((PROBES.into(), json));
         files.push((p.visibility.clone(), vis.clone()));
+        // The same grid in Bevy's irradiance-volume layout.
+        let volume = kiln_scene::probes::bevy_volume(p);
+        let ktx = kiln_scene::ktx::write_rgba16f(&volume).map_err(|e| out_err(&dir.join(PROBES_BEVY), e))?;
+        files.push((PROBES_BEVY.into(), ktx));
         extra["probes"] = serde_json::json!({"uri": PROBES});
     }
     if let Some(rb) = &bake.reflections {
@@ -217,6 +223,9 @@ pub fn write(scene: &Scene, bake: &LightmapBake, dir: &Path) -> Result<Written, 
         for (i, (p, cube)) in rb.file.probes.iter().zip(&rb.cubes).enumerate() {
             let ktx = kiln_scene::ktx::write_rgba16f(cube).map_err(|e| out_err(&dir.join(&p.uri), e))?;
             files.push((p.uri.clone(), ktx));
+            let diffuse = kiln_scene::reflection::diffuse_cube(&p.sh, kiln_scene::reflection::DIFFUSE_SIZE);
+            let ktx = kiln_scene::ktx::write_rgba16f(&diffuse).map_err(|e| out_err(&dir.join(&p.diffuse), e))?;
+            files.push((p.diffuse.clone(), ktx));
             // A picture of level 0, for people.
             let (w, h, cross) = super::reflection::cross_picture(&cube.levels[0], p.size as usize);
             let png = format!("reflection-{i}.png");

@@ -31,7 +31,8 @@ use crate::trace::sample::TexelSampler;
 use glam::Vec3;
 use kiln_scene::LightMode;
 use kiln_scene::probes::{
-    MAX_PROBES, PROBE_FORMAT, Probe, ProbeFile, ProbeGrid, SH_COEFFS, VISIBILITY_SIDE, sh_basis, visibility_texel,
+    MAX_PROBES, PROBE_FORMAT, PointProbe, Probe, ProbeFile, ProbeGrid, SH_COEFFS, VISIBILITY_SIDE, sh_basis,
+    visibility_texel,
 };
 use rayon::prelude::*;
 
@@ -108,6 +109,34 @@ pub fn grid((lo, hi): (Vec3, Vec3), spacing: Option<f32>) -> Result<ProbeGrid, B
     })
 }
 
+/// The scene's light-probe nodes, each inside its bounds `(lo, hi)` (1 ‰ of
+/// the extent of slack), at most [`MAX_PROBES`].
+pub fn check_points(
+    points: &[kiln_scene::LightProbeNode],
+    (lo, hi): (glam::DVec3, glam::DVec3),
+) -> Result<(), BakeError> {
+    if points.len() > MAX_PROBES {
+        return Err(BakeError::setting(
+            "probes",
+            format!("{} light-probe nodes: at most {MAX_PROBES}", points.len()),
+        ));
+    }
+    let slack = glam::DVec3::splat((hi - lo).max_element() * 1e-3);
+    for p in points {
+        let inside = p.position.cmpge(lo - slack).all() && p.position.cmple(hi + slack).all();
+        if !(p.position.is_finite() && inside) {
+            return Err(BakeError::setting(
+                "probes",
+                format!(
+                    "light-probe node {} '{}' at {} lies outside the scene's bounds {lo}..{hi}",
+                    p.node, p.name, p.position
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// A uniform direction on the sphere from u ∈ [0, 1)² (the equal-area map).
 fn sphere(u: [f32; 2]) -> Vec3 {
     let z = 1.0 - 2.0 * u[0];
@@ -116,12 +145,13 @@ fn sphere(u: [f32; 2]) -> Vec3 {
     Vec3::new(r * phi.cos(), r * phi.sin(), z)
 }
 
-/// Bake every probe of `grid` (world units; the context's geometry lives in the
-/// bake frame `frame`): the probe file, its visibility bytes, rays traced.
+/// Bake every probe of `grid` and the scene's probe nodes `points` (world
+/// units; the context's geometry lives in the bake frame `frame`): the probe
+/// file, its visibility bytes (the grid's), rays traced.
 pub fn bake(
     ctx: &Context,
     reflect: bool,
-    grid: ProbeGrid,
+    (grid, points): (ProbeGrid, &[kiln_scene::LightProbeNode]),
     settings: &ProbeSettings,
     frame: Frame,
 ) -> (ProbeFile, Vec<u8>, u64) {
@@ -150,15 +180,43 @@ pub fn bake(
         }
     }
     let probes: Vec<Probe> = results.into_iter().map(|(p, _, _)| p).collect();
+    // Node probes: sampler indices after the grid's.
+    let first = grid.len() as u32;
+    let points: Vec<(PointProbe, u64)> = points
+        .par_iter()
+        .enumerate()
+        .map(|(k, n)| {
+            let at = n.position.as_vec3();
+            let (p, _, r) = bake_one(
+                ctx,
+                reflect,
+                at,
+                first + k as u32,
+                settings.samples,
+                max_distance,
+                frame,
+            );
+            let point = PointProbe {
+                name: n.name.clone(),
+                position: at.to_array(),
+                sh: p.sh,
+                valid: p.valid,
+            };
+            (point, r)
+        })
+        .collect();
+    rays += points.iter().map(|p| p.1).sum::<u64>();
+    let points: Vec<PointProbe> = points.into_iter().map(|p| p.0).collect();
     let file = ProbeFile {
         format: PROBE_FORMAT.into(),
-        invalid: probes.iter().filter(|p| !p.valid).count() as u32,
+        invalid: (probes.iter().filter(|p| !p.valid).count() + points.iter().filter(|p| !p.valid).count()) as u32,
         grid,
         samples: settings.samples,
         visibility: "probes-visibility.bin".into(),
         visibility_side: VISIBILITY_SIDE as u32,
         max_distance,
         probes,
+        points,
     };
     (file, vis, rays)
 }

@@ -6,6 +6,9 @@
 //!
 //! Steps, per probe (texels in parallel, each on its own: bit-identical on
 //! any thread count):
+//! Cube-map texels hold the world direction (x, y, −z) of their own
+//! ([`kiln_scene::cube::world_to_cube`]: KTX2's left-handed cube space).
+//!
 //! 1. Capture, level 0: per face texel `samples` directions spread over the
 //!    texel's square (the sampler's Sobol points: a box-filtered texel, as the
 //!    lecture asks of any texture), each traced by `Context::seen`: the sky, or
@@ -260,10 +263,12 @@ pub fn bake(ctx: &Context, lit: &LitAtlases, probes: &[Probe], samples: u32, fra
             parallax_box: p.parallax_box,
             sh: sh.map(|c| c.to_array()),
             samples,
+            diffuse: format!("reflection-{i}-diffuse.ktx2"),
         });
         cubes.push(kiln_scene::ktx::Image {
             width: p.size,
             height: p.size,
+            depth: 1,
             faces: 6,
             levels,
         });
@@ -293,7 +298,8 @@ fn capture(ctx: &Context, lit: &LitAtlases, at: Vec3, size: usize, samples: u32,
             for s in 0..samples {
                 let j = Vec2::from_array(sampler.get_2d(s, DIRECTION_PAIR));
                 let st = (Vec2::new(x as f32, y as f32) + j) / size as f32;
-                let (l, r) = ctx.seen(at, cube::direction(face, st), &sampler, s, &lookup);
+                let world = cube::cube_to_world(cube::direction(face, st));
+                let (l, r) = ctx.seen(at, world, &sampler, s, &lookup);
                 rays += r;
                 // A non-finite sample (never expected) would poison the whole chain.
                 sum += if l.is_finite() { l } else { Vec3::ZERO };
@@ -331,7 +337,8 @@ fn project_sh(base: &[[f32; 4]], size: usize) -> [Vec3; SH_COEFFS] {
         let (face, x, y) = (i / (size * size), i % size, (i / size) % size);
         let w = cube::texel_solid_angle(x, y, size);
         let l = Vec3::new(t[0], t[1], t[2]) * w;
-        for (c, b) in sh.iter_mut().zip(sh_basis(cube::texel_direction(face, x, y, size))) {
+        let world = cube::cube_to_world(cube::texel_direction(face, x, y, size));
+        for (c, b) in sh.iter_mut().zip(sh_basis(world)) {
             *c += l * b;
         }
     }

@@ -556,7 +556,9 @@ fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) ve
         let v = normalize(frame.camera.xyz - in.world);
         let r = reflect(-v, n);
         let lod = roughness * (draw.reflection_position.w - 1.0);
-        let pre = textureSampleLevel(reflection_cube, reflection_sampler, reflection_direction(in.world, r), lod).rgb;
+        // Cube maps are left-handed (KTX2's, Bevy's): world (x, y, z) is at (x, y, −z).
+        let d = reflection_direction(in.world, r);
+        let pre = textureSampleLevel(reflection_cube, reflection_sampler, vec3<f32>(d.xy, -d.z), lod).rgb;
         let ab = env_brdf(roughness, clamp(dot(n, v), 0.0, 1.0));
         let f0 = mix(vec3<f32>(0.04), base.rgb, metallic);
         colour = base.rgb * (1.0 - metallic) * light + emission + pre * (f0 * ab.x + ab.y);

@@ -586,6 +586,7 @@ mod tests {
             lights: vec![],
             cameras: vec![],
             reflection_probes: vec![],
+            light_probes: vec![],
             files: vec![],
             warnings: vec![],
         }
