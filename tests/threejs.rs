@@ -11,6 +11,7 @@
 //! failure the diff image goes to target/test-output/threejs-<encoding>-diff.png.
 
 use crate::common::*;
+use glam::Vec3;
 use std::path::{Path, PathBuf};
 
 const VIEW: [&str; 6] = ["0,1.5,5.6", "0,1.5,0", "49", "480", "360", "0.01"];
@@ -275,4 +276,103 @@ fn a_mixed_sun_drawn_by_three_js_over_baked_indirect_light_matches_the_baked_sun
     let c = mixed_consistency(&b, &m, &i, MIXED_SUN_DIRECT);
     eprintln!("mixed sun in three.js: {c:?}");
     c.assert_within_bounds();
+}
+
+#[test]
+fn a_three_js_light_probe_takes_kiln_sh_as_it_is() {
+    // A light-probe node 0.6 above a plane of albedo 0.5 under a uniform sky
+    // with a red wall behind it; three.js lights a Lambert sphere of albedo 0.8
+    // at the node with THREE.LightProbe(the node's 27 numbers), and each pixel
+    // must be 0.8·E(n)/π with E = kiln_scene's SH irradiance at the sphere's
+    // normal there: the same order, normalisation and convolution. 8-bit:
+    // mean ≤ 1 level, every pixel ≤ 3 (silhouette pixels, within 1.5 px of
+    // the edge, left out).
+    let d = tempfile::tempdir().unwrap();
+    let mut s = kiln_fixtures::Scene::default();
+    let grey = s.material("grey", [0.5; 3], [0.0; 3]);
+    let red = s.material("red", [0.8, 0.1, 0.1], [0.0; 3]);
+    let m = plane(&mut s, 6.0, grey);
+    s.node("floor", m, Vec3::ZERO);
+    let mut wall = kiln_fixtures::Prim {
+        material: red,
+        ..Default::default()
+    };
+    wall.quad(Vec3::new(0.0, 1.5, -1.5), Vec3::X * 3.0, Vec3::Y * 1.5);
+    let w = s.mesh("wall", vec![wall]);
+    s.node("wall", w, Vec3::ZERO);
+    let centre = Vec3::new(0.2, 0.6, 0.1);
+    s.nodes.push(kiln_fixtures::Node {
+        name: "ball".into(),
+        translation: centre,
+        extras: Some(serde_json::json!({"kiln": {"probe": "light"}})),
+        ..Default::default()
+    });
+    s.pack(64, 2);
+    let scene = write_scene(&s, d.path(), "room.gltf");
+    let args = [
+        "--resolution",
+        "64",
+        "--samples",
+        "16",
+        "--sky",
+        "1,1,1",
+        "--probes",
+        "--probe-samples",
+        "8192",
+    ];
+    bake_ok(&scene, &d.path().join("b"), &args);
+    let probes = kiln_runtime::scene::ProbeData::load(&d.path().join("b/probes.json")).unwrap();
+    let sh = probes.file.points[0].sh;
+    // A light that a wrong order or normalisation would show: twice as bright
+    // from above as from below, and red from the wall's side.
+    let e = |n: Vec3| kiln_scene::probes::sh_irradiance(&sh, n);
+    assert!(
+        e(Vec3::Y).y > 1.5 * e(Vec3::NEG_Y).y,
+        "{} {}",
+        e(Vec3::Y),
+        e(Vec3::NEG_Y)
+    );
+    assert!(e(Vec3::NEG_Z).x > 1.1 * e(Vec3::NEG_Z).y, "{}", e(Vec3::NEG_Z));
+    let (camera, look) = (Vec3::new(1.2, 1.3, 2.2), centre);
+    let r = 0.35f32;
+    let view = [
+        &format!("{},{},{}", camera.x, camera.y, camera.z)[..],
+        &format!("{},{},{}", look.x, look.y, look.z)[..],
+        "30",
+        "200",
+        "160",
+        "0.05",
+    ];
+    let out = d.path().join("three.png");
+    let probe = format!("{},{},{},{r}", centre.x, centre.y, centre.z);
+    three_from(&d.path().join("b/room.gltf"), &out, &view, &["--probe", &probe], false);
+    std::fs::copy(&out, test_output_dir().join("threejs-light-probe.png")).unwrap();
+    let img = rgba(&out);
+    let cam = kiln_runtime::camera::Camera::look_at(camera, look, 30f32.to_radians(), 0.05, 100.0);
+    let (mut n, mut sum, mut worst) = (0usize, 0.0f64, 0u8);
+    for (x, y, p) in img.enumerate_pixels() {
+        let dir = cam.ray(x as f32 + 0.5, y as f32 + 0.5, img.width(), img.height());
+        // The ray against the sphere; skip misses and pixels near the silhouette.
+        let oc = camera - centre;
+        let b = oc.dot(dir);
+        let off_axis = (oc.length_squared() - b * b).max(0.0).sqrt();
+        let pixel = 2.0 * 15f32.to_radians().tan() * oc.length() / img.height() as f32;
+        if off_axis > r - 1.5 * pixel {
+            continue;
+        }
+        let hit = camera + dir * (-b - (r * r - off_axis * off_axis).sqrt());
+        let normal = (hit - centre).normalize();
+        let e = kiln_scene::probes::sh_irradiance(&sh, normal);
+        let want: [u8; 3] = std::array::from_fn(|k| {
+            (kiln_scene::texture::linear_to_srgb(0.8 * e[k] / std::f32::consts::PI) * 255.0).round() as u8
+        });
+        let diff = (0..3).map(|k| p[k].abs_diff(want[k])).max().unwrap();
+        sum += diff as f64;
+        worst = worst.max(diff);
+        n += 1;
+    }
+    let mean = sum / n as f64;
+    eprintln!("three.js light probe: {n} sphere pixels, mean {mean:.3} levels, worst {worst}");
+    assert!(n > 3000, "the sphere covers the picture ({n})");
+    assert!(mean <= 1.0 && worst <= 3, "mean {mean:.3}, worst {worst}");
 }

@@ -4,6 +4,7 @@
 //        [--width W] [--height H] [--camera X,Y,Z] [--look X,Y,Z] [--fov DEG]
 //        [--near N] [--far F] [--encoding exr|rgbm|ktx2] [--lambert] [--no-directional]
 //        [--lights [--shadowmap N]]   (draw the lights the bake left to the runtime)
+//        [--probe X,Y,Z,R [--albedo A]]   (a sphere lit by the bake's nearest light probe)
 //
 // Serves this directory and the bake's directory on 127.0.0.1 (an ephemeral
 // port), drives Chromium (CHROMIUM, else /usr/bin/chromium) through
@@ -49,7 +50,7 @@ const server = http.createServer((req, res) => {
 await new Promise((r) => server.listen(0, '127.0.0.1', r));
 const port = server.address().port;
 const q = new URLSearchParams({ gltf: `/bake/${path.basename(opt.gltf)}` });
-for (const k of ['width', 'height', 'camera', 'look', 'fov', 'near', 'far', 'encoding', 'lambert', 'directional', 'lights', 'shadowmap'])
+for (const k of ['width', 'height', 'camera', 'look', 'fov', 'near', 'far', 'encoding', 'lambert', 'directional', 'lights', 'shadowmap', 'probe', 'albedo'])
 	if (opt[k]) q.set(k, opt[k]);
 const browser = await puppeteer.launch({
 	executablePath: process.env.CHROMIUM ?? '/usr/bin/chromium',
