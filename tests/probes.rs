@@ -13,30 +13,11 @@
 use crate::common::*;
 use glam::{Mat4, Vec3};
 use kiln_runtime::camera::Camera;
-use kiln_runtime::gpu::{Filtering, FrameParams};
-use kiln_runtime::offscreen::{Headless, write_image};
-use kiln_runtime::reference;
+use kiln_runtime::offscreen::write_image;
 use kiln_runtime::scene::{ProbeData, SceneData};
 use kiln_scene::probes::sh_irradiance;
 use std::f32::consts::PI;
 use std::path::Path;
-
-/// `data` from `camera` at `size` by the GPU pass and by the CPU reference.
-fn gpu_and_reference(data: &SceneData, camera: Camera, size: (u32, u32)) -> (Vec<[f32; 4]>, Vec<[f32; 4]>) {
-    let f = FrameParams {
-        camera,
-        aspect: size.0 as f32 / size.1 as f32,
-        light: None,
-        punctual: Vec::new(),
-        exposure: 1.0,
-        directional: true,
-    };
-    let gpu = Headless::new()
-        .unwrap()
-        .render(data, &f, size.0, size.1, Filtering::default())
-        .unwrap();
-    (gpu, reference::render(data, &f, size.0, size.1))
-}
 
 fn probes_of(dir: &Path) -> ProbeData {
     ProbeData::load(&dir.join("probes.json")).expect("probes.json loads")

@@ -17,9 +17,6 @@
 use crate::common::*;
 use glam::{Mat4, Vec3, Vec4};
 use kiln_runtime::camera::Camera;
-use kiln_runtime::gpu::{Filtering, FrameParams};
-use kiln_runtime::offscreen::Headless;
-use kiln_runtime::reference;
 use kiln_runtime::scene::{MaterialData, ReflectionData, SceneData};
 use kiln_scene::cube;
 use kiln_scene::reflection::{ggx_d, level_roughness};
@@ -374,19 +371,8 @@ fn the_gpu_pass_matches_the_cpu_reference_on_mirror_and_rough_spheres() {
         data.add_dynamic(s, Mat4::IDENTITY);
     }
     let size = (240u32, 120u32);
-    let f = FrameParams {
-        camera: Camera::look_at(Vec3::new(0.2, 1.2, 2.2), Vec3::new(0.0, 0.4, 0.0), 0.6, 0.05, 50.0),
-        aspect: size.0 as f32 / size.1 as f32,
-        light: None,
-        punctual: Vec::new(),
-        exposure: 1.0,
-        directional: true,
-    };
-    let gpu = Headless::new()
-        .unwrap()
-        .render(&data, &f, size.0, size.1, Filtering::default())
-        .unwrap();
-    let cpu = reference::render(&data, &f, size.0, size.1);
+    let camera = Camera::look_at(Vec3::new(0.2, 1.2, 2.2), Vec3::new(0.0, 0.4, 0.0), 0.6, 0.05, 50.0);
+    let (gpu, cpu) = gpu_and_reference(&data, camera, size);
     let (mut n, mut sum, mut far) = (0usize, 0.0f64, 0usize);
     for (g, c) in gpu.iter().zip(&cpu) {
         if c[3] == 0.0 || g[3] == 0.0 {

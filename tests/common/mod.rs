@@ -429,3 +429,25 @@ pub fn rgba(p: &Path) -> image::RgbaImage {
         .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
         .to_rgba8()
 }
+
+/// `data` from `camera` at `size`, no realtime light, by the GPU pass and by
+/// the CPU reference.
+pub fn gpu_and_reference(
+    data: &kiln_runtime::scene::SceneData,
+    camera: kiln_runtime::camera::Camera,
+    size: (u32, u32),
+) -> (Vec<[f32; 4]>, Vec<[f32; 4]>) {
+    let f = kiln_runtime::gpu::FrameParams {
+        camera,
+        aspect: size.0 as f32 / size.1 as f32,
+        light: None,
+        punctual: Vec::new(),
+        exposure: 1.0,
+        directional: true,
+    };
+    let gpu = kiln_runtime::offscreen::Headless::new()
+        .unwrap()
+        .render(data, &f, size.0, size.1, kiln_runtime::gpu::Filtering::default())
+        .unwrap();
+    (gpu, kiln_runtime::reference::render(data, &f, size.0, size.1))
+}

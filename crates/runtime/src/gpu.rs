@@ -283,7 +283,7 @@ fn punctual_uniforms(
     })
 }
 
-fn texture_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
+pub(crate) fn texture_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
     wgpu::BindGroupLayoutEntry {
         binding,
         visibility: wgpu::ShaderStages::FRAGMENT,
@@ -363,6 +363,24 @@ fn frame_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout {
                 ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Comparison),
                 count: None,
             },
+        ],
+    })
+}
+
+/// Group 3 of the scene pass: a draw's light map (E/π, L1, shadow mask and
+/// their sampler), the light probes, its reflection probe and its sampler.
+fn lightmap_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout {
+    device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("kiln lightmap layout"),
+        entries: &[
+            texture_entry(0),
+            sampler_entry(1),
+            texture_entry(2),
+            texture_entry(3),
+            unfiltered_entry(4),
+            unfiltered_entry(5),
+            crate::reflection::cube_entry(6),
+            sampler_entry(7),
         ],
     })
 }
@@ -462,19 +480,7 @@ impl Renderer {
                 texture_entry(4),
             ],
         });
-        let lightmap_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("kiln lightmap layout"),
-            entries: &[
-                texture_entry(0),
-                sampler_entry(1),
-                texture_entry(2),
-                texture_entry(3),
-                unfiltered_entry(4),
-                unfiltered_entry(5),
-                crate::reflection::cube_entry(6),
-                sampler_entry(7),
-            ],
-        });
+        let lightmap_layout = lightmap_layout(device);
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("kiln pipeline layout"),
             bind_group_layouts: &[
@@ -1073,46 +1079,55 @@ fn lightmap_groups(
                 .collect::<Vec<_>>()
         })
         .map(|(i, view, dir_view, mask_view, cube)| {
-            device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some(&format!("kiln lightmap {i}")),
-                layout: &renderer.lightmap_layout,
-                entries: &[
-                    wgpu::BindGroupEntry {
-                        binding: 0,
-                        resource: wgpu::BindingResource::TextureView(&view),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 1,
-                        resource: wgpu::BindingResource::Sampler(&lightmap_sampler),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 2,
-                        resource: wgpu::BindingResource::TextureView(&dir_view),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 3,
-                        resource: wgpu::BindingResource::TextureView(&mask_view),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 4,
-                        resource: wgpu::BindingResource::TextureView(probe_sh),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 5,
-                        resource: wgpu::BindingResource::TextureView(probe_vis),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 6,
-                        resource: wgpu::BindingResource::TextureView(cube),
-                    },
-                    wgpu::BindGroupEntry {
-                        binding: 7,
-                        resource: wgpu::BindingResource::Sampler(&cube_sampler),
-                    },
-                ],
-            })
+            let views = [&view, &dir_view, &mask_view, probe_sh, probe_vis, cube];
+            lightmap_group(
+                device,
+                &renderer.lightmap_layout,
+                i,
+                views,
+                [&lightmap_sampler, &cube_sampler],
+            )
         })
         .collect()
+}
+
+/// The group-3 bind group of light map `i`: `views` are its E/π, L1 and
+/// shadow mask, the probes' SH and visibility and a reflection cube (bindings
+/// 0, 2, 3, 4, 5, 6), `samplers` the light map's (1) and the cube's (7).
+fn lightmap_group<'a>(
+    device: &wgpu::Device,
+    layout: &wgpu::BindGroupLayout,
+    i: usize,
+    views: [&'a wgpu::TextureView; 6],
+    [lightmap_sampler, cube_sampler]: [&'a wgpu::Sampler; 2],
+) -> wgpu::BindGroup {
+    fn view(binding: u32, v: &wgpu::TextureView) -> wgpu::BindGroupEntry<'_> {
+        wgpu::BindGroupEntry {
+            binding,
+            resource: wgpu::BindingResource::TextureView(v),
+        }
+    }
+    let [lm, dir, mask, sh, vis, cube] = views;
+    device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some(&format!("kiln lightmap {i}")),
+        layout,
+        entries: &[
+            view(0, lm),
+            wgpu::BindGroupEntry {
+                binding: 1,
+                resource: wgpu::BindingResource::Sampler(lightmap_sampler),
+            },
+            view(2, dir),
+            view(3, mask),
+            view(4, sh),
+            view(5, vis),
+            view(6, cube),
+            wgpu::BindGroupEntry {
+                binding: 7,
+                resource: wgpu::BindingResource::Sampler(cube_sampler),
+            },
+        ],
+    })
 }
 
 /// Light map `i`'s shadow mask as `Rgba8Unorm` (white, no shadow, without one).
@@ -1226,17 +1241,7 @@ fn draw_uniforms(
     for (ii, inst) in scene.instances.iter().enumerate() {
         let (normal_matrix, mirrored) = normal_matrix(inst.world);
         // Each instance reads the reflection probe nearest its bounds' centre.
-        let centre = inst
-            .meshes
-            .iter()
-            .flat_map(|&m| &scene.meshes[m].positions)
-            .fold(None, |b: Option<(Vec3, Vec3)>, &p| {
-                Some(b.map_or((p, p), |(lo, hi)| (lo.min(p), hi.max(p))))
-            })
-            .map_or(inst.world.w_axis.truncate(), |(lo, hi)| {
-                inst.world.transform_point3((lo + hi) * 0.5)
-            });
-        let reflection = crate::reflection::nearest(probes_list, centre);
+        let reflection = crate::reflection::nearest(probes_list, scene.instance_centre(ii));
         for &mi in &inst.meshes {
             let mesh = &scene.meshes[mi];
             let mat_index = mesh.material.filter(|&m| m < scene.materials.len());

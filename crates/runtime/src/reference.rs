@@ -106,23 +106,8 @@ pub fn render_with(scene: &SceneData, frame: &FrameParams, width: u32, height: u
             .collect(),
         data: scene.images.iter().map(|i| Some(Texture::new(i, Role::Data))).collect(),
         // The probe nearest each instance's bounds' centre, as the GPU pass picks it.
-        reflection: scene
-            .instances
-            .iter()
-            .map(|inst| {
-                let r = scene.reflections.as_ref()?;
-                let bounds = inst
-                    .meshes
-                    .iter()
-                    .flat_map(|&m| &scene.meshes[m].positions)
-                    .fold(None, |b: Option<(Vec3, Vec3)>, &p| {
-                        Some(b.map_or((p, p), |(lo, hi)| (lo.min(p), hi.max(p))))
-                    });
-                let centre = bounds.map_or(inst.world.w_axis.truncate(), |(lo, hi)| {
-                    inst.world.transform_point3((lo + hi) * 0.5)
-                });
-                r.nearest(centre)
-            })
+        reflection: (0..scene.instances.len())
+            .map(|i| scene.reflections.as_ref()?.nearest(scene.instance_centre(i)))
             .collect(),
     };
     let tris = world_triangles(scene);
@@ -299,23 +284,34 @@ fn shade(
     let emission = mat.emissive * colour(mat.emissive_texture).map_or(Vec3::ONE, |t| t.sample(uv0).truncate());
     let mut c = base.truncate() * light + emission;
     if let (Some(r), Some(k)) = (&scene.reflections, tex.reflection[t.inst]) {
-        // Specular light from the instance's reflection probe, as the GPU pass.
         let mr = mat
             .metallic_roughness_texture
             .and_then(|i| tex.data.get(i))
             .and_then(Option::as_ref)
             .map_or(Vec4::ONE, |t| t.sample(uv0));
-        let metallic = (mat.metallic * mr.z).clamp(0.0, 1.0);
-        let roughness = (mat.roughness * mr.y).clamp(0.0, 1.0);
-        let pf = p.as_vec3();
-        let v = (frame.camera.position - pf).normalize();
-        let refl = -v + 2.0 * n.dot(v) * n;
-        let pre = r.sample(k, r.lookup_direction(k, pf, refl), roughness);
-        let (spec, diffuse) =
-            kiln_scene::reflection::shade_specular(base.truncate(), metallic, roughness, n.dot(v), pre);
+        let (spec, diffuse) = specular(r, k, mat, mr, (p.as_vec3(), n, frame.camera.position), base.truncate());
         c = diffuse * light + emission + spec;
     }
     Some(c * frame.exposure)
+}
+
+/// Specular light from reflection probe `k` at `p` with mapped normal `n` seen
+/// from `eye`, as the GPU pass: metallic and roughness = factors × the
+/// texture's B and G (`mr`); and the diffuse colour base × (1 − metallic).
+fn specular(
+    r: &crate::scene::ReflectionData,
+    k: usize,
+    mat: &MaterialData,
+    mr: Vec4,
+    (p, n, eye): (Vec3, Vec3, Vec3),
+    base: Vec3,
+) -> (Vec3, Vec3) {
+    let metallic = (mat.metallic * mr.z).clamp(0.0, 1.0);
+    let roughness = (mat.roughness * mr.y).clamp(0.0, 1.0);
+    let v = (eye - p).normalize();
+    let refl = -v + 2.0 * n.dot(v) * n;
+    let pre = r.sample(k, r.lookup_direction(k, p, refl), roughness);
+    kiln_scene::reflection::shade_specular(base, metallic, roughness, n.dot(v), pre)
 }
 
 /// E/π of point or spot light `pl` at `p` (mapped normal `n`): I·cos/r² ×

@@ -51,14 +51,12 @@ pub(crate) fn nearest(probes: &[ReflectionProbe], p: Vec3) -> Option<usize> {
 /// A cube texture binding (filterable float), read by the fragment stage.
 pub(crate) fn cube_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
     wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::FRAGMENT,
         ty: wgpu::BindingType::Texture {
             sample_type: wgpu::TextureSampleType::Float { filterable: true },
             view_dimension: wgpu::TextureViewDimension::Cube,
             multisampled: false,
         },
-        count: None,
+        ..crate::gpu::texture_entry(binding)
     }
 }
 

@@ -406,6 +406,36 @@ impl SceneData {
                 ));
             }
         }
+        self.validate_lightmaps()?;
+        if let Some(p) = &self.probes {
+            p.file.validate().map_err(|m| format!("light probes: {m}"))?;
+            let want = p.file.probes.len() * kiln_scene::probes::VISIBILITY_SIDE * kiln_scene::probes::VISIBILITY_SIDE;
+            if p.visibility.len() != want {
+                return Err(format!(
+                    "light probes: {} visibility texels, {want} expected",
+                    p.visibility.len()
+                ));
+            }
+        }
+        if let Some(r) = &self.reflections {
+            r.validate().map_err(|m| format!("reflection probes: {m}"))?;
+        }
+        for inst in &self.instances {
+            if let Some(&m) = inst.meshes.iter().find(|&&m| m >= self.meshes.len()) {
+                return Err(format!("instance '{}': mesh {m} does not exist", inst.name));
+            }
+            if inst.lightmap.is_some_and(|l| l.atlas >= self.lightmaps.len()) {
+                return Err(format!("instance '{}': its light-map atlas does not exist", inst.name));
+            }
+            if !inst.world.is_finite() {
+                return Err(format!("instance '{}': transform is NaN or Inf", inst.name));
+            }
+        }
+        Ok(())
+    }
+
+    /// Every light map's size, finite texels and shadow mask.
+    fn validate_lightmaps(&self) -> Result<(), String> {
         for (i, lm) in self.lightmaps.iter().enumerate() {
             if lm.width == 0 || lm.height == 0 || lm.texels.len() != lm.width * lm.height {
                 return Err(format!(
@@ -432,31 +462,23 @@ impl SceneData {
                 }
             }
         }
-        if let Some(p) = &self.probes {
-            p.file.validate().map_err(|m| format!("light probes: {m}"))?;
-            let want = p.file.probes.len() * kiln_scene::probes::VISIBILITY_SIDE * kiln_scene::probes::VISIBILITY_SIDE;
-            if p.visibility.len() != want {
-                return Err(format!(
-                    "light probes: {} visibility texels, {want} expected",
-                    p.visibility.len()
-                ));
-            }
-        }
-        if let Some(r) = &self.reflections {
-            r.validate().map_err(|m| format!("reflection probes: {m}"))?;
-        }
-        for inst in &self.instances {
-            if let Some(&m) = inst.meshes.iter().find(|&&m| m >= self.meshes.len()) {
-                return Err(format!("instance '{}': mesh {m} does not exist", inst.name));
-            }
-            if inst.lightmap.is_some_and(|l| l.atlas >= self.lightmaps.len()) {
-                return Err(format!("instance '{}': its light-map atlas does not exist", inst.name));
-            }
-            if !inst.world.is_finite() {
-                return Err(format!("instance '{}': transform is NaN or Inf", inst.name));
-            }
-        }
         Ok(())
+    }
+
+    /// The world centre of instance `i`'s bounds (its origin when it has no
+    /// vertices): where the reflection probe it reads is chosen.
+    pub fn instance_centre(&self, i: usize) -> Vec3 {
+        let inst = &self.instances[i];
+        inst.meshes
+            .iter()
+            .filter_map(|&m| self.meshes.get(m))
+            .flat_map(|m| &m.positions)
+            .fold(None, |b: Option<(Vec3, Vec3)>, &p| {
+                Some(b.map_or((p, p), |(lo, hi)| (lo.min(p), hi.max(p))))
+            })
+            .map_or(inst.world.w_axis.truncate(), |(lo, hi)| {
+                inst.world.transform_point3((lo + hi) * 0.5)
+            })
     }
 
     /// The directional light a runtime draws in real time with shadows: the first

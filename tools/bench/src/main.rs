@@ -598,22 +598,35 @@ fn probes(args: &[String]) {
         exposure: 1.0,
         directional: true,
     };
-    let mut times = [Vec::new(), Vec::new()];
-    for _ in 0..rounds {
-        for (scene, t) in [&without, &with].into_iter().zip(&mut times) {
-            let f = gpu
-                .time_frames(scene, &frame, (w, h), (Default::default(), Default::default()), frames)
-                .expect("frames render");
-            t.extend(&f.main[1..]);
-        }
-    }
-    let [a, b] = times.map(median);
+    let [a, b] = scene_passes(&gpu, [&without, &with], &frame, (w, h), (frames, rounds));
     println!(
         "scene pass without probes {:.2} ms, with probes {:.2} ms: {:.3}×",
         a * 1e3,
         b * 1e3,
         b / a
     );
+}
+
+/// Median scene-pass seconds of each of `scenes` from `frame` at `size`:
+/// `rounds` interleaved rounds of `frames` frames, the first of each round
+/// (caches, pipeline compilation) left out.
+pub(crate) fn scene_passes(
+    gpu: &kiln_runtime::offscreen::Headless,
+    scenes: [&kiln_runtime::scene::SceneData; 2],
+    frame: &kiln_runtime::gpu::FrameParams,
+    size: (u32, u32),
+    (frames, rounds): (u32, usize),
+) -> [f64; 2] {
+    let mut times = [Vec::new(), Vec::new()];
+    for _ in 0..rounds {
+        for (scene, t) in scenes.into_iter().zip(&mut times) {
+            let f = gpu
+                .time_frames(scene, frame, size, (Default::default(), Default::default()), frames)
+                .expect("frames render");
+            t.extend(&f.main[1..]);
+        }
+    }
+    times.map(median)
 }
 
 fn main() {

@@ -38,21 +38,7 @@ pub fn run(args: &[String]) {
     );
     println!("| face | levels | rays | capture | per Mray | prefilter | per face texel |");
     println!("|---:|---:|---:|---:|---:|---:|---:|");
-    let bake_at = |size: u32| {
-        let settings = LightmapSettings {
-            resolution: 128,
-            samples: 16,
-            reflections: Some(ReflectionSettings {
-                probes: vec![ReflectionProbeSpec {
-                    position: centre,
-                    size: Some(size),
-                }],
-                ..Default::default()
-            }),
-            ..Default::default()
-        };
-        bake_lightmap(&scene, &settings, &NoProgress).expect("the bake runs")
-    };
+    let bake_at = |size: u32| bake_lightmap(&scene, &settings(centre, size), &NoProgress).expect("the bake runs");
     for &size in &sizes {
         let (mut capture, mut prefilter) = (Vec::new(), Vec::new());
         let mut last = None;
@@ -79,25 +65,29 @@ pub fn run(args: &[String]) {
     frame_cost(&scene_path, centre, frames, rounds);
 }
 
-/// The scene pass with the probe and the balls, against it without the probe.
-fn frame_cost(scene_path: &str, centre: [f32; 3], frames: u32, rounds: usize) {
-    use kiln_runtime::scene::SceneData;
-    let dir = tempfile::tempdir().expect("a temporary directory");
-    let out = dir.path().join("bake");
-    let settings = LightmapSettings {
+/// Small light maps (they only feed the capture) and one probe at `centre`.
+fn settings(centre: [f32; 3], size: u32) -> LightmapSettings {
+    LightmapSettings {
         resolution: 128,
         samples: 16,
         reflections: Some(ReflectionSettings {
             probes: vec![ReflectionProbeSpec {
                 position: centre,
-                size: Some(128),
+                size: Some(size),
             }],
             ..Default::default()
         }),
         ..Default::default()
-    };
+    }
+}
+
+/// The scene pass with the probe and the balls, against it without the probe.
+fn frame_cost(scene_path: &str, centre: [f32; 3], frames: u32, rounds: usize) {
+    use kiln_runtime::scene::SceneData;
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let out = dir.path().join("bake");
     let scene = kiln_scene::load(scene_path.as_ref()).expect("a scene");
-    let bake = bake_lightmap(&scene, &settings, &NoProgress).expect("the bake runs");
+    let bake = bake_lightmap(&scene, &settings(centre, 128), &NoProgress).expect("the bake runs");
     kiln_bake::lightmap::output::write(&scene, &bake, &out).expect("the bake writes");
     let stem = std::path::Path::new(scene_path).file_stem().expect("a file name");
     let gltf = out.join(stem).with_extension("gltf");
@@ -119,17 +109,7 @@ fn frame_cost(scene_path: &str, centre: [f32; 3], frames: u32, rounds: usize) {
         exposure: 1.0,
         directional: true,
     };
-    let mut times = [Vec::new(), Vec::new()];
-    for _ in 0..rounds {
-        for (scene, t) in [&without, &with].into_iter().zip(&mut times) {
-            let f = gpu
-                .time_frames(scene, &frame, (w, h), (Default::default(), Default::default()), frames)
-                .expect("frames render");
-            // The first frame warms caches and compiles pipelines.
-            t.extend(&f.main[1..]);
-        }
-    }
-    let [a, b] = times.map(median);
+    let [a, b] = crate::scene_passes(&gpu, [&without, &with], &frame, (w, h), (frames, rounds));
     println!(
         "scene pass ({}, {w}×{h}, {frames} frames × {rounds} rounds): without reflection probes {:.2} ms, with {:.2} ms: {:.3}×",
         gpu.adapter,

@@ -752,17 +752,24 @@ impl Context<'_> {
         let mut l = self.emission(m, h.tri, h.b1, h.b2);
         let albedo = self.albedo(m, h.tri, h.b1, h.b2);
         if reflect && albedo != Vec3::ZERO {
-            let (q, n) = self.geom.surface(h.tri, h.b1, h.b2);
-            let ng = if front { sh.ng } else { -sh.ng };
-            let n = if front { n } else { -n };
-            let v = Vertex {
-                p: q,
-                n: if n.dot(ng) > 0.0 { n } else { ng },
-                ng,
-            };
+            let v = self.hit_vertex(&h, front);
             l += albedo * self.path(v, sampler, s, &mut counts, None).0;
         }
         (l, h.t, false, counts.rays)
+    }
+
+    /// The path vertex at hit `h`, on the side the ray came from (`front`):
+    /// the normals flipped to that side, the shading normal no further than
+    /// the geometric one's hemisphere.
+    fn hit_vertex(&self, h: &crate::trace::Hit, front: bool) -> Vertex {
+        let ng = self.geom.shading[h.tri as usize].ng;
+        let (q, n) = self.geom.surface(h.tri, h.b1, h.b2);
+        let (ng, n) = if front { (ng, n) } else { (-ng, -n) };
+        Vertex {
+            p: q,
+            n: if n.dot(ng) > 0.0 { n } else { ng },
+            ng,
+        }
     }
 
     /// Radiance arriving at the free point `p` from direction `wo`, as a
@@ -796,14 +803,7 @@ impl Context<'_> {
         if albedo == Vec3::ZERO {
             return (l, counts.rays);
         }
-        let (q, n) = self.geom.surface(h.tri, h.b1, h.b2);
-        let ng = if front { sh.ng } else { -sh.ng };
-        let n = if front { n } else { -n };
-        let v = Vertex {
-            p: q,
-            n: if n.dot(ng) > 0.0 { n } else { ng },
-            ng,
-        };
+        let v = self.hit_vertex(&h, front);
         match lit(h.tri, h.b1, h.b2).filter(|_| front) {
             Some(e) => {
                 l += albedo * e;

@@ -20,8 +20,8 @@
 //!    L_m(n) = Σ L(l) D(h) (n·l) Ω(l) / Σ D(h) (n·l) Ω(l) with n = v = R and
 //!    h = (n + l)/|n + l| (Karis 2013's split-sum assumption), a sum over the
 //!    texels of solid-angle-weighted, box-downsampled copies of level 0: the
-//!    lobe's core (tan θ_h ≤ [`CORE`]·α, 90 % of it) from the copy whose texels
-//!    are about α/[`TEXELS_PER_ALPHA`] across, its tail out to [`TAIL`]·α
+//!    lobe's core (tan θ_h ≤ 3α: `CORE`, 90 % of it) from the copy whose texels
+//!    are about α/1.5 across (`TEXELS_PER_ALPHA`), its tail out to 14α (`TAIL`)
 //!    (99.5 %) from one 4× coarser. Deterministic, no sampling noise; within
 //!    0.3 % of the full-resolution sum on a sky of hard-edged octants.
 //! 3. SH L2 of level 0, exact per texel solid angle, for diffuse light.
