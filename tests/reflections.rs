@@ -91,13 +91,18 @@ fn an_octant_sky_fills_every_face_texel_and_each_level_is_its_ggx_filter() {
         "--sky-map",
         sky.to_str().unwrap(),
         "--reflection-probe",
-        "0.5,0,-0.25,16",
+        "0.5,0,-0.25,16@-1,-1,-1,1,1,1",
     ]);
     bake_ok(&scene, &out, &args);
     let r = ReflectionData::load(&out.join("reflections.json")).expect("reflections.json loads");
     assert_eq!(r.file.probes.len(), 2, "the node's probe, then the flag's");
     assert_eq!((r.file.probes[0].name.as_str(), r.file.probes[0].size), ("probe", 32));
     assert_eq!((r.file.probes[1].name.as_str(), r.file.probes[1].size), ("probe0", 16));
+    assert_eq!(
+        r.file.probes[1].parallax_box,
+        Some([[-1.0; 3], [1.0; 3]]),
+        "the flag's box"
+    );
     for (p, c) in r.file.probes.iter().zip(&r.cubes) {
         let size = p.size as usize;
         assert_eq!(c.levels.len(), p.levels as usize);
@@ -227,6 +232,14 @@ fn bad_reflection_probes_are_clear_errors_and_nothing_is_written() {
         ),
         (vec!["--reflection-probe", "nan,0,0"], "finite"),
         (vec!["--reflection-probe", "0,0"], "X,Y,Z"),
+        (
+            vec!["--reflection-probe", "0,0,0@1,1,1,0,2,2"],
+            "must be finite, not empty, and hold it",
+        ),
+        (
+            vec!["--reflection-probe", "0,0,0@-1,-1,-1,1,1"],
+            "6 comma-separated numbers",
+        ),
         (
             vec!["--reflection-probe", "0,0,0", "--reflection-samples", "0"],
             "--reflection-samples must be",

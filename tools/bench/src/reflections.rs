@@ -74,6 +74,7 @@ fn settings(centre: [f32; 3], size: u32) -> LightmapSettings {
             probes: vec![ReflectionProbeSpec {
                 position: centre,
                 size: Some(size),
+                parallax_box: None,
             }],
             ..Default::default()
         }),

@@ -56,12 +56,15 @@ const CORE: f32 = 3.0;
 const REFLECTION_ATLAS: u32 = 0x0001_0000;
 const DIRECTION_PAIR: u32 = 0x0c0b_e000;
 
-/// A probe asked for by `--reflection-probe x,y,z[,size]`.
+/// A probe asked for by `--reflection-probe X,Y,Z[,SIZE][@MINX,MINY,MINZ,MAXX,MAXY,MAXZ]`.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ReflectionProbeSpec {
     pub position: [f32; 3],
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub size: Option<u32>,
+    /// The world box [min, max] its reflections are parallax-corrected against.
+    #[serde(rename = "box", default, skip_serializing_if = "Option::is_none")]
+    pub parallax_box: Option<[[f32; 3]; 2]>,
 }
 
 /// How reflection probes are baked (`--reflection-probe`, `--reflection-size`,
@@ -152,7 +155,7 @@ pub fn probes(
         name: format!("probe{i}"),
         position: Vec3::from_array(p.position),
         size: p.size.unwrap_or(settings.size),
-        parallax_box: None,
+        parallax_box: p.parallax_box,
     }));
     if out.len() > MAX_REFLECTION_PROBES {
         return Err(BakeError::setting(
@@ -175,10 +178,14 @@ pub fn probes(
         }
         if let Some([a, b]) = p.parallax_box {
             let (a, b) = (Vec3::from_array(a), Vec3::from_array(b));
-            if !(p.position.cmpge(a).all() && p.position.cmple(b).all()) {
+            let holds = p.position.cmpge(a).all() && p.position.cmple(b).all();
+            if !(a.is_finite() && b.is_finite() && a.cmplt(b).all() && holds) {
                 return Err(BakeError::setting(
                     "reflection_probe",
-                    format!("'{}' at {} lies outside its box {a}..{b}", p.name, p.position),
+                    format!(
+                        "'{}' at {}: its box {a}..{b} must be finite, not empty, and hold it",
+                        p.name, p.position
+                    ),
                 ));
             }
         }

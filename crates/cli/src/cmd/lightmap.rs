@@ -128,9 +128,10 @@ pub struct LightmapArgs {
     pub probe_samples: u32,
     /// Bake a reflection probe at this point (repeatable): a GGX-prefiltered HDR cube
     /// map in reflection-<i>.ktx2, listed in reflections.json; the face size is
-    /// --reflection-size unless given. Nodes with extras.kiln.probe = "reflection"
-    /// are baked too (docs/CONVENTIONS.md, "Reflection probes").
-    #[arg(long = "reflection-probe", value_name = "X,Y,Z[,SIZE]", value_parser = parse_reflection_probe, allow_hyphen_values = true)]
+    /// --reflection-size unless given; after @, the world box [min, max] its
+    /// reflections are parallax-corrected against. Nodes with extras.kiln.probe =
+    /// "reflection" are baked too (docs/CONVENTIONS.md, "Reflection probes").
+    #[arg(long = "reflection-probe", value_name = "X,Y,Z[,SIZE][@BOX]", value_parser = parse_reflection_probe, allow_hyphen_values = true)]
     pub reflection_probes: Vec<kiln_bake::lightmap::reflection::ReflectionProbeSpec>,
     /// Face size of reflection probes that give none, in texels [default: 128].
     #[arg(long, value_name = "N")]
@@ -212,20 +213,33 @@ impl LightmapArgs {
     }
 }
 
-/// `--reflection-probe X,Y,Z[,SIZE]`.
+/// `--reflection-probe X,Y,Z[,SIZE][@MINX,MINY,MINZ,MAXX,MAXY,MAXZ]`.
 fn parse_reflection_probe(s: &str) -> Result<kiln_bake::lightmap::reflection::ReflectionProbeSpec, String> {
-    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    let numbers = |t: &str, n: usize| -> Result<Vec<f32>, String> {
+        let v: Vec<&str> = t.split(',').map(str::trim).collect();
+        if v.len() != n {
+            return Err(format!("'{t}': expected {n} comma-separated numbers"));
+        }
+        v.iter()
+            .map(|x| {
+                x.parse::<f32>()
+                    .ok()
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| format!("'{x}': expected a finite number"))
+            })
+            .collect()
+    };
+    let (point, bounds) = match s.split_once('@') {
+        Some((p, b)) => (p, Some(b)),
+        None => (s, None),
+    };
+    let parts: Vec<&str> = point.split(',').map(str::trim).collect();
     if parts.len() != 3 && parts.len() != 4 {
-        return Err(format!("'{s}': expected X,Y,Z or X,Y,Z,SIZE"));
+        return Err(format!(
+            "'{s}': expected X,Y,Z or X,Y,Z,SIZE, then optionally @MINX,MINY,MINZ,MAXX,MAXY,MAXZ"
+        ));
     }
-    let mut position = [0.0f32; 3];
-    for (p, v) in position.iter_mut().zip(&parts) {
-        *p = v
-            .parse::<f32>()
-            .ok()
-            .filter(|x| x.is_finite())
-            .ok_or_else(|| format!("'{v}': expected a finite number"))?;
-    }
+    let p = numbers(&parts[..3].join(","), 3)?;
     let size = match parts.get(3) {
         Some(v) => Some(
             v.parse::<u32>()
@@ -233,7 +247,18 @@ fn parse_reflection_probe(s: &str) -> Result<kiln_bake::lightmap::reflection::Re
         ),
         None => None,
     };
-    Ok(kiln_bake::lightmap::reflection::ReflectionProbeSpec { position, size })
+    let parallax_box = match bounds {
+        Some(b) => {
+            let v = numbers(b, 6)?;
+            Some([[v[0], v[1], v[2]], [v[3], v[4], v[5]]])
+        }
+        None => None,
+    };
+    Ok(kiln_bake::lightmap::reflection::ReflectionProbeSpec {
+        position: [p[0], p[1], p[2]],
+        size,
+        parallax_box,
+    })
 }
 
 /// `--light-mode NAME=MODE`.
