@@ -253,16 +253,7 @@ impl ReflectionData {
             ));
         }
         for (p, c) in self.file.probes.iter().zip(&self.cubes) {
-            c.check()?;
-            if c.faces != 6 || c.width != p.size || c.levels.len() != p.levels as usize {
-                return Err(format!(
-                    "probe '{}': its cube map is not 6 faces of {}² in {} levels",
-                    p.name, p.size, p.levels
-                ));
-            }
-            if c.levels.iter().flatten().flatten().any(|v| !v.is_finite()) {
-                return Err(format!("probe '{}': a texel is NaN or Inf", p.name));
-            }
+            p.check_cube(c)?;
         }
         Ok(())
     }

@@ -127,6 +127,29 @@ impl ReflectionFile {
     }
 }
 
+impl ReflectionProbe {
+    /// Whether `image` is this probe's cube map: 6 faces of `size`², `levels`
+    /// levels of the right sizes, every texel finite.
+    pub fn check_cube(&self, image: &crate::ktx::Image) -> Result<(), String> {
+        image.check()?;
+        if image.faces != 6 || image.width != self.size || image.levels.len() != self.levels as usize {
+            return Err(format!(
+                "{} faces of {}² in {} levels; probe '{}' is 6 of {}² in {}",
+                image.faces,
+                image.width,
+                image.levels.len(),
+                self.name,
+                self.size,
+                self.levels
+            ));
+        }
+        if image.levels.iter().flatten().flatten().any(|v| !v.is_finite()) {
+            return Err(format!("probe '{}': a texel is NaN or Inf", self.name));
+        }
+        Ok(())
+    }
+}
+
 /// MIP levels of a face of `size` texels: down to [`SMALLEST_FACE`] (one level
 /// for faces no larger).
 pub fn levels_for(size: u32) -> u32 {
@@ -203,22 +226,7 @@ pub fn read(path: &std::path::Path) -> Result<(ReflectionFile, Vec<crate::ktx::I
         let limit = 6 * 8 * (p.size as u64).pow(2) * 4 / 3 + 4096;
         let bytes = read_bounded(&cube_path, limit)?;
         let image = crate::ktx::read_rgba16f(&bytes, p.size).map_err(|m| bad(&cube_path, m))?;
-        if image.faces != 6 || image.width != p.size || image.levels.len() != p.levels as usize {
-            return Err(bad(
-                &cube_path,
-                format!(
-                    "{} faces of {}² in {} levels; reflections.json says 6 of {}² in {}",
-                    image.faces,
-                    image.width,
-                    image.levels.len(),
-                    p.size,
-                    p.levels
-                ),
-            ));
-        }
-        if image.levels.iter().flatten().flatten().any(|v| !v.is_finite()) {
-            return Err(bad(&cube_path, "a texel is NaN or Inf".into()));
-        }
+        p.check_cube(&image).map_err(|m| bad(&cube_path, m))?;
         cubes.push(image);
     }
     Ok((file, cubes))

@@ -42,10 +42,10 @@ fn main() {
     };
     App::new()
         .add_plugins(DefaultPlugins.set(AssetPlugin {
-            file_path: dir,
+            file_path: dir.clone(),
             ..default()
         }))
-        .insert_resource(Bake(gltf))
+        .insert_resource(Bake { dir, gltf })
         .add_systems(Startup, (setup, spawn_probes))
         .add_systems(Update, (attach_kiln_lightmaps, remove_baked_lights))
         .run();
@@ -93,13 +93,16 @@ fn check(dir: &str) -> i32 {
     i32::from(failed)
 }
 
-/// The bake's glTF, relative to the asset root.
+/// The bake's directory (the asset root) and its glTF, relative to it.
 #[derive(Resource)]
-struct Bake(String);
+struct Bake {
+    dir: String,
+    gltf: String,
+}
 
 fn setup(mut commands: Commands, assets: Res<AssetServer>, bake: Res<Bake>) {
     commands.spawn(SceneRoot(
-        assets.load(GltfAssetLabel::Scene(0).from_asset(bake.0.clone())),
+        assets.load(GltfAssetLabel::Scene(0).from_asset(bake.gltf.clone())),
     ));
     // The camera of the README's demo picture, exposure factor 1.
     commands.spawn((
@@ -176,9 +179,9 @@ fn vec3(v: &serde_json::Value) -> Option<Vec3> {
 }
 
 /// The bake's light probes and reflection probes as Bevy light probes.
-fn spawn_probes(mut commands: Commands, assets: Res<AssetServer>) {
-    let dir = std::env::args().nth(1).unwrap_or_default();
-    if let Some(p) = bake_json(&dir, "probes.json") {
+fn spawn_probes(mut commands: Commands, assets: Res<AssetServer>, bake: Res<Bake>) {
+    let dir = &bake.dir;
+    if let Some(p) = bake_json(dir, "probes.json") {
         // docs/CONVENTIONS.md, "Light probes": the unit cube over the probes' cells.
         let g = &p["grid"];
         if let (Some(origin), Some(spacing)) = (vec3(&g["origin"]), g["spacing"].as_f64()) {
@@ -196,7 +199,7 @@ fn spawn_probes(mut commands: Commands, assets: Res<AssetServer>) {
             ));
         }
     }
-    let Some(r) = bake_json(&dir, "reflections.json") else {
+    let Some(r) = bake_json(dir, "reflections.json") else {
         return;
     };
     for probe in r["probes"].as_array().into_iter().flatten() {

@@ -62,7 +62,7 @@ pub fn run(args: &[String]) {
             p / texels * 1e6
         );
     }
-    frame_cost(&scene_path, centre, frames, rounds);
+    frame_cost(&scene, &scene_path, centre, (frames, rounds));
 }
 
 /// Small light maps (they only feed the capture) and one probe at `centre`.
@@ -83,13 +83,12 @@ fn settings(centre: [f32; 3], size: u32) -> LightmapSettings {
 }
 
 /// The scene pass with the probe and the balls, against it without the probe.
-fn frame_cost(scene_path: &str, centre: [f32; 3], frames: u32, rounds: usize) {
+fn frame_cost(scene: &kiln_scene::Scene, scene_path: &str, centre: [f32; 3], (frames, rounds): (u32, usize)) {
     use kiln_runtime::scene::SceneData;
     let dir = tempfile::tempdir().expect("a temporary directory");
     let out = dir.path().join("bake");
-    let scene = kiln_scene::load(scene_path.as_ref()).expect("a scene");
-    let bake = bake_lightmap(&scene, &settings(centre, 128), &NoProgress).expect("the bake runs");
-    kiln_bake::lightmap::output::write(&scene, &bake, &out).expect("the bake writes");
+    let bake = bake_lightmap(scene, &settings(centre, 128), &NoProgress).expect("the bake runs");
+    kiln_bake::lightmap::output::write(scene, &bake, &out).expect("the bake writes");
     let stem = std::path::Path::new(scene_path).file_stem().expect("a file name");
     let gltf = out.join(stem).with_extension("gltf");
     let mut with = SceneData::load_baked(&gltf).expect("the baked glTF loads");
