@@ -22,6 +22,7 @@ mod reflections;
 mod shadows;
 mod shards;
 mod skips;
+mod sparse;
 mod stress;
 mod threejs;
 mod unwrap;

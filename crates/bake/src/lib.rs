@@ -38,7 +38,7 @@ pub mod trace;
 
 pub use error::BakeError;
 pub use lightmap::{
-    Atlas, AtlasStats, BakeStats, Estimator, LightmapBake, LightmapSettings, Plan, Skipped, SkippedLight, SkippedNode,
-    Timings, bake_lightmap, plan_layout,
+    Atlas, AtlasStats, BakeStats, Estimator, Indirect, LightmapBake, LightmapSettings, Plan, Skipped, SkippedLight,
+    SkippedNode, Timings, bake_lightmap, plan_layout,
 };
 pub use texel::driver::{NoProgress, Progress};

@@ -209,6 +209,19 @@ fn skipped(bake: &kiln_bake::LightmapBake, settings: &kiln_bake::LightmapSetting
             s.samples_traced as f64 / s.texels.max(1) as f64
         );
     }
+    if let Some(sp) = &s.sparse {
+        println!(
+            "  sparse indirect: traced at {} sites, {} checks and {} refined texels ({} paths each, spacing {}; {} of {} checks disagreed), interpolated at {} texels",
+            sp.sites,
+            sp.checks,
+            sp.refined,
+            sp.site_samples,
+            sp.spacing,
+            sp.disagreeing_checks,
+            sp.checks,
+            sp.interpolated
+        );
+    }
     if !bake.directional.is_none() {
         let why = if settings.directional == Directional::Auto {
             " (auto: light-mapped materials have normal maps)"

@@ -1,5 +1,5 @@
 //! `kiln-bench curve [--resolution N] [--reference-samples N] [--repeat N] [--out DIR] [--scenes a,b]
-//!  [--samplings fixed,adaptive,…] [--ladder 16,32,… --targets 0.1,0.05,…] [--plot CSV]`
+//!  [--samplings fixed,adaptive,…] [--ladder 16,32,… --targets 0.1,0.05,…] [--spacing N] [--plot CSV]`
 //!
 //! `--plot CSV` redraws the plot from an earlier run's CSV without baking.
 //!
@@ -20,15 +20,17 @@
 //!
 //! Rows (`--samplings`): `fixed` (the path estimator, `samples` everywhere: the
 //! default before issue 11), `adaptive` (`--target-error`, a 4096 cap), `denoised`
-//! (fixed, then the denoiser), `cache` (the radiance-cache estimator) and
-//! `cache+denoised` (today's default). Each point is the median time of `--repeat`
+//! (fixed, then the denoiser), `cache` (the radiance-cache estimator),
+//! `cache+denoised` (today's default), and `cache+sparse` and
+//! `cache+sparse+denoised` (`--indirect sparse`, sites `--spacing` texels apart,
+//! default 3). Each point is the median time of `--repeat`
 //! runs. Per row: time, rays, Mrays/s per thread, relative RMSE, mean bias and
 //! bake.json's estimate; then each row's time to reach 3 % and 1.5 % and its
 //! speed-up over fixed sampling. Writes DIR/curve.csv and DIR/curve.png: log-log,
 //! time on x, error on y, with a 1/√t line through each scene's first fixed point.
 
 use glam::{DVec3, Vec3};
-use kiln_bake::{Estimator, LightmapBake, LightmapSettings, NoProgress, bake_lightmap};
+use kiln_bake::{Estimator, Indirect, LightmapBake, LightmapSettings, NoProgress, bake_lightmap};
 use std::path::{Path, PathBuf};
 
 /// Per-texel reference E/π (None: not compared), and the reference's own
@@ -230,15 +232,21 @@ enum Sampling {
     Cache,
     /// `--estimator cache --denoise on`.
     CacheDenoised,
+    /// `--estimator cache --indirect sparse --denoise off`.
+    CacheSparse,
+    /// `--estimator cache --indirect sparse --denoise on`.
+    CacheSparseDenoised,
 }
 
 impl Sampling {
-    const ALL: [Sampling; 5] = [
+    const ALL: [Sampling; 7] = [
         Sampling::Fixed,
         Sampling::Adaptive,
         Sampling::Denoised,
         Sampling::Cache,
         Sampling::CacheDenoised,
+        Sampling::CacheSparse,
+        Sampling::CacheSparseDenoised,
     ];
 
     fn name(self) -> &'static str {
@@ -248,6 +256,8 @@ impl Sampling {
             Sampling::Denoised => "denoised",
             Sampling::Cache => "cache",
             Sampling::CacheDenoised => "cache+denoised",
+            Sampling::CacheSparse => "cache+sparse",
+            Sampling::CacheSparseDenoised => "cache+sparse+denoised",
         }
     }
 
@@ -256,7 +266,7 @@ impl Sampling {
     }
 
     /// The bake settings of one point at `budget` (spp, or the target error).
-    fn settings(self, base: &LightmapSettings, budget: f64) -> LightmapSettings {
+    fn settings(self, base: &LightmapSettings, budget: f64, spacing: u32) -> LightmapSettings {
         match self {
             Sampling::Adaptive => LightmapSettings {
                 samples: 4096,
@@ -267,11 +277,19 @@ impl Sampling {
             },
             _ => LightmapSettings {
                 samples: budget as u32,
-                denoise: matches!(self, Sampling::Denoised | Sampling::CacheDenoised),
-                estimator: if matches!(self, Sampling::Cache | Sampling::CacheDenoised) {
-                    Estimator::Cache
-                } else {
+                denoise: matches!(
+                    self,
+                    Sampling::Denoised | Sampling::CacheDenoised | Sampling::CacheSparseDenoised
+                ),
+                estimator: if matches!(self, Sampling::Fixed | Sampling::Denoised) {
                     Estimator::Path
+                } else {
+                    Estimator::Cache
+                },
+                indirect: if matches!(self, Sampling::CacheSparse | Sampling::CacheSparseDenoised) {
+                    Indirect::Sparse { spacing }
+                } else {
+                    Indirect::Dense
                 },
                 ..base.clone()
             },
@@ -300,6 +318,7 @@ pub fn run(args: &[String]) {
     let mut targets: Option<Vec<f32>> = None;
     let mut ladder: Option<Vec<u32>> = None;
     let mut samplings: Vec<Sampling> = Sampling::ALL.to_vec();
+    let mut spacing = kiln_bake::lightmap::sparse::DEFAULT_SPACING;
     let mut it = args.iter();
     while let Some(a) = it.next() {
         let mut val = || it.next().cloned().unwrap_or_else(|| panic!("{a} needs a value"));
@@ -307,6 +326,7 @@ pub fn run(args: &[String]) {
             "--resolution" => res = val().parse().expect("--resolution N"),
             "--reference-samples" => ref_spp = val().parse().expect("--reference-samples N"),
             "--repeat" => repeat = val().parse().expect("--repeat N"),
+            "--spacing" => spacing = val().parse().expect("--spacing N"),
             "--out" => out = PathBuf::from(val()),
             "--targets" => targets = Some(val().split(',').map(|v| v.parse().expect("--targets a,b")).collect()),
             "--ladder" => ladder = Some(val().split(',').map(|v| v.parse().expect("--ladder a,b")).collect()),
@@ -463,7 +483,7 @@ pub fn run(args: &[String]) {
             budgets.into_iter().map(move |b| (sampling, b))
         });
         for (sampling, budget) in runs {
-            let s = sampling.settings(&case.base, budget);
+            let s = sampling.settings(&case.base, budget, spacing);
             let (b, time) = crate::timed(repeat, || bake_lightmap(&case.scene, &s, &NoProgress).expect("bake"));
             let p = Point {
                 scene: case.name,
@@ -618,8 +638,15 @@ fn plot(points: &[Point], path: &Path, res: u32, threads: usize) -> Result<(), S
                 }
                 let label = format!("{name}, {}", sampling.name());
                 let style = c.stroke_width(if adaptive { 3 } else { 2 });
-                if matches!(sampling, Sampling::Denoised | Sampling::CacheDenoised) {
-                    let (dash, gap) = if sampling == Sampling::Denoised { (2, 4) } else { (5, 2) };
+                if matches!(
+                    sampling,
+                    Sampling::Denoised | Sampling::CacheDenoised | Sampling::CacheSparseDenoised
+                ) {
+                    let (dash, gap) = match sampling {
+                        Sampling::Denoised => (2, 4),
+                        Sampling::CacheDenoised => (5, 2),
+                        _ => (10, 3),
+                    };
                     chart
                         .draw_series(DashedLineSeries::new(pts.clone(), dash, gap, c.stroke_width(2)))
                         .map_err(|e| e.to_string())?

@@ -47,7 +47,7 @@
 use super::integrate::{Context, TexelResult};
 use super::links::{LIFT, TexelLinks};
 use super::shard::Scope;
-use super::{LightmapSettings, Plan, adaptive};
+use super::{Indirect, LightmapSettings, Plan, adaptive};
 use crate::texel::driver::{self, Progress};
 use crate::texel::geometry::Geometry;
 use crate::texel::raster::AtlasRaster;
@@ -82,6 +82,8 @@ pub struct Passes {
     pub links: TexelLinks,
     /// Samples traced by the passes before the last.
     pub cache_samples: u64,
+    /// `--indirect sparse`: what the last pass traced.
+    pub sparse: Option<super::sparse::SparseStats>,
 }
 
 /// Trace the passes (see the module docs): two independent chains of passes 0 …
@@ -160,13 +162,20 @@ pub fn trace_passes(
         second_from: settings.target_error.is_none().then_some(settings.samples / 2),
         ..*ctx
     };
-    let results = match settings.target_error {
-        None => driver::run(rasters, "tracing", scope.total(rasters), progress, |at| {
+    let mut sparse = None;
+    let results = match (settings.target_error, settings.indirect) {
+        // Validated: sparse indirect light is a whole bake's, with fixed samples.
+        (None, Indirect::Sparse { spacing }) => {
+            let s = super::sparse::trace(&last, rasters, Some(&starts), Some(&links), spacing, progress);
+            sparse = Some(s.stats);
+            s.results
+        }
+        (None, Indirect::Dense) => driver::run(rasters, "tracing", scope.total(rasters), progress, |at| {
             let mut start = starts[at.atlas as usize][at.index].filter(|_| scope.owns(at))?;
             start.rays = 0;
             Some(last.bake_from(start, at.atlas, at.x, at.y))
         }),
-        Some(target) => adaptive::sample(&last, rasters, settings, target, scope, progress),
+        (Some(target), _) => adaptive::sample(&last, rasters, settings, target, scope, progress),
     };
     drop(caches);
     // The earlier passes' and the links' rays count as this bake's, and the shared
@@ -176,6 +185,7 @@ pub fn trace_passes(
         extra_rays: rays + links.rays + start_rays,
         links,
         cache_samples: samples,
+        sparse,
     }
 }
 

@@ -70,6 +70,25 @@ pub struct Context<'a> {
     pub receiver_mixed: bool,
     /// Count each texel's samples that see each mixed light ([`Punctual::mask`]).
     pub shadowmask: bool,
+    /// Which part of each path sample's light to gather (see [`Part`]).
+    pub part: Part,
+}
+
+/// The two parts of a path sample's light, which add up to the whole sample
+/// exactly (same sampler dimensions), so that sparse indirect light
+/// ([`super::sparse`]) can trace them at different texels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Part {
+    /// Everything.
+    All,
+    /// The receiver's own direct light: next-event estimation at the receiver,
+    /// and what its first BSDF ray sees directly (the sky where it escapes,
+    /// MIS-weighted emission where it hits an emitter). Shadows and sky
+    /// occlusion live here.
+    Direct,
+    /// The rest: the light reflected at the first hit (the radiance cache's
+    /// value, or the path on from there).
+    Indirect,
 }
 
 /// Sampler dimension pair of the point in the texel's footprint (apart from the
@@ -179,11 +198,29 @@ impl TexelResult {
 
     /// Replace the value by a filtered one, with the estimated squared noise (RGB)
     /// of the filtered value, which [`Self::err2`] then returns, and an estimate
-    /// of its squared bias, [`Self::bias2`] (see the denoise module).
+    /// of the squared bias the filter adds to [`Self::bias2`] (see the denoise
+    /// module; a sparse bake's interpolation bias stays in it).
     pub fn set_filtered(&mut self, value: Vec3, noise2: f32, bias2: f32) {
         self.value = value;
         self.filtered_err2 = Some(noise2);
-        self.bias2 = bias2;
+        self.bias2 += bias2;
+    }
+
+    /// The checkpoint's mean (see [`Self::checkpoint`]).
+    pub fn half_mean(&self) -> Vec3 {
+        self.half
+    }
+
+    /// Add light traced or interpolated apart from this texel's samples (the
+    /// indirect part of [`super::sparse`]): its mean, its checkpoint mean (at
+    /// half of its own samples, as this texel's is), its L1, the rays it took and
+    /// an estimate of its squared bias.
+    pub(crate) fn add_part(&mut self, value: Vec3, half: Vec3, l1: L1, rays: u64, bias2: f32) {
+        self.value += value;
+        self.half += half;
+        self.l1 = self.l1 + l1;
+        self.rays += rays;
+        self.bias2 += bias2;
     }
 
     /// The filter's estimated squared bias (RGB), 0 when not filtered: estimated
@@ -851,7 +888,9 @@ impl Context<'_> {
         for depth in 0..=self.bounces {
             let pair = depth * 4;
             let d = dir.as_deref_mut().filter(|_| depth == 0);
-            l += self.direct(v, beta * albedo * FRAC_1_PI, sampler, (s, pair, depth == 0), counts, d);
+            if depth > 0 || self.part != Part::Indirect {
+                l += self.direct(v, beta * albedo * FRAC_1_PI, sampler, (s, pair, depth == 0), counts, d);
+            }
 
             // BSDF sampling: f·cos/pdf = albedo for a Lambertian surface.
             let (t, b) = onb(v.n);
@@ -867,11 +906,13 @@ impl Context<'_> {
             beta *= albedo;
             counts.rays += 1;
             let Some(h) = self.tracer.closest_hit(offset_ray_origin(v.p, v.ng), wo, f32::INFINITY) else {
-                let w = match self.sky {
-                    Sky::Map(m) => power_heuristic(pdf_b, m.pdf(wo)),
-                    Sky::Constant(_) => 1.0,
-                };
-                l += beta * self.sky.eval(wo) * w;
+                if depth > 0 || self.part != Part::Indirect {
+                    let w = match self.sky {
+                        Sky::Map(m) => power_heuristic(pdf_b, m.pdf(wo)),
+                        Sky::Constant(_) => 1.0,
+                    };
+                    l += beta * self.sky.eval(wo) * w;
+                }
                 break;
             };
             let sh = &self.geom.shading[h.tri as usize];
@@ -883,10 +924,10 @@ impl Context<'_> {
                 break;
             }
             let le = self.emission(m, h.tri, h.b1, h.b2);
-            if le != Vec3::ZERO {
+            if le != Vec3::ZERO && (depth > 0 || self.part != Part::Indirect) {
                 l += beta * le * self.emission_weight(v, wo, pdf_b, &h);
             }
-            if depth == self.bounces {
+            if depth == self.bounces || self.part == Part::Direct {
                 break;
             }
             let (p, n) = self.geom.surface(h.tri, h.b1, h.b2);

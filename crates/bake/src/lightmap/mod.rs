@@ -30,10 +30,11 @@ pub mod reduce;
 pub mod reflection;
 pub mod settings;
 pub mod shard;
+pub mod sparse;
 pub mod unwrap;
 
 pub use plan::{Plan, plan_layout};
-pub use settings::{Estimator, LightmapSettings};
+pub use settings::{Estimator, Indirect, LightmapSettings};
 
 use crate::BakeError;
 use crate::texel::driver::{self, Progress};
@@ -121,6 +122,10 @@ pub struct BakeStats {
     /// `--estimator cache`: samples traced by the passes before the last.
     #[serde(default)]
     pub cache_samples: u64,
+    /// `--indirect sparse`: the sites, checks and refined texels that traced
+    /// indirect light, and the texels that interpolated it. Absent when dense.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sparse: Option<sparse::SparseStats>,
 }
 
 /// What the bake skipped, and why (the end-of-bake summary and bake.json `skipped`).
@@ -219,6 +224,12 @@ pub fn bake_shard(
     shard: shard::Shard,
     progress: &dyn Progress,
 ) -> Result<part::LightmapPart, BakeError> {
+    if settings.indirect != Indirect::Dense {
+        return Err(BakeError::setting(
+            "indirect",
+            "sparse interpolates between texels of every shard: shards bake --indirect dense",
+        ));
+    }
     let setup = Setup::new(scene, settings)?;
     let partition = shard::Partition::new(&setup.plan.rasters, shard.count);
     let traced = setup.trace(Scope::Shard(&partition, shard.index), progress);
@@ -348,6 +359,7 @@ impl<'s> Setup<'s> {
             directional: !self.directional.is_none(),
             receiver_mixed: false,
             shadowmask: !self.lights.mask_channels.is_empty(),
+            part: integrate::Part::All,
         };
         let t = Instant::now();
         let mut traced = if settings.estimator == Estimator::Cache && settings.bounces > 0 {
@@ -355,24 +367,38 @@ impl<'s> Setup<'s> {
             Traced {
                 results: passes.results,
                 cache_samples: passes.cache_samples,
+                sparse: passes.sparse,
                 regions: Some(passes.links.atlases.into_iter().map(|a| a.regions).collect()),
                 extra_rays: passes.extra_rays,
                 trace_s: 0.0,
             }
         } else {
             let rasters = &plan.rasters;
-            let results = match settings.target_error {
-                None => driver::run(rasters, "tracing", scope.total(rasters), progress, |at| {
+            let (mut sparse, mut regions, mut extra_rays) = (None, None, 0);
+            let results = match (settings.target_error, settings.indirect) {
+                // Validated: sparse indirect light is a whole bake's, with fixed samples.
+                (None, Indirect::Sparse { spacing }) if settings.bounces > 0 => {
+                    let s = sparse::trace(&ctx, rasters, None, None, spacing, progress);
+                    sparse = Some(s.stats);
+                    // Its links are the denoiser's regions too.
+                    if let Some(l) = s.built {
+                        extra_rays = l.rays;
+                        regions = Some(l.atlases.into_iter().map(|a| a.regions).collect());
+                    }
+                    s.results
+                }
+                (None, _) => driver::run(rasters, "tracing", scope.total(rasters), progress, |at| {
                     let ts = rasters[at.atlas as usize].texels[at.index].filter(|_| scope.owns(at))?;
                     Some(ctx.bake_texel(&ts, at.atlas, at.x, at.y))
                 }),
-                Some(target) => adaptive::sample(&ctx, rasters, settings, target, scope, progress),
+                (Some(target), _) => adaptive::sample(&ctx, rasters, settings, target, scope, progress),
             };
             Traced {
                 results,
                 cache_samples: 0,
-                regions: None,
-                extra_rays: 0,
+                sparse,
+                regions,
+                extra_rays,
                 trace_s: 0.0,
             }
         };
@@ -427,6 +453,7 @@ impl<'s> Setup<'s> {
             // A mixed light's light reflected at the hit is the probe's indirect light.
             receiver_mixed: true,
             shadowmask: false,
+            part: integrate::Part::All,
         }
     }
 
@@ -494,6 +521,7 @@ impl<'s> Setup<'s> {
         timings.dilate = t.elapsed().as_secs_f64();
         let stats = BakeStats {
             cache_samples: traced.cache_samples,
+            sparse: traced.sparse.clone(),
             ..BakeStats::of(&plan, &reduced, timings.trace)
         };
         skipped.light_samples_culled = reduced.culled;
@@ -608,6 +636,7 @@ impl BakeStats {
             dropped_samples: reduced.dropped_samples,
             samples_traced: reduced.samples_traced,
             cache_samples: 0,
+            sparse: None,
         }
     }
 }
@@ -622,6 +651,8 @@ pub struct Traced {
     pub regions: Option<Vec<Vec<u32>>>,
     pub extra_rays: u64,
     pub trace_s: f64,
+    /// `--indirect sparse`: what the last pass traced.
+    pub sparse: Option<sparse::SparseStats>,
 }
 
 /// Stage 6: denoise every atlas within its regions of texels that see each other,

@@ -489,5 +489,7 @@ pub fn assemble(parts: &[LightmapPart], rasters: &[AtlasRaster], partition: &Par
         regions,
         extra_rays: r.extra_rays,
         trace_s: 0.0,
+        // Shards bake dense indirect light.
+        sparse: None,
     })
 }

@@ -89,6 +89,37 @@ pub struct LightmapSettings {
     /// nodes are baked with the defaults when None. Absent from manifests when None.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reflections: Option<super::reflection::ReflectionSettings>,
+    /// Where the last pass traces indirect light (`--indirect`, see
+    /// [`super::sparse`]). Absent from manifests when dense (every texel).
+    #[serde(default, skip_serializing_if = "Indirect::is_dense")]
+    pub indirect: Indirect,
+}
+
+/// Where the last pass traces indirect light (`--indirect`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Indirect {
+    /// At every texel, with its own samples.
+    #[default]
+    Dense,
+    /// At sites `spacing` texels apart (and where checks between them
+    /// disagree), interpolated over each chart's constrained Delaunay
+    /// triangulation; direct light stays per texel (see [`super::sparse`]).
+    Sparse { spacing: u32 },
+}
+
+impl Indirect {
+    fn is_dense(&self) -> bool {
+        *self == Indirect::Dense
+    }
+
+    /// The flag's spelling of the mode (`dense`, `sparse`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Indirect::Dense => "dense",
+            Indirect::Sparse { .. } => "sparse",
+        }
+    }
 }
 
 /// How a bake estimates indirect light (`--estimator`).
@@ -145,6 +176,7 @@ impl Default for LightmapSettings {
             mixed: MixedMode::BakedIndirect,
             probes: None,
             reflections: None,
+            indirect: Indirect::Dense,
         }
     }
 }
@@ -185,6 +217,21 @@ impl LightmapSettings {
                 "bounces",
                 format!("must be at most {MAX_BOUNCES}, got {}", self.bounces),
             ));
+        }
+        if let Indirect::Sparse { spacing } = self.indirect {
+            let max = super::sparse::MAX_SPACING;
+            if !(2..=max).contains(&spacing) {
+                return Err(BakeError::setting(
+                    "indirect_spacing",
+                    format!("must be 2..={max}, got {spacing}"),
+                ));
+            }
+            if self.target_error.is_some() {
+                return Err(BakeError::setting(
+                    "indirect",
+                    "sparse traces a fixed number of samples per site: it does not combine with a target error",
+                ));
+            }
         }
         if let Some(p) = &self.probes {
             p.validate()?;

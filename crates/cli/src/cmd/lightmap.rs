@@ -7,7 +7,7 @@ use kiln_bake::io::compact::Encoding;
 use kiln_bake::lightmap::directional::Directional;
 use kiln_bake::lightmap::lights::MixedMode;
 use kiln_bake::lightmap::shard::Shard;
-use kiln_bake::{Estimator, LightmapSettings};
+use kiln_bake::{Estimator, Indirect, LightmapSettings};
 use kiln_scene::LightMode;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -91,6 +91,15 @@ pub struct LightmapArgs {
     /// pass's light maps; `path` traces every sample to its end (unbiased: reference bakes).
     #[arg(long, value_enum, default_value = "cache")]
     pub estimator: EstimatorArg,
+    /// Where the last pass traces indirect light: `dense` at every texel; `sparse` at
+    /// sites --indirect-spacing texels apart (more samples each, refined where checks
+    /// between them disagree), interpolated within each chart over a constrained Delaunay
+    /// triangulation; direct light and shadows stay per texel (docs/CONVENTIONS.md).
+    #[arg(long, value_enum, default_value = "dense")]
+    pub indirect: IndirectArg,
+    /// Texels between sparse indirect sites (2..=16).
+    #[arg(long, value_name = "N", default_value_t = kiln_bake::lightmap::sparse::DEFAULT_SPACING)]
+    pub indirect_spacing: u32,
     /// Spread each texel's samples over its square (the part its chart covers, outside
     /// geometry): box-filtered texels, antialiased shadow and contact edges; off samples
     /// every path from the texel's one sample point.
@@ -168,6 +177,12 @@ impl LightmapArgs {
             estimator: match self.estimator {
                 EstimatorArg::Path => Estimator::Path,
                 EstimatorArg::Cache => Estimator::Cache,
+            },
+            indirect: match self.indirect {
+                IndirectArg::Dense => Indirect::Dense,
+                IndirectArg::Sparse => Indirect::Sparse {
+                    spacing: self.indirect_spacing,
+                },
             },
             encodings: {
                 let mut e: Vec<Encoding> = self
@@ -282,6 +297,13 @@ pub enum MixedArg {
 pub enum EstimatorArg {
     Path,
     Cache,
+}
+
+/// `--indirect` values (kiln_bake::Indirect).
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum IndirectArg {
+    Dense,
+    Sparse,
 }
 
 /// `--directional` values (kiln_bake::lightmap::directional::Directional).
