@@ -589,7 +589,7 @@ fn plot(points: &[Point], path: &Path, res: u32, threads: usize) -> Result<(), S
         .ok_or("DejaVuSans.ttf not found (apt-get install fonts-dejavu-core)")?;
     plotters::style::register_font("sans-serif", FontStyle::Normal, Box::leak(font.into_boxed_slice()))
         .map_err(|_| "bad font file")?;
-    let (w, h) = (960u32, 640u32);
+    let (w, h) = (1280u32, 760u32);
     let mut buf = vec![255u8; (w * h * 3) as usize];
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
@@ -608,7 +608,8 @@ fn plot(points: &[Point], path: &Path, res: u32, threads: usize) -> Result<(), S
             .margin(16)
             .x_label_area_size(44)
             .y_label_area_size(64)
-            .build_cartesian_2d((t0 * 0.8..t1 * 1.25).log_scale(), (e0 * 0.8..e1 * 1.25).log_scale())
+            // Room on the right for the legend.
+            .build_cartesian_2d((t0 * 0.8..t1 * 12.0).log_scale(), (e0 * 0.8..e1 * 1.25).log_scale())
             .map_err(|e| e.to_string())?;
         chart
             .configure_mesh()
@@ -681,6 +682,15 @@ fn plot(points: &[Point], path: &Path, res: u32, threads: usize) -> Result<(), S
                     chart
                         .draw_series(pts.iter().map(|&p| TriangleMarker::new(p, 6, c.filled())))
                         .map_err(|e| e.to_string())?;
+                } else if sampling == Sampling::CacheSparse {
+                    chart
+                        .draw_series(LineSeries::new(pts.clone(), c.stroke_width(1)))
+                        .map_err(|e| e.to_string())?
+                        .label(label)
+                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(1)));
+                    chart
+                        .draw_series(pts.iter().map(|&p| Circle::new(p, 5, c.stroke_width(2))))
+                        .map_err(|e| e.to_string())?;
                 } else {
                     chart
                         .draw_series(LineSeries::new(pts.clone(), style))
@@ -704,7 +714,7 @@ fn plot(points: &[Point], path: &Path, res: u32, threads: usize) -> Result<(), S
         }
         chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::LowerLeft)
+            .position(SeriesLabelPosition::UpperRight)
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .label_font(("sans-serif", 14))
