@@ -322,14 +322,17 @@ fn sealed_room_does_not_leak_sun_or_sky() {
     // validity the texels straddling the floor line see the sky from underneath and
     // bilinear filtering would draw a bright line along the base of every wall.
     // The same holds for the radiance cache: a cached hit reads only valid texels
-    // of its own chart, so no light leaks in through the cache either.
+    // of its own chart, so no light leaks in through the cache either; and for
+    // sparse indirect light, which interpolates only within a region (the floor
+    // runs under the walls: one chart, split into regions by them).
     let dir = tempfile::tempdir().unwrap();
     let (s, floor) = sealed_room(0.02);
     let path = write_scene(&s, dir.path(), "room.gltf");
-    for estimator in ["path", "cache"] {
+    for (estimator, indirect) in [("path", "dense"), ("cache", "dense"), ("cache", "sparse")] {
+        let name = format!("{estimator}-{indirect}");
         let bake = bake_ok(
             &path,
-            &dir.path().join(estimator),
+            &dir.path().join(&name),
             &[
                 "--resolution",
                 "128",
@@ -341,9 +344,11 @@ fn sealed_room_does_not_leak_sun_or_sky() {
                 "0.3,0.4,0.6",
                 "--estimator",
                 estimator,
+                "--indirect",
+                indirect,
             ],
         );
-        check_sealed_room(&s, floor, &bake, estimator);
+        check_sealed_room(&s, floor, &bake, &name);
     }
 }
 
