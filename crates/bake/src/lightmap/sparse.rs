@@ -107,9 +107,9 @@ enum Role {
     Refined,
 }
 
-/// The indirect part as traced or interpolated at one texel.
+/// The indirect part of a texel's light, as traced or interpolated.
 #[derive(Debug, Clone, Copy)]
-struct Part2 {
+struct IndirectPart {
     value: Vec3,
     half: Vec3,
     l1: L1,
@@ -117,16 +117,16 @@ struct Part2 {
     err2: f32,
 }
 
-impl Part2 {
-    const ZERO: Part2 = Part2 {
+impl IndirectPart {
+    const ZERO: IndirectPart = IndirectPart {
         value: Vec3::ZERO,
         half: Vec3::ZERO,
         l1: L1::ZERO,
         err2: 0.0,
     };
 
-    fn of(r: &TexelResult) -> Part2 {
-        Part2 {
+    fn of(r: &TexelResult) -> IndirectPart {
+        IndirectPart {
             value: r.value,
             half: r.half_mean(),
             l1: r.l1,
@@ -135,8 +135,8 @@ impl Part2 {
     }
 
     /// Σ wᵢ·partᵢ over `parts` (noise as Σ wᵢ²·errᵢ²).
-    fn blend(parts: impl Iterator<Item = (f32, Part2)>) -> Part2 {
-        let mut out = Part2::ZERO;
+    fn blend(parts: impl Iterator<Item = (f32, IndirectPart)>) -> IndirectPart {
+        let mut out = IndirectPart::ZERO;
         for (w, p) in parts {
             out.value += p.value * w;
             out.half += p.half * w;
@@ -221,63 +221,13 @@ pub fn trace(
         site_samples: m,
         ..Default::default()
     };
-    // 3–4. Interpolate at the checks from the sites; refine where they disagree.
+    // Refinement: interpolate at the checks from the sites; trace more texels
+    // where they disagree.
     let mut bias2 = Vec::with_capacity(rasters.len());
     for (a, r) in rasters.iter().enumerate() {
-        let tins = charts[a].tins(r, &roles[a], &parts[a], spacing, |role| role == Role::Site);
-        let mut disagree = Vec::new();
-        let (mut excess, mut kept) = (0.0f64, 0u64);
-        for (i, role) in roles[a].iter().enumerate() {
-            if *role != Some(Role::Check) {
-                continue;
-            }
-            let (Some((own, _)), Some(d)) = (parts[a][i], &results[a][i]) else {
-                continue;
-            };
-            let group = charts[a].group_of[i];
-            let Some(at) = tins[group as usize].as_ref().and_then(|t| t.at(charts[a].uv[i])) else {
-                continue;
-            };
-            let diff2 = (own.value - at.value).length_squared();
-            let noise2 = own.err2 + at.err2;
-            let light = (d.value + own.value).length();
-            if diff2 > 9.0 * noise2 && diff2 > (REFINE_TOLERANCE * light).powi(2) {
-                disagree.push(i);
-            } else {
-                excess += (diff2 - noise2).max(0.0) as f64;
-                kept += 1;
-            }
-        }
-        stats.disagreeing_checks += disagree.len() as u64;
-        // The interpolation's squared bias, per interpolated texel: the checks'
-        // excess over their noise, where the sites were spacing h apart.
-        // Linear interpolation's error grows as h²; the final triangulation
-        // holds the checks too (h/√2), so its squared bias is a quarter of that.
-        bias2.push(if kept > 0 {
-            (0.25 * excess / kept as f64) as f32
-        } else {
-            0.0
-        });
-        let w = r.width as i64;
-        let reach = spacing as i64 - 1;
-        for i in disagree {
-            let (x, y) = ((i as i64) % w, (i as i64) / w);
-            let group = charts[a].group_of[i];
-            for ny in (y - reach).max(0)..=(y + reach).min(r.height as i64 - 1) {
-                for nx in (x - reach).max(0)..=(x + reach).min(w - 1) {
-                    let j = (ny * w + nx) as usize;
-                    if charts[a].group_of[j] == group && roles[a][j] == Some(Role::Interpolated) {
-                        roles[a][j] = Some(Role::Refined);
-                    }
-                }
-            }
-        }
-        // A group none of whose sites traced a finite value traces all its texels.
-        for (j, role) in roles[a].iter_mut().enumerate() {
-            if *role == Some(Role::Interpolated) && tins[charts[a].group_of[j] as usize].is_none() {
-                *role = Some(Role::Refined);
-            }
-        }
+        let (b, disagreeing) = refine(r, &charts[a], &mut roles[a], &parts[a], &results[a], spacing);
+        bias2.push(b);
+        stats.disagreeing_checks += disagreeing;
     }
     let refined = trace_parts(&indirect, rasters, starts, &roles, |r| r == Role::Refined, progress);
     for (p, q) in parts.iter_mut().zip(refined) {
@@ -287,50 +237,134 @@ pub fn trace(
             }
         }
     }
-    // 5. Interpolate every other texel from all that traced, and add the parts.
+    // Interpolate every other texel from all that traced, and add the parts.
     for (a, r) in rasters.iter().enumerate() {
-        let tins = charts[a].tins(r, &roles[a], &parts[a], spacing, |role| role != Role::Interpolated);
-        let per_atlas: Vec<(usize, Part2)> = (0..r.texels.len())
-            .into_par_iter()
-            .filter_map(|i| {
-                let d = results[a][i].as_ref()?;
-                if !d.valid || roles[a][i] != Some(Role::Interpolated) {
-                    return None;
-                }
-                let group = charts[a].group_of[i] as usize;
-                let p = tins[group].as_ref().and_then(|t| t.at(charts[a].uv[i]))?;
-                Some((i, p))
-            })
-            .collect();
-        for (i, p) in per_atlas {
-            if let Some(d) = results[a][i].as_mut() {
-                d.add_part(p.value, p.half, p.l1, 0, bias2[a]);
-                stats.interpolated += 1;
-            }
-        }
-        for (i, role) in roles[a].iter().enumerate() {
-            let Some(role) = role else { continue };
-            match role {
-                Role::Site => stats.sites += 1,
-                Role::Check => stats.checks += 1,
-                Role::Refined => stats.refined += 1,
-                Role::Interpolated => continue,
-            }
-            // Roles are given to valid texels only.
-            if let (Some(d), Some((p, _))) = (results[a][i].as_mut(), parts[a][i]) {
-                d.add_part(p.value, p.half, p.l1, 0, 0.0);
-            }
-        }
-    }
-    // Every ray of the indirect part counts as its texel's.
-    for ((res, rays), _) in results.iter_mut().zip(site_rays(&parts)).zip(rasters) {
-        for (d, n) in res.iter_mut().zip(rays) {
-            if let Some(d) = d {
-                d.rays += n;
-            }
-        }
+        let groups = &charts[a];
+        add_parts(
+            r,
+            groups,
+            &roles[a],
+            &parts[a],
+            &mut results[a],
+            spacing,
+            bias2[a],
+            &mut stats,
+        );
     }
     Sparse { results, stats, built }
+}
+
+/// Refinement in one atlas (see the module docs): each check's own indirect
+/// light against the sites' interpolation; the texels round those that disagree
+/// (and every texel of a group with no site) become [`Role::Refined`]. Returns
+/// the interpolation's estimated squared bias per interpolated texel, and the
+/// number of checks that disagreed.
+fn refine(
+    r: &AtlasRaster,
+    groups: &Charts,
+    roles: &mut [Option<Role>],
+    parts: &[Option<(IndirectPart, u64)>],
+    direct: &[Option<TexelResult>],
+    spacing: u32,
+) -> (f32, u64) {
+    let tins = groups.tins(r, roles, parts, spacing, |role| role == Role::Site);
+    let mut disagree = Vec::new();
+    let (mut excess, mut kept) = (0.0f64, 0u64);
+    for (i, role) in roles.iter().enumerate() {
+        if *role != Some(Role::Check) {
+            continue;
+        }
+        let (Some((own, _)), Some(d)) = (parts[i], &direct[i]) else {
+            continue;
+        };
+        let tin = tins[groups.group_of[i] as usize].as_ref();
+        let Some(at) = tin.and_then(|t| t.at(groups.uv[i])) else {
+            continue;
+        };
+        let diff2 = (own.value - at.value).length_squared();
+        let noise2 = own.err2 + at.err2;
+        let light = (d.value + own.value).length();
+        if diff2 > 9.0 * noise2 && diff2 > (REFINE_TOLERANCE * light).powi(2) {
+            disagree.push(i);
+        } else {
+            excess += (diff2 - noise2).max(0.0) as f64;
+            kept += 1;
+        }
+    }
+    let w = r.width as i64;
+    let reach = spacing as i64 - 1;
+    for &i in &disagree {
+        let (x, y) = ((i as i64) % w, (i as i64) / w);
+        let group = groups.group_of[i];
+        for ny in (y - reach).max(0)..=(y + reach).min(r.height as i64 - 1) {
+            for nx in (x - reach).max(0)..=(x + reach).min(w - 1) {
+                let j = (ny * w + nx) as usize;
+                if groups.group_of[j] == group && roles[j] == Some(Role::Interpolated) {
+                    roles[j] = Some(Role::Refined);
+                }
+            }
+        }
+    }
+    // A group none of whose sites traced a finite value traces all its texels.
+    for (j, role) in roles.iter_mut().enumerate() {
+        if *role == Some(Role::Interpolated) && tins[groups.group_of[j] as usize].is_none() {
+            *role = Some(Role::Refined);
+        }
+    }
+    // The checks' squared excess over their noise, where the sites were h
+    // apart. Linear interpolation's error grows as h²; the final triangulation
+    // holds the checks too (h/√2), so its squared bias is a quarter of that.
+    let bias2 = if kept > 0 {
+        (0.25 * excess / kept as f64) as f32
+    } else {
+        0.0
+    };
+    (bias2, disagree.len() as u64)
+}
+
+/// The last step in one atlas: every interpolated texel adds the triangulation's
+/// value (and `bias2`), every traced one its own part, and each its part's rays.
+#[allow(clippy::too_many_arguments)]
+fn add_parts(
+    r: &AtlasRaster,
+    groups: &Charts,
+    roles: &[Option<Role>],
+    parts: &[Option<(IndirectPart, u64)>],
+    results: &mut [Option<TexelResult>],
+    spacing: u32,
+    bias2: f32,
+    stats: &mut SparseStats,
+) {
+    let tins = groups.tins(r, roles, parts, spacing, |role| role != Role::Interpolated);
+    let interpolated: Vec<(usize, IndirectPart)> = (0..r.texels.len())
+        .into_par_iter()
+        .filter_map(|i| {
+            if roles[i] != Some(Role::Interpolated) {
+                return None;
+            }
+            let tin = tins[groups.group_of[i] as usize].as_ref();
+            Some((i, tin.and_then(|t| t.at(groups.uv[i]))?))
+        })
+        .collect();
+    for (i, p) in interpolated {
+        if let Some(d) = results[i].as_mut() {
+            d.add_part(p.value, p.half, p.l1, 0, bias2);
+            stats.interpolated += 1;
+        }
+    }
+    for (i, role) in roles.iter().enumerate() {
+        let Some(role) = role else { continue };
+        match role {
+            Role::Site => stats.sites += 1,
+            Role::Check => stats.checks += 1,
+            Role::Refined => stats.refined += 1,
+            Role::Interpolated => continue,
+        }
+        // Roles are given to valid texels only.
+        if let (Some(d), Some((p, rays))) = (results[i].as_mut(), parts[i]) {
+            d.add_part(p.value, p.half, p.l1, rays, 0.0);
+        }
+    }
 }
 
 /// What [`trace`] hands on.
@@ -351,23 +385,15 @@ fn trace_parts(
     roles: &[Vec<Option<Role>>],
     want: impl Fn(Role) -> bool + Sync,
     progress: &dyn Progress,
-) -> Vec<Vec<Option<(Part2, u64)>>> {
+) -> Vec<Vec<Option<(IndirectPart, u64)>>> {
     let total = roles.iter().flatten().filter(|r| r.is_some_and(&want)).count() as u64;
     driver::run(rasters, "indirect sites", total, progress, |at| {
         roles[at.atlas as usize][at.index].filter(|r| want(*r))?;
         let mut start = starts[at.atlas as usize][at.index]?;
         start.rays = 0;
         let r = ctx.bake_from(start, at.atlas, at.x, at.y);
-        Some((Part2::of(&r), r.rays))
+        Some((IndirectPart::of(&r), r.rays))
     })
-}
-
-/// Per atlas, each traced texel's rays (0 elsewhere).
-fn site_rays(parts: &[Vec<Option<(Part2, u64)>>]) -> Vec<Vec<u64>> {
-    parts
-        .iter()
-        .map(|p| p.iter().map(|p| p.map_or(0, |(_, n)| n)).collect())
-        .collect()
 }
 
 /// Each valid texel's role: site, check, refined (a texel in no group traces
@@ -492,11 +518,11 @@ impl Charts {
         &self,
         r: &AtlasRaster,
         roles: &[Option<Role>],
-        parts: &[Option<(Part2, u64)>],
+        parts: &[Option<(IndirectPart, u64)>],
         spacing: u32,
         use_role: impl Fn(Role) -> bool,
     ) -> Vec<Option<Tin>> {
-        let mut sites: Vec<Vec<(Vec2, Part2)>> = vec![Vec::new(); self.count];
+        let mut sites: Vec<Vec<(Vec2, IndirectPart)>> = vec![Vec::new(); self.count];
         for i in 0..r.texels.len() {
             if let (Some(role), Some((p, _))) = (roles[i], parts[i]) {
                 let g = self.group_of[i];
@@ -533,9 +559,9 @@ impl HasPosition for Node {
 /// vertex (sites their own, corners their joined sites' mean).
 struct Tin {
     cdt: ConstrainedDelaunayTriangulation<Node>,
-    values: Vec<Part2>,
+    values: Vec<IndirectPart>,
     /// The sites, for points the triangulation does not cover.
-    sites: Vec<(Vec2, Part2)>,
+    sites: Vec<(Vec2, IndirectPart)>,
 }
 
 impl Tin {
@@ -544,7 +570,7 @@ impl Tin {
     /// corner lies near the sites it takes its value from. Boundary edges that
     /// would cross an earlier one (a chart whose UVs fold over themselves) are
     /// left out.
-    fn build(boundary: &[[Vec2; 2]], sites: &[(Vec2, Part2)], step: f32) -> Option<Tin> {
+    fn build(boundary: &[[Vec2; 2]], sites: &[(Vec2, IndirectPart)], step: f32) -> Option<Tin> {
         if sites.is_empty() {
             return None;
         }
@@ -593,7 +619,7 @@ impl Tin {
             });
         }
         let mut tin = Tin {
-            values: vec![Part2::ZERO; cdt.num_vertices()],
+            values: vec![IndirectPart::ZERO; cdt.num_vertices()],
             cdt,
             sites: sites.to_vec(),
         };
@@ -626,7 +652,7 @@ impl Tin {
                 }
                 let p = v.position();
                 // (offset, 1/distance, value) of each joined vertex with a value.
-                let joined: Vec<(DVec2, f64, Part2)> = v
+                let joined: Vec<(DVec2, f64, IndirectPart)> = v
                     .out_edges()
                     .filter(|e| {
                         let to = e.to();
@@ -648,7 +674,7 @@ impl Tin {
                     _ => idw_weights(&joined),
                 };
                 if let Some(w) = weights {
-                    let mut p = Part2::blend(w.iter().zip(&joined).map(|(w, j)| (*w as f32, j.2)));
+                    let mut p = IndirectPart::blend(w.iter().zip(&joined).map(|(w, j)| (*w as f32, j.2)));
                     p.value = p.value.max(Vec3::ZERO);
                     p.half = p.half.max(Vec3::ZERO);
                     next.push((i, p));
@@ -664,7 +690,7 @@ impl Tin {
         }
         let mean = {
             let w = 1.0 / self.sites.len() as f32;
-            Part2::blend(self.sites.iter().map(|(_, p)| (w, *p)))
+            IndirectPart::blend(self.sites.iter().map(|(_, p)| (w, *p)))
         };
         for (i, k) in known.iter().enumerate() {
             if !k {
@@ -676,7 +702,7 @@ impl Tin {
     /// The interpolated part at texel-space point `p`: barycentric in the face
     /// holding it (linear along an edge it lies on); the nearest site where the
     /// triangulation does not cover it (a chart whose sites are collinear).
-    fn at(&self, p: Vec2) -> Option<Part2> {
+    fn at(&self, p: Vec2) -> Option<IndirectPart> {
         let q = Point2::new(p.x as f64, p.y as f64);
         let value = |h: FixedVertexHandle| self.values[h.index()];
         match self.cdt.locate(q) {
@@ -689,7 +715,7 @@ impl Tin {
                     (pb.x - pa.x).powi(2) + (pb.y - pa.y).powi(2),
                 );
                 let t = (((q.x - pa.x) * d.0 + (q.y - pa.y) * d.1) / l2.max(1e-300)).clamp(0.0, 1.0);
-                return Some(Part2::blend(
+                return Some(IndirectPart::blend(
                     [(1.0 - t as f32, value(a.fix())), (t as f32, value(b.fix()))].into_iter(),
                 ));
             }
@@ -699,7 +725,9 @@ impl Tin {
                 let sum: f64 = w.iter().sum();
                 if sum > 0.0 && sum.is_finite() {
                     let vs = face.vertices();
-                    return Some(Part2::blend((0..3).map(|k| ((w[k] / sum) as f32, value(vs[k].fix())))));
+                    return Some(IndirectPart::blend(
+                        (0..3).map(|k| ((w[k] / sum) as f32, value(vs[k].fix()))),
+                    ));
                 }
             }
             _ => {}
@@ -712,7 +740,7 @@ impl Tin {
 }
 
 /// Inverse-distance weights of `joined` (None: empty).
-fn idw_weights(joined: &[(DVec2, f64, Part2)]) -> Option<Vec<f64>> {
+fn idw_weights(joined: &[(DVec2, f64, IndirectPart)]) -> Option<Vec<f64>> {
     let sum: f64 = joined.iter().map(|j| j.1).sum();
     (sum > 0.0).then(|| joined.iter().map(|j| j.1 / sum).collect())
 }
@@ -720,7 +748,7 @@ fn idw_weights(joined: &[(DVec2, f64, Part2)]) -> Option<Vec<f64>> {
 /// Weights αᵢ whose Σ αᵢ·fᵢ is the value at the origin of the plane fitted to
 /// values fᵢ at offsets dᵢ by least squares with weights wᵢ (None: fewer than 3
 /// points, or nearly collinear ones): αᵢ = wᵢ · e₀ᵀ(AᵀWA)⁻¹ (1, dᵢ).
-fn plane_weights(joined: &[(DVec2, f64, Part2)]) -> Option<Vec<f64>> {
+fn plane_weights(joined: &[(DVec2, f64, IndirectPart)]) -> Option<Vec<f64>> {
     if joined.len() < 3 {
         return None;
     }
@@ -748,8 +776,8 @@ fn plane_weights(joined: &[(DVec2, f64, Part2)]) -> Option<Vec<f64>> {
 mod tests {
     use super::*;
 
-    fn part(v: f32) -> Part2 {
-        Part2 {
+    fn part(v: f32) -> IndirectPart {
+        IndirectPart {
             value: Vec3::splat(v),
             half: Vec3::splat(v),
             l1: L1::ZERO,
