@@ -197,16 +197,16 @@ pub fn trace(
         Some(l) => l,
         None => built.insert(TexelLinks::build(rasters, &results, last.tracer)),
     };
-    let charts: Vec<Charts> = rasters
+    let groups: Vec<Groups> = rasters
         .iter()
         .zip(&links.atlases)
-        .map(|(r, l)| Charts::new(r, &l.regions))
+        .map(|(r, l)| Groups::new(r, &l.regions))
         .collect();
     let mut roles: Vec<Vec<Option<Role>>> = rasters
         .iter()
         .zip(&results)
-        .zip(&charts)
-        .map(|((r, res), c)| roles(r, res, c, spacing))
+        .zip(&groups)
+        .map(|((r, res), g)| roles(r, res, g, spacing))
         .collect();
     let mut parts = trace_parts(
         &indirect,
@@ -225,31 +225,18 @@ pub fn trace(
     // where they disagree.
     let mut bias2 = Vec::with_capacity(rasters.len());
     for (a, r) in rasters.iter().enumerate() {
-        let (b, disagreeing) = refine(r, &charts[a], &mut roles[a], &parts[a], &results[a], spacing);
+        let (b, disagreeing) = refine(r, &groups[a], &mut roles[a], &parts[a], &results[a], spacing);
         bias2.push(b);
         stats.disagreeing_checks += disagreeing;
     }
     let refined = trace_parts(&indirect, rasters, starts, &roles, |r| r == Role::Refined, progress);
-    for (p, q) in parts.iter_mut().zip(refined) {
-        for (p, q) in p.iter_mut().zip(q) {
-            if q.is_some() {
-                *p = q;
-            }
-        }
+    for (p, q) in parts.iter_mut().flatten().zip(refined.into_iter().flatten()) {
+        *p = q.or(*p);
     }
     // Interpolate every other texel from all that traced, and add the parts.
     for (a, r) in rasters.iter().enumerate() {
-        let groups = &charts[a];
-        add_parts(
-            r,
-            groups,
-            &roles[a],
-            &parts[a],
-            &mut results[a],
-            spacing,
-            bias2[a],
-            &mut stats,
-        );
+        let (g, b) = (&groups[a], bias2[a]);
+        add_parts(r, g, &roles[a], &parts[a], &mut results[a], spacing, b, &mut stats);
     }
     Sparse { results, stats, built }
 }
@@ -261,7 +248,7 @@ pub fn trace(
 /// number of checks that disagreed.
 fn refine(
     r: &AtlasRaster,
-    groups: &Charts,
+    groups: &Groups,
     roles: &mut [Option<Role>],
     parts: &[Option<(IndirectPart, u64)>],
     direct: &[Option<TexelResult>],
@@ -327,7 +314,7 @@ fn refine(
 #[allow(clippy::too_many_arguments)]
 fn add_parts(
     r: &AtlasRaster,
-    groups: &Charts,
+    groups: &Groups,
     roles: &[Option<Role>],
     parts: &[Option<(IndirectPart, u64)>],
     results: &mut [Option<TexelResult>],
@@ -398,7 +385,7 @@ fn trace_parts(
 
 /// Each valid texel's role: site, check, refined (a texel in no group traces
 /// its own) or interpolated (None: no texel, or an invalid one).
-fn roles(r: &AtlasRaster, direct: &[Option<TexelResult>], groups: &Charts, spacing: u32) -> Vec<Option<Role>> {
+fn roles(r: &AtlasRaster, direct: &[Option<TexelResult>], groups: &Groups, spacing: u32) -> Vec<Option<Role>> {
     let (w, h) = (r.width, r.height);
     let mid = spacing / 2;
     let mut seen = vec![false; groups.count];
@@ -442,8 +429,8 @@ fn roles(r: &AtlasRaster, direct: &[Option<TexelResult>], groups: &Charts, spaci
 /// An atlas's interpolation groups — its regions of texels that see each other
 /// ([`super::links`]): a chart, split wherever a wall stands on it — each
 /// texel's sample point in texel space, and each chart's boundary edges.
-struct Charts {
-    /// Number of groups (the module docs' "charts" are these).
+struct Groups {
+    /// Number of groups.
     count: usize,
     /// Group of each texel, [`NO_GROUP`] where none (no texel, invalid, or in
     /// no region).
@@ -459,8 +446,8 @@ struct Charts {
 /// Marks a texel in no interpolation group.
 const NO_GROUP: u32 = u32::MAX;
 
-impl Charts {
-    fn new(r: &AtlasRaster, regions: &[u32]) -> Charts {
+impl Groups {
+    fn new(r: &AtlasRaster, regions: &[u32]) -> Groups {
         let tc: HashMap<u32, [Vec2; 3]> = r.triangles.iter().map(|t| (t.tri, t.tc)).collect();
         let mut group_of = vec![NO_GROUP; r.texels.len()];
         let mut group_chart = Vec::new();
@@ -503,7 +490,7 @@ impl Charts {
                 b.push(e);
             }
         }
-        Charts {
+        Groups {
             count: group_chart.len(),
             group_of,
             group_chart,
@@ -534,7 +521,7 @@ impl Charts {
         sites
             .into_par_iter()
             .zip(&self.group_chart)
-            .map(|(s, c)| Tin::build(&self.boundary[*c as usize], &s, spacing as f32))
+            .map(|(s, c)| Tin::build(&self.boundary[*c as usize], s, spacing as f32))
             .collect()
     }
 }
@@ -570,7 +557,7 @@ impl Tin {
     /// corner lies near the sites it takes its value from. Boundary edges that
     /// would cross an earlier one (a chart whose UVs fold over themselves) are
     /// left out.
-    fn build(boundary: &[[Vec2; 2]], sites: &[(Vec2, IndirectPart)], step: f32) -> Option<Tin> {
+    fn build(boundary: &[[Vec2; 2]], sites: Vec<(Vec2, IndirectPart)>, step: f32) -> Option<Tin> {
         if sites.is_empty() {
             return None;
         }
@@ -621,7 +608,7 @@ impl Tin {
         let mut tin = Tin {
             values: vec![IndirectPart::ZERO; cdt.num_vertices()],
             cdt,
-            sites: sites.to_vec(),
+            sites,
         };
         tin.resolve_corners(2.0 * step as f64);
         Some(tin)
@@ -815,7 +802,7 @@ mod tests {
                 sites.push((p, part(f(p))));
             }
         }
-        let tin = Tin::build(&boundary, &sites, 3.0).unwrap();
+        let tin = Tin::build(&boundary, sites, 3.0).unwrap();
         for y in 0..10 {
             for x in 0..10 {
                 let p = Vec2::new(x as f32 + 0.5, y as f32 + 0.5);
@@ -853,7 +840,7 @@ mod tests {
         for x in [0.5f32, 3.5, 6.5, 9.5] {
             sites.push((Vec2::new(x, 9.5), part(5.0)));
         }
-        let tin = Tin::build(&boundary, &sites, 3.0).unwrap();
+        let tin = Tin::build(&boundary, sites.clone(), 3.0).unwrap();
         for y in [1.0f32, 2.0, 3.0, 4.0] {
             let got = tin.at(Vec2::new(1.9, y)).unwrap().value.x;
             assert!((got - 1.0).abs() < 1e-4, "left arm at y {y}: {got}");
@@ -861,7 +848,7 @@ mod tests {
             assert!((got - 5.0).abs() < 1e-4, "right arm at y {y}: {got}");
         }
         // Without the constraints the same sites interpolate across the notch.
-        let open = Tin::build(&[], &sites, 3.0).unwrap();
+        let open = Tin::build(&[], sites, 3.0).unwrap();
         let got = open.at(Vec2::new(1.9, 3.0)).unwrap().value.x;
         assert!(got > 1.1, "unconstrained: {got}");
     }
