@@ -589,10 +589,10 @@ impl Tin {
                         a.lerp(b, k as f32 / pieces as f32)
                     },
                 );
-                if let (Some(ha), Some(hb)) = (from, to) {
-                    if ha != hb {
-                        cdt.try_add_constraint(ha, hb);
-                    }
+                if let (Some(ha), Some(hb)) = (from, to)
+                    && ha != hb
+                {
+                    cdt.try_add_constraint(ha, hb);
                 }
                 from = to;
             }
