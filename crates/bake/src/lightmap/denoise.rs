@@ -17,6 +17,9 @@
 //!   as Σw²σ²/(Σw)²): differences the noise cannot explain — a shadow edge, a
 //!   change of colour — stop the filter.
 //!
+//! The kernel keeps to a symmetric support where it can ([`SYMMETRIC_SHARE`]),
+//! so that a chart's edge does not make it one-sided.
+//!
 //! The error estimate (Cycles' and OIDN's "half buffers", here with a bias term):
 //! the two parts of each texel's samples, before and after its checkpoint, are
 //! independent estimates of its value; each is filtered on its own (its own noise
@@ -33,6 +36,7 @@
 
 use super::directional::L1;
 use super::integrate::TexelResult;
+use super::links::NO_REGION;
 use crate::texel::raster::AtlasRaster;
 use glam::Vec3;
 use rayon::prelude::*;
@@ -52,7 +56,9 @@ const SIGMA_POSITION: f32 = 4.0;
 /// with 2² blocks (high at low ones) and 0.80–1.24× with 3² blocks.
 pub const BLOCK: usize = 3;
 
-/// What the filter reads of one valid texel.
+/// What the filter reads of one texel; `chart` is [`NO_REGION`] where the texel
+/// is not valid (or has no region), and such a texel neither filters nor
+/// contributes.
 #[derive(Clone, Copy)]
 struct Guide {
     /// The texel's region: its chart, split by walls.
@@ -62,13 +68,24 @@ struct Guide {
     size: f32,
 }
 
-/// One texel's filtered state between passes.
-#[derive(Clone, Copy)]
+const INVALID: Guide = Guide {
+    chart: NO_REGION,
+    p: Vec3::ZERO,
+    n: Vec3::ZERO,
+    size: 0.0,
+};
+
+/// The buffers filtered together: the full result and the two parts of its
+/// samples (before and after the checkpoint). They share every weight but the
+/// value weight, so one pass computes the three.
+const BUFFERS: usize = 3;
+
+/// One texel's filtered state between passes: per buffer, its value and noise
+/// variance.
+#[derive(Clone, Copy, Default)]
 struct State {
-    value: Vec3,
-    var: f32,
-    /// The texel's L1, filtered with the value's weights (directional bakes).
-    dir: L1,
+    value: [Vec3; BUFFERS],
+    var: [f32; BUFFERS],
 }
 
 /// Denoise one atlas's texel results in place (valid texels only), mixing texels
@@ -76,38 +93,53 @@ struct State {
 /// stands between texels).
 pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], regions: &[u32]) {
     let (w, h) = (raster.width as usize, raster.height as usize);
-    let guides: Vec<Option<Guide>> = results
+    let guides: Vec<Guide> = results
         .iter()
         .zip(&raster.texels)
         .zip(regions)
         .map(|((r, ts), &region)| {
-            let (r, ts) = (r.as_ref()?, ts.as_ref()?);
-            (r.valid && region != super::links::NO_REGION).then(|| {
-                let (p, n) = r.point();
-                Guide {
-                    chart: region,
-                    p,
-                    n,
-                    size: ts.texel_size,
-                }
-            })
+            let (Some(r), Some(ts)) = (r.as_ref(), ts.as_ref()) else {
+                return INVALID;
+            };
+            if !r.valid || region == NO_REGION {
+                return INVALID;
+            }
+            let (p, n) = r.point();
+            Guide {
+                chart: region,
+                p,
+                n,
+                size: ts.texel_size,
+            }
         })
         .collect();
-    // L1 rides along only where a texel has one (a directional bake): all
-    // zero, it would filter to zero.
-    let l1 = results.iter().flatten().any(|r| r.l1 != L1::ZERO);
-    let full = filter(w, h, &guides, results, l1, |r| (r.value, r.err2(), r.l1));
-    // The two parts of each texel's samples (before and after its checkpoint),
-    // each filtered on its own: independent estimates whose difference, scaled
-    // like the traced halves', estimates the filtered value's error.
-    let part = |k: usize| {
-        filter(w, h, &guides, results, false, move |r| {
-            let ((a, ma), (b, mb)) = r.halves();
-            let (v, m) = if k == 0 { (a, ma) } else { (b, mb) };
-            (v, r.err2() * r.samples as f32 / m.max(1) as f32, L1::ZERO)
+    // Buffer 0 is the full result; 1 and 2 are the two parts of each texel's
+    // samples, each filtered on its own: independent estimates whose difference,
+    // scaled like the traced halves', estimates the filtered value's error.
+    let raw: Vec<State> = results
+        .iter()
+        .zip(&guides)
+        .map(|(r, g)| match r.as_ref().filter(|_| g.chart != NO_REGION) {
+            None => State::default(),
+            Some(r) => {
+                let ((a, ma), (b, mb)) = r.halves();
+                let e = r.err2();
+                let n = r.samples as f32;
+                State {
+                    value: [r.value, a, b],
+                    var: [e, e * n / ma.max(1) as f32, e * n / mb.max(1) as f32],
+                }
+            }
         })
-    };
-    let (fa, fb) = (part(0), part(1));
+        .collect();
+    // L1 rides along with the full buffer only where a texel has one (a
+    // directional bake): all zero, it would filter to zero.
+    let l1: Option<Vec<L1>> = results
+        .iter()
+        .flatten()
+        .any(|r| r.l1 != L1::ZERO)
+        .then(|| results.iter().map(|r| r.as_ref().map_or(L1::ZERO, |r| r.l1)).collect());
+    let (state, dir) = filter(w, h, &guides, raw, l1);
     // Per texel: the filtered value's noise, and what the bias estimate sums.
     struct Split {
         noise2: f32,
@@ -118,7 +150,8 @@ pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], region
     }
     let split: Vec<Option<Split>> = (0..w * h)
         .map(|i| {
-            let (r, f, fa, fb) = (results[i].as_ref()?, full[i]?, fa[i]?, fb[i]?);
+            let r = results[i].as_ref().filter(|_| guides[i].chart != NO_REGION)?;
+            let [f, fa, fb] = state[i].value;
             let ((a, ma), (b, mb)) = r.halves();
             if ma == 0 || mb == 0 {
                 return None;
@@ -127,9 +160,9 @@ pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], region
             // independent samples.
             let k = (ma as f32 * mb as f32) / ((ma + mb) as f32).powi(2);
             Some(Split {
-                noise2: (fa.value - fb.value).length_squared() * k,
-                d: f.value - r.value,
-                dn: ((fa.value - a) - (fb.value - b)) * k.sqrt(),
+                noise2: (fa - fb).length_squared() * k,
+                d: f - r.value,
+                dn: ((fa - a) - (fb - b)) * k.sqrt(),
             })
         })
         .collect();
@@ -137,7 +170,10 @@ pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], region
     // plus noise, Σdn estimates that noise with its correlation between texels,
     // and the rest, |Σd|² − |Σdn|² (at least 0), is the block's bias² summed.
     // Sums run in texel order: deterministic.
-    let block = |i: usize| guides[i].map(|g| (g.chart, (i % w) / BLOCK, (i / w) / BLOCK));
+    let block = |i: usize| {
+        let g = guides[i];
+        (g.chart != NO_REGION).then_some((g.chart, (i % w) / BLOCK, (i / w) / BLOCK))
+    };
     let mut blocks: std::collections::HashMap<(u32, usize, usize), (Vec3, Vec3, u32)> =
         std::collections::HashMap::new();
     for (i, sp) in split.iter().enumerate() {
@@ -147,89 +183,119 @@ pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], region
         }
     }
     for (i, r) in results.iter_mut().enumerate() {
-        let (Some(r), Some(f), Some(sp)) = (r.as_mut(), full[i], split[i].as_ref()) else {
+        let (Some(r), Some(sp)) = (r.as_mut(), split[i].as_ref()) else {
             continue;
         };
         // Each texel carries its block's bias² / texels, so sums add up.
         let bias2 = block(i).and_then(|k| blocks.get(&k)).map_or(0.0, |(d, dn, n)| {
             (d.length_squared() - dn.length_squared()).max(0.0) / (*n as f32).powi(2)
         });
-        r.set_filtered(f.value, sp.noise2, bias2);
-        r.l1 = f.dir;
+        r.set_filtered(state[i].value[0], sp.noise2, bias2);
+        if let Some(dir) = &dir {
+            r.l1 = dir[i];
+        }
     }
 }
 
-/// The filter over one buffer: `of` gives each valid texel's value, noise
-/// variance and L1 (filtered too when `l1`).
+/// The filter over the buffers of `raw` (and the full buffer's L1, `dir`,
+/// filtered with its weights): the variance smoothing, then the passes.
 fn filter(
     w: usize,
     h: usize,
-    guides: &[Option<Guide>],
-    results: &[Option<TexelResult>],
-    l1: bool,
-    of: impl Fn(&TexelResult) -> (Vec3, f32, L1),
-) -> Vec<Option<State>> {
-    let raw: Vec<Option<State>> = results
-        .iter()
-        .map(|r| {
-            r.as_ref().filter(|r| r.valid).map(|r| {
-                let (value, var, dir) = of(r);
-                State { value, var, dir }
-            })
-        })
-        .collect();
+    guides: &[Guide],
+    raw: Vec<State>,
+    dir: Option<Vec<L1>>,
+) -> (Vec<State>, Option<Vec<L1>>) {
     let mut state = smooth_variance(w, h, guides, &raw);
+    let mut dir = dir;
     for pass in 0..PASSES {
-        state = atrous_pass(w, h, 1 << pass, guides, &state, l1);
+        (state, dir) = atrous_pass(w, h, 1 << pass, guides, &state, dir.as_deref());
     }
-    state
+    (state, dir)
 }
 
-/// Each texel's noise variance as the mean over its 3×3 neighbours of the same chart.
-fn smooth_variance(w: usize, h: usize, guides: &[Option<Guide>], raw: &[Option<State>]) -> Vec<Option<State>> {
+/// Each texel's noise variance (per buffer) as the mean over its 3×3 neighbours
+/// of the same chart.
+fn smooth_variance(w: usize, h: usize, guides: &[Guide], raw: &[State]) -> Vec<State> {
     (0..w * h)
         .into_par_iter()
         .map(|i| {
-            let (g, s) = (guides[i]?, raw[i]?);
-            let (x, y) = ((i % w) as i64, (i / w) as i64);
-            let (mut sum, mut n) = (0.0f32, 0u32);
-            for yy in (y - 1).max(0)..=(y + 1).min(h as i64 - 1) {
-                for xx in (x - 1).max(0)..=(x + 1).min(w as i64 - 1) {
-                    let j = yy as usize * w + xx as usize;
-                    if let (Some(gj), Some(sj)) = (guides[j], raw[j]) {
-                        if gj.chart == g.chart {
-                            sum += sj.var;
-                            n += 1;
+            let (g, s) = (guides[i], raw[i]);
+            if g.chart == NO_REGION {
+                return s;
+            }
+            let (x, y) = (i % w, i / w);
+            let (mut sum, mut n) = ([0.0f32; BUFFERS], 0u32);
+            for yy in y.saturating_sub(1)..=(y + 1).min(h - 1) {
+                for xx in x.saturating_sub(1)..=(x + 1).min(w - 1) {
+                    let j = yy * w + xx;
+                    if guides[j].chart == g.chart {
+                        for (s, v) in sum.iter_mut().zip(raw[j].var) {
+                            *s += v;
                         }
+                        n += 1;
                     }
                 }
             }
-            Some(State {
-                var: sum / n.max(1) as f32,
+            State {
+                var: sum.map(|s| s / n.max(1) as f32),
                 ..s
-            })
+            }
         })
         .collect()
 }
 
-/// One à-trous pass with taps `step` texels apart.
-/// With `l1`, each texel's L1 is filtered with the same weights.
+/// Symmetric support: a tap whose mirror through the centre is not of the
+/// region (at a chart's edge, beside a hole) makes the kernel one-sided, and a
+/// one-sided mean averages a gradient towards the edge into its interior side:
+/// chart-edge texels carried a third of the demo's squared error at 16 paths,
+/// 9.5 % RMS bias against 2.8 % inside. So each pass sums over the taps whose
+/// mirror is of the region too, and keeps that sum where its kernel weight is
+/// at least this share of the whole region's; elsewhere (a chart's corner,
+/// where the symmetric support is the centre alone) the one-sided sum. Measured
+/// (`kiln-bench curve`, 256², 16/32/64 paths, one run): relative RMSE −5/−7/−8 %
+/// on the demo and −6/−7/−10 % on the Cornell box against the one-sided kernel
+/// everywhere; the mirrored support alone (corners unfiltered) measured the same
+/// within 3 %, and a share of 0.3 the same within 2 %, 0.7 worse.
+const SYMMETRIC_SHARE: f32 = 0.5;
+
+/// A pass's weighted sums over one support.
+#[derive(Clone, Copy, Default)]
+struct Support {
+    value: [Vec3; BUFFERS],
+    var: [f32; BUFFERS],
+    w: [f32; BUFFERS],
+    l1: L1,
+    /// The kernel weights' sum (B3-spline only: the geometry of the support).
+    kernel: f32,
+}
+
+/// One à-trous pass with taps `step` texels apart, over the three buffers at
+/// once (and `dir`, the full buffer's L1, with its weights).
 fn atrous_pass(
     w: usize,
     h: usize,
     step: i64,
-    guides: &[Option<Guide>],
-    state: &[Option<State>],
-    l1: bool,
-) -> Vec<Option<State>> {
-    (0..w * h)
+    guides: &[Guide],
+    state: &[State],
+    dir: Option<&[L1]>,
+) -> (Vec<State>, Option<Vec<L1>>) {
+    let out: Vec<(State, L1)> = (0..w * h)
         .into_par_iter()
         .map(|i| {
-            let (gi, si) = (guides[i]?, state[i]?);
+            let (gi, si) = (guides[i], state[i]);
+            if gi.chart == NO_REGION {
+                return (si, dir.map_or(L1::ZERO, |d| d[i]));
+            }
             let (x, y) = ((i % w) as i64, (i / w) as i64);
-            let sigma = SIGMA_VALUE * si.var.max(0.0).sqrt() + 1e-6 * si.value.max_element().max(1e-12);
-            let sp2 = (SIGMA_POSITION * step as f32 * gi.size).powi(2);
-            let (mut value, mut var, mut wsum, mut dir) = (Vec3::ZERO, 0.0f32, 0.0f32, L1::ZERO);
+            // Per buffer, 1 / the value weight's scale.
+            let inv_sigma: [f32; BUFFERS] = std::array::from_fn(|k| {
+                1.0 / (SIGMA_VALUE * si.var[k].max(0.0).sqrt() + 1e-6 * si.value[k].max_element().max(1e-12))
+            });
+            let inv_sp2 = 1.0 / (SIGMA_POSITION * step as f32 * gi.size).powi(2);
+            // Two sums: over every tap of the region, and over the symmetric
+            // support only (see `Support`).
+            let mut sums = [Support::default(); 2];
             for (ky, hy) in KERNEL.iter().enumerate() {
                 let yy = y + (ky as i64 - 2) * step;
                 if yy < 0 || yy >= h as i64 {
@@ -241,32 +307,54 @@ fn atrous_pass(
                         continue;
                     }
                     let j = yy as usize * w + xx as usize;
-                    let (Some(gj), Some(sj)) = (guides[j], state[j]) else {
-                        continue;
-                    };
+                    let gj = &guides[j];
                     if gj.chart != gi.chart {
                         continue;
                     }
-                    let wn = gi.n.dot(gj.n).max(0.0).powi(SIGMA_NORMAL);
-                    let wp = (-(gi.p - gj.p).length_squared() / sp2).exp();
-                    let wv = (-(si.value - sj.value).length() / sigma).exp();
-                    let wt = hx * hy * wn * wp * wv;
-                    value += sj.value * wt;
-                    if l1 {
-                        dir = dir + sj.dir * wt;
+                    let (mx, my) = (2 * x - xx, 2 * y - yy);
+                    let mirrored = mx >= 0
+                        && my >= 0
+                        && mx < w as i64
+                        && my < h as i64
+                        && guides[my as usize * w + mx as usize].chart == gi.chart;
+                    let sj = &state[j];
+                    // Kernel × normal weight, and the position weight's exponent,
+                    // shared by the buffers; each adds its value weight's.
+                    let kernel = hx * hy;
+                    let g = kernel * gi.n.dot(gj.n).max(0.0).powi(SIGMA_NORMAL);
+                    let ep = -(gi.p - gj.p).length_squared() * inv_sp2;
+                    for k in 0..BUFFERS {
+                        let wt = g * (ep - (si.value[k] - sj.value[k]).length() * inv_sigma[k]).exp();
+                        let l1 = if k == 0 { dir.map(|d| d[j] * wt) } else { None };
+                        for sum in &mut sums[..1 + mirrored as usize] {
+                            sum.value[k] += sj.value[k] * wt;
+                            sum.var[k] += sj.var[k] * wt * wt;
+                            sum.w[k] += wt;
+                            if let Some(l1) = l1 {
+                                sum.l1 = sum.l1 + l1;
+                            }
+                        }
                     }
-                    var += sj.var * wt * wt;
-                    wsum += wt;
+                    for sum in &mut sums[..1 + mirrored as usize] {
+                        sum.kernel += kernel;
+                    }
                 }
             }
-            // The centre tap always contributes (weight 9/64 · 1 · 1 · 1 > 0).
-            Some(State {
-                value: value / wsum,
-                var: var / (wsum * wsum),
-                dir: dir * (1.0 / wsum),
-            })
+            let sum = if sums[1].kernel >= SYMMETRIC_SHARE * sums[0].kernel {
+                &sums[1]
+            } else {
+                &sums[0]
+            };
+            // The centre tap always contributes to both (weight 9/64 · 1 · 1 · 1 > 0).
+            let s = State {
+                value: std::array::from_fn(|k| sum.value[k] / sum.w[k]),
+                var: std::array::from_fn(|k| sum.var[k] / (sum.w[k] * sum.w[k])),
+            };
+            (s, sum.l1 * (1.0 / sum.w[0]))
         })
-        .collect()
+        .collect();
+    let l1 = dir.map(|_| out.iter().map(|o| o.1).collect());
+    (out.into_iter().map(|o| o.0).collect(), l1)
 }
 
 #[cfg(test)]
@@ -277,10 +365,7 @@ mod tests {
 
     /// Regions as the charts (no walls).
     fn charts(r: &AtlasRaster) -> Vec<u32> {
-        r.texels
-            .iter()
-            .map(|t| t.map_or(super::super::links::NO_REGION, |t| t.chart))
-            .collect()
+        r.texels.iter().map(|t| t.map_or(NO_REGION, |t| t.chart)).collect()
     }
 
     /// A 32×16 atlas: chart 0 in columns 0–15, chart 1 in 16–31 (touching, as
