@@ -257,7 +257,7 @@ fn smooth_variance(w: usize, h: usize, guides: &[Guide], raw: &[State]) -> Vec<S
 /// on the demo and −6/−7/−10 % on the Cornell box against the one-sided kernel
 /// everywhere; the mirrored support alone (corners unfiltered) measured the same
 /// within 3 %, and a share of 0.3 the same within 2 %, 0.7 worse.
-const SYMMETRIC_SHARE: f32 = 0.5;
+pub const SYMMETRIC_SHARE: f32 = 0.5;
 
 /// A pass's weighted sums over one support.
 #[derive(Clone, Copy, Default)]
