@@ -143,6 +143,69 @@ fn a_black_emitter_gets_no_texels_and_changes_nothing_else() {
 }
 
 #[test]
+fn an_emitter_whose_reflection_is_negligible_gets_no_texels_and_changes_nothing_else() {
+    // A bright emissive block (base colour 0.8, emission 200) on a black plane
+    // under the sun, with a black sky: the light it reflects is the sun's on
+    // its top and sides, at most 0.8 × 3/π ≈ 0.76 (the black plane sends none
+    // back), under 1 % of its emission, so the emitter pilot gives it no texels
+    // and says so. The plane's light map (E/π, 3 bounces) is bit-identical to
+    // a bake where extras.kiln.lightmap = false skips the block: hits on it
+    // trace on as full paths either way. The same block emitting 2 reflects
+    // ~38 % of that and keeps its texels; on a white plane the block at 200
+    // does too, as its own light comes back off the floor (18 % measured).
+    let dir = tempfile::tempdir().unwrap();
+    let scene = |emission: f32, floor: f32, extras: Option<Value>| {
+        let (mut s, plane_mesh, _) = plane_and_block(extras, SUN, Vec3::Y * 5.0, sun_dir(), RES);
+        let lamp = s.material("lamp", [0.8; 3], [emission; 3]);
+        let black = s.material("floor", [floor; 3], [0.0; 3]);
+        let block = s.meshes.iter().position(|(n, _)| n == "block").unwrap();
+        s.meshes[block].1[0].material = lamp;
+        s.meshes[plane_mesh].1[0].material = black;
+        s
+    };
+    let scenes = [
+        ("bright", scene(200.0, 0.0, None)),
+        ("flag", scene(200.0, 0.0, Some(json!({"kiln": {"lightmap": false}})))),
+        ("dim", scene(2.0, 0.0, None)),
+        ("white", scene(200.0, 0.8, None)),
+    ];
+    let args = ["--resolution", "64", "--samples", "16", "--bounces", "3"];
+    let outs: Vec<_> = scenes
+        .iter()
+        .map(|(name, s)| {
+            let out = dir.path().join(name);
+            bake_ok(&write_scene(s, dir.path(), &format!("{name}.gltf")), &out, &args);
+            out
+        })
+        .collect();
+    assert!(
+        std::fs::read(outs[0].join("lightmap-0.exr")).unwrap()
+            == std::fs::read(outs[1].join("lightmap-0.exr")).unwrap(),
+        "the plane's light map differs from the bake without the block's"
+    );
+    let m = manifest(&outs[0]);
+    assert_eq!(m["skipped"]["receivers"][0]["name"], "block");
+    let reason = m["skipped"]["receivers"][0]["reason"].as_str().unwrap();
+    assert!(
+        reason.starts_with("emissive, reflecting at most 0.") && reason.contains("% of its own emission"),
+        "{reason}"
+    );
+    assert_eq!(m["instances"].as_array().unwrap().len(), 1);
+    assert!(m["timings_s"]["pilot"].as_f64().unwrap() > 0.0);
+    // The dim emitter and the one over a white floor keep their light maps.
+    for out in &outs[2..] {
+        let m = manifest(out);
+        assert_eq!(
+            m["skipped"]["receivers"].as_array().unwrap().len(),
+            0,
+            "{}",
+            m["skipped"]
+        );
+        assert_eq!(m["instances"].as_array().unwrap().len(), 2);
+    }
+}
+
+#[test]
 fn a_node_that_casts_no_shadows_lets_all_light_through() {
     // With cast_shadows = false every plane texel is the unoccluded answer
     // E/π = I cos θ / π (exact NEE), while the block's own lit top still receives.

@@ -130,8 +130,13 @@ pub fn lightmap(o: &lightmap::Outcome) {
             s.rays
         ),
     }
+    let pilot = if t.pilot > 0.0 {
+        format!("emitter pilot {:.2}s, ", t.pilot)
+    } else {
+        String::new()
+    };
     println!(
-        "  time: import {:.2}s, unwrap {:.2}s, geometry {:.2}s, bvh {:.2}s, layout {:.2}s, raster {:.2}s, trace {:.2}s, denoise {:.2}s, dilate {:.2}s, total {:.2}s",
+        "  time: import {:.2}s, {pilot}unwrap {:.2}s, geometry {:.2}s, bvh {:.2}s, layout {:.2}s, raster {:.2}s, trace {:.2}s, denoise {:.2}s, dilate {:.2}s, total {:.2}s",
         b.import_s, t.unwrap, t.geometry, t.bvh, t.layout, t.raster, t.trace, t.denoise, t.dilate, b.total_s
     );
     if let Some(((p, _), rays)) = &bake.probes {

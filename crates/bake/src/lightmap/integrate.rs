@@ -91,6 +91,15 @@ pub enum Part {
     Indirect,
 }
 
+/// What [`Context::surface_light`] measures at a surface point.
+pub(crate) struct SurfaceLight {
+    /// E/π arriving at the front side.
+    pub light: Vec3,
+    pub albedo: Vec3,
+    pub emission: Vec3,
+    pub valid: bool,
+}
+
 /// Sampler dimension pair of the point in the texel's footprint (apart from the
 /// path's pairs, `depth · 4 + 0…3`).
 const FOOTPRINT_PAIR: u32 = 0x00f0_0d00;
@@ -793,6 +802,37 @@ impl Context<'_> {
             l += albedo * self.path(v, sampler, s, &mut counts, None).0;
         }
         (l, h.t, false, counts.rays)
+    }
+
+    /// A pilot estimate at the front side of triangle `tri` at (b1, b2) (see
+    /// [`super::pilot`]): E/π there from path samples `0..n` of `sampler`, the
+    /// surface's albedo and emission, and whether the point is valid as a texel
+    /// is (at most [`MAX_BACKFACE_FRACTION`] of its first rays hit back faces).
+    pub(crate) fn surface_light(&self, tri: u32, b1: f32, b2: f32, sampler: &TexelSampler, n: u32) -> SurfaceLight {
+        let (p, ns) = self.geom.surface(tri, b1, b2);
+        let sh = &self.geom.shading[tri as usize];
+        let v = Vertex {
+            p,
+            n: if ns.dot(sh.ng) > 0.0 { ns } else { sh.ng },
+            ng: sh.ng,
+        };
+        let mut counts = Counts::default();
+        let (mut sum, mut kept, mut back) = (Vec3::ZERO, 0u32, 0u32);
+        for s in 0..n {
+            let (l, b) = self.path(v, sampler, s, &mut counts, None);
+            back += b as u32;
+            if l.is_finite() {
+                sum += l;
+                kept += 1;
+            }
+        }
+        let m = &self.geom.materials[sh.material as usize];
+        SurfaceLight {
+            light: sum / kept.max(1) as f32,
+            albedo: self.albedo(m, tri, b1, b2),
+            emission: self.emission(m, tri, b1, b2),
+            valid: kept > 0 && back as f32 <= MAX_BACKFACE_FRACTION * n as f32,
+        }
     }
 
     /// The path vertex at hit `h`, on the side the ray came from (`front`):

@@ -255,6 +255,7 @@ pub fn sample_triangle(u: [f32; 2]) -> (f32, f32) {
 /// Orientation (docs/CONVENTIONS.md): +Y is up. u = 0.5 + atan2(x, −z) / 2π, so the
 /// image's centre column looks along −Z and u grows towards +X; v = acos(y) / π, so
 /// the top row is the zenith.
+#[derive(Clone)]
 pub struct EnvMap {
     pub width: usize,
     pub height: usize,
@@ -380,6 +381,7 @@ impl EnvMap {
 }
 
 /// Radiance arriving from outside the scene.
+#[derive(Clone)]
 pub enum Sky {
     Constant(Vec3),
     Map(EnvMap),

@@ -23,6 +23,7 @@ pub mod lights;
 pub mod links;
 pub mod output;
 pub mod part;
+pub mod pilot;
 pub mod plan;
 pub mod probes;
 pub mod quality;
@@ -95,6 +96,10 @@ pub struct Timings {
     pub trace: f64,
     pub denoise: f64,
     pub dilate: f64,
+    /// The emitter pilot ([`pilot`]); absent from manifests of scenes without
+    /// emissive receivers.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub pilot: f64,
     /// Light probes (`--probes`); absent from manifests without them.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub probes: f64,
@@ -291,11 +296,18 @@ impl<'s> Setup<'s> {
         settings.validate()?;
         let (sky, sky_file) = lights::Sky::from_settings(settings)?;
         let inputs: Vec<kiln_scene::SourceFile> = input.files.iter().cloned().chain(sky_file).collect();
-        // 2. Layout: UVs, placements, texel rasters.
-        let plan = plan_layout(input, settings)?;
+        // 2. Emitters whose reflected light is negligible next to their
+        //    emission (a pilot), then the layout without them: UVs,
+        //    placements, texel rasters.
+        let t = Instant::now();
+        let (receive, _) = plan::receivers(input, settings, &[])?;
+        let negligible = pilot::negligible_emitters(input, settings, &sky, &receive)?;
+        let pilot_s = t.elapsed().as_secs_f64();
+        let plan = plan::plan_layout_skipping(input, settings, &negligible)?;
         let scene = plan.scene(input);
         let geom = &plan.geom;
         let mut timings = plan.timings.clone();
+        timings.pilot = pilot_s;
         let mut warnings = plan.warnings.clone();
         // 3. Lights that can reach a surface, and what rays pass through.
         let t = Instant::now();

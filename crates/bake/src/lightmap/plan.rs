@@ -5,6 +5,7 @@
 //! rasterization with its quality.
 
 use super::authored::{self, Layout};
+use super::pilot::Negligible;
 use super::{LightmapSettings, SkippedNode, Timings, quality, unwrap};
 use crate::BakeError;
 use crate::texel::geometry::{Geometry, UvSet};
@@ -39,11 +40,21 @@ impl Plan {
 
 /// Lay out `scene`'s light maps.
 pub fn plan_layout(scene: &Scene, settings: &LightmapSettings) -> Result<Plan, BakeError> {
+    plan_layout_skipping(scene, settings, &[])
+}
+
+/// Lay out `scene`'s light maps without the emitters the pilot found
+/// negligible ([`super::pilot`]).
+pub fn plan_layout_skipping(
+    scene: &Scene,
+    settings: &LightmapSettings,
+    negligible: &[Negligible],
+) -> Result<Plan, BakeError> {
     settings.validate_layout()?;
     let mut timings = Timings::default();
     let mut warnings = scene.warnings.clone();
     // 1. Receivers.
-    let (receive, skipped_receivers) = receivers(scene, settings)?;
+    let (receive, skipped_receivers) = receivers(scene, settings, negligible)?;
     if !receive.contains(&true) {
         return Err(BakeError::Layout(
             "no instance receives a light map (extras.kiln.lightmap is false, none is named by --only, or every mesh is a black emitter)".into(),
@@ -159,33 +170,40 @@ pub(crate) fn check_only(scene: &Scene, only: &[String]) -> Result<(), BakeError
 }
 
 /// Instances that get light maps: `extras.kiln.lightmap` and `only` (see
-/// [`LightmapSettings::only`]), with the skipped ones and why.
-pub fn receivers(scene: &Scene, settings: &LightmapSettings) -> Result<(Vec<bool>, Vec<SkippedNode>), BakeError> {
+/// [`LightmapSettings::only`]), less black emitters and the emitters of
+/// `negligible`, with the skipped ones and why.
+pub fn receivers(
+    scene: &Scene,
+    settings: &LightmapSettings,
+    negligible: &[Negligible],
+) -> Result<(Vec<bool>, Vec<SkippedNode>), BakeError> {
     check_only(scene, &settings.only)?;
     let mut skipped = Vec::new();
     let flags = scene
         .instances
         .iter()
-        .map(|i| {
+        .enumerate()
+        .map(|(k, i)| {
             let reason = if !i.flags.lightmap {
-                Some("extras.kiln.lightmap is false")
+                Some("extras.kiln.lightmap is false".to_string())
             } else if !settings.only.is_empty() && !settings.only.contains(&i.name) {
-                Some("not named by --only")
+                Some("not named by --only".to_string())
             } else if black_emitter(scene, i.mesh) {
                 // A lamp modelled as pure emission: base colour × light map is 0
                 // whatever the light, so a runtime shows its emission alone.
-                Some("emissive with a black base colour: reflects no light")
+                Some("emissive with a black base colour: reflects no light".to_string())
             } else {
-                None
+                negligible.iter().find(|n| n.instance == k).map(Negligible::reason)
             };
+            let receives = reason.is_none();
             if let Some(r) = reason {
                 skipped.push(SkippedNode {
                     node: i.node,
                     name: i.name.clone(),
-                    reason: r.into(),
+                    reason: r,
                 });
             }
-            reason.is_none()
+            receives
         })
         .collect();
     Ok((flags, skipped))
