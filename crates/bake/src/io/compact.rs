@@ -66,10 +66,14 @@ pub fn rgbm_decode(p: [u8; 4], range: f32) -> [f32; 3] {
 }
 
 /// The largest error RGBM may add to a channel of a texel whose bytes are `p`:
-/// half a step of rgb at its multiplier, (0.5/255)·(a/255)·range, plus f32
-/// rounding. Values above `range` cannot occur (the range covers the atlas).
+/// half a step of rgb at its multiplier m = (a/255)·range, (0.5/255)·m, plus
+/// f32 rounding in the encoder's division and the decoder's products: 4 ulps
+/// of m (a relative slack on the half step alone was a few 10⁻⁸ short of one
+/// ulp of a decoded 0.15: `kiln check` failed two channels of a demo bake).
+/// Values above `range` cannot occur (the range covers the atlas).
 pub fn rgbm_bound(p: [u8; 4], range: f32) -> f32 {
-    0.5 / 255.0 * (p[3] as f32 / 255.0) * range * (1.0 + 1e-5)
+    let m = p[3] as f32 / 255.0 * range;
+    0.5 / 255.0 * m + 4.0 * f32::EPSILON * m
 }
 
 /// An 8-bit RGBA PNG of the atlas in RGBM for `range`.
@@ -147,6 +151,18 @@ mod tests {
                 for k in 0..3 {
                     assert!((d[k] - c[k]).abs() <= rgbm_bound(p, range), "{c:?} → {p:?} → {d:?}");
                 }
+            }
+        }
+        // Two texels of a demo bake (range 4) whose decoded channel lay one f32
+        // ulp past a bound that had only a relative slack on the half step.
+        for c in [
+            [0.150_557_47f32, 0.159_010_29, 0.093_407_26],
+            [0.228_673_93, 0.208_302_62, 0.137_024_22],
+        ] {
+            let p = rgbm_encode(c, 4.0);
+            let d = rgbm_decode(p, 4.0);
+            for k in 0..3 {
+                assert!((d[k] - c[k]).abs() <= rgbm_bound(p, 4.0), "{c:?} → {p:?} → {d:?}");
             }
         }
         assert_eq!(rgbm_range(0.3), 1.0);
