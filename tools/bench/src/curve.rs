@@ -380,7 +380,9 @@ pub fn run(args: &[String]) {
             fixture: "fixtures/demo/demo.gltf".into(),
             scene: kiln_scene::load("fixtures/demo/demo.gltf".as_ref()).expect("demo scene (run from the repo root)"),
             base: base.clone(),
-            fixed: vec![16, 32, 64, 128, 256, 512],
+            // From 8 paths: the default reaches 3 % near 16 on the demo and
+            // before it on the box, where 16 alone left that time unresolved.
+            fixed: vec![8, 16, 32, 64, 128, 256, 512],
             targets: vec![0.12, 0.08, 0.06, 0.04, 0.03, 0.02],
         },
         // The Cornell box of issue 11: 8 bounces, as Cycles and Mitsuba were run.
@@ -393,7 +395,7 @@ pub fn run(args: &[String]) {
                 bounces: 8,
                 ..base.clone()
             },
-            fixed: vec![16, 32, 64, 128, 256, 512],
+            fixed: vec![8, 16, 32, 64, 128, 256, 512],
             targets: vec![0.12, 0.08, 0.06, 0.04, 0.03, 0.02],
         },
         Case {

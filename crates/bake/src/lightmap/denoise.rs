@@ -12,10 +12,11 @@
 //! - normal: max(0, nᵢ·nⱼ)^128;
 //! - position: exp(−|pᵢ − pⱼ|² / (4·step·sᵢ)²), sᵢ the texel's world size, so UV
 //!   neighbours that are far apart on the surface do not mix;
-//! - value: exp(−|Eᵢ − Eⱼ| / (4·σᵢ + ε)), σᵢ the texel's estimated noise
-//!   (√err2, averaged over its 3×3 chart neighbours and carried through the passes
-//!   as Σw²σ²/(Σw)²): differences the noise cannot explain — a shadow edge, a
-//!   change of colour — stop the filter.
+//! - value: exp(−|Eᵢ − Eⱼ| / (3.4·√(σᵢ² + σⱼ²) + ε)), σ a texel's estimated
+//!   noise (√err2, averaged over its 3×3 chart neighbours and carried through the
+//!   passes as Σw²σ²/(Σw)²), so the scale is that difference's noise: differences
+//!   the noise cannot explain — a shadow edge, a change of colour — stop the
+//!   filter ([`SIGMA_VALUE`]).
 //!
 //! The kernel keeps to a symmetric support where it can ([`SYMMETRIC_SHARE`]),
 //! so that a chart's edge does not make it one-sided.
@@ -46,7 +47,17 @@ const PASSES: u32 = 5;
 /// B3-spline weights of the 5-tap kernel.
 const KERNEL: [f32; 5] = [1.0 / 16.0, 1.0 / 4.0, 3.0 / 8.0, 1.0 / 4.0, 1.0 / 16.0];
 const SIGMA_NORMAL: i32 = 128;
-const SIGMA_VALUE: f32 = 4.0;
+/// Scale of the value weight, in units of the noise of the two texels'
+/// difference, √(σᵢ² + σⱼ²). Scaled by the centre's noise alone (SVGF's σᵢ, at
+/// 4), a texel ignores a brighter noisy neighbour whose own noise explains it,
+/// and the light of bright outliers is lost: −1.8 % mean bias on the demo at
+/// 8 paths, −0.86 % at 16. With both texels' noise the weight is symmetric
+/// and that bias halves (−1.06 %, −0.49 %). Measured (`kiln-bench curve`,
+/// 256², 8/16/32/64 paths, one run): at 3.4 the error falls 7/7/4/2 % on the
+/// demo and 3/3/3/2 % on the Cornell box against the centre-only weight at 4;
+/// 4/√2 (the same stop for equal noise) gained 5–8 % on the demo and ±1 % on
+/// the box; 4 gained 3 % on the box and −5/−4/0/+2 % on the demo.
+pub const SIGMA_VALUE: f32 = 3.4;
 const SIGMA_POSITION: f32 = 4.0;
 /// Side of the blocks the bias is estimated over (see [`denoise`]): small enough
 /// to see a shadow edge's blur, large enough that bias adds up over the noise.
@@ -288,10 +299,8 @@ fn atrous_pass(
                 return (si, dir.map_or(L1::ZERO, |d| d[i]));
             }
             let (x, y) = ((i % w) as i64, (i / w) as i64);
-            // Per buffer, 1 / the value weight's scale.
-            let inv_sigma: [f32; BUFFERS] = std::array::from_fn(|k| {
-                1.0 / (SIGMA_VALUE * si.var[k].max(0.0).sqrt() + 1e-6 * si.value[k].max_element().max(1e-12))
-            });
+            // Per buffer, the value weight's floor (relative to the centre's light).
+            let floor2: [f32; BUFFERS] = std::array::from_fn(|k| (1e-6 * si.value[k].max_element().max(1e-12)).powi(2));
             let inv_sp2 = 1.0 / (SIGMA_POSITION * step as f32 * gi.size).powi(2);
             // Two sums: over every tap of the region, and over the symmetric
             // support only (see `Support`).
@@ -324,7 +333,10 @@ fn atrous_pass(
                     let g = kernel * gi.n.dot(gj.n).max(0.0).powi(SIGMA_NORMAL);
                     let ep = -(gi.p - gj.p).length_squared() * inv_sp2;
                     for k in 0..BUFFERS {
-                        let wt = g * (ep - (si.value[k] - sj.value[k]).length() * inv_sigma[k]).exp();
+                        // |Eᵢ − Eⱼ| over the noise of that difference (both texels').
+                        let d2 = (si.value[k] - sj.value[k]).length_squared();
+                        let noise2 = SIGMA_VALUE * SIGMA_VALUE * (si.var[k].max(0.0) + sj.var[k].max(0.0));
+                        let wt = g * (ep - (d2 / (noise2 + floor2[k])).sqrt()).exp();
                         let l1 = if k == 0 { dir.map(|d| d[j] * wt) } else { None };
                         for sum in &mut sums[..1 + mirrored as usize] {
                             sum.value[k] += sj.value[k] * wt;
