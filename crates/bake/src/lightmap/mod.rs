@@ -302,8 +302,9 @@ impl<'s> Setup<'s> {
         let t = Instant::now();
         let (receive, _) = plan::receivers(input, settings, &[])?;
         let negligible = pilot::negligible_emitters(input, settings, &sky, &receive)?;
-        let pilot_s = t.elapsed().as_secs_f64();
-        let plan = plan::plan_layout_skipping(input, settings, &negligible)?;
+        // Recorded only where a pilot ran.
+        let pilot_s = negligible.as_ref().map_or(0.0, |_| t.elapsed().as_secs_f64());
+        let plan = plan::plan_layout_skipping(input, settings, negligible.as_deref().unwrap_or_default())?;
         let scene = plan.scene(input);
         let geom = &plan.geom;
         let mut timings = plan.timings.clone();

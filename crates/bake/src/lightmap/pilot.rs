@@ -83,20 +83,21 @@ fn candidates(scene: &Scene, receive: &[bool]) -> Vec<usize> {
 }
 
 /// The emitters among `scene`'s receivers (`receive`) whose reflected light the
-/// pilot finds negligible (see the module docs), in instance order.
+/// pilot finds negligible (see the module docs), in instance order; None when
+/// the scene has no candidate (and no pilot ran).
 pub fn negligible_emitters(
     scene: &Scene,
     settings: &LightmapSettings,
     sky: &Sky,
     receive: &[bool],
-) -> Result<Vec<Negligible>, BakeError> {
+) -> Result<Option<Vec<Negligible>>, BakeError> {
     let cands = candidates(scene, receive);
     if cands.is_empty() {
-        return Ok(Vec::new());
+        return Ok(None);
     }
     let geom = Geometry::build(scene);
     if geom.is_empty() {
-        return Ok(Vec::new());
+        return Ok(None);
     }
     let modes = lights::light_modes(scene, &settings.light_modes, settings.mixed)?;
     let lights = SceneLights::gather(scene, &geom, sky.clone(), &modes, settings.mixed);
@@ -123,14 +124,16 @@ pub fn negligible_emitters(
         part: Part::All,
     };
     let ratios: Vec<Option<f32>> = cands.par_iter().map(|&i| largest_ratio(&ctx, i as u32)).collect();
-    Ok(cands
-        .into_iter()
-        .zip(ratios)
-        .filter_map(|(instance, r)| {
-            r.filter(|&r| r <= NEGLIGIBLE)
-                .map(|ratio| Negligible { instance, ratio })
-        })
-        .collect())
+    Ok(Some(
+        cands
+            .into_iter()
+            .zip(ratios)
+            .filter_map(|(instance, r)| {
+                r.filter(|&r| r <= NEGLIGIBLE)
+                    .map(|ratio| Negligible { instance, ratio })
+            })
+            .collect(),
+    ))
 }
 
 /// Rec. 709 luminance.
