@@ -21,7 +21,7 @@
 
 use super::cache::RadianceCache;
 use super::directional::L1;
-use super::lights::{Cull, Emitters, Punctual, PunctualSample, Sky, sample_triangle};
+use super::lights::{Cull, Emitters, Punctual, PunctualSample, SceneLights, Sky, sample_triangle};
 use crate::texel::footprint::Footprint;
 use crate::texel::geometry::{BakeMaterial, Geometry};
 use crate::texel::raster::TexelSample;
@@ -72,6 +72,39 @@ pub struct Context<'a> {
     pub shadowmask: bool,
     /// Which part of each path sample's light to gather (see [`Part`]).
     pub part: Part,
+}
+
+impl<'a> Context<'a> {
+    /// A context of full paths with the bake's `lights`: no radiance cache, no
+    /// footprints, no L1, and every light counted at the receiver (mixed lights'
+    /// direct light too): what probes and the emitter pilot trace.
+    pub fn full_paths(
+        scene: &'a Scene,
+        geom: &'a Geometry,
+        tracer: &'a Tracer,
+        lights: &'a SceneLights,
+        (samples, bounces, seed): (u32, u32, u64),
+    ) -> Context<'a> {
+        Context {
+            scene,
+            geom,
+            tracer,
+            punctual: &lights.punctual,
+            emitters: &lights.emitters,
+            sky: &lights.sky,
+            samples,
+            bounces,
+            seed,
+            cache: None,
+            second: None,
+            second_from: None,
+            footprints: None,
+            directional: false,
+            receiver_mixed: true,
+            shadowmask: false,
+            part: Part::All,
+        }
+    }
 }
 
 /// The two parts of a path sample's light, which add up to the whole sample

@@ -447,27 +447,15 @@ impl<'s> Setup<'s> {
     /// probe's ray is the first bounce.
     fn probe_context(&self, samples: u32) -> integrate::Context<'_> {
         let settings = self.settings;
-        integrate::Context {
-            scene: self.plan.scene(self.input),
-            geom: &self.plan.geom,
-            tracer: &self.tracer,
-            punctual: &self.lights.punctual,
-            emitters: &self.lights.emitters,
-            sky: &self.lights.sky,
-            samples,
-            // The probe's ray is the first bounce.
-            bounces: settings.bounces.saturating_sub(1),
-            seed: settings.seed,
-            cache: None,
-            second: None,
-            second_from: None,
-            footprints: None,
-            directional: false,
-            // A mixed light's light reflected at the hit is the probe's indirect light.
-            receiver_mixed: true,
-            shadowmask: false,
-            part: integrate::Part::All,
-        }
+        // The probe's ray is the first bounce; a mixed light's light reflected at
+        // the hit is the probe's indirect light (full paths count it).
+        integrate::Context::full_paths(
+            self.plan.scene(self.input),
+            &self.plan.geom,
+            &self.tracer,
+            &self.lights,
+            (samples, settings.bounces.saturating_sub(1), settings.seed),
+        )
     }
 
     /// Stage 9: reflection probes, the scene's nodes' and `--reflection-probe`'s,

@@ -22,7 +22,7 @@
 //! bit for bit against the same emitter turned off by `extras.kiln.lightmap`).
 
 use super::LightmapSettings;
-use super::integrate::{Context, Part};
+use super::integrate::Context;
 use super::lights::{self, SceneLights, Sky, sample_triangle};
 use crate::BakeError;
 use crate::texel::geometry::Geometry;
@@ -103,26 +103,8 @@ pub fn negligible_emitters(
     let lights = SceneLights::gather(scene, &geom, sky.clone(), &modes, settings.mixed);
     let casts: Vec<bool> = scene.instances.iter().map(|i| i.flags.cast_shadows).collect();
     let tracer = Tracer::build_subset(&geom.positions, |t| casts[geom.source[t].instance as usize]);
-    let ctx = Context {
-        scene,
-        geom: &geom,
-        tracer: &tracer,
-        punctual: &lights.punctual,
-        emitters: &lights.emitters,
-        sky: &lights.sky,
-        samples: PATHS,
-        bounces: settings.bounces,
-        seed: settings.seed,
-        cache: None,
-        second: None,
-        second_from: None,
-        footprints: None,
-        directional: false,
-        // All the light the surface reflects, mixed lights' direct light too.
-        receiver_mixed: true,
-        shadowmask: false,
-        part: Part::All,
-    };
+    // Full paths: all the light the surface reflects, mixed lights' direct light too.
+    let ctx = Context::full_paths(scene, &geom, &tracer, &lights, (PATHS, settings.bounces, settings.seed));
     let ratios: Vec<Option<f32>> = cands.par_iter().map(|&i| largest_ratio(&ctx, i as u32)).collect();
     Ok(Some(
         cands
