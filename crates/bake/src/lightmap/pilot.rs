@@ -105,7 +105,18 @@ pub fn negligible_emitters(
     let tracer = Tracer::build_subset(&geom.positions, |t| casts[geom.source[t].instance as usize]);
     // Full paths: all the light the surface reflects, mixed lights' direct light too.
     let ctx = Context::full_paths(scene, &geom, &tracer, &lights, (PATHS, settings.bounces, settings.seed));
-    let ratios: Vec<Option<f32>> = cands.par_iter().map(|&i| largest_ratio(&ctx, i as u32)).collect();
+    // Each candidate's triangles, in one sweep over the geometry.
+    let mut tris: Vec<Vec<u32>> = vec![Vec::new(); cands.len()];
+    for (t, src) in geom.source.iter().enumerate() {
+        if let Ok(k) = cands.binary_search(&(src.instance as usize)) {
+            tris[k].push(t as u32);
+        }
+    }
+    let ratios: Vec<Option<f32>> = cands
+        .par_iter()
+        .zip(&tris)
+        .map(|(&i, tris)| largest_ratio(&ctx, i as u32, tris))
+        .collect();
     Ok(Some(
         cands
             .into_iter()
@@ -124,17 +135,14 @@ fn luminance(c: Vec3) -> f32 {
 }
 
 /// The largest reflected / emitted luminance over the pilot points of
-/// `instance`; None when no point is valid (every one inside geometry) or a
+/// `instance` (its triangles `tris`); None when no point is valid (every one inside geometry) or a
 /// point does not emit (an emission texture's black part): keep the texels.
-fn largest_ratio(ctx: &Context, instance: u32) -> Option<f32> {
+fn largest_ratio(ctx: &Context, instance: u32, tris: &[u32]) -> Option<f32> {
     let geom = ctx.geom;
-    let tris: Vec<u32> = (0..geom.len() as u32)
-        .filter(|&t| geom.source[t as usize].instance == instance)
-        .collect();
-    // Area CDF over the instance's triangles.
+    // Area CDF over the instance's triangles `tris`.
     let mut cdf = Vec::with_capacity(tris.len());
     let mut total = 0.0f64;
-    for &t in &tris {
+    for &t in tris {
         total += geom.area[t as usize] as f64;
         cdf.push(total);
     }
