@@ -135,8 +135,9 @@ fn luminance(c: Vec3) -> f32 {
 }
 
 /// The largest reflected / emitted luminance over the pilot points of
-/// `instance` (its triangles `tris`); None when no point is valid (every one inside geometry) or a
-/// point does not emit (an emission texture's black part): keep the texels.
+/// `instance` (its triangles `tris`); None when no point is valid (every one
+/// inside geometry) or a point does not emit (an emission texture's black
+/// part): keep the texels.
 fn largest_ratio(ctx: &Context, instance: u32, tris: &[u32]) -> Option<f32> {
     let geom = ctx.geom;
     // Area CDF over the instance's triangles `tris`.
