@@ -57,7 +57,7 @@ pub fn plan_layout_skipping(
     let (receive, skipped_receivers) = receivers(scene, settings, negligible)?;
     if !receive.contains(&true) {
         return Err(BakeError::Layout(
-            "no instance receives a light map (extras.kiln.lightmap is false, none is named by --only, or every mesh is a black emitter)".into(),
+            "no instance receives a light map (extras.kiln.lightmap is false, none is named by --only, or every mesh is an emitter that needs none: black, or reflecting at most 1 % of its emission)".into(),
         ));
     }
     // 2. Meshes that need generated UVs, and those UVs.
