@@ -104,45 +104,8 @@ struct State {
 /// stands between texels).
 pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], regions: &[u32]) {
     let (w, h) = (raster.width as usize, raster.height as usize);
-    let guides: Vec<Guide> = results
-        .iter()
-        .zip(&raster.texels)
-        .zip(regions)
-        .map(|((r, ts), &region)| {
-            let (Some(r), Some(ts)) = (r.as_ref(), ts.as_ref()) else {
-                return INVALID;
-            };
-            if !r.valid || region == NO_REGION {
-                return INVALID;
-            }
-            let (p, n) = r.point();
-            Guide {
-                chart: region,
-                p,
-                n,
-                size: ts.texel_size,
-            }
-        })
-        .collect();
-    // Buffer 0 is the full result; 1 and 2 are the two parts of each texel's
-    // samples, each filtered on its own: independent estimates whose difference,
-    // scaled like the traced halves', estimates the filtered value's error.
-    let raw: Vec<State> = results
-        .iter()
-        .zip(&guides)
-        .map(|(r, g)| match r.as_ref().filter(|_| g.chart != NO_REGION) {
-            None => State::default(),
-            Some(r) => {
-                let ((a, ma), (b, mb)) = r.halves();
-                let e = r.err2();
-                let n = r.samples as f32;
-                State {
-                    value: [r.value, a, b],
-                    var: [e, e * n / ma.max(1) as f32, e * n / mb.max(1) as f32],
-                }
-            }
-        })
-        .collect();
+    let guides = guides(raster, results, regions);
+    let raw = buffers(results, &guides);
     // L1 rides along with the full buffer only where a texel has one (a
     // directional bake): all zero, it would filter to zero.
     let l1: Option<Vec<L1>> = results
@@ -206,6 +169,54 @@ pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], region
             r.l1 = dir[i];
         }
     }
+}
+
+/// What the filter reads of each texel of `raster`: [`INVALID`] where it has
+/// no valid result or no region.
+fn guides(raster: &AtlasRaster, results: &[Option<TexelResult>], regions: &[u32]) -> Vec<Guide> {
+    results
+        .iter()
+        .zip(&raster.texels)
+        .zip(regions)
+        .map(|((r, ts), &region)| {
+            let (Some(r), Some(ts)) = (r.as_ref(), ts.as_ref()) else {
+                return INVALID;
+            };
+            if !r.valid || region == NO_REGION {
+                return INVALID;
+            }
+            let (p, n) = r.point();
+            Guide {
+                chart: region,
+                p,
+                n,
+                size: ts.texel_size,
+            }
+        })
+        .collect()
+}
+
+/// Each texel's three buffers, as traced: buffer 0 is the full result; 1 and 2
+/// are the two parts of its samples, each filtered on its own: independent
+/// estimates whose difference, scaled like the traced halves', estimates the
+/// filtered value's error.
+fn buffers(results: &[Option<TexelResult>], guides: &[Guide]) -> Vec<State> {
+    results
+        .iter()
+        .zip(guides)
+        .map(|(r, g)| match r.as_ref().filter(|_| g.chart != NO_REGION) {
+            None => State::default(),
+            Some(r) => {
+                let ((a, ma), (b, mb)) = r.halves();
+                let e = r.err2();
+                let n = r.samples as f32;
+                State {
+                    value: [r.value, a, b],
+                    var: [e, e * n / ma.max(1) as f32, e * n / mb.max(1) as f32],
+                }
+            }
+        })
+        .collect()
 }
 
 /// The filter over the buffers of `raw` (and the full buffer's L1, `dir`,
@@ -488,6 +499,56 @@ mod tests {
         }
     }
 
+    #[test]
+    fn a_gradient_towards_a_chart_edge_is_kept() {
+        // A ramp 0.2 + 0.1·x rising towards the chart's right edge (x = 39; the
+        // atlas goes on without texels to x = 47), ±30 % hash noise, 16 paths.
+        // Over 4 seeds and the 56 middle rows, the two edge columns' mean comes
+        // out 1.5 % low with the symmetric support and 4.8 % low with the
+        // one-sided kernel everywhere (SYMMETRIC_SHARE above 1; measured): the
+        // bound of 2.5 % lies between them, about 1 % from either (single
+        // seeds' means moved by ±0.8 %).
+        let (w, h) = (48usize, 64usize);
+        let mu = |x: usize| 0.2 + 0.1 * x as f32;
+        let (mut sum, mut n) = (0.0f64, 0u32);
+        for seed in 1..=4u64 {
+            let mut texels = Vec::new();
+            let mut results = Vec::new();
+            for i in 0..w * h {
+                let (x, y) = (i % w, i / w);
+                let inside = x < 40;
+                texels.push(inside.then(|| TexelSample::synthetic(0, 0, 0.1)));
+                let noise =
+                    |k: u64| (mix64((seed << 32) ^ (i as u64 * 2 + k)) >> 40) as f32 / (1u64 << 24) as f32 - 0.5;
+                let (a, b) = (mu(x) * (1.0 + 0.6 * noise(0)), mu(x) * (1.0 + 0.6 * noise(1)));
+                let p = Vec3::new(x as f32 * 0.1, 0.0, y as f32 * 0.1);
+                results.push(
+                    inside.then(|| {
+                        TexelResult::synthetic(Vec3::splat((a + b) / 2.0), Vec3::splat(a), 16, p, Vec3::Y, true)
+                    }),
+                );
+            }
+            let raster = AtlasRaster {
+                width: w as u32,
+                height: h as u32,
+                texels,
+                charts: 1,
+                overlapping_texels: 0,
+                shared_texels: 0,
+                triangles: Vec::new(),
+            };
+            denoise(&raster, &mut results, &charts(&raster));
+            for x in [38, 39] {
+                for y in 4..h - 4 {
+                    sum += (results[y * w + x].unwrap().value.x / mu(x) - 1.0) as f64;
+                    n += 1;
+                }
+            }
+        }
+        let bias = sum / n as f64;
+        assert!(bias.abs() < 0.025, "edge columns' mean off by {bias}");
+    }
+
     /// A `w`×`h` single-chart atlas whose texels have true value `mu(x, y)` and
     /// two independent halves of 32 samples, each `mu` × (1 ± 30 % hash noise).
     fn halves_atlas(
@@ -500,7 +561,7 @@ mod tests {
         for i in 0..(w * h) as usize {
             let (x, y) = (i % w as usize, i / w as usize);
             texels.push(Some(TexelSample::synthetic(0, 0, 0.1)));
-            let noise = |k: u64| (mix64(seed ^ (i as u64 * 2 + k)) >> 40) as f32 / (1u64 << 24) as f32 - 0.5;
+            let noise = |k: u64| (mix64((seed << 32) ^ (i as u64 * 2 + k)) >> 40) as f32 / (1u64 << 24) as f32 - 0.5;
             let m = mu(x, y);
             let (a, b) = (m * (1.0 + 0.6 * noise(0)), m * (1.0 + 0.6 * noise(1)));
             let p = Vec3::new(x as f32 * 0.1, 0.0, y as f32 * 0.1);
