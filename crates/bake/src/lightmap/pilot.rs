@@ -24,6 +24,7 @@
 use super::LightmapSettings;
 use super::integrate::Context;
 use super::lights::{self, SceneLights, Sky, sample_triangle};
+use super::plan::every_material;
 use crate::BakeError;
 use crate::texel::geometry::Geometry;
 use crate::trace::Tracer;
@@ -68,16 +69,7 @@ fn candidates(scene: &Scene, receive: &[bool]) -> Vec<usize> {
         .instances
         .iter()
         .enumerate()
-        .filter(|(i, inst)| {
-            let prims = &scene.meshes[inst.mesh].primitives;
-            receive[*i]
-                && !prims.is_empty()
-                && prims.iter().all(|p| {
-                    p.material
-                        .and_then(|m| scene.materials.get(m))
-                        .is_some_and(|m| m.emissive != Vec3::ZERO)
-                })
-        })
+        .filter(|(i, inst)| receive[*i] && every_material(scene, inst.mesh, |m| m.emissive != Vec3::ZERO))
         .map(|(i, _)| i)
         .collect()
 }

@@ -106,23 +106,8 @@ pub fn plan_layout_skipping(
     if texels > MAX_BAKE_TEXELS {
         return Err(too_many_texels(texels, sizes.len()));
     }
-    // Every receiving instance is placed or said to be skipped, never silently
-    // left out (issue 16: three diorama nodes were, by a layout with no area).
     let mut skipped_receivers = skipped_receivers;
-    for (i, inst) in scene.instances.iter().enumerate() {
-        if receive[i] && !layout.placements.iter().any(|p| p.instance as usize == i) {
-            let reason = if by_instance[i].is_empty() {
-                "no bakeable triangles (every one degenerate)"
-            } else {
-                "its light-map UVs cover no texel"
-            };
-            skipped_receivers.push(SkippedNode {
-                node: inst.node,
-                name: inst.name.clone(),
-                reason: reason.into(),
-            });
-        }
-    }
+    skipped_receivers.extend(unplaced(scene, &receive, &by_instance, &layout.placements));
     // 5. Texels, and the layout's quality.
     let t = Instant::now();
     let rasters: Vec<AtlasRaster> = (0..layout.atlases)
@@ -146,6 +131,29 @@ pub fn plan_layout_skipping(
         timings,
         warnings,
     })
+}
+
+/// Receiving instances that the layout placed nowhere, and why: every
+/// receiving instance is placed or said to be skipped, never silently left out
+/// (issue 16: three diorama nodes were, by a layout with no area).
+fn unplaced(scene: &Scene, receive: &[bool], by_instance: &[Vec<u32>], placements: &[Placement]) -> Vec<SkippedNode> {
+    let placed = |i: usize| placements.iter().any(|p| p.instance as usize == i);
+    scene
+        .instances
+        .iter()
+        .enumerate()
+        .filter(|&(i, _)| receive[i] && !placed(i))
+        .map(|(i, inst)| SkippedNode {
+            node: inst.node,
+            name: inst.name.clone(),
+            reason: if by_instance[i].is_empty() {
+                "no bakeable triangles (every one degenerate)"
+            } else {
+                "its light-map UVs cover no texel"
+            }
+            .into(),
+        })
+        .collect()
 }
 
 /// An error (the setting `only`) for the first name in `only` that no node with
@@ -214,13 +222,19 @@ pub fn receivers(
 /// surfaces that do not emit keep their texels: E/π is the light a white surface
 /// would reflect there, which tools and tests read.
 fn black_emitter(scene: &Scene, mesh: usize) -> bool {
+    every_material(scene, mesh, |m| {
+        m.base_color.truncate() == glam::Vec3::ZERO && m.emissive != glam::Vec3::ZERO
+    })
+}
+
+/// `mesh` has primitives and `f` holds for every one's material (a primitive
+/// without one fails).
+pub(crate) fn every_material(scene: &Scene, mesh: usize, f: impl Fn(&kiln_scene::Material) -> bool) -> bool {
     let prims = &scene.meshes[mesh].primitives;
     !prims.is_empty()
-        && prims.iter().all(|p| {
-            p.material
-                .and_then(|m| scene.materials.get(m))
-                .is_some_and(|m| m.base_color.truncate() == glam::Vec3::ZERO && (m.emissive != glam::Vec3::ZERO))
-        })
+        && prims
+            .iter()
+            .all(|p| p.material.and_then(|m| scene.materials.get(m)).is_some_and(&f))
 }
 
 /// Each instance's bake triangles, for the instances `keep` selects.
