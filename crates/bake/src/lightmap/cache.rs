@@ -45,7 +45,7 @@
 //! estimator; a closed furnace, whose light is constant, is exact up to noise.
 
 use super::integrate::{Context, TexelResult};
-use super::links::{LIFT, TexelLinks};
+use super::links::{LIFT, TexelLinks, lifted};
 use super::shard::Scope;
 use super::{Indirect, LightmapSettings, Plan, adaptive};
 use crate::texel::driver::{self, Progress};
@@ -200,14 +200,50 @@ struct CachedTri {
     texel_size: f32,
 }
 
+/// What a lookup reads of one texel, in one 32-byte record: a bilinear quad
+/// spans two cache lines, where separate arrays of values, charts and points
+/// cost a line each (the lookups land anywhere in the atlas, so they miss:
+/// 7 % of a demo bake's time was the first read of a quad's chart).
+#[derive(Clone, Copy)]
+#[repr(C, align(32))]
+struct CacheTexel {
+    /// E/π.
+    value: Vec3,
+    /// Chart of a valid texel, [`NONE`] elsewhere.
+    chart: u32,
+    /// The sample point, lifted as [`super::links`] lifts it.
+    point: Vec3,
+    /// The texel size where the texel is open (see [`OPEN_REACH`]), else 0.
+    open: f32,
+}
+
+const EMPTY: CacheTexel = CacheTexel {
+    value: Vec3::ZERO,
+    chart: NONE,
+    point: Vec3::ZERO,
+    open: 0.0,
+};
+
+/// A hit within this many texels of an open texel's lifted sample point (a
+/// texel whose eight unocclusion rays of ¾ texel met nothing), on that point's
+/// plane, reads it without the visibility ray: any wall between the two stands
+/// within this reach of the point, and the unocclusion ray nearest its normal
+/// (at most 22.5° off) would have met it within 0.65 / cos 22.5° = 0.70 < 0.75
+/// texels. As for the footprint points of open texels, only geometry thinner
+/// than the gaps between those rays, or floating less than [`LIFT`] of a texel
+/// over the surface, could be missed. The plane test: the hit lies between 0
+/// and 2·[`LIFT`] texels below the lifted point along the hit's normal (a
+/// coplanar hit lies [`LIFT`] below it; a sphere of 4.2 texels' radius bends
+/// [`LIFT`] more within this reach). A hit on the far face of a thin wall that
+/// one chart folds over lies above it, so the ray still separates the faces.
+/// Saves 12 % of a demo bake's rays.
+const OPEN_REACH: f32 = 0.65;
+
 /// One atlas of the previous pass.
 struct CacheAtlas {
     width: u32,
     height: u32,
-    /// E/π of each texel.
-    values: Vec<Vec3>,
-    /// Chart of each valid texel, [`NONE`] elsewhere.
-    charts: Vec<u32>,
+    texels: Vec<CacheTexel>,
 }
 
 /// The previous pass's light maps, looked up by triangle and barycentrics.
@@ -238,8 +274,7 @@ impl<'a> RadianceCache<'a> {
             .map(|r| CacheAtlas {
                 width: r.width,
                 height: r.height,
-                values: vec![Vec3::ZERO; r.texels.len()],
-                charts: vec![NONE; r.texels.len()],
+                texels: vec![EMPTY; r.texels.len()],
             })
             .collect();
         RadianceCache { tris, atlases, links }
@@ -249,12 +284,14 @@ impl<'a> RadianceCache<'a> {
     pub fn update(&mut self, rasters: &[AtlasRaster], results: &[Vec<Option<TexelResult>>]) {
         for ((c, r), res) in self.atlases.iter_mut().zip(rasters).zip(results) {
             for (i, (t, x)) in r.texels.iter().zip(res).enumerate() {
-                match (t, x) {
-                    (Some(t), Some(x)) if x.valid && x.value.is_finite() => {
-                        c.values[i] = x.value;
-                        c.charts[i] = t.chart;
-                    }
-                    _ => c.charts[i] = NONE,
+                c.texels[i] = match (t, x) {
+                    (Some(t), Some(x)) if x.valid && x.value.is_finite() => CacheTexel {
+                        value: x.value,
+                        chart: t.chart,
+                        point: lifted(x, t.texel_size),
+                        open: if x.is_open() { t.texel_size } else { 0.0 },
+                    },
+                    _ => EMPTY,
                 }
             }
         }
@@ -296,7 +333,7 @@ impl<'a> RadianceCache<'a> {
                 continue;
             }
             let i = (y as usize) * a.width as usize + x as usize;
-            if a.charts[i] == t.chart {
+            if a.texels[i].chart == t.chart {
                 // A floor on the weight keeps a lone valid texel in use when the
                 // point sits exactly on its neighbour's centre.
                 quad[n] = (i, x, y, w.max(1e-3));
@@ -307,16 +344,25 @@ impl<'a> RadianceCache<'a> {
         let &(ni, nx, ny, _) = quad.iter().fold(None, |best: Option<&(usize, i64, i64, f32)>, q| {
             Some(best.map_or(q, |b| if q.3 > b.3 { q } else { b }))
         })?;
-        // The hit must see the nearest texel's sample point.
-        let from = p + ng * (LIFT * t.texel_size);
-        *rays += 1;
-        if tracer.occluded(from, links.points[ni] - from, 1.0) {
-            return None;
+        // The hit must see the nearest texel's sample point: with no ray near an
+        // open texel, on its plane (see OPEN_REACH).
+        let near = &a.texels[ni];
+        let e = p - near.point;
+        let below = -e.dot(ng);
+        let on_plane = near.open > 0.0
+            && e.length_squared() <= (OPEN_REACH * near.open).powi(2)
+            && (0.0..=2.0 * LIFT * near.open).contains(&below);
+        if !on_plane {
+            let from = p + ng * (LIFT * t.texel_size);
+            *rays += 1;
+            if tracer.occluded(from, near.point - from, 1.0) {
+                return None;
+            }
         }
         let (mut sum, mut wsum) = (Vec3::ZERO, 0.0f32);
         for &(i, x, y, w) in quad {
             if i == ni || links.linked((nx, ny), (x, y)) {
-                sum += a.values[i] * w;
+                sum += a.texels[i].value * w;
                 wsum += w;
             }
         }
@@ -357,20 +403,27 @@ mod tests {
             tc: [Vec2::new(x0, 0.0), Vec2::new(x0 + 4.0, 0.0), Vec2::new(x0, 4.0)],
             texel_size: 1.0,
         };
+        let points: Vec<Vec3> = (0..32)
+            .map(|i| Vec3::new((i % 8) as f32 + 0.5, (i / 8) as f32 + 0.5, 0.0))
+            .collect();
         RadianceCache {
             tris: vec![Some(tri(0.0, 0)), Some(tri(4.0, 1))],
             atlases: vec![CacheAtlas {
                 width: w,
                 height: h,
-                values,
-                charts,
+                texels: (0..32)
+                    .map(|i| CacheTexel {
+                        value: values[i],
+                        chart: charts[i],
+                        point: points[i],
+                        open: 0.0,
+                    })
+                    .collect(),
             }],
             links: Box::leak(Box::new(TexelLinks {
                 atlases: vec![AtlasLinks {
                     width: w,
-                    points: (0..32)
-                        .map(|i| Vec3::new((i % 8) as f32 + 0.5, (i / 8) as f32 + 0.5, 0.0))
-                        .collect(),
+                    points,
                     bits: (0..32).map(bits).collect(),
                     regions: vec![0; 32],
                 }],
@@ -413,9 +466,9 @@ mod tests {
     #[test]
     fn a_chart_with_no_valid_texel_round_the_hit_misses() {
         let mut c = two_charts();
-        c.atlases[0].charts.iter_mut().for_each(|ch| {
-            if *ch == 0 {
-                *ch = NONE
+        c.atlases[0].texels.iter_mut().for_each(|t| {
+            if t.chart == 0 {
+                t.chart = NONE
             }
         });
         assert_eq!(at(&c, 0, 0.3, 0.3), None);
@@ -429,14 +482,14 @@ mod tests {
         let (a, b) = (8, 9);
         let all = RIGHT | DOWN_LEFT | DOWN | DOWN_RIGHT;
         let mut c = two_charts_linked(|i| if i == a { all & !RIGHT } else { all });
-        c.atlases[0].values[b] = Vec3::splat(50.0);
+        c.atlases[0].texels[b].value = Vec3::splat(50.0);
         // Texel-space (0.8, 1.5): 70 % (0, 1), 30 % (1, 1), and the row below at
         // the weight floor of 1e-3 each.
         let (b1, b2) = (0.8 / 4.0, 1.5 / 4.0);
         assert!(close(at(&c, 0, b1, b2), 1.0));
         // Linked, the same lookup blends them.
         let mut c = two_charts();
-        c.atlases[0].values[b] = Vec3::splat(50.0);
+        c.atlases[0].texels[b].value = Vec3::splat(50.0);
         assert!(close(at(&c, 0, b1, b2), (0.7 + 0.3 * 50.0 + 0.002) / 1.002));
     }
 
@@ -459,5 +512,39 @@ mod tests {
             c.lookup(0, 0.3, 0.3, Vec3::new(1.5, 1.5, 0.2), Vec3::Z, &tracer, &mut 0),
             1.0
         ));
+    }
+
+    #[test]
+    fn hits_on_an_open_texels_plane_need_no_visibility_ray() {
+        // Texel (1, 1) of chart 0, lifted by LIFT over the floor z = 0, marked
+        // open; a wall at x = 1.7 stands next to it (which no open texel has:
+        // it makes the skip visible).
+        let wall = [[
+            Vec3::new(1.7, -100.0, -100.0),
+            Vec3::new(1.7, 100.0, -100.0),
+            Vec3::new(1.7, 0.0, 100.0),
+        ]];
+        let tracer = Tracer::build_subset(&wall, |_| true);
+        let mut c = two_charts();
+        let t = &mut c.atlases[0].texels[9];
+        t.point.z = LIFT;
+        t.open = 1.0;
+        // Texel-space (1.5, 1.5): texel (1, 1) is the nearest.
+        let (b1, b2) = (1.5 / 4.0, 1.5 / 4.0);
+        let look = |c: &RadianceCache, p: Vec3, ng: Vec3| {
+            let mut rays = 0;
+            let v = c.lookup(0, b1, b2, p, ng, &tracer, &mut rays);
+            (v.is_some(), rays)
+        };
+        // On the floor within reach: read without a ray.
+        assert_eq!(look(&c, Vec3::new(1.9, 1.1, 0.0), Vec3::Z), (true, 0));
+        // Past the reach (0.65 texel), off the plane, or on the far face of a
+        // thin slab (under the floor, facing down): the ray, which the wall cuts.
+        assert_eq!(look(&c, Vec3::new(2.2, 1.5, 0.0), Vec3::Z), (false, 1));
+        assert_eq!(look(&c, Vec3::new(1.9, 1.5, -0.2), Vec3::Z), (false, 1));
+        assert_eq!(look(&c, Vec3::new(1.9, 1.5, -0.02), Vec3::NEG_Z), (false, 1));
+        // Not open: the ray.
+        c.atlases[0].texels[9].open = 0.0;
+        assert_eq!(look(&c, Vec3::new(1.9, 1.1, 0.0), Vec3::Z), (false, 1));
     }
 }

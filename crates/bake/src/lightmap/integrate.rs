@@ -226,6 +226,12 @@ impl TexelResult {
         (self.v0.p, self.v0.n)
     }
 
+    /// Whether the texel is open (see the field `open`): its sample point is
+    /// its centre and no unocclusion ray met geometry.
+    pub(crate) fn is_open(&self) -> bool {
+        self.open
+    }
+
     /// The means of the two parts of the texel's samples, before and after the
     /// checkpoint (independent estimates of its value), and the number of samples
     /// in each.

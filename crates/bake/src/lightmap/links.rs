@@ -24,6 +24,13 @@ use rayon::prelude::*;
 /// still cuts the ray.
 pub const LIFT: f32 = 0.05;
 
+/// A traced texel's sample point lifted off its surface by [`LIFT`] of its
+/// texel size `texel_size` (along its shading normal).
+pub fn lifted(x: &TexelResult, texel_size: f32) -> Vec3 {
+    let (p, n) = x.point();
+    p + n * (LIFT * texel_size)
+}
+
 /// Link bits of a texel to the neighbours that follow it in texel order.
 pub const RIGHT: u8 = 1;
 pub const DOWN_LEFT: u8 = 2;
@@ -65,10 +72,7 @@ impl TexelLinks {
                     .iter()
                     .zip(res)
                     .map(|(t, x)| match (t, x) {
-                        (Some(t), Some(x)) => {
-                            let (p, n) = x.point();
-                            p + n * (LIFT * t.texel_size)
-                        }
+                        (Some(t), Some(x)) => lifted(x, t.texel_size),
                         _ => Vec3::ZERO,
                     })
                     .collect();
