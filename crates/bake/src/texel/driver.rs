@@ -3,7 +3,7 @@
 //! loop, an integrator supplies one pixel; here a bake supplies one texel).
 //!
 //! Rows run in parallel (rayon); each texel's result depends only on its own
-//! inputs and rayon's ordered collect keeps the output in texel order, so a bake is
+//! inputs and lands in its own slot of the output, in texel order, so a bake is
 //! bit-identical on any thread count.
 
 use super::raster::AtlasRaster;
@@ -51,29 +51,35 @@ pub fn run<R: Send>(
     f: impl Fn(TexelAt) -> Option<R> + Sync,
 ) -> Vec<Vec<Option<R>>> {
     progress.stage(stage, total);
+    // Each row fills its slice of the atlas's one vector in place: no per-row
+    // vectors to collect and copy into it (which, with results of a few hundred
+    // bytes, was 4 % of a demo bake in memmove and page faults).
     let out = rasters
         .iter()
         .enumerate()
         .map(|(a, r)| {
-            let rows: Vec<Vec<Option<R>>> = (0..r.height)
-                .into_par_iter()
-                .map(|y| {
-                    let row: Vec<Option<R>> = (0..r.width)
-                        .map(|x| {
-                            let index = (y * r.width + x) as usize;
-                            f(TexelAt {
-                                atlas: a as u32,
-                                x,
-                                y,
-                                index,
-                            })
-                        })
-                        .collect();
-                    progress.advance(row.iter().filter(|t| t.is_some()).count() as u64);
-                    row
-                })
-                .collect();
-            rows.into_iter().flatten().collect()
+            let mut texels: Vec<Option<R>> = Vec::with_capacity(r.texels.len());
+            texels.resize_with(r.texels.len(), || None);
+            texels
+                .par_chunks_mut(r.width.max(1) as usize)
+                .enumerate()
+                .for_each(|(y, row)| {
+                    let y = y as u32;
+                    let mut done = 0;
+                    for (x, slot) in row.iter_mut().enumerate() {
+                        let x = x as u32;
+                        let index = (y * r.width + x) as usize;
+                        *slot = f(TexelAt {
+                            atlas: a as u32,
+                            x,
+                            y,
+                            index,
+                        });
+                        done += slot.is_some() as u64;
+                    }
+                    progress.advance(done);
+                });
+            texels
         })
         .collect();
     progress.finish_stage();
