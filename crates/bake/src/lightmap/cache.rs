@@ -70,6 +70,30 @@ const NONE: u32 = u32::MAX;
 /// Texel results per atlas, in texel order.
 type Results = Vec<Vec<Option<TexelResult>>>;
 
+/// What a pass before the last hands on of a texel.
+#[derive(Clone, Copy)]
+pub struct PassTexel {
+    /// E/π (the texel's mean).
+    value: Vec3,
+    valid: bool,
+    rays: u64,
+    samples: u32,
+}
+
+impl PassTexel {
+    fn of(r: &TexelResult) -> PassTexel {
+        PassTexel {
+            value: r.value,
+            valid: r.valid,
+            rays: r.rays,
+            samples: r.samples,
+        }
+    }
+}
+
+/// [`PassTexel`]s per atlas, in texel order.
+type PassResults = Vec<Vec<Option<PassTexel>>>;
+
 /// What [`trace_passes`] hands on.
 pub struct Passes {
     /// The last pass: the bake's texels (those `scope` owns).
@@ -116,7 +140,7 @@ pub fn trace_passes(
         rasters[at.atlas as usize].texels[at.index].map(|ts| ctx.start_texel(&ts))
     });
     let start_rays: u64 = starts.iter().flatten().flatten().map(|r| r.rays).sum();
-    let fixed = |ctx: &Context, what: &str| {
+    let full = |ctx: &Context, what: &str| {
         driver::run(rasters, what, total, progress, |at| {
             starts[at.atlas as usize][at.index].map(|mut r| {
                 r.rays = 0;
@@ -124,32 +148,51 @@ pub fn trace_passes(
             })
         })
     };
+    // The passes before the last keep what the cache and the counts read: a
+    // few bytes a texel, not a whole result (less memory traffic per pass).
+    let pass = |ctx: &Context, what: &str| {
+        driver::run(rasters, what, total, progress, |at| {
+            starts[at.atlas as usize][at.index].map(|mut r| {
+                r.rays = 0;
+                PassTexel::of(&ctx.bake_from(r, at.atlas, at.x, at.y))
+            })
+        })
+    };
     let (mut rays, mut samples) = (0u64, 0u64);
-    let mut count = |res: &Results| {
+    let mut count = |res: &PassResults| {
         for r in res.iter().flatten().flatten() {
             rays += r.rays;
             samples += r.samples as u64;
         }
     };
-    // Pass 0, direct light, of both chains; chain 0's sample points give the links.
-    let first: Vec<Results> = (0..2).map(|c| fixed(&pass_ctx(c, 0), &label(c, 0))).collect();
+    // Pass 0, direct light, of both chains; chain 0's sample points and validity
+    // give the links.
+    let first0 = full(&pass_ctx(0, 0), &label(0, 0));
+    let links = TexelLinks::build(rasters, &first0, ctx.tracer);
+    let first = [
+        first0
+            .iter()
+            .map(|a| a.iter().map(|r| r.as_ref().map(PassTexel::of)).collect())
+            .collect(),
+        pass(&pass_ctx(1, 0), &label(1, 0)),
+    ];
+    drop(first0);
     first.iter().for_each(&mut count);
-    let links = TexelLinks::build(rasters, &first[0], ctx.tracer);
     let mut caches: Vec<RadianceCache> = first
         .iter()
         .map(|res| {
-            let mut c = RadianceCache::new(ctx.geom, rasters, &links);
+            let mut c = RadianceCache::new(ctx.geom, rasters, &links, &starts);
             c.update(rasters, res);
             c
         })
         .collect();
-    for pass in 1..settings.bounces {
+    for pass_k in 1..settings.bounces {
         for (chain, c) in caches.iter_mut().enumerate() {
             let pass_ctx = Context {
                 cache: Some(&*c),
-                ..pass_ctx(chain as u64, pass)
+                ..pass_ctx(chain as u64, pass_k)
             };
-            let res = fixed(&pass_ctx, &label(chain as u64, pass));
+            let res = pass(&pass_ctx, &label(chain as u64, pass_k));
             count(&res);
             c.update(rasters, &res);
         }
@@ -255,9 +298,9 @@ pub struct RadianceCache<'a> {
 }
 
 impl<'a> RadianceCache<'a> {
-    /// An empty cache over the layout of `rasters` (every lookup misses until
-    /// [`Self::update`]).
-    pub fn new(geom: &Geometry, rasters: &[AtlasRaster], links: &'a TexelLinks) -> RadianceCache<'a> {
+    /// An empty cache over the layout of `rasters` whose texels start at
+    /// `starts` (every lookup misses until [`Self::update`]).
+    pub fn new(geom: &Geometry, rasters: &[AtlasRaster], links: &'a TexelLinks, starts: &Results) -> RadianceCache<'a> {
         let mut tris = vec![None; geom.len()];
         for (a, r) in rasters.iter().enumerate() {
             for t in &r.triangles {
@@ -271,28 +314,36 @@ impl<'a> RadianceCache<'a> {
         }
         let atlases = rasters
             .iter()
-            .map(|r| CacheAtlas {
+            .zip(starts)
+            .map(|(r, st)| CacheAtlas {
                 width: r.width,
                 height: r.height,
-                texels: vec![EMPTY; r.texels.len()],
+                texels: r
+                    .texels
+                    .iter()
+                    .zip(st)
+                    .map(|(t, x)| match (t, x) {
+                        (Some(t), Some(x)) => CacheTexel {
+                            point: lifted(x, t.texel_size),
+                            open: if x.is_open() { t.texel_size } else { 0.0 },
+                            ..EMPTY
+                        },
+                        _ => EMPTY,
+                    })
+                    .collect(),
             })
             .collect();
         RadianceCache { tris, atlases, links }
     }
 
     /// Take a finished pass's texels as the cache.
-    pub fn update(&mut self, rasters: &[AtlasRaster], results: &[Vec<Option<TexelResult>>]) {
+    pub fn update(&mut self, rasters: &[AtlasRaster], results: &PassResults) {
         for ((c, r), res) in self.atlases.iter_mut().zip(rasters).zip(results) {
-            for (i, (t, x)) in r.texels.iter().zip(res).enumerate() {
-                c.texels[i] = match (t, x) {
-                    (Some(t), Some(x)) if x.valid && x.value.is_finite() => CacheTexel {
-                        value: x.value,
-                        chart: t.chart,
-                        point: lifted(x, t.texel_size),
-                        open: if x.is_open() { t.texel_size } else { 0.0 },
-                    },
-                    _ => EMPTY,
-                }
+            for ((t, x), ct) in r.texels.iter().zip(res).zip(&mut c.texels) {
+                (ct.value, ct.chart) = match (t, x) {
+                    (Some(t), Some(x)) if x.valid && x.value.is_finite() => (x.value, t.chart),
+                    _ => (Vec3::ZERO, NONE),
+                };
             }
         }
     }
