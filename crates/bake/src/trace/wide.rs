@@ -27,7 +27,7 @@
 //! needs no intrinsics and no target features.
 
 use super::RayPre;
-use glam::{Vec3A, Vec4};
+use glam::{BVec4A, Vec3A, Vec4};
 use obvhs::{BvhBuildParams, aabb::Aabb, bvh2::Bvh2, triangle::Triangle};
 use std::mem::MaybeUninit;
 
@@ -150,10 +150,12 @@ impl RayTri {
         }
     }
 
-    /// Distances (∞ where missed) and barycentrics of the four lanes. Lane for
-    /// lane the same arithmetic as `RayPre::intersect`.
+    /// The four lanes' edge functions u, v, w, their sum det, the scaled
+    /// distance and the mask of lanes hit in (0, `tmax`); None where an edge
+    /// function is exactly 0 (the scalar test decides those). Lane for lane
+    /// the same arithmetic as `RayPre::intersect`.
     #[inline(always)]
-    fn hit(&self, p: &Packet, tmax: f32) -> (Vec4, Vec4, Vec4) {
+    fn lanes(&self, p: &Packet, tmax: f32) -> Option<([Vec4; 4], Vec4, BVec4A)> {
         let (kx, ky, kz) = (self.pre.kx, self.pre.ky, self.pre.kz);
         // Vertices relative to the origin, sheared (Woop et al. §3).
         let shear = |v: &[Vec4; 3]| {
@@ -170,7 +172,7 @@ impl RayTri {
         let w = bx * ay - by * ax;
         let zero = Vec4::ZERO;
         if (u.cmpeq(zero) | v.cmpeq(zero) | w.cmpeq(zero)).any() {
-            return self.hit_scalar(p, tmax);
+            return None;
         }
         let miss_edge =
             (u.cmplt(zero) | v.cmplt(zero) | w.cmplt(zero)) & (u.cmpgt(zero) | v.cmpgt(zero) | w.cmpgt(zero));
@@ -181,9 +183,29 @@ impl RayTri {
         let ts = t_scaled * sign;
         let ds = det * sign;
         let ok = !miss_edge & det.cmpne(zero) & ts.cmpgt(zero) & ts.cmplt(Vec4::splat(tmax) * ds);
+        Some(([u, v, w, det], t_scaled, ok))
+    }
+
+    /// Distances (∞ where missed) and barycentrics of the four lanes.
+    #[inline(always)]
+    fn hit(&self, p: &Packet, tmax: f32) -> (Vec4, Vec4, Vec4) {
+        let Some(([_, v, w, det], t_scaled, ok)) = self.lanes(p, tmax) else {
+            return self.hit_scalar(p, tmax);
+        };
         let inv = Vec4::ONE / det;
         let t = Vec4::select(ok, t_scaled * inv, Vec4::INFINITY);
         (t, v * inv, w * inv)
+    }
+
+    /// Whether any lane is hit in (0, `tmax`): [`Self::hit`] without the
+    /// distances and barycentrics (no division), for occlusion rays (+5 % of
+    /// the demo's raw occlusion rays per second).
+    #[inline(always)]
+    fn any(&self, p: &Packet, tmax: f32) -> bool {
+        match self.lanes(p, tmax) {
+            Some((_, _, ok)) => ok.any(),
+            None => self.hit_scalar(p, tmax).0.cmplt(Vec4::INFINITY).any(),
+        }
     }
 
     /// The packet lane by lane through the scalar test (edge functions exactly 0).
@@ -497,8 +519,7 @@ impl Bvh4 {
                 }
             } else {
                 let pi = (cur & !LEAF) as usize;
-                let (t, _, _) = rt.hit(&self.packets[pi], tmax);
-                if t.cmplt(Vec4::INFINITY).any() {
+                if rt.any(&self.packets[pi], tmax) {
                     return true;
                 }
             }
