@@ -140,9 +140,11 @@ pub fn smoothed_err2(rasters: &[AtlasRaster], results: &[Vec<Option<TexelResult>
         .zip(results)
         .map(|(r, res)| {
             let (w, h) = (r.width as i64, r.height as i64);
-            (0..w * h)
+            (0..(w * h) as usize)
                 .into_par_iter()
+                .with_max_len(w.max(1) as usize)
                 .map(|i| {
+                    let i = i as i64;
                     let Some(ts) = r.texels[i as usize] else {
                         return 0.0;
                     };

@@ -241,6 +241,7 @@ fn filter(
 fn smooth_variance(w: usize, h: usize, guides: &[Guide], raw: &[State]) -> Vec<State> {
     (0..w * h)
         .into_par_iter()
+        .with_max_len(w)
         .map(|i| {
             let (g, s) = (guides[i], raw[i]);
             if g.chart == NO_REGION {
@@ -304,6 +305,7 @@ fn atrous_pass(
 ) -> (Vec<State>, Option<Vec<L1>>) {
     let out: Vec<(State, L1)> = (0..w * h)
         .into_par_iter()
+        .with_max_len(w)
         .map(|i| {
             let (gi, si) = (guides[i], state[i]);
             if gi.chart == NO_REGION {

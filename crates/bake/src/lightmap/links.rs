@@ -117,6 +117,7 @@ fn link_bits(r: &AtlasRaster, points: &[Vec3], tracer: &Tracer) -> (Vec<u8>, u64
     let (w, h) = (r.width as i64, r.height as i64);
     let linked: Vec<(u8, u64)> = (0..r.texels.len())
         .into_par_iter()
+        .with_max_len(r.width.max(1) as usize)
         .map(|i| {
             let Some(t) = r.texels[i] else { return (0, 0) };
             let (x, y) = ((i as i64) % w, (i as i64) / w);

@@ -107,6 +107,7 @@ pub fn negligible_emitters(
     let ratios: Vec<Option<f32>> = cands
         .par_iter()
         .zip(&tris)
+        .with_max_len(1)
         .map(|(&i, tris)| largest_ratio(&ctx, i as u32, tris))
         .collect();
     Ok(Some(

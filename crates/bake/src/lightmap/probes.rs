@@ -158,6 +158,7 @@ pub fn bake(
     let max_distance = 1.5 * grid.spacing * 3f32.sqrt();
     let results: Vec<(Probe, Vec<[f32; 2]>, u64)> = (0..grid.len())
         .into_par_iter()
+        .with_max_len(1)
         .map(|i| {
             bake_one(
                 ctx,

@@ -298,6 +298,7 @@ fn capture(ctx: &Context, lit: &LitAtlases, at: Vec3, size: usize, samples: u32,
     let lookup = |tri: u32, b1: f32, b2: f32| lit.lookup(tri, b1, b2);
     let texels: Vec<(Vec3, u64)> = (0..FACES * size * size)
         .into_par_iter()
+        .with_max_len(size)
         .map(|i| {
             let (face, x, y) = (i / (size * size), i % size, (i / size) % size);
             let sampler = TexelSampler::new(ctx.seed, REFLECTION_ATLAS + probe, i as u32, 0);

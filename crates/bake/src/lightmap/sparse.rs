@@ -325,6 +325,7 @@ fn add_parts(
     let tins = groups.tins(r, roles, parts, spacing, |role| role != Role::Interpolated);
     let interpolated: Vec<(usize, IndirectPart)> = (0..r.texels.len())
         .into_par_iter()
+        .with_max_len(r.width.max(1) as usize)
         .filter_map(|i| {
             if roles[i] != Some(Role::Interpolated) {
                 return None;

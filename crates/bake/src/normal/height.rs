@@ -162,6 +162,7 @@ pub fn height_to_normals(map: &HeightMap, s: &HeightSettings) -> Vec<Vec3> {
     let flip = if s.y_down { -1.0 } else { 1.0 };
     (0..map.height)
         .into_par_iter()
+        .with_max_len(1)
         .flat_map_iter(|y| {
             (0..map.width).map(move |x| {
                 let (gx, grow) = map.gradient(x as i64, y as i64, s.kernel, s.wrap);

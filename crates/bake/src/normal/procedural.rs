@@ -445,6 +445,7 @@ pub fn bake(field: &Field, resolution: usize, grid: usize) -> Baked {
     let k = grid.max(1);
     let rows: Vec<Vec<(f32, [f32; 2])>> = (0..resolution)
         .into_par_iter()
+        .with_max_len(1)
         .map(|y| {
             (0..resolution)
                 .map(|x| {

@@ -5,6 +5,13 @@
 //! Rows run in parallel (rayon); each texel's result depends only on its own
 //! inputs and lands in its own slot of the output, in texel order, so a bake is
 //! bit-identical on any thread count.
+//!
+//! Rows are one job each (`with_max_len(1)`): rayon's adaptive split otherwise
+//! stops at pieces of about an eighth of an atlas on two threads, and rows differ
+//! in cost (empty gutter rows, dense charts), so one thread sat idle at the end
+//! of every pass: the demo's last pass ran 1.65× faster on two threads than on
+//! one, and 1.91× with a row a job. The bake's other per-texel parallel loops
+//! split as finely (a row of texels at most), for the same reason.
 
 use super::raster::AtlasRaster;
 use rayon::prelude::*;
@@ -63,6 +70,8 @@ pub fn run<R: Send>(
             texels
                 .par_chunks_mut(r.width.max(1) as usize)
                 .enumerate()
+                // One row a job (see the module docs).
+                .with_max_len(1)
                 .for_each(|(y, row)| {
                     let y = y as u32;
                     let mut done = 0;
