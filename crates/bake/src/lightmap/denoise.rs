@@ -115,7 +115,7 @@ struct State {
 pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], regions: &[u32]) {
     let (w, h) = (raster.width as usize, raster.height as usize);
     let guides = guides(raster, results, regions);
-    let raw = buffers(results, &guides);
+    let raw = buffers(results, &guides, w);
     // L1 rides along with the full buffer only where a texel has one (a
     // directional bake): all zero, it would filter to zero.
     let l1: Option<Vec<L1>> = results
@@ -133,6 +133,8 @@ pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], region
         dn: Vec3,
     }
     let split: Vec<Option<Split>> = (0..w * h)
+        .into_par_iter()
+        .with_max_len(w)
         .map(|i| {
             let r = results[i].as_ref().filter(|_| guides[i].chart != NO_REGION)?;
             let [f, fa, fb] = state[i].value;
@@ -153,39 +155,55 @@ pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], region
     // Bias, per block of BLOCK² texels of one chart: Σd over the block is bias
     // plus noise, Σdn estimates that noise with its correlation between texels,
     // and the rest, |Σd|² − |Σdn|² (at least 0), is the block's bias² summed.
-    // Sums run in texel order: deterministic.
-    let block = |i: usize| {
-        let g = guides[i];
-        (g.chart != NO_REGION).then_some((g.chart, (i % w) / BLOCK, (i / w) / BLOCK))
-    };
-    let mut blocks: std::collections::HashMap<(u32, usize, usize), (Vec3, Vec3, u32)> =
-        std::collections::HashMap::new();
-    for (i, sp) in split.iter().enumerate() {
-        if let (Some(sp), Some(key)) = (sp, block(i)) {
-            let e = blocks.entry(key).or_default();
-            (e.0, e.1, e.2) = (e.0 + sp.d, e.1 + sp.dn, e.2 + 1);
-        }
-    }
-    for (i, r) in results.iter_mut().enumerate() {
+    // Rows of blocks in parallel; within a block the sums run in texel order:
+    // deterministic. Per block, (region, Σd, Σdn, texels) of each region in it.
+    type Sums = (u32, Vec3, Vec3, u32);
+    let block_rows: Vec<Vec<Vec<Sums>>> = (0..h.div_ceil(BLOCK))
+        .into_par_iter()
+        .with_max_len(1)
+        .map(|by| {
+            let mut row: Vec<Vec<Sums>> = vec![Vec::new(); w.div_ceil(BLOCK)];
+            for i in (by * BLOCK * w..((by + 1) * BLOCK).min(h) * w).filter(|&i| guides[i].chart != NO_REGION) {
+                let Some(sp) = &split[i] else { continue };
+                let block = &mut row[(i % w) / BLOCK];
+                let chart = guides[i].chart;
+                let e = match block.iter().position(|e| e.0 == chart) {
+                    Some(k) => &mut block[k],
+                    None => {
+                        block.push((chart, Vec3::ZERO, Vec3::ZERO, 0));
+                        block.last_mut().expect("just pushed")
+                    }
+                };
+                (e.1, e.2, e.3) = (e.1 + sp.d, e.2 + sp.dn, e.3 + 1);
+            }
+            row
+        })
+        .collect();
+    results.par_iter_mut().with_max_len(w).enumerate().for_each(|(i, r)| {
         let (Some(r), Some(sp)) = (r.as_mut(), split[i].as_ref()) else {
-            continue;
+            return;
         };
         // Each texel carries its block's bias² / texels, so sums add up.
-        let bias2 = block(i).and_then(|k| blocks.get(&k)).map_or(0.0, |(d, dn, n)| {
-            (d.length_squared() - dn.length_squared()).max(0.0) / (*n as f32).powi(2)
-        });
+        let chart = guides[i].chart;
+        let bias2 = block_rows[(i / w) / BLOCK][(i % w) / BLOCK]
+            .iter()
+            .find(|e| e.0 == chart)
+            .map_or(0.0, |(_, d, dn, n)| {
+                (d.length_squared() - dn.length_squared()).max(0.0) / (*n as f32).powi(2)
+            });
         r.set_filtered(state[i].value[0], sp.noise2, bias2);
         if let Some(dir) = &dir {
             r.l1 = dir[i];
         }
-    }
+    });
 }
 
 /// What the filter reads of each texel of `raster`: [`INVALID`] where it has
 /// no valid result or no region.
 fn guides(raster: &AtlasRaster, results: &[Option<TexelResult>], regions: &[u32]) -> Vec<Guide> {
     results
-        .iter()
+        .par_iter()
+        .with_max_len(raster.width.max(1) as usize)
         .zip(&raster.texels)
         .zip(regions)
         .map(|((r, ts), &region)| {
@@ -210,9 +228,10 @@ fn guides(raster: &AtlasRaster, results: &[Option<TexelResult>], regions: &[u32]
 /// are the two parts of its samples, each filtered on its own: independent
 /// estimates whose difference, scaled like the traced halves', estimates the
 /// filtered value's error.
-fn buffers(results: &[Option<TexelResult>], guides: &[Guide]) -> Vec<State> {
+fn buffers(results: &[Option<TexelResult>], guides: &[Guide], w: usize) -> Vec<State> {
     results
-        .iter()
+        .par_iter()
+        .with_max_len(w)
         .zip(guides)
         .map(|(r, g)| match r.as_ref().filter(|_| g.chart != NO_REGION) {
             None => State::default(),
