@@ -158,7 +158,7 @@ fn dilated_rgba(
     let chart: Vec<Option<u32>> = r.texels.iter().map(|t| t.map(|t| t.chart)).collect();
     let valid: Vec<bool> = res.iter().map(|t| t.is_some_and(|t| t.valid)).collect();
     let src = dilate::dilate(w, h, &chart, &valid);
-    let l1: Vec<Option<L1>> = res.iter().map(|t| t.map(|t| t.l1)).collect();
+    let l1: Vec<Option<L1>> = res.iter().map(|t| t.as_ref().map(|t| t.l1)).collect();
     let dir = directional::image(mode, w, h, &src, &valid, &l1);
     let rgba = (0..w * h)
         .map(|i| {
@@ -166,7 +166,7 @@ fn dilated_rgba(
             match src[i] {
                 u32::MAX => [0.0, 0.0, 0.0, 0.0],
                 j => {
-                    let v = res[j as usize].map_or(Vec3::ZERO, |t| t.value);
+                    let v = res[j as usize].as_ref().map_or(Vec3::ZERO, |t| t.value);
                     [v.x, v.y, v.z, a]
                 }
             }
@@ -175,7 +175,10 @@ fn dilated_rgba(
     let mask = (channels > 0).then(|| {
         src.iter()
             .map(|&j| {
-                let m = res.get(j as usize).copied().flatten().map_or([1.0; 4], |t| t.mask());
+                let m = res
+                    .get(j as usize)
+                    .and_then(Option::as_ref)
+                    .map_or([1.0; 4], |t| t.mask());
                 std::array::from_fn(|k| {
                     if k < channels {
                         (m[k].clamp(0.0, 1.0) * 255.0).round() as u8

@@ -20,42 +20,56 @@ pub fn nearest_source(
     is_source: impl Fn(usize) -> bool,
     region: impl Fn(usize) -> u32,
 ) -> Vec<u32> {
+    // Sources as (x, y), so the sweeps compare distances without dividing
+    // indices by the width (four divisions per neighbour were most of the
+    // stage's time).
+    const NONE: (i32, i32) = (i32::MIN, i32::MIN);
     let n = w * h;
-    let mut src = vec![u32::MAX; n];
-    for (i, s) in src.iter_mut().enumerate() {
-        if is_source(i) {
-            *s = i as u32;
-        }
-    }
-    let d2 = |i: usize, s: u32| {
-        let (x, y) = ((i % w) as i64, (i / w) as i64);
-        let (sx, sy) = ((s as usize % w) as i64, (s as usize / w) as i64);
-        (x - sx) * (x - sx) + (y - sy) * (y - sy)
+    let mut src: Vec<(i32, i32)> = (0..n)
+        .map(|i| {
+            if is_source(i) {
+                ((i % w) as i32, (i / w) as i32)
+            } else {
+                NONE
+            }
+        })
+        .collect();
+    let regions: Vec<u32> = (0..n).map(region).collect();
+    let d2 = |x: i64, y: i64, s: (i32, i32)| {
+        let (dx, dy) = (x - s.0 as i64, y - s.1 as i64);
+        dx * dx + dy * dy
     };
     let forward: [(i64, i64); 4] = [(-1, -1), (0, -1), (1, -1), (-1, 0)];
     let backward: [(i64, i64); 4] = [(1, 1), (0, 1), (-1, 1), (1, 0)];
+    let (wi, hi) = (w as i64, h as i64);
     // Bounded: each pass pair fixes sources for convex regions; odd shapes need a few more.
     for _ in 0..64 {
         let mut changed = false;
         for (offsets, rev) in [(&forward, false), (&backward, true)] {
+            // Texel i at (x, y), stepped along with it.
+            let (mut x, mut y) = if rev { (wi - 1, hi - 1) } else { (0, 0) };
             for k in 0..n {
                 let i = if rev { n - 1 - k } else { k };
-                let (x, y) = ((i % w) as i64, (i / w) as i64);
-                let r = region(i);
+                let r = regions[i];
                 for &(dx, dy) in offsets.iter() {
                     let (nx, ny) = (x + dx, y + dy);
-                    if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
+                    if nx < 0 || ny < 0 || nx >= wi || ny >= hi {
                         continue;
                     }
                     let j = ny as usize * w + nx as usize;
                     let s = src[j];
-                    if s == u32::MAX || region(j) != r {
+                    if s == NONE || regions[j] != r {
                         continue;
                     }
-                    if src[i] == u32::MAX || d2(i, s) < d2(i, src[i]) {
+                    if src[i] == NONE || d2(x, y, s) < d2(x, y, src[i]) {
                         src[i] = s;
                         changed = true;
                     }
+                }
+                if rev {
+                    (x, y) = if x == 0 { (wi - 1, y - 1) } else { (x - 1, y) };
+                } else {
+                    (x, y) = if x == wi - 1 { (0, y + 1) } else { (x + 1, y) };
                 }
             }
         }
@@ -63,7 +77,15 @@ pub fn nearest_source(
             break;
         }
     }
-    src
+    src.iter()
+        .map(|&s| {
+            if s == NONE {
+                u32::MAX
+            } else {
+                s.1 as u32 * w as u32 + s.0 as u32
+            }
+        })
+        .collect()
 }
 
 /// Fill texels that have no valid value. `chart[i]` is the texel's chart (`None` in
