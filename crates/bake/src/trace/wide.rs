@@ -87,13 +87,17 @@ struct RayBox {
 impl RayBox {
     #[inline(always)]
     fn new(org: Vec3A, dir: Vec3A) -> Self {
-        let inv = |d: f32| {
-            let d = if d.abs() < MIN_DIR { MIN_DIR.copysign(d) } else { d };
-            Vec4::splat(1.0 / d)
-        };
+        // One vector division for the three reciprocals (each lane exactly the
+        // scalar 1/d).
+        let d = Vec3A::select(
+            dir.abs().cmplt(Vec3A::splat(MIN_DIR)),
+            Vec3A::splat(MIN_DIR).copysign(dir),
+            dir,
+        );
+        let inv = Vec3A::ONE / d;
         RayBox {
             org: [Vec4::splat(org.x), Vec4::splat(org.y), Vec4::splat(org.z)],
-            inv: [inv(dir.x), inv(dir.y), inv(dir.z)],
+            inv: [Vec4::splat(inv.x), Vec4::splat(inv.y), Vec4::splat(inv.z)],
             near: [
                 usize::from(dir.x.is_sign_negative()),
                 2 + usize::from(dir.y.is_sign_negative()),
