@@ -5,10 +5,11 @@
 //! HPG 2017).
 //!
 //! Three passes of the 5×5 B3-spline kernel with taps 1, 2 and 4 texels apart
-//! ([`PASSES`]). A neighbour contributes only if it is a valid texel of the same region
-//! — the same chart, on the same side of every wall ([`super::links`]) — so
-//! nothing is pulled across a chart border, a gutter, a thin wall, or from texels
-//! inside geometry; it is weighted by how alike the two texels are:
+//! (`PASSES`, where the measurements are). A neighbour contributes only if it
+//! is a valid texel of the same region — the same chart, on the same side of
+//! every wall ([`super::links`]) — so nothing is pulled across a chart border,
+//! a gutter, a thin wall, or from texels inside geometry; it is weighted by how
+//! alike the two texels are:
 //! - normal: max(0, nᵢ·nⱼ)^128;
 //! - position: exp(−|pᵢ − pⱼ|² / (4·step·sᵢ)²), sᵢ the texel's world size, so UV
 //!   neighbours that are far apart on the surface do not mix;
