@@ -122,86 +122,28 @@ pub fn trace_passes(
 ) -> Passes {
     let rasters = &plan.rasters;
     let total = driver::covered_texels(rasters);
-    let pass_ctx = |chain: u64, pass: u32| Context {
-        samples: (settings.samples / (2 * CACHE_SAMPLE_FRACTION)).max(1),
-        bounces: pass,
-        seed: crate::trace::sample::mix64(settings.seed ^ (chain << 40 | 0xcac4e << 8 | pass as u64)),
-        // The cache holds L0 only, of all the light leaving a surface (mixed
-        // lights' direct light included: it bounces).
-        directional: false,
-        receiver_mixed: true,
-        shadowmask: false,
-        ..*ctx
-    };
-    let label = |chain: u64, pass: u32| format!("cache {}, pass {}/{}", chain + 1, pass + 1, settings.bounces);
     // Every pass starts each texel from the same unoccluded sample point: found
     // once (8 rays a texel), not once per pass and chain.
     let starts = driver::run(rasters, "unoccluding", total, progress, |at| {
         rasters[at.atlas as usize].texels[at.index].map(|ts| ctx.start_texel(&ts))
     });
     let start_rays: u64 = starts.iter().flatten().flatten().map(|r| r.rays).sum();
-    let full = |ctx: &Context, what: &str| {
-        driver::run(rasters, what, total, progress, |at| {
-            starts[at.atlas as usize][at.index].map(|mut r| {
-                r.rays = 0;
-                ctx.bake_from(r, at.atlas, at.x, at.y)
-            })
-        })
-    };
-    // The passes before the last keep what the cache and the counts read: a
-    // few bytes a texel, not a whole result (less memory traffic per pass).
-    let pass = |ctx: &Context, what: &str| {
-        driver::run(rasters, what, total, progress, |at| {
-            starts[at.atlas as usize][at.index].map(|mut r| {
-                r.rays = 0;
-                PassTexel::of(&ctx.bake_from(r, at.atlas, at.x, at.y))
-            })
-        })
-    };
-    let (mut rays, mut samples) = (0u64, 0u64);
-    let mut count = |res: &PassResults| {
-        for r in res.iter().flatten().flatten() {
-            rays += r.rays;
-            samples += r.samples as u64;
-        }
-    };
-    // Pass 0, direct light, of both chains; chain 0's sample points and validity
-    // give the links.
-    let first0 = full(&pass_ctx(0, 0), &label(0, 0));
-    let links = TexelLinks::build(rasters, &first0, ctx.tracer);
-    let first = [
-        first0
-            .iter()
-            .map(|a| a.iter().map(|r| r.as_ref().map(PassTexel::of)).collect())
-            .collect(),
-        pass(&pass_ctx(1, 0), &label(1, 0)),
-    ];
-    drop(first0);
-    first.iter().for_each(&mut count);
-    let mut caches: Vec<RadianceCache> = first
-        .iter()
-        .map(|res| {
-            let mut c = RadianceCache::new(ctx.geom, rasters, &links, &starts);
-            c.update(rasters, res);
-            c
-        })
-        .collect();
-    for pass_k in 1..settings.bounces {
-        for (chain, c) in caches.iter_mut().enumerate() {
-            let pass_ctx = Context {
-                cache: Some(&*c),
-                ..pass_ctx(chain as u64, pass_k)
-            };
-            let res = pass(&pass_ctx, &label(chain as u64, pass_k));
-            count(&res);
-            c.update(rasters, &res);
-        }
-    }
+    // Pass 0 of chain 0, whole: its sample points and validity give the links.
+    let first = run_pass(
+        &pass_context(ctx, settings, 0, 0),
+        rasters,
+        &starts,
+        &label(settings, 0, 0),
+        progress,
+        |r| r,
+    );
+    let links = TexelLinks::build(rasters, &first, ctx.tracer);
+    let chains = chains(ctx, settings, rasters, &starts, &links, first, progress);
     // The last pass: its first half of samples reads chain 0, its second chain 1
     // (odd samples under adaptive sampling, whose checkpoints move).
     let last = Context {
-        cache: Some(&caches[0]),
-        second: Some(&caches[1]),
+        cache: Some(&chains.caches[0]),
+        second: Some(&chains.caches[1]),
         second_from: settings.target_error.is_none().then_some(settings.samples / 2),
         ..*ctx
     };
@@ -220,16 +162,122 @@ pub fn trace_passes(
         }),
         (Some(target), _) => adaptive::sample(&last, rasters, settings, target, scope, progress),
     };
-    drop(caches);
+    let (rays, cache_samples) = (chains.rays, chains.samples);
+    drop(chains);
     // The earlier passes' and the links' rays count as this bake's, and the shared
     // unocclusion once (adaptive sampling unoccludes again, counted in its results).
     Passes {
         results,
         extra_rays: rays + links.rays + start_rays,
         links,
-        cache_samples: samples,
+        cache_samples,
         sparse,
     }
+}
+
+/// The context of pass `pass` of chain `chain`, from the last pass's `ctx`.
+fn pass_context<'a>(ctx: &Context<'a>, settings: &LightmapSettings, chain: u64, pass: u32) -> Context<'a> {
+    Context {
+        samples: (settings.samples / (2 * CACHE_SAMPLE_FRACTION)).max(1),
+        bounces: pass,
+        seed: crate::trace::sample::mix64(settings.seed ^ (chain << 40 | 0xcac4e << 8 | pass as u64)),
+        // The cache holds L0 only, of all the light leaving a surface (mixed
+        // lights' direct light included: it bounces).
+        directional: false,
+        receiver_mixed: true,
+        shadowmask: false,
+        ..*ctx
+    }
+}
+
+/// The progress stage of pass `pass` of chain `chain`.
+fn label(settings: &LightmapSettings, chain: u64, pass: u32) -> String {
+    format!("cache {}, pass {}/{}", chain + 1, pass + 1, settings.bounces)
+}
+
+/// One pass before the last (stage `what`) over every texel from its start,
+/// keeping `keep` of each result.
+fn run_pass<T: Send>(
+    ctx: &Context,
+    rasters: &[AtlasRaster],
+    starts: &Results,
+    what: &str,
+    progress: &dyn Progress,
+    keep: impl Fn(TexelResult) -> T + Sync,
+) -> Vec<Vec<Option<T>>> {
+    driver::run(rasters, what, driver::covered_texels(rasters), progress, |at| {
+        starts[at.atlas as usize][at.index].map(|mut r| {
+            r.rays = 0;
+            keep(ctx.bake_from(r, at.atlas, at.x, at.y))
+        })
+    })
+}
+
+/// The two chains' caches after their last pass, and the rays and samples
+/// their passes traced.
+struct Chains<'a> {
+    caches: [RadianceCache<'a>; 2],
+    rays: u64,
+    samples: u64,
+}
+
+/// Passes 0 … `bounces` − 1 of both chains, chain 0's pass 0 being `first`.
+/// The passes keep what the cache and the counts read ([`PassTexel`]: a few
+/// bytes a texel, not a whole result: less memory traffic per pass).
+fn chains<'a>(
+    ctx: &Context,
+    settings: &LightmapSettings,
+    rasters: &[AtlasRaster],
+    starts: &Results,
+    links: &'a TexelLinks,
+    first: Results,
+    progress: &dyn Progress,
+) -> Chains<'a> {
+    let first: PassResults = first
+        .iter()
+        .map(|a| a.iter().map(|r| r.as_ref().map(PassTexel::of)).collect())
+        .collect();
+    let compact = |r: TexelResult| PassTexel::of(&r);
+    let second = run_pass(
+        &pass_context(ctx, settings, 1, 0),
+        rasters,
+        starts,
+        &label(settings, 1, 0),
+        progress,
+        compact,
+    );
+    let (mut rays, mut samples) = (0u64, 0u64);
+    let mut count = |res: &PassResults| {
+        for r in res.iter().flatten().flatten() {
+            rays += r.rays;
+            samples += r.samples as u64;
+        }
+    };
+    let mut caches = [first, second].map(|res| {
+        count(&res);
+        let mut c = RadianceCache::new(ctx.geom, rasters, links, starts);
+        c.update(rasters, &res);
+        c
+    });
+    for pass in 1..settings.bounces {
+        for (chain, c) in caches.iter_mut().enumerate() {
+            let pass_ctx = Context {
+                cache: Some(&*c),
+                ..pass_context(ctx, settings, chain as u64, pass)
+            };
+            let res = run_pass(
+                &pass_ctx,
+                rasters,
+                starts,
+                &label(settings, chain as u64, pass),
+                progress,
+                compact,
+            );
+            count(&res);
+            c.update(rasters, &res);
+        }
+    }
+    Chains { caches, rays, samples }
 }
 
 /// Where a light-mapped triangle's texels are.
