@@ -108,13 +108,14 @@ fn white_furnace_matches_the_geometric_series_per_bounce_count() {
         let worst = ratios.iter().map(|r| (r - 1.0).abs()).fold(0.0, f64::max);
         assert!(worst < 0.10, "{estimator}, B={bounces}: worst texel off by {worst}");
         // bake.json's error estimate against the exact error: within the issue's
-        // 0.8–1.25× for the path estimator (measured 0.94–1.15×); the denoised
+        // 0.8–1.25× for the path estimator (measured 0.93–1.10×); the denoised
         // cache's estimate errs high on these 8×8-texel charts, where the error
-        // left is tiny (measured 1.18–1.97×: each 3×3 block's bias term is
-        // clamped at 0, which keeps its noise), so it is held to 0.8–2.5×.
+        // left is tiny (measured 1.13–1.31×: each 8×8 group's bias term is held
+        // at 0 or above, which keeps some of its noise; 1.18–1.97× when each
+        // 3×3 block was clamped), so it is held to 0.8–1.5×.
         let rmse = (ratios.iter().map(|r| (r - 1.0) * (r - 1.0)).sum::<f64>() / ratios.len() as f64).sqrt();
         let estimate = bake.manifest["error"]["estimated_rel_rmse"].as_f64().unwrap();
-        let bound = if estimator == "path" { 0.8..=1.25 } else { 0.8..=2.5 };
+        let bound = if estimator == "path" { 0.8..=1.25 } else { 0.8..=1.5 };
         assert!(
             bound.contains(&(estimate / rmse)),
             "{estimator}, B={bounces}: estimate {estimate:.5} vs exact error {rmse:.5}"

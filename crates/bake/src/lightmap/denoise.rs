@@ -32,7 +32,8 @@
 //! buffer's weights misses (that read 0.46× the measured error on the demo). The
 //! filter's bias is common to both parts, so it is estimated apart: per block of
 //! [`BLOCK`]² texels of a chart, the filter's change summed over the block is bias
-//! plus noise, the parts give that noise, and what is left is bias² (see
+//! plus noise, the parts give that noise, and what is left estimates bias²,
+//! summed over a group of [`GROUP`]² blocks and held at 0 or above (see
 //! [`denoise`]). Every texel's result depends only on its neighbours' inputs, so
 //! the filter is deterministic on any thread count.
 
@@ -71,12 +72,22 @@ const SIGMA_NORMAL: i32 = 128;
 pub const SIGMA_VALUE: f32 = 3.4;
 const SIGMA_POSITION: f32 = 4.0;
 /// Side of the blocks the bias is estimated over (see [`denoise`]): small enough
-/// to see a shadow edge's blur, large enough that bias adds up over the noise.
-/// Measured on the demo and the Cornell box at 16, 64 and 256 paths (`kiln-bench
-/// curve`, 8192-path references): the estimate reads 0.63–0.98× the measured
-/// error with 4² blocks (low at high sample counts, where bias dominates), 0.86–1.66×
-/// with 2² blocks (high at low ones) and 0.80–1.24× with 3² blocks.
-pub const BLOCK: usize = 3;
+/// to see a shadow edge's blur (bias of both signs inside one block cancels),
+/// large enough that bias adds up over the noise.
+pub const BLOCK: usize = 2;
+/// Side, in blocks, of the groups whose blocks' bias² estimates are summed
+/// before the sum is held at 0 or above. Clamping each block instead keeps the
+/// positive half of its noise: with 3² blocks clamped one by one the estimate
+/// read 0.82–1.20× the measured error on the demo and 0.90–1.38× on the
+/// Cornell box (high at 8 paths). Measured in one run (`kiln-bench curve`,
+/// 256², 8–512 paths, 8192-path references), blocks × groups: 2² × 4² read
+/// 0.82–1.07× on the demo and 0.87–1.18× on the box; 3² × 2², 0.81–1.06× and
+/// 0.87–1.17×; 3² × 3², 0.80–1.00× and 0.87–1.09×; 2² × 2², 0.83–1.29× and
+/// 0.89–1.46×. The estimate is low at high path counts on both scenes (blur of
+/// both signs inside a block cancels; per texel, d² − dn² is not usable: the
+/// two parts of a texel's stratified samples are not independent, and dn² reads
+/// more than d's noise).
+pub const GROUP: usize = 4;
 
 /// What the filter reads of one texel; `chart` is [`NO_REGION`] where the texel
 /// is not valid (or has no region), and such a texel neither filters nor
@@ -153,29 +164,43 @@ pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], region
             })
         })
         .collect();
-    // Bias, per block of BLOCK² texels of one chart: Σd over the block is bias
+    // Bias, per block of BLOCK² texels of one region: Σd over the block is bias
     // plus noise, Σdn estimates that noise with its correlation between texels,
-    // and the rest, |Σd|² − |Σdn|² (at least 0), is the block's bias² summed.
-    // Rows of blocks in parallel; within a block the sums run in texel order:
-    // deterministic. Per block, (region, Σd, Σdn, texels) of each region in it.
-    type Sums = (u32, Vec3, Vec3, u32);
-    let block_rows: Vec<Vec<Vec<Sums>>> = (0..h.div_ceil(BLOCK))
+    // and the rest, |Σd|² − |Σdn|², estimates the block's bias² summed; the
+    // blocks' rests add up over a group of GROUP² blocks, and the group's sum
+    // (at least 0) is its bias². Rows of groups in parallel; within a group the
+    // sums run in texel order: deterministic. Per group, (region, bias², texels)
+    // of each region in it.
+    let side = BLOCK * GROUP;
+    let group_rows: Vec<Vec<Vec<(u32, (f32, u32))>>> = (0..h.div_ceil(side))
         .into_par_iter()
         .with_max_len(1)
-        .map(|by| {
-            let mut row: Vec<Vec<Sums>> = vec![Vec::new(); w.div_ceil(BLOCK)];
-            for i in (by * BLOCK * w..((by + 1) * BLOCK).min(h) * w).filter(|&i| guides[i].chart != NO_REGION) {
-                let Some(sp) = &split[i] else { continue };
-                let block = &mut row[(i % w) / BLOCK];
-                let chart = guides[i].chart;
-                let e = match block.iter().position(|e| e.0 == chart) {
-                    Some(k) => &mut block[k],
-                    None => {
-                        block.push((chart, Vec3::ZERO, Vec3::ZERO, 0));
-                        block.last_mut().expect("just pushed")
+        .map(|gy| {
+            let mut row: Vec<Vec<(u32, (f32, u32))>> = vec![Vec::new(); w.div_ceil(side)];
+            // One row of blocks at a time: (region, Σd, Σdn, texels) per block.
+            let mut blocks: Vec<Vec<(u32, (Vec3, Vec3, u32))>> = vec![Vec::new(); w.div_ceil(BLOCK)];
+            for by in gy * GROUP..((gy + 1) * GROUP).min(h.div_ceil(BLOCK)) {
+                blocks.iter_mut().for_each(Vec::clear);
+                for i in (by * BLOCK * w..((by + 1) * BLOCK).min(h) * w).filter(|&i| guides[i].chart != NO_REGION) {
+                    let Some(sp) = &split[i] else { continue };
+                    let e = entry(
+                        &mut blocks[(i % w) / BLOCK],
+                        guides[i].chart,
+                        (Vec3::ZERO, Vec3::ZERO, 0),
+                    );
+                    *e = (e.0 + sp.d, e.1 + sp.dn, e.2 + 1);
+                }
+                for (bx, block) in blocks.iter().enumerate() {
+                    for &(region, (d, dn, n)) in block {
+                        let e = entry(&mut row[bx / GROUP], region, (0.0, 0));
+                        *e = (e.0 + (d.length_squared() - dn.length_squared()) / n as f32, e.1 + n);
                     }
-                };
-                (e.1, e.2, e.3) = (e.1 + sp.d, e.2 + sp.dn, e.3 + 1);
+                }
+            }
+            for group in &mut row {
+                for (_, (b2, _)) in group.iter_mut() {
+                    *b2 = b2.max(0.0);
+                }
             }
             row
         })
@@ -184,19 +209,29 @@ pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], region
         let (Some(r), Some(sp)) = (r.as_mut(), split[i].as_ref()) else {
             return;
         };
-        // Each texel carries its block's bias² / texels, so sums add up.
+        // Each texel carries an equal share of its group's bias², so sums add up.
         let chart = guides[i].chart;
-        let bias2 = block_rows[(i / w) / BLOCK][(i % w) / BLOCK]
+        let bias2 = group_rows[(i / w) / side][(i % w) / side]
             .iter()
             .find(|e| e.0 == chart)
-            .map_or(0.0, |(_, d, dn, n)| {
-                (d.length_squared() - dn.length_squared()).max(0.0) / (*n as f32).powi(2)
-            });
+            .map_or(0.0, |&(_, (b2, n))| b2 / n as f32);
         r.set_filtered(state[i].value[0], sp.noise2, bias2);
         if let Some(dir) = &dir {
             r.l1 = dir[i];
         }
     });
+}
+
+/// The entry of `region` in a short list of per-region sums (added, at `zero`,
+/// when it has none yet).
+fn entry<T: Copy>(list: &mut Vec<(u32, T)>, region: u32, zero: T) -> &mut T {
+    match list.iter().position(|e| e.0 == region) {
+        Some(k) => &mut list[k].1,
+        None => {
+            list.push((region, zero));
+            &mut list.last_mut().expect("just pushed").1
+        }
+    }
 }
 
 /// What the filter reads of each texel of `raster`: [`INVALID`] where it has
@@ -623,10 +658,10 @@ mod tests {
     fn the_error_estimate_follows_the_filtered_error() {
         // Σ(err2 + bias2) against the true Σ|E − μ|², before and after the filter,
         // on a smooth ramp and on a ramp with a hard step (a shadow edge, where the
-        // filter's bias shows). Measured √ratios: 1.00 traced, 1.89–2.00 filtered
-        // (the bias term is clamped at 0 per 3×3 block, which keeps its noise, and
-        // ±30 % per texel is a lot of noise: on the bench scenes 0.80–1.24); the
-        // bound is 0.8–2.5. Before this estimator the bake kept the traced estimate
+        // filter's bias shows). Measured √ratios: 1.00 traced, 1.63–1.90 filtered
+        // (the bias term is held at 0 or above per group of blocks, which keeps
+        // some of its noise, and ±30 % per texel is a lot of noise: on the bench
+        // scenes 0.82–1.19); the bound is 0.8–2.5. Before this estimator the bake kept the traced estimate
         // (7.5–8× the filtered error here), and filtering the checkpoint with the
         // full buffer's weights read under half of it.
         let ramp = |x: usize, _: usize| 1.0 + x as f32 / 64.0;

@@ -272,7 +272,7 @@ impl TexelResult {
     }
 
     /// The filter's estimated squared bias (RGB), 0 when not filtered: estimated
-    /// per block of texels and spread over them, so only sums are meaningful.
+    /// per group of texels and spread over them, so only sums are meaningful.
     pub fn bias2(&self) -> f32 {
         self.bias2
     }
