@@ -126,6 +126,28 @@ impl RayBox {
         let t1 = t1.min(Vec4::splat(tmax));
         (t0, t0.cmple(t1).bitmask())
     }
+
+    /// For [`Bvh4::nearest_both_ways`]: per child, the point of its interval
+    /// nearest `pivot` (the interval's entry or exit, or `pivot` inside it),
+    /// and the mask of children whose interval meets (`lo`, `hi`).
+    #[inline(always)]
+    fn nearest_to(&self, n: &Node, pivot: f32, lo: f32, hi: f32) -> (Vec4, u32) {
+        let slab = |axis: usize| {
+            let near = self.near[axis];
+            (
+                (n.b[near] - self.org[axis]) * self.inv[axis],
+                (n.b[near ^ 1] - self.org[axis]) * self.inv[axis],
+            )
+        };
+        let (nx, fx) = slab(0);
+        let (ny, fy) = slab(1);
+        let (nz, fz) = slab(2);
+        let t0 = nx.max(ny).max(nz.max(Vec4::ZERO));
+        let t1 = fx.min(fy).min(fz) * FAR_SCALE;
+        let near = t0.max(Vec4::splat(pivot)).min(t1);
+        let inside = t0.cmple(t1) & near.cmpgt(Vec4::splat(lo)) & near.cmplt(Vec4::splat(hi));
+        (near, inside.bitmask())
+    }
 }
 
 /// Per-ray constants of the four-lane watertight test.
@@ -489,6 +511,85 @@ impl Bvh4 {
                 match stack.pop() {
                     None => return best,
                     Some((c, t)) if t <= tmax => {
+                        cur = c;
+                        break;
+                    }
+                    Some(_) => {}
+                }
+            }
+        }
+    }
+
+    /// The hits nearest `org + pivot·dir` on either side (unit `dir`): the
+    /// least `t` in (`pivot` − `overlap`, `pivot` + `reach`) and the greatest in
+    /// (`pivot` − `reach`, `pivot` + `overlap`), one traversal for the two
+    /// (`reach` < `pivot`). What two closest-hit rays from the pivot, one each
+    /// way, would find, but the tree is walked once: children are visited in
+    /// order of their distance from the pivot, and a subtree is left once its
+    /// interval lies beyond both sides' nearest hits.
+    #[inline]
+    pub fn nearest_both_ways(
+        &self,
+        org: Vec3A,
+        dir: Vec3A,
+        pivot: f32,
+        reach: f32,
+        overlap: f32,
+    ) -> [Option<WideHit>; 2] {
+        let rb = RayBox::new(org, dir);
+        let rt = RayTri::new(RayPre::new(org, dir));
+        let mut best: [Option<WideHit>; 2] = [None, None];
+        // Forward: least t above `pivot − overlap`, below `f`; backward:
+        // greatest t below `pivot + overlap`, above `b`.
+        let (mut f, mut b) = (pivot + reach, pivot - reach);
+        let (f_lo, b_hi) = (pivot - overlap, pivot + overlap);
+        let mut stack = Stack::new();
+        let mut cur = self.root;
+        let mut sorted = [(0u32, 0.0f32); 4];
+        loop {
+            // Anything nearer than either side's nearest hit lies in (lo, hi).
+            let (lo, hi) = (b.min(f_lo), f.max(b_hi));
+            if cur & LEAF == 0 {
+                let n = &self.nodes[cur as usize];
+                let (near, mask) = rb.nearest_to(n, pivot, lo, hi);
+                let k = by_distance((near - Vec4::splat(pivot)).abs(), mask, &mut sorted);
+                if k > 0 {
+                    for &(lane, _) in sorted[1..k].iter().rev() {
+                        stack.push((n.child[lane as usize], near[lane as usize]));
+                    }
+                    cur = n.child[sorted[0].0 as usize];
+                    continue;
+                }
+            } else {
+                let pi = (cur & !LEAF) as usize;
+                let (t, b1, b2) = rt.hit(&self.packets[pi], hi);
+                let mut lanes = t.cmplt(Vec4::splat(hi)).bitmask();
+                while lanes != 0 {
+                    let lane = lanes.trailing_zeros() as usize;
+                    lanes &= lanes - 1;
+                    let tl = t[lane];
+                    let hit = || WideHit {
+                        tri: self.packets[pi].id[lane],
+                        t: tl,
+                        b1: b1[lane],
+                        b2: b2[lane],
+                    };
+                    if tl > f_lo && tl < f {
+                        f = tl;
+                        best[0] = Some(hit());
+                    }
+                    if tl < b_hi && tl > b {
+                        b = tl;
+                        best[1] = Some(hit());
+                    }
+                }
+            }
+            // Next: the nearest pending child still inside the window.
+            let (lo, hi) = (b.min(f_lo), f.max(b_hi));
+            loop {
+                match stack.pop() {
+                    None => return best,
+                    Some((c, near)) if near > lo && near < hi => {
                         cur = c;
                         break;
                     }

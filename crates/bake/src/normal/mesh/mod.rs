@@ -4,7 +4,7 @@
 //! For every texel the low-poly covers (conservative UV rasterization, as for light
 //! maps), `samples` points spread over the texel (Owen-scrambled Sobol) each cast a ray
 //! along the interpolated low-poly normal, forward and backward within
-//! `max_distance` (or from the cage's matching point towards the low-poly). The hit
+//! `max_distance` (one traversal for the two, [`crate::trace::Tracer::nearest_both_ways`]; or from the cage's matching point towards the low-poly). The hit
 //! nearest the low-poly surface wins, preferring faces that agree with the low-poly's
 //! orientation. Its interpolated high-poly normal is expressed in the low-poly's
 //! MikkTSpace frame ([`kiln_scene::tangent`], [`frames`]) by solving [t b n]·c = N exactly (so the

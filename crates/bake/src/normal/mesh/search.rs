@@ -1,7 +1,8 @@
-//! Finding the high-poly surface for one low-poly sample point: a ray along the
-//! low-poly normal, forward and backward within the search distance (the hit
-//! nearest the low-poly wins, preferring faces that agree with its orientation),
-//! or from the cage's matching point towards the low-poly.
+//! Finding the high-poly surface for one low-poly sample point: the nearest hits
+//! along the low-poly normal, forward and backward within the search distance,
+//! found in one traversal (the hit nearest the low-poly wins, preferring faces
+//! that agree with its orientation), or a ray from the cage's matching point
+//! towards the low-poly.
 
 use crate::texel::geometry::Geometry;
 use crate::trace::{Hit, Tracer};
@@ -32,16 +33,11 @@ impl Search<'_> {
                 .closest_hit(cp, d, 2.0)
                 .map(|h| (h, (1.0 - h.t) * d.length()));
         }
-        *rays += 2;
-        let eps = self.eps;
-        let fwd = self
-            .tracer
-            .closest_hit(p - n * eps, n, self.dist + eps)
-            .map(|h| (h, h.t - eps));
-        let back = self
-            .tracer
-            .closest_hit(p + n * eps, -n, self.dist + eps)
-            .map(|h| (h, -(h.t - eps)));
+        // Both ways in one traversal (the same hits as a closest-hit ray each
+        // way from `eps` behind `p`).
+        *rays += 1;
+        let [fwd, back] = self.tracer.nearest_both_ways(p, n, self.dist, self.eps);
+        let (fwd, back) = (fwd.map(|h| (h, h.t)), back.map(|h| (h, h.t)));
         let agrees = |h: &Hit| self.high.shading[h.tri as usize].ng.dot(n) > 0.0;
         match (fwd, back) {
             (Some(f), Some(b)) => {
