@@ -248,28 +248,36 @@ impl RayTri {
     }
 }
 
-/// Traversal stack: 96 entries inline, left uninitialised (zeroing them would
+/// Traversal stack: [`STACK`] entries inline, left uninitialised (zeroing them would
 /// cost as much as a few box tests per ray); deeper trees, which only
 /// pathological inputs build, spill into a vector that allocates only then.
+#[repr(C)]
 struct Stack {
-    buf: [MaybeUninit<(u32, f32)>; 96],
     len: usize,
     spill: Vec<(u32, f32)>,
+    /// Last, apart from `len`: next to it, LLVM merged `len = 0` and the
+    /// uninitialised buffer into one 776-byte `memset` per ray (2–3 % of a
+    /// light-map bake).
+    buf: MaybeUninit<[(u32, f32); STACK]>,
 }
+
+/// Inline stack entries.
+const STACK: usize = 96;
 
 impl Stack {
     #[inline(always)]
     fn new() -> Self {
         Stack {
-            buf: [MaybeUninit::uninit(); 96],
+            buf: MaybeUninit::uninit(),
             len: 0,
             spill: Vec::new(),
         }
     }
     #[inline(always)]
     fn push(&mut self, e: (u32, f32)) {
-        if self.len < self.buf.len() {
-            self.buf[self.len].write(e);
+        if self.len < STACK {
+            // SAFETY: `len < STACK`, in bounds of the array.
+            unsafe { self.buf.as_mut_ptr().cast::<(u32, f32)>().add(self.len).write(e) };
             self.len += 1;
         } else {
             self.spill.push(e);
@@ -285,7 +293,7 @@ impl Stack {
         }
         self.len -= 1;
         // SAFETY: entries below `len` were written by `push`.
-        Some(unsafe { self.buf[self.len].assume_init() })
+        Some(unsafe { self.buf.as_ptr().cast::<(u32, f32)>().add(self.len).read() })
     }
 }
 
