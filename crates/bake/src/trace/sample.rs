@@ -79,6 +79,24 @@ const SOBOL_DIM1_BYTES: [[u32; 256]; 4] = {
     t
 };
 
+/// [`SOBOL_DIM1_BYTES`] bit-reversed (reversal commutes with XOR): dimension 1
+/// reversed, as its scramble's first step wants it.
+const SOBOL_DIM1_BYTES_REV: [[u32; 256]; 4] = {
+    let mut t = SOBOL_DIM1_BYTES;
+    let mut k = 0;
+    while k < 4 {
+        let mut b = 0;
+        while b < 256 {
+            t[k][b] = t[k][b].reverse_bits();
+            b += 1;
+        }
+        k += 1;
+    }
+    t
+};
+
+/// The unscrambled 2D Sobol point `index` (the definition `get_2d` follows).
+#[cfg_attr(not(test), allow(dead_code))]
 #[inline]
 fn sobol2d(index: u32) -> (u32, u32) {
     // Dimension 0 is the van der Corput sequence: bit reversal.
@@ -112,9 +130,18 @@ impl TexelSampler {
     pub fn get_2d(&self, index: u32, pair: u32) -> [f32; 2] {
         let s = hash_combine(self.seed, pair);
         let i = nested_uniform_scramble(index, s);
-        let (x, y) = sobol2d(i);
-        let x = nested_uniform_scramble(x, hash_combine(s, 0x9e37_79b9));
-        let y = nested_uniform_scramble(y, hash_combine(s, 0x7f4a_7c15));
+        // Each dimension is `sobol2d(i)` scrambled by `nested_uniform_scramble`,
+        // whose first bit reversal is folded in (bit for bit the same: tested):
+        // dimension 0 is reverse(i), so its scramble permutes i itself, and
+        // dimension 1 comes reversed from its tables. Four bit reversals instead
+        // of seven (no single instruction on x86-64 without target features).
+        let b = i.to_le_bytes();
+        let y_rev = SOBOL_DIM1_BYTES_REV[0][b[0] as usize]
+            ^ SOBOL_DIM1_BYTES_REV[1][b[1] as usize]
+            ^ SOBOL_DIM1_BYTES_REV[2][b[2] as usize]
+            ^ SOBOL_DIM1_BYTES_REV[3][b[3] as usize];
+        let x = laine_karras_permutation(i, hash_combine(s, 0x9e37_79b9)).reverse_bits();
+        let y = laine_karras_permutation(y_rev, hash_combine(s, 0x7f4a_7c15)).reverse_bits();
         // Keep the top 24 bits so that the result is strictly below 1.0 in f32.
         [
             ((x >> 8) as f32) * (TO_UNIT * 256.0),
@@ -178,6 +205,31 @@ mod tests {
             assert_eq!(sobol2d(i).1, by_bits(i), "index {i}");
         }
         assert_eq!(sobol2d(u32::MAX).1, by_bits(u32::MAX));
+    }
+
+    #[test]
+    fn get_2d_is_the_scrambled_sobol_point_bit_for_bit() {
+        // The definition: scramble the index, take the Sobol point, scramble
+        // each dimension with its own seed.
+        let reference = |sampler: &TexelSampler, index: u32, pair: u32| {
+            let s = hash_combine(sampler.seed, pair);
+            let (x, y) = sobol2d(nested_uniform_scramble(index, s));
+            let x = nested_uniform_scramble(x, hash_combine(s, 0x9e37_79b9));
+            let y = nested_uniform_scramble(y, hash_combine(s, 0x7f4a_7c15));
+            [x >> 8, y >> 8].map(|v| (v as f32) * (TO_UNIT * 256.0))
+        };
+        for t in 0..64u32 {
+            let sampler = TexelSampler::new(t as u64 * 7919, t % 3, t, t / 2);
+            for k in 0..2000u32 {
+                let index = if k < 1000 {
+                    k
+                } else {
+                    (mix64((t as u64) << 32 | k as u64) >> 32) as u32
+                };
+                let (a, b) = (sampler.get_2d(index, k % 17), reference(&sampler, index, k % 17));
+                assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits), "texel {t}, index {index}");
+            }
+        }
     }
 
     #[test]
