@@ -358,6 +358,13 @@ fn bad_normal_inputs_fail_cleanly_and_write_nothing() {
         &["no_n.gltf", "NORMAL"],
     );
     assert_fails_cleanly(&["--high", high.to_str().unwrap(), "--out", o], &out, &["--low"]);
+    // A search distance that would find nothing is an error, not a map of misses.
+    let h = high.to_str().unwrap();
+    assert_fails_cleanly(
+        &["--high", h, "--low", h, "--out", o, "--max-distance", "0"],
+        &out,
+        &["--max-distance", "positive"],
+    );
 }
 
 #[test]

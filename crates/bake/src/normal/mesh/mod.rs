@@ -303,6 +303,16 @@ impl MeshSettings {
         if self.samples == 0 {
             return Err(BakeError::setting("samples", "must be at least 1"));
         }
+        // A search or AO distance of 0, below 0 or not finite would find nothing
+        // (or everything) and report it as misses.
+        for (field, d) in [("max_distance", self.max_distance), ("ao_distance", self.ao_distance)] {
+            if let Some(d) = d.filter(|d| !(*d > 0.0 && d.is_finite())) {
+                return Err(BakeError::setting(
+                    field,
+                    format!("must be a positive, finite distance, got {d}"),
+                ));
+            }
+        }
         Ok(())
     }
 }
@@ -858,6 +868,37 @@ mod tests {
             }
         }
         assert!(compared > 15_000, "{compared} texels compared");
+    }
+
+    #[test]
+    fn search_and_ao_distances_must_be_positive_and_finite() {
+        for d in [0.0, -1.0, f32::NAN, f32::INFINITY] {
+            for (field, s) in [
+                (
+                    "max_distance",
+                    MeshSettings {
+                        max_distance: Some(d),
+                        ..Default::default()
+                    },
+                ),
+                (
+                    "ao_distance",
+                    MeshSettings {
+                        ao_distance: Some(d),
+                        ..Default::default()
+                    },
+                ),
+            ] {
+                let e = s.validate().expect_err("rejected");
+                assert!(e.to_string().contains(field), "{d}: {e}");
+            }
+        }
+        let ok = MeshSettings {
+            max_distance: Some(0.01),
+            ao_distance: Some(2.0),
+            ..Default::default()
+        };
+        assert!(ok.validate().is_ok());
     }
 
     #[test]
