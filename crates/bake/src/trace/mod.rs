@@ -410,22 +410,36 @@ mod tests {
         assert!(tr.occluded(Vec3::ZERO, Vec3::new(-0.0, 0.0, 1.0), f32::INFINITY));
     }
 
+    /// A hashed number in [0, 1).
+    fn unit(i: u64) -> f32 {
+        (crate::trace::sample::mix64(i) >> 40) as f32 / (1u64 << 24) as f32
+    }
+
+    /// A hashed point in [0, 1)³.
+    fn point(i: u64) -> Vec3 {
+        Vec3::new(unit(3 * i), unit(3 * i + 1), unit(3 * i + 2))
+    }
+
+    /// 3000 random triangles in [−1, 1]³ of sizes spread over three decades
+    /// (many pre-split, many per leaf).
+    fn soup() -> Vec<[Vec3; 3]> {
+        (0..3000u64)
+            .map(|k| {
+                let c = point(k * 10) * 2.0 - Vec3::ONE;
+                let s = 10f32.powf(unit(k * 10 + 9) * 3.0 - 3.0);
+                [c, c + (point(k * 10 + 3) - 0.5) * s, c + (point(k * 10 + 6) - 0.5) * s]
+            })
+            .collect()
+    }
+
     #[test]
     fn the_tree_finds_exactly_what_brute_force_finds() {
         // A soup of 3000 random triangles of sizes spread over three decades
         // (many pre-split, many per leaf), 20,000 rays from inside and outside:
         // the closest hit has exactly the brute-force minimum distance (the same
         // bits, the same triangle barring exact ties), and occlusion agrees.
-        use crate::trace::sample::mix64;
-        let unit = |i: u64| (mix64(i) >> 40) as f32 / (1u64 << 24) as f32;
-        let p = |i: u64| Vec3::new(unit(3 * i), unit(3 * i + 1), unit(3 * i + 2));
-        let tris: Vec<[Vec3; 3]> = (0..3000u64)
-            .map(|k| {
-                let c = p(k * 10) * 2.0 - Vec3::ONE;
-                let s = 10f32.powf(unit(k * 10 + 9) * 3.0 - 3.0);
-                [c, c + (p(k * 10 + 3) - 0.5) * s, c + (p(k * 10 + 6) - 0.5) * s]
-            })
-            .collect();
+        let p = point;
+        let tris = soup();
         let tr = Tracer::build(&tris);
         let (mut hits, mut checked) = (0, 0);
         for r in 0..20_000u64 {
@@ -465,21 +479,13 @@ mod tests {
 
     #[test]
     fn both_ways_finds_what_two_rays_find() {
-        // The soup of the test above; 20,000 points with random directions and
+        // The triangle soup (`soup`); 20,000 points with random directions and
         // reaches: `nearest_both_ways` finds, per side, the hit a brute-force
         // pass over every triangle finds on its own line (the same bits), and
         // the same distances as a closest-hit ray each way (within rounding:
         // those rays start elsewhere on the line).
-        use crate::trace::sample::mix64;
-        let unit = |i: u64| (mix64(i) >> 40) as f32 / (1u64 << 24) as f32;
-        let p = |i: u64| Vec3::new(unit(3 * i), unit(3 * i + 1), unit(3 * i + 2));
-        let tris: Vec<[Vec3; 3]> = (0..3000u64)
-            .map(|k| {
-                let c = p(k * 10) * 2.0 - Vec3::ONE;
-                let s = 10f32.powf(unit(k * 10 + 9) * 3.0 - 3.0);
-                [c, c + (p(k * 10 + 3) - 0.5) * s, c + (p(k * 10 + 6) - 0.5) * s]
-            })
-            .collect();
+        let p = point;
+        let tris = soup();
         let tr = Tracer::build(&tris);
         let (mut found, mut both) = (0, 0);
         for r in 0..20_000u64 {
