@@ -100,13 +100,15 @@ const SOBOL_DIM1_BYTES_REV: [[u32; 256]; 4] = {
 #[inline]
 fn sobol2d(index: u32) -> (u32, u32) {
     // Dimension 0 is the van der Corput sequence: bit reversal.
-    let x = index.reverse_bits();
+    (index.reverse_bits(), by_bytes(&SOBOL_DIM1_BYTES, index))
+}
+
+/// The XOR of `tables[k]` at each byte k of `index` (dimension 1 from its byte
+/// tables).
+#[inline]
+fn by_bytes(tables: &[[u32; 256]; 4], index: u32) -> u32 {
     let b = index.to_le_bytes();
-    let y = SOBOL_DIM1_BYTES[0][b[0] as usize]
-        ^ SOBOL_DIM1_BYTES[1][b[1] as usize]
-        ^ SOBOL_DIM1_BYTES[2][b[2] as usize]
-        ^ SOBOL_DIM1_BYTES[3][b[3] as usize];
-    (x, y)
+    tables[0][b[0] as usize] ^ tables[1][b[1] as usize] ^ tables[2][b[2] as usize] ^ tables[3][b[3] as usize]
 }
 
 const TO_UNIT: f32 = 1.0 / 4_294_967_296.0;
@@ -135,11 +137,7 @@ impl TexelSampler {
         // dimension 0 is reverse(i), so its scramble permutes i itself, and
         // dimension 1 comes reversed from its tables. Four bit reversals instead
         // of seven (no single instruction on x86-64 without target features).
-        let b = i.to_le_bytes();
-        let y_rev = SOBOL_DIM1_BYTES_REV[0][b[0] as usize]
-            ^ SOBOL_DIM1_BYTES_REV[1][b[1] as usize]
-            ^ SOBOL_DIM1_BYTES_REV[2][b[2] as usize]
-            ^ SOBOL_DIM1_BYTES_REV[3][b[3] as usize];
+        let y_rev = by_bytes(&SOBOL_DIM1_BYTES_REV, i);
         let x = laine_karras_permutation(i, hash_combine(s, 0x9e37_79b9)).reverse_bits();
         let y = laine_karras_permutation(y_rev, hash_combine(s, 0x7f4a_7c15)).reverse_bits();
         // Keep the top 24 bits so that the result is strictly below 1.0 in f32.

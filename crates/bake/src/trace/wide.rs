@@ -106,32 +106,11 @@ impl RayBox {
         }
     }
 
-    /// Entry distances of the four children and the mask of those the ray
-    /// enters within (0, `tmax`).
+    /// The four children's intervals along the ray: entry (at least 0) and
+    /// exit, the exit scaled by `FAR_SCALE` (conservative); entry > exit where
+    /// the ray misses a child.
     #[inline(always)]
-    fn hit(&self, n: &Node, tmax: f32) -> (Vec4, u32) {
-        let slab = |axis: usize| {
-            let near = self.near[axis];
-            let far = near ^ 1;
-            (
-                (n.b[near] - self.org[axis]) * self.inv[axis],
-                (n.b[far] - self.org[axis]) * self.inv[axis],
-            )
-        };
-        let (nx, fx) = slab(0);
-        let (ny, fy) = slab(1);
-        let (nz, fz) = slab(2);
-        let t0 = nx.max(ny).max(nz.max(Vec4::ZERO));
-        let t1 = fx.min(fy).min(fz) * FAR_SCALE;
-        let t1 = t1.min(Vec4::splat(tmax));
-        (t0, t0.cmple(t1).bitmask())
-    }
-
-    /// For [`Bvh4::nearest_both_ways`]: per child, the point of its interval
-    /// nearest `pivot` (the interval's entry or exit, or `pivot` inside it),
-    /// and the mask of children whose interval meets (`lo`, `hi`).
-    #[inline(always)]
-    fn nearest_to(&self, n: &Node, pivot: f32, lo: f32, hi: f32) -> (Vec4, u32) {
+    fn interval(&self, n: &Node) -> (Vec4, Vec4) {
         let slab = |axis: usize| {
             let near = self.near[axis];
             (
@@ -142,8 +121,24 @@ impl RayBox {
         let (nx, fx) = slab(0);
         let (ny, fy) = slab(1);
         let (nz, fz) = slab(2);
-        let t0 = nx.max(ny).max(nz.max(Vec4::ZERO));
-        let t1 = fx.min(fy).min(fz) * FAR_SCALE;
+        (nx.max(ny).max(nz.max(Vec4::ZERO)), fx.min(fy).min(fz) * FAR_SCALE)
+    }
+
+    /// Entry distances of the four children and the mask of those the ray
+    /// enters within (0, `tmax`).
+    #[inline(always)]
+    fn hit(&self, n: &Node, tmax: f32) -> (Vec4, u32) {
+        let (t0, t1) = self.interval(n);
+        let t1 = t1.min(Vec4::splat(tmax));
+        (t0, t0.cmple(t1).bitmask())
+    }
+
+    /// For [`Bvh4::nearest_both_ways`]: per child, the point of its interval
+    /// nearest `pivot` (the interval's entry or exit, or `pivot` inside it),
+    /// and the mask of children whose interval meets (`lo`, `hi`).
+    #[inline(always)]
+    fn nearest_to(&self, n: &Node, pivot: f32, lo: f32, hi: f32) -> (Vec4, u32) {
+        let (t0, t1) = self.interval(n);
         let near = t0.max(Vec4::splat(pivot)).min(t1);
         let inside = t0.cmple(t1) & near.cmpgt(Vec4::splat(lo)) & near.cmplt(Vec4::splat(hi));
         (near, inside.bitmask())
