@@ -262,6 +262,20 @@ pub fn project(scene: &Scene, s: &ProjectionSettings) -> Result<Projected, BakeE
         }
     }
     stats.clones = clones.len();
+    push_warnings(s, &no_normal, &mut stats);
+    Ok(Projected {
+        scene: out,
+        primitives,
+        clones,
+        corner_tangents,
+        stats,
+    })
+}
+
+/// The projection's warnings: overlapping light-map UVs from a planar or box
+/// TEXCOORD_1, and the primitives (`no_normal`) whose new TEXCOORD_0 gets no
+/// TANGENT.
+fn push_warnings(s: &ProjectionSettings, no_normal: &[String], stats: &mut ProjectionStats) {
     if s.texcoord == 1 && matches!(s.projection, Projection::Planar | Projection::Box) && stats.nodes > 0 {
         stats.warnings.push(
             "a planar or box projection gives surfaces facing opposite ways the same TEXCOORD_1, so their \
@@ -279,13 +293,6 @@ pub fn project(scene: &Scene, s: &ProjectionSettings) -> Result<Projected, BakeE
             no_normal[..no_normal.len().min(3)].join(", ")
         ));
     }
-    Ok(Projected {
-        scene: out,
-        primitives,
-        clones,
-        corner_tangents,
-        stats,
-    })
 }
 
 /// Which instances `only` names (all when empty); an unknown name is an error.

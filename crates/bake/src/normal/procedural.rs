@@ -66,11 +66,13 @@ pub const GENERATORS: &str = "fbm:octaves=5,frequency=4,lacunarity=2,gain=0.5,se
      bevel in (0, (1 − mortar)/2], both in row heights); \
      sine:fx=8,fy=8 (whole numbers 0..=4096)";
 
-/// The generator `spec` names (`name:key=value,key=value`); the error says what
-/// is wrong and lists [`GENERATORS`].
-pub fn parse(spec: &str) -> Result<Generator, String> {
-    let fail = |what: String| format!("{what}; generators: {GENERATORS}");
-    let (name, params) = spec.split_once(':').unwrap_or((spec, ""));
+/// A parse error: `what`, then every generator and its parameters.
+fn fail(what: String) -> String {
+    format!("{what}; generators: {GENERATORS}")
+}
+
+/// The `key=value` pairs of `params` (comma-separated, trimmed, each key once).
+fn key_values(params: &str) -> Result<Vec<(&str, &str)>, String> {
     let mut pairs: Vec<(&str, &str)> = Vec::new();
     for item in params.split(',').map(str::trim).filter(|s| !s.is_empty()) {
         let (k, v) = item
@@ -81,6 +83,14 @@ pub fn parse(spec: &str) -> Result<Generator, String> {
         }
         pairs.push((k.trim(), v.trim()));
     }
+    Ok(pairs)
+}
+
+/// The generator `spec` names (`name:key=value,key=value`); the error says what
+/// is wrong and lists [`GENERATORS`].
+pub fn parse(spec: &str) -> Result<Generator, String> {
+    let (name, params) = spec.split_once(':').unwrap_or((spec, ""));
+    let pairs = key_values(params)?;
     let known: &[&str] = match name.trim() {
         "fbm" => &["octaves", "frequency", "lacunarity", "gain", "seed"],
         "cells" => &["count", "seed"],
