@@ -41,7 +41,7 @@ use super::directional::L1;
 use super::integrate::TexelResult;
 use super::links::NO_REGION;
 use crate::texel::raster::AtlasRaster;
-use glam::Vec3;
+use glam::{Vec3, Vec4};
 use rayon::prelude::*;
 
 /// À-trous passes: taps 1, 2 and 4 texels apart (a 29-texel-wide footprint).
@@ -113,12 +113,33 @@ const INVALID: Guide = Guide {
 /// value weight, so one pass computes the three.
 const BUFFERS: usize = 3;
 
-/// One texel's filtered state between passes: per buffer, its value and noise
-/// variance.
+/// One texel's filtered state between passes, the buffers side by side: lane
+/// k of each vector is buffer k's (its colour channels and noise variance);
+/// lane 3 is unused (0). One pass then weighs a tap for all three buffers in
+/// 4-wide SIMD.
 #[derive(Clone, Copy, Default)]
 struct State {
-    value: [Vec3; BUFFERS],
-    var: [f32; BUFFERS],
+    r: Vec4,
+    g: Vec4,
+    b: Vec4,
+    var: Vec4,
+}
+
+impl State {
+    fn new(value: [Vec3; BUFFERS], var: [f32; BUFFERS]) -> Self {
+        let lanes = |f: fn(Vec3) -> f32| Vec4::new(f(value[0]), f(value[1]), f(value[2]), 0.0);
+        State {
+            r: lanes(|v| v.x),
+            g: lanes(|v| v.y),
+            b: lanes(|v| v.z),
+            var: Vec4::new(var[0], var[1], var[2], 0.0),
+        }
+    }
+
+    /// Buffer `k`'s value.
+    fn value(&self, k: usize) -> Vec3 {
+        Vec3::new(self.r[k], self.g[k], self.b[k])
+    }
 }
 
 /// Denoise one atlas's texel results in place (valid texels only), mixing texels
@@ -149,7 +170,7 @@ pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], region
         .with_max_len(w)
         .map(|i| {
             let r = results[i].as_ref().filter(|_| guides[i].chart != NO_REGION)?;
-            let [f, fa, fb] = state[i].value;
+            let [f, fa, fb] = [0, 1, 2].map(|k| state[i].value(k));
             let ((a, ma), (b, mb)) = r.halves();
             if ma == 0 || mb == 0 {
                 return None;
@@ -215,7 +236,7 @@ pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], region
             .iter()
             .find(|e| e.0 == chart)
             .map_or(0.0, |&(_, (b2, n))| b2 / n as f32);
-        r.set_filtered(state[i].value[0], sp.noise2, bias2);
+        r.set_filtered(state[i].value(0), sp.noise2, bias2);
         if let Some(dir) = &dir {
             r.l1 = dir[i];
         }
@@ -275,10 +296,7 @@ fn buffers(results: &[Option<TexelResult>], guides: &[Guide], w: usize) -> Vec<S
                 let ((a, ma), (b, mb)) = r.halves();
                 let e = r.err2();
                 let n = r.samples as f32;
-                State {
-                    value: [r.value, a, b],
-                    var: [e, e * n / ma.max(1) as f32, e * n / mb.max(1) as f32],
-                }
+                State::new([r.value, a, b], [e, e * n / ma.max(1) as f32, e * n / mb.max(1) as f32])
             }
         })
         .collect()
@@ -313,20 +331,18 @@ fn smooth_variance(w: usize, h: usize, guides: &[Guide], raw: &[State]) -> Vec<S
                 return s;
             }
             let (x, y) = (i % w, i / w);
-            let (mut sum, mut n) = ([0.0f32; BUFFERS], 0u32);
+            let (mut sum, mut n) = (Vec4::ZERO, 0u32);
             for yy in y.saturating_sub(1)..=(y + 1).min(h - 1) {
                 for xx in x.saturating_sub(1)..=(x + 1).min(w - 1) {
                     let j = yy * w + xx;
                     if guides[j].chart == g.chart {
-                        for (s, v) in sum.iter_mut().zip(raw[j].var) {
-                            *s += v;
-                        }
+                        sum += raw[j].var;
                         n += 1;
                     }
                 }
             }
             State {
-                var: sum.map(|s| s / n.max(1) as f32),
+                var: sum / n.max(1) as f32,
                 ..s
             }
         })
@@ -347,15 +363,28 @@ fn smooth_variance(w: usize, h: usize, guides: &[Guide], raw: &[State]) -> Vec<S
 /// within 3 %, and a share of 0.3 the same within 2 %, 0.7 worse.
 pub const SYMMETRIC_SHARE: f32 = 0.5;
 
-/// A pass's weighted sums over one support.
+/// A pass's weighted sums over one support, per buffer (lane k: buffer k).
 #[derive(Clone, Copy, Default)]
 struct Support {
-    value: [Vec3; BUFFERS],
-    var: [f32; BUFFERS],
-    w: [f32; BUFFERS],
+    value: State,
+    w: Vec4,
     l1: L1,
     /// The kernel weights' sum (B3-spline only: the geometry of the support).
     kernel: f32,
+}
+
+impl Support {
+    fn add(&mut self, sj: &State, wt: Vec4, l1: Option<L1>, kernel: f32) {
+        self.value.r += sj.r * wt;
+        self.value.g += sj.g * wt;
+        self.value.b += sj.b * wt;
+        self.value.var += sj.var * wt * wt;
+        self.w += wt;
+        if let Some(l1) = l1 {
+            self.l1 = self.l1 + l1;
+        }
+        self.kernel += kernel;
+    }
 }
 
 /// One à-trous pass with taps `step` texels apart, over the three buffers at
@@ -371,80 +400,158 @@ fn atrous_pass(
     let out: Vec<(State, L1)> = (0..w * h)
         .into_par_iter()
         .with_max_len(w)
-        .map(|i| {
-            let (gi, si) = (guides[i], state[i]);
-            if gi.chart == NO_REGION {
-                return (si, dir.map_or(L1::ZERO, |d| d[i]));
-            }
-            let (x, y) = ((i % w) as i64, (i / w) as i64);
-            // Per buffer, the value weight's floor (relative to the centre's light).
-            let floor2: [f32; BUFFERS] = std::array::from_fn(|k| (1e-6 * si.value[k].max_element().max(1e-12)).powi(2));
-            let inv_sp2 = 1.0 / (SIGMA_POSITION * step as f32 * gi.size).powi(2);
-            // Two sums: over every tap of the region, and over the symmetric
-            // support only (see `Support`).
-            let mut sums = [Support::default(); 2];
-            for (ky, hy) in KERNEL.iter().enumerate() {
-                let yy = y + (ky as i64 - 2) * step;
-                if yy < 0 || yy >= h as i64 {
-                    continue;
-                }
-                for (kx, hx) in KERNEL.iter().enumerate() {
-                    let xx = x + (kx as i64 - 2) * step;
-                    if xx < 0 || xx >= w as i64 {
-                        continue;
-                    }
-                    let j = yy as usize * w + xx as usize;
-                    let gj = &guides[j];
-                    if gj.chart != gi.chart {
-                        continue;
-                    }
-                    let (mx, my) = (2 * x - xx, 2 * y - yy);
-                    let mirrored = mx >= 0
-                        && my >= 0
-                        && mx < w as i64
-                        && my < h as i64
-                        && guides[my as usize * w + mx as usize].chart == gi.chart;
-                    let sj = &state[j];
-                    // Kernel × normal weight, and the position weight's exponent,
-                    // shared by the buffers; each adds its value weight's.
-                    let kernel = hx * hy;
-                    let g = kernel * gi.n.dot(gj.n).max(0.0).powi(SIGMA_NORMAL);
-                    let ep = -(gi.p - gj.p).length_squared() * inv_sp2;
-                    for k in 0..BUFFERS {
-                        // |Eᵢ − Eⱼ| over the noise of that difference (both texels').
-                        let d2 = (si.value[k] - sj.value[k]).length_squared();
-                        let noise2 = SIGMA_VALUE * SIGMA_VALUE * (si.var[k].max(0.0) + sj.var[k].max(0.0));
-                        let wt = g * (ep - (d2 / (noise2 + floor2[k])).sqrt()).exp();
-                        let l1 = if k == 0 { dir.map(|d| d[j] * wt) } else { None };
-                        for sum in &mut sums[..1 + mirrored as usize] {
-                            sum.value[k] += sj.value[k] * wt;
-                            sum.var[k] += sj.var[k] * wt * wt;
-                            sum.w[k] += wt;
-                            if let Some(l1) = l1 {
-                                sum.l1 = sum.l1 + l1;
-                            }
-                        }
-                    }
-                    for sum in &mut sums[..1 + mirrored as usize] {
-                        sum.kernel += kernel;
-                    }
-                }
-            }
-            let sum = if sums[1].kernel >= SYMMETRIC_SHARE * sums[0].kernel {
-                &sums[1]
-            } else {
-                &sums[0]
-            };
-            // The centre tap always contributes to both (weight 9/64 · 1 · 1 · 1 > 0).
-            let s = State {
-                value: std::array::from_fn(|k| sum.value[k] / sum.w[k]),
-                var: std::array::from_fn(|k| sum.var[k] / (sum.w[k] * sum.w[k])),
-            };
-            (s, sum.l1 * (1.0 / sum.w[0]))
-        })
+        .map(|i| filter_texel(w, h, step, guides, state, dir, i))
         .collect();
     let l1 = dir.map(|_| out.iter().map(|o| o.1).collect());
     (out.into_iter().map(|o| o.0).collect(), l1)
+}
+
+/// One tap of a texel's kernel: its texel, kernel weight, kernel × normal weight,
+/// whether its mirror is of the region, and its weight's exponent per buffer.
+#[derive(Clone, Copy, Default)]
+struct Tap {
+    j: usize,
+    kernel: f32,
+    g: f32,
+    mirrored: bool,
+    exponent: Vec4,
+}
+
+/// One texel `i` of an à-trous pass (see [`atrous_pass`]): its filtered state
+/// and L1.
+// Not inlined: one call a texel, and the pass shows by name in a profile.
+#[inline(never)]
+fn filter_texel(
+    w: usize,
+    h: usize,
+    step: i64,
+    guides: &[Guide],
+    state: &[State],
+    dir: Option<&[L1]>,
+    i: usize,
+) -> (State, L1) {
+    let (gi, si) = (guides[i], state[i]);
+    if gi.chart == NO_REGION {
+        return (si, dir.map_or(L1::ZERO, |d| d[i]));
+    }
+    let (x, y) = ((i % w) as i64, (i / w) as i64);
+    // Per buffer, the value weight's floor (relative to the centre's
+    // light); 1 in the unused lane, which keeps it finite.
+    let floor2 = {
+        let m = si.r.max(si.g).max(si.b).max(Vec4::splat(1e-12)) * 1e-6;
+        Vec4::select(glam::BVec4A::new(false, false, false, true), Vec4::ONE, m * m)
+    };
+    let s2 = SIGMA_VALUE * SIGMA_VALUE;
+    let var_i = si.var.max(Vec4::ZERO);
+    let inv_sp2 = 1.0 / (SIGMA_POSITION * step as f32 * gi.size).powi(2);
+    // The region's taps first, each with its weight's exponent, then their
+    // weights and sums: the exponents' chains (a division, a square root) of
+    // all taps overlap, where one loop waits on each tap's in turn (the
+    // filter of a 16-path demo bake: 66 ms against 86 ms, medians of 21
+    // interleaved runs).
+    let mut taps = [Tap::default(); 25];
+    let mut n = 0;
+    for (ky, hy) in KERNEL.iter().enumerate() {
+        let yy = y + (ky as i64 - 2) * step;
+        if yy < 0 || yy >= h as i64 {
+            continue;
+        }
+        for (kx, hx) in KERNEL.iter().enumerate() {
+            let xx = x + (kx as i64 - 2) * step;
+            if xx < 0 || xx >= w as i64 {
+                continue;
+            }
+            let j = yy as usize * w + xx as usize;
+            let gj = &guides[j];
+            if gj.chart != gi.chart {
+                continue;
+            }
+            let (mx, my) = (2 * x - xx, 2 * y - yy);
+            let mirrored = mx >= 0
+                && my >= 0
+                && mx < w as i64
+                && my < h as i64
+                && guides[my as usize * w + mx as usize].chart == gi.chart;
+            let sj = &state[j];
+            // Kernel × normal weight, and the position weight's exponent,
+            // shared by the buffers; each adds its value weight's:
+            // |Eᵢ − Eⱼ| over the noise of that difference (both texels').
+            let kernel = hx * hy;
+            let ep = -(gi.p - gj.p).length_squared() * inv_sp2;
+            let (dr, dg, db) = (si.r - sj.r, si.g - sj.g, si.b - sj.b);
+            let d2 = dr * dr + dg * dg + db * db;
+            let noise2 = s2 * (var_i + sj.var.max(Vec4::ZERO));
+            taps[n] = Tap {
+                j,
+                kernel,
+                g: kernel * gi.n.dot(gj.n).max(0.0).powi(SIGMA_NORMAL),
+                mirrored,
+                exponent: Vec4::splat(ep) - (d2 / (noise2 + floor2)).sqrt(),
+            };
+            n += 1;
+        }
+    }
+    // Two sums: over every tap of the region, and over the symmetric
+    // support only (see `SYMMETRIC_SHARE`).
+    let mut sums = [Support::default(); 2];
+    for t in &taps[..n] {
+        let wt = t.g * exp4(t.exponent);
+        let l1 = dir.map(|d| d[t.j] * wt.x);
+        for sum in &mut sums[..1 + t.mirrored as usize] {
+            sum.add(&state[t.j], wt, l1, t.kernel);
+        }
+    }
+    let sum = if sums[1].kernel >= SYMMETRIC_SHARE * sums[0].kernel {
+        &sums[1]
+    } else {
+        &sums[0]
+    };
+    // The centre tap always contributes to both (weight 9/64 · 1 · 1 · 1 > 0);
+    // the unused lane's weight is positive too, so nothing divides by 0.
+    let v = &sum.value;
+    let s = State {
+        r: v.r / sum.w,
+        g: v.g / sum.w,
+        b: v.b / sum.w,
+        var: v.var / (sum.w * sum.w),
+    };
+    (s, sum.l1 * (1.0 / sum.w.x))
+}
+
+/// eˣ in each lane, for x ≤ 0 (0 below −87, where f32's normal range ends):
+/// Cephes' `expf` (S. L. Moshier, Cephes Math Library): x = n·ln 2 + r with
+/// |r| ≤ ln 2 / 2, eʳ by its degree-7 minimax polynomial, 2ⁿ built in the
+/// exponent bits. Within 2 ulp of `f32::exp` (test below); the same operations
+/// in every lane on every target, so as deterministic as the scalar call. One
+/// call weighs a tap for the three buffers: with it (and the buffers in
+/// lanes), the denoise stage of a 16-path demo bake at 256² took 0.07 s
+/// against 0.10 s with three scalar `exp`s (medians of 11 interleaved runs;
+/// light maps equal to 4 digits of relative RMSE on the curve).
+fn exp4(x: Vec4) -> Vec4 {
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    // 1.5·2²³: adding it rounds to an integer held in the low mantissa bits.
+    const ROUND: f32 = 12_582_912.0;
+    let xc = x.max(Vec4::splat(-87.0));
+    let t = xc * std::f32::consts::LOG2_E + Vec4::splat(ROUND);
+    let n = t - Vec4::splat(ROUND);
+    let r = xc - n * LN2_HI - n * LN2_LO;
+    let p = ((((Vec4::splat(1.987_569_1e-4) * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
+        + 1.666_666_5e-1)
+        * r
+        + 5.000_000_1e-1;
+    let e = p * r * r + r + Vec4::ONE;
+    // 2ⁿ: n + 127 in the exponent field (t's bits are ROUND's plus n).
+    Vec4::select(x.cmplt(Vec4::splat(-87.0)), Vec4::ZERO, e * pow2_bits(t))
+}
+
+/// 2ⁿ for `t` = n + 1.5·2²³, lane by lane: the same integer operations as the
+/// x86_64 path, so the same bits.
+fn pow2_bits(t: Vec4) -> Vec4 {
+    Vec4::from_array(
+        t.to_array()
+            .map(|t| f32::from_bits(t.to_bits().wrapping_add((127 - 0x4B40_0000) as u32) << 23)),
+    )
 }
 
 #[cfg(test)]
@@ -499,6 +606,26 @@ mod tests {
         let (raster, mut results) = atlas(v, invalid);
         denoise(&raster, &mut results, &charts(&raster));
         results.iter().map(|r| r.unwrap().value).collect()
+    }
+
+    #[test]
+    fn exp4_is_within_2_ulp_of_exp() {
+        // Every 1/4096 from −90 to 0: each lane against f32::exp, to 2 ulp
+        // (Cephes' stated accuracy for expf is about 1 ulp; the bound leaves one
+        // for the polynomial's rounding), and exactly 0 below −87.
+        for i in 0..90 * 4096 {
+            let x = -(i as f32) / 4096.0;
+            let got = exp4(Vec4::new(x, x * 0.5, x * 0.25, 0.0));
+            for (k, x) in [x, x * 0.5, x * 0.25, 0.0].into_iter().enumerate() {
+                let want = if x < -87.0 { 0.0 } else { x.exp() };
+                if want == 0.0 {
+                    assert_eq!(got[k], 0.0, "exp4({x})");
+                    continue;
+                }
+                let ulp = (got[k].to_bits() as i64 - want.to_bits() as i64).abs();
+                assert!(ulp <= 2, "exp4({x}) = {} against {want}: {ulp} ulp", got[k]);
+            }
+        }
     }
 
     #[test]
