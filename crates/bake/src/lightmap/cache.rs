@@ -280,6 +280,20 @@ fn chains<'a>(
     Chains { caches, rays, samples }
 }
 
+/// Hint the processor to load `t`'s cache line (no effect on results).
+#[inline]
+fn prefetch(t: &CacheTexel) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: SSE is part of the x86_64 baseline, and a prefetch only hints: it
+    // reads nothing into the program and cannot fault (here on a live reference).
+    unsafe {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        _mm_prefetch::<_MM_HINT_T0>((t as *const CacheTexel).cast::<i8>());
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = t;
+}
+
 /// Where a light-mapped triangle's texels are.
 #[derive(Debug, Clone, Copy)]
 struct CachedTri {
@@ -392,6 +406,28 @@ impl<'a> RadianceCache<'a> {
                     (Some(t), Some(x)) if x.valid && x.value.is_finite() => (x.value, t.chart),
                     _ => (Vec3::ZERO, NONE),
                 };
+            }
+        }
+    }
+
+    /// Start loading the texels that [`Self::lookup`] at barycentrics (b1, b2)
+    /// of `tri` reads, so that work done between the two hides the load: the
+    /// lookups land anywhere in the atlas and miss the caches, and the first
+    /// read of a quad was 30 % of a path's time in a demo bake's profile.
+    #[inline]
+    pub fn prefetch(&self, tri: u32, b1: f32, b2: f32) {
+        let Some(Some(t)) = self.tris.get(tri as usize) else {
+            return;
+        };
+        let a = &self.atlases[t.atlas as usize];
+        let uv = t.tc[0] * (1.0 - b1 - b2) + t.tc[1] * b1 + t.tc[2] * b2 - Vec2::splat(0.5);
+        let (w, h) = (a.width as i64, a.height as i64);
+        let x = (uv.x.floor() as i64).clamp(0, w - 1) as usize;
+        for dy in 0..2 {
+            let y = (uv.y.floor() as i64 + dy).clamp(0, h - 1) as usize;
+            // The quad's two texels of this row (two lines where they straddle one).
+            for i in [y * w as usize + x, y * w as usize + (x + 1).min(w as usize - 1)] {
+                prefetch(&a.texels[i]);
             }
         }
     }

@@ -967,24 +967,33 @@ impl Context<'_> {
         for depth in 0..=self.bounces {
             let pair = depth * 4;
             let d = dir.as_deref_mut().filter(|_| depth == 0);
-            if depth > 0 || self.part != Part::Indirect {
-                l += self.direct(v, beta * albedo * FRAC_1_PI, sampler, (s, pair, depth == 0), counts, d);
-            }
-
-            // BSDF sampling: f·cos/pdf = albedo for a Lambertian surface.
+            // BSDF sampling: f·cos/pdf = albedo for a Lambertian surface. Its ray
+            // is traced before the next-event term, so that the cache lookup at
+            // its hit, started here, has that term's work to hide behind; the
+            // light sums in the same order as before.
             let (t, b) = onb(v.n);
             let local = cosine_hemisphere(sampler.get_2d(s, pair));
             let wo = t * local.x + b * local.y + v.n * local.z;
+            let above = v.ng.dot(wo) > 0.0 && local.z > 0.0;
+            let hit = above.then(|| {
+                counts.rays += 1;
+                self.tracer.closest_hit(offset_ray_origin(v.p, v.ng), wo, f32::INFINITY)
+            });
+            if let (Some(c), Some(Some(h))) = (cache.filter(|_| depth == 0), &hit) {
+                c.prefetch(h.tri, h.b1, h.b2);
+            }
+            if depth > 0 || self.part != Part::Indirect {
+                l += self.direct(v, beta * albedo * FRAC_1_PI, sampler, (s, pair, depth == 0), counts, d);
+            }
             if depth == 0 {
                 (direct0, wo0) = (l, wo);
             }
-            if v.ng.dot(wo) <= 0.0 || local.z <= 0.0 {
+            let Some(hit) = hit else {
                 break;
-            }
+            };
             let pdf_b = local.z * FRAC_1_PI;
             beta *= albedo;
-            counts.rays += 1;
-            let Some(h) = self.tracer.closest_hit(offset_ray_origin(v.p, v.ng), wo, f32::INFINITY) else {
+            let Some(h) = hit else {
                 if depth > 0 || self.part != Part::Indirect {
                     let w = match self.sky {
                         Sky::Map(m) => power_heuristic(pdf_b, m.pdf(wo)),
