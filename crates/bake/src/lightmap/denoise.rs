@@ -397,13 +397,32 @@ fn atrous_pass(
     state: &[State],
     dir: Option<&[L1]>,
 ) -> (Vec<State>, Option<Vec<L1>>) {
+    let pass = Pass {
+        w,
+        h,
+        step,
+        guides,
+        state,
+        dir,
+    };
     let out: Vec<(State, L1)> = (0..w * h)
         .into_par_iter()
         .with_max_len(w)
-        .map(|i| filter_texel(w, h, step, guides, state, dir, i))
+        .map(|i| pass.filter_texel(i))
         .collect();
     let l1 = dir.map(|_| out.iter().map(|o| o.1).collect());
     (out.into_iter().map(|o| o.0).collect(), l1)
+}
+
+/// What one pass reads: the atlas's size, the taps' spacing, the guides, the
+/// previous pass's states and the full buffer's L1.
+struct Pass<'a> {
+    w: usize,
+    h: usize,
+    step: i64,
+    guides: &'a [Guide],
+    state: &'a [State],
+    dir: Option<&'a [L1]>,
 }
 
 /// One tap of a texel's kernel: its texel, kernel weight, kernel × normal weight,
@@ -417,105 +436,99 @@ struct Tap {
     exponent: Vec4,
 }
 
-/// One texel `i` of an à-trous pass (see [`atrous_pass`]): its filtered state
-/// and L1.
-// Not inlined: one call a texel, and the pass shows by name in a profile.
-#[inline(never)]
-fn filter_texel(
-    w: usize,
-    h: usize,
-    step: i64,
-    guides: &[Guide],
-    state: &[State],
-    dir: Option<&[L1]>,
-    i: usize,
-) -> (State, L1) {
-    let (gi, si) = (guides[i], state[i]);
-    if gi.chart == NO_REGION {
-        return (si, dir.map_or(L1::ZERO, |d| d[i]));
-    }
-    let (x, y) = ((i % w) as i64, (i / w) as i64);
-    // Per buffer, the value weight's floor (relative to the centre's
-    // light); 1 in the unused lane, which keeps it finite.
-    let floor2 = {
-        let m = si.r.max(si.g).max(si.b).max(Vec4::splat(1e-12)) * 1e-6;
-        Vec4::select(glam::BVec4A::new(false, false, false, true), Vec4::ONE, m * m)
-    };
-    let s2 = SIGMA_VALUE * SIGMA_VALUE;
-    let var_i = si.var.max(Vec4::ZERO);
-    let inv_sp2 = 1.0 / (SIGMA_POSITION * step as f32 * gi.size).powi(2);
-    // The region's taps first, each with its weight's exponent, then their
-    // weights and sums: the exponents' chains (a division, a square root) of
-    // all taps overlap, where one loop waits on each tap's in turn (the
-    // filter of a 16-path demo bake: 66 ms against 86 ms, medians of 21
-    // interleaved runs).
-    let mut taps = [Tap::default(); 25];
-    let mut n = 0;
-    for (ky, hy) in KERNEL.iter().enumerate() {
-        let yy = y + (ky as i64 - 2) * step;
-        if yy < 0 || yy >= h as i64 {
-            continue;
+impl Pass<'_> {
+    /// One texel `i` of the pass: its filtered state and L1.
+    // Not inlined: one call a texel, and the pass shows by name in a profile.
+    #[inline(never)]
+    fn filter_texel(&self, i: usize) -> (State, L1) {
+        let (w, h, step, guides, state, dir) = (self.w, self.h, self.step, self.guides, self.state, self.dir);
+        let (gi, si) = (guides[i], state[i]);
+        if gi.chart == NO_REGION {
+            return (si, dir.map_or(L1::ZERO, |d| d[i]));
         }
-        for (kx, hx) in KERNEL.iter().enumerate() {
-            let xx = x + (kx as i64 - 2) * step;
-            if xx < 0 || xx >= w as i64 {
+        let (x, y) = ((i % w) as i64, (i / w) as i64);
+        // Per buffer, the value weight's floor (relative to the centre's
+        // light); 1 in the unused lane, which keeps it finite.
+        let floor2 = {
+            let m = si.r.max(si.g).max(si.b).max(Vec4::splat(1e-12)) * 1e-6;
+            Vec4::select(glam::BVec4A::new(false, false, false, true), Vec4::ONE, m * m)
+        };
+        let s2 = SIGMA_VALUE * SIGMA_VALUE;
+        let var_i = si.var.max(Vec4::ZERO);
+        let inv_sp2 = 1.0 / (SIGMA_POSITION * step as f32 * gi.size).powi(2);
+        // The region's taps first, each with its weight's exponent, then their
+        // weights and sums: the exponents' chains (a division, a square root) of
+        // all taps overlap, where one loop waits on each tap's in turn (the
+        // filter of a 16-path demo bake: 66 ms against 86 ms, medians of 21
+        // interleaved runs).
+        let mut taps = [Tap::default(); 25];
+        let mut n = 0;
+        for (ky, hy) in KERNEL.iter().enumerate() {
+            let yy = y + (ky as i64 - 2) * step;
+            if yy < 0 || yy >= h as i64 {
                 continue;
             }
-            let j = yy as usize * w + xx as usize;
-            let gj = &guides[j];
-            if gj.chart != gi.chart {
-                continue;
+            for (kx, hx) in KERNEL.iter().enumerate() {
+                let xx = x + (kx as i64 - 2) * step;
+                if xx < 0 || xx >= w as i64 {
+                    continue;
+                }
+                let j = yy as usize * w + xx as usize;
+                let gj = &guides[j];
+                if gj.chart != gi.chart {
+                    continue;
+                }
+                let (mx, my) = (2 * x - xx, 2 * y - yy);
+                let mirrored = mx >= 0
+                    && my >= 0
+                    && mx < w as i64
+                    && my < h as i64
+                    && guides[my as usize * w + mx as usize].chart == gi.chart;
+                let sj = &state[j];
+                // Kernel × normal weight, and the position weight's exponent,
+                // shared by the buffers; each adds its value weight's:
+                // |Eᵢ − Eⱼ| over the noise of that difference (both texels').
+                let kernel = hx * hy;
+                let ep = -(gi.p - gj.p).length_squared() * inv_sp2;
+                let (dr, dg, db) = (si.r - sj.r, si.g - sj.g, si.b - sj.b);
+                let d2 = dr * dr + dg * dg + db * db;
+                let noise2 = s2 * (var_i + sj.var.max(Vec4::ZERO));
+                taps[n] = Tap {
+                    j,
+                    kernel,
+                    g: kernel * gi.n.dot(gj.n).max(0.0).powi(SIGMA_NORMAL),
+                    mirrored,
+                    exponent: Vec4::splat(ep) - (d2 / (noise2 + floor2)).sqrt(),
+                };
+                n += 1;
             }
-            let (mx, my) = (2 * x - xx, 2 * y - yy);
-            let mirrored = mx >= 0
-                && my >= 0
-                && mx < w as i64
-                && my < h as i64
-                && guides[my as usize * w + mx as usize].chart == gi.chart;
-            let sj = &state[j];
-            // Kernel × normal weight, and the position weight's exponent,
-            // shared by the buffers; each adds its value weight's:
-            // |Eᵢ − Eⱼ| over the noise of that difference (both texels').
-            let kernel = hx * hy;
-            let ep = -(gi.p - gj.p).length_squared() * inv_sp2;
-            let (dr, dg, db) = (si.r - sj.r, si.g - sj.g, si.b - sj.b);
-            let d2 = dr * dr + dg * dg + db * db;
-            let noise2 = s2 * (var_i + sj.var.max(Vec4::ZERO));
-            taps[n] = Tap {
-                j,
-                kernel,
-                g: kernel * gi.n.dot(gj.n).max(0.0).powi(SIGMA_NORMAL),
-                mirrored,
-                exponent: Vec4::splat(ep) - (d2 / (noise2 + floor2)).sqrt(),
-            };
-            n += 1;
         }
-    }
-    // Two sums: over every tap of the region, and over the symmetric
-    // support only (see `SYMMETRIC_SHARE`).
-    let mut sums = [Support::default(); 2];
-    for t in &taps[..n] {
-        let wt = t.g * exp4(t.exponent);
-        let l1 = dir.map(|d| d[t.j] * wt.x);
-        for sum in &mut sums[..1 + t.mirrored as usize] {
-            sum.add(&state[t.j], wt, l1, t.kernel);
+        // Two sums: over every tap of the region, and over the symmetric
+        // support only (see `SYMMETRIC_SHARE`).
+        let mut sums = [Support::default(); 2];
+        for t in &taps[..n] {
+            let wt = t.g * exp4(t.exponent);
+            let l1 = dir.map(|d| d[t.j] * wt.x);
+            for sum in &mut sums[..1 + t.mirrored as usize] {
+                sum.add(&state[t.j], wt, l1, t.kernel);
+            }
         }
+        let sum = if sums[1].kernel >= SYMMETRIC_SHARE * sums[0].kernel {
+            &sums[1]
+        } else {
+            &sums[0]
+        };
+        // The centre tap always contributes to both (weight 9/64 · 1 · 1 · 1 > 0);
+        // the unused lane's weight is positive too, so nothing divides by 0.
+        let v = &sum.value;
+        let s = State {
+            r: v.r / sum.w,
+            g: v.g / sum.w,
+            b: v.b / sum.w,
+            var: v.var / (sum.w * sum.w),
+        };
+        (s, sum.l1 * (1.0 / sum.w.x))
     }
-    let sum = if sums[1].kernel >= SYMMETRIC_SHARE * sums[0].kernel {
-        &sums[1]
-    } else {
-        &sums[0]
-    };
-    // The centre tap always contributes to both (weight 9/64 · 1 · 1 · 1 > 0);
-    // the unused lane's weight is positive too, so nothing divides by 0.
-    let v = &sum.value;
-    let s = State {
-        r: v.r / sum.w,
-        g: v.g / sum.w,
-        b: v.b / sum.w,
-        var: v.var / (sum.w * sum.w),
-    };
-    (s, sum.l1 * (1.0 / sum.w.x))
 }
 
 /// eˣ in each lane, for x ≤ 0 (0 below −87, where f32's normal range ends):
@@ -539,7 +552,7 @@ fn exp4(x: Vec4) -> Vec4 {
     let p = ((((Vec4::splat(1.987_569_1e-4) * r + 1.398_199_9e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
         + 1.666_666_5e-1)
         * r
-        + 5.000_000_1e-1;
+        + 0.5;
     let e = p * r * r + r + Vec4::ONE;
     // 2ⁿ: n + 127 in the exponent field (t's bits are ROUND's plus n).
     Vec4::select(x.cmplt(Vec4::splat(-87.0)), Vec4::ZERO, e * pow2_bits(t))
