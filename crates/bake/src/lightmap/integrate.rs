@@ -945,6 +945,33 @@ impl Context<'_> {
         self.unshadowed(light, ls, origin)
     }
 
+    /// BSDF sampling at `v` with sampler pair `pair` of sample `s`: f·cos/pdf =
+    /// albedo for a Lambertian surface. Returns the direction, its cosine to
+    /// the shading normal, and None where it leaves below the surface, else its
+    /// closest hit (None inside: it escapes), whose texels in `cache` start
+    /// loading (see [`RadianceCache::prefetch`]).
+    fn bsdf_ray(
+        &self,
+        v: Vertex,
+        sampler: &TexelSampler,
+        (s, pair): (u32, u32),
+        cache: Option<&RadianceCache<'_>>,
+        counts: &mut Counts,
+    ) -> (Vec3, f32, Option<Option<crate::trace::Hit>>) {
+        let (t, b) = onb(v.n);
+        let local = cosine_hemisphere(sampler.get_2d(s, pair));
+        let wo = t * local.x + b * local.y + v.n * local.z;
+        if v.ng.dot(wo) <= 0.0 || local.z <= 0.0 {
+            return (wo, local.z, None);
+        }
+        counts.rays += 1;
+        let hit = self.tracer.closest_hit(offset_ray_origin(v.p, v.ng), wo, f32::INFINITY);
+        if let (Some(c), Some(h)) = (cache, &hit) {
+            c.prefetch(h.tri, h.b1, h.b2);
+        }
+        (wo, local.z, Some(hit))
+    }
+
     /// One path sample from the receiver. Returns (L, first ray hit a back face);
     /// with `dir`, adds the sample's L1 to it: each light's next-event term at
     /// the receiver along its shadow ray, the rest along the first bounce.
@@ -967,21 +994,10 @@ impl Context<'_> {
         for depth in 0..=self.bounces {
             let pair = depth * 4;
             let d = dir.as_deref_mut().filter(|_| depth == 0);
-            // BSDF sampling: f·cos/pdf = albedo for a Lambertian surface. Its ray
-            // is traced before the next-event term, so that the cache lookup at
-            // its hit, started here, has that term's work to hide behind; the
-            // light sums in the same order as before.
-            let (t, b) = onb(v.n);
-            let local = cosine_hemisphere(sampler.get_2d(s, pair));
-            let wo = t * local.x + b * local.y + v.n * local.z;
-            let above = v.ng.dot(wo) > 0.0 && local.z > 0.0;
-            let hit = above.then(|| {
-                counts.rays += 1;
-                self.tracer.closest_hit(offset_ray_origin(v.p, v.ng), wo, f32::INFINITY)
-            });
-            if let (Some(c), Some(Some(h))) = (cache.filter(|_| depth == 0), &hit) {
-                c.prefetch(h.tri, h.b1, h.b2);
-            }
+            // The BSDF ray is traced before the next-event term, so that the
+            // cache lookup at its hit, started there, has that term's work to
+            // hide behind; the light sums in the same order as before.
+            let (wo, cos, hit) = self.bsdf_ray(v, sampler, (s, pair), cache.filter(|_| depth == 0), counts);
             if depth > 0 || self.part != Part::Indirect {
                 l += self.direct(v, beta * albedo * FRAC_1_PI, sampler, (s, pair, depth == 0), counts, d);
             }
@@ -991,7 +1007,7 @@ impl Context<'_> {
             let Some(hit) = hit else {
                 break;
             };
-            let pdf_b = local.z * FRAC_1_PI;
+            let pdf_b = cos * FRAC_1_PI;
             beta *= albedo;
             let Some(h) = hit else {
                 if depth > 0 || self.part != Part::Indirect {
@@ -1018,14 +1034,7 @@ impl Context<'_> {
             if depth == self.bounces || self.part == Part::Direct {
                 break;
             }
-            let (p, n) = self.geom.surface(h.tri, h.b1, h.b2);
-            let ng = if front { sh.ng } else { -sh.ng };
-            let n = if front { n } else { -n };
-            v = Vertex {
-                p,
-                n: if n.dot(ng) > 0.0 { n } else { ng },
-                ng,
-            };
+            v = self.hit_vertex(&h, front);
             albedo = self.albedo(m, h.tri, h.b1, h.b2);
             if albedo == Vec3::ZERO {
                 break;
