@@ -438,15 +438,14 @@ mod tests {
         // (many pre-split, many per leaf), 20,000 rays from inside and outside:
         // the closest hit has exactly the brute-force minimum distance (the same
         // bits, the same triangle barring exact ties), and occlusion agrees.
-        let p = point;
         let tris = soup();
         let tr = Tracer::build(&tris);
         let (mut hits, mut checked) = (0, 0);
         for r in 0..20_000u64 {
-            let o = (p(1_000_000 + r) * 2.0 - Vec3::ONE) * if r % 2 == 0 { 1.0 } else { 3.0 };
-            let d = (p(2_000_000 + r) - Vec3::splat(0.5)).normalize_or(Vec3::X);
+            let o = (point(1_000_000 + r) * 2.0 - Vec3::ONE) * if r % 2 == 0 { 1.0 } else { 3.0 };
+            let d = (point(2_000_000 + r) - Vec3::splat(0.5)).normalize_or(Vec3::X);
             let d = if r % 2 == 1 {
-                (-o + (p(3_000_000 + r) - 0.5) * 0.5).normalize_or(Vec3::X)
+                (-o + (point(3_000_000 + r) - 0.5) * 0.5).normalize_or(Vec3::X)
             } else {
                 d
             };
@@ -484,13 +483,12 @@ mod tests {
         // pass over every triangle finds on its own line (the same bits), and
         // the same distances as a closest-hit ray each way (within rounding:
         // those rays start elsewhere on the line).
-        let p = point;
         let tris = soup();
         let tr = Tracer::build(&tris);
         let (mut found, mut both) = (0, 0);
         for r in 0..20_000u64 {
-            let o = p(4_000_000 + r) * 2.0 - Vec3::ONE;
-            let n = (p(5_000_000 + r) - Vec3::splat(0.5)).normalize_or(Vec3::X);
+            let o = point(4_000_000 + r) * 2.0 - Vec3::ONE;
+            let n = (point(5_000_000 + r) - Vec3::splat(0.5)).normalize_or(Vec3::X);
             let reach = 0.02 + unit(6_000_000 + r) * 0.3;
             let overlap = if r % 2 == 0 { 0.0 } else { 1e-3 };
             let got = tr.nearest_both_ways(o, n, reach, overlap);
