@@ -27,14 +27,20 @@
 //! 1/[`CACHE_SAMPLE_FRACTION`] of the paths: their noise reaches the last pass only
 //! averaged over every hit of a hemisphere.
 //!
-//! The error estimate: the passes run as two independent chains, each with half
-//! those paths, and the last pass's first half of samples reads one chain's cache,
-//! its second half the other's (the odd and even samples under adaptive sampling,
-//! whose checkpoints move). The two halves of each texel then carry independent
-//! cache noise, so the half-buffer estimate |I_n − I_{n/2}| (and the denoiser's,
-//! which filters the halves apart) sees it; one chain would hide that noise from
-//! both halves. Its variance in the result is that of one chain at the full
-//! cache budget.
+//! The error estimate: the last cache pass (pass `bounces` − 1) runs as two
+//! independent chains, each with half those paths, and the last pass's first
+//! half of samples reads one chain's cache, its second half the other's (the odd
+//! and even samples under adaptive sampling, whose checkpoints move). The two
+//! halves of each texel then carry independent noise of the first cached bounce,
+//! so the half-buffer estimate |I_n − I_{n/2}| (and the denoiser's, which
+//! filters the halves apart) sees it; one chain would hide that noise from both
+//! halves. Its variance in the result is that of one chain at the full cache
+//! budget. The passes before it run once, shared by the two chains, with both
+//! chains' paths: their noise reaches the result averaged over two hemispheres
+//! of hits, and at small budgets, where every pass traces at least one path per
+//! texel, sharing them halves their cost (16-path bakes at 256²: 8 % less CPU
+//! on the demo's 3 bounces, 21 % on the Cornell box's 8, with the same error
+//! and estimate to within run noise: `kiln-bench curve`).
 //!
 //! Bias: the cached E/π is that of the texel's sample point, not of the hit point,
 //! so the light map's resolution limits the indirect light's detail (contact
@@ -110,8 +116,8 @@ pub struct Passes {
     pub sparse: Option<super::sparse::SparseStats>,
 }
 
-/// Trace the passes (see the module docs): two independent chains of passes 0 …
-/// `bounces` − 1, then the last pass reading both over the texels `scope` owns,
+/// Trace the passes (see the module docs): passes 0 … `bounces` − 1, the last
+/// of them as two independent chains, then the last pass reading both over the texels `scope` owns,
 /// fixed or adaptive as `settings` asks. `ctx` is the last pass's context.
 pub fn trace_passes(
     ctx: &Context,
@@ -175,10 +181,23 @@ pub fn trace_passes(
     }
 }
 
-/// The context of pass `pass` of chain `chain`, from the last pass's `ctx`.
+/// The pass at which the chains split: passes before it are shared by both
+/// (see [`chains`]).
+fn split_pass(settings: &LightmapSettings) -> u32 {
+    settings.bounces.saturating_sub(1)
+}
+
+/// The context of pass `pass` of chain `chain`, from the last pass's `ctx`: a
+/// shared pass (before [`split_pass`]) traces both chains' paths, and takes
+/// chain 0's seed.
 fn pass_context<'a>(ctx: &Context<'a>, settings: &LightmapSettings, chain: u64, pass: u32) -> Context<'a> {
+    let (samples, chain) = if pass < split_pass(settings) {
+        (settings.samples / CACHE_SAMPLE_FRACTION, 0)
+    } else {
+        (settings.samples / (2 * CACHE_SAMPLE_FRACTION), chain)
+    };
     Context {
-        samples: (settings.samples / (2 * CACHE_SAMPLE_FRACTION)).max(1),
+        samples: samples.max(1),
         bounces: pass,
         seed: crate::trace::sample::mix64(settings.seed ^ (chain << 40 | 0xcac4e << 8 | pass as u64)),
         // The cache holds L0 only, of all the light leaving a surface (mixed
@@ -192,7 +211,11 @@ fn pass_context<'a>(ctx: &Context<'a>, settings: &LightmapSettings, chain: u64, 
 
 /// The progress stage of pass `pass` of chain `chain`.
 fn label(settings: &LightmapSettings, chain: u64, pass: u32) -> String {
-    format!("cache {}, pass {}/{}", chain + 1, pass + 1, settings.bounces)
+    if pass < split_pass(settings) {
+        format!("cache, pass {}/{}", pass + 1, settings.bounces)
+    } else {
+        format!("cache {}, pass {}/{}", chain + 1, pass + 1, settings.bounces)
+    }
 }
 
 /// One pass before the last (stage `what`) over every texel from its start,
@@ -221,9 +244,11 @@ struct Chains<'a> {
     samples: u64,
 }
 
-/// Passes 0 … `bounces` − 1 of both chains, chain 0's pass 0 being `first`.
-/// The passes keep what the cache and the counts read ([`PassTexel`]: a few
-/// bytes a texel, not a whole result: less memory traffic per pass).
+/// Passes 0 … `bounces` − 1, chain 0's (or the shared) pass 0 being `first`:
+/// the passes before [`split_pass`] once, shared by both chains, then the
+/// split pass once per chain. The passes keep what the cache and the counts
+/// read ([`PassTexel`]: a few bytes a texel, not a whole result: less memory
+/// traffic per pass).
 fn chains<'a>(
     ctx: &Context,
     settings: &LightmapSettings,
@@ -233,50 +258,45 @@ fn chains<'a>(
     first: Results,
     progress: &dyn Progress,
 ) -> Chains<'a> {
-    let first: PassResults = first
-        .iter()
-        .map(|a| a.iter().map(|r| r.as_ref().map(PassTexel::of)).collect())
-        .collect();
-    let compact = |r: TexelResult| PassTexel::of(&r);
-    let second = run_pass(
-        &pass_context(ctx, settings, 1, 0),
-        rasters,
-        starts,
-        &label(settings, 1, 0),
-        progress,
-        compact,
-    );
     let (mut rays, mut samples) = (0u64, 0u64);
-    let mut count = |res: &PassResults| {
+    let mut cache_of = |res: PassResults| {
         for r in res.iter().flatten().flatten() {
             rays += r.rays;
             samples += r.samples as u64;
         }
-    };
-    let mut caches = [first, second].map(|res| {
-        count(&res);
         let mut c = RadianceCache::new(ctx.geom, rasters, links, starts);
         c.update(rasters, &res);
         c
-    });
-    for pass in 1..settings.bounces {
-        for (chain, c) in caches.iter_mut().enumerate() {
-            let pass_ctx = Context {
-                cache: Some(&*c),
-                ..pass_context(ctx, settings, chain as u64, pass)
-            };
-            let res = run_pass(
-                &pass_ctx,
-                rasters,
-                starts,
-                &label(settings, chain as u64, pass),
-                progress,
-                compact,
-            );
-            count(&res);
-            c.update(rasters, &res);
+    };
+    let compact = |r: TexelResult| PassTexel::of(&r);
+    let first: PassResults = first
+        .into_iter()
+        .map(|a| a.into_iter().map(|r| r.as_ref().map(PassTexel::of)).collect())
+        .collect();
+    let pass = |cache: Option<&RadianceCache>, chain: u64, pass: u32| {
+        let pass_ctx = Context {
+            cache,
+            ..pass_context(ctx, settings, chain, pass)
+        };
+        run_pass(
+            &pass_ctx,
+            rasters,
+            starts,
+            &label(settings, chain, pass),
+            progress,
+            compact,
+        )
+    };
+    let split = split_pass(settings);
+    let caches = if split == 0 {
+        [cache_of(first), cache_of(pass(None, 1, 0))]
+    } else {
+        let mut shared = cache_of(first);
+        for p in 1..split {
+            shared = cache_of(pass(Some(&shared), 0, p));
         }
-    }
+        [0, 1].map(|chain| cache_of(pass(Some(&shared), chain, split)))
+    };
     Chains { caches, rays, samples }
 }
 
