@@ -303,7 +303,9 @@ fn buffers(results: &[Option<TexelResult>], guides: &[Guide], w: usize) -> Vec<S
 }
 
 /// The filter over the buffers of `raw` (and the full buffer's L1, `dir`,
-/// filtered with its weights): the variance smoothing, then the passes.
+/// filtered with its weights): the variance smoothing, then the passes, each
+/// writing into the buffers the pass before it read (`raw`'s, then its own
+/// input's), so no pass allocates.
 fn filter(
     w: usize,
     h: usize,
@@ -312,9 +314,19 @@ fn filter(
     dir: Option<Vec<L1>>,
 ) -> (Vec<State>, Option<Vec<L1>>) {
     let mut state = smooth_variance(w, h, guides, &raw);
-    let mut dir = dir;
+    let (mut next, mut dir, mut dir_next) = (raw, dir.clone(), dir);
     for pass in 0..PASSES {
-        (state, dir) = atrous_pass(w, h, 1 << pass, guides, &state, dir.as_deref());
+        let pass = Pass {
+            w,
+            h,
+            step: 1 << pass,
+            guides,
+            state: &state,
+            dir: dir.as_deref(),
+        };
+        pass.run(&mut next, dir_next.as_deref_mut());
+        std::mem::swap(&mut state, &mut next);
+        std::mem::swap(&mut dir, &mut dir_next);
     }
     (state, dir)
 }
@@ -387,33 +399,6 @@ impl Support {
     }
 }
 
-/// One à-trous pass with taps `step` texels apart, over the three buffers at
-/// once (and `dir`, the full buffer's L1, with its weights).
-fn atrous_pass(
-    w: usize,
-    h: usize,
-    step: i64,
-    guides: &[Guide],
-    state: &[State],
-    dir: Option<&[L1]>,
-) -> (Vec<State>, Option<Vec<L1>>) {
-    let pass = Pass {
-        w,
-        h,
-        step,
-        guides,
-        state,
-        dir,
-    };
-    let out: Vec<(State, L1)> = (0..w * h)
-        .into_par_iter()
-        .with_max_len(w)
-        .map(|i| pass.filter_texel(i))
-        .collect();
-    let l1 = dir.map(|_| out.iter().map(|o| o.1).collect());
-    (out.into_iter().map(|o| o.0).collect(), l1)
-}
-
 /// What one pass reads: the atlas's size, the taps' spacing, the guides, the
 /// previous pass's states and the full buffer's L1.
 struct Pass<'a> {
@@ -437,6 +422,25 @@ struct Tap {
 }
 
 impl Pass<'_> {
+    /// The pass over every texel into `out` (and the full buffer's L1 into
+    /// `out_dir`, when the bake has L1).
+    fn run(&self, out: &mut [State], out_dir: Option<&mut [L1]>) {
+        let w = self.w;
+        match out_dir {
+            Some(od) => out
+                .par_iter_mut()
+                .zip(od.par_iter_mut())
+                .with_max_len(w)
+                .enumerate()
+                .for_each(|(i, (s, l))| (*s, *l) = self.filter_texel(i)),
+            None => out
+                .par_iter_mut()
+                .with_max_len(w)
+                .enumerate()
+                .for_each(|(i, s)| *s = self.filter_texel(i).0),
+        }
+    }
+
     /// One texel `i` of the pass: its filtered state and L1.
     // Not inlined: one call a texel, and the pass shows by name in a profile.
     #[inline(never)]
