@@ -86,13 +86,48 @@ impl Bounds {
             two_sided: a.two_sided || b.two_sided,
         }
     }
+}
 
-    /// Importance of these bounds for a receiver at `p` with unit normal `n`.
+/// A node's bounds as its importance reads them, with what depends on the
+/// bounds alone computed once, at the build (the centre, the diagonal and the
+/// cone's sine were 2 of the 6 square roots of every call).
+#[derive(Clone, Copy, Debug)]
+struct Importance {
+    centre: Vec3,
+    /// Half the diagonal (the squared distance's floor), and its square (the
+    /// bounding sphere's radius²).
+    half_diag: f32,
+    r2: f32,
+    phi: f32,
+    w: Vec3,
+    cos_o: f32,
+    sin_o: f32,
+    cos_e: f32,
+    two_sided: bool,
+}
+
+impl Importance {
+    fn of(b: &Bounds) -> Importance {
+        let diag = (b.hi - b.lo).length();
+        Importance {
+            centre: b.centre(),
+            half_diag: diag * 0.5,
+            r2: diag * diag * 0.25,
+            phi: b.phi,
+            w: b.w,
+            cos_o: b.cos_o,
+            sin_o: safe_sqrt(1.0 - b.cos_o * b.cos_o),
+            cos_e: b.cos_e,
+            two_sided: b.two_sided,
+        }
+    }
+
+    /// Importance of the bounds for a receiver at `p` with unit normal `n`.
     #[inline]
-    fn importance(&self, p: Vec3, n: Vec3) -> f32 {
-        let pc = self.centre();
-        let diag = (self.hi - self.lo).length();
-        let d2 = p.distance_squared(pc).max(diag * 0.5);
+    fn at(&self, p: Vec3, n: Vec3) -> f32 {
+        let pc = self.centre;
+        let dc2 = p.distance_squared(pc);
+        let d2 = dc2.max(self.half_diag);
         // Direction from the bounds to the receiver.
         let to_p = (p - pc).normalize_or_zero();
         let mut cos_w = self.w.dot(to_p);
@@ -101,14 +136,12 @@ impl Bounds {
         }
         let sin_w = safe_sqrt(1.0 - cos_w * cos_w);
         // Angle the bounds subtend at p (its bounding sphere; all directions inside).
-        let r2 = diag * diag * 0.25;
-        let dc2 = p.distance_squared(pc);
+        let r2 = self.r2;
         let cos_b = if dc2 < r2 { -1.0 } else { safe_sqrt(1.0 - r2 / dc2) };
         let sin_b = safe_sqrt(1.0 - cos_b * cos_b);
         // Smallest angle between the emission cone and the direction to p.
-        let sin_o = safe_sqrt(1.0 - self.cos_o * self.cos_o);
-        let cos_x = cos_sub(sin_w, cos_w, sin_o, self.cos_o);
-        let sin_x = sin_sub(sin_w, cos_w, sin_o, self.cos_o);
+        let cos_x = cos_sub(sin_w, cos_w, self.sin_o, self.cos_o);
+        let sin_x = sin_sub(sin_w, cos_w, self.sin_o, self.cos_o);
         let cos_p = cos_sub(sin_x, cos_x, sin_b, cos_b);
         if cos_p <= self.cos_e {
             return 0.0;
@@ -163,6 +196,7 @@ fn cost(b: &Bounds, extent: Vec3, axis: usize) -> f32 {
 #[derive(Clone, Copy, Debug)]
 struct Node {
     b: Bounds,
+    imp: Importance,
     /// Children `(left, right)`, or `None` for a leaf.
     kids: Option<(u32, u32)>,
     /// The emitter (index into the build's list) of a leaf.
@@ -222,6 +256,7 @@ impl LightTree {
         // known, and becomes a leaf or gets its children when the work list
         // (iterative, so any depth is safe) reaches it.
         let node = |b: Bounds, parent: u32| Node {
+            imp: Importance::of(&b),
             b,
             kids: None,
             emitter: u32::MAX,
@@ -252,8 +287,8 @@ impl LightTree {
     /// away over half of the draws at some points, see the tests).
     #[inline]
     fn left_probability(&self, l: u32, r: u32, p: Vec3, n: Vec3) -> f32 {
-        let (nl, nr) = (&self.nodes[l as usize].b, &self.nodes[r as usize].b);
-        let (il, ir) = (nl.importance(p, n), nr.importance(p, n));
+        let (nl, nr) = (&self.nodes[l as usize].imp, &self.nodes[r as usize].imp);
+        let (il, ir) = (nl.at(p, n), nr.at(p, n));
         let sum = il + ir;
         if sum > 0.0 && sum.is_finite() {
             il / sum
