@@ -615,6 +615,40 @@ fn bake_json_reports_settings_hashes_and_stats() {
     assert_eq!(valid, a["valid_texels"].as_u64().unwrap());
 }
 
+/// The radiance cache's pass budgets (docs/CONVENTIONS.md, "Estimators"):
+/// passes 0 … bounces − 2 once, shared by the two chains, at samples/16 paths a
+/// texel; pass bounces − 1 once per chain at samples/32; each at least 1. So a
+/// 3-bounce bake traces 1 + 1 + 2·1 = 4 paths a texel before the last pass at
+/// 16 paths (6 when every pass ran per chain), 4 + 4 + 2·2 = 12 at 64, and one
+/// bounce 2·1 = 2 at 16 (nothing to share).
+#[test]
+fn cache_passes_share_all_but_the_last_between_the_chains() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = kiln_fixtures::demo_room();
+    s.pack(32, 2);
+    let path = write_scene(&s, dir.path(), "demo.gltf");
+    for (samples, bounces, per_texel) in [("16", "3", 4), ("64", "3", 12), ("16", "1", 2), ("16", "8", 9)] {
+        let out = dir.path().join(format!("out-{samples}-{bounces}"));
+        let bake = bake_ok(
+            &path,
+            &out,
+            &["--resolution", "32", "--samples", samples, "--bounces", bounces],
+        );
+        let m = &bake.manifest;
+        let covered: u64 = m["atlases"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|a| a["covered_texels"].as_u64().unwrap())
+            .sum();
+        assert_eq!(
+            m["stats"]["cache_samples"].as_u64().unwrap(),
+            per_texel * covered,
+            "{samples} paths, {bounces} bounces"
+        );
+    }
+}
+
 /// Two unit quads facing +X and −X, side by side.
 fn facing_pair() -> (Scene, usize, usize) {
     let mut s = Scene::default();
