@@ -117,8 +117,9 @@ pub struct Passes {
 }
 
 /// Trace the passes (see the module docs): passes 0 … `bounces` − 1, the last
-/// of them as two independent chains, then the last pass reading both over the texels `scope` owns,
-/// fixed or adaptive as `settings` asks. `ctx` is the last pass's context.
+/// of them as two independent chains, then the last pass reading both over
+/// the texels `scope` owns, fixed or adaptive as `settings` asks. `ctx` is the
+/// last pass's context.
 pub fn trace_passes(
     ctx: &Context,
     plan: &Plan,
