@@ -274,16 +274,16 @@ fn chains<'a>(
         .into_iter()
         .map(|a| a.into_iter().map(|r| r.as_ref().map(PassTexel::of)).collect())
         .collect();
-    let pass = |cache: Option<&RadianceCache>, chain: u64, pass: u32| {
+    let pass = |cache: Option<&RadianceCache>, chain: u64, p: u32| {
         let pass_ctx = Context {
             cache,
-            ..pass_context(ctx, settings, chain, pass)
+            ..pass_context(ctx, settings, chain, p)
         };
         run_pass(
             &pass_ctx,
             rasters,
             starts,
-            &label(settings, chain, pass),
+            &label(settings, chain, p),
             progress,
             compact,
         )

@@ -192,10 +192,10 @@ fn cost(b: &Bounds, extent: Vec3, axis: usize) -> f32 {
     b.phi * m_omega * kr * area
 }
 
-/// A node: its bounds, and either two children or one emitter.
+/// A node: its bounds (as the importance reads them), and either two
+/// children or one emitter.
 #[derive(Clone, Copy, Debug)]
 struct Node {
-    b: Bounds,
     imp: Importance,
     /// Children `(left, right)`, or `None` for a leaf.
     kids: Option<(u32, u32)>,
@@ -255,14 +255,15 @@ impl LightTree {
         // Each node is pushed with its bounds and parent when its range is
         // known, and becomes a leaf or gets its children when the work list
         // (iterative, so any depth is safe) reaches it.
-        let node = |b: Bounds, parent: u32| Node {
-            imp: Importance::of(&b),
-            b,
+        let node = |b: &Bounds, parent: u32| Node {
+            imp: Importance::of(b),
             kids: None,
             emitter: u32::MAX,
             parent,
         };
-        tree.nodes.push(node(union(&ids), u32::MAX));
+        // Each node's full bounds, which only the split reads (the build's alone).
+        let mut bounds = vec![union(&ids)];
+        tree.nodes.push(node(&bounds[0], u32::MAX));
         let mut work = vec![(0usize, ids.len(), 0u32)];
         while let Some((start, end, slot)) = work.pop() {
             if end - start == 1 {
@@ -270,10 +271,12 @@ impl LightTree {
                 tree.leaf[ids[start] as usize] = slot;
                 continue;
             }
-            let mid = start + split(&mut ids[start..end], &tree.nodes[slot as usize].b, &leaf_bounds);
+            let mid = start + split(&mut ids[start..end], &bounds[slot as usize], &leaf_bounds);
             let l = tree.nodes.len() as u32;
-            tree.nodes.push(node(union(&ids[start..mid]), slot));
-            tree.nodes.push(node(union(&ids[mid..end]), slot));
+            let (lb, rb) = (union(&ids[start..mid]), union(&ids[mid..end]));
+            tree.nodes.push(node(&lb, slot));
+            tree.nodes.push(node(&rb, slot));
+            bounds.extend([lb, rb]);
             tree.nodes[slot as usize].kids = Some((l, l + 1));
             work.push((start, mid, l));
             work.push((mid, end, l + 1));
