@@ -87,6 +87,14 @@ pub const BLOCK: usize = 2;
 /// both signs inside a block cancels; per texel, d² − dn² is not usable: the
 /// two parts of a texel's stratified samples are not independent, and dn² reads
 /// more than d's noise).
+/// That excess is in the blocks too: before the clamp, the groups' sum over the
+/// atlas is negative on all four `kiln-bench curve` scenes (2026-12-17, 16 and
+/// 64 paths), so what the term holds is the positive part of noise the clamp
+/// keeps. On the demo and the box that stands in for the filter's real bias
+/// (demo, 16 paths: 1.74 %, against 1.7 % for the measured error less the noise
+/// term); on the furnace, which has none, it is what lifts the estimate
+/// (16 paths, `fixed` denoised: noise term 0.65 % against 0.61 % measured, bias
+/// term 0.97 %).
 pub const GROUP: usize = 4;
 
 /// What the filter reads of one texel; `chart` is [`NO_REGION`] where the texel

@@ -403,6 +403,10 @@ impl TexelResult {
     /// With the checkpoint at m ≠ n/2 samples the difference is rescaled by
     /// m/(n − m), which keeps it unbiased for independent samples
     /// (Var(I_n − I_m) = σ²(1/m − 1/n)).
+    /// The two halves of a net are negatively correlated, so on low-dimensional
+    /// light this reads high: 1.43–1.62× the measured error on the emissive
+    /// sphere, 1.01–1.07× on the demo, the box and the furnace (docs/CONVENTIONS.md,
+    /// "Estimated error", with the correction tried and not kept).
     ///
     /// After denoising, the filtered value's own estimate (see [`Self::set_filtered`]).
     pub fn err2(&self) -> f32 {
