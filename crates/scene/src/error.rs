@@ -52,7 +52,9 @@ pub enum SceneError {
     Obj { path: PathBuf, message: String },
     /// Vertex or index data that cannot be baked (NaN, Inf, out-of-range index, …).
     #[error("{at}: {problem}")]
-    BadData { at: Location, problem: String },
+    /// (`at` is boxed: it is most of the error's size, and every `Result` of
+    /// the import carries the largest variant.)
+    BadData { at: Box<Location>, problem: String },
     /// An image referenced by a material could not be decoded.
     #[error("{path}: cannot decode image: {message}")]
     Image { path: PathBuf, message: String },

@@ -512,7 +512,7 @@ impl Importer<'_> {
         let pos_acc = prim
             .get(&gltf::Semantic::Positions)
             .ok_or_else(|| SceneError::BadData {
-                at: at.clone(),
+                at: Box::new(at.clone()),
                 problem: "primitive has no POSITION attribute".into(),
             })?;
         let pos_at = located(at, &pos_acc, "POSITION");
@@ -609,7 +609,7 @@ fn precheck(path: &Path, bytes: &[u8]) -> Result<(), SceneError> {
             for (name, v) in refs {
                 if v.as_u64().is_none_or(|i| i as usize >= accessors) {
                     return Err(SceneError::BadData {
-                        at,
+                        at: Box::new(at),
                         problem: format!("{name} names accessor {v}, but the file has {accessors} accessors"),
                     });
                 }
@@ -638,7 +638,7 @@ fn check_layout(l: &Location, acc: &gltf::Accessor, attr: &str) -> Result<(), Sc
     // count is bounded before anything is allocated for it.
     if acc.view().is_none() && acc.count() > MAX_UNBACKED_ELEMENTS {
         return Err(SceneError::BadData {
-            at: l.clone(),
+            at: Box::new(l.clone()),
             problem: format!(
                 "{} elements without a bufferView (zeros, or sparse over zeros); at most {MAX_UNBACKED_ELEMENTS} are read",
                 acc.count()
@@ -647,7 +647,7 @@ fn check_layout(l: &Location, acc: &gltf::Accessor, attr: &str) -> Result<(), Sc
     }
     if !types.contains(&acc.data_type()) || acc.dimensions() != dims {
         return Err(SceneError::BadData {
-            at: l.clone(),
+            at: Box::new(l.clone()),
             problem: format!(
                 "{:?} {:?} elements, but {attr} must be {dims:?} of {types:?} (glTF 2.0 §3.7.2.1)",
                 acc.dimensions(),
@@ -677,7 +677,7 @@ enum Len {
 /// An attribute as read (None: its data lies outside its buffer), checked for its
 /// length and for NaN and Inf.
 fn checked<const N: usize>(l: &Location, data: Option<Vec<[f32; N]>>, len: Len) -> Result<Vec<[f32; N]>, SceneError> {
-    let bad = |problem: String| SceneError::BadData { at: l.clone(), problem };
+    let bad = |problem: String| SceneError::BadData { at: Box::new(l.clone()), problem };
     let v = data.ok_or_else(|| bad("accessor data lies outside its buffer".into()))?;
     match len {
         Len::Count(c) if v.len() != c => return Err(bad("accessor data lies outside its buffer".into())),
@@ -704,7 +704,7 @@ where
     };
     let l = located(at, &acc, "indices");
     check_layout(&l, &acc, "indices")?;
-    let bad = |problem: String| SceneError::BadData { at: l.clone(), problem };
+    let bad = |problem: String| SceneError::BadData { at: Box::new(l.clone()), problem };
     let idx: Vec<u32> = reader
         .read_indices()
         .ok_or_else(|| bad("accessor data lies outside its buffer".into()))?

@@ -381,7 +381,7 @@ pub(crate) fn check_finite<const N: usize>(
         if let Some(bad) = v.iter().find(|x| !x.is_finite()) {
             let what = if bad.is_nan() { "NaN" } else { "Inf" };
             return Err(SceneError::BadData {
-                at: at.clone(),
+                at: Box::new(at.clone()),
                 problem: format!("{what} in element {i}"),
             });
         }

@@ -231,7 +231,7 @@ fn primitive(path: &Path, mi: usize, model: &tobj::Model, materials: usize) -> R
     }
     if let Some(i) = m.indices.iter().position(|&i| i as usize >= n) {
         return Err(SceneError::BadData {
-            at,
+            at: Box::new(at),
             problem: format!("face index {} out of range (vertex count {n})", m.indices[i]),
         });
     }
