@@ -317,7 +317,7 @@ impl Readback {
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| gpu_err(format!("waiting for the frame: {e}")))?;
         rx.recv()
-            .map_err(|e| gpu_err(e))?
+            .map_err(gpu_err)?
             .map_err(|e| gpu_err(format!("reading the frame back: {e}")))?;
         let data = slice
             .get_mapped_range()

@@ -605,13 +605,13 @@ impl SceneData {
                     message: "light map holds NaN or Inf texels".into(),
                 });
             }
-            if let (Some((p, _)), Some(d)) = (&l1, &lm.directional) {
-                if d.texels.iter().any(|t| t.iter().any(|v| !v.is_finite())) {
-                    return Err(RuntimeError::Format {
-                        path: p.clone(),
-                        message: "directional light map holds NaN or Inf texels".into(),
-                    });
-                }
+            if let (Some((p, _)), Some(d)) = (&l1, &lm.directional)
+                && d.texels.iter().any(|t| t.iter().any(|v| !v.is_finite()))
+            {
+                return Err(RuntimeError::Format {
+                    path: p.clone(),
+                    message: "directional light map holds NaN or Inf texels".into(),
+                });
             }
             let mut lm = lm;
             if let Some((uri, _)) = refs.shadowmasks.get(i).cloned().flatten() {

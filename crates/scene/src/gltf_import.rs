@@ -211,16 +211,16 @@ fn place(
         Some(ProbeNode::Light(p)) => out.light_probes.push(p),
         None => {}
     }
-    if let Some(cam) = node.camera() {
-        if let gltf::camera::Projection::Perspective(p) = cam.projection() {
-            out.cameras.push(Camera {
-                name,
-                yfov: p.yfov(),
-                znear: p.znear(),
-                zfar: p.zfar(),
-                world,
-            });
-        }
+    if let Some(cam) = node.camera()
+        && let gltf::camera::Projection::Perspective(p) = cam.projection()
+    {
+        out.cameras.push(Camera {
+            name,
+            yfov: p.yfov(),
+            znear: p.znear(),
+            zfar: p.zfar(),
+            world,
+        });
     }
     Ok(())
 }
@@ -290,15 +290,15 @@ fn uri_to_path(uri: &str) -> PathBuf {
     let b = uri.as_bytes();
     let mut i = 0;
     while i < b.len() {
-        if b[i] == b'%' && i + 2 < b.len() {
-            if let Some(v) = std::str::from_utf8(&b[i + 1..i + 3])
+        if b[i] == b'%'
+            && i + 2 < b.len()
+            && let Some(v) = std::str::from_utf8(&b[i + 1..i + 3])
                 .ok()
                 .and_then(|h| u8::from_str_radix(h, 16).ok())
-            {
-                out.push(v);
-                i += 3;
-                continue;
-            }
+        {
+            out.push(v);
+            i += 3;
+            continue;
         }
         out.push(b[i]);
         i += 1;
@@ -677,7 +677,10 @@ enum Len {
 /// An attribute as read (None: its data lies outside its buffer), checked for its
 /// length and for NaN and Inf.
 fn checked<const N: usize>(l: &Location, data: Option<Vec<[f32; N]>>, len: Len) -> Result<Vec<[f32; N]>, SceneError> {
-    let bad = |problem: String| SceneError::BadData { at: Box::new(l.clone()), problem };
+    let bad = |problem: String| SceneError::BadData {
+        at: Box::new(l.clone()),
+        problem,
+    };
     let v = data.ok_or_else(|| bad("accessor data lies outside its buffer".into()))?;
     match len {
         Len::Count(c) if v.len() != c => return Err(bad("accessor data lies outside its buffer".into())),
@@ -704,7 +707,10 @@ where
     };
     let l = located(at, &acc, "indices");
     check_layout(&l, &acc, "indices")?;
-    let bad = |problem: String| SceneError::BadData { at: Box::new(l.clone()), problem };
+    let bad = |problem: String| SceneError::BadData {
+        at: Box::new(l.clone()),
+        problem,
+    };
     let idx: Vec<u32> = reader
         .read_indices()
         .ok_or_else(|| bad("accessor data lies outside its buffer".into()))?

@@ -38,11 +38,11 @@ pub fn write_all_or_nothing(files: &[(PathBuf, Vec<u8>)]) -> Result<(), WriteErr
     let tmp: Vec<PathBuf> = files.iter().map(|(p, _)| temp_sibling(p)).collect();
     let cleanup = |upto: usize| tmp[..upto].iter().for_each(|t| drop(std::fs::remove_file(t)));
     for (i, ((p, bytes), t)) in files.iter().zip(&tmp).enumerate() {
-        if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-            if let Err(e) = std::fs::create_dir_all(dir) {
-                cleanup(i);
-                return Err(werr(dir, e));
-            }
+        if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty())
+            && let Err(e) = std::fs::create_dir_all(dir)
+        {
+            cleanup(i);
+            return Err(werr(dir, e));
         }
         if let Err(e) = write_synced(t, bytes) {
             cleanup(i + 1);
@@ -293,10 +293,11 @@ fn remove_stale_temps(parent: &Path, dir: &Path) {
     let prefix = format!(".{name}.kiln-tmp-");
     for e in std::fs::read_dir(parent).into_iter().flatten().flatten() {
         let n = e.file_name().to_string_lossy().into_owned();
-        if let Some(pid) = n.strip_prefix(&prefix).and_then(|p| p.parse::<u32>().ok()) {
-            if pid != std::process::id() && !process_alive(pid) {
-                let _ = std::fs::remove_dir_all(e.path());
-            }
+        if let Some(pid) = n.strip_prefix(&prefix).and_then(|p| p.parse::<u32>().ok())
+            && pid != std::process::id()
+            && !process_alive(pid)
+        {
+            let _ = std::fs::remove_dir_all(e.path());
         }
     }
 }

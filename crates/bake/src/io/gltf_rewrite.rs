@@ -167,7 +167,7 @@ fn push_accessor(
     elem: usize,
     target: u32,
 ) -> usize {
-    while bin.len() % 4 != 0 {
+    while !bin.len().is_multiple_of(4) {
         bin.push(0);
     }
     let stride = if target == 34962 { elem.div_ceil(4) * 4 } else { elem };
@@ -485,7 +485,7 @@ fn fresh_gltf(s: &Scene, bin_stem: &str, extras: &super::gltf_fresh::Extras) -> 
 }
 
 fn pad4(bin: &mut Vec<u8>) {
-    while bin.len() % 4 != 0 {
+    while !bin.len().is_multiple_of(4) {
         bin.push(0);
     }
 }

@@ -153,11 +153,11 @@ pub fn smoothed_err2(rasters: &[AtlasRaster], results: &[Vec<Option<TexelResult>
                     for yy in (y - R).max(0)..=(y + R).min(h - 1) {
                         for xx in (x - R).max(0)..=(x + R).min(w - 1) {
                             let j = (yy * w + xx) as usize;
-                            if let (Some(u), Some(us)) = (res[j], r.texels[j]) {
-                                if us.chart == ts.chart {
-                                    sum += u.err2();
-                                    n += 1;
-                                }
+                            if let (Some(u), Some(us)) = (res[j], r.texels[j])
+                                && us.chart == ts.chart
+                            {
+                                sum += u.err2();
+                                n += 1;
                             }
                         }
                     }

@@ -417,13 +417,13 @@ fn encodings(dir: &Path, m: &LightmapManifest, images: &[Option<Rgba>]) -> Check
 fn error(manifest_path: &Path, m: &LightmapManifest, max_error: Option<f64>) -> Check {
     let e = m.record.error.estimated_rel_rmse;
     let mut failures = Vec::new();
-    if let Some(max) = max_error {
-        if e.is_nan() || e > max {
-            failures.push(fail(
+    if let Some(max) = max_error
+        && (e.is_nan() || e > max)
+    {
+        failures.push(fail(
                 manifest_path,
                 format!("estimated relative RMSE {e:.4} is above --max-error {max}: bake with more --samples or a lower --target-error"),
             ));
-        }
     }
     let summary = match max_error {
         Some(max) => format!("estimated relative RMSE {e:.4} (max {max})"),

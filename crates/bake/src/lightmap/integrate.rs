@@ -606,18 +606,18 @@ impl Context<'_> {
                 }
             }
         }
-        if let Sky::Map(m) = self.sky {
-            if let Some((wi, le, pdf_l)) = m.sample(sampler.get_2d(s, pair + 3)) {
-                let cos = v.n.dot(wi);
-                if cos > 0.0 && v.ng.dot(wi) > 0.0 && le != Vec3::ZERO {
-                    *rays += 1;
-                    if !self.tracer.occluded(origin, wi, f32::INFINITY) {
-                        let w = power_heuristic(pdf_l, cos * FRAC_1_PI);
-                        let c = f * le * (cos * w / pdf_l);
-                        l += c;
-                        if let Some(d) = dir {
-                            d.add(c, wi);
-                        }
+        if let Sky::Map(m) = self.sky
+            && let Some((wi, le, pdf_l)) = m.sample(sampler.get_2d(s, pair + 3))
+        {
+            let cos = v.n.dot(wi);
+            if cos > 0.0 && v.ng.dot(wi) > 0.0 && le != Vec3::ZERO {
+                *rays += 1;
+                if !self.tracer.occluded(origin, wi, f32::INFINITY) {
+                    let w = power_heuristic(pdf_l, cos * FRAC_1_PI);
+                    let c = f * le * (cos * w / pdf_l);
+                    l += c;
+                    if let Some(d) = dir {
+                        d.add(c, wi);
                     }
                 }
             }

@@ -166,10 +166,10 @@ impl Emitters {
             .iter()
             .map(|m| {
                 let mut e = m.emission;
-                if e != Vec3::ZERO {
-                    if let Some(t) = m.emission_texture.and_then(|t| scene.textures.get(t)) {
-                        e *= t.mean().truncate();
-                    }
+                if e != Vec3::ZERO
+                    && let Some(t) = m.emission_texture.and_then(|t| scene.textures.get(t))
+                {
+                    e *= t.mean().truncate();
                 }
                 luminance(e) * if m.double_sided { 2.0 } else { 1.0 }
             })

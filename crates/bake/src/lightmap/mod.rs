@@ -523,7 +523,7 @@ impl<'s> Setup<'s> {
         let stats = BakeStats {
             cache_samples: traced.cache_samples,
             sparse: traced.sparse.clone(),
-            ..BakeStats::of(&plan, &reduced, timings.trace)
+            ..BakeStats::of(plan, &reduced, timings.trace)
         };
         skipped.light_samples_culled = reduced.culled;
         skipped.converged_texels = reduced.converged_texels;

@@ -65,13 +65,13 @@ impl Default for ProbeSettings {
 
 impl ProbeSettings {
     pub fn validate(&self) -> Result<(), BakeError> {
-        if let Some(s) = self.spacing {
-            if !(s.is_finite() && s > 0.0) {
-                return Err(BakeError::setting(
-                    "probe_spacing",
-                    format!("must be positive, got {s}"),
-                ));
-            }
+        if let Some(s) = self.spacing
+            && !(s.is_finite() && s > 0.0)
+        {
+            return Err(BakeError::setting(
+                "probe_spacing",
+                format!("must be positive, got {s}"),
+            ));
         }
         if self.samples == 0 || self.samples > MAX_PROBE_SAMPLES {
             return Err(BakeError::setting(

@@ -190,13 +190,13 @@ impl LightmapSettings {
                 format!("must be 1..={MAX_RESOLUTION}, got {}", self.resolution),
             ));
         }
-        if let Some(t) = self.texel_density {
-            if !(t > 0.0 && t.is_finite()) {
-                return Err(BakeError::setting(
-                    "texel_density",
-                    format!("must be positive, got {t}"),
-                ));
-            }
+        if let Some(t) = self.texel_density
+            && !(t > 0.0 && t.is_finite())
+        {
+            return Err(BakeError::setting(
+                "texel_density",
+                format!("must be positive, got {t}"),
+            ));
         }
         Ok(())
     }
@@ -207,10 +207,10 @@ impl LightmapSettings {
         if self.samples == 0 {
             return Err(BakeError::setting("samples", "must be at least 1"));
         }
-        if let Some(e) = self.target_error {
-            if !(e > 0.0 && e.is_finite()) {
-                return Err(BakeError::setting("target_error", format!("must be positive, got {e}")));
-            }
+        if let Some(e) = self.target_error
+            && !(e > 0.0 && e.is_finite())
+        {
+            return Err(BakeError::setting("target_error", format!("must be positive, got {e}")));
         }
         if self.bounces > MAX_BOUNCES {
             return Err(BakeError::setting(

@@ -203,7 +203,7 @@ impl LightmapArgs {
                 MixedArg::BakedIndirect => MixedMode::BakedIndirect,
                 MixedArg::Shadowmask => MixedMode::Shadowmask,
             },
-            probes: self.probes.then(|| kiln_bake::lightmap::probes::ProbeSettings {
+            probes: self.probes.then_some(kiln_bake::lightmap::probes::ProbeSettings {
                 spacing: self.probe_spacing,
                 samples: self.probe_samples,
             }),
