@@ -416,13 +416,9 @@ fn a_projected_mesh_bakes_a_flat_normal_map_against_itself() {
 }
 
 /// Linear radiance of an EXR image, row-major RGBA.
-fn read_exr(p: &PathBuf) -> (usize, usize, Vec<f32>) {
+fn read_exr(p: &std::path::Path) -> (usize, usize, Vec<f32>) {
     let img = kiln_runtime::Lightmap::load(p).unwrap();
-    (
-        img.width as usize,
-        img.height as usize,
-        img.texels.into_iter().flatten().collect(),
-    )
+    (img.width, img.height, img.texels.into_iter().flatten().collect())
 }
 
 /// Sub-pixel positions where `line` crosses `mid`.

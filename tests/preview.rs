@@ -10,6 +10,7 @@ use kiln_runtime::gpu::{DirectionalLight, Filtering, FrameParams};
 use kiln_runtime::offscreen::{Headless, encode_srgb, write_image};
 use kiln_runtime::scene::{ImageData, InstanceData, LightmapRef, MaterialData, MeshData, SceneData};
 use kiln_runtime::{Lightmap, reference};
+use std::f32::consts::TAU;
 use std::path::PathBuf;
 
 /// A quad in the XZ plane (y = 0) facing +Y, half-size h, TEXCOORD_0 and _1 over [0, 1].
@@ -244,7 +245,7 @@ fn directional_light_maps_match_the_cpu_reference() {
     };
     let normals = image(16, 16, |x, y| {
         let (u, v) = ((x as f32 + 0.5) / 16.0, (y as f32 + 0.5) / 16.0);
-        let n = Vec3::new(0.6 * (6.28 * u).sin(), 0.5 * (6.28 * v).cos(), 1.0).normalize();
+        let n = Vec3::new(0.6 * (TAU * u).sin(), 0.5 * (TAU * v).cos(), 1.0).normalize();
         [n.x * 0.5 + 0.5, n.y * 0.5 + 0.5, n.z * 0.5 + 0.5, 1.0]
     });
     for mode in [DirectionalMode::Sh, DirectionalMode::MonoSh] {
@@ -321,7 +322,7 @@ fn normal_mapped_plane_under_the_realtime_light_matches_the_cpu_reference() {
     // (b = w·cross(n, t), normalTexture.scale 0.8), on a rotated, scaled node.
     let normals = image(16, 16, |x, y| {
         let (u, v) = ((x as f32 + 0.5) / 16.0, (y as f32 + 0.5) / 16.0);
-        let n = Vec3::new(0.5 * (6.28 * u).sin(), 0.4 * (6.28 * v).cos(), 1.0).normalize();
+        let n = Vec3::new(0.5 * (TAU * u).sin(), 0.4 * (TAU * v).cos(), 1.0).normalize();
         [n.x * 0.5 + 0.5, n.y * 0.5 + 0.5, n.z * 0.5 + 0.5, 1.0]
     });
     let scene = SceneData {

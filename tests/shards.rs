@@ -230,7 +230,7 @@ fn wrong_sets_of_parts_are_refused_and_the_output_is_untouched() {
         assert!(err.contains(expect), "{what}: '{err}' does not say '{expect}'");
         assert!(snapshot(&out) == before, "{what}: the output changed");
     };
-    refused(&[p0.clone()], "missing shard(s) 1/2", "missing shard");
+    refused(std::slice::from_ref(&p0), "missing shard(s) 1/2", "missing shard");
     refused(&[p0.clone(), p0.clone(), p1.clone()], "given twice", "duplicate shard");
     refused(&[p0.clone(), samples.clone()], "other settings", "different --samples");
     refused(&[p0.clone(), samples], "--samples", "the differing flag is named");

@@ -671,7 +671,7 @@ fn sparse_accessors_on_meshes_that_need_generated_uvs_are_rewritten() {
     let moved = [0.25f32, 0.5, -0.75];
     let views = root["bufferViews"].as_array().unwrap().len();
     let push = |bin: &mut Vec<u8>, bytes: &[u8]| {
-        while bin.len() % 4 != 0 {
+        while !bin.len().is_multiple_of(4) {
             bin.push(0);
         }
         let at = bin.len();

@@ -179,7 +179,7 @@ pub struct Projected {
     /// `(node, mesh)` copies, in the order they were appended.
     pub clones: Vec<(usize, usize)>,
     /// Per (mesh, primitive) of `scene`: TANGENT per face corner (for OBJ output).
-    pub corner_tangents: HashMap<(usize, usize), Vec<[f32; 4]>>,
+    pub corner_tangents: crate::normal::mesh::frames::Tangents,
     pub stats: ProjectionStats,
 }
 
@@ -414,7 +414,8 @@ fn with_tangents(
             for c in 0..3 {
                 let tg = &mut corners[t * 3 + c];
                 let v = glam::Vec3::new(tg[0], tg[1], tg[2]);
-                if !(v.length() > 0.5) {
+                // Short, or not a number.
+                if v.length().partial_cmp(&0.5) != Some(std::cmp::Ordering::Greater) {
                     let n = normals[tri[c] as usize].normalize_or(glam::Vec3::Z);
                     let p = n.any_orthonormal_vector();
                     *tg = [p.x, p.y, p.z, 1.0];

@@ -751,24 +751,6 @@ fn wrap(w: gltf::texture::WrappingMode) -> Wrap {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn strips_and_fans_become_lists() {
-        assert_eq!(assemble(Mode::TriangleStrip, &[0, 1, 2, 3]), vec![[0, 1, 2], [2, 1, 3]]);
-        assert_eq!(assemble(Mode::TriangleFan, &[0, 1, 2, 3]), vec![[0, 1, 2], [0, 2, 3]]);
-        assert_eq!(assemble(Mode::Triangles, &[0, 1, 2, 3]), vec![[0, 1, 2]]);
-    }
-
-    #[test]
-    fn percent_encoded_uris() {
-        assert_eq!(uri_to_path("my%20file.bin"), PathBuf::from("my file.bin"));
-        assert_eq!(uri_to_path("a%2"), PathBuf::from("a%2"));
-    }
-}
-
 /// An error in `what` (`extras.kiln`, `extras.kiln.mode`) of `node`, naming it.
 fn extras_err(path: &Path, node: &gltf::Node, what: &str, message: String) -> SceneError {
     SceneError::Gltf {
@@ -918,4 +900,22 @@ fn bake_flags(path: &Path, node: &gltf::Node, warnings: &mut Vec<String>) -> Res
             .ok_or_else(|| err(format!("'{key}' must be true or false, got {value}")))?;
     }
     Ok(flags)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn strips_and_fans_become_lists() {
+        assert_eq!(assemble(Mode::TriangleStrip, &[0, 1, 2, 3]), vec![[0, 1, 2], [2, 1, 3]]);
+        assert_eq!(assemble(Mode::TriangleFan, &[0, 1, 2, 3]), vec![[0, 1, 2], [0, 2, 3]]);
+        assert_eq!(assemble(Mode::Triangles, &[0, 1, 2, 3]), vec![[0, 1, 2]]);
+    }
+
+    #[test]
+    fn percent_encoded_uris() {
+        assert_eq!(uri_to_path("my%20file.bin"), PathBuf::from("my file.bin"));
+        assert_eq!(uri_to_path("a%2"), PathBuf::from("a%2"));
+    }
 }

@@ -131,6 +131,67 @@ pub fn linear_to_srgb(v: f32) -> f32 {
     }
 }
 
+/// Largest image side Kiln reads (textures, height maps, sky maps, light maps):
+/// the largest atlas or map it writes. A larger size in a file's header is an
+/// error before any pixel is allocated.
+pub const MAX_IMAGE_SIDE: u64 = 16384;
+
+/// An error unless `width`×`height` is a size Kiln reads ([`MAX_IMAGE_SIDE`]).
+pub fn check_image_size(width: u64, height: u64) -> Result<(), String> {
+    if width > MAX_IMAGE_SIDE || height > MAX_IMAGE_SIDE {
+        return Err(format!(
+            "image is {width}×{height}; Kiln reads images of at most {MAX_IMAGE_SIDE} texels a side"
+        ));
+    }
+    Ok(())
+}
+
+/// Decode a PNG, JPEG or Radiance HDR (`format`, or guessed from the bytes),
+/// its size checked from the header first ([`check_image_size`]).
+pub fn decode_image(bytes: &[u8], format: Option<image::ImageFormat>) -> Result<image::DynamicImage, String> {
+    let reader = || -> Result<image::ImageReader<std::io::Cursor<&[u8]>>, String> {
+        let cursor = std::io::Cursor::new(bytes);
+        match format {
+            Some(f) => Ok(image::ImageReader::with_format(cursor, f)),
+            None => image::ImageReader::new(cursor)
+                .with_guessed_format()
+                .map_err(|e| e.to_string()),
+        }
+    };
+    let r = reader()?;
+    let guessed = r.format();
+    let (w, h) = r.into_dimensions().map_err(|e| e.to_string())?;
+    check_image_size(w as u64, h as u64)?;
+    check_image_data(w as u64, h as u64, bytes.len() as u64, guessed)?;
+    reader()?.decode().map_err(|e| e.to_string())
+}
+
+/// Texels a compressed image can hold per byte of its file, at most: PNG,
+/// 1-bit texels under deflate's largest ratio (1032:1: 258-byte matches coded
+/// in 2 bits, RFC 1951), 8 × 1032; JPEG, at least one bit per 8×8 block (its
+/// DC difference, even in a progressive first scan; ITU T.81 §G.1.2.1), 512;
+/// anything else, the PNG figure.
+fn texels_per_byte(format: Option<image::ImageFormat>) -> u64 {
+    match format {
+        Some(image::ImageFormat::Jpeg) => 512,
+        _ => 8 * 1032,
+    }
+}
+
+/// An error unless a `width`×`height` image can be held in `bytes` bytes of its
+/// format (at most `texels_per_byte` a byte): a small file that declares a large image (a
+/// truncated or corrupt header; a 1 KB JPEG claiming 8269×10408 took 5.5 s and
+/// 1.4 GB to decode into noise) is refused before decoding.
+pub fn check_image_data(width: u64, height: u64, bytes: u64, format: Option<image::ImageFormat>) -> Result<(), String> {
+    let most = bytes.saturating_mul(texels_per_byte(format));
+    if width * height > most {
+        return Err(format!(
+            "image declares {width}×{height} texels but its file holds {bytes} bytes, which can encode at most {most}: truncated or corrupt"
+        ));
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -207,65 +268,4 @@ mod tests {
             assert!((linear_to_srgb(srgb_to_linear(v)) - v).abs() < 1e-5);
         }
     }
-}
-
-/// Largest image side Kiln reads (textures, height maps, sky maps, light maps):
-/// the largest atlas or map it writes. A larger size in a file's header is an
-/// error before any pixel is allocated.
-pub const MAX_IMAGE_SIDE: u64 = 16384;
-
-/// An error unless `width`×`height` is a size Kiln reads ([`MAX_IMAGE_SIDE`]).
-pub fn check_image_size(width: u64, height: u64) -> Result<(), String> {
-    if width > MAX_IMAGE_SIDE || height > MAX_IMAGE_SIDE {
-        return Err(format!(
-            "image is {width}×{height}; Kiln reads images of at most {MAX_IMAGE_SIDE} texels a side"
-        ));
-    }
-    Ok(())
-}
-
-/// Decode a PNG, JPEG or Radiance HDR (`format`, or guessed from the bytes),
-/// its size checked from the header first ([`check_image_size`]).
-pub fn decode_image(bytes: &[u8], format: Option<image::ImageFormat>) -> Result<image::DynamicImage, String> {
-    let reader = || -> Result<image::ImageReader<std::io::Cursor<&[u8]>>, String> {
-        let cursor = std::io::Cursor::new(bytes);
-        match format {
-            Some(f) => Ok(image::ImageReader::with_format(cursor, f)),
-            None => image::ImageReader::new(cursor)
-                .with_guessed_format()
-                .map_err(|e| e.to_string()),
-        }
-    };
-    let r = reader()?;
-    let guessed = r.format();
-    let (w, h) = r.into_dimensions().map_err(|e| e.to_string())?;
-    check_image_size(w as u64, h as u64)?;
-    check_image_data(w as u64, h as u64, bytes.len() as u64, guessed)?;
-    reader()?.decode().map_err(|e| e.to_string())
-}
-
-/// Texels a compressed image can hold per byte of its file, at most: PNG,
-/// 1-bit texels under deflate's largest ratio (1032:1: 258-byte matches coded
-/// in 2 bits, RFC 1951), 8 × 1032; JPEG, at least one bit per 8×8 block (its
-/// DC difference, even in a progressive first scan; ITU T.81 §G.1.2.1), 512;
-/// anything else, the PNG figure.
-fn texels_per_byte(format: Option<image::ImageFormat>) -> u64 {
-    match format {
-        Some(image::ImageFormat::Jpeg) => 512,
-        _ => 8 * 1032,
-    }
-}
-
-/// An error unless a `width`×`height` image can be held in `bytes` bytes of its
-/// format (at most `texels_per_byte` a byte): a small file that declares a large image (a
-/// truncated or corrupt header; a 1 KB JPEG claiming 8269×10408 took 5.5 s and
-/// 1.4 GB to decode into noise) is refused before decoding.
-pub fn check_image_data(width: u64, height: u64, bytes: u64, format: Option<image::ImageFormat>) -> Result<(), String> {
-    let most = bytes.saturating_mul(texels_per_byte(format));
-    if width * height > most {
-        return Err(format!(
-            "image declares {width}×{height} texels but its file holds {bytes} bytes, which can encode at most {most}: truncated or corrupt"
-        ));
-    }
-    Ok(())
 }

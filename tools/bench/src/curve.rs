@@ -374,7 +374,7 @@ pub fn run(args: &[String]) {
         ..Default::default()
     };
     let (furnace_scene, furnace_value) = furnace(tmp.path(), res);
-    let cases = vec![
+    let cases = [
         Case {
             name: "demo",
             fixture: "fixtures/demo/demo.gltf".into(),

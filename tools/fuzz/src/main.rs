@@ -245,7 +245,7 @@ fn repo() -> PathBuf {
 
 fn glb(json: &[u8], bin: &[u8]) -> Vec<u8> {
     let pad = |mut v: Vec<u8>, with: u8| {
-        while v.len() % 4 != 0 {
+        while !v.len().is_multiple_of(4) {
             v.push(with);
         }
         v

@@ -17,7 +17,7 @@ use std::collections::HashMap;
 #[derive(Default)]
 pub struct Extras<'a> {
     /// MikkTSpace tangents per (mesh, primitive) face corner: written as TANGENT.
-    pub tangents: Option<&'a HashMap<(usize, usize), Vec<[f32; 4]>>>,
+    pub tangents: Option<&'a crate::normal::mesh::frames::Tangents>,
     /// A tangent-space normal map every material references as normalTexture.
     pub normal_map_uri: Option<&'a str>,
     /// Per node index: JSON merged into that node's `extras`.

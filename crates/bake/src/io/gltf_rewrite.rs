@@ -423,7 +423,7 @@ pub fn lightmapped_gltf(
 /// corner of the generated scene's primitives) as TANGENT.
 pub fn projected_gltf(
     g: Rewrite,
-    tangents: &HashMap<(usize, usize), Vec<[f32; 4]>>,
+    tangents: &crate::normal::mesh::frames::Tangents,
     bin_stem: &str,
     warnings: &mut Vec<String>,
 ) -> Result<(Vec<u8>, Vec<u8>), BakeError> {

@@ -458,6 +458,7 @@ impl<'a> RadianceCache<'a> {
     /// round the point that the hit sees (see the module docs); None when there are
     /// none. `rays` counts the visibility ray.
     #[inline]
+    #[allow(clippy::too_many_arguments)]
     pub fn lookup(
         &self,
         tri: u32,
@@ -543,7 +544,7 @@ mod tests {
     fn two_charts_linked(bits: impl Fn(usize) -> u8) -> RadianceCache<'static> {
         let (w, h) = (8u32, 4u32);
         let mut values = vec![Vec3::ZERO; 32];
-        let mut charts = vec![NONE; 32];
+        let mut charts = [NONE; 32];
         for y in 0..h {
             for x in 0..w {
                 let i = (y * w + x) as usize;

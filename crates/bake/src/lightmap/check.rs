@@ -327,6 +327,10 @@ fn shadowmask_failure(p: &Path, width: u32, height: u32) -> Option<Failure> {
     }
 }
 
+/// A compact copy read back: width, height and per texel its decoded RGB and,
+/// for RGBM, its bound.
+type Decoded = (u32, u32, Vec<([f32; 3], Option<f32>)>);
+
 /// Encodings: every compact copy decodes, has its atlas's size, and holds each
 /// texel's RGB within its documented bound of the EXR (docs/CONVENTIONS.md,
 /// "Compact encodings"); RGBM's range covers the atlas.
@@ -347,7 +351,7 @@ fn encodings(dir: &Path, m: &LightmapManifest, images: &[Option<Rgba>]) -> Check
             };
             // Per texel: decoded RGB and, for RGBM, its bound (KTX2's depends on
             // the EXR value: `half_bound`).
-            let decoded: Result<(u32, u32, Vec<([f32; 3], Option<f32>)>), String> = match e.encoding {
+            let decoded: Result<Decoded, String> = match e.encoding {
                 Encoding::Rgbm => match e.range {
                     Some(r) if r.is_finite() && r > 0.0 => compact::read_rgbm_png(&bytes).map(|(w, h, px)| {
                         let t = px
@@ -383,7 +387,11 @@ fn encodings(dir: &Path, m: &LightmapManifest, images: &[Option<Rgba>]) -> Check
                 for k in 0..3 {
                     let bound = bound.unwrap_or_else(|| compact::half_bound(t[k]));
                     let err = (d[k] - t[k]).abs();
-                    if !(err <= bound) {
+                    // Over the bound, or not a number.
+                    if !matches!(
+                        err.partial_cmp(&bound),
+                        Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal)
+                    ) {
                         over += 1;
                     }
                     err_max = err_max.max(err);

@@ -201,13 +201,13 @@ pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], region
     // sums run in texel order: deterministic. Per group, (region, bias², texels)
     // of each region in it.
     let side = BLOCK * GROUP;
-    let group_rows: Vec<Vec<Vec<(u32, (f32, u32))>>> = (0..h.div_ceil(side))
+    let group_rows: Vec<Vec<RegionSums<(f32, u32)>>> = (0..h.div_ceil(side))
         .into_par_iter()
         .with_max_len(1)
         .map(|gy| {
-            let mut row: Vec<Vec<(u32, (f32, u32))>> = vec![Vec::new(); w.div_ceil(side)];
+            let mut row: Vec<RegionSums<(f32, u32)>> = vec![Vec::new(); w.div_ceil(side)];
             // One row of blocks at a time: (region, Σd, Σdn, texels) per block.
-            let mut blocks: Vec<Vec<(u32, (Vec3, Vec3, u32))>> = vec![Vec::new(); w.div_ceil(BLOCK)];
+            let mut blocks: Vec<RegionSums<(Vec3, Vec3, u32)>> = vec![Vec::new(); w.div_ceil(BLOCK)];
             for by in gy * GROUP..((gy + 1) * GROUP).min(h.div_ceil(BLOCK)) {
                 blocks.iter_mut().for_each(Vec::clear);
                 for i in (by * BLOCK * w..((by + 1) * BLOCK).min(h) * w).filter(|&i| guides[i].chart != NO_REGION) {
@@ -251,9 +251,13 @@ pub fn denoise(raster: &AtlasRaster, results: &mut [Option<TexelResult>], region
     });
 }
 
+/// Sums per region over a block or a group of texels: (region, sum) for each
+/// region in it, a short list.
+type RegionSums<T> = Vec<(u32, T)>;
+
 /// The entry of `region` in a short list of per-region sums (added, at `zero`,
 /// when it has none yet).
-fn entry<T: Copy>(list: &mut Vec<(u32, T)>, region: u32, zero: T) -> &mut T {
+fn entry<T: Copy>(list: &mut RegionSums<T>, region: u32, zero: T) -> &mut T {
     match list.iter().position(|e| e.0 == region) {
         Some(k) => &mut list[k].1,
         None => {

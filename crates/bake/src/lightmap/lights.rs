@@ -307,8 +307,8 @@ impl EnvMap {
             total += acc;
         }
         let mut acc = 0.0f64;
-        for y in 0..height {
-            acc += row_sums[y];
+        for (y, s) in row_sums.iter().enumerate() {
+            acc += s;
             row_cdf.push(if total > 0.0 {
                 (acc / total) as f32
             } else {

@@ -217,7 +217,7 @@ mod tests {
             (Tracer::build_subset(&wall, |_| true), vec![0, 0, 0, 3, 3, 3]),
             (Tracer::build_subset(&[], |_| true), vec![0; 6]),
         ] {
-            let links = TexelLinks::build(std::slice::from_ref(&raster), &[results.clone()], &tracer);
+            let links = TexelLinks::build(std::slice::from_ref(&raster), std::slice::from_ref(&results), &tracer);
             assert_eq!(links.atlases[0].regions, expected);
             assert_eq!(links.rays, 5, "one ray per neighbouring pair");
             assert_eq!(links.atlases[0].linked((2, 0), (3, 0)), expected[2] == expected[3]);

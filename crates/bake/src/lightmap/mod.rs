@@ -179,6 +179,10 @@ pub struct SkippedLight {
     pub reason: String,
 }
 
+/// Light probes as baked: `probes.json`, its visibility bytes, and the rays
+/// they took.
+pub type ProbeBake = ((kiln_scene::probes::ProbeFile, Vec<u8>), u64);
+
 /// A finished bake, not yet written.
 #[derive(Debug, Clone)]
 pub struct LightmapBake {
@@ -205,7 +209,7 @@ pub struct LightmapBake {
     pub shadowmask: Vec<String>,
     /// Light probes (`--probes`): `probes.json`, its visibility bytes, and the
     /// rays they took (not in `stats.rays`, the light maps').
-    pub probes: Option<((kiln_scene::probes::ProbeFile, Vec<u8>), u64)>,
+    pub probes: Option<ProbeBake>,
     /// Reflection probes (`--reflection-probe`, probe nodes).
     pub reflections: Option<reflection::ReflectionBake>,
 }
@@ -421,7 +425,7 @@ impl<'s> Setup<'s> {
 
     /// Stage 8 (`--probes`): light probes over the scene's bounds, with the
     /// light maps' lights, bounces and seed (see [`probes`]); (probes, rays).
-    fn probes(&self) -> Result<Option<((kiln_scene::probes::ProbeFile, Vec<u8>), u64)>, BakeError> {
+    fn probes(&self) -> Result<Option<ProbeBake>, BakeError> {
         let Some(ps) = &self.settings.probes else {
             return Ok(None);
         };

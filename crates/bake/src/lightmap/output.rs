@@ -3,7 +3,7 @@
 //! `DIR/lightmap-<i>.exr` (RGBA f32: RGB = E/π, A = validity), with
 //! `--directional` its L1 in `DIR/lightmap-<i>-dir.exr`, a tone-mapped
 //! `DIR/lightmap-<i>.png` preview, optionally `DIR/atlas-<i>.png`, `DIR/<stem>.gltf`
-//! + `DIR/<stem>.bin` (the input scene with `extras.kiln_lightmap` on every
+//! with `DIR/<stem>.bin` (the input scene with `extras.kiln_lightmap` on every
 //! lightmapped node) and `DIR/bake.json` ([`LightmapManifest`]). Every file is
 //! encoded in memory, then the directory is replaced all or nothing
 //! ([`kiln_scene::io::replace_dir`]): `bake.json` goes last, so a directory with a
@@ -19,6 +19,9 @@ use crate::io::{gltf_rewrite, image, out_err};
 use kiln_scene::Scene;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+
+/// An output file: its name in the bake directory and its bytes.
+type NamedFile = (String, Vec<u8>);
 
 /// The manifest's name in a bake directory.
 pub const MANIFEST: &str = "bake.json";
@@ -262,7 +265,7 @@ pub fn write(scene: &Scene, bake: &LightmapBake, dir: &Path) -> Result<Written, 
 
 /// Each atlas's EXR, preview PNG, compact copies (`--encoding`) and (when
 /// asked) chart picture; and each atlas's list of compact copies.
-fn atlas_files(bake: &LightmapBake, dir: &Path) -> Result<(Vec<(String, Vec<u8>)>, Vec<Vec<Encoded>>), BakeError> {
+fn atlas_files(bake: &LightmapBake, dir: &Path) -> Result<(Vec<NamedFile>, Vec<Vec<Encoded>>), BakeError> {
     let mut files = Vec::new();
     let mut encoded = Vec::new();
     for (i, a) in bake.atlases.iter().enumerate() {

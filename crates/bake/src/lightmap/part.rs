@@ -428,6 +428,9 @@ fn differing_settings<S: Serialize>(a: &S, b: &S) -> String {
     d.join(", ")
 }
 
+/// Per atlas in texel order, each texel's result and region.
+pub type Texels<T> = Vec<Vec<Option<(T, u32)>>>;
+
 /// Every texel's result from `parts` (checked by [`check`]), with its region,
 /// per atlas in texel order; each part must hold exactly the texels `partition`
 /// gives its shard.
@@ -435,8 +438,8 @@ pub fn texels<T: Copy, S>(
     parts: &[Part<T, S>],
     rasters: &[AtlasRaster],
     partition: &Partition,
-) -> Result<Vec<Vec<Option<(T, u32)>>>, BakeError> {
-    let mut out: Vec<Vec<Option<(T, u32)>>> = rasters.iter().map(|r| vec![None; r.texels.len()]).collect();
+) -> Result<Texels<T>, BakeError> {
+    let mut out: Texels<T> = rasters.iter().map(|r| vec![None; r.texels.len()]).collect();
     let covered = crate::texel::driver::covered_texels(rasters);
     for p in parts {
         let s = p.record.shard.index;

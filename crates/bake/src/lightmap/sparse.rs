@@ -748,7 +748,8 @@ fn plane_weights(joined: &[(DVec2, f64, IndirectPart)]) -> Option<Vec<f64>> {
     // Conditioning: det ≤ the product of the diagonal (Hadamard, m is positive
     // semi-definite), with equality for well-spread points and 0 for collinear.
     let diag = m.x_axis.x * m.y_axis.y * m.z_axis.z;
-    if !(m.determinant() > 1e-3 * diag) {
+    // (Not a number fails too.)
+    if m.determinant().partial_cmp(&(1e-3 * diag)) != Some(std::cmp::Ordering::Greater) {
         return None;
     }
     let row = m.inverse().row(0);

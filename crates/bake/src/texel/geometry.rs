@@ -1,8 +1,8 @@
 //! Scene → bake-frame triangle soup.
 //!
 //! Every instance's triangles are transformed to world space in f64, then into a
-//! *bake frame* centred on the scene's bounds and scaled so the largest extent is
-//! 1. The bake runs in that frame, so a scene 1e5 units from the origin keeps full
+//! *bake frame* centred on the scene's bounds and scaled so that the largest
+//! extent is 1. The bake runs in that frame, so a scene 1e5 units from the origin keeps full
 //! f32 precision, and every length the baker uses (ray offsets, unocclusion
 //! distances) is relative to the scene. Light-map values do not depend on the frame:
 //! emission, sky and directional lights are scale-free, and point/spot

@@ -77,7 +77,8 @@ fn parse_axis(s: &str) -> Result<[f64; 3], String> {
 pub enum Outcome {
     Layout {
         args: UnwrapArgs,
-        plan: kiln_bake::Plan,
+        /// Boxed: a plan is large, the other outcome small.
+        plan: Box<kiln_bake::Plan>,
         files: Vec<PathBuf>,
         seconds: f64,
     },
@@ -109,7 +110,7 @@ pub fn run(a: UnwrapArgs) -> anyhow::Result<Outcome> {
         let files = kiln_bake::lightmap::output::write_unwrapped(plan.scene(&scene), &plan, &a.out)?;
         return Ok(Outcome::Layout {
             args: a,
-            plan,
+            plan: Box::new(plan),
             files,
             seconds: t0.elapsed().as_secs_f64(),
         });
