@@ -151,12 +151,13 @@ fn sphere_scene_with(
     (scene, t.elapsed().as_secs_f64())
 }
 
-/// `kiln-bench normal-mesh [--segments N] [--resolution R] [--samples S]`: a bumpy
-/// sphere of 2·N·(N/2 − 1) triangles (default N = 1024: 1.05M) baked onto a 64×32
-/// low-poly sphere's 2048² layout.
+/// `kiln-bench normal-mesh [--segments N] [--resolution R] [--samples S] [--ao A]`:
+/// a bumpy sphere of 2·N·(N/2 − 1) triangles (default N = 1024: 1.05M) baked onto
+/// a 64×32 low-poly sphere's 2048² layout, with A ambient-occlusion rays per
+/// sample (default 0: none).
 fn normal_mesh(args: &[String]) {
     use kiln_bake::normal::mesh::*;
-    let (mut seg, mut res, mut samples) = (1024u32, 2048u32, 1u32);
+    let (mut seg, mut res, mut samples, mut ao) = (1024u32, 2048u32, 1u32, 0u32);
     let mut it = args.iter();
     while let Some(a) = it.next() {
         let mut v = || {
@@ -168,6 +169,7 @@ fn normal_mesh(args: &[String]) {
             "--segments" => seg = v(),
             "--resolution" => res = v(),
             "--samples" => samples = v(),
+            "--ao" => ao = v(),
             other => panic!("unknown argument {other}"),
         }
     }
@@ -183,6 +185,7 @@ fn normal_mesh(args: &[String]) {
         &MeshSettings {
             resolution: res,
             samples,
+            ao_samples: ao,
             ..Default::default()
         },
         &NoProgress,
@@ -650,7 +653,7 @@ fn main() {
             );
             eprintln!("       kiln-bench curve [--resolution N] [--reference-samples N] [--repeat N] [--out DIR]");
             eprintln!("       kiln-bench normal-height [--size N] [--repeat N]");
-            eprintln!("       kiln-bench normal-mesh [--segments N] [--resolution R] [--samples S]");
+            eprintln!("       kiln-bench normal-mesh [--segments N] [--resolution R] [--samples S] [--ao A]");
             eprintln!("       kiln-bench unwrap [--segments N] [--resolution R] [--repeat N]");
             eprintln!("       kiln-bench raw [SCENE] [--repeat N]");
             eprintln!("       kiln-bench encodings [SCENE] [--resolution N] [--samples N]");

@@ -7,6 +7,9 @@
 //!   split clipping), and this module collapses it into 4-wide nodes, opening the
 //!   child of largest surface area first (Wald, Benthin, Boulos, "Getting Rid of
 //!   Packets", 2008). A subtree of at most four triangles becomes one leaf packet.
+//!   Each node's children are then ordered for occlusion rays by their chance
+//!   of blocking a ray over the cost of finding out (Ize & Hansen's RTSAH order,
+//!   2011; see `Bvh4::order_for_occlusion`).
 //! - Layout: one node is six `Vec4`s of child slab planes and four child
 //!   references, 128 bytes, cache-line aligned; a leaf packet holds its
 //!   triangles' vertices structure-of-arrays (`v[vertex][axis]` over the four
@@ -357,7 +360,92 @@ impl Bvh4 {
             root: 0,
         };
         out.root = out.collapse(&bvh2, tris, ids);
+        out.order_for_occlusion();
         out
+    }
+
+    /// Reorder every node's children for occlusion rays, which visit them in
+    /// lane order and stop at the first hit: by decreasing α/C, where α is the
+    /// chance that a ray entering the child's box is blocked inside it and C the
+    /// expected number of node and packet tests that finds out. For independent
+    /// chances that order minimises the expected cost of the search (Ize &
+    /// Hansen, "RTSAH Traversal Order for Occlusion Rays", EG 2011). Estimated
+    /// bottom up for random rays, whose chance to meet a convex body is
+    /// proportional to its surface area: a packet's triangles block
+    /// 1 − Π(1 − min(1, aₜ/h)) of the rays through its box (aₜ a triangle's
+    /// area, h the box's half area: a flat triangle's surface is 2aₜ, the box's
+    /// 2h), at cost 1; a node enters child i with chance hᵢ/h, is blocked with
+    /// 1 − Π(1 − (hᵢ/h)·αᵢ) and costs 1 + Σ(hᵢ/h)·Cᵢ. Only occlusion rays see
+    /// the order (closest-hit rays sort children by distance), and whichever
+    /// child holds the hit, the answer is the same.
+    fn order_for_occlusion(&mut self) {
+        let half_area = |lo: Vec3A, hi: Vec3A| {
+            let d = (hi - lo).max(Vec3A::ZERO);
+            d.x * d.y + d.y * d.z + d.z * d.x
+        };
+        let lane_box = |n: &Node, lane: usize| {
+            (
+                Vec3A::new(n.b[0][lane], n.b[2][lane], n.b[4][lane]),
+                Vec3A::new(n.b[1][lane], n.b[3][lane], n.b[5][lane]),
+            )
+        };
+        let packet = |p: &Packet, h: f32| {
+            let mut pass = 1.0f32;
+            for lane in 0..LANES {
+                // Unused lanes repeat the last triangle.
+                if p.id[..lane].contains(&p.id[lane]) {
+                    continue;
+                }
+                let v = p.v.map(|c| Vec3A::new(c[0][lane], c[1][lane], c[2][lane]));
+                let a = 0.5 * (v[1] - v[0]).cross(v[2] - v[0]).length();
+                pass *= 1.0 - if h > 0.0 { (a / h).min(1.0) } else { 1.0 };
+            }
+            (1.0 - pass, 1.0f32)
+        };
+        // (α, C) per node; children follow their parent in `nodes`.
+        let mut est = vec![(0.0f32, 1.0f32); self.nodes.len()];
+        for i in (0..self.nodes.len()).rev() {
+            let mut n = self.nodes[i];
+            let (mut lo, mut hi) = (Vec3A::INFINITY, Vec3A::NEG_INFINITY);
+            for lane in 0..LANES {
+                if n.child[lane] != u32::MAX {
+                    let (l, h) = lane_box(&n, lane);
+                    (lo, hi) = (lo.min(l), hi.max(h));
+                }
+            }
+            let h = half_area(lo, hi);
+            let (mut pass, mut cost) = (1.0f32, 1.0f32);
+            // Per lane: α/C (empty slots last) and the lane.
+            let mut key = [(f32::NEG_INFINITY, 0usize); LANES];
+            for (lane, k) in key.iter_mut().enumerate() {
+                k.1 = lane;
+                let c = n.child[lane];
+                if c == u32::MAX {
+                    continue;
+                }
+                let (l, hl) = lane_box(&n, lane);
+                let hc = half_area(l, hl);
+                let (a, ci) = if c & LEAF != 0 {
+                    packet(&self.packets[(c & !LEAF) as usize], hc)
+                } else {
+                    est[c as usize]
+                };
+                let enter = if h > 0.0 { (hc / h).min(1.0) } else { 1.0 };
+                pass *= 1.0 - enter * a;
+                cost += enter * ci;
+                k.0 = a / ci;
+            }
+            est[i] = (1.0 - pass, cost);
+            key.sort_by(|x, y| y.0.total_cmp(&x.0));
+            let old = n;
+            for (lane, &(_, from)) in key.iter().enumerate() {
+                n.child[lane] = old.child[from];
+                for plane in 0..6 {
+                    n.b[plane][lane] = old.b[plane][from];
+                }
+            }
+            self.nodes[i] = n;
+        }
     }
 
     /// Collapse the binary tree into 4-wide nodes, depth first, with an
