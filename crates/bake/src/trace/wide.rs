@@ -379,12 +379,8 @@ impl Bvh4 {
     /// the order (closest-hit rays sort children by distance), and whichever
     /// child holds the hit, the answer is the same.
     fn order_for_occlusion(&mut self) {
-        let half_area = |lo: Vec3A, hi: Vec3A| {
-            let d = (hi - lo).max(Vec3A::ZERO);
-            d.x * d.y + d.y * d.z + d.z * d.x
-        };
         let lane_box = |n: &Node, lane: usize| {
-            (
+            Aabb::new(
                 Vec3A::new(n.b[0][lane], n.b[2][lane], n.b[4][lane]),
                 Vec3A::new(n.b[1][lane], n.b[3][lane], n.b[5][lane]),
             )
@@ -406,14 +402,11 @@ impl Bvh4 {
         let mut est = vec![(0.0f32, 1.0f32); self.nodes.len()];
         for i in (0..self.nodes.len()).rev() {
             let mut n = self.nodes[i];
-            let (mut lo, mut hi) = (Vec3A::INFINITY, Vec3A::NEG_INFINITY);
-            for lane in 0..LANES {
-                if n.child[lane] != u32::MAX {
-                    let (l, h) = lane_box(&n, lane);
-                    (lo, hi) = (lo.min(l), hi.max(h));
-                }
+            let mut union = Aabb::INVALID;
+            for lane in (0..LANES).filter(|&l| n.child[l] != u32::MAX) {
+                union = union.union(&lane_box(&n, lane));
             }
-            let h = half_area(lo, hi);
+            let h = union.half_area();
             let (mut pass, mut cost) = (1.0f32, 1.0f32);
             // Per lane: α/C (empty slots last) and the lane.
             let mut key = [(f32::NEG_INFINITY, 0usize); LANES];
@@ -423,8 +416,7 @@ impl Bvh4 {
                 if c == u32::MAX {
                     continue;
                 }
-                let (l, hl) = lane_box(&n, lane);
-                let hc = half_area(l, hl);
+                let hc = lane_box(&n, lane).half_area();
                 let (a, ci) = if c & LEAF != 0 {
                     packet(&self.packets[(c & !LEAF) as usize], hc)
                 } else {
