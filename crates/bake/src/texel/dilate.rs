@@ -22,7 +22,7 @@ pub fn nearest_source(
 ) -> Vec<u32> {
     // Sources as (x, y), so the sweeps compare distances without dividing
     // indices by the width (four divisions per neighbour were most of the
-    // stage's time).
+    // stage's time; one per texel that is not a source remains).
     const NONE: (i32, i32) = (i32::MIN, i32::MIN);
     let n = w * h;
     let mut src: Vec<(i32, i32)> = (0..n)
@@ -35,10 +35,11 @@ pub fn nearest_source(
         })
         .collect();
     let regions: Vec<u32> = (0..n).map(region).collect();
-    let d2 = |x: i64, y: i64, s: (i32, i32)| {
-        let (dx, dy) = (x - s.0 as i64, y - s.1 as i64);
-        dx * dx + dy * dy
-    };
+    // Each texel's squared distance to its source so far (0 at sources, MAX
+    // with none), kept beside it so a candidate is compared without
+    // recomputing the incumbent's distance, and sources, which nothing can
+    // beat, are passed over.
+    let mut best: Vec<i64> = src.iter().map(|&s| if s == NONE { i64::MAX } else { 0 }).collect();
     let forward: [(i64, i64); 4] = [(-1, -1), (0, -1), (1, -1), (-1, 0)];
     let backward: [(i64, i64); 4] = [(1, 1), (0, 1), (-1, 1), (1, 0)];
     let (wi, hi) = (w as i64, h as i64);
@@ -46,10 +47,12 @@ pub fn nearest_source(
     for _ in 0..64 {
         let mut changed = false;
         for (offsets, rev) in [(&forward, false), (&backward, true)] {
-            // Texel i at (x, y), stepped along with it.
-            let (mut x, mut y) = if rev { (wi - 1, hi - 1) } else { (0, 0) };
             for k in 0..n {
                 let i = if rev { n - 1 - k } else { k };
+                if best[i] == 0 {
+                    continue;
+                }
+                let (x, y) = ((i % w) as i64, (i / w) as i64);
                 let r = regions[i];
                 for &(dx, dy) in offsets.iter() {
                     let (nx, ny) = (x + dx, y + dy);
@@ -61,15 +64,13 @@ pub fn nearest_source(
                     if s == NONE || regions[j] != r {
                         continue;
                     }
-                    if src[i] == NONE || d2(x, y, s) < d2(x, y, src[i]) {
+                    let (ex, ey) = (x - s.0 as i64, y - s.1 as i64);
+                    let d = ex * ex + ey * ey;
+                    if d < best[i] {
+                        best[i] = d;
                         src[i] = s;
                         changed = true;
                     }
-                }
-                if rev {
-                    (x, y) = if x == 0 { (wi - 1, y - 1) } else { (x - 1, y) };
-                } else {
-                    (x, y) = if x == wi - 1 { (0, y + 1) } else { (x + 1, y) };
                 }
             }
         }
