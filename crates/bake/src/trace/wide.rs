@@ -31,7 +31,12 @@
 
 use super::RayPre;
 use glam::{BVec4A, Vec3A, Vec4};
-use obvhs::{BvhBuildParams, aabb::Aabb, bvh2::Bvh2, triangle::Triangle};
+use obvhs::{
+    BvhBuildParams,
+    aabb::Aabb,
+    bvh2::{Bvh2, node::Bvh2Node},
+    triangle::Triangle,
+};
 use std::mem::MaybeUninit;
 
 /// Child reference: a node index, or `LEAF | packet index`.
@@ -295,6 +300,36 @@ impl Stack {
     }
 }
 
+/// True when the subtree of binary node `i` holds at most `limit` (< 8)
+/// primitive references. Reads at most 2·`limit` − 1 of its nodes, stopping
+/// once the references of the leaves found plus two per pending inner node
+/// (each holds two leaves) exceed `limit`; `true` only once every leaf is
+/// counted. No count pass over the whole tree, whose random reads cost the
+/// 4-wide collapse of a 326k-triangle mesh a third of its time.
+fn at_most_refs(n2: &[Bvh2Node], i: usize, limit: u32) -> bool {
+    let (mut todo, mut nt) = ([0usize; 16], 1usize);
+    todo[0] = i;
+    // References found plus the lower bound for the pending inner nodes.
+    let floor = |n: &Bvh2Node| if n.is_leaf() { n.prim_count } else { 2 };
+    let mut bound = floor(&n2[i]);
+    while nt > 0 {
+        nt -= 1;
+        let n = &n2[todo[nt]];
+        if n.is_leaf() {
+            continue;
+        }
+        let c = n.first_index as usize;
+        bound = bound - 2 + floor(&n2[c]) + floor(&n2[c + 1]);
+        if bound > limit || nt + 2 > todo.len() {
+            return false;
+        }
+        todo[nt] = c;
+        todo[nt + 1] = c + 1;
+        nt += 2;
+    }
+    bound <= limit
+}
+
 /// Lanes of `mask` (bits 0..4) in order of their entry distance, nearest first.
 #[inline(always)]
 fn by_distance(t: Vec4, mut mask: u32, out: &mut [(u32, f32); 4]) -> usize {
@@ -444,50 +479,42 @@ impl Bvh4 {
     /// explicit work list (no recursion, so tree depth cannot overflow a stack).
     fn collapse(&mut self, bvh2: &Bvh2, tris: &[[glam::Vec3; 3]], ids: &[u32]) -> u32 {
         let n2 = &bvh2.nodes;
-        // Triangle count under each binary node (children have higher indices
-        // than their parents only after some passes, so count with a post-order walk).
-        let mut count = vec![0u32; n2.len()];
-        let mut order = Vec::with_capacity(n2.len());
-        let mut todo = vec![0usize];
-        while let Some(i) = todo.pop() {
-            order.push(i);
-            if !n2[i].is_leaf() {
-                let c = n2[i].first_index as usize;
-                todo.extend([c, c + 1]);
-            }
-        }
-        for &i in order.iter().rev() {
-            count[i] = if n2[i].is_leaf() {
-                n2[i].prim_count
-            } else {
-                let c = n2[i].first_index as usize;
-                count[c].saturating_add(count[c + 1])
-            };
-        }
-        let is_leaf = |i: usize| n2[i].is_leaf() || count[i] as usize <= LANES;
+        // A binary node becomes a packet when it holds at most four references.
+        let is_leaf = |i: usize| n2[i].is_leaf() || at_most_refs(n2, i, LANES as u32);
         if is_leaf(0) {
             return self.leaf(bvh2, 0, tris, ids);
         }
+        // A binary tree of n nodes has (n − 1)/2 inner nodes and (n + 1)/2
+        // leaves; each 4-wide node takes at least one inner node, each packet
+        // at least one leaf. Reserve those bounds once (pages never touched cost
+        // nothing) instead of growing by copies.
+        self.nodes.reserve(n2.len() / 2);
+        self.packets.reserve(n2.len().div_ceil(2));
         // (binary node, slot in `nodes` to fill).
         self.nodes.push(Self::empty_node());
         let mut work = vec![(0usize, 0usize)];
         while let Some((b, slot)) = work.pop() {
             // Open the largest inner child until there are four.
             let c = n2[b].first_index as usize;
-            let mut kids = vec![c, c + 1];
-            while kids.len() < 4 {
-                let best = kids
+            let mut kids = [c, c + 1, 0, 0];
+            let mut len = 2;
+            while len < 4 {
+                let best = kids[..len]
                     .iter()
                     .enumerate()
                     .filter(|&(_, &k)| !is_leaf(k))
                     .max_by(|a, b| n2[*a.1].aabb.half_area().total_cmp(&n2[*b.1].aabb.half_area()))
                     .map(|(i, _)| i);
                 let Some(i) = best else { break };
-                let k = kids.swap_remove(i);
+                // `Vec::swap_remove`, then two pushes: the order the lanes had.
+                let k = kids[i];
+                kids[i] = kids[len - 1];
                 let kc = n2[k].first_index as usize;
-                kids.extend([kc, kc + 1]);
+                kids[len - 1] = kc;
+                kids[len] = kc + 1;
+                len += 1;
             }
-            for (lane, &k) in kids.iter().enumerate() {
+            for (lane, &k) in kids[..len].iter().enumerate() {
                 let bb = n2[k].aabb;
                 let node = &mut self.nodes[slot];
                 for axis in 0..3 {
@@ -518,22 +545,30 @@ impl Bvh4 {
 
     /// One packet of the (at most four, distinct) triangles under binary node `b`.
     fn leaf(&mut self, bvh2: &Bvh2, b: usize, tris: &[[glam::Vec3; 3]], ids: &[u32]) -> u32 {
-        let mut prims: Vec<u32> = Vec::with_capacity(LANES);
-        let mut todo = vec![b];
-        while let Some(i) = todo.pop() {
-            let n = &bvh2.nodes[i];
+        // At most four references under `b`, so at most seven binary nodes:
+        // fixed arrays, no allocation per leaf.
+        let (mut prims, mut np) = ([0u32; LANES], 0usize);
+        let (mut todo, mut nt) = ([0usize; 2 * LANES], 1usize);
+        todo[0] = b;
+        while nt > 0 {
+            nt -= 1;
+            let n = &bvh2.nodes[todo[nt]];
             if n.is_leaf() {
                 for k in 0..n.prim_count {
                     let p = bvh2.primitive_indices[(n.first_index + k) as usize];
-                    if !prims.contains(&p) {
-                        prims.push(p);
+                    if !prims[..np].contains(&p) && np < LANES {
+                        prims[np] = p;
+                        np += 1;
                     }
                 }
-            } else {
-                todo.extend([n.first_index as usize, n.first_index as usize + 1]);
+            } else if nt + 2 <= todo.len() {
+                todo[nt] = n.first_index as usize;
+                todo[nt + 1] = n.first_index as usize + 1;
+                nt += 2;
             }
         }
-        debug_assert!(!prims.is_empty() && prims.len() <= LANES);
+        debug_assert!(np > 0);
+        let prims = &prims[..np];
         let mut pk = Packet {
             v: [[Vec4::ZERO; 3]; 3],
             id: [0; 4],
