@@ -32,6 +32,7 @@ mod error;
 pub mod io;
 pub mod lightmap;
 pub mod mapping;
+mod mem;
 pub mod normal;
 pub mod texel;
 pub mod trace;

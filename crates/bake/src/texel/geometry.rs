@@ -165,6 +165,24 @@ impl Geometry {
             materials,
             degenerate: 0,
         };
+        // Every triangle's slot up front (degenerate ones are few): no copies
+        // while the arrays grow (a 326k-triangle mesh moved 50 MB in them).
+        let tris: usize = scene
+            .instances
+            .iter()
+            .flat_map(|inst| &scene.meshes[inst.mesh].primitives)
+            .map(|p| p.triangles.len())
+            .sum();
+        g.positions.reserve(tris);
+        g.shading.reserve(tris);
+        g.uv1.reserve(tris);
+        g.source.reserve(tris);
+        g.area.reserve(tris);
+        crate::mem::huge_pages(&g.positions);
+        crate::mem::huge_pages(&g.shading);
+        crate::mem::huge_pages(&g.uv1);
+        crate::mem::huge_pages(&g.source);
+        crate::mem::huge_pages(&g.area);
         for (ii, inst) in scene.instances.iter().enumerate() {
             let m3 = DMat3::from_mat4(inst.world);
             let flip = m3.determinant() < 0.0;

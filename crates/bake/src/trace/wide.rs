@@ -490,6 +490,8 @@ impl Bvh4 {
         // nothing) instead of growing by copies.
         self.nodes.reserve(n2.len() / 2);
         self.packets.reserve(n2.len().div_ceil(2));
+        crate::mem::huge_pages(&self.nodes);
+        crate::mem::huge_pages(&self.packets);
         // (binary node, slot in `nodes` to fill).
         self.nodes.push(Self::empty_node());
         let mut work = vec![(0usize, 0usize)];
