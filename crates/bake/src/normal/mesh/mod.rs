@@ -197,33 +197,26 @@ pub enum Scoped {
 /// rest of the outputs.
 pub type NormalPart = Part<TexelOut, super::NormalPartSettings>;
 
-/// Bake `high` onto `low`'s TEXCOORD_0 layout, for the texels `which` asks for.
-pub fn bake_scoped(
-    high: &Scene,
-    low: &Scene,
-    cage: Option<&Scene>,
-    s: &MeshSettings,
-    which: Texels,
-    progress: &dyn Progress,
-) -> Result<Scoped, BakeError> {
-    s.validate()?;
-    // 1. The low-poly's tangents, and all three meshes in one bake frame.
+/// The low-poly side of a high → low bake.
+struct Low {
+    tangents: Tangents,
+    lg: Geometry,
+    cage_tris: Option<Vec<[Vec3; 3]>>,
+    /// Texels of the low-poly's TEXCOORD_0 layout.
+    raster: AtlasRaster,
+    warnings: Vec<String>,
+}
+
+/// Stages 1 and 2 for the low-poly: its tangents, its triangles (and the
+/// cage's) in the bake frame, and the texels of its TEXCOORD_0 layout.
+fn prepare_low(low: &Scene, cage: Option<&Scene>, frame: Frame, res: u32) -> Result<Low, BakeError> {
     let tangents = frames::low_poly_tangents(low)?;
-    let mut scenes = vec![high, low];
-    scenes.extend(cage);
-    let frame = Frame::enclosing(&scenes);
-    let hg = Geometry::build_in(high, frame);
-    if hg.is_empty() {
-        return Err(BakeError::Empty(high.path.clone()));
-    }
     let lg = Geometry::build_in(low, frame);
     if lg.is_empty() {
         return Err(BakeError::Empty(low.path.clone()));
     }
     let cage_tris = cage.map(|c| cage_triangles(c, frame, &lg)).transpose()?;
-    let tracer = Tracer::build(&hg.positions);
     // 2. Texels of the low-poly's TEXCOORD_0 layout.
-    let res = s.resolution;
     let by_instance: Vec<Vec<u32>> = {
         let mut v = vec![Vec::new(); low.instances.len()];
         for (i, src) in lg.source.iter().enumerate() {
@@ -240,6 +233,47 @@ pub fn bake_scoped(
             raster.overlapping_texels
         ));
     }
+    Ok(Low {
+        tangents,
+        lg,
+        cage_tris,
+        raster,
+        warnings,
+    })
+}
+
+/// Bake `high` onto `low`'s TEXCOORD_0 layout, for the texels `which` asks for.
+pub fn bake_scoped(
+    high: &Scene,
+    low: &Scene,
+    cage: Option<&Scene>,
+    s: &MeshSettings,
+    which: Texels,
+    progress: &dyn Progress,
+) -> Result<Scoped, BakeError> {
+    s.validate()?;
+    // 1. All three meshes in one bake frame; the low-poly side first (its
+    // errors before the BVH build). A merge of shards' parts traces nothing, so
+    // it builds no BVH.
+    let mut scenes = vec![high, low];
+    scenes.extend(cage);
+    let frame = Frame::enclosing(&scenes);
+    let Low {
+        tangents,
+        lg,
+        cage_tris,
+        raster,
+        warnings,
+    } = prepare_low(low, cage, frame, s.resolution)?;
+    let hg = Geometry::build_in(high, frame);
+    if hg.is_empty() {
+        return Err(BakeError::Empty(high.path.clone()));
+    }
+    let traced: &[[Vec3; 3]] = match which {
+        Texels::Merged(_) => &[],
+        _ => &hg.positions,
+    };
+    let tracer = Tracer::build(traced);
     // 3. Every texel: search, frame, AO.
     let (lo, hi) = hg
         .positions
