@@ -165,7 +165,12 @@ impl Tracer {
     /// Rays pass through the others (Kiln's non-shadow-casting instances).
     pub fn build_subset(all: &[[Vec3; 3]], keep: impl Fn(usize) -> bool) -> Tracer {
         let ids: Vec<u32> = (0..all.len() as u32).filter(|&i| keep(i as usize)).collect();
-        let tris: Vec<[Vec3; 3]> = ids.iter().map(|&i| all[i as usize]).collect();
+        // A copy only of a true subset (a 326k-triangle mesh's is 12 MB).
+        let tris: std::borrow::Cow<[[Vec3; 3]]> = if ids.len() == all.len() {
+            all.into()
+        } else {
+            ids.iter().map(|&i| all[i as usize]).collect::<Vec<_>>().into()
+        };
         if tris.is_empty() {
             return Tracer { bvh: None, len: 0 };
         }

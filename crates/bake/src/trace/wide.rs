@@ -357,17 +357,15 @@ impl Bvh4 {
     /// widens each box.
     pub fn build(tris: &[[glam::Vec3; 3]], ids: &[u32], pad: impl Fn(Vec3A, Vec3A) -> Aabb) -> Bvh4 {
         debug_assert!(!tris.is_empty() && tris.len() == ids.len());
-        let ot: Vec<Triangle> = tris
-            .iter()
-            .map(|t| Triangle {
-                v0: t[0].into(),
-                v1: t[1].into(),
-                v2: t[2].into(),
-            })
-            .collect();
         // Pre-split boxes of large triangles (each piece's box is tight around the
         // triangle's part inside it), then pad every piece.
-        let mut boxes: Vec<Aabb> = ot.iter().map(Triangle::aabb).collect();
+        let mut boxes: Vec<Aabb> = tris
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(Vec3A::from);
+                Aabb::new(a.min(b).min(c), a.max(b).max(c))
+            })
+            .collect();
         let mut refs: Vec<u32> = (0..tris.len() as u32).collect();
         let (mut largest, mut mean) = (0.0f32, 0.0f64);
         for b in &boxes {
@@ -375,10 +373,23 @@ impl Bvh4 {
             mean += b.half_area() as f64;
         }
         mean /= boxes.len() as f64;
-        if largest.is_finite() && mean.is_finite() {
+        // obvhs considers only boxes of at least three times the mean half area:
+        // without one (an even mesh) there is nothing to split, and no copy of
+        // the triangles to make for it.
+        if largest.is_finite() && mean.is_finite() && largest as f64 >= 3.0 * mean {
+            let ot: Vec<Triangle> = tris
+                .iter()
+                .map(|t| Triangle {
+                    v0: t[0].into(),
+                    v1: t[1].into(),
+                    v2: t[2].into(),
+                })
+                .collect();
             obvhs::splits::split_aabbs_preset(&mut boxes, &mut refs, &ot, mean as f32, largest);
         }
-        let boxes: Vec<Aabb> = boxes.iter().map(|b| pad(b.min, b.max)).collect();
+        for b in &mut boxes {
+            *b = pad(b.min, b.max);
+        }
         let p = BvhBuildParams::medium_build();
         let mut bvh2 = obvhs::ploc::PlocBuilder::with_capacity(boxes.len()).build(
             p.ploc_search_distance,
