@@ -373,10 +373,10 @@ impl Bvh4 {
             mean += b.half_area() as f64;
         }
         mean /= boxes.len() as f64;
-        // obvhs considers only boxes of at least three times the mean half area:
-        // without one (an even mesh) there is nothing to split, and no copy of
-        // the triangles to make for it.
-        if largest.is_finite() && mean.is_finite() && largest as f64 >= 3.0 * mean {
+        // obvhs considers only boxes over three times the mean half area (its
+        // own test, in f32): without one (an even mesh) there is nothing to
+        // split, and no copy of the triangles to make for it.
+        if largest.is_finite() && mean.is_finite() && largest > mean as f32 * 3.0 {
             let ot: Vec<Triangle> = tris
                 .iter()
                 .map(|t| Triangle {
