@@ -10,6 +10,8 @@
 //!   Self-Intersection", Ray Tracing Gems ch. 6 (2019): the offset grows with the
 //!   coordinate's magnitude (a fixed number of ulps), so it works at any scale.
 
+#[cfg(feature = "ray-log")]
+pub mod log;
 pub mod sample;
 mod wide;
 
@@ -192,6 +194,20 @@ impl Tracer {
     /// length; the returned `t` is in its units.
     #[inline]
     pub fn closest_hit(&self, origin: Vec3, dir: Vec3, tmax: f32) -> Option<Hit> {
+        let hit = self.closest_hit_unlogged(origin, dir, tmax);
+        #[cfg(feature = "ray-log")]
+        log::record(|| log::LoggedRay {
+            origin,
+            dir,
+            tmax,
+            occlusion: false,
+            answer: hit.map_or(u32::MAX, |h| h.tri),
+        });
+        hit
+    }
+
+    #[inline(always)]
+    fn closest_hit_unlogged(&self, origin: Vec3, dir: Vec3, tmax: f32) -> Option<Hit> {
         let bvh = self.bvh.as_ref()?;
         let (d, len) = traversal_dir(dir)?;
         let h = bvh.closest(Vec3A::from(origin), d, tmax * len)?;
@@ -234,6 +250,20 @@ impl Tracer {
     /// True when anything lies on the open segment `origin + t·dir`, `t` in (0, `tmax`).
     #[inline]
     pub fn occluded(&self, origin: Vec3, dir: Vec3, tmax: f32) -> bool {
+        let blocked = self.occluded_unlogged(origin, dir, tmax);
+        #[cfg(feature = "ray-log")]
+        log::record(|| log::LoggedRay {
+            origin,
+            dir,
+            tmax,
+            occlusion: true,
+            answer: blocked as u32,
+        });
+        blocked
+    }
+
+    #[inline(always)]
+    fn occluded_unlogged(&self, origin: Vec3, dir: Vec3, tmax: f32) -> bool {
         let Some(bvh) = self.bvh.as_ref() else {
             return false;
         };
