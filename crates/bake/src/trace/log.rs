@@ -3,9 +3,10 @@
 //! bake's throughput with the tracer's on the same rays (`kiln-bench replay`).
 //!
 //! Off until [`start`]: each query then pays one relaxed atomic load. Each
-//! thread appends to its own buffer; [`take`] gathers them (on the caller and
-//! on every rayon worker), so the gathered order follows the threads, not the
-//! texels: the record is for timing, never for results.
+//! thread appends to its own buffer; [`take`] gathers them (the caller's and
+//! those of every worker of the rayon pool it runs in: bake in that pool), so
+//! the gathered order follows the threads, not the texels: the record is for
+//! timing, never for results.
 
 use glam::Vec3;
 use std::cell::RefCell;
