@@ -151,6 +151,111 @@ fn sphere_scene_with(
     (scene, t.elapsed().as_secs_f64())
 }
 
+/// A fractal heightfield of `n`×`n` quads (2·n² triangles) over [−1, 1]², heights
+/// a sum of five octaves of sines (amplitude 0.15 at the largest), as the
+/// terrain of issue 11's Embree figures.
+fn terrain_scene(dir: &std::path::Path, n: u32) -> kiln_scene::Scene {
+    let mut s = kiln_fixtures::Scene::default();
+    let m = s.material("grey", [0.5; 3], [0.0; 3]);
+    let mut p = kiln_fixtures::Prim {
+        material: m,
+        ..Default::default()
+    };
+    let height = |x: f32, z: f32| {
+        let (mut h, mut a, mut f) = (0.0f32, 0.15f32, 2.0f32);
+        for o in 0..5 {
+            let ph = o as f32 * 1.7;
+            h += a * (f * x + ph).sin() * (f * 1.3 * z - ph).cos();
+            a *= 0.5;
+            f *= 2.1;
+        }
+        h
+    };
+    let step = 2.0 / n as f32;
+    for j in 0..=n {
+        for i in 0..=n {
+            let (x, z) = (-1.0 + i as f32 * step, -1.0 + j as f32 * step);
+            p.positions.push(Vec3::new(x, height(x, z), z));
+            let (dx, dz) = (
+                height(x + 1e-3, z) - height(x - 1e-3, z),
+                height(x, z + 1e-3) - height(x, z - 1e-3),
+            );
+            p.normals.push(Vec3::new(-dx, 2e-3, -dz).normalize());
+            let uv = glam::Vec2::new(i as f32, j as f32) / n as f32;
+            p.uv0.push(uv);
+            p.chart_uv.push(uv * 2.0);
+            p.chart.push(0);
+        }
+    }
+    for j in 0..n {
+        for i in 0..n {
+            let v = j * (n + 1) + i;
+            p.indices.extend([v, v + n + 1, v + 1, v + 1, v + n + 1, v + n + 2]);
+        }
+    }
+    let mesh = s.mesh("terrain", vec![p]);
+    s.node("terrain", mesh, Vec3::ZERO);
+    let path = dir.join("terrain.glb");
+    s.write(&path, kiln_fixtures::Container::Glb).expect("write");
+    kiln_scene::load(&path).expect("load")
+}
+
+/// Closest-hit rays per second (M), median of `repeat` runs, for a pinhole
+/// camera's 1024² primary rays over the scene's bake frame (from above and in
+/// front, 60° field of view, in scanline order: coherent, as a renderer's
+/// first hits), then for one cosine-distributed diffuse bounce from each of
+/// those hits, in the same order.
+fn camera_rays(scene: &kiln_scene::Scene, repeat: usize) -> (f64, f64) {
+    use kiln_bake::trace::sample::{TexelSampler, cosine_hemisphere, onb};
+    use rayon::prelude::*;
+    let geom = kiln_bake::texel::geometry::Geometry::build(scene);
+    let tracer = kiln_bake::trace::Tracer::build(&geom.positions);
+    let (w, h) = (1024u32, 1024u32);
+    let eye = Vec3::new(0.0, 0.45, -0.75);
+    let fwd = (Vec3::new(0.0, -0.05, 0.1) - eye).normalize();
+    let right = fwd.cross(Vec3::Y).normalize();
+    let up = right.cross(fwd);
+    let tan = (30.0f32).to_radians().tan();
+    let primary: Vec<Vec3> = (0..w * h)
+        .map(|i| {
+            let (x, y) = (i % w, i / w);
+            let sx = (2.0 * (x as f32 + 0.5) / w as f32 - 1.0) * tan;
+            let sy = (1.0 - 2.0 * (y as f32 + 0.5) / h as f32) * tan;
+            (fwd + right * sx + up * sy).normalize()
+        })
+        .collect();
+    let rate = |rays: &[(Vec3, Vec3)]| {
+        let mut v = Vec::new();
+        for _ in 0..repeat.max(1) {
+            let t = Instant::now();
+            let hits: usize = rays
+                .par_chunks(1024)
+                .map(|c| c.iter().filter(|(o, d)| tracer.closest_hit(*o, *d, f32::INFINITY).is_some()).count())
+                .sum();
+            v.push(rays.len() as f64 / t.elapsed().as_secs_f64() / 1e6);
+            assert!(hits > 0, "the rays meet the scene");
+        }
+        median(v)
+    };
+    let camera: Vec<(Vec3, Vec3)> = primary.iter().map(|&d| (eye, d)).collect();
+    let cam = rate(&camera);
+    // One bounce from each first hit, in pixel order.
+    let bounce: Vec<(Vec3, Vec3)> = camera
+        .par_iter()
+        .enumerate()
+        .filter_map(|(i, &(o, d))| {
+            let hit = tracer.closest_hit(o, d, f32::INFINITY)?;
+            let (p, n) = geom.surface(hit.tri, hit.b1, hit.b2);
+            let ng = geom.shading[hit.tri as usize].ng;
+            let (n, ng) = if ng.dot(d) > 0.0 { (-n, -ng) } else { (n, ng) };
+            let l = cosine_hemisphere(TexelSampler::new(3, 0, i as u32, 0).get_2d(0, 0));
+            let (t, b) = onb(n);
+            Some((kiln_bake::trace::offset_ray_origin(p, ng), t * l.x + b * l.y + n * l.z))
+        })
+        .collect();
+    (cam, rate(&bounce))
+}
+
 /// `kiln-bench normal-mesh [--segments N] [--resolution R] [--samples S] [--ao A]`:
 /// a bumpy sphere of 2·N·(N/2 − 1) triangles (default N = 1024: 1.05M) baked onto
 /// a 64×32 low-poly sphere's 2048² layout, with A ambient-occlusion rays per
@@ -285,21 +390,33 @@ fn raw_bvh(scene: &kiln_scene::Scene, repeat: usize) -> (Vec<f64>, Vec<f64>, usi
     (closest, occl, geom.len())
 }
 
-/// `kiln-bench raw [SCENE] [--repeat N]`: [`raw_bvh`] alone, with Mrays/s per thread.
+/// `kiln-bench raw [SCENE | --terrain N] [--repeat N]`: [`raw_bvh`] alone, with
+/// Mrays/s per thread; `--terrain N` traces a generated heightfield of 2·N²
+/// triangles instead (N = 708: 1.0M, the size of issue 11's Embree figures)
+/// and adds a camera's primary rays ([`camera_rays`]).
 fn raw(args: &[String]) {
     let mut scene_path = "fixtures/demo/demo.gltf".to_string();
     let mut repeat = 5usize;
+    let mut terrain: Option<u32> = None;
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {
             "--repeat" => repeat = it.next().and_then(|v| v.parse().ok()).expect("--repeat N"),
+            "--terrain" => terrain = Some(it.next().and_then(|v| v.parse().ok()).expect("--terrain N")),
             s => scene_path = s.to_string(),
         }
     }
-    let scene = kiln_scene::load(scene_path.as_ref()).unwrap_or_else(|e| {
-        eprintln!("kiln-bench: {e}");
-        std::process::exit(1);
-    });
+    let dir = tempfile::tempdir().expect("temp dir");
+    let scene = match terrain {
+        Some(n) => {
+            scene_path = format!("terrain of {} triangles", 2 * n as u64 * n as u64);
+            terrain_scene(dir.path(), n)
+        }
+        None => kiln_scene::load(scene_path.as_ref()).unwrap_or_else(|e| {
+            eprintln!("kiln-bench: {e}");
+            std::process::exit(1);
+        }),
+    };
     let t = Instant::now();
     let (closest, occl, tris) = raw_bvh(&scene, repeat);
     let threads = rayon::current_num_threads() as f64;
@@ -310,6 +427,14 @@ fn raw(args: &[String]) {
         o / threads,
         t.elapsed().as_secs_f64()
     );
+    if terrain.is_some() {
+        let (cam, bounce) = camera_rays(&scene, repeat);
+        println!(
+            "camera: 1024² primary rays, closest hit {cam:.2} Mrays/s ({:.2}/thread); one diffuse bounce from each first hit, in pixel order: {bounce:.2} ({:.2}/thread); medians of {repeat}",
+            cam / threads,
+            bounce / threads
+        );
+    }
 }
 
 /// `kiln-bench replay [SCENE] [--resolution N] [--samples N] [--repeat N]
@@ -742,7 +867,7 @@ fn main() {
             eprintln!("       kiln-bench normal-height [--size N] [--repeat N]");
             eprintln!("       kiln-bench normal-mesh [--segments N] [--resolution R] [--samples S] [--ao A]");
             eprintln!("       kiln-bench unwrap [--segments N] [--resolution R] [--repeat N]");
-            eprintln!("       kiln-bench raw [SCENE] [--repeat N]");
+            eprintln!("       kiln-bench raw [SCENE | --terrain N] [--repeat N]");
             eprintln!(
                 "       kiln-bench replay [SCENE] [--resolution N] [--samples N] [--repeat N] [--estimator path|cache] [--denoise on|off]"
             );
