@@ -230,7 +230,11 @@ fn camera_rays(scene: &kiln_scene::Scene, repeat: usize) -> (f64, f64) {
             let t = Instant::now();
             let hits: usize = rays
                 .par_chunks(1024)
-                .map(|c| c.iter().filter(|(o, d)| tracer.closest_hit(*o, *d, f32::INFINITY).is_some()).count())
+                .map(|c| {
+                    c.iter()
+                        .filter(|(o, d)| tracer.closest_hit(*o, *d, f32::INFINITY).is_some())
+                        .count()
+                })
                 .sum();
             v.push(rays.len() as f64 / t.elapsed().as_secs_f64() / 1e6);
             assert!(hits > 0, "the rays meet the scene");
