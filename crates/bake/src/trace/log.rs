@@ -1,6 +1,6 @@
 //! A record of the rays a bake traces (feature `ray-log`), so that a benchmark
 //! can replay exactly those rays through the tracer alone and compare the
-//! bake's throughput with the tracer's on the same rays (`kiln-bench replay`).
+//! bake's throughput with the tracer's on the same rays (`kiln-replay`).
 //!
 //! Off until [`start`]: each query then pays one relaxed atomic load. Each
 //! thread appends to its own buffer; [`take`] gathers them (the caller's and

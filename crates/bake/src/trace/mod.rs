@@ -206,7 +206,9 @@ impl Tracer {
         hit
     }
 
-    #[inline(always)]
+    // `inline`, not `always`: LLVM then keeps the traversal out of line, the
+    // same code as before the log's wrapper existed.
+    #[inline]
     fn closest_hit_unlogged(&self, origin: Vec3, dir: Vec3, tmax: f32) -> Option<Hit> {
         let bvh = self.bvh.as_ref()?;
         let (d, len) = traversal_dir(dir)?;
@@ -262,7 +264,7 @@ impl Tracer {
         blocked
     }
 
-    #[inline(always)]
+    #[inline]
     fn occluded_unlogged(&self, origin: Vec3, dir: Vec3, tmax: f32) -> bool {
         let Some(bvh) = self.bvh.as_ref() else {
             return false;
