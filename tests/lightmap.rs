@@ -353,6 +353,70 @@ fn sealed_room_does_not_leak_sun_or_sky() {
     }
 }
 
+#[test]
+fn a_room_of_bare_faces_stays_dark_along_its_edges() {
+    // A closed room of six single-sided quads facing in, of no thickness, meeting
+    // edge to edge (integer corners, so the shared edges are exact), with sun and
+    // sky outside and no light inside: every texel, valid or filled, must be
+    // exactly zero. The texels along the room's edges are the hard ones: a chart
+    // ends on the neighbouring face's plane, so their sample points lie on that
+    // plane, where a ray leaving the point crosses the face or not by rounding,
+    // unless unocclusion moves the point off the face (its rays start a
+    // hundredth of a texel behind the point). The mechanism is tested on its own
+    // (`unocclusion_moves_points_on_a_wall_plane_off_the_wall`); this room held
+    // before it too, and holds the whole bake, with the cache and the denoiser,
+    // to no light at all.
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = Scene::default();
+    let white = s.material("white", [0.7, 0.7, 0.7], [0.0; 3]);
+    let mut room = Prim {
+        material: white,
+        ..Default::default()
+    };
+    room.cuboid(Vec3::new(0.0, 1.0, 0.0), Vec3::ONE, true);
+    let mesh = s.mesh("room", vec![room]);
+    let node = s.node("room", mesh, Vec3::ZERO);
+    // Turned and moved off the grid, so that the corners' coordinates round.
+    s.nodes[node].matrix = Some(
+        Mat4::from_scale_rotation_translation(
+            Vec3::splat(0.75),
+            Quat::from_rotation_y(0.3),
+            Vec3::new(0.123, -0.375, -0.377),
+        )
+        .to_cols_array(),
+    );
+    s.light(
+        "sun",
+        Light::Directional {
+            color: [1.0; 3],
+            intensity: 10.0,
+        },
+        Vec3::new(0.0, 10.0, 0.0),
+        Vec3::new(0.5, -0.7, 0.3),
+    );
+    s.pack(64, 2);
+    let path = write_scene(&s, dir.path(), "room.gltf");
+    for (name, args) in [
+        (
+            "unbiased",
+            unbiased(&["--resolution", "64", "--samples", "16", "--bounces", "2"]),
+        ),
+        (
+            "default",
+            vec!["--resolution", "64", "--samples", "16", "--bounces", "2"],
+        ),
+    ] {
+        let mut args = args.to_vec();
+        args.extend(["--sky", "0.3,0.4,0.6"]);
+        let bake = bake_ok(&path, &dir.path().join(name), &args);
+        let lit: Vec<usize> = (bake.atlases[0].texels.iter().enumerate())
+            .filter(|(_, t)| rgb(**t) != Vec3::ZERO)
+            .map(|(i, _)| i)
+            .collect();
+        assert!(lit.is_empty(), "{name}: light inside the room at texels {lit:?}");
+    }
+}
+
 fn check_sealed_room(s: &Scene, floor: usize, bake: &kiln_runtime::Bake, estimator: &str) {
     let lm = &bake.atlases[0].texels;
     let texel = 6.0 / {

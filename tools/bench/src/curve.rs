@@ -135,13 +135,19 @@ pub(crate) fn mean_bias(b: &LightmapBake, r: &[Option<Vec3>]) -> f64 {
     d / sr.max(1e-30)
 }
 
+/// What an unbiased bake converges to, as far as the cached references know:
+/// raise it with any change that moves that answer, so that references baked
+/// before it are not reused. 2: unocclusion rays start behind the sample point
+/// (points on a neighbouring face's plane no longer leak light by rounding).
+const REFERENCE_REVISION: u32 = 2;
+
 /// A converged reference bake, cached under target/bench-reference (keyed by the
-/// scene's name, the settings and the bytes of its fixture file) so that reruns
-/// of the curve skip it.
+/// scene's name, the settings, the bytes of its fixture file and
+/// [`REFERENCE_REVISION`]) so that reruns of the curve skip it.
 fn cached_reference(name: &str, fixture: &Path, scene: &kiln_scene::Scene, s: &LightmapSettings) -> Reference {
     let bytes = std::fs::read(fixture).unwrap_or_default();
     let key = format!(
-        "{name}-{}-{}spp-{}b-seed{}-{}-{:016x}",
+        "{name}-r{REFERENCE_REVISION}-{}-{}spp-{}b-seed{}-{}-{:016x}",
         s.resolution,
         s.samples,
         s.bounces,

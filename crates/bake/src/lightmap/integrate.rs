@@ -14,10 +14,11 @@
 //!
 //! Before sampling, the texel's point is *unoccluded* (Godot 4 LightmapGI's
 //! `_unocclude`): short rays in the tangent plane that hit a back face within a
-//! texel mean the point lies inside geometry (a floor running under a wall), so it
-//! moves out past that face. A texel whose first-bounce rays still see more than
-//! [`MAX_BACKFACE_FRACTION`] back faces is invalid (Unity's texel validity) and is
-//! refilled from valid neighbours of its chart by the dilation stage.
+//! texel mean the point lies inside geometry (a floor running under a wall), or
+//! on a face's plane (a floor ending at a wall), so it moves out past that face.
+//! A texel whose first-bounce rays still see more than [`MAX_BACKFACE_FRACTION`]
+//! back faces is invalid (Unity's texel validity) and is refilled from valid
+//! neighbours of its chart by the dilation stage.
 
 use super::cache::RadianceCache;
 use super::directional::L1;
@@ -34,6 +35,13 @@ use std::f32::consts::{FRAC_1_PI, PI};
 /// Above this fraction of first-hit back faces a texel is invalid (Unity's default
 /// "backface tolerance" of 90 % front faces).
 pub const MAX_BACKFACE_FRACTION: f32 = 0.1;
+
+/// How far behind a texel's sample point, in texels, its unocclusion rays start
+/// (see [`unocclude`]). It equals the distance a moved point ends up in front of
+/// the face it moved past, so the lead changes only points nearer than that to a
+/// face behind them (on its plane, or rounded behind it): they move to that
+/// distance. Points farther off are untouched.
+const UNOCCLUDE_LEAD: f32 = 0.01;
 
 /// Everything the integrator reads; shared by all threads.
 pub struct Context<'a> {
@@ -442,6 +450,46 @@ fn power_heuristic(pa: f32, pb: f32) -> f32 {
     }
 }
 
+/// Move a texel's sample point out of geometry it lies inside (see module
+/// docs); and whether any of its rays met anything at all.
+///
+/// Each ray starts [`UNOCCLUDE_LEAD`] of a texel behind the point, so that a
+/// point lying on another surface's plane (a floor texel at the foot of a
+/// wall, its sample point on the wall's plane) meets that surface's back face
+/// at a distance the tracer resolves, instead of at t ≈ 0, where rounding
+/// decided hit or miss. Such points then always move off the wall; before,
+/// a change in the last bit of a ray direction flipped the decision along
+/// the demo's floor–wall corners, and with it those texels' light by up to
+/// 4× (hemisphere rays leaving a point on the wall's plane cross the wall
+/// or not by rounding as well).
+fn unocclude(tracer: &Tracer, geom: &Geometry, v: Vertex, texel_size: f32, rays: &mut u64) -> (Option<Vec3>, bool) {
+    let (t, b) = onb(v.ng);
+    let origin = offset_ray_origin(v.p, v.ng);
+    let lead = UNOCCLUDE_LEAD * texel_size;
+    let reach = 0.75 * texel_size;
+    let mut best: Option<(f32, Vec3, Vec3)> = None;
+    let mut near = false;
+    for k in 0..8 {
+        let (s, c) = (k as f32 * PI / 4.0).sin_cos();
+        let dir = t * c + b * s;
+        *rays += 1;
+        if let Some(h) = tracer.closest_hit(origin - dir * lead, dir, lead + reach) {
+            near = true;
+            let sh = &geom.shading[h.tri as usize];
+            let single = !geom.materials[sh.material as usize].double_sided;
+            if single && dir.dot(sh.ng) > 0.0 && best.is_none_or(|(bt, _, _)| h.t < bt) {
+                best = Some((h.t, dir, sh.ng));
+            }
+        }
+    }
+    let moved = best.map(|(t, dir, ng)| {
+        // Just past the back face, a hundredth of a texel into open space.
+        let p = origin + dir * (t - lead) + ng * (0.01 * texel_size);
+        offset_ray_origin(p, ng)
+    });
+    (moved, near)
+}
+
 /// A shading point: position, shading normal and geometric normal on the side the
 /// light arrives from.
 #[derive(Debug, Clone, Copy)]
@@ -474,33 +522,10 @@ impl Context<'_> {
         m.emission * self.texture(m.emission_texture, self.geom.uv0(tri, b1, b2))
     }
 
-    /// Move a texel's sample point out of geometry it lies inside (see module
-    /// docs); and whether any of its rays met anything at all.
+    /// Move a texel's sample point out of geometry it lies inside (see
+    /// [`unocclude`]).
     fn unocclude(&self, v: Vertex, texel_size: f32, rays: &mut u64) -> (Option<Vec3>, bool) {
-        let (t, b) = onb(v.ng);
-        let origin = offset_ray_origin(v.p, v.ng);
-        let reach = 0.75 * texel_size;
-        let mut best: Option<(f32, Vec3, Vec3)> = None;
-        let mut near = false;
-        for k in 0..8 {
-            let (s, c) = (k as f32 * PI / 4.0).sin_cos();
-            let dir = t * c + b * s;
-            *rays += 1;
-            if let Some(h) = self.tracer.closest_hit(origin, dir, reach) {
-                near = true;
-                let sh = &self.geom.shading[h.tri as usize];
-                let single = !self.geom.materials[sh.material as usize].double_sided;
-                if single && dir.dot(sh.ng) > 0.0 && best.is_none_or(|(bt, _, _)| h.t < bt) {
-                    best = Some((h.t, dir, sh.ng));
-                }
-            }
-        }
-        let moved = best.map(|(t, dir, ng)| {
-            // Just past the back face, a hundredth of a texel into open space.
-            let p = origin + dir * t + ng * (0.01 * texel_size);
-            offset_ray_origin(p, ng)
-        });
-        (moved, near)
+        unocclude(self.tracer, self.geom, v, texel_size, rays)
     }
 
     /// Next-event estimation of every punctual light at `v` (shadow rays from
@@ -1073,6 +1098,92 @@ impl Context<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn unocclusion_moves_points_on_a_wall_plane_off_the_wall() {
+        // A floor (y = 0, facing up) ending at a wall (z = −1, facing +z, into
+        // the room), both single-sided; points along their shared edge, which lie
+        // on the wall's plane, as the sample points of floor texels at the foot
+        // of the wall do. Every one must move into the room (z > −1), or
+        // hemisphere rays leaving it cross the wall by rounding and bring in
+        // light from outside. With the rays starting at the point itself
+        // (UNOCCLUDE_LEAD = 0), 41 of these 200 points stayed on the plane.
+        use glam::{DMat4, Vec2};
+        use kiln_scene::{Instance, Mesh, Primitive, Scene, SourceFormat};
+        let quad = |c: [Vec3; 4]| Primitive {
+            positions: c.to_vec(),
+            normals: None,
+            uv0: None,
+            uv1: Some(vec![Vec2::ZERO, Vec2::X, Vec2::ONE, Vec2::Y]),
+            tangents: None,
+            triangles: vec![[0, 1, 2], [0, 2, 3]],
+            material: None,
+        };
+        let floor = quad([
+            Vec3::new(-1.0, 0.0, 1.0),
+            Vec3::new(1.0, 0.0, 1.0),
+            Vec3::new(1.0, 0.0, -1.0),
+            Vec3::new(-1.0, 0.0, -1.0),
+        ]);
+        let wall = quad([
+            Vec3::new(-1.0, 0.0, -1.0),
+            Vec3::new(1.0, 0.0, -1.0),
+            Vec3::new(1.0, 2.0, -1.0),
+            Vec3::new(-1.0, 2.0, -1.0),
+        ]);
+        // A world matrix off the grid, so that coordinates round.
+        let world = DMat4::from_scale_rotation_translation(
+            glam::DVec3::splat(0.75),
+            glam::DQuat::from_rotation_y(0.3),
+            glam::DVec3::new(0.123, -0.375, -0.377),
+        );
+        let scene = Scene {
+            path: "corner.gltf".into(),
+            format: SourceFormat::Gltf,
+            meshes: vec![Mesh {
+                name: "corner".into(),
+                primitives: vec![floor, wall],
+            }],
+            instances: vec![Instance {
+                node: 0,
+                name: "corner".into(),
+                mesh: 0,
+                world,
+                flags: Default::default(),
+            }],
+            materials: vec![],
+            textures: vec![],
+            lights: vec![],
+            cameras: vec![],
+            reflection_probes: vec![],
+            light_probes: vec![],
+            files: vec![],
+            warnings: vec![],
+        };
+        let geom = Geometry::build(&scene);
+        let tracer = Tracer::build(&geom.positions);
+        // The floor's two triangles come first; its edge at z = −1 (the third
+        // vertex of each) is the wall's foot, and its first vertex is in the room.
+        let tri = &geom.positions;
+        let (edge0, edge1, inside) = (tri[0][2], tri[1][2], tri[0][0]);
+        let (up, into_room) = (geom.shading[0].ng, geom.shading[2].ng);
+        assert!(into_room.dot(inside - edge0) > 0.0, "the wall faces the room");
+        let texel = 0.01 * (edge1 - edge0).length();
+        let mut stayed = 0;
+        for i in 0..200 {
+            let f = (i as f32 + 0.5) / 200.0;
+            let p = edge0 + (edge1 - edge0) * f;
+            let (moved, _) = unocclude(&tracer, &geom, Vertex { p, n: up, ng: up }, texel, &mut 0);
+            match moved {
+                Some(q) => assert!(
+                    (q - p).dot(into_room) > 0.005 * texel && (q - p).length() < 0.05 * texel,
+                    "point {i} moved to {q} from {p}"
+                ),
+                None => stayed += 1,
+            }
+        }
+        assert_eq!(stayed, 0, "points left on the wall's plane");
+    }
 
     #[test]
     fn onb_is_orthonormal() {
