@@ -274,6 +274,19 @@ fn emissive_sphere_over_plane_matches_the_sphere_form_factor() {
     }
 }
 
+/// The sealed rooms' sun: a directional light of 10 from above, at a slant.
+fn outside_sun(s: &mut Scene) {
+    s.light(
+        "sun",
+        Light::Directional {
+            color: [1.0; 3],
+            intensity: 10.0,
+        },
+        Vec3::new(0.0, 10.0, 0.0),
+        Vec3::new(0.5, -0.7, 0.3),
+    );
+}
+
 /// A 2 m room of 2 cm walls (closed boxes) on a 6 m floor that runs under the
 /// walls to a sunlit outside; the walls reach 10 cm below the floor.
 fn sealed_room(wall: f32) -> (Scene, usize) {
@@ -301,15 +314,7 @@ fn sealed_room(wall: f32) -> (Scene, usize) {
     );
     let wmesh = s.mesh("walls", vec![walls]);
     s.node("walls", wmesh, Vec3::ZERO);
-    s.light(
-        "sun",
-        Light::Directional {
-            color: [1.0; 3],
-            intensity: 10.0,
-        },
-        Vec3::new(0.0, 10.0, 0.0),
-        Vec3::new(0.5, -0.7, 0.3),
-    );
+    outside_sun(&mut s);
     s.pack(128, 2);
     (s, floor)
 }
@@ -385,15 +390,7 @@ fn a_room_of_bare_faces_stays_dark_along_its_edges() {
         )
         .to_cols_array(),
     );
-    s.light(
-        "sun",
-        Light::Directional {
-            color: [1.0; 3],
-            intensity: 10.0,
-        },
-        Vec3::new(0.0, 10.0, 0.0),
-        Vec3::new(0.5, -0.7, 0.3),
-    );
+    outside_sun(&mut s);
     s.pack(64, 2);
     let path = write_scene(&s, dir.path(), "room.gltf");
     for (name, args) in [

@@ -43,3 +43,37 @@ pub use lightmap::{
     SkippedNode, Timings, bake_lightmap, plan_layout,
 };
 pub use texel::driver::{NoProgress, Progress};
+
+/// Scenes built in unit tests.
+#[cfg(test)]
+mod test_scene {
+    use glam::DMat4;
+    use kiln_scene::{Instance, Mesh, Primitive, Scene, SourceFormat};
+
+    /// One mesh of `prims` (default material) in one instance placed by `world`.
+    pub fn scene_of(prims: Vec<Primitive>, world: DMat4) -> Scene {
+        Scene {
+            path: "test.gltf".into(),
+            format: SourceFormat::Gltf,
+            meshes: vec![Mesh {
+                name: "m".into(),
+                primitives: prims,
+            }],
+            instances: vec![Instance {
+                node: 0,
+                name: "n".into(),
+                mesh: 0,
+                world,
+                flags: Default::default(),
+            }],
+            materials: vec![],
+            textures: vec![],
+            lights: vec![],
+            cameras: vec![],
+            reflection_probes: vec![],
+            light_probes: vec![],
+            files: vec![],
+            warnings: vec![],
+        }
+    }
+}

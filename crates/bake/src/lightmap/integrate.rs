@@ -1109,7 +1109,7 @@ mod tests {
         // light from outside. With the rays starting at the point itself
         // (UNOCCLUDE_LEAD = 0), 41 of these 200 points stayed on the plane.
         use glam::{DMat4, Vec2};
-        use kiln_scene::{Instance, Mesh, Primitive, Scene, SourceFormat};
+        use kiln_scene::Primitive;
         let quad = |c: [Vec3; 4]| Primitive {
             positions: c.to_vec(),
             normals: None,
@@ -1137,29 +1137,7 @@ mod tests {
             glam::DQuat::from_rotation_y(0.3),
             glam::DVec3::new(0.123, -0.375, -0.377),
         );
-        let scene = Scene {
-            path: "corner.gltf".into(),
-            format: SourceFormat::Gltf,
-            meshes: vec![Mesh {
-                name: "corner".into(),
-                primitives: vec![floor, wall],
-            }],
-            instances: vec![Instance {
-                node: 0,
-                name: "corner".into(),
-                mesh: 0,
-                world,
-                flags: Default::default(),
-            }],
-            materials: vec![],
-            textures: vec![],
-            lights: vec![],
-            cameras: vec![],
-            reflection_probes: vec![],
-            light_probes: vec![],
-            files: vec![],
-            warnings: vec![],
-        };
+        let scene = crate::test_scene::scene_of(vec![floor, wall], world);
         let geom = Geometry::build(&scene);
         let tracer = Tracer::build(&geom.positions);
         // The floor's two triangles come first; its edge at z = −1 (the third

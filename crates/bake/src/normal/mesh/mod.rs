@@ -572,7 +572,7 @@ mod tests {
     use super::*;
     use crate::normal::encode::{Format, angle_deg, quantize};
     use glam::DMat4;
-    use kiln_scene::{Instance, Mesh, Primitive, SourceFormat};
+    use kiln_scene::Primitive;
 
     /// A UV sphere with smooth normals and latitude–longitude TEXCOORD_0 (v down from the north pole).
     fn sphere(r: f32, seg: u32, rings: u32) -> Primitive {
@@ -611,29 +611,7 @@ mod tests {
     }
 
     fn scene_of(prim: Primitive, world: DMat4) -> Scene {
-        Scene {
-            path: "test.gltf".into(),
-            format: SourceFormat::Gltf,
-            meshes: vec![Mesh {
-                name: "m".into(),
-                primitives: vec![prim],
-            }],
-            instances: vec![Instance {
-                node: 0,
-                name: "n".into(),
-                mesh: 0,
-                world,
-                flags: Default::default(),
-            }],
-            materials: vec![],
-            textures: vec![],
-            lights: vec![],
-            cameras: vec![],
-            reflection_probes: vec![],
-            light_probes: vec![],
-            files: vec![],
-            warnings: vec![],
-        }
+        crate::test_scene::scene_of(vec![prim], world)
     }
 
     /// (texel, low-poly point, low-poly unit normal) of every covered texel, as the bake samples them with 1 spp.
