@@ -361,8 +361,8 @@ fn sealed_room_does_not_leak_sun_or_sky() {
 #[test]
 fn a_room_of_bare_faces_stays_dark_along_its_edges() {
     // A closed room of six single-sided quads facing in, of no thickness, meeting
-    // edge to edge (integer corners, so the shared edges are exact), with sun and
-    // sky outside and no light inside: every texel, valid or filled, must be
+    // edge to edge (they share their corners' coordinates exactly, turned or not),
+    // with sun and sky outside and no light inside: every texel, valid or filled, must be
     // exactly zero. The texels along the room's edges are the hard ones: a chart
     // ends on the neighbouring face's plane, so their sample points lie on that
     // plane, where a ray leaving the point crosses the face or not by rounding,
