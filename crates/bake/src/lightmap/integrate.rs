@@ -1152,6 +1152,10 @@ mod tests {
             let f = (i as f32 + 0.5) / 200.0;
             let p = edge0 + (edge1 - edge0) * f;
             let (moved, _) = unocclude(&tracer, &geom, Vertex { p, n: up, ng: up }, texel, &mut 0);
+            // A moved point lies a hundredth of a texel in front of the wall,
+            // give or take `offset_ray_origin`'s float offset: so at least half
+            // a hundredth into the room, and within five hundredths of where
+            // it was (the floor's own offset is along the floor's normal).
             match moved {
                 Some(q) => assert!(
                     (q - p).dot(into_room) > 0.005 * texel && (q - p).length() < 0.05 * texel,
