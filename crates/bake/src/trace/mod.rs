@@ -40,30 +40,40 @@ struct RayPre {
     sz: f32,
 }
 
+/// `AXES[neg][kz]`: (kx, ky) for the dominant axis kz, swapped when the
+/// direction along kz is negative (`neg` = 1) to keep the winding (Woop et
+/// al., listing 1: kx = kz + 1, ky = kx + 1, mod 3).
+const AXES: [[(usize, usize); 3]; 2] = [[(1, 2), (2, 0), (0, 1)], [(2, 1), (0, 2), (1, 0)]];
+
 impl RayPre {
+    /// The permutation comes from comparisons and table reads, and components
+    /// are read from an array, not through `Vec3A`'s index (a `match` that
+    /// LLVM compiled to branches): on random directions each of those
+    /// branches is a coin toss, and a ray took a handful of mispredictions
+    /// before its first box test. The same axes and the same quotients as the
+    /// textbook branches give, bit for bit.
     #[inline]
     fn new(org: Vec3A, dir: Vec3A) -> Self {
         let a = dir.abs();
-        let kz = if a.x > a.y {
-            if a.x > a.z { 0 } else { 2 }
-        } else if a.y > a.z {
-            1
-        } else {
-            2
-        };
-        let mut kx = (kz + 1) % 3;
-        let mut ky = (kx + 1) % 3;
-        if dir[kz] < 0.0 {
-            std::mem::swap(&mut kx, &mut ky);
-        }
+        // Largest |component|, ties to the later axis between x and y and to
+        // z against them, as `if a.x > a.y { if a.x > a.z {0} else {2} } else
+        // if a.y > a.z {1} else {2}`; the larger of x and y is the same value
+        // whichever wins a tie, so `max` stands for it (no NaN reaches here).
+        let xy = usize::from(a.x <= a.y);
+        let kz = if a.x.max(a.y) > a.z { xy } else { 2 };
+        let d = dir.to_array();
+        let (kx, ky) = AXES[usize::from(d[kz] < 0.0)][kz];
+        // One vector division for the three quotients, each lane exactly its
+        // scalar quotient.
+        let q = Vec3A::new(d[kx], d[ky], 1.0) / Vec3A::splat(d[kz]);
         RayPre {
             org,
             kx,
             ky,
             kz,
-            sx: dir[kx] / dir[kz],
-            sy: dir[ky] / dir[kz],
-            sz: 1.0 / dir[kz],
+            sx: q.x,
+            sy: q.y,
+            sz: q.z,
         }
     }
 
@@ -71,9 +81,9 @@ impl RayPre {
     #[inline]
     fn intersect(&self, v: &[Vec3A; 3], tmax: f32) -> Option<(f32, f32, f32)> {
         let (kx, ky, kz) = (self.kx, self.ky, self.kz);
-        let a = v[0] - self.org;
-        let b = v[1] - self.org;
-        let c = v[2] - self.org;
+        let a = (v[0] - self.org).to_array();
+        let b = (v[1] - self.org).to_array();
+        let c = (v[2] - self.org).to_array();
         let ax = a[kx] - self.sx * a[kz];
         let ay = a[ky] - self.sy * a[kz];
         let bx = b[kx] - self.sx * b[kz];

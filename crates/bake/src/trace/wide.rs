@@ -165,10 +165,12 @@ struct RayTri {
 impl RayTri {
     #[inline(always)]
     fn new(pre: RayPre) -> Self {
+        // From an array: `Vec3A`'s index is a branchy `match`.
+        let org = pre.org.to_array();
         let o = [
-            Vec4::splat(pre.org[pre.kx]),
-            Vec4::splat(pre.org[pre.ky]),
-            Vec4::splat(pre.org[pre.kz]),
+            Vec4::splat(org[pre.kx]),
+            Vec4::splat(org[pre.ky]),
+            Vec4::splat(org[pre.kz]),
         ];
         RayTri {
             o,
