@@ -302,6 +302,66 @@ impl Stack {
     }
 }
 
+/// The occlusion traversal's stack: node references alone (any occluder will
+/// do, so no distances), each node's hit children pushed without a branch per
+/// child (every lane is written, and the length grows by its hit bit): the
+/// number of hit children is data, and a loop over them mispredicted.
+/// [`REFS`] entries inline, uninitialised; a stack that would outgrow them
+/// spills into a vector, as [`Stack`] does.
+struct RefStack {
+    len: usize,
+    spill: Vec<u32>,
+    buf: MaybeUninit<[u32; REFS]>,
+}
+
+/// Inline entries of a [`RefStack`].
+const REFS: usize = 128;
+
+impl RefStack {
+    #[inline(always)]
+    fn new() -> Self {
+        RefStack {
+            len: 0,
+            spill: Vec::new(),
+            buf: MaybeUninit::uninit(),
+        }
+    }
+
+    /// Push the children of `child` whose bit is set in `mask`, the highest
+    /// lane first, so that the lowest (the first to try, see
+    /// `Bvh4::order_for_occlusion`) comes off first.
+    #[inline(always)]
+    fn push_masked(&mut self, child: &[u32; 4], mask: u32) {
+        if self.len + LANES > REFS || !self.spill.is_empty() {
+            for lane in (0..LANES).rev() {
+                if mask >> lane & 1 != 0 {
+                    self.spill.push(child[lane]);
+                }
+            }
+            return;
+        }
+        let p = self.buf.as_mut_ptr().cast::<u32>();
+        for lane in (0..LANES).rev() {
+            // SAFETY: `len + LANES <= REFS`, so every write is in bounds.
+            unsafe { p.add(self.len).write(child[lane]) };
+            self.len += (mask >> lane & 1) as usize;
+        }
+    }
+
+    #[inline(always)]
+    fn pop(&mut self) -> Option<u32> {
+        if let Some(e) = self.spill.pop() {
+            return Some(e);
+        }
+        if self.len == 0 {
+            return None;
+        }
+        self.len -= 1;
+        // SAFETY: entries below `len` were written by `push_masked`.
+        Some(unsafe { self.buf.as_ptr().cast::<u32>().add(self.len).read() })
+    }
+}
+
 /// True when the subtree of binary node `i` holds at most `limit` (< 8)
 /// primitive references. Reads at most 2·`limit` − 1 of its nodes, stopping
 /// once the references of the leaves found plus two per pending inner node
@@ -737,22 +797,17 @@ impl Bvh4 {
     pub fn any(&self, org: Vec3A, dir: Vec3A, tmax: f32) -> bool {
         let rb = RayBox::new(org, dir);
         let rt = RayTri::new(RayPre::new(org, dir));
-        let mut stack = Stack::new();
+        let mut stack = RefStack::new();
         let mut cur = self.root;
         loop {
             if cur & LEAF == 0 {
                 let n = &self.nodes[cur as usize];
-                let (_, mut mask) = rb.hit(n, tmax);
-                // Any occluder will do: no sorting.
+                let (_, mask) = rb.hit(n, tmax);
+                // Any occluder will do: no sorting; the first child hit in
+                // the node's occlusion order goes on at once.
                 if mask != 0 {
-                    let first = mask.trailing_zeros();
-                    mask &= mask - 1;
-                    while mask != 0 {
-                        let lane = 31 - mask.leading_zeros();
-                        mask &= !(1 << lane);
-                        stack.push((n.child[lane as usize], 0.0));
-                    }
-                    cur = n.child[first as usize];
+                    stack.push_masked(&n.child, mask & (mask - 1));
+                    cur = n.child[mask.trailing_zeros() as usize];
                     continue;
                 }
             } else {
@@ -763,8 +818,41 @@ impl Bvh4 {
             }
             match stack.pop() {
                 None => return false,
-                Some((c, _)) => cur = c,
+                Some(c) => cur = c,
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_occlusion_stack_pops_in_reverse_push_order_through_its_spill() {
+        // 3·REFS pushes of hashed masks (so the inline buffer fills, spills,
+        // drains and refills), pops mixed in: every pop must be what a plain
+        // vector, pushed lane 3 down to lane 0, gives.
+        let mut stack = RefStack::new();
+        let mut model: Vec<u32> = Vec::new();
+        let mut spilled = false;
+        for i in 0..3 * REFS as u32 {
+            let h = crate::trace::sample::mix64(i as u64);
+            let mask = (h & 15) as u32;
+            let child = [4 * i, 4 * i + 1, 4 * i + 2, 4 * i + 3];
+            stack.push_masked(&child, mask);
+            model.extend((0..LANES).rev().filter(|&l| mask >> l & 1 != 0).map(|l| child[l]));
+            spilled |= !stack.spill.is_empty();
+            // Pop now and then, more often in the last third, to drain the spill.
+            let pops = if i >= 2 * REFS as u32 { 4 } else { (h >> 8 & 1) as usize };
+            for _ in 0..pops {
+                assert_eq!(stack.pop(), model.pop(), "after push {i}");
+            }
+        }
+        assert!(spilled, "the test never reached the spill");
+        while let Some(m) = model.pop() {
+            assert_eq!(stack.pop(), Some(m));
+        }
+        assert_eq!(stack.pop(), None);
     }
 }
