@@ -594,7 +594,7 @@ impl Context<'_> {
         let rays = &mut counts.rays;
         if let Some((tri, pdf_area)) = self.emitters.pick(sampler.get_2d(s, pair + 2)[0], v.p, v.n) {
             let (b1, b2) = sample_triangle(sampler.get_2d(s, pair + 1));
-            let (y, _) = self.geom.surface(tri, b1, b2);
+            let y = self.geom.point(tri, b1, b2);
             let sh = &self.geom.shading[tri as usize];
             let m = &self.geom.materials[sh.material as usize];
             let d = y - v.p;
@@ -907,11 +907,23 @@ impl Context<'_> {
     /// the normals flipped to that side, the shading normal no further than
     /// the geometric one's hemisphere.
     fn hit_vertex(&self, h: &crate::trace::Hit, front: bool) -> Vertex {
+        let (p, ng) = self.hit_point(h, front);
+        self.hit_vertex_at(h, front, p, ng)
+    }
+
+    /// [`Self::hit_vertex`]'s position and geometric normal alone (what a
+    /// radiance-cache lookup reads), without the shading normal.
+    fn hit_point(&self, h: &crate::trace::Hit, front: bool) -> (Vec3, Vec3) {
         let ng = self.geom.shading[h.tri as usize].ng;
-        let (q, n) = self.geom.surface(h.tri, h.b1, h.b2);
-        let (ng, n) = if front { (ng, n) } else { (-ng, -n) };
+        (self.geom.point(h.tri, h.b1, h.b2), if front { ng } else { -ng })
+    }
+
+    /// [`Self::hit_vertex`] from its [`Self::hit_point`].
+    fn hit_vertex_at(&self, h: &crate::trace::Hit, front: bool, p: Vec3, ng: Vec3) -> Vertex {
+        let n = self.geom.normal(h.tri, h.b1, h.b2);
+        let n = if front { n } else { -n };
         Vertex {
-            p: q,
+            p,
             n: if n.dot(ng) > 0.0 { n } else { ng },
             ng,
         }
@@ -1063,7 +1075,7 @@ impl Context<'_> {
             if depth == self.bounces || self.part == Part::Direct {
                 break;
             }
-            v = self.hit_vertex(&h, front);
+            let (p, ng) = self.hit_point(&h, front);
             albedo = self.albedo(m, h.tri, h.b1, h.b2);
             if albedo == Vec3::ZERO {
                 break;
@@ -1071,14 +1083,16 @@ impl Context<'_> {
             // The radiance cache: the first hit's reflected light from the previous
             // pass, which holds `bounces` − 1 bounces; a path that went on past a
             // hit without texels reads it no more (it would gain bounces). Light
-            // maps hold the front side's irradiance only.
+            // maps hold the front side's irradiance only. The shading normal
+            // waits until the path goes on (most of the default's paths end here).
             let cached = cache
                 .filter(|_| front && depth == 0)
-                .and_then(|c| c.lookup(h.tri, h.b1, h.b2, v.p, v.ng, self.tracer, &mut counts.rays));
+                .and_then(|c| c.lookup(h.tri, h.b1, h.b2, p, ng, self.tracer, &mut counts.rays));
             if let Some(e) = cached {
                 l += beta * albedo * e;
                 break;
             }
+            v = self.hit_vertex_at(&h, front, p, ng);
             // Russian roulette (pbrt-v4 §13.4): unbiased, survivors carry 1/q.
             if depth >= 1 {
                 let q = (beta * albedo).max_element().min(0.95);

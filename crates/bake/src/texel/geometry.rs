@@ -241,14 +241,25 @@ impl Geometry {
     /// Position and unit shading normal at barycentrics (b1, b2).
     #[inline]
     pub fn surface(&self, tri: u32, b1: f32, b2: f32) -> (Vec3, Vec3) {
+        (self.point(tri, b1, b2), self.normal(tri, b1, b2))
+    }
+
+    /// Position at barycentrics (b1, b2): [`Self::surface`]'s, for callers
+    /// that need no normal (its square root and division).
+    #[inline]
+    pub fn point(&self, tri: u32, b1: f32, b2: f32) -> Vec3 {
         let p = &self.positions[tri as usize];
+        p[0] * (1.0 - b1 - b2) + p[1] * b1 + p[2] * b2
+    }
+
+    /// Unit shading normal at barycentrics (b1, b2) (the geometric normal
+    /// where the interpolated one vanishes): [`Self::surface`]'s.
+    #[inline]
+    pub fn normal(&self, tri: u32, b1: f32, b2: f32) -> Vec3 {
         let s = &self.shading[tri as usize];
-        let b0 = 1.0 - b1 - b2;
-        let pos = p[0] * b0 + p[1] * b1 + p[2] * b2;
-        let n = (s.n[0] * b0 + s.n[1] * b1 + s.n[2] * b2)
+        (s.n[0] * (1.0 - b1 - b2) + s.n[1] * b1 + s.n[2] * b2)
             .try_normalize()
-            .unwrap_or(s.ng);
-        (pos, n)
+            .unwrap_or(s.ng)
     }
 
     /// Triangle `tri`'s uvs in `set`.
