@@ -575,21 +575,21 @@ impl Context<'_> {
         l
     }
 
-    /// Next-event estimation at `v` for all light types; `f` is throughput × BRDF.
-    /// With `dir`, each light's contribution is also added to it along the
+    /// Next-event estimation at `v` (its rays from `origin`, `v`'s offset
+    /// point) for all light types; `f` is throughput × BRDF. With `dir`, each light's contribution is also added to it along the
     /// direction it arrives from.
     #[inline]
     #[allow(clippy::too_many_arguments)]
     fn direct(
         &self,
         v: Vertex,
+        origin: Vec3,
         f: Vec3,
         sampler: &TexelSampler,
         (s, pair, receiver): (u32, u32, bool),
         counts: &mut Counts,
         mut dir: Option<&mut L1>,
     ) -> Vec3 {
-        let origin = offset_ray_origin(v.p, v.ng);
         let mut l = self.punctual_direct(v, origin, f, receiver, counts, dir.as_deref_mut());
         let rays = &mut counts.rays;
         if let Some((tri, pdf_area)) = self.emitters.pick(sampler.get_2d(s, pair + 2)[0], v.p, v.n) {
@@ -729,9 +729,11 @@ impl Context<'_> {
         let sampler = TexelSampler::new(self.seed, atlas, x, y);
         let mut counts = Counts::default();
         let footprint = self.footprints.map(|f| &f[atlas as usize]);
+        // Where the footprint's visibility rays start: the texel's own point.
+        let from = offset_ray_origin(r.v0.p, r.v0.ng);
         for s in r.samples..until {
             let v = match footprint {
-                Some(f) => self.footprint_vertex(r.v0, r.open, f, x, y, &sampler, s, &mut counts.rays),
+                Some(f) => self.footprint_vertex(r.v0, from, r.open, f, (x, y), &sampler, s, &mut counts.rays),
                 None => r.v0,
             };
             let mut l1 = L1::ZERO;
@@ -776,19 +778,19 @@ impl Context<'_> {
     /// inside, darkening the texel by at most the area it covers. This saves
     /// one ray per sample on most texels (the demo's default bake: 29.3 s with
     /// the ray on every sample, 21.97 s without footprints).
+    /// `from` is `v0`'s ray origin (the caller's, once for all samples).
     #[allow(clippy::too_many_arguments)]
     fn footprint_vertex(
         &self,
         v0: Vertex,
+        from: Vec3,
         open: bool,
         f: &Footprint,
-        x: u32,
-        y: u32,
+        (x, y): (u32, u32),
         sampler: &TexelSampler,
         s: u32,
         rays: &mut u64,
     ) -> Vertex {
-        let from = offset_ray_origin(v0.p, v0.ng);
         let mut traced = 0;
         for k in 0..FOOTPRINT_TRIES {
             let Some((tri, b1, b2)) = f.locate(x, y, sampler.get_2d(s, FOOTPRINT_PAIR + k)) else {
@@ -986,14 +988,16 @@ impl Context<'_> {
         self.unshadowed(light, ls, origin)
     }
 
-    /// BSDF sampling at `v` with sampler pair `pair` of sample `s`: f·cos/pdf =
-    /// albedo for a Lambertian surface. Returns the direction, its cosine to
+    /// BSDF sampling at `v` (its ray from `origin`, `v`'s offset point) with
+    /// sampler pair `pair` of sample `s`: f·cos/pdf = albedo for a Lambertian
+    /// surface. Returns the direction, its cosine to
     /// the shading normal, and None where it leaves below the surface, else its
     /// closest hit (None inside: it escapes), whose texels in `cache` start
     /// loading (see [`RadianceCache::prefetch`]).
     fn bsdf_ray(
         &self,
         v: Vertex,
+        origin: Vec3,
         sampler: &TexelSampler,
         (s, pair): (u32, u32),
         cache: Option<&RadianceCache<'_>>,
@@ -1006,7 +1010,7 @@ impl Context<'_> {
             return (wo, local.z, None);
         }
         counts.rays += 1;
-        let hit = self.tracer.closest_hit(offset_ray_origin(v.p, v.ng), wo, f32::INFINITY);
+        let hit = self.tracer.closest_hit(origin, wo, f32::INFINITY);
         if let (Some(c), Some(h)) = (cache, &hit) {
             c.prefetch(h.tri, h.b1, h.b2);
         }
@@ -1038,9 +1042,19 @@ impl Context<'_> {
             // The BSDF ray is traced before the next-event term, so that the
             // cache lookup at its hit, started there, has that term's work to
             // hide behind; the light sums in the same order as before.
-            let (wo, cos, hit) = self.bsdf_ray(v, sampler, (s, pair), cache.filter(|_| depth == 0), counts);
+            // Both rays from the vertex start at the same offset point.
+            let origin = offset_ray_origin(v.p, v.ng);
+            let (wo, cos, hit) = self.bsdf_ray(v, origin, sampler, (s, pair), cache.filter(|_| depth == 0), counts);
             if depth > 0 || self.part != Part::Indirect {
-                l += self.direct(v, beta * albedo * FRAC_1_PI, sampler, (s, pair, depth == 0), counts, d);
+                l += self.direct(
+                    v,
+                    origin,
+                    beta * albedo * FRAC_1_PI,
+                    sampler,
+                    (s, pair, depth == 0),
+                    counts,
+                    d,
+                );
             }
             if depth == 0 {
                 (direct0, wo0) = (l, wo);
