@@ -576,8 +576,9 @@ impl Context<'_> {
     }
 
     /// Next-event estimation at `v` (its rays from `origin`, `v`'s offset
-    /// point) for all light types; `f` is throughput × BRDF. With `dir`, each light's contribution is also added to it along the
-    /// direction it arrives from.
+    /// point) for all light types; `f` is throughput × BRDF. With `dir`, each
+    /// light's contribution is also added to it along the direction it
+    /// arrives from.
     #[inline]
     #[allow(clippy::too_many_arguments)]
     fn direct(
@@ -778,6 +779,7 @@ impl Context<'_> {
     /// inside, darkening the texel by at most the area it covers. This saves
     /// one ray per sample on most texels (the demo's default bake: 29.3 s with
     /// the ray on every sample, 21.97 s without footprints).
+    ///
     /// `from` is `v0`'s ray origin (the caller's, once for all samples).
     #[allow(clippy::too_many_arguments)]
     fn footprint_vertex(
@@ -990,10 +992,10 @@ impl Context<'_> {
 
     /// BSDF sampling at `v` (its ray from `origin`, `v`'s offset point) with
     /// sampler pair `pair` of sample `s`: f·cos/pdf = albedo for a Lambertian
-    /// surface. Returns the direction, its cosine to
-    /// the shading normal, and None where it leaves below the surface, else its
-    /// closest hit (None inside: it escapes), whose texels in `cache` start
-    /// loading (see [`RadianceCache::prefetch`]).
+    /// surface. Returns the direction, its cosine to the shading normal, and
+    /// None where it leaves below the surface, else its closest hit (None
+    /// inside: it escapes), whose texels in `cache` start loading (see
+    /// [`RadianceCache::prefetch`]).
     fn bsdf_ray(
         &self,
         v: Vertex,
