@@ -29,6 +29,7 @@
 //! speed-up over fixed sampling. Writes DIR/curve.csv and DIR/curve.png: log-log,
 //! time on x, error on y, with a 1/√t line through each scene's first fixed point.
 
+use crate::{OrUsage, bad_args};
 use glam::{DVec3, Vec3};
 use kiln_bake::{Estimator, Indirect, LightmapBake, LightmapSettings, NoProgress, bake_lightmap};
 use std::path::{Path, PathBuf};
@@ -327,18 +328,22 @@ pub fn run(args: &[String]) {
     let mut spacing = kiln_bake::lightmap::sparse::DEFAULT_SPACING;
     let mut it = args.iter();
     while let Some(a) = it.next() {
-        let mut val = || it.next().cloned().unwrap_or_else(|| panic!("{a} needs a value"));
+        let mut val = || {
+            it.next()
+                .cloned()
+                .unwrap_or_else(|| bad_args(format!("{a} needs a value")))
+        };
         match a.as_str() {
-            "--resolution" => res = val().parse().expect("--resolution N"),
-            "--reference-samples" => ref_spp = val().parse().expect("--reference-samples N"),
-            "--repeat" => repeat = val().parse().expect("--repeat N"),
-            "--spacing" => spacing = val().parse().expect("--spacing N"),
+            "--resolution" => res = val().parse().or_usage("--resolution N"),
+            "--reference-samples" => ref_spp = val().parse().or_usage("--reference-samples N"),
+            "--repeat" => repeat = val().parse().or_usage("--repeat N"),
+            "--spacing" => spacing = val().parse().or_usage("--spacing N"),
             "--out" => out = PathBuf::from(val()),
-            "--targets" => targets = Some(val().split(',').map(|v| v.parse().expect("--targets a,b")).collect()),
-            "--ladder" => ladder = Some(val().split(',').map(|v| v.parse().expect("--ladder a,b")).collect()),
+            "--targets" => targets = Some(val().split(',').map(|v| v.parse().or_usage("--targets a,b")).collect()),
+            "--ladder" => ladder = Some(val().split(',').map(|v| v.parse().or_usage("--ladder a,b")).collect()),
             "--plot" => {
                 // Re-plot an earlier run's CSV without baking.
-                let csv = std::fs::read_to_string(val()).expect("--plot CSV");
+                let csv = std::fs::read_to_string(val()).or_usage("--plot CSV");
                 let points: Vec<Point> = csv
                     .lines()
                     .skip(1)
@@ -366,10 +371,10 @@ pub fn run(args: &[String]) {
             "--samplings" => {
                 samplings = val()
                     .split(',')
-                    .map(|v| Sampling::parse(v).unwrap_or_else(|| panic!("unknown sampling {v}")))
+                    .map(|v| Sampling::parse(v).unwrap_or_else(|| bad_args(format!("unknown sampling {v}"))))
                     .collect()
             }
-            s => panic!("unknown argument {s}"),
+            s => bad_args(format!("unknown argument {s}")),
         }
     }
     std::fs::create_dir_all(&out).expect("create --out");

@@ -48,9 +48,9 @@ fn normal_height(args: &[String]) {
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {
-            "--size" => n = it.next().and_then(|v| v.parse().ok()).expect("--size N"),
-            "--repeat" => repeat = it.next().and_then(|v| v.parse().ok()).expect("--repeat N"),
-            other => panic!("unknown argument {other}"),
+            "--size" => n = it.next().and_then(|v| v.parse().ok()).or_usage("--size N"),
+            "--repeat" => repeat = it.next().and_then(|v| v.parse().ok()).or_usage("--repeat N"),
+            other => bad_args(format!("unknown argument {other}")),
         }
     }
     let w = 2.0 * std::f64::consts::PI / 16.0;
@@ -272,14 +272,14 @@ fn normal_mesh(args: &[String]) {
         let mut v = || {
             it.next()
                 .and_then(|v| v.parse().ok())
-                .unwrap_or_else(|| panic!("{a} needs a number"))
+                .unwrap_or_else(|| bad_args(format!("{a} needs a number")))
         };
         match a.as_str() {
             "--segments" => seg = v(),
             "--resolution" => res = v(),
             "--samples" => samples = v(),
             "--ao" => ao = v(),
-            other => panic!("unknown argument {other}"),
+            other => bad_args(format!("unknown argument {other}")),
         }
     }
     let dir = tempfile::tempdir().expect("temp dir");
@@ -321,13 +321,13 @@ fn unwrap_bench(args: &[String]) {
         let mut v = || {
             it.next()
                 .and_then(|v| v.parse::<u32>().ok())
-                .unwrap_or_else(|| panic!("{a} needs a number"))
+                .unwrap_or_else(|| bad_args(format!("{a} needs a number")))
         };
         match a.as_str() {
             "--segments" => seg = v(),
             "--resolution" => res = v(),
             "--repeat" => repeat = v() as usize,
-            other => panic!("unknown argument {other}"),
+            other => bad_args(format!("unknown argument {other}")),
         }
     }
     let dir = tempfile::tempdir().expect("temp dir");
@@ -405,8 +405,8 @@ fn raw(args: &[String]) {
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {
-            "--repeat" => repeat = it.next().and_then(|v| v.parse().ok()).expect("--repeat N"),
-            "--terrain" => terrain = Some(it.next().and_then(|v| v.parse().ok()).expect("--terrain N")),
+            "--repeat" => repeat = it.next().and_then(|v| v.parse().ok()).or_usage("--repeat N"),
+            "--terrain" => terrain = Some(it.next().and_then(|v| v.parse().ok()).or_usage("--terrain N")),
             s => scene_path = s.to_string(),
         }
     }
@@ -456,7 +456,7 @@ fn encodings(args: &[String]) {
         let mut v = || {
             it.next()
                 .and_then(|v| v.parse().ok())
-                .unwrap_or_else(|| panic!("{a} N"))
+                .unwrap_or_else(|| bad_args(format!("{a} N")))
         };
         match a.as_str() {
             "--resolution" => res = v(),
@@ -464,7 +464,7 @@ fn encodings(args: &[String]) {
             s => scene_path = s.to_string(),
         }
     }
-    let scene = kiln_scene::load(scene_path.as_ref()).expect("scene loads");
+    let scene = kiln_scene::load(scene_path.as_ref()).unwrap_or_else(|e| bad_args(e));
     let settings = kiln_bake::LightmapSettings {
         resolution: res,
         samples,
@@ -559,12 +559,16 @@ fn preview(args: &[String]) {
     let mut scenes = Vec::new();
     let mut it = args.iter();
     while let Some(a) = it.next() {
-        let mut val = || it.next().cloned().unwrap_or_else(|| panic!("{a} needs a value"));
+        let mut val = || {
+            it.next()
+                .cloned()
+                .unwrap_or_else(|| bad_args(format!("{a} needs a value")))
+        };
         match a.as_str() {
-            "--width" => w = val().parse().expect("--width W"),
-            "--height" => h = val().parse().expect("--height H"),
-            "--frames" => frames = val().parse().expect("--frames N"),
-            "--rounds" => rounds = val().parse().expect("--rounds N"),
+            "--width" => w = val().parse().or_usage("--width W"),
+            "--height" => h = val().parse().or_usage("--height H"),
+            "--frames" => frames = val().parse().or_usage("--frames N"),
+            "--rounds" => rounds = val().parse().or_usage("--rounds N"),
             s => scenes.push(s.to_string()),
         }
     }
@@ -616,13 +620,17 @@ fn shadows(args: &[String]) {
     let mut scene_path = None;
     let mut it = args.iter();
     while let Some(a) = it.next() {
-        let mut val = || it.next().cloned().unwrap_or_else(|| panic!("{a} needs a value"));
+        let mut val = || {
+            it.next()
+                .cloned()
+                .unwrap_or_else(|| bad_args(format!("{a} needs a value")))
+        };
         match a.as_str() {
-            "--width" => w = val().parse().expect("--width W"),
-            "--height" => h = val().parse().expect("--height H"),
-            "--frames" => frames = val().parse().expect("--frames N"),
-            "--rounds" => rounds = val().parse().expect("--rounds N"),
-            "--sizes" => sizes = val().split(',').map(|v| v.parse().expect("--sizes N,N")).collect(),
+            "--width" => w = val().parse().or_usage("--width W"),
+            "--height" => h = val().parse().or_usage("--height H"),
+            "--frames" => frames = val().parse().or_usage("--frames N"),
+            "--rounds" => rounds = val().parse().or_usage("--rounds N"),
+            "--sizes" => sizes = val().split(',').map(|v| v.parse().or_usage("--sizes N,N")).collect(),
             s => scene_path = Some(s.to_string()),
         }
     }
@@ -695,10 +703,14 @@ fn probes(args: &[String]) {
     let mut path = None;
     let mut it = args.iter();
     while let Some(a) = it.next() {
-        let mut val = || it.next().cloned().unwrap_or_else(|| panic!("{a} needs a value"));
+        let mut val = || {
+            it.next()
+                .cloned()
+                .unwrap_or_else(|| bad_args(format!("{a} needs a value")))
+        };
         match a.as_str() {
-            "--frames" => frames = val().parse().expect("--frames N"),
-            "--rounds" => rounds = val().parse().expect("--rounds N"),
+            "--frames" => frames = val().parse().or_usage("--frames N"),
+            "--rounds" => rounds = val().parse().or_usage("--rounds N"),
             s => path = Some(s.to_string()),
         }
     }
@@ -761,8 +773,66 @@ pub(crate) fn scene_passes(
     times.map(median)
 }
 
+/// The benchmarks and their flags, on stderr (`--help` anywhere prints them
+/// and exits 0).
+fn usage() {
+    eprintln!(
+        "usage: kiln-bench lightmap [SCENE] [--resolution N] [--reference-samples N] [--ladder 16,32,...] [--repeat N] [--csv FILE]"
+    );
+    eprintln!(
+        "       kiln-bench curve [--resolution N] [--reference-samples N] [--repeat N] [--out DIR] [--scenes demo,cornell,furnace,sphere]"
+    );
+    eprintln!(
+        "                        [--samplings fixed,adaptive,denoised,cache,cache+denoised,cache+sparse,cache+sparse+denoised]"
+    );
+    eprintln!("                        [--ladder 8,16,...] [--targets 0.06,0.03,...] [--spacing N] [--plot CSV]");
+    eprintln!("       kiln-bench normal-height [--size N] [--repeat N]");
+    eprintln!("       kiln-bench normal-mesh [--segments N] [--resolution R] [--samples S] [--ao A]");
+    eprintln!("       kiln-bench unwrap [--segments N] [--resolution R] [--repeat N]");
+    eprintln!("       kiln-bench raw [SCENE | --terrain N] [--repeat N]");
+    eprintln!("       kiln-bench encodings [SCENE] [--resolution N] [--samples N]");
+    eprintln!("       kiln-bench preview BAKED.gltf... [--width W] [--height H] [--frames N] [--rounds N]");
+    eprintln!(
+        "       kiln-bench shadows BAKED.gltf [--sizes 1024,4096] [--width W] [--height H] [--frames N] [--rounds N]"
+    );
+    eprintln!("       kiln-bench probes BAKED.gltf [--frames N] [--rounds N]");
+    eprintln!(
+        "       kiln-bench reflections [SCENE] [--sizes 64,128,256,512,1024] [--repeat N] [--frames N] [--rounds N]"
+    );
+    eprintln!("       kiln-bench scale [--max-segments N] [--max-resolution R]");
+}
+
+/// A bad command line: the message and the usage on stderr, exit status 2 (not
+/// a panic and its backtrace).
+fn bad_args(msg: impl std::fmt::Display) -> ! {
+    eprintln!("kiln-bench: {msg}");
+    usage();
+    std::process::exit(2);
+}
+
+/// A flag's value or [`bad_args`] naming what was expected.
+trait OrUsage<T> {
+    fn or_usage(self, what: &str) -> T;
+}
+
+impl<T> OrUsage<T> for Option<T> {
+    fn or_usage(self, what: &str) -> T {
+        self.unwrap_or_else(|| bad_args(format!("expected {what}")))
+    }
+}
+
+impl<T, E: std::fmt::Display> OrUsage<T> for Result<T, E> {
+    fn or_usage(self, what: &str) -> T {
+        self.unwrap_or_else(|e| bad_args(format!("expected {what}: {e}")))
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.iter().any(|a| a == "--help" || a == "-h") {
+        usage();
+        return;
+    }
     match args.first().map(String::as_str) {
         Some("unwrap") => return unwrap_bench(&args[1..]),
         Some("curve") => return curve::run(&args[1..]),
@@ -776,27 +846,7 @@ fn main() {
         Some("reflections") => return reflections::run(&args[1..]),
         Some("scale") => return scale::run(&args[1..]),
         Some("lightmap") => {}
-        _ => {
-            eprintln!(
-                "usage: kiln-bench lightmap [SCENE] [--resolution N] [--reference-samples N] [--ladder 16,32,...] [--repeat N] [--csv FILE]"
-            );
-            eprintln!("       kiln-bench curve [--resolution N] [--reference-samples N] [--repeat N] [--out DIR]");
-            eprintln!("       kiln-bench normal-height [--size N] [--repeat N]");
-            eprintln!("       kiln-bench normal-mesh [--segments N] [--resolution R] [--samples S] [--ao A]");
-            eprintln!("       kiln-bench unwrap [--segments N] [--resolution R] [--repeat N]");
-            eprintln!("       kiln-bench raw [SCENE | --terrain N] [--repeat N]");
-            eprintln!("       kiln-bench encodings [SCENE] [--resolution N] [--samples N]");
-            eprintln!("       kiln-bench preview BAKED.gltf... [--width W] [--height H] [--frames N] [--rounds N]");
-            eprintln!(
-                "       kiln-bench shadows BAKED.gltf [--sizes 1024,4096] [--width W] [--height H] [--frames N] [--rounds N]"
-            );
-            eprintln!("       kiln-bench probes BAKED.gltf [--frames N] [--rounds N]");
-            eprintln!(
-                "       kiln-bench reflections [SCENE] [--sizes 64,128,256,512,1024] [--repeat N] [--frames N] [--rounds N]"
-            );
-            eprintln!("       kiln-bench scale [--max-segments N] [--max-resolution R]");
-            std::process::exit(2);
-        }
+        _ => bad_args("which benchmark?"),
     }
     let mut scene_path = "fixtures/demo/demo.gltf".to_string();
     let (mut res, mut ref_spp, mut repeat) = (128u32, 4096u32, 3usize);
@@ -804,12 +854,16 @@ fn main() {
     let mut csv: Option<String> = None;
     let mut it = args.iter().skip(1);
     while let Some(a) = it.next() {
-        let mut val = || it.next().cloned().unwrap_or_else(|| panic!("{a} needs a value"));
+        let mut val = || {
+            it.next()
+                .cloned()
+                .unwrap_or_else(|| bad_args(format!("{a} needs a value")))
+        };
         match a.as_str() {
-            "--resolution" => res = val().parse().expect("--resolution N"),
-            "--reference-samples" => ref_spp = val().parse().expect("--reference-samples N"),
-            "--repeat" => repeat = val().parse().expect("--repeat N"),
-            "--ladder" => ladder = val().split(',').map(|s| s.parse().expect("--ladder a,b,c")).collect(),
+            "--resolution" => res = val().parse().or_usage("--resolution N"),
+            "--reference-samples" => ref_spp = val().parse().or_usage("--reference-samples N"),
+            "--repeat" => repeat = val().parse().or_usage("--repeat N"),
+            "--ladder" => ladder = val().split(',').map(|s| s.parse().or_usage("--ladder a,b,c")).collect(),
             "--csv" => csv = Some(val()),
             s => scene_path = s.to_string(),
         }

@@ -11,6 +11,7 @@
 //! interleaved rounds of `--frames` frames.
 
 use crate::median;
+use crate::{OrUsage, bad_args};
 use kiln_bake::lightmap::reflection::{ReflectionProbeSpec, ReflectionSettings};
 use kiln_bake::{LightmapSettings, NoProgress, bake_lightmap};
 
@@ -20,16 +21,20 @@ pub fn run(args: &[String]) {
     let (mut repeat, mut frames, mut rounds) = (3usize, 20u32, 3usize);
     let mut it = args.iter();
     while let Some(a) = it.next() {
-        let mut val = || it.next().cloned().unwrap_or_else(|| panic!("{a} needs a value"));
+        let mut val = || {
+            it.next()
+                .cloned()
+                .unwrap_or_else(|| bad_args(format!("{a} needs a value")))
+        };
         match a.as_str() {
-            "--sizes" => sizes = val().split(',').map(|v| v.parse().expect("--sizes N,N")).collect(),
-            "--repeat" => repeat = val().parse().expect("--repeat N"),
-            "--frames" => frames = val().parse().expect("--frames N"),
-            "--rounds" => rounds = val().parse().expect("--rounds N"),
+            "--sizes" => sizes = val().split(',').map(|v| v.parse().or_usage("--sizes N,N")).collect(),
+            "--repeat" => repeat = val().parse().or_usage("--repeat N"),
+            "--frames" => frames = val().parse().or_usage("--frames N"),
+            "--rounds" => rounds = val().parse().or_usage("--rounds N"),
             s => scene_path = s.to_string(),
         }
     }
-    let scene = kiln_scene::load(scene_path.as_ref()).expect("a scene");
+    let scene = kiln_scene::load(scene_path.as_ref()).unwrap_or_else(|e| bad_args(e));
     let (lo, hi) = scene.world_bounds().expect("a scene with geometry");
     let centre = ((lo + hi) * 0.5).as_vec3().to_array();
     println!(

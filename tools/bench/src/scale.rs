@@ -9,6 +9,7 @@
 //! crevices. Rows over triangles bake 256² at 16 spp, 3 bounces; rows over
 //! texels bake the 102k-triangle sphere at 8 spp, 1 bounce.
 
+use crate::bad_args;
 use kiln_bake::{LightmapSettings, NoProgress};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -110,12 +111,12 @@ pub fn run(args: &[String]) {
         let mut v = || {
             it.next()
                 .and_then(|v| v.parse().ok())
-                .unwrap_or_else(|| panic!("{a} needs a number"))
+                .unwrap_or_else(|| bad_args(format!("{a} needs a number")))
         };
         match a.as_str() {
             "--max-segments" => max_seg = v(),
             "--max-resolution" => max_res = v(),
-            other => panic!("unknown argument {other}"),
+            other => bad_args(format!("unknown argument {other}")),
         }
     }
     let dir = tempfile::tempdir().expect("temp dir");
