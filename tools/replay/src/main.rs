@@ -23,15 +23,27 @@ fn timed<T>(repeat: usize, mut f: impl FnMut() -> T) -> (T, f64) {
     (last.expect("at least one run"), median(times))
 }
 
+const USAGE: &str = "usage: kiln-replay [SCENE] [--resolution N] [--samples N] [--repeat N] [--estimator path|cache] [--denoise on|off]";
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.iter().any(|a| a == "-h" || a == "--help") {
-        eprintln!(
-            "usage: kiln-replay [SCENE] [--resolution N] [--samples N] [--repeat N] [--estimator path|cache] [--denoise on|off]"
-        );
-        std::process::exit(2);
+        eprintln!("{USAGE}");
+        return;
     }
     replay(&args);
+}
+
+/// A bad command line: the message and the usage on stderr, exit status 2.
+fn bad_args(msg: impl std::fmt::Display) -> ! {
+    eprintln!("kiln-replay: {msg}\n{USAGE}");
+    std::process::exit(2);
+}
+
+/// A flag's parsed value, or [`bad_args`].
+fn parsed<T: std::str::FromStr>(v: String, what: &str) -> T {
+    v.parse()
+        .unwrap_or_else(|_| bad_args(format!("expected {what}, got {v}")))
 }
 
 /// `kiln-replay [SCENE] [--resolution N] [--samples N] [--repeat N]
@@ -53,24 +65,35 @@ fn replay(args: &[String]) {
     let mut repeat = 3usize;
     let mut it = args.iter();
     while let Some(a) = it.next() {
-        let mut val = || it.next().cloned().unwrap_or_else(|| panic!("{a} needs a value"));
+        let mut val = || {
+            it.next()
+                .cloned()
+                .unwrap_or_else(|| bad_args(format!("{a} needs a value")))
+        };
         match a.as_str() {
-            "--resolution" => settings.resolution = val().parse().expect("--resolution N"),
-            "--samples" => settings.samples = val().parse().expect("--samples N"),
-            "--repeat" => repeat = val().parse().expect("--repeat N"),
+            "--resolution" => settings.resolution = parsed(val(), "--resolution N"),
+            "--samples" => settings.samples = parsed(val(), "--samples N"),
+            "--repeat" => repeat = parsed(val(), "--repeat N"),
             "--estimator" => {
                 settings.estimator = match val().as_str() {
                     "path" => kiln_bake::Estimator::Path,
                     "cache" => kiln_bake::Estimator::Cache,
-                    e => panic!("--estimator path|cache, got {e}"),
+                    e => bad_args(format!("expected --estimator path|cache, got {e}")),
                 }
             }
-            "--denoise" => settings.denoise = val() == "on",
+            "--denoise" => {
+                settings.denoise = match val().as_str() {
+                    "on" => true,
+                    "off" => false,
+                    e => bad_args(format!("expected --denoise on|off, got {e}")),
+                }
+            }
+            s if s.starts_with('-') => bad_args(format!("unknown argument {s}")),
             s => scene_path = s.to_string(),
         }
     }
     let scene = kiln_scene::load(scene_path.as_ref()).unwrap_or_else(|e| {
-        eprintln!("kiln-bench: {e}");
+        eprintln!("kiln-replay: {e}");
         std::process::exit(1);
     });
     let threads = rayon::current_num_threads() as f64;
