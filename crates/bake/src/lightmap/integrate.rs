@@ -1048,15 +1048,8 @@ impl Context<'_> {
             let origin = offset_ray_origin(v.p, v.ng);
             let (wo, cos, hit) = self.bsdf_ray(v, origin, sampler, (s, pair), cache.filter(|_| depth == 0), counts);
             if depth > 0 || self.part != Part::Indirect {
-                l += self.direct(
-                    v,
-                    origin,
-                    beta * albedo * FRAC_1_PI,
-                    sampler,
-                    (s, pair, depth == 0),
-                    counts,
-                    d,
-                );
+                let f = beta * albedo * FRAC_1_PI;
+                l += self.direct(v, origin, f, sampler, (s, pair, depth == 0), counts, d);
             }
             if depth == 0 {
                 (direct0, wo0) = (l, wo);
