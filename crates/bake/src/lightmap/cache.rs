@@ -301,6 +301,17 @@ fn chains<'a>(
     Chains { caches, rays, samples }
 }
 
+/// `x.floor() as i64`, bit for bit (saturating, and 0 for NaN, as that cast
+/// is), without the call to libm's `floorf` that x86-64's baseline needs (no
+/// SSE4.1 `roundss`): truncation toward zero, one less where that rounded a
+/// negative value up. Lookups take two and prefetches two per radiance-cache
+/// read.
+#[inline]
+fn floor_i64(x: f32) -> i64 {
+    let t = x as i64;
+    t.saturating_sub(((t as f32) > x) as i64)
+}
+
 /// Hint the processor to load `t`'s cache line (no effect on results).
 #[inline]
 fn prefetch(t: &CacheTexel) {
@@ -443,9 +454,10 @@ impl<'a> RadianceCache<'a> {
         let a = &self.atlases[t.atlas as usize];
         let uv = t.tc[0] * (1.0 - b1 - b2) + t.tc[1] * b1 + t.tc[2] * b2 - Vec2::splat(0.5);
         let (w, h) = (a.width as i64, a.height as i64);
-        let x = (uv.x.floor() as i64).clamp(0, w - 1) as usize;
+        let x = floor_i64(uv.x).clamp(0, w - 1) as usize;
+        let y0 = floor_i64(uv.y);
         for dy in 0..2 {
-            let y = (uv.y.floor() as i64 + dy).clamp(0, h - 1) as usize;
+            let y = (y0 + dy).clamp(0, h - 1) as usize;
             // The quad's two texels of this row (two lines where they straddle one).
             for i in [y * w as usize + x, y * w as usize + (x + 1).min(w as usize - 1)] {
                 prefetch(&a.texels[i]);
@@ -474,9 +486,8 @@ impl<'a> RadianceCache<'a> {
         let links = &self.links.atlases[t.atlas as usize];
         // Texel centres sit at half-integers.
         let uv = t.tc[0] * (1.0 - b1 - b2) + t.tc[1] * b1 + t.tc[2] * b2 - Vec2::splat(0.5);
-        let (x0, y0) = (uv.x.floor(), uv.y.floor());
-        let (fx, fy) = (uv.x - x0, uv.y - y0);
-        let (x0, y0) = (x0 as i64, y0 as i64);
+        let (x0, y0) = (floor_i64(uv.x), floor_i64(uv.y));
+        let (fx, fy) = (uv.x - x0 as f32, uv.y - y0 as f32);
         let mut quad = [(0usize, 0i64, 0i64, 0.0f32); 4];
         let mut n = 0;
         for (dx, dy, w) in [
@@ -531,6 +542,36 @@ impl<'a> RadianceCache<'a> {
 mod tests {
     use super::super::links::{AtlasLinks, DOWN, DOWN_LEFT, DOWN_RIGHT, RIGHT};
     use super::*;
+
+    #[test]
+    fn floor_i64_is_the_floor_cast_bit_for_bit() {
+        let special = [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            f32::EPSILON,
+            -f32::EPSILON,
+            f32::MIN_POSITIVE,
+            -f32::MIN_POSITIVE,
+            16_777_217.0,
+            -16_777_215.5,
+            9.3e18,
+            -9.3e18,
+            f32::MAX,
+            f32::MIN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+        ];
+        let spread = (0..200_000u32).map(|k| f32::from_bits(k.wrapping_mul(0x9e37_79b9)));
+        let near = (-4096 * 8..4096 * 8).map(|k| k as f32 / 8.0 + 0.0625);
+        for x in special.into_iter().chain(spread).chain(near) {
+            assert_eq!(floor_i64(x), x.floor() as i64, "x = {x:e}");
+        }
+    }
 
     /// Two 4×4 charts side by side with no gutter (chart 0 at x 0..4 = 1.0, chart 1
     /// at x 4..8 = 5.0), one triangle on each covering its chart, and one texel of
