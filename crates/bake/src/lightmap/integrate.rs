@@ -26,7 +26,7 @@ use super::lights::{Cull, Emitters, Punctual, PunctualSample, SceneLights, Sky, 
 use crate::texel::footprint::Footprint;
 use crate::texel::geometry::{BakeMaterial, Geometry};
 use crate::texel::raster::TexelSample;
-use crate::trace::sample::{TexelSampler, cosine_hemisphere, onb};
+use crate::trace::sample::{PairSampler, TexelSampler, cosine_hemisphere, onb};
 use crate::trace::{Tracer, offset_ray_origin};
 use glam::{Vec2, Vec3};
 use kiln_scene::{LightMode, Scene};
@@ -732,9 +732,13 @@ impl Context<'_> {
         let footprint = self.footprints.map(|f| &f[atlas as usize]);
         // Where the footprint's visibility rays start: the texel's own point.
         let from = offset_ray_origin(r.v0.p, r.v0.ng);
+        // The footprint's first draw, which almost every sample takes.
+        let first = sampler.pair(FOOTPRINT_PAIR);
         for s in r.samples..until {
             let v = match footprint {
-                Some(f) => self.footprint_vertex(r.v0, from, r.open, f, (x, y), &sampler, s, &mut counts.rays),
+                Some(f) => {
+                    self.footprint_vertex(r.v0, from, r.open, f, (x, y), (&sampler, &first), s, &mut counts.rays)
+                }
                 None => r.v0,
             };
             let mut l1 = L1::ZERO;
@@ -780,7 +784,9 @@ impl Context<'_> {
     /// one ray per sample on most texels (the demo's default bake: 29.3 s with
     /// the ray on every sample, 21.97 s without footprints).
     ///
-    /// `from` is `v0`'s ray origin (the caller's, once for all samples).
+    /// `from` is `v0`'s ray origin (the caller's, once for all samples), and
+    /// `first` the sampler's pair [`FOOTPRINT_PAIR`], its seeds derived once
+    /// for all samples.
     #[allow(clippy::too_many_arguments)]
     fn footprint_vertex(
         &self,
@@ -789,13 +795,18 @@ impl Context<'_> {
         open: bool,
         f: &Footprint,
         (x, y): (u32, u32),
-        sampler: &TexelSampler,
+        (sampler, first): (&TexelSampler, &PairSampler),
         s: u32,
         rays: &mut u64,
     ) -> Vertex {
         let mut traced = 0;
         for k in 0..FOOTPRINT_TRIES {
-            let Some((tri, b1, b2)) = f.locate(x, y, sampler.get_2d(s, FOOTPRINT_PAIR + k)) else {
+            let u = if k == 0 {
+                first.get(s)
+            } else {
+                sampler.get_2d(s, FOOTPRINT_PAIR + k)
+            };
+            let Some((tri, b1, b2)) = f.locate(x, y, u) else {
                 continue;
             };
             let (p, n) = self.geom.surface(tri, b1, b2);

@@ -113,38 +113,88 @@ fn by_bytes(tables: &[[u32; 256]; 4], index: u32) -> u32 {
 
 const TO_UNIT: f32 = 1.0 / 4_294_967_296.0;
 
-/// The sample stream of one texel.
+/// How many dimension pairs, from 0, a [`TexelSampler`] derives its scramble
+/// seeds for once, when it is made: the four that a path's first vertex reads
+/// (BSDF direction, emitter point, emitter choice, sky), which are most of a
+/// light-map bake's draws (its radiance cache ends most paths at their first
+/// hit). Other pairs derive theirs at each draw.
+const MEMO_PAIRS: usize = 4;
+
+/// The scramble seeds of one dimension pair of one texel: Burley's per-pair
+/// index scramble and the two dimensions' own (each from the one before by
+/// [`hash_combine`]), which depend on (texel, pair) only and not on the index.
+/// Deriving them is three 64-bit hashes in a chain; [`PairSampler::get`] then
+/// reads a point with no hash.
 #[derive(Clone, Copy, Debug)]
-pub struct TexelSampler {
-    seed: u32,
+pub struct PairSampler {
+    index: u32,
+    x: u32,
+    y: u32,
 }
 
-impl TexelSampler {
-    pub fn new(bake_seed: u64, atlas: u32, x: u32, y: u32) -> Self {
-        let h = mix64(bake_seed ^ mix64(((atlas as u64) << 48) ^ ((y as u64) << 24) ^ x as u64));
-        TexelSampler {
-            seed: (h >> 32) as u32 ^ h as u32,
+impl PairSampler {
+    #[inline]
+    fn new(texel_seed: u32, pair: u32) -> PairSampler {
+        let s = hash_combine(texel_seed, pair);
+        PairSampler {
+            index: s,
+            x: hash_combine(s, 0x9e37_79b9),
+            y: hash_combine(s, 0x7f4a_7c15),
         }
     }
 
-    /// 2D point `index` of dimension pair `pair`, in [0, 1)².
+    /// 2D point `index` of this pair, in [0, 1)²: [`TexelSampler::get_2d`].
     #[inline]
-    pub fn get_2d(&self, index: u32, pair: u32) -> [f32; 2] {
-        let s = hash_combine(self.seed, pair);
-        let i = nested_uniform_scramble(index, s);
+    pub fn get(&self, index: u32) -> [f32; 2] {
+        let i = nested_uniform_scramble(index, self.index);
         // Each dimension is `sobol2d(i)` scrambled by `nested_uniform_scramble`,
         // whose first bit reversal is folded in (bit for bit the same: tested):
         // dimension 0 is reverse(i), so its scramble permutes i itself, and
         // dimension 1 comes reversed from its tables. Four bit reversals instead
         // of seven (no single instruction on x86-64 without target features).
         let y_rev = by_bytes(&SOBOL_DIM1_BYTES_REV, i);
-        let x = laine_karras_permutation(i, hash_combine(s, 0x9e37_79b9)).reverse_bits();
-        let y = laine_karras_permutation(y_rev, hash_combine(s, 0x7f4a_7c15)).reverse_bits();
+        let x = laine_karras_permutation(i, self.x).reverse_bits();
+        let y = laine_karras_permutation(y_rev, self.y).reverse_bits();
         // Keep the top 24 bits so that the result is strictly below 1.0 in f32.
         [
             ((x >> 8) as f32) * (TO_UNIT * 256.0),
             ((y >> 8) as f32) * (TO_UNIT * 256.0),
         ]
+    }
+}
+
+/// The sample stream of one texel.
+#[derive(Clone, Copy, Debug)]
+pub struct TexelSampler {
+    seed: u32,
+    /// Pairs `0..MEMO_PAIRS`, derived once (see [`MEMO_PAIRS`]).
+    memo: [PairSampler; MEMO_PAIRS],
+}
+
+impl TexelSampler {
+    pub fn new(bake_seed: u64, atlas: u32, x: u32, y: u32) -> Self {
+        let h = mix64(bake_seed ^ mix64(((atlas as u64) << 48) ^ ((y as u64) << 24) ^ x as u64));
+        let seed = (h >> 32) as u32 ^ h as u32;
+        TexelSampler {
+            seed,
+            memo: std::array::from_fn(|p| PairSampler::new(seed, p as u32)),
+        }
+    }
+
+    /// Dimension pair `pair`'s points, its seeds derived once: for a pair
+    /// that a loop draws from many times.
+    #[inline]
+    pub fn pair(&self, pair: u32) -> PairSampler {
+        match self.memo.get(pair as usize) {
+            Some(&p) => p,
+            None => PairSampler::new(self.seed, pair),
+        }
+    }
+
+    /// 2D point `index` of dimension pair `pair`, in [0, 1)².
+    #[inline]
+    pub fn get_2d(&self, index: u32, pair: u32) -> [f32; 2] {
+        self.pair(pair).get(index)
     }
 }
 
@@ -224,8 +274,12 @@ mod tests {
                 } else {
                     (mix64((t as u64) << 32 | k as u64) >> 32) as u32
                 };
-                let (a, b) = (sampler.get_2d(index, k % 17), reference(&sampler, index, k % 17));
+                // Pairs below and above MEMO_PAIRS: derived once and at each draw.
+                let pair = k % 17;
+                let (a, b) = (sampler.get_2d(index, pair), reference(&sampler, index, pair));
                 assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits), "texel {t}, index {index}");
+                let c = sampler.pair(pair).get(index);
+                assert_eq!(c.map(f32::to_bits), b.map(f32::to_bits), "texel {t}, index {index}");
             }
         }
     }
