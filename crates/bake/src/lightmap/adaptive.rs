@@ -65,11 +65,7 @@ fn pilot(
     let min_samples = settings.min_samples.clamp(2, settings.samples);
     driver::run(rasters, "sampling", scope.total(rasters), progress, |at| {
         let ts = rasters[at.atlas as usize].texels[at.index].filter(|_| scope.owns(at))?;
-        let mut r = ctx.start_texel(&ts);
-        ctx.trace_texel(&mut r, at.atlas, at.x, at.y, min_samples / 2);
-        r.checkpoint();
-        ctx.trace_texel(&mut r, at.atlas, at.x, at.y, min_samples);
-        Some(r)
+        Some(ctx.bake_halves(ctx.start_texel(&ts), at.atlas, at.x, at.y, min_samples))
     })
 }
 

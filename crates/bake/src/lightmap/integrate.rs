@@ -684,10 +684,17 @@ impl Context<'_> {
 
     /// Bake a texel from its [`Self::start_texel`] (which passes of the radiance
     /// cache share: unocclusion depends on the geometry alone).
-    pub fn bake_from(&self, mut r: TexelResult, atlas: u32, x: u32, y: u32) -> TexelResult {
-        self.trace_texel(&mut r, atlas, x, y, self.samples / 2);
+    pub fn bake_from(&self, r: TexelResult, atlas: u32, x: u32, y: u32) -> TexelResult {
+        self.bake_halves(r, atlas, x, y, self.samples)
+    }
+
+    /// Samples `0..n` of a texel from its [`Self::start_texel`], with the
+    /// checkpoint at n/2: [`Self::trace_texel`] twice, from one sampler.
+    pub fn bake_halves(&self, mut r: TexelResult, atlas: u32, x: u32, y: u32, n: u32) -> TexelResult {
+        let sampler = TexelSampler::new(self.seed, atlas, x, y);
+        self.trace_with(&sampler, &mut r, atlas, (x, y), n / 2);
         r.checkpoint();
-        self.trace_texel(&mut r, atlas, x, y, self.samples);
+        self.trace_with(&sampler, &mut r, atlas, (x, y), n);
         r
     }
 
@@ -727,7 +734,11 @@ impl Context<'_> {
     /// indices continue where they stopped, so a texel traced in steps is
     /// bit-identical to one traced at once.
     pub fn trace_texel(&self, r: &mut TexelResult, atlas: u32, x: u32, y: u32, until: u32) {
-        let sampler = TexelSampler::new(self.seed, atlas, x, y);
+        self.trace_with(&TexelSampler::new(self.seed, atlas, x, y), r, atlas, (x, y), until);
+    }
+
+    /// [`Self::trace_texel`] with the texel's sampler made by the caller.
+    fn trace_with(&self, sampler: &TexelSampler, r: &mut TexelResult, atlas: u32, (x, y): (u32, u32), until: u32) {
         let mut counts = Counts::default();
         let footprint = self.footprints.map(|f| &f[atlas as usize]);
         // Where the footprint's visibility rays start: the texel's own point.
@@ -736,13 +747,11 @@ impl Context<'_> {
         let first = sampler.pair(FOOTPRINT_PAIR);
         for s in r.samples..until {
             let v = match footprint {
-                Some(f) => {
-                    self.footprint_vertex(r.v0, from, r.open, f, (x, y), (&sampler, &first), s, &mut counts.rays)
-                }
+                Some(f) => self.footprint_vertex(r.v0, from, r.open, f, (x, y), (sampler, &first), s, &mut counts.rays),
                 None => r.v0,
             };
             let mut l1 = L1::ZERO;
-            let (l, back) = self.path(v, &sampler, s, &mut counts, self.directional.then_some(&mut l1));
+            let (l, back) = self.path(v, sampler, s, &mut counts, self.directional.then_some(&mut l1));
             r.backfaces += back as u32;
             if l.is_finite() && l1.is_finite() {
                 // Running mean.
