@@ -578,7 +578,8 @@ impl Context<'_> {
     /// Next-event estimation at `v` (its rays from `origin`, `v`'s offset
     /// point) for all light types; `f` is throughput × BRDF. With `dir`, each
     /// light's contribution is also added to it along the direction it
-    /// arrives from.
+    /// arrives from. `root`: the light tree's root branch, taken at a point
+    /// nearby (see [`Emitters::root_at`]), or None to take it at `v`.
     #[inline]
     #[allow(clippy::too_many_arguments)]
     fn direct(
@@ -587,13 +588,13 @@ impl Context<'_> {
         origin: Vec3,
         f: Vec3,
         sampler: &TexelSampler,
-        (s, pair, receiver): (u32, u32, bool),
+        (s, pair, receiver, root): (u32, u32, bool, Option<f32>),
         counts: &mut Counts,
         mut dir: Option<&mut L1>,
     ) -> Vec3 {
         let mut l = self.punctual_direct(v, origin, f, receiver, counts, dir.as_deref_mut());
         let rays = &mut counts.rays;
-        if let Some((tri, pdf_area)) = self.emitters.pick(sampler.get_2d(s, pair + 2)[0], v.p, v.n) {
+        if let Some((tri, pdf_area)) = self.emitters.pick(sampler.get_2d(s, pair + 2)[0], v.p, v.n, root) {
             let (b1, b2) = sample_triangle(sampler.get_2d(s, pair + 1));
             let y = self.geom.point(tri, b1, b2);
             let sh = &self.geom.shading[tri as usize];
@@ -745,13 +746,21 @@ impl Context<'_> {
         let from = offset_ray_origin(r.v0.p, r.v0.ng);
         // The footprint's first draw, which almost every sample takes.
         let first = sampler.pair(FOOTPRINT_PAIR);
+        // The light tree's root branch for every sample's light choice at
+        // the receiver, taken once at the texel's own point: the samples
+        // start within its square, where it hardly changes, and it was two
+        // importance evaluations a sample (pbrt's `LightBounds::Importance`,
+        // with five square roots), most of the tree's cost in a bake whose
+        // radiance cache ends most paths at their first hit. Light choice and
+        // MIS weights use the same branch, so the estimate stays unbiased.
+        let root = self.emitters.root_at(r.v0.p, r.v0.n);
         for s in r.samples..until {
             let v = match footprint {
                 Some(f) => self.footprint_vertex(r.v0, from, r.open, f, (x, y), (sampler, &first), s, &mut counts.rays),
                 None => r.v0,
             };
             let mut l1 = L1::ZERO;
-            let (l, back) = self.path(v, sampler, s, &mut counts, self.directional.then_some(&mut l1));
+            let (l, back) = self.path((v, root), sampler, s, &mut counts, self.directional.then_some(&mut l1));
             r.backfaces += back as u32;
             if l.is_finite() && l1.is_finite() {
                 // Running mean.
@@ -840,9 +849,9 @@ impl Context<'_> {
 
     /// MIS weight of emission a BSDF ray from `v` along `wo` (pdf `pdf_b`)
     /// hit at `h`, against light sampling as `direct` would have chosen that
-    /// triangle from `v`.
-    fn emission_weight(&self, v: Vertex, wo: Vec3, pdf_b: f32, h: &crate::trace::Hit) -> f32 {
-        let pdf_area = self.emitters.pdf_area(h.tri, v.p, v.n);
+    /// triangle from `v` (with the same `root`).
+    fn emission_weight(&self, v: Vertex, wo: Vec3, pdf_b: f32, h: &crate::trace::Hit, root: Option<f32>) -> f32 {
+        let pdf_area = self.emitters.pdf_area(h.tri, v.p, v.n, root);
         if pdf_area > 0.0 {
             let cos_l = wo.dot(self.geom.shading[h.tri as usize].ng).abs();
             power_heuristic(pdf_b, pdf_area * h.t * h.t / cos_l)
@@ -891,7 +900,7 @@ impl Context<'_> {
         let albedo = self.albedo(m, h.tri, h.b1, h.b2);
         if reflect && albedo != Vec3::ZERO {
             let v = self.hit_vertex(&h, front);
-            l += albedo * self.path(v, sampler, s, &mut counts, None).0;
+            l += albedo * self.path((v, None), sampler, s, &mut counts, None).0;
         }
         (l, h.t, false, counts.rays)
     }
@@ -911,7 +920,7 @@ impl Context<'_> {
         let mut counts = Counts::default();
         let (mut sum, mut kept, mut back) = (Vec3::ZERO, 0u32, 0u32);
         for s in 0..n {
-            let (l, b) = self.path(v, sampler, s, &mut counts, None);
+            let (l, b) = self.path((v, None), sampler, s, &mut counts, None);
             back += b as u32;
             if l.is_finite() {
                 sum += l;
@@ -1000,7 +1009,7 @@ impl Context<'_> {
                     }
                 }
             }
-            None => l += albedo * self.path(v, sampler, s, &mut counts, None).0,
+            None => l += albedo * self.path((v, None), sampler, s, &mut counts, None).0,
         }
         (l, counts.rays)
     }
@@ -1039,12 +1048,15 @@ impl Context<'_> {
         (wo, local.z, Some(hit))
     }
 
-    /// One path sample from the receiver. Returns (L, first ray hit a back face);
-    /// with `dir`, adds the sample's L1 to it: each light's next-event term at
-    /// the receiver along its shadow ray, the rest along the first bounce.
+    /// One path sample from the receiver `v0`. Returns (L, first ray hit a back
+    /// face); with `dir`, adds the sample's L1 to it: each light's next-event
+    /// term at the receiver along its shadow ray, the rest along the first
+    /// bounce. `root`: the light tree's root branch for the receiver's light
+    /// choice (taken once at its texel's own point, see [`Self::trace_with`]),
+    /// None to take it at `v0`; further vertices take it where they are.
     fn path(
         &self,
-        v0: Vertex,
+        (v0, root): (Vertex, Option<f32>),
         sampler: &TexelSampler,
         s: u32,
         counts: &mut Counts,
@@ -1069,7 +1081,15 @@ impl Context<'_> {
             let (wo, cos, hit) = self.bsdf_ray(v, origin, sampler, (s, pair), cache.filter(|_| depth == 0), counts);
             if depth > 0 || self.part != Part::Indirect {
                 let f = beta * albedo * FRAC_1_PI;
-                l += self.direct(v, origin, f, sampler, (s, pair, depth == 0), counts, d);
+                l += self.direct(
+                    v,
+                    origin,
+                    f,
+                    sampler,
+                    (s, pair, depth == 0, root.filter(|_| depth == 0)),
+                    counts,
+                    d,
+                );
             }
             if depth == 0 {
                 (direct0, wo0) = (l, wo);
@@ -1099,7 +1119,7 @@ impl Context<'_> {
             }
             let le = self.emission(m, h.tri, h.b1, h.b2);
             if le != Vec3::ZERO && (depth > 0 || self.part != Part::Indirect) {
-                l += beta * le * self.emission_weight(v, wo, pdf_b, &h);
+                l += beta * le * self.emission_weight(v, wo, pdf_b, &h, root.filter(|_| depth == 0));
             }
             if depth == self.bounces || self.part == Part::Direct {
                 break;

@@ -300,15 +300,32 @@ impl LightTree {
         }
     }
 
+    /// The probability of descending into the root's left child at (`p`,
+    /// `n`); None where the root is a leaf (one emitter) or the tree is empty.
+    /// A texel's samples, all within its square, take it once at the texel's
+    /// own point ([`Self::sample`]'s `root`).
+    pub fn root_at(&self, p: Vec3, n: Vec3) -> Option<f32> {
+        let (l, r) = self.nodes.first()?.kids?;
+        Some(self.left_probability(l, r, p, n))
+    }
+
     /// Choose an emitter for the receiver at `p` with normal `n` using `u` in
     /// [0, 1): the emitter's index and the probability of choosing it. None
-    /// only for an empty tree.
+    /// only for an empty tree. With `root` (from [`Self::root_at`] at a point
+    /// nearby), the root's branch is taken by it instead of at `p`: another
+    /// distribution over the same emitters, as unbiased, which [`Self::pmf`]
+    /// with the same `root` gives the probabilities of.
     #[inline]
-    pub fn sample(&self, mut u: f32, p: Vec3, n: Vec3) -> Option<(u32, f32)> {
+    pub fn sample(&self, mut u: f32, p: Vec3, n: Vec3, root: Option<f32>) -> Option<(u32, f32)> {
         let mut node = self.nodes.first()?;
         let mut pmf = 1.0f32;
+        let mut at_root = true;
         while let Some((l, r)) = node.kids {
-            let pl = self.left_probability(l, r, p, n);
+            let pl = match root.filter(|_| at_root) {
+                Some(pl) => pl,
+                None => self.left_probability(l, r, p, n),
+            };
+            at_root = false;
             if u < pl {
                 u = (u / pl).min(ONE_BELOW);
                 pmf *= pl;
@@ -323,16 +340,20 @@ impl LightTree {
         Some((node.emitter, pmf))
     }
 
-    /// The probability that [`Self::sample`] at (`p`, `n`) chooses `emitter`:
-    /// the same branch probabilities, multiplied from its leaf up to the root.
+    /// The probability that [`Self::sample`] at (`p`, `n`) with `root`
+    /// chooses `emitter`: the same branch probabilities, multiplied from its
+    /// leaf up to the root.
     #[inline]
-    pub fn pmf(&self, emitter: u32, p: Vec3, n: Vec3) -> f32 {
+    pub fn pmf(&self, emitter: u32, p: Vec3, n: Vec3, root: Option<f32>) -> f32 {
         let mut node = self.leaf[emitter as usize];
         let mut pmf = 1.0f32;
         while node != 0 {
             let parent = self.nodes[node as usize].parent;
             let (l, r) = self.nodes[parent as usize].kids.expect("parent has children");
-            let pl = self.left_probability(l, r, p, n);
+            let pl = match root.filter(|_| parent == 0) {
+                Some(pl) => pl,
+                None => self.left_probability(l, r, p, n),
+            };
             pmf *= if node == l { pl } else { 1.0 - pl };
             node = parent;
         }
@@ -429,28 +450,39 @@ mod tests {
         for q in 0..20u64 {
             let p = Vec3::new(unit(900 + q * 3), unit(901 + q * 3), unit(902 + q * 3)) * 6.0 - 3.0;
             let n = (Vec3::new(unit(990 + q * 3), unit(991 + q * 3), unit(992 + q * 3)) - 0.5).normalize_or(Vec3::Y);
-            let total: f64 = (0..e.len() as u32).map(|i| t.pmf(i, p, n) as f64).sum();
-            // The pmf returned with each sample is the one `pmf` gives.
-            let mut counts = vec![0u32; e.len()];
-            let (m, mut none) = (20_000, 0);
-            for k in 0..m {
-                if let Some((i, pmf)) = t.sample((k as f32 + 0.5) / m as f32, p, n) {
-                    let want = t.pmf(i, p, n);
-                    assert!((pmf - want).abs() <= 1e-5 * want.max(1e-3), "{pmf} vs {want}");
-                    counts[i as usize] += 1;
-                } else {
-                    none += 1;
+            // The root's branch at the point itself, and taken at another
+            // point (as a texel's samples take it at the texel's own point).
+            let elsewhere = t.root_at(Vec3::new(p.y, p.z, p.x) * 0.5, Vec3::new(n.z, n.x, n.y));
+            assert!(elsewhere.is_some_and(|pl| (0.0..=1.0).contains(&pl)));
+            for root in [None, elsewhere] {
+                let total: f64 = (0..e.len() as u32).map(|i| t.pmf(i, p, n, root) as f64).sum();
+                // The pmf returned with each sample is the one `pmf` gives.
+                let mut counts = vec![0u32; e.len()];
+                let (m, mut none) = (20_000, 0);
+                for k in 0..m {
+                    if let Some((i, pmf)) = t.sample((k as f32 + 0.5) / m as f32, p, n, root) {
+                        let want = t.pmf(i, p, n, root);
+                        assert!((pmf - want).abs() <= 1e-5 * want.max(1e-3), "{pmf} vs {want}");
+                        counts[i as usize] += 1;
+                    } else {
+                        none += 1;
+                    }
+                }
+                assert_eq!(none, 0);
+                assert!((total - 1.0).abs() < 1e-4, "point {q}: pmfs sum to {total}");
+                // Stratified u: each emitter's share is its pmf within 1/m per leaf boundary crossing.
+                for (i, &c) in counts.iter().enumerate() {
+                    let want = t.pmf(i as u32, p, n, root) as f64 * m as f64;
+                    assert!(
+                        (c as f64 - want).abs() <= 2.0 + want * 1e-3,
+                        "point {q}, emitter {i}: {c} draws, {want:.1} expected"
+                    );
                 }
             }
-            assert_eq!(none, 0);
-            assert!((total - 1.0).abs() < 1e-4, "point {q}: pmfs sum to {total}");
-            // Stratified u: each emitter's share is its pmf within 1/m per leaf boundary crossing.
-            for (i, &c) in counts.iter().enumerate() {
-                let want = t.pmf(i as u32, p, n) as f64 * m as f64;
-                assert!(
-                    (c as f64 - want).abs() <= 2.0 + want * 1e-3,
-                    "point {q}, emitter {i}: {c} draws, {want:.1} expected"
-                );
+            // Taken at the point itself, the root's branch is the tree's own.
+            let own = t.root_at(p, n);
+            for i in 0..e.len() as u32 {
+                assert_eq!(t.pmf(i, p, n, own).to_bits(), t.pmf(i, p, n, None).to_bits());
             }
         }
     }
@@ -476,7 +508,7 @@ mod tests {
                 };
                 if facing && n.dot(-to_p) > 0.0 {
                     checked += 1;
-                    assert!(t.pmf(i as u32, p, n) > 0.0, "point {q}: emitter {i} skipped");
+                    assert!(t.pmf(i as u32, p, n, None) > 0.0, "point {q}: emitter {i} skipped");
                 }
             }
         }
@@ -493,8 +525,9 @@ mod tests {
             two_sided: false,
         }];
         let t = LightTree::build(&e);
-        assert_eq!(t.sample(0.3, Vec3::ZERO, Vec3::Y), Some((0, 1.0)));
-        assert_eq!(t.pmf(0, Vec3::ZERO, Vec3::Y), 1.0);
-        assert!(LightTree::build(&[]).sample(0.3, Vec3::ZERO, Vec3::Y).is_none());
+        assert_eq!(t.sample(0.3, Vec3::ZERO, Vec3::Y, None), Some((0, 1.0)));
+        assert_eq!(t.root_at(Vec3::ZERO, Vec3::Y), None);
+        assert_eq!(t.pmf(0, Vec3::ZERO, Vec3::Y, None), 1.0);
+        assert!(LightTree::build(&[]).sample(0.3, Vec3::ZERO, Vec3::Y, None).is_none());
     }
 }

@@ -212,24 +212,33 @@ impl Emitters {
         self.tris.is_empty()
     }
 
+    /// The light tree's root branch at (`p`, `n`) (see [`LightTree::root_at`]):
+    /// what a texel's samples pass to [`Self::pick`] and [`Self::pdf_area`].
+    #[inline]
+    pub fn root_at(&self, p: Vec3, n: Vec3) -> Option<f32> {
+        self.tree.root_at(p, n)
+    }
+
     /// Choose an emitter for the receiver at `p` with shading normal `n`, with
     /// `u` in [0, 1): the triangle and the area-measure pdf of light sampling
-    /// at its points, or None when no emitter can light the point.
+    /// at its points, or None when no emitter can light the point. `root`:
+    /// the tree's root branch taken at a point nearby (see
+    /// [`LightTree::sample`]), None to take it at `p`.
     #[inline]
-    pub fn pick(&self, u: f32, p: Vec3, n: Vec3) -> Option<(u32, f32)> {
-        let (k, pmf) = self.tree.sample(u, p, n)?;
+    pub fn pick(&self, u: f32, p: Vec3, n: Vec3, root: Option<f32>) -> Option<(u32, f32)> {
+        let (k, pmf) = self.tree.sample(u, p, n, root)?;
         Some((self.tris[k as usize], pmf / self.area[k as usize]))
     }
 
-    /// The area-measure pdf with which [`Self::pick`] at (`p`, `n`) samples the
-    /// points of triangle `tri` (0 for non-emitters).
+    /// The area-measure pdf with which [`Self::pick`] at (`p`, `n`) with
+    /// `root` samples the points of triangle `tri` (0 for non-emitters).
     #[inline]
-    pub fn pdf_area(&self, tri: u32, p: Vec3, n: Vec3) -> f32 {
+    pub fn pdf_area(&self, tri: u32, p: Vec3, n: Vec3, root: Option<f32>) -> f32 {
         let k = self.index[tri as usize];
         if k == u32::MAX {
             return 0.0;
         }
-        self.tree.pmf(k, p, n) / self.area[k as usize]
+        self.tree.pmf(k, p, n, root) / self.area[k as usize]
     }
 }
 
