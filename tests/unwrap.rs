@@ -453,7 +453,14 @@ fn mixed_input_keeps_authored_uvs_and_density_overflow_makes_more_atlases() {
         &["--texel-density", "50", "--max-resolution", "256"],
     );
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("raise --max-resolution"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("raise --max-resolution"), "{err}");
+    // Named: the mesh that does not fit on its own.
+    assert!(
+        err.contains("': its light-map layout does not fit one 256² atlas"),
+        "{err}"
+    );
+    assert!(err.contains("mesh "), "{err}");
     assert!(!d.path().join("toolarge").exists());
 }
 
@@ -482,6 +489,11 @@ fn a_mesh_whose_charts_and_padding_outgrow_the_atlas_is_a_clear_error() {
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("raise --resolution or lower --padding"), "{err}");
+    // It names the mesh, not only the flags (uvunwrap's error names neither).
+    assert!(
+        err.contains("mesh 0 'cubes': its light-map charts need at least"),
+        "{err}"
+    );
     assert!(!out.exists());
     // With room for them it bakes.
     bake_ok(&p, &out, &["--resolution", "256", "--padding", "2", "--samples", "1"]);

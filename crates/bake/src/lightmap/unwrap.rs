@@ -212,7 +212,13 @@ pub fn generate(
     first_atlas: u32,
 ) -> Result<Generated, BakeError> {
     let inputs: Vec<Input> = meshes.iter().map(|&m| Input::of_mesh(scene, receive, m)).collect();
-    let (atlas, size) = unwrap_inputs(&inputs, density, padding)?;
+    let (atlas, size) = unwrap_inputs(&inputs, density, padding).map_err(|e| match e {
+        Unwrap::TooLarge(why) => BakeError::Layout(match culprit(scene, meshes, &inputs, density, padding) {
+            Some(mesh) => format!("{mesh}: its {why}"),
+            None => format!("the meshes' {why}"),
+        }),
+        Unwrap::Failed(e) => e,
+    })?;
     // Kiln's atlases are square: a page cropped to fewer rows keeps its texel grid
     // and gains empty rows, so page v is rescaled by height / size.
     let (sx, sy) = (atlas.width as f32 / size as f32, atlas.height as f32 / size as f32);
@@ -256,8 +262,35 @@ pub fn generate(
     })
 }
 
+/// Why [`unwrap_inputs`] failed.
+enum Unwrap {
+    /// A mesh's charts do not fit one atlas: the problem and what to change,
+    /// with no subject (the mesh, which [`culprit`] finds, or "the meshes'").
+    TooLarge(String),
+    Failed(BakeError),
+}
+
+/// The first of `meshes` whose layout fails to fit one atlas on its own, as
+/// "mesh i 'name'": uvunwrap's error does not say which mesh it was packing,
+/// so on that error each is unwrapped alone. None when each fits alone (an
+/// atlas of automatic density that all of them together outgrow).
+fn culprit(scene: &Scene, meshes: &[usize], inputs: &[Input], density: Density, padding: u32) -> Option<String> {
+    let k = (0..inputs.len()).find(|&k| {
+        matches!(
+            unwrap_inputs(std::slice::from_ref(&inputs[k]), density, padding),
+            Err(Unwrap::TooLarge(_))
+        )
+    })?;
+    let (m, name) = (meshes[k], &scene.meshes[meshes[k]].name);
+    Some(if name.is_empty() {
+        format!("mesh {m}")
+    } else {
+        format!("mesh {m} '{name}'")
+    })
+}
+
 /// Run uvunwrap on the meshes; the atlas and Kiln's (square) atlas side.
-fn unwrap_inputs(inputs: &[Input], density: Density, padding: u32) -> Result<(uvunwrap::Atlas, u32), BakeError> {
+fn unwrap_inputs(inputs: &[Input], density: Density, padding: u32) -> Result<(uvunwrap::Atlas, u32), Unwrap> {
     let mesh_inputs: Vec<uvunwrap::MeshInput> = inputs
         .iter()
         .map(|i| uvunwrap::MeshInput {
@@ -288,10 +321,10 @@ fn unwrap_inputs(inputs: &[Input], density: Density, padding: u32) -> Result<(uv
     // uvunwrap 0.3's packer can index an empty page list (seen on a scene with one
     // vertex at 4e9 among unit-sized geometry): a panic there is an error here.
     let generated = kiln_scene::isolate(|| uvunwrap::generate(&mesh_inputs, &options)).map_err(|why| {
-        BakeError::Layout(format!(
+        Unwrap::Failed(BakeError::Layout(format!(
             "generating light-map UVs: the unwrapper failed ({why}); a scene whose sizes span many orders of \
              magnitude is the known cause: check for stray vertices"
-        ))
+        )))
     })?;
     let atlas = generated.map_err(|e| match (e, density) {
         (
@@ -300,20 +333,20 @@ fn unwrap_inputs(inputs: &[Input], density: Density, padding: u32) -> Result<(uv
                 texels_per_unit,
                 max_resolution,
             },
-        ) => BakeError::Layout(format!(
-            "a mesh's light-map layout does not fit one {max_resolution}² atlas at {texels_per_unit} texels per unit \
+        ) => Unwrap::TooLarge(format!(
+            "light-map layout does not fit one {max_resolution}² atlas at {texels_per_unit} texels per unit \
                  (each node's light map lives in one atlas): lower --texel-density or raise --max-resolution"
         )),
         // Automatic density shrinks charts but not the padding around each:
         // a mesh of many charts has a least size at any density.
         (uvunwrap::Error::ChartTooLarge { width, height, .. }, Density::Fit { resolution }) => {
-            BakeError::Layout(format!(
-                "a mesh's light-map charts need at least {width}×{height} texels with their padding, more than one \
+            Unwrap::TooLarge(format!(
+                "light-map charts need at least {width}×{height} texels with their padding, more than one \
                  {resolution}² atlas holds at any texel density (each node's light map lives in one atlas): raise \
                  --resolution or lower --padding"
             ))
         }
-        (e, _) => BakeError::Layout(format!("generating light-map UVs: {e}")),
+        (e, _) => Unwrap::Failed(BakeError::Layout(format!("generating light-map UVs: {e}"))),
     })?;
     let mut size = square.unwrap_or(atlas.width).max(atlas.width);
     if let Density::Fixed { .. } = density {
