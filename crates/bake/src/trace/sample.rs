@@ -121,10 +121,10 @@ const TO_UNIT: f32 = 1.0 / 4_294_967_296.0;
 const MEMO_PAIRS: usize = 4;
 
 /// The scramble seeds of one dimension pair of one texel: Burley's per-pair
-/// index scramble and the two dimensions' own (each from the one before by
-/// [`hash_combine`]), which depend on (texel, pair) only and not on the index.
-/// Deriving them is three 64-bit hashes in a chain; [`PairSampler::get`] then
-/// reads a point with no hash.
+/// index scramble, and the two dimensions' own derived from it by
+/// `hash_combine`, which depend on (texel, pair) only and not on the index.
+/// Deriving them is three 64-bit hashes, two waiting on the first;
+/// [`PairSampler::get`] then reads a point with no hash.
 #[derive(Clone, Copy, Debug)]
 pub struct PairSampler {
     index: u32,
