@@ -18,7 +18,10 @@
 //! over 12 buckets per axis. The probability of a given triangle at a point
 //! (needed for multiple importance sampling when a BSDF ray hits an emitter)
 //! is the product of the branch probabilities from the root to its leaf, found
-//! by walking up the parent links.
+//! by walking up the parent links. A texel's samples, which all start within
+//! its square, take the root's branch once at the texel's own point
+//! ([`LightTree::root_at`]); sampling and the pmf take the same branch, so the
+//! estimator stays unbiased.
 
 use glam::{Quat, Vec3};
 use std::f32::consts::PI;
