@@ -1079,17 +1079,11 @@ impl Context<'_> {
             // Both rays from the vertex start at the same offset point.
             let origin = offset_ray_origin(v.p, v.ng);
             let (wo, cos, hit) = self.bsdf_ray(v, origin, sampler, (s, pair), cache.filter(|_| depth == 0), counts);
+            // The receiver's root branch, for its light choice and MIS weight.
+            let root = root.filter(|_| depth == 0);
             if depth > 0 || self.part != Part::Indirect {
                 let f = beta * albedo * FRAC_1_PI;
-                l += self.direct(
-                    v,
-                    origin,
-                    f,
-                    sampler,
-                    (s, pair, depth == 0, root.filter(|_| depth == 0)),
-                    counts,
-                    d,
-                );
+                l += self.direct(v, origin, f, sampler, (s, pair, depth == 0, root), counts, d);
             }
             if depth == 0 {
                 (direct0, wo0) = (l, wo);
@@ -1119,7 +1113,7 @@ impl Context<'_> {
             }
             let le = self.emission(m, h.tri, h.b1, h.b2);
             if le != Vec3::ZERO && (depth > 0 || self.part != Part::Indirect) {
-                l += beta * le * self.emission_weight(v, wo, pdf_b, &h, root.filter(|_| depth == 0));
+                l += beta * le * self.emission_weight(v, wo, pdf_b, &h, root);
             }
             if depth == self.bounces || self.part == Part::Direct {
                 break;

@@ -322,13 +322,10 @@ impl LightTree {
     pub fn sample(&self, mut u: f32, p: Vec3, n: Vec3, root: Option<f32>) -> Option<(u32, f32)> {
         let mut node = self.nodes.first()?;
         let mut pmf = 1.0f32;
-        let mut at_root = true;
+        // The given branch serves the root only: taken on the first level.
+        let mut root = root;
         while let Some((l, r)) = node.kids {
-            let pl = match root.filter(|_| at_root) {
-                Some(pl) => pl,
-                None => self.left_probability(l, r, p, n),
-            };
-            at_root = false;
+            let pl = root.take().unwrap_or_else(|| self.left_probability(l, r, p, n));
             if u < pl {
                 u = (u / pl).min(ONE_BELOW);
                 pmf *= pl;
