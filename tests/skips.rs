@@ -507,3 +507,67 @@ fn every_mesh_node_is_light_mapped_or_listed_as_skipped() {
         .map(|r| r["reason"].as_str().unwrap().to_string());
     assert_eq!(reason.as_deref(), Some("no bakeable triangles (every one degenerate)"));
 }
+
+#[test]
+fn a_scene_without_light_traces_only_the_first_hits_texel_validity_needs() {
+    // The demo room with its sun at zero intensity and its lamp's emission
+    // taken away (and the default black sky): nothing can light any texel, so every path stops at
+    // its first hit, which the back-face test of texel validity still needs.
+    // The light maps are exactly 0, and every texel's validity (alpha) is
+    // bit-identical to the lit room's (the boxes standing on the floor hide
+    // texels from the sample points).
+    let dir = tempfile::tempdir().unwrap();
+    let lit = kiln_fixtures::demo_room();
+    let mut dark = lit.clone();
+    for l in &mut dark.lights {
+        if let Light::Directional { intensity, .. } = l {
+            *intensity = 0.0;
+        }
+    }
+    for m in &mut dark.materials {
+        m.emissive = [0.0; 3];
+    }
+    let args = ["--resolution", "64", "--samples", "16", "--bounces", "3"];
+    let (o_lit, o_dark) = (dir.path().join("lit"), dir.path().join("dark"));
+    let b_lit = bake_ok(&write_scene(&lit, dir.path(), "lit.gltf"), &o_lit, &args);
+    let b_dark = bake_ok(&write_scene(&dark, dir.path(), "dark.gltf"), &o_dark, &args);
+    assert_eq!(b_lit.atlases.len(), b_dark.atlases.len());
+    let (mut valid, mut invalid) = (0, 0);
+    for (a, b) in b_lit.atlases.iter().zip(&b_dark.atlases) {
+        assert_eq!(a.texels.len(), b.texels.len());
+        for (i, (l, d)) in a.texels.iter().zip(&b.texels).enumerate() {
+            assert_eq!(d[..3], [0.0; 3], "dark texel {i}");
+            assert_eq!(l[3].to_bits(), d[3].to_bits(), "texel {i}'s validity");
+            if l[3] == 1.0 {
+                valid += 1
+            } else if l[3] == 0.0 {
+                invalid += 1
+            }
+        }
+    }
+    assert!(valid > 1000 && invalid > 100, "{valid} valid, {invalid} not");
+    // Bounces add nothing: the same rays, and the same bytes, as with none (a
+    // pass of first hits alone, no radiance cache).
+    let o_zero = dir.path().join("zero");
+    bake_ok(
+        &dir.path().join("dark.gltf"),
+        &o_zero,
+        &[&args[..4], &["--bounces", "0"]].concat(),
+    );
+    let (m_lit, m_dark, m_zero) = (manifest(&o_lit), manifest(&o_dark), manifest(&o_zero));
+    let rays = |m: &Value| m["stats"]["rays"].as_u64().unwrap();
+    assert_eq!(rays(&m_dark), rays(&m_zero));
+    assert_eq!(m_dark["stats"]["cache_samples"], 0);
+    for a in 0..b_dark.atlases.len() {
+        let exr = |o: &Path| std::fs::read(o.join(format!("lightmap-{a}.exr"))).unwrap();
+        assert_eq!(exr(&o_dark), exr(&o_zero), "atlas {a}");
+    }
+    assert!(rays(&m_dark) < rays(&m_lit));
+    assert!(
+        m_dark["warnings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|w| w.as_str().unwrap().contains("no lights"))
+    );
+}

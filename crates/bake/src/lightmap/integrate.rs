@@ -80,6 +80,10 @@ pub struct Context<'a> {
     pub shadowmask: bool,
     /// Which part of each path sample's light to gather (see [`Part`]).
     pub part: Part,
+    /// No light reaches anything ([`SceneLights::is_dark`]): every path ends
+    /// at its first hit, which the back-face test of texel validity needs, and
+    /// whose light is 0 as the rest of the path's would be.
+    pub dark: bool,
 }
 
 impl<'a> Context<'a> {
@@ -111,6 +115,7 @@ impl<'a> Context<'a> {
             receiver_mixed: true,
             shadowmask: false,
             part: Part::All,
+            dark: lights.is_dark(),
         }
     }
 }
@@ -1109,6 +1114,9 @@ impl Context<'_> {
             if !front && !m.double_sided {
                 // Back faces of single-sided surfaces are black and end the path.
                 first_back |= depth == 0;
+                break;
+            }
+            if self.dark {
                 break;
             }
             let le = self.emission(m, h.tri, h.b1, h.b2);

@@ -377,9 +377,14 @@ impl<'s> Setup<'s> {
             receiver_mixed: false,
             shadowmask: !self.lights.mask_channels.is_empty(),
             part: integrate::Part::All,
+            dark: self.lights.is_dark(),
         };
         let t = Instant::now();
-        let mut traced = if settings.estimator == Estimator::Cache && settings.bounces > 0 {
+        // A scene without light (`SceneLights::is_dark`) has nothing to cache or
+        // interpolate: its texels trace their first hits alone (for validity),
+        // in one pass.
+        let dark = ctx.dark;
+        let mut traced = if settings.estimator == Estimator::Cache && settings.bounces > 0 && !dark {
             let passes = cache::trace_passes(&ctx, plan, settings, scope, progress);
             Traced {
                 results: passes.results,
@@ -394,7 +399,7 @@ impl<'s> Setup<'s> {
             let (mut sparse, mut regions, mut extra_rays) = (None, None, 0);
             let results = match (settings.target_error, settings.indirect) {
                 // Validated: sparse indirect light is a whole bake's, with fixed samples.
-                (None, Indirect::Sparse { spacing }) if settings.bounces > 0 => {
+                (None, Indirect::Sparse { spacing }) if settings.bounces > 0 && !dark => {
                     let s = sparse::trace(&ctx, rasters, None, None, spacing, progress);
                     sparse = Some(s.stats);
                     // Its links are the denoiser's regions too.
