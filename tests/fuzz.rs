@@ -2,8 +2,9 @@
 //! `kiln` panic inside a dependency or run away with memory, saved under
 //! tests/fuzz-corpus/<case>/ (the files, `ENTRY` naming the input, `EXPECT` a
 //! piece of what `kiln` must now say), run through the command that read it:
-//! `kiln unwrap` for scenes (the import and layout stages), `kiln bake normal
-//! --height` for `height-*`, `kiln bake lightmap --sky-map` for `sky-*`. Each
+//! `kiln unwrap` for scenes (the import and layout stages), `kiln bake lightmap`
+//! for `bake-*` (the whole pipeline), `kiln bake normal --height` for
+//! `height-*`, `kiln bake lightmap --sky-map` for `sky-*`. Each
 //! must end within 30 s (or the `LIMIT_S` a case saved as a hang gives: the
 //! fuzzer's 2 s bound) with exit 0 or 1, no panic or abort report, and the
 //! expected words.
@@ -58,6 +59,23 @@ fn saved_fuzz_inputs_fail_cleanly() {
             ]
             .map(String::from)
             .to_vec()
+        } else if name.starts_with("bake-") {
+            // The whole light-map pipeline, as kiln-fuzz's `bake` target ran it.
+            [
+                "bake",
+                "lightmap",
+                entry.trim(),
+                "--out",
+                "out",
+                "--resolution",
+                "16",
+                "--samples",
+                "2",
+                "--bounces",
+                "1",
+            ]
+            .map(String::from)
+            .to_vec()
         } else {
             ["unwrap", entry.trim(), "--out", "out.gltf"].map(String::from).to_vec()
         };
@@ -95,7 +113,7 @@ fn saved_fuzz_inputs_fail_cleanly() {
         );
         if code == Some(1) {
             assert!(
-                !d.path().join("out.gltf").exists(),
+                !d.path().join("out.gltf").exists() && !d.path().join("out").exists(),
                 "{name}: failed but wrote its output"
             );
         }

@@ -8,6 +8,11 @@
 //! Targets and what each input goes through, in-process:
 //! - `gltf`: the demo's glTF JSON (structural and textual mutations) with its
 //!   buffer (byte mutations) → `kiln_scene::load` → `kiln_bake::plan_layout`;
+//! - `bake`: the same inputs, and as many again with the buffer's numbers changed
+//!   in place (NaN, infinities, extremes, scaled: files that still load),
+//!   through the whole light-map pipeline at 16², 2 paths and 1 bounce → `kiln_bake::bake_lightmap` → `lightmap::output::write`; a
+//!   bake that succeeds must hold only finite numbers (light maps, directional
+//!   images, its error estimate), else it counts as a panic;
 //! - `glb`: the demo packed as GLB, byte mutations → the same;
 //! - `obj`: the Cornell box OBJ and its MTL, textual mutations → the same;
 //! - `height`: 8- and 16-bit PNG and EXR height maps → `normal::encode::load_height`;
@@ -110,6 +115,31 @@ fn mutate_bytes(rng: &mut Rng, data: &mut Vec<u8>) {
                 }
             }
         }
+    }
+}
+
+/// In-place mutations of a buffer's 4-byte-aligned words as floats (positions,
+/// normals, UVs, weights): special and extreme values, or the value scaled,
+/// keeping the buffer's length so that the file still loads.
+fn mutate_floats(rng: &mut Rng, data: &mut [u8]) {
+    let words = data.len() / 4;
+    for _ in 0..1 + rng.below(8) {
+        let i = 4 * rng.below(words);
+        let Some(w) = data.get_mut(i..i + 4) else { return };
+        let v = f32::from_le_bytes([w[0], w[1], w[2], w[3]]);
+        let v = match rng.below(4) {
+            0 => *rng.pick(&[
+                f32::NAN,
+                f32::INFINITY,
+                f32::NEG_INFINITY,
+                f32::MAX,
+                f32::MIN_POSITIVE / 4.0,
+            ]),
+            1 => *rng.pick(&[0.0, -0.0, 1e30, -1e30, 1e-30, 1e6]),
+            2 => v * *rng.pick(&[1e6f32, 1e-6, -1.0, 1e20]),
+            _ => v + *rng.pick(&[1e-7f32, -1e-7, 1e-3, 0.5]),
+        };
+        w.copy_from_slice(&v.to_le_bytes());
     }
 }
 
@@ -318,9 +348,18 @@ impl Seeds {
 
     fn input(&self, target: &str, rng: &mut Rng) -> Input {
         match target {
-            "gltf" => {
+            "gltf" | "bake" => {
                 let mut json = self.gltf.clone();
                 let mut bin = self.bin.clone();
+                // The bake target's inputs are half the time the demo with some of
+                // its numbers changed in place: files that load, so the bake runs.
+                if target == "bake" && rng.below(2) == 0 {
+                    mutate_floats(rng, &mut bin);
+                    return vec![
+                        ("scene.gltf".into(), serde_json::to_vec(&json).expect("json")),
+                        ("demo.bin".into(), bin),
+                    ];
+                }
                 match rng.below(4) {
                     0 => mutate_bytes(rng, &mut bin),
                     1 => {
@@ -431,6 +470,30 @@ fn run(target: &str, entry: &Path) {
                 let _ = kiln_bake::plan_layout(&scene, &settings);
             }
         }
+        "bake" => {
+            let Ok(scene) = kiln_scene::load(entry) else { return };
+            let settings = kiln_bake::LightmapSettings {
+                resolution: 16,
+                samples: 2,
+                bounces: 1,
+                ..Default::default()
+            };
+            let Ok(bake) = kiln_bake::bake_lightmap(&scene, &settings, &kiln_bake::NoProgress) else {
+                return;
+            };
+            // Bad input may fail, never leave a NaN or an infinity in a bake.
+            for (i, a) in bake.atlases.iter().enumerate() {
+                let finite = |px: &[[f32; 4]]| px.iter().flatten().all(|v| v.is_finite());
+                assert!(finite(&a.rgba), "atlas {i}: a light-map texel is not finite");
+                assert!(
+                    a.dir.as_deref().is_none_or(finite),
+                    "atlas {i}: a directional texel is not finite"
+                );
+            }
+            assert!(bake.estimated_rel_rmse.is_finite(), "the error estimate is not finite");
+            let out = entry.parent().unwrap_or(Path::new(".")).join("out");
+            let _ = kiln_bake::lightmap::output::write(&scene, &bake, &out);
+        }
         "texture" => {
             let _ = kiln_scene::load(entry);
         }
@@ -532,7 +595,7 @@ fn save_input(d: &Path, input: &Input) {
     std::fs::write(d.join("ENTRY"), &input[0].0).expect("save");
 }
 
-const TARGETS: &[&str] = &["gltf", "glb", "obj", "texture", "height", "sky", "check"];
+const TARGETS: &[&str] = &["gltf", "bake", "glb", "obj", "texture", "height", "sky", "check"];
 
 fn target_of(dir_name: &str) -> &str {
     dir_name.split('-').next().unwrap_or("")
