@@ -3,8 +3,8 @@
 //! tests/fuzz-corpus/<case>/ (the files, `ENTRY` naming the input, `EXPECT` a
 //! piece of what `kiln` must now say), run through the command that read it:
 //! `kiln unwrap` for scenes (the import and layout stages), `kiln bake lightmap`
-//! for `bake-*` (the whole pipeline), `kiln bake normal --height` for
-//! `height-*`, `kiln bake lightmap --sky-map` for `sky-*`. Each
+//! for `bake-*` (the whole pipeline), `kiln bake normal --high --low` for
+//! `normal-*`, `kiln bake normal --height` for `height-*`, `kiln bake lightmap --sky-map` for `sky-*`. Each
 //! must end within 30 s (or the `LIMIT_S` a case saved as a hang gives: the
 //! fuzzer's 2 s bound) with exit 0 or 1, no panic or abort report, and the
 //! expected words.
@@ -56,6 +56,33 @@ fn saved_fuzz_inputs_fail_cleanly() {
                 "out.gltf",
                 "--samples",
                 "1",
+            ]
+            .map(String::from)
+            .to_vec()
+        } else if name.starts_with("normal-") {
+            // The scene as its own high- and low-poly, as kiln-fuzz's `normal` ran it.
+            let e = entry.trim();
+            [
+                "bake",
+                "normal",
+                "--high",
+                e,
+                "--low",
+                e,
+                "--out",
+                "out.png",
+                "--resolution",
+                "32",
+                "--samples",
+                "1",
+                "--padding",
+                "2",
+                "--height-out",
+                "height.exr",
+                "--ao-out",
+                "ao.png",
+                "--ao-samples",
+                "2",
             ]
             .map(String::from)
             .to_vec()
@@ -113,7 +140,9 @@ fn saved_fuzz_inputs_fail_cleanly() {
         );
         if code == Some(1) {
             assert!(
-                !d.path().join("out.gltf").exists() && !d.path().join("out").exists(),
+                ["out.gltf", "out", "out.png"]
+                    .iter()
+                    .all(|o| !d.path().join(o).exists()),
                 "{name}: failed but wrote its output"
             );
         }

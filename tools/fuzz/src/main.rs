@@ -13,6 +13,9 @@
 //!   through the whole light-map pipeline at 16², 2 paths and 1 bounce → `kiln_bake::bake_lightmap` → `lightmap::output::write`; a
 //!   bake that succeeds must hold only finite numbers (light maps, directional
 //!   images, its error estimate), else it counts as a panic;
+//! - `normal`: the `bake` target's inputs as both the high- and the low-poly of
+//!   `kiln_bake::normal::mesh::bake_from_mesh` at 32², with displacement and
+//!   ambient occlusion; a bake that succeeds must hold only finite numbers;
 //! - `glb`: the demo packed as GLB, byte mutations → the same;
 //! - `obj`: the Cornell box OBJ and its MTL, textual mutations → the same;
 //! - `height`: 8- and 16-bit PNG and EXR height maps → `normal::encode::load_height`;
@@ -348,12 +351,12 @@ impl Seeds {
 
     fn input(&self, target: &str, rng: &mut Rng) -> Input {
         match target {
-            "gltf" | "bake" => {
+            "gltf" | "bake" | "normal" => {
                 let mut json = self.gltf.clone();
                 let mut bin = self.bin.clone();
                 // The bake target's inputs are half the time the demo with some of
                 // its numbers changed in place: files that load, so the bake runs.
-                if target == "bake" && rng.below(2) == 0 {
+                if target != "gltf" && rng.below(2) == 0 {
                     mutate_floats(rng, &mut bin);
                     return vec![
                         ("scene.gltf".into(), serde_json::to_vec(&json).expect("json")),
@@ -494,6 +497,30 @@ fn run(target: &str, entry: &Path) {
             let out = entry.parent().unwrap_or(Path::new(".")).join("out");
             let _ = kiln_bake::lightmap::output::write(&scene, &bake, &out);
         }
+        "normal" => {
+            let Ok(scene) = kiln_scene::load(entry) else { return };
+            let settings = kiln_bake::normal::mesh::MeshSettings {
+                resolution: 32,
+                samples: 1,
+                padding: 2,
+                displacement: true,
+                ao_samples: 2,
+                ..Default::default()
+            };
+            let Ok(b) =
+                kiln_bake::normal::mesh::bake_from_mesh(&scene, &scene, None, &settings, &kiln_bake::NoProgress)
+            else {
+                return;
+            };
+            assert!(b.normals.iter().all(|n| n.is_finite()), "a normal is not finite");
+            assert!(b.max_distance.is_finite(), "the search distance is not finite");
+            for (what, v) in [("displacement", &b.displacement), ("ambient occlusion", &b.ao)] {
+                assert!(
+                    v.iter().flatten().all(|d| d.is_finite()),
+                    "a texel's {what} is not finite"
+                );
+            }
+        }
         "texture" => {
             let _ = kiln_scene::load(entry);
         }
@@ -595,7 +622,9 @@ fn save_input(d: &Path, input: &Input) {
     std::fs::write(d.join("ENTRY"), &input[0].0).expect("save");
 }
 
-const TARGETS: &[&str] = &["gltf", "bake", "glb", "obj", "texture", "height", "sky", "check"];
+const TARGETS: &[&str] = &[
+    "gltf", "bake", "normal", "glb", "obj", "texture", "height", "sky", "check",
+];
 
 fn target_of(dir_name: &str) -> &str {
     dir_name.split('-').next().unwrap_or("")
