@@ -134,6 +134,50 @@ fn nan_and_inf_vertex_data_name_mesh_primitive_and_accessor() {
 }
 
 #[test]
+fn light_and_material_values_beyond_f32_name_the_light_or_material() {
+    // JSON holds 1e39, an f32 does not: the importer read it as infinite,
+    // which dropped the light as "zero intensity" and the emission as 0,
+    // silently. Each is now an error naming what holds it.
+    let d = tempfile::tempdir().unwrap();
+    let (p, _, pristine) = written(d.path());
+    type Edit = fn(&mut serde_json::Value);
+    let cases: [(Edit, &[&str]); 4] = [
+        (
+            |j| j["extensions"]["KHR_lights_punctual"]["lights"][0]["intensity"] = 1e39.into(),
+            &["light 0 'sun'", "intensity"],
+        ),
+        (
+            |j| j["extensions"]["KHR_lights_punctual"]["lights"][0]["color"] = serde_json::json!([1, 1e39, 1]),
+            &["light 0 'sun'", "color"],
+        ),
+        (
+            |j| j["materials"][0]["pbrMetallicRoughness"]["baseColorFactor"] = serde_json::json!([0.5, 0.5, 1e39, 1]),
+            &["material 0 'white'", "baseColorFactor"],
+        ),
+        // Each finite, their product not.
+        (
+            |j| {
+                j["materials"][0]["emissiveFactor"] = serde_json::json!([1e30, 0, 0]);
+                j["materials"][0]["extensions"] =
+                    serde_json::json!({"KHR_materials_emissive_strength": {"emissiveStrength": 1e30}});
+                j["extensionsUsed"] = serde_json::json!(["KHR_lights_punctual", "KHR_materials_emissive_strength"]);
+            },
+            &["material 0 'white'", "emissiveFactor × emissiveStrength"],
+        ),
+    ];
+    for (edit, needles) in cases {
+        let mut j = pristine.clone();
+        edit(&mut j);
+        std::fs::write(&p, serde_json::to_vec(&j).unwrap()).unwrap();
+        assert_rejected(&p, &[&["s.gltf", "not a finite 32-bit float"], needles].concat());
+    }
+    let obj = d.path().join("hot.obj");
+    std::fs::write(&obj, "mtllib hot.mtl\nusemtl hot\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
+    std::fs::write(d.path().join("hot.mtl"), "newmtl hot\nKd 0.5 0.5 0.5\nKe 1e39 0 0\n").unwrap();
+    assert_rejected(&obj, &["hot.obj", "material 'hot'", "Ke is not a finite 32-bit float"]);
+}
+
+#[test]
 fn out_of_range_index_and_accessor_past_its_buffer() {
     let d = tempfile::tempdir().unwrap();
     let (p, bin, mut json) = written(d.path());

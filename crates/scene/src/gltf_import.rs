@@ -49,7 +49,10 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
         files,
         warnings: Vec::new(),
     };
-    let materials = doc.materials().map(|m| importer.material(&m)).collect::<Vec<_>>();
+    let materials = doc
+        .materials()
+        .map(|m| importer.material(&m))
+        .collect::<Result<Vec<_>, _>>()?;
     let mut meshes = Vec::new();
     for mesh in doc.meshes() {
         meshes.push(importer.mesh(&mesh)?);
@@ -201,7 +204,7 @@ fn place(
         });
     }
     if let Some(light) = node.light() {
-        let mut l = light_from(&light, &name, world);
+        let mut l = light_from(&light, &name, world, path)?;
         l.mode = light_mode(path, node)?;
         l.node = Some(node.index());
         out.lights.push(l);
@@ -329,8 +332,39 @@ fn node_matrix(node: &gltf::Node) -> DMat4 {
     }
 }
 
-fn light_from(light: &gltf::khr_lights_punctual::Light, name: &str, world: DMat4) -> Light {
+/// A KHR_lights_punctual light placed at `world`. A colour, intensity, range
+/// or cone angle that does not fit an f32 is an error naming the light (an
+/// infinite intensity would otherwise be dropped as if it were 0).
+fn light_from(
+    light: &gltf::khr_lights_punctual::Light,
+    name: &str,
+    world: DMat4,
+    path: &Path,
+) -> Result<Light, SceneError> {
     use gltf::khr_lights_punctual::Kind;
+    let cones = match light.kind() {
+        Kind::Spot {
+            inner_cone_angle,
+            outer_cone_angle,
+        } => vec![inner_cone_angle, outer_cone_angle],
+        _ => Vec::new(),
+    };
+    let fields: [(&str, &[f32]); 4] = [
+        ("color", &light.color()),
+        ("intensity", &[light.intensity()]),
+        ("range", &[light.range().unwrap_or(0.0)]),
+        ("spot cone angles", &cones),
+    ];
+    if let Some((field, _)) = fields.iter().find(|(_, v)| v.iter().any(|x| !x.is_finite())) {
+        return Err(SceneError::Gltf {
+            path: path.to_path_buf(),
+            message: format!(
+                "light {} '{}': {field} is not a finite 32-bit float",
+                light.index(),
+                light.name().unwrap_or(name)
+            ),
+        });
+    }
     let kind = match light.kind() {
         Kind::Point => LightKind::Point,
         Kind::Directional => LightKind::Directional,
@@ -346,7 +380,7 @@ fn light_from(light: &gltf::khr_lights_punctual::Light, name: &str, world: DMat4
         .transform_vector3(DVec3::NEG_Z)
         .try_normalize()
         .unwrap_or(DVec3::NEG_Z);
-    Light {
+    Ok(Light {
         name: light.name().map(str::to_string).unwrap_or_else(|| name.to_string()),
         kind,
         color: Vec3::from_array(light.color()),
@@ -356,7 +390,7 @@ fn light_from(light: &gltf::khr_lights_punctual::Light, name: &str, world: DMat4
         range: light.range(),
         node: None,
         mode: LightMode::Baked,
-    }
+    })
 }
 
 struct Importer<'a> {
@@ -370,36 +404,58 @@ struct Importer<'a> {
 }
 
 impl Importer<'_> {
-    fn material(&mut self, m: &gltf::Material) -> Material {
+    /// A material's factors as Kiln bakes them. A factor that does not fit an
+    /// f32 (JSON allows 1e39) is an error naming the material, not a silent 0;
+    /// negative colours are held at 0 and metallic and roughness to [0, 1].
+    fn material(&mut self, m: &gltf::Material) -> Result<Material, SceneError> {
         let pbr = m.pbr_metallic_roughness();
         let name = m
             .name()
             .map(str::to_string)
             .unwrap_or_else(|| format!("material{}", m.index().unwrap_or(0)));
+        let strength = m.emissive_strength().unwrap_or(1.0);
+        let emissive = m.emissive_factor().map(|v| v * strength);
+        let factors: [(&str, &[f32]); 6] = [
+            ("pbrMetallicRoughness.baseColorFactor", &pbr.base_color_factor()),
+            ("emissiveFactor", &m.emissive_factor()),
+            ("KHR_materials_emissive_strength.emissiveStrength", &[strength]),
+            ("emissiveFactor × emissiveStrength", &emissive),
+            (
+                "pbrMetallicRoughness.metallicFactor and roughnessFactor",
+                &[pbr.metallic_factor(), pbr.roughness_factor()],
+            ),
+            ("normalTexture.scale", &[m.normal_texture().map_or(1.0, |n| n.scale())]),
+        ];
+        if let Some((field, _)) = factors.iter().find(|(_, v)| v.iter().any(|x| !x.is_finite())) {
+            return Err(SceneError::Gltf {
+                path: self.path.to_path_buf(),
+                message: format!(
+                    "material {} '{name}': {field} is not a finite 32-bit float",
+                    m.index().unwrap_or(0)
+                ),
+            });
+        }
         let base_color_texture = pbr.base_color_texture().and_then(|t| self.texture_ref(&name, &t, true));
         let emissive_texture = m.emissive_texture().and_then(|t| self.texture_ref(&name, &t, true));
         let normal = m.normal_texture();
         let normal_scale = normal.as_ref().map_or(1.0, |n| n.scale());
         let normal_texture = normal.and_then(|n| self.texture_ref_of(&name, n.texture(), n.tex_coord(), false));
-        let strength = m.emissive_strength().unwrap_or(1.0);
-        let sanitize = |v: f32| if v.is_finite() { v.max(0.0) } else { 0.0 };
         let metallic_roughness_texture = pbr
             .metallic_roughness_texture()
             .and_then(|t| self.texture_ref(&name, &t, false));
-        let unit = |v: f32, default: f32| if v.is_finite() { v.clamp(0.0, 1.0) } else { default };
-        Material {
+        Ok(Material {
             name,
-            base_color: Vec4::from_array(pbr.base_color_factor().map(sanitize)),
+            base_color: Vec4::from_array(pbr.base_color_factor().map(|v| v.max(0.0))),
             base_color_texture,
-            emissive: Vec3::from_array(m.emissive_factor().map(|v| sanitize(v * strength))),
+            emissive: Vec3::from_array(emissive.map(|v| v.max(0.0))),
             emissive_texture,
             normal_texture,
-            normal_scale: if normal_scale.is_finite() { normal_scale } else { 1.0 },
+            normal_scale,
             double_sided: m.double_sided(),
-            metallic: unit(pbr.metallic_factor(), 1.0),
-            roughness: unit(pbr.roughness_factor(), 1.0),
+            metallic: pbr.metallic_factor().clamp(0.0, 1.0),
+            roughness: pbr.roughness_factor().clamp(0.0, 1.0),
             metallic_roughness_texture,
-        }
+        })
     }
 
     fn texture_ref(&mut self, material: &str, info: &gltf::texture::Info, srgb: bool) -> Option<TextureRef> {

@@ -17,7 +17,7 @@ pub(crate) fn load(path: &Path) -> Result<Scene, SceneError> {
     let mut warnings = Vec::new();
     let (models, mtl) = parse(path, &base, &mut files, &mut warnings)?;
     let mut textures = Vec::new();
-    let materials = materials(&mtl, &base, &mut textures, &mut files, &mut warnings);
+    let materials = materials(path, &mtl, &base, &mut textures, &mut files, &mut warnings)?;
     let primitives = models
         .iter()
         .enumerate()
@@ -136,19 +136,31 @@ fn mtl_problem(bytes: &[u8]) -> Option<String> {
         })
 }
 
-/// Kiln materials from MTL: Kd (and map_Kd, decoded once per file), Ke.
+/// Kiln materials from MTL: Kd (and map_Kd, decoded once per file), Ke. A
+/// colour that does not fit an f32 (`Kd 1e39 …`) is an error naming the
+/// material; negative colours are held at 0.
 fn materials(
+    path: &Path,
     mtl: &[tobj::Material],
     base: &Path,
     textures: &mut Vec<Texture>,
     files: &mut Vec<crate::SourceFile>,
     warnings: &mut Vec<String>,
-) -> Vec<Material> {
+) -> Result<Vec<Material>, SceneError> {
     let mut tex_cache: HashMap<String, Option<usize>> = HashMap::new();
     mtl.iter()
         .map(|m| {
             let kd = m.diffuse.unwrap_or([0.8, 0.8, 0.8]);
             let ke = m.emissive.unwrap_or([0.0; 3]);
+            if let Some(key) = [("Kd", kd), ("Ke", ke)]
+                .iter()
+                .find_map(|(k, v)| v.iter().any(|x| !x.is_finite()).then_some(k))
+            {
+                return Err(SceneError::Obj {
+                    path: path.to_path_buf(),
+                    message: format!("material '{}': {key} is not a finite 32-bit float", m.name),
+                });
+            }
             let base_color_texture = m.diffuse_texture.as_ref().and_then(|t| {
                 let idx = *tex_cache.entry(t.clone()).or_insert_with(|| {
                     let p = base.join(t);
@@ -173,8 +185,8 @@ fn materials(
                 });
                 idx.map(|texture| TextureRef { texture, tex_coord: 0 })
             });
-            let clean = |v: f32| if v.is_finite() { v.max(0.0) } else { 0.0 };
-            Material {
+            let clean = |v: f32| v.max(0.0);
+            Ok(Material {
                 name: m.name.clone(),
                 base_color: Vec4::new(clean(kd[0]), clean(kd[1]), clean(kd[2]), 1.0),
                 base_color_texture,
@@ -189,7 +201,7 @@ fn materials(
                 metallic: 0.0,
                 roughness: 1.0,
                 metallic_roughness_texture: None,
-            }
+            })
         })
         .collect()
 }
