@@ -563,11 +563,9 @@ fn a_scene_without_light_traces_only_the_first_hits_texel_validity_needs() {
         assert_eq!(exr(&o_dark), exr(&o_zero), "atlas {a}");
     }
     assert!(rays(&m_dark) < rays(&m_lit));
-    assert!(
-        m_dark["warnings"]
-            .as_array()
+    assert!(m_dark["warnings"].as_array().unwrap().iter().any(|w| {
+        w.as_str()
             .unwrap()
-            .iter()
-            .any(|w| w.as_str().unwrap().contains("no lights"))
-    );
+            .contains("the scene's one light is not baked ('sun': zero intensity)")
+    }));
 }

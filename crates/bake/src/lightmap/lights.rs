@@ -669,10 +669,32 @@ impl SceneLights {
         self.punctual.is_empty() && self.emitters.is_empty() && self.sky.is_black()
     }
 
-    /// The warning a bake gives when [`Self::is_dark`].
+    /// The warning a bake gives when [`Self::is_dark`]: where the scene has
+    /// lights, which were dropped and why (a realtime sun, a zero intensity).
     pub fn dark_warning(&self) -> Option<String> {
         self.is_dark().then(|| {
-            "the scene has no lights, no emissive materials and a black sky: the light maps will be black".into()
+            let lights = match self.dropped.len() {
+                0 => "the scene has no lights".to_string(),
+                n => {
+                    let some: Vec<String> = self
+                        .dropped
+                        .iter()
+                        .take(3)
+                        .map(|l| format!("'{}': {}", l.name, l.reason))
+                        .collect();
+                    let more = if n > 3 {
+                        format!(", and {} more", n - 3)
+                    } else {
+                        String::new()
+                    };
+                    let which = match n {
+                        1 => "the scene's one light is".to_string(),
+                        _ => format!("the scene's {n} lights are"),
+                    };
+                    format!("{which} not baked ({}{more})", some.join("; "))
+                }
+            };
+            format!("{lights}, no material emits and the sky is black: the light maps will be black")
         })
     }
 }
