@@ -178,6 +178,32 @@ fn light_and_material_values_beyond_f32_name_the_light_or_material() {
 }
 
 #[test]
+fn a_base_colour_above_one_is_held_at_one_and_said() {
+    // glTF gives baseColorFactor [0, 1]: in the demo room, whose walls light
+    // each other, a white wall's red of 2 bakes as a red of 1, bit for bit,
+    // with a warning naming the material; a red of 0.5 (the control) bakes
+    // differently, so the albedo is seen.
+    let d = tempfile::tempdir().unwrap();
+    let args = ["--resolution", "32", "--samples", "4", "--bounces", "2"];
+    let mut bakes = Vec::new();
+    for red in [2.0, 1.0, 0.5] {
+        let mut s = kiln_fixtures::demo_room();
+        s.materials[0].base_color[0] = red;
+        let out = d.path().join(format!("red{red}"));
+        bake_ok(&write_scene(&s, d.path(), &format!("red{red}.gltf")), &out, &args);
+        let m: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("bake.json")).unwrap()).unwrap();
+        let warned = m["warnings"].as_array().unwrap().iter().any(|w| {
+            let w = w.as_str().unwrap();
+            w.contains("material 'white'") && w.contains("outside glTF's [0, 1]")
+        });
+        assert_eq!(warned, red > 1.0, "red {red}: {}", m["warnings"]);
+        bakes.push(std::fs::read(out.join("lightmap-0.exr")).unwrap());
+    }
+    assert!(bakes[0] == bakes[1], "a red of 2 bakes as 1");
+    assert!(bakes[1] != bakes[2], "the albedo changes the bake");
+}
+
+#[test]
 fn out_of_range_index_and_accessor_past_its_buffer() {
     let d = tempfile::tempdir().unwrap();
     let (p, bin, mut json) = written(d.path());

@@ -443,6 +443,14 @@ impl Importer<'_> {
         let metallic_roughness_texture = pbr
             .metallic_roughness_texture()
             .and_then(|t| self.texture_ref(&name, &t, false));
+        // glTF gives baseColorFactor [0, 1] (§5.22); the bake holds albedo there.
+        let base = pbr.base_color_factor();
+        if base[..3].iter().any(|v| !(0.0..=1.0).contains(v)) {
+            self.warnings.push(format!(
+                "material '{name}': baseColorFactor {:?} lies outside glTF's [0, 1]; the bake holds its albedo to [0, 1]",
+                &base[..3]
+            ));
+        }
         Ok(Material {
             name,
             base_color: Vec4::from_array(pbr.base_color_factor().map(|v| v.max(0.0))),
