@@ -4,7 +4,8 @@
 //! piece of what `kiln` must now say), run through the command that read it:
 //! `kiln unwrap` for scenes (the import and layout stages), `kiln bake lightmap`
 //! for `bake-*` (the whole pipeline), `kiln bake normal --high --low` for
-//! `normal-*`, `kiln bake normal --height` for `height-*`, `kiln bake lightmap --sky-map` for `sky-*`. Each
+//! `normal-*`, `kiln bake normal --height` for `height-*`, `kiln bake lightmap
+//! --sky-map` for `sky-*`, each with kiln-fuzz's settings for its target. Each
 //! must end within 30 s (or the `LIMIT_S` a case saved as a hang gives: the
 //! fuzzer's 2 s bound) with exit 0 or 1, no panic or abort report, and the
 //! expected words.

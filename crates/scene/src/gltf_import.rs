@@ -413,18 +413,23 @@ impl Importer<'_> {
             .name()
             .map(str::to_string)
             .unwrap_or_else(|| format!("material{}", m.index().unwrap_or(0)));
-        let strength = m.emissive_strength().unwrap_or(1.0);
-        let emissive = m.emissive_factor().map(|v| v * strength);
+        // Each factor read once: checked here, then kept.
+        let base = pbr.base_color_factor();
+        let (factor, strength) = (m.emissive_factor(), m.emissive_strength().unwrap_or(1.0));
+        let emissive = factor.map(|v| v * strength);
+        let (metallic, roughness) = (pbr.metallic_factor(), pbr.roughness_factor());
+        let normal = m.normal_texture();
+        let normal_scale = normal.as_ref().map_or(1.0, |n| n.scale());
         let factors: [(&str, &[f32]); 6] = [
-            ("pbrMetallicRoughness.baseColorFactor", &pbr.base_color_factor()),
-            ("emissiveFactor", &m.emissive_factor()),
+            ("pbrMetallicRoughness.baseColorFactor", &base),
+            ("emissiveFactor", &factor),
             ("KHR_materials_emissive_strength.emissiveStrength", &[strength]),
             ("emissiveFactor × emissiveStrength", &emissive),
             (
                 "pbrMetallicRoughness.metallicFactor and roughnessFactor",
-                &[pbr.metallic_factor(), pbr.roughness_factor()],
+                &[metallic, roughness],
             ),
-            ("normalTexture.scale", &[m.normal_texture().map_or(1.0, |n| n.scale())]),
+            ("normalTexture.scale", &[normal_scale]),
         ];
         if let Some((field, _)) = factors.iter().find(|(_, v)| v.iter().any(|x| !x.is_finite())) {
             return Err(SceneError::Gltf {
@@ -435,33 +440,30 @@ impl Importer<'_> {
                 ),
             });
         }
-        let base_color_texture = pbr.base_color_texture().and_then(|t| self.texture_ref(&name, &t, true));
-        let emissive_texture = m.emissive_texture().and_then(|t| self.texture_ref(&name, &t, true));
-        let normal = m.normal_texture();
-        let normal_scale = normal.as_ref().map_or(1.0, |n| n.scale());
-        let normal_texture = normal.and_then(|n| self.texture_ref_of(&name, n.texture(), n.tex_coord(), false));
-        let metallic_roughness_texture = pbr
-            .metallic_roughness_texture()
-            .and_then(|t| self.texture_ref(&name, &t, false));
         // glTF gives baseColorFactor [0, 1] (§5.22); the bake holds albedo there.
-        let base = pbr.base_color_factor();
         if base[..3].iter().any(|v| !(0.0..=1.0).contains(v)) {
             self.warnings.push(format!(
                 "material '{name}': baseColorFactor {:?} lies outside glTF's [0, 1]; the bake holds its albedo to [0, 1]",
                 &base[..3]
             ));
         }
+        let base_color_texture = pbr.base_color_texture().and_then(|t| self.texture_ref(&name, &t, true));
+        let emissive_texture = m.emissive_texture().and_then(|t| self.texture_ref(&name, &t, true));
+        let normal_texture = normal.and_then(|n| self.texture_ref_of(&name, n.texture(), n.tex_coord(), false));
+        let metallic_roughness_texture = pbr
+            .metallic_roughness_texture()
+            .and_then(|t| self.texture_ref(&name, &t, false));
         Ok(Material {
             name,
-            base_color: Vec4::from_array(pbr.base_color_factor().map(|v| v.max(0.0))),
+            base_color: Vec4::from_array(base.map(|v| v.max(0.0))),
             base_color_texture,
             emissive: Vec3::from_array(emissive.map(|v| v.max(0.0))),
             emissive_texture,
             normal_texture,
             normal_scale,
             double_sided: m.double_sided(),
-            metallic: pbr.metallic_factor().clamp(0.0, 1.0),
-            roughness: pbr.roughness_factor().clamp(0.0, 1.0),
+            metallic: metallic.clamp(0.0, 1.0),
+            roughness: roughness.clamp(0.0, 1.0),
             metallic_roughness_texture,
         })
     }

@@ -9,10 +9,11 @@
 //! - `gltf`: the demo's glTF JSON (structural and textual mutations) with its
 //!   buffer (byte mutations) → `kiln_scene::load` → `kiln_bake::plan_layout`;
 //! - `bake`: the same inputs, and as many again with the buffer's numbers changed
-//!   in place (NaN, infinities, extremes, scaled: files that still load),
-//!   through the whole light-map pipeline at 16², 2 paths and 1 bounce → `kiln_bake::bake_lightmap` → `lightmap::output::write`; a
-//!   bake that succeeds must hold only finite numbers (light maps, directional
-//!   images, its error estimate), else it counts as a panic;
+//!   in place (NaN, infinities, extremes, scaled: files that still load) →
+//!   `kiln_bake::bake_lightmap` at 16², 2 paths and 1 bounce →
+//!   `lightmap::output::write`; a bake that succeeds must hold only finite
+//!   numbers (light maps, directional images, its error estimate), else it
+//!   counts as a panic;
 //! - `normal`: the `bake` target's inputs as both the high- and the low-poly of
 //!   `kiln_bake::normal::mesh::bake_from_mesh` at 32², with displacement and
 //!   ambient occlusion; a bake that succeeds must hold only finite numbers;
@@ -354,8 +355,9 @@ impl Seeds {
             "gltf" | "bake" | "normal" => {
                 let mut json = self.gltf.clone();
                 let mut bin = self.bin.clone();
-                // The bake target's inputs are half the time the demo with some of
-                // its numbers changed in place: files that load, so the bake runs.
+                // The bake and normal targets' inputs are half the time the demo
+                // with some of its numbers changed in place: files that load, so
+                // the bake runs.
                 if target != "gltf" && rng.below(2) == 0 {
                     mutate_floats(rng, &mut bin);
                     return vec![
