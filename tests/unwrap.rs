@@ -660,6 +660,75 @@ fn generated_charts_in_a_mixed_scene_match_the_authored_density() {
 }
 
 #[test]
+fn authored_layouts_whose_density_the_rest_cannot_afford_are_repacked_with_it() {
+    // A 4×4 quad whose authored TEXCOORD_1 fills [0, 1] (a prop's own layout, 32
+    // texels per unit at 128²) beside a 40×40 floor without TEXCOORD_1, like the
+    // PICA PICA diorama's three pins among 161 unwrapped meshes. Matching the
+    // prop's density would give the floor 1.6·10⁶ texels (98 atlases of 128²);
+    // before this rule the floor fell back to filling one atlas, about 10× below
+    // the prop (density spread 10.4), and a larger floor was an error (more
+    // texels than one bake holds). Now both are repacked at one density, in one
+    // atlas, and the summary says why: measured spread 1.00; the bound, 1.25,
+    // leaves room for the whole-texel rounding of small charts. Sky 1: every valid texel reads E/π = 1.
+    let d = tempfile::tempdir().unwrap();
+    let mut s = Scene::default();
+    let m = s.material("white", [0.7; 3], [0.0; 3]);
+    let mut prop = Prim {
+        material: m,
+        ..Default::default()
+    };
+    prop.quad(Vec3::new(0.0, 0.5, 0.0), Vec3::X * 2.0, Vec3::NEG_Z * 2.0);
+    prop.uv1 = Some(vec![
+        glam::Vec2::new(0.0, 0.0),
+        glam::Vec2::new(1.0, 0.0),
+        glam::Vec2::new(1.0, 1.0),
+        glam::Vec2::new(0.0, 1.0),
+    ]);
+    let mut floor = Prim {
+        material: m,
+        ..Default::default()
+    };
+    floor.quad(Vec3::ZERO, Vec3::X * 20.0, Vec3::NEG_Z * 20.0);
+    let (a, b) = (s.mesh("prop", vec![prop]), s.mesh("floor", vec![floor]));
+    s.node("prop", a, Vec3::new(30.0, 0.0, 0.0));
+    s.node("floor", b, Vec3::ZERO);
+    let p = write_scene(&s, d.path(), "outlier.gltf");
+    let bake = bake_ok(
+        &p,
+        &d.path().join("out"),
+        &["--resolution", "128", "--samples", "1", "--sky", "1,1,1"],
+    );
+    let q = &bake.manifest["layout"];
+    let spread = q["density_spread"].as_f64().unwrap();
+    assert!(spread <= 1.25, "density spread {spread}: {q:#}");
+    assert_eq!(bake.atlases.len(), 1, "{q:#}");
+    let w = bake.manifest["warnings"].as_array().unwrap();
+    assert!(
+        w.iter().any(|w| w
+            .as_str()
+            .unwrap()
+            .contains("every light-mapped mesh was repacked at one density")),
+        "{w:?}"
+    );
+    let lm = &bake.atlases[0];
+    let valid: Vec<_> = lm.texels.iter().filter(|t| t[3] == 1.0).collect();
+    assert!(
+        valid.len() > 1000 && valid.iter().all(|t| (t[0] - 1.0).abs() < 1e-5),
+        "{} valid texels",
+        valid.len()
+    );
+    // An explicit --texel-density keeps the authored layout in place: the prop
+    // stays in atlas 0 with the identity scale_offset.
+    let kept = bake_ok(
+        &p,
+        &d.path().join("t"),
+        &["--resolution", "128", "--samples", "1", "--texel-density", "2"],
+    );
+    let prop = kept.node("prop").unwrap();
+    assert_eq!((prop.atlas, prop.scale_offset), (0, [1.0, 1.0, 0.0, 0.0]));
+}
+
+#[test]
 fn obj_textures_are_carried_into_the_output_gltf() {
     // An OBJ quad with a map_Kd texture: the written glTF embeds that image as
     // the material's baseColorTexture (it used to keep the factor alone), passes

@@ -62,13 +62,32 @@ pub fn plan_layout_skipping(
     }
     // 2. Meshes that need generated UVs, and those UVs.
     let t = Instant::now();
-    let (needs, trial_geom, moved) = meshes_to_unwrap(scene, settings, &receive, &mut warnings)?;
-    // Meshes without TEXCOORD_1 next to authored layouts take their density; not
-    // when authored layouts had to be repacked (their islands keep filling the atlas).
-    let matched = trial_geom
+    let (mut needs, trial_geom) = meshes_to_unwrap(scene, settings, &receive, &mut warnings)?;
+    // Meshes without TEXCOORD_1 (and authored layouts that had to be repacked)
+    // next to authored layouts take the density of those that stay, unless that
+    // costs more than MATCH_ATLASES atlases: then the authored layouts are the
+    // outliers, and every light-mapped mesh is repacked at one density.
+    let mut matched = trial_geom
         .as_ref()
-        .filter(|_| !moved)
+        .filter(|_| settings.texel_density.is_none())
         .and_then(|g| authored_density(scene, g, &receive, &needs, settings.resolution));
+    if let Some(d) = matched {
+        let texels = chart_texels(scene, &receive, &needs, d);
+        let budget = MATCH_ATLASES as f64 * (settings.resolution as f64).powi(2);
+        if texels > budget {
+            let all = unwrap::all_meshes(scene, &receive);
+            warnings.push(format!(
+                "the authored TEXCOORD_1 layouts ({} of {} light-mapped meshes, {:.3} % of their area) are at {d:.2} texels per unit, where the rest would need about {:.2e} texels (more than {MATCH_ATLASES} atlases of {r}²): every light-mapped mesh was repacked at one density instead (--texel-density T keeps the authored layouts and gives the rest T)",
+                all.len() - needs.len(),
+                all.len(),
+                100.0 * authored_share(scene, &receive, &needs, &all),
+                texels,
+                r = settings.resolution
+            ));
+            needs = all;
+            matched = None;
+        }
+    }
     let generated = generate(scene, settings, &receive, &needs, matched, &mut warnings)?;
     let scene = generated.as_ref().map_or(scene, |g| &g.scene);
     timings.unwrap = t.elapsed().as_secs_f64();
@@ -252,14 +271,13 @@ fn triangles_by_instance(scene: &Scene, geom: &Geometry, keep: impl Fn(usize) ->
 /// `repack`), plus authored layouts that would have to move (they collide with
 /// another mesh's, or belong to a further instance) but are too large to fit an
 /// atlas whole — the unwrapper repacks those, keeping their islands. Also returns
-/// the geometry of the trial layout, when one was needed, and whether any authored
-/// layout had to be repacked.
+/// the geometry of the trial layout, when one was needed.
 fn meshes_to_unwrap(
     scene: &Scene,
     settings: &LightmapSettings,
     receive: &[bool],
     warnings: &mut Vec<String>,
-) -> Result<(Vec<usize>, Option<Geometry>, bool), BakeError> {
+) -> Result<(Vec<usize>, Option<Geometry>), BakeError> {
     let mut needs = if settings.repack {
         unwrap::all_meshes(scene, receive)
     } else {
@@ -305,7 +323,7 @@ fn meshes_to_unwrap(
         needs.sort_unstable();
     }
     if needs.len() >= unwrap::all_meshes(scene, receive).len() {
-        return Ok((needs, None, false));
+        return Ok((needs, None));
     }
     let geom = Geometry::build(scene);
     let authored = triangles_by_instance(scene, &geom, |i| {
@@ -319,8 +337,7 @@ fn meshes_to_unwrap(
         .collect();
     moved.sort_unstable();
     moved.dedup();
-    let any_moved = !moved.is_empty();
-    if any_moved {
+    if !moved.is_empty() {
         warnings.push(format!(
             "{} meshes' authored TEXCOORD_1 could not be placed whole in {r}² atlases (layouts overlapping others' and too large to move); their islands were repacked at uniform density",
             moved.len(),
@@ -330,7 +347,7 @@ fn meshes_to_unwrap(
         needs.sort_unstable();
         needs.dedup();
     }
-    Ok((needs, Some(geom), any_moved))
+    Ok((needs, Some(geom)))
 }
 
 /// Texels per world unit of the authored light-map layouts that receive light
@@ -378,6 +395,7 @@ fn generate(
             unwrap::Density::Fixed {
                 texels_per_unit,
                 max_resolution: settings.max_resolution,
+                help: "lower --texel-density or raise --max-resolution",
             },
             "",
         ),
@@ -385,6 +403,7 @@ fn generate(
             unwrap::Density::Fixed {
                 texels_per_unit,
                 max_resolution: settings.resolution,
+                help: "raise --resolution, or choose the density with --texel-density",
             },
             " (the authored layouts' density)",
         ),
@@ -401,24 +420,32 @@ fn generate(
             ));
         }
     }
-    let g = match unwrap::generate(scene, receive, needs, density, settings.padding, 0) {
+    let (g, how) = match unwrap::generate(scene, receive, needs, density, settings.padding, 0) {
         Err(BakeError::Layout(e)) if matched.is_some() && settings.texel_density.is_none() => {
             warnings.push(format!(
                 "generated light-map UVs cannot match the authored layouts' {:.2} texels per unit in {r}² atlases ({e}); they fill their atlas instead",
                 matched.unwrap_or_default(),
                 r = settings.resolution
             ));
-            unwrap::generate(scene, receive, needs, fit, settings.padding, 0)?
+            (unwrap::generate(scene, receive, needs, fit, settings.padding, 0)?, "")
         }
-        other => other?,
+        other => (other?, how),
+    };
+    let repacked = needs
+        .iter()
+        .filter(|&&m| unwrap::has_authored_islands(scene, m))
+        .count();
+    let what = match repacked {
+        0 => format!("{} meshes without TEXCOORD_1", needs.len()),
+        r if r == needs.len() => format!("{r} meshes, their authored TEXCOORD_1 islands repacked"),
+        r => format!(
+            "{} meshes ({r} of them repacking authored TEXCOORD_1 islands)",
+            needs.len()
+        ),
     };
     warnings.push(format!(
-        "generated light-map UVs for {} meshes without TEXCOORD_1: {} charts in {} atlases of {}², {:.2} texels per unit{how}",
-        needs.len(),
-        g.charts,
-        g.atlases,
-        g.atlas_size,
-        g.texels_per_unit
+        "generated light-map UVs for {what}: {} charts in {} atlases of {}², {:.2} texels per unit{how}",
+        g.charts, g.atlases, g.atlas_size, g.texels_per_unit
     ));
     Ok(Some(g))
 }
@@ -433,6 +460,26 @@ fn too_many_texels(texels: u64, atlases: usize) -> BakeError {
     BakeError::Layout(format!(
         "the layout needs about {texels} texels ({atlases} atlases), more than the {MAX_BAKE_TEXELS} (one 16384² atlas) one bake holds: lower --texel-density or --resolution, or bake parts of the scene with --only"
     ))
+}
+
+/// Most atlases of `--resolution`² that generated charts may take to match the
+/// authored layouts' density (see [`plan_layout_skipping`]), in the texels their
+/// charts cover before padding. A lamp or a few props without TEXCOORD_1 next
+/// to an authored room take a fraction of one; the PICA PICA diorama, whose only
+/// authored layouts are three small pins' (0.09 % of its area, at 179 texels per
+/// unit), would have needed 4.7·10⁸ texels for the rest.
+pub const MATCH_ATLASES: u32 = 4;
+
+/// The share of the light-mapped world area (of `all` meshes' receiving
+/// instances) that keeps authored layouts (those not in `needs`).
+fn authored_share(scene: &Scene, receive: &[bool], needs: &[usize], all: &[usize]) -> f64 {
+    let authored: Vec<usize> = all.iter().copied().filter(|m| !needs.contains(m)).collect();
+    let total = chart_texels(scene, receive, all, 1.0);
+    if total > 0.0 {
+        chart_texels(scene, receive, &authored, 1.0) / total
+    } else {
+        0.0
+    }
 }
 
 /// Texels generated charts at `texels_per_unit` cover (world area × density²,

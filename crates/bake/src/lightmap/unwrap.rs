@@ -20,8 +20,13 @@ use kiln_scene::{Primitive, Scene};
 pub enum Density {
     /// Everything into one `resolution`² atlas at the highest density that fits.
     Fit { resolution: u32 },
-    /// Texels per world unit, on atlases of at most `max_resolution`².
-    Fixed { texels_per_unit: f32, max_resolution: u32 },
+    /// Texels per world unit, on atlases of at most `max_resolution`²; `help`
+    /// names the flags that set them, for the error when a mesh cannot fit.
+    Fixed {
+        texels_per_unit: f32,
+        max_resolution: u32,
+        help: &'static str,
+    },
 }
 
 pub use crate::io::gltf_rewrite::GeneratedPrimitive;
@@ -84,6 +89,20 @@ pub fn meshes_with_flat_uv1(scene: &Scene, receive: &[bool]) -> Vec<usize> {
         })
     });
     v
+}
+
+/// Whether `generate` keeps authored islands of mesh `m`: some primitive with
+/// triangles has a usable TEXCOORD_1 (within [`MAX_UV1_OFFSET`]) that is not
+/// flat (see [`meshes_with_flat_uv1`]).
+pub fn has_authored_islands(scene: &Scene, m: usize) -> bool {
+    scene.meshes[m].primitives.iter().any(|p| {
+        usable_uv1(p).is_some_and(|uv| {
+            p.triangles.iter().any(|t| {
+                let [a, b, c] = t.map(|i| uv[i as usize]);
+                (0.5 * (b - a).perp_dot(c - a)).abs() >= 1e-12
+            })
+        })
+    })
 }
 
 /// How far outside the unit square an authored TEXCOORD_1 coordinate may lie
@@ -305,6 +324,7 @@ fn unwrap_inputs(inputs: &[Input], density: Density, padding: u32) -> Result<(uv
         Density::Fixed {
             texels_per_unit,
             max_resolution,
+            ..
         } => (
             uvunwrap::Density::Fixed {
                 texels_per_unit,
@@ -332,10 +352,11 @@ fn unwrap_inputs(inputs: &[Input], density: Density, padding: u32) -> Result<(uv
             Density::Fixed {
                 texels_per_unit,
                 max_resolution,
+                help,
             },
         ) => Unwrap::TooLarge(format!(
             "light-map layout does not fit one {max_resolution}² atlas at {texels_per_unit} texels per unit \
-                 (each node's light map lives in one atlas): lower --texel-density or raise --max-resolution"
+                 (each node's light map lives in one atlas): {help}"
         )),
         // Automatic density shrinks charts but not the padding around each:
         // a mesh of many charts has a least size at any density.
