@@ -8,8 +8,10 @@
 //! Targets and what each input goes through, in-process:
 //! - `gltf`: the demo's glTF JSON (structural and textual mutations) with its
 //!   buffer (byte mutations) → `kiln_scene::load` → `kiln_bake::plan_layout`;
-//! - `bake`: the same inputs, and as many again with the buffer's numbers changed
-//!   in place (NaN, infinities, extremes, scaled: files that still load) →
+//! - `bake`: the same inputs, and as many again with values of the buffer's
+//!   accessors changed in place, each within its accessor's layout (floats to
+//!   NaN, infinities, extremes, scaled; indices to other indices of the same
+//!   accessor: files that still load, see [`mutate_accessors`]) →
 //!   `kiln_bake::bake_lightmap` at 16², 2 paths and 1 bounce →
 //!   `lightmap::output::write`; a bake that succeeds must hold only finite
 //!   numbers (light maps, directional images, its error estimate), else it
@@ -30,7 +32,8 @@
 //! Each input runs under `catch_unwind` with a quiet panic hook: a panic is
 //! counted, its location printed once, and the input saved (with `--save`) as
 //! `DIR/<target>-<n>/` holding the files the entry point read. Inputs slower
-//! than 2 s twice in a row are counted as hangs. Mutations come from a seeded
+//! than 2 s twice in a row are counted as hangs. The summary also counts how
+//! far the other inputs got: rejected on load, failed after it, or through. Mutations come from a seeded
 //! splitmix64, so a run is reproducible. `replay` runs every saved input and
 //! exits 1 if any still panics: the regression run `tests/fuzz.rs` drives
 //! through `kiln`.
@@ -122,28 +125,108 @@ fn mutate_bytes(rng: &mut Rng, data: &mut Vec<u8>) {
     }
 }
 
-/// In-place mutations of a buffer's 4-byte-aligned words as floats (positions,
-/// normals, UVs, weights): special and extreme values, or the value scaled,
-/// keeping the buffer's length so that the file still loads.
-fn mutate_floats(rng: &mut Rng, data: &mut [u8]) {
-    let words = data.len() / 4;
-    for _ in 0..1 + rng.below(8) {
-        let i = 4 * rng.below(words);
-        let Some(w) = data.get_mut(i..i + 4) else { return };
-        let v = f32::from_le_bytes([w[0], w[1], w[2], w[3]]);
-        let v = match rng.below(4) {
-            0 => *rng.pick(&[
-                f32::NAN,
-                f32::INFINITY,
-                f32::NEG_INFINITY,
-                f32::MAX,
-                f32::MIN_POSITIVE / 4.0,
-            ]),
-            1 => *rng.pick(&[0.0, -0.0, 1e30, -1e30, 1e-30, 1e6]),
-            2 => v * *rng.pick(&[1e6f32, 1e-6, -1.0, 1e20]),
-            _ => v + *rng.pick(&[1e-7f32, -1e-7, 1e-3, 0.5]),
+/// One float changed: a special or extreme value, or the value scaled or nudged.
+fn mutate_float(rng: &mut Rng, v: f32) -> f32 {
+    match rng.below(4) {
+        0 => *rng.pick(&[
+            f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::MAX,
+            f32::MIN_POSITIVE / 4.0,
+        ]),
+        1 => *rng.pick(&[0.0, -0.0, 1e30, -1e30, 1e-30, 1e6]),
+        2 => v * *rng.pick(&[1e6f32, 1e-6, -1.0, 1e20]),
+        _ => v + *rng.pick(&[1e-7f32, -1e-7, 1e-3, 0.5]),
+    }
+}
+
+/// Where one accessor's elements lie in buffer 0: byte offset of the first,
+/// stride, count, components, component type.
+struct Span {
+    start: usize,
+    stride: usize,
+    count: usize,
+    components: usize,
+    kind: u64,
+}
+
+/// The accessors of a glTF document that read buffer 0 through a buffer view
+/// (sparse ones aside), with their layout.
+fn spans(json: &serde_json::Value) -> Vec<Span> {
+    let views = json["bufferViews"].as_array().cloned().unwrap_or_default();
+    let mut out = Vec::new();
+    for a in json["accessors"].as_array().into_iter().flatten() {
+        let Some(v) = a["bufferView"].as_u64().and_then(|v| views.get(v as usize)) else {
+            continue;
         };
-        w.copy_from_slice(&v.to_le_bytes());
+        if v["buffer"].as_u64().unwrap_or(0) != 0 || a.get("sparse").is_some() {
+            continue;
+        }
+        let kind = a["componentType"].as_u64().unwrap_or(0);
+        let size = match kind {
+            5126 | 5125 => 4,
+            5123 | 5122 => 2,
+            _ => 1,
+        };
+        let components = match a["type"].as_str().unwrap_or("") {
+            "VEC2" => 2,
+            "VEC3" => 3,
+            "VEC4" | "MAT2" => 4,
+            "MAT3" => 9,
+            "MAT4" => 16,
+            _ => 1,
+        };
+        out.push(Span {
+            start: (v["byteOffset"].as_u64().unwrap_or(0) + a["byteOffset"].as_u64().unwrap_or(0)) as usize,
+            stride: v["byteStride"].as_u64().map_or(components * size, |s| s as usize),
+            count: a["count"].as_u64().unwrap_or(0) as usize,
+            components,
+            kind,
+        });
+    }
+    out
+}
+
+/// In-place mutations that keep a glTF file loadable: 1 to 8 values of its
+/// accessors changed within their own layout. A float component (a position,
+/// normal, uv, tangent, weight) takes [`mutate_float`]'s values; an index
+/// takes another index of the same accessor (in range, so the file still
+/// loads: degenerate triangles, vertices shared across the mesh). Words
+/// mutated blindly as floats mostly hit index data, which then points outside
+/// its vertices, so seven in eight such files failed to load.
+fn mutate_accessors(rng: &mut Rng, json: &serde_json::Value, data: &mut [u8]) {
+    let spans: Vec<Span> = spans(json).into_iter().filter(|s| s.count > 0).collect();
+    if spans.is_empty() {
+        return;
+    }
+    for _ in 0..1 + rng.below(8) {
+        let s = rng.pick(&spans);
+        let at = |e: usize, c: usize| s.start + e * s.stride + c * if s.kind == 5126 { 4 } else { 1 };
+        let (e, c) = (rng.below(s.count), rng.below(s.components));
+        match s.kind {
+            5126 => {
+                let i = at(e, c);
+                let Some(w) = data.get_mut(i..i + 4) else { continue };
+                let v = mutate_float(rng, f32::from_le_bytes([w[0], w[1], w[2], w[3]]));
+                w.copy_from_slice(&v.to_le_bytes());
+            }
+            5125 | 5123 | 5121 if s.components == 1 => {
+                let size = match s.kind {
+                    5125 => 4,
+                    5123 => 2,
+                    _ => 1,
+                };
+                let word = |e: usize| s.start + e * s.stride;
+                let (to, from) = (word(e), word(rng.below(s.count)));
+                if to + size > data.len() || from + size > data.len() {
+                    continue;
+                }
+                let v = data[from..from + size].to_vec();
+                data[to..to + size].copy_from_slice(&v);
+            }
+            _ => {}
+        }
     }
 }
 
@@ -359,7 +442,7 @@ impl Seeds {
                 // with some of its numbers changed in place: files that load, so
                 // the bake runs.
                 if target != "gltf" && rng.below(2) == 0 {
-                    mutate_floats(rng, &mut bin);
+                    mutate_accessors(rng, &json, &mut bin);
                     return vec![
                         ("scene.gltf".into(), serde_json::to_vec(&json).expect("json")),
                         ("demo.bin".into(), bin),
@@ -463,20 +546,39 @@ impl Seeds {
     }
 }
 
+/// How far an input got through its target's entry point.
+#[derive(Clone, Copy)]
+enum Reach {
+    /// The file did not load (or decode).
+    Rejected,
+    /// It loaded, and the stage after the load returned an error.
+    Failed,
+    /// It ran through.
+    Done,
+}
+
+/// `Done` for Ok, `Failed` for an error.
+fn ran<T, E>(r: Result<T, E>) -> Reach {
+    if r.is_ok() { Reach::Done } else { Reach::Failed }
+}
+
 /// Run the entry point of `target` on the input at `entry`; errors are fine, panics are not.
-fn run(target: &str, entry: &Path) {
+fn run(target: &str, entry: &Path) -> Reach {
     match target {
         "gltf" | "glb" | "obj" => {
-            if let Ok(scene) = kiln_scene::load(entry) {
-                let settings = kiln_bake::LightmapSettings {
-                    resolution: 64,
-                    ..Default::default()
-                };
-                let _ = kiln_bake::plan_layout(&scene, &settings);
-            }
+            let Ok(scene) = kiln_scene::load(entry) else {
+                return Reach::Rejected;
+            };
+            let settings = kiln_bake::LightmapSettings {
+                resolution: 64,
+                ..Default::default()
+            };
+            ran(kiln_bake::plan_layout(&scene, &settings))
         }
         "bake" => {
-            let Ok(scene) = kiln_scene::load(entry) else { return };
+            let Ok(scene) = kiln_scene::load(entry) else {
+                return Reach::Rejected;
+            };
             let settings = kiln_bake::LightmapSettings {
                 resolution: 16,
                 samples: 2,
@@ -484,7 +586,7 @@ fn run(target: &str, entry: &Path) {
                 ..Default::default()
             };
             let Ok(bake) = kiln_bake::bake_lightmap(&scene, &settings, &kiln_bake::NoProgress) else {
-                return;
+                return Reach::Failed;
             };
             // Bad input may fail, never leave a NaN or an infinity in a bake.
             for (i, a) in bake.atlases.iter().enumerate() {
@@ -497,10 +599,12 @@ fn run(target: &str, entry: &Path) {
             }
             assert!(bake.estimated_rel_rmse.is_finite(), "the error estimate is not finite");
             let out = entry.parent().unwrap_or(Path::new(".")).join("out");
-            let _ = kiln_bake::lightmap::output::write(&scene, &bake, &out);
+            ran(kiln_bake::lightmap::output::write(&scene, &bake, &out))
         }
         "normal" => {
-            let Ok(scene) = kiln_scene::load(entry) else { return };
+            let Ok(scene) = kiln_scene::load(entry) else {
+                return Reach::Rejected;
+            };
             let settings = kiln_bake::normal::mesh::MeshSettings {
                 resolution: 32,
                 samples: 1,
@@ -512,7 +616,7 @@ fn run(target: &str, entry: &Path) {
             let Ok(b) =
                 kiln_bake::normal::mesh::bake_from_mesh(&scene, &scene, None, &settings, &kiln_bake::NoProgress)
             else {
-                return;
+                return Reach::Failed;
             };
             assert!(b.normals.iter().all(|n| n.is_finite()), "a normal is not finite");
             assert!(b.max_distance.is_finite(), "the search distance is not finite");
@@ -522,20 +626,24 @@ fn run(target: &str, entry: &Path) {
                     "a texel's {what} is not finite"
                 );
             }
+            Reach::Done
         }
-        "texture" => {
-            let _ = kiln_scene::load(entry);
-        }
+        "texture" => match kiln_scene::load(entry) {
+            Ok(_) => Reach::Done,
+            Err(_) => Reach::Rejected,
+        },
         "check" => {
             let src = entry.parent().unwrap_or(Path::new(".")).join("src/demo.gltf");
-            let _ = kiln_bake::lightmap::check::check(entry, Some(&src), Some(0.5));
+            ran(kiln_bake::lightmap::check::check(entry, Some(&src), Some(0.5)))
         }
-        "height" => {
-            let _ = kiln_bake::normal::encode::load_height(entry, kiln_bake::normal::encode::Channel::R);
-        }
-        _ => {
-            let _ = kiln_scene::load_float_image(entry);
-        }
+        "height" => match kiln_bake::normal::encode::load_height(entry, kiln_bake::normal::encode::Channel::R) {
+            Ok(_) => Reach::Done,
+            Err(_) => Reach::Rejected,
+        },
+        _ => match kiln_scene::load_float_image(entry) {
+            Ok(_) => Reach::Done,
+            Err(_) => Reach::Rejected,
+        },
     }
 }
 
@@ -543,8 +651,8 @@ fn run(target: &str, entry: &Path) {
 /// reaches the caller through `resume_unwind`, without the hook's thread).
 static LAST_PANIC: std::sync::Mutex<Option<String>> = std::sync::Mutex::new(None);
 
-/// Run one input in `dir`: None, or the panic's location and message.
-fn attempt(target: &str, dir: &Path, input: &Input) -> (Option<String>, Duration) {
+/// Run one input in `dir`: how far it got, or the panic's location and message.
+fn attempt(target: &str, dir: &Path, input: &Input) -> (Result<Reach, String>, Duration) {
     let _ = std::fs::remove_dir_all(dir);
     std::fs::create_dir_all(dir).expect("scratch dir");
     write_files(dir, input);
@@ -553,7 +661,7 @@ fn attempt(target: &str, dir: &Path, input: &Input) -> (Option<String>, Duration
     let r = catch_unwind(AssertUnwindSafe(|| run(target, &entry)));
     let took = t.elapsed();
     (
-        r.err().map(|_| {
+        r.map_err(|_| {
             LAST_PANIC
                 .lock()
                 .map_or(None, |mut p| p.take())
@@ -669,11 +777,11 @@ fn main() {
             }
             let (p, took) = attempt(target_of(&name), &scratch, &input);
             match p {
-                Some(p) => {
+                Err(p) => {
                     failed += 1;
                     println!("{name}: PANIC {p}");
                 }
-                None => println!("{name}: ok ({:.0} ms)", took.as_secs_f64() * 1e3),
+                Ok(_) => println!("{name}: ok ({:.0} ms)", took.as_secs_f64() * 1e3),
             }
         }
         let _ = std::fs::remove_dir_all(&scratch);
@@ -707,6 +815,8 @@ fn main() {
     let mut sites: BTreeMap<String, usize> = BTreeMap::new();
     let t0 = Instant::now();
     let mut done = 0usize;
+    // Inputs by how far they got: rejected by the loader, failed after it, ran through.
+    let mut reached = [0usize; 3];
     for n in 0..iterations {
         if t0.elapsed().as_secs_f64() > seconds {
             break;
@@ -742,6 +852,13 @@ fn main() {
                 );
             }
         }
+        let p = match p {
+            Ok(r) => {
+                reached[r as usize] += 1;
+                None
+            }
+            Err(p) => Some(p),
+        };
         if let Some(p) = p {
             panics += 1;
             let site = p.split(": ").next().unwrap_or("").to_string();
@@ -761,6 +878,8 @@ fn main() {
         t0.elapsed().as_secs_f64(),
         sites.len()
     );
+    let [rejected, failed, through] = reached;
+    println!("  {rejected} rejected on load, {failed} loaded and failed later, {through} ran through");
     for (site, count) in &sites {
         println!("  {count:6} × {site}");
     }
