@@ -178,6 +178,45 @@ fn light_and_material_values_beyond_f32_name_the_light_or_material() {
 }
 
 #[test]
+fn vertices_beyond_the_world_limit_name_node_mesh_primitive_and_vertex() {
+    // kiln-fuzz found a POSITION component set to f32::MAX: the scene's other
+    // vertices collapsed into one point of the bake frame, and a normal bake
+    // reported a NaN search distance. A world-space coordinate beyond ±1e18
+    // (kiln_scene::MAX_WORLD_COORDINATE), from the data or from a node's
+    // transform, is now an error; a plane 1e5 from the origin (the control,
+    // an open world's offset) still bakes. (Unit-sized geometry already
+    // loses its shape in f64 near 1e16, where f64 steps by 2: such a plane
+    // bakes nothing, with the clear error that it has no triangles.)
+    let d = tempfile::tempdir().unwrap();
+    let (p, bin, pristine) = written(d.path());
+    let bytes = std::fs::read(&bin).unwrap();
+    let mut far = bytes.clone();
+    let at = offset_of(&pristine, accessor(&pristine, "POSITION"), 2, 1, 4, 3);
+    far[at..at + 4].copy_from_slice(&f32::MAX.to_le_bytes());
+    std::fs::write(&bin, &far).unwrap();
+    assert_rejected(
+        &p,
+        &[
+            "s.gltf",
+            "mesh 0 'plane'",
+            "primitive 0",
+            "node 0 'plane' places vertex 2",
+            "beyond the ±1e18 units",
+        ],
+    );
+    std::fs::write(&bin, &bytes).unwrap();
+    let mut j = pristine.clone();
+    j["nodes"][0]["scale"] = serde_json::json!([1e19, 1, 1]);
+    std::fs::write(&p, serde_json::to_vec(&j).unwrap()).unwrap();
+    assert_rejected(&p, &["node 0 'plane' places vertex", "a node's scale or translation"]);
+    let mut j = pristine.clone();
+    j["nodes"][0]["translation"] = serde_json::json!([1e5, 0, 0]);
+    std::fs::write(&p, serde_json::to_vec(&j).unwrap()).unwrap();
+    let o = bake(&p, &d.path().join("ok"), &["--resolution", "16", "--samples", "1"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
 fn a_base_colour_above_one_is_held_at_one_and_said() {
     // glTF gives baseColorFactor [0, 1]: in the demo room, whose walls light
     // each other, a white wall's red of 2 bakes as a red of 1, bit for bit,

@@ -343,7 +343,45 @@ pub fn load(path: &Path) -> Result<Scene, SceneError> {
         Some("obj") => obj_import::load(path)?,
         _ => return Err(SceneError::UnsupportedFormat(path.to_path_buf())),
     };
+    check_extent(&scene, path)?;
     Ok(scene)
+}
+
+/// The farthest a world-space vertex coordinate may lie from the origin
+/// (docs/CONVENTIONS.md, "Input limits"): squared distances between points
+/// within it (at most 1.2·10³⁷) stay inside 32-bit floats (3.4·10³⁸). Beyond
+/// it a bake's numbers overflow; a fuzzed vertex at 3.4·10³⁸ collapsed the
+/// rest of a scene into one point of the bake frame and left a NaN search
+/// distance in a normal bake.
+pub const MAX_WORLD_COORDINATE: f64 = 1e18;
+
+/// Every instanced vertex lies within [`MAX_WORLD_COORDINATE`] of the origin,
+/// else an error naming the node, mesh, primitive and vertex.
+fn check_extent(scene: &Scene, path: &Path) -> Result<(), SceneError> {
+    for inst in &scene.instances {
+        let mesh = &scene.meshes[inst.mesh];
+        for (pi, prim) in mesh.primitives.iter().enumerate() {
+            let far = prim.positions.iter().enumerate().find_map(|(v, p)| {
+                let w = inst.world.transform_point3(p.as_dvec3());
+                (w.abs().max_element() > MAX_WORLD_COORDINATE || !w.is_finite()).then_some((v, w))
+            });
+            if let Some((v, w)) = far {
+                return Err(SceneError::BadData {
+                    at: Box::new(error::Location {
+                        file: path.to_path_buf(),
+                        mesh: Some((inst.mesh, mesh.name.clone())),
+                        primitive: Some(pi),
+                        accessor: None,
+                    }),
+                    problem: format!(
+                        "node {} '{}' places vertex {v} at ({:.3e}, {:.3e}, {:.3e}), beyond the ±{MAX_WORLD_COORDINATE:e} units a bake holds (squared distances there leave 32-bit floats): a stray vertex, or a node's scale or translation",
+                        inst.node, inst.name, w.x, w.y, w.z
+                    ),
+                });
+            }
+        }
+    }
+    Ok(())
 }
 
 impl Scene {
