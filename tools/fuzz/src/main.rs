@@ -7,11 +7,12 @@
 //!
 //! Targets and what each input goes through, in-process:
 //! - `gltf`: the demo's glTF JSON (structural and textual mutations) with its
-//!   buffer (byte mutations) → `kiln_scene::load` → `kiln_bake::plan_layout`;
-//! - `bake`: the same inputs, and as many again with values of the buffer's
+//!   buffer (byte mutations), and as many again with values of the buffer's
 //!   accessors changed in place, each within its accessor's layout (floats to
 //!   NaN, infinities, extremes, scaled; indices to other indices of the same
 //!   accessor: files that still load, see [`mutate_accessors`]) →
+//!   `kiln_scene::load` → `kiln_bake::plan_layout`;
+//! - `bake`: the same inputs →
 //!   `kiln_bake::bake_lightmap` at 16², 2 paths and 1 bounce →
 //!   `lightmap::output::write`; a bake that succeeds must hold only finite
 //!   numbers (light maps, directional images, its error estimate), else it
@@ -438,10 +439,9 @@ impl Seeds {
             "gltf" | "bake" | "normal" => {
                 let mut json = self.gltf.clone();
                 let mut bin = self.bin.clone();
-                // The bake and normal targets' inputs are half the time the demo
-                // with some of its numbers changed in place: files that load, so
-                // the bake runs.
-                if target != "gltf" && rng.below(2) == 0 {
+                // Half the inputs are the demo with some of its accessors' values
+                // changed in place: files that load, so the layout or the bake runs.
+                if rng.below(2) == 0 {
                     mutate_accessors(rng, &json, &mut bin);
                     return vec![
                         ("scene.gltf".into(), serde_json::to_vec(&json).expect("json")),
