@@ -3,7 +3,7 @@
 //! across scaled instances — and bakes on them must meet the analytic answers.
 
 use crate::common::*;
-use glam::Vec3;
+use glam::{Vec2, Vec3};
 use kiln_fixtures::{Light, Prim, Scene};
 use std::path::{Path, PathBuf};
 
@@ -11,6 +11,18 @@ fn strip_uv1(s: &mut Scene) {
     for (_, prims) in &mut s.meshes {
         prims.iter_mut().for_each(|p| p.uv1 = None);
     }
+}
+
+/// A square quad (centre `c`, half-side `half`, in the XZ plane facing up) whose
+/// authored TEXCOORD_1 is the rectangle `lo`–`hi`.
+fn authored_quad(material: usize, c: Vec3, half: f32, lo: Vec2, hi: Vec2) -> Prim {
+    let mut q = Prim {
+        material,
+        ..Default::default()
+    };
+    q.quad(c, Vec3::X * half, Vec3::NEG_Z * half);
+    q.uv1 = Some(vec![lo, Vec2::new(hi.x, lo.y), hi, Vec2::new(lo.x, hi.y)]);
+    q
 }
 
 #[test]
@@ -509,17 +521,7 @@ fn a_partly_authored_mesh_keeps_its_authored_islands() {
     let d = tempfile::tempdir().unwrap();
     let mut s = Scene::default();
     let m = s.material("white", [0.7; 3], [0.0; 3]);
-    let mut quad = Prim {
-        material: m,
-        ..Default::default()
-    };
-    quad.quad(Vec3::new(0.0, 0.0, 0.0), Vec3::X * 0.5, Vec3::NEG_Z * 0.5);
-    quad.uv1 = Some(vec![
-        glam::Vec2::new(0.1, 0.1),
-        glam::Vec2::new(0.5, 0.1),
-        glam::Vec2::new(0.5, 0.3),
-        glam::Vec2::new(0.1, 0.3),
-    ]);
+    let quad = authored_quad(m, Vec3::ZERO, 0.5, Vec2::new(0.1, 0.1), Vec2::new(0.5, 0.3));
     let mut bx = Prim {
         material: m,
         ..Default::default()
@@ -551,20 +553,7 @@ fn authored_layouts_too_large_to_move_are_repacked_not_rejected() {
     let d = tempfile::tempdir().unwrap();
     let mut s = Scene::default();
     let m = s.material("white", [0.7; 3], [0.0; 3]);
-    let full = |c: Vec3| {
-        let mut q = Prim {
-            material: m,
-            ..Default::default()
-        };
-        q.quad(c, Vec3::X * 0.5, Vec3::NEG_Z * 0.5);
-        q.uv1 = Some(vec![
-            glam::Vec2::new(0.0, 0.0),
-            glam::Vec2::new(1.0, 0.0),
-            glam::Vec2::new(1.0, 1.0),
-            glam::Vec2::new(0.0, 1.0),
-        ]);
-        q
-    };
+    let full = |c: Vec3| authored_quad(m, c, 0.5, Vec2::ZERO, Vec2::ONE);
     let (a, b) = (s.mesh("a", vec![full(Vec3::ZERO)]), s.mesh("b", vec![full(Vec3::ZERO)]));
     s.node("a", a, Vec3::ZERO);
     s.node("b", b, Vec3::new(2.0, 0.0, 0.0));
@@ -673,17 +662,7 @@ fn authored_layouts_whose_density_the_rest_cannot_afford_are_repacked_with_it() 
     let d = tempfile::tempdir().unwrap();
     let mut s = Scene::default();
     let m = s.material("white", [0.7; 3], [0.0; 3]);
-    let mut prop = Prim {
-        material: m,
-        ..Default::default()
-    };
-    prop.quad(Vec3::new(0.0, 0.5, 0.0), Vec3::X * 2.0, Vec3::NEG_Z * 2.0);
-    prop.uv1 = Some(vec![
-        glam::Vec2::new(0.0, 0.0),
-        glam::Vec2::new(1.0, 0.0),
-        glam::Vec2::new(1.0, 1.0),
-        glam::Vec2::new(0.0, 1.0),
-    ]);
+    let prop = authored_quad(m, Vec3::new(0.0, 0.5, 0.0), 2.0, Vec2::ZERO, Vec2::ONE);
     let mut floor = Prim {
         material: m,
         ..Default::default()
@@ -838,17 +817,7 @@ fn a_moved_authored_copy_keeps_the_padding_from_its_neighbours() {
     let d = tempfile::tempdir().unwrap();
     let mut s = Scene::default();
     let m = s.material("white", [0.7; 3], [0.0; 3]);
-    let mut q = Prim {
-        material: m,
-        ..Default::default()
-    };
-    q.quad(Vec3::ZERO, Vec3::X * 0.5, Vec3::NEG_Z * 0.5);
-    q.uv1 = Some(vec![
-        glam::Vec2::new(0.01, 0.05),
-        glam::Vec2::new(0.24, 0.05),
-        glam::Vec2::new(0.24, 0.95),
-        glam::Vec2::new(0.01, 0.95),
-    ]);
+    let q = authored_quad(m, Vec3::ZERO, 0.5, Vec2::new(0.01, 0.05), Vec2::new(0.24, 0.95));
     let mesh = s.mesh("quarter", vec![q]);
     s.node("a", mesh, Vec3::ZERO);
     s.node("b", mesh, Vec3::new(2.0, 0.0, 0.0));
