@@ -466,8 +466,9 @@ fn too_many_texels(texels: u64, atlases: usize) -> BakeError {
 /// authored layouts' density (see [`plan_layout_skipping`]), in the texels their
 /// charts cover before padding. A lamp or a few props without TEXCOORD_1 next
 /// to an authored room take a fraction of one; the PICA PICA diorama, whose only
-/// authored layouts are three small pins' (0.09 % of its area, at 179 texels per
-/// unit), would have needed 4.7·10⁸ texels for the rest.
+/// authored layouts are three small pins' (those that stay in place hold 0.034 %
+/// of its light-mapped area, at 179 texels per unit), would have needed 4.7·10⁸
+/// texels for the rest.
 pub const MATCH_ATLASES: u32 = 4;
 
 /// The share of the light-mapped world area (of `all` meshes' receiving
