@@ -423,7 +423,10 @@ fn the_runtime_draws_the_lights_the_bake_left_out_and_no_other() {
     let args = ["--resolution", "32", "--samples", "4", "--denoise", "off"];
     let plain = write_scene(&mixed_sun_scene(None), d.path(), "plain.gltf");
     let tagged = write_scene(&mixed_sun_scene(Some("mixed")), d.path(), "tagged.gltf");
-    let cases: [(&PathBuf, &[&str], Option<Option<u8>>); 5] = [
+    // (scene, extra flags, the sun a runtime draws: None when it draws none,
+    // Some(its shadow-mask channel, if any)).
+    type Case<'a> = (&'a PathBuf, &'a [&'a str], Option<Option<u8>>);
+    let cases: [Case; 5] = [
         (&plain, &[], None),
         (&plain, &["--light-mode", "sun=mixed"], Some(None)),
         (&tagged, &[], Some(None)),

@@ -573,7 +573,9 @@ mod tests {
         let n = Vec3::Y;
         let tilt = |deg: f32| Vec3::new(deg.to_radians().sin(), deg.to_radians().cos(), 0.0);
         let at45 = tilt(45.0);
-        let cases: [(&str, f32, Vec<(Vec3, f32)>); 4] = [
+        // (name, sky L, suns as (direction, E⊥/π)), as `lighting` takes them.
+        type Case = (&'static str, f32, Vec<(Vec3, f32)>);
+        let cases: [Case; 4] = [
             ("sky", 1.0, vec![]),
             ("sun at 45°", 0.0, vec![(at45, 1.0)]),
             ("sky + sun", 0.4, vec![(at45, 1.0)]),
