@@ -648,47 +648,53 @@ fn generated_charts_in_a_mixed_scene_match_the_authored_density() {
     );
 }
 
-#[test]
-fn authored_layouts_whose_density_the_rest_cannot_afford_are_repacked_with_it() {
-    // A 4×4 quad whose authored TEXCOORD_1 fills [0, 1] (a prop's own layout, 32
-    // texels per unit at 128²) beside a 40×40 floor without TEXCOORD_1, like the
-    // PICA PICA diorama's three pins among 161 unwrapped meshes. Matching the
-    // prop's density would give the floor 1.6·10⁶ texels (98 atlases of 128²);
-    // before this rule the floor fell back to filling one atlas, about 10× below
-    // the prop (density spread 10.4), and a larger floor was an error (more
-    // texels than one bake holds). Now both are repacked at one density, in one
-    // atlas, and the summary says why: measured spread 1.00; the bound, 1.25,
-    // leaves room for the whole-texel rounding of small charts. Sky 1: every valid texel reads E/π = 1.
-    let d = tempfile::tempdir().unwrap();
+/// A square prop of side `prop` whose authored TEXCOORD_1 fills [0, 1] (its own
+/// layout, as a prop exported alone has) beside a square floor of side `floor`
+/// without TEXCOORD_1.
+fn prop_and_floor(dir: &Path, prop: f32, floor: f32) -> PathBuf {
     let mut s = Scene::default();
     let m = s.material("white", [0.7; 3], [0.0; 3]);
-    let prop = authored_quad(m, Vec3::new(0.0, 0.5, 0.0), 2.0, Vec2::ZERO, Vec2::ONE);
-    let mut floor = Prim {
+    let quad = authored_quad(m, Vec3::new(0.0, 0.5, 0.0), prop / 2.0, Vec2::ZERO, Vec2::ONE);
+    let mut f = Prim {
         material: m,
         ..Default::default()
     };
-    floor.quad(Vec3::ZERO, Vec3::X * 20.0, Vec3::NEG_Z * 20.0);
-    let (a, b) = (s.mesh("prop", vec![prop]), s.mesh("floor", vec![floor]));
-    s.node("prop", a, Vec3::new(30.0, 0.0, 0.0));
+    f.quad(Vec3::ZERO, Vec3::X * (floor / 2.0), Vec3::NEG_Z * (floor / 2.0));
+    let (a, b) = (s.mesh("prop", vec![quad]), s.mesh("floor", vec![f]));
+    s.node("prop", a, Vec3::new(floor, 0.0, 0.0));
     s.node("floor", b, Vec3::ZERO);
-    let p = write_scene(&s, d.path(), "outlier.gltf");
-    let bake = bake_ok(
-        &p,
-        &d.path().join("out"),
-        &["--resolution", "128", "--samples", "1", "--sky", "1,1,1"],
-    );
+    write_scene(&s, dir, &format!("prop{prop}-floor{floor}.gltf"))
+}
+
+#[test]
+fn authored_layouts_whose_density_the_rest_cannot_afford_are_repacked_with_it() {
+    // A 4×4 prop with its own 0–1 layout (32 texels per unit at 128²) beside a
+    // 60×60 floor without TEXCOORD_1, like the PICA PICA diorama's three pins
+    // among 161 unwrapped meshes: the prop holds 0.44 % of the area, and
+    // matching its density would give the floor 3.7·10⁶ texels (225 atlases of
+    // 128²). Before this rule the floor fell back to filling one atlas, about
+    // 10× below the prop (density spread 10.4 with a 40×40 floor), and a larger
+    // floor was an error (more texels than one bake holds). Now both are
+    // repacked at one density, in one atlas, and the summary says why: measured
+    // spread 1.00; the bound, 1.25, leaves room for the whole-texel rounding of
+    // small charts. Sky 1: every valid texel reads E/π = 1.
+    let d = tempfile::tempdir().unwrap();
+    let p = prop_and_floor(d.path(), 4.0, 60.0);
+    let args = ["--resolution", "128", "--samples", "1", "--sky", "1,1,1"];
+    let bake = bake_ok(&p, &d.path().join("out"), &args);
     let q = &bake.manifest["layout"];
     let spread = q["density_spread"].as_f64().unwrap();
     assert!(spread <= 1.25, "density spread {spread}: {q:#}");
     assert_eq!(bake.atlases.len(), 1, "{q:#}");
-    let w = bake.manifest["warnings"].as_array().unwrap();
-    assert!(
-        w.iter().any(|w| w
-            .as_str()
+    let warned = |b: &kiln_runtime::Bake, what: &str| {
+        b.manifest["warnings"]
+            .as_array()
             .unwrap()
-            .contains("every light-mapped mesh was repacked at one density")),
-        "{w:?}"
-    );
+            .iter()
+            .any(|w| w.as_str().unwrap().contains(what))
+    };
+    let repacked = "every light-mapped mesh was repacked at one density";
+    assert!(warned(&bake, repacked), "{}", bake.manifest["warnings"]);
     let lm = &bake.atlases[0];
     let valid: Vec<_> = lm.texels.iter().filter(|t| t[3] == 1.0).collect();
     assert!(
@@ -705,6 +711,18 @@ fn authored_layouts_whose_density_the_rest_cannot_afford_are_repacked_with_it() 
     );
     let prop = kept.node("prop").unwrap();
     assert_eq!((prop.atlas, prop.scale_offset), (0, [1.0, 1.0, 0.0, 0.0]));
+    // So does a prop of 8×8, 1.7 % of the area (over kiln_bake's
+    // MAX_OUTLIER_SHARE, 1 %): a level's own layout, not an outlier. The floor
+    // then cannot match its 16 texels per unit in one 128² atlas and fills one.
+    let p = prop_and_floor(d.path(), 8.0, 60.0);
+    let level = bake_ok(&p, &d.path().join("level"), &args);
+    let prop = level.node("prop").unwrap();
+    assert_eq!((prop.atlas, prop.scale_offset), (0, [1.0, 1.0, 0.0, 0.0]));
+    assert!(!warned(&level, repacked), "{}", level.manifest["warnings"]);
+    assert!(warned(
+        &level,
+        "cannot match the authored layouts' 16.00 texels per unit"
+    ));
 }
 
 #[test]

@@ -64,9 +64,11 @@ pub fn plan_layout_skipping(
     let t = Instant::now();
     let (mut needs, trial_geom) = meshes_to_unwrap(scene, settings, &receive, &mut warnings)?;
     // Meshes without TEXCOORD_1 (and authored layouts that had to be repacked)
-    // next to authored layouts take the density of those that stay, unless that
-    // costs more than MATCH_ATLASES atlases: then the authored layouts are the
-    // outliers, and every light-mapped mesh is repacked at one density.
+    // next to authored layouts take the density of those that stay, unless
+    // those are outliers: a small share of the scene (under MAX_OUTLIER_SHARE
+    // of its light-mapped area) whose density would cost the rest more than
+    // MATCH_ATLASES atlases. Then every light-mapped mesh is repacked at one
+    // density.
     let mut matched = trial_geom
         .as_ref()
         .filter(|_| settings.texel_density.is_none())
@@ -74,13 +76,14 @@ pub fn plan_layout_skipping(
     if let Some(d) = matched {
         let texels = chart_texels(scene, &receive, &needs, d);
         let budget = MATCH_ATLASES as f64 * (settings.resolution as f64).powi(2);
-        if texels > budget {
-            let all = unwrap::all_meshes(scene, &receive);
+        let all = unwrap::all_meshes(scene, &receive);
+        let share = authored_share(scene, &receive, &needs, &all);
+        if texels > budget && share < MAX_OUTLIER_SHARE {
             warnings.push(format!(
                 "the authored TEXCOORD_1 layouts ({} of {} light-mapped meshes, {:.3} % of their area) are at {d:.2} texels per unit, where the rest would need about {:.2e} texels (more than {MATCH_ATLASES} atlases of {r}²): every light-mapped mesh was repacked at one density instead (--texel-density T keeps the authored layouts and gives the rest T)",
                 all.len() - needs.len(),
                 all.len(),
-                100.0 * authored_share(scene, &receive, &needs, &all),
+                100.0 * share,
                 texels,
                 r = settings.resolution
             ));
@@ -410,16 +413,27 @@ fn generate(
         (None, None) => (fit, ""),
     };
     // Bound the packer's work before it starts: a fixed density over a large
-    // scene would otherwise fill thousands of pages.
+    // scene would otherwise fill thousands of pages. An explicit density is
+    // the user's to lower; a matched one falls back to filling the atlas, as
+    // below.
+    let mut density = density;
     if let unwrap::Density::Fixed { texels_per_unit, .. } = density {
         let texels = chart_texels(scene, receive, needs, texels_per_unit);
         if texels > MAX_BAKE_TEXELS as f64 {
-            return Err(too_many_texels(
-                texels as u64,
-                (texels / (settings.max_resolution as f64).powi(2)).ceil() as usize,
+            if settings.texel_density.is_some() {
+                return Err(too_many_texels(
+                    texels as u64,
+                    (texels / (settings.max_resolution as f64).powi(2)).ceil() as usize,
+                ));
+            }
+            warnings.push(format!(
+                "generated light-map UVs cannot match the authored layouts' {texels_per_unit:.2} texels per unit: they would need about {texels:.2e} texels, more than the {MAX_BAKE_TEXELS} one bake holds; they fill their atlas instead"
             ));
+            density = fit;
         }
     }
+    let matched = matched.filter(|_| density != fit);
+    let how = if density == fit { "" } else { how };
     let (g, how) = match unwrap::generate(scene, receive, needs, density, settings.padding, 0) {
         Err(BakeError::Layout(e)) if matched.is_some() && settings.texel_density.is_none() => {
             warnings.push(format!(
@@ -470,6 +484,11 @@ fn too_many_texels(texels: u64, atlases: usize) -> BakeError {
 /// of its light-mapped area, at 179 texels per unit), would have needed 4.7·10⁸
 /// texels for the rest.
 pub const MATCH_ATLASES: u32 = 4;
+
+/// Largest share of the light-mapped world area that authored layouts may hold
+/// and still be outliers (see [`MATCH_ATLASES`]): where they hold more, they
+/// are a level's own layout, kept however many atlases matching takes.
+pub const MAX_OUTLIER_SHARE: f64 = 0.01;
 
 /// The share of the light-mapped world area (of `all` meshes' receiving
 /// instances) that keeps authored layouts (those not in `needs`).
