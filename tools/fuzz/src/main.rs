@@ -149,6 +149,8 @@ struct Span {
     stride: usize,
     count: usize,
     components: usize,
+    /// Bytes per component.
+    size: usize,
     kind: u64,
 }
 
@@ -183,6 +185,7 @@ fn spans(json: &serde_json::Value) -> Vec<Span> {
             stride: v["byteStride"].as_u64().map_or(components * size, |s| s as usize),
             count: a["count"].as_u64().unwrap_or(0) as usize,
             components,
+            size,
             kind,
         });
     }
@@ -203,7 +206,7 @@ fn mutate_accessors(rng: &mut Rng, json: &serde_json::Value, data: &mut [u8]) {
     }
     for _ in 0..1 + rng.below(8) {
         let s = rng.pick(&spans);
-        let at = |e: usize, c: usize| s.start + e * s.stride + c * if s.kind == 5126 { 4 } else { 1 };
+        let at = |e: usize, c: usize| s.start + e * s.stride + c * s.size;
         let (e, c) = (rng.below(s.count), rng.below(s.components));
         match s.kind {
             5126 => {
@@ -213,18 +216,10 @@ fn mutate_accessors(rng: &mut Rng, json: &serde_json::Value, data: &mut [u8]) {
                 w.copy_from_slice(&v.to_le_bytes());
             }
             5125 | 5123 | 5121 if s.components == 1 => {
-                let size = match s.kind {
-                    5125 => 4,
-                    5123 => 2,
-                    _ => 1,
-                };
-                let word = |e: usize| s.start + e * s.stride;
-                let (to, from) = (word(e), word(rng.below(s.count)));
-                if to + size > data.len() || from + size > data.len() {
-                    continue;
+                let (to, from) = (at(e, 0), at(rng.below(s.count), 0));
+                if to.max(from) + s.size <= data.len() {
+                    data.copy_within(from..from + s.size, to);
                 }
-                let v = data[from..from + size].to_vec();
-                data[to..to + size].copy_from_slice(&v);
             }
             _ => {}
         }
