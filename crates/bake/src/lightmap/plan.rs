@@ -63,34 +63,9 @@ pub fn plan_layout_skipping(
     // 2. Meshes that need generated UVs, and those UVs.
     let t = Instant::now();
     let (mut needs, trial_geom) = meshes_to_unwrap(scene, settings, &receive, &mut warnings)?;
-    // Meshes without TEXCOORD_1 (and authored layouts that had to be repacked)
-    // next to authored layouts take the density of those that stay, unless
-    // those are outliers: a small share of the scene (under MAX_OUTLIER_SHARE
-    // of its light-mapped area) whose density would cost the rest more than
-    // MATCH_ATLASES atlases. Then every light-mapped mesh is repacked at one
-    // density.
-    let mut matched = trial_geom
+    let matched = trial_geom
         .as_ref()
-        .filter(|_| settings.texel_density.is_none())
-        .and_then(|g| authored_density(scene, g, &receive, &needs, settings.resolution));
-    if let Some(d) = matched {
-        let texels = chart_texels(scene, &receive, &needs, d);
-        let budget = MATCH_ATLASES as f64 * (settings.resolution as f64).powi(2);
-        let all = unwrap::all_meshes(scene, &receive);
-        let share = authored_share(scene, &receive, &needs, &all);
-        if texels > budget && share < MAX_OUTLIER_SHARE {
-            warnings.push(format!(
-                "the authored TEXCOORD_1 layouts ({} of {} light-mapped meshes, {:.3} % of their area) are at {d:.2} texels per unit, where the rest would need about {:.2e} texels (more than {MATCH_ATLASES} atlases of {r}²): every light-mapped mesh was repacked at one density instead (--texel-density T keeps the authored layouts and gives the rest T)",
-                all.len() - needs.len(),
-                all.len(),
-                100.0 * share,
-                texels,
-                r = settings.resolution
-            ));
-            needs = all;
-            matched = None;
-        }
-    }
+        .and_then(|g| density_to_match(scene, g, settings, &receive, &mut needs, &mut warnings));
     let generated = generate(scene, settings, &receive, &needs, matched, &mut warnings)?;
     let scene = generated.as_ref().map_or(scene, |g| &g.scene);
     timings.unwrap = t.elapsed().as_secs_f64();
@@ -353,6 +328,44 @@ fn meshes_to_unwrap(
     Ok((needs, Some(geom)))
 }
 
+/// The density generated charts take from the authored layouts (None without
+/// them, or with `--texel-density`). Meshes without TEXCOORD_1 (and authored
+/// layouts that had to be repacked) next to authored layouts take the density
+/// of those that stay, unless those are outliers: a small share of the scene
+/// (under [`MAX_OUTLIER_SHARE`] of its light-mapped area) whose density would
+/// cost the rest more than [`MATCH_ATLASES`] atlases. Then every light-mapped
+/// mesh joins `needs`, to be repacked at one density, with a warning.
+fn density_to_match(
+    scene: &Scene,
+    trial: &Geometry,
+    settings: &LightmapSettings,
+    receive: &[bool],
+    needs: &mut Vec<usize>,
+    warnings: &mut Vec<String>,
+) -> Option<f32> {
+    if settings.texel_density.is_some() {
+        return None;
+    }
+    let d = authored_density(scene, trial, receive, needs, settings.resolution)?;
+    let texels = chart_texels(scene, receive, needs, d);
+    let budget = MATCH_ATLASES as f64 * (settings.resolution as f64).powi(2);
+    let all = unwrap::all_meshes(scene, receive);
+    let share = authored_share(scene, receive, needs, &all);
+    if texels <= budget || share >= MAX_OUTLIER_SHARE {
+        return Some(d);
+    }
+    warnings.push(format!(
+        "the authored TEXCOORD_1 layouts ({} of {} light-mapped meshes, {:.3} % of their area) are at {d:.2} texels per unit, where the rest would need about {:.2e} texels (more than {MATCH_ATLASES} atlases of {r}²): every light-mapped mesh was repacked at one density instead (--texel-density T keeps the authored layouts and gives the rest T)",
+        all.len() - needs.len(),
+        all.len(),
+        100.0 * share,
+        texels,
+        r = settings.resolution
+    ));
+    *needs = all;
+    None
+}
+
 /// Texels per world unit of the authored light-map layouts that receive light
 /// maps (area-weighted over their triangles), None when there are none.
 fn authored_density(scene: &Scene, geom: &Geometry, receive: &[bool], needs: &[usize], res: u32) -> Option<f32> {
@@ -413,28 +426,26 @@ fn generate(
         (None, None) => (fit, ""),
     };
     // Bound the packer's work before it starts: a fixed density over a large
-    // scene would otherwise fill thousands of pages. An explicit density is
-    // the user's to lower; a matched one falls back to filling the atlas, as
-    // below.
-    let mut density = density;
-    if let unwrap::Density::Fixed { texels_per_unit, .. } = density {
-        let texels = chart_texels(scene, receive, needs, texels_per_unit);
-        if texels > MAX_BAKE_TEXELS as f64 {
-            if settings.texel_density.is_some() {
-                return Err(too_many_texels(
-                    texels as u64,
-                    (texels / (settings.max_resolution as f64).powi(2)).ceil() as usize,
-                ));
-            }
-            warnings.push(format!(
-                "generated light-map UVs cannot match the authored layouts' {texels_per_unit:.2} texels per unit: they would need about {texels:.2e} texels, more than the {MAX_BAKE_TEXELS} one bake holds; they fill their atlas instead"
-            ));
-            density = fit;
-        }
-    }
-    let matched = matched.filter(|_| density != fit);
-    let how = if density == fit { "" } else { how };
-    let (g, how) = match unwrap::generate(scene, receive, needs, density, settings.padding, 0) {
+    // scene would otherwise fill thousands of pages. Too many texels, like a
+    // mesh too large for one atlas, is an error at an explicit density and the
+    // fallback below at a matched one.
+    let over = match density {
+        unwrap::Density::Fixed {
+            texels_per_unit,
+            max_resolution,
+            ..
+        } => Some((chart_texels(scene, receive, needs, texels_per_unit), max_resolution))
+            .filter(|&(t, _)| t > MAX_BAKE_TEXELS as f64),
+        unwrap::Density::Fit { .. } => None,
+    };
+    let attempt = match over {
+        Some((texels, side)) => Err(too_many_texels(
+            texels as u64,
+            (texels / (side as f64).powi(2)).ceil() as usize,
+        )),
+        None => unwrap::generate(scene, receive, needs, density, settings.padding, 0),
+    };
+    let (g, how) = match attempt {
         Err(BakeError::Layout(e)) if matched.is_some() && settings.texel_density.is_none() => {
             warnings.push(format!(
                 "generated light-map UVs cannot match the authored layouts' {:.2} texels per unit in {r}² atlases ({e}); they fill their atlas instead",
