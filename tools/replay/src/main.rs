@@ -1,4 +1,4 @@
-//! `kiln-replay [SCENE] [--resolution N] [--samples N] [--repeat N]
+//! `kiln-replay [SCENE] [--resolution N] [--samples N] [--repeat N] [--sky R,G,B]
 //! [--estimator path|cache] [--denoise on|off]`: a light-map bake's throughput
 //! against the tracer's on exactly the same rays (issue 11's "bake throughput
 //! ≥ 80 % of the raw tracer's on the same rays"). See [`replay`].
@@ -23,7 +23,7 @@ fn timed<T>(repeat: usize, mut f: impl FnMut() -> T) -> (T, f64) {
     (last.expect("at least one run"), median(times))
 }
 
-const USAGE: &str = "usage: kiln-replay [SCENE] [--resolution N] [--samples N] [--repeat N] [--estimator path|cache] [--denoise on|off]";
+const USAGE: &str = "usage: kiln-replay [SCENE] [--resolution N] [--samples N] [--repeat N] [--sky R,G,B] [--estimator path|cache] [--denoise on|off]";
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -46,7 +46,7 @@ fn parsed<T: std::str::FromStr>(v: String, what: &str) -> T {
         .unwrap_or_else(|_| bad_args(format!("expected {what}, got {v}")))
 }
 
-/// `kiln-replay [SCENE] [--resolution N] [--samples N] [--repeat N]
+/// `kiln-replay [SCENE] [--resolution N] [--samples N] [--repeat N] [--sky R,G,B]
 /// [--estimator path|cache] [--denoise on|off]`: the bake's throughput against
 /// the tracer's on the same rays. Bakes SCENE once recording every query the
 /// tracer answers ([`kiln_bake::trace::log`]), then `--repeat` times unrecorded
@@ -74,6 +74,14 @@ fn replay(args: &[String]) {
             "--resolution" => settings.resolution = parsed(val(), "--resolution N"),
             "--samples" => settings.samples = parsed(val(), "--samples N"),
             "--repeat" => repeat = parsed(val(), "--repeat N"),
+            "--sky" => {
+                let v = val();
+                let c: Vec<f32> = v.split(',').map(|c| parsed(c.to_string(), "--sky R,G,B")).collect();
+                let [r, g, b] = c[..] else {
+                    bad_args(format!("expected --sky R,G,B, got {v}"))
+                };
+                settings.sky = [r, g, b];
+            }
             "--estimator" => {
                 settings.estimator = match val().as_str() {
                     "path" => kiln_bake::Estimator::Path,
