@@ -890,6 +890,109 @@ fn double_sided_emitters_emit_from_both_faces_and_single_sided_from_one() {
     );
 }
 
+/// A panel `c ± half·X ± half·Z` facing down, as a grid of `n`² quads, its
+/// TEXCOORD_0 running 0–1 over the whole panel.
+fn panel_grid(material: usize, c: Vec3, half: f32, n: u32) -> Prim {
+    let mut p = Prim {
+        material,
+        ..Default::default()
+    };
+    let step = 2.0 * half / n as f32;
+    for j in 0..n {
+        for i in 0..n {
+            let at = c + Vec3::new(-half + step * (i as f32 + 0.5), 0.0, -half + step * (j as f32 + 0.5));
+            let first = p.positions.len();
+            p.quad(at, Vec3::X * (0.5 * step), Vec3::Z * (0.5 * step));
+            for k in first..p.positions.len() {
+                let q = p.positions[k] - c;
+                let uv = glam::Vec2::new((q.x + half) / (2.0 * half), (q.z + half) / (2.0 * half));
+                p.uv0[k] = uv;
+            }
+        }
+    }
+    p
+}
+
+#[test]
+fn light_sampling_follows_an_emissive_texture_across_triangles() {
+    // A 1 m² lamp of 16² quads, 1 m above a plane, whose emissive texture (64²)
+    // is white on texels 17..47 of each axis and black elsewhere, lights the
+    // plane as an untextured lamp of that square's size does (30/64 m, 8² quads):
+    // the bilinear ramps at the square's edges are symmetric about them, so it
+    // emits the same power, and both estimates are unbiased (means within 1 %).
+    // At equal samples its error is bounded by what light sampling spends on
+    // black: picked by power (lights.rs `mean_emission`), the 192 quads round
+    // the square, wholly black, are never picked; picked by area, as before,
+    // they took three of every four light samples. Measured at 64 paths, error
+    // ÷ the untextured square's: 15.0 by power, 37.7 by area. The square's is
+    // low (0.27 %) because its integrand is smooth for the Sobol points; the
+    // black strip and ramp inside the square's outer quads are not, and light
+    // samples are uniform within a triangle (as in Cycles).
+    let dir = tempfile::tempdir().unwrap();
+    let bake = |name: &str, textured: bool, samples: &str| {
+        let mut s = Scene::default();
+        let grey = s.material("grey", [0.5; 3], [0.0; 3]);
+        let lamp = s.material("lamp", [0.0; 3], [4.0; 3]);
+        let pm = plane(&mut s, 1.0, grey);
+        s.node("plane", pm, Vec3::ZERO);
+        // The plane's layout, the same in every bake (the lamp gets no light map).
+        s.pack(32, 2);
+        let panel = if textured {
+            let img = image::RgbImage::from_fn(64, 64, |x, y| {
+                let lit = (17..47).contains(&x) && (17..47).contains(&y);
+                image::Rgb(if lit { [255; 3] } else { [0; 3] })
+            });
+            let mut png = std::io::Cursor::new(Vec::new());
+            img.write_to(&mut png, image::ImageFormat::Png).unwrap();
+            s.materials[lamp].emissive_png = Some(png.into_inner());
+            panel_grid(lamp, Vec3::Y, 0.5, 16)
+        } else {
+            panel_grid(lamp, Vec3::Y, 15.0 / 64.0, 8)
+        };
+        let lm = s.mesh("lamp", vec![panel]);
+        s.node("lamp", lm, Vec3::ZERO);
+        let p = write_scene(&s, dir.path(), &format!("{name}.gltf"));
+        let args = [
+            "--resolution",
+            "32",
+            "--samples",
+            samples,
+            "--bounces",
+            "0",
+            "--estimator",
+            "path",
+            "--denoise",
+            "off",
+            "--only",
+            "plane",
+        ];
+        bake_ok(&p, &dir.path().join(name), &args)
+    };
+    let reference = bake("reference", false, "4096");
+    let square = bake("square", false, "64");
+    let textured = bake("textured", true, "64");
+    let mean = |b: &kiln_runtime::Bake| {
+        let v: Vec<f64> = b.atlases[0]
+            .texels
+            .iter()
+            .filter(|t| t[3] == 1.0)
+            .map(|t| t[0] as f64)
+            .collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    let (m_ref, m_tex) = (mean(&reference), mean(&textured));
+    assert!(m_ref > 0.05, "the lamp lights the plane ({m_ref})");
+    assert!(
+        (m_tex / m_ref - 1.0).abs() < 0.01,
+        "textured lamp {m_tex} vs its lit square {m_ref}"
+    );
+    let (e_square, e_tex) = (rel_rmse(&square, &reference), rel_rmse(&textured, &reference));
+    assert!(
+        e_tex <= 25.0 * e_square,
+        "textured lamp's error {e_tex} against the untextured square's {e_square}"
+    );
+}
+
 #[test]
 fn non_indexed_primitives_bake_like_indexed_ones() {
     // Same triangles, with and without an index buffer: the same bits.

@@ -459,6 +459,7 @@ fn a_box_projected_cube_shows_square_checks_of_the_right_size_on_all_six_faces()
         emissive: [0.0; 3],
         double_sided: false,
         base_color_png: Some(png),
+        emissive_png: None,
         metallic_roughness: None,
     });
     let mut cube = Prim::default();

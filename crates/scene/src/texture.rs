@@ -65,12 +65,6 @@ impl Texture {
         top.lerp(bottom, fy)
     }
 
-    /// Mean of all texels: the texture's contribution to an emitter's total power.
-    pub fn mean(&self) -> Vec4 {
-        let sum: glam::DVec4 = self.texels.iter().map(|t| t.as_dvec4()).sum();
-        (sum / self.texels.len().max(1) as f64).as_vec4()
-    }
-
     /// Decode an encoded image (PNG, JPEG, …). `srgb` selects sRGB decoding of the
     /// colour channels (base colour and emissive textures); alpha is always linear.
     pub fn decode(name: &str, bytes: &[u8], srgb: bool) -> Result<Texture, String> {

@@ -158,29 +158,31 @@ pub struct Emitters {
 
 impl Emitters {
     pub fn build(geom: &Geometry, scene: &Scene) -> Emitters {
-        let mut tris = Vec::new();
-        let mut power = Vec::new();
-        // Mean emitted luminance per material (texture means computed once each).
-        let per_material: Vec<f32> = geom
-            .materials
-            .iter()
-            .map(|m| {
-                let mut e = m.emission;
-                if e != Vec3::ZERO
-                    && let Some(t) = m.emission_texture.and_then(|t| scene.textures.get(t))
-                {
-                    e *= t.mean().truncate();
-                }
-                luminance(e) * if m.double_sided { 2.0 } else { 1.0 }
+        use rayon::prelude::*;
+        // Each triangle's emitted power: its mean emitted luminance over its
+        // area (see `mean_emission`) times that area, twice for two-sided
+        // materials. A triangle of zero power is no emitter: light sampling
+        // never picks it, and a BSDF ray that hits it counts its emission in
+        // full (`pdf_area` 0), so the power only shapes the variance.
+        let power: Vec<f32> = (0..geom.len())
+            .into_par_iter()
+            .map(|i| {
+                let sh = &geom.shading[i];
+                let m = &geom.materials[sh.material as usize];
+                let e = mean_emission(
+                    m.emission,
+                    m.emission_texture.and_then(|t| scene.textures.get(t)),
+                    sh.uv0,
+                );
+                luminance(e) * geom.area[i] * if m.double_sided { 2.0 } else { 1.0 }
             })
             .collect();
-        for (i, s) in geom.shading.iter().enumerate() {
-            let w = per_material[s.material as usize] * geom.area[i];
-            if w > 0.0 && w.is_finite() {
-                tris.push(i as u32);
-                power.push(w);
-            }
-        }
+        let (tris, power): (Vec<u32>, Vec<f32>) = power
+            .into_iter()
+            .enumerate()
+            .filter(|&(_, w)| w > 0.0 && w.is_finite())
+            .map(|(i, w)| (i as u32, w))
+            .unzip();
         let mut index = vec![u32::MAX; geom.len()];
         for (k, &t) in tris.iter().enumerate() {
             index[t as usize] = k as u32;
@@ -240,6 +242,44 @@ impl Emitters {
         }
         self.tree.pmf(k, p, n, root) / self.area[k as usize]
     }
+}
+
+/// Most points [`mean_emission`] reads over one triangle.
+const EMISSION_POINTS: usize = 256;
+
+/// Mean emitted radiance over a triangle with TEXCOORD_0 `uv` of a material
+/// emitting `factor` × `texture`: the texture averaged over the triangle's
+/// footprint in it, at about one point per texel it covers (at least 16, at
+/// most [`EMISSION_POINTS`]; a rank-1 lattice through `sample_triangle`).
+/// Exact for an untextured material. A textured one whose emissive parts are
+/// small next to the material (a helmet's lamps in a mostly black emission
+/// texture) would otherwise give every triangle the texture's mean: light
+/// sampling would spend its rays on black triangles. Where the points miss a
+/// small bright spot the estimate stays unbiased (see [`Emitters::build`]).
+fn mean_emission(factor: Vec3, texture: Option<&kiln_scene::Texture>, uv: [Vec2; 3]) -> Vec3 {
+    let Some(t) = texture.filter(|_| factor != Vec3::ZERO) else {
+        return factor;
+    };
+    let texels = 0.5 * (uv[1] - uv[0]).perp_dot(uv[2] - uv[0]).abs() * t.width as f32 * t.height as f32;
+    let n = if texels.is_finite() {
+        (texels.ceil() as usize).clamp(16, EMISSION_POINTS)
+    } else {
+        EMISSION_POINTS
+    };
+    // Fibonacci lattice: point k at (k + ½)/n, frac(k/φ).
+    const INV_PHI: f64 = 0.618_033_988_749_894_9;
+    let sum: glam::DVec3 = (0..n)
+        .map(|k| {
+            let u = [
+                ((k as f64 + 0.5) / n as f64) as f32,
+                ((k as f64 * INV_PHI).fract()) as f32,
+            ];
+            let (b1, b2) = sample_triangle(u);
+            let p = uv[0] * (1.0 - b1 - b2) + uv[1] * b1 + uv[2] * b2;
+            t.sample_bilinear(p).truncate().as_dvec3()
+        })
+        .sum();
+    factor * (sum / n as f64).as_vec3()
 }
 
 /// Uniform point on a triangle (Heitz 2019, "A Low-Distortion Map Between Triangle
@@ -494,6 +534,47 @@ mod tests {
         let c = 0.5 * (0.2f32.cos() + 0.4f32.cos());
         let p = Vec3::new((1.0 - c * c).sqrt(), -c, 0.0);
         assert!((l.sample(p).unwrap().irradiance.x - 0.25).abs() < 1e-4);
+    }
+
+    #[test]
+    fn emitted_power_follows_the_emissive_texture_over_each_triangle() {
+        // 16² texels, white (1.0) on columns 8.. and black before them.
+        let texture = kiln_scene::Texture {
+            name: "half".into(),
+            width: 16,
+            height: 16,
+            texels: (0..256)
+                .map(|i| {
+                    if i % 16 >= 8 {
+                        glam::Vec4::ONE
+                    } else {
+                        glam::Vec4::new(0.0, 0.0, 0.0, 1.0)
+                    }
+                })
+                .collect(),
+            wrap_s: kiln_scene::Wrap::ClampToEdge,
+            wrap_t: kiln_scene::Wrap::ClampToEdge,
+        };
+        let factor = Vec3::new(2.0, 3.0, 4.0);
+        let tri = |x0: f32, x1: f32| [Vec2::new(x0, 0.1), Vec2::new(x1, 0.1), Vec2::new(x0, 0.9)];
+        // Untextured: the factor, exactly.
+        assert_eq!(mean_emission(factor, None, tri(0.1, 0.4)), factor);
+        // Wholly on black texels (bilinear reads texel 7, the last black one,
+        // only past its centre at u = 15/32): no power, so no light-sampling
+        // target. The texture's mean would have given it half the factor.
+        assert_eq!(mean_emission(factor, Some(&texture), tri(0.05, 0.45)), Vec3::ZERO);
+        // Wholly on white texels: the factor.
+        let white = mean_emission(factor, Some(&texture), tri(0.55, 0.95));
+        assert!((white - factor).abs().max_element() < 1e-5, "{white}");
+        // Straddling the edge at u = 0.5 (the bilinear ramp between the texel
+        // centres 15/32 and 17/32 is symmetric about it): the lit share of
+        // the triangle's area, the corner beyond u = 0.5: ((0.9 − 0.5)/(0.9 − 0.1))²
+        // = 0.25, within the 256 points' resolution (2 % of the factor).
+        let mixed = mean_emission(factor, Some(&texture), tri(0.1, 0.9)) / factor;
+        assert!((mixed - Vec3::splat(0.25)).abs().max_element() < 0.02, "{mixed}");
+        // A large triangle reads its points at most (the cap), a tiny one at least 16.
+        let tiny = [Vec2::new(0.6, 0.6), Vec2::new(0.6001, 0.6), Vec2::new(0.6, 0.6001)];
+        assert_eq!(mean_emission(factor, Some(&texture), tiny), factor);
     }
 
     #[test]
