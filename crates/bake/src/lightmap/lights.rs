@@ -164,16 +164,26 @@ impl Emitters {
         // materials. A triangle of zero power is no emitter: light sampling
         // never picks it, and a BSDF ray that hits it counts its emission in
         // full (`pdf_area` 0), so the power only shapes the variance.
+        // The emission textures' brightest texels, for `mean_emission`'s floor.
+        let peaks: Vec<Option<TexturePeaks>> = (0..scene.textures.len())
+            .into_par_iter()
+            .map(|t| {
+                let emits = geom
+                    .materials
+                    .iter()
+                    .any(|m| m.emission != Vec3::ZERO && m.emission_texture == Some(t));
+                emits.then(|| TexturePeaks::new(&scene.textures[t]))
+            })
+            .collect();
         let power: Vec<f32> = (0..geom.len())
             .into_par_iter()
             .map(|i| {
                 let sh = &geom.shading[i];
                 let m = &geom.materials[sh.material as usize];
-                let e = mean_emission(
-                    m.emission,
-                    m.emission_texture.and_then(|t| scene.textures.get(t)),
-                    sh.uv0,
-                );
+                let texture = m
+                    .emission_texture
+                    .and_then(|t| Some((scene.textures.get(t)?, peaks.get(t)?.as_ref()?)));
+                let e = mean_emission(m.emission, texture, sh.uv0);
                 luminance(e) * geom.area[i] * if m.double_sided { 2.0 } else { 1.0 }
             })
             .collect();
@@ -254,10 +264,16 @@ const EMISSION_POINTS: usize = 256;
 /// Exact for an untextured material. A textured one whose emissive parts are
 /// small next to the material (a helmet's lamps in a mostly black emission
 /// texture) would otherwise give every triangle the texture's mean: light
-/// sampling would spend its rays on black triangles. Where the points miss a
-/// small bright spot the estimate stays unbiased (see [`Emitters::build`]).
-fn mean_emission(factor: Vec3, texture: Option<&kiln_scene::Texture>, uv: [Vec2; 3]) -> Vec3 {
-    let Some(t) = texture.filter(|_| factor != Vec3::ZERO) else {
+/// sampling would spend its rays on black triangles.
+///
+/// Zero only where every texel the triangle's bilinear reads can reach is
+/// black ([`TexturePeaks::max_in`]): where the points miss a small bright spot,
+/// the result is floored at the spot's largest channel ÷ the points (grey), as
+/// if one point had seen it. So a scene whose only light is such a spot still has an
+/// emitter (it is not taken for dark), and the estimate stays unbiased either
+/// way (see [`Emitters::build`]).
+fn mean_emission(factor: Vec3, texture: Option<(&kiln_scene::Texture, &TexturePeaks)>, uv: [Vec2; 3]) -> Vec3 {
+    let Some((t, peaks)) = texture.filter(|_| factor != Vec3::ZERO) else {
         return factor;
     };
     let texels = 0.5 * (uv[1] - uv[0]).perp_dot(uv[2] - uv[0]).abs() * t.width as f32 * t.height as f32;
@@ -279,7 +295,116 @@ fn mean_emission(factor: Vec3, texture: Option<&kiln_scene::Texture>, uv: [Vec2;
             t.sample_bilinear(p).truncate().as_dvec3()
         })
         .sum();
-    factor * (sum / n as f64).as_vec3()
+    let mean = (sum / n as f64).as_vec3();
+    if mean != Vec3::ZERO {
+        return factor * mean;
+    }
+    let lo = uv[0].min(uv[1]).min(uv[2]);
+    let hi = uv[0].max(uv[1]).max(uv[2]);
+    factor * (peaks.max_in(lo, hi) / n as f32)
+}
+
+/// Per texel block, the largest channel of an emission texture's texels: a
+/// max-pooled pyramid, level k over blocks of 2^k × 2^k texels, its last level
+/// one block for the whole texture; with the texture's wrap modes.
+struct TexturePeaks {
+    levels: Vec<(u32, u32, Vec<f32>)>,
+    wrap: [kiln_scene::Wrap; 2],
+}
+
+/// The texels (first, last) of an axis of `n` that bilinear lookups at
+/// coordinates `lo..=hi` read after `wrap` folds them in: bilinear at u reads
+/// texels ⌊u·n − ½⌋ and the one after it. A range that a repeat folds into
+/// two pieces (across its edge) is taken as the whole axis.
+fn texel_range(lo: f32, hi: f32, wrap: kiln_scene::Wrap, n: u32) -> (u32, u32) {
+    use kiln_scene::Wrap;
+    let n = n as i64;
+    let whole = (0, n as u32 - 1);
+    let (i0, i1) = (
+        (lo as f64 * n as f64 - 0.5).floor(),
+        (hi as f64 * n as f64 - 0.5).floor() + 1.0,
+    );
+    if !(i0.is_finite() && i1.is_finite()) || i1 - i0 + 1.0 >= n as f64 || i0.abs() > 1e15 || i1.abs() > 1e15 {
+        return whole;
+    }
+    let (i0, i1) = (i0 as i64, i1 as i64);
+    let (a, b) = match wrap {
+        Wrap::ClampToEdge => (i0.clamp(0, n - 1), i1.clamp(0, n - 1)),
+        Wrap::Repeat => {
+            let a = i0.rem_euclid(n);
+            (a, a + (i1 - i0))
+        }
+        Wrap::MirroredRepeat => {
+            let fold = |i: i64| {
+                let p = i.rem_euclid(2 * n);
+                if p < n { p } else { 2 * n - 1 - p }
+            };
+            let (a, b) = (fold(i0), fold(i1));
+            // Shorter than the axis, the range turns at most once: at the last
+            // texel out of an even tile, at the first out of an odd one.
+            match (i0.div_euclid(n), i1.div_euclid(n)) {
+                (t0, t1) if t0 == t1 => (a.min(b), a.max(b)),
+                (t0, _) if t0.rem_euclid(2) == 0 => (a.min(b), n - 1),
+                _ => (0, a.max(b)),
+            }
+        }
+    };
+    if b > n - 1 { whole } else { (a as u32, b as u32) }
+}
+
+impl TexturePeaks {
+    fn new(t: &kiln_scene::Texture) -> TexturePeaks {
+        let (mut w, mut h) = (t.width, t.height);
+        let mut level: Vec<f32> = t
+            .texels
+            .iter()
+            .map(|c| {
+                let m = c.truncate().max_element();
+                // NaN texels count as bright: nothing is dropped for them.
+                if m.is_nan() { f32::INFINITY } else { m.max(0.0) }
+            })
+            .collect();
+        let mut levels = Vec::new();
+        while w > 1 || h > 1 {
+            let (nw, nh) = (w.div_ceil(2), h.div_ceil(2));
+            let next = (0..nw * nh)
+                .map(|i| {
+                    let (x, y) = (2 * (i % nw), 2 * (i / nw));
+                    let at = |x: u32, y: u32| level[(y.min(h - 1) * w + x.min(w - 1)) as usize];
+                    at(x, y).max(at(x + 1, y)).max(at(x, y + 1)).max(at(x + 1, y + 1))
+                })
+                .collect();
+            levels.push((w, h, std::mem::replace(&mut level, next)));
+            (w, h) = (nw, nh);
+        }
+        levels.push((w, h, level));
+        TexturePeaks {
+            levels,
+            wrap: [t.wrap_s, t.wrap_t],
+        }
+    }
+
+    /// The largest channel of any texel that bilinear lookups at uv in
+    /// `lo..=hi` read ([`texel_range`] per axis): from the level where those
+    /// texels span at most 2 × 2 blocks.
+    fn max_in(&self, lo: Vec2, hi: Vec2) -> f32 {
+        let (w, h, _) = self.levels[0];
+        let (x0, x1) = texel_range(lo.x, hi.x, self.wrap[0], w);
+        let (y0, y1) = texel_range(lo.y, hi.y, self.wrap[1], h);
+        for (k, (lw, _, v)) in self.levels.iter().enumerate() {
+            let (bx0, by0, bx1, by1) = (x0 >> k, y0 >> k, x1 >> k, y1 >> k);
+            if bx1 - bx0 <= 1 && by1 - by0 <= 1 {
+                let mut m = 0.0f32;
+                for by in by0..=by1 {
+                    for bx in bx0..=bx1 {
+                        m = m.max(v[(by * lw + bx) as usize]);
+                    }
+                }
+                return m;
+            }
+        }
+        self.levels.last().map_or(0.0, |l| l.2[0])
+    }
 }
 
 /// Uniform point on a triangle (Heitz 2019, "A Low-Distortion Map Between Triangle
@@ -555,6 +680,8 @@ mod tests {
             wrap_s: kiln_scene::Wrap::ClampToEdge,
             wrap_t: kiln_scene::Wrap::ClampToEdge,
         };
+        let peaks = TexturePeaks::new(&texture);
+        let texture = (&texture, &peaks);
         let factor = Vec3::new(2.0, 3.0, 4.0);
         let tri = |x0: f32, x1: f32| [Vec2::new(x0, 0.1), Vec2::new(x1, 0.1), Vec2::new(x0, 0.9)];
         // Untextured: the factor, exactly.
@@ -562,19 +689,69 @@ mod tests {
         // Wholly on black texels (bilinear reads texel 7, the last black one,
         // only past its centre at u = 15/32): no power, so no light-sampling
         // target. The texture's mean would have given it half the factor.
-        assert_eq!(mean_emission(factor, Some(&texture), tri(0.05, 0.45)), Vec3::ZERO);
+        assert_eq!(mean_emission(factor, Some(texture), tri(0.05, 0.45)), Vec3::ZERO);
         // Wholly on white texels: the factor.
-        let white = mean_emission(factor, Some(&texture), tri(0.55, 0.95));
+        let white = mean_emission(factor, Some(texture), tri(0.55, 0.95));
         assert!((white - factor).abs().max_element() < 1e-5, "{white}");
         // Straddling the edge at u = 0.5 (the bilinear ramp between the texel
         // centres 15/32 and 17/32 is symmetric about it): the lit share of
         // the triangle's area, the corner beyond u = 0.5: ((0.9 − 0.5)/(0.9 − 0.1))²
         // = 0.25, within the 256 points' resolution (2 % of the factor).
-        let mixed = mean_emission(factor, Some(&texture), tri(0.1, 0.9)) / factor;
+        let mixed = mean_emission(factor, Some(texture), tri(0.1, 0.9)) / factor;
         assert!((mixed - Vec3::splat(0.25)).abs().max_element() < 0.02, "{mixed}");
         // A large triangle reads its points at most (the cap), a tiny one at least 16.
         let tiny = [Vec2::new(0.6, 0.6), Vec2::new(0.6001, 0.6), Vec2::new(0.6, 0.6001)];
-        assert_eq!(mean_emission(factor, Some(&texture), tiny), factor);
+        assert_eq!(mean_emission(factor, Some(texture), tiny), factor);
+        // A single bright texel (20, 20) of a black 64² texture: a triangle
+        // over it emits, whether its points see the texel (here they do, in
+        // part) or not (then floored at its value ÷ the points), and one whose
+        // bilinear reads cannot reach it does not.
+        let mut texels = vec![glam::Vec4::new(0.0, 0.0, 0.0, 1.0); 64 * 64];
+        texels[20 * 64 + 20] = glam::Vec4::new(5.0, 0.0, 0.0, 1.0);
+        let spot = kiln_scene::Texture {
+            name: "spot".into(),
+            width: 64,
+            height: 64,
+            texels,
+            wrap_s: kiln_scene::Wrap::Repeat,
+            wrap_t: kiln_scene::Wrap::Repeat,
+        };
+        let peaks = TexturePeaks::new(&spot);
+        let big = [Vec2::new(0.05, 0.05), Vec2::new(0.95, 0.05), Vec2::new(0.05, 0.95)];
+        let e = mean_emission(Vec3::ONE, Some((&spot, &peaks)), big);
+        assert!(e.x > 0.0 && e.y == 0.0, "{e}");
+        let missed = [Vec2::new(0.05, 0.05), Vec2::new(0.9, 0.05), Vec2::new(0.05, 0.9)];
+        let lo = missed[0];
+        let hi = Vec2::new(0.9, 0.9);
+        assert_eq!(peaks.max_in(lo, hi), 5.0, "the box round a triangle reaches the texel");
+        let away = [Vec2::new(0.8, 0.1), Vec2::new(0.95, 0.1), Vec2::new(0.8, 0.25)];
+        assert_eq!(mean_emission(Vec3::ONE, Some((&spot, &peaks)), away), Vec3::ZERO);
+        // A 1024² texture's one bright texel, which none of a large triangle's
+        // 256 points reads: the floor (its largest channel ÷ the points, grey),
+        // exactly.
+        let mut texels = vec![glam::Vec4::new(0.0, 0.0, 0.0, 1.0); 1024 * 1024];
+        texels[300 * 1024 + 300] = glam::Vec4::new(0.0, 5.0, 0.0, 1.0);
+        let led = kiln_scene::Texture {
+            name: "led".into(),
+            width: 1024,
+            height: 1024,
+            texels,
+            ..spot
+        };
+        let led_peaks = TexturePeaks::new(&led);
+        let e = mean_emission(Vec3::ONE, Some((&led, &led_peaks)), big);
+        assert_eq!(e, Vec3::splat(5.0 / EMISSION_POINTS as f32));
+        // The wrap modes fold what bilinear reads: a box one tile over reads
+        // the same texels; at u = 0 Repeat also reads the last column, Clamp
+        // the first alone.
+        assert_eq!(peaks.max_in(Vec2::new(1.31, 2.31), Vec2::new(1.32, 2.32)), 5.0);
+        assert_eq!(peaks.max_in(Vec2::new(1.5, 2.5), Vec2::new(1.6, 2.6)), 0.0);
+        assert_eq!(texel_range(0.001, 0.01, kiln_scene::Wrap::Repeat, 64), (0, 63));
+        assert_eq!(texel_range(0.001, 0.01, kiln_scene::Wrap::ClampToEdge, 64), (0, 1));
+        assert_eq!(texel_range(1.001, 1.01, kiln_scene::Wrap::MirroredRepeat, 64), (62, 63));
+        assert_eq!(texel_range(1.99, 2.001, kiln_scene::Wrap::MirroredRepeat, 64), (0, 1));
+        assert_eq!(texel_range(1.2, 1.3, kiln_scene::Wrap::MirroredRepeat, 64), (44, 51));
+        assert_eq!(texel_range(0.2, 0.3, kiln_scene::Wrap::Repeat, 64), (12, 19));
     }
 
     #[test]
