@@ -994,6 +994,54 @@ fn light_sampling_follows_an_emissive_texture_across_triangles() {
 }
 
 #[test]
+fn a_scene_lit_by_one_emissive_texel_is_not_dark() {
+    // A 1 m² lamp of two triangles whose 256² emissive texture is black but
+    // for one texel: light sampling reads each triangle at 256 points, which
+    // miss it (the texel's bilinear support is 4 of the triangle's 32,768
+    // texels), but the texture's peak there keeps the triangle an emitter
+    // (lights.rs `TexturePeaks`). Were it dropped, the scene would have no
+    // light and bake black. The spot lights the plane below: E/π at the centre
+    // is about L·A/(π·d²) = 4 · (1/256)² / π ≈ 2·10⁻⁵.
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = Scene::default();
+    let grey = s.material("grey", [0.5; 3], [0.0; 3]);
+    let lamp = s.material("lamp", [0.0; 3], [4.0; 3]);
+    let pm = plane(&mut s, 1.0, grey);
+    s.node("plane", pm, Vec3::ZERO);
+    s.pack(16, 2);
+    let img = image::RgbImage::from_fn(256, 256, |x, y| {
+        image::Rgb(if (x, y) == (100, 60) { [255; 3] } else { [0; 3] })
+    });
+    let mut png = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut png, image::ImageFormat::Png).unwrap();
+    s.materials[lamp].emissive_png = Some(png.into_inner());
+    let lm = s.mesh("lamp", vec![panel_grid(lamp, Vec3::Y, 0.5, 1)]);
+    s.node("lamp", lm, Vec3::ZERO);
+    let p = write_scene(&s, dir.path(), "spot.gltf");
+    let args = [
+        "--resolution",
+        "16",
+        "--samples",
+        "64",
+        "--bounces",
+        "0",
+        "--only",
+        "plane",
+    ];
+    let b = bake_ok(&p, &dir.path().join("out"), &args);
+    let warnings = b.manifest["warnings"].to_string();
+    assert!(!warnings.contains("will be black"), "{warnings}");
+    let lit: Vec<f32> = b.atlases[0]
+        .texels
+        .iter()
+        .filter(|t| t[3] == 1.0)
+        .map(|t| t[0])
+        .collect();
+    let mean = lit.iter().sum::<f32>() / lit.len() as f32;
+    assert!(mean > 1e-6 && mean < 1e-4, "plane mean E/π {mean}");
+}
+
+#[test]
 fn non_indexed_primitives_bake_like_indexed_ones() {
     // Same triangles, with and without an index buffer: the same bits.
     let dir = tempfile::tempdir().unwrap();
