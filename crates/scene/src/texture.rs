@@ -17,7 +17,14 @@ pub enum Wrap {
 }
 
 impl Wrap {
+    /// Texel index `i` of an axis of `n` texels, folded in by this mode.
+    #[inline]
     fn fold(self, i: i64, n: i64) -> usize {
+        // Every mode leaves an index on the axis where it is (and most lookups
+        // land there): no 64-bit division for them.
+        if (0..n).contains(&i) {
+            return i as usize;
+        }
         let r = match self {
             Wrap::Repeat => i.rem_euclid(n),
             Wrap::ClampToEdge => i.clamp(0, n - 1),
@@ -55,13 +62,12 @@ impl Texture {
         let (x0, y0) = (x.floor(), y.floor());
         let (fx, fy) = ((x - x0) as f32, (y - y0) as f32);
         let (x0, y0) = (x0 as i64, y0 as i64);
-        let at = |xi: i64, yi: i64| {
-            let xs = self.wrap_s.fold(xi, w);
-            let ys = self.wrap_t.fold(yi, h);
-            self.texels[ys * self.width as usize + xs]
-        };
-        let top = at(x0, y0).lerp(at(x0 + 1, y0), fx);
-        let bottom = at(x0, y0 + 1).lerp(at(x0 + 1, y0 + 1), fx);
+        // The two columns and rows, each folded once.
+        let (xa, xb) = (self.wrap_s.fold(x0, w), self.wrap_s.fold(x0.wrapping_add(1), w));
+        let (ya, yb) = (self.wrap_t.fold(y0, h), self.wrap_t.fold(y0.wrapping_add(1), h));
+        let (ra, rb) = (ya * self.width as usize, yb * self.width as usize);
+        let top = self.texels[ra + xa].lerp(self.texels[ra + xb], fx);
+        let bottom = self.texels[rb + xa].lerp(self.texels[rb + xb], fx);
         top.lerp(bottom, fy)
     }
 
