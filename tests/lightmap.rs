@@ -828,13 +828,7 @@ fn textured_albedo_is_srgb_decoded() {
     );
     let rho = ((188.0f64 / 255.0 + 0.055) / 1.055).powf(2.4);
     let expected = 1.0 + rho + rho * rho + rho * rho * rho;
-    let v: Vec<f64> = b.atlases[0]
-        .texels
-        .iter()
-        .filter(|t| t[3] == 1.0)
-        .map(|t| t[0] as f64)
-        .collect();
-    let mean = v.iter().sum::<f64>() / v.len() as f64;
+    let mean = valid_mean(&b);
     assert!((mean / expected - 1.0).abs() < 0.005, "mean {mean} vs {expected}");
 }
 
@@ -913,6 +907,26 @@ fn panel_grid(material: usize, c: Vec3, half: f32, n: u32) -> Prim {
     p
 }
 
+/// A grey 2×2 m plane, its layout packed at `res`² (the same whatever the lamp),
+/// under a lamp of radiance 4 and black base colour, built by `panel` from the
+/// lamp's material; with `texture`, the lamp's emissive texture.
+fn lamp_over_plane(res: u32, texture: Option<image::RgbImage>, panel: impl FnOnce(usize) -> Prim) -> Scene {
+    let mut s = Scene::default();
+    let grey = s.material("grey", [0.5; 3], [0.0; 3]);
+    let lamp = s.material("lamp", [0.0; 3], [4.0; 3]);
+    let pm = plane(&mut s, 1.0, grey);
+    s.node("plane", pm, Vec3::ZERO);
+    s.pack(res, 2);
+    if let Some(img) = texture {
+        let mut png = std::io::Cursor::new(Vec::new());
+        img.write_to(&mut png, image::ImageFormat::Png).unwrap();
+        s.materials[lamp].emissive_png = Some(png.into_inner());
+    }
+    let lm = s.mesh("lamp", vec![panel(lamp)]);
+    s.node("lamp", lm, Vec3::ZERO);
+    s
+}
+
 #[test]
 fn light_sampling_follows_an_emissive_texture_across_triangles() {
     // A 1 m² lamp of 16² quads, 1 m above a plane, whose emissive texture (64²)
@@ -930,27 +944,15 @@ fn light_sampling_follows_an_emissive_texture_across_triangles() {
     // samples are uniform within a triangle (as in Cycles).
     let dir = tempfile::tempdir().unwrap();
     let bake = |name: &str, textured: bool, samples: &str| {
-        let mut s = Scene::default();
-        let grey = s.material("grey", [0.5; 3], [0.0; 3]);
-        let lamp = s.material("lamp", [0.0; 3], [4.0; 3]);
-        let pm = plane(&mut s, 1.0, grey);
-        s.node("plane", pm, Vec3::ZERO);
-        // The plane's layout, the same in every bake (the lamp gets no light map).
-        s.pack(32, 2);
-        let panel = if textured {
+        let s = if textured {
             let img = image::RgbImage::from_fn(64, 64, |x, y| {
                 let lit = (17..47).contains(&x) && (17..47).contains(&y);
                 image::Rgb(if lit { [255; 3] } else { [0; 3] })
             });
-            let mut png = std::io::Cursor::new(Vec::new());
-            img.write_to(&mut png, image::ImageFormat::Png).unwrap();
-            s.materials[lamp].emissive_png = Some(png.into_inner());
-            panel_grid(lamp, Vec3::Y, 0.5, 16)
+            lamp_over_plane(32, Some(img), |m| panel_grid(m, Vec3::Y, 0.5, 16))
         } else {
-            panel_grid(lamp, Vec3::Y, 15.0 / 64.0, 8)
+            lamp_over_plane(32, None, |m| panel_grid(m, Vec3::Y, 15.0 / 64.0, 8))
         };
-        let lm = s.mesh("lamp", vec![panel]);
-        s.node("lamp", lm, Vec3::ZERO);
         let p = write_scene(&s, dir.path(), &format!("{name}.gltf"));
         let args = [
             "--resolution",
@@ -971,16 +973,7 @@ fn light_sampling_follows_an_emissive_texture_across_triangles() {
     let reference = bake("reference", false, "4096");
     let square = bake("square", false, "64");
     let textured = bake("textured", true, "64");
-    let mean = |b: &kiln_runtime::Bake| {
-        let v: Vec<f64> = b.atlases[0]
-            .texels
-            .iter()
-            .filter(|t| t[3] == 1.0)
-            .map(|t| t[0] as f64)
-            .collect();
-        v.iter().sum::<f64>() / v.len() as f64
-    };
-    let (m_ref, m_tex) = (mean(&reference), mean(&textured));
+    let (m_ref, m_tex) = (valid_mean(&reference), valid_mean(&textured));
     assert!(m_ref > 0.05, "the lamp lights the plane ({m_ref})");
     assert!(
         (m_tex / m_ref - 1.0).abs() < 0.01,
@@ -1003,20 +996,10 @@ fn a_scene_lit_by_one_emissive_texel_is_not_dark() {
     // light and bake black. The spot lights the plane below: E/π at the centre
     // is about L·A/(π·d²) = 4 · (1/256)² / π ≈ 2·10⁻⁵.
     let dir = tempfile::tempdir().unwrap();
-    let mut s = Scene::default();
-    let grey = s.material("grey", [0.5; 3], [0.0; 3]);
-    let lamp = s.material("lamp", [0.0; 3], [4.0; 3]);
-    let pm = plane(&mut s, 1.0, grey);
-    s.node("plane", pm, Vec3::ZERO);
-    s.pack(16, 2);
     let img = image::RgbImage::from_fn(256, 256, |x, y| {
         image::Rgb(if (x, y) == (100, 60) { [255; 3] } else { [0; 3] })
     });
-    let mut png = std::io::Cursor::new(Vec::new());
-    img.write_to(&mut png, image::ImageFormat::Png).unwrap();
-    s.materials[lamp].emissive_png = Some(png.into_inner());
-    let lm = s.mesh("lamp", vec![panel_grid(lamp, Vec3::Y, 0.5, 1)]);
-    s.node("lamp", lm, Vec3::ZERO);
+    let s = lamp_over_plane(16, Some(img), |m| panel_grid(m, Vec3::Y, 0.5, 1));
     let p = write_scene(&s, dir.path(), "spot.gltf");
     let args = [
         "--resolution",
@@ -1031,13 +1014,7 @@ fn a_scene_lit_by_one_emissive_texel_is_not_dark() {
     let b = bake_ok(&p, &dir.path().join("out"), &args);
     let warnings = b.manifest["warnings"].to_string();
     assert!(!warnings.contains("will be black"), "{warnings}");
-    let lit: Vec<f32> = b.atlases[0]
-        .texels
-        .iter()
-        .filter(|t| t[3] == 1.0)
-        .map(|t| t[0])
-        .collect();
-    let mean = lit.iter().sum::<f32>() / lit.len() as f32;
+    let mean = valid_mean(&b);
     assert!(mean > 1e-6 && mean < 1e-4, "plane mean E/π {mean}");
 }
 

@@ -122,13 +122,7 @@ fn analytic_answers_hold_on_generated_layouts() {
         &["--resolution", "32", "--samples", "256", "--bounces", "3"],
     );
     let expected = 2.0 * (1.0 + 0.5 + 0.25 + 0.125);
-    let v: Vec<f64> = b.atlases[0]
-        .texels
-        .iter()
-        .filter(|t| t[3] == 1.0)
-        .map(|t| t[0] as f64)
-        .collect();
-    let mean = v.iter().sum::<f64>() / v.len() as f64;
+    let mean = valid_mean(&b);
     assert!(
         (mean / expected - 1.0).abs() < 0.005,
         "furnace mean {mean} vs {expected}"

@@ -96,6 +96,17 @@ pub fn plane(scene: &mut Scene, h: f32, material: usize) -> usize {
     scene.mesh("plane", vec![p])
 }
 
+/// Mean red channel of atlas 0's valid texels.
+pub fn valid_mean(b: &kiln_runtime::Bake) -> f64 {
+    let v: Vec<f64> = b.atlases[0]
+        .texels
+        .iter()
+        .filter(|t| t[3] == 1.0)
+        .map(|t| t[0] as f64)
+        .collect();
+    v.iter().sum::<f64>() / v.len() as f64
+}
+
 /// Relative RMSE of atlas 0 against a reference, over texels valid in both.
 pub fn rel_rmse(a: &kiln_runtime::Bake, r: &kiln_runtime::Bake) -> f64 {
     let (mut se, mut sr) = (0.0f64, 0.0f64);

@@ -661,6 +661,20 @@ mod tests {
         assert!((l.sample(p).unwrap().irradiance.x - 0.25).abs() < 1e-4);
     }
 
+    /// A black `n`² texture (repeat) but for texel `at`, of value `v`.
+    fn one_texel(n: u32, at: (u32, u32), v: glam::Vec4) -> kiln_scene::Texture {
+        let mut texels = vec![glam::Vec4::new(0.0, 0.0, 0.0, 1.0); (n * n) as usize];
+        texels[(at.1 * n + at.0) as usize] = v;
+        kiln_scene::Texture {
+            name: "spot".into(),
+            width: n,
+            height: n,
+            texels,
+            wrap_s: kiln_scene::Wrap::Repeat,
+            wrap_t: kiln_scene::Wrap::Repeat,
+        }
+    }
+
     #[test]
     fn emitted_power_follows_the_emissive_texture_over_each_triangle() {
         // 16² texels, white (1.0) on columns 8.. and black before them.
@@ -706,16 +720,7 @@ mod tests {
         // over it emits, whether its points see the texel (here they do, in
         // part) or not (then floored at its value ÷ the points), and one whose
         // bilinear reads cannot reach it does not.
-        let mut texels = vec![glam::Vec4::new(0.0, 0.0, 0.0, 1.0); 64 * 64];
-        texels[20 * 64 + 20] = glam::Vec4::new(5.0, 0.0, 0.0, 1.0);
-        let spot = kiln_scene::Texture {
-            name: "spot".into(),
-            width: 64,
-            height: 64,
-            texels,
-            wrap_s: kiln_scene::Wrap::Repeat,
-            wrap_t: kiln_scene::Wrap::Repeat,
-        };
+        let spot = one_texel(64, (20, 20), glam::Vec4::new(5.0, 0.0, 0.0, 1.0));
         let peaks = TexturePeaks::new(&spot);
         let big = [Vec2::new(0.05, 0.05), Vec2::new(0.95, 0.05), Vec2::new(0.05, 0.95)];
         let e = mean_emission(Vec3::ONE, Some((&spot, &peaks)), big);
@@ -729,15 +734,7 @@ mod tests {
         // A 1024² texture's one bright texel, which none of a large triangle's
         // 256 points reads: the floor (its largest channel ÷ the points, grey),
         // exactly.
-        let mut texels = vec![glam::Vec4::new(0.0, 0.0, 0.0, 1.0); 1024 * 1024];
-        texels[300 * 1024 + 300] = glam::Vec4::new(0.0, 5.0, 0.0, 1.0);
-        let led = kiln_scene::Texture {
-            name: "led".into(),
-            width: 1024,
-            height: 1024,
-            texels,
-            ..spot
-        };
+        let led = one_texel(1024, (300, 300), glam::Vec4::new(0.0, 5.0, 0.0, 1.0));
         let led_peaks = TexturePeaks::new(&led);
         let e = mean_emission(Vec3::ONE, Some((&led, &led_peaks)), big);
         assert_eq!(e, Vec3::splat(5.0 / EMISSION_POINTS as f32));
