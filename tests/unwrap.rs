@@ -721,15 +721,18 @@ fn authored_layouts_whose_density_the_rest_cannot_afford_are_repacked_with_it() 
 
 #[test]
 fn obj_textures_are_carried_into_the_output_gltf() {
-    // An OBJ quad with a map_Kd texture: the written glTF embeds that image as
-    // the material's baseColorTexture (it used to keep the factor alone), passes
-    // the validator, and reads back with the same texels.
+    // An OBJ quad with map_Kd and map_Ke textures: the written glTF embeds those
+    // images as the material's baseColorTexture and emissiveTexture (it used to
+    // keep the factors alone), passes the validator, and reads back with the
+    // same texels. The MTL gives map_Ke without Ke: the emission is the map's.
     let d = tempfile::tempdir().unwrap();
     let tex = image::RgbImage::from_fn(8, 4, |x, y| image::Rgb([(x * 30) as u8, (y * 60) as u8, 200]));
     tex.save(d.path().join("checker.png")).unwrap();
+    let glow = image::RgbImage::from_fn(4, 4, |x, _| image::Rgb([(x * 80) as u8, 0, 40]));
+    glow.save(d.path().join("glow.png")).unwrap();
     std::fs::write(
         d.path().join("quad.mtl"),
-        "newmtl checker\nKd 1 1 1\nmap_Kd checker.png\n",
+        "newmtl checker\nKd 1 1 1\nmap_Kd checker.png\nmap_Ke glow.png\n",
     )
     .unwrap();
     std::fs::write(
@@ -753,6 +756,16 @@ fn obj_textures_are_carried_into_the_output_gltf() {
     let (a, b) = (&before.textures[0], &after.textures[t.texture]);
     assert_eq!((a.width, a.height), (b.width, b.height));
     assert_eq!(a.texels, b.texels, "the same image, byte for byte");
+    let src = before.material(&before.meshes[0].primitives[0]);
+    assert_eq!(src.emissive, Vec3::ONE, "map_Ke alone emits the map");
+    let e = m.emissive_texture.expect("the map_Ke texture is the emissiveTexture");
+    assert_eq!(m.emissive, Vec3::ONE);
+    let (a, b) = (
+        &before.textures[src.emissive_texture.unwrap().texture],
+        &after.textures[e.texture],
+    );
+    assert_eq!((a.width, a.height), (4, 4));
+    assert_eq!(a.texels, b.texels, "the same emission image");
 }
 
 #[test]

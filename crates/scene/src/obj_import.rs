@@ -1,4 +1,4 @@
-//! OBJ + MTL import through tobj: Kd, map_Kd and Ke.
+//! OBJ + MTL import through tobj: Kd, map_Kd, Ke and map_Ke.
 //!
 //! OBJ carries one UV set, so OBJ geometry has no light-map UVs of its own. Its
 //! `vt` are material UVs whose v axis points up; Kiln flips them to glTF's
@@ -161,7 +161,9 @@ fn materials(
                     message: format!("material '{}': {key} is not a finite 32-bit float", m.name),
                 });
             }
-            let base_color_texture = m.diffuse_texture.as_ref().and_then(|t| {
+            // A map's texture (sRGB colour), decoded once per file; one that
+            // cannot be read leaves its colour alone, with a warning.
+            let mut texture = |key: &str, t: &String| {
                 let idx = *tex_cache.entry(t.clone()).or_insert_with(|| {
                     let p = base.join(t);
                     match crate::SourceFile::read(&p)
@@ -174,8 +176,9 @@ fn materials(
                             Some(textures.len() - 1)
                         }
                         Err(e) => {
+                            let colour = &key[4..];
                             warnings.push(format!(
-                                "material '{}': map_Kd {}: {e}; using Kd alone",
+                                "material '{}': {key} {}: {e}; using {colour} alone",
                                 m.name,
                                 p.display()
                             ));
@@ -184,14 +187,21 @@ fn materials(
                     }
                 });
                 idx.map(|texture| TextureRef { texture, tex_coord: 0 })
-            });
+            };
+            let base_color_texture = m.diffuse_texture.as_ref().and_then(|t| texture("map_Kd", t));
+            // map_Ke scales Ke, which is 1 where a file gives the map alone.
+            let emissive_texture = m.unknown_param.get("map_Ke").and_then(|t| texture("map_Ke", t));
+            let ke = match (m.emissive, &emissive_texture) {
+                (None, Some(_)) => [1.0; 3],
+                _ => ke,
+            };
             let clean = |v: f32| v.max(0.0);
             Ok(Material {
                 name: m.name.clone(),
                 base_color: Vec4::new(clean(kd[0]), clean(kd[1]), clean(kd[2]), 1.0),
                 base_color_texture,
                 emissive: Vec3::from_array(ke.map(clean)),
-                emissive_texture: None,
+                emissive_texture,
                 normal_texture: None,
                 normal_scale: 1.0,
                 // OBJ has no notion of face culling; treat its faces as single-sided

@@ -1,6 +1,6 @@
 //! A scene written as a fresh glTF: positions, normals, TEXCOORD_0/1, optional
-//! MikkTSpace TANGENTs, indices, materials (factors and the base-colour texture,
-//! embedded) and one node per instance.
+//! MikkTSpace TANGENTs, indices, materials (factors and the base-colour and
+//! emissive textures, embedded) and one node per instance.
 //!
 //! Used for `kiln bake normal --write-mesh` (the low-poly with the exact tangents
 //! the map was baked in, and the map as normalTexture) and for light-map output of
@@ -38,7 +38,7 @@ pub fn scene_gltf(low: &Scene, extras: &Extras, bin_uri: &str) -> Result<(Vec<u8
         images.push(json!({"uri": map_uri}));
         gltf_textures.push(json!({"source": 0, "sampler": 0}));
     }
-    // Base-colour textures (OBJ map_Kd), embedded once each.
+    // Base-colour and emissive textures (OBJ map_Kd, map_Ke), embedded once each.
     let mut embedded: HashMap<usize, usize> = HashMap::new();
     let mut materials = Vec::new();
     let mut uses_strength = false;
@@ -54,7 +54,7 @@ pub fn scene_gltf(low: &Scene, extras: &Extras, bin_uri: &str) -> Result<(Vec<u8
                 continue;
             };
             let src = low.material(p);
-            let base_texture = src.base_color_texture.and_then(|t| {
+            let mut embed = |t: kiln_scene::TextureRef| {
                 if let Some(&i) = embedded.get(&t.texture) {
                     return Some(i);
                 }
@@ -67,10 +67,19 @@ pub fn scene_gltf(low: &Scene, extras: &Extras, bin_uri: &str) -> Result<(Vec<u8
                 gltf_textures.push(json!({"source": images.len() - 1, "sampler": 0}));
                 embedded.insert(t.texture, gltf_textures.len() - 1);
                 Some(gltf_textures.len() - 1)
-            });
+            };
+            let base_texture = src.base_color_texture.and_then(&mut embed);
+            // A texture scales the emission; it is written only where there is some.
+            let emissive_texture = src
+                .emissive_texture
+                .filter(|_| src.emissive.max_element() > 0.0)
+                .and_then(&mut embed);
             let (mut m, strength) = material(src, tangent_space);
             if let Some(i) = base_texture {
                 m["pbrMetallicRoughness"]["baseColorTexture"] = json!({"index": i});
+            }
+            if let Some(i) = emissive_texture {
+                m["emissiveTexture"] = json!({"index": i});
             }
             uses_strength |= strength;
             materials.push(m);
