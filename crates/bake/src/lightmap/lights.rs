@@ -159,11 +159,6 @@ pub struct Emitters {
 impl Emitters {
     pub fn build(geom: &Geometry, scene: &Scene) -> Emitters {
         use rayon::prelude::*;
-        // Each triangle's emitted power: its mean emitted luminance over its
-        // area (see `mean_emission`) times that area, twice for two-sided
-        // materials. A triangle of zero power is no emitter: light sampling
-        // never picks it, and a BSDF ray that hits it counts its emission in
-        // full (`pdf_area` 0), so the power only shapes the variance.
         // The emission textures' brightest texels, for `mean_emission`'s floor.
         let peaks: Vec<Option<TexturePeaks>> = (0..scene.textures.len())
             .into_par_iter()
@@ -175,6 +170,11 @@ impl Emitters {
                 emits.then(|| TexturePeaks::new(&scene.textures[t]))
             })
             .collect();
+        // Each triangle's emitted power: its mean emitted luminance over its
+        // area (see `mean_emission`) times that area, twice for two-sided
+        // materials. A triangle of zero power is no emitter: light sampling
+        // never picks it, and a BSDF ray that hits it counts its emission in
+        // full (`pdf_area` 0), so the power only shapes the variance.
         let power: Vec<f32> = (0..geom.len())
             .into_par_iter()
             .map(|i| {
@@ -355,15 +355,7 @@ fn texel_range(lo: f32, hi: f32, wrap: kiln_scene::Wrap, n: u32) -> (u32, u32) {
 impl TexturePeaks {
     fn new(t: &kiln_scene::Texture) -> TexturePeaks {
         let (mut w, mut h) = (t.width, t.height);
-        let mut level: Vec<f32> = t
-            .texels
-            .iter()
-            .map(|c| {
-                let m = c.truncate().max_element();
-                // NaN texels count as bright: nothing is dropped for them.
-                if m.is_nan() { f32::INFINITY } else { m.max(0.0) }
-            })
-            .collect();
+        let mut level: Vec<f32> = t.texels.iter().map(|c| c.truncate().max_element().max(0.0)).collect();
         let mut levels = Vec::new();
         while w > 1 || h > 1 {
             let (nw, nh) = (w.div_ceil(2), h.div_ceil(2));
