@@ -32,14 +32,11 @@ pub fn scene_gltf(low: &Scene, extras: &Extras, bin_uri: &str) -> Result<(Vec<u8
     let tangents = extras.tangents.unwrap_or(&no_tangents);
     let tangent_space = extras.normal_map_uri.is_some();
     let mut w = Buffers::default();
-    let mut images = Vec::new();
-    let mut gltf_textures = Vec::new();
+    let mut tex = Textures::default();
     if let Some(map_uri) = extras.normal_map_uri {
-        images.push(json!({"uri": map_uri}));
-        gltf_textures.push(json!({"source": 0, "sampler": 0}));
+        tex.images.push(json!({"uri": map_uri}));
+        tex.textures.push(json!({"source": 0, "sampler": 0}));
     }
-    // Base-colour and emissive textures (OBJ map_Kd, map_Ke), embedded once each.
-    let mut embedded: HashMap<usize, usize> = HashMap::new();
     let mut materials = Vec::new();
     let mut uses_strength = false;
     let mut meshes = Vec::new();
@@ -54,26 +51,12 @@ pub fn scene_gltf(low: &Scene, extras: &Extras, bin_uri: &str) -> Result<(Vec<u8
                 continue;
             };
             let src = low.material(p);
-            let mut embed = |t: kiln_scene::TextureRef| {
-                if let Some(&i) = embedded.get(&t.texture) {
-                    return Some(i);
-                }
-                let (bytes, mime) = image_bytes(low, t.texture)?;
-                w.pad();
-                w.views
-                    .push(json!({"buffer": 0, "byteOffset": w.bin.len(), "byteLength": bytes.len()}));
-                w.bin.extend_from_slice(&bytes);
-                images.push(json!({"bufferView": w.views.len() - 1, "mimeType": mime}));
-                gltf_textures.push(json!({"source": images.len() - 1, "sampler": 0}));
-                embedded.insert(t.texture, gltf_textures.len() - 1);
-                Some(gltf_textures.len() - 1)
-            };
-            let base_texture = src.base_color_texture.and_then(&mut embed);
+            let base_texture = src.base_color_texture.and_then(|t| tex.embed(low, &mut w, t));
             // A texture scales the emission; it is written only where there is some.
             let emissive_texture = src
                 .emissive_texture
                 .filter(|_| src.emissive.max_element() > 0.0)
-                .and_then(&mut embed);
+                .and_then(|t| tex.embed(low, &mut w, t));
             let (mut m, strength) = material(src, tangent_space);
             if let Some(i) = base_texture {
                 m["pbrMetallicRoughness"]["baseColorTexture"] = json!({"index": i});
@@ -121,9 +104,9 @@ pub fn scene_gltf(low: &Scene, extras: &Extras, bin_uri: &str) -> Result<(Vec<u8
     if let Some(e) = &extras.root_extras {
         root["extras"] = e.clone();
     }
-    if !images.is_empty() {
-        root["images"] = json!(images);
-        root["textures"] = json!(gltf_textures);
+    if !tex.images.is_empty() {
+        root["images"] = json!(tex.images);
+        root["textures"] = json!(tex.textures);
         root["samplers"] = json!([{"magFilter": 9729, "minFilter": 9987, "wrapS": 10497, "wrapT": 10497}]);
     }
     let text = serde_json::to_vec_pretty(&root).map_err(|e| BakeError::Output {
@@ -131,6 +114,37 @@ pub fn scene_gltf(low: &Scene, extras: &Extras, bin_uri: &str) -> Result<(Vec<u8
         message: e.to_string(),
     })?;
     Ok((text, w.bin))
+}
+
+/// The written glTF's images and textures; the scene's textures (OBJ map_Kd,
+/// map_Ke) embedded in the buffer once each.
+#[derive(Default)]
+struct Textures {
+    images: Vec<Value>,
+    textures: Vec<Value>,
+    /// Scene texture index → glTF texture index.
+    embedded: HashMap<usize, usize>,
+}
+
+impl Textures {
+    /// The glTF texture of scene texture `t`, its image embedded in `w` on
+    /// first use; None where its bytes cannot be had.
+    fn embed(&mut self, low: &Scene, w: &mut Buffers, t: kiln_scene::TextureRef) -> Option<usize> {
+        if let Some(&i) = self.embedded.get(&t.texture) {
+            return Some(i);
+        }
+        let (bytes, mime) = image_bytes(low, t.texture)?;
+        w.pad();
+        w.views
+            .push(json!({"buffer": 0, "byteOffset": w.bin.len(), "byteLength": bytes.len()}));
+        w.bin.extend_from_slice(&bytes);
+        self.images
+            .push(json!({"bufferView": w.views.len() - 1, "mimeType": mime}));
+        self.textures
+            .push(json!({"source": self.images.len() - 1, "sampler": 0}));
+        self.embedded.insert(t.texture, self.textures.len() - 1);
+        Some(self.textures.len() - 1)
+    }
 }
 
 /// The buffer being written, with its views and accessors.
