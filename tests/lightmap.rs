@@ -937,19 +937,26 @@ fn light_sampling_follows_an_emissive_texture_across_triangles() {
     // At equal samples its error is bounded by what light sampling spends on
     // black: picked by power (lights.rs `mean_emission`), the 192 quads round
     // the square, wholly black, are never picked; picked by area, as before,
-    // they took three of every four light samples. Measured at 64 paths, error
-    // ÷ the untextured square's: 15.0 by power, 37.7 by area. The square's is
-    // low (0.27 %) because its integrand is smooth for the Sobol points; the
-    // black strip and ramp inside the square's outer quads are not, and light
-    // samples are uniform within a triangle (as in Cycles).
+    // they took three of every four light samples. When first measured at 64
+    // paths, error ÷ the untextured square's read 15.0 by power and 37.7 by
+    // area. The square's is low (0.27 %) because its integrand is smooth for
+    // the Sobol points; the black strip and ramp inside the square's outer
+    // quads are not.
+    //
+    // The same texture on one quad (two triangles): light samples follow it
+    // within each triangle too, through the pieces `Emitters` splits it into
+    // (lights.rs `split`). Measured at 64 paths (2026-12-24), error ÷ the
+    // square's: 16.3 split, 68.1 with each triangle whole (uniform over it, as
+    // in Cycles: 78 % of its samples land on black); the 16² quads, whose
+    // triangles are split once, 14.5 (19.8 whole).
     let dir = tempfile::tempdir().unwrap();
-    let bake = |name: &str, textured: bool, samples: &str| {
-        let s = if textured {
+    let bake = |name: &str, quads: Option<u32>, samples: &str| {
+        let s = if let Some(quads) = quads {
             let img = image::RgbImage::from_fn(64, 64, |x, y| {
                 let lit = (17..47).contains(&x) && (17..47).contains(&y);
                 image::Rgb(if lit { [255; 3] } else { [0; 3] })
             });
-            lamp_over_plane(32, Some(img), |m| panel_grid(m, Vec3::Y, 0.5, 16))
+            lamp_over_plane(32, Some(img), |m| panel_grid(m, Vec3::Y, 0.5, quads))
         } else {
             lamp_over_plane(32, None, |m| panel_grid(m, Vec3::Y, 15.0 / 64.0, 8))
         };
@@ -970,20 +977,25 @@ fn light_sampling_follows_an_emissive_texture_across_triangles() {
         ];
         bake_ok(&p, &dir.path().join(name), &args)
     };
-    let reference = bake("reference", false, "4096");
-    let square = bake("square", false, "64");
-    let textured = bake("textured", true, "64");
-    let (m_ref, m_tex) = (valid_mean(&reference), valid_mean(&textured));
+    let reference = bake("reference", None, "4096");
+    let square = bake("square", None, "64");
+    let textured = bake("textured", Some(16), "64");
+    let one = bake("one", Some(1), "64");
+    let m_ref = valid_mean(&reference);
     assert!(m_ref > 0.05, "the lamp lights the plane ({m_ref})");
-    assert!(
-        (m_tex / m_ref - 1.0).abs() < 0.01,
-        "textured lamp {m_tex} vs its lit square {m_ref}"
-    );
-    let (e_square, e_tex) = (rel_rmse(&square, &reference), rel_rmse(&textured, &reference));
-    assert!(
-        e_tex <= 25.0 * e_square,
-        "textured lamp's error {e_tex} against the untextured square's {e_square}"
-    );
+    let e_square = rel_rmse(&square, &reference);
+    for (lamp, b) in [("16² quads", &textured), ("one quad", &one)] {
+        let m = valid_mean(b);
+        assert!(
+            (m / m_ref - 1.0).abs() < 0.01,
+            "{lamp}: textured lamp {m} vs its lit square {m_ref}"
+        );
+        let e = rel_rmse(b, &reference);
+        assert!(
+            e <= 25.0 * e_square,
+            "{lamp}: textured lamp's error {e} against the untextured square's {e_square}"
+        );
+    }
 }
 
 #[test]

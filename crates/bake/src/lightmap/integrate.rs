@@ -22,7 +22,7 @@
 
 use super::cache::RadianceCache;
 use super::directional::L1;
-use super::lights::{Cull, Emitters, Punctual, PunctualSample, SceneLights, Sky, sample_triangle};
+use super::lights::{Cull, Emitters, Punctual, PunctualSample, SceneLights, Sky};
 use crate::texel::footprint::Footprint;
 use crate::texel::geometry::{BakeMaterial, Geometry};
 use crate::texel::raster::TexelSample;
@@ -599,8 +599,8 @@ impl Context<'_> {
     ) -> Vec3 {
         let mut l = self.punctual_direct(v, origin, f, receiver, counts, dir.as_deref_mut());
         let rays = &mut counts.rays;
-        if let Some((tri, pdf_area)) = self.emitters.pick(sampler.get_2d(s, pair + 2)[0], v.p, v.n, root) {
-            let (b1, b2) = sample_triangle(sampler.get_2d(s, pair + 1));
+        let (u, ub) = (sampler.get_2d(s, pair + 2)[0], sampler.get_2d(s, pair + 1));
+        if let Some((tri, b1, b2, pdf_area)) = self.emitters.pick(u, ub, v.p, v.n, root) {
             let y = self.geom.point(tri, b1, b2);
             let sh = &self.geom.shading[tri as usize];
             let m = &self.geom.materials[sh.material as usize];
@@ -856,7 +856,7 @@ impl Context<'_> {
     /// hit at `h`, against light sampling as `direct` would have chosen that
     /// triangle from `v` (with the same `root`).
     fn emission_weight(&self, v: Vertex, wo: Vec3, pdf_b: f32, h: &crate::trace::Hit, root: Option<f32>) -> f32 {
-        let pdf_area = self.emitters.pdf_area(h.tri, v.p, v.n, root);
+        let pdf_area = self.emitters.pdf_area(h.tri, (h.b1, h.b2), v.p, v.n, root);
         if pdf_area > 0.0 {
             let cos_l = wo.dot(self.geom.shading[h.tri as usize].ng).abs();
             power_heuristic(pdf_b, pdf_area * h.t * h.t / cos_l)

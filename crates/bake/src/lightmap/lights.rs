@@ -145,15 +145,155 @@ pub enum Cull {
     Behind,
 }
 
-/// Emissive triangles, chosen per shading point through a [`LightTree`].
+/// Emissive triangles, chosen per shading point through a [`LightTree`]. A
+/// triangle whose emission texture varies over it is split into pieces (see
+/// [`split`]), each its own entry in the tree, so that light samples follow
+/// the texture within the triangle too.
 pub struct Emitters {
-    /// Emissive triangle ids.
-    pub tris: Vec<u32>,
-    /// Position of each triangle id in `tris` (`u32::MAX` for non-emitters).
+    /// The light tree's entries.
+    pieces: Vec<Piece>,
+    /// Per triangle id: its piece, [`NONE`] for a non-emitter, or
+    /// [`SPLIT`] | the offset in `nodes` of its pieces' quadtree.
     index: Vec<u32>,
-    /// Area of each emitter (bake frame).
-    area: Vec<f32>,
+    /// The quadtrees of split triangles: four entries per node, one per child
+    /// (see [`child`]), each a piece, [`NONE`] or [`SPLIT`] | its own offset.
+    nodes: Vec<u32>,
     tree: LightTree,
+}
+
+/// An `Emitters` index entry with no piece: nothing to sample there.
+const NONE: u32 = u32::MAX;
+/// The flag of an `Emitters` index entry that is a quadtree node.
+const SPLIT: u32 = 1 << 31;
+
+/// One light-tree entry: a triangle, or the piece of one with barycentric
+/// (b1, b2) `corners`.
+struct Piece {
+    tri: u32,
+    /// Area in the bake frame.
+    area: f32,
+    corners: Option<[Vec2; 3]>,
+}
+
+/// The whole triangle in its own barycentrics (b1, b2).
+const WHOLE: [Vec2; 3] = [Vec2::ZERO, Vec2::X, Vec2::Y];
+
+/// Which of the four midpoint children of a triangle (corners c0, c1, c2) holds
+/// the point c0 + s·(c1 − c0) + t·(c2 − c0), and its (s, t) in that child.
+/// Children 0–2 hold the corners (c0, m01, m20), (m01, c1, m12), (m20, m12, c2);
+/// child 3 is the middle one (m12, m20, m01), turned over.
+#[inline]
+fn child(s: f32, t: f32) -> (usize, f32, f32) {
+    if s >= 0.5 {
+        (1, 2.0 * s - 1.0, 2.0 * t)
+    } else if t >= 0.5 {
+        (2, 2.0 * s, 2.0 * t - 1.0)
+    } else if s + t < 0.5 {
+        (0, 2.0 * s, 2.0 * t)
+    } else {
+        (3, 1.0 - 2.0 * s, 1.0 - 2.0 * t)
+    }
+}
+
+/// The corners of the four [`child`]ren of a triangle with corners `c`, in order.
+fn children(c: [Vec2; 3]) -> [[Vec2; 3]; 4] {
+    let (m01, m12, m20) = ((c[0] + c[1]) * 0.5, (c[1] + c[2]) * 0.5, (c[2] + c[0]) * 0.5);
+    [[c[0], m01, m20], [m01, c[1], m12], [m20, m12, c[2]], [m12, m20, m01]]
+}
+
+/// A piece is split only while it covers more texels of its emission texture
+/// than this: its four children then cover at least 1 each.
+const SPLIT_TEXELS: f32 = 4.0;
+/// Most levels of splitting (4⁵ = 1024 pieces at most per triangle).
+const MAX_SPLIT_DEPTH: u32 = 5;
+/// A piece is split where its emission is this uneven or more (see
+/// [`mean_emission`]): where uniform points lose at least this factor in
+/// second moment to points that follow the texture.
+const SPLIT_UNEVEN: f32 = 1.25;
+/// Only a piece with more than 1/`SPLIT_SHARE` of the scene's emitted power
+/// is split, so the pieces go where the light is, and there are at most about
+/// `SPLIT_SHARE` × [`MAX_SPLIT_DEPTH`] × 4 of them however many triangles
+/// emit (each level's pieces share the scene's power). A sign's one textured
+/// quad is split down to a few texels a piece; DamagedHelmet's 914 emitting
+/// triangles, each a small part of its light, become 1,328 pieces. At 4096
+/// it had 7,079, and its default bake's trace took 4–5 % longer for a 2 %
+/// lower estimated error.
+const SPLIT_SHARE: u32 = 256;
+
+/// What one triangle emits, for its power and its pieces'.
+struct TriEmission<'a> {
+    factor: Vec3,
+    texture: Option<(&'a kiln_scene::Texture, &'a TexturePeaks)>,
+    /// TEXCOORD_0 at the corners.
+    uv: [Vec2; 3],
+    /// Area in the bake frame, twice for a two-sided material.
+    area: f32,
+}
+
+impl TriEmission<'_> {
+    /// TEXCOORD_0 at the barycentric `corners` of a piece.
+    fn uv_at(&self, corners: [Vec2; 3]) -> [Vec2; 3] {
+        corners.map(|b| self.uv[0] * (1.0 - b.x - b.y) + self.uv[1] * b.x + self.uv[2] * b.y)
+    }
+
+    /// The emitted power of the piece with `corners`, `depth` levels below the
+    /// triangle (its mean emitted luminance, see [`mean_emission`], times its
+    /// area), and how uneven its emission is ([`mean_emission`]).
+    fn power(&self, corners: [Vec2; 3], depth: u32) -> (f32, f32) {
+        let (e, uneven) = mean_emission(self.factor, self.texture, self.uv_at(corners));
+        (luminance(e) * (self.area / (1u32 << (2 * depth)) as f32), uneven)
+    }
+
+    /// The emission texture's texels the piece with `corners` covers (0 untextured).
+    fn texels(&self, corners: [Vec2; 3]) -> f32 {
+        self.texture.map_or(0.0, |(t, _)| {
+            let uv = self.uv_at(corners);
+            0.5 * (uv[1] - uv[0]).perp_dot(uv[2] - uv[0]).abs() * t.width as f32 * t.height as f32
+        })
+    }
+}
+
+/// One triangle's pieces, before the bake's pieces are numbered.
+#[derive(Default)]
+struct Split {
+    /// The triangle's entry: a local piece, NONE, or SPLIT | a local node.
+    root: u32,
+    nodes: Vec<[u32; 4]>,
+    /// (corners, power) of each piece with power.
+    pieces: Vec<([Vec2; 3], f32)>,
+}
+
+/// Split the piece with `corners`, its power and unevenness, of triangle `tri`
+/// into `out`, at `depth` levels below the triangle; returns its entry.
+///
+/// Unbiased whatever the split: light sampling picks each piece by its power
+/// and samples it uniformly, and [`Emitters::pdf_area`] finds a point's piece
+/// by [`child`], so the MIS weights of BSDF hits use the same pdf (0 on a
+/// piece left out, whose emission they then count in full). A piece is left
+/// out only where its power is 0, which [`mean_emission`] gives only where
+/// every texel it can read is black.
+fn split(
+    corners: [Vec2; 3],
+    (power, uneven): (f32, f32),
+    depth: u32,
+    min_power: f32,
+    tri: &TriEmission,
+    out: &mut Split,
+) -> u32 {
+    if !(power > 0.0 && power.is_finite()) {
+        return NONE;
+    }
+    if depth < MAX_SPLIT_DEPTH && power > min_power && uneven > SPLIT_UNEVEN && tri.texels(corners) > SPLIT_TEXELS {
+        let kids = children(corners);
+        let at = out.nodes.len();
+        out.nodes.push([NONE; 4]);
+        for (k, c) in kids.into_iter().enumerate() {
+            out.nodes[at][k] = split(c, tri.power(c, depth + 1), depth + 1, min_power, tri, out);
+        }
+        return SPLIT | at as u32;
+    }
+    out.pieces.push((corners, power));
+    (out.pieces.len() - 1) as u32
 }
 
 impl Emitters {
@@ -170,58 +310,95 @@ impl Emitters {
                 emits.then(|| TexturePeaks::new(&scene.textures[t]))
             })
             .collect();
-        // Each triangle's emitted power: its mean emitted luminance over its
+        // Each piece's emitted power: its mean emitted luminance over its
         // area (see `mean_emission`) times that area, twice for two-sided
-        // materials. A triangle of zero power is no emitter: light sampling
-        // never picks it, and a BSDF ray that hits it counts its emission in
-        // full (`pdf_area` 0), so the power only shapes the variance.
-        let power: Vec<f32> = (0..geom.len())
-            .into_par_iter()
-            .map(|i| {
-                let sh = &geom.shading[i];
-                let m = &geom.materials[sh.material as usize];
-                let texture = m
+        // materials (`TriEmission::power`). A piece of zero power is no
+        // emitter: light sampling never picks it, and a BSDF ray that hits it
+        // counts its emission in full (`pdf_area` 0), so the power only
+        // shapes the variance.
+        let emission = |i: usize| {
+            let sh = &geom.shading[i];
+            let m = &geom.materials[sh.material as usize];
+            TriEmission {
+                factor: m.emission,
+                texture: m
                     .emission_texture
-                    .and_then(|t| Some((scene.textures.get(t)?, peaks.get(t)?.as_ref()?)));
-                let e = mean_emission(m.emission, texture, sh.uv0);
-                luminance(e) * geom.area[i] * if m.double_sided { 2.0 } else { 1.0 }
+                    .and_then(|t| Some((scene.textures.get(t)?, peaks.get(t)?.as_ref()?))),
+                uv: sh.uv0,
+                area: geom.area[i] * if m.double_sided { 2.0 } else { 1.0 },
+            }
+        };
+        // Whole triangles first; then pieces, where the scene's power
+        // leaves them enough to be worth a light-tree entry.
+        let whole: Vec<(f32, f32)> = (0..geom.len())
+            .into_par_iter()
+            .map(|i| emission(i).power(WHOLE, 0))
+            .collect();
+        let total: f64 = whole
+            .iter()
+            .filter(|w| w.0 > 0.0 && w.0.is_finite())
+            .map(|w| w.0 as f64)
+            .sum();
+        let min_power = (total / SPLIT_SHARE as f64) as f32;
+        let splits: Vec<Split> = whole
+            .into_par_iter()
+            .enumerate()
+            .map(|(i, w)| {
+                let mut out = Split::default();
+                out.root = split(WHOLE, w, 0, min_power, &emission(i), &mut out);
+                out
             })
             .collect();
-        let (tris, power): (Vec<u32>, Vec<f32>) = power
-            .into_iter()
-            .enumerate()
-            .filter(|&(_, w)| w > 0.0 && w.is_finite())
-            .map(|(i, w)| (i as u32, w))
-            .unzip();
-        let mut index = vec![u32::MAX; geom.len()];
-        for (k, &t) in tris.iter().enumerate() {
-            index[t as usize] = k as u32;
-        }
-        let list: Vec<Emitter> = tris
-            .iter()
-            .zip(&power)
-            .map(|(&t, &w)| {
-                let v = geom.positions[t as usize];
-                let sh = &geom.shading[t as usize];
-                Emitter {
-                    lo: v[0].min(v[1]).min(v[2]),
-                    hi: v[0].max(v[1]).max(v[2]),
+        // Number the pieces in triangle order.
+        let (mut pieces, mut list, mut nodes) = (Vec::new(), Vec::new(), Vec::new());
+        let mut index = vec![NONE; geom.len()];
+        for (i, sp) in splits.into_iter().enumerate() {
+            let first = pieces.len() as u32;
+            let node0 = nodes.len() as u32;
+            // A triangle's local entries, in the bake's numbering.
+            fn global(e: u32, first: u32, node0: u32) -> u32 {
+                match e {
+                    NONE => NONE,
+                    e if e & SPLIT != 0 => SPLIT | (node0 + 4 * (e & !SPLIT)),
+                    e => first + e,
+                }
+            }
+            index[i] = global(sp.root, first, node0);
+            for n in &sp.nodes {
+                nodes.extend(n.map(|e| global(e, first, node0)));
+            }
+            let v = geom.positions[i];
+            let sh = &geom.shading[i];
+            let unsplit = sp.root & SPLIT == 0;
+            for (c, w) in sp.pieces {
+                let p = c.map(|b| v[0] + (v[1] - v[0]) * b.x + (v[2] - v[0]) * b.y);
+                // The piece's share of the triangle: 4^-depth, exact (the
+                // corners are dyadic), as `TriEmission::power` took it.
+                let area = geom.area[i] * (c[1] - c[0]).perp_dot(c[2] - c[0]).abs();
+                pieces.push(Piece {
+                    tri: i as u32,
+                    area,
+                    corners: (!unsplit).then_some(c),
+                });
+                list.push(Emitter {
+                    lo: p[0].min(p[1]).min(p[2]),
+                    hi: p[0].max(p[1]).max(p[2]),
                     power: w,
                     normal: sh.ng,
                     two_sided: geom.materials[sh.material as usize].double_sided,
-                }
-            })
-            .collect();
+                });
+            }
+        }
         Emitters {
-            area: tris.iter().map(|&t| geom.area[t as usize]).collect(),
-            tree: LightTree::build(&list),
-            tris,
+            pieces,
             index,
+            nodes,
+            tree: LightTree::build(&list),
         }
     }
 
     pub fn is_empty(&self) -> bool {
-        self.tris.is_empty()
+        self.pieces.is_empty()
     }
 
     /// The light tree's root branch at (`p`, `n`) (see [`LightTree::root_at`]):
@@ -232,25 +409,42 @@ impl Emitters {
     }
 
     /// Choose an emitter for the receiver at `p` with shading normal `n`, with
-    /// `u` in [0, 1): the triangle and the area-measure pdf of light sampling
-    /// at its points, or None when no emitter can light the point. `root`:
+    /// `u` in [0, 1), and a point on it with `ub` in [0, 1)²: the triangle,
+    /// the point's barycentrics (b1, b2) and the area-measure pdf of light
+    /// sampling there, or None when no emitter can light the point. `root`:
     /// the tree's root branch taken at a point nearby (see
     /// [`LightTree::sample`]), None to take it at `p`.
     #[inline]
-    pub fn pick(&self, u: f32, p: Vec3, n: Vec3, root: Option<f32>) -> Option<(u32, f32)> {
+    pub fn pick(&self, u: f32, ub: [f32; 2], p: Vec3, n: Vec3, root: Option<f32>) -> Option<(u32, f32, f32, f32)> {
         let (k, pmf) = self.tree.sample(u, p, n, root)?;
-        Some((self.tris[k as usize], pmf / self.area[k as usize]))
+        let e = &self.pieces[k as usize];
+        let (b1, b2) = sample_triangle(ub);
+        let (b1, b2) = match e.corners {
+            None => (b1, b2),
+            Some(c) => {
+                let b = c[0] + (c[1] - c[0]) * b1 + (c[2] - c[0]) * b2;
+                (b.x, b.y)
+            }
+        };
+        Some((e.tri, b1, b2, pmf / e.area))
     }
 
     /// The area-measure pdf with which [`Self::pick`] at (`p`, `n`) with
-    /// `root` samples the points of triangle `tri` (0 for non-emitters).
+    /// `root` samples the point (b1, b2) of triangle `tri` (0 for non-emitters
+    /// and for pieces left out).
     #[inline]
-    pub fn pdf_area(&self, tri: u32, p: Vec3, n: Vec3, root: Option<f32>) -> f32 {
-        let k = self.index[tri as usize];
-        if k == u32::MAX {
+    pub fn pdf_area(&self, tri: u32, (b1, b2): (f32, f32), p: Vec3, n: Vec3, root: Option<f32>) -> f32 {
+        let mut k = self.index[tri as usize];
+        let (mut s, mut t) = (b1, b2);
+        while k != NONE && k & SPLIT != 0 {
+            let c;
+            (c, s, t) = child(s, t);
+            k = self.nodes[(k & !SPLIT) as usize + c];
+        }
+        if k == NONE {
             return 0.0;
         }
-        self.tree.pmf(k, p, n, root) / self.area[k as usize]
+        self.tree.pmf(k, p, n, root) / self.pieces[k as usize].area
     }
 }
 
@@ -272,9 +466,15 @@ const EMISSION_POINTS: usize = 256;
 /// if one point had seen it. So a scene whose only light is such a spot still has an
 /// emitter (it is not taken for dark), and the estimate stays unbiased either
 /// way (see [`Emitters::build`]).
-fn mean_emission(factor: Vec3, texture: Option<(&kiln_scene::Texture, &TexturePeaks)>, uv: [Vec2; 3]) -> Vec3 {
+///
+/// Returns that mean and how uneven the emitted luminance is over the triangle:
+/// the second moment of its points' luminance ÷ the squared mean (1 where it
+/// is even, ∞ where the points missed the light the floor stands for), which
+/// is how much more a uniform light sample's second moment is than one's that
+/// follows the texture perfectly.
+fn mean_emission(factor: Vec3, texture: Option<(&kiln_scene::Texture, &TexturePeaks)>, uv: [Vec2; 3]) -> (Vec3, f32) {
     let Some((t, peaks)) = texture.filter(|_| factor != Vec3::ZERO) else {
-        return factor;
+        return (factor, 1.0);
     };
     let texels = 0.5 * (uv[1] - uv[0]).perp_dot(uv[2] - uv[0]).abs() * t.width as f32 * t.height as f32;
     let n = if texels.is_finite() {
@@ -284,7 +484,7 @@ fn mean_emission(factor: Vec3, texture: Option<(&kiln_scene::Texture, &TexturePe
     };
     // Fibonacci lattice: point k at (k + ½)/n, frac(k/φ).
     const INV_PHI: f64 = 0.618_033_988_749_894_9;
-    let sum: glam::DVec3 = (0..n)
+    let (sum, sum2) = (0..n)
         .map(|k| {
             let u = [
                 ((k as f64 + 0.5) / n as f64) as f32,
@@ -294,14 +494,23 @@ fn mean_emission(factor: Vec3, texture: Option<(&kiln_scene::Texture, &TexturePe
             let p = uv[0] * (1.0 - b1 - b2) + uv[1] * b1 + uv[2] * b2;
             t.sample_bilinear(p).truncate().as_dvec3()
         })
-        .sum();
+        .fold((glam::DVec3::ZERO, 0.0f64), |(s, s2), e| {
+            let l = luminance((factor.as_dvec3() * e).as_vec3()) as f64;
+            (s + e, s2 + l * l)
+        });
     let mean = (sum / n as f64).as_vec3();
     if mean != Vec3::ZERO {
-        return factor * mean;
+        let l = luminance(factor * mean) as f64;
+        let uneven = if l > 0.0 {
+            (sum2 / n as f64 / (l * l)) as f32
+        } else {
+            1.0
+        };
+        return (factor * mean, uneven);
     }
     let lo = uv[0].min(uv[1]).min(uv[2]);
     let hi = uv[0].max(uv[1]).max(uv[2]);
-    factor * (peaks.max_in(lo, hi) / n as f32)
+    (factor * (peaks.max_in(lo, hi) / n as f32), f32::INFINITY)
 }
 
 /// Per texel block, the largest channel of an emission texture's texels: a
@@ -668,6 +877,93 @@ mod tests {
     }
 
     #[test]
+    fn a_textured_emitter_is_split_where_its_texture_varies_and_sampled_consistently() {
+        // One lamp triangle over the unit square's lower half (its TEXCOORD_0 is
+        // its x, z), whose 64² emissive texture is white on the 8² texels
+        // (40..48, 8..16) and black elsewhere: 64 of the triangle's 2048 texels.
+        let mut texels = vec![glam::Vec4::new(0.0, 0.0, 0.0, 1.0); 64 * 64];
+        for y in 8..16 {
+            for x in 40..48 {
+                texels[y * 64 + x] = glam::Vec4::ONE;
+            }
+        }
+        let prim = kiln_scene::Primitive {
+            positions: vec![Vec3::ZERO, Vec3::X, Vec3::Z],
+            normals: None,
+            uv0: Some(vec![Vec2::ZERO, Vec2::X, Vec2::Y]),
+            uv1: None,
+            tangents: None,
+            triangles: vec![[0, 1, 2]],
+            material: Some(0),
+        };
+        let mut scene = crate::test_scene::scene_of(vec![prim], glam::DMat4::IDENTITY);
+        scene.materials.push(kiln_scene::Material {
+            emissive: Vec3::splat(3.0),
+            emissive_texture: Some(kiln_scene::TextureRef {
+                texture: 0,
+                tex_coord: 0,
+            }),
+            double_sided: true,
+            ..Default::default()
+        });
+        scene.textures.push(kiln_scene::Texture {
+            name: "sign".into(),
+            width: 64,
+            height: 64,
+            texels,
+            wrap_s: kiln_scene::Wrap::ClampToEdge,
+            wrap_t: kiln_scene::Wrap::ClampToEdge,
+        });
+        let geom = Geometry::build(&scene);
+        let e = Emitters::build(&geom, &scene);
+        assert!(e.pieces.len() > 16, "split into {} pieces", e.pieces.len());
+        let lit = |b1: f32, b2: f32| {
+            let uv =
+                geom.shading[0].uv0[0] * (1.0 - b1 - b2) + geom.shading[0].uv0[1] * b1 + geom.shading[0].uv0[2] * b2;
+            scene.textures[0].sample_bilinear(uv).x
+        };
+        let (p, n) = (Vec3::new(0.6, 1.0, 0.2), Vec3::NEG_Y);
+        // A Fibonacci lattice, off the dyadic lines where pieces meet (a point
+        // on one belongs to either piece).
+        let lattice = |k: usize, m: usize| {
+            [
+                (k as f32 + 0.5) / m as f32,
+                ((k as f64 + 0.5) * 0.618_033_988_749_894_9).fract() as f32,
+            ]
+        };
+        // Light samples land on the lit texels and their ramps: uniform points
+        // would, for 64 + 2·8 (the ramps' half texels) of 2048 texels, 3.9 % of
+        // the time. The pdf of each is the one `pdf_area` reads there.
+        let m = 4096;
+        let mut on_light = 0;
+        for k in 0..m {
+            let (tri, b1, b2, pdf) = e
+                .pick(lattice(k, m)[0], lattice(k, m), p, n, None)
+                .expect("the lamp is picked");
+            assert_eq!(tri, 0);
+            on_light += (lit(b1, b2) > 0.0) as usize;
+            let again = e.pdf_area(0, (b1, b2), p, n, None);
+            assert!(
+                (again / pdf - 1.0).abs() < 1e-5,
+                "pick's pdf {pdf}, pdf_area's {again} at ({b1}, {b2})"
+            );
+        }
+        let share = on_light as f32 / m as f32;
+        assert!(share > 0.6, "{share} of the light samples land on light");
+        // The pdf integrates to 1 over the lamp (the lattice's points are
+        // uniform: within 1 %), and it is 0 only where the texture is black.
+        let mut sum = 0.0f64;
+        for k in 0..m {
+            let (b1, b2) = sample_triangle(lattice(k, m));
+            let pdf = e.pdf_area(0, (b1, b2), p, n, None);
+            assert!(pdf > 0.0 || lit(b1, b2) == 0.0, "no pdf at a lit point ({b1}, {b2})");
+            sum += (pdf * geom.area[0]) as f64;
+        }
+        let integral = sum / m as f64;
+        assert!((integral - 1.0).abs() < 0.01, "the pdf integrates to {integral}");
+    }
+
+    #[test]
     fn emitted_power_follows_the_emissive_texture_over_each_triangle() {
         // 16² texels, white (1.0) on columns 8.. and black before them.
         let texture = kiln_scene::Texture {
@@ -691,23 +987,23 @@ mod tests {
         let factor = Vec3::new(2.0, 3.0, 4.0);
         let tri = |x0: f32, x1: f32| [Vec2::new(x0, 0.1), Vec2::new(x1, 0.1), Vec2::new(x0, 0.9)];
         // Untextured: the factor, exactly.
-        assert_eq!(mean_emission(factor, None, tri(0.1, 0.4)), factor);
+        assert_eq!(mean_emission(factor, None, tri(0.1, 0.4)).0, factor);
         // Wholly on black texels (bilinear reads texel 7, the last black one,
         // only past its centre at u = 15/32): no power, so no light-sampling
         // target. The texture's mean would have given it half the factor.
-        assert_eq!(mean_emission(factor, Some(texture), tri(0.05, 0.45)), Vec3::ZERO);
+        assert_eq!(mean_emission(factor, Some(texture), tri(0.05, 0.45)).0, Vec3::ZERO);
         // Wholly on white texels: the factor.
-        let white = mean_emission(factor, Some(texture), tri(0.55, 0.95));
+        let white = mean_emission(factor, Some(texture), tri(0.55, 0.95)).0;
         assert!((white - factor).abs().max_element() < 1e-5, "{white}");
         // Straddling the edge at u = 0.5 (the bilinear ramp between the texel
         // centres 15/32 and 17/32 is symmetric about it): the lit share of
         // the triangle's area, the corner beyond u = 0.5: ((0.9 − 0.5)/(0.9 − 0.1))²
         // = 0.25, within the 256 points' resolution (2 % of the factor).
-        let mixed = mean_emission(factor, Some(texture), tri(0.1, 0.9)) / factor;
+        let mixed = mean_emission(factor, Some(texture), tri(0.1, 0.9)).0 / factor;
         assert!((mixed - Vec3::splat(0.25)).abs().max_element() < 0.02, "{mixed}");
         // A large triangle reads its points at most (the cap), a tiny one at least 16.
         let tiny = [Vec2::new(0.6, 0.6), Vec2::new(0.6001, 0.6), Vec2::new(0.6, 0.6001)];
-        assert_eq!(mean_emission(factor, Some(texture), tiny), factor);
+        assert_eq!(mean_emission(factor, Some(texture), tiny).0, factor);
         // A single bright texel (20, 20) of a black 64² texture: a triangle
         // over it emits, whether its points see the texel (here they do, in
         // part) or not (then floored at its value ÷ the points), and one whose
@@ -715,20 +1011,20 @@ mod tests {
         let spot = one_texel(64, (20, 20), glam::Vec4::new(5.0, 0.0, 0.0, 1.0));
         let peaks = TexturePeaks::new(&spot);
         let big = [Vec2::new(0.05, 0.05), Vec2::new(0.95, 0.05), Vec2::new(0.05, 0.95)];
-        let e = mean_emission(Vec3::ONE, Some((&spot, &peaks)), big);
+        let e = mean_emission(Vec3::ONE, Some((&spot, &peaks)), big).0;
         assert!(e.x > 0.0 && e.y == 0.0, "{e}");
         let missed = [Vec2::new(0.05, 0.05), Vec2::new(0.9, 0.05), Vec2::new(0.05, 0.9)];
         let lo = missed[0];
         let hi = Vec2::new(0.9, 0.9);
         assert_eq!(peaks.max_in(lo, hi), 5.0, "the box round a triangle reaches the texel");
         let away = [Vec2::new(0.8, 0.1), Vec2::new(0.95, 0.1), Vec2::new(0.8, 0.25)];
-        assert_eq!(mean_emission(Vec3::ONE, Some((&spot, &peaks)), away), Vec3::ZERO);
+        assert_eq!(mean_emission(Vec3::ONE, Some((&spot, &peaks)), away).0, Vec3::ZERO);
         // A 1024² texture's one bright texel, which none of a large triangle's
         // 256 points reads: the floor (its largest channel ÷ the points, grey),
         // exactly.
         let led = one_texel(1024, (300, 300), glam::Vec4::new(0.0, 5.0, 0.0, 1.0));
         let led_peaks = TexturePeaks::new(&led);
-        let e = mean_emission(Vec3::ONE, Some((&led, &led_peaks)), big);
+        let e = mean_emission(Vec3::ONE, Some((&led, &led_peaks)), big).0;
         assert_eq!(e, Vec3::splat(5.0 / EMISSION_POINTS as f32));
         // The wrap modes fold what bilinear reads: a box one tile over reads
         // the same texels; at u = 0 Repeat also reads the last column, Clamp
