@@ -1005,8 +1005,14 @@ fn a_scene_lit_by_one_emissive_texel_is_not_dark() {
     // miss it (the texel's bilinear support is 4 of the triangle's 32,768
     // texels), but the texture's peak there keeps the triangle an emitter
     // (lights.rs `TexturePeaks`). Were it dropped, the scene would have no
-    // light and bake black. The spot lights the plane below: E/π at the centre
-    // is about L·A/(π·d²) = 4 · (1/256)² / π ≈ 2·10⁻⁵.
+    // light and bake black. The spot (radiance 4 over one texel's area,
+    // (1/256)² m², 1 m above the 2 × 2 m plane, at texel (100, 60)) gives
+    // the plane a mean E/π of 8.18·10⁻⁶, integrated numerically (400² points
+    // of L·A·h²/(π·d⁴)). The path estimator at 4096 paths read 0.89–1.07×
+    // that over four seeds (2026-12-24); the bound is 0.75–1.33×. At 64
+    // paths, as this test used to bake, the estimated error is 100 %: the
+    // default estimator read 2.5× with each triangle whole and 0.013× with
+    // them split (lights.rs `split`), both noise.
     let dir = tempfile::tempdir().unwrap();
     let img = image::RgbImage::from_fn(256, 256, |x, y| {
         image::Rgb(if (x, y) == (100, 60) { [255; 3] } else { [0; 3] })
@@ -1017,17 +1023,21 @@ fn a_scene_lit_by_one_emissive_texel_is_not_dark() {
         "--resolution",
         "16",
         "--samples",
-        "64",
+        "4096",
         "--bounces",
         "0",
+        "--estimator",
+        "path",
+        "--denoise",
+        "off",
         "--only",
         "plane",
     ];
     let b = bake_ok(&p, &dir.path().join("out"), &args);
     let warnings = b.manifest["warnings"].to_string();
     assert!(!warnings.contains("will be black"), "{warnings}");
-    let mean = valid_mean(&b);
-    assert!(mean > 1e-6 && mean < 1e-4, "plane mean E/π {mean}");
+    let ratio = valid_mean(&b) / 8.18e-6;
+    assert!((0.75..=1.33).contains(&ratio), "plane mean E/π ÷ the integral: {ratio}");
 }
 
 #[test]
