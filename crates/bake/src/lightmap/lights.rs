@@ -216,8 +216,8 @@ const SPLIT_UNEVEN: f32 = 1.25;
 /// emit (each level's pieces share the scene's power). A sign's one textured
 /// quad is split down to a few texels a piece; DamagedHelmet's 914 emitting
 /// triangles, each a small part of its light, become 1,328 pieces. At 4096
-/// it had 7,079, and its default bake's trace took 4–5 % longer for a 2 %
-/// lower estimated error.
+/// it had 5 to 8 thousand (by the splitting rules tried), and its default
+/// bake's trace took 4–5 % longer for a 2 % lower estimated error.
 const SPLIT_SHARE: u32 = 256;
 
 /// What one triangle emits, for its power and its pieces'.
