@@ -147,7 +147,7 @@ pub enum Cull {
 
 /// Emissive triangles, chosen per shading point through a [`LightTree`]. A
 /// triangle whose emission texture varies over it is split into pieces (see
-/// [`split`]), each its own entry in the tree, so that light samples follow
+/// `split`), each its own entry in the tree, so that light samples follow
 /// the texture within the triangle too.
 pub struct Emitters {
     /// The light tree's entries.
