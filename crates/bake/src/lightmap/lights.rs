@@ -246,10 +246,7 @@ impl TriEmission<'_> {
 
     /// The emission texture's texels the piece with `corners` covers (0 untextured).
     fn texels(&self, corners: [Vec2; 3]) -> f32 {
-        self.texture.map_or(0.0, |(t, _)| {
-            let uv = self.uv_at(corners);
-            0.5 * (uv[1] - uv[0]).perp_dot(uv[2] - uv[0]).abs() * t.width as f32 * t.height as f32
-        })
+        self.texture.map_or(0.0, |(t, _)| texels_under(t, self.uv_at(corners)))
     }
 }
 
@@ -476,7 +473,7 @@ fn mean_emission(factor: Vec3, texture: Option<(&kiln_scene::Texture, &TexturePe
     let Some((t, peaks)) = texture.filter(|_| factor != Vec3::ZERO) else {
         return (factor, 1.0);
     };
-    let texels = 0.5 * (uv[1] - uv[0]).perp_dot(uv[2] - uv[0]).abs() * t.width as f32 * t.height as f32;
+    let texels = texels_under(t, uv);
     let n = if texels.is_finite() {
         (texels.ceil() as usize).clamp(16, EMISSION_POINTS)
     } else {
@@ -511,6 +508,11 @@ fn mean_emission(factor: Vec3, texture: Option<(&kiln_scene::Texture, &TexturePe
     let lo = uv[0].min(uv[1]).min(uv[2]);
     let hi = uv[0].max(uv[1]).max(uv[2]);
     (factor * (peaks.max_in(lo, hi) / n as f32), f32::INFINITY)
+}
+
+/// How many texels of `t` the triangle with TEXCOORD_0 `uv` covers.
+fn texels_under(t: &kiln_scene::Texture, uv: [Vec2; 3]) -> f32 {
+    0.5 * (uv[1] - uv[0]).perp_dot(uv[2] - uv[0]).abs() * t.width as f32 * t.height as f32
 }
 
 /// Per texel block, the largest channel of an emission texture's texels: a
@@ -917,11 +919,7 @@ mod tests {
         let geom = Geometry::build(&scene);
         let e = Emitters::build(&geom, &scene);
         assert!(e.pieces.len() > 16, "split into {} pieces", e.pieces.len());
-        let lit = |b1: f32, b2: f32| {
-            let uv =
-                geom.shading[0].uv0[0] * (1.0 - b1 - b2) + geom.shading[0].uv0[1] * b1 + geom.shading[0].uv0[2] * b2;
-            scene.textures[0].sample_bilinear(uv).x
-        };
+        let lit = |b1: f32, b2: f32| scene.textures[0].sample_bilinear(geom.uv0(0, b1, b2)).x;
         let (p, n) = (Vec3::new(0.6, 1.0, 0.2), Vec3::NEG_Y);
         // A Fibonacci lattice, off the dyadic lines where pieces meet (a point
         // on one belongs to either piece).
