@@ -461,6 +461,7 @@ fn a_box_projected_cube_shows_square_checks_of_the_right_size_on_all_six_faces()
         base_color_png: Some(png),
         emissive_png: None,
         metallic_roughness: None,
+        alpha: None,
     });
     let mut cube = Prim::default();
     cube.cuboid(Vec3::ZERO, Vec3::splat(0.5), false);

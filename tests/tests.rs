@@ -4,6 +4,7 @@
 
 mod common;
 
+mod alpha;
 mod bad_input;
 mod check;
 mod denoise;

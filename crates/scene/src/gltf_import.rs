@@ -1,8 +1,8 @@
 //! glTF 2.0 import (`.gltf` with external or data-URI buffers, and `.glb`).
 
 use crate::{
-    BakeFlags, Camera, Instance, Light, LightKind, LightMode, Location, Material, Mesh, Primitive, Scene, SceneError,
-    SourceFormat, Texture, TextureRef, Wrap, check_finite,
+    AlphaMode, BakeFlags, Camera, Instance, Light, LightKind, LightMode, Location, Material, Mesh, Primitive, Scene,
+    SceneError, SourceFormat, Texture, TextureRef, Wrap, check_finite,
 };
 use base64::Engine as _;
 use glam::{DMat4, DQuat, DVec3, Vec2, Vec3, Vec4};
@@ -420,7 +420,8 @@ impl Importer<'_> {
         let (metallic, roughness) = (pbr.metallic_factor(), pbr.roughness_factor());
         let normal = m.normal_texture();
         let normal_scale = normal.as_ref().map_or(1.0, |n| n.scale());
-        let factors: [(&str, &[f32]); 6] = [
+        let cutoff = m.alpha_cutoff().unwrap_or(0.5);
+        let factors: [(&str, &[f32]); 7] = [
             ("pbrMetallicRoughness.baseColorFactor", &base),
             ("emissiveFactor", &factor),
             ("KHR_materials_emissive_strength.emissiveStrength", &[strength]),
@@ -430,6 +431,7 @@ impl Importer<'_> {
                 &[metallic, roughness],
             ),
             ("normalTexture.scale", &[normal_scale]),
+            ("alphaCutoff", &[cutoff]),
         ];
         if let Some((field, _)) = factors.iter().find(|(_, v)| v.iter().any(|x| !x.is_finite())) {
             return Err(SceneError::Gltf {
@@ -462,6 +464,11 @@ impl Importer<'_> {
             normal_texture,
             normal_scale,
             double_sided: m.double_sided(),
+            alpha_mode: match m.alpha_mode() {
+                gltf::material::AlphaMode::Opaque => AlphaMode::Opaque,
+                gltf::material::AlphaMode::Mask => AlphaMode::Mask { cutoff },
+                gltf::material::AlphaMode::Blend => AlphaMode::Blend,
+            },
             metallic: metallic.clamp(0.0, 1.0),
             roughness: roughness.clamp(0.0, 1.0),
             metallic_roughness_texture,

@@ -28,7 +28,7 @@ pub mod tangent;
 pub mod texture;
 
 pub use error::{Location, SceneError};
-pub use texture::{Texture, Wrap};
+pub use texture::{AlphaMap, Texture, Wrap};
 
 use glam::{DMat4, DVec3, Vec2, Vec3, Vec4};
 use std::path::{Path, PathBuf};
@@ -196,6 +196,9 @@ pub struct Material {
     /// glTF `normalTexture.scale`.
     pub normal_scale: f32,
     pub double_sided: bool,
+    /// How much of the surface is there (glTF `alphaMode`, with the alpha of
+    /// `base_color` × `base_color_texture`).
+    pub alpha_mode: AlphaMode,
     /// glTF `metallicFactor` and `roughnessFactor` (perceptual), and the
     /// `metallicRoughnessTexture` they multiply (B metallic, G roughness, linear).
     /// The light-map bake treats every surface as Lambertian with the base
@@ -217,11 +220,28 @@ impl Default for Material {
             normal_texture: None,
             normal_scale: 1.0,
             double_sided: false,
+            alpha_mode: AlphaMode::Opaque,
             metallic: 1.0,
             roughness: 1.0,
             metallic_roughness_texture: None,
         }
     }
+}
+
+/// glTF `alphaMode` (glTF 2.0 §3.9.4), as the bake's rays see a surface
+/// (docs/CONVENTIONS.md, "Alpha"): the alpha is `base_color.w` times the base
+/// colour texture's alpha at the point.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum AlphaMode {
+    /// Every point is there, whatever its alpha.
+    #[default]
+    Opaque,
+    /// A point is there where its alpha is at least `cutoff` (glTF
+    /// `alphaCutoff`, default 0.5), and absent elsewhere: leaves, fences.
+    Mask { cutoff: f32 },
+    /// A point is there with probability alpha: the surface passes 1 − alpha
+    /// of the light through it, uncoloured (glass, a veil).
+    Blend,
 }
 
 /// KHR_lights_punctual light types.

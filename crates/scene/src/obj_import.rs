@@ -5,7 +5,8 @@
 //! top-left origin on import.
 
 use crate::{
-    Instance, Location, Material, Mesh, Primitive, Scene, SceneError, SourceFormat, Texture, TextureRef, check_finite,
+    AlphaMode, Instance, Location, Material, Mesh, Primitive, Scene, SceneError, SourceFormat, Texture, TextureRef,
+    check_finite,
 };
 use glam::{DMat4, Vec2, Vec3, Vec4};
 use std::collections::HashMap;
@@ -196,9 +197,19 @@ fn materials(
                 _ => ke,
             };
             let clean = |v: f32| v.max(0.0);
+            // MTL's dissolve `d` is the surface's opacity: below 1 it passes
+            // the rest of the light, as glTF's BLEND does with alpha = d
+            // (Blender's importer reads it so). A dissolve map is not read.
+            let d = m.dissolve.filter(|d| d.is_finite()).map_or(1.0, |d| d.clamp(0.0, 1.0));
+            if let Some(t) = &m.dissolve_texture {
+                warnings.push(format!(
+                    "material '{}': map_d {t} is not read; the surface's opacity is d = {d} everywhere",
+                    m.name
+                ));
+            }
             Ok(Material {
                 name: m.name.clone(),
-                base_color: Vec4::new(clean(kd[0]), clean(kd[1]), clean(kd[2]), 1.0),
+                base_color: Vec4::new(clean(kd[0]), clean(kd[1]), clean(kd[2]), d),
                 base_color_texture,
                 emissive: Vec3::from_array(ke.map(clean)),
                 emissive_texture,
@@ -207,6 +218,7 @@ fn materials(
                 // OBJ has no notion of face culling; treat its faces as single-sided
                 // like glTF's default so back faces mark texels invalid.
                 double_sided: false,
+                alpha_mode: if d < 1.0 { AlphaMode::Blend } else { AlphaMode::Opaque },
                 // MTL's Kd is a diffuse colour: a dielectric, fully rough.
                 metallic: 0.0,
                 roughness: 1.0,

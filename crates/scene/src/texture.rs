@@ -37,6 +37,55 @@ impl Wrap {
     }
 }
 
+/// The four texels a bilinear lookup at `uv` blends (top-left, top-right,
+/// bottom-left, bottom-right, as indices into row-major texels) and its
+/// weights along x and y; None where `uv` is not finite. Texel centres sit at
+/// half-integers.
+#[inline]
+fn taps(width: u32, height: u32, wrap_s: Wrap, wrap_t: Wrap, uv: Vec2) -> Option<([usize; 4], f32, f32)> {
+    let (w, h) = (width as i64, height as i64);
+    // Shift so that integer coordinates hit texel centres.
+    let x = uv.x as f64 * w as f64 - 0.5;
+    let y = uv.y as f64 * h as f64 - 0.5;
+    if !x.is_finite() || !y.is_finite() {
+        return None;
+    }
+    let (x0, y0) = (x.floor(), y.floor());
+    let (fx, fy) = ((x - x0) as f32, (y - y0) as f32);
+    let (x0, y0) = (x0 as i64, y0 as i64);
+    // The two columns and rows, each folded once.
+    let (xa, xb) = (wrap_s.fold(x0, w), wrap_s.fold(x0.wrapping_add(1), w));
+    let (ya, yb) = (wrap_t.fold(y0, h), wrap_t.fold(y0.wrapping_add(1), h));
+    let (ra, rb) = (ya * width as usize, yb * width as usize);
+    Some(([ra + xa, ra + xb, rb + xa, rb + xb], fx, fy))
+}
+
+/// A texture's alpha channel ([`Texture::alpha_map`]), sampled as the
+/// texture is.
+#[derive(Debug, Clone)]
+pub struct AlphaMap {
+    width: u32,
+    height: u32,
+    /// Row-major, top row first, in [0, 1].
+    alpha: Vec<f32>,
+    wrap_s: Wrap,
+    wrap_t: Wrap,
+}
+
+impl AlphaMap {
+    /// Bilinear lookup at `uv`, as [`Texture::sample_bilinear`]'s alpha.
+    #[inline]
+    pub fn sample_bilinear(&self, uv: Vec2) -> f32 {
+        let Some(([a, b, c, d], fx, fy)) = taps(self.width, self.height, self.wrap_s, self.wrap_t, uv) else {
+            return self.alpha[0];
+        };
+        // glam's `lerp`, so the value is the texture's alpha bit for bit.
+        let lerp = |p: f32, q: f32, f: f32| p * (1.0 - f) + q * f;
+        let t = &self.alpha;
+        lerp(lerp(t[a], t[b], fx), lerp(t[c], t[d], fx), fy)
+    }
+}
+
 /// A decoded RGBA texture in linear values.
 #[derive(Debug, Clone)]
 pub struct Texture {
@@ -52,23 +101,23 @@ pub struct Texture {
 impl Texture {
     /// Bilinear lookup at `uv` (glTF convention, origin top-left).
     pub fn sample_bilinear(&self, uv: Vec2) -> Vec4 {
-        let (w, h) = (self.width as i64, self.height as i64);
-        // Texel centres sit at half-integers: shift so that integer coordinates hit centres.
-        let x = uv.x as f64 * w as f64 - 0.5;
-        let y = uv.y as f64 * h as f64 - 0.5;
-        if !x.is_finite() || !y.is_finite() {
+        let Some(([a, b, c, d], fx, fy)) = taps(self.width, self.height, self.wrap_s, self.wrap_t, uv) else {
             return self.texels[0];
+        };
+        let t = &self.texels;
+        t[a].lerp(t[b], fx).lerp(t[c].lerp(t[d], fx), fy)
+    }
+
+    /// The alpha channel alone, for lookups that read nothing else (a ray's
+    /// alpha test: a quarter of the memory).
+    pub fn alpha_map(&self) -> AlphaMap {
+        AlphaMap {
+            width: self.width,
+            height: self.height,
+            alpha: self.texels.iter().map(|t| t.w).collect(),
+            wrap_s: self.wrap_s,
+            wrap_t: self.wrap_t,
         }
-        let (x0, y0) = (x.floor(), y.floor());
-        let (fx, fy) = ((x - x0) as f32, (y - y0) as f32);
-        let (x0, y0) = (x0 as i64, y0 as i64);
-        // The two columns and rows, each folded once.
-        let (xa, xb) = (self.wrap_s.fold(x0, w), self.wrap_s.fold(x0.wrapping_add(1), w));
-        let (ya, yb) = (self.wrap_t.fold(y0, h), self.wrap_t.fold(y0.wrapping_add(1), h));
-        let (ra, rb) = (ya * self.width as usize, yb * self.width as usize);
-        let top = self.texels[ra + xa].lerp(self.texels[ra + xb], fx);
-        let bottom = self.texels[rb + xa].lerp(self.texels[rb + xb], fx);
-        top.lerp(bottom, fy)
     }
 
     /// Decode an encoded image (PNG, JPEG, …). `srgb` selects sRGB decoding of the

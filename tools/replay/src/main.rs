@@ -120,8 +120,7 @@ fn replay(args: &[String]) {
     // 3. The same queries through the tracer alone (the bake's BVH: the
     // triangles of the instances that cast shadows, in the bake frame).
     let geom = kiln_bake::texel::geometry::Geometry::build(&scene);
-    let casts: Vec<bool> = scene.instances.iter().map(|i| i.flags.cast_shadows).collect();
-    let tracer = kiln_bake::trace::Tracer::build_subset(&geom.positions, |t| casts[geom.source[t].instance as usize]);
+    let tracer = kiln_bake::lightmap::alpha::scene_tracer(&scene, &geom);
     let answer = |r: &kiln_bake::trace::log::LoggedRay| {
         if r.occlusion {
             tracer.occluded(r.origin, r.dir, r.tmax) as u32

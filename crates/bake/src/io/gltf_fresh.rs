@@ -319,6 +319,14 @@ fn material(src: &kiln_scene::Material, tangent_space: bool) -> (Value, bool) {
         "pbrMetallicRoughness": {"baseColorFactor": src.base_color.to_array(), "metallicFactor": 0.0, "roughnessFactor": 1.0},
         "doubleSided": src.double_sided,
     });
+    match src.alpha_mode {
+        kiln_scene::AlphaMode::Opaque => {}
+        kiln_scene::AlphaMode::Mask { cutoff } => {
+            m["alphaMode"] = json!("MASK");
+            m["alphaCutoff"] = json!(cutoff);
+        }
+        kiln_scene::AlphaMode::Blend => m["alphaMode"] = json!("BLEND"),
+    }
     let peak = src.emissive.max_element();
     let mut strength = false;
     if peak > 0.0 {

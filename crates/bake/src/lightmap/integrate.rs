@@ -613,7 +613,9 @@ impl Context<'_> {
             }
             let cos = v.n.dot(wi);
             if cos_l > 0.0 && cos > 0.0 && v.ng.dot(wi) > 0.0 && d2 > 0.0 {
-                let le = self.emission(m, tri, b1, b2);
+                // Where the emitter is only partly there, a BSDF ray finds it
+                // only that often (`alpha`).
+                let le = self.emission(m, tri, b1, b2) * super::alpha::coverage(self.scene, self.geom, m, tri, b1, b2);
                 let pdf_l = pdf_area * d2 / cos_l;
                 if le != Vec3::ZERO && pdf_l > 0.0 {
                     let toward = if sh.ng.dot(wi) < 0.0 { sh.ng } else { -sh.ng };

@@ -12,6 +12,7 @@
 //! result (through [`crate::io`]); [`check`] verifies a written bake.
 
 pub mod adaptive;
+pub mod alpha;
 pub mod authored;
 pub mod cache;
 pub mod check;
@@ -329,8 +330,7 @@ impl<'s> Setup<'s> {
         timings.geometry += t.elapsed().as_secs_f64();
         // 4. BVH of the instances that cast shadows.
         let t = Instant::now();
-        let casts: Vec<bool> = scene.instances.iter().map(|i| i.flags.cast_shadows).collect();
-        let tracer = Tracer::build_subset(&geom.positions, |t| casts[geom.source[t].instance as usize]);
+        let tracer = alpha::scene_tracer(scene, geom);
         timings.bvh = t.elapsed().as_secs_f64();
         // Footprints of every atlas's texels (light-map UVs: placed triangles are
         // where they lie).

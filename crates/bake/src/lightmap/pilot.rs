@@ -27,7 +27,6 @@ use super::lights::{self, SceneLights, Sky, sample_triangle};
 use super::plan::every_material;
 use crate::BakeError;
 use crate::texel::geometry::Geometry;
-use crate::trace::Tracer;
 use crate::trace::sample::TexelSampler;
 use glam::Vec3;
 use kiln_scene::Scene;
@@ -93,8 +92,7 @@ pub fn negligible_emitters(
     }
     let modes = lights::light_modes(scene, &settings.light_modes, settings.mixed)?;
     let lights = SceneLights::gather(scene, &geom, sky.clone(), &modes, settings.mixed);
-    let casts: Vec<bool> = scene.instances.iter().map(|i| i.flags.cast_shadows).collect();
-    let tracer = Tracer::build_subset(&geom.positions, |t| casts[geom.source[t].instance as usize]);
+    let tracer = super::alpha::scene_tracer(scene, &geom);
     // Full paths: all the light the surface reflects, mixed lights' direct light too.
     let ctx = Context::full_paths(scene, &geom, &tracer, &lights, (PATHS, settings.bounces, settings.seed));
     // Each candidate's triangles, in one sweep over the geometry.

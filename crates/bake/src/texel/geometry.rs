@@ -56,6 +56,10 @@ pub struct BakeMaterial {
     pub emission: Vec3,
     pub emission_texture: Option<usize>,
     pub double_sided: bool,
+    /// glTF `alphaMode`, and the alpha factor in [0, 1] that the albedo
+    /// texture's alpha multiplies (see [`crate::lightmap::alpha`]).
+    pub alpha_mode: kiln_scene::AlphaMode,
+    pub alpha: f32,
 }
 
 /// Where a bake triangle came from.
@@ -118,6 +122,8 @@ fn bake_materials(scene: &Scene) -> Vec<BakeMaterial> {
             emission: m.emissive,
             emission_texture: m.emissive_texture.map(|t| t.texture),
             double_sided: m.double_sided,
+            alpha_mode: m.alpha_mode,
+            alpha: m.base_color.w.clamp(0.0, 1.0),
         })
         .collect();
     materials.push(BakeMaterial {
@@ -126,6 +132,8 @@ fn bake_materials(scene: &Scene) -> Vec<BakeMaterial> {
         emission: Vec3::ZERO,
         emission_texture: None,
         double_sided: false,
+        alpha_mode: kiln_scene::AlphaMode::Opaque,
+        alpha: 1.0,
     });
 
     materials

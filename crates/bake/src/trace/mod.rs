@@ -160,10 +160,41 @@ fn traversal_dir(dir: Vec3) -> Option<(Vec3A, f32)> {
     Some((Vec3A::from(dir / len), len))
 }
 
+/// Whether a hit on a partly covered triangle counts: `(tri, b1, b2)` → true
+/// where the surface is there (see [`Tracer::build_covered`]).
+pub type Coverage = Box<dyn Fn(u32, f32, f32) -> bool + Send + Sync>;
+
+/// The 4-wide BVH over the triangles of `all` that `keep` accepts (hits
+/// report indices into `all`), and their count; None when there are none.
+fn tree(all: &[[Vec3; 3]], keep: impl Fn(usize) -> bool) -> (Option<Bvh4>, usize) {
+    let ids: Vec<u32> = (0..all.len() as u32).filter(|&i| keep(i as usize)).collect();
+    // A copy only of a true subset (a 326k-triangle mesh's is 12 MB).
+    let tris: std::borrow::Cow<[[Vec3; 3]]> = if ids.len() == all.len() {
+        all.into()
+    } else {
+        ids.iter().map(|&i| all[i as usize]).collect::<Vec<_>>().into()
+    };
+    if tris.is_empty() {
+        return (None, 0);
+    }
+    // Boxes are padded by 16 ulps of their coordinates' magnitude so that
+    // the rounding of pre-split boxes never leaves part of a triangle outside
+    // its leaf (whole-triangle boxes are exact already); the box test itself
+    // is made conservative in `wide`.
+    let pad = |lo: Vec3A, hi: Vec3A| {
+        let pad = lo.abs().max(hi.abs()).max_element() * (16.0 * f32::EPSILON);
+        obvhs::aabb::Aabb::new(lo - pad, hi + pad)
+    };
+    (Some(Bvh4::build(&tris, &ids, pad)), tris.len())
+}
+
 /// The scene's triangles in a 4-wide BVH (module `wide`).
 pub struct Tracer {
     bvh: Option<Bvh4>,
-    /// Triangles in the tree (before pre-splitting).
+    /// Partly covered triangles (alpha-tested, translucent) in a tree of
+    /// their own, and the test their hits pass.
+    partial: Option<(Bvh4, Coverage)>,
+    /// Triangles in the trees (before pre-splitting).
     len: usize,
 }
 
@@ -176,27 +207,30 @@ impl Tracer {
     /// Build over the triangles `keep` accepts; hits still report indices into `tris`.
     /// Rays pass through the others (Kiln's non-shadow-casting instances).
     pub fn build_subset(all: &[[Vec3; 3]], keep: impl Fn(usize) -> bool) -> Tracer {
-        let ids: Vec<u32> = (0..all.len() as u32).filter(|&i| keep(i as usize)).collect();
-        // A copy only of a true subset (a 326k-triangle mesh's is 12 MB).
-        let tris: std::borrow::Cow<[[Vec3; 3]]> = if ids.len() == all.len() {
-            all.into()
-        } else {
-            ids.iter().map(|&i| all[i as usize]).collect::<Vec<_>>().into()
-        };
-        if tris.is_empty() {
-            return Tracer { bvh: None, len: 0 };
-        }
-        // Boxes are padded by 16 ulps of their coordinates' magnitude so that
-        // the rounding of pre-split boxes never leaves part of a triangle outside
-        // its leaf (whole-triangle boxes are exact already); the box test itself
-        // is made conservative in `wide`.
-        let pad = |lo: Vec3A, hi: Vec3A| {
-            let pad = lo.abs().max(hi.abs()).max_element() * (16.0 * f32::EPSILON);
-            obvhs::aabb::Aabb::new(lo - pad, hi + pad)
-        };
+        let (bvh, len) = tree(all, keep);
         Tracer {
-            bvh: Some(Bvh4::build(&tris, &ids, pad)),
-            len: tris.len(),
+            bvh,
+            partial: None,
+            len,
+        }
+    }
+
+    /// [`Self::build_subset`], where the triangles `partial` picks are only
+    /// partly there: a hit on one counts where `coverage` says so, and rays
+    /// go on through it elsewhere (alpha-tested leaves, glass). They get a
+    /// tree of their own, so rays through the others take the plain test.
+    pub fn build_covered(
+        all: &[[Vec3; 3]],
+        keep: impl Fn(usize) -> bool,
+        partial: impl Fn(usize) -> bool,
+        coverage: Coverage,
+    ) -> Tracer {
+        let (bvh, solid) = tree(all, |t| keep(t) && !partial(t));
+        let (cut, cut_len) = tree(all, |t| keep(t) && partial(t));
+        Tracer {
+            bvh,
+            partial: cut.map(|c| (c, coverage)),
+            len: solid + cut_len,
         }
     }
 
@@ -220,9 +254,15 @@ impl Tracer {
     // same code as before the log's wrapper existed.
     #[inline]
     fn closest_hit_unlogged(&self, origin: Vec3, dir: Vec3, tmax: f32) -> Option<Hit> {
-        let bvh = self.bvh.as_ref()?;
         let (d, len) = traversal_dir(dir)?;
-        let h = bvh.closest(Vec3A::from(origin), d, tmax * len)?;
+        let o = Vec3A::from(origin);
+        let mut h = self.bvh.as_ref().and_then(|bvh| bvh.closest(o, d, tmax * len));
+        if let Some((cut, cover)) = &self.partial {
+            // Only a covered hit nearer than the solid one.
+            let reach = h.map_or(tmax * len, |h| h.t);
+            h = cut.closest_covered(o, d, reach, &wide::Test(&**cover)).or(h);
+        }
+        let h = h?;
         Some(Hit {
             tri: h.tri,
             t: h.t / len,
@@ -237,7 +277,8 @@ impl Tracer {
     /// `behind` the greatest in (−`reach`, `overlap`). The same as a closest-hit
     /// ray each way from `p` (their starts `overlap` behind it), in one
     /// traversal (the normal bake's search: the whole bake 1.32× faster than
-    /// with the two rays).
+    /// with the two rays). It searches the solid triangles only: the normal
+    /// bake builds no partly covered ones.
     #[inline]
     pub fn nearest_both_ways(&self, p: Vec3, n: Vec3, reach: f32, overlap: f32) -> [Option<Hit>; 2] {
         let Some(bvh) = self.bvh.as_ref() else {
@@ -276,13 +317,15 @@ impl Tracer {
 
     #[inline]
     fn occluded_unlogged(&self, origin: Vec3, dir: Vec3, tmax: f32) -> bool {
-        let Some(bvh) = self.bvh.as_ref() else {
-            return false;
-        };
         let Some((d, len)) = traversal_dir(dir) else {
             return false;
         };
-        bvh.any(Vec3A::from(origin), d, tmax * len)
+        let o = Vec3A::from(origin);
+        self.bvh.as_ref().is_some_and(|bvh| bvh.any(o, d, tmax * len))
+            || self
+                .partial
+                .as_ref()
+                .is_some_and(|(cut, cover)| cut.any_covered(o, d, tmax * len, &wide::Test(&**cover)))
     }
 
     /// Number of triangles in the BVH.

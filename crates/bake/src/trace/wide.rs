@@ -78,6 +78,39 @@ struct Packet {
     id: [u32; 4],
 }
 
+/// Which of a tree's hits count: every one ([`Solid`], the plain traversal),
+/// or those a test accepts ([`Test`]: alpha-tested or translucent triangles,
+/// kept in a tree of their own so that opaque rays never pay for the test).
+pub trait Cover {
+    /// Every hit counts: no test, and the plain traversal's code.
+    const ALL: bool;
+    /// Whether the hit on triangle `tri` (the caller's index) at barycentrics
+    /// (`b1`, `b2`) counts.
+    fn covers(&self, tri: u32, b1: f32, b2: f32) -> bool;
+}
+
+/// Every hit counts.
+pub struct Solid;
+
+impl Cover for Solid {
+    const ALL: bool = true;
+    #[inline(always)]
+    fn covers(&self, _: u32, _: f32, _: f32) -> bool {
+        true
+    }
+}
+
+/// The hits a function accepts.
+pub struct Test<'a>(pub &'a (dyn Fn(u32, f32, f32) -> bool + Send + Sync));
+
+impl Cover for Test<'_> {
+    const ALL: bool = false;
+    #[inline]
+    fn covers(&self, tri: u32, b1: f32, b2: f32) -> bool {
+        (self.0)(tri, b1, b2)
+    }
+}
+
 /// A 4-wide BVH over triangles.
 pub struct Bvh4 {
     nodes: Vec<Node>,
@@ -105,6 +138,7 @@ pub struct Bvh4 {
 const OCTANT_ORDER_BYTES: usize = 512 << 10;
 
 /// A closest hit in the caller's numbering: triangle, distance, barycentrics.
+#[derive(Clone, Copy)]
 pub struct WideHit {
     pub tri: u32,
     pub t: f32,
@@ -799,10 +833,16 @@ impl Bvh4 {
     /// Closest hit in (0, `tmax`) along a unit direction `dir` from `org`.
     #[inline]
     pub fn closest(&self, org: Vec3A, dir: Vec3A, tmax: f32) -> Option<WideHit> {
+        self.closest_covered(org, dir, tmax, &Solid)
+    }
+
+    /// [`Self::closest`] among the hits `cover` accepts.
+    #[inline]
+    pub fn closest_covered<C: Cover>(&self, org: Vec3A, dir: Vec3A, tmax: f32, cover: &C) -> Option<WideHit> {
         if self.octant_ordered {
-            self.closest_in::<true>(org, dir, tmax)
+            self.closest_in::<true, C>(org, dir, tmax, cover)
         } else {
-            self.closest_in::<false>(org, dir, tmax)
+            self.closest_in::<false, C>(org, dir, tmax, cover)
         }
     }
 
@@ -813,7 +853,13 @@ impl Bvh4 {
     /// is the least `t`; only which of two hits at one same `t` (a shared
     /// edge) is reported can differ, and for a given tree it is always the same.
     #[inline(always)]
-    fn closest_in<const ORDERED: bool>(&self, org: Vec3A, dir: Vec3A, tmax: f32) -> Option<WideHit> {
+    fn closest_in<const ORDERED: bool, C: Cover>(
+        &self,
+        org: Vec3A,
+        dir: Vec3A,
+        tmax: f32,
+        cover: &C,
+    ) -> Option<WideHit> {
         let rb = RayBox::new(org, dir);
         let rt = RayTri::new(RayPre::new(org, dir));
         let mut best: Option<WideHit> = None;
@@ -840,16 +886,44 @@ impl Bvh4 {
             } else {
                 let pi = (cur & !LEAF) as usize;
                 let (t, b1, b2) = rt.hit(&self.packets[pi], tmax);
-                let m = t.min_element();
-                if m < tmax {
-                    let lane = t.cmpeq(Vec4::splat(m)).bitmask().trailing_zeros() as usize;
-                    tmax = m;
-                    best = Some(WideHit {
-                        tri: self.packets[pi].id[lane],
-                        t: m,
-                        b1: b1[lane],
-                        b2: b2[lane],
-                    });
+                if C::ALL {
+                    let m = t.min_element();
+                    if m < tmax {
+                        let lane = t.cmpeq(Vec4::splat(m)).bitmask().trailing_zeros() as usize;
+                        tmax = m;
+                        best = Some(WideHit {
+                            tri: self.packets[pi].id[lane],
+                            t: m,
+                            b1: b1[lane],
+                            b2: b2[lane],
+                        });
+                    }
+                } else {
+                    // The lanes hit, nearest first, until one is covered.
+                    let mut lanes = t.cmplt(Vec4::splat(tmax)).bitmask();
+                    while lanes != 0 {
+                        let mut lane = lanes.trailing_zeros() as usize;
+                        let mut rest = lanes & (lanes - 1);
+                        while rest != 0 {
+                            let l = rest.trailing_zeros() as usize;
+                            rest &= rest - 1;
+                            if t[l] < t[lane] {
+                                lane = l;
+                            }
+                        }
+                        lanes &= !(1 << lane);
+                        let tri = self.packets[pi].id[lane];
+                        if cover.covers(tri, b1[lane], b2[lane]) {
+                            tmax = t[lane];
+                            best = Some(WideHit {
+                                tri,
+                                t: t[lane],
+                                b1: b1[lane],
+                                b2: b2[lane],
+                            });
+                            break;
+                        }
+                    }
                 }
             }
             // Next: the nearest pending child still in front of the closest hit.
@@ -948,6 +1022,12 @@ impl Bvh4 {
     /// True when anything lies in (0, `tmax`) along a unit direction `dir`.
     #[inline]
     pub fn any(&self, org: Vec3A, dir: Vec3A, tmax: f32) -> bool {
+        self.any_covered(org, dir, tmax, &Solid)
+    }
+
+    /// [`Self::any`] among the hits `cover` accepts.
+    #[inline]
+    pub fn any_covered<C: Cover>(&self, org: Vec3A, dir: Vec3A, tmax: f32, cover: &C) -> bool {
         let rb = RayBox::new(org, dir);
         let rt = RayTri::new(RayPre::new(org, dir));
         let mut stack = RefStack::new();
@@ -965,8 +1045,20 @@ impl Bvh4 {
                 }
             } else {
                 let pi = (cur & !LEAF) as usize;
-                if rt.any(&self.packets[pi], tmax) {
-                    return true;
+                if C::ALL {
+                    if rt.any(&self.packets[pi], tmax) {
+                        return true;
+                    }
+                } else {
+                    let (t, b1, b2) = rt.hit(&self.packets[pi], tmax);
+                    let mut lanes = t.cmplt(Vec4::splat(tmax)).bitmask();
+                    while lanes != 0 {
+                        let lane = lanes.trailing_zeros() as usize;
+                        lanes &= lanes - 1;
+                        if cover.covers(self.packets[pi].id[lane], b1[lane], b2[lane]) {
+                            return true;
+                        }
+                    }
                 }
             }
             match stack.pop() {

@@ -1,0 +1,323 @@
+//! glTF `alphaMode` in the light-map bake (docs/CONVENTIONS.md, "Alpha"): a
+//! MASK surface is absent where its alpha is below the cutoff, a BLEND one
+//! passes 1 − alpha of the light. Each bake is held to the view-factor answer
+//! of a floor under a square occluder, or to an exact invariant.
+
+use crate::common::*;
+use glam::{Mat4, Vec3};
+use kiln_fixtures::{Prim, Scene};
+
+/// The view factor from a point of the floor (normal +Y) to the square
+/// |x|, |z| ≤ `a` at height `h` above the floor, from the point at (`x`, `z`):
+/// the sum of its four corner rectangles' (Howell's catalogue, B-3: a
+/// differential area parallel to a rectangle with a corner above it).
+fn view_factor(x: f32, z: f32, a: f32, h: f32) -> f64 {
+    let corner = |u: f64, v: f64| {
+        let (a, b) = (u / h as f64, v / h as f64);
+        let (ra, rb) = ((1.0 + a * a).sqrt(), (1.0 + b * b).sqrt());
+        (a / ra * (b / ra).atan() + b / rb * (a / rb).atan()) / (2.0 * std::f64::consts::PI)
+    };
+    let (x, z, a) = (x as f64, z as f64, a as f64);
+    let mut f = 0.0;
+    for u in [a - x, a + x] {
+        for v in [a - z, a + z] {
+            f += corner(u, v);
+        }
+    }
+    f
+}
+
+/// An RGBA PNG of black texels whose alpha is `alpha(x, y)`.
+fn alpha_png(w: u32, h: u32, alpha: impl Fn(u32, u32) -> u8) -> Vec<u8> {
+    let img = image::RgbaImage::from_fn(w, h, |x, y| image::Rgba([0, 0, 0, alpha(x, y)]));
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut bytes, image::ImageFormat::Png).unwrap();
+    bytes.into_inner()
+}
+
+/// The checker's alpha at texel (x, y): 32 × 32 cells of 4² texels, 1 and 0.
+fn checker_alpha(x: i64, y: i64) -> f64 {
+    (((x.rem_euclid(128) / 4) + (y.rem_euclid(128) / 4)) % 2 == 0) as u32 as f64
+}
+
+/// A 128² checker PNG ([`checker_alpha`]).
+fn checker() -> Vec<u8> {
+    alpha_png(128, 128, |x, y| (checker_alpha(x as i64, y as i64) * 255.0) as u8)
+}
+
+/// The share of the checker that is there at `cutoff`: its bilinear alpha
+/// (texel centres at half-integers, glTF's LINEAR filter) at or above the
+/// cutoff, over one 8 × 8-texel period on a 512² grid. Half at 0.5 (each cell
+/// edge is crossed symmetrically), more at lower cutoffs.
+fn checker_coverage(cutoff: f64) -> f64 {
+    let n = 512;
+    let mut there = 0;
+    for j in 0..n {
+        for i in 0..n {
+            let (x, y) = (
+                (i as f64 + 0.5) * 8.0 / n as f64 - 0.5,
+                (j as f64 + 0.5) * 8.0 / n as f64 - 0.5,
+            );
+            let (x0, y0) = (x.floor(), y.floor());
+            let (fx, fy) = (x - x0, y - y0);
+            let (x0, y0) = (x0 as i64, y0 as i64);
+            let top = checker_alpha(x0, y0) * (1.0 - fx) + checker_alpha(x0 + 1, y0) * fx;
+            let bottom = checker_alpha(x0, y0 + 1) * (1.0 - fx) + checker_alpha(x0 + 1, y0 + 1) * fx;
+            there += (top * (1.0 - fy) + bottom * fy >= cutoff) as u32;
+        }
+    }
+    there as f64 / (n * n) as f64
+}
+
+const A: f32 = 1.0;
+const H: f32 = 1.0;
+
+/// A 1 × 1 m floor (white, mesh 0) under a 2 × 2 m square at height 1 m
+/// facing it (mesh 1), of material `occluder`, emitting `le`.
+fn floor_under(occluder: kiln_fixtures::Material) -> Scene {
+    let mut s = Scene::default();
+    let white = s.material("floor", [0.8, 0.8, 0.8], [0.0; 3]);
+    s.materials.push(occluder);
+    let floor = plane(&mut s, 0.5, white);
+    let mut p = Prim {
+        material: 1,
+        ..Default::default()
+    };
+    // X × Z = −Y: the square faces the floor.
+    p.quad(Vec3::Y * H, Vec3::X * A, Vec3::Z * A);
+    let top = s.mesh("occluder", vec![p]);
+    s.node("floor", floor, Vec3::ZERO);
+    s.node("occluder", top, Vec3::ZERO);
+    s.pack(64, 2);
+    s
+}
+
+fn material(
+    name: &str,
+    emissive: [f32; 3],
+    alpha: f32,
+    png: Option<Vec<u8>>,
+    mode: Option<(&'static str, Option<f32>)>,
+) -> kiln_fixtures::Material {
+    kiln_fixtures::Material {
+        name: name.into(),
+        base_color: [0.0, 0.0, 0.0, alpha],
+        emissive,
+        double_sided: false,
+        base_color_png: png,
+        emissive_png: None,
+        metallic_roughness: None,
+        alpha: mode,
+    }
+}
+
+/// The floor's texels against `expected(point)`: (mean ratio, worst ratio's
+/// distance from 1).
+fn floor_ratios(s: &Scene, bake: &kiln_runtime::Bake, expected: impl Fn(Vec3) -> f64) -> (f64, f64) {
+    let pts = sample_points(s, 0, Mat4::IDENTITY, [1.0, 1.0, 0.0, 0.0], 64);
+    let ratios: Vec<f64> = pts
+        .iter()
+        .zip(&bake.atlases[0].texels)
+        .filter(|(p, t)| p.is_some() && t[3] == 1.0)
+        .map(|(p, t)| t[0] as f64 / expected(p.unwrap().0))
+        .collect();
+    assert!(ratios.len() > 200, "the floor has {} texels", ratios.len());
+    let mean = ratios.iter().sum::<f64>() / ratios.len() as f64;
+    let worst = ratios.iter().map(|r| (r - 1.0).abs()).fold(0.0, f64::max);
+    (mean, worst)
+}
+
+#[test]
+fn a_cut_out_or_translucent_occluder_lets_the_sky_through_by_its_coverage() {
+    // Under a uniform sky of radiance 1 and a black square (it reflects
+    // nothing), a floor point's E/π is 1 − c·F: F the square's view factor,
+    // c the fraction of the light it stops. OPAQUE stops all of it; a MASK
+    // checker the share of it whose alpha reaches the cutoff (half at the
+    // default 0.5; at 0.1, `checker_coverage`); BLEND of alpha 0.75, 0.75
+    // (each ray meets it there with that probability). The unbiased mode at
+    // the texel's point (`--footprint off`), 1024 paths. Each path sees the
+    // sky or not, so at E/π ≈ 0.6 independent draws leave σ ≈
+    // √(0.6 · 0.4 / 1024) / 0.6 ≈ 2.6 % per texel (BLEND's draws are
+    // independent; the Sobol points stratify an edge or a checker, which read
+    // less: worst texels measured 1.6 % opaque, 4.8–5.7 % masked, 6.4 %
+    // BLEND). So every texel holds to 10 % (4σ), and the mean of the floor's
+    // 361 texels to 0.5 % (σ about 0.14 %; measured within 0.2 % in every
+    // case). The checker's cells are
+    // 6 cm seen from 1 m: their pattern moves the answer by far less.
+    let dir = tempfile::tempdir().unwrap();
+    let cases: [(&str, kiln_fixtures::Material, f64); 5] = [
+        ("opaque", material("opaque", [0.0; 3], 1.0, Some(checker()), None), 1.0),
+        (
+            "mask",
+            material("mask", [0.0; 3], 1.0, Some(checker()), Some(("MASK", None))),
+            0.5,
+        ),
+        (
+            "mask-low-cutoff",
+            material("m2", [0.0; 3], 1.0, Some(checker()), Some(("MASK", Some(0.1)))),
+            checker_coverage(0.1),
+        ),
+        (
+            "blend",
+            material("blend", [0.0; 3], 0.75, None, Some(("BLEND", None))),
+            0.75,
+        ),
+        // Alpha 0.4 under the default cutoff 0.5: not there at all.
+        (
+            "mask-below-cutoff",
+            material("m3", [0.0; 3], 0.4, None, Some(("MASK", None))),
+            0.0,
+        ),
+    ];
+    assert!((checker_coverage(0.5) - 0.5).abs() < 1e-9, "half the checker at 0.5");
+    for (name, m, stopped) in cases {
+        let s = floor_under(m);
+        let path = write_scene(&s, dir.path(), &format!("{name}.gltf"));
+        let bake = bake_ok(
+            &path,
+            &dir.path().join(name),
+            &at_points(&[
+                "--resolution",
+                "64",
+                "--samples",
+                "1024",
+                "--bounces",
+                "1",
+                "--sky",
+                "1,1,1",
+            ]),
+        );
+        let (mean, worst) = floor_ratios(&s, &bake, |p| 1.0 - stopped * view_factor(p.x, p.z, A, H));
+        assert!((mean - 1.0).abs() < 0.005, "{name}: floor mean {mean:.4}× the answer");
+        assert!(worst < 0.10, "{name}: a texel off by {worst:.4}");
+    }
+}
+
+#[test]
+fn a_cut_out_emitter_emits_only_where_it_is_there() {
+    // A MASK checker lamp of radiance 2 lights the floor as an opaque lamp of
+    // radiance 1 does: E/π = 1 · F. Light sampling picks points over the whole
+    // square, BSDF rays find only its covered half; if light sampling did not
+    // weigh its points by coverage, the two would disagree and their MIS sum
+    // would read between 1× and 2×. The unbiased mode at points, direct light
+    // only, 1024 paths: mean within 1 %, every texel within 8 %.
+    let dir = tempfile::tempdir().unwrap();
+    let lamp = material("lamp", [2.0; 3], 1.0, Some(checker()), Some(("MASK", None)));
+    let s = floor_under(lamp);
+    let path = write_scene(&s, dir.path(), "lamp.gltf");
+    let bake = bake_ok(
+        &path,
+        &dir.path().join("out"),
+        &at_points(&["--resolution", "64", "--samples", "1024", "--bounces", "0"]),
+    );
+    let (mean, worst) = floor_ratios(&s, &bake, |p| view_factor(p.x, p.z, A, H));
+    assert!((mean - 1.0).abs() < 0.01, "floor mean {mean:.4}× the answer");
+    assert!(worst < 0.08, "a texel off by {worst:.4}");
+}
+
+#[test]
+fn a_fully_cut_out_occluder_changes_no_ray() {
+    // A MASK square whose texture's alpha is 0 everywhere is never hit: every
+    // ray's answer is what it is with the square out of the tracer (a
+    // non-caster), so the floor's texels are the same bit for bit. The test
+    // runs at every hit (the material is textured), unlike an untextured
+    // alpha under the cutoff, which leaves the tracer at once.
+    let dir = tempfile::tempdir().unwrap();
+    let clear = material(
+        "clear",
+        [0.0; 3],
+        1.0,
+        Some(alpha_png(8, 8, |_, _| 0)),
+        Some(("MASK", None)),
+    );
+    let cut = floor_under(clear.clone());
+    let mut absent = floor_under(material("black", [0.0; 3], 1.0, None, None));
+    absent.nodes[1].extras = Some(serde_json::json!({"kiln": {"cast_shadows": false}}));
+    let args = unbiased(&["--resolution", "64", "--samples", "64", "--sky", "1,1,1"]);
+    let a = bake_ok(
+        &write_scene(&cut, dir.path(), "cut.gltf"),
+        &dir.path().join("cut"),
+        &args,
+    );
+    let b = bake_ok(
+        &write_scene(&absent, dir.path(), "absent.gltf"),
+        &dir.path().join("absent"),
+        &args,
+    );
+    let pts = sample_points(&cut, 0, Mat4::IDENTITY, [1.0, 1.0, 0.0, 0.0], 64);
+    let floor: Vec<usize> = (0..pts.len()).filter(|&i| pts[i].is_some()).collect();
+    assert!(floor.len() > 200);
+    for &i in &floor {
+        assert_eq!(
+            a.atlases[0].texels[i], b.atlases[0].texels[i],
+            "floor texel {i}: cut-out square against no square"
+        );
+    }
+    // And the sky reaches it unblocked: E/π = 1 (the floor sees nothing else).
+    let mean = floor.iter().map(|&i| a.atlases[0].texels[i][0] as f64).sum::<f64>() / floor.len() as f64;
+    assert!((mean - 1.0).abs() < 1e-4, "floor mean {mean}");
+}
+
+#[test]
+fn alpha_modes_are_read_from_gltf_and_mtl_and_carried_into_the_output() {
+    // glTF: alphaMode and alphaCutoff as written (the cutoff defaults to 0.5).
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = floor_under(material(
+        "mask",
+        [0.0; 3],
+        1.0,
+        Some(checker()),
+        Some(("MASK", Some(0.3))),
+    ));
+    s.materials
+        .push(material("blend", [0.0; 3], 0.6, None, Some(("BLEND", None))));
+    s.materials
+        .push(material("mask-default", [0.0; 3], 1.0, None, Some(("MASK", None))));
+    let scene = kiln_scene::load(&write_scene(&s, dir.path(), "modes.gltf")).unwrap();
+    let mode = |name: &str| scene.materials.iter().find(|m| m.name == name).unwrap().alpha_mode;
+    assert_eq!(mode("floor"), kiln_scene::AlphaMode::Opaque);
+    assert_eq!(mode("mask"), kiln_scene::AlphaMode::Mask { cutoff: 0.3 });
+    assert_eq!(mode("blend"), kiln_scene::AlphaMode::Blend);
+    assert_eq!(mode("mask-default"), kiln_scene::AlphaMode::Mask { cutoff: 0.5 });
+    // MTL: a dissolve d below 1 is BLEND with alpha d; d 1 is opaque; a
+    // dissolve map is not read, and says so.
+    std::fs::write(
+        dir.path().join("quad.mtl"),
+        "newmtl veil\nKd 1 1 1\nd 0.25\nmap_d mask.png\nnewmtl solid\nKd 1 1 1\nd 1\n",
+    )
+    .unwrap();
+    std::fs::write(
+        dir.path().join("quad.obj"),
+        "mtllib quad.mtl\nv 0 0 0\nv 1 0 0\nv 1 0 -1\nv 0 0 -1\nvn 0 1 0\n\
+         usemtl veil\nf 1//1 2//1 3//1\nusemtl solid\nf 1//1 3//1 4//1\n",
+    )
+    .unwrap();
+    let obj = dir.path().join("quad.obj");
+    let before = kiln_scene::load(&obj).unwrap();
+    let veil = before.materials.iter().find(|m| m.name == "veil").unwrap();
+    assert_eq!(
+        (veil.alpha_mode, veil.base_color.w),
+        (kiln_scene::AlphaMode::Blend, 0.25)
+    );
+    let solid = before.materials.iter().find(|m| m.name == "solid").unwrap();
+    assert_eq!(
+        (solid.alpha_mode, solid.base_color.w),
+        (kiln_scene::AlphaMode::Opaque, 1.0)
+    );
+    assert!(
+        before.warnings.iter().any(|w| w.contains("map_d mask.png is not read")),
+        "{:?}",
+        before.warnings
+    );
+    // `kiln unwrap` writes the OBJ afresh as glTF: BLEND and alpha 0.25 there.
+    let out = dir.path().join("out.gltf");
+    let o = kiln().arg("unwrap").arg(&obj).arg("--out").arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    validate(&out);
+    let after = kiln_scene::load(&out).unwrap();
+    let veil = after.materials.iter().find(|m| m.name == "veil").unwrap();
+    assert_eq!(
+        (veil.alpha_mode, veil.base_color.w),
+        (kiln_scene::AlphaMode::Blend, 0.25)
+    );
+}
