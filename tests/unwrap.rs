@@ -889,3 +889,71 @@ fn kiln_test_points(s: &Scene, mesh: usize, so: [f32; 4]) -> Vec<(i64, i64)> {
         .map(|(i, _)| (i as i64 % 128, i as i64 / 128))
         .collect()
 }
+
+#[test]
+fn mtl_map_options_are_read_and_not_taken_for_the_file_name() {
+    // `map_Kd -clamp on -s 2 2 checker.png`: the file is checker.png (it used
+    // to be looked up as "-clamp on -s 2 2 checker.png", not found, and the
+    // colour used alone), its lookups clamp to the edge, and the scale it
+    // cannot apply is named in a warning. `-bm` on a map changes nothing Kiln
+    // reads and passes quietly.
+    let d = tempfile::tempdir().unwrap();
+    let tex = image::RgbImage::from_fn(4, 4, |x, _| image::Rgb([(x * 60) as u8, 0, 0]));
+    tex.save(d.path().join("checker.png")).unwrap();
+    std::fs::write(
+        d.path().join("quad.mtl"),
+        "newmtl a\nKd 1 1 1\nmap_Kd -clamp on -s 2 2 checker.png\n\
+         newmtl b\nKd 1 1 1\nmap_Kd -bm 1 checker.png\n",
+    )
+    .unwrap();
+    std::fs::write(
+        d.path().join("quad.obj"),
+        "mtllib quad.mtl\nv 0 0 0\nv 1 0 0\nv 1 0 -1\nv 0 0 -1\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvn 0 1 0\n\
+         usemtl a\nf 1/1/1 2/2/1 3/3/1\nusemtl b\nf 1/1/1 3/3/1 4/4/1\n",
+    )
+    .unwrap();
+    let s = kiln_scene::load(&d.path().join("quad.obj")).unwrap();
+    let tex_of = |name: &str| {
+        let m = s.materials.iter().find(|m| m.name == name).unwrap();
+        &s.textures[m.base_color_texture.expect("map_Kd read").texture]
+    };
+    let (a, b) = (tex_of("a"), tex_of("b"));
+    assert_eq!((a.width, a.height), (4, 4));
+    assert_eq!(
+        (a.wrap_s, a.wrap_t),
+        (kiln_scene::Wrap::ClampToEdge, kiln_scene::Wrap::ClampToEdge)
+    );
+    assert_eq!(
+        (b.wrap_s, b.wrap_t),
+        (kiln_scene::Wrap::Repeat, kiln_scene::Wrap::Repeat)
+    );
+    assert_eq!(a.texels, b.texels, "one file, two wrap modes");
+    assert_eq!(
+        s.warnings,
+        ["material 'a': map_Kd options -s 2 2 are not applied"],
+        "{:?}",
+        s.warnings
+    );
+    // Written as glTF, each keeps its wrap mode (a sampler each).
+    let out = d.path().join("out.gltf");
+    let o = kiln()
+        .arg("unwrap")
+        .arg(d.path().join("quad.obj"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    validate(&out);
+    let back = kiln_scene::load(&out).unwrap();
+    let wraps = |name: &str| {
+        let m = back.materials.iter().find(|m| m.name == name).unwrap();
+        let t = &back.textures[m.base_color_texture.expect("baseColorTexture").texture];
+        (t.wrap_s, t.wrap_t)
+    };
+    assert_eq!(
+        wraps("a"),
+        (kiln_scene::Wrap::ClampToEdge, kiln_scene::Wrap::ClampToEdge)
+    );
+    assert_eq!(wraps("b"), (kiln_scene::Wrap::Repeat, kiln_scene::Wrap::Repeat));
+}

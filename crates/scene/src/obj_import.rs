@@ -6,7 +6,7 @@
 
 use crate::{
     AlphaMode, Instance, Location, Material, Mesh, Primitive, Scene, SceneError, SourceFormat, Texture, TextureRef,
-    check_finite,
+    Wrap, check_finite,
 };
 use glam::{DMat4, Vec2, Vec3, Vec4};
 use std::collections::HashMap;
@@ -137,6 +137,73 @@ fn mtl_problem(bytes: &[u8]) -> Option<String> {
         })
 }
 
+/// A texture map statement of an MTL (`map_Kd -clamp on -s 2 2 wood.png`):
+/// its file, whether `-clamp on` asks for clamped lookups, and the options
+/// read past but not applied.
+#[derive(Debug, PartialEq)]
+struct MapStatement<'a> {
+    file: &'a str,
+    clamp: bool,
+    ignored: Vec<String>,
+}
+
+/// Split an MTL map statement into its options and its file name (which may
+/// hold spaces), after the MTL specification (Wavefront, "MTL material
+/// format", Lewis 1995: "-options args filename"). Options that change
+/// nothing Kiln reads (`-blendu`, `-blendv`, `-bm`, `-boost`, `-texres`) are
+/// skipped quietly; `-clamp on` is applied; the rest (`-o`, `-s`, `-t`,
+/// `-mm`, `-cc on`, `-imfchan`, `-type`) are named in `ignored`.
+fn map_statement(statement: &str) -> MapStatement<'_> {
+    let mut rest = statement.trim();
+    let mut out = MapStatement {
+        file: rest,
+        clamp: false,
+        ignored: Vec::new(),
+    };
+    // The next whitespace-separated word, and the text after it.
+    fn word(s: &str) -> (&str, &str) {
+        let s = s.trim_start();
+        let end = s.find(char::is_whitespace).unwrap_or(s.len());
+        (&s[..end], s[end..].trim_start())
+    }
+    loop {
+        let (opt, after) = word(rest);
+        if !opt.starts_with('-') || after.is_empty() {
+            break;
+        }
+        // How many arguments: fixed, or up to three numbers (-o, -s, -t).
+        let (fixed, numbers) = match opt {
+            "-blendu" | "-blendv" | "-bm" | "-boost" | "-texres" | "-clamp" | "-cc" | "-imfchan" | "-type" => (1, 0),
+            "-mm" => (2, 0),
+            "-o" | "-s" | "-t" => (1, 2),
+            // Not an option of the format: the file name itself begins here.
+            _ => break,
+        };
+        let (mut args, mut tail) = (Vec::new(), after);
+        for k in 0..fixed + numbers {
+            let (a, t) = word(tail);
+            if t.is_empty() || (k >= fixed && a.parse::<f32>().is_err()) {
+                break;
+            }
+            args.push(a);
+            tail = t;
+        }
+        if args.len() < fixed {
+            break;
+        }
+        let on = args.first().is_some_and(|a| *a == "on");
+        match opt {
+            "-clamp" => out.clamp = on,
+            "-cc" if !on => {}
+            "-blendu" | "-blendv" | "-bm" | "-boost" | "-texres" => {}
+            _ => out.ignored.push(format!("{opt} {}", args.join(" "))),
+        }
+        rest = tail;
+    }
+    out.file = rest;
+    out
+}
+
 /// Kiln materials from MTL: Kd (and map_Kd, decoded once per file), Ke. A
 /// colour that does not fit an f32 (`Kd 1e39 …`) is an error naming the
 /// material; negative colours are held at 0.
@@ -148,7 +215,7 @@ fn materials(
     files: &mut Vec<crate::SourceFile>,
     warnings: &mut Vec<String>,
 ) -> Result<Vec<Material>, SceneError> {
-    let mut tex_cache: HashMap<String, Option<usize>> = HashMap::new();
+    let mut tex_cache: HashMap<(String, bool), Option<usize>> = HashMap::new();
     mtl.iter()
         .map(|m| {
             let kd = m.diffuse.unwrap_or([0.8, 0.8, 0.8]);
@@ -162,17 +229,30 @@ fn materials(
                     message: format!("material '{}': {key} is not a finite 32-bit float", m.name),
                 });
             }
-            // A map's texture (sRGB colour), decoded once per file; one that
-            // cannot be read leaves its colour alone, with a warning.
-            let mut texture = |key: &str, t: &String| {
-                let idx = *tex_cache.entry(t.clone()).or_insert_with(|| {
+            // A map's texture (sRGB colour), decoded once per file and wrap
+            // mode; one that cannot be read leaves its colour alone, with a
+            // warning. Its statement's options come first (MTL's `-clamp`,
+            // `-s`, …: see `map_statement`).
+            let mut texture = |key: &str, statement: &String| {
+                let map = map_statement(statement);
+                if !map.ignored.is_empty() {
+                    warnings.push(format!(
+                        "material '{}': {key} options {} are not applied",
+                        m.name,
+                        map.ignored.join(", ")
+                    ));
+                }
+                let t = map.file;
+                let wrap = if map.clamp { Wrap::ClampToEdge } else { Wrap::Repeat };
+                let idx = *tex_cache.entry((t.to_string(), map.clamp)).or_insert_with(|| {
                     let p = base.join(t);
                     match crate::SourceFile::read(&p)
                         .map_err(|e| e.to_string())
                         .and_then(|(b, source)| Ok((Texture::decode(t, &b, true)?, source)))
                     {
-                        Ok((tex, source)) => {
+                        Ok((mut tex, source)) => {
                             files.push(source);
+                            (tex.wrap_s, tex.wrap_t) = (wrap, wrap);
                             textures.push(tex);
                             Some(textures.len() - 1)
                         }
@@ -278,4 +358,34 @@ fn primitive(path: &Path, mi: usize, model: &tobj::Model, materials: usize) -> R
         triangles: m.indices.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
         material: m.material_id.filter(|&i| i < materials),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn map_statements_split_into_options_and_a_file_name() {
+        let m = |s| map_statement(s);
+        // No options: the whole statement, spaces and all, is the file.
+        assert_eq!(m("wood.png").file, "wood.png");
+        assert_eq!(m("my wood.png").file, "my wood.png");
+        // Skipped quietly, applied, and named.
+        let a = m("-blendu off -bm 0.5 -clamp on wood.png");
+        assert_eq!((a.file, a.clamp, a.ignored.len()), ("wood.png", true, 0));
+        let b = m("-s 2 2 -o 0.5 -mm 0 1 -imfchan l textures/my wood.png");
+        assert_eq!(b.file, "textures/my wood.png");
+        assert!(!b.clamp);
+        assert_eq!(b.ignored, ["-s 2 2", "-o 0.5", "-mm 0 1", "-imfchan l"]);
+        // -s with three numbers, then a file whose name is a number.
+        let c = m("-s 1 1 1 2.png");
+        assert_eq!((c.file, c.ignored.as_slice()), ("2.png", &["-s 1 1 1".to_string()][..]));
+        // A file that looks like an option but ends the statement, and an
+        // unknown option, are file names.
+        assert_eq!(m("-clamp").file, "-clamp");
+        assert_eq!(m("-x wood.png").file, "-x wood.png");
+        // `-cc off` changes nothing; `-cc on` is named.
+        assert!(m("-cc off a.png").ignored.is_empty());
+        assert_eq!(m("-cc on a.png").ignored, ["-cc on"]);
+    }
 }

@@ -35,7 +35,8 @@ pub fn scene_gltf(low: &Scene, extras: &Extras, bin_uri: &str) -> Result<(Vec<u8
     let mut tex = Textures::default();
     if let Some(map_uri) = extras.normal_map_uri {
         tex.images.push(json!({"uri": map_uri}));
-        tex.textures.push(json!({"source": 0, "sampler": 0}));
+        let sampler = tex.sampler((kiln_scene::Wrap::Repeat, kiln_scene::Wrap::Repeat));
+        tex.textures.push(json!({"source": 0, "sampler": sampler}));
     }
     let mut materials = Vec::new();
     let mut uses_strength = false;
@@ -107,7 +108,7 @@ pub fn scene_gltf(low: &Scene, extras: &Extras, bin_uri: &str) -> Result<(Vec<u8
     if !tex.images.is_empty() {
         root["images"] = json!(tex.images);
         root["textures"] = json!(tex.textures);
-        root["samplers"] = json!([{"magFilter": 9729, "minFilter": 9987, "wrapS": 10497, "wrapT": 10497}]);
+        root["samplers"] = json!(tex.samplers);
     }
     let text = serde_json::to_vec_pretty(&root).map_err(|e| BakeError::Output {
         path: bin_uri.into(),
@@ -124,6 +125,18 @@ struct Textures {
     textures: Vec<Value>,
     /// Scene texture index → glTF texture index.
     embedded: HashMap<usize, usize>,
+    /// One sampler per pair of wrap modes used (linear filters, mipmapped).
+    samplers: Vec<Value>,
+    wraps: Vec<(kiln_scene::Wrap, kiln_scene::Wrap)>,
+}
+
+/// glTF's code of a wrap mode (glTF 2.0 §5.26: the OpenGL enums).
+fn wrap_code(w: kiln_scene::Wrap) -> u32 {
+    match w {
+        kiln_scene::Wrap::Repeat => 10497,
+        kiln_scene::Wrap::ClampToEdge => 33071,
+        kiln_scene::Wrap::MirroredRepeat => 33648,
+    }
 }
 
 impl Textures {
@@ -140,10 +153,25 @@ impl Textures {
         w.bin.extend_from_slice(&bytes);
         self.images
             .push(json!({"bufferView": w.views.len() - 1, "mimeType": mime}));
+        let tx = &low.textures[t.texture];
+        let sampler = self.sampler((tx.wrap_s, tx.wrap_t));
         self.textures
-            .push(json!({"source": self.images.len() - 1, "sampler": 0}));
+            .push(json!({"source": self.images.len() - 1, "sampler": sampler}));
         self.embedded.insert(t.texture, self.textures.len() - 1);
         Some(self.textures.len() - 1)
+    }
+
+    /// The sampler of these wrap modes (S, T), added on first use.
+    fn sampler(&mut self, wrap: (kiln_scene::Wrap, kiln_scene::Wrap)) -> usize {
+        if let Some(k) = self.wraps.iter().position(|&w| w == wrap) {
+            return k;
+        }
+        self.wraps.push(wrap);
+        self.samplers.push(json!({
+            "magFilter": 9729, "minFilter": 9987,
+            "wrapS": wrap_code(wrap.0), "wrapT": wrap_code(wrap.1),
+        }));
+        self.wraps.len() - 1
     }
 }
 
