@@ -786,3 +786,87 @@ fn a_mirrored_instance_shades_like_its_unmirrored_twin() {
         assert!((a - b).abs() < 0.005 * a, "{what}: plain {a}, mirrored {b}");
     }
 }
+
+#[test]
+fn a_masked_surface_is_cut_out_where_its_alpha_is_below_the_cutoff() {
+    // A green plane (glTF MASK, cutoff 0.5) 0.3 above a red floor, both lit by
+    // a light map of exactly 1, seen from straight above. The green plane's
+    // 8×8 texture has alpha 0 on its half at x < 4 (world x < 0) and 1 on the
+    // other: there the floor shows through (red), elsewhere the plane (green);
+    // the GPU pass and the CPU reference agree.
+    let unit = Lightmap {
+        width: 1,
+        height: 1,
+        texels: vec![[1.0; 4]],
+        directional: None,
+        shadowmask: None,
+    };
+    let lit = |name: &str, mesh: usize, y: f32| InstanceData {
+        name: name.into(),
+        meshes: vec![mesh],
+        world: Mat4::from_translation(Vec3::Y * y),
+        lightmap: Some(LightmapRef {
+            atlas: 0,
+            scale_offset: [1.0, 1.0, 0.0, 0.0],
+        }),
+    };
+    let mut floor = plane_mesh(1.0);
+    floor.material = Some(0);
+    let mut top = plane_mesh(0.5);
+    top.material = Some(1);
+    let scene = SceneData {
+        meshes: vec![floor, top],
+        materials: vec![
+            MaterialData {
+                base_color: Vec4::new(1.0, 0.0, 0.0, 1.0),
+                ..Default::default()
+            },
+            MaterialData {
+                base_color: Vec4::new(0.0, 1.0, 0.0, 1.0),
+                base_color_texture: Some(0),
+                alpha_cutoff: Some(0.5),
+                ..Default::default()
+            },
+        ],
+        images: vec![image(8, 8, |x, _| [1.0, 1.0, 1.0, if x < 4 { 0.0 } else { 1.0 }])],
+        lightmaps: vec![unit],
+        instances: vec![lit("floor", 0, 0.0), lit("top", 1, 0.3)],
+        cameras: vec![],
+        lights: vec![],
+        probes: None,
+        reflections: None,
+    };
+    let (w, h) = (128, 128);
+    // Looking down −Y, world +Z up in the image, so world −X is to its right.
+    let frame = FrameParams {
+        camera: Camera::look_at(Vec3::new(0.0, 2.0, 0.0), Vec3::ZERO, 0.9, 0.05, 10.0),
+        aspect: 1.0,
+        light: None,
+        exposure: 1.0,
+        directional: true,
+        punctual: Vec::new(),
+    };
+    let c = reference::render(&scene, &frame, w, h);
+    let g = Headless::new()
+        .unwrap()
+        .render(&scene, &frame, w, h, ISOTROPIC)
+        .unwrap();
+    assert_matches("masked-plane", &g, &c, w, h);
+    // The plane spans ±0.5 seen from 1.7 with a 0.9 rad field: about ±0.61 of
+    // the half-width, so pixels 20 % left and right of centre lie on its two
+    // halves (the cut-out x < 0 on the image's right); the image's corners see
+    // the floor only.
+    let at = |img: &[[f32; 4]], x: u32, y: u32| Vec3::from_slice(&img[(y * w + x) as usize][..3]);
+    for img in [&g, &c] {
+        let (solid, cut) = (at(img, w / 2 - w / 5, h / 2), at(img, w / 2 + w / 5, h / 2));
+        assert!(
+            (cut - Vec3::X).length() < 1e-3,
+            "the cut-out half shows the floor: {cut}"
+        );
+        assert!(
+            (solid - Vec3::Y).length() < 1e-3,
+            "the other half shows the plane: {solid}"
+        );
+        assert!((at(img, 2, 2) - Vec3::X).length() < 1e-3, "a corner shows the floor");
+    }
+}

@@ -1273,7 +1273,8 @@ fn draw_uniforms(
                     mat.metallic,
                     mat.roughness,
                     mat.metallic_roughness_texture.is_some() as u32 as f32,
-                    0.0,
+                    // MASK's cutoff; −1: every fragment is kept.
+                    mat.alpha_cutoff.map_or(-1.0, |c| c.max(0.0)),
                 ],
                 reflection: reflection.map_or_else(Default::default, |k| {
                     crate::reflection::ReflectionUniform::of(&probes_list[k])

@@ -120,7 +120,9 @@ pub fn render_with(scene: &SceneData, frame: &FrameParams, width: u32, height: u
     for y in 0..height {
         for x in 0..width {
             let d = cam.ray(x as f32 + 0.5, y as f32 + 0.5, width, height).as_dvec3();
-            let Some(hit) = closest_hit(tris.iter(), cam.position.as_dvec3(), d) else {
+            // The nearest hit the pass keeps: MASK's cut-out parts are discarded.
+            let kept = |h: &Hit| !cut_out(scene, &textures, h);
+            let Some(hit) = closest_hit(tris.iter(), cam.position.as_dvec3(), d, kept) else {
                 continue;
             };
             let depth = hit.0 * d.dot(cam.forward.as_dvec3());
@@ -167,11 +169,48 @@ fn visible(casters: &[&Tri], on: &Tri, p: DVec3, to_light: DVec3, r: f64) -> boo
         ng = -ng;
     }
     let o = p + ng * (1e-6 * (1.0 + p.abs().max_element()));
-    closest_hit(casters.iter().copied(), o, to_light).is_none_or(|h| h.0 >= r)
+    // The shadow map's caster pass draws depth only: every caster is solid.
+    closest_hit(casters.iter().copied(), o, to_light, |_| true).is_none_or(|h| h.0 >= r)
 }
 
-/// Closest hit (Möller–Trumbore in f64), both faces.
-fn closest_hit<'a>(tris: impl Iterator<Item = &'a Tri>, o: DVec3, d: DVec3) -> Option<Hit<'a>> {
+/// The material of triangle `t`'s mesh (the default where it has none).
+fn material_of<'a>(scene: &'a SceneData, t: &Tri, default: &'a MaterialData) -> &'a MaterialData {
+    scene.meshes[t.mesh]
+        .material
+        .and_then(|i| scene.materials.get(i))
+        .unwrap_or(default)
+}
+
+/// TEXCOORD_0 at barycentrics (`b1`, `b2`) of triangle `t`.
+fn uv0_at(scene: &SceneData, t: &Tri, b1: f64, b2: f64) -> Vec2 {
+    let m = &scene.meshes[t.mesh];
+    let w = [(1.0 - b1 - b2) as f32, b1 as f32, b2 as f32];
+    t.idx.iter().zip(w).map(|(&i, w)| m.uv0[i] * w).sum::<Vec2>()
+}
+
+/// Whether the pass discards the hit: a MASK material whose alpha there is
+/// below its cutoff.
+fn cut_out(scene: &SceneData, tex: &Textures, &(_, b1, b2, t, _): &Hit) -> bool {
+    let default = MaterialData::default();
+    let mat = material_of(scene, t, &default);
+    let Some(cutoff) = mat.alpha_cutoff else {
+        return false;
+    };
+    let texture = mat
+        .base_color_texture
+        .and_then(|i| tex.colour.get(i))
+        .and_then(Option::as_ref);
+    let a = mat.base_color.w * texture.map_or(1.0, |x| x.sample(uv0_at(scene, t, b1, b2)).w);
+    a < cutoff.max(0.0)
+}
+
+/// Closest hit (Möller–Trumbore in f64), both faces, among those `keep` accepts.
+fn closest_hit<'a>(
+    tris: impl Iterator<Item = &'a Tri>,
+    o: DVec3,
+    d: DVec3,
+    keep: impl Fn(&Hit<'a>) -> bool,
+) -> Option<Hit<'a>> {
     let mut best: Option<Hit> = None;
     for t in tris {
         let (e1, e2) = (t.p[1] - t.p[0], t.p[2] - t.p[0]);
@@ -188,7 +227,10 @@ fn closest_hit<'a>(tris: impl Iterator<Item = &'a Tri>, o: DVec3, d: DVec3) -> O
         if u < 0.0 || v < 0.0 || u + v > 1.0 || dist <= 0.0 || best.is_some_and(|b| dist >= b.0) {
             continue;
         }
-        best = Some((dist, u, v, t, det > 0.0));
+        let hit = (dist, u, v, t, det > 0.0);
+        if keep(&hit) {
+            best = Some(hit);
+        }
     }
     best
 }
@@ -206,10 +248,7 @@ fn shade(
     let default_material = MaterialData::default();
     let inst = &scene.instances[t.inst];
     let m = &scene.meshes[t.mesh];
-    let mat = m
-        .material
-        .and_then(|i| scene.materials.get(i))
-        .unwrap_or(&default_material);
+    let mat = material_of(scene, t, &default_material);
     // A mirroring node (det < 0) reverses the winding: its front faces are the
     // world-space back faces (glTF 2.0 §3.7.2.1).
     let mirror = glam::Mat3::from_mat4(inst.world).determinant() < 0.0;
@@ -220,7 +259,7 @@ fn shade(
     let w = [(1.0 - b1 - b2) as f32, b1 as f32, b2 as f32];
     let lerp2 = |a: &[Vec2]| t.idx.iter().zip(w).map(|(&i, w)| a[i] * w).sum::<Vec2>();
     let lerp3 = |a: &[Vec3]| t.idx.iter().zip(w).map(|(&i, w)| a[i] * w).sum::<Vec3>();
-    let (uv0, uv1) = (lerp2(&m.uv0), lerp2(&m.uv1));
+    let (uv0, uv1) = (uv0_at(scene, t, b1, b2), lerp2(&m.uv1));
     let nm = glam::Mat3::from_mat4(inst.world).inverse().transpose();
     let side = if front { 1.0 } else { -1.0 };
     let mut n = nm * lerp3(&m.normals) * side;

@@ -73,6 +73,10 @@ pub struct MaterialData {
     /// Multiplies `emissive` (sRGB-encoded like base colour).
     pub emissive_texture: Option<usize>,
     pub double_sided: bool,
+    /// glTF `alphaMode` MASK's `alphaCutoff`: fragments whose alpha (the
+    /// base colour's, factor × texture) is below it are discarded. None for
+    /// OPAQUE and BLEND, which the pass draws opaque.
+    pub alpha_cutoff: Option<f32>,
     /// glTF `metallicFactor` and perceptual `roughnessFactor`, times the
     /// `metallicRoughnessTexture` (B and G, linear); read where the scene has
     /// reflection probes.
@@ -91,6 +95,7 @@ impl Default for MaterialData {
             emissive: Vec3::ZERO,
             emissive_texture: None,
             double_sided: false,
+            alpha_cutoff: None,
             // glTF's default material.
             metallic: 1.0,
             roughness: 1.0,
@@ -672,6 +677,10 @@ impl SceneData {
                 emissive: m.emissive,
                 emissive_texture: m.emissive_texture.map(|t| t.texture),
                 double_sided: m.double_sided,
+                alpha_cutoff: match m.alpha_mode {
+                    kiln_scene::AlphaMode::Mask { cutoff } => Some(cutoff),
+                    _ => None,
+                },
                 metallic: m.metallic,
                 roughness: m.roughness,
                 metallic_roughness_texture: m.metallic_roughness_texture.map(|t| t.texture),

@@ -87,7 +87,8 @@ struct Draw {
     probe_grid: vec4<f32>,
     // Probes along x, y, z; w: 1 when this draw is lit by them.
     probe_counts: vec4<u32>,
-    // x: metallic, y: perceptual roughness; z: 1 with a metallic-roughness texture.
+    // x: metallic, y: perceptual roughness; z: 1 with a metallic-roughness texture;
+    // w: alphaMode MASK's cutoff (fragments of lower alpha are discarded), −1 for none.
     material: vec4<f32>,
     // The reflection probe: position (xyz) and MIP levels (w, 0: none); its
     // box's min (xyz) and whether it has one (w); its box's max (xyz).
@@ -492,6 +493,10 @@ fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) ve
     }
     n = normalize(n);
     let base = draw.base_color * textureSample(base_color_texture, material_sampler, in.uv0);
+    // glTF alphaMode MASK: the cut-out parts are not there.
+    if draw.material.w >= 0.0 && base.a < draw.material.w {
+        discard;
+    }
     var light = vec3<f32>(0.0);
     if PROBES && draw.probe_counts.w != 0u {
         light = probe_light(in.world, n);
