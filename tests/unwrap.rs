@@ -957,3 +957,73 @@ fn mtl_map_options_are_read_and_not_taken_for_the_file_name() {
     );
     assert_eq!(wraps("b"), (kiln_scene::Wrap::Repeat, kiln_scene::Wrap::Repeat));
 }
+
+#[test]
+fn mtl_normal_maps_are_read_and_height_maps_named() {
+    // `map_Bump -bm 0.5 n.png` with an RGB normal map (as Blender writes its
+    // normal maps): the material's tangent-space normal map, linear (not
+    // sRGB-decoded), scale 0.5, carried into the written glTF as its
+    // normalTexture. `norm` wins over `map_Bump`. A grey `bump` image is a
+    // height map: not read, and a warning says what to do with it.
+    let d = tempfile::tempdir().unwrap();
+    let normal = image::RgbImage::from_fn(4, 4, |x, y| image::Rgb([100 + x as u8 * 10, 128 + y as u8, 250]));
+    normal.save(d.path().join("n.png")).unwrap();
+    let other = image::RgbImage::from_pixel(2, 2, image::Rgb([128, 128, 255]));
+    other.save(d.path().join("flat.png")).unwrap();
+    let height = image::RgbImage::from_fn(4, 4, |x, _| image::Rgb([x as u8 * 60; 3]));
+    height.save(d.path().join("h.png")).unwrap();
+    std::fs::write(
+        d.path().join("quad.mtl"),
+        "newmtl a\nKd 1 1 1\nmap_Bump -bm 0.5 n.png\n\
+         newmtl b\nKd 1 1 1\nbump h.png\n\
+         newmtl c\nKd 1 1 1\nmap_Bump flat.png\nnorm n.png\n",
+    )
+    .unwrap();
+    std::fs::write(
+        d.path().join("quad.obj"),
+        "mtllib quad.mtl\nv 0 0 0\nv 1 0 0\nv 1 0 -1\nv 0 0 -1\nv 2 0 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvn 0 1 0\n\
+         usemtl a\nf 1/1/1 2/2/1 3/3/1\nusemtl b\nf 1/1/1 3/3/1 4/4/1\nusemtl c\nf 2/2/1 5/3/1 3/4/1\n",
+    )
+    .unwrap();
+    let obj = d.path().join("quad.obj");
+    let s = kiln_scene::load(&obj).unwrap();
+    let mat = |s: &kiln_scene::Scene, name: &str| s.materials.iter().find(|m| m.name == name).unwrap().clone();
+    let a = mat(&s, "a");
+    let t = &s.textures[a.normal_texture.expect("map_Bump's normal map").texture];
+    assert_eq!(a.normal_scale, 0.5);
+    // Texel (1, 2): (110, 130, 250) / 255, as stored.
+    let texel = t.texels[2 * 4 + 1];
+    assert!(
+        (texel.truncate() - Vec3::new(110.0, 130.0, 250.0) / 255.0).length() < 1e-6,
+        "{texel}"
+    );
+    assert!(
+        mat(&s, "b").normal_texture.is_none(),
+        "a height map is not a normal map"
+    );
+    assert!(
+        s.warnings
+            .iter()
+            .any(|w| w.contains("'b': map_Bump h.png is a height (bump) map")),
+        "{:?}",
+        s.warnings
+    );
+    let c = mat(&s, "c");
+    assert_eq!(
+        s.textures[c.normal_texture.unwrap().texture].name,
+        "n.png",
+        "norm over map_Bump"
+    );
+    // Written as glTF and read back: the same normal map and scale.
+    let out = d.path().join("out.gltf");
+    let o = kiln().arg("unwrap").arg(&obj).arg("--out").arg(&out).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    validate(&out);
+    let back = kiln_scene::load(&out).unwrap();
+    let a2 = mat(&back, "a");
+    assert_eq!(a2.normal_scale, 0.5);
+    assert_eq!(
+        back.textures[a2.normal_texture.expect("normalTexture").texture].texels,
+        t.texels
+    );
+}

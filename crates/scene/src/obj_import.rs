@@ -144,20 +144,23 @@ fn mtl_problem(bytes: &[u8]) -> Option<String> {
 struct MapStatement<'a> {
     file: &'a str,
     clamp: bool,
+    /// `-bm`: the bump multiplier (a normal map's strength).
+    bump: Option<f32>,
     ignored: Vec<String>,
 }
 
 /// Split an MTL map statement into its options and its file name (which may
 /// hold spaces), after the MTL specification (Wavefront, "MTL material
 /// format", Lewis 1995: "-options args filename"). Options that change
-/// nothing Kiln reads (`-blendu`, `-blendv`, `-bm`, `-boost`, `-texres`) are
-/// skipped quietly; `-clamp on` is applied; the rest (`-o`, `-s`, `-t`,
-/// `-mm`, `-cc on`, `-imfchan`, `-type`) are named in `ignored`.
+/// nothing Kiln reads (`-blendu`, `-blendv`, `-boost`, `-texres`) are
+/// skipped quietly; `-clamp on` and `-bm` are applied; the rest (`-o`, `-s`,
+/// `-t`, `-mm`, `-cc on`, `-imfchan`, `-type`) are named in `ignored`.
 fn map_statement(statement: &str) -> MapStatement<'_> {
     let mut rest = statement.trim();
     let mut out = MapStatement {
         file: rest,
         clamp: false,
+        bump: None,
         ignored: Vec::new(),
     };
     // The next whitespace-separated word, and the text after it.
@@ -194,14 +197,23 @@ fn map_statement(statement: &str) -> MapStatement<'_> {
         let on = args.first().is_some_and(|a| *a == "on");
         match opt {
             "-clamp" => out.clamp = on,
+            "-bm" => out.bump = args[0].parse().ok(),
             "-cc" if !on => {}
-            "-blendu" | "-blendv" | "-bm" | "-boost" | "-texres" => {}
+            "-blendu" | "-blendv" | "-boost" | "-texres" => {}
             _ => out.ignored.push(format!("{opt} {}", args.join(" "))),
         }
         rest = tail;
     }
     out.file = rest;
     out
+}
+
+/// Whether every texel's red, green and blue agree (to 8-bit rounding): a
+/// height map rather than a normal map, which is never grey.
+fn is_grey(t: &Texture) -> bool {
+    t.texels
+        .iter()
+        .all(|c| (c.x - c.y).abs() < 0.5 / 255.0 && (c.x - c.z).abs() < 0.5 / 255.0)
 }
 
 /// Kiln materials from MTL: Kd (and map_Kd, decoded once per file), Ke. A
@@ -215,7 +227,7 @@ fn materials(
     files: &mut Vec<crate::SourceFile>,
     warnings: &mut Vec<String>,
 ) -> Result<Vec<Material>, SceneError> {
-    let mut tex_cache: HashMap<(String, bool), Option<usize>> = HashMap::new();
+    let mut tex_cache: HashMap<(String, bool, bool), Option<usize>> = HashMap::new();
     mtl.iter()
         .map(|m| {
             let kd = m.diffuse.unwrap_or([0.8, 0.8, 0.8]);
@@ -229,11 +241,12 @@ fn materials(
                     message: format!("material '{}': {key} is not a finite 32-bit float", m.name),
                 });
             }
-            // A map's texture (sRGB colour), decoded once per file and wrap
-            // mode; one that cannot be read leaves its colour alone, with a
-            // warning. Its statement's options come first (MTL's `-clamp`,
-            // `-s`, …: see `map_statement`).
-            let mut texture = |key: &str, statement: &String| {
+            // A map's texture (sRGB colour, or linear for a normal map),
+            // decoded once per file, wrap mode and encoding; one that cannot
+            // be read leaves its material alone, with a warning. Its
+            // statement's options come first (MTL's `-clamp`, `-s`, …: see
+            // `map_statement`).
+            let mut texture = |key: &str, statement: &String, srgb: bool| {
                 let map = map_statement(statement);
                 if !map.ignored.is_empty() {
                     warnings.push(format!(
@@ -244,11 +257,11 @@ fn materials(
                 }
                 let t = map.file;
                 let wrap = if map.clamp { Wrap::ClampToEdge } else { Wrap::Repeat };
-                let idx = *tex_cache.entry((t.to_string(), map.clamp)).or_insert_with(|| {
+                let idx = *tex_cache.entry((t.to_string(), map.clamp, srgb)).or_insert_with(|| {
                     let p = base.join(t);
                     match crate::SourceFile::read(&p)
                         .map_err(|e| e.to_string())
-                        .and_then(|(b, source)| Ok((Texture::decode(t, &b, true)?, source)))
+                        .and_then(|(b, source)| Ok((Texture::decode(t, &b, srgb)?, source)))
                     {
                         Ok((mut tex, source)) => {
                             files.push(source);
@@ -257,21 +270,53 @@ fn materials(
                             Some(textures.len() - 1)
                         }
                         Err(e) => {
-                            let colour = &key[4..];
-                            warnings.push(format!(
-                                "material '{}': {key} {}: {e}; using {colour} alone",
-                                m.name,
-                                p.display()
-                            ));
+                            let instead = match key {
+                                "map_Kd" | "map_Ke" => format!("using {} alone", &key[4..]),
+                                _ => "no normal map".to_string(),
+                            };
+                            warnings.push(format!("material '{}': {key} {}: {e}; {instead}", m.name, p.display()));
                             None
                         }
                     }
                 });
-                idx.map(|texture| TextureRef { texture, tex_coord: 0 })
+                idx.map(|texture| (TextureRef { texture, tex_coord: 0 }, map.bump))
             };
-            let base_color_texture = m.diffuse_texture.as_ref().and_then(|t| texture("map_Kd", t));
+            let base_color_texture = m
+                .diffuse_texture
+                .as_ref()
+                .and_then(|t| texture("map_Kd", t, true))
+                .map(|t| t.0);
             // map_Ke scales Ke, which is 1 where a file gives the map alone.
-            let emissive_texture = m.unknown_param.get("map_Ke").and_then(|t| texture("map_Ke", t));
+            let emissive_texture = m
+                .unknown_param
+                .get("map_Ke")
+                .and_then(|t| texture("map_Ke", t, true))
+                .map(|t| t.0);
+            // A tangent-space normal map: `norm`, else `map_Bump` / `bump` where
+            // its image is one (they hold a height map in the original MTL
+            // format, a normal map from many exporters: Blender's writes its
+            // normal maps there). A grey image is a height map, not read.
+            let (normal_texture, normal_scale) = match m
+                .unknown_param
+                .get("norm")
+                .map(|t| ("norm", t))
+                .or(m.normal_texture.as_ref().map(|t| ("map_Bump", t)))
+            {
+                None => (None, 1.0),
+                Some((key, statement)) => match texture(key, statement, false) {
+                    Some((t, _)) if is_grey(&textures[t.texture]) => {
+                        warnings.push(format!(
+                            "material '{}': {key} {} is a height (bump) map, which is not read; \
+                             `kiln bake normal --height` makes a normal map of it",
+                            m.name, textures[t.texture].name
+                        ));
+                        (None, 1.0)
+                    }
+                    // `-bm` scales the map's X and Y, as glTF's normalTexture.scale.
+                    Some((t, bm)) => (Some(t), bm.filter(|b| b.is_finite()).unwrap_or(1.0)),
+                    None => (None, 1.0),
+                },
+            };
             let ke = match (m.emissive, &emissive_texture) {
                 (None, Some(_)) => [1.0; 3],
                 _ => ke,
@@ -293,8 +338,8 @@ fn materials(
                 base_color_texture,
                 emissive: Vec3::from_array(ke.map(clean)),
                 emissive_texture,
-                normal_texture: None,
-                normal_scale: 1.0,
+                normal_texture,
+                normal_scale,
                 // OBJ has no notion of face culling; treat its faces as single-sided
                 // like glTF's default so back faces mark texels invalid.
                 double_sided: false,
@@ -372,7 +417,10 @@ mod tests {
         assert_eq!(m("my wood.png").file, "my wood.png");
         // Skipped quietly, applied, and named.
         let a = m("-blendu off -bm 0.5 -clamp on wood.png");
-        assert_eq!((a.file, a.clamp, a.ignored.len()), ("wood.png", true, 0));
+        assert_eq!(
+            (a.file, a.clamp, a.bump, a.ignored.len()),
+            ("wood.png", true, Some(0.5), 0)
+        );
         let b = m("-s 2 2 -o 0.5 -mm 0 1 -imfchan l textures/my wood.png");
         assert_eq!(b.file, "textures/my wood.png");
         assert!(!b.clamp);

@@ -58,7 +58,15 @@ pub fn scene_gltf(low: &Scene, extras: &Extras, bin_uri: &str) -> Result<(Vec<u8
                 .emissive_texture
                 .filter(|_| src.emissive.max_element() > 0.0)
                 .and_then(|t| tex.embed(low, &mut w, t));
+            // The material's own normal map, unless a normal bake gives one.
+            let normal_texture = src
+                .normal_texture
+                .filter(|_| !tangent_space)
+                .and_then(|t| tex.embed_linear(low, &mut w, t));
             let (mut m, strength) = material(src, tangent_space);
+            if let Some(i) = normal_texture {
+                m["normalTexture"] = json!({"index": i, "scale": src.normal_scale});
+            }
             if let Some(i) = base_texture {
                 m["pbrMetallicRoughness"]["baseColorTexture"] = json!({"index": i});
             }
@@ -143,10 +151,19 @@ impl Textures {
     /// The glTF texture of scene texture `t`, its image embedded in `w` on
     /// first use; None where its bytes cannot be had.
     fn embed(&mut self, low: &Scene, w: &mut Buffers, t: kiln_scene::TextureRef) -> Option<usize> {
+        self.embed_as(low, w, t, true)
+    }
+
+    /// [`Self::embed`] for a texture of linear values (a normal map).
+    fn embed_linear(&mut self, low: &Scene, w: &mut Buffers, t: kiln_scene::TextureRef) -> Option<usize> {
+        self.embed_as(low, w, t, false)
+    }
+
+    fn embed_as(&mut self, low: &Scene, w: &mut Buffers, t: kiln_scene::TextureRef, srgb: bool) -> Option<usize> {
         if let Some(&i) = self.embedded.get(&t.texture) {
             return Some(i);
         }
-        let (bytes, mime) = image_bytes(low, t.texture)?;
+        let (bytes, mime) = image_bytes(low, t.texture, srgb)?;
         w.pad();
         w.views
             .push(json!({"buffer": 0, "byteOffset": w.bin.len(), "byteLength": bytes.len()}));
@@ -309,8 +326,9 @@ fn primitive(w: &mut Buffers, p: &Primitive, tg: Option<&Vec<[f32; 4]>>) -> Opti
 
 /// A texture's image as PNG or JPEG bytes and its MIME type: the file it was
 /// read from when that is a PNG or JPEG (exact), else the decoded texels
-/// re-encoded as an sRGB PNG (what Kiln baked with). None when neither works.
-fn image_bytes(scene: &Scene, texture: usize) -> Option<(Vec<u8>, &'static str)> {
+/// re-encoded as a PNG, sRGB-encoded where `srgb` (colour) and as they are
+/// otherwise (a normal map): what Kiln read. None when neither works.
+fn image_bytes(scene: &Scene, texture: usize, srgb: bool) -> Option<(Vec<u8>, &'static str)> {
     let t = scene.textures.get(texture)?;
     let dir = scene.path.parent().unwrap_or(std::path::Path::new("."));
     if let Ok(bytes) = std::fs::read(dir.join(&t.name)) {
@@ -321,7 +339,14 @@ fn image_bytes(scene: &Scene, texture: usize) -> Option<(Vec<u8>, &'static str)>
             return Some((bytes, "image/jpeg"));
         }
     }
-    let srgb = |v: f32| (kiln_scene::texture::linear_to_srgb(v) * 255.0).round() as u8;
+    let encode = |v: f32| {
+        if srgb {
+            kiln_scene::texture::linear_to_srgb(v)
+        } else {
+            v.clamp(0.0, 1.0)
+        }
+    };
+    let srgb = |v: f32| (encode(v) * 255.0).round() as u8;
     let rgba: Vec<u8> = t
         .texels
         .iter()
