@@ -870,3 +870,84 @@ fn a_masked_surface_is_cut_out_where_its_alpha_is_below_the_cutoff() {
         assert!((at(img, 2, 2) - Vec3::X).length() < 1e-3, "a corner shows the floor");
     }
 }
+
+#[test]
+fn a_masked_caster_casts_no_shadow_where_it_is_cut_out() {
+    // The half cut-out plane of the test above, 0.3 over a white floor, under
+    // a realtime sun along (1, −1, 0): each floor point's shadow ray rises to
+    // the plane 0.3 further along −x. No light map, so the floor shows the
+    // sun alone. Seen from straight above (world −X to the image's right):
+    // - floor x = −0.1, seen through the cut-out half, its ray to the sun
+    //   through the cut-out half too (at x = −0.4): lit;
+    // - floor x = −0.8, its ray past the plane: lit, the same;
+    // - floor x = 0.65, beside the plane, its ray through the solid half
+    //   (x = 0.35): in shadow.
+    // The GPU pass (its caster pass discards cut-out fragments) and the CPU
+    // reference agree.
+    let mut floor = plane_mesh(1.0);
+    floor.material = Some(0);
+    let mut top = plane_mesh(0.5);
+    top.material = Some(1);
+    let at = |name: &str, mesh: usize, y: f32| InstanceData {
+        name: name.into(),
+        meshes: vec![mesh],
+        world: Mat4::from_translation(Vec3::Y * y),
+        lightmap: None,
+    };
+    let scene = SceneData {
+        meshes: vec![floor, top],
+        materials: vec![
+            MaterialData {
+                base_color: Vec4::ONE,
+                ..Default::default()
+            },
+            MaterialData {
+                base_color: Vec4::new(0.0, 1.0, 0.0, 1.0),
+                base_color_texture: Some(0),
+                alpha_cutoff: Some(0.5),
+                double_sided: true,
+                ..Default::default()
+            },
+        ],
+        images: vec![image(8, 8, |x, _| [1.0, 1.0, 1.0, if x < 4 { 0.0 } else { 1.0 }])],
+        lightmaps: vec![],
+        instances: vec![at("floor", 0, 0.0), at("top", 1, 0.3)],
+        cameras: vec![],
+        lights: vec![],
+        probes: None,
+        reflections: None,
+    };
+    let (w, h) = (128, 128);
+    let frame = FrameParams {
+        camera: Camera::look_at(Vec3::new(0.0, 2.0, 0.0), Vec3::ZERO, 0.9, 0.05, 10.0),
+        aspect: 1.0,
+        light: Some(DirectionalLight::new(Vec3::new(1.0, -1.0, 0.0), Vec3::splat(3.0))),
+        exposure: 1.0,
+        directional: true,
+        punctual: Vec::new(),
+    };
+    let c = reference::render(&scene, &frame, w, h);
+    let g = Headless::new()
+        .unwrap()
+        .render(&scene, &frame, w, h, ISOTROPIC)
+        .unwrap();
+    assert_matches("masked-caster", &g, &c, w, h);
+    // Floor point x (z = 0) at depth 2: tan(0.45) · 2 = 0.966 per half image.
+    let px = |x: f32| ((w / 2) as f32 + (-x / 0.966) * (w / 2) as f32) as u32;
+    // E⊥ cos 45° / π on a white floor.
+    let lit = 3.0 * std::f32::consts::FRAC_1_SQRT_2 / std::f32::consts::PI;
+    for (name, img) in [("gpu", &g), ("cpu", &c)] {
+        let v = |x: f32| img[((h / 2) * w + px(x)) as usize][0];
+        assert!(
+            (v(-0.1) - lit).abs() < 0.01 * lit,
+            "{name}: through the cut-out: {} vs {lit}",
+            v(-0.1)
+        );
+        assert!(
+            (v(-0.8) - lit).abs() < 0.01 * lit,
+            "{name}: beside the plane: {} vs {lit}",
+            v(-0.8)
+        );
+        assert!(v(0.65) < 0.01 * lit, "{name}: in the solid half's shadow: {}", v(0.65));
+    }
+}

@@ -505,7 +505,7 @@ impl Renderer {
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let shadow = ShadowMap::new(device, &shader, &draw_layout, shadows);
+        let shadow = ShadowMap::new(device, &shader, &draw_layout, &material_layout, shadows);
         let frame_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("kiln frame bind group"),
             layout: &frame_layout,
@@ -656,6 +656,13 @@ impl Renderer {
                         continue;
                     }
                     let m = &scene.meshes[d.mesh];
+                    // A MASK material casts only where it is there.
+                    if d.masked {
+                        pass.set_pipeline(&self.shadow.masked_pipeline);
+                        pass.set_bind_group(2, &scene.materials[d.material], &[]);
+                    } else {
+                        pass.set_pipeline(&self.shadow.pipeline);
+                    }
                     pass.set_bind_group(1, &scene.draw_group, &[d.uniform_offset]);
                     pass.set_vertex_buffer(0, m.vertices.slice(..));
                     pass.set_index_buffer(m.indices.slice(..), wgpu::IndexFormat::Uint32);
@@ -715,6 +722,8 @@ struct GpuDraw {
     double_sided: bool,
     /// Drawn by a mirroring node: its front faces are clockwise on screen.
     mirrored: bool,
+    /// Its material is glTF MASK: the shadow pass tests its alpha.
+    masked: bool,
 }
 
 /// A scene on the GPU: vertex and index buffers, textures with MIP chains, light
@@ -1295,6 +1304,7 @@ fn draw_uniforms(
                 uniform: u,
                 double_sided: mat.double_sided,
                 mirrored,
+                masked: mat.alpha_cutoff.is_some(),
             });
         }
     }

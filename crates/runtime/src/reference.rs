@@ -131,7 +131,7 @@ pub fn render_with(scene: &SceneData, frame: &FrameParams, width: u32, height: u
             }
             let p = cam.position.as_dvec3() + d * hit.0;
             if let Some(c) = shade(scene, frame, &textures, hit, &|l, r| {
-                visible(&shadow_tris, hit.3, p, l, r)
+                visible(&shadow_tris, hit.3, p, l, r, kept)
             }) {
                 out[(y * width + x) as usize] = [c.x, c.y, c.z, 1.0];
             }
@@ -161,16 +161,23 @@ fn world_triangles(scene: &SceneData) -> Vec<Tri> {
 
 /// Whether the point `p` on triangle `on` sees a light in direction `to_light`
 /// at distance `r` (infinite for a distant light) past every triangle of
-/// `casters`: a ray from `p`, lifted off its triangle's plane towards the light
-/// by a relative 1e-6 (rounding, not a bias).
-fn visible(casters: &[&Tri], on: &Tri, p: DVec3, to_light: DVec3, r: f64) -> bool {
+/// `casters` where `kept` says it is there: a ray from `p`, lifted off its
+/// triangle's plane towards the light by a relative 1e-6 (rounding, not a bias).
+fn visible<'a>(
+    casters: &[&'a Tri],
+    on: &Tri,
+    p: DVec3,
+    to_light: DVec3,
+    r: f64,
+    kept: impl Fn(&Hit<'a>) -> bool,
+) -> bool {
     let mut ng = (on.p[1] - on.p[0]).cross(on.p[2] - on.p[0]).normalize_or_zero();
     if ng.dot(to_light) < 0.0 {
         ng = -ng;
     }
     let o = p + ng * (1e-6 * (1.0 + p.abs().max_element()));
-    // The shadow map's caster pass draws depth only: every caster is solid.
-    closest_hit(casters.iter().copied(), o, to_light, |_| true).is_none_or(|h| h.0 >= r)
+    // A MASK caster's cut-out parts cast nothing, as in the caster pass.
+    closest_hit(casters.iter().copied(), o, to_light, kept).is_none_or(|h| h.0 >= r)
 }
 
 /// The material of triangle `t`'s mesh (the default where it has none).

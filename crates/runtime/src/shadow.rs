@@ -253,6 +253,9 @@ pub(crate) struct ShadowMap {
     /// The same comparison at one texel (nearest), for the receiver-plane taps.
     pub point_sampler: wgpu::Sampler,
     pub pipeline: wgpu::RenderPipeline,
+    /// The same for glTF MASK casters: their fragments of alpha below the
+    /// cutoff are discarded (the material's bind group at group 2).
+    pub masked_pipeline: wgpu::RenderPipeline,
     /// Each cascade's view-projection at a stride of `stride` bytes.
     pub cascade_buffer: wgpu::Buffer,
     pub cascade_group: wgpu::BindGroup,
@@ -264,6 +267,7 @@ impl ShadowMap {
         device: &wgpu::Device,
         shader: &wgpu::ShaderModule,
         draw_layout: &wgpu::BindGroupLayout,
+        material_layout: &wgpu::BindGroupLayout,
         settings: ShadowSettings,
     ) -> ShadowMap {
         let settings = settings.clamped();
@@ -327,8 +331,10 @@ impl ShadowMap {
                 }),
             }],
         });
-        let pipeline = caster_pipeline(device, shader, &[&cascade_layout, draw_layout]);
+        let pipeline = caster_pipeline(device, shader, &[&cascade_layout, draw_layout], None);
+        let masked_pipeline = caster_pipeline(device, shader, &[&cascade_layout, draw_layout], Some(material_layout));
         ShadowMap {
+            masked_pipeline,
             settings,
             layers,
             array,
@@ -407,29 +413,49 @@ fn depth_layers(
     (layers, array)
 }
 
-/// The depth-only pipeline that draws casters from the light (both faces).
+/// The depth-only pipeline that draws casters from the light (both faces);
+/// with a material layout, the one for MASK casters, which reads their
+/// TEXCOORD_0 and alpha and discards what is cut out.
 fn caster_pipeline(
     device: &wgpu::Device,
     shader: &wgpu::ShaderModule,
     layouts: &[&wgpu::BindGroupLayout; 2],
+    material: Option<&wgpu::BindGroupLayout>,
 ) -> wgpu::RenderPipeline {
     let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
         label: Some("kiln shadow pipeline layout"),
-        bind_group_layouts: &[Some(layouts[0]), Some(layouts[1])],
+        bind_group_layouts: &[Some(layouts[0]), Some(layouts[1]), material],
         ..Default::default()
     });
-    let attributes = wgpu::vertex_attr_array![0 => Float32x3];
+    // Position, and for MASK casters TEXCOORD_0 (after the normal and the
+    // tangent: `gpu::VERTEX_STRIDE`'s layout).
+    let position = wgpu::VertexAttribute {
+        format: wgpu::VertexFormat::Float32x3,
+        offset: 0,
+        shader_location: 0,
+    };
+    let uv0 = wgpu::VertexAttribute {
+        format: wgpu::VertexFormat::Float32x2,
+        offset: 40,
+        shader_location: 3,
+    };
+    let masked = material.is_some();
+    let attributes: &[wgpu::VertexAttribute] = if masked { &[position, uv0] } else { &[position] };
     device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-        label: Some("kiln shadow caster pipeline"),
+        label: Some(if masked {
+            "kiln shadow caster pipeline (alpha mask)"
+        } else {
+            "kiln shadow caster pipeline"
+        }),
         layout: Some(&layout),
         vertex: wgpu::VertexState {
             module: shader,
-            entry_point: Some("vs_shadow"),
+            entry_point: Some(if masked { "vs_shadow_masked" } else { "vs_shadow" }),
             compilation_options: Default::default(),
             buffers: &[Some(wgpu::VertexBufferLayout {
                 array_stride: crate::gpu::VERTEX_STRIDE,
                 step_mode: wgpu::VertexStepMode::Vertex,
-                attributes: &attributes,
+                attributes,
             })],
         },
         // Both faces cast: thin and open meshes shadow from either side.
@@ -446,7 +472,14 @@ fn caster_pipeline(
             bias: Default::default(),
         }),
         multisample: Default::default(),
-        fragment: None,
+        // Depth only: no colour target; MASK casters run a fragment stage
+        // for its discard.
+        fragment: masked.then_some(wgpu::FragmentState {
+            module: shader,
+            entry_point: Some("fs_shadow_masked"),
+            compilation_options: Default::default(),
+            targets: &[],
+        }),
         multiview_mask: None,
         cache: None,
     })

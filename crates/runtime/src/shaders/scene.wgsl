@@ -167,6 +167,28 @@ fn vs_shadow(@location(0) position: vec3<f32>) -> @builtin(position) vec4<f32> {
     return caster_view_proj * draw.model * vec4<f32>(position, 1.0);
 }
 
+// The caster pass of a glTF MASK material: its cut-out fragments cast nothing.
+struct MaskedCaster {
+    @builtin(position) clip: vec4<f32>,
+    @location(0) uv0: vec2<f32>,
+};
+
+@vertex
+fn vs_shadow_masked(@location(0) position: vec3<f32>, @location(3) uv0: vec2<f32>) -> MaskedCaster {
+    var out: MaskedCaster;
+    out.clip = caster_view_proj * draw.model * vec4<f32>(position, 1.0);
+    out.uv0 = uv0;
+    return out;
+}
+
+@fragment
+fn fs_shadow_masked(in: MaskedCaster) {
+    let alpha = draw.base_color.a * textureSample(base_color_texture, material_sampler, in.uv0).a;
+    if alpha < draw.material.w {
+        discard;
+    }
+}
+
 // Visibility (0..1) of the realtime light at world point p on a triangle of
 // unit normal ng (its geometric normal, facing the viewer's side): the cascade
 // holding p's view depth, then PCF with receiver-plane depth: the 4×4 texels
