@@ -787,13 +787,11 @@ fn a_mirrored_instance_shades_like_its_unmirrored_twin() {
     }
 }
 
-#[test]
-fn a_masked_surface_is_cut_out_where_its_alpha_is_below_the_cutoff() {
-    // A green plane (glTF MASK, cutoff 0.5) 0.3 above a red floor, both lit by
-    // a light map of exactly 1, seen from straight above. The green plane's
-    // 8×8 texture has alpha 0 on its half at x < 4 (world x < 0) and 1 on the
-    // other: there the floor shows through (red), elsewhere the plane (green);
-    // the GPU pass and the CPU reference agree.
+/// A green plane of half-size 0.5 (glTF MASK, cutoff 0.5) 0.3 above a floor
+/// of half-size 1 and colour `floor`. The plane's 8×8 texture has alpha 0 on
+/// its half at x < 4 (world x < 0) and 1 on the other. `lit`: both lit by a
+/// light map of exactly 1, so each shows its base colour; else no light map.
+fn half_cut_plane_over_floor(floor: Vec4, lit: bool) -> SceneData {
     let unit = Lightmap {
         width: 1,
         height: 1,
@@ -801,61 +799,76 @@ fn a_masked_surface_is_cut_out_where_its_alpha_is_below_the_cutoff() {
         directional: None,
         shadowmask: None,
     };
-    let lit = |name: &str, mesh: usize, y: f32| InstanceData {
+    let at = |name: &str, mesh: usize, y: f32| InstanceData {
         name: name.into(),
         meshes: vec![mesh],
         world: Mat4::from_translation(Vec3::Y * y),
-        lightmap: Some(LightmapRef {
+        lightmap: lit.then_some(LightmapRef {
             atlas: 0,
             scale_offset: [1.0, 1.0, 0.0, 0.0],
         }),
     };
-    let mut floor = plane_mesh(1.0);
-    floor.material = Some(0);
+    let mut bottom = plane_mesh(1.0);
+    bottom.material = Some(0);
     let mut top = plane_mesh(0.5);
     top.material = Some(1);
-    let scene = SceneData {
-        meshes: vec![floor, top],
+    SceneData {
+        meshes: vec![bottom, top],
         materials: vec![
             MaterialData {
-                base_color: Vec4::new(1.0, 0.0, 0.0, 1.0),
+                base_color: floor,
                 ..Default::default()
             },
             MaterialData {
                 base_color: Vec4::new(0.0, 1.0, 0.0, 1.0),
                 base_color_texture: Some(0),
                 alpha_cutoff: Some(0.5),
+                double_sided: true,
                 ..Default::default()
             },
         ],
         images: vec![image(8, 8, |x, _| [1.0, 1.0, 1.0, if x < 4 { 0.0 } else { 1.0 }])],
-        lightmaps: vec![unit],
-        instances: vec![lit("floor", 0, 0.0), lit("top", 1, 0.3)],
+        lightmaps: if lit { vec![unit] } else { vec![] },
+        instances: vec![at("floor", 0, 0.0), at("top", 1, 0.3)],
         cameras: vec![],
         lights: vec![],
         probes: None,
         reflections: None,
-    };
-    let (w, h) = (128, 128);
-    // Looking down −Y, world +Z up in the image, so world −X is to its right.
-    let frame = FrameParams {
+    }
+}
+
+/// Seen from (0, 2, 0) straight down, square: world +Z is up in the image and
+/// world −X to its right; a floor point's x at depth 2 is 0.966 (tan 0.45 · 2)
+/// per half image.
+fn from_above(light: Option<DirectionalLight>) -> FrameParams {
+    FrameParams {
         camera: Camera::look_at(Vec3::new(0.0, 2.0, 0.0), Vec3::ZERO, 0.9, 0.05, 10.0),
         aspect: 1.0,
-        light: None,
+        light,
         exposure: 1.0,
         directional: true,
         punctual: Vec::new(),
-    };
+    }
+}
+
+#[test]
+fn a_masked_surface_is_cut_out_where_its_alpha_is_below_the_cutoff() {
+    // The half cut-out plane over a red floor, both showing their base colour,
+    // seen from straight above: through the cut-out half the floor shows
+    // (red), elsewhere the plane (green); the GPU pass and the CPU reference
+    // agree.
+    let scene = half_cut_plane_over_floor(Vec4::new(1.0, 0.0, 0.0, 1.0), true);
+    let (w, h) = (128, 128);
+    let frame = from_above(None);
     let c = reference::render(&scene, &frame, w, h);
     let g = Headless::new()
         .unwrap()
         .render(&scene, &frame, w, h, ISOTROPIC)
         .unwrap();
     assert_matches("masked-plane", &g, &c, w, h);
-    // The plane spans ±0.5 seen from 1.7 with a 0.9 rad field: about ±0.61 of
-    // the half-width, so pixels 20 % left and right of centre lie on its two
-    // halves (the cut-out x < 0 on the image's right); the image's corners see
-    // the floor only.
+    // The plane spans ±0.5 seen from 1.7: about ±0.61 of the half-width, so
+    // pixels 20 % left and right of centre lie on its two halves (the cut-out
+    // x < 0 on the image's right); the image's corners see the floor only.
     let at = |img: &[[f32; 4]], x: u32, y: u32| Vec3::from_slice(&img[(y * w + x) as usize][..3]);
     for img in [&g, &c] {
         let (solid, cut) = (at(img, w / 2 - w / 5, h / 2), at(img, w / 2 + w / 5, h / 2));
@@ -873,10 +886,9 @@ fn a_masked_surface_is_cut_out_where_its_alpha_is_below_the_cutoff() {
 
 #[test]
 fn a_masked_caster_casts_no_shadow_where_it_is_cut_out() {
-    // The half cut-out plane of the test above, 0.3 over a white floor, under
-    // a realtime sun along (1, −1, 0): each floor point's shadow ray rises to
-    // the plane 0.3 further along −x. No light map, so the floor shows the
-    // sun alone. Seen from straight above (world −X to the image's right):
+    // The half cut-out plane over a white floor, no light map, under a
+    // realtime sun along (1, −1, 0): each floor point's shadow ray rises to
+    // the plane 0.3 further along −x. Seen from straight above:
     // - floor x = −0.1, seen through the cut-out half, its ray to the sun
     //   through the cut-out half too (at x = −0.4): lit;
     // - floor x = −0.8, its ray past the plane: lit, the same;
@@ -884,55 +896,15 @@ fn a_masked_caster_casts_no_shadow_where_it_is_cut_out() {
     //   (x = 0.35): in shadow.
     // The GPU pass (its caster pass discards cut-out fragments) and the CPU
     // reference agree.
-    let mut floor = plane_mesh(1.0);
-    floor.material = Some(0);
-    let mut top = plane_mesh(0.5);
-    top.material = Some(1);
-    let at = |name: &str, mesh: usize, y: f32| InstanceData {
-        name: name.into(),
-        meshes: vec![mesh],
-        world: Mat4::from_translation(Vec3::Y * y),
-        lightmap: None,
-    };
-    let scene = SceneData {
-        meshes: vec![floor, top],
-        materials: vec![
-            MaterialData {
-                base_color: Vec4::ONE,
-                ..Default::default()
-            },
-            MaterialData {
-                base_color: Vec4::new(0.0, 1.0, 0.0, 1.0),
-                base_color_texture: Some(0),
-                alpha_cutoff: Some(0.5),
-                double_sided: true,
-                ..Default::default()
-            },
-        ],
-        images: vec![image(8, 8, |x, _| [1.0, 1.0, 1.0, if x < 4 { 0.0 } else { 1.0 }])],
-        lightmaps: vec![],
-        instances: vec![at("floor", 0, 0.0), at("top", 1, 0.3)],
-        cameras: vec![],
-        lights: vec![],
-        probes: None,
-        reflections: None,
-    };
+    let scene = half_cut_plane_over_floor(Vec4::ONE, false);
     let (w, h) = (128, 128);
-    let frame = FrameParams {
-        camera: Camera::look_at(Vec3::new(0.0, 2.0, 0.0), Vec3::ZERO, 0.9, 0.05, 10.0),
-        aspect: 1.0,
-        light: Some(DirectionalLight::new(Vec3::new(1.0, -1.0, 0.0), Vec3::splat(3.0))),
-        exposure: 1.0,
-        directional: true,
-        punctual: Vec::new(),
-    };
+    let frame = from_above(Some(DirectionalLight::new(Vec3::new(1.0, -1.0, 0.0), Vec3::splat(3.0))));
     let c = reference::render(&scene, &frame, w, h);
     let g = Headless::new()
         .unwrap()
         .render(&scene, &frame, w, h, ISOTROPIC)
         .unwrap();
     assert_matches("masked-caster", &g, &c, w, h);
-    // Floor point x (z = 0) at depth 2: tan(0.45) · 2 = 0.966 per half image.
     let px = |x: f32| ((w / 2) as f32 + (-x / 0.966) * (w / 2) as f32) as u32;
     // E⊥ cos 45° / π on a white floor.
     let lit = 3.0 * std::f32::consts::FRAC_1_SQRT_2 / std::f32::consts::PI;
