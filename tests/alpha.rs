@@ -136,13 +136,12 @@ fn a_cut_out_or_translucent_occluder_lets_the_sky_through_by_its_coverage() {
     // default 0.5; at 0.1, `checker_coverage`); BLEND of alpha 0.75, 0.75
     // (each ray meets it there with that probability). The unbiased mode at
     // the texel's point (`--footprint off`), 1024 paths. Each path sees the
-    // sky or not, so at E/π ≈ 0.6 independent draws leave σ ≈
-    // √(0.6 · 0.4 / 1024) / 0.6 ≈ 2.6 % per texel (BLEND's draws are
-    // independent; the Sobol points stratify an edge or a checker, which read
-    // less: worst texels measured 1.6 % opaque, 4.8–5.7 % masked, 6.4 %
-    // BLEND). So every texel holds to 10 % (4σ), and the mean of the floor's
-    // 361 texels to 0.5 % (σ about 0.14 %; measured within 0.2 % in every
-    // case). The checker's cells are
+    // sky or not, so at E/π ≈ 0.6 independent draws would leave σ ≈
+    // √(0.6 · 0.4 / 1024) / 0.6 ≈ 2.6 % per texel; the Sobol points stratify
+    // the directions, and the measured spread is 0.6 % opaque, 1.6–1.7 %
+    // masked and BLEND (worst texels 1.6 %, 4.8–5.7 %, 6.4 %). So every texel
+    // holds to 10 % (about 6σ), and the mean of the floor's 361 texels to
+    // 0.5 % (σ of the mean about 0.1 %; measured within 0.2 % in every case). The checker's cells are
     // 6 cm seen from 1 m: their pattern moves the answer by far less.
     let dir = tempfile::tempdir().unwrap();
     let cases: [(&str, kiln_fixtures::Material, f64); 5] = [
@@ -199,8 +198,10 @@ fn a_cut_out_emitter_emits_only_where_it_is_there() {
     // radiance 1 does: E/π = 1 · F. Light sampling picks points over the whole
     // square, BSDF rays find only its covered half; if light sampling did not
     // weigh its points by coverage, the two would disagree and their MIS sum
-    // would read between 1× and 2×. The unbiased mode at points, direct light
-    // only, 1024 paths: mean within 1 %, every texel within 8 %.
+    // would read between 1× and 2× (1.68× when tried). The unbiased mode at
+    // points, direct light only, 1024 paths: the texels spread by σ = 2.5 %
+    // (worst 6.8 %), so the mean of the 361 holds to 1 % (measured 1.0004)
+    // and every texel to 12 % (about 5σ).
     let dir = tempfile::tempdir().unwrap();
     let lamp = material("lamp", [2.0; 3], 1.0, Some(checker()), Some(("MASK", None)));
     let s = floor_under(lamp);
@@ -212,7 +213,7 @@ fn a_cut_out_emitter_emits_only_where_it_is_there() {
     );
     let (mean, worst) = floor_ratios(&s, &bake, |p| view_factor(p.x, p.z, A, H));
     assert!((mean - 1.0).abs() < 0.01, "floor mean {mean:.4}× the answer");
-    assert!(worst < 0.08, "a texel off by {worst:.4}");
+    assert!(worst < 0.12, "a texel off by {worst:.4}");
 }
 
 #[test]
