@@ -216,6 +216,92 @@ fn is_grey(t: &Texture) -> bool {
         .all(|c| (c.x - c.y).abs() < 0.5 / 255.0 && (c.x - c.z).abs() < 0.5 / 255.0)
 }
 
+/// Loads an MTL material's texture maps: each decoded once per file, wrap
+/// mode and encoding (`cache`: the index into `textures`, None where it could
+/// not be read), its source file recorded, its problems warned about.
+struct Maps<'a> {
+    material: &'a str,
+    base: &'a Path,
+    cache: &'a mut HashMap<(String, bool, bool), Option<usize>>,
+    textures: &'a mut Vec<Texture>,
+    files: &'a mut Vec<crate::SourceFile>,
+    warnings: &'a mut Vec<String>,
+}
+
+impl Maps<'_> {
+    /// The texture of map statement `statement` under `key` (sRGB colour, or
+    /// linear for a normal map) and its `-bm`. The statement's options come
+    /// first (MTL's `-clamp`, `-s`, …: see [`map_statement`]). A file that
+    /// cannot be read leaves the material without the map, with a warning.
+    fn load(&mut self, key: &str, statement: &str, srgb: bool) -> Option<(TextureRef, Option<f32>)> {
+        let map = map_statement(statement);
+        if !map.ignored.is_empty() {
+            self.warnings.push(format!(
+                "material '{}': {key} options {} are not applied",
+                self.material,
+                map.ignored.join(", ")
+            ));
+        }
+        let t = map.file;
+        let wrap = if map.clamp { Wrap::ClampToEdge } else { Wrap::Repeat };
+        let idx = *self.cache.entry((t.to_string(), map.clamp, srgb)).or_insert_with(|| {
+            let p = self.base.join(t);
+            match crate::SourceFile::read(&p)
+                .map_err(|e| e.to_string())
+                .and_then(|(b, source)| Ok((Texture::decode(t, &b, srgb)?, source)))
+            {
+                Ok((mut tex, source)) => {
+                    self.files.push(source);
+                    (tex.wrap_s, tex.wrap_t) = (wrap, wrap);
+                    self.textures.push(tex);
+                    Some(self.textures.len() - 1)
+                }
+                Err(e) => {
+                    let instead = match key {
+                        "map_Kd" | "map_Ke" => format!("using {} alone", &key[4..]),
+                        _ => "no normal map".to_string(),
+                    };
+                    self.warnings.push(format!(
+                        "material '{}': {key} {}: {e}; {instead}",
+                        self.material,
+                        p.display()
+                    ));
+                    None
+                }
+            }
+        });
+        idx.map(|texture| (TextureRef { texture, tex_coord: 0 }, map.bump))
+    }
+
+    /// The material's tangent-space normal map and its scale: `norm`, else
+    /// `map_Bump` / `bump` where its image is one (they hold a height map in
+    /// the original MTL format, a normal map from many exporters: Blender's
+    /// writes its normal maps there). A grey image is a height map, not read.
+    fn normal_map(&mut self, m: &tobj::Material) -> (Option<TextureRef>, f32) {
+        let Some((key, statement)) = m
+            .unknown_param
+            .get("norm")
+            .map(|t| ("norm", t))
+            .or(m.normal_texture.as_ref().map(|t| ("map_Bump", t)))
+        else {
+            return (None, 1.0);
+        };
+        match self.load(key, statement, false) {
+            Some((t, _)) if is_grey(&self.textures[t.texture]) => {
+                self.warnings.push(format!(
+                    "material '{}': {key} {} is a height (bump) map, which is not read; \
+                     `kiln bake normal --height` makes a normal map of it",
+                    self.material, self.textures[t.texture].name
+                ));
+                (None, 1.0)
+            }
+            // `-bm` scales the map's X and Y, as glTF's normalTexture.scale.
+            Some((t, bm)) => (Some(t), bm.filter(|b| b.is_finite()).unwrap_or(1.0)),
+            None => (None, 1.0),
+        }
+    }
+}
+
 /// Kiln materials from MTL: Kd (and map_Kd, decoded once per file), Ke. A
 /// colour that does not fit an f32 (`Kd 1e39 …`) is an error naming the
 /// material; negative colours are held at 0.
@@ -241,82 +327,26 @@ fn materials(
                     message: format!("material '{}': {key} is not a finite 32-bit float", m.name),
                 });
             }
-            // A map's texture (sRGB colour, or linear for a normal map),
-            // decoded once per file, wrap mode and encoding; one that cannot
-            // be read leaves its material alone, with a warning. Its
-            // statement's options come first (MTL's `-clamp`, `-s`, …: see
-            // `map_statement`).
-            let mut texture = |key: &str, statement: &String, srgb: bool| {
-                let map = map_statement(statement);
-                if !map.ignored.is_empty() {
-                    warnings.push(format!(
-                        "material '{}': {key} options {} are not applied",
-                        m.name,
-                        map.ignored.join(", ")
-                    ));
-                }
-                let t = map.file;
-                let wrap = if map.clamp { Wrap::ClampToEdge } else { Wrap::Repeat };
-                let idx = *tex_cache.entry((t.to_string(), map.clamp, srgb)).or_insert_with(|| {
-                    let p = base.join(t);
-                    match crate::SourceFile::read(&p)
-                        .map_err(|e| e.to_string())
-                        .and_then(|(b, source)| Ok((Texture::decode(t, &b, srgb)?, source)))
-                    {
-                        Ok((mut tex, source)) => {
-                            files.push(source);
-                            (tex.wrap_s, tex.wrap_t) = (wrap, wrap);
-                            textures.push(tex);
-                            Some(textures.len() - 1)
-                        }
-                        Err(e) => {
-                            let instead = match key {
-                                "map_Kd" | "map_Ke" => format!("using {} alone", &key[4..]),
-                                _ => "no normal map".to_string(),
-                            };
-                            warnings.push(format!("material '{}': {key} {}: {e}; {instead}", m.name, p.display()));
-                            None
-                        }
-                    }
-                });
-                idx.map(|texture| (TextureRef { texture, tex_coord: 0 }, map.bump))
+            let mut maps = Maps {
+                material: &m.name,
+                base,
+                cache: &mut tex_cache,
+                textures: &mut *textures,
+                files: &mut *files,
+                warnings: &mut *warnings,
             };
             let base_color_texture = m
                 .diffuse_texture
                 .as_ref()
-                .and_then(|t| texture("map_Kd", t, true))
+                .and_then(|t| maps.load("map_Kd", t, true))
                 .map(|t| t.0);
             // map_Ke scales Ke, which is 1 where a file gives the map alone.
             let emissive_texture = m
                 .unknown_param
                 .get("map_Ke")
-                .and_then(|t| texture("map_Ke", t, true))
+                .and_then(|t| maps.load("map_Ke", t, true))
                 .map(|t| t.0);
-            // A tangent-space normal map: `norm`, else `map_Bump` / `bump` where
-            // its image is one (they hold a height map in the original MTL
-            // format, a normal map from many exporters: Blender's writes its
-            // normal maps there). A grey image is a height map, not read.
-            let (normal_texture, normal_scale) = match m
-                .unknown_param
-                .get("norm")
-                .map(|t| ("norm", t))
-                .or(m.normal_texture.as_ref().map(|t| ("map_Bump", t)))
-            {
-                None => (None, 1.0),
-                Some((key, statement)) => match texture(key, statement, false) {
-                    Some((t, _)) if is_grey(&textures[t.texture]) => {
-                        warnings.push(format!(
-                            "material '{}': {key} {} is a height (bump) map, which is not read; \
-                             `kiln bake normal --height` makes a normal map of it",
-                            m.name, textures[t.texture].name
-                        ));
-                        (None, 1.0)
-                    }
-                    // `-bm` scales the map's X and Y, as glTF's normalTexture.scale.
-                    Some((t, bm)) => (Some(t), bm.filter(|b| b.is_finite()).unwrap_or(1.0)),
-                    None => (None, 1.0),
-                },
-            };
+            let (normal_texture, normal_scale) = maps.normal_map(m);
             let ke = match (m.emissive, &emissive_texture) {
                 (None, Some(_)) => [1.0; 3],
                 _ => ke,
