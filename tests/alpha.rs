@@ -281,7 +281,7 @@ fn alpha_modes_are_read_from_gltf_and_mtl_and_carried_into_the_output() {
     assert_eq!(mode("blend"), kiln_scene::AlphaMode::Blend);
     assert_eq!(mode("mask-default"), kiln_scene::AlphaMode::Mask { cutoff: 0.5 });
     // MTL: a dissolve d below 1 is BLEND with alpha d; d 1 is opaque; a
-    // dissolve map is not read, and says so.
+    // dissolve map that cannot be read leaves d alone, and says so.
     std::fs::write(
         dir.path().join("quad.mtl"),
         "newmtl veil\nKd 1 1 1\nd 0.25\nmap_d mask.png\nnewmtl solid\nKd 1 1 1\nd 1\n",
@@ -306,7 +306,10 @@ fn alpha_modes_are_read_from_gltf_and_mtl_and_carried_into_the_output() {
         (kiln_scene::AlphaMode::Opaque, 1.0)
     );
     assert!(
-        before.warnings.iter().any(|w| w.contains("map_d mask.png is not read")),
+        before
+            .warnings
+            .iter()
+            .any(|w| w.contains("map_d") && w.contains("mask.png") && w.ends_with("using d alone")),
         "{:?}",
         before.warnings
     );
@@ -321,4 +324,131 @@ fn alpha_modes_are_read_from_gltf_and_mtl_and_carried_into_the_output() {
         (veil.alpha_mode, veil.base_color.w),
         (kiln_scene::AlphaMode::Blend, 0.25)
     );
+}
+
+/// A grey PNG of `w` × `h` texels, `v(x, y)` each.
+fn grey_png(w: u32, h: u32, v: impl Fn(u32, u32) -> u8) -> Vec<u8> {
+    let img = image::GrayImage::from_fn(w, h, |x, y| image::Luma([v(x, y)]));
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut bytes, image::ImageFormat::Png).unwrap();
+    bytes.into_inner()
+}
+
+#[test]
+fn mtl_dissolve_maps_become_the_base_colour_alpha_and_cut_out_or_pass_light() {
+    // An MTL's `map_d` is its opacity: it becomes the base colour texture's
+    // alpha (at the larger map's size, the other bilinear), and a cut-out
+    // map makes the material MASK at 0.5, any other BLEND (docs/CONVENTIONS.md,
+    // "Alpha").
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // An 8 × 8 grey mask, 0 on its left half and 1 on its right; a 16 × 16
+    // colour map; a flat mid-grey translucency map; an RGBA image, white,
+    // whose alpha is the mask's.
+    std::fs::write(d.join("mask.png"), grey_png(8, 8, |x, _| if x < 4 { 0 } else { 255 })).unwrap();
+    let wood = image::RgbaImage::from_fn(16, 16, |x, y| image::Rgba([(x * 16) as u8, (y * 16) as u8, 80, 255]));
+    wood.save(d.join("wood.png")).unwrap();
+    std::fs::write(d.join("glass.png"), grey_png(4, 4, |_, _| 128)).unwrap();
+    let rgba_white = image::RgbaImage::from_fn(8, 8, |x, _| image::Rgba([255, 255, 255, if x < 4 { 0 } else { 255 }]));
+    rgba_white.save(d.join("rgba.png")).unwrap();
+    std::fs::write(
+        d.join("leaf.mtl"),
+        "newmtl leaf\nKd 1 1 1\nmap_Kd wood.png\nmap_d mask.png\n\
+         newmtl veil\nKd 1 1 1\nd 0.5\nmap_d mask.png\n\
+         newmtl glass\nKd 1 1 1\nmap_d glass.png\n\
+         newmtl matte\nKd 1 1 1\nmap_d rgba.png\n\
+         newmtl luma\nKd 1 1 1\nmap_d -imfchan l rgba.png\n",
+    )
+    .unwrap();
+    let mut obj = String::from("mtllib leaf.mtl\nvt 0 0\nvt 1 0\nvt 1 1\nvn 0 1 0\n");
+    for (i, m) in ["leaf", "veil", "glass", "matte", "luma"].iter().enumerate() {
+        let x = i as f32 * 2.0;
+        obj += &format!("v {x} 0 0\nv {} 0 0\nv {} 0 -1\nusemtl {m}\n", x + 1.0, x + 1.0);
+        let k = 3 * i + 1;
+        obj += &format!("f {k}/1/1 {}/2/1 {}/3/1\n", k + 1, k + 2);
+    }
+    std::fs::write(d.join("leaf.obj"), obj).unwrap();
+    let scene = kiln_scene::load(&d.join("leaf.obj")).unwrap();
+    assert!(scene.warnings.is_empty(), "{:?}", scene.warnings);
+    let mat = |name: &str| scene.materials.iter().find(|m| m.name == name).unwrap();
+    let tex = |name: &str| &scene.textures[mat(name).base_color_texture.unwrap().texture];
+    use kiln_scene::AlphaMode::{Blend, Mask};
+    assert_eq!(mat("leaf").alpha_mode, Mask { cutoff: 0.5 });
+    // d below 1 makes even a cut-out translucent: BLEND, alpha d × map.
+    assert_eq!((mat("veil").alpha_mode, mat("veil").base_color.w), (Blend, 0.5));
+    assert_eq!(mat("glass").alpha_mode, Blend);
+    assert_eq!(mat("matte").alpha_mode, Mask { cutoff: 0.5 });
+    assert_eq!(mat("luma").alpha_mode, Mask { cutoff: 0.5 });
+    // The leaf: the colour map's size and texels, the mask bilinear at its
+    // texel centres (x/2 − 0.25 in mask texels, repeating: 0 up to x = 6,
+    // then 0.25, 0.75, 1, and the wrap's 0.75 and 0.25 at the two ends).
+    let leaf = tex("leaf");
+    assert_eq!((leaf.width, leaf.height), (16, 16));
+    for y in 0..16 {
+        for x in 0..16 {
+            let t = leaf.texels[(y * 16 + x) as usize];
+            let want = kiln_scene::texture::srgb_to_linear((x * 16) as f32 / 255.0);
+            assert!((t.x - want).abs() < 1e-6, "({x}, {y}): {t}");
+            let a = match x {
+                0 | 7 => 0.25,
+                1..=6 => 0.0,
+                8 | 15 => 0.75,
+                _ => 1.0,
+            };
+            assert!((t.w - a).abs() < 1e-6, "({x}, {y}): alpha {} against {a}", t.w);
+        }
+    }
+    // Without a colour map: white at the mask's own texels, exactly.
+    let veil = tex("veil");
+    assert_eq!((veil.width, veil.height), (8, 8));
+    assert!(
+        veil.texels
+            .iter()
+            .enumerate()
+            .all(|(i, t)| t.truncate() == Vec3::ONE && t.w == if i % 8 < 4 { 0.0 } else { 1.0 })
+    );
+    assert!(tex("glass").texels.iter().all(|t| t.w == 128.0 / 255.0));
+    // An image with an alpha channel gives its alpha; `-imfchan l` its
+    // luminance, white here.
+    assert!(
+        tex("matte")
+            .texels
+            .iter()
+            .enumerate()
+            .all(|(i, t)| t.w == if i % 8 < 4 { 0.0 } else { 1.0 })
+    );
+    assert!(tex("luma").texels.iter().all(|t| t.w == 1.0));
+    // The maps once part of an alpha are not kept on their own.
+    let used: std::collections::BTreeSet<usize> = scene
+        .materials
+        .iter()
+        .filter_map(|m| m.base_color_texture.map(|t| t.texture))
+        .collect();
+    assert_eq!(used.len(), scene.textures.len());
+    // The dissolve maps are inputs: a change to them re-bakes.
+    assert!(scene.files.iter().any(|f| f.path.ends_with("mask.png")));
+    // `kiln unwrap` writes them as glTF: MASK at 0.5 and BLEND, and the
+    // alpha in the base colour image (8-bit).
+    let out = d.join("out.gltf");
+    let o = kiln()
+        .arg("unwrap")
+        .arg(d.join("leaf.obj"))
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    validate(&out);
+    let after = kiln_scene::load(&out).unwrap();
+    let m = after.materials.iter().find(|m| m.name == "leaf").unwrap();
+    assert_eq!(m.alpha_mode, Mask { cutoff: 0.5 });
+    let t = &after.textures[m.base_color_texture.unwrap().texture];
+    assert!(
+        t.texels
+            .iter()
+            .zip(&leaf.texels)
+            .all(|(a, b)| (a.w - b.w).abs() <= 0.5 / 255.0)
+    );
+    let g = after.materials.iter().find(|m| m.name == "glass").unwrap();
+    assert_eq!(g.alpha_mode, Blend);
 }

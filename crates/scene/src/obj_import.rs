@@ -1,4 +1,4 @@
-//! OBJ + MTL import through tobj: Kd, map_Kd, Ke and map_Ke.
+//! OBJ + MTL import through tobj: Kd, map_Kd, Ke, map_Ke, d and map_d (alpha), and normal maps.
 //!
 //! OBJ carries one UV set, so OBJ geometry has no light-map UVs of its own. Its
 //! `vt` are material UVs whose v axis points up; Kiln flips them to glTF's
@@ -146,6 +146,8 @@ struct MapStatement<'a> {
     clamp: bool,
     /// `-bm`: the bump multiplier (a normal map's strength).
     bump: Option<f32>,
+    /// `-imfchan`: the channel a scalar map (`map_d`) is read from.
+    channel: Option<&'a str>,
     ignored: Vec<String>,
 }
 
@@ -153,14 +155,15 @@ struct MapStatement<'a> {
 /// hold spaces), after the MTL specification (Wavefront, "MTL material
 /// format", Lewis 1995: "-options args filename"). Options that change
 /// nothing Kiln reads (`-blendu`, `-blendv`, `-boost`, `-texres`) are
-/// skipped quietly; `-clamp on` and `-bm` are applied; the rest (`-o`, `-s`,
-/// `-t`, `-mm`, `-cc on`, `-imfchan`, `-type`) are named in `ignored`.
+/// skipped quietly; `-clamp on`, `-bm` and `-imfchan` are read; the rest
+/// (`-o`, `-s`, `-t`, `-mm`, `-cc on`, `-type`) are named in `ignored`.
 fn map_statement(statement: &str) -> MapStatement<'_> {
     let mut rest = statement.trim();
     let mut out = MapStatement {
         file: rest,
         clamp: false,
         bump: None,
+        channel: None,
         ignored: Vec::new(),
     };
     // The next whitespace-separated word, and the text after it.
@@ -198,6 +201,7 @@ fn map_statement(statement: &str) -> MapStatement<'_> {
         match opt {
             "-clamp" => out.clamp = on,
             "-bm" => out.bump = args[0].parse().ok(),
+            "-imfchan" => out.channel = Some(args[0]),
             "-cc" if !on => {}
             "-blendu" | "-blendv" | "-boost" | "-texres" => {}
             _ => out.ignored.push(format!("{opt} {}", args.join(" "))),
@@ -216,6 +220,51 @@ fn is_grey(t: &Texture) -> bool {
         .all(|c| (c.x - c.y).abs() < 0.5 / 255.0 && (c.x - c.z).abs() < 0.5 / 255.0)
 }
 
+/// A dissolve map's opacity per texel: channel `-imfchan` where given (`r`,
+/// `g`, `b`, `m` for matte: the alpha channel, `l` for luminance), else the
+/// alpha channel where the image has one that is not 1 everywhere (an RGBA
+/// image made for it, as Blender writes), else the luminance (Rec. 709
+/// weights) of the values as stored: a grey mask. None for another channel
+/// name.
+fn opacity(t: &Texture, channel: Option<&str>) -> Option<Vec<f32>> {
+    let luminance = |c: &Vec4| (0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z).clamp(0.0, 1.0);
+    let pick: fn(&Vec4) -> f32 = match channel {
+        Some("r") => |c| c.x.clamp(0.0, 1.0),
+        Some("g") => |c| c.y.clamp(0.0, 1.0),
+        Some("b") => |c| c.z.clamp(0.0, 1.0),
+        Some("m") => |c| c.w,
+        Some("l") => luminance,
+        Some(_) => return None,
+        None if t.texels.iter().any(|c| c.w < 1.0) => |c| c.w,
+        None => luminance,
+    };
+    Some(t.texels.iter().map(pick).collect())
+}
+
+/// What a dissolve map is: a cut-out (at most one texel in ten between 0.1
+/// and 0.9: leaves, fences, with soft edges) or a translucency map.
+#[derive(Debug, Clone, Copy)]
+enum DissolveMode {
+    CutOut,
+    Translucent,
+}
+
+impl DissolveMode {
+    /// The alpha mode of a material with this map and dissolve `d`: a
+    /// cut-out is MASK at glTF's default cutoff 0.5 unless `d` is below 1,
+    /// which makes the whole surface translucent; a translucency map BLEND.
+    fn with_d(self, d: f32) -> AlphaMode {
+        match self {
+            DissolveMode::CutOut if d >= 1.0 => AlphaMode::Mask { cutoff: 0.5 },
+            _ => AlphaMode::Blend,
+        }
+    }
+}
+
+/// Base colour textures with a dissolve map as alpha, and what the map is, by
+/// (colour texture, dissolve texture, `-imfchan`): see [`Maps::with_dissolve`].
+type Dissolved = HashMap<(Option<usize>, usize, Option<String>), (usize, DissolveMode)>;
+
 /// Loads an MTL material's texture maps: each decoded once per file, wrap
 /// mode and encoding (`cache`: the index into `textures`, None where it could
 /// not be read), its source file recorded, its problems warned about.
@@ -223,6 +272,7 @@ struct Maps<'a> {
     material: &'a str,
     base: &'a Path,
     cache: &'a mut HashMap<(String, bool, bool), Option<usize>>,
+    dissolved: &'a mut Dissolved,
     textures: &'a mut Vec<Texture>,
     files: &'a mut Vec<crate::SourceFile>,
     warnings: &'a mut Vec<String>,
@@ -230,11 +280,14 @@ struct Maps<'a> {
 
 impl Maps<'_> {
     /// The texture of map statement `statement` under `key` (sRGB colour, or
-    /// linear for a normal map) and its `-bm`. The statement's options come
-    /// first (MTL's `-clamp`, `-s`, …: see [`map_statement`]). A file that
-    /// cannot be read leaves the material without the map, with a warning.
-    fn load(&mut self, key: &str, statement: &str, srgb: bool) -> Option<(TextureRef, Option<f32>)> {
-        let map = map_statement(statement);
+    /// linear for a normal map or a dissolve map) and the statement's options
+    /// (MTL's `-clamp`, `-bm`, …: see [`map_statement`]). A file that cannot
+    /// be read leaves the material without the map, with a warning.
+    fn load<'s>(&mut self, key: &str, statement: &'s str, srgb: bool) -> Option<(TextureRef, MapStatement<'s>)> {
+        let mut map = map_statement(statement);
+        if let Some(c) = map.channel.filter(|_| key != "map_d") {
+            map.ignored.push(format!("-imfchan {c}"));
+        }
         if !map.ignored.is_empty() {
             self.warnings.push(format!(
                 "material '{}': {key} options {} are not applied",
@@ -259,6 +312,7 @@ impl Maps<'_> {
                 Err(e) => {
                     let instead = match key {
                         "map_Kd" | "map_Ke" => format!("using {} alone", &key[4..]),
+                        "map_d" => "using d alone".to_string(),
                         _ => "no normal map".to_string(),
                     };
                     self.warnings.push(format!(
@@ -270,9 +324,93 @@ impl Maps<'_> {
                 }
             }
         });
-        idx.map(|texture| (TextureRef { texture, tex_coord: 0 }, map.bump))
+        idx.map(|texture| (TextureRef { texture, tex_coord: 0 }, map))
     }
 
+    /// The base colour texture with the material's dissolve map `map_d` (its
+    /// opacity, see [`opacity`]) as its alpha, and the alpha mode it asks
+    /// for (see [`dissolve_mode`]); `colour` and no mode where there is no
+    /// map or it cannot be read. The texture is `colour`'s texels with that
+    /// alpha, or white where there is no colour map, at the larger of the
+    /// two sizes (each map bilinear where its own size differs) and
+    /// `colour`'s wrap modes; made once per pair of maps.
+    fn with_dissolve(
+        &mut self,
+        m: &tobj::Material,
+        colour: Option<TextureRef>,
+        d: f32,
+    ) -> (Option<TextureRef>, Option<AlphaMode>) {
+        let Some((map, statement)) = m.dissolve_texture.as_ref().and_then(|t| self.load("map_d", t, false)) else {
+            return (colour, None);
+        };
+        let channel = statement.channel.map(str::to_string);
+        let key = (colour.map(|c| c.texture), map.texture, channel);
+        if let Some(&(texture, mode)) = self.dissolved.get(&key) {
+            return (Some(TextureRef { texture, tex_coord: 0 }), Some(mode.with_d(d)));
+        }
+        let op = &self.textures[map.texture];
+        let Some(alpha) = opacity(op, statement.channel) else {
+            self.warnings.push(format!(
+                "material '{}': map_d -imfchan {} is not a channel (r, g, b, m or l); using d alone",
+                self.material,
+                statement.channel.unwrap_or_default()
+            ));
+            return (colour, None);
+        };
+        let cut_out = alpha.iter().filter(|a| (0.1..=0.9).contains(*a)).count() * 10 <= alpha.len();
+        let mode = if cut_out {
+            DissolveMode::CutOut
+        } else {
+            DissolveMode::Translucent
+        };
+        // The larger map's size (so no more texels than one of them has), the
+        // other map bilinear at its texel centres.
+        let c = colour.map(|c| &self.textures[c.texture]);
+        let (w, h) = match c {
+            Some(c) if (c.width as u64 * c.height as u64) >= (op.width as u64 * op.height as u64) => {
+                (c.width, c.height)
+            }
+            _ => (op.width, op.height),
+        };
+        let at = |t: &Texture, x: u32, y: u32| {
+            if (t.width, t.height) == (w, h) {
+                t.texels[(y * w + x) as usize]
+            } else {
+                t.sample_bilinear(Vec2::new((x as f32 + 0.5) / w as f32, (y as f32 + 0.5) / h as f32))
+            }
+        };
+        let alpha = Texture {
+            name: String::new(),
+            width: op.width,
+            height: op.height,
+            texels: alpha.iter().map(|&a| Vec4::new(1.0, 1.0, 1.0, a)).collect(),
+            wrap_s: op.wrap_s,
+            wrap_t: op.wrap_t,
+        };
+        let texels = (0..h)
+            .flat_map(|y| (0..w).map(move |x| (x, y)))
+            .map(|(x, y)| {
+                let rgb = c.map_or(Vec4::ONE, |c| at(c, x, y));
+                rgb.with_w(at(&alpha, x, y).w)
+            })
+            .collect();
+        let (wrap_s, wrap_t) = c.map_or((op.wrap_s, op.wrap_t), |c| (c.wrap_s, c.wrap_t));
+        let name = match c {
+            Some(c) => format!("{} with map_d {}", c.name, op.name),
+            None => format!("map_d {}", op.name),
+        };
+        self.textures.push(Texture {
+            name,
+            width: w,
+            height: h,
+            texels,
+            wrap_s,
+            wrap_t,
+        });
+        let texture = self.textures.len() - 1;
+        self.dissolved.insert(key, (texture, mode));
+        (Some(TextureRef { texture, tex_coord: 0 }), Some(mode.with_d(d)))
+    }
     /// The material's tangent-space normal map and its scale: `norm`, else
     /// `map_Bump` / `bump` where its image is one (they hold a height map in
     /// the original MTL format, a normal map from many exporters: Blender's
@@ -296,7 +434,7 @@ impl Maps<'_> {
                 (None, 1.0)
             }
             // `-bm` scales the map's X and Y, as glTF's normalTexture.scale.
-            Some((t, bm)) => (Some(t), bm.filter(|b| b.is_finite()).unwrap_or(1.0)),
+            Some((t, map)) => (Some(t), map.bump.filter(|b| b.is_finite()).unwrap_or(1.0)),
             None => (None, 1.0),
         }
     }
@@ -314,7 +452,9 @@ fn materials(
     warnings: &mut Vec<String>,
 ) -> Result<Vec<Material>, SceneError> {
     let mut tex_cache: HashMap<(String, bool, bool), Option<usize>> = HashMap::new();
-    mtl.iter()
+    let mut dissolved = HashMap::new();
+    let mut out = mtl
+        .iter()
         .map(|m| {
             let kd = m.diffuse.unwrap_or([0.8, 0.8, 0.8]);
             let ke = m.emissive.unwrap_or([0.0; 3]);
@@ -331,6 +471,7 @@ fn materials(
                 material: &m.name,
                 base,
                 cache: &mut tex_cache,
+                dissolved: &mut dissolved,
                 textures: &mut *textures,
                 files: &mut *files,
                 warnings: &mut *warnings,
@@ -354,14 +495,10 @@ fn materials(
             let clean = |v: f32| v.max(0.0);
             // MTL's dissolve `d` is the surface's opacity: below 1 it passes
             // the rest of the light, as glTF's BLEND does with alpha = d
-            // (Blender's importer reads it so). A dissolve map is not read.
+            // (Blender's importer reads it so). A dissolve map multiplies it.
             let d = m.dissolve.filter(|d| d.is_finite()).map_or(1.0, |d| d.clamp(0.0, 1.0));
-            if let Some(t) = &m.dissolve_texture {
-                warnings.push(format!(
-                    "material '{}': map_d {t} is not read; the surface's opacity is d = {d} everywhere",
-                    m.name
-                ));
-            }
+            let (base_color_texture, dissolve_mode) = maps.with_dissolve(m, base_color_texture, d);
+            let alpha_mode = dissolve_mode.unwrap_or(if d < 1.0 { AlphaMode::Blend } else { AlphaMode::Opaque });
             Ok(Material {
                 name: m.name.clone(),
                 base_color: Vec4::new(clean(kd[0]), clean(kd[1]), clean(kd[2]), d),
@@ -373,14 +510,51 @@ fn materials(
                 // OBJ has no notion of face culling; treat its faces as single-sided
                 // like glTF's default so back faces mark texels invalid.
                 double_sided: false,
-                alpha_mode: if d < 1.0 { AlphaMode::Blend } else { AlphaMode::Opaque },
+                alpha_mode,
                 // MTL's Kd is a diffuse colour: a dielectric, fully rough.
                 metallic: 0.0,
                 roughness: 1.0,
                 metallic_roughness_texture: None,
             })
         })
-        .collect()
+        .collect::<Result<Vec<_>, _>>()?;
+    drop_unused(&mut out, textures);
+    Ok(out)
+}
+
+/// Drops the textures no material uses (a dissolve map, once it is some
+/// base colour texture's alpha) and renumbers the materials' references.
+fn drop_unused(materials: &mut [Material], textures: &mut Vec<Texture>) {
+    fn refs(m: &mut Material) -> impl Iterator<Item = &mut usize> {
+        [
+            &mut m.base_color_texture,
+            &mut m.emissive_texture,
+            &mut m.normal_texture,
+            &mut m.metallic_roughness_texture,
+        ]
+        .into_iter()
+        .flatten()
+        .map(|t| &mut t.texture)
+    }
+    let mut used = vec![false; textures.len()];
+    for m in materials.iter_mut() {
+        for t in refs(m) {
+            used[*t] = true;
+        }
+    }
+    let mut new = vec![0; textures.len()];
+    let mut next = 0;
+    for (i, &u) in used.iter().enumerate() {
+        new[i] = next;
+        next += u as usize;
+    }
+    for m in materials.iter_mut() {
+        for t in refs(m) {
+            *t = new[*t];
+        }
+    }
+    let mut keep = used.into_iter();
+    textures.retain(|_| keep.next().unwrap_or(false));
 }
 
 /// One OBJ model as a primitive: finite positions, normals and (v-flipped) uvs,
@@ -454,7 +628,8 @@ mod tests {
         let b = m("-s 2 2 -o 0.5 -mm 0 1 -imfchan l textures/my wood.png");
         assert_eq!(b.file, "textures/my wood.png");
         assert!(!b.clamp);
-        assert_eq!(b.ignored, ["-s 2 2", "-o 0.5", "-mm 0 1", "-imfchan l"]);
+        assert_eq!(b.ignored, ["-s 2 2", "-o 0.5", "-mm 0 1"]);
+        assert_eq!(b.channel, Some("l"));
         // -s with three numbers, then a file whose name is a number.
         let c = m("-s 1 1 1 2.png");
         assert_eq!((c.file, c.ignored.as_slice()), ("2.png", &["-s 1 1 1".to_string()][..]));
