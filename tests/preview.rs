@@ -923,3 +923,58 @@ fn a_masked_caster_casts_no_shadow_where_it_is_cut_out() {
         assert!(v(0.65) < 0.01 * lit, "{name}: in the solid half's shadow: {}", v(0.65));
     }
 }
+
+#[test]
+fn blended_surfaces_are_composited_back_to_front_by_their_alpha() {
+    // glTF BLEND: over the red floor, the half cut-out plane made BLEND with
+    // alpha 0.5 × its texture's (0 on one half, 1 on the other) at height
+    // 0.3, and above it at 0.6 a blue BLEND plane of alpha 0.5, listed first
+    // so that drawing in the scene's order would put it under the green one.
+    // Seen from above, each pixel is source-over, far to near:
+    // - through both on the plane's textured half: 0.5·blue + 0.5·(0.5·green
+    //   + 0.5·red) = (0.25, 0.25, 0.5) (the wrong order gives green 0.5);
+    // - on its zero-alpha half: 0.5·blue + 0.5·red;
+    // - a corner, beside both: the floor.
+    // The GPU pass and the CPU reference agree.
+    let mut scene = half_cut_plane_over_floor(Vec4::new(1.0, 0.0, 0.0, 1.0), true);
+    let green = &mut scene.materials[1];
+    (green.alpha_cutoff, green.blend, green.base_color.w) = (None, true, 0.5);
+    scene.materials.push(MaterialData {
+        base_color: Vec4::new(0.0, 0.0, 1.0, 0.5),
+        blend: true,
+        double_sided: true,
+        ..Default::default()
+    });
+    let mut veil = plane_mesh(0.5);
+    veil.material = Some(2);
+    scene.meshes.push(veil);
+    let mut above = scene.instances[1].clone();
+    (above.name, above.meshes, above.world) = ("veil".into(), vec![2], Mat4::from_translation(Vec3::Y * 0.6));
+    scene.instances.insert(0, above);
+    let (w, h) = (128, 128);
+    let frame = from_above(None);
+    let c = reference::render(&scene, &frame, w, h);
+    let g = Headless::new()
+        .unwrap()
+        .render(&scene, &frame, w, h, ISOTROPIC)
+        .unwrap();
+    assert_matches("blended-planes", &g, &c, w, h);
+    // As in the masked test: 20 % left of centre on the textured half, 20 %
+    // right on the other; the veil (±0.5 at 1.4 below the eye) covers both.
+    let at = |img: &[[f32; 4]], x: u32, y: u32| Vec4::from_array(img[(y * w + x) as usize]);
+    for (name, img) in [("gpu", &g), ("cpu", &c)] {
+        let (both, veiled) = (at(img, w / 2 - w / 5, h / 2), at(img, w / 2 + w / 5, h / 2));
+        assert!(
+            (both - Vec4::new(0.25, 0.25, 0.5, 1.0)).length() < 2e-3,
+            "{name}: through both planes: {both}"
+        );
+        assert!(
+            (veiled - Vec4::new(0.5, 0.0, 0.5, 1.0)).length() < 2e-3,
+            "{name}: through the veil alone: {veiled}"
+        );
+        assert!(
+            (at(img, 2, 2) - Vec4::new(1.0, 0.0, 0.0, 1.0)).length() < 1e-3,
+            "{name}: a corner shows the floor"
+        );
+    }
+}

@@ -20,6 +20,7 @@ use crate::scene::SceneData;
 use crate::shadow::{Cascade, Casters, MAX_CASCADES, ShadowMap, ShadowSettings};
 use glam::{Mat4, Vec3};
 use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{Mutex, OnceLock};
 use wgpu::util::DeviceExt;
 
 /// Depth format of the pass.
@@ -221,6 +222,15 @@ pub struct Renderer {
     /// faces (single-sided draws of mirroring nodes, whose front faces are
     /// clockwise).
     pipelines: [[wgpu::RenderPipeline; 3]; 8],
+    /// The same for glTF BLEND draws, each built when a scene that needs it is
+    /// uploaded (most scenes need none).
+    blend_pipelines: [[OnceLock<wgpu::RenderPipeline>; 3]; 8],
+    /// What the BLEND pipelines are built from.
+    shader: wgpu::ShaderModule,
+    layout: wgpu::PipelineLayout,
+    format: wgpu::TextureFormat,
+    /// The last `prepare`'s camera position, which BLEND draws are sorted by.
+    eye: Mutex<Vec3>,
     /// The last `prepare` drew realtime lights.
     realtime: std::sync::atomic::AtomicBool,
     draw_layout: wgpu::BindGroupLayout,
@@ -385,19 +395,22 @@ fn lightmap_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout {
     })
 }
 
-/// The scene pipeline for a colour target of `format`, culling `cull`.
+/// The scene pipeline for a colour target of `format`, culling `cull`; with
+/// `blend`, glTF BLEND's: the fragment's alpha composites it over what is
+/// drawn (source-over), and it writes no depth.
 fn scene_pipeline(
     device: &wgpu::Device,
     layout: &wgpu::PipelineLayout,
     shader: &wgpu::ShaderModule,
     format: wgpu::TextureFormat,
     label: &str,
-    (cull, variant): (Option<wgpu::Face>, usize),
+    (cull, variant, blend): (Option<wgpu::Face>, usize, bool),
 ) -> wgpu::RenderPipeline {
     let constants = [
         ("REALTIME", (variant & 1) as f64),
         ("PROBES", ((variant >> 1) & 1) as f64),
         ("REFLECT", ((variant >> 2) & 1) as f64),
+        ("BLEND", blend as u32 as f64),
     ];
     let attributes = wgpu::vertex_attr_array![
         0 => Float32x3, 1 => Float32x3, 2 => Float32x4, 3 => Float32x2, 4 => Float32x2
@@ -423,7 +436,7 @@ fn scene_pipeline(
         },
         depth_stencil: Some(wgpu::DepthStencilState {
             format: DEPTH_FORMAT,
-            depth_write_enabled: Some(true),
+            depth_write_enabled: Some(!blend),
             depth_compare: Some(wgpu::CompareFunction::Less),
             stencil: Default::default(),
             bias: Default::default(),
@@ -438,7 +451,7 @@ fn scene_pipeline(
             },
             targets: &[Some(wgpu::ColorTargetState {
                 format,
-                blend: None,
+                blend: blend.then_some(wgpu::BlendState::ALPHA_BLENDING),
                 write_mask: wgpu::ColorWrites::ALL,
             })],
         }),
@@ -446,6 +459,14 @@ fn scene_pipeline(
         cache: None,
     })
 }
+
+/// The three cullings of the scene pipelines, by index: back faces, none
+/// (double-sided), front faces (mirroring nodes).
+const CULLINGS: [(&str, Option<wgpu::Face>); 3] = [
+    ("kiln scene pipeline", Some(wgpu::Face::Back)),
+    ("kiln scene pipeline (double-sided)", None),
+    ("kiln scene pipeline (mirrored)", Some(wgpu::Face::Front)),
+];
 
 impl Renderer {
     /// Build the pipelines for a colour target of `format` (and [`DEPTH_FORMAT`]),
@@ -492,12 +513,8 @@ impl Renderer {
             ..Default::default()
         });
         let make = |variant: usize| {
-            [
-                ("kiln scene pipeline", Some(wgpu::Face::Back)),
-                ("kiln scene pipeline (double-sided)", None),
-                ("kiln scene pipeline (mirrored)", Some(wgpu::Face::Front)),
-            ]
-            .map(|(label, cull)| scene_pipeline(device, &layout, &shader, format, label, (cull, variant)))
+            CULLINGS
+                .map(|(label, cull)| scene_pipeline(device, &layout, &shader, format, label, (cull, variant, false)))
         };
         let frame_buffer = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("kiln frame uniforms"),
@@ -534,6 +551,11 @@ impl Renderer {
         });
         Renderer {
             pipelines: std::array::from_fn(make),
+            blend_pipelines: Default::default(),
+            shader,
+            layout,
+            format,
+            eye: Mutex::new(Vec3::ZERO),
             realtime: std::sync::atomic::AtomicBool::new(true),
             draw_layout,
             material_layout,
@@ -593,6 +615,7 @@ impl Renderer {
         self.active_spots.store(spots.len() as u32, Ordering::Relaxed);
         let realtime = frame.light.is_some() || !frame.punctual.is_empty();
         self.realtime.store(realtime, Ordering::Relaxed);
+        *self.eye.lock().unwrap_or_else(|e| e.into_inner()) = frame.camera.position;
         let at = |i: usize, f: fn(&Cascade) -> f32| cascades.get(i).map_or(0.0, f);
         let (fwd, pos) = (frame.camera.forward, frame.camera.position);
         let channel = frame.light.and_then(|l| l.shadowmask).map_or(-1.0, |c| c.min(3) as f32);
@@ -672,30 +695,60 @@ impl Renderer {
         }
     }
 
-    /// Record every draw of `scene` into the caller's pass.
+    /// Record every draw of `scene` into the caller's pass: the opaque and
+    /// MASK draws in the scene's order, then the BLEND draws back to front
+    /// (by the distance from the last `prepare`'s camera to their instance's
+    /// bounds' centre), each composited over what is drawn before it.
     pub fn draw(&self, pass: &mut wgpu::RenderPass<'_>, scene: &GpuScene) {
         pass.set_bind_group(0, &self.frame_group, &[]);
-        for d in &scene.draws {
-            let m = &scene.meshes[d.mesh];
-            let variant = self.realtime.load(Ordering::Relaxed) as usize
-                | ((d.probe_lit as usize) << 1)
-                | ((d.reflection.is_some() as usize) << 2);
-            let cull = if d.double_sided {
-                1
-            } else if d.mirrored {
-                2
-            } else {
-                0
-            };
+        let realtime = self.realtime.load(Ordering::Relaxed);
+        for d in scene.draws.iter().filter(|d| !d.blend) {
+            let (variant, cull) = d.pipeline(realtime);
             pass.set_pipeline(&self.pipelines[variant][cull]);
-            pass.set_bind_group(1, &scene.draw_group, &[d.uniform_offset]);
-            pass.set_bind_group(2, &scene.materials[d.material], &[]);
-            let group = d.lightmap * scene.reflection_slots + d.reflection.unwrap_or(scene.reflection_slots - 1);
-            pass.set_bind_group(3, &scene.lightmaps[group], &[]);
-            pass.set_vertex_buffer(0, m.vertices.slice(..));
-            pass.set_index_buffer(m.indices.slice(..), wgpu::IndexFormat::Uint32);
-            pass.draw_indexed(0..m.index_count, 0, 0..1);
+            scene.record(pass, d);
         }
+        let eye = *self.eye.lock().unwrap_or_else(|e| e.into_inner());
+        let mut blended: Vec<(f32, &GpuDraw)> = scene
+            .draws
+            .iter()
+            .filter(|d| d.blend)
+            .map(|d| (scene.instance_centre(d.instance).distance_squared(eye), d))
+            .collect();
+        // Farthest first; equal distances in the scene's order.
+        blended.sort_by(|a, b| b.0.total_cmp(&a.0));
+        for (_, d) in blended {
+            let (variant, cull) = d.pipeline(realtime);
+            // Built at upload (see `GpuScene::upload`), except for a target
+            // format that cannot blend: drawn opaque there.
+            let p = self.blend_pipelines[variant][cull].get();
+            pass.set_pipeline(p.unwrap_or(&self.pipelines[variant][cull]));
+            scene.record(pass, d);
+        }
+    }
+
+    /// The BLEND pipeline of `variant` and `cull`, built on first use; none
+    /// where the target format cannot blend on `device` (32-bit float without
+    /// `FLOAT32_BLENDABLE`).
+    fn blend_pipeline(&self, device: &wgpu::Device, (variant, cull): (usize, usize)) {
+        let blendable = self
+            .format
+            .guaranteed_format_features(device.features())
+            .flags
+            .contains(wgpu::TextureFormatFeatureFlags::BLENDABLE);
+        if !blendable {
+            return;
+        }
+        let (label, face) = CULLINGS[cull];
+        self.blend_pipelines[variant][cull].get_or_init(|| {
+            scene_pipeline(
+                device,
+                &self.layout,
+                &self.shader,
+                self.format,
+                label,
+                (face, variant, true),
+            )
+        });
     }
 }
 
@@ -724,6 +777,25 @@ struct GpuDraw {
     mirrored: bool,
     /// Its material is glTF MASK: the shadow pass tests its alpha.
     masked: bool,
+    /// Its material is glTF BLEND: drawn last, composited by its alpha.
+    blend: bool,
+}
+
+impl GpuDraw {
+    /// Its scene pipeline: (variant, culling), the variant's realtime bit from
+    /// `realtime`.
+    fn pipeline(&self, realtime: bool) -> (usize, usize) {
+        let variant =
+            realtime as usize | ((self.probe_lit as usize) << 1) | ((self.reflection.is_some() as usize) << 2);
+        let cull = if self.double_sided {
+            1
+        } else if self.mirrored {
+            2
+        } else {
+            0
+        };
+        (variant, cull)
+    }
 }
 
 /// A scene on the GPU: vertex and index buffers, textures with MIP chains, light
@@ -810,6 +882,17 @@ impl GpuScene {
         let probes = probe_textures(device, queue, scene)?;
         let cubes = crate::reflection::upload(device, queue, scene.reflections.as_ref())?;
         let (draw_group, draw_buffer, draws) = draw_uniforms(device, renderer, scene);
+        // BLEND draws' pipelines, with and without realtime lights (which
+        // each frame's `prepare` decides), and a single-sided one's culling
+        // also as `set_world` may mirror it.
+        for d in draws.iter().filter(|d| d.blend) {
+            for realtime in [false, true] {
+                let (variant, cull) = d.pipeline(realtime);
+                for cull in if cull == 1 { vec![1] } else { vec![0, 2] } {
+                    renderer.blend_pipeline(device, (variant, cull));
+                }
+            }
+        }
         let instances = scene
             .instances
             .iter()
@@ -872,6 +955,27 @@ impl GpuScene {
             queue.write_buffer(&self.draw_buffer, d.uniform_offset as u64, bytes_of(&d.uniform));
         }
         Ok(())
+    }
+
+    /// Record draw `d`: its bind groups and buffers, the pipeline set.
+    fn record(&self, pass: &mut wgpu::RenderPass<'_>, d: &GpuDraw) {
+        let m = &self.meshes[d.mesh];
+        pass.set_bind_group(1, &self.draw_group, &[d.uniform_offset]);
+        pass.set_bind_group(2, &self.materials[d.material], &[]);
+        let group = d.lightmap * self.reflection_slots + d.reflection.unwrap_or(self.reflection_slots - 1);
+        pass.set_bind_group(3, &self.lightmaps[group], &[]);
+        pass.set_vertex_buffer(0, m.vertices.slice(..));
+        pass.set_index_buffer(m.indices.slice(..), wgpu::IndexFormat::Uint32);
+        pass.draw_indexed(0..m.index_count, 0, 0..1);
+    }
+
+    /// The world centre of instance `i`'s bounds as placed now (its origin
+    /// when it has no vertices), as [`SceneData::instance_centre`].
+    fn instance_centre(&self, i: usize) -> Vec3 {
+        let (local, world) = &self.instances[i];
+        local.map_or(world.w_axis.truncate(), |(lo, hi)| {
+            world.transform_point3((lo + hi) * 0.5)
+        })
     }
 
     /// World bounds of every instance as placed now (None for an empty scene).
@@ -1305,6 +1409,7 @@ fn draw_uniforms(
                 double_sided: mat.double_sided,
                 mirrored,
                 masked: mat.alpha_cutoff.is_some(),
+                blend: mat.blend,
             });
         }
     }

@@ -51,8 +51,11 @@ impl Headless {
             ))
         })?;
         let info = adapter.get_info();
+        // glTF BLEND draws blend into the target: f32 targets need a feature.
+        let blend32 = adapter.features() & wgpu::Features::FLOAT32_BLENDABLE;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("kiln headless device"),
+            required_features: blend32,
             required_limits: wgpu::Limits::downlevel_defaults().using_resolution(adapter.limits()),
             ..Default::default()
         }))
@@ -63,7 +66,7 @@ impl Headless {
                 .allowed_usages
                 .contains(wgpu::TextureUsages::RENDER_ATTACHMENT)
         };
-        let format = if renderable(wgpu::TextureFormat::Rgba32Float) {
+        let format = if renderable(wgpu::TextureFormat::Rgba32Float) && !blend32.is_empty() {
             wgpu::TextureFormat::Rgba32Float
         } else {
             wgpu::TextureFormat::Rgba16Float

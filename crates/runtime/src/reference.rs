@@ -7,6 +7,8 @@
 //! emission (factor × texture). The visibility is what a shadow map
 //! approximates: a ray from the hit towards the light, against every caster
 //! (exact, no bias, no filter), and with a shadow-mask channel min(mask, ray).
+//! glTF MASK hits below the cutoff are skipped; BLEND hits in front of the
+//! nearest opaque one are composited over it, far to near, by their alpha.
 //! Brute force over triangles: meant for small test scenes.
 
 use crate::camera::Camera;
@@ -117,24 +119,48 @@ pub fn render_with(scene: &SceneData, frame: &FrameParams, width: u32, height: u
         .collect();
     let cam: &Camera = &frame.camera;
     let mut out = vec![[0.0f32; 4]; (width * height) as usize];
+    // What the pass keeps: MASK's cut-out parts are discarded; BLEND surfaces
+    // are composited over the rest, and cast shadows whole.
+    let kept = |h: &Hit| !cut_out(scene, &textures, h);
+    let blend = |t: &Tri| material_of(scene, t, &MaterialData::default()).blend;
+    let eye = cam.position.as_dvec3();
     for y in 0..height {
         for x in 0..width {
             let d = cam.ray(x as f32 + 0.5, y as f32 + 0.5, width, height).as_dvec3();
-            // The nearest hit the pass keeps: MASK's cut-out parts are discarded.
-            let kept = |h: &Hit| !cut_out(scene, &textures, h);
-            let Some(hit) = closest_hit(tris.iter(), cam.position.as_dvec3(), d, kept) else {
-                continue;
+            let in_range =
+                |h: &Hit| (cam.near as f64..=cam.far as f64).contains(&(h.0 * d.dot(cam.forward.as_dvec3())));
+            let shaded = |hit: Hit| {
+                let p = eye + d * hit.0;
+                shade(scene, frame, &textures, hit, &|l, r| {
+                    visible(&shadow_tris, hit.3, p, l, r, kept)
+                })
             };
-            let depth = hit.0 * d.dot(cam.forward.as_dvec3());
-            if depth < cam.near as f64 || depth > cam.far as f64 {
-                continue;
+            let opaque = closest_hit(tris.iter(), eye, d, |h| kept(h) && !blend(h.3)).filter(in_range);
+            let mut px = [0.0f32; 4];
+            if let Some(hit) = opaque
+                && let Some(c) = shaded(hit)
+            {
+                px = [c.x, c.y, c.z, 1.0];
             }
-            let p = cam.position.as_dvec3() + d * hit.0;
-            if let Some(c) = shade(scene, frame, &textures, hit, &|l, r| {
-                visible(&shadow_tris, hit.3, p, l, r, kept)
-            }) {
-                out[(y * width + x) as usize] = [c.x, c.y, c.z, 1.0];
+            // BLEND hits in front of it, far to near (the pass sorts whole
+            // draws; the two agree where draws do not interleave in depth).
+            let mut layers: Vec<Hit> = tris
+                .iter()
+                .filter(|t| blend(t))
+                .filter_map(|t| intersect(t, eye, d))
+                .filter(|h| in_range(h) && opaque.is_none_or(|o| h.0 < o.0))
+                .collect();
+            layers.sort_by(|a, b| b.0.total_cmp(&a.0));
+            for hit in layers {
+                if let Some(c) = shaded(hit) {
+                    let a = alpha(scene, &textures, &hit).clamp(0.0, 1.0);
+                    for k in 0..3 {
+                        px[k] = c[k] * a + px[k] * (1.0 - a);
+                    }
+                    px[3] = a + px[3] * (1.0 - a);
+                }
             }
+            out[(y * width + x) as usize] = px;
         }
     }
     out
@@ -195,23 +221,43 @@ fn uv0_at(scene: &SceneData, t: &Tri, b1: f64, b2: f64) -> Vec2 {
     t.idx.iter().zip(w).map(|(&i, w)| m.uv0[i] * w).sum::<Vec2>()
 }
 
-/// Whether the pass discards the hit: a MASK material whose alpha there is
-/// below its cutoff.
-fn cut_out(scene: &SceneData, tex: &Textures, &(_, b1, b2, t, _): &Hit) -> bool {
+/// The hit's alpha: the base colour's, factor × texture.
+fn alpha(scene: &SceneData, tex: &Textures, &(_, b1, b2, t, _): &Hit) -> f32 {
     let default = MaterialData::default();
     let mat = material_of(scene, t, &default);
-    let Some(cutoff) = mat.alpha_cutoff else {
-        return false;
-    };
     let texture = mat
         .base_color_texture
         .and_then(|i| tex.colour.get(i))
         .and_then(Option::as_ref);
-    let a = mat.base_color.w * texture.map_or(1.0, |x| x.sample(uv0_at(scene, t, b1, b2)).w);
-    a < cutoff.max(0.0)
+    mat.base_color.w * texture.map_or(1.0, |x| x.sample(uv0_at(scene, t, b1, b2)).w)
 }
 
-/// Closest hit (Möller–Trumbore in f64), both faces, among those `keep` accepts.
+/// Whether the pass discards the hit: a MASK material whose alpha there is
+/// below its cutoff.
+fn cut_out(scene: &SceneData, tex: &Textures, h: &Hit) -> bool {
+    let default = MaterialData::default();
+    material_of(scene, h.3, &default)
+        .alpha_cutoff
+        .is_some_and(|cutoff| alpha(scene, tex, h) < cutoff.max(0.0))
+}
+
+/// The ray's hit on triangle `t` (Möller–Trumbore in f64), either face.
+fn intersect(t: &Tri, o: DVec3, d: DVec3) -> Option<Hit<'_>> {
+    let (e1, e2) = (t.p[1] - t.p[0], t.p[2] - t.p[0]);
+    let pv = d.cross(e2);
+    let det = e1.dot(pv);
+    if det.abs() < 1e-14 {
+        return None;
+    }
+    let tv = o - t.p[0];
+    let u = tv.dot(pv) / det;
+    let qv = tv.cross(e1);
+    let v = d.dot(qv) / det;
+    let dist = e2.dot(qv) / det;
+    (u >= 0.0 && v >= 0.0 && u + v <= 1.0 && dist > 0.0).then_some((dist, u, v, t, det > 0.0))
+}
+
+/// Closest hit ([`intersect`]) among those `keep` accepts.
 fn closest_hit<'a>(
     tris: impl Iterator<Item = &'a Tri>,
     o: DVec3,
@@ -220,22 +266,10 @@ fn closest_hit<'a>(
 ) -> Option<Hit<'a>> {
     let mut best: Option<Hit> = None;
     for t in tris {
-        let (e1, e2) = (t.p[1] - t.p[0], t.p[2] - t.p[0]);
-        let pv = d.cross(e2);
-        let det = e1.dot(pv);
-        if det.abs() < 1e-14 {
-            continue;
-        }
-        let tv = o - t.p[0];
-        let u = tv.dot(pv) / det;
-        let qv = tv.cross(e1);
-        let v = d.dot(qv) / det;
-        let dist = e2.dot(qv) / det;
-        if u < 0.0 || v < 0.0 || u + v > 1.0 || dist <= 0.0 || best.is_some_and(|b| dist >= b.0) {
-            continue;
-        }
-        let hit = (dist, u, v, t, det > 0.0);
-        if keep(&hit) {
+        if let Some(hit) = intersect(t, o, d)
+            && best.is_none_or(|b| hit.0 < b.0)
+            && keep(&hit)
+        {
             best = Some(hit);
         }
     }

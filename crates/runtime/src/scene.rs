@@ -75,8 +75,12 @@ pub struct MaterialData {
     pub double_sided: bool,
     /// glTF `alphaMode` MASK's `alphaCutoff`: fragments whose alpha (the
     /// base colour's, factor × texture) is below it are discarded. None for
-    /// OPAQUE and BLEND, which the pass draws opaque.
+    /// OPAQUE and BLEND.
     pub alpha_cutoff: Option<f32>,
+    /// glTF `alphaMode` BLEND: drawn after the opaque surfaces, back to front,
+    /// each fragment composited over what lies behind it by its alpha
+    /// (`colour·α + behind·(1 − α)`), writing no depth.
+    pub blend: bool,
     /// glTF `metallicFactor` and perceptual `roughnessFactor`, times the
     /// `metallicRoughnessTexture` (B and G, linear); read where the scene has
     /// reflection probes.
@@ -96,6 +100,7 @@ impl Default for MaterialData {
             emissive_texture: None,
             double_sided: false,
             alpha_cutoff: None,
+            blend: false,
             // glTF's default material.
             metallic: 1.0,
             roughness: 1.0,
@@ -681,6 +686,7 @@ impl SceneData {
                     kiln_scene::AlphaMode::Mask { cutoff } => Some(cutoff),
                     _ => None,
                 },
+                blend: m.alpha_mode == kiln_scene::AlphaMode::Blend,
                 metallic: m.metallic,
                 roughness: m.roughness,
                 metallic_roughness_texture: m.metallic_roughness_texture.map(|t| t.texture),

@@ -102,6 +102,8 @@ struct Draw {
 override REALTIME: bool = true;
 override PROBES: bool = true;
 override REFLECT: bool = true;
+// glTF BLEND's pipelines: the fragment's alpha composites it over what is drawn.
+override BLEND: bool = false;
 
 @group(0) @binding(0) var<uniform> frame: Frame;
 @group(0) @binding(1) var shadow_map: texture_depth_2d_array;
@@ -590,5 +592,5 @@ fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> @location(0) ve
         let f0 = mix(vec3<f32>(0.04), base.rgb, metallic);
         colour = base.rgb * (1.0 - metallic) * light + emission + pre * (f0 * ab.x + ab.y);
     }
-    return vec4<f32>(colour * frame.params.x, 1.0);
+    return vec4<f32>(colour * frame.params.x, select(1.0, clamp(base.a, 0.0, 1.0), BLEND));
 }
