@@ -21,7 +21,7 @@
 //!   `kiln_bake::normal::mesh::bake_from_mesh` at 32², with displacement and
 //!   ambient occlusion; a bake that succeeds must hold only finite numbers;
 //! - `glb`: the demo packed as GLB, byte mutations → the same;
-//! - `obj`: the Cornell box OBJ and its MTL, textual mutations → the same;
+//! - `obj`: the Cornell box OBJ and its MTL (with texture maps added), textual mutations → the same;
 //! - `height`: 8- and 16-bit PNG and EXR height maps → `normal::encode::load_height`;
 //! - `sky`: EXR and Radiance HDR environment maps → `kiln_scene::load_float_image`;
 //! - `texture`: the demo with a base-colour texture whose PNG or JPEG bytes are
@@ -421,7 +421,13 @@ impl Seeds {
             gltf,
             bin: read("fixtures/demo/demo.bin"),
             obj: String::from_utf8_lossy(&read("fixtures/cornell-box/CornellBox-Original.obj")).into_owned(),
-            mtl: String::from_utf8_lossy(&read("fixtures/cornell-box/CornellBox-Original.mtl")).into_owned(),
+            // With texture maps and their options (the box has none), so
+            // that mutations reach the map loaders and the dissolve merge.
+            mtl: String::from_utf8_lossy(&read("fixtures/cornell-box/CornellBox-Original.mtl")).replacen(
+                "newmtl leftWall",
+                "newmtl leftWall\n  map_Kd -clamp on base.jpg\n  map_d -imfchan l grey.png\n  norm -bm 0.5 base.jpg",
+                1,
+            ),
             png8,
             png16,
             exr,
@@ -477,6 +483,8 @@ impl Seeds {
                 vec![
                     ("scene.obj".into(), obj.into_bytes()),
                     ("CornellBox-Original.mtl".into(), mtl.into_bytes()),
+                    ("base.jpg".into(), self.jpeg.clone()),
+                    ("grey.png".into(), self.png8.clone()),
                 ]
             }
             "texture" => {
