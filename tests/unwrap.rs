@@ -198,21 +198,34 @@ fn generated_charts_never_share_texels_and_scaled_instances_share_one_density() 
         Vec3::new(0.3, -1.0, 0.2),
     );
     let p = write_scene(&s, d.path(), "shapes.gltf");
-    let out = d.path().join("out");
-    let bake = bake_ok(
-        &p,
-        &out,
-        &[
-            "--resolution",
-            "256",
-            "--samples",
-            "4",
-            "--sky",
-            "0.2,0.2,0.2",
-            "--padding",
-            "2",
-        ],
-    );
+    // Both packers (`--packing`) keep every invariant; the manifest names
+    // the packer where it is not the default.
+    for packing in ["shape", "fast"] {
+        let out = d.path().join(packing);
+        let bake = bake_ok(
+            &p,
+            &out,
+            &[
+                "--resolution",
+                "256",
+                "--samples",
+                "4",
+                "--sky",
+                "0.2,0.2,0.2",
+                "--padding",
+                "2",
+                "--packing",
+                packing,
+            ],
+        );
+        let recorded = bake.manifest["settings"].get("packing").and_then(|v| v.as_str());
+        assert_eq!(recorded, (packing == "fast").then_some("fast"));
+        check_shapes_bake(&bake, &out);
+    }
+}
+
+/// The invariants of a bake of the box, sphere, torus and scaled box scene.
+fn check_shapes_bake(bake: &kiln_runtime::Bake, out: &Path) {
     for a in bake.manifest["atlases"].as_array().unwrap() {
         assert_eq!(a["shared_texels"], 0, "charts share texels: {a:#}");
         assert_eq!(a["overlapping_texels"], 0);
@@ -249,15 +262,32 @@ fn generated_layouts_are_deterministic_across_threads() {
     let mut s = kiln_fixtures::demo_room();
     strip_uv1(&mut s);
     let p = write_scene(&s, d.path(), "demo.gltf");
-    let args = |t: &'static str| ["--resolution", "64", "--samples", "4", "--threads", t];
-    bake_ok(&p, &d.path().join("a"), &args("1"));
-    bake_ok(&p, &d.path().join("b"), &args("2"));
-    for f in ["lightmap-0.exr", "demo.bin"] {
-        assert_eq!(
-            std::fs::read(d.path().join("a").join(f)).unwrap(),
-            std::fs::read(d.path().join("b").join(f)).unwrap(),
-            "{f}"
+    for packing in ["shape", "fast"] {
+        let args = |t: &'static str| {
+            [
+                "--resolution",
+                "64",
+                "--samples",
+                "4",
+                "--threads",
+                t,
+                "--packing",
+                packing,
+            ]
+        };
+        let (a, b) = (
+            d.path().join(format!("{packing}-1")),
+            d.path().join(format!("{packing}-2")),
         );
+        bake_ok(&p, &a, &args("1"));
+        bake_ok(&p, &b, &args("2"));
+        for f in ["lightmap-0.exr", "demo.bin"] {
+            assert_eq!(
+                std::fs::read(a.join(f)).unwrap(),
+                std::fs::read(b.join(f)).unwrap(),
+                "{packing}: {f}"
+            );
+        }
     }
 }
 

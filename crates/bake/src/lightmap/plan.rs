@@ -443,7 +443,7 @@ fn generate(
             texels as u64,
             (texels / (side as f64).powi(2)).ceil() as usize,
         )),
-        None => unwrap::generate(scene, receive, needs, density, settings.padding, 0),
+        None => unwrap::generate(scene, receive, needs, density, unwrap::Pack::of(settings), 0),
     };
     let (g, how) = match attempt {
         Err(BakeError::Layout(e)) if matched.is_some() && settings.texel_density.is_none() => {
@@ -452,7 +452,10 @@ fn generate(
                 matched.unwrap_or_default(),
                 r = settings.resolution
             ));
-            (unwrap::generate(scene, receive, needs, fit, settings.padding, 0)?, "")
+            (
+                unwrap::generate(scene, receive, needs, fit, unwrap::Pack::of(settings), 0)?,
+                "",
+            )
         }
         other => (other?, how),
     };

@@ -93,6 +93,38 @@ pub struct LightmapSettings {
     /// [`super::sparse`]). Absent from manifests when dense (every texel).
     #[serde(default, skip_serializing_if = "Indirect::is_dense")]
     pub indirect: Indirect,
+    /// How generated layouts pack their charts (`--packing`). Absent from
+    /// manifests when `shape` (the default, and what earlier bakes did).
+    #[serde(default, skip_serializing_if = "Packing::is_shape")]
+    pub packing: Packing,
+}
+
+/// How charts of a generated layout are packed into atlases (`--packing`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Packing {
+    /// Each chart's rasterized shape, nested into the others' concavities:
+    /// the densest atlases (uvunwrap's `Packing::Shape`).
+    #[default]
+    Shape,
+    /// Charts in rows by height, compacted (uvunwrap's `Packing::Fast`): an
+    /// order of magnitude faster with a thousand charts or more, for about a
+    /// tenth less texel density (docs/CONVENTIONS.md, "Generated light-map UVs").
+    Fast,
+}
+
+impl Packing {
+    fn is_shape(&self) -> bool {
+        *self == Packing::Shape
+    }
+
+    /// The flag's spelling (`shape`, `fast`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Packing::Shape => "shape",
+            Packing::Fast => "fast",
+        }
+    }
 }
 
 /// Where the last pass traces indirect light (`--indirect`).
@@ -177,6 +209,7 @@ impl Default for LightmapSettings {
             probes: None,
             reflections: None,
             indirect: Indirect::Dense,
+            packing: Packing::Shape,
         }
     }
 }

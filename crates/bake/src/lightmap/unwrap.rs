@@ -29,6 +29,24 @@ pub enum Density {
     },
 }
 
+/// How generated layouts are packed: the free texels around each chart and
+/// the packer (the settings' `padding` and `packing`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pack {
+    pub padding: u32,
+    pub packing: Packing,
+}
+
+impl Pack {
+    pub fn of(settings: &super::settings::LightmapSettings) -> Pack {
+        Pack {
+            padding: settings.padding,
+            packing: settings.packing,
+        }
+    }
+}
+
+pub use super::settings::Packing;
 pub use crate::io::gltf_rewrite::GeneratedPrimitive;
 
 impl Generated {
@@ -227,12 +245,12 @@ pub fn generate(
     receive: &[bool],
     meshes: &[usize],
     density: Density,
-    padding: u32,
+    pack: Pack,
     first_atlas: u32,
 ) -> Result<Generated, BakeError> {
     let inputs: Vec<Input> = meshes.iter().map(|&m| Input::of_mesh(scene, receive, m)).collect();
-    let (atlas, size) = unwrap_inputs(&inputs, density, padding).map_err(|e| match e {
-        Unwrap::TooLarge(why) => BakeError::Layout(match culprit(scene, meshes, &inputs, density, padding) {
+    let (atlas, size) = unwrap_inputs(&inputs, density, pack).map_err(|e| match e {
+        Unwrap::TooLarge(why) => BakeError::Layout(match culprit(scene, meshes, &inputs, density, pack) {
             Some(mesh) => format!("{mesh}: its {why}"),
             None => format!("the meshes' {why}"),
         }),
@@ -293,10 +311,10 @@ enum Unwrap {
 /// "mesh i 'name'": uvunwrap's error does not say which mesh it was packing,
 /// so on that error each is unwrapped alone. None when each fits alone (an
 /// atlas of automatic density that all of them together outgrow).
-fn culprit(scene: &Scene, meshes: &[usize], inputs: &[Input], density: Density, padding: u32) -> Option<String> {
+fn culprit(scene: &Scene, meshes: &[usize], inputs: &[Input], density: Density, pack: Pack) -> Option<String> {
     let k = (0..inputs.len()).find(|&k| {
         matches!(
-            unwrap_inputs(std::slice::from_ref(&inputs[k]), density, padding),
+            unwrap_inputs(std::slice::from_ref(&inputs[k]), density, pack),
             Err(Unwrap::TooLarge(_))
         )
     })?;
@@ -309,7 +327,7 @@ fn culprit(scene: &Scene, meshes: &[usize], inputs: &[Input], density: Density, 
 }
 
 /// Run uvunwrap on the meshes; the atlas and Kiln's (square) atlas side.
-fn unwrap_inputs(inputs: &[Input], density: Density, padding: u32) -> Result<(uvunwrap::Atlas, u32), Unwrap> {
+fn unwrap_inputs(inputs: &[Input], density: Density, pack: Pack) -> Result<(uvunwrap::Atlas, u32), Unwrap> {
     let mesh_inputs: Vec<uvunwrap::MeshInput> = inputs
         .iter()
         .map(|i| uvunwrap::MeshInput {
@@ -335,7 +353,11 @@ fn unwrap_inputs(inputs: &[Input], density: Density, padding: u32) -> Result<(uv
     };
     let options = uvunwrap::Options {
         density: udensity,
-        padding,
+        padding: pack.padding,
+        packing: match pack.packing {
+            Packing::Shape => uvunwrap::Packing::Shape,
+            Packing::Fast => uvunwrap::Packing::Fast,
+        },
         ..Default::default()
     };
     // uvunwrap 0.3's packer can index an empty page list (seen on a scene with one
@@ -378,7 +400,7 @@ fn unwrap_inputs(inputs: &[Input], density: Density, padding: u32) -> Result<(uv
         let used = atlas.meshes.iter().flat_map(|m| &m.instances).fold(0.0f32, |e, r| {
             e.max(r.max[0] * atlas.width as f32).max(r.max[1] * atlas.height as f32)
         });
-        let need = used.ceil() as u32 + padding;
+        let need = used.ceil() as u32 + pack.padding;
         while size % 2 == 0 && size / 2 >= need.max(4) {
             size /= 2;
         }

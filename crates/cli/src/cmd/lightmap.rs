@@ -6,6 +6,7 @@ use clap::Args;
 use kiln_bake::io::compact::Encoding;
 use kiln_bake::lightmap::directional::Directional;
 use kiln_bake::lightmap::lights::MixedMode;
+use kiln_bake::lightmap::settings::Packing;
 use kiln_bake::lightmap::shard::Shard;
 use kiln_bake::{Estimator, Indirect, LightmapSettings};
 use kiln_scene::LightMode;
@@ -31,6 +32,18 @@ pub struct LayoutArgs {
     /// Also repack authored TEXCOORD_1 islands at uniform density.
     #[arg(long)]
     pub repack: bool,
+    /// How generated layouts pack their charts: `shape` nests each chart's outline into the others'
+    /// (densest); `fast` packs rows (an order of magnitude faster with thousands of charts, about a
+    /// tenth less texel density).
+    #[arg(long, value_enum, default_value_t = PackingArg::Shape)]
+    pub packing: PackingArg,
+}
+
+/// `--packing` values (kiln_bake::lightmap::settings::Packing).
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PackingArg {
+    Shape,
+    Fast,
 }
 
 impl LayoutArgs {
@@ -41,6 +54,10 @@ impl LayoutArgs {
             max_resolution: self.max_resolution,
             padding: self.padding,
             repack: self.repack,
+            packing: match self.packing {
+                PackingArg::Shape => Packing::Shape,
+                PackingArg::Fast => Packing::Fast,
+            },
             ..Default::default()
         }
     }
