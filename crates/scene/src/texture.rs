@@ -124,7 +124,37 @@ impl Texture {
     /// colour channels (base colour and emissive textures); alpha is always linear.
     pub fn decode(name: &str, bytes: &[u8], srgb: bool) -> Result<Texture, String> {
         let img = decode_image(bytes, None)?;
-        let rgba = img.to_rgba32f();
+        if img.color().bytes_per_pixel() == img.color().channel_count() {
+            return Ok(Texture::from_rgba8(name, &img.into_rgba8(), srgb));
+        }
+        Texture::from_rgba32f(name, &img.to_rgba32f(), srgb)
+    }
+
+    /// [`Self::decode`] of 8-bit images (most PNGs, every JPEG): each channel
+    /// through a table of v / 255 (sRGB-decoded for colour), no float image in
+    /// between.
+    fn from_rgba8(name: &str, rgba: &image::RgbaImage, srgb: bool) -> Texture {
+        let linear: [f32; 256] = std::array::from_fn(|v| {
+            let f = v as f32 / 255.0;
+            if srgb { srgb_to_linear(f) } else { f }
+        });
+        let alpha: [f32; 256] = std::array::from_fn(|v| (v as f32 / 255.0).clamp(0.0, 1.0));
+        let texels = rgba
+            .pixels()
+            .map(|p| Vec4::new(linear[p[0] as usize], linear[p[1] as usize], linear[p[2] as usize], alpha[p[3] as usize]))
+            .collect();
+        Texture {
+            name: name.to_string(),
+            width: rgba.width(),
+            height: rgba.height(),
+            texels,
+            wrap_s: Wrap::Repeat,
+            wrap_t: Wrap::Repeat,
+        }
+    }
+
+    /// [`Self::decode`] of any image as 32-bit float RGBA.
+    fn from_rgba32f(name: &str, rgba: &image::Rgba32FImage, srgb: bool) -> Result<Texture, String> {
         let (width, height) = rgba.dimensions();
         if width == 0 || height == 0 {
             return Err("image has zero size".into());
@@ -286,6 +316,55 @@ mod tests {
             texels,
             wrap_s: wrap,
             wrap_t: wrap,
+        }
+    }
+
+    #[test]
+    fn eight_bit_images_decode_to_each_value_over_255_exactly() {
+        // Every 8-bit value in every channel layout, sRGB and linear: channel
+        // value v reads v / 255 (the f32 quotient), through the sRGB curve for
+        // colour; alpha v / 255, 1 where the image has none; grey fills R, G, B.
+        let v = |i: u32, k: u32| ((i * 37 + k * 101) % 256) as u8;
+        let grey = |i| [v(i, 0); 3];
+        let cases: Vec<(image::DynamicImage, Box<dyn Fn(u32) -> [u8; 4]>)> = vec![
+            (
+                image::DynamicImage::ImageLuma8(image::GrayImage::from_fn(16, 16, |x, y| image::Luma([v(y * 16 + x, 0)]))),
+                Box::new(move |i| [grey(i)[0], grey(i)[1], grey(i)[2], 255]),
+            ),
+            (
+                image::DynamicImage::ImageLumaA8(image::GrayAlphaImage::from_fn(16, 16, |x, y| {
+                    image::LumaA([v(y * 16 + x, 0), v(y * 16 + x, 1)])
+                })),
+                Box::new(move |i| [grey(i)[0], grey(i)[1], grey(i)[2], v(i, 1)]),
+            ),
+            (
+                image::DynamicImage::ImageRgb8(image::RgbImage::from_fn(16, 16, |x, y| {
+                    let i = y * 16 + x;
+                    image::Rgb([v(i, 0), v(i, 1), v(i, 2)])
+                })),
+                Box::new(move |i| [v(i, 0), v(i, 1), v(i, 2), 255]),
+            ),
+            (
+                image::DynamicImage::ImageRgba8(image::RgbaImage::from_fn(16, 16, |x, y| {
+                    let i = y * 16 + x;
+                    image::Rgba([v(i, 0), v(i, 1), v(i, 2), v(i, 3)])
+                })),
+                Box::new(move |i| [v(i, 0), v(i, 1), v(i, 2), v(i, 3)]),
+            ),
+        ];
+        for (img, want) in cases {
+            let mut png = std::io::Cursor::new(Vec::new());
+            img.write_to(&mut png, image::ImageFormat::Png).unwrap();
+            for srgb in [true, false] {
+                let t = Texture::decode("t", png.get_ref(), srgb).unwrap();
+                assert_eq!(t.texels.len(), 256);
+                for (i, got) in t.texels.iter().enumerate() {
+                    let w = want(i as u32).map(|c| c as f32 / 255.0);
+                    let c = |x: f32| if srgb { srgb_to_linear(x) } else { x };
+                    let w = Vec4::new(c(w[0]), c(w[1]), c(w[2]), w[3]);
+                    assert_eq!(got.to_array().map(f32::to_bits), w.to_array().map(f32::to_bits), "{:?} srgb {srgb} texel {i}", img.color());
+                }
+            }
         }
     }
 
