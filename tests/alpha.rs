@@ -386,7 +386,7 @@ fn mtl_dissolve_maps_become_the_base_colour_alpha_and_cut_out_or_pass_light() {
     assert_eq!((leaf.width, leaf.height), (16, 16));
     for y in 0..16 {
         for x in 0..16 {
-            let t = leaf.texels[(y * 16 + x) as usize];
+            let t = leaf.texel((y * 16 + x) as usize);
             let want = kiln_scene::texture::srgb_to_linear((x * 16) as f32 / 255.0);
             assert!((t.x - want).abs() < 1e-6, "({x}, {y}): {t}");
             let a = match x {
@@ -402,22 +402,20 @@ fn mtl_dissolve_maps_become_the_base_colour_alpha_and_cut_out_or_pass_light() {
     let veil = tex("veil");
     assert_eq!((veil.width, veil.height), (8, 8));
     assert!(
-        veil.texels
-            .iter()
+        veil.texels()
             .enumerate()
             .all(|(i, t)| t.truncate() == Vec3::ONE && t.w == if i % 8 < 4 { 0.0 } else { 1.0 })
     );
-    assert!(tex("glass").texels.iter().all(|t| t.w == 128.0 / 255.0));
+    assert!(tex("glass").texels().all(|t| t.w == 128.0 / 255.0));
     // An image with an alpha channel gives its alpha; `-imfchan l` its
     // luminance, white here.
     assert!(
         tex("matte")
-            .texels
-            .iter()
+            .texels()
             .enumerate()
             .all(|(i, t)| t.w == if i % 8 < 4 { 0.0 } else { 1.0 })
     );
-    assert!(tex("luma").texels.iter().all(|t| t.w == 1.0));
+    assert!(tex("luma").texels().all(|t| t.w == 1.0));
     // The maps once part of an alpha are not kept on their own.
     let used: std::collections::BTreeSet<usize> = scene
         .materials
@@ -444,9 +442,8 @@ fn mtl_dissolve_maps_become_the_base_colour_alpha_and_cut_out_or_pass_light() {
     assert_eq!(m.alpha_mode, Mask { cutoff: 0.5 });
     let t = &after.textures[m.base_color_texture.unwrap().texture];
     assert!(
-        t.texels
-            .iter()
-            .zip(&leaf.texels)
+        t.texels()
+            .zip(leaf.texels())
             .all(|(a, b)| (a.w - b.w).abs() <= 0.5 / 255.0)
     );
     let g = after.materials.iter().find(|m| m.name == "glass").unwrap();

@@ -785,7 +785,7 @@ fn obj_textures_are_carried_into_the_output_gltf() {
         .expect("the map_Kd texture is the baseColorTexture");
     let (a, b) = (&before.textures[0], &after.textures[t.texture]);
     assert_eq!((a.width, a.height), (b.width, b.height));
-    assert_eq!(a.texels, b.texels, "the same image, byte for byte");
+    assert!(a.texels().eq(b.texels()), "the same image, byte for byte");
     let src = before.material(&before.meshes[0].primitives[0]);
     assert_eq!(src.emissive, Vec3::ONE, "map_Ke alone emits the map");
     let e = m.emissive_texture.expect("the map_Ke texture is the emissiveTexture");
@@ -795,7 +795,7 @@ fn obj_textures_are_carried_into_the_output_gltf() {
         &after.textures[e.texture],
     );
     assert_eq!((a.width, a.height), (4, 4));
-    assert_eq!(a.texels, b.texels, "the same emission image");
+    assert!(a.texels().eq(b.texels()), "the same emission image");
 }
 
 #[test]
@@ -957,7 +957,7 @@ fn mtl_map_options_are_read_and_not_taken_for_the_file_name() {
         (b.wrap_s, b.wrap_t),
         (kiln_scene::Wrap::Repeat, kiln_scene::Wrap::Repeat)
     );
-    assert_eq!(a.texels, b.texels, "one file, two wrap modes");
+    assert!(a.texels().eq(b.texels()), "one file, two wrap modes");
     assert_eq!(
         s.warnings,
         ["material 'a': map_Kd options -s 2 2 are not applied"],
@@ -1022,7 +1022,7 @@ fn mtl_normal_maps_are_read_and_height_maps_named() {
     let t = &s.textures[a.normal_texture.expect("map_Bump's normal map").texture];
     assert_eq!(a.normal_scale, 0.5);
     // Texel (1, 2): (110, 130, 250) / 255, as stored.
-    let texel = t.texels[2 * 4 + 1];
+    let texel = t.texel(2 * 4 + 1);
     assert!(
         (texel.truncate() - Vec3::new(110.0, 130.0, 250.0) / 255.0).length() < 1e-6,
         "{texel}"
@@ -1052,8 +1052,9 @@ fn mtl_normal_maps_are_read_and_height_maps_named() {
     let back = kiln_scene::load(&out).unwrap();
     let a2 = mat(&back, "a");
     assert_eq!(a2.normal_scale, 0.5);
-    assert_eq!(
-        back.textures[a2.normal_texture.expect("normalTexture").texture].texels,
-        t.texels
+    assert!(
+        back.textures[a2.normal_texture.expect("normalTexture").texture]
+            .texels()
+            .eq(t.texels())
     );
 }

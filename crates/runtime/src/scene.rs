@@ -668,7 +668,7 @@ impl SceneData {
             .map(|t| ImageData {
                 width: t.width,
                 height: t.height,
-                texels: t.texels.iter().map(|v| v.to_array()).collect(),
+                texels: t.texels().map(|v| v.to_array()).collect(),
             })
             .collect();
         let materials = scene

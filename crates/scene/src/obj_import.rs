@@ -215,8 +215,7 @@ fn map_statement(statement: &str) -> MapStatement<'_> {
 /// Whether every texel's red, green and blue agree (to 8-bit rounding): a
 /// height map rather than a normal map, which is never grey.
 fn is_grey(t: &Texture) -> bool {
-    t.texels
-        .iter()
+    t.texels()
         .all(|c| (c.x - c.y).abs() < 0.5 / 255.0 && (c.x - c.z).abs() < 0.5 / 255.0)
 }
 
@@ -227,18 +226,18 @@ fn is_grey(t: &Texture) -> bool {
 /// weights) of the values as stored: a grey mask. None for another channel
 /// name.
 fn opacity(t: &Texture, channel: Option<&str>) -> Option<Vec<f32>> {
-    let luminance = |c: &Vec4| (0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z).clamp(0.0, 1.0);
-    let pick: fn(&Vec4) -> f32 = match channel {
+    let luminance = |c: Vec4| (0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z).clamp(0.0, 1.0);
+    let pick: fn(Vec4) -> f32 = match channel {
         Some("r") => |c| c.x.clamp(0.0, 1.0),
         Some("g") => |c| c.y.clamp(0.0, 1.0),
         Some("b") => |c| c.z.clamp(0.0, 1.0),
         Some("m") => |c| c.w,
         Some("l") => luminance,
         Some(_) => return None,
-        None if t.texels.iter().any(|c| c.w < 1.0) => |c| c.w,
+        None if t.texels().any(|c| c.w < 1.0) => |c| c.w,
         None => luminance,
     };
-    Some(t.texels.iter().map(pick).collect())
+    Some(t.texels().map(pick).collect())
 }
 
 /// What a dissolve map is: a cut-out (at most one texel in ten between 0.1
@@ -374,19 +373,13 @@ impl Maps<'_> {
         };
         let at = |t: &Texture, x: u32, y: u32| {
             if (t.width, t.height) == (w, h) {
-                t.texels[(y * w + x) as usize]
+                t.texel((y * w + x) as usize)
             } else {
                 t.sample_bilinear(Vec2::new((x as f32 + 0.5) / w as f32, (y as f32 + 0.5) / h as f32))
             }
         };
-        let alpha = Texture {
-            name: String::new(),
-            width: op.width,
-            height: op.height,
-            texels: alpha.iter().map(|&a| Vec4::new(1.0, 1.0, 1.0, a)).collect(),
-            wrap_s: op.wrap_s,
-            wrap_t: op.wrap_t,
-        };
+        let texels = alpha.iter().map(|&a| Vec4::new(1.0, 1.0, 1.0, a)).collect();
+        let alpha = Texture::from_texels("", op.width, op.height, texels).with_wrap(op.wrap_s, op.wrap_t);
         let texels = (0..h)
             .flat_map(|y| (0..w).map(move |x| (x, y)))
             .map(|(x, y)| {
@@ -399,14 +392,8 @@ impl Maps<'_> {
             Some(c) => format!("{} with map_d {}", c.name, op.name),
             None => format!("map_d {}", op.name),
         };
-        self.textures.push(Texture {
-            name,
-            width: w,
-            height: h,
-            texels,
-            wrap_s,
-            wrap_t,
-        });
+        self.textures
+            .push(Texture::from_texels(&name, w, h, texels).with_wrap(wrap_s, wrap_t));
         let texture = self.textures.len() - 1;
         self.dissolved.insert(key, (texture, mode));
         (Some(TextureRef { texture, tex_coord: 0 }), Some(mode.with_d(d)))

@@ -1,7 +1,9 @@
 //! Decoded material textures and bilinear sampling.
 //!
-//! Texels are stored linear (colour textures are sRGB-decoded once on load), so
-//! filtering happens in linear space as the glTF spec requires. UV (0, 0) is the
+//! Texels read linear (colour textures are sRGB-decoded), so filtering happens
+//! in linear space as the glTF spec requires. An 8-bit image keeps its 8-bit
+//! texels (4 bytes each, a quarter of linear f32 RGBA) and decodes each tap
+//! through a table, to the same f32 values a linear copy would hold. UV (0, 0) is the
 //! image's top-left corner (glTF convention); texel (x, y) has its centre at
 //! uv ((x + 0.5) / W, (y + 0.5) / H).
 
@@ -92,29 +94,94 @@ pub struct Texture {
     pub name: String,
     pub width: u32,
     pub height: u32,
-    /// Row-major, top row first, linear RGBA.
-    pub texels: Vec<Vec4>,
+    /// Row-major, top row first.
+    texels: Texels,
     pub wrap_s: Wrap,
     pub wrap_t: Wrap,
 }
 
+/// How a texture holds its texels.
+#[derive(Debug, Clone)]
+enum Texels {
+    /// An 8-bit image's texels as stored, read through [`SRGB8`] (colour)
+    /// or [`UNORM8`] (linear data and alpha).
+    Unorm8 { rgba: Vec<[u8; 4]>, srgb: bool },
+    /// Linear RGBA.
+    Float(Vec<Vec4>),
+}
+
+/// v / 255 for every 8-bit v: linear data and alpha.
+static UNORM8: std::sync::LazyLock<[f32; 256]> = std::sync::LazyLock::new(|| std::array::from_fn(|v| v as f32 / 255.0));
+/// [`srgb_to_linear`] of v / 255 for every 8-bit v: colour.
+static SRGB8: std::sync::LazyLock<[f32; 256]> =
+    std::sync::LazyLock::new(|| std::array::from_fn(|v| srgb_to_linear(v as f32 / 255.0)));
+
 impl Texture {
+    /// A texture of linear RGBA `texels` (row-major, top row first; `width`
+    /// × `height` of them), repeating.
+    pub fn from_texels(name: &str, width: u32, height: u32, texels: Vec<Vec4>) -> Texture {
+        assert_eq!(
+            texels.len(),
+            width as usize * height as usize,
+            "texture '{name}': texel count"
+        );
+        Texture {
+            name: name.to_string(),
+            width,
+            height,
+            texels: Texels::Float(texels),
+            wrap_s: Wrap::Repeat,
+            wrap_t: Wrap::Repeat,
+        }
+    }
+
+    /// This texture with wrap modes `wrap_s` and `wrap_t`.
+    pub fn with_wrap(self, wrap_s: Wrap, wrap_t: Wrap) -> Texture {
+        Texture { wrap_s, wrap_t, ..self }
+    }
+
+    /// Texel `i` (row-major), linear RGBA.
+    #[inline]
+    pub fn texel(&self, i: usize) -> Vec4 {
+        match &self.texels {
+            Texels::Unorm8 { rgba, srgb } => {
+                let (c, a) = (if *srgb { &*SRGB8 } else { &*UNORM8 }, &*UNORM8);
+                let p = rgba[i];
+                Vec4::new(c[p[0] as usize], c[p[1] as usize], c[p[2] as usize], a[p[3] as usize])
+            }
+            Texels::Float(t) => t[i],
+        }
+    }
+
+    /// Every texel in order (row-major, top row first), linear RGBA.
+    pub fn texels(&self) -> impl ExactSizeIterator<Item = Vec4> + '_ {
+        (0..self.width as usize * self.height as usize).map(|i| self.texel(i))
+    }
+
+    /// Bytes the texels take.
+    pub fn texel_bytes(&self) -> usize {
+        match &self.texels {
+            Texels::Unorm8 { rgba, .. } => rgba.len() * 4,
+            Texels::Float(t) => t.len() * 16,
+        }
+    }
+
     /// Bilinear lookup at `uv` (glTF convention, origin top-left).
     pub fn sample_bilinear(&self, uv: Vec2) -> Vec4 {
         let Some(([a, b, c, d], fx, fy)) = taps(self.width, self.height, self.wrap_s, self.wrap_t, uv) else {
-            return self.texels[0];
+            return self.texel(0);
         };
-        let t = &self.texels;
-        t[a].lerp(t[b], fx).lerp(t[c].lerp(t[d], fx), fy)
+        let t = |i| self.texel(i);
+        t(a).lerp(t(b), fx).lerp(t(c).lerp(t(d), fx), fy)
     }
 
     /// The alpha channel alone, for lookups that read nothing else (a ray's
-    /// alpha test: a quarter of the memory).
+    /// alpha test).
     pub fn alpha_map(&self) -> AlphaMap {
         AlphaMap {
             width: self.width,
             height: self.height,
-            alpha: self.texels.iter().map(|t| t.w).collect(),
+            alpha: self.texels().map(|t| t.w).collect(),
             wrap_s: self.wrap_s,
             wrap_t: self.wrap_t,
         }
@@ -130,24 +197,18 @@ impl Texture {
         Texture::from_rgba32f(name, &img.to_rgba32f(), srgb)
     }
 
-    /// [`Self::decode`] of 8-bit images (most PNGs, every JPEG): each channel
-    /// through a table of v / 255 (sRGB-decoded for colour), no float image in
-    /// between.
+    /// [`Self::decode`] of 8-bit images (most PNGs, every JPEG): the texels
+    /// kept as they are, each channel read as v / 255 (sRGB-decoded for
+    /// colour) through a table.
     fn from_rgba8(name: &str, rgba: &image::RgbaImage, srgb: bool) -> Texture {
-        let linear: [f32; 256] = std::array::from_fn(|v| {
-            let f = v as f32 / 255.0;
-            if srgb { srgb_to_linear(f) } else { f }
-        });
-        let alpha: [f32; 256] = std::array::from_fn(|v| (v as f32 / 255.0).clamp(0.0, 1.0));
-        let texels = rgba
-            .pixels()
-            .map(|p| Vec4::new(linear[p[0] as usize], linear[p[1] as usize], linear[p[2] as usize], alpha[p[3] as usize]))
-            .collect();
         Texture {
             name: name.to_string(),
             width: rgba.width(),
             height: rgba.height(),
-            texels,
+            texels: Texels::Unorm8 {
+                rgba: rgba.pixels().map(|p| p.0).collect(),
+                srgb,
+            },
             wrap_s: Wrap::Repeat,
             wrap_t: Wrap::Repeat,
         }
@@ -180,14 +241,7 @@ impl Texture {
                 Vec4::new(c(p[0]), c(p[1]), c(p[2]), p[3].clamp(0.0, 1.0))
             })
             .collect();
-        Ok(Texture {
-            name: name.to_string(),
-            width,
-            height,
-            texels,
-            wrap_s: Wrap::Repeat,
-            wrap_t: Wrap::Repeat,
-        })
+        Ok(Texture::from_texels(name, width, height, texels))
     }
 }
 
@@ -309,14 +363,7 @@ mod tests {
             .flat_map(|y| (0..w).map(move |x| (x, y)))
             .map(|(x, y)| Vec4::splat(f(x, y)))
             .collect();
-        Texture {
-            name: "t".into(),
-            width: w,
-            height: h,
-            texels,
-            wrap_s: wrap,
-            wrap_t: wrap,
-        }
+        Texture::from_texels("t", w, h, texels).with_wrap(wrap, wrap)
     }
 
     #[test]
@@ -324,11 +371,18 @@ mod tests {
         // Every 8-bit value in every channel layout, sRGB and linear: channel
         // value v reads v / 255 (the f32 quotient), through the sRGB curve for
         // colour; alpha v / 255, 1 where the image has none; grey fills R, G, B.
-        let v = |i: u32, k: u32| ((i * 37 + k * 101) % 256) as u8;
-        let grey = |i| [v(i, 0); 3];
-        let cases: Vec<(image::DynamicImage, Box<dyn Fn(u32) -> [u8; 4]>)> = vec![
+        fn v(i: u32, k: u32) -> u8 {
+            ((i * 37 + k * 101) % 256) as u8
+        }
+        fn grey(i: u32) -> [u8; 3] {
+            [v(i, 0); 3]
+        }
+        type Expected = Box<dyn Fn(u32) -> [u8; 4]>;
+        let cases: Vec<(image::DynamicImage, Expected)> = vec![
             (
-                image::DynamicImage::ImageLuma8(image::GrayImage::from_fn(16, 16, |x, y| image::Luma([v(y * 16 + x, 0)]))),
+                image::DynamicImage::ImageLuma8(image::GrayImage::from_fn(16, 16, |x, y| {
+                    image::Luma([v(y * 16 + x, 0)])
+                })),
                 Box::new(move |i| [grey(i)[0], grey(i)[1], grey(i)[2], 255]),
             ),
             (
@@ -357,12 +411,19 @@ mod tests {
             img.write_to(&mut png, image::ImageFormat::Png).unwrap();
             for srgb in [true, false] {
                 let t = Texture::decode("t", png.get_ref(), srgb).unwrap();
-                assert_eq!(t.texels.len(), 256);
-                for (i, got) in t.texels.iter().enumerate() {
+                assert_eq!(t.texels().len(), 256);
+                // Kept as 8-bit texels: 4 bytes each.
+                assert_eq!(t.texel_bytes(), 256 * 4);
+                for (i, got) in t.texels().enumerate() {
                     let w = want(i as u32).map(|c| c as f32 / 255.0);
                     let c = |x: f32| if srgb { srgb_to_linear(x) } else { x };
                     let w = Vec4::new(c(w[0]), c(w[1]), c(w[2]), w[3]);
-                    assert_eq!(got.to_array().map(f32::to_bits), w.to_array().map(f32::to_bits), "{:?} srgb {srgb} texel {i}", img.color());
+                    assert_eq!(
+                        got.to_array().map(f32::to_bits),
+                        w.to_array().map(f32::to_bits),
+                        "{:?} srgb {srgb} texel {i}",
+                        img.color()
+                    );
                 }
             }
         }

@@ -348,8 +348,7 @@ fn image_bytes(scene: &Scene, texture: usize, srgb: bool) -> Option<(Vec<u8>, &'
     };
     let srgb = |v: f32| (encode(v) * 255.0).round() as u8;
     let rgba: Vec<u8> = t
-        .texels
-        .iter()
+        .texels()
         .flat_map(|p| {
             [
                 srgb(p.x),

@@ -566,7 +566,7 @@ fn texel_range(lo: f32, hi: f32, wrap: kiln_scene::Wrap, n: u32) -> (u32, u32) {
 impl TexturePeaks {
     fn new(t: &kiln_scene::Texture) -> TexturePeaks {
         let (mut w, mut h) = (t.width, t.height);
-        let mut level: Vec<f32> = t.texels.iter().map(|c| c.truncate().max_element().max(0.0)).collect();
+        let mut level: Vec<f32> = t.texels().map(|c| c.truncate().max_element().max(0.0)).collect();
         let mut levels = Vec::new();
         while w > 1 || h > 1 {
             let (nw, nh) = (w.div_ceil(2), h.div_ceil(2));
@@ -868,14 +868,7 @@ mod tests {
     fn one_texel(n: u32, at: (u32, u32), v: glam::Vec4) -> kiln_scene::Texture {
         let mut texels = vec![glam::Vec4::new(0.0, 0.0, 0.0, 1.0); (n * n) as usize];
         texels[(at.1 * n + at.0) as usize] = v;
-        kiln_scene::Texture {
-            name: "spot".into(),
-            width: n,
-            height: n,
-            texels,
-            wrap_s: kiln_scene::Wrap::Repeat,
-            wrap_t: kiln_scene::Wrap::Repeat,
-        }
+        kiln_scene::Texture::from_texels("spot", n, n, texels)
     }
 
     #[test]
@@ -908,14 +901,10 @@ mod tests {
             double_sided: true,
             ..Default::default()
         });
-        scene.textures.push(kiln_scene::Texture {
-            name: "sign".into(),
-            width: 64,
-            height: 64,
-            texels,
-            wrap_s: kiln_scene::Wrap::ClampToEdge,
-            wrap_t: kiln_scene::Wrap::ClampToEdge,
-        });
+        let clamp = kiln_scene::Wrap::ClampToEdge;
+        scene
+            .textures
+            .push(kiln_scene::Texture::from_texels("sign", 64, 64, texels).with_wrap(clamp, clamp));
         let geom = Geometry::build(&scene);
         let e = Emitters::build(&geom, &scene);
         assert!(e.pieces.len() > 16, "split into {} pieces", e.pieces.len());
@@ -964,22 +953,17 @@ mod tests {
     #[test]
     fn emitted_power_follows_the_emissive_texture_over_each_triangle() {
         // 16² texels, white (1.0) on columns 8.. and black before them.
-        let texture = kiln_scene::Texture {
-            name: "half".into(),
-            width: 16,
-            height: 16,
-            texels: (0..256)
-                .map(|i| {
-                    if i % 16 >= 8 {
-                        glam::Vec4::ONE
-                    } else {
-                        glam::Vec4::new(0.0, 0.0, 0.0, 1.0)
-                    }
-                })
-                .collect(),
-            wrap_s: kiln_scene::Wrap::ClampToEdge,
-            wrap_t: kiln_scene::Wrap::ClampToEdge,
-        };
+        let texels = (0..256)
+            .map(|i| {
+                if i % 16 >= 8 {
+                    glam::Vec4::ONE
+                } else {
+                    glam::Vec4::new(0.0, 0.0, 0.0, 1.0)
+                }
+            })
+            .collect();
+        let clamp = kiln_scene::Wrap::ClampToEdge;
+        let texture = kiln_scene::Texture::from_texels("half", 16, 16, texels).with_wrap(clamp, clamp);
         let peaks = TexturePeaks::new(&texture);
         let texture = (&texture, &peaks);
         let factor = Vec3::new(2.0, 3.0, 4.0);
