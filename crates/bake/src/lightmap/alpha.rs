@@ -123,9 +123,16 @@ impl Partial {
 /// as much there as its material's alpha says (see the module docs).
 pub fn scene_tracer(scene: &Scene, geom: &Geometry) -> Tracer {
     let casts: Vec<bool> = scene.instances.iter().map(|i| i.flags.cast_shadows).collect();
+    covered_tracer(scene, geom, |i| casts[i])
+}
+
+/// The triangles of the instances `instance` accepts (by index), each as
+/// much there as its material's alpha says: [`scene_tracer`], and the normal
+/// bake's high-poly (whose cut-out parts its rays pass through).
+pub fn covered_tracer(scene: &Scene, geom: &Geometry, instance: impl Fn(usize) -> bool) -> Tracer {
     let classes: Vec<Class> = geom.materials.iter().map(class).collect();
     let class_of = |t: usize| classes[geom.shading[t].material as usize];
-    let keep = |t: usize| casts[geom.source[t].instance as usize] && class_of(t) != Class::Absent;
+    let keep = |t: usize| instance(geom.source[t].instance as usize) && class_of(t) != Class::Absent;
     if !(0..geom.positions.len()).any(|t| keep(t) && class_of(t) == Class::Partial) {
         return Tracer::build_subset(&geom.positions, keep);
     }

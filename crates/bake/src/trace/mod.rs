@@ -16,7 +16,7 @@ pub mod sample;
 mod wide;
 
 use glam::{Vec3, Vec3A};
-use wide::Bvh4;
+use wide::{Bvh4, WideHit};
 
 /// A closest hit: triangle index (in the caller's order), distance and barycentrics
 /// (weights of vertices 1 and 2; vertex 0 gets `1 - b1 - b2`).
@@ -277,20 +277,35 @@ impl Tracer {
     /// `behind` the greatest in (−`reach`, `overlap`). The same as a closest-hit
     /// ray each way from `p` (their starts `overlap` behind it), in one
     /// traversal (the normal bake's search: the whole bake 1.32× faster than
-    /// with the two rays). It searches the solid triangles only: the normal
-    /// bake builds no partly covered ones.
+    /// with the two rays). Partly covered triangles count where they are
+    /// there, as for every other query.
     #[inline]
     pub fn nearest_both_ways(&self, p: Vec3, n: Vec3, reach: f32, overlap: f32) -> [Option<Hit>; 2] {
-        let Some(bvh) = self.bvh.as_ref() else {
-            return [None, None];
-        };
         let Some((d, _)) = traversal_dir(n).filter(|_| reach > 0.0 && reach.is_finite() && overlap >= 0.0) else {
             return [None, None];
         };
         // One ray along the whole segment, from its far end behind `p`.
         let pivot = reach + overlap;
         let org = Vec3A::from(p) - d * pivot;
-        bvh.nearest_both_ways(org, d, pivot, reach, overlap).map(|h| {
+        let window = (pivot, reach, overlap);
+        let mut best = self
+            .bvh
+            .as_ref()
+            .map_or([None, None], |bvh| bvh.nearest_both_ways(org, d, pivot, reach, overlap));
+        if let Some((cut, cover)) = &self.partial {
+            // Per side, the covered hit where it is nearer the pivot.
+            let [ahead, behind] = cut.nearest_both_ways_covered(org, d, window, &wide::Test(&**cover));
+            let nearer = |a: Option<WideHit>, b: Option<WideHit>| match (a, b) {
+                (Some(a), Some(b)) => Some(if (a.t - pivot).abs() < (b.t - pivot).abs() {
+                    a
+                } else {
+                    b
+                }),
+                (a, b) => a.or(b),
+            };
+            best = [nearer(ahead, best[0]), nearer(behind, best[1])];
+        }
+        best.map(|h| {
             h.map(|h| Hit {
                 tri: h.tri,
                 t: h.t - pivot,

@@ -956,6 +956,18 @@ impl Bvh4 {
         reach: f32,
         overlap: f32,
     ) -> [Option<WideHit>; 2] {
+        self.nearest_both_ways_covered(org, dir, (pivot, reach, overlap), &Solid)
+    }
+
+    /// [`Self::nearest_both_ways`] among the hits `cover` accepts.
+    #[inline]
+    pub fn nearest_both_ways_covered<C: Cover>(
+        &self,
+        org: Vec3A,
+        dir: Vec3A,
+        (pivot, reach, overlap): (f32, f32, f32),
+        cover: &C,
+    ) -> [Option<WideHit>; 2] {
         let rb = RayBox::new(org, dir);
         let rt = RayTri::new(RayPre::new(org, dir));
         let mut best: [Option<WideHit>; 2] = [None, None];
@@ -988,12 +1000,17 @@ impl Bvh4 {
                     let lane = lanes.trailing_zeros() as usize;
                     lanes &= lanes - 1;
                     let tl = t[lane];
+                    let tri = self.packets[pi].id[lane];
                     let hit = || WideHit {
-                        tri: self.packets[pi].id[lane],
+                        tri,
                         t: tl,
                         b1: b1[lane],
                         b2: b2[lane],
                     };
+                    let nearer = (tl > f_lo && tl < f) || (tl < b_hi && tl > b);
+                    if !C::ALL && nearer && !cover.covers(tri, b1[lane], b2[lane]) {
+                        continue;
+                    }
                     if tl > f_lo && tl < f {
                         f = tl;
                         best[0] = Some(hit());

@@ -269,11 +269,13 @@ pub fn bake_scoped(
     if hg.is_empty() {
         return Err(BakeError::Empty(high.path.clone()));
     }
-    let traced: &[[Vec3; 3]] = match which {
-        Texels::Merged(_) => &[],
-        _ => &hg.positions,
+    // The high-poly as its materials' alphaMode has it: rays pass through a
+    // MASK surface's cut-out parts and through BLEND ones by their alpha, as
+    // the light-map bake's do (docs/CONVENTIONS.md, "Alpha").
+    let tracer = match which {
+        Texels::Merged(_) => Tracer::build(&[]),
+        _ => crate::lightmap::alpha::covered_tracer(high, &hg, |_| true),
     };
-    let tracer = Tracer::build(traced);
     // 3. Every texel: search, frame, AO.
     let (lo, hi) = hg
         .positions
@@ -837,6 +839,53 @@ mod tests {
         assert!(angle_deg(centre, expected) < 1e-3, "{centre} vs {expected}");
         let q = quantize(centre, 8, Format::Xyz);
         assert!(q[0] > 128 && q[1] > 128, "red and green above 128: {q:?}");
+    }
+
+    #[test]
+    fn rays_pass_through_the_cut_out_parts_of_a_masked_high_poly() {
+        // Low: the plane facing +Y at y = 0. High: the tilted plane of
+        // `green_is_up_the_image_and_red_is_plus_u` through (0, 0.2, 0) (0.1 to
+        // 0.3 above the low-poly along the texels tested), MASK with its
+        // texture's alpha 0 on u < ½ and 1 beyond (4 × 1 texels, clamped), and
+        // above it at y = 0.5 a flat plane. Where the tilted
+        // plane is cut out, the search finds the flat one: tangent-space
+        // (0, 0, 1); elsewhere the tilted one's normalize(0.2, 0.3, 1). The
+        // same high-poly made OPAQUE gives the tilted normal everywhere.
+        let tilt = Vec3::new(0.2, 1.0, -0.3).normalize();
+        let mut cut = plane(tilt, 0.2);
+        cut.material = Some(0);
+        let high = |mode: kiln_scene::AlphaMode| {
+            let mut h = crate::test_scene::scene_of(vec![cut.clone(), plane(Vec3::Y, 0.5)], DMat4::IDENTITY);
+            h.materials.push(kiln_scene::Material {
+                base_color_texture: Some(kiln_scene::TextureRef {
+                    texture: 0,
+                    tex_coord: 0,
+                }),
+                alpha_mode: mode,
+                ..Default::default()
+            });
+            let alpha = [0.0, 0.0, 1.0, 1.0].map(|a| glam::Vec4::new(1.0, 1.0, 1.0, a));
+            let clamp = kiln_scene::Wrap::ClampToEdge;
+            h.textures
+                .push(kiln_scene::Texture::from_texels("cut", 4, 1, alpha.to_vec()).with_wrap(clamp, clamp));
+            h
+        };
+        let low = scene_of(plane(Vec3::Y, 0.0), DMat4::IDENTITY);
+        let s = MeshSettings {
+            max_distance: Some(1.0),
+            ..settings(Space::Tangent)
+        };
+        let tilted = Vec3::new(0.2, 0.3, 1.0).normalize();
+        let masked = bake(&high(kiln_scene::AlphaMode::Mask { cutoff: 0.5 }), &low, None, &s).unwrap();
+        let opaque = bake(&high(kiln_scene::AlphaMode::Opaque), &low, None, &s).unwrap();
+        // Texels a quarter and three quarters along u (the tilted plane's u
+        // there is within 0.01 of the low-poly's: far from the cutoff at ½).
+        for (x, want) in [(32, Vec3::Z), (96, tilted)] {
+            let got = masked.normals[64 * 128 + x];
+            assert!(angle_deg(got, want) < 1e-3, "masked, texel {x}: {got} vs {want}");
+            let solid = opaque.normals[64 * 128 + x];
+            assert!(angle_deg(solid, tilted) < 1e-3, "opaque, texel {x}: {solid}");
+        }
     }
 
     #[test]
