@@ -978,3 +978,36 @@ fn blended_surfaces_are_composited_back_to_front_by_their_alpha() {
         );
     }
 }
+
+#[test]
+fn blended_surfaces_of_one_scene_composite_over_another_scenes_opaque_ones() {
+    // The green half-cut BLEND plane (alpha 0.5 × texture) in a scene of its
+    // own, uploaded and listed before the red floor's scene: every scene's
+    // opaque draws go first (`draw_opaque`), then all BLEND draws
+    // (`draw_blended`), so the plane still composites over the floor:
+    // (0.5, 0.5, 0) on its textured half. Drawing each scene whole in turn
+    // would leave the floor alone there (the plane writes no depth).
+    let both = half_cut_plane_over_floor(Vec4::new(1.0, 0.0, 0.0, 1.0), true);
+    let mut plane = both.clone();
+    let green = &mut plane.materials[1];
+    (green.alpha_cutoff, green.blend, green.base_color.w) = (None, true, 0.5);
+    plane.instances.remove(0);
+    let mut floor = both;
+    floor.instances.remove(1);
+    let gpu = Headless::new().unwrap();
+    let renderer = kiln_runtime::gpu::Renderer::new(&gpu.device, gpu.format, ISOTROPIC);
+    let upload = |s: &SceneData| kiln_runtime::gpu::GpuScene::upload(&gpu.device, &gpu.queue, &renderer, s).unwrap();
+    let (p, f) = (upload(&plane), upload(&floor));
+    let (w, h) = (128, 128);
+    let img = gpu.draw(&renderer, &[&p, &f], &from_above(None), (w, h)).unwrap();
+    let at = |x: u32, y: u32| Vec4::from_array(img[(y * w + x) as usize]);
+    let (mixed, cut) = (at(w / 2 - w / 5, h / 2), at(w / 2 + w / 5, h / 2));
+    assert!(
+        (mixed - Vec4::new(0.5, 0.5, 0.0, 1.0)).length() < 2e-3,
+        "the plane over the other scene's floor: {mixed}"
+    );
+    assert!(
+        (cut - Vec4::new(1.0, 0.0, 0.0, 1.0)).length() < 1e-3,
+        "its zero-alpha half: the floor: {cut}"
+    );
+}

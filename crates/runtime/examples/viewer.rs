@@ -130,8 +130,9 @@ impl App {
                 }),
                 ..Default::default()
             });
-            g.renderer.draw(&mut pass, &g.scene);
-            g.renderer.draw(&mut pass, &g.dynamic);
+            g.renderer.draw_opaque(&mut pass, &g.scene);
+            g.renderer.draw_opaque(&mut pass, &g.dynamic);
+            g.renderer.draw_blended(&mut pass, &[&g.scene, &g.dynamic]);
         }
         g.queue.submit([encoder.finish()]);
         g.queue.present(output);

@@ -695,11 +695,18 @@ impl Renderer {
         }
     }
 
-    /// Record every draw of `scene` into the caller's pass: the opaque and
-    /// MASK draws in the scene's order, then the BLEND draws back to front
-    /// (by the distance from the last `prepare`'s camera to their instance's
-    /// bounds' centre), each composited over what is drawn before it.
+    /// Record every draw of `scene` into the caller's pass: its opaque and
+    /// MASK draws ([`Self::draw_opaque`]), then its BLEND draws
+    /// ([`Self::draw_blended`]). A frame of several scenes draws every
+    /// scene's opaque draws first, then all their BLEND draws in one call, so
+    /// that each composites over all the opaque surfaces behind it.
     pub fn draw(&self, pass: &mut wgpu::RenderPass<'_>, scene: &GpuScene) {
+        self.draw_opaque(pass, scene);
+        self.draw_blended(pass, &[scene]);
+    }
+
+    /// Record `scene`'s opaque and MASK draws, in the scene's order.
+    pub fn draw_opaque(&self, pass: &mut wgpu::RenderPass<'_>, scene: &GpuScene) {
         pass.set_bind_group(0, &self.frame_group, &[]);
         let realtime = self.realtime.load(Ordering::Relaxed);
         for d in scene.draws.iter().filter(|d| !d.blend) {
@@ -707,16 +714,23 @@ impl Renderer {
             pass.set_pipeline(&self.pipelines[variant][cull]);
             scene.record(pass, d);
         }
+    }
+
+    /// Record the BLEND draws of `scenes`, back to front (by the distance from
+    /// the last `prepare`'s camera to their instance's bounds' centre), each
+    /// composited over what is drawn before it: after every opaque draw.
+    pub fn draw_blended(&self, pass: &mut wgpu::RenderPass<'_>, scenes: &[&GpuScene]) {
+        pass.set_bind_group(0, &self.frame_group, &[]);
+        let realtime = self.realtime.load(Ordering::Relaxed);
         let eye = *self.eye.lock().unwrap_or_else(|e| e.into_inner());
-        let mut blended: Vec<(f32, &GpuDraw)> = scene
-            .draws
+        let mut blended: Vec<(f32, &GpuScene, &GpuDraw)> = scenes
             .iter()
-            .filter(|d| d.blend)
-            .map(|d| (scene.instance_centre(d.instance).distance_squared(eye), d))
+            .flat_map(|&s| s.draws.iter().filter(|d| d.blend).map(move |d| (s, d)))
+            .map(|(s, d)| (s.instance_centre(d.instance).distance_squared(eye), s, d))
             .collect();
-        // Farthest first; equal distances in the scene's order.
+        // Farthest first; equal distances in the scenes' order.
         blended.sort_by(|a, b| b.0.total_cmp(&a.0));
-        for (_, d) in blended {
+        for (_, scene, d) in blended {
             let (variant, cull) = d.pipeline(realtime);
             // Built at upload (see `GpuScene::upload`), except for a target
             // format that cannot blend: drawn opaque there.

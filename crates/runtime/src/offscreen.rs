@@ -252,8 +252,9 @@ fn record_pass(
         ..Default::default()
     });
     for gpu in scenes {
-        renderer.draw(&mut pass, gpu);
+        renderer.draw_opaque(&mut pass, gpu);
     }
+    renderer.draw_blended(&mut pass, scenes);
 }
 
 /// A buffer the frame is copied into, rows padded to wgpu's copy alignment.
