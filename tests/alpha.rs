@@ -315,10 +315,7 @@ fn alpha_modes_are_read_from_gltf_and_mtl_and_carried_into_the_output() {
     );
     // `kiln unwrap` writes the OBJ afresh as glTF: BLEND and alpha 0.25 there.
     let out = dir.path().join("out.gltf");
-    let o = kiln().arg("unwrap").arg(&obj).arg("--out").arg(&out).output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    validate(&out);
-    let after = kiln_scene::load(&out).unwrap();
+    let (_, after) = unwrapped(&obj, &out);
     let veil = after.materials.iter().find(|m| m.name == "veil").unwrap();
     assert_eq!(
         (veil.alpha_mode, veil.base_color.w),
@@ -428,16 +425,7 @@ fn mtl_dissolve_maps_become_the_base_colour_alpha_and_cut_out_or_pass_light() {
     // `kiln unwrap` writes them as glTF: MASK at 0.5 and BLEND, and the
     // alpha in the base colour image (8-bit).
     let out = d.join("out.gltf");
-    let o = kiln()
-        .arg("unwrap")
-        .arg(d.join("leaf.obj"))
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    validate(&out);
-    let after = kiln_scene::load(&out).unwrap();
+    let (_, after) = unwrapped(&d.join("leaf.obj"), &out);
     let m = after.materials.iter().find(|m| m.name == "leaf").unwrap();
     assert_eq!(m.alpha_mode, Mask { cutoff: 0.5 });
     let t = &after.textures[m.base_color_texture.unwrap().texture];

@@ -837,6 +837,15 @@ fn half_cut_plane_over_floor(floor: Vec4, lit: bool) -> SceneData {
     }
 }
 
+/// `scene` in `frame` at `size` by the GPU pass and by the CPU reference,
+/// which must agree ([`assert_matches`], under `name`): (GPU, CPU).
+fn matching(name: &str, scene: &SceneData, frame: &FrameParams, (w, h): (u32, u32)) -> (Vec<[f32; 4]>, Vec<[f32; 4]>) {
+    let c = reference::render(scene, frame, w, h);
+    let g = Headless::new().unwrap().render(scene, frame, w, h, ISOTROPIC).unwrap();
+    assert_matches(name, &g, &c, w, h);
+    (g, c)
+}
+
 /// Seen from (0, 2, 0) straight down, square: world +Z is up in the image and
 /// world −X to its right; a floor point's x at depth 2 is 0.966 (tan 0.45 · 2)
 /// per half image.
@@ -860,12 +869,7 @@ fn a_masked_surface_is_cut_out_where_its_alpha_is_below_the_cutoff() {
     let scene = half_cut_plane_over_floor(Vec4::new(1.0, 0.0, 0.0, 1.0), true);
     let (w, h) = (128, 128);
     let frame = from_above(None);
-    let c = reference::render(&scene, &frame, w, h);
-    let g = Headless::new()
-        .unwrap()
-        .render(&scene, &frame, w, h, ISOTROPIC)
-        .unwrap();
-    assert_matches("masked-plane", &g, &c, w, h);
+    let (g, c) = matching("masked-plane", &scene, &frame, (w, h));
     // The plane spans ±0.5 seen from 1.7: about ±0.61 of the half-width, so
     // pixels 20 % left and right of centre lie on its two halves (the cut-out
     // x < 0 on the image's right); the image's corners see the floor only.
@@ -899,12 +903,7 @@ fn a_masked_caster_casts_no_shadow_where_it_is_cut_out() {
     let scene = half_cut_plane_over_floor(Vec4::ONE, false);
     let (w, h) = (128, 128);
     let frame = from_above(Some(DirectionalLight::new(Vec3::new(1.0, -1.0, 0.0), Vec3::splat(3.0))));
-    let c = reference::render(&scene, &frame, w, h);
-    let g = Headless::new()
-        .unwrap()
-        .render(&scene, &frame, w, h, ISOTROPIC)
-        .unwrap();
-    assert_matches("masked-caster", &g, &c, w, h);
+    let (g, c) = matching("masked-caster", &scene, &frame, (w, h));
     let px = |x: f32| ((w / 2) as f32 + (-x / 0.966) * (w / 2) as f32) as u32;
     // E⊥ cos 45° / π on a white floor.
     let lit = 3.0 * std::f32::consts::FRAC_1_SQRT_2 / std::f32::consts::PI;
@@ -953,12 +952,7 @@ fn blended_surfaces_are_composited_back_to_front_by_their_alpha() {
     scene.instances.insert(0, above);
     let (w, h) = (128, 128);
     let frame = from_above(None);
-    let c = reference::render(&scene, &frame, w, h);
-    let g = Headless::new()
-        .unwrap()
-        .render(&scene, &frame, w, h, ISOTROPIC)
-        .unwrap();
-    assert_matches("blended-planes", &g, &c, w, h);
+    let (g, c) = matching("blended-planes", &scene, &frame, (w, h));
     // As in the masked test: 20 % left of centre on the textured half, 20 %
     // right on the other; the veil (±0.5 at 1.4 below the eye) covers both.
     let at = |img: &[[f32; 4]], x: u32, y: u32| Vec4::from_array(img[(y * w + x) as usize]);

@@ -774,11 +774,8 @@ fn obj_textures_are_carried_into_the_output_gltf() {
     let obj = d.path().join("quad.obj");
     let before = kiln_scene::load(&obj).unwrap();
     let out = d.path().join("out.gltf");
-    let o = kiln().arg("unwrap").arg(&obj).arg("--out").arg(&out).output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(!String::from_utf8_lossy(&o.stdout).contains("not carried"));
-    validate(&out);
-    let after = kiln_scene::load(&out).unwrap();
+    let (stdout, after) = unwrapped(&obj, &out);
+    assert!(!stdout.contains("not carried"));
     let m = after.material(&after.meshes[0].primitives[0]);
     let t = m
         .base_color_texture
@@ -849,10 +846,7 @@ fn sparse_accessors_on_meshes_that_need_generated_uvs_are_rewritten() {
             .contains(&Vec3::from_array(moved))
     );
     let out = d.path().join("out.gltf");
-    let o = kiln().arg("unwrap").arg(&path).arg("--out").arg(&out).output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    validate(&out);
-    let after = kiln_scene::load(&out).unwrap();
+    let (_, after) = unwrapped(&path, &out);
     let p = &after.meshes[0].primitives[0];
     assert!(p.uv1.is_some() && p.positions.contains(&Vec3::from_array(moved)));
     assert!(
@@ -966,16 +960,7 @@ fn mtl_map_options_are_read_and_not_taken_for_the_file_name() {
     );
     // Written as glTF, each keeps its wrap mode (a sampler each).
     let out = d.path().join("out.gltf");
-    let o = kiln()
-        .arg("unwrap")
-        .arg(d.path().join("quad.obj"))
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    validate(&out);
-    let back = kiln_scene::load(&out).unwrap();
+    let (_, back) = unwrapped(&d.path().join("quad.obj"), &out);
     let wraps = |name: &str| {
         let m = back.materials.iter().find(|m| m.name == name).unwrap();
         let t = &back.textures[m.base_color_texture.expect("baseColorTexture").texture];
@@ -1046,10 +1031,7 @@ fn mtl_normal_maps_are_read_and_height_maps_named() {
     );
     // Written as glTF and read back: the same normal map and scale.
     let out = d.path().join("out.gltf");
-    let o = kiln().arg("unwrap").arg(&obj).arg("--out").arg(&out).output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    validate(&out);
-    let back = kiln_scene::load(&out).unwrap();
+    let (_, back) = unwrapped(&obj, &out);
     let a2 = mat(&back, "a");
     assert_eq!(a2.normal_scale, 0.5);
     assert!(

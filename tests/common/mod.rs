@@ -441,6 +441,18 @@ pub fn rgba(p: &Path) -> image::RgbaImage {
         .to_rgba8()
 }
 
+/// `kiln unwrap INPUT --out OUT` (a glTF), which must succeed and pass the
+/// Khronos validator; its stdout and the scene it wrote.
+pub fn unwrapped(input: &Path, out: &Path) -> (String, kiln_scene::Scene) {
+    let o = kiln().arg("unwrap").arg(input).arg("--out").arg(out).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    validate(out);
+    (
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        kiln_scene::load(out).unwrap(),
+    )
+}
+
 /// `data` from `camera` at `size`, no realtime light, by the GPU pass and by
 /// the CPU reference.
 pub fn gpu_and_reference(
