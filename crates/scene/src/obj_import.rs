@@ -328,11 +328,11 @@ impl Maps<'_> {
 
     /// The base colour texture with the material's dissolve map `map_d` (its
     /// opacity, see [`opacity`]) as its alpha, and the alpha mode it asks
-    /// for (see [`dissolve_mode`]); `colour` and no mode where there is no
+    /// for (see [`DissolveMode`]); `colour` and no mode where there is no
     /// map or it cannot be read. The texture is `colour`'s texels with that
-    /// alpha, or white where there is no colour map, at the larger of the
-    /// two sizes (each map bilinear where its own size differs) and
-    /// `colour`'s wrap modes; made once per pair of maps.
+    /// alpha, or white where there is no colour map, at the size of whichever
+    /// map has more texels (the other read bilinear at its texel centres)
+    /// with `colour`'s wrap modes; made once per pair of maps.
     fn with_dissolve(
         &mut self,
         m: &tobj::Material,
