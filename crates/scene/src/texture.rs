@@ -119,6 +119,10 @@ static SRGB8: std::sync::LazyLock<[f32; 256]> =
 impl Texture {
     /// A texture of linear RGBA `texels` (row-major, top row first; `width`
     /// × `height` of them), repeating.
+    ///
+    /// # Panics
+    /// Where `texels` does not hold `width` × `height` texels: a caller's
+    /// mistake, not an input's (importers size the vector from the image).
     pub fn from_texels(name: &str, width: u32, height: u32, texels: Vec<Vec4>) -> Texture {
         assert_eq!(
             texels.len(),
