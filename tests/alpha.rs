@@ -334,7 +334,7 @@ fn grey_png(w: u32, h: u32, v: impl Fn(u32, u32) -> u8) -> Vec<u8> {
 #[test]
 fn mtl_dissolve_maps_become_the_base_colour_alpha_and_cut_out_or_pass_light() {
     // An MTL's `map_d` is its opacity: it becomes the base colour texture's
-    // alpha (at the larger map's size, the other bilinear), and a cut-out
+    // alpha (at the larger map's size, the other bilinear; 8-bit), and a cut-out
     // map makes the material MASK at 0.5, any other BLEND (docs/CONVENTIONS.md,
     // "Alpha").
     let dir = tempfile::tempdir().unwrap();
@@ -392,6 +392,8 @@ fn mtl_dissolve_maps_become_the_base_colour_alpha_and_cut_out_or_pass_light() {
                 8 | 15 => 0.75,
                 _ => 1.0,
             };
+            // Held in 8 bits, as the written glTF's image.
+            let a = (a * 255.0f32).round() / 255.0;
             assert!((t.w - a).abs() < 1e-6, "({x}, {y}): alpha {} against {a}", t.w);
         }
     }
@@ -423,17 +425,14 @@ fn mtl_dissolve_maps_become_the_base_colour_alpha_and_cut_out_or_pass_light() {
     // The dissolve maps are inputs: a change to them re-bakes.
     assert!(scene.files.iter().any(|f| f.path.ends_with("mask.png")));
     // `kiln unwrap` writes them as glTF: MASK at 0.5 and BLEND, and the
-    // alpha in the base colour image (8-bit).
+    // alpha in the base colour image: the same 8-bit texels, so the OBJ and
+    // the glTF written of it bake the same.
     let out = d.join("out.gltf");
     let (_, after) = unwrapped(&d.join("leaf.obj"), &out);
     let m = after.materials.iter().find(|m| m.name == "leaf").unwrap();
     assert_eq!(m.alpha_mode, Mask { cutoff: 0.5 });
     let t = &after.textures[m.base_color_texture.unwrap().texture];
-    assert!(
-        t.texels()
-            .zip(leaf.texels())
-            .all(|(a, b)| (a.w - b.w).abs() <= 0.5 / 255.0)
-    );
+    assert!(t.texels().eq(leaf.texels()), "the written image's texels");
     let g = after.materials.iter().find(|m| m.name == "glass").unwrap();
     assert_eq!(g.alpha_mode, Blend);
 }

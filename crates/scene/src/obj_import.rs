@@ -363,7 +363,10 @@ impl Maps<'_> {
             DissolveMode::Translucent
         };
         // The larger map's size (so no more texels than one of them has), the
-        // other map bilinear at its texel centres.
+        // other map bilinear at its texel centres. Held in 8 bits, sRGB, as the
+        // written glTF's image is: the colour map's own bytes where it has
+        // them at that size, so an OBJ and the glTF Kiln writes of it bake
+        // the same.
         let c = colour.map(|c| &self.textures[c.texture]);
         let (w, h) = match c {
             Some(c) if (c.width as u64 * c.height as u64) >= (op.width as u64 * op.height as u64) => {
@@ -371,20 +374,29 @@ impl Maps<'_> {
             }
             _ => (op.width, op.height),
         };
-        let at = |t: &Texture, x: u32, y: u32| {
-            if (t.width, t.height) == (w, h) {
-                t.texel((y * w + x) as usize)
-            } else {
-                t.sample_bilinear(Vec2::new((x as f32 + 0.5) / w as f32, (y as f32 + 0.5) / h as f32))
-            }
-        };
-        let texels = alpha.iter().map(|&a| Vec4::new(1.0, 1.0, 1.0, a)).collect();
-        let alpha = Texture::from_texels("", op.width, op.height, texels).with_wrap(op.wrap_s, op.wrap_t);
-        let texels = (0..h)
+        let centre = |x: u32, y: u32| Vec2::new((x as f32 + 0.5) / w as f32, (y as f32 + 0.5) / h as f32);
+        let same = |t: &Texture| (t.width, t.height) == (w, h);
+        let unorm8 = |v: f32| (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+        let srgb8 = |v: f32| unorm8(crate::texture::linear_to_srgb(v));
+        let alpha_map = crate::texture::AlphaMap::new(op.width, op.height, alpha, (op.wrap_s, op.wrap_t));
+        let rgba = (0..h)
             .flat_map(|y| (0..w).map(move |x| (x, y)))
             .map(|(x, y)| {
-                let rgb = c.map_or(Vec4::ONE, |c| at(c, x, y));
-                rgb.with_w(at(&alpha, x, y).w)
+                let i = (y * w + x) as usize;
+                let rgb = match c {
+                    None => [255; 3],
+                    Some(c) if same(c) => match c.srgb8(i) {
+                        Some(p) => [p[0], p[1], p[2]],
+                        None => c.texel(i).truncate().to_array().map(srgb8),
+                    },
+                    Some(c) => c.sample_bilinear(centre(x, y)).truncate().to_array().map(srgb8),
+                };
+                let a = if same(op) {
+                    alpha_map.value(i)
+                } else {
+                    alpha_map.sample_bilinear(centre(x, y))
+                };
+                [rgb[0], rgb[1], rgb[2], unorm8(a)]
             })
             .collect();
         let (wrap_s, wrap_t) = c.map_or((op.wrap_s, op.wrap_t), |c| (c.wrap_s, c.wrap_t));
@@ -393,7 +405,7 @@ impl Maps<'_> {
             None => format!("map_d {}", op.name),
         };
         self.textures
-            .push(Texture::from_texels(&name, w, h, texels).with_wrap(wrap_s, wrap_t));
+            .push(Texture::from_rgba8(&name, w, h, rgba, true).with_wrap(wrap_s, wrap_t));
         let texture = self.textures.len() - 1;
         self.dissolved.insert(key, (texture, mode));
         (Some(TextureRef { texture, tex_coord: 0 }), Some(mode.with_d(d)))

@@ -75,6 +75,29 @@ pub struct AlphaMap {
 }
 
 impl AlphaMap {
+    /// An alpha map of `alpha` (row-major, top row first, in [0, 1]; `width`
+    /// × `height` of them) with these wrap modes.
+    ///
+    /// # Panics
+    /// Where `alpha` does not hold `width` × `height` values (a caller's
+    /// mistake).
+    pub fn new(width: u32, height: u32, alpha: Vec<f32>, (wrap_s, wrap_t): (Wrap, Wrap)) -> AlphaMap {
+        assert_eq!(alpha.len(), width as usize * height as usize, "alpha map: value count");
+        AlphaMap {
+            width,
+            height,
+            alpha,
+            wrap_s,
+            wrap_t,
+        }
+    }
+
+    /// Value `i` (row-major).
+    #[inline]
+    pub fn value(&self, i: usize) -> f32 {
+        self.alpha[i]
+    }
+
     /// Bilinear lookup at `uv`, as [`Texture::sample_bilinear`]'s alpha.
     #[inline]
     pub fn sample_bilinear(&self, uv: Vec2) -> f32 {
@@ -196,25 +219,49 @@ impl Texture {
     pub fn decode(name: &str, bytes: &[u8], srgb: bool) -> Result<Texture, String> {
         let img = decode_image(bytes, None)?;
         if img.color().bytes_per_pixel() == img.color().channel_count() {
-            return Ok(Texture::from_rgba8(name, &img.into_rgba8(), srgb));
+            let rgba = img.into_rgba8();
+            let (w, h) = rgba.dimensions();
+            return Ok(Texture::from_rgba8(
+                name,
+                w,
+                h,
+                rgba.pixels().map(|p| p.0).collect(),
+                srgb,
+            ));
         }
         Texture::from_rgba32f(name, &img.to_rgba32f(), srgb)
     }
 
-    /// [`Self::decode`] of 8-bit images (most PNGs, every JPEG): the texels
-    /// kept as they are, each channel read as v / 255 (sRGB-decoded for
-    /// colour) through a table.
-    fn from_rgba8(name: &str, rgba: &image::RgbaImage, srgb: bool) -> Texture {
+    /// A texture of 8-bit RGBA texels (row-major, top row first), kept as
+    /// they are: each channel reads v / 255, sRGB-decoded in RGB where `srgb`
+    /// (colour), through a table; repeating. What [`Self::decode`] makes of
+    /// an 8-bit image (most PNGs, every JPEG).
+    ///
+    /// # Panics
+    /// Where `rgba` does not hold `width` × `height` texels (a caller's
+    /// mistake).
+    pub fn from_rgba8(name: &str, width: u32, height: u32, rgba: Vec<[u8; 4]>, srgb: bool) -> Texture {
+        assert_eq!(
+            rgba.len(),
+            width as usize * height as usize,
+            "texture '{name}': texel count"
+        );
         Texture {
             name: name.to_string(),
-            width: rgba.width(),
-            height: rgba.height(),
-            texels: Texels::Unorm8 {
-                rgba: rgba.pixels().map(|p| p.0).collect(),
-                srgb,
-            },
+            width,
+            height,
+            texels: Texels::Unorm8 { rgba, srgb },
             wrap_s: Wrap::Repeat,
             wrap_t: Wrap::Repeat,
+        }
+    }
+
+    /// Texel `i` as stored, where the texture holds 8-bit sRGB colour (an
+    /// 8-bit colour image): None for other textures.
+    pub fn srgb8(&self, i: usize) -> Option<[u8; 4]> {
+        match &self.texels {
+            Texels::Unorm8 { rgba, srgb: true } => Some(rgba[i]),
+            _ => None,
         }
     }
 

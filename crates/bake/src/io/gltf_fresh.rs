@@ -325,9 +325,9 @@ fn primitive(w: &mut Buffers, p: &Primitive, tg: Option<&Vec<[f32; 4]>>) -> Opti
 }
 
 /// A texture's image as PNG or JPEG bytes and its MIME type: the file it was
-/// read from when that is a PNG or JPEG (exact), else the decoded texels
-/// re-encoded as a PNG, sRGB-encoded where `srgb` (colour) and as they are
-/// otherwise (a normal map): what Kiln read. None when neither works.
+/// read from when that is a PNG or JPEG (exact), else the texels as a PNG:
+/// an 8-bit colour texture's own bytes, others sRGB-encoded where `srgb`
+/// (colour) and as they are otherwise (a normal map): what Kiln read. None when neither works.
 fn image_bytes(scene: &Scene, texture: usize, srgb: bool) -> Option<(Vec<u8>, &'static str)> {
     let t = scene.textures.get(texture)?;
     let dir = scene.path.parent().unwrap_or(std::path::Path::new("."));
@@ -346,16 +346,20 @@ fn image_bytes(scene: &Scene, texture: usize, srgb: bool) -> Option<(Vec<u8>, &'
             v.clamp(0.0, 1.0)
         }
     };
-    let srgb = |v: f32| (encode(v) * 255.0).round() as u8;
-    let rgba: Vec<u8> = t
-        .texels()
-        .flat_map(|p| {
-            [
-                srgb(p.x),
-                srgb(p.y),
-                srgb(p.z),
-                (p.w.clamp(0.0, 1.0) * 255.0).round() as u8,
-            ]
+    let to8 = |v: f32| (encode(v) * 255.0).round() as u8;
+    // An 8-bit colour texture's own bytes where it has them (exact).
+    let rgba: Vec<u8> = (0..t.width as usize * t.height as usize)
+        .flat_map(|i| match t.srgb8(i).filter(|_| srgb) {
+            Some(p) => p,
+            None => {
+                let p = t.texel(i);
+                [
+                    to8(p.x),
+                    to8(p.y),
+                    to8(p.z),
+                    (p.w.clamp(0.0, 1.0) * 255.0).round() as u8,
+                ]
+            }
         })
         .collect();
     let img = image::RgbaImage::from_raw(t.width, t.height, rgba)?;
