@@ -147,16 +147,18 @@ impl Texture {
     /// Where `texels` does not hold `width` × `height` texels: a caller's
     /// mistake, not an input's (importers size the vector from the image).
     pub fn from_texels(name: &str, width: u32, height: u32, texels: Vec<Vec4>) -> Texture {
-        assert_eq!(
-            texels.len(),
-            width as usize * height as usize,
-            "texture '{name}': texel count"
-        );
+        Texture::holding(name, (width, height, texels.len()), Texels::Float(texels))
+    }
+
+    /// A repeating texture of `texels`, `count` of them, which must be
+    /// `width` × `height`.
+    fn holding(name: &str, (width, height, count): (u32, u32, usize), texels: Texels) -> Texture {
+        assert_eq!(count, width as usize * height as usize, "texture '{name}': texel count");
         Texture {
             name: name.to_string(),
             width,
             height,
-            texels: Texels::Float(texels),
+            texels,
             wrap_s: Wrap::Repeat,
             wrap_t: Wrap::Repeat,
         }
@@ -241,19 +243,7 @@ impl Texture {
     /// Where `rgba` does not hold `width` × `height` texels (a caller's
     /// mistake).
     pub fn from_rgba8(name: &str, width: u32, height: u32, rgba: Vec<[u8; 4]>, srgb: bool) -> Texture {
-        assert_eq!(
-            rgba.len(),
-            width as usize * height as usize,
-            "texture '{name}': texel count"
-        );
-        Texture {
-            name: name.to_string(),
-            width,
-            height,
-            texels: Texels::Unorm8 { rgba, srgb },
-            wrap_s: Wrap::Repeat,
-            wrap_t: Wrap::Repeat,
-        }
+        Texture::holding(name, (width, height, rgba.len()), Texels::Unorm8 { rgba, srgb })
     }
 
     /// Texel `i` as stored, where the texture holds 8-bit sRGB colour (an
