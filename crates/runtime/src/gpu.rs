@@ -902,7 +902,8 @@ impl GpuScene {
         for d in draws.iter().filter(|d| d.blend) {
             for realtime in [false, true] {
                 let (variant, cull) = d.pipeline(realtime);
-                for cull in if cull == 1 { vec![1] } else { vec![0, 2] } {
+                let culls: &[usize] = if cull == 1 { &[1] } else { &[0, 2] };
+                for &cull in culls {
                     renderer.blend_pipeline(device, (variant, cull));
                 }
             }
