@@ -837,6 +837,15 @@ fn half_cut_plane_over_floor(floor: Vec4, lit: bool) -> SceneData {
     }
 }
 
+/// [`half_cut_plane_over_floor`] over a red floor, its plane made BLEND of
+/// alpha factor 0.5 (× its texture's 0 and 1), lit by a unit light map.
+fn half_blend_plane_over_red_floor() -> SceneData {
+    let mut scene = half_cut_plane_over_floor(Vec4::new(1.0, 0.0, 0.0, 1.0), true);
+    let green = &mut scene.materials[1];
+    (green.alpha_cutoff, green.blend, green.base_color.w) = (None, true, 0.5);
+    scene
+}
+
 /// `scene` in `frame` at `size` by the GPU pass and by the CPU reference,
 /// which must agree ([`assert_matches`], under `name`): (GPU, CPU).
 fn matching(name: &str, scene: &SceneData, frame: &FrameParams, (w, h): (u32, u32)) -> (Vec<[f32; 4]>, Vec<[f32; 4]>) {
@@ -935,9 +944,7 @@ fn blended_surfaces_are_composited_back_to_front_by_their_alpha() {
     // - on its zero-alpha half: 0.5·blue + 0.5·red;
     // - a corner, beside both: the floor.
     // The GPU pass and the CPU reference agree.
-    let mut scene = half_cut_plane_over_floor(Vec4::new(1.0, 0.0, 0.0, 1.0), true);
-    let green = &mut scene.materials[1];
-    (green.alpha_cutoff, green.blend, green.base_color.w) = (None, true, 0.5);
+    let mut scene = half_blend_plane_over_red_floor();
     scene.materials.push(MaterialData {
         base_color: Vec4::new(0.0, 0.0, 1.0, 0.5),
         blend: true,
@@ -955,15 +962,18 @@ fn blended_surfaces_are_composited_back_to_front_by_their_alpha() {
     let (g, c) = matching("blended-planes", &scene, &frame, (w, h));
     // As in the masked test: 20 % left of centre on the textured half, 20 %
     // right on the other; the veil (±0.5 at 1.4 below the eye) covers both.
+    // Colour channels of 0 and 1 and alphas of 0.5 × texels 0 and 255 under
+    // a unit light map: compositing is exact but for f32 rounding (measured
+    // below 1e-6 on lavapipe), so 1e-5.
     let at = |img: &[[f32; 4]], x: u32, y: u32| Vec4::from_array(img[(y * w + x) as usize]);
     for (name, img) in [("gpu", &g), ("cpu", &c)] {
         let (both, veiled) = (at(img, w / 2 - w / 5, h / 2), at(img, w / 2 + w / 5, h / 2));
         assert!(
-            (both - Vec4::new(0.25, 0.25, 0.5, 1.0)).length() < 2e-3,
+            (both - Vec4::new(0.25, 0.25, 0.5, 1.0)).length() < 1e-5,
             "{name}: through both planes: {both}"
         );
         assert!(
-            (veiled - Vec4::new(0.5, 0.0, 0.5, 1.0)).length() < 2e-3,
+            (veiled - Vec4::new(0.5, 0.0, 0.5, 1.0)).length() < 1e-5,
             "{name}: through the veil alone: {veiled}"
         );
         assert!(
@@ -981,10 +991,8 @@ fn blended_surfaces_of_one_scene_composite_over_another_scenes_opaque_ones() {
     // (`draw_blended`), so the plane still composites over the floor:
     // (0.5, 0.5, 0) on its textured half. Drawing each scene whole in turn
     // would leave the floor alone there (the plane writes no depth).
-    let both = half_cut_plane_over_floor(Vec4::new(1.0, 0.0, 0.0, 1.0), true);
+    let both = half_blend_plane_over_red_floor();
     let mut plane = both.clone();
-    let green = &mut plane.materials[1];
-    (green.alpha_cutoff, green.blend, green.base_color.w) = (None, true, 0.5);
     plane.instances.remove(0);
     let mut floor = both;
     floor.instances.remove(1);
@@ -996,8 +1004,9 @@ fn blended_surfaces_of_one_scene_composite_over_another_scenes_opaque_ones() {
     let img = gpu.draw(&renderer, &[&p, &f], &from_above(None), (w, h)).unwrap();
     let at = |x: u32, y: u32| Vec4::from_array(img[(y * w + x) as usize]);
     let (mixed, cut) = (at(w / 2 - w / 5, h / 2), at(w / 2 + w / 5, h / 2));
+    // Exact but for f32 rounding, as in the test above.
     assert!(
-        (mixed - Vec4::new(0.5, 0.5, 0.0, 1.0)).length() < 2e-3,
+        (mixed - Vec4::new(0.5, 0.5, 0.0, 1.0)).length() < 1e-5,
         "the plane over the other scene's floor: {mixed}"
     );
     assert!(
