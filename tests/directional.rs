@@ -9,9 +9,10 @@ use glam::{Vec3, Vec4};
 use kiln_fixtures::{Light, Scene};
 use kiln_runtime::camera::Camera;
 use kiln_runtime::gpu::{Filtering, FrameParams};
+use kiln_runtime::mips::Role;
 use kiln_runtime::offscreen::Headless;
 use kiln_runtime::reference;
-use kiln_runtime::scene::{ImageData, SceneData};
+use kiln_runtime::scene::{ImageData, ImageTexels, SceneData};
 use std::f32::consts::PI;
 use std::path::{Path, PathBuf};
 
@@ -39,11 +40,7 @@ fn tilt_map(deg: f32) -> (ImageData, Vec3) {
     let s = Vec3::new(texel[0], texel[1], texel[2]) * 2.0 - 1.0;
     // x·t + y·b + z·n with t = X, b = w·cross(n, t) = −Z, n = Y.
     let n = (s.x * Vec3::X - s.y * Vec3::Z + s.z * Vec3::Y).normalize();
-    let img = ImageData {
-        width: 2,
-        height: 2,
-        texels: vec![texel; 4],
-    };
+    let img = ImageData::linear(2, 2, vec![texel; 4]);
     (img, n)
 }
 
@@ -375,6 +372,18 @@ fn normal_mapped_panels_shade_like_the_geometry_column_under_baked_light() {
     a.extend(["--directional", "sh"]);
     bake_ok(&scene, &out, &a);
     let data = SceneData::load_baked(&out.join("mirror-sun.gltf")).unwrap();
+    // Its 8-bit PNGs stay 8-bit in the runtime, and the base colour's level 0
+    // is the file's own bytes (no decode and re-encode on the way to the GPU).
+    assert!(
+        data.images
+            .iter()
+            .all(|i| matches!(i.texels, ImageTexels::Rgba8 { .. }))
+    );
+    let base = &data.images[data.materials[0].base_color_texture.unwrap()];
+    let png = image::open(dir.path().join("NormalTangentMirrorTest_BaseColor.png"))
+        .unwrap()
+        .to_rgba8();
+    assert_eq!(kiln_runtime::mips::level0(base, Role::Color), png.into_raw());
     // The default, `auto`, sees the normal-mapped material: mono-sh.
     let auto = dir.path().join("auto");
     let bake = bake_ok(&scene, &auto, &["--resolution", "64", "--samples", "8"]);

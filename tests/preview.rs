@@ -43,14 +43,14 @@ pub(crate) fn plane_mesh(h: f32) -> MeshData {
 }
 
 fn image(w: u32, h: u32, f: impl Fn(u32, u32) -> [f32; 4]) -> ImageData {
-    ImageData {
-        width: w,
-        height: h,
-        texels: (0..h)
+    ImageData::linear(
+        w,
+        h,
+        (0..h)
             .flat_map(|y| (0..w).map(move |x| (x, y)))
             .map(|(x, y)| f(x, y))
             .collect(),
-    }
+    )
 }
 
 /// One mesh with one textured material, lit by a light map of exactly 1 so the

@@ -8,7 +8,8 @@
 //! holds unit normals. Light maps get no MIPs: a lower level would blend texels of
 //! neighbouring charts.
 
-use crate::scene::ImageData;
+use crate::scene::{ImageData, ImageTexels};
+use std::sync::LazyLock;
 
 /// What a texture holds, which decides how its levels are built and encoded.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -21,21 +22,55 @@ pub enum Role {
     Data,
 }
 
-fn linear_to_srgb(v: f32) -> f32 {
-    let v = v.clamp(0.0, 1.0);
-    if v <= 0.003_130_8 {
-        v * 12.92
+/// IEC 61966-2-1 sRGB electro-optical transfer function.
+fn srgb_to_linear(v: f32) -> f32 {
+    if v <= 0.04045 {
+        v / 12.92
     } else {
-        1.055 * v.powf(1.0 / 2.4) - 0.055
+        ((v + 0.055) / 1.055).powf(2.4)
     }
 }
 
-fn unorm8(v: f32) -> u8 {
-    (v.clamp(0.0, 1.0) * 255.0).round() as u8
+/// [`srgb_to_linear`] of v / 255 for every byte v.
+static SRGB8: LazyLock<[f32; 256]> = LazyLock::new(|| std::array::from_fn(|v| srgb_to_linear(v as f32 / 255.0)));
+
+/// Where 8-bit sRGB steps from k to k + 1, in linear values: [`srgb_to_linear`]
+/// of (k + ½) / 255 for k in 0..255.
+static SRGB8_STEPS: LazyLock<[f32; 255]> =
+    LazyLock::new(|| std::array::from_fn(|k| srgb_to_linear((k as f32 + 0.5) / 255.0)));
+
+/// The linear value of the 8-bit sRGB value `v` (a table: no power function).
+pub(crate) fn srgb8_to_linear(v: u8) -> f32 {
+    SRGB8[v as usize]
 }
 
-/// Box-filter one level down.
-fn down(w: u32, h: u32, t: &[[f32; 4]], role: Role) -> (u32, u32, Vec<[f32; 4]>) {
+/// Linear `v` as 8-bit sRGB: the byte whose step of the sRGB curve holds it
+/// (round to nearest in sRGB, found among the steps' linear bounds in eight
+/// comparisons, instead of a power function per channel). Every byte's own
+/// decoded value encodes back to it; NaN and values below 0 give 0, above 1 255.
+fn linear_to_srgb8(v: f32) -> u8 {
+    SRGB8_STEPS.partition_point(|&t| t <= v) as u8
+}
+
+/// `v` in 0..=1 as 8-bit linear, rounded to nearest (half up); NaN gives 0.
+/// Without `f32::round`, which is a libm call on x86-64's baseline.
+fn unorm8(v: f32) -> u8 {
+    let x = v.clamp(0.0, 1.0) * 255.0;
+    let t = x as u8;
+    t + (x - t as f32 >= 0.5) as u8
+}
+
+/// One linear texel encoded as RGBA8 for `role`.
+fn encode(v: [f32; 4], role: Role) -> [u8; 4] {
+    let rgb = |c: f32| match role {
+        Role::Color => linear_to_srgb8(c),
+        Role::Normal | Role::Data => unorm8(c),
+    };
+    [rgb(v[0]), rgb(v[1]), rgb(v[2]), unorm8(v[3])]
+}
+
+/// Box-filter one level down from a `w` × `h` level whose texel i is `at(i)`.
+fn down(w: u32, h: u32, at: impl Fn(usize) -> [f32; 4], role: Role) -> (u32, u32, Vec<[f32; 4]>) {
     let (w2, h2) = ((w / 2).max(1), (h / 2).max(1));
     let mut out = Vec::with_capacity((w2 * h2) as usize);
     for y in 0..h2 {
@@ -43,7 +78,7 @@ fn down(w: u32, h: u32, t: &[[f32; 4]], role: Role) -> (u32, u32, Vec<[f32; 4]>)
             let mut s = [0.0f32; 4];
             for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
                 let (xx, yy) = ((2 * x + dx).min(w - 1), (2 * y + dy).min(h - 1));
-                let v = t[(yy * w + xx) as usize];
+                let v = at((yy * w + xx) as usize);
                 for c in 0..4 {
                     s[c] += 0.25 * v[c];
                 }
@@ -59,27 +94,34 @@ fn down(w: u32, h: u32, t: &[[f32; 4]], role: Role) -> (u32, u32, Vec<[f32; 4]>)
     (w2, h2, out)
 }
 
-/// Every level of `img`, encoded as RGBA8 for its role, level 0 first.
+/// Level 0 of `img`, encoded as RGBA8 for its role: an 8-bit image already
+/// in that encoding (sRGB colour, linear normals and data) as its own bytes;
+/// any other image encoded texel by texel.
+pub fn level0(img: &ImageData, role: Role) -> Vec<u8> {
+    match &img.texels {
+        ImageTexels::Rgba8 { texels, srgb } if *srgb == (role == Role::Color) => texels.as_flattened().to_vec(),
+        _ => (0..img.len()).flat_map(|i| encode(img.texel(i), role)).collect(),
+    }
+}
+
+/// Every level of `img`, encoded as RGBA8 for its role, level 0 first
+/// ([`level0`]). The first level down reads `img`'s texels where they are
+/// (an 8-bit image through a table), so no full-size float copy is made.
 pub fn chain(img: &ImageData, role: Role) -> Vec<(u32, u32, Vec<u8>)> {
-    let encode = |t: &[[f32; 4]]| -> Vec<u8> {
-        t.iter()
-            .flat_map(|v| {
-                let rgb = |c: f32| match role {
-                    Role::Color => unorm8(linear_to_srgb(c)),
-                    Role::Normal | Role::Data => unorm8(c),
-                };
-                [rgb(v[0]), rgb(v[1]), rgb(v[2]), unorm8(v[3])]
-            })
-            .collect()
-    };
-    let (mut w, mut h, mut level) = (img.width.max(1), img.height.max(1), img.texels.clone());
-    let mut levels = vec![(w, h, encode(&level))];
-    while w > 1 || h > 1 {
-        let (w2, h2, next) = down(w, h, &level, role);
-        levels.push((w2, h2, encode(&next)));
+    let (w, h) = (img.width.max(1), img.height.max(1));
+    let mut levels = vec![(w, h, level0(img, role))];
+    if w == 1 && h == 1 {
+        return levels;
+    }
+    let (mut w, mut h, mut level) = down(w, h, |i| img.texel(i), role);
+    loop {
+        levels.push((w, h, level.iter().flat_map(|&v| encode(v, role)).collect()));
+        if w == 1 && h == 1 {
+            return levels;
+        }
+        let (w2, h2, next) = down(w, h, |i| level[i], role);
         (w, h, level) = (w2, h2, next);
     }
-    levels
 }
 
 #[cfg(test)]
@@ -89,33 +131,90 @@ mod tests {
     #[test]
     fn colour_levels_average_in_linear_light_and_normals_stay_unit() {
         // Black and white texels average to linear 0.5: sRGB 188, not 128.
-        let img = ImageData {
-            width: 2,
-            height: 1,
-            texels: vec![[0.0, 0.0, 0.0, 1.0], [1.0, 1.0, 1.0, 1.0]],
-        };
+        let img = ImageData::linear(2, 1, vec![[0.0, 0.0, 0.0, 1.0], [1.0, 1.0, 1.0, 1.0]]);
         let c = chain(&img, Role::Color);
         assert_eq!(c.len(), 2);
         assert_eq!(&c[1].2[..4], &[188, 188, 188, 255]);
         // Two normals tilted ±45° in x average to +Z, renormalised (not 0.707 long).
         let s = std::f32::consts::FRAC_1_SQRT_2;
-        let img = ImageData {
-            width: 2,
-            height: 1,
-            texels: vec![
+        let img = ImageData::linear(
+            2,
+            1,
+            vec![
                 [s * 0.5 + 0.5, 0.5, s * 0.5 + 0.5, 1.0],
                 [-s * 0.5 + 0.5, 0.5, s * 0.5 + 0.5, 1.0],
             ],
-        };
+        );
         let n = chain(&img, Role::Normal);
         assert_eq!(&n[1].2[..4], &[128, 128, 255, 255]);
         // A 5×3 image: levels 2×1, 1×1.
-        let img = ImageData {
-            width: 5,
-            height: 3,
-            texels: vec![[0.5; 4]; 15],
-        };
+        let img = ImageData::linear(5, 3, vec![[0.5; 4]; 15]);
         let dims: Vec<(u32, u32)> = chain(&img, Role::Color).iter().map(|l| (l.0, l.1)).collect();
         assert_eq!(dims, vec![(5, 3), (2, 1), (1, 1)]);
+    }
+
+    /// The old encoder, the sRGB formula: what the table must agree with.
+    fn formula_srgb8(v: f32) -> u8 {
+        let v = v.clamp(0.0, 1.0);
+        let e = if v <= 0.003_130_8 {
+            v * 12.92
+        } else {
+            1.055 * v.powf(1.0 / 2.4) - 0.055
+        };
+        (e * 255.0).round() as u8
+    }
+
+    #[test]
+    fn eight_bit_images_upload_their_own_bytes_and_encode_as_the_srgb_formula() {
+        // Every byte decodes and encodes back to itself, in both encodings.
+        for b in 0..=255u8 {
+            assert_eq!(linear_to_srgb8(srgb8_to_linear(b)), b, "sRGB {b}");
+            assert_eq!(unorm8(b as f32 / 255.0), b, "linear {b}");
+        }
+        // The table encoder is the formula's rounding: over a dense sweep of
+        // [0, 1] they agree except within 1e-6 (relative) of a step, where
+        // the formula's own float error decides.
+        let steps = &*SRGB8_STEPS;
+        for i in 0..=200_000 {
+            let v = i as f32 / 200_000.0;
+            if steps.iter().any(|&t| (v - t).abs() <= 1e-6 * t.max(1e-3)) {
+                continue;
+            }
+            assert_eq!(linear_to_srgb8(v), formula_srgb8(v), "linear {v}");
+        }
+        assert_eq!(
+            [linear_to_srgb8(f32::NAN), linear_to_srgb8(-1.0), linear_to_srgb8(2.0)],
+            [0, 0, 255]
+        );
+        assert_eq!(
+            [unorm8(f32::NAN), unorm8(-1.0), unorm8(2.0), unorm8(0.5 / 255.0)],
+            [0, 0, 255, 1]
+        );
+        // A 3×2 8-bit sRGB image: level 0 is its bytes in the colour role, and
+        // every level matches the chain of its linear twin, byte for byte.
+        let bytes: Vec<[u8; 4]> = (0..6u8).map(|i| [i * 40, 255 - i * 30, 7 + i, 255 - i]).collect();
+        let eight = ImageData {
+            width: 3,
+            height: 2,
+            texels: ImageTexels::Rgba8 {
+                texels: bytes.clone(),
+                srgb: true,
+            },
+        };
+        let twin = ImageData::linear(3, 2, (0..6).map(|i| eight.texel(i)).collect());
+        assert_eq!(level0(&eight, Role::Color), bytes.as_flattened());
+        for role in [Role::Color, Role::Normal, Role::Data] {
+            assert_eq!(chain(&eight, role), chain(&twin, role), "{role:?}");
+        }
+        // Read as data, the same bytes are decoded and stored linear.
+        let data = level0(&eight, Role::Data);
+        assert_eq!(
+            data[4..8],
+            [40, 225, 8]
+                .map(|v| unorm8(srgb8_to_linear(v)))
+                .into_iter()
+                .chain([254])
+                .collect::<Vec<_>>()
+        );
     }
 }

@@ -27,13 +27,12 @@ struct Texture {
 
 impl Texture {
     fn new(img: &ImageData, role: Role) -> Texture {
-        let level0 = &mips::chain(img, role)[0].2;
-        let texels = level0
+        let texels = mips::level0(img, role)
             .chunks_exact(4)
             .map(|p| {
                 let f = |v: u8| v as f32 / 255.0;
                 let rgb = |v: u8| match role {
-                    Role::Color => srgb_to_linear(f(v)),
+                    Role::Color => mips::srgb8_to_linear(v),
                     Role::Normal | Role::Data => f(v),
                 };
                 Vec4::new(rgb(p[0]), rgb(p[1]), rgb(p[2]), f(p[3]))
@@ -56,14 +55,6 @@ impl Texture {
         let (i, j) = (x0 as i64, y0 as i64);
         (at(i, j) * (1.0 - fx) + at(i + 1, j) * fx) * (1.0 - fy)
             + (at(i, j + 1) * (1.0 - fx) + at(i + 1, j + 1) * fx) * fy
-    }
-}
-
-fn srgb_to_linear(v: f32) -> f32 {
-    if v <= 0.04045 {
-        v / 12.92
-    } else {
-        ((v + 0.055) / 1.055).powf(2.4)
     }
 }
 

@@ -6,13 +6,70 @@ use crate::{Lightmap, RuntimeError};
 use glam::{Mat4, Vec2, Vec3, Vec4};
 use std::path::Path;
 
-/// An RGBA image in linear values, top row first. Base-colour images are uploaded
-/// as sRGB (`Rgba8UnormSrgb`), normal maps as `Rgba8Unorm`.
+/// A material's RGBA image, top row first. Base-colour and emissive images are
+/// uploaded as sRGB (`Rgba8UnormSrgb`), normal and metallic-roughness maps as
+/// `Rgba8Unorm`, each with its MIP chain ([`crate::mips`]).
 #[derive(Debug, Clone)]
 pub struct ImageData {
     pub width: u32,
     pub height: u32,
-    pub texels: Vec<[f32; 4]>,
+    pub texels: ImageTexels,
+}
+
+/// How an [`ImageData`] holds its `width` × `height` texels (row-major, top
+/// row first).
+#[derive(Debug, Clone)]
+pub enum ImageTexels {
+    /// Linear RGBA: an HDR or 16-bit image, or one built in code.
+    Linear(Vec<[f32; 4]>),
+    /// 8-bit RGBA as an image file stores it: RGB sRGB-encoded where `srgb`
+    /// (colour), else linear (normals, data); alpha linear. A quarter of the
+    /// memory of [`Self::Linear`], and a texture of the same encoding uploads
+    /// these bytes as they are.
+    Rgba8 { texels: Vec<[u8; 4]>, srgb: bool },
+}
+
+impl ImageData {
+    /// An image of linear RGBA `texels`.
+    pub fn linear(width: u32, height: u32, texels: Vec<[f32; 4]>) -> ImageData {
+        ImageData {
+            width,
+            height,
+            texels: ImageTexels::Linear(texels),
+        }
+    }
+
+    /// How many texels it holds (`width` × `height` in a valid image).
+    pub fn len(&self) -> usize {
+        match &self.texels {
+            ImageTexels::Linear(t) => t.len(),
+            ImageTexels::Rgba8 { texels, .. } => texels.len(),
+        }
+    }
+
+    /// Whether it holds no texels.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Texel `i` (row-major), linear RGBA: 8-bit values read v / 255,
+    /// sRGB-decoded in RGB where the image is sRGB.
+    pub fn texel(&self, i: usize) -> [f32; 4] {
+        match &self.texels {
+            ImageTexels::Linear(t) => t[i],
+            ImageTexels::Rgba8 { texels, srgb } => {
+                let p = texels[i];
+                let rgb = |v: u8| {
+                    if *srgb {
+                        crate::mips::srgb8_to_linear(v)
+                    } else {
+                        v as f32 / 255.0
+                    }
+                };
+                [rgb(p[0]), rgb(p[1]), rgb(p[2]), p[3] as f32 / 255.0]
+            }
+        }
+    }
 }
 
 /// One triangle list with one material. Every attribute has one entry per vertex.
@@ -398,13 +455,18 @@ impl SceneData {
             }
         }
         for (i, img) in self.images.iter().enumerate() {
-            if img.width == 0 || img.height == 0 || img.texels.len() != (img.width * img.height) as usize {
+            if img.width == 0 || img.height == 0 || img.len() != img.width as usize * img.height as usize {
                 return Err(format!(
                     "image {i}: {} texels for {}×{}",
-                    img.texels.len(),
+                    img.len(),
                     img.width,
                     img.height
                 ));
+            }
+            if let ImageTexels::Linear(t) = &img.texels
+                && t.iter().flatten().any(|v| !v.is_finite())
+            {
+                return Err(format!("image {i}: a texel is NaN or Inf"));
             }
         }
         self.validate_lightmaps()?;
@@ -668,7 +730,14 @@ impl SceneData {
             .map(|t| ImageData {
                 width: t.width,
                 height: t.height,
-                texels: t.texels().map(|v| v.to_array()).collect(),
+                // An 8-bit image keeps its bytes (uploaded as they are).
+                texels: match t.rgba8() {
+                    Some((texels, srgb)) => ImageTexels::Rgba8 {
+                        texels: texels.to_vec(),
+                        srgb,
+                    },
+                    None => ImageTexels::Linear(t.texels().map(|v| v.to_array()).collect()),
+                },
             })
             .collect();
         let materials = scene

@@ -246,6 +246,16 @@ impl Texture {
         Texture::holding(name, (width, height, rgba.len()), Texels::Unorm8 { rgba, srgb })
     }
 
+    /// The 8-bit texels as stored (row-major, top row first) and whether
+    /// their RGB is sRGB-encoded, where the texture holds 8-bit texels (an
+    /// 8-bit image): None for float textures.
+    pub fn rgba8(&self) -> Option<(&[[u8; 4]], bool)> {
+        match &self.texels {
+            Texels::Unorm8 { rgba, srgb } => Some((rgba, *srgb)),
+            Texels::Float(_) => None,
+        }
+    }
+
     /// Texel `i` as stored, where the texture holds 8-bit sRGB colour (an
     /// 8-bit colour image): None for other textures.
     pub fn srgb8(&self, i: usize) -> Option<[u8; 4]> {
