@@ -20,6 +20,7 @@ mod normal;
 mod preview;
 mod probes;
 mod reflections;
+mod seams;
 mod shadows;
 mod shards;
 mod skips;

@@ -136,8 +136,8 @@ pub fn lightmap(o: &lightmap::Outcome) {
         String::new()
     };
     println!(
-        "  time: import {:.2}s, {pilot}unwrap {:.2}s, geometry {:.2}s, bvh {:.2}s, layout {:.2}s, raster {:.2}s, trace {:.2}s, denoise {:.2}s, dilate {:.2}s, total {:.2}s",
-        b.import_s, t.unwrap, t.geometry, t.bvh, t.layout, t.raster, t.trace, t.denoise, t.dilate, b.total_s
+        "  time: import {:.2}s, {pilot}unwrap {:.2}s, geometry {:.2}s, bvh {:.2}s, layout {:.2}s, raster {:.2}s, trace {:.2}s, denoise {:.2}s, dilate {:.2}s, seams {:.2}s, total {:.2}s",
+        b.import_s, t.unwrap, t.geometry, t.bvh, t.layout, t.raster, t.trace, t.denoise, t.dilate, t.seams, b.total_s
     );
     if let Some(((p, _), rays)) = &bake.probes {
         println!(
@@ -225,6 +225,17 @@ fn skipped(bake: &kiln_bake::LightmapBake, settings: &kiln_bake::LightmapSetting
             sp.disagreeing_checks,
             sp.checks,
             sp.interpolated
+        );
+    }
+    if let Some(sm) = &s.seams {
+        println!(
+            "  seams: {} edges stitched ({} points, {} texels); mismatch across them {:.2} % → {:.2} % (relative RMS); valid texels moved {:.3} % RMS (in the error estimate)",
+            sm.edges,
+            sm.points,
+            sm.texels,
+            100.0 * sm.mismatch_before,
+            100.0 * sm.mismatch_after,
+            100.0 * sm.change
         );
     }
     if !bake.directional.is_none() {

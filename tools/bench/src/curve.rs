@@ -1,5 +1,8 @@
 //! `kiln-bench curve [--resolution N] [--reference-samples N] [--repeat N] [--out DIR] [--scenes a,b]
-//!  [--samplings fixed,adaptive,…] [--ladder 16,32,… --targets 0.1,0.05,…] [--spacing N] [--plot CSV]`
+//!  [--samplings fixed,adaptive,…] [--ladder 16,32,… --targets 0.1,0.05,…] [--spacing N] [--seams on|off]
+//!  [--plot CSV]`
+//!
+//! `--seams` (on, the bake's default) stitches the rows' seams; references never are.
 //!
 //! `--plot CSV` redraws the plot from an earlier run's CSV without baking.
 //!
@@ -326,6 +329,7 @@ pub fn run(args: &[String]) {
     let mut ladder: Option<Vec<u32>> = None;
     let mut samplings: Vec<Sampling> = Sampling::ALL.to_vec();
     let mut spacing = kiln_bake::lightmap::sparse::DEFAULT_SPACING;
+    let mut seams = true;
     let mut it = args.iter();
     while let Some(a) = it.next() {
         let mut val = || {
@@ -338,6 +342,13 @@ pub fn run(args: &[String]) {
             "--reference-samples" => ref_spp = val().parse().or_usage("--reference-samples N"),
             "--repeat" => repeat = val().parse().or_usage("--repeat N"),
             "--spacing" => spacing = val().parse().or_usage("--spacing N"),
+            "--seams" => {
+                seams = match val().as_str() {
+                    "on" => true,
+                    "off" => false,
+                    v => bad_args(format!("expected --seams on|off, got {v}")),
+                }
+            }
             "--out" => out = PathBuf::from(val()),
             "--targets" => targets = Some(val().split(',').map(|v| v.parse().or_usage("--targets a,b")).collect()),
             "--ladder" => ladder = Some(val().split(',').map(|v| v.parse().or_usage("--ladder a,b")).collect()),
@@ -480,6 +491,8 @@ pub fn run(args: &[String]) {
                     seed: 1,
                     estimator: Estimator::Path,
                     denoise: false,
+                    // Each texel's own value: stitching is part of what is scored.
+                    seams: false,
                     ..case.base.clone()
                 };
                 cached_reference(case.name, &case.fixture, &case.scene, &s)
@@ -496,7 +509,10 @@ pub fn run(args: &[String]) {
             budgets.into_iter().map(move |b| (sampling, b))
         });
         for (sampling, budget) in runs {
-            let s = sampling.settings(&case.base, budget, spacing);
+            let s = LightmapSettings {
+                seams,
+                ..sampling.settings(&case.base, budget, spacing)
+            };
             let (b, time) = crate::timed(repeat, || bake_lightmap(&case.scene, &s, &NoProgress).expect("bake"));
             let p = Point {
                 scene: case.name,

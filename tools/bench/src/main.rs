@@ -785,7 +785,9 @@ fn usage() {
     eprintln!(
         "                        [--samplings fixed,adaptive,denoised,cache,cache+denoised,cache+sparse,cache+sparse+denoised]"
     );
-    eprintln!("                        [--ladder 8,16,...] [--targets 0.06,0.03,...] [--spacing N] [--plot CSV]");
+    eprintln!(
+        "                        [--ladder 8,16,...] [--targets 0.06,0.03,...] [--spacing N] [--seams on|off] [--plot CSV]"
+    );
     eprintln!("       kiln-bench normal-height [--size N] [--repeat N]");
     eprintln!("       kiln-bench normal-mesh [--segments N] [--resolution R] [--samples S] [--ao A]");
     eprintln!("       kiln-bench unwrap [--segments N] [--resolution R] [--repeat N]");

@@ -30,6 +30,7 @@ pub mod probes;
 pub mod quality;
 pub mod reduce;
 pub mod reflection;
+pub mod seams;
 pub mod settings;
 pub mod shard;
 pub mod sparse;
@@ -97,6 +98,9 @@ pub struct Timings {
     pub trace: f64,
     pub denoise: f64,
     pub dilate: f64,
+    /// Seam stitching ([`seams`]); absent from manifests without it.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub seams: f64,
     /// The emitter pilot ([`pilot`]); absent from manifests of scenes without
     /// emissive receivers.
     #[serde(default, skip_serializing_if = "is_zero")]
@@ -132,6 +136,9 @@ pub struct BakeStats {
     /// indirect light, and the texels that interpolated it. Absent when dense.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sparse: Option<sparse::SparseStats>,
+    /// `--seams on`: the seams stitched (see [`seams`]). Absent when off.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seams: Option<seams::SeamStats>,
 }
 
 /// What the bake skipped, and why (the end-of-bake summary and bake.json `skipped`).
@@ -527,11 +534,24 @@ impl<'s> Setup<'s> {
         // 7. Per atlas: statistics, error estimate, dilation.
         let t = Instant::now();
         let channels = self.lights.mask_channels.len();
-        let reduced = reduce::reduce(&plan.rasters, &results, settings.samples, self.directional, channels);
+        let mut reduced = reduce::reduce(&plan.rasters, &results, settings.samples, self.directional, channels);
         timings.dilate = t.elapsed().as_secs_f64();
+        // 7b. Seams stitched, over the dilated light maps.
+        let t = Instant::now();
+        let seams = settings.seams.then(|| {
+            seams::stitch(
+                &plan.geom,
+                &plan.by_instance,
+                &plan.placements,
+                &mut reduced.atlases,
+                &mut reduced.estimated_rel_rmse,
+            )
+        });
+        timings.seams = t.elapsed().as_secs_f64();
         let stats = BakeStats {
             cache_samples: traced.cache_samples,
             sparse: traced.sparse.clone(),
+            seams,
             ..BakeStats::of(plan, &reduced, timings.trace)
         };
         skipped.light_samples_culled = reduced.culled;
@@ -647,6 +667,7 @@ impl BakeStats {
             samples_traced: reduced.samples_traced,
             cache_samples: 0,
             sparse: None,
+            seams: None,
         }
     }
 }

@@ -97,6 +97,12 @@ pub struct LightmapSettings {
     /// manifests when `shape` (the default, and what earlier bakes did).
     #[serde(default, skip_serializing_if = "Packing::is_shape")]
     pub packing: Packing,
+    /// Stitch light-map seams: where a smooth surface is cut into two charts,
+    /// the texels along the cut move so that both sides' bilinear lookups
+    /// agree (`--seams`, see [`super::seams`]). Manifests written before the
+    /// field existed were not stitched.
+    #[serde(default)]
+    pub seams: bool,
 }
 
 /// How charts of a generated layout are packed into atlases (`--packing`).
@@ -210,6 +216,7 @@ impl Default for LightmapSettings {
             reflections: None,
             indirect: Indirect::Dense,
             packing: Packing::Shape,
+            seams: true,
         }
     }
 }

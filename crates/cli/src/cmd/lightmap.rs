@@ -122,6 +122,11 @@ pub struct LightmapArgs {
     /// every path from the texel's one sample point.
     #[arg(long, value_enum, default_value = "on")]
     pub footprint: Switch,
+    /// Stitch light-map seams: where a smooth surface is cut into two charts, the
+    /// texels along the cut move (least squares) so that both sides' bilinear lookups
+    /// agree; off leaves every texel as traced and dilated (docs/CONVENTIONS.md).
+    #[arg(long, value_enum, default_value = "on")]
+    pub seams: Switch,
     /// Directional light maps, so normal maps answer to baked light: `mono-sh` adds
     /// lightmap-<i>-dir.exr with one L1 vector of the luminance, `sh` one per colour
     /// channel (three layers); `none` writes the light maps alone; `auto` is mono-sh
@@ -185,6 +190,7 @@ impl LightmapArgs {
             only: self.only.clone(),
             denoise: self.denoise == Switch::On,
             footprint: self.footprint == Switch::On,
+            seams: self.seams == Switch::On,
             directional: match self.directional {
                 DirectionalArg::Auto => Directional::Auto,
                 DirectionalArg::None => Directional::None,
