@@ -216,7 +216,9 @@ fn edge_ends(geom: &Geometry, tris: &[u32], so: [f32; 4], w: u32, h: u32) -> Vec
     let bits = |p: Vec3| (p + Vec3::ZERO).to_array().map(f32::to_bits);
     let mut out = Vec::with_capacity(tris.len() * 3);
     for &t in tris {
-        let Some(st) = texel_coords(geom, UvSet::Lightmap, t as usize, so, w, h) else {
+        let Some(st) =
+            texel_coords(geom, UvSet::Lightmap, t as usize, so, w, h).filter(|st| st.iter().all(|v| v.is_finite()))
+        else {
             continue;
         };
         let (p, sh) = (&geom.positions[t as usize], &geom.shading[t as usize]);
