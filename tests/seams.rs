@@ -11,11 +11,8 @@ use kiln_runtime::scene::SceneData;
 const SUN: Vec3 = Vec3::new(-0.4, -1.0, -0.3);
 const SUN_E: f32 = 3.0;
 
-/// A smooth sphere (generated light-map UVs: a dozen charts) lit by the sun
-/// alone: convex, so each point's E/π is exactly SUN_E·max(0, n·l)/π, with n
-/// the shading normal (no occluder, nothing to bounce off).
-fn sunlit_sphere(dir: &std::path::Path) -> std::path::PathBuf {
-    let mut s = sphere_scene(1.0, 48, 24);
+/// The sun of these tests, added to `s`.
+fn add_sun(s: &mut kiln_fixtures::Scene) {
     s.light(
         "sun",
         Light::Directional {
@@ -25,6 +22,14 @@ fn sunlit_sphere(dir: &std::path::Path) -> std::path::PathBuf {
         Vec3::new(0.0, 3.0, 0.0),
         SUN,
     );
+}
+
+/// A smooth sphere (generated light-map UVs: a dozen charts) lit by the sun
+/// alone: convex, so each point's E/π is exactly SUN_E·max(0, n·l)/π, with n
+/// the shading normal (no occluder, nothing to bounce off).
+fn sunlit_sphere(dir: &std::path::Path) -> std::path::PathBuf {
+    let mut s = sphere_scene(1.0, 48, 24);
+    add_sun(&mut s);
     write_scene(&s, dir, "sphere.gltf")
 }
 
@@ -211,15 +216,7 @@ fn a_box_with_averaged_normals_keeps_its_hard_edges() {
     let (fm, cm) = (s.mesh("floor", vec![floor]), s.mesh("cube", vec![cube]));
     s.node("floor", fm, Vec3::ZERO);
     s.node("cube", cm, Vec3::ZERO);
-    s.light(
-        "sun",
-        Light::Directional {
-            color: [1.0; 3],
-            intensity: SUN_E,
-        },
-        Vec3::new(0.0, 3.0, 0.0),
-        SUN,
-    );
+    add_sun(&mut s);
     s.pack(64, 2);
     let scene = write_scene(&s, dir.path(), "box.gltf");
     let args = ["--resolution", "64", "--samples", "8", "--sky", "0.3,0.3,0.3"];

@@ -153,17 +153,6 @@ mod tests {
         assert_eq!(dims, vec![(5, 3), (2, 1), (1, 1)]);
     }
 
-    /// The old encoder, the sRGB formula: what the table must agree with.
-    fn formula_srgb8(v: f32) -> u8 {
-        let v = v.clamp(0.0, 1.0);
-        let e = if v <= 0.003_130_8 {
-            v * 12.92
-        } else {
-            1.055 * v.powf(1.0 / 2.4) - 0.055
-        };
-        (e * 255.0).round() as u8
-    }
-
     #[test]
     fn eight_bit_images_upload_their_own_bytes_and_encode_as_the_srgb_formula() {
         // Every byte decodes and encodes back to itself, in both encodings.
@@ -171,7 +160,8 @@ mod tests {
             assert_eq!(linear_to_srgb8(srgb8_to_linear(b)), b, "sRGB {b}");
             assert_eq!(unorm8(b as f32 / 255.0), b, "linear {b}");
         }
-        // The table encoder is the formula's rounding: over a dense sweep of
+        // The table encoder is the sRGB formula's rounding (as the headless
+        // renderer's PNGs encode): over a dense sweep of
         // [0, 1] they agree except within 1e-6 (relative) of a step, where
         // the formula's own float error decides.
         let steps = &*SRGB8_STEPS;
@@ -180,7 +170,7 @@ mod tests {
             if steps.iter().any(|&t| (v - t).abs() <= 1e-6 * t.max(1e-3)) {
                 continue;
             }
-            assert_eq!(linear_to_srgb8(v), formula_srgb8(v), "linear {v}");
+            assert_eq!(linear_to_srgb8(v), crate::offscreen::encode_srgb(v), "linear {v}");
         }
         assert_eq!(
             [linear_to_srgb8(f32::NAN), linear_to_srgb8(-1.0), linear_to_srgb8(2.0)],

@@ -24,18 +24,19 @@
 //! An edge is a seam when two triangles of one instance share it (the same
 //! two corner positions, bit for bit, and no third triangle does), their
 //! light-map coordinates differ there, their shading normals agree at both
-//! ends (cosine over [`SMOOTH_COS`]) and their faces meet at under 41° (the
-//! geometric normals' cosine over [`FACE_COS`]), unless its two sides read
-//! more than [`MAX_STEP`] apart (a step in the light, not in its sampling: a
-//! shadow or a contact along the cut). A hard edge keeps its two
-//! values, where the light itself changes: also one whose vertex normals
-//! were averaged across a box's 90° corner, because the light still steps
-//! there (the PICA PICA diorama's pallets: their bottom faces, on the floor,
-//! are dark, and stitched to them a side face one or two texels tall went
-//! dark too). Light maps are E/π, so stitched RGB is held
-//! at 0 or above. Every atlas is solved in texel order on one thread:
-//! deterministic on any thread count. The shadow mask (8-bit visibility) is not
-//! stitched.
+//! ends (cosine over [`SMOOTH_COS`]), their faces meet at under 41° (the
+//! geometric normals' cosine over [`FACE_COS`]), and its two sides read at
+//! most [`MAX_STEP`] apart. The last two keep the edges where the light itself
+//! steps: a box's corner even where its vertex normals were averaged across
+//! it (the PICA PICA diorama's pallets: stitched to their dark bottom faces,
+//! on the floor, side faces a texel or two tall went dark), and a shadow or a
+//! contact along a cut.
+//!
+//! Light maps are E/π, so stitched RGB is held at 0 or above. The valid
+//! texels' change is a bias of its own, added to the error estimate in
+//! quadrature ([`stitch`]). Every atlas is solved in texel order on one
+//! thread: deterministic on any thread count. The shadow mask (8-bit
+//! visibility) is not stitched.
 
 use super::Atlas;
 use crate::texel::coverage::texel_coords;
