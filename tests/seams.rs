@@ -24,6 +24,21 @@ fn add_sun(s: &mut kiln_fixtures::Scene) {
     );
 }
 
+/// Bake `scene` with `args` and `--seams seams` into `dir/seams`: that
+/// directory and the bake.
+fn bake_seams(
+    scene: &std::path::Path,
+    dir: &std::path::Path,
+    args: &[&str],
+    seams: &str,
+) -> (std::path::PathBuf, kiln_runtime::Bake) {
+    let out = dir.join(seams);
+    let mut a = args.to_vec();
+    a.extend(["--seams", seams]);
+    let b = bake_ok(scene, &out, &a);
+    (out, b)
+}
+
 /// A smooth sphere (generated light-map UVs: a dozen charts) lit by the sun
 /// alone: convex, so each point's E/π is exactly SUN_E·max(0, n·l)/π, with n
 /// the shading normal (no occluder, nothing to bounce off).
@@ -136,10 +151,7 @@ fn smooth_seams_agree_across_the_cut_and_no_other_texel_moves() {
     let scene = sunlit_sphere(dir.path());
     let args = ["--resolution", "128", "--samples", "16", "--bounces", "0"];
     let bake = |seams: &str| {
-        let out = dir.path().join(seams);
-        let mut a = args.to_vec();
-        a.extend(["--seams", seams]);
-        let b = bake_ok(&scene, &out, &a);
+        let (out, b) = bake_seams(&scene, dir.path(), &args, seams);
         (SceneData::load_baked(&out.join("sphere.gltf")).unwrap(), b)
     };
     let (off, off_bake) = bake("off");
@@ -221,10 +233,7 @@ fn a_box_with_averaged_normals_keeps_its_hard_edges() {
     let scene = write_scene(&s, dir.path(), "box.gltf");
     let args = ["--resolution", "64", "--samples", "8", "--sky", "0.3,0.3,0.3"];
     let exr = |seams: &str| {
-        let out = dir.path().join(seams);
-        let mut a = args.to_vec();
-        a.extend(["--seams", seams]);
-        let b = bake_ok(&scene, &out, &a);
+        let (out, b) = bake_seams(&scene, dir.path(), &args, seams);
         (std::fs::read(out.join("lightmap-0.exr")).unwrap(), b.manifest)
     };
     let ((on, manifest), (off, _)) = (exr("on"), exr("off"));

@@ -9,6 +9,7 @@
 //! neighbouring charts.
 
 use crate::scene::{ImageData, ImageTexels};
+use kiln_scene::texture::srgb_to_linear;
 use std::sync::LazyLock;
 
 /// What a texture holds, which decides how its levels are built and encoded.
@@ -22,27 +23,10 @@ pub enum Role {
     Data,
 }
 
-/// IEC 61966-2-1 sRGB electro-optical transfer function.
-fn srgb_to_linear(v: f32) -> f32 {
-    if v <= 0.04045 {
-        v / 12.92
-    } else {
-        ((v + 0.055) / 1.055).powf(2.4)
-    }
-}
-
-/// [`srgb_to_linear`] of v / 255 for every byte v.
-static SRGB8: LazyLock<[f32; 256]> = LazyLock::new(|| std::array::from_fn(|v| srgb_to_linear(v as f32 / 255.0)));
-
 /// Where 8-bit sRGB steps from k to k + 1, in linear values: [`srgb_to_linear`]
 /// of (k + ½) / 255 for k in 0..255.
 static SRGB8_STEPS: LazyLock<[f32; 255]> =
     LazyLock::new(|| std::array::from_fn(|k| srgb_to_linear((k as f32 + 0.5) / 255.0)));
-
-/// The linear value of the 8-bit sRGB value `v` (a table: no power function).
-pub(crate) fn srgb8_to_linear(v: u8) -> f32 {
-    SRGB8[v as usize]
-}
 
 /// Linear `v` as 8-bit sRGB: the byte whose step of the sRGB curve holds it
 /// (round to nearest in sRGB, found among the steps' linear bounds in eight
@@ -127,6 +111,7 @@ pub fn chain(img: &ImageData, role: Role) -> Vec<(u32, u32, Vec<u8>)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use kiln_scene::texture::srgb8_to_linear;
 
     #[test]
     fn colour_levels_average_in_linear_light_and_normals_stay_unit() {

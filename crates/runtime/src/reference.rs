@@ -32,7 +32,7 @@ impl Texture {
             .map(|p| {
                 let f = |v: u8| v as f32 / 255.0;
                 let rgb = |v: u8| match role {
-                    Role::Color => mips::srgb8_to_linear(v),
+                    Role::Color => kiln_scene::texture::srgb8_to_linear(v),
                     Role::Normal | Role::Data => f(v),
                 };
                 Vec4::new(rgb(p[0]), rgb(p[1]), rgb(p[2]), f(p[3]))

@@ -39,6 +39,22 @@ impl ImageData {
         }
     }
 
+    /// An imported texture's image: an 8-bit one keeps its bytes (uploaded
+    /// as they are), any other its linear values.
+    pub fn of_texture(t: &kiln_scene::Texture) -> ImageData {
+        ImageData {
+            width: t.width,
+            height: t.height,
+            texels: match t.rgba8() {
+                Some((texels, srgb)) => ImageTexels::Rgba8 {
+                    texels: texels.to_vec(),
+                    srgb,
+                },
+                None => ImageTexels::Linear(t.texels().map(|v| v.to_array()).collect()),
+            },
+        }
+    }
+
     /// How many texels it holds (`width` × `height` in a valid image).
     pub fn len(&self) -> usize {
         match &self.texels {
@@ -61,7 +77,7 @@ impl ImageData {
                 let p = texels[i];
                 let rgb = |v: u8| {
                     if *srgb {
-                        crate::mips::srgb8_to_linear(v)
+                        kiln_scene::texture::srgb8_to_linear(v)
                     } else {
                         v as f32 / 255.0
                     }
@@ -724,22 +740,7 @@ impl SceneData {
 
     /// Convert an imported scene; `nodes` binds light maps to glTF nodes.
     pub fn from_scene(scene: &kiln_scene::Scene, nodes: &[crate::NodeLightmap], lightmaps: Vec<Lightmap>) -> SceneData {
-        let images = scene
-            .textures
-            .iter()
-            .map(|t| ImageData {
-                width: t.width,
-                height: t.height,
-                // An 8-bit image keeps its bytes (uploaded as they are).
-                texels: match t.rgba8() {
-                    Some((texels, srgb)) => ImageTexels::Rgba8 {
-                        texels: texels.to_vec(),
-                        srgb,
-                    },
-                    None => ImageTexels::Linear(t.texels().map(|v| v.to_array()).collect()),
-                },
-            })
-            .collect();
+        let images = scene.textures.iter().map(ImageData::of_texture).collect();
         let materials = scene
             .materials
             .iter()

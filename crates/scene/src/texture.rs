@@ -296,6 +296,11 @@ impl Texture {
     }
 }
 
+/// [`srgb_to_linear`] of v / 255 (the table every 8-bit colour lookup reads).
+pub fn srgb8_to_linear(v: u8) -> f32 {
+    SRGB8[v as usize]
+}
+
 /// IEC 61966-2-1 sRGB electro-optical transfer function.
 pub fn srgb_to_linear(v: f32) -> f32 {
     if v <= 0.04045 {
