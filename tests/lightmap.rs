@@ -274,6 +274,78 @@ fn emissive_sphere_over_plane_matches_the_sphere_form_factor() {
     }
 }
 
+#[test]
+fn the_error_estimate_of_smooth_direct_light_is_calibrated_against_neighbouring_texels() {
+    // The emissive sphere's direct light is smooth and low-dimensional, where
+    // the Owen-scrambled halves of a texel's samples are negatively correlated
+    // and their difference reads about 1.55× the error (docs/CONVENTIONS.md,
+    // "Estimated error"). bake.json's estimate takes the calibration against
+    // the noise between neighbouring texels (measured factor 0.37 and 0.38 at
+    // 32 and 128 paths), so it lies within the 0.8–1.25× of the exact
+    // error (measured 0.99× and 1.02×), and without the factor it would not
+    // (1.62× and 1.66×).
+    let dir = tempfile::tempdir().unwrap();
+    let (r, c) = (0.5f32, Vec3::new(0.2, 1.6, 0.1));
+    let (s, plane_mesh) = kiln_fixtures::emissive_sphere_over_plane(r, c, 4.0, 64);
+    let path = write_scene(&s, dir.path(), "sphere.gltf");
+    let pts = sample_points(&s, plane_mesh, Mat4::IDENTITY, IDENTITY, 64);
+    let exact_error = |bake: &kiln_runtime::Bake| {
+        let (mut e2, mut v2) = (0.0f64, 0.0f64);
+        for (i, t) in bake.atlases[0].texels.iter().enumerate() {
+            let Some((p, _)) = pts[i] else { continue };
+            let d = c - p;
+            let expected = 4.0 * (r * r / d.length_squared()) * (d.y / d.length());
+            e2 += 3.0 * ((t[0] - expected) as f64).powi(2);
+            v2 += 3.0 * (expected as f64).powi(2);
+        }
+        (e2 / v2).sqrt()
+    };
+    for samples in ["32", "128"] {
+        let out = dir.path().join(samples);
+        let bake = bake_ok(
+            &path,
+            &out,
+            &at_points(&["--resolution", "64", "--samples", samples, "--bounces", "0"]),
+        );
+        let rmse = exact_error(&bake);
+        let estimate = bake.manifest["error"]["estimated_rel_rmse"].as_f64().unwrap();
+        let factor = bake.manifest["stats"]["noise_calibration"]["factor"].as_f64().unwrap();
+        assert!((0.3..0.6).contains(&factor), "{samples} paths: factor {factor}");
+        assert!(
+            (0.8..=1.25).contains(&(estimate / rmse)),
+            "{samples} paths: estimate {estimate:.5} vs exact error {rmse:.5}"
+        );
+        assert!(
+            estimate / factor.sqrt() / rmse > 1.25,
+            "{samples} paths: uncalibrated it reads right too"
+        );
+    }
+    // Adaptive sampling allocates by the calibrated noise, so it stops near its
+    // target instead of overshooting it: measured 0.86× the target here
+    // (`kiln-bench curve`, 256²: 0.88× with 0.63× the rays of the halves'
+    // allocation, which reached 0.56×).
+    let out = dir.path().join("adaptive");
+    let bake = bake_ok(
+        &path,
+        &out,
+        &at_points(&[
+            "--resolution",
+            "64",
+            "--samples",
+            "4096",
+            "--bounces",
+            "0",
+            "--target-error",
+            "0.02",
+        ]),
+    );
+    let rmse = exact_error(&bake);
+    assert!(
+        (0.7..=1.1).contains(&(rmse / 0.02)),
+        "adaptive: error {rmse:.5} for a target of 0.02"
+    );
+}
+
 /// The sealed rooms' sun: a directional light of 10 from above, at a slant.
 fn outside_sun(s: &mut Scene) {
     s.light(

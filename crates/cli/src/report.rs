@@ -249,7 +249,13 @@ fn skipped(bake: &kiln_bake::LightmapBake, settings: &kiln_bake::LightmapSetting
             bake.directional.name()
         );
     }
-    println!("  estimated error: relative RMSE {:.4}", bake.estimated_rel_rmse);
+    match bake.stats.noise_calibration.filter(|c| c.factor < 1.0) {
+        Some(c) => println!(
+            "  estimated error: relative RMSE {:.4} (noise² × {:.2}, calibrated against the differences between neighbouring texels)",
+            bake.estimated_rel_rmse, c.factor
+        ),
+        None => println!("  estimated error: relative RMSE {:.4}", bake.estimated_rel_rmse),
+    }
 }
 
 pub fn normal(r: &normal::Ran) {

@@ -15,7 +15,10 @@
 //! 9×9 neighbourhood within its chart (lighting, and with it the error, varies
 //! smoothly across a chart; Dammertz et al. 2010, "A Hierarchical Automatic
 //! Stopping Condition for Monte Carlo Global Illumination", and Cycles' adaptive
-//! sampling filter the error over a window the same way).
+//! sampling filter the error over a window the same way). Where the halves
+//! overstate it (smooth, low-dimensional light), each round's c is multiplied by
+//! [`calibrate`]'s factor, which is the same as every σᵢ and c taking its
+//! square root: the allocations shrink by it.
 //!
 //! Sampling runs in rounds: every texel traces `min_samples` paths; then, with c
 //! re-estimated each round, every texel below c·σᵢ grows towards it — in steps of
@@ -25,6 +28,7 @@
 //! deterministic on any thread count.
 
 use super::LightmapSettings;
+use super::calibrate;
 use super::integrate::{Context, TexelResult};
 use super::shard::Scope;
 use crate::texel::driver::{self, Progress};
@@ -82,8 +86,11 @@ fn refine(
     let total = driver::covered_texels(rasters);
     let step = min_samples as f64;
     loop {
+        // The halves' estimates as calibrated against the noise between texels
+        // (see `calibrate`): where they overstate it, every allocation shrinks
+        // by the same factor (nᵢ = c·σᵢ with c and σᵢ each × √factor).
         let e2 = smoothed_err2(rasters, &res);
-        let c = samples_per_sigma(&res, &e2, target);
+        let c = samples_per_sigma(&res, &e2, target) * calibrate::calibrate(rasters, &res, true).factor;
         // Each texel's allocation c·σᵢ, in whole steps of min_samples, at most
         // doubling per round and never above the cap.
         let wanted = |a: usize, i: usize| -> Option<u32> {

@@ -418,8 +418,10 @@ impl TexelResult {
     /// (Var(I_n − I_m) = σ²(1/m − 1/n)).
     /// The two halves of a net are negatively correlated, so on low-dimensional
     /// light this reads high: 1.43–1.62× the measured error on the emissive
-    /// sphere, 1.01–1.07× on the demo, the box and the furnace (docs/CONVENTIONS.md,
-    /// "Estimated error", with the correction tried and not kept).
+    /// sphere, 1.01–1.07× on the demo, the box and the furnace; the bake's
+    /// estimate and adaptive sampling calibrate it against the noise between
+    /// neighbouring texels ([`super::calibrate`]; docs/CONVENTIONS.md, "Estimated
+    /// error", with the corrections tried and not kept).
     ///
     /// After denoising, the filtered value's own estimate (see [`Self::set_filtered`]).
     pub fn err2(&self) -> f32 {

@@ -6,15 +6,18 @@
 //! BVH ([`crate::trace`]) → [`integrate`] every texel through the texel driver,
 //! in one pass of full paths or in [`cache`] passes that read the previous
 //! pass's light maps, with [`adaptive`] sampling when a target error is set →
+//! [`calibrate`] the noise estimate against the noise between texels →
 //! [`links`] between texels that see each other → [`denoise`] within them →
 //! [`reduce`] each atlas
-//! (statistics, error estimate, dilation into RGBA). [`output`] writes the
+//! (statistics, error estimate, dilation into RGBA) → [`seams`] stitched.
+//! [`output`] writes the
 //! result (through [`crate::io`]); [`check`] verifies a written bake.
 
 pub mod adaptive;
 pub mod alpha;
 pub mod authored;
 pub mod cache;
+pub mod calibrate;
 pub mod check;
 pub mod denoise;
 pub mod directional;
@@ -139,6 +142,10 @@ pub struct BakeStats {
     /// `--seams on`: the seams stitched (see [`seams`]). Absent when off.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub seams: Option<seams::SeamStats>,
+    /// The halves' noise estimate checked against the noise between texels
+    /// (see [`calibrate`]). Absent with `--indirect sparse`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise_calibration: Option<calibrate::NoiseCalibration>,
 }
 
 /// What the bake skipped, and why (the end-of-bake summary and bake.json `skipped`).
@@ -525,6 +532,15 @@ impl<'s> Setup<'s> {
         );
         skipped.hidden = hidden_primitives(plan.scene(self.input), plan, &results);
         warnings.extend(hidden_warning(&skipped.hidden));
+        // 5b. The halves' noise estimate against the noise between texels (not
+        // for sparse indirect light, which neighbouring texels share).
+        // With the denoiser the estimate keeps the halves as they are (see
+        // `calibrate`: its bias term would miss the filter's blur of smooth light).
+        let calibration = traced
+            .sparse
+            .is_none()
+            .then(|| calibrate::calibrate(&plan.rasters, &results, !settings.denoise));
+        let noise_factor = calibration.map_or(1.0, |c| c.factor);
         // 6. Denoise within charts, before dilation.
         let t = Instant::now();
         if settings.denoise {
@@ -534,7 +550,13 @@ impl<'s> Setup<'s> {
         // 7. Per atlas: statistics, error estimate, dilation.
         let t = Instant::now();
         let channels = self.lights.mask_channels.len();
-        let mut reduced = reduce::reduce(&plan.rasters, &results, settings.samples, self.directional, channels);
+        let mut reduced = reduce::reduce(
+            &plan.rasters,
+            &results,
+            (settings.samples, noise_factor),
+            self.directional,
+            channels,
+        );
         timings.dilate = t.elapsed().as_secs_f64();
         // 7b. Seams stitched, over the dilated light maps.
         let t = Instant::now();
@@ -552,6 +574,7 @@ impl<'s> Setup<'s> {
             cache_samples: traced.cache_samples,
             sparse: traced.sparse.clone(),
             seams,
+            noise_calibration: calibration,
             ..BakeStats::of(plan, &reduced, timings.trace)
         };
         skipped.light_samples_culled = reduced.culled;
@@ -668,6 +691,7 @@ impl BakeStats {
             cache_samples: 0,
             sparse: None,
             seams: None,
+            noise_calibration: None,
         }
     }
 }

@@ -38,12 +38,13 @@ struct Sums {
     ref2: f64,
 }
 
-/// Reduce every atlas; `cap` is the bake's `samples`, `channels` the shadow
-/// mask's lights (0: no mask).
+/// Reduce every atlas; `cap` is the bake's `samples`, `noise_factor` what the
+/// texels' noise estimates are multiplied by in the error estimate
+/// ([`super::calibrate`]), `channels` the shadow mask's lights (0: no mask).
 pub fn reduce(
     rasters: &[AtlasRaster],
     results: &[Vec<Option<TexelResult>>],
-    cap: u32,
+    (cap, noise_factor): (u32, f64),
     mode: Directional,
     channels: usize,
 ) -> Reduced {
@@ -60,7 +61,7 @@ pub fn reduce(
     };
     let (mut err_sum, mut ref_sum) = (0.0f64, 0.0f64);
     for (r, res) in rasters.iter().zip(results) {
-        let (stats, sums) = atlas_stats(r, res, cap);
+        let (stats, sums) = atlas_stats(r, res, cap, noise_factor);
         out.texels += stats.covered_texels;
         out.rays += sums.rays;
         out.dropped_samples += sums.dropped;
@@ -102,7 +103,7 @@ impl Reduced {
 }
 
 /// One atlas's statistics and sums.
-fn atlas_stats(r: &AtlasRaster, res: &[Option<TexelResult>], cap: u32) -> (AtlasStats, Sums) {
+fn atlas_stats(r: &AtlasRaster, res: &[Option<TexelResult>], cap: u32, noise_factor: f64) -> (AtlasStats, Sums) {
     let mut st = AtlasStats {
         charts: r.charts,
         overlapping_texels: r.overlapping_texels as u64,
@@ -132,8 +133,8 @@ fn atlas_stats(r: &AtlasRaster, res: &[Option<TexelResult>], cap: u32) -> (Atlas
         }
     }
     st.mean_samples = sums.samples as f64 / st.covered_texels.max(1) as f64;
-    // The noise, plus the denoiser's bias.
-    sums.err2 += sums.bias2;
+    // The noise (as calibrated, see `calibrate`), plus the denoiser's bias.
+    sums.err2 = sums.err2 * noise_factor + sums.bias2;
     st.estimated_rel_rmse = (sums.err2 / sums.ref2.max(1e-30)).sqrt();
     if st.valid_texels > 0 {
         st.mean = (sum / st.valid_texels as f64).as_vec3().to_array();

@@ -1,0 +1,225 @@
+//! Stage 5b: the halves' noise estimate checked against the noise texels show
+//! between each other, so that an estimated error does not read the sampler's
+//! faster convergence as noise.
+//!
+//! Each texel's error is estimated from the two parts of its samples (see
+//! [`TexelResult::err2`]). For independent samples that is unbiased, but the two
+//! halves of an Owen-scrambled Sobol net are negatively correlated, so on smooth,
+//! low-dimensional light it reads high: 1.51–1.59× the measured error on the
+//! emissive sphere (direct light), 1.17–1.24× on the furnace with the radiance
+//! cache (docs/CONVENTIONS.md, "Estimated error").
+//!
+//! Neighbouring texels are another measure of the same noise: each texel draws
+//! its own scramble, so their errors are independent, and where the light is
+//! smooth they differ by their noise alone. Per interior texel i (its four
+//! neighbours valid texels of its own chart) the residual against their mean,
+//!
+//! rᵢ = xᵢ − (x_left + x_right + x_down + x_up)/4,
+//!
+//! cancels the light's value and gradient, and E|rᵢ|² = σᵢ² + Σⱼσⱼ²/16 plus the
+//! light's own curvature (edges, shadows, corners). Over the bake,
+//! c = Σ|rᵢ|² / Σ(eᵢ² + Σⱼeⱼ²/16), with e² the halves' estimates, reads the
+//! ratio of the true noise² to the halves' estimate, plus that curvature. The
+//! noise estimate is multiplied by min(1, c): lowered where the halves
+//! overstate it, never raised (where the light has edges c exceeds 1 and
+//! nothing changes). Measured (`kiln-bench curve`, 256², 16/64/256 paths), c
+//! against measured error² ÷ the halves' estimate²: sphere 0.41/0.40/0.44
+//! against 0.43/0.40/0.44; furnace 0.86/0.92/0.94 against 0.86/0.95/0.95, with
+//! the cache 0.65/0.67/0.71 against 0.65/0.70/0.73; Cornell box with the cache
+//! 0.71/0.67/1.00 against 0.73/0.65/0.68; the demo
+//! 1.2–32 (its sun's shadow edges), so it keeps its estimate.
+//!
+//! Where it applies: the estimate of a bake without the denoiser (bake.json's,
+//! and so `kiln check --max-error`), and adaptive sampling's allocations, which
+//! then stop where the target is met instead of where the halves say so. A
+//! denoised bake's estimate keeps the halves as they are: its bias term (see
+//! [`super::denoise`]) misses part of the filter's blur of smooth light and
+//! keeps a residue of noise where there is none, and the halves' excess
+//! happens to balance the two. Calibrated (its noise term and the noise its
+//! bias term subtracts, same run), the default read 2.21/1.36/0.93/0.80× the
+//! measured error on the sphere at 8/16/64/256 paths and 1.85/1.56/1.45/1.53×
+//! on the furnace, against 1.53/1.18/1.14/1.09× and 1.61/1.37/1.34/1.43× as
+//! kept; the noise term alone calibrated, 1.27/0.82/0.74/0.73× on the sphere.
+//! The light maps never depend on it. Not used with `--indirect sparse`, whose
+//! interpolated light neighbouring texels share (their residuals would not see
+//! its noise).
+
+use super::integrate::TexelResult;
+use crate::texel::raster::AtlasRaster;
+use glam::Vec3;
+use rayon::prelude::*;
+
+/// Interior texels the ratio needs before it is used: below that it is left
+/// at 1 (with 1024 independent residuals its own noise is a few per cent).
+pub const MIN_TEXELS: u64 = 1024;
+
+/// The ratio found over a bake (bake.json `stats.noise_calibration`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct NoiseCalibration {
+    /// Interior texels the sums ran over.
+    pub texels: u64,
+    /// c = Σ|rᵢ|² / Σ(eᵢ² + Σⱼeⱼ²/16) (see the module docs).
+    pub ratio: f64,
+    /// What the estimate's noise² is multiplied by: min(1, c) where applied
+    /// (see the module docs) and with at least [`MIN_TEXELS`] interior
+    /// texels, else 1.
+    pub factor: f64,
+}
+
+/// The bake's noise calibration over every atlas's valid interior texels;
+/// `apply` false leaves its factor at 1 (a denoised bake: see the module docs).
+/// Rows are summed in parallel and added in row order: deterministic on any
+/// thread count.
+pub fn calibrate(rasters: &[AtlasRaster], results: &[Vec<Option<TexelResult>>], apply: bool) -> NoiseCalibration {
+    let (mut residual2, mut halves2, mut texels) = (0.0f64, 0.0f64, 0u64);
+    for (raster, res) in rasters.iter().zip(results) {
+        let (w, h) = (raster.width as usize, raster.height as usize);
+        if w < 3 || h < 3 {
+            continue;
+        }
+        let rows: Vec<(f64, f64, u64)> = (1..h - 1)
+            .into_par_iter()
+            .map(|y| row_sums(raster, res, w, y))
+            .collect();
+        for (r, e, n) in rows {
+            (residual2, halves2, texels) = (residual2 + r, halves2 + e, texels + n);
+        }
+    }
+    let ratio = if halves2 > 0.0 { residual2 / halves2 } else { 1.0 };
+    let factor = if apply && texels >= MIN_TEXELS && ratio.is_finite() {
+        ratio.min(1.0)
+    } else {
+        1.0
+    };
+    NoiseCalibration { texels, ratio, factor }
+}
+
+/// (Σ|rᵢ|², Σ(eᵢ² + Σⱼeⱼ²/16), texels) over row `y`'s interior texels.
+fn row_sums(raster: &AtlasRaster, res: &[Option<TexelResult>], w: usize, y: usize) -> (f64, f64, u64) {
+    let valid = |i: usize, chart: u32| {
+        let ts = raster.texels[i].as_ref()?;
+        let r = res[i].as_ref()?;
+        (ts.chart == chart && r.valid).then_some(r)
+    };
+    let (mut residual2, mut halves2, mut texels) = (0.0f64, 0.0f64, 0u64);
+    for x in 1..w - 1 {
+        let i = y * w + x;
+        let Some(chart) = raster.texels[i].as_ref().map(|t| t.chart) else {
+            continue;
+        };
+        let (Some(c), Some(l), Some(r), Some(d), Some(u)) = (
+            valid(i, chart),
+            valid(i - 1, chart),
+            valid(i + 1, chart),
+            valid(i - w, chart),
+            valid(i + w, chart),
+        ) else {
+            continue;
+        };
+        let nb = [l, r, d, u];
+        let mean = nb.iter().map(|t| t.value).sum::<Vec3>() * 0.25;
+        residual2 += (c.value - mean).length_squared() as f64;
+        halves2 += c.err2() as f64 + nb.iter().map(|t| t.err2() as f64).sum::<f64>() / 16.0;
+        texels += 1;
+    }
+    (residual2, halves2, texels)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::texel::raster::TexelSample;
+
+    /// A hash in [−1, 1) (no RNG dependency; deterministic).
+    fn noise(i: u64) -> f32 {
+        let mut z = i.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^= z >> 31;
+        (z >> 40) as f32 / (1u64 << 23) as f32 - 1.0
+    }
+
+    /// A `w`×`h` atlas of one chart, each texel's light `signal(x, y)` plus
+    /// independent noise; each texel's checkpoint mean is set so that its
+    /// halves' estimate is `overstate` × its true noise².
+    fn atlas(
+        w: u32,
+        h: u32,
+        signal: impl Fn(u32, u32) -> f32,
+        overstate: f32,
+    ) -> (AtlasRaster, Vec<Option<TexelResult>>) {
+        let raster = AtlasRaster {
+            width: w,
+            height: h,
+            texels: (0..w * h).map(|_| Some(TexelSample::synthetic(0, 0, 1.0))).collect(),
+            charts: 1,
+            overlapping_texels: 0,
+            shared_texels: 0,
+            triangles: Vec::new(),
+        };
+        // Uniform noise of amplitude a has variance a²/3; the halves' estimate
+        // is |value − half|² (checkpoint at half the samples).
+        let a = 0.1f32;
+        let sigma = a / 3f32.sqrt();
+        let results = (0..w * h)
+            .map(|i| {
+                let (x, y) = (i % w, i / w);
+                let value = signal(x, y) + a * noise(i as u64);
+                // |value − half| = √overstate · σ in each channel: err2 = 3·overstate·σ².
+                let half = value - overstate.sqrt() * sigma * if noise(i as u64 | 1 << 32) < 0.0 { -1.0 } else { 1.0 };
+                Some(TexelResult::synthetic(
+                    Vec3::splat(value),
+                    Vec3::splat(half),
+                    64,
+                    Vec3::ZERO,
+                    Vec3::Z,
+                    true,
+                ))
+            })
+            .collect();
+        (raster, results)
+    }
+
+    #[test]
+    fn an_overstated_noise_estimate_on_smooth_light_is_scaled_to_the_noise() {
+        // A linear gradient (which the residual cancels) under noise whose
+        // halves' estimate reads 2.5× the true noise²: the factor recovers
+        // 1/2.5 to within 5 % (the sums' own noise over 62² texels: ±2 %).
+        let (raster, results) = atlas(64, 64, |x, y| 1.0 + 0.01 * x as f32 + 0.005 * y as f32, 2.5);
+        let c = calibrate(&[raster], &[results], true);
+        assert_eq!(c.texels, 62 * 62);
+        assert!((c.factor - 0.4).abs() < 0.02, "{c:?}");
+    }
+
+    #[test]
+    fn an_honest_estimate_and_edges_in_the_light_change_nothing() {
+        // Halves that read the true noise: c ≈ 1 (its noise ±2 %), the factor
+        // at most 1.
+        let (raster, results) = atlas(64, 64, |_, _| 1.0, 1.0);
+        let c = calibrate(&[raster], &[results], true);
+        assert!((c.ratio - 1.0).abs() < 0.05 && c.factor > 0.95, "{c:?}");
+        // A shadow edge every 8 columns adds its step to the residuals: even
+        // with the halves overstating 2.5×, c exceeds 1 and the estimate stays.
+        let (raster, results) = atlas(64, 64, |x, _| if x % 8 < 4 { 1.0 } else { 0.2 }, 2.5);
+        let c = calibrate(&[raster], &[results], true);
+        assert!(c.ratio > 1.0 && c.factor == 1.0, "{c:?}");
+    }
+
+    #[test]
+    fn texels_at_chart_edges_and_small_atlases_are_left_out() {
+        // Two charts side by side: the columns beside the boundary have a
+        // neighbour of the other chart and are not interior.
+        let (mut raster, results) = atlas(64, 64, |_, _| 1.0, 2.5);
+        for (i, t) in raster.texels.iter_mut().enumerate() {
+            if i % 64 >= 32 {
+                *t = Some(TexelSample::synthetic(0, 1, 1.0));
+            }
+        }
+        let c = calibrate(&[raster], &[results], true);
+        assert_eq!(c.texels, 60 * 62);
+        // Fewer than MIN_TEXELS interior texels: the factor stays 1.
+        let (raster, results) = atlas(16, 16, |_, _| 1.0, 2.5);
+        let c = calibrate(&[raster], &[results], true);
+        assert!(c.texels == 14 * 14 && c.factor == 1.0, "{c:?}");
+    }
+}
