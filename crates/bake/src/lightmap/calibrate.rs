@@ -40,13 +40,13 @@
 //! measured error on the sphere at 8/16/64/256 paths and 1.85/1.56/1.45/1.53×
 //! on the furnace, against 1.53/1.18/1.14/1.09× and 1.61/1.37/1.34/1.43× as
 //! kept; the noise term alone calibrated, 1.27/0.82/0.74/0.73× on the sphere.
-//! Light maps depend on it only through adaptive sampling; the denoiser's
-//! value weights calibrated too (each texel's variance × c) measured worse, the default's error 1.14–1.23×
-//! on the sphere and 1.05–1.06× on the furnace at 8–256 paths, the demo and the
-//! box unchanged to 0.1 % (the halves' excess makes it blur smooth light more,
-//! which there gains more than it costs). Not used with `--indirect sparse`, whose
-//! interpolated light neighbouring texels share (their residuals would not see
-//! its noise).
+//! Light maps depend on it only through adaptive sampling; the denoiser's value
+//! weights calibrated too (each texel's variance × c) measured worse, the
+//! default's error 1.14–1.23× on the sphere and 1.05–1.06× on the furnace at
+//! 8–256 paths, the demo and the box unchanged to 0.1 % (the halves' excess
+//! makes it blur smooth light more, which there gains more than it costs). Not
+//! used with `--indirect sparse`, whose interpolated light neighbouring texels
+//! share (their residuals would not see its noise).
 
 use super::integrate::TexelResult;
 use crate::texel::raster::AtlasRaster;
