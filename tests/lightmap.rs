@@ -322,7 +322,7 @@ fn the_error_estimate_of_smooth_direct_light_is_calibrated_against_neighbouring_
     }
     // Adaptive sampling allocates by the calibrated noise, so it stops near its
     // target instead of overshooting it: measured 0.86× the target here
-    // (`kiln-bench curve`, 256²: 0.88× with 0.63× the rays of the halves'
+    // (`kiln-bench curve`, 128²: 0.88× with 0.63× the rays of the halves'
     // allocation, which reached 0.56×).
     let out = dir.path().join("adaptive");
     let bake = bake_ok(

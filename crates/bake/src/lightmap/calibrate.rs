@@ -22,7 +22,7 @@
 //! ratio of the true noise² to the halves' estimate, plus that curvature. The
 //! noise estimate is multiplied by min(1, c): lowered where the halves
 //! overstate it, never raised (where the light has edges c exceeds 1 and
-//! nothing changes). Measured (`kiln-bench curve`, 256², 16/64/256 paths), c
+//! nothing changes). Measured (`kiln-bench curve`, 128², 16/64/256 paths), c
 //! against measured error² ÷ the halves' estimate²: sphere 0.41/0.40/0.44
 //! against 0.43/0.40/0.44; furnace 0.86/0.92/0.94 against 0.86/0.95/0.95, with
 //! the cache 0.65/0.67/0.71 against 0.65/0.70/0.73; Cornell box with the cache
