@@ -280,10 +280,10 @@ fn the_error_estimate_of_smooth_direct_light_is_calibrated_against_neighbouring_
     // the Owen-scrambled halves of a texel's samples are negatively correlated
     // and their difference reads about 1.55× the error (docs/CONVENTIONS.md,
     // "Estimated error"). bake.json's estimate takes the calibration against
-    // the noise between neighbouring texels (measured factor 0.37 and 0.38 at
-    // 32 and 128 paths), so it lies within the 0.8–1.25× of the exact
-    // error (measured 0.99× and 1.02×), and without the factor it would not
-    // (1.62× and 1.66×).
+    // the noise between neighbouring texels (measured factor 0.36 and 0.38 at
+    // 32 and 128 paths, over its four 32² tiles), so it lies within the
+    // issue's 0.8–1.25× of the exact error (measured 0.98× and 1.03×), and
+    // without the factor it would not (1.62× and 1.66×).
     let dir = tempfile::tempdir().unwrap();
     let (r, c) = (0.5f32, Vec3::new(0.2, 1.6, 0.1));
     let (s, plane_mesh) = kiln_fixtures::emissive_sphere_over_plane(r, c, 4.0, 64);
@@ -321,7 +321,7 @@ fn the_error_estimate_of_smooth_direct_light_is_calibrated_against_neighbouring_
         );
     }
     // Adaptive sampling allocates by the calibrated noise, so it stops near its
-    // target instead of overshooting it: measured 0.86× the target here
+    // target instead of overshooting it: measured 0.84× the target here
     // (`kiln-bench curve`, 128²: 0.88× with 0.63× the rays of the halves'
     // allocation, which reached 0.56×).
     let out = dir.path().join("adaptive");

@@ -16,9 +16,8 @@
 //! smoothly across a chart; Dammertz et al. 2010, "A Hierarchical Automatic
 //! Stopping Condition for Monte Carlo Global Illumination", and Cycles' adaptive
 //! sampling filter the error over a window the same way). Where the halves
-//! overstate it (smooth, low-dimensional light), each round's c is multiplied by
-//! [`calibrate`]'s factor, which is the same as every σᵢ and c taking its
-//! square root: the allocations shrink by it.
+//! overstate it (smooth, low-dimensional light), each round multiplies eᵢ² by
+//! its tile's [`calibrate`] factor, so such texels get fewer paths.
 //!
 //! Sampling runs in rounds: every texel traces `min_samples` paths; then, with c
 //! re-estimated each round, every texel below c·σᵢ grows towards it — in steps of
@@ -87,10 +86,15 @@ fn refine(
     let step = min_samples as f64;
     loop {
         // The halves' estimates as calibrated against the noise between texels
-        // (see `calibrate`): where they overstate it, every allocation shrinks
-        // by the same factor (nᵢ = c·σᵢ with c and σᵢ each × √factor).
-        let e2 = smoothed_err2(rasters, &res);
-        let c = samples_per_sigma(&res, &e2, target) * calibrate::calibrate(rasters, &res, true).factor;
+        // (see `calibrate`), each by its tile's factor.
+        let mut e2 = smoothed_err2(rasters, &res);
+        let cal = calibrate::calibrate(rasters, &res, true);
+        for (a, e2) in e2.iter_mut().enumerate() {
+            for (i, e) in e2.iter_mut().enumerate() {
+                *e *= cal.factor(a, i);
+            }
+        }
+        let c = samples_per_sigma(&res, &e2, target);
         // Each texel's allocation c·σᵢ, in whole steps of min_samples, at most
         // doubling per round and never above the cap.
         let wanted = |a: usize, i: usize| -> Option<u32> {

@@ -540,7 +540,6 @@ impl<'s> Setup<'s> {
             .sparse
             .is_none()
             .then(|| calibrate::calibrate(&plan.rasters, &results, !settings.denoise));
-        let noise_factor = calibration.map_or(1.0, |c| c.factor);
         // 6. Denoise within charts, before dilation.
         let t = Instant::now();
         if settings.denoise {
@@ -553,7 +552,10 @@ impl<'s> Setup<'s> {
         let mut reduced = reduce::reduce(
             &plan.rasters,
             &results,
-            (settings.samples, noise_factor),
+            (
+                settings.samples,
+                calibration.as_ref().unwrap_or(&calibrate::Calibration::none()),
+            ),
             self.directional,
             channels,
         );
@@ -574,7 +576,7 @@ impl<'s> Setup<'s> {
             cache_samples: traced.cache_samples,
             sparse: traced.sparse.clone(),
             seams,
-            noise_calibration: calibration,
+            noise_calibration: calibration.map(|c| c.stats),
             ..BakeStats::of(plan, &reduced, timings.trace)
         };
         skipped.light_samples_culled = reduced.culled;

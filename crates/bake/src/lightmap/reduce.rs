@@ -2,6 +2,7 @@
 //! estimate, and RGBA with gutters and invalid texels dilated from valid texels
 //! of their own chart ([`crate::texel::dilate`]).
 
+use super::calibrate::Calibration;
 use super::directional::{self, Directional, L1};
 use super::integrate::{Culled, TexelResult};
 use super::{Atlas, AtlasStats};
@@ -38,13 +39,13 @@ struct Sums {
     ref2: f64,
 }
 
-/// Reduce every atlas; `cap` is the bake's `samples`, `noise_factor` what the
-/// texels' noise estimates are multiplied by in the error estimate
+/// Reduce every atlas; `cap` is the bake's `samples`, `calibration` what each
+/// texel's noise estimate is multiplied by in the error estimate
 /// ([`super::calibrate`]), `channels` the shadow mask's lights (0: no mask).
 pub fn reduce(
     rasters: &[AtlasRaster],
     results: &[Vec<Option<TexelResult>>],
-    (cap, noise_factor): (u32, f64),
+    (cap, calibration): (u32, &Calibration),
     mode: Directional,
     channels: usize,
 ) -> Reduced {
@@ -60,8 +61,9 @@ pub fn reduce(
         estimated_rel_rmse: 0.0,
     };
     let (mut err_sum, mut ref_sum) = (0.0f64, 0.0f64);
-    for (r, res) in rasters.iter().zip(results) {
-        let (stats, sums) = atlas_stats(r, res, cap, noise_factor);
+    for (a, (r, res)) in rasters.iter().zip(results).enumerate() {
+        let factor = |i: usize| calibration.factor(a, i) as f64;
+        let (stats, sums) = atlas_stats(r, res, cap, &factor);
         out.texels += stats.covered_texels;
         out.rays += sums.rays;
         out.dropped_samples += sums.dropped;
@@ -103,7 +105,12 @@ impl Reduced {
 }
 
 /// One atlas's statistics and sums.
-fn atlas_stats(r: &AtlasRaster, res: &[Option<TexelResult>], cap: u32, noise_factor: f64) -> (AtlasStats, Sums) {
+fn atlas_stats(
+    r: &AtlasRaster,
+    res: &[Option<TexelResult>],
+    cap: u32,
+    factor: &dyn Fn(usize) -> f64,
+) -> (AtlasStats, Sums) {
     let mut st = AtlasStats {
         charts: r.charts,
         overlapping_texels: r.overlapping_texels as u64,
@@ -113,7 +120,7 @@ fn atlas_stats(r: &AtlasRaster, res: &[Option<TexelResult>], cap: u32, noise_fac
     let mut sums = Sums::default();
     let mut sum = DVec3::ZERO;
     let mut max = Vec3::ZERO;
-    for t in res.iter().flatten() {
+    for (i, t) in res.iter().enumerate().filter_map(|(i, t)| Some((i, t.as_ref()?))) {
         st.covered_texels += 1;
         sums.rays += t.rays;
         sums.dropped += t.dropped as u64;
@@ -125,7 +132,7 @@ fn atlas_stats(r: &AtlasRaster, res: &[Option<TexelResult>], cap: u32, noise_fac
             st.valid_texels += 1;
             sum += t.value.as_dvec3();
             max = max.max(t.value);
-            sums.err2 += t.err2() as f64;
+            sums.err2 += t.err2() as f64 * factor(i);
             sums.bias2 += t.bias2() as f64;
             sums.ref2 += t.value.as_dvec3().length_squared();
         } else {
@@ -134,7 +141,7 @@ fn atlas_stats(r: &AtlasRaster, res: &[Option<TexelResult>], cap: u32, noise_fac
     }
     st.mean_samples = sums.samples as f64 / st.covered_texels.max(1) as f64;
     // The noise (as calibrated, see `calibrate`), plus the denoiser's bias.
-    sums.err2 = sums.err2 * noise_factor + sums.bias2;
+    sums.err2 += sums.bias2;
     st.estimated_rel_rmse = (sums.err2 / sums.ref2.max(1e-30)).sqrt();
     if st.valid_texels > 0 {
         st.mean = (sum / st.valid_texels as f64).as_vec3().to_array();
