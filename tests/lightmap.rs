@@ -235,6 +235,24 @@ fn spot_and_directional_lights_follow_khr_lights_punctual() {
     );
 }
 
+/// The emissive sphere over a black plane (R = 0.5 at (0.2, 1.6, 0.1), Le = 4,
+/// 64² texels), written into `dir`, and each texel's exact E/π at its sample
+/// point, Le (R/d)² cos θ (None for texels the plane does not cover).
+fn sphere_over_plane(dir: &Path) -> (std::path::PathBuf, Vec<Option<f32>>) {
+    let (r, c) = (0.5f32, Vec3::new(0.2, 1.6, 0.1));
+    let (s, plane_mesh) = kiln_fixtures::emissive_sphere_over_plane(r, c, 4.0, 64);
+    let path = write_scene(&s, dir, "sphere.gltf");
+    let exact = sample_points(&s, plane_mesh, Mat4::IDENTITY, IDENTITY, 64)
+        .into_iter()
+        .map(|pt| {
+            let (p, _) = pt?;
+            let d = c - p;
+            Some(4.0 * (r * r / d.length_squared()) * (d.y / d.length()))
+        })
+        .collect();
+    (path, exact)
+}
+
 #[test]
 fn emissive_sphere_over_plane_matches_the_sphere_form_factor() {
     // E/π = Le (R/d)² cos θ for a sphere fully above the horizon. The sphere is a
@@ -246,10 +264,7 @@ fn emissive_sphere_over_plane_matches_the_sphere_form_factor() {
     // at the 1024 spp used here; each texel is held to 3 % (7σ, so that the
     // default mode's cache and denoiser have room; power-only selection fails it).
     let dir = tempfile::tempdir().unwrap();
-    let (r, c) = (0.5f32, Vec3::new(0.2, 1.6, 0.1));
-    let (s, plane_mesh) = kiln_fixtures::emissive_sphere_over_plane(r, c, 4.0, 64);
-    let path = write_scene(&s, dir.path(), "sphere.gltf");
-    let pts = sample_points(&s, plane_mesh, Mat4::IDENTITY, IDENTITY, 64);
+    let (path, exact) = sphere_over_plane(dir.path());
     // In the unbiased mode and with the defaults (cache and denoiser), which must
     // keep the same bounds (measured means 0.9994 and 1.0003).
     let args = ["--resolution", "64", "--samples", "1024", "--bounces", "1"];
@@ -257,15 +272,9 @@ fn emissive_sphere_over_plane_matches_the_sphere_form_factor() {
         let bake = bake_ok(&path, &dir.path().join(mode), &args);
         let (mut sum, mut n) = (0.0f64, 0);
         for (i, t) in bake.atlases[0].texels.iter().enumerate() {
-            let Some((p, _)) = pts[i] else { continue };
-            let d = c - p;
-            let expected = 4.0 * (r * r / d.length_squared()) * (d.y / d.length());
+            let Some(expected) = exact[i] else { continue };
             let ratio = t[0] / expected;
-            assert!(
-                (ratio - 1.0).abs() < 0.03,
-                "{mode}: texel {i} at {p}: {} vs {expected}",
-                t[0]
-            );
+            assert!((ratio - 1.0).abs() < 0.03, "{mode}: texel {i}: {} vs {expected}", t[0]);
             sum += ratio as f64;
             n += 1;
         }
@@ -285,16 +294,11 @@ fn the_error_estimate_of_smooth_direct_light_is_calibrated_against_neighbouring_
     // issue's 0.8–1.25× of the exact error (measured 0.98× and 1.03×), and
     // without the factor it would not (1.62× and 1.66×).
     let dir = tempfile::tempdir().unwrap();
-    let (r, c) = (0.5f32, Vec3::new(0.2, 1.6, 0.1));
-    let (s, plane_mesh) = kiln_fixtures::emissive_sphere_over_plane(r, c, 4.0, 64);
-    let path = write_scene(&s, dir.path(), "sphere.gltf");
-    let pts = sample_points(&s, plane_mesh, Mat4::IDENTITY, IDENTITY, 64);
+    let (path, exact) = sphere_over_plane(dir.path());
     let exact_error = |bake: &kiln_runtime::Bake| {
         let (mut e2, mut v2) = (0.0f64, 0.0f64);
-        for (i, t) in bake.atlases[0].texels.iter().enumerate() {
-            let Some((p, _)) = pts[i] else { continue };
-            let d = c - p;
-            let expected = 4.0 * (r * r / d.length_squared()) * (d.y / d.length());
+        for (t, expected) in bake.atlases[0].texels.iter().zip(&exact) {
+            let Some(expected) = *expected else { continue };
             e2 += 3.0 * ((t[0] - expected) as f64).powi(2);
             v2 += 3.0 * (expected as f64).powi(2);
         }
