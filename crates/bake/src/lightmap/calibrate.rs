@@ -67,7 +67,10 @@ pub const MIN_TEXELS: u64 = 1024;
 /// texels: a shadow edge or a corner raises only its own tile's.
 pub const TILE: usize = 32;
 /// Interior texels a tile needs for a ratio of its own (its relative noise
-/// about 9 %); tiles with fewer take the bake's factor.
+/// about 9 %); tiles with fewer take the bake's factor. Where the halves are
+/// honest (c = 1), min(1, c) of that noise reads about 3.6 % low in noise², so
+/// under 2 % in the estimate (the box with the cache at 256², 256 paths: 0.97×
+/// per tile against 1.01× for one ratio over the bake).
 pub const MIN_TILE_TEXELS: u64 = 256;
 
 /// The ratios found over a bake (bake.json `stats.noise_calibration`).
