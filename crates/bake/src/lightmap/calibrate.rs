@@ -40,9 +40,9 @@
 //! then stop where the target is met instead of where the halves say so. A
 //! denoised bake's estimate keeps the halves as they are: its bias term (see
 //! [`super::denoise`]) misses part of the filter's blur of smooth light and
-//! keeps a residue of noise where there is none, and the halves' excess
-//! happens to balance the two. Calibrated (its noise term and the noise its
-//! bias term subtracts, same run, 128²), the default read 2.21/1.36/0.93/0.80× the
+//! keeps a residue of noise where there is none, and the halves' excess happens
+//! to balance the two. Calibrated (its noise term and the noise its bias term
+//! subtracts, same run, 128²), the default read 2.21/1.36/0.93/0.80× the
 //! measured error on the sphere at 8/16/64/256 paths and 1.85/1.56/1.45/1.53×
 //! on the furnace, against 1.53/1.18/1.14/1.09× and 1.61/1.37/1.34/1.43× as
 //! kept; the noise term alone calibrated, 1.27/0.82/0.74/0.73× on the sphere.
